@@ -1,0 +1,62 @@
+# One entry point for set-up, run and test. Every target is idempotent: the virtual environment
+# is rebuilt only when requirements change and the workspace only when its package files do.
+SHELL := /bin/bash
+.SHELLFLAGS := -eo pipefail -c
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV := $(CURDIR)/.venv
+WS := $(CURDIR)/ros_ws
+VENV_STAMP := $(VENV)/.robochlam-installed
+WS_STAMP := $(WS)/install/.robochlam-built
+REQS := requirements/runtime.txt requirements/dev.txt requirements/constraints.txt
+WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml \
+	robochlam_msgs/msg/*.msg robochlam_msgs/srv/*.srv robochlam_nodes/package.xml \
+	robochlam_nodes/setup.py robochlam_nodes/setup.cfg robochlam_nodes/config/*)
+# Run every command inside the project environment: the venv, then the workspace overlay.
+IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
+
+.PHONY: help setup run test lint bench lock clean
+
+help:
+	@echo "make run    set up, then bring the graph up on the virtual rig (Ctrl-C stops it)"
+	@echo "make test   set up, then lint, type-check and run the whole test suite"
+	@echo "make bench  set up, then run the benchmarks under bench/"
+
+$(VENV_STAMP): $(REQS)
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
+		-r requirements/runtime.txt -r requirements/dev.txt -c requirements/constraints.txt
+	@touch $@
+
+$(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
+	source $(VENV)/bin/activate && cd $(WS) && \
+		AMENT_PREFIX_PATH=$(VENV) CMAKE_PREFIX_PATH=$(VENV) \
+		colcon --log-level error build --symlink-install \
+		> $(WS)/colcon-build.out 2>&1 || { cat $(WS)/colcon-build.out; exit 1; }
+	@touch $@
+
+setup: $(WS_STAMP)
+
+# ARGS passes options through: make run ARGS="--duration 10"
+run: setup
+	@$(IN_ENV) exec robochlam run $(ARGS)
+
+lint: setup
+	$(IN_ENV) ruff check .
+	$(IN_ENV) mypy
+
+# pytest exits 5 when it collected nothing: that is a failure too.
+test: lint
+	$(IN_ENV) python -m pytest $(PYTEST_ARGS) || { rc=$$?; \
+		[ $$rc -ne 5 ] || echo "ERROR: pytest collected no tests" >&2; exit $$rc; }
+
+bench: setup
+	$(IN_ENV) robochlam bench all $(ARGS)
+
+lock: $(VENV_STAMP)
+	( echo "# Exact versions of every package in the environment (pip constraints). Regenerate with: make lock"; \
+	  $(VENV)/bin/python -m pip freeze --exclude-editable ) > requirements/constraints.txt
+
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log $(WS)/colcon-build.out

@@ -1,0 +1,1 @@
+"""The robochlam command line."""

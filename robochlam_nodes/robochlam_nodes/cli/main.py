@@ -1,0 +1,90 @@
+"""The ``robochlam`` command: one entry point, one module per subcommand.
+
+Each subcommand module ``robochlam_nodes.cli.<name>`` exposes ``add_arguments(parser)`` and
+``run(args) -> int``. Errors meant for the user (RobochlamError, ValueError, FileNotFoundError)
+are printed as ``ERROR: ...`` with exit code 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from types import ModuleType
+
+from robochlam_nodes import __version__
+from robochlam_nodes.errors import RobochlamError
+
+COMMANDS = {
+    "run": "bring the whole graph up (default: the virtual rig)",
+    "record": "record topics to a rosbag2 bag (mcap by default)",
+    "replay": "publish a bag into the graph with its original timing",
+    "analyze": "offline predictions, residuals and report of a bag (no DDS)",
+    "model": "one model prediction for one scene",
+    "track": "offline tail tracking of a video file or bag",
+    "sweep": "the paper's experiment: a frequency sweep with tare, settle, average",
+    "bench": "the benchmarks under bench/",
+}
+
+
+def _command_module(name: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(f"robochlam_nodes.cli.{name}")
+    except ModuleNotFoundError as error:
+        if error.name == f"robochlam_nodes.cli.{name}":
+            return None
+        raise
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | None]]:
+    """The argument parser and the module of each subcommand (None: not in this version)."""
+    parser = argparse.ArgumentParser(
+        prog="robochlam",
+        description="robochlam: the flexible-oar elastic-tail swimmer rig.",
+    )
+    parser.add_argument("--version", action="version", version=f"robochlam {__version__}")
+    parser.add_argument(
+        "--dds",
+        choices=("loopback", "system"),
+        default=os.environ.get("ROBOCHLAM_DDS", "loopback"),
+        help="where DDS may talk: loopback (default: this machine only) or system (every "
+        "interface, or the profile in your own FASTRTPS_DEFAULT_PROFILES_FILE)",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    modules: dict[str, ModuleType | None] = {}
+    for name, help_text in COMMANDS.items():
+        module = _command_module(name)
+        modules[name] = module
+        if module is None:
+            sub.add_parser(name, help=f"{help_text} (not available in this version)")
+        else:
+            p = sub.add_parser(name, help=help_text, description=module.__doc__)
+            module.add_arguments(p)
+    return parser, modules
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the command line and run the subcommand; returns the exit code."""
+    parser, modules = build_parser()
+    args, extra = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    module = modules[args.command]
+    if module is not None and extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    if module is None:
+        print(
+            f"ERROR: 'robochlam {args.command}' is not available in this version",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        return int(module.run(args))
+    except (RobochlamError, ValueError, FileNotFoundError) as error:
+        print(f"ERROR: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,4 @@
+"""Thin rclpy nodes: declare parameters, convert messages, call the science."""
+
+#: The namespace every robochlam topic lives under.
+NAMESPACE = "/robochlam"

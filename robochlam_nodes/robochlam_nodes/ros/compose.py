@@ -1,0 +1,130 @@
+"""Run nodes: several in one process with one executor, or one per process.
+
+Every node module exposes its Node class; ``robochlam run`` and the tests compose them here.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from robochlam_nodes.ros.dds import apply_dds_mode
+
+NodeFactory = Callable[[], Node]
+
+
+def spin_nodes(
+    factories: Sequence[NodeFactory],
+    args: list[str] | None = None,
+    *,
+    dds: str = "loopback",
+    on_spin: Callable[[], bool] | None = None,
+) -> int:
+    """Create the nodes in one context and spin them in one executor until shut down.
+
+    SIGINT and SIGTERM end the spin between two callbacks (our handlers, not rclpy's, so no
+    callback runs on a context that is already shut down); the nodes are then destroyed in
+    reverse order, the context shut down, and 0 returned: a stop by signal is a clean exit.
+
+    Args:
+        factories: Callables creating the nodes (after rclpy.init).
+        args: ROS arguments (``--ros-args --params-file ...``).
+        dds: DDS confinement mode (see ``robochlam_nodes.ros.dds``).
+        on_spin: Called after every executor iteration; returning False ends the spin.
+    """
+    apply_dds_mode(dds)
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    nodes: list[Node] = []
+    executor = SingleThreadedExecutor()
+    try:
+        for factory in factories:
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
+        while rclpy.ok() and not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+            if on_spin is not None and not on_spin():
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in reversed(nodes):
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return 0
+
+
+def node_main(node_type: type[Node], args: list[str] | None = None) -> int:
+    """The shared ``main()`` of every node module: one node, one process."""
+    return spin_nodes([node_type], args=sys.argv if args is None else args)
+
+
+@dataclass
+class ChildProcess:
+    """A node running in a process of its own."""
+
+    name: str
+    process: subprocess.Popen
+
+
+def _die_with_parent() -> None:
+    # Linux: the child gets SIGTERM if the parent dies without stopping it (no orphans).
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_pdeathsig = 1
+    libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
+def start_node_processes(
+    modules: Sequence[str], ros_args: Sequence[str], env: dict[str, str] | None = None
+) -> list[ChildProcess]:
+    """Start ``python -m <module>`` for each node module.
+
+    The children stay in the parent's process group (a terminal's Ctrl-C or a group kill reaches
+    them too) and are signalled if the parent dies.
+    """
+    children = []
+    for module in modules:
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        proc = subprocess.Popen(
+            cmd,
+            env=env or os.environ.copy(),
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )
+        children.append(ChildProcess(module, proc))
+    return children
+
+
+def stop_processes(children: Sequence[ChildProcess], timeout_s: float = 10.0) -> list[int]:
+    """SIGINT every child, wait (bounded), then kill what is left; returns the exit codes."""
+    for child in children:
+        if child.process.poll() is None:
+            child.process.send_signal(signal.SIGINT)
+    codes = []
+    for child in children:
+        try:
+            codes.append(child.process.wait(timeout=timeout_s))
+        except subprocess.TimeoutExpired:
+            child.process.kill()
+            codes.append(child.process.wait(timeout=timeout_s))
+    return codes

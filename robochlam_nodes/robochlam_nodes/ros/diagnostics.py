@@ -1,0 +1,71 @@
+"""A small /diagnostics publisher (diagnostic_updater is not in the PyPI wheels).
+
+Each node owns one :class:`Diagnostics`; it publishes one DiagnosticStatus per named task at a
+fixed period, with counters (malformed messages, dropped frames, ...) as key/values.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+# Levels as plain ints (the message's byte constants, decoded) so they compare and sort.
+OK = DiagnosticStatus.OK[0]
+WARN = DiagnosticStatus.WARN[0]
+ERROR = DiagnosticStatus.ERROR[0]
+STALE = DiagnosticStatus.STALE[0]
+
+
+@dataclass
+class _Task:
+    level: int = OK
+    message: str = "starting"
+    values: dict[str, str] = field(default_factory=dict)
+
+
+class Diagnostics:
+    """Publishes the state of a node's tasks on the absolute topic /diagnostics."""
+
+    def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0) -> None:
+        self._node = node
+        self._hardware_id = hardware_id
+        self._tasks: dict[str, _Task] = {}
+        self.counters: Counter[str] = Counter()
+        self._publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def set(self, task: str, level: int, message: str, **values: object) -> None:
+        """Set a task's level (OK/WARN/ERROR) and reason; values are shown as key/values."""
+        entry = self._tasks.setdefault(task, _Task())
+        entry.level, entry.message = level, message
+        entry.values.update({k: str(v) for k, v in values.items()})
+
+    def count(self, key: str, n: int = 1) -> None:
+        """Increment a counter published with every status of this node."""
+        self.counters[key] += n
+
+    def level(self, task: str) -> int:
+        """The current level of a task (STALE if never set)."""
+        return self._tasks[task].level if task in self._tasks else STALE
+
+    def publish(self) -> None:
+        """Publish all tasks now (also called by the node's timer)."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        name = self._node.get_fully_qualified_name().lstrip("/")
+        for task, entry in self._tasks.items():
+            values = {**entry.values, **{k: str(v) for k, v in self.counters.items()}}
+            msg.status.append(
+                DiagnosticStatus(
+                    level=bytes([entry.level]),  # byte field
+                    name=f"{name}: {task}",
+                    message=entry.message,
+                    hardware_id=self._hardware_id,
+                    values=[KeyValue(key=k, value=v) for k, v in values.items()],
+                )
+            )
+        if msg.status:
+            self._publisher.publish(msg)

@@ -1,0 +1,118 @@
+"""ROS parameters bound to one validated configuration dataclass per node.
+
+A node describes its parameters once, as a frozen dataclass whose fields carry
+:func:`param` metadata. :class:`ParameterBinding` declares them with descriptors (description,
+range), builds the dataclass from the declared values, and validates every later change through
+the dataclass itself: a rejected value answers ``successful=False`` with the dataclass's reason and
+the old value stays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, Generic, TypeVar
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+T = TypeVar("T")
+
+
+def param(
+    description: str,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    read_only: bool = False,
+) -> dict[str, Any]:
+    """Field metadata for a ROS parameter: ``field(default=..., metadata=param(...))``.
+
+    Args:
+        description: What it is, with its unit, e.g. ``"tail length [m]"``.
+        low: Inclusive lower bound (numbers only); both bounds or neither.
+        high: Inclusive upper bound.
+        read_only: True for parameters fixed at start-up.
+    """
+    if (low is None) != (high is None):
+        raise ValueError("param() needs both low and high, or neither")
+    return {"ros": {"description": description, "low": low, "high": high, "read_only": read_only}}
+
+
+def _descriptor(field: dataclasses.Field, default: Any) -> ParameterDescriptor:
+    meta = field.metadata.get("ros", {})
+    descriptor = ParameterDescriptor(
+        description=meta.get("description", field.name), read_only=meta.get("read_only", False)
+    )
+    low, high = meta.get("low"), meta.get("high")
+    if low is not None and isinstance(default, bool):
+        raise TypeError(f"{field.name}: a bool parameter takes no range")
+    if low is not None and isinstance(default, int):
+        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
+    elif low is not None and isinstance(default, float):
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
+        ]
+    return descriptor
+
+
+def _from_ros(value: Any, default: Any) -> Any:
+    # Arrays arrive as array.array or list; the dataclasses hold tuples.
+    if isinstance(default, tuple):
+        return tuple(value)
+    return value
+
+
+class ParameterBinding(Generic[T]):
+    """The live, validated configuration of a node.
+
+    Attributes:
+        value: The current configuration (replaced, never mutated, on every accepted change).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        config_type: type[T],
+        on_change: Callable[[T], None] | None = None,
+    ) -> None:
+        if not dataclasses.is_dataclass(config_type):
+            raise TypeError(f"{config_type!r} is not a dataclass")
+        self._node = node
+        self._type = config_type
+        self._on_change = on_change
+        defaults = config_type()
+        self._fields = {f.name: f for f in dataclasses.fields(config_type)}
+        values = {}
+        for name, field in self._fields.items():
+            default = getattr(defaults, name)
+            ros_default = list(default) if isinstance(default, tuple) else default
+            declared = node.declare_parameter(name, ros_default, _descriptor(field, default))
+            values[name] = _from_ros(declared.value, default)
+        # A bad value from a params file fails the node at start-up, with the dataclass's reason.
+        self.value: T = config_type(**values)
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
+        changes = {
+            p.name: _from_ros(p.value, getattr(self.value, p.name))
+            for p in parameters
+            if p.name in self._fields
+        }
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            candidate = dataclasses.replace(self.value, **changes)  # type: ignore[type-var]
+        except (ValueError, TypeError) as error:
+            self._node.get_logger().warning(f"parameter change rejected: {error}")
+            return SetParametersResult(successful=False, reason=str(error))
+        self.value = candidate
+        if self._on_change is not None:
+            self._on_change(candidate)
+        return SetParametersResult(successful=True)

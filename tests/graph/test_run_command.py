@@ -1,0 +1,72 @@
+"""`robochlam run` as a user runs it: a process tree, stopped by signals, confined to loopback."""
+
+import signal
+import sys
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from robochlam_nodes.ros.qos import STATE
+from ros_harness import descendants, multicast_groups_by_interface, udp_sockets
+
+ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
+
+
+def _wait_for_joint_states(ros, count=5):
+    joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+    ros.spin_until(lambda: len(joints) >= count, timeout_s=60, what="joint states from the graph")
+    return joints
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_run_brings_the_graph_up_and_stops_cleanly_on_signal(ros, procs, sig):
+    run = procs.start("run", [*ROBOCHLAM, "run"])
+    joints = _wait_for_joint_states(ros)
+    assert joints[-1].name == ["tail_base"]
+    assert run.stop(sig) == 0, run.output()
+    assert "Traceback" not in run.output()
+
+
+@pytest.mark.graph
+def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
+    run = procs.start("run", [*ROBOCHLAM, "run", "--processes"])
+    _wait_for_joint_states(ros)
+    children = [p for p in descendants(run.popen.pid) if p != run.popen.pid]
+    assert len(children) >= 2
+    assert run.stop(signal.SIGTERM) == 0, run.output()
+    for pid in children:
+        assert not _alive(pid), f"node process {pid} still running"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.graph
+def test_run_stops_by_itself_after_duration(procs):
+    run = procs.start("run", [*ROBOCHLAM, "run", "--duration", "2"])
+    code = run.popen.wait(timeout=60)
+    assert code == 0, run.output()
+    assert "[robochlam] base angle" in run.output()
+
+
+@pytest.mark.graph
+def test_default_run_binds_every_dds_socket_to_loopback(ros, procs):
+    run = procs.start("run", [*ROBOCHLAM, "run", "--processes", "--quiet"])
+    _wait_for_joint_states(ros)
+    sockets = udp_sockets(descendants(run.popen.pid))
+    assert sockets, "expected DDS UDP sockets in loopback mode"
+    lo_groups = multicast_groups_by_interface().get("lo", set())
+    for pid, address, port in sockets:
+        multicast = 224 <= int(address.split(".")[0]) <= 239 if "." in address else False
+        # A discovery socket bound to a multicast group receives only what is sent to that
+        # group on the interfaces it joined: loopback only.
+        assert address == "127.0.0.1" or (multicast and address in lo_groups), (
+            f"pid {pid} has a UDP socket on {address}:{port}"
+        )
+    assert run.stop() == 0, run.output()

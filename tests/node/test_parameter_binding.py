@@ -1,0 +1,64 @@
+from dataclasses import dataclass, field
+
+import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from robochlam_nodes.ros.params import ParameterBinding, param
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    length_m: float = field(default=0.2, metadata=param("tail length [m]", 0.01, 2.0))
+    points: int = field(default=65, metadata=param("grid points", 8, 4096))
+    method: str = field(default="linear", metadata=param("model method"))
+    gains: tuple[float, ...] = field(default=(1.0, 2.0), metadata=param("gains"))
+
+    def __post_init__(self):
+        if self.method not in ("linear", "nonlinear"):
+            raise ValueError(f"method must be linear or nonlinear, got {self.method!r}")
+        if self.points % 2 == 0:
+            raise ValueError(f"points must be odd, got {self.points}")
+
+
+def test_binding_declares_parameters_with_descriptions_and_ranges(ros):
+    node = ros.add(Node("binding", context=ros.context))
+    binding = ParameterBinding(node, Config)
+    assert binding.value == Config()
+    descriptor = node.describe_parameter("length_m")
+    assert descriptor.description == "tail length [m]"
+    assert descriptor.floating_point_range[0].from_value == 0.01
+    assert node.describe_parameter("points").integer_range[0].to_value == 4096
+
+
+def test_dataclass_validation_rejects_and_keeps_old_value(ros):
+    node = ros.add(Node("binding", context=ros.context))
+    seen = []
+    binding = ParameterBinding(node, Config, on_change=seen.append)
+    result = node.set_parameters([Parameter("method", value="spectral")])[0]
+    assert not result.successful
+    assert "method must be linear or nonlinear" in result.reason
+    assert binding.value.method == "linear" and node.get_parameter("method").value == "linear"
+    assert seen == []
+
+
+def test_accepted_change_replaces_the_config_and_calls_back(ros):
+    node = ros.add(Node("binding", context=ros.context))
+    seen = []
+    binding = ParameterBinding(node, Config, on_change=seen.append)
+    assert node.set_parameters([Parameter("points", value=129)])[0].successful
+    assert binding.value.points == 129 and seen == [binding.value]
+    assert node.set_parameters([Parameter("gains", value=[3.0, 4.0, 5.0])])[0].successful
+    assert binding.value.gains == (3.0, 4.0, 5.0)
+
+
+def test_invalid_startup_override_fails_the_node_with_the_reason(ros):
+    node = ros.add(
+        Node(
+            "binding",
+            context=ros.context,
+            parameter_overrides=[Parameter("points", value=64)],
+        )
+    )
+    with pytest.raises(ValueError, match="points must be odd"):
+        ParameterBinding(node, Config)
