@@ -19,7 +19,7 @@ IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
 .PHONY: help setup run test lint bench lock clean
 
 help:
-	@echo "make run    set up, then bring the graph up on the virtual rig (Ctrl-C stops it)"
+	@echo "make run    set up, then bring the graph up on the virtual rig (or: scripts/robochlam run)"
 	@echo "make test   set up, then lint, type-check and run the whole test suite"
 	@echo "make bench  set up, then run the benchmarks under bench/"
 
@@ -38,7 +38,8 @@ $(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
 
 setup: $(WS_STAMP)
 
-# ARGS passes options through: make run ARGS="--duration 10"
+# ARGS passes options through: make run ARGS="--duration 10". For a clean exit code on Ctrl-C
+# use scripts/robochlam run (make itself reports an interrupt as an error).
 run: setup
 	@$(IN_ENV) exec robochlam run $(ARGS)
 
