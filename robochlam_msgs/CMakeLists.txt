@@ -30,6 +30,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TailShape.msg"
   "msg/ThrustPrediction.msg"
   "msg/Residuals.msg"
+  "msg/CorrectedTrial.msg"
   "srv/SetActuation.srv"
   "srv/Tare.srv"
   DEPENDENCIES std_msgs

@@ -1,51 +1,111 @@
+import itertools
 import math
 
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from robochlam_msgs.msg import Actuation
+from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
+from robochlam_nodes.ros.qos import STATE
+
+
+def _actuator(ros, **overrides):
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return ros.add(ActuatorNode(context=ros.context, parameter_overrides=params))
+
+
+def _call(ros, srv_type, name, request):
+    client = ros.node(f"client_{len(ros.nodes)}").create_client(srv_type, name)
+    ros.spin_until(client.service_is_ready, what=f"service {name}")
+    future = client.call_async(request)
+    ros.spin_until(future.done, what=f"reply of {name}")
+    return future.result()
 
 
 def test_actuator_publishes_base_angle_as_joint_state(ros):
-    node = ros.add(ActuatorNode(context=ros.context))
-    joints = ros.collect(JointState, "/robochlam/actuator/joint_states")
+    node = _actuator(ros)
+    joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
     ros.spin_until(lambda: len(joints) >= 5, what="5 joint states")
     msg = joints[-1]
     assert msg.name == ["tail_base"]
     a0 = node.params.value.amplitude_rad
     assert abs(msg.position[0]) <= a0 + 1e-12
-    assert abs(msg.velocity[0]) <= a0 * node.params.value.angular_frequency_rad_s + 1e-12
 
 
-def test_actuation_message_is_consistent_with_its_phase(ros):
-    ros.add(ActuatorNode(context=ros.context))
-    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation")
+def test_actuation_starts_from_rest_with_a_ramp_and_consistent_phase(ros):
+    _actuator(ros, ramp_time_s=5.0)
+    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
     ros.spin_until(lambda: len(actuations) >= 3, what="3 actuation messages")
     msg = actuations[-1]
+    assert msg.state == Actuation.STATE_RAMPING
+    assert 0.0 <= msg.effective_amplitude < msg.amplitude
     assert 0.0 <= msg.phase < 2 * math.pi
     assert math.isclose(msg.base_angle, msg.effective_amplitude * math.sin(msg.phase), abs_tol=1e-9)
 
 
+def test_target_dimensionless_length_sets_the_frequency(ros):
+    node = _actuator(ros, target_dimensionless_length=2.2)
+    # Paper tail: calL = 2.20 at omega = 1.31 rad/s.
+    assert math.isclose(node.params.value.omega(), 1.31, rel_tol=0.02)
+
+
 def test_out_of_range_amplitude_is_rejected_and_old_value_kept(ros):
-    node = ros.add(ActuatorNode(context=ros.context))
+    node = _actuator(ros)
     before = node.params.value.amplitude_rad
     result = node.set_parameters([Parameter("amplitude_rad", value=5.0)])[0]
-    assert not result.successful
-    assert result.reason
+    assert not result.successful and result.reason
     assert node.params.value.amplitude_rad == before
     assert node.get_parameter("amplitude_rad").value == before
 
 
-def test_nan_frequency_is_rejected_with_the_reason(ros):
-    node = ros.add(ActuatorNode(context=ros.context))
-    result = node.set_parameters([Parameter("angular_frequency_rad_s", value=float("nan"))])[0]
+def test_amplitude_beyond_the_actuator_limit_is_rejected_with_the_limit_name(ros):
+    node = _actuator(ros)
+    result = node.set_parameters([Parameter("amplitude_rad", value=1.2)])[0]
     assert not result.successful
-    assert "angular_frequency_rad_s" in result.reason or "range" in result.reason
+    assert "max_amplitude_rad" in result.reason
 
 
-def test_valid_change_is_applied(ros):
-    node = ros.add(ActuatorNode(context=ros.context))
-    result = node.set_parameters([Parameter("amplitude_rad", value=0.814)])[0]
-    assert result.successful
-    assert node.params.value.amplitude_rad == 0.814
+def test_frequency_change_keeps_the_phase_continuous(ros):
+    node = _actuator(ros, ramp_time_s=0.5)
+    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    ros.spin_until(lambda: len(actuations) >= 5, what="actuation")
+    assert node.set_parameters([Parameter("angular_frequency_rad_s", value=3.0)])[0].successful
+    n = len(actuations)
+    ros.spin_until(lambda: len(actuations) >= n + 20, what="actuation after the change")
+    phases = [m.phase for m in actuations[n - 2 :]]
+    steps = [(b - a) % (2 * math.pi) for a, b in itertools.pairwise(phases)]
+    # 100 Hz at omega <= 3 rad/s: every phase step is below 3 / 100 rad (plus timer jitter).
+    assert max(steps) < 0.1
+
+
+def test_set_actuation_service_applies_or_refuses_with_reason(ros):
+    node = _actuator(ros)
+    ok = _call(
+        ros,
+        SetActuation,
+        "/robochlam/actuator/set_actuation",
+        SetActuation.Request(amplitude=0.814, angular_frequency=1.0, ramp_time=1.0),
+    )
+    assert ok.success, ok.message
+    assert node.generator.config.amplitude_rad == 0.814
+    refused = _call(
+        ros,
+        SetActuation,
+        "/robochlam/actuator/set_actuation",
+        SetActuation.Request(amplitude=0.9, angular_frequency=20.0),
+    )
+    assert not refused.success and "max_angular_frequency_rad_s" in refused.message
+    assert node.generator.config.angular_frequency_rad_s == 1.0
+
+
+def test_stop_service_ramps_down_to_idle(ros):
+    _actuator(ros, ramp_time_s=0.2)
+    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    reply = _call(ros, Trigger, "/robochlam/actuator/stop", Trigger.Request())
+    assert reply.success
+    ros.spin_until(
+        lambda: actuations and actuations[-1].state == Actuation.STATE_IDLE, what="idle after stop"
+    )
+    assert actuations[-1].effective_amplitude == 0.0

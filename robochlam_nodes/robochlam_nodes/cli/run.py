@@ -17,6 +17,9 @@ from robochlam_nodes.ros.dds import dds_environment
 #: Node modules of the graph, in start order (each exposes ``NODE``, its Node class).
 GRAPH = (
     "robochlam_nodes.nodes.actuator_node",
+    "robochlam_nodes.nodes.virtual_rig_node",
+    "robochlam_nodes.nodes.strain_gauge_node",
+    "robochlam_nodes.nodes.model_node",
     "robochlam_nodes.nodes.monitor_node",
 )
 

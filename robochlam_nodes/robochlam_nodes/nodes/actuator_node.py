@@ -1,7 +1,18 @@
-"""Actuator node: commands the tail's base angle psi(0, t) = a0 sin(omega t + phi).
+"""Actuator node: commands the tail's base angle psi(0, t) = a(t) sin(phase(t)).
 
-Publishes actuator/joint_states (joint ``tail_base``: position = base angle [rad], velocity
-[rad/s]) and actuator/actuation (robochlam_msgs/Actuation) at ``publish_rate_hz``.
+The science is ``robochlam_nodes.rig.actuation.ActuationGenerator``: the phase integrates the
+angular frequency (no jump when it changes) and the amplitude ramps, from rest at start (about two
+periods by default, as the paper's settling time) and smoothly on every change. The frequency is
+given directly or as a target dimensionless length calL (converted with the scene parameters).
+
+Publishes at ``publish_rate_hz``:
+- actuator/joint_states (sensor_msgs/JointState, joint ``tail_base``: position = base angle [rad],
+  velocity [rad/s]);
+- actuator/actuation (robochlam_msgs/Actuation: amplitude, frequency, phase, state, harmonics).
+
+Services: actuator/start and actuator/stop (std_srvs/Trigger; stop ramps down),
+actuator/set_actuation (robochlam_msgs/SetActuation). A rejected command (beyond a limit, not
+finite) answers with the reason and changes nothing.
 """
 
 from __future__ import annotations
@@ -9,12 +20,33 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from robochlam_msgs.msg import Actuation
+from robochlam_msgs.srv import SetActuation
+from robochlam_nodes.ehd.scene import (
+    PAPER_LENGTH_M,
+    PAPER_STIFFNESS_N_M2,
+    PAPER_XI_PERP_PA_S,
+    Drag,
+    Filament,
+)
 from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.rig.actuation import (
+    ActuationConfig,
+    ActuationGenerator,
+    ActuationLimits,
+    ActuationSample,
+    ActuationState,
+    omega_for_dimensionless_length,
+)
+from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE
 
@@ -23,64 +55,173 @@ JOINT = "tail_base"
 
 @dataclass(frozen=True, slots=True)
 class ActuatorParams:
-    """Parameters of the actuator node."""
+    """Parameters of the actuator node (validated as a whole; see ``actuation_config``)."""
 
     amplitude_rad: float = field(
         default=0.435, metadata=param("base-angle amplitude a0 [rad]", 0.0, 1.5)
     )
     angular_frequency_rad_s: float = field(
-        default=1.31, metadata=param("angular frequency omega [rad/s]", 0.0, 20.0)
+        default=1.31, metadata=param("angular frequency omega [rad/s]", 1e-3, 20.0)
     )
-    phase_rad: float = field(default=0.0, metadata=param("phase offset [rad]", -math.pi, math.pi))
+    target_dimensionless_length: float = field(
+        default=0.0,
+        metadata=param("if > 0: omega giving this calL for the scene below [1]", 0.0, 20.0),
+    )
+    phase_rad: float = field(default=0.0, metadata=param("phase at start [rad]", -7.0, 7.0))
+    ramp_time_s: float = field(
+        default=-1.0, metadata=param("ramp duration [s]; < 0: two periods", -1.0, 120.0)
+    )
     publish_rate_hz: float = field(
         default=100.0, metadata=param("rate of joint_states and actuation [Hz]", 1.0, 1000.0)
     )
+    autostart: bool = field(default=True, metadata=param("start at launch", read_only=True))
+    exact_yoke: bool = field(
+        default=False,
+        metadata=param("exact Scotch-yoke + lever law instead of a0 sin", read_only=True),
+    )
+    max_amplitude_rad: float = field(
+        default=1.0, metadata=param("limit on a0 [rad]", 0.01, 1.5, read_only=True)
+    )
+    max_angular_frequency_rad_s: float = field(
+        default=6.0, metadata=param("limit on omega [rad/s]", 0.01, 50.0, read_only=True)
+    )
+    max_base_rate_rad_s: float = field(
+        default=5.0, metadata=param("limit on a0 omega [rad/s]", 0.01, 100.0, read_only=True)
+    )
+    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length [m]", 1e-3, 10.0))
+    stiffness_n_m2: float = field(
+        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness [N m^2]", 1e-9, 1e3)
+    )
+    xi_perp_pa_s: float = field(
+        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
+    )
 
     def __post_init__(self) -> None:
-        for name in ("amplitude_rad", "angular_frequency_rad_s", "phase_rad", "publish_rate_hz"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be finite, got {value}")
+        self.limits().check(self.actuation_config())
+
+    def omega(self) -> float:
+        """The commanded angular frequency [rad/s]."""
+        if self.target_dimensionless_length > 0.0:
+            filament = Filament(self.length_m, self.stiffness_n_m2)
+            # calL depends on xi_perp only; xi_par is a placeholder of the Drag record.
+            drag = Drag(self.xi_perp_pa_s, 0.5 * self.xi_perp_pa_s)
+            return omega_for_dimensionless_length(self.target_dimensionless_length, filament, drag)
+        return self.angular_frequency_rad_s
+
+    def actuation_config(self) -> ActuationConfig:
+        """The target actuation these parameters ask for."""
+        ramp = None if self.ramp_time_s < 0 else self.ramp_time_s
+        return ActuationConfig(self.amplitude_rad, self.omega(), self.phase_rad, ramp)
+
+    def limits(self) -> ActuationLimits:
+        """The actuator limits."""
+        return ActuationLimits(
+            self.max_amplitude_rad, self.max_angular_frequency_rad_s, self.max_base_rate_rad_s
+        )
+
+
+def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, Actuation]:
+    """The JointState and Actuation messages of one actuation sample."""
+    joint = JointState(
+        name=[JOINT], position=[sample.base_angle_rad], velocity=[sample.base_rate_rad_s]
+    )
+    joint.header.stamp = stamp
+    msg = Actuation(
+        amplitude=sample.amplitude_rad,
+        effective_amplitude=sample.effective_amplitude_rad,
+        angular_frequency=sample.angular_frequency_rad_s,
+        phase=sample.phase_rad,
+        base_angle=sample.base_angle_rad,
+        base_angular_rate=sample.base_rate_rad_s,
+        state=int(sample.state),
+        cycle=sample.cycle,
+        harmonic_amplitudes=list(sample.harmonic_amplitudes_rad),
+    )
+    msg.header.stamp = stamp
+    msg.header.frame_id = JOINT
+    return joint, msg
 
 
 class ActuatorNode(Node):
-    """Publishes the commanded base angle of the tail."""
+    """Publishes the commanded base angle of the tail and serves start/stop/set."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("actuator", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, ActuatorParams, on_change=self._on_params)
+        p = self.params.value
+        self.diagnostics = diag.Diagnostics(self, hardware_id="actuator")
+        self.generator = ActuationGenerator(
+            p.actuation_config(), p.limits(), exact_yoke=p.exact_yoke
+        )
         self._joint_pub = self.create_publisher(JointState, "actuator/joint_states", STATE)
         self._actuation_pub = self.create_publisher(Actuation, "actuator/actuation", STATE)
-        self._t0 = self.get_clock().now()
-        self._timer = self.create_timer(1.0 / self.params.value.publish_rate_hz, self._on_timer)
+        self.create_service(Trigger, "actuator/start", self._on_start)
+        self.create_service(Trigger, "actuator/stop", self._on_stop)
+        self.create_service(SetActuation, "actuator/set_actuation", self._on_set_actuation)
+        self._last_t = -math.inf
+        if p.autostart:
+            self.generator.start(self._now())
+        self._timer = self.create_timer(1.0 / p.publish_rate_hz, self._on_timer)
 
-    def _on_params(self, params: ActuatorParams) -> None:
-        self._timer.timer_period_ns = int(1e9 / params.publish_rate_hz)
+    def _now(self) -> float:
+        # Commands must not precede the last one: a clock that jumps back (a looping /clock)
+        # is held at the last time.
+        t = self.get_clock().now().nanoseconds * 1e-9
+        self._last_t = max(getattr(self, "_last_t", -math.inf), t)
+        return self._last_t
+
+    def _on_params(self, p: ActuatorParams) -> None:
+        self._timer.timer_period_ns = int(1e9 / p.publish_rate_hz)
+        config = p.actuation_config()
+        self.generator.set(
+            config.amplitude_rad, config.angular_frequency_rad_s, config.ramp_time_s, self._now()
+        )
 
     def _on_timer(self) -> None:
-        p = self.params.value
-        now = self.get_clock().now()
-        t = (now - self._t0).nanoseconds * 1e-9
-        phase = p.angular_frequency_rad_s * t + p.phase_rad
-        angle = p.amplitude_rad * math.sin(phase)
-        rate = p.amplitude_rad * p.angular_frequency_rad_s * math.cos(phase)
-        stamp = now.to_msg()
-        joint = JointState(name=[JOINT], position=[angle], velocity=[rate])
-        joint.header.stamp = stamp
+        t = self._now()
+        sample = self.generator.sample(t)
+        # Stamped with the time the angle was computed for (not a later clock read).
+        joint, msg = sample_to_msgs(sample, seconds_to_stamp(t))
         self._joint_pub.publish(joint)
-        msg = Actuation(
-            amplitude=p.amplitude_rad,
-            effective_amplitude=p.amplitude_rad,
-            angular_frequency=p.angular_frequency_rad_s,
-            phase=phase % (2 * math.pi),
-            base_angle=angle,
-            base_angular_rate=rate,
-            state=Actuation.STATE_RUNNING,
-            cycle=int(phase // (2 * math.pi)) if phase > 0 else 0,
-        )
-        msg.header.stamp = stamp
-        msg.header.frame_id = JOINT
         self._actuation_pub.publish(msg)
+        self.diagnostics.set(
+            "actuation",
+            diag.OK,
+            ActuationState(sample.state).name.lower(),
+            amplitude_rad=f"{sample.effective_amplitude_rad:.4f}",
+            angular_frequency_rad_s=f"{sample.angular_frequency_rad_s:.4f}",
+            cycle=sample.cycle,
+        )
+
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.generator.start(self._now())
+        response.success, response.message = True, "started"
+        return response
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.generator.stop(self._now())
+        response.success, response.message = True, "stopping (ramping down)"
+        return response
+
+    def _on_set_actuation(
+        self, request: SetActuation.Request, response: SetActuation.Response
+    ) -> SetActuation.Response:
+        ramp = request.ramp_time if request.ramp_time > 0 else None
+        try:
+            config = self.generator.set(
+                request.amplitude, request.angular_frequency, ramp, self._now()
+            )
+            if request.start and self.generator.state_at(self._now()) == ActuationState.IDLE:
+                self.generator.start(self._now())
+        except (ValueError, RigError) as error:
+            response.success, response.message = False, str(error)
+            return response
+        response.success = True
+        response.message = (
+            f"a0 = {config.amplitude_rad:.4f} rad, omega = {config.angular_frequency_rad_s:.4f}"
+            f" rad/s, ramp {config.ramp_duration_s:.3f} s"
+        )
+        return response
 
 
 #: The node class of this module (``robochlam run`` composes it).

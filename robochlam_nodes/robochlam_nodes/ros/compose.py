@@ -30,6 +30,7 @@ def spin_nodes(
     *,
     dds: str = "loopback",
     on_spin: Callable[[], bool] | None = None,
+    stop: threading.Event | None = None,
 ) -> int:
     """Create the nodes in one context and spin them in one executor until shut down.
 
@@ -42,14 +43,18 @@ def spin_nodes(
         args: ROS arguments (``--ros-args --params-file ...``).
         dds: DDS confinement mode (see ``robochlam_nodes.ros.dds``).
         on_spin: Called after every executor iteration; returning False ends the spin.
+        stop: An event that ends the spin when set (also by the signals); one already set
+            (a signal during start-up) creates no node at all.
     """
     apply_dds_mode(dds)
-    stop = threading.Event()
+    stop = threading.Event() if stop is None else stop
 
     def _on_signal(signum: int, _frame: object) -> None:
         stop.set()
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    if stop.is_set():
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = SingleThreadedExecutor()
@@ -105,7 +110,14 @@ def start_node_processes(
     """
     children = []
     for module in modules:
-        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        cmd = [
+            sys.executable,
+            "-m",
+            "robochlam_nodes.ros.node_process",
+            module,
+            "--ros-args",
+            *ros_args,
+        ]
         proc = subprocess.Popen(
             cmd,
             env=env or os.environ.copy(),

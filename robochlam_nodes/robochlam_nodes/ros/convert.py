@@ -7,8 +7,14 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import Image
 
+from robochlam_msgs.msg import Residuals as ResidualsMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
+from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
+from robochlam_nodes.compare.comparator import ResidualRecord
+from robochlam_nodes.ehd.prediction import Prediction
+from robochlam_nodes.ehd.scene import Actuation as ActuationRecord
 from robochlam_nodes.records import TailShape
 
 SWIMMER_BODY = "swimmer_body"
@@ -83,3 +89,95 @@ def msg_to_shape(msg: TailShapeMsg) -> TailShape:
         source=msg.source,
         length_m=float(msg.length),
     )
+
+
+def prediction_to_msg(
+    prediction: Prediction,
+    t_s: float,
+    actuation: ActuationRecord,
+    phase_rad: float,
+    instantaneous_force_n: float,
+) -> ThrustPredictionMsg:
+    """A model Prediction, evaluated at one actuation phase, as robochlam_msgs/ThrustPrediction."""
+    msg = ThrustPredictionMsg()
+    msg.header.stamp = seconds_to_stamp(t_s)
+    msg.header.frame_id = SWIMMER_BODY
+    msg.method = prediction.method
+    msg.instantaneous_force = finite(instantaneous_force_n, "instantaneous force")
+    msg.mean_force = finite(prediction.mean_force_n, "mean force")
+    msg.dimensionless_length = finite(prediction.dimensionless_length, "calL")
+    msg.dimensionless_force = finite(prediction.dimensionless_force, "calF")
+    msg.amplitude = finite(actuation.amplitude_rad, "amplitude")
+    msg.angular_frequency = finite(actuation.angular_frequency_rad_s, "angular frequency")
+    msg.phase = finite(phase_rad, "phase")
+    msg.compute_time = finite(prediction.compute_time_s, "compute time")
+    msg.error_estimate = finite(prediction.error_estimate, "error estimate")
+    msg.converged = bool(prediction.converged)
+    msg.message = prediction.message
+    return msg
+
+
+def image_to_msg(frame: np.ndarray, stamp: Time, frame_id: str = "camera") -> Image:
+    """A mono8 (H x W) or bgr8 (H x W x 3) uint8 array as sensor_msgs/Image."""
+    if frame.dtype != np.uint8 or frame.ndim not in (2, 3):
+        raise ValueError(f"frames must be uint8 HxW or HxWx3, got {frame.dtype} {frame.shape}")
+    msg = Image()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = int(frame.shape[0]), int(frame.shape[1])
+    if frame.ndim == 2:
+        msg.encoding, msg.step = "mono8", msg.width
+    elif frame.shape[2] == 3:
+        msg.encoding, msg.step = "bgr8", 3 * msg.width
+    else:
+        raise ValueError(f"frames must have 1 or 3 channels, got {frame.shape[2]}")
+    msg.data = np.ascontiguousarray(frame).tobytes()
+    return msg
+
+
+def msg_to_image(msg: Image) -> np.ndarray:
+    """A mono8 or bgr8 sensor_msgs/Image as a uint8 array; ValueError for other encodings."""
+    channels = {"mono8": 1, "bgr8": 3, "rgb8": 3}.get(msg.encoding)
+    if channels is None:
+        raise ValueError(f"unsupported image encoding {msg.encoding!r} (mono8, bgr8, rgb8)")
+    expected = msg.height * msg.step
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if data.size != expected or msg.step < msg.width * channels:
+        raise ValueError(
+            f"malformed image: {data.size} bytes for {msg.height} rows of step {msg.step}"
+        )
+    rows = data.reshape(msg.height, msg.step)[:, : msg.width * channels]
+    frame = rows.reshape(msg.height, msg.width, channels) if channels == 3 else rows
+    if msg.encoding == "rgb8":
+        frame = frame[:, :, ::-1]
+    return np.ascontiguousarray(frame)
+
+
+def residuals_to_msg(record: ResidualRecord) -> ResidualsMsg:
+    """A comparator ResidualRecord as robochlam_msgs/Residuals in swimmer_body.
+
+    Quantities not known yet (``None`` in the record: no stamp-aligned pair, no settled cycle,
+    no shape pair, a zero predicted mean) are published as 0.0: ``settled`` and ``cycles`` say
+    whether the means hold, and nothing non-finite is ever published (ValueError instead).
+    """
+    def value(x: float | None, name: str) -> float:
+        return 0.0 if x is None else finite(x, name)
+
+    msg = ResidualsMsg()
+    msg.header.stamp = seconds_to_stamp(record.t_s)
+    msg.header.frame_id = SWIMMER_BODY
+    msg.measured_force = value(record.measured_force_n, "measured force")
+    msg.predicted_force = value(record.predicted_force_n, "predicted force")
+    msg.residual_force = value(record.residual_force_n, "residual force")
+    msg.measured_mean_force = value(record.measured_mean_force_n, "measured mean force")
+    msg.measured_mean_force_uncertainty = value(
+        record.measured_mean_force_uncertainty_n, "measured mean force uncertainty"
+    )
+    msg.predicted_mean_force = value(record.predicted_mean_force_n, "predicted mean force")
+    msg.residual_mean_force = value(record.residual_mean_force_n, "residual mean force")
+    msg.relative_mean_residual = value(record.relative_mean_residual, "relative mean residual")
+    msg.shape_difference = value(record.shape_difference, "shape difference")
+    msg.mean_shape_difference = value(record.mean_shape_difference, "mean shape difference")
+    msg.cycles = int(record.cycles)
+    msg.settled = bool(record.settled)
+    return msg

@@ -22,6 +22,8 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from robochlam_nodes.errors import RobochlamError
+
 T = TypeVar("T")
 
 
@@ -109,7 +111,7 @@ class ParameterBinding(Generic[T]):
             return SetParametersResult(successful=True)
         try:
             candidate = dataclasses.replace(self.value, **changes)  # type: ignore[type-var]
-        except (ValueError, TypeError) as error:
+        except (ValueError, TypeError, RobochlamError) as error:
             self._node.get_logger().warning(f"parameter change rejected: {error}")
             return SetParametersResult(successful=False, reason=str(error))
         self.value = candidate

@@ -1,0 +1,6 @@
+# Strain-gauge calibration of the virtual rig (cantilever + amplifier 2.0 V/N, 0.05 V at no load).
+# A real rig's file comes from the calibration procedure in docs/strain_gauge_calibration.md.
+gain_n_per_v: 0.5
+offset_v: 0.05
+gain_stderr_n_per_v: 0.0
+offset_stderr_v: 0.0

@@ -1,0 +1,86 @@
+"""Offline analysis of a bag without DDS: ``robochlam analyze BAG --out DIR [--json]``.
+
+Finds the steady actuation conditions, recomputes the model's predictions, compares period
+means over the settled whole cycles and writes summary.json plus figures into DIR.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the analyze options to ``parser``."""
+    parser.add_argument("bag", help="bag directory or .mcap/.db3 file")
+    parser.add_argument("--out", required=True, help="report directory (summary.json + PNGs)")
+    parser.add_argument("--json", action="store_true", help="print the summary JSON to stdout")
+    parser.add_argument(
+        "--tail",
+        metavar="FILE",
+        help="tail description YAML (length_m; stiffness or Young's modulus + diameter; drag "
+        "or viscosity + diameter [+ wall distance]); default: the paper's tail",
+    )
+    parser.add_argument("--method", default="auto", choices=METHOD_CHOICES, help="model method")
+    parser.add_argument(
+        "--settle-periods", type=float, default=2.0, help="periods excluded as transients"
+    )
+    parser.add_argument(
+        "--no-theory-curves", action="store_true", help="skip the Fig. 2 theory curves"
+    )
+
+
+class _Bar:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self) -> None:
+        self._last = -1
+
+    def __call__(self, fraction: float, message: str) -> None:
+        percent = int(100 * min(max(fraction, 0.0), 1.0))
+        if percent == self._last:
+            return
+        self._last = percent
+        filled = percent // 4
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (25 - filled)}] {percent:3d}% {message:40.40}")
+        if percent == 100:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the analysis; errors propagate (BagError, AnalysisError, ValueError) to the caller."""
+    # Imported here so that building the robochlam parser stays cheap.
+    from robochlam_nodes.analysis.analyze import analyze_bag, summary_json, write_report
+    from robochlam_nodes.analysis.tail import load_tail_description
+
+    tail = load_tail_description(args.tail) if args.tail else None
+    progress = _Bar() if sys.stderr.isatty() else None
+    summary = analyze_bag(
+        args.bag,
+        method=args.method,
+        tail=tail,
+        progress=progress,
+        settle_periods=args.settle_periods,
+        theory_curves=not args.no_theory_curves,
+    )
+    files = write_report(summary, args.out)
+    if args.json:
+        print(summary_json(summary))
+    else:
+        for cond in summary.conditions:
+            rel = cond.relative_mean_residual
+            print(
+                f"condition {cond.index}: omega {cond.angular_frequency_rad_s:.4g} rad/s, "
+                f"a0 {cond.amplitude_rad:.4g} rad, calL {cond.dimensionless_length:.3f}, "
+                f"{cond.cycles} cycles: measured {cond.measured_mean_force_n:.4g} +- "
+                f"{cond.measured_mean_force_uncertainty_n:.2g} N, predicted ({cond.method}) "
+                f"{cond.predicted_mean_force_n:.4g} N"
+                + ("" if rel is None else f", relative residual {rel:+.1%}")
+            )
+        for note in summary.notes:
+            print(f"note: {note}")
+        print(f"report: {', '.join(str(f) for f in files)}")
+    return 0

@@ -1,0 +1,195 @@
+"""``robochlam track VIDEO --calibration FILE --out SHAPES.json``: offline tail tracking.
+
+The frame source is any iterable of (t [s], frame) pairs; `video_frames` reads a video file with
+OpenCV. SHAPES.json (DESIGN.md) is a list of frames
+``{"t", "valid", "s", "x", "y", "confidence", "reason"}`` with s, x, y in meters in tail_base.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+from typing import TextIO
+
+import cv2
+import numpy as np
+
+from robochlam_nodes.records import TailShape
+from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
+from robochlam_nodes.vision.errors import VisionError
+from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
+
+
+class VideoError(VisionError):
+    """A video file that cannot be opened or decoded."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the arguments of ``robochlam track``."""
+    parser.add_argument("video", type=Path, help="video file (any format OpenCV reads)")
+    parser.add_argument(
+        "--calibration", type=Path, required=True, help="tail calibration YAML (DESIGN.md)"
+    )
+    parser.add_argument("--out", type=Path, required=True, help="SHAPES.json to write")
+    parser.add_argument(
+        "--samples", type=int, default=TrackerConfig().n_samples,
+        help="arc-length samples per shape (default %(default)s)",
+    )
+    parser.add_argument(
+        "--polarity", choices=POLARITIES, default="auto",
+        help="wire darker or brighter than the background (default %(default)s)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+class ProgressBar:
+    """A one-line text progress bar on a stream (stderr by default)."""
+
+    def __init__(self, total: int | None, label: str = "track", stream: TextIO | None = None,
+                 width: int = 30) -> None:
+        self.total = total if total and total > 0 else None
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.width = width
+        self.count = 0
+
+    def update(self, count: int, note: str = "") -> None:
+        """Show ``count`` items done."""
+        self.count = count
+        if self.total:
+            done = min(count, self.total)
+            fill = round(self.width * done / self.total)
+            bar = "#" * fill + "." * (self.width - fill)
+            text = f"\r{self.label} [{bar}] {done}/{self.total} {note}"
+        else:
+            text = f"\r{self.label} {count} {note}"
+        self.stream.write(text)
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the line."""
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def video_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | None]:
+    """Frames of a video file with their times [s] (frame index / fps, or the decoder's stamp).
+
+    Returns:
+        The (t, bgr8 frame) iterator and the frame count if the container states it.
+
+    Raises:
+        VideoError: When the file cannot be opened.
+    """
+    if not path.is_file():
+        raise VideoError(f"video {path} does not exist")
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise VideoError(f"cannot open video {path}")
+    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+
+    def generate() -> Iterator[tuple[float, np.ndarray]]:
+        index = 0
+        try:
+            while True:
+                stamp_ms = float(cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
+                ok, frame = cap.read()
+                if not ok:
+                    break
+                t = index / fps if fps > 0.0 and math.isfinite(fps) else stamp_ms * 1e-3
+                yield t, frame
+                index += 1
+        finally:
+            cap.release()
+
+    return generate(), (count if count > 0 else None)
+
+
+def shape_to_json(shape: TailShape) -> dict[str, object]:
+    """One SHAPES.json entry (meters, tail_base)."""
+    finite = bool(
+        np.all(np.isfinite(shape.s_m)) and np.all(np.isfinite(shape.x_m))
+        and np.all(np.isfinite(shape.y_m))
+    )
+    return {
+        "t": float(shape.t_s),
+        "valid": bool(shape.valid),
+        "s": shape.s_m.tolist() if finite else [],
+        "x": shape.x_m.tolist() if finite else [],
+        "y": shape.y_m.tolist() if finite else [],
+        "confidence": float(shape.confidence),
+        "reason": shape.reason,
+    }
+
+
+def track_frames(
+    frames: Iterable[tuple[float, np.ndarray]],
+    cal: TailCalibration,
+    config: TrackerConfig | None = None,
+    on_frame: Callable[[int, TailShape], None] | None = None,
+) -> list[TailShape]:
+    """Track every frame of a source in order (temporal continuity between frames).
+
+    Args:
+        frames: (t [s], mono8 or bgr8 frame) pairs.
+        cal: The tail calibration.
+        config: Tracker tuning.
+        on_frame: Called after each frame with its index and shape (progress hook).
+
+    Returns:
+        One TailShape per frame.
+    """
+    tracker = TailTracker(cal, config if config is not None else TrackerConfig())
+    shapes: list[TailShape] = []
+    for index, (t, frame) in enumerate(frames):
+        shape = tracker.track(frame, t).shape
+        shapes.append(shape)
+        if on_frame is not None:
+            on_frame(index, shape)
+    return shapes
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``robochlam track``; returns the exit code (1 with ``ERROR: ...`` on failure)."""
+    try:
+        cal = load_calibration(args.calibration)
+        config = TrackerConfig(n_samples=args.samples, polarity=args.polarity)
+        frames, total = video_frames(args.video)
+        bar = None if args.quiet else ProgressBar(total)
+        n_valid = 0
+
+        def on_frame(index: int, shape: TailShape) -> None:
+            nonlocal n_valid
+            n_valid += int(shape.valid)
+            if bar is not None:
+                bar.update(index + 1, f"({n_valid} valid)")
+
+        shapes = track_frames(frames, cal, config, on_frame)
+        if bar is not None:
+            bar.close()
+    except (VisionError, ValueError) as exc:
+        print(f"ERROR: {exc}", file=sys.stderr)
+        return 1
+    if not shapes:
+        print(f"ERROR: no frame could be read from {args.video}", file=sys.stderr)
+        return 1
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps([shape_to_json(s) for s in shapes]), encoding="utf-8")
+    except OSError as exc:
+        print(f"ERROR: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+        return 1
+    print(f"{len(shapes)} frames, {n_valid} valid -> {args.out}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry (the robochlam dispatcher calls `add_arguments` and `run`)."""
+    parser = argparse.ArgumentParser(prog="robochlam track", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))

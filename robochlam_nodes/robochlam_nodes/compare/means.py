@@ -1,0 +1,121 @@
+"""Period means over whole cycles and the uncertainty of the mean.
+
+The mean of a signal over a cycle is its time average, the integral of the piecewise-linear
+interpolant of the samples over [t_start, t_end) divided by the cycle length (so uneven sample
+spacing does not bias it). The mean over several cycles is the average of the cycle means.
+
+Uncertainty of the mean (one standard deviation): the standard error of the cycle means,
+``std(cycle means, ddof=1) / sqrt(n)``, combined in quadrature with a systematic part that does
+not average down, e.g. the strain gauge's no-load (zero) uncertainty, which the paper gives as
+the source of its error bars. With a single cycle only the systematic part is known.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from robochlam_nodes.compare.cycles import Cycle
+from robochlam_nodes.compare.errors import CompareError
+
+# A cycle is usable if the samples span at least this fraction of it.
+MIN_COVERAGE = 0.9
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodMean:
+    """Mean of a signal over whole cycles.
+
+    Attributes:
+        mean: Average of the cycle means (signal unit, e.g. N).
+        uncertainty: One standard deviation of ``mean`` (same unit).
+        cycles: Number of cycles averaged.
+        cycle_means: Each cycle's mean.
+    """
+
+    mean: float
+    uncertainty: float
+    cycles: int
+    cycle_means: tuple[float, ...]
+
+
+def interval_mean(t_s: np.ndarray, values: np.ndarray, t0: float, t1: float) -> float:
+    """Time average of the piecewise-linear interpolant of (t_s, values) over [t0, t1].
+
+    Raises:
+        CompareError: If t1 <= t0 or the samples cover less than 90 % of the interval.
+    """
+    if not t1 > t0:
+        raise CompareError(f"interval end {t1} s must be after its start {t0} s")
+    t = np.asarray(t_s, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if t.size < 2:
+        raise CompareError(f"need >= 2 samples for a mean over [{t0}, {t1}] s, got {t.size}")
+    covered = min(t[-1], t1) - max(t[0], t0)
+    if covered < MIN_COVERAGE * (t1 - t0):
+        raise CompareError(
+            f"samples cover {max(covered, 0.0):.3g} s of the {t1 - t0:.3g} s interval "
+            f"[{t0:.6g}, {t1:.6g}] s"
+        )
+    inside = (t > t0) & (t < t1)
+    tt = np.concatenate(([t0], t[inside], [t1]))
+    vv = np.concatenate(([np.interp(t0, t, v)], v[inside], [np.interp(t1, t, v)]))
+    return float(np.trapezoid(vv, tt) / (t1 - t0))
+
+
+def cycle_means(t_s: np.ndarray, values: np.ndarray, cycles: Sequence[Cycle]) -> np.ndarray:
+    """Mean of the signal over each cycle (see :func:`interval_mean`)."""
+    t = np.asarray(t_s, dtype=float)
+    v = np.asarray(values, dtype=float)
+    out = np.empty(len(cycles))
+    for k, cycle in enumerate(cycles):
+        lo = max(int(np.searchsorted(t, cycle.t_start_s)) - 1, 0)
+        hi = min(int(np.searchsorted(t, cycle.t_end_s)) + 1, t.size)
+        out[k] = interval_mean(t[lo:hi], v[lo:hi], cycle.t_start_s, cycle.t_end_s)
+    return out
+
+
+def combine_cycle_means(
+    means: Sequence[float] | np.ndarray, systematic_sigma: float = 0.0
+) -> PeriodMean:
+    """Average cycle means and give the uncertainty of the average.
+
+    Args:
+        means: One mean per whole cycle (at least one).
+        systematic_sigma: Uncertainty that does not average down (>= 0), same unit.
+
+    Returns:
+        The mean and sqrt(sem^2 + systematic^2), sem = std(ddof=1)/sqrt(n) (0 for n = 1).
+    """
+    m = np.asarray(means, dtype=float)
+    if m.size == 0:
+        raise CompareError("no whole settled cycle to average")
+    if not (math.isfinite(systematic_sigma) and systematic_sigma >= 0.0):
+        raise ValueError(f"systematic_sigma must be >= 0, got {systematic_sigma}")
+    sem = float(np.std(m, ddof=1) / math.sqrt(m.size)) if m.size > 1 else 0.0
+    return PeriodMean(
+        mean=float(np.mean(m)),
+        uncertainty=math.hypot(sem, systematic_sigma),
+        cycles=int(m.size),
+        cycle_means=tuple(float(x) for x in m),
+    )
+
+
+def period_mean(
+    t_s: np.ndarray,
+    values: np.ndarray,
+    cycles: Sequence[Cycle],
+    systematic_sigma: float = 0.0,
+) -> PeriodMean:
+    """Mean of a sampled signal over whole cycles, with its uncertainty."""
+    return combine_cycle_means(cycle_means(t_s, values, cycles), systematic_sigma)
+
+
+def relative_residual(measured: float, predicted: float) -> float | None:
+    """(measured - predicted) / |predicted| (None when the prediction is exactly zero)."""
+    if predicted == 0.0:
+        return None
+    return (measured - predicted) / abs(predicted)

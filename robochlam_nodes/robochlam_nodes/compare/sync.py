@@ -1,0 +1,136 @@
+"""Bounded approximate-time synchronizer: pairs a primary stream with the nearest secondary sample.
+
+Each primary sample (e.g. measured thrust) is paired with the secondary sample (e.g. predicted
+thrust) nearest to it in header stamp, if that one is within ``tolerance_s``. A secondary sample
+may serve several primary samples (the streams have different rates). A pair is decided once the
+secondary stream has a sample at or after the primary stamp, or has moved past
+``stamp + tolerance_s``, so later arrivals cannot improve it. Both buffers are bounded; samples
+dropped for overflow or for having no partner are counted.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+P = TypeVar("P")
+S = TypeVar("S")
+
+
+@dataclass(frozen=True, slots=True)
+class Pair(Generic[P, S]):
+    """A matched pair: stamps [s] and payloads."""
+
+    t_primary: float
+    primary: P
+    t_secondary: float
+    secondary: S
+
+
+@dataclass(frozen=True, slots=True)
+class SyncStats:
+    """Counters of a synchronizer.
+
+    Attributes:
+        matched: Pairs emitted.
+        unmatched: Primary samples with no secondary sample within the tolerance.
+        overflow: Samples dropped because a buffer was full (oldest first).
+        out_of_order: Samples older than the newest of their stream (ignored).
+    """
+
+    matched: int
+    unmatched: int
+    overflow: int
+    out_of_order: int
+
+
+class ApproximateTimeSynchronizer(Generic[P, S]):
+    """Nearest-stamp pairing of two time-ordered streams with bounded buffers.
+
+    Args:
+        tolerance_s: Largest stamp difference of a pair [s] (>= 0).
+        max_buffer: Largest number of samples held per stream (>= 1).
+    """
+
+    def __init__(self, tolerance_s: float, max_buffer: int = 1024) -> None:
+        if not tolerance_s >= 0.0:
+            raise ValueError(f"tolerance_s must be >= 0 s, got {tolerance_s}")
+        if max_buffer < 1:
+            raise ValueError(f"max_buffer must be >= 1, got {max_buffer}")
+        self.tolerance_s = float(tolerance_s)
+        self.max_buffer = int(max_buffer)
+        self._primary: deque[tuple[float, P]] = deque()
+        self._secondary: deque[tuple[float, S]] = deque()
+        self._last_primary = -float("inf")
+        self._last_secondary = -float("inf")
+        self._matched = 0
+        self._unmatched = 0
+        self._overflow = 0
+        self._out_of_order = 0
+
+    @property
+    def stats(self) -> SyncStats:
+        """Counters since construction (not cleared by :meth:`reset`)."""
+        return SyncStats(self._matched, self._unmatched, self._overflow, self._out_of_order)
+
+    @property
+    def buffered(self) -> tuple[int, int]:
+        """Samples held now (primary, secondary); never above ``max_buffer`` each."""
+        return len(self._primary), len(self._secondary)
+
+    def reset(self) -> None:
+        """Forget every buffered sample (e.g. when time went backwards)."""
+        self._primary.clear()
+        self._secondary.clear()
+        self._last_primary = -float("inf")
+        self._last_secondary = -float("inf")
+
+    def add_primary(self, t_s: float, value: P) -> list[Pair[P, S]]:
+        """Add a primary sample; returns the pairs that became decided."""
+        if t_s < self._last_primary:
+            self._out_of_order += 1
+            return []
+        self._last_primary = t_s
+        if len(self._primary) >= self.max_buffer:
+            self._primary.popleft()
+            self._overflow += 1
+        self._primary.append((t_s, value))
+        return self._match()
+
+    def add_secondary(self, t_s: float, value: S) -> list[Pair[P, S]]:
+        """Add a secondary sample; returns the pairs that became decided."""
+        if t_s < self._last_secondary:
+            self._out_of_order += 1
+            return []
+        self._last_secondary = t_s
+        if len(self._secondary) >= self.max_buffer:
+            self._secondary.popleft()
+            self._overflow += 1
+        self._secondary.append((t_s, value))
+        return self._match()
+
+    def _match(self) -> list[Pair[P, S]]:
+        pairs: list[Pair[P, S]] = []
+        tol = self.tolerance_s
+        while self._primary:
+            t_p, value_p = self._primary[0]
+            # Secondary samples too old for this primary are too old for every later one.
+            while len(self._secondary) > 1 and self._secondary[1][0] <= t_p:
+                self._secondary.popleft()
+            if not self._secondary:
+                return pairs
+            newest = self._secondary[-1][0]
+            if newest < t_p:
+                # A later secondary sample might still be nearer (or the first within
+                # tolerance): wait for it; the bounded buffer limits the wait.
+                return pairs
+            candidates = [c for c in list(self._secondary)[:2] if abs(c[0] - t_p) <= tol]
+            self._primary.popleft()
+            if candidates:
+                best = min(candidates, key=lambda c: abs(c[0] - t_p))
+                pairs.append(Pair(t_p, value_p, best[0], best[1]))
+                self._matched += 1
+            else:
+                self._unmatched += 1
+        return pairs

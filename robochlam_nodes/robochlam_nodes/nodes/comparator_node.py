@@ -1,0 +1,261 @@
+"""Comparator node: measured against predicted thrust and tail shape, live.
+
+Wraps :class:`robochlam_nodes.compare.Comparator` (bounded approximate-time pairing by header
+stamp, period means over settled whole actuation cycles, the paper's Fig. 5 shape difference).
+Subscribes to thrust/measured (sensor QoS: best effort, so it matches any publisher),
+thrust/predicted, model/prediction, actuator/actuation, tail/shape/measured and
+tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) at
+``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
+OK/WARN/ERROR against the thresholds.
+
+Time going backwards on a stream (a looping bag) resets every window in the core; the node
+counts the resets. Malformed messages (non-finite values, a wrong frame, shapes whose arrays do
+not match) are counted per topic and ignored.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import Residuals as ResidualsMsg
+from robochlam_msgs.msg import TailShape as TailShapeMsg
+from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
+from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, StatusLevel
+from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import (
+    msg_to_shape,
+    residuals_to_msg,
+    stamp_to_seconds,
+    wrench_to_thrust,
+)
+from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import SENSOR, STATE
+
+_LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
+# Config fields that only change how the status is judged: changing them keeps the windows.
+_THRESHOLDS = (
+    "warn_relative_residual",
+    "error_relative_residual",
+    "warn_shape_difference",
+    "error_shape_difference",
+    "force_uncertainty_n",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class ComparatorParams:
+    """Parameters of the comparator node; all but ``publish_rate_hz`` map onto ComparatorConfig."""
+
+    tolerance_s: float = field(
+        default=0.02, metadata=param("largest stamp difference of a pair [s]", 0.0, 10.0)
+    )
+    buffer_size: int = field(
+        default=32768, metadata=param("samples kept per force stream", 16, 10_000_000)
+    )
+    settle_periods: float = field(
+        default=2.0, metadata=param("periods excluded as transients after a start", 0.0, 1000.0)
+    )
+    max_cycles: int = field(
+        default=200, metadata=param("cycle means kept for the period means", 1, 1_000_000)
+    )
+    max_shapes: int = field(
+        default=1000, metadata=param("shape differences kept for the average", 1, 1_000_000)
+    )
+    warn_relative_residual: float = field(
+        default=0.25, metadata=param("|relative mean residual| for WARN [1]", 1e-9, 1e9)
+    )
+    error_relative_residual: float = field(
+        default=0.6, metadata=param("|relative mean residual| for ERROR [1]", 1e-9, 1e9)
+    )
+    warn_shape_difference: float = field(
+        default=0.005, metadata=param("mean shape difference for WARN [1]", 1e-12, 1e9)
+    )
+    error_shape_difference: float = field(
+        default=0.02, metadata=param("mean shape difference for ERROR [1]", 1e-12, 1e9)
+    )
+    force_uncertainty_n: float = field(
+        default=0.0, metadata=param("systematic uncertainty of the measured mean [N]", 0.0, 1e6)
+    )
+    publish_rate_hz: float = field(
+        default=10.0, metadata=param("rate of comparator/residuals [Hz]", 0.1, 1000.0)
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.publish_rate_hz) and self.publish_rate_hz > 0.0):
+            raise ValueError(f"publish_rate_hz must be > 0 Hz, got {self.publish_rate_hz}")
+        self.config()
+
+    def config(self) -> ComparatorConfig:
+        """The core configuration (validated there)."""
+        names = [f.name for f in dataclasses.fields(ComparatorConfig)]
+        return ComparatorConfig(**{name: getattr(self, name) for name in names})
+
+
+class ComparatorNode(Node):
+    """Publishes residuals of measured against predicted thrust and shape."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("comparator", namespace=NAMESPACE, **kwargs)
+        self.params = ParameterBinding(self, ComparatorParams, on_change=self._on_params)
+        self.comparator = Comparator(self.params.value.config())
+        self.diagnostics = diag.Diagnostics(self, hardware_id="comparator")
+        self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
+        self._residuals_pub = self.create_publisher(ResidualsMsg, "comparator/residuals", STATE)
+        self.create_subscription(
+            WrenchStamped, "thrust/measured", self._on_thrust_measured, SENSOR
+        )
+        self.create_subscription(
+            WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE
+        )
+        self.create_subscription(
+            ThrustPredictionMsg, "model/prediction", self._on_model_prediction, STATE
+        )
+        self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
+        self.create_subscription(
+            TailShapeMsg, "tail/shape/measured", self._on_tail_shape_measured, STATE
+        )
+        self.create_subscription(
+            TailShapeMsg, "tail/shape/predicted", self._on_tail_shape_predicted, STATE
+        )
+        self._last_measured_t: float | None = None
+        #: Messages received per input (malformed ones included).
+        self.received: Counter[str] = Counter()
+        self._prediction: ThrustPredictionMsg | None = None
+        self.published = 0
+        self._timer = self.create_timer(1.0 / self.params.value.publish_rate_hz, self._on_timer)
+
+    def _on_params(self, params: ComparatorParams) -> None:
+        old = self.comparator.config
+        new = params.config()
+        structural = [
+            f.name
+            for f in dataclasses.fields(ComparatorConfig)
+            if f.name not in _THRESHOLDS and getattr(old, f.name) != getattr(new, f.name)
+        ]
+        if structural:
+            self.comparator = Comparator(new)  # windows sized or timed differently: start over
+            self._last_measured_t = None
+        else:
+            self.comparator.config = new
+        self._timer.timer_period_ns = int(1e9 / params.publish_rate_hz)
+
+    def _malformed(self, topic: str, error: Exception) -> None:
+        self.diagnostics.count(f"malformed_{topic}")
+        self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
+
+    # -- inputs ------------------------------------------------------------------------------
+
+    def _on_thrust_measured(self, msg: WrenchStamped) -> None:
+        self.received["thrust_measured"] += 1
+        try:
+            t, force = wrench_to_thrust(msg)
+        except ValueError as error:
+            self._malformed("thrust_measured", error)
+            return
+        self.comparator.on_measured(t, force)
+        self._last_measured_t = t
+
+    def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
+        self.received["thrust_predicted"] += 1
+        try:
+            t, force = wrench_to_thrust(msg)
+        except ValueError as error:
+            self._malformed("thrust_predicted", error)
+            return
+        self.comparator.on_predicted(t, force)
+
+    def _on_model_prediction(self, msg: ThrustPredictionMsg) -> None:
+        self.received["model_prediction"] += 1
+        values = (msg.mean_force, msg.dimensionless_length, msg.dimensionless_force)
+        if not all(math.isfinite(v) for v in values):
+            self._malformed("model_prediction", ValueError("non-finite prediction"))
+            return
+        self._prediction = msg
+
+    def _on_actuation(self, msg: ActuationMsg) -> None:
+        self.received["actuation"] += 1
+        values = (msg.phase, msg.angular_frequency, msg.amplitude)
+        if not all(math.isfinite(v) for v in values):
+            self._malformed("actuation", ValueError("non-finite actuation"))
+            return
+        self.comparator.on_actuation(
+            stamp_to_seconds(msg.header.stamp),
+            msg.phase,
+            msg.angular_frequency,
+            msg.amplitude,
+            running=msg.state == ActuationMsg.STATE_RUNNING,
+        )
+
+    def _on_tail_shape_measured(self, msg: TailShapeMsg) -> None:
+        self.received["tail_shape_measured"] += 1
+        try:
+            shape = msg_to_shape(msg)
+        except ValueError as error:
+            self._malformed("tail_shape_measured", error)
+            return
+        self.comparator.on_shape_measured(shape)
+
+    def _on_tail_shape_predicted(self, msg: TailShapeMsg) -> None:
+        self.received["tail_shape_predicted"] += 1
+        try:
+            shape = msg_to_shape(msg)
+        except ValueError as error:
+            self._malformed("tail_shape_predicted", error)
+            return
+        self.comparator.on_shape_predicted(shape)
+
+    # -- output ------------------------------------------------------------------------------
+
+    def _on_timer(self) -> None:
+        level, reason = self.comparator.status()
+        stats = self.comparator.stats
+        values: dict[str, object] = {
+            "resets": stats.resets,
+            "dropped_cycles": stats.dropped_cycles,
+            "force_pairs_unmatched": stats.force_pairs_unmatched,
+            "force_overflow": stats.force_overflow,
+            "shape_pairs_unmatched": stats.shape_pairs_unmatched,
+            "shapes_rejected": stats.shapes_rejected,
+        }
+        if self._prediction is not None:
+            values["method"] = self._prediction.method
+            values["dimensionless_length"] = f"{self._prediction.dimensionless_length:.3f}"
+            if not self._prediction.converged:
+                level = max(level, StatusLevel.WARN)
+                reason += f"; prediction not converged: {self._prediction.message}"
+        self.diagnostics.set("residuals", _LEVELS[level], reason, **values)
+        t = self._last_measured_t
+        if t is None or t < 0.0:
+            return
+        record = self.comparator.residuals(t)
+        try:
+            msg = residuals_to_msg(record)
+        except ValueError as error:
+            self.diagnostics.count("non_finite_residuals")
+            self.diagnostics.set("output", diag.WARN, f"residuals not published: {error}")
+            return
+        self._residuals_pub.publish(msg)
+        self.published += 1
+
+
+#: The node class of this module (``robochlam run`` composes it).
+NODE = ComparatorNode
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the comparator node alone."""
+    return node_main(ComparatorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,234 @@
+"""Model node: predicts thrust and tail shape for the actuation the rig is running.
+
+Subscribes to actuator/actuation. For each steady actuation (amplitude, angular frequency) it
+computes one periodic-steady-state Prediction with ``robochlam_nodes.ehd.methods.predict``
+(``method``, ``tolerance``), then publishes for every actuation message:
+
+- thrust/predicted (WrenchStamped, swimmer_body, force.x [N]): the instantaneous thrust at the
+  message's phase, stamped with the message's stamp. While the amplitude ramps, the force is
+  scaled by (effective / target amplitude)^2, the quasi-steady small-slope scaling;
+- model/prediction (ThrustPrediction) and tail/shape/predicted (TailShape) at
+  ``prediction_rate_hz``.
+
+The linear closed form is computed at once (microseconds); a slower method chosen by ``auto`` or
+named in ``method`` runs in a worker thread, so the executor is never blocked, and replaces the
+linear prediction when it is ready. A method that fails falls back to linear and says so on
+/diagnostics; nothing non-finite is published.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import TailShape as TailShapeMsg
+from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
+from robochlam_nodes.ehd.errors import ModelError
+from robochlam_nodes.ehd.methods import METHODS, predict
+from robochlam_nodes.ehd.prediction import Prediction
+from robochlam_nodes.ehd.scene import (
+    PAPER_LENGTH_M,
+    PAPER_STIFFNESS_N_M2,
+    PAPER_XI_PAR_PA_S,
+    PAPER_XI_PERP_PA_S,
+    Actuation,
+    Drag,
+    Filament,
+    Scene,
+)
+from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.records import TailShape
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import (
+    prediction_to_msg,
+    shape_to_msg,
+    stamp_to_seconds,
+    thrust_to_wrench,
+)
+from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import STATE
+
+METHOD_CHOICES = ("auto", *METHODS)
+
+
+@dataclass(frozen=True, slots=True)
+class ModelParams:
+    """The nominal scene and the method of the model node."""
+
+    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0))
+    stiffness_n_m2: float = field(
+        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness A [N m^2]", 1e-9, 1e3)
+    )
+    xi_perp_pa_s: float = field(
+        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
+    )
+    xi_par_pa_s: float = field(
+        default=PAPER_XI_PAR_PA_S, metadata=param("tangential drag coefficient [Pa s]", 1e-6, 1e6)
+    )
+    method: str = field(default="auto", metadata=param("auto, linear, linear-fd or nonlinear"))
+    tolerance: float = field(
+        default=0.01, metadata=param("relative error accepted by auto [1]", 1e-5, 0.5)
+    )
+    prediction_rate_hz: float = field(
+        default=10.0, metadata=param("rate of model/prediction and shapes [Hz]", 0.1, 200.0)
+    )
+
+    def __post_init__(self) -> None:
+        if self.method not in METHOD_CHOICES:
+            choices = ", ".join(METHOD_CHOICES)
+            raise ValueError(f"method must be one of {choices}, got {self.method!r}")
+        self.scene(Actuation(0.435, 1.0))  # validates the filament and the drag
+
+    def scene(self, actuation: Actuation) -> Scene:
+        """The nominal scene under ``actuation``."""
+        return Scene(
+            Filament(self.length_m, self.stiffness_n_m2),
+            Drag(self.xi_perp_pa_s, self.xi_par_pa_s),
+            actuation,
+        )
+
+
+class ModelNode(Node):
+    """Publishes predicted thrust, prediction records and predicted shapes."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("model", namespace=NAMESPACE, **kwargs)
+        self.params = ParameterBinding(self, ModelParams, on_change=lambda _p: self._invalidate())
+        self.diagnostics = diag.Diagnostics(self, hardware_id="model")
+        self.diagnostics.set("prediction", diag.WARN, "waiting for actuator/actuation")
+        self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/predicted", STATE)
+        self._prediction_pub = self.create_publisher(ThrustPredictionMsg, "model/prediction", STATE)
+        self._shape_pub = self.create_publisher(TailShapeMsg, "tail/shape/predicted", STATE)
+        self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model")
+        self._pending: Future | None = None
+        self._pending_key: tuple[float, float, ModelParams] | None = None
+        self._key: tuple[float, float, ModelParams] | None = None
+        self.prediction: Prediction | None = None
+        self._actuation: Actuation | None = None
+        self._last_record_t = -math.inf
+
+    def _invalidate(self) -> None:
+        self._key = None
+
+    def _on_actuation(self, msg: ActuationMsg) -> None:
+        values = (msg.amplitude, msg.effective_amplitude, msg.angular_frequency, msg.phase)
+        if not all(math.isfinite(v) for v in values):
+            self.diagnostics.count("malformed_actuation")
+            self.diagnostics.set("input", diag.WARN, "non-finite actuation message ignored")
+            return
+        t = stamp_to_seconds(msg.header.stamp)
+        if msg.amplitude <= 0.0 or msg.angular_frequency <= 0.0 or msg.effective_amplitude <= 0.0:
+            self._publish_thrust(t, 0.0)  # idle: the tail at rest pushes nothing
+            return
+        self._refresh(msg.amplitude, msg.angular_frequency)
+        self._adopt_finished()
+        if self.prediction is None:
+            return
+        scale = (msg.effective_amplitude / msg.amplitude) ** 2
+        force = scale * self.prediction.force_at(msg.phase)
+        self._publish_thrust(t, force)
+        if t - self._last_record_t >= 1.0 / self.params.value.prediction_rate_hz or (
+            t < self._last_record_t
+        ):
+            self._last_record_t = t
+            self._publish_records(t, msg.phase, force)
+
+    def _refresh(self, amplitude: float, omega: float) -> None:
+        p = self.params.value
+        key = (amplitude, omega, p)
+        if key == self._key:
+            return
+        self._key = key
+        try:
+            actuation = Actuation(amplitude, omega)
+            scene = p.scene(actuation)
+            linear = predict(scene, method="linear", tolerance=p.tolerance)
+        except (ModelError, ValueError) as error:
+            self.prediction = None
+            self.diagnostics.set("prediction", diag.ERROR, f"no prediction: {error}")
+            return
+        self._actuation = actuation
+        self.prediction = linear
+        self._report(linear)
+        if p.method != "linear":
+            if self._pending is not None:
+                self._pending.cancel()
+            self._pending = self._worker.submit(
+                predict, scene, method=p.method, tolerance=p.tolerance
+            )
+            self._pending_key = key
+
+    def _adopt_finished(self) -> None:
+        pending = self._pending
+        if pending is None or not pending.done():
+            return
+        self._pending = None
+        if pending.cancelled() or self._pending_key != self._key:
+            return
+        try:
+            result = pending.result()
+        except (ModelError, ValueError) as error:
+            self.diagnostics.set("prediction", diag.WARN, f"{self.params.value.method}: {error}")
+            return
+        self.prediction = result
+        self._report(result)
+
+    def _report(self, prediction: Prediction) -> None:
+        level = diag.OK if prediction.converged else diag.WARN
+        self.diagnostics.set(
+            "prediction",
+            level,
+            f"{prediction.method}: <F> = {prediction.mean_force_n * 1e3:.4f} mN"
+            + ("" if prediction.converged else f" (fallback: {prediction.message})"),
+            method=prediction.method,
+            dimensionless_length=f"{prediction.dimensionless_length:.3f}",
+            compute_time_s=f"{prediction.compute_time_s:.2e}",
+            error_estimate=f"{prediction.error_estimate:.2e}",
+        )
+
+    def _publish_thrust(self, t: float, force: float) -> None:
+        if not math.isfinite(force):
+            self.diagnostics.count("non_finite_prediction")
+            return
+        self._thrust_pub.publish(thrust_to_wrench(t, force))
+
+    def _publish_records(self, t: float, phase: float, force: float) -> None:
+        assert self.prediction is not None and self._actuation is not None
+        self._prediction_pub.publish(
+            prediction_to_msg(self.prediction, t, self._actuation, phase, force)
+        )
+        s, x, y = self.prediction.shape_at(phase)
+        shape = TailShape(
+            t_s=t,
+            s_m=s,
+            x_m=x,
+            y_m=y,
+            source=self.prediction.method,
+            length_m=self.params.value.length_m,
+        )
+        self._shape_pub.publish(shape_to_msg(shape))
+
+    def destroy_node(self) -> None:
+        """Stop the worker thread (waits for a running computation) and destroy the node."""
+        self._worker.shutdown(wait=True, cancel_futures=True)
+        super().destroy_node()
+
+
+#: The node class of this module (``robochlam run`` composes it).
+NODE = ModelNode
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the model node alone."""
+    return node_main(ModelNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

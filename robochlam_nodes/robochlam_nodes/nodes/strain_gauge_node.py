@@ -1,0 +1,258 @@
+"""Strain-gauge node: bridge voltage -> propulsive force, with tare and thermal-drift correction.
+
+Reads the serial ADC stream (``robochlam_nodes.rig.adc_serial.AdcStreamReader``: a real
+microcontroller, or the virtual rig's pseudo-terminal by default) and converts each sample with
+the calibration F = gain (V - zero) (``rig.strain_gauge.StrainGaugeConverter``). Publishes every
+sample on strain_gauge/reading (robochlam_msgs/StrainGauge) and thrust/measured (WrenchStamped,
+swimmer_body, force.x [N]) with sensor-data QoS (``reliable: true`` for recording without loss).
+
+The paper's drift correction: call strain_gauge/tare (no load) at the start of a trial and again
+with ``end_of_trial: true`` at its end. Live values use the start zero and are flagged
+provisional; at the end the zero is interpolated linearly in time between the two readings and
+the corrected series is published once on strain_gauge/corrected_trial. Uncertainties come from
+the no-load noise, as the paper's error bars.
+
+Device time is mapped to ROS time by the smallest observed (receive - device) offset, so the
+stamps carry the device's sample spacing without the serial latency jitter. Link loss, garbage
+lines and sequence gaps are reported on /diagnostics; the reader reconnects by itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
+
+from robochlam_msgs.msg import CorrectedTrial, StrainGauge
+from robochlam_msgs.srv import Tare
+from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
+from robochlam_nodes.paths import config_file
+from robochlam_nodes.rig.adc_serial import AdcStreamReader, LinkState
+from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.rig.strain_gauge import (
+    CorrectedTrial as CorrectedTrialRecord,
+)
+from robochlam_nodes.rig.strain_gauge import (
+    GaugeReading,
+    NoLoadAccumulator,
+    NoLoadReading,
+    StrainGaugeConverter,
+    load_gauge_calibration,
+)
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import seconds_to_stamp, thrust_to_wrench
+from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
+
+
+@dataclass(frozen=True, slots=True)
+class StrainGaugeParams:
+    """Parameters of the strain-gauge node."""
+
+    port: str = field(
+        default="", metadata=param("ADC serial port; empty: the virtual rig's", read_only=True)
+    )
+    baudrate: int = field(
+        default=115200, metadata=param("line speed [baud]", 300, 4_000_000, read_only=True)
+    )
+    calibration_file: str = field(
+        default="",
+        metadata=param("gauge calibration YAML; empty: the virtual rig's", read_only=True),
+    )
+    reliable: bool = field(
+        default=False, metadata=param("reliable QoS (for recording)", read_only=True)
+    )
+    tare_duration_s: float = field(
+        default=1.0, metadata=param("default no-load window [s]", 0.01, 600.0)
+    )
+    drain_rate_hz: float = field(
+        default=100.0,
+        metadata=param("how often samples are published [Hz]", 1.0, 1000.0, read_only=True),
+    )
+
+    def port_path(self) -> str:
+        """The port to open."""
+        return self.port or str(virtual_device_dir() / "adc")
+
+    def calibration_path(self) -> Path:
+        """The calibration file to load."""
+        return (
+            Path(self.calibration_file)
+            if self.calibration_file
+            else config_file("gauge_calibration_virtual.yaml")
+        )
+
+
+def reading_to_msg(reading: GaugeReading, stamp_s: float) -> StrainGauge:
+    """One converted sample as robochlam_msgs/StrainGauge."""
+    msg = StrainGauge(
+        voltage=reading.voltage_v,
+        zero_voltage=reading.zero_voltage_v,
+        drift=reading.drift_v,
+        force=reading.force_n,
+        uncertainty=reading.uncertainty_n,
+        provisional=reading.provisional,
+        trial=reading.trial,
+    )
+    msg.header.stamp = seconds_to_stamp(stamp_s)
+    msg.header.frame_id = "swimmer_body"
+    return msg
+
+
+def trial_to_msg(trial: CorrectedTrialRecord) -> CorrectedTrial:
+    """A drift-corrected trial as robochlam_msgs/CorrectedTrial."""
+    msg = CorrectedTrial(
+        trial=trial.trial,
+        start_time=trial.start.t_s,
+        start_zero_voltage=trial.start.zero_v,
+        end_time=trial.end.t_s,
+        end_zero_voltage=trial.end.zero_v,
+        noise_voltage=0.5 * (trial.start.noise_v + trial.end.noise_v),
+        t=trial.t_s.tolist(),
+        force=trial.force_n.tolist(),
+        uncertainty=trial.uncertainty_n.tolist(),
+    )
+    msg.header.stamp = seconds_to_stamp(trial.end.t_s)
+    msg.header.frame_id = "swimmer_body"
+    return msg
+
+
+class StrainGaugeNode(Node):
+    """Publishes the measured thrust of the strain gauge."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("strain_gauge", namespace=NAMESPACE, **kwargs)
+        self.params = ParameterBinding(self, StrainGaugeParams)
+        p = self.params.value
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.port_path())
+        self.converter = StrainGaugeConverter(load_gauge_calibration(p.calibration_path()))
+        qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
+        self._reading_pub = self.create_publisher(StrainGauge, "strain_gauge/reading", qos)
+        self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/measured", qos)
+        self._trial_pub = self.create_publisher(
+            CorrectedTrial, "strain_gauge/corrected_trial", STATE
+        )
+        # Its own callback group: the tare awaits samples that the drain timer delivers.
+        self.create_service(
+            Tare,
+            "strain_gauge/tare",
+            self._on_tare,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+        )
+        self._offset: float | None = None
+        self._tare: tuple[NoLoadAccumulator, bool, Callable[[NoLoadReading | str], None]] | None
+        self._tare = None
+        self.samples = 0
+        self.last_trial: CorrectedTrialRecord | None = None
+        self.reader = AdcStreamReader(p.port_path(), baudrate=p.baudrate)
+        self.reader.start()
+        self.create_timer(1.0 / p.drain_rate_hz, self._on_drain_timer)
+        self.create_timer(1.0, self._on_status_timer)
+
+    def _stamp(self, device_t_s: float, now_s: float) -> float:
+        offset = now_s - device_t_s
+        if self._offset is None or offset < self._offset:
+            self._offset = offset
+        return device_t_s + self._offset
+
+    def _on_drain_timer(self) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        for sample in self.reader.drain():
+            t = self._stamp(sample.t_s, now)
+            if not math.isfinite(sample.voltage_v):
+                self.diagnostics.count("non_finite_samples")
+                continue
+            if self._tare is not None:
+                self._feed_tare(t, sample.voltage_v)
+            reading = self.converter.process(t, sample.voltage_v)
+            self._reading_pub.publish(reading_to_msg(reading, t))
+            self._thrust_pub.publish(thrust_to_wrench(t, reading.force_n))
+            self.samples += 1
+
+    def _feed_tare(self, t: float, voltage: float) -> None:
+        assert self._tare is not None
+        window, end_of_trial, done = self._tare
+        if not window.add(t, voltage):
+            return
+        self._tare = None
+        try:
+            reading = window.result()
+            if end_of_trial:
+                trial = self.converter.end_trial(reading)
+                self.last_trial = trial
+                self._trial_pub.publish(trial_to_msg(trial))
+            else:
+                if self.converter.in_trial:
+                    raise RigError(
+                        f"trial {self.converter.trial} is open: end it (end_of_trial) first"
+                    )
+                self.converter.begin_trial(reading)
+        except (RigError, ValueError) as error:
+            done(str(error))
+            return
+        done(reading)
+
+    async def _on_tare(self, request: Tare.Request, response: Tare.Response) -> Tare.Response:
+        if self._tare is not None:
+            response.success, response.message = False, "a tare is already in progress"
+            return response
+        duration = request.duration if request.duration > 0 else self.params.value.tare_duration_s
+        now = self.get_clock().now().nanoseconds * 1e-9
+        future: Future = Future(executor=self.executor)
+        self._tare = (NoLoadAccumulator(now, duration), request.end_of_trial, future.set_result)
+        result = await future
+        if isinstance(result, str):
+            response.success, response.message = False, result
+            return response
+        response.success = True
+        response.zero_voltage = result.zero_v
+        response.noise_voltage = result.noise_v
+        response.samples = result.samples
+        kind = "end of trial" if request.end_of_trial else "start of trial"
+        response.message = f"{kind} {self.converter.trial}: zero {result.zero_v:.6f} V"
+        return response
+
+    def _on_status_timer(self) -> None:
+        status = self.reader.status()
+        level = {0: diag.OK, 1: diag.WARN}.get(status.level, diag.ERROR)
+        stats = status.stats
+        self.diagnostics.set(
+            "adc",
+            level,
+            status.message,
+            link=status.state.value,
+            reconnects=status.reconnects,
+            published=self.samples,
+            in_trial=self.converter.in_trial,
+            trial=self.converter.trial,
+            **dataclasses.asdict(stats),
+        )
+        if status.state == LinkState.STOPPED:
+            self.diagnostics.set("adc", diag.ERROR, "reader stopped")
+
+    def destroy_node(self) -> None:
+        """Stop the reader thread (bounded), then destroy the node."""
+        self.reader.stop()
+        super().destroy_node()
+
+
+#: The node class of this module (``robochlam run`` composes it).
+NODE = StrainGaugeNode
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the strain-gauge node alone."""
+    return node_main(StrainGaugeNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,246 @@
+"""Virtual rig node: the simulated tank, tail, strain gauge and camera (the default rig).
+
+Driven by the actuator's commanded base angle (actuator/joint_states), it integrates the tail
+with the project's nonlinear model (``robochlam_nodes.rig.virtual.VirtualRig``) on a "true" scene
+that differs from the model node's nominal one (``stiffness_factor``, ``drag_factor``), and plays
+the rig's devices:
+
+- the strain-gauge ADC: samples (bridge voltage through the cantilever gain, with seeded noise
+  and a slow thermal drift) are printed in the ADC line protocol on a pseudo-terminal, which the
+  strain-gauge node reads with its serial backend exactly as it reads the real device;
+- the camera: 720x480 mono8 frames at ``frame_rate_hz`` on camera/image_raw and
+  camera/camera_info; the tail calibration is written to ``<device dir>/tail_calibration.yaml``
+  (DESIGN.md format) and published latched as YAML text on camera/tail_calibration.
+
+Deterministic for a seed: the noise depends on the sample and frame numbers, not on timing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import String
+
+from robochlam_nodes.ehd.errors import ConvergenceError
+from robochlam_nodes.ehd.scene import (
+    PAPER_LENGTH_M,
+    PAPER_STIFFNESS_N_M2,
+    PAPER_XI_PAR_PA_S,
+    PAPER_XI_PERP_PA_S,
+    Actuation,
+    Drag,
+    Filament,
+    Scene,
+)
+from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
+from robochlam_nodes.rig.adc_serial import FakeAdcDevice, format_adc_sample
+from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import image_to_msg, seconds_to_stamp
+from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
+
+ADC_LINK = "adc"
+#: Longest interval between two base-angle commands given to the simulated tail [s].
+MAX_COMMAND_STEP_S = 0.005
+CALIBRATION_FILE = "tail_calibration.yaml"
+
+
+@dataclass(frozen=True, slots=True)
+class VirtualRigParams:
+    """The nominal scene, how the true tail differs from it, and the simulated devices."""
+
+    length_m: float = field(
+        default=PAPER_LENGTH_M, metadata=param("tail length [m]", 1e-3, 10.0, read_only=True)
+    )
+    stiffness_n_m2: float = field(
+        default=PAPER_STIFFNESS_N_M2,
+        metadata=param("nominal bending stiffness [N m^2]", 1e-9, 1e3, read_only=True),
+    )
+    xi_perp_pa_s: float = field(
+        default=PAPER_XI_PERP_PA_S,
+        metadata=param("nominal xi_perp [Pa s]", 1e-6, 1e6, read_only=True),
+    )
+    xi_par_pa_s: float = field(
+        default=PAPER_XI_PAR_PA_S,
+        metadata=param("nominal xi_par [Pa s]", 1e-6, 1e6, read_only=True),
+    )
+    stiffness_factor: float = field(
+        default=1.03, metadata=param("true / nominal stiffness [1]", 0.1, 10.0, read_only=True)
+    )
+    drag_factor: float = field(
+        default=1.0, metadata=param("true / nominal drag [1]", 0.1, 10.0, read_only=True)
+    )
+    n_points: int = field(
+        default=25, metadata=param("collocation nodes of the tail", 8, 65, read_only=True)
+    )
+    seed: int = field(default=0, metadata=param("seed of all noise", 0, 2**31 - 1, read_only=True))
+    gauge_gain_v_per_n: float = field(
+        default=2.0, metadata=param("cantilever + amplifier gain [V/N]", -1e6, 1e6, read_only=True)
+    )
+    gauge_noise_v: float = field(
+        default=1e-4, metadata=param("sensor noise [V]", 0.0, 1.0, read_only=True)
+    )
+    drift_rate_v_per_s: float = field(
+        default=2e-6, metadata=param("thermal drift [V/s]", -1.0, 1.0, read_only=True)
+    )
+    frame_rate_hz: float = field(
+        default=30.0, metadata=param("camera frame rate [Hz]", 0.0, 120.0, read_only=True)
+    )
+
+    def config(self) -> VirtualRigConfig:
+        """The VirtualRig configuration (validates every field)."""
+        nominal = Scene(
+            Filament(self.length_m, self.stiffness_n_m2),
+            Drag(self.xi_perp_pa_s, self.xi_par_pa_s),
+            Actuation(0.435, 1.0),
+        )
+        return VirtualRigConfig.from_scene(
+            nominal,
+            stiffness_factor=self.stiffness_factor,
+            drag_factor=self.drag_factor,
+            n_points=self.n_points,
+            seed=self.seed,
+            gauge_gain_v_per_n=self.gauge_gain_v_per_n,
+            gauge_noise_v=self.gauge_noise_v,
+            drift_rate_v_per_s=self.drift_rate_v_per_s,
+            frame_rate_hz=self.frame_rate_hz if self.frame_rate_hz > 0 else 30.0,
+        )
+
+    def __post_init__(self) -> None:
+        self.config()
+
+
+def hermite_steps(
+    start: tuple[float, float, float], end: tuple[float, float, float], max_step_s: float
+) -> list[tuple[float, float]]:
+    """Base angles between two commands (t, angle, rate), on steps of at most ``max_step_s``.
+
+    Cubic Hermite interpolation of the commanded angle from its values and rates at both ends:
+    when the executor delivers commands late or in bursts, the simulated motor still follows a
+    smooth path instead of the chords between samples. Returns (t, angle) for each step end.
+    """
+    t0, a0, r0 = start
+    t1, a1, r1 = end
+    h = t1 - t0
+    if h <= 0.0:
+        return [(t1, a1)]
+    n = max(1, math.ceil(h / max_step_s - 1e-9))
+    out = []
+    for k in range(1, n + 1):
+        u = k / n
+        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+        out.append((t0 + u * h, h00 * a0 + h10 * h * r0 + h01 * a1 + h11 * h * r1))
+    return out
+
+
+class VirtualRigNode(Node):
+    """Simulates the rig under the commanded base angle and plays its devices."""
+
+    def __init__(self, device_dir: Path | None = None, **kwargs) -> None:
+        super().__init__("virtual_rig", namespace=NAMESPACE, **kwargs)
+        self.params = ParameterBinding(self, VirtualRigParams)
+        p = self.params.value
+        self.device_dir = device_dir or virtual_device_dir()
+        self.diagnostics = diag.Diagnostics(self, hardware_id="virtual_rig")
+        self.diagnostics.set("simulation", diag.WARN, "waiting for actuator/joint_states")
+        self.rig: VirtualRig | None = None
+        self._last: tuple[float, float, float] | None = None
+        self.adc = FakeAdcDevice(self.device_dir / ADC_LINK)
+        self.adc.connect()
+        self._image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR)
+        self._info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR)
+        calibration_pub = self.create_publisher(String, "camera/tail_calibration", LATCHED)
+        self._config = p.config()
+        self._calibration_path = self.device_dir / CALIBRATION_FILE
+        VirtualRig(self._config).write_calibration(self._calibration_path)
+        calibration_pub.publish(String(data=self._calibration_path.read_text()))
+        self._frame = 0
+        self.samples_written = 0
+        self.create_subscription(JointState, "actuator/joint_states", self._on_joint_states, STATE)
+        if p.frame_rate_hz > 0:
+            self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
+
+    @property
+    def adc_path(self) -> Path:
+        """The pseudo-terminal path the strain-gauge node reads."""
+        return self.adc.link_path
+
+    def _on_joint_states(self, msg: JointState) -> None:
+        if (
+            not msg.position
+            or not msg.velocity
+            or not (math.isfinite(msg.position[0]) and math.isfinite(msg.velocity[0]))
+        ):
+            self.diagnostics.count("malformed_joint_states")
+            return
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        angle, rate = float(msg.position[0]), float(msg.velocity[0])
+        if self.rig is None or self._last is None or t < self._last[0]:
+            # First command, or time went backwards (a replayed /clock): restart at rest.
+            self.rig = VirtualRig(self._config, t0_s=t, base_angle_rad=angle)
+            self._last = (t, angle, rate)
+            self.diagnostics.count("restarts")
+            return
+        try:
+            for t_k, angle_k in hermite_steps(self._last, (t, angle, rate), MAX_COMMAND_STEP_S):
+                self._emit(self.rig.advance(t_k, angle_k))
+        except ConvergenceError as error:
+            self.diagnostics.set("simulation", diag.ERROR, f"tail integration failed: {error}")
+            self.rig = None
+            return
+        self._last = (t, angle, rate)
+        self.diagnostics.set(
+            "simulation",
+            diag.OK,
+            "running",
+            thrust_mn=f"{self.rig.thrust_n * 1e3:.4f}",
+            adc_samples=self.samples_written,
+            adc_dropped_bytes=self.adc.dropped_bytes,
+        )
+
+    def _emit(self, block: GaugeBlock) -> None:
+        seq = (block.index % 2**32).tolist()
+        t_us = np.rint(block.t_s * 1e6).astype(np.int64).tolist()
+        microvolts = np.rint(block.voltage_v * 1e6).astype(np.int64).tolist()
+        data = b"".join(map(format_adc_sample, seq, t_us, microvolts))
+        if data:
+            self.adc.emit_raw(data)
+            self.samples_written += len(block.index)
+
+    def _on_frame_timer(self) -> None:
+        if self.rig is None:
+            return
+        frame = self.rig.render_frame(self._frame)
+        stamp = seconds_to_stamp(self.rig.time_s)
+        self._frame += 1
+        image = image_to_msg(frame, stamp, frame_id="camera")
+        info = CameraInfo(height=image.height, width=image.width)
+        info.header = image.header
+        self._image_pub.publish(image)
+        self._info_pub.publish(info)
+
+    def destroy_node(self) -> None:
+        """Close the ADC pseudo-terminal, then destroy the node."""
+        self.adc.disconnect()
+        super().destroy_node()
+
+
+#: The node class of this module (``robochlam run`` composes it).
+NODE = VirtualRigNode
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the virtual rig node alone."""
+    return node_main(VirtualRigNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

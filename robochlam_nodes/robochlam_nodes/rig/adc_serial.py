@@ -1,0 +1,619 @@
+"""Serial ADC stream of the strain-gauge bridge: parser, resilient reader, fake device on a pty.
+
+Each sample is one frame (docs/serial_protocols.md, "ADC stream")::
+
+    <seq>,<t_us>,<microvolts>*<HH>   (newline-terminated)
+
+``seq`` counts samples (uint32, wraps), ``t_us`` is the microcontroller's clock [us] and
+``microvolts`` the bridge-amplifier output [uV] (signed integer). The parser counts and skips
+garbage and damaged lines (a lost byte breaks the checksum or the format; a lost newline merges
+two lines into one bad line), detects sequence gaps and device restarts, and never yields a
+sample that did not arrive intact. The reader runs the parser on a thread that the caller starts
+and stops, survives the device disappearing (reopens the port path with exponential backoff)
+and reports a status fit for /diagnostics.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import enum
+import math
+import os
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from types import TracebackType
+
+import serial
+
+from robochlam_nodes.rig.errors import DeviceError
+from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
+
+SEQ_MODULUS = 2**32
+MAX_ADC_LINE_BYTES = 48
+
+
+@dataclass(frozen=True, slots=True)
+class AdcSample:
+    """One intact ADC sample.
+
+    Attributes:
+        seq: Sample counter (uint32).
+        t_us: Device clock [us].
+        voltage_v: Bridge-amplifier output [V].
+    """
+
+    seq: int
+    t_us: int
+    voltage_v: float
+
+    @property
+    def t_s(self) -> float:
+        """Device time [s]."""
+        return self.t_us * 1e-6
+
+
+@dataclass(frozen=True, slots=True)
+class AdcStats:
+    """Counters of the ADC parser since it was created.
+
+    Attributes:
+        bytes_received: Bytes fed.
+        samples: Intact samples yielded.
+        garbage_lines: Lines rejected (bad format, bad checksum, overlong).
+        partial_lines: Unterminated lines discarded at a disconnect.
+        gaps: Sequence discontinuities seen (each may span several samples).
+        missing_samples: Samples the sequence numbers say were lost.
+        duplicates: Repeated sequence numbers dropped.
+        restarts: Sequence restarts (the device rebooted: seq went backwards).
+    """
+
+    bytes_received: int = 0
+    samples: int = 0
+    garbage_lines: int = 0
+    partial_lines: int = 0
+    gaps: int = 0
+    missing_samples: int = 0
+    duplicates: int = 0
+    restarts: int = 0
+
+
+def parse_adc_payload(payload: str) -> tuple[int, int, int]:
+    """Split ``seq,t_us,microvolts`` into integers.
+
+    Raises:
+        FrameError: When the payload does not hold exactly three integers in range.
+    """
+    parts = payload.split(",")
+    if len(parts) != 3:
+        raise FrameError(f"expected seq,t_us,microvolts, got {payload!r}")
+    try:
+        seq, t_us, microvolts = (int(p, 10) for p in parts)
+    except ValueError:
+        raise FrameError(f"expected three integers, got {payload!r}") from None
+    if not 0 <= seq < SEQ_MODULUS or t_us < 0:
+        raise FrameError(f"seq or t_us out of range in {payload!r}")
+    return seq, t_us, microvolts
+
+
+def format_adc_sample(seq: int, t_us: int, microvolts: int) -> bytes:
+    """Encode one sample frame as the device prints it."""
+    return frame(f"{seq % SEQ_MODULUS},{t_us},{microvolts}")
+
+
+class AdcLineParser:
+    """Incremental parser of the ADC byte stream (not thread-safe; one per reader).
+
+    Args:
+        max_line_bytes: Longest acceptable line; a longer run without a newline is garbage
+            and the parser resynchronises at the next newline.
+    """
+
+    def __init__(self, max_line_bytes: int = MAX_ADC_LINE_BYTES) -> None:
+        self._max = int(max_line_bytes)
+        self._buffer = bytearray()
+        self._skipping = False
+        self._last_seq: int | None = None
+        self._stats = AdcStats()
+
+    @property
+    def stats(self) -> AdcStats:
+        """Counters so far."""
+        return self._stats
+
+    def _count(self, **increments: int) -> None:
+        self._stats = replace(
+            self._stats, **{k: getattr(self._stats, k) + v for k, v in increments.items()}
+        )
+
+    def feed(self, data: bytes) -> list[AdcSample]:
+        """Consume received bytes; return the intact samples completed by them, in order."""
+        self._count(bytes_received=len(data))
+        self._buffer.extend(data)
+        samples: list[AdcSample] = []
+        while True:
+            end = self._buffer.find(b"\n")
+            if end < 0:
+                if len(self._buffer) > self._max:
+                    self._buffer.clear()
+                    if not self._skipping:
+                        self._count(garbage_lines=1)
+                    self._skipping = True
+                break
+            line = bytes(self._buffer[:end])
+            del self._buffer[: end + 1]
+            if self._skipping:
+                self._skipping = False
+                continue
+            sample = self._parse_line(line)
+            if sample is not None:
+                samples.append(sample)
+        return samples
+
+    def _parse_line(self, line: bytes) -> AdcSample | None:
+        if len(line) > self._max:
+            self._count(garbage_lines=1)
+            return None
+        try:
+            seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
+        except FrameError:
+            self._count(garbage_lines=1)
+            return None
+        if self._last_seq is not None:
+            step = (seq - self._last_seq) % SEQ_MODULUS
+            if step == 0:
+                self._count(duplicates=1)
+                return None
+            if step > SEQ_MODULUS // 2:
+                self._count(restarts=1)
+            elif step > 1:
+                self._count(gaps=1, missing_samples=step - 1)
+        self._last_seq = seq
+        self._count(samples=1)
+        return AdcSample(seq, t_us, microvolts * 1e-6)
+
+    def discard_partial(self) -> None:
+        """Drop an unterminated line (the link went down mid-line); count it if non-empty."""
+        if self._buffer and not self._skipping:
+            self._count(partial_lines=1)
+        self._buffer.clear()
+        self._skipping = False
+
+
+class LinkState(enum.Enum):
+    """State of the reader's link to the device."""
+
+    CONNECTING = "connecting"
+    CONNECTED = "connected"
+    RECONNECTING = "reconnecting"
+    STOPPED = "stopped"
+
+
+# diagnostic_msgs/DiagnosticStatus levels
+LEVEL_OK = 0
+LEVEL_WARN = 1
+LEVEL_ERROR = 2
+
+
+@dataclass(frozen=True, slots=True)
+class AdcStatus:
+    """A snapshot of the reader for /diagnostics.
+
+    Attributes:
+        state: Link state.
+        level: DiagnosticStatus level: OK connected and clean, WARN connected with stream
+            damage (garbage, gaps) since the previous status, ERROR not connected.
+        message: One line saying why.
+        reconnects: Successful reopenings after a loss.
+        last_error: The last port error ("" if none).
+        buffered: Samples waiting to be drained.
+        overflowed: Samples dropped because nobody drained the buffer.
+        stats: Parser counters.
+    """
+
+    state: LinkState
+    level: int
+    message: str
+    reconnects: int
+    last_error: str
+    buffered: int
+    overflowed: int
+    stats: AdcStats
+
+
+class AdcStreamReader:
+    """Reads the ADC stream on a thread; the caller drains samples and polls the status.
+
+    The thread only runs between `start` and `stop` (or inside ``with``). When the port fails
+    (the device was unplugged), the unterminated line is discarded, the port is closed and
+    reopened at the same path with exponential backoff; every sample that arrived intact is
+    kept in order.
+
+    Args:
+        port: Serial port path (a stable symlink such as /dev/serial/by-id/...) or pyserial URL.
+        baudrate: Line speed [baud].
+        read_timeout_s: Blocking read timeout [s] (bounds the stop latency).
+        backoff_initial_s: First reconnect delay [s].
+        backoff_max_s: Largest reconnect delay [s].
+        max_buffered: Largest number of undrained samples kept.
+        open_port: Port factory (``serial.serial_for_url``).
+    """
+
+    def __init__(
+        self,
+        port: str | Path,
+        *,
+        baudrate: int = 115200,
+        read_timeout_s: float = 0.05,
+        backoff_initial_s: float = 0.05,
+        backoff_max_s: float = 1.0,
+        max_buffered: int = 1_000_000,
+        open_port: Callable[..., serial.SerialBase] = serial.serial_for_url,
+    ) -> None:
+        for name, value in (("read_timeout_s", read_timeout_s),
+                            ("backoff_initial_s", backoff_initial_s),
+                            ("backoff_max_s", backoff_max_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be > 0 s, got {value}")
+        if max_buffered < 1:
+            raise ValueError(f"max_buffered must be >= 1, got {max_buffered}")
+        self._port = str(port)
+        self._baudrate = baudrate
+        self._read_timeout = read_timeout_s
+        self._backoff_initial = backoff_initial_s
+        self._backoff_max = max(backoff_max_s, backoff_initial_s)
+        self._open_port = open_port
+        self._parser = AdcLineParser()
+        self._buffer: collections.deque[AdcSample] = collections.deque()
+        self._max_buffered = int(max_buffered)
+        self._overflowed = 0
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._state = LinkState.STOPPED
+        self._ever_connected = False
+        self._reconnects = 0
+        self._last_error = ""
+        self._reported = AdcStats()
+
+    def __enter__(self) -> AdcStreamReader:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Start the reader thread (once)."""
+        if self._thread is not None:
+            raise DeviceError("AdcStreamReader.start called twice")
+        self._set_state(LinkState.CONNECTING)
+        self._thread = threading.Thread(target=self._run, name="adc-reader", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread and close the port; joined within ``timeout_s`` (idempotent).
+
+        Raises:
+            DeviceError: When the thread does not end in time.
+        """
+        self._stop.set()
+        if self._thread is not None and self._thread.is_alive():
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                raise DeviceError(f"ADC reader thread did not stop within {timeout_s} s")
+        self._set_state(LinkState.STOPPED)
+
+    def _set_state(self, state: LinkState) -> None:
+        with self._cond:
+            self._state = state
+            self._cond.notify_all()
+
+    def drain(self, max_samples: int | None = None) -> list[AdcSample]:
+        """Take the buffered samples (oldest first), at most ``max_samples``."""
+        with self._cond:
+            n = len(self._buffer) if max_samples is None else min(max_samples, len(self._buffer))
+            return [self._buffer.popleft() for _ in range(n)]
+
+    def status(self) -> AdcStatus:
+        """The link status now (WARN reflects damage since the previous call)."""
+        with self._cond:
+            stats, state = self._parser.stats, self._state
+            damage_lines = stats.garbage_lines - self._reported.garbage_lines
+            damage_lines += stats.partial_lines - self._reported.partial_lines
+            missing = stats.missing_samples - self._reported.missing_samples
+            self._reported = stats
+            buffered, overflowed = len(self._buffer), self._overflowed
+            reconnects, last_error = self._reconnects, self._last_error
+        if state is LinkState.CONNECTED:
+            if damage_lines or missing:
+                level = LEVEL_WARN
+                message = (f"stream damaged: {damage_lines} bad lines, {missing} samples missing "
+                           "since the last report")
+            else:
+                level, message = LEVEL_OK, f"streaming from {self._port}"
+        elif state is LinkState.STOPPED:
+            level, message = LEVEL_WARN, "reader stopped"
+        else:
+            level = LEVEL_ERROR
+            message = f"{state.value} to {self._port}: {last_error or 'not open yet'}"
+        return AdcStatus(state, level, message, reconnects, last_error, buffered, overflowed,
+                         stats)
+
+    def wait_for(self, condition: Callable[[AdcStatus], bool], timeout_s: float) -> bool:
+        """Block until ``condition(status)`` holds or ``timeout_s`` passes; True if it held.
+
+        The status passed to ``condition`` does not reset the WARN accounting of `status`.
+        """
+        def check() -> bool:
+            stats = self._parser.stats
+            snapshot = AdcStatus(self._state, LEVEL_OK, "", self._reconnects, self._last_error,
+                                 len(self._buffer), self._overflowed, stats)
+            return condition(snapshot)
+
+        with self._cond:
+            return self._cond.wait_for(check, timeout_s)
+
+    def _open(self) -> serial.SerialBase | None:
+        try:
+            port = self._open_port(self._port, baudrate=self._baudrate,
+                                   timeout=self._read_timeout)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            with self._cond:
+                self._last_error = str(exc)
+                self._cond.notify_all()
+            return None
+        with self._cond:
+            if self._ever_connected:
+                self._reconnects += 1
+            self._ever_connected = True
+        self._set_state(LinkState.CONNECTED)
+        return port
+
+    def _run(self) -> None:
+        port: serial.SerialBase | None = None
+        backoff = self._backoff_initial
+        try:
+            while not self._stop.is_set():
+                if port is None:
+                    port = self._open()
+                    if port is None:
+                        self._stop.wait(backoff)
+                        backoff = min(2.0 * backoff, self._backoff_max)
+                        continue
+                    backoff = self._backoff_initial
+                try:
+                    waiting = port.in_waiting
+                    data = port.read(waiting if waiting > 0 else 1)
+                except (serial.SerialException, OSError) as exc:
+                    with contextlib.suppress(serial.SerialException, OSError):
+                        port.close()
+                    port = None
+                    with self._cond:
+                        self._parser.discard_partial()
+                        self._last_error = str(exc)
+                        self._state = LinkState.RECONNECTING
+                        self._cond.notify_all()
+                    continue
+                if data:
+                    self._deliver(data)
+        finally:
+            if port is not None:
+                with contextlib.suppress(serial.SerialException, OSError):
+                    port.close()
+
+    def _deliver(self, data: bytes) -> None:
+        with self._cond:
+            samples = self._parser.feed(data)
+            room = self._max_buffered - len(self._buffer)
+            if len(samples) > room:
+                self._overflowed += len(samples) - room
+                samples = samples[:room]
+            self._buffer.extend(samples)
+            self._cond.notify_all()
+
+
+class FakeAdcDevice:
+    """A microcontroller printing ADC samples on a pseudo-terminal behind a stable symlink.
+
+    A test drives it explicitly: `emit` writes samples, `emit_raw` writes arbitrary bytes,
+    `disconnect` closes the pty (the device disappears) and `connect` opens a new one and points
+    the symlink at it. For live use, `start_streaming` prints samples at a rate on a thread
+    (samples due while disconnected are lost, as on the device: the sequence shows the gap).
+
+    Args:
+        link_path: The stable path readers open (a symlink to the current pty slave).
+        sample_period_us: Device time between samples [us].
+        microvolts: Value of sample ``seq`` [uV] (a function of the sequence number).
+        write_timeout_s: Longest wait for room in the pty buffer (about 16 kB) per write [s];
+            what does not fit then is dropped and counted in ``dropped_bytes``, as a device's
+            UART drops bytes a host does not read (0: never block the caller).
+    """
+
+    def __init__(
+        self,
+        link_path: str | Path,
+        *,
+        sample_period_us: int = 1000,
+        microvolts: Callable[[int], int] = lambda seq: 1000 + seq % 7,
+        write_timeout_s: float = 0.0,
+    ) -> None:
+        if not (math.isfinite(write_timeout_s) and write_timeout_s >= 0.0):
+            raise ValueError(f"write_timeout_s must be >= 0 s, got {write_timeout_s}")
+        self.link_path = Path(link_path)
+        self._write_timeout = float(write_timeout_s)
+        self.dropped_bytes = 0
+        self._period = int(sample_period_us)
+        self._microvolts = microvolts
+        self._fds: tuple[int, int] | None = None
+        self._lock = threading.RLock()
+        self._stream_stop = threading.Event()
+        self._stream_thread: threading.Thread | None = None
+        self.seq = 0
+
+    def __enter__(self) -> FakeAdcDevice:
+        self.connect()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop_streaming()
+        self.disconnect()
+
+    @property
+    def connected(self) -> bool:
+        """True while a pty is open."""
+        return self._fds is not None
+
+    def connect(self) -> None:
+        """Open a new pty and point the symlink at its slave."""
+        with self._lock:
+            self._connect()
+
+    def _connect(self) -> None:
+        if self._fds is not None:
+            return
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        tmp = self.link_path.with_name(self.link_path.name + ".new")
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        os.symlink(os.ttyname(slave), tmp)
+        os.replace(tmp, self.link_path)
+        self._fds = (master, slave)
+
+    def disconnect(self) -> None:
+        """Remove the symlink and close the pty (idempotent)."""
+        with self._lock:
+            self._disconnect()
+
+    def _disconnect(self) -> None:
+        if self._fds is None:
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.link_path.unlink()
+        master, slave = self._fds
+        self._fds = None
+        os.close(master)
+        os.close(slave)
+
+    def sample_line(self, seq: int) -> bytes:
+        """The frame the device prints for sample ``seq``."""
+        return format_adc_sample(seq, seq * self._period, int(self._microvolts(seq)))
+
+    def emit(self, n: int, *, drop_byte_in: frozenset[int] = frozenset()) -> list[AdcSample]:
+        """Print the next ``n`` samples; lines whose index is in ``drop_byte_in`` lose a byte.
+
+        Returns:
+            The samples that were sent intact (the ground truth a reader must recover).
+        """
+        with self._lock:
+            return self._emit(n, drop_byte_in)
+
+    def _emit(self, n: int, drop_byte_in: frozenset[int]) -> list[AdcSample]:
+        data = bytearray()
+        intact: list[AdcSample] = []
+        for i in range(n):
+            seq = self.seq
+            line = self.sample_line(seq)
+            if i in drop_byte_in:
+                cut = len(line) // 2
+                line = line[:cut] + line[cut + 1 :]
+            else:
+                intact.append(AdcSample(seq % SEQ_MODULUS, seq * self._period,
+                                        int(self._microvolts(seq)) * 1e-6))
+            data.extend(line)
+            self.seq += 1
+        self.emit_raw(bytes(data))
+        return intact
+
+    def skip(self, n: int) -> None:
+        """Advance the sequence by ``n`` without printing (samples lost on the device)."""
+        self.seq += n
+
+    def emit_raw(self, data: bytes) -> None:
+        """Write bytes as they are (what finds no room within the write timeout is dropped).
+
+        Raises:
+            DeviceError: While disconnected.
+        """
+        with self._lock:
+            if self._fds is None:
+                raise DeviceError("fake ADC is disconnected")
+            master = self._fds[0]
+            view = memoryview(data)
+            deadline = time.monotonic() + self._write_timeout
+            while view:
+                try:
+                    view = view[os.write(master, view) :]
+                    continue
+                except BlockingIOError:
+                    pass
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or not select.select([], [master], [], remaining)[1]:
+                    self.dropped_bytes += len(view)
+                    return
+
+    def start_streaming(
+        self,
+        rate_hz: float,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        batch_s: float = 0.01,
+    ) -> None:
+        """Print samples at ``rate_hz`` by ``clock`` on a thread (until `stop_streaming`).
+
+        Args:
+            rate_hz: Sample rate [Hz] (the device's; sample_period_us should match it).
+            clock: Clock [s] deciding how many samples are due.
+            batch_s: Thread wake-up period [s] (samples are written in batches).
+        """
+        if self._stream_thread is not None:
+            raise DeviceError("fake ADC is already streaming")
+        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
+            raise ValueError(f"rate_hz must be > 0 Hz, got {rate_hz}")
+        self._stream_stop.clear()
+        t0, first = clock(), self.seq
+
+        def run() -> None:
+            while not self._stream_stop.is_set():
+                due = first + math.floor((clock() - t0) * rate_hz)
+                with self._lock:
+                    if due > self.seq:
+                        if self._fds is None:
+                            self.skip(due - self.seq)
+                        else:
+                            self._emit(due - self.seq, frozenset())
+                self._stream_stop.wait(batch_s)
+
+        self._stream_thread = threading.Thread(target=run, name="fake-adc", daemon=True)
+        self._stream_thread.start()
+
+    def stop_streaming(self, timeout_s: float = 2.0) -> None:
+        """Stop the streaming thread, joined within ``timeout_s`` (idempotent).
+
+        Raises:
+            DeviceError: When the thread does not end in time.
+        """
+        thread, self._stream_thread = self._stream_thread, None
+        if thread is None:
+            return
+        self._stream_stop.set()
+        thread.join(timeout_s)
+        if thread.is_alive():
+            raise DeviceError(f"fake ADC thread did not stop within {timeout_s} s")

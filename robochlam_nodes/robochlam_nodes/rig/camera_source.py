@@ -1,0 +1,239 @@
+"""Camera frame sources: a video file or a V4L2 device through cv2.VideoCapture.
+
+Both are pull objects (``read()``) and iterables of :class:`TimedFrame` ``(t_s, image, index)``
+sharing one code path (:class:`CaptureSource`); they differ in where the timestamp comes from:
+
+* :class:`VideoFileSource`: ``t_s = index / fps`` from the file's frame rate (continuous
+  across loops), optionally paced to real time with an explicit clock and sleep function;
+* :class:`V4L2Source`: ``t_s`` = the given clock when the frame was grabbed (a node passes its
+  ROS clock).
+
+Images are bgr8 (H, W, 3) uint8, or mono8 (H, W) uint8 with ``mono=True``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from types import TracebackType
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from robochlam_nodes.rig.errors import FrameSourceError
+
+
+class TimedFrame(NamedTuple):
+    """One frame: time [s], image (bgr8 or mono8), frame number since the source opened."""
+
+    t_s: float
+    image: np.ndarray
+    frame_index: int
+
+
+class CaptureSource:
+    """A cv2.VideoCapture wrapped as a frame source (the shared code path).
+
+    Args:
+        capture: An opened capture.
+        description: What the capture is (for messages).
+        mono: Convert frames to mono8.
+
+    Raises:
+        FrameSourceError: When the capture is not open.
+    """
+
+    def __init__(self, capture: cv2.VideoCapture, description: str, *, mono: bool = False
+                 ) -> None:
+        if not capture.isOpened():
+            capture.release()
+            raise FrameSourceError(f"cannot open {description}")
+        self._capture = capture
+        self._description = description
+        self._mono = mono
+        self._index = 0
+        self._closed = False
+
+    def __enter__(self) -> CaptureSource:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[TimedFrame]:
+        while True:
+            frame = self.read()
+            if frame is None:
+                return
+            yield frame
+
+    @property
+    def description(self) -> str:
+        """What this source reads."""
+        return self._description
+
+    @property
+    def fps(self) -> float:
+        """Frame rate the capture reports [1/s] (0 when unknown)."""
+        fps = float(self._capture.get(cv2.CAP_PROP_FPS))
+        return fps if math.isfinite(fps) and fps > 0.0 else 0.0
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """(width, height) [px] the capture reports."""
+        return (int(self._capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                int(self._capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+
+    def close(self) -> None:
+        """Release the capture (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._capture.release()
+
+    def _grab(self) -> bool:
+        return bool(self._capture.grab())
+
+    def _timestamp(self, index: int) -> float:
+        raise NotImplementedError
+
+    def _at_end(self) -> bool:
+        """Called when a grab fails: True ends the stream, False retries once (loop)."""
+        return True
+
+    def read(self) -> TimedFrame | None:
+        """The next frame, or None at the end of the stream.
+
+        Raises:
+            FrameSourceError: When the source is closed or a grabbed frame cannot be decoded.
+        """
+        if self._closed:
+            raise FrameSourceError(f"{self._description} is closed")
+        if not self._grab():
+            if self._at_end() or not self._grab():
+                return None
+        t_s = self._timestamp(self._index)
+        ok, image = self._capture.retrieve()
+        if not ok or image is None:
+            raise FrameSourceError(f"{self._description}: frame {self._index} cannot be decoded")
+        if self._mono and image.ndim == 3:
+            image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        frame = TimedFrame(t_s, np.ascontiguousarray(image), self._index)
+        self._index += 1
+        return frame
+
+
+class VideoFileSource(CaptureSource):
+    """Frames of a video file with timestamps from its frame rate.
+
+    Args:
+        path: The video file.
+        loop: Restart at the first frame at the end (timestamps keep increasing).
+        realtime: Pace `read` so that frame k is returned at ``t_first + k / fps`` of ``clock``;
+            False returns frames as fast as they decode (tests, offline runs).
+        mono: Convert to mono8.
+        fps: Frame rate to use when the file does not state one [1/s].
+        clock: Monotonic clock [s] for pacing.
+        sleep: Sleep function [s] for pacing.
+
+    Raises:
+        FrameSourceError: When the file is missing, cannot be decoded, or has no frame rate.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        loop: bool = False,
+        realtime: bool = True,
+        mono: bool = False,
+        fps: float | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise FrameSourceError(f"video file {path} does not exist")
+        super().__init__(cv2.VideoCapture(str(path)), f"video file {path}", mono=mono)
+        rate = self.fps if fps is None else float(fps)
+        if not (math.isfinite(rate) and rate > 0.0):
+            self.close()
+            raise FrameSourceError(f"video file {path} states no frame rate; pass fps")
+        self._rate = rate
+        self._loop = loop
+        self._realtime = realtime
+        self._clock = clock
+        self._sleep = sleep
+        self._t_first: float | None = None
+        self.loops = 0
+
+    @property
+    def frame_rate(self) -> float:
+        """Frame rate used for the timestamps [1/s]."""
+        return self._rate
+
+    def _at_end(self) -> bool:
+        if not self._loop or self._index == 0:
+            return True
+        self._capture.set(cv2.CAP_PROP_POS_FRAMES, 0)
+        self.loops += 1
+        return False
+
+    def _timestamp(self, index: int) -> float:
+        t_s = index / self._rate
+        if self._realtime:
+            now = self._clock()
+            if self._t_first is None:
+                self._t_first = now
+            wait = self._t_first + t_s - now
+            if wait > 0.0:
+                self._sleep(wait)
+        return t_s
+
+
+class V4L2Source(CaptureSource):
+    """Frames of a V4L2 camera (``/dev/videoN`` or its index) stamped by ``clock`` at grab.
+
+    Args:
+        device: Device index or path.
+        width: Requested width [px] (None keeps the driver's).
+        height: Requested height [px].
+        fps: Requested frame rate [1/s].
+        mono: Convert to mono8.
+        clock: Clock [s] for the timestamps (a node passes its ROS clock).
+        open_capture: Capture factory ``(device, api) -> VideoCapture`` (cv2.VideoCapture).
+
+    Raises:
+        FrameSourceError: When the device does not open (missing, busy, no permission).
+    """
+
+    def __init__(
+        self,
+        device: int | str,
+        *,
+        width: int | None = None,
+        height: int | None = None,
+        fps: float | None = None,
+        mono: bool = False,
+        clock: Callable[[], float] = time.time,
+        open_capture: Callable[..., cv2.VideoCapture] = cv2.VideoCapture,
+    ) -> None:
+        name = f"/dev/video{device}" if isinstance(device, int) else str(device)
+        description = (f"V4L2 device {name} (is it present, free, and readable by this user? "
+                       "check ls -l /dev/video*)")
+        super().__init__(open_capture(device, cv2.CAP_V4L2), description, mono=mono)
+        for prop, value in ((cv2.CAP_PROP_FRAME_WIDTH, width),
+                            (cv2.CAP_PROP_FRAME_HEIGHT, height), (cv2.CAP_PROP_FPS, fps)):
+            if value is not None:
+                self._capture.set(prop, float(value))
+        self._clock = clock
+
+    def _timestamp(self, index: int) -> float:
+        return float(self._clock())

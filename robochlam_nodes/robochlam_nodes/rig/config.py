@@ -1,0 +1,261 @@
+"""The rig configuration file (``robochlam run --rig CONFIG``): which backend serves each device.
+
+YAML with up to three sections; a missing section means the virtual rig serves that device.
+Relative file paths are relative to the configuration file. Unknown keys are errors::
+
+    actuator:
+      backend: serial              # serial | virtual
+      port: /dev/serial/by-id/usb-robochlam-motor-if00
+      baudrate: 115200
+      timeout_s: 0.5
+      counts_per_rev: 4096
+      crank_radius_m: 0.0093       # Scotch yoke crank radius r
+      lever_length_m: 0.02         # lever pivot to follower distance l
+    strain_gauge:
+      backend: serial              # serial | virtual
+      port: /dev/serial/by-id/usb-robochlam-adc-if00
+      baudrate: 115200
+      calibration_file: gauge_calibration.yaml
+    camera:
+      backend: v4l2                # v4l2 | file | virtual
+      device: /dev/video0          # v4l2: path or index
+      width: 720
+      height: 480
+      fps: 30
+      mono: true
+      calibration_file: tail_calibration.yaml
+      # file backend: path: run.avi, loop: true, realtime: true
+
+The serial protocols are in docs/serial_protocols.md, the gauge calibration procedure in
+docs/strain_gauge_calibration.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from robochlam_nodes.rig.actuation import ScotchYokeLever
+from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
+from robochlam_nodes.rig.errors import RigError
+
+
+class RigConfigError(RigError):
+    """A rig configuration file that cannot be used; the message names the file and key."""
+
+
+def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be > 0, got {value}")
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorBackend:
+    """Actuator backend.
+
+    Attributes:
+        backend: "serial" (a motor controller) or "virtual".
+        port: Serial port path or pyserial URL (serial only).
+        baudrate: Line speed [baud], > 0.
+        timeout_s: Reply timeout [s], > 0.
+        counts_per_rev: Encoder counts per crank turn, > 0.
+        crank_radius_m: Scotch-yoke crank radius r [m] (serial: > 0).
+        lever_length_m: Lever pivot to follower distance l [m] (serial: > 0).
+    """
+
+    backend: str = "virtual"
+    port: str = ""
+    baudrate: int = 115200
+    timeout_s: float = 0.5
+    counts_per_rev: int = 4096
+    crank_radius_m: float = 0.0
+    lever_length_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        _choice("actuator.backend", self.backend, ("serial", "virtual"))
+        _positive("actuator.baudrate", self.baudrate)
+        _positive("actuator.timeout_s", self.timeout_s)
+        _positive("actuator.counts_per_rev", self.counts_per_rev)
+        if self.backend == "serial":
+            if not self.port:
+                raise ValueError("actuator.port is required with backend serial")
+            _positive("actuator.crank_radius_m", self.crank_radius_m)
+            _positive("actuator.lever_length_m", self.lever_length_m)
+
+    def yoke(self) -> ScotchYokeLever:
+        """The mechanism (serial backend)."""
+        return ScotchYokeLever(self.crank_radius_m, self.lever_length_m)
+
+
+@dataclass(frozen=True, slots=True)
+class StrainGaugeBackend:
+    """Strain-gauge backend.
+
+    Attributes:
+        backend: "serial" (an ADC stream) or "virtual".
+        port: Serial port path (serial only; use a stable /dev/serial/by-id path).
+        baudrate: Line speed [baud], > 0.
+        calibration_file: Gauge calibration YAML (absolute after loading; "" = the node's).
+    """
+
+    backend: str = "virtual"
+    port: str = ""
+    baudrate: int = 115200
+    calibration_file: str = ""
+
+    def __post_init__(self) -> None:
+        _choice("strain_gauge.backend", self.backend, ("serial", "virtual"))
+        _positive("strain_gauge.baudrate", self.baudrate)
+        if self.backend == "serial" and not self.port:
+            raise ValueError("strain_gauge.port is required with backend serial")
+
+
+@dataclass(frozen=True, slots=True)
+class CameraBackend:
+    """Camera backend.
+
+    Attributes:
+        backend: "v4l2", "file" or "virtual".
+        device: V4L2 device path or index (as text: "0" means /dev/video0).
+        path: Video file (file backend).
+        loop: Restart the file at its end.
+        realtime: Pace the file at its frame rate.
+        width: Requested width [px] (v4l2; 0 keeps the driver's).
+        height: Requested height [px] (v4l2; 0 keeps the driver's).
+        fps: Requested (v4l2) or assumed (file without a rate) frame rate [1/s] (0: the
+            source's).
+        mono: Publish mono8 instead of bgr8.
+        calibration_file: Tail calibration YAML (DESIGN.md format; "" = none).
+    """
+
+    backend: str = "virtual"
+    device: str = ""
+    path: str = ""
+    loop: bool = False
+    realtime: bool = True
+    width: int = 0
+    height: int = 0
+    fps: float = 0.0
+    mono: bool = True
+    calibration_file: str = ""
+
+    def __post_init__(self) -> None:
+        _choice("camera.backend", self.backend, ("v4l2", "file", "virtual"))
+        for name in ("width", "height", "fps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"camera.{name} must be >= 0, got {value}")
+        if self.backend == "v4l2" and not self.device:
+            raise ValueError("camera.device is required with backend v4l2")
+        if self.backend == "file" and not self.path:
+            raise ValueError("camera.path is required with backend file")
+
+    def open(self, clock: Callable[[], float]) -> CaptureSource:
+        """Open the frame source (file or v4l2) with ``clock`` for timestamps or pacing.
+
+        Raises:
+            RigConfigError: For the virtual backend (the virtual rig renders its own frames).
+            FrameSourceError: When the source does not open.
+        """
+        if self.backend == "file":
+            return VideoFileSource(self.path, loop=self.loop, realtime=self.realtime,
+                                   mono=self.mono, fps=self.fps or None, clock=clock)
+        if self.backend == "v4l2":
+            device: int | str = int(self.device) if self.device.isdigit() else self.device
+            return V4L2Source(device, width=self.width or None, height=self.height or None,
+                              fps=self.fps or None, mono=self.mono, clock=clock)
+        raise RigConfigError("the virtual camera has no frame source: the virtual rig renders")
+
+
+@dataclass(frozen=True, slots=True)
+class RigConfig:
+    """Which backend serves each device; all virtual by default."""
+
+    actuator: ActuatorBackend = field(default_factory=ActuatorBackend)
+    strain_gauge: StrainGaugeBackend = field(default_factory=StrainGaugeBackend)
+    camera: CameraBackend = field(default_factory=CameraBackend)
+
+    @property
+    def needs_virtual_rig(self) -> bool:
+        """True when any device is served by the virtual rig."""
+        return "virtual" in (self.actuator.backend, self.strain_gauge.backend,
+                             self.camera.backend)
+
+
+_SECTIONS: dict[str, type] = {
+    "actuator": ActuatorBackend,
+    "strain_gauge": StrainGaugeBackend,
+    "camera": CameraBackend,
+}
+_PATH_KEYS = ("calibration_file", "path")
+
+
+def _section(name: str, kind: type, data: object, base: Path) -> Any:
+    if not isinstance(data, Mapping):
+        raise RigConfigError(f"{name} must be a mapping, got {type(data).__name__}")
+    known = {f.name: f for f in fields(kind)}
+    unknown = sorted(str(k) for k in data if k not in known)
+    if unknown:
+        raise RigConfigError(f"{name}: unknown keys {unknown}; known: {sorted(known)}")
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        default = known[key].default
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise RigConfigError(f"{name}.{key} must be true or false, got {value!r}")
+        elif isinstance(default, int | float):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise RigConfigError(f"{name}.{key} must be a number, got {value!r}")
+            if isinstance(default, int):
+                if not float(value).is_integer():
+                    raise RigConfigError(f"{name}.{key} must be an integer, got {value!r}")
+                value = int(value)
+            else:
+                value = float(value)
+        else:
+            value = str(value)
+            if key in _PATH_KEYS and value and not Path(value).is_absolute():
+                value = str((base / value).resolve())
+        values[key] = value
+    try:
+        return kind(**values)
+    except (TypeError, ValueError) as exc:
+        raise RigConfigError(str(exc)) from None
+
+
+def load_rig_config(path: str | Path) -> RigConfig:
+    """Read a rig configuration YAML (see the module docstring).
+
+    Raises:
+        RigConfigError: Missing file, invalid YAML, unknown section or key, invalid value.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise RigConfigError(f"cannot read rig configuration {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise RigConfigError(f"rig configuration {path} is not valid YAML: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise RigConfigError(f"{path}: a rig configuration must be a mapping of sections")
+    unknown = sorted(str(k) for k in data if k not in _SECTIONS)
+    if unknown:
+        raise RigConfigError(f"{path}: unknown sections {unknown}; known: {sorted(_SECTIONS)}")
+    try:
+        sections = {name: _section(name, kind, data[name], path.parent)
+                    for name, kind in _SECTIONS.items() if name in data}
+    except RigConfigError as exc:
+        raise RigConfigError(f"{path}: {exc}") from None
+    return RigConfig(**sections)

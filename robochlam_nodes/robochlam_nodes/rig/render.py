@@ -1,0 +1,215 @@
+"""Synthetic camera frames of the tail: a thin dark wire on an unevenly lit tank.
+
+The frame (mono8, 720 x 480 by default, like the paper's camera) is built from
+
+* a static background, computed once: a smooth illumination falloff (an off-centre bright spot
+  and a linear gradient) and the swimmer body, a dark ellipse behind the tail base, slightly
+  blurred;
+* the wire: its coverage of each pixel follows analytically from the pixel's distance to the
+  centreline polyline (computed only near the wire), so the wire is anti-aliased and
+  positioned to a fraction of a pixel; it darkens the background by
+  ``wire_contrast`` at full coverage and is blurred slightly (optics);
+* sensor noise, taken as a window at a seeded random offset into a precomputed noise field,
+  so a frame depends only on (seed, frame index) and costs about a millisecond.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from robochlam_nodes.vision.calibration import TailCalibration, tail_base_to_pixels
+
+_NOISE_PAD = 64
+_SHIFT = 4
+
+
+@dataclass(frozen=True, slots=True)
+class RenderConfig:
+    """Appearance of the synthetic frames.
+
+    Attributes:
+        width_px: Frame width [px], in [64, 4096].
+        height_px: Frame height [px], in [64, 4096].
+        wire_width_px: Apparent wire width [px], in [0.5, 8] (0.5 mm at 0.4 mm/px is 1.25).
+        wire_contrast: Fraction of the light the wire blocks at full coverage, in (0, 1].
+        background_level: Mean background grey level, in (0, 255].
+        lighting_variation: Relative amplitude of the uneven illumination, in [0, 0.9].
+        body_length_px: Body ellipse length along the rest direction [px], >= 0 (0: no body).
+        body_width_px: Body ellipse width [px], >= 0.
+        body_level: Body grey level, in [0, 255].
+        blur_sigma_px: Gaussian blur of the optics [px], in [0, 3].
+        noise_std: Sensor noise standard deviation [grey levels], in [0, 50].
+    """
+
+    width_px: int = 720
+    height_px: int = 480
+    wire_width_px: float = 1.25
+    wire_contrast: float = 0.7
+    background_level: float = 175.0
+    lighting_variation: float = 0.3
+    body_length_px: float = 150.0
+    body_width_px: float = 80.0
+    body_level: float = 60.0
+    blur_sigma_px: float = 0.6
+    noise_std: float = 3.0
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("width_px", 64, 4096), ("height_px", 64, 4096), ("wire_width_px", 0.5, 8.0),
+            ("background_level", 1e-9, 255.0), ("lighting_variation", 0.0, 0.9),
+            ("body_level", 0.0, 255.0), ("blur_sigma_px", 0.0, 3.0), ("noise_std", 0.0, 50.0),
+            ("wire_contrast", 1e-9, 1.0), ("body_length_px", 0.0, 4096.0),
+            ("body_width_px", 0.0, 4096.0),
+        )
+        for name, low, high in checks:
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
+        for name in ("width_px", "height_px"):
+            if int(getattr(self, name)) != getattr(self, name):
+                raise ValueError(f"{name} must be an integer, got {getattr(self, name)}")
+
+
+class TailRenderer:
+    """Renders tail centrelines (tail_base, meters) into frames seen through a calibration.
+
+    Args:
+        calibration: Pixel <-> tail_base mapping (DESIGN.md).
+        config: Appearance.
+        seed: Seed of the noise (frames depend only on seed and frame index).
+    """
+
+    def __init__(self, calibration: TailCalibration, config: RenderConfig | None = None,
+                 seed: int = 0) -> None:
+        self._cal = calibration
+        self._cfg = config if config is not None else RenderConfig()
+        self._seed = int(seed)
+        self._background = self._make_background()
+        rng = np.random.default_rng([self._seed, 7])
+        h, w = self._cfg.height_px, self._cfg.width_px
+        noise = rng.normal(0.0, self._cfg.noise_std, (h + _NOISE_PAD, w + _NOISE_PAD))
+        self._noise = np.clip(np.rint(noise), -127, 127).astype(np.int8)
+
+    @property
+    def calibration(self) -> TailCalibration:
+        """The camera calibration."""
+        return self._cal
+
+    @property
+    def config(self) -> RenderConfig:
+        """The appearance."""
+        return self._cfg
+
+    @property
+    def background(self) -> np.ndarray:
+        """The static background (float32, H x W, grey levels), a read-only view."""
+        view = self._background.view()
+        view.flags.writeable = False
+        return view
+
+    def _make_background(self) -> np.ndarray:
+        cfg = self._cfg
+        h, w = cfg.height_px, cfg.width_px
+        v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+        spot = np.exp(-(((u - 0.62 * w) / (0.55 * w)) ** 2 + ((v - 0.35 * h) / (0.6 * h)) ** 2))
+        gradient = (u / w - 0.5) * 0.4 + (v / h - 0.5) * 0.2
+        light = 1.0 + cfg.lighting_variation * (spot - 0.5 + gradient)
+        bg = (cfg.background_level * light).astype(np.float32)
+        if cfg.body_length_px > 0.0 and cfg.body_width_px > 0.0:
+            e_x, _ = self._cal.axes_px()
+            centre = np.array(self._cal.base_pixel) - e_x * (cfg.body_length_px / 2.0)
+            angle = math.degrees(math.atan2(e_x[1], e_x[0]))
+            mask = np.zeros((h, w), np.uint8)
+            scale = 1 << _SHIFT
+            axes = (round(cfg.body_length_px / 2 * scale), round(cfg.body_width_px / 2 * scale))
+            cv2.ellipse(mask, (round(centre[0] * scale), round(centre[1] * scale)), axes,
+                        angle, 0.0, 360.0, 255, -1, cv2.LINE_AA, _SHIFT)
+            alpha = mask.astype(np.float32) / 255.0
+            bg = bg * (1.0 - alpha) + cfg.body_level * alpha
+        if cfg.blur_sigma_px > 0.0:
+            bg = cv2.GaussianBlur(bg, (0, 0), cfg.blur_sigma_px)
+        return bg.astype(np.float32)
+
+    def wire_coverage(self, u_px: np.ndarray, v_px: np.ndarray
+                      ) -> tuple[np.ndarray, int, int]:
+        """Fraction of each pixel covered by the wire along the pixel polyline (u, v).
+
+        Pixel (i, j) has its centre at u = j, v = i. The polyline is resampled to segments of
+        at most half a pixel; a pixel at distance d from the nearest segment is covered by
+        ``max(0, min(d + 1/2, w/2) - max(d - 1/2, -w/2))`` (the exact box-filter coverage of a
+        band of width w seen across the pixel), so the wire is anti-aliased and its position
+        sub-pixel. Only a box around the wire is computed.
+
+        Returns:
+            ``(coverage, u0, v0)``: float32 coverage in [0, 1] of the box whose top-left pixel
+            is (u0, v0); an empty array when the wire is outside the frame.
+        """
+        cfg = self._cfg
+        u_px = np.asarray(u_px, dtype=float)
+        v_px = np.asarray(v_px, dtype=float)
+        half = 0.5 * cfg.wire_width_px
+        pad = math.ceil(half + 3 * cfg.blur_sigma_px) + 2
+        u0 = max(math.floor(float(np.min(u_px))) - pad, 0)
+        v0 = max(math.floor(float(np.min(v_px))) - pad, 0)
+        u1 = min(math.ceil(float(np.max(u_px))) + pad, cfg.width_px)
+        v1 = min(math.ceil(float(np.max(v_px))) + pad, cfg.height_px)
+        if u1 <= u0 or v1 <= v0:
+            return np.zeros((0, 0), np.float32), 0, 0
+        # resample to short segments
+        seg = np.hypot(np.diff(u_px), np.diff(v_px))
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        n = max(2, math.ceil(arc[-1] / 0.5) + 1)
+        grid = np.linspace(0.0, arc[-1], n)
+        pu, pv = np.interp(grid, arc, u_px), np.interp(grid, arc, v_px)
+        a = np.stack([pu[:-1], pv[:-1]], axis=1)
+        d = np.stack([pu[1:], pv[1:]], axis=1) - a
+        reach = half + 0.5
+        corner = np.floor(np.minimum(a, a + d) - reach).astype(np.int64)
+        size = math.ceil(float(np.max(np.abs(d))) + 2 * reach) + 2
+        offs = np.arange(size)
+        shape = (a.shape[0], size, size)
+        gu = np.broadcast_to(corner[:, 0, None, None] + offs[None, None, :], shape)
+        gv = np.broadcast_to(corner[:, 1, None, None] + offs[None, :, None], shape)
+        ru = gu - a[:, 0, None, None]
+        rv = gv - a[:, 1, None, None]
+        len2 = np.maximum(np.sum(d * d, axis=1), 1e-12)[:, None, None]
+        t = np.clip((ru * d[:, 0, None, None] + rv * d[:, 1, None, None]) / len2, 0.0, 1.0)
+        dist = np.hypot(ru - t * d[:, 0, None, None], rv - t * d[:, 1, None, None])
+        cover = np.clip(np.minimum(dist + 0.5, half) - np.maximum(dist - 0.5, -half), 0.0, 1.0)
+        inside = (cover > 0.0) & (gu >= u0) & (gu < u1) & (gv >= v0) & (gv < v1)
+        coverage: np.ndarray = np.zeros((v1 - v0, u1 - u0), np.float32)
+        flat = (gv[inside] - v0) * (u1 - u0) + (gu[inside] - u0)
+        np.maximum.at(coverage.ravel(), flat, cover[inside].astype(np.float32))
+        if cfg.blur_sigma_px > 0.0:
+            coverage = cv2.GaussianBlur(coverage, (0, 0), cfg.blur_sigma_px)
+        return coverage, u0, v0
+
+    def render(self, x_m: np.ndarray, y_m: np.ndarray, frame_index: int = 0, *,
+               noise: bool = True) -> np.ndarray:
+        """One frame of the tail whose centreline is (x_m, y_m) in tail_base [m].
+
+        Args:
+            x_m: Centreline x [m], base first, densely sampled (a polyline is drawn).
+            y_m: Centreline y [m].
+            frame_index: Selects the noise (frames are a function of seed and index).
+            noise: Add sensor noise.
+
+        Returns:
+            mono8 image (H, W) uint8.
+        """
+        u, v = tail_base_to_pixels(self._cal, np.asarray(x_m, float), np.asarray(y_m, float))
+        image = self._background.copy()
+        coverage, u0, v0 = self.wire_coverage(np.asarray(u), np.asarray(v))
+        if coverage.size:
+            h, w = coverage.shape
+            image[v0 : v0 + h, u0 : u0 + w] *= 1.0 - self._cfg.wire_contrast * coverage
+        if noise and self._cfg.noise_std > 0.0:
+            rng = np.random.default_rng([self._seed, 11, int(frame_index)])
+            dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD, 2))
+            image += self._noise[dy : dy + self._cfg.height_px, dx : dx + self._cfg.width_px]
+        np.clip(image, 0.0, 255.0, out=image)
+        return np.rint(image).astype(np.uint8)

@@ -1,0 +1,850 @@
+"""Camera tail tracker: one frame in, the tail centreline in ``tail_base`` out.
+
+The method, per frame (all in pixel coordinates until the end):
+
+1. Start scan: the ridge response along an arc of radius ``start_radius_px`` around the base
+   pixel, within ``max_base_angle_deg`` of the rest direction, gives the direction in which the
+   tail leaves the swimmer body and, with ``polarity="auto"``, whether the wire is darker or
+   brighter than its surroundings.
+2. March: from there, steps of ``step_px`` along the predicted direction (the current heading
+   turned by the previous shape's curvature, or by the local curvature when there is no previous
+   shape); at each step a profile across the predicted direction is searched for the ridge
+   (centre minus surround, which ignores smooth illumination), preferring candidates near the
+   prediction. Steps without a ridge are bridged along the prediction up to ``max_gap_px``.
+3. Refinement: profiles perpendicular to a smooth curve through the march points, every
+   ``station_spacing_px``, are background-subtracted (the background taken from the profile
+   ends) and their centres found by a Gaussian-windowed centroid; the ridge amplitude along the
+   arc locates the tip to a fraction of a pixel.
+4. Fit: a robust least-squares Chebyshev fit of u(s), v(s) through the base pixel and the
+   centres; the known tail length decides validity (tip hidden, length mismatch) and the shape is
+   resampled to ``n_samples`` points of equal arc length from s = 0 to s = L.
+
+The cost per frame is bounded (a fixed maximum number of profiles) and an optional clock with a
+budget lets a caller bound it in time as well.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from robochlam_nodes.records import TailShape
+from robochlam_nodes.vision.calibration import (
+    TailCalibration,
+    pixels_to_tail_base,
+    tail_base_to_pixels,
+)
+from robochlam_nodes.vision.errors import FrameError
+
+REASON_NO_TAIL = "no tail found"
+REASON_TIP_OCCLUDED = "tip occluded"
+REASON_LENGTH_MISMATCH = "length mismatch"
+REASON_BUDGET = "time budget exceeded"
+
+POLARITIES = ("auto", "dark", "bright")
+
+_SURROUND = 4  # surround offset of the march ridge kernel [px]; the kernel spans +-(4..5) px
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    """Tuning of the tail tracker (pixel units unless stated).
+
+    Attributes:
+        n_samples: Number of arc-length samples of the output shape, >= 2.
+        polarity: "dark" (dark wire on light), "bright", or "auto" (decided per frame).
+        start_radius_px: Radius of the start scan around the base [px], > 2.
+        max_base_angle_deg: Half-width of the start scan around the rest direction [deg],
+            in (0, 170].
+        step_px: March step [px], in [3, 40].
+        search_half_width_px: Half-width of the lateral search of a march step [px], in [2, 40].
+        continuity_sigma_px: Scale of the preference for candidates near the prediction [px], > 0.
+        max_turn_deg: Largest heading change from the prediction in one march step [deg],
+            in (0, 80).
+        prior_weight: Pull of the previous shape on the predicted heading, in [0, 1].
+        min_relative_response: A ridge must reach this fraction of the running wire response,
+            in (0, 1).
+        noise_factor: A ridge must exceed this many standard deviations of the response
+            noise, >= 0.
+        max_gap_px: Longest stretch bridged without a ridge before the march stops [px], >= 0.
+        station_spacing_px: Spacing of the refinement profiles along the arc [px], in [0.5, 10].
+        profile_half_width_px: Half-width of the refinement profiles [px] (integer), in [4, 20].
+        centroid_sigma_px: Width of the Gaussian centroid window [px], > 0.
+        length_tolerance: Allowed relative difference between the tracked and the calibrated
+            length, in (0, 1).
+        min_length_tolerance_px: Lower bound of the allowed length difference [px], >= 0.
+        tip_amplitude_fraction: The tip is where the ridge amplitude falls below this fraction of
+            its median along the tail, in (0, 1).
+        max_fit_degree: Highest Chebyshev degree of the centreline fit, in [2, 30].
+        fit_points_per_degree: Tail pixels per degree of the fit [px], > 0.
+        outlier_px: Floor of the robust rejection threshold of the fit [px], > 0.
+    """
+
+    n_samples: int = 101
+    polarity: str = "auto"
+    start_radius_px: float = 14.0
+    max_base_angle_deg: float = 80.0
+    step_px: float = 12.0
+    search_half_width_px: float = 10.0
+    continuity_sigma_px: float = 4.0
+    max_turn_deg: float = 35.0
+    prior_weight: float = 0.3
+    min_relative_response: float = 0.3
+    noise_factor: float = 4.0
+    max_gap_px: float = 50.0
+    station_spacing_px: float = 2.0
+    profile_half_width_px: int = 7
+    centroid_sigma_px: float = 1.8
+    length_tolerance: float = 0.02
+    min_length_tolerance_px: float = 4.0
+    tip_amplitude_fraction: float = 0.5
+    max_fit_degree: int = 14
+    fit_points_per_degree: float = 36.0
+    outlier_px: float = 0.6
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("n_samples", self.n_samples >= 2, ">= 2"),
+            ("start_radius_px", self.start_radius_px > 2.0, "> 2 px"),
+            ("max_base_angle_deg", 0.0 < self.max_base_angle_deg <= 170.0, "in (0, 170] deg"),
+            ("step_px", 3.0 <= self.step_px <= 40.0, "in [3, 40] px"),
+            ("search_half_width_px", 2.0 <= self.search_half_width_px <= 40.0, "in [2, 40] px"),
+            ("continuity_sigma_px", self.continuity_sigma_px > 0.0, "> 0 px"),
+            ("max_turn_deg", 0.0 < self.max_turn_deg < 80.0, "in (0, 80) deg"),
+            ("prior_weight", 0.0 <= self.prior_weight <= 1.0, "in [0, 1]"),
+            ("min_relative_response", 0.0 < self.min_relative_response < 1.0, "in (0, 1)"),
+            ("noise_factor", self.noise_factor >= 0.0, ">= 0"),
+            ("max_gap_px", self.max_gap_px >= 0.0, ">= 0 px"),
+            ("station_spacing_px", 0.5 <= self.station_spacing_px <= 10.0, "in [0.5, 10] px"),
+            ("profile_half_width_px", 4 <= self.profile_half_width_px <= 20, "in [4, 20] px"),
+            ("centroid_sigma_px", self.centroid_sigma_px > 0.0, "> 0 px"),
+            ("length_tolerance", 0.0 < self.length_tolerance < 1.0, "in (0, 1)"),
+            ("min_length_tolerance_px", self.min_length_tolerance_px >= 0.0, ">= 0 px"),
+            ("tip_amplitude_fraction", 0.0 < self.tip_amplitude_fraction < 1.0, "in (0, 1)"),
+            ("max_fit_degree", 2 <= self.max_fit_degree <= 30, "in [2, 30]"),
+            ("fit_points_per_degree", self.fit_points_per_degree > 0.0, "> 0 px"),
+            ("outlier_px", self.outlier_px > 0.0, "> 0 px"),
+        ]
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"{name} must be {allowed}, got {getattr(self, name)}")
+        if self.polarity not in POLARITIES:
+            raise ValueError(f"polarity must be one of {POLARITIES}, got {self.polarity!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class TrackResult:
+    """The outcome of tracking one frame.
+
+    Attributes:
+        shape: The tail shape (tail_base, meters); invalid with a reason when not usable.
+        polarity: "dark" or "bright": the polarity used ("" when nothing was found).
+        measured_length_m: Length of the tracked ridge from the base to its end [m].
+        detected_fraction: Fraction of the tail's refinement profiles that saw the wire, [0, 1].
+        lateral_residual_px: Robust RMS of the centres about the fit [px].
+        n_profiles: Profiles sampled in this frame (march and refinement), the cost measure.
+    """
+
+    shape: TailShape
+    polarity: str = ""
+    measured_length_m: float = 0.0
+    detected_fraction: float = 0.0
+    lateral_residual_px: float = 0.0
+    n_profiles: int = 0
+
+
+def as_gray(frame: np.ndarray) -> np.ndarray:
+    """A mono8 view of a mono8 (HxW or HxWx1) or bgr8 (HxWx3) uint8 frame.
+
+    Raises:
+        FrameError: For any other shape or dtype.
+    """
+    frame = np.asarray(frame)
+    if frame.dtype != np.uint8:
+        raise FrameError(f"frame must be uint8 (mono8 or bgr8), got {frame.dtype}")
+    if frame.ndim == 2:
+        gray = frame
+    elif frame.ndim == 3 and frame.shape[2] == 1:
+        gray = frame[:, :, 0]
+    elif frame.ndim == 3 and frame.shape[2] == 3:
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    else:
+        raise FrameError(f"frame must be HxW (mono8) or HxWx3 (bgr8), got shape {frame.shape}")
+    if gray.shape[0] < 16 or gray.shape[1] < 16:
+        raise FrameError(f"frame must be at least 16x16 px, got {gray.shape[1]}x{gray.shape[0]}")
+    return np.ascontiguousarray(gray)
+
+
+def estimate_noise_sigma(gray: np.ndarray) -> float:
+    """Robust standard deviation of the pixel noise [grey levels].
+
+    Median absolute second difference along a sparse set of rows (edges and the wire are too
+    rare to move the median); 1.4826 / sqrt(6) turns it into the standard deviation of white noise.
+    """
+    rows = gray[:: max(1, gray.shape[0] // 10)].astype(np.int16)
+    d2 = rows[:, :-2] - 2 * rows[:, 1:-1] + rows[:, 2:]
+    return float(np.median(np.abs(d2))) * 1.4826 / math.sqrt(6.0)
+
+
+def _bilinear(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a uint8 image at float pixel positions (clamped at the borders)."""
+    h, w = gray.shape
+    u = np.clip(u, 0.0, w - 1.001)
+    v = np.clip(v, 0.0, h - 1.001)
+    u0 = u.astype(np.intp)
+    v0 = v.astype(np.intp)
+    fu = u - u0
+    fv = v - v0
+    flat = gray.ravel()
+    i00 = v0 * w + u0
+    a = flat[i00].astype(float)
+    b = flat[i00 + 1].astype(float)
+    c = flat[i00 + w].astype(float)
+    d = flat[i00 + w + 1].astype(float)
+    top = a + (b - a) * fu
+    bottom = c + (d - c) * fu
+    return top + (bottom - top) * fv
+
+
+def _chebvander(x: np.ndarray, degree: int) -> np.ndarray:
+    """Chebyshev polynomials T_0..T_degree at x, shape (x.size, degree + 1)."""
+    out = np.empty((x.size, degree + 1))
+    out[:, 0] = 1.0
+    if degree >= 1:
+        out[:, 1] = x
+    two_x = 2.0 * x
+    for n in range(2, degree + 1):
+        out[:, n] = two_x * out[:, n - 1] - out[:, n - 2]
+    return out
+
+
+def _wrap(angle: float) -> float:
+    """An angle [rad] wrapped into [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _screen_angle(du: float, dv: float) -> float:
+    """Screen angle [rad] of a pixel displacement (0 = +u, pi/2 = up on screen)."""
+    return math.atan2(-dv, du)
+
+
+class _Prior:
+    """Heading of the previous shape along its arc length, in screen angles (1 px table)."""
+
+    __slots__ = ("_grid", "_last")
+
+    def __init__(self, cal: TailCalibration, previous: TailShape) -> None:
+        u, v = tail_base_to_pixels(cal, previous.x_m, previous.y_m)
+        du = np.diff(u)
+        dv = np.diff(v)
+        keep = np.hypot(du, dv) > 1e-9
+        s_m = np.asarray(previous.s_m)
+        s_mid = (s_m[:-1] + 0.5 * np.diff(s_m))[keep] / cal.meters_per_pixel
+        theta = np.unwrap(np.arctan2(-dv[keep], du[keep]))
+        n = math.ceil(float(s_mid[-1])) + 2 if s_mid.size else 2
+        grid = np.interp(np.arange(n, dtype=float), s_mid, theta) if s_mid.size else np.zeros(n)
+        self._grid: list[float] = grid.tolist()
+        self._last = n - 1
+
+    def heading(self, s_px: float) -> float:
+        if s_px <= 0.0:
+            return self._grid[0]
+        i = int(s_px)
+        if i >= self._last:
+            return self._grid[self._last]
+        f = s_px - i
+        return self._grid[i] * (1.0 - f) + self._grid[i + 1] * f
+
+
+def _usable_prior(previous: TailShape | None) -> bool:
+    return previous is not None and previous.valid and previous.s_m.size >= 3
+
+
+class TailTrackerCore:
+    """The per-frame tracking pipeline for one calibration and configuration (stateless)."""
+
+    def __init__(self, cal: TailCalibration, config: TrackerConfig | None = None) -> None:
+        self.cal = cal
+        self.config = config if config is not None else TrackerConfig()
+        cfg = self.config
+        half = math.ceil(cfg.search_half_width_px) + _SURROUND + 1
+        k = np.arange(-half, half + 1, dtype=np.float32)
+        t = np.array([-0.35, 0.0, 0.35], dtype=np.float32) * cfg.step_px
+        self._march_k = np.tile(k, (t.size, 1))
+        self._march_t = np.repeat(t[:, None], k.size, axis=1)
+        self._march_half = half
+        kk = np.arange(-half, half + 1, dtype=float)[_SURROUND + 1 : -(_SURROUND + 1)]
+        self._march_offsets = kk
+        n_out = kk.size
+        mats = np.zeros((3, n_out, k.size), dtype=np.float32)
+        for i in range(n_out):
+            c = i + _SURROUND + 1  # centre sample of output i
+            mats[0, i, [c - _SURROUND - 1, c - _SURROUND]] = 0.5
+            mats[1, i, [c + _SURROUND, c + _SURROUND + 1]] = 0.5
+            mats[2, i, [c - 1, c, c + 1]] = (0.25, 0.5, 0.25)
+        # one product gives (left, right, centre) for every candidate; rows of the patch summed
+        self._march_ridge = (mats / float(t.size)).reshape(3 * n_out, k.size)
+        self._weights: dict[tuple[float, float], np.ndarray] = {}
+        self._max_turn_tan = math.tan(math.radians(cfg.max_turn_deg))
+        hw = cfg.profile_half_width_px
+        self._ref_k = np.arange(-hw, hw + 1, dtype=float)
+
+    # -- ridge responses -------------------------------------------------------------------
+
+    @staticmethod
+    def _ridge(profile: np.ndarray, spacing: int, sign: int) -> np.ndarray:
+        """Surround minus centre (positive on a dark ridge) at every interior sample.
+
+        The surround is the darker side (the lower of the two side means), so a step edge, whose
+        one side equals the centre, gives no response while a ridge keeps its full contrast.
+
+        Args:
+            profile: Samples along a line, shape (..., K).
+            spacing: Samples per pixel along that line (1 or 2).
+            sign: +1 for a dark ridge, -1 for a bright one.
+        """
+        s = _SURROUND * spacing
+        c = 0.25 * profile[..., s : -s - 2] + 0.5 * profile[..., s + 1 : -s - 1]
+        c = c + 0.25 * profile[..., s + 2 : -s]
+        left = 0.5 * (profile[..., : -2 * s - 2] + profile[..., spacing : -2 * s - 2 + spacing])
+        right = 0.5 * (profile[..., 2 * s + 2 :] + profile[..., 2 * s + 2 - spacing : -spacing])
+        if sign > 0:
+            return np.minimum(left, right) - c
+        return c - np.maximum(left, right)
+
+    def _start_scan(
+        self,
+        gray: np.ndarray,
+        prior_heading: float | None,
+        polarity: str,
+    ) -> tuple[float, float, int] | None:
+        """Heading [rad, screen] at which the tail crosses the start circle, its response, sign."""
+        cfg = self.config
+        cal = self.cal
+        r = cfg.start_radius_px
+        rest = math.radians(cal.rest_direction_deg)
+        half_span = math.radians(cfg.max_base_angle_deg)
+        dphi = 0.5 / r  # two samples per pixel of arc
+        n_half = int(half_span / dphi) + 2 * _SURROUND + 2
+        phi = rest + dphi * np.arange(-n_half, n_half + 1)
+        u0, v0 = cal.base_pixel
+        rings = [
+            _bilinear(gray, u0 + radius * np.cos(phi), v0 - radius * np.sin(phi))
+            for radius in (r, r + 0.3 * cfg.step_px)
+        ]
+        phi_c = phi[2 * _SURROUND + 1 : -(2 * _SURROUND + 1)]
+        signs = {"auto": (1, -1), "dark": (1,), "bright": (-1,)}[polarity]
+        best: tuple[float, float, int] | None = None
+        best_score = -math.inf
+        for sign in signs:
+            rr = self._ridge(rings[0], 2, sign) + self._ridge(rings[1], 2, sign)
+            weight = np.ones_like(rr)
+            if prior_heading is not None:
+                dev = np.angle(np.exp(1j * (phi_c - prior_heading)))
+                weight = np.exp(-0.5 * (dev / math.radians(25.0)) ** 2) * 0.7 + 0.3
+            score = rr * weight
+            i = int(np.argmax(score))
+            if score[i] > best_score and rr[i] > 0.0:
+                best_score = float(score[i])
+                frac = 0.0
+                if 0 < i < rr.size - 1:
+                    den = rr[i - 1] - 2.0 * rr[i] + rr[i + 1]
+                    if den < 0.0:
+                        frac = min(0.5, max(-0.5, 0.5 * (rr[i - 1] - rr[i + 1]) / den))
+                best = (float(phi_c[i] + frac * dphi), float(rr[i]) * 0.5, sign)
+        return best
+
+    # -- the march -------------------------------------------------------------------------
+
+    def _march(
+        self,
+        gray: np.ndarray,
+        start: tuple[float, float],
+        heading: float,
+        response0: float,
+        sign: int,
+        noise: float,
+        prior: _Prior | None,
+        over_budget: Callable[[], bool],
+    ) -> tuple[list[tuple[float, float]], list[bool], float, bool, int]:
+        """March along the ridge; returns points, detected flags, end arc length, left-frame."""
+        cfg = self.config
+        h_img, w_img = gray.shape
+        lpx = self.cal.tail_length_px
+        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
+        s_limit = lpx + tol + cfg.step_px
+        u, v = start
+        s = cfg.start_radius_px
+        points = [(u, v)]
+        detected = [True]
+        s_detected = s
+        prev_heading = heading
+        base_offset = heading - prior.heading(s) if prior is not None else 0.0
+        running = max(response0, 1e-6)
+        floor = cfg.noise_factor * 0.46 * noise
+        gap = 0.0
+        left_frame = False
+        offsets = self._march_offsets
+        n_steps = 0
+        max_steps = int((s_limit + cfg.max_gap_px) / (0.5 * cfg.step_px)) + 4
+        while s < s_limit and n_steps < max_steps:
+            n_steps += 1
+            if over_budget():
+                break
+            h = cfg.step_px
+            if prior is not None:
+                turn = prior.heading(s + 0.5 * h) - prior.heading(s - 0.5 * h)
+            else:
+                turn = 0.5 * _wrap(heading - prev_heading)
+            turn = max(-0.6, min(0.6, turn))
+            theta = heading + turn
+            if prior is not None:
+                # temporal continuity: the previous shape, turned with the base, pulls the
+                # prediction (fully while bridging a gap, where there is no measurement)
+                theta_prior = prior.heading(s + 0.5 * h) + base_offset
+                pull = 1.0 if gap > 0.0 else cfg.prior_weight
+                theta = theta + pull * _wrap(theta_prior - theta)
+            ct, st = math.cos(theta), -math.sin(theta)  # tangent in pixels
+            nx, ny = -st, ct  # a normal in pixels
+            qu, qv = u + h * ct, v + h * st
+            if not (0.0 <= qu <= w_img - 1.0 and 0.0 <= qv <= h_img - 1.0):
+                left_frame = True
+                break
+            mapx = qu + self._march_k * nx + self._march_t * ct
+            mapy = qv + self._march_k * ny + self._march_t * st
+            patch = cv2.remap(
+                gray, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            )
+            lrc = (self._march_ridge @ patch.sum(axis=0, dtype=np.float32)).reshape(3, -1)
+            if sign > 0:
+                resp = np.minimum(lrc[0], lrc[1]) - lrc[2]
+            else:
+                resp = lrc[2] - np.maximum(lrc[0], lrc[1])
+            near_tip = s > lpx - h
+            sigma = cfg.continuity_sigma_px * (1.0 + gap / max(cfg.step_px, 1.0))
+            if near_tip:
+                sigma = min(sigma, 2.0)
+            reach = cfg.search_half_width_px
+            if gap == 0.0:
+                reach = min(reach, h * self._max_turn_tan)
+            key = (sigma, reach)
+            weight = self._weights.get(key)
+            if weight is None:
+                weight = np.exp(-0.5 * (offsets / sigma) ** 2).astype(np.float32)
+                weight[np.abs(offsets) > reach] = 0.0
+                self._weights[key] = weight
+            # strength counts only up to 1.5x the wire's running response: a much stronger
+            # ridge off the prediction (a bubble rim, the body's edge) cannot outbid the wire
+            score = np.minimum(resp, 1.5 * running) * weight
+            i = int(np.argmax(score))
+            threshold = max(cfg.min_relative_response * running, floor)
+            if resp[i] >= threshold:
+                frac = 0.0
+                if 0 < i < resp.size - 1:
+                    den = resp[i - 1] - 2.0 * resp[i] + resp[i + 1]
+                    if den < 0.0:
+                        frac = min(0.5, max(-0.5, 0.5 * (resp[i - 1] - resp[i + 1]) / den))
+                k = float(offsets[i]) + frac
+                nu, nv = qu + k * nx, qv + k * ny
+                # a much stronger ridge (a bubble rim, the body) must not raise the bar for the wire
+                running = 0.8 * running + 0.2 * min(float(resp[i]), 1.5 * running)
+                step = math.hypot(nu - u, nv - v)
+                # the heading follows the measurement only partly: one point on a distractor
+                # (a bubble rim crossing the wire) must not turn the march away from the wire
+                measured = _screen_angle(nu - u, nv - v)
+                prev_heading, heading = heading, theta + 0.6 * _wrap(measured - theta)
+                u, v = nu, nv
+                s += step
+                s_detected = s
+                gap = 0.0
+                points.append((u, v))
+                detected.append(True)
+            else:
+                gap += h
+                if gap > cfg.max_gap_px:
+                    break
+                prev_heading, heading = heading, theta
+                u, v = qu, qv
+                s += h
+                points.append((u, v))
+                detected.append(False)
+        # drop the bridged points after the last detection: they are not part of the tail
+        while len(detected) > 1 and not detected[-1]:
+            points.pop()
+            detected.pop()
+        return points, detected, s_detected, left_frame, n_steps
+
+    # -- geometry helpers ------------------------------------------------------------------
+
+    def _fit_degree(self, length_px: float, n_points: int) -> int:
+        cfg = self.config
+        deg = round(length_px / cfg.fit_points_per_degree) + 3
+        return int(max(2, min(cfg.max_fit_degree, deg, n_points - 2)))
+
+    @staticmethod
+    def _cheb_fit(
+        s: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, s_max: float, degree: int
+    ) -> np.ndarray:
+        """Weighted least-squares Chebyshev coefficients of u(s), v(s), shape (degree+1, 2).
+
+        Normal equations: the Chebyshev basis on [-1, 1] is well conditioned at these degrees.
+        """
+        a = _chebvander(2.0 * s / s_max - 1.0, degree) * w[:, None]
+        b = np.stack([u, v], axis=1) * w[:, None]
+        return np.linalg.solve(a.T @ a, a.T @ b)
+
+    @staticmethod
+    def _cheb_eval(coef: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
+        return _chebvander(2.0 * s / s_max - 1.0, coef.shape[0] - 1) @ coef
+
+    # -- the pipeline ----------------------------------------------------------------------
+
+    def track(
+        self,
+        frame: np.ndarray,
+        t_s: float = 0.0,
+        previous: TailShape | None = None,
+        polarity_hint: str | None = None,
+        clock: Callable[[], float] | None = None,
+        budget_s: float | None = None,
+    ) -> TrackResult:
+        """Track the tail in one frame.
+
+        Args:
+            frame: mono8 (HxW) or bgr8 (HxWx3) uint8 image.
+            t_s: Stamp of the frame [s], copied into the shape.
+            previous: The previous frame's shape (tail_base, meters): its curvature guides the
+                march and its base direction the start scan. Ignored when invalid.
+            polarity_hint: "dark" or "bright" to skip the polarity decision (e.g. the polarity
+                of the last valid frame); None to follow ``config.polarity``.
+            clock: Monotonic clock [s] used only with ``budget_s``.
+            budget_s: Time budget [s]; when exceeded the frame is abandoned as invalid
+                (reason "time budget exceeded").
+
+        Returns:
+            The shape (source "camera") and tracking diagnostics.
+        """
+        cfg = self.config
+        cal = self.cal
+        gray = as_gray(frame)
+        length = cal.tail_length_m
+        mpp = cal.meters_per_pixel
+        lpx = cal.tail_length_px
+        if clock is not None and budget_s is not None:
+            t_end = clock() + budget_s
+
+            def over_budget() -> bool:
+                return clock() > t_end
+        else:
+
+            def over_budget() -> bool:
+                return False
+
+        def invalid(reason: str, polarity: str = "", measured: float = 0.0, n: int = 0):
+            return TrackResult(
+                TailShape.invalid(t_s, reason, "camera", length), polarity, measured, 0.0, 0.0, n
+            )
+
+        polarity = cfg.polarity
+        if polarity_hint in ("dark", "bright"):
+            polarity = polarity_hint
+        prior = _Prior(cal, previous) if previous is not None and _usable_prior(previous) else None
+        prior_heading = prior.heading(cfg.start_radius_px) if prior is not None else None
+        start = self._start_scan(gray, prior_heading, polarity)
+        if start is None:
+            return invalid(REASON_NO_TAIL)
+        phi0, resp0, sign = start
+        pol_name = "dark" if sign > 0 else "bright"
+        noise = estimate_noise_sigma(gray)
+        if resp0 < cfg.noise_factor * 0.5 * noise or resp0 <= 0.0:
+            return invalid(REASON_NO_TAIL, pol_name)
+        u0, v0 = cal.base_pixel
+        r = cfg.start_radius_px
+        start_uv = (u0 + r * math.cos(phi0), v0 - r * math.sin(phi0))
+        points, detected, _, left_frame, n_march = self._march(
+            gray, start_uv, phi0, resp0, sign, noise, prior, over_budget
+        )
+        if over_budget():
+            return invalid(REASON_BUDGET, pol_name, n=n_march)
+        if len(points) < 3:
+            return invalid(REASON_NO_TAIL, pol_name, n=n_march)
+
+        # coarse smooth curve through the base and the march points
+        pts = np.array([(u0, v0), *points])
+        seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+        chord = np.concatenate([[0.0], np.cumsum(seg)])
+        s_end = float(chord[-1])
+        w = np.ones(pts.shape[0])
+        w[0] = 30.0
+        w[1:][~np.asarray(detected)] = 0.3
+        deg = self._fit_degree(s_end, pts.shape[0])
+        coef = self._cheb_fit(chord, pts[:, 0], pts[:, 1], w, s_end, min(deg, 8))
+
+        # stations every station_spacing_px along the coarse curve, beyond the start radius,
+        # continued straight for a step past the last march point (where the tip can be)
+        dense_s = np.linspace(0.0, s_end, max(64, int(s_end / 2.0)))
+        dense = self._cheb_eval(coef, dense_s, s_end)
+        dense_len = np.concatenate(
+            [[0.0], np.cumsum(np.hypot(np.diff(dense[:, 0]), np.diff(dense[:, 1])))]
+        )
+        curve_len = float(dense_len[-1])
+        arc_st = np.arange(0.6 * r, curve_len + cfg.step_px + 4.0, cfg.station_spacing_px)
+        if arc_st.size < 4 or curve_len <= 0.6 * r:
+            return invalid(REASON_NO_TAIL, pol_name, n=n_march)
+        on_curve = arc_st <= curve_len
+        par = np.interp(arc_st[on_curve], dense_len, dense_s)
+        c_in = self._cheb_eval(coef, par, s_end)
+        tan_end = dense[-1] - dense[-2]
+        tan_end = tan_end / max(float(np.hypot(tan_end[0], tan_end[1])), 1e-9)
+        ext = arc_st[~on_curve] - curve_len
+        c_st = np.concatenate([c_in, dense[-1][None, :] + ext[:, None] * tan_end[None, :]])
+        tan = np.gradient(c_st, axis=0)
+        tnorm = np.hypot(tan[:, 0], tan[:, 1])
+        tan = tan / np.where(tnorm > 1e-9, tnorm, 1.0)[:, None]
+        nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+
+        k = self._ref_k
+        uu = c_st[:, 0:1] + k[None, :] * nrm[:, 0:1]
+        vv = c_st[:, 1:2] + k[None, :] * nrm[:, 1:2]
+        h_img, w_img = gray.shape
+        inside = (uu[:, 0] >= 0) & (uu[:, 0] <= w_img - 1) & (vv[:, 0] >= 0)
+        inside &= (vv[:, 0] <= h_img - 1) & (uu[:, -1] >= 0) & (uu[:, -1] <= w_img - 1)
+        inside &= (vv[:, -1] >= 0) & (vv[:, -1] <= h_img - 1)
+        prof = _bilinear(gray, uu, vv) * float(-sign)  # larger = more wire-like
+        # background: the least wire-like of the three outer samples on each side (a faint
+        # shadow or reflection beside the wire must not lift the baseline)
+        bl = np.min(prof[:, :3], axis=1)
+        br = np.min(prof[:, -3:], axis=1)
+        kl = float(k[1])
+        slope = (br - bl) / (2.0 * -kl)
+        base_line = 0.5 * (bl + br)[:, None] + slope[:, None] * k[None, :]
+        d = prof - base_line
+        bg_level = np.abs(0.5 * (bl + br)) + 1.0
+        # first guess: 3-point parabola at the maximum within +-3 px
+        mid = k.size // 2
+        inner = d[:, mid - 3 : mid + 4]
+        j = np.argmax(inner, axis=1) + (mid - 3)
+        j = np.clip(j, 1, k.size - 2)
+        rows = np.arange(d.shape[0])
+        dm, d0, dp = d[rows, j - 1], d[rows, j], d[rows, j + 1]
+        den = dm - 2.0 * d0 + dp
+        ok_den = den < -1e-9
+        frac = np.zeros_like(d0)
+        np.divide(0.5 * (dm - dp), den, out=frac, where=ok_den)
+        c = k[j] + np.clip(frac, -0.5, 0.5)
+        amp = np.zeros_like(c)
+        for _ in range(2):
+            wgt = np.exp(-0.5 * ((k[None, :] - c[:, None]) / cfg.centroid_sigma_px) ** 2)
+            dw = d * wgt
+            mass = dw.sum(axis=1)
+            good = mass > 1e-6
+            moment = (dw * k[None, :]).sum(axis=1)
+            c_new = np.zeros_like(c)
+            np.divide(moment, mass, out=c_new, where=good)
+            c = np.where(good, np.clip(c_new, k[1], k[-2]), c)
+            amp = mass / wgt.sum(axis=1)
+        amp_rel = amp / bg_level
+        n_prof = n_march + arc_st.size
+
+        # amplitude along the tail: detection and the tip
+        body = inside & (arc_st < min(s_end, lpx))
+        if np.count_nonzero(body) < 4:
+            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+        ref = float(np.median(amp_rel[body]))
+        noise_rel = noise / float(np.median(bg_level[body]))
+        seen_level = max(0.35 * ref, cfg.noise_factor * 0.3 * noise_rel)
+        if ref <= seen_level * 0.999 or ref <= 0.0:
+            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+        seen = inside & (amp_rel >= seen_level)
+        tip_level = cfg.tip_amplitude_fraction * ref
+        # the tip ends the last sustained run above the level: isolated noise blips, dust
+        # specks and compression artefacts beyond the tip are shorter than min_run stations
+        amp_s = amp_rel.copy()
+        amp_s[1:-1] = (amp_rel[:-2] + amp_rel[1:-1] + amp_rel[2:]) / 3.0
+        above = np.concatenate([[False], (amp_s >= tip_level) & inside, [False]])
+        edges = np.flatnonzero(np.diff(above.astype(np.int8)))
+        starts, ends = edges[0::2], edges[1::2]  # run i covers stations starts[i]..ends[i]-1
+        min_run = max(2, round(8.0 / cfg.station_spacing_px))
+        long_runs = np.flatnonzero(ends - starts >= min_run)
+        if long_runs.size == 0:
+            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+        run_ends = []
+        for run in long_runs:
+            last = int(ends[run] - 1)
+            end_arc = float(arc_st[last])
+            if last + 1 < arc_st.size:
+                a0, a1 = float(amp_s[last]), float(amp_s[last + 1])
+                if a0 > a1:
+                    end_arc += cfg.station_spacing_px * min(1.0, (a0 - tip_level) / (a0 - a1))
+            run_ends.append(end_arc)
+        # the known length decides which run ends at the tip: a bubble or speck just beyond
+        # the tip makes a later, separate run that must not lengthen the tail
+        tip_arc = min(run_ends, key=lambda e: abs(e - lpx))
+        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
+        measured_m = tip_arc * mpp
+
+        use = seen & (arc_st <= min(tip_arc, lpx + tol))
+        if np.count_nonzero(use) < 4:
+            return invalid(REASON_NO_TAIL, pol_name, measured_m, n_prof)
+        n_tail = int(np.count_nonzero(arc_st <= min(tip_arc, lpx)))
+        detected_fraction = float(np.count_nonzero(use & (arc_st <= lpx))) / max(n_tail, 1)
+
+        cen = c_st + c[:, None] * nrm
+        s_fit = np.concatenate([[0.0], arc_st[use]])
+        u_fit = np.concatenate([[u0], cen[use, 0]])
+        v_fit = np.concatenate([[v0], cen[use, 1]])
+        n_fit = np.concatenate([[[0.0, 0.0]], nrm[use]])
+        wts = np.ones(s_fit.size)
+        wts[0] = 50.0
+        s_max = float(s_fit[-1])
+        deg = self._fit_degree(s_max, s_fit.size)
+        resid_rms = 0.0
+        for _ in range(2):
+            coef2 = self._cheb_fit(s_fit, u_fit, v_fit, wts, s_max, deg)
+            fit = self._cheb_eval(coef2, s_fit, s_max)
+            lat = (u_fit - fit[:, 0]) * n_fit[:, 0] + (v_fit - fit[:, 1]) * n_fit[:, 1]
+            mad = float(np.median(np.abs(lat[1:])))
+            resid_rms = 1.4826 * mad
+            limit = max(4.0 * resid_rms, cfg.outlier_px)
+            wts[1:] = np.where(np.abs(lat[1:]) <= limit, 1.0, 0.0)
+            if np.count_nonzero(wts[1:]) < deg + 2:
+                wts[1:] = 1.0
+                break
+
+        # length constraint and resampling to equal arc length
+        dense_s = np.linspace(0.0, s_max, max(200, int(s_max)))
+        curve = self._cheb_eval(coef2, dense_s, s_max)
+        arc = np.concatenate(
+            [[0.0], np.cumsum(np.hypot(np.diff(curve[:, 0]), np.diff(curve[:, 1])))]
+        )
+        arc_total = float(arc[-1])
+        s_out = np.linspace(0.0, lpx, cfg.n_samples)
+        u_out = np.interp(s_out, arc, curve[:, 0])
+        v_out = np.interp(s_out, arc, curve[:, 1])
+        beyond = s_out > arc_total
+        if np.any(beyond):
+            tu = curve[-1, 0] - curve[-2, 0]
+            tv = curve[-1, 1] - curve[-2, 1]
+            tn = math.hypot(tu, tv)
+            if tn > 1e-12:
+                extra = s_out[beyond] - arc_total
+                u_out[beyond] = curve[-1, 0] + extra * tu / tn
+                v_out[beyond] = curve[-1, 1] + extra * tv / tn
+        x_out, y_out = pixels_to_tail_base(cal, u_out, v_out)
+
+        length_error = tip_arc - lpx
+        reason = ""
+        if length_error < -tol:
+            reason = REASON_TIP_OCCLUDED
+            if left_frame or tip_arc < 0.1 * lpx:
+                reason = REASON_TIP_OCCLUDED if tip_arc >= 0.1 * lpx else REASON_NO_TAIL
+        elif length_error > tol:
+            reason = REASON_LENGTH_MISMATCH
+        snr = ref / max(noise_rel, 1e-6)
+        confidence = detected_fraction * math.exp(-0.5 * (length_error / max(tol, 1e-9)) ** 2)
+        confidence *= min(1.0, snr / 10.0) / (1.0 + max(0.0, resid_rms - 0.3))
+        confidence = float(min(1.0, max(0.0, confidence)))
+        valid = reason == ""
+        shape = TailShape(
+            t_s=t_s,
+            s_m=s_out * mpp,
+            x_m=x_out,
+            y_m=y_out,
+            valid=valid,
+            confidence=confidence if valid else 0.0,
+            reason=reason,
+            source="camera",
+            length_m=length,
+        )
+        return TrackResult(shape, pol_name, measured_m, detected_fraction, resid_rms, n_prof)
+
+
+def track_frame(
+    frame: np.ndarray,
+    cal: TailCalibration,
+    t_s: float = 0.0,
+    previous: TailShape | None = None,
+    config: TrackerConfig | None = None,
+) -> TailShape:
+    """Track the tail in one frame (see the module docstring for the method).
+
+    Args:
+        frame: mono8 (HxW) or bgr8 (HxWx3) uint8 image.
+        cal: The tail calibration.
+        t_s: Stamp of the frame [s].
+        previous: The previous frame's shape, for temporal continuity; optional.
+        config: Tracker tuning; defaults to `TrackerConfig()`.
+
+    Returns:
+        The centreline as ``config.n_samples`` points of equal arc length (s, x, y) in tail_base
+        [m] from the base (s = 0) to the tip (s = tail_length_m); invalid with a reason
+        ("no tail found", "tip occluded", "length mismatch") when not usable.
+    """
+    return TailTrackerCore(cal, config).track(frame, t_s, previous).shape
+
+
+@dataclass(slots=True)
+class TailTracker:
+    """A tracker that follows one tail through a sequence of frames.
+
+    It remembers the last valid shape (temporal continuity) and the wire polarity found on it,
+    and forgets both after ``forget_after`` consecutive invalid frames.
+
+    Attributes:
+        cal: The tail calibration.
+        config: Tracker tuning.
+        forget_after: Invalid frames after which the memory is dropped, >= 1.
+    """
+
+    cal: TailCalibration
+    config: TrackerConfig = field(default_factory=TrackerConfig)
+    forget_after: int = 5
+    _core: TailTrackerCore | None = field(default=None, init=False, repr=False)
+    _previous: TailShape | None = field(default=None, init=False, repr=False)
+    _polarity: str | None = field(default=None, init=False, repr=False)
+    _misses: int = field(default=0, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.forget_after < 1:
+            raise ValueError(f"forget_after must be >= 1, got {self.forget_after}")
+        self._core = TailTrackerCore(self.cal, self.config)
+
+    def reset(self) -> None:
+        """Forget the previous shape and polarity."""
+        self._previous = None
+        self._polarity = None
+        self._misses = 0
+
+    def track(
+        self,
+        frame: np.ndarray,
+        t_s: float,
+        clock: Callable[[], float] | None = None,
+        budget_s: float | None = None,
+    ) -> TrackResult:
+        """Track one frame, using and updating the memory of the previous frames.
+
+        Args:
+            frame: mono8 (HxW) or bgr8 (HxWx3) uint8 image.
+            t_s: Stamp of the frame [s].
+            clock: Monotonic clock [s], used only with ``budget_s``.
+            budget_s: Time budget of this frame [s] (e.g. one frame period).
+
+        Returns:
+            The shape and diagnostics of this frame.
+        """
+        assert self._core is not None
+        result = self._core.track(frame, t_s, self._previous, self._polarity, clock, budget_s)
+        if result.shape.valid:
+            self._previous = result.shape
+            self._polarity = result.polarity
+            self._misses = 0
+        else:
+            self._misses += 1
+            if self._misses >= self.forget_after:
+                self.reset()
+        return result

@@ -1,0 +1,119 @@
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rclpy.parameter import Parameter
+
+from robochlam_msgs.msg import Actuation, TailShape, ThrustPrediction
+from robochlam_nodes.ehd.methods import predict
+from robochlam_nodes.ehd.scene import paper_scene
+from robochlam_nodes.nodes.model_node import ModelNode
+from robochlam_nodes.ros.qos import STATE
+
+
+def _actuation(t, phase, amplitude=0.435, omega=1.31, effective=None):
+    msg = Actuation(
+        amplitude=amplitude,
+        effective_amplitude=effective or amplitude,
+        angular_frequency=omega,
+        phase=phase,
+        base_angle=amplitude * math.sin(phase),
+        state=Actuation.STATE_RUNNING,
+    )
+    msg.header.stamp.sec = int(t)
+    msg.header.stamp.nanosec = int((t % 1) * 1e9)
+    return msg
+
+
+def _model(ros, **overrides):
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return ros.add(ModelNode(context=ros.context, parameter_overrides=params))
+
+
+def _publisher(ros):
+    node = ros.node("actuation_source")
+    pub = node.create_publisher(Actuation, "/robochlam/actuator/actuation", STATE)
+    ros.wait_for_subscribers(pub)
+    return pub
+
+
+def test_predicted_thrust_is_the_linear_force_at_the_actuation_phase(ros):
+    _model(ros, method="linear")
+    thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    pub = _publisher(ros)
+    phases = np.linspace(0.0, 2 * math.pi, 9)[:-1]
+    for i, phase in enumerate(phases):
+        pub.publish(_actuation(10.0 + 0.1 * i, phase))
+    ros.spin_until(lambda: len(thrust) >= len(phases), what="predicted thrust")
+    reference = predict(paper_scene(1.31, 0.435), method="linear")
+    for msg, phase in zip(thrust, phases, strict=True):
+        assert msg.header.frame_id == "swimmer_body"
+        assert math.isclose(
+            msg.wrench.force.x, reference.force_at(phase), rel_tol=1e-9, abs_tol=1e-15
+        )
+    # Stamped to match the actuation used.
+    assert thrust[3].header.stamp.sec == 10 and abs(thrust[3].header.stamp.nanosec - 3e8) < 10
+
+
+def test_prediction_record_and_shape_are_published_with_the_scene(ros):
+    _model(ros, method="linear", prediction_rate_hz=100.0)
+    records = ros.collect(ThrustPrediction, "/robochlam/model/prediction", STATE)
+    shapes = ros.collect(TailShape, "/robochlam/tail/shape/predicted", STATE)
+    pub = _publisher(ros)
+    ros.spin_until(
+        lambda: (pub.publish(_actuation(20.0 + len(records), 1.0)), bool(records and shapes))[1],
+        what="prediction record and shape",
+    )
+    rec = records[0]
+    assert rec.method == "linear"
+    assert math.isclose(rec.dimensionless_length, 2.20, abs_tol=0.01)
+    assert rec.mean_force > 0 and rec.converged
+    shape = shapes[0]
+    assert shape.header.frame_id == "tail_base" and shape.valid
+    assert len(shape.s) == len(shape.x) == len(shape.y) > 10
+
+
+def test_auto_replaces_the_linear_prediction_by_the_chosen_method_without_blocking(ros):
+    node = _model(ros, method="auto")
+    pub = _publisher(ros)
+    records = ros.collect(ThrustPrediction, "/robochlam/model/prediction", STATE)
+    expected = predict(paper_scene(1.31, 0.814), method="auto").method
+    t = [30.0]
+
+    def step():
+        t[0] += 0.2
+        pub.publish(_actuation(t[0], 0.5, amplitude=0.814))
+        return bool(records) and records[-1].method == expected
+
+    ros.spin_until(step, timeout_s=60, what=f"a {expected} prediction")
+    assert node.prediction.method == expected
+
+
+def test_bad_scene_parameters_are_rejected_with_the_reason(ros):
+    node = _model(ros)
+    result = node.set_parameters([Parameter("method", value="spectral")])[0]
+    assert not result.successful and "method must be one of" in result.reason
+    result = node.set_parameters([Parameter("length_m", value=-0.2)])[0]
+    assert not result.successful
+    assert node.params.value.length_m == 0.2
+
+
+def test_malformed_actuation_is_counted_on_diagnostics_and_nothing_non_finite_is_published(ros):
+    _model(ros, method="linear")
+    thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+    pub = _publisher(ros)
+    pub.publish(_actuation(40.0, float("nan")))
+    pub.publish(_actuation(40.1, 1.0))
+
+    def counted():
+        for array in diagnostics:
+            for status in array.status:
+                if any(kv.key == "malformed_actuation" and kv.value == "1" for kv in status.values):
+                    return True
+        return False
+
+    ros.spin_until(lambda: counted() and len(thrust) >= 1, timeout_s=15, what="malformed count")
+    assert all(math.isfinite(m.wrench.force.x) for m in thrust)
+    assert len(thrust) == 1

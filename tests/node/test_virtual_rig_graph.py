@@ -1,0 +1,139 @@
+"""The virtual rig in one process: actuator -> virtual rig -> (pty ADC) -> strain gauge."""
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
+
+from robochlam_msgs.msg import CorrectedTrial, StrainGauge
+from robochlam_msgs.srv import Tare
+from robochlam_nodes.ehd.methods import predict
+from robochlam_nodes.ehd.scene import paper_scene
+from robochlam_nodes.nodes.actuator_node import ActuatorNode
+from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
+from robochlam_nodes.nodes.virtual_rig_node import VirtualRigNode
+from robochlam_nodes.ros.qos import SENSOR, STATE
+
+
+def _nodes(ros, actuator=(), rig=(), gauge=()):
+    a = ros.add(
+        ActuatorNode(
+            context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in actuator]
+        )
+    )
+    r = ros.add(
+        VirtualRigNode(
+            context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in rig]
+        )
+    )
+    g = ros.add(
+        StrainGaugeNode(
+            context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in gauge]
+        )
+    )
+    return a, r, g
+
+
+def test_virtual_rig_streams_gauge_samples_and_frames(ros):
+    _, rig, _ = _nodes(ros)
+    readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
+    frames = ros.collect(Image, "/robochlam/camera/image_raw", SENSOR)
+    ros.spin_until(
+        lambda: len(readings) >= 500 and len(frames) >= 3,
+        timeout_s=60,
+        what="gauge readings and frames",
+    )
+    stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in readings])
+    # 1 kHz from the device clock: the stamps keep the sample spacing.
+    assert np.median(np.diff(stamps)) == pytest.approx(1e-3, rel=1e-3)
+    assert all(r.provisional for r in readings)
+    assert frames[-1].encoding == "mono8" and (frames[-1].width, frames[-1].height) == (720, 480)
+    assert (rig.device_dir / "tail_calibration.yaml").is_file()
+
+
+def _tare(ros, client, end, duration=0.3):
+    future = client.call_async(Tare.Request(duration=duration, end_of_trial=end))
+    ros.spin_until(future.done, timeout_s=30, what="tare reply")
+    reply = future.result()
+    assert reply.success, reply.message
+    return reply
+
+
+def _trigger(ros, name):
+    client = ros.node(f"client_{len(ros.nodes)}").create_client(Trigger, name)
+    ros.spin_until(client.service_is_ready, what=f"service {name}")
+    future = client.call_async(Trigger.Request())
+    ros.spin_until(future.done, what=f"reply of {name}")
+    assert future.result().success
+
+
+@pytest.mark.slow
+def test_measured_mean_thrust_of_the_virtual_rig_matches_the_model_within_noise(ros):
+    """The paper's protocol: tare, run, stop, tare; the corrected trial comes in one message."""
+    omega = 5.24  # calL = 3.11: a short period, so whole cycles come quickly
+    _nodes(
+        ros,
+        actuator=[("angular_frequency_rad_s", omega), ("ramp_time_s", 0.0), ("autostart", False)],
+        rig=[("stiffness_factor", 1.0)],
+    )
+    trials = ros.collect(CorrectedTrial, "/robochlam/strain_gauge/corrected_trial", STATE)
+    readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
+    ros.spin_until(lambda: len(readings) >= 10, timeout_s=60, what="gauge readings")
+    tare = ros.node("tare_client").create_client(Tare, "/robochlam/strain_gauge/tare")
+    ros.spin_until(tare.service_is_ready, what="tare service")
+    period = 2 * math.pi / omega
+    _tare(ros, tare, end=False)
+    clock = ros.nodes[0].get_clock()
+    t_start = clock.now().nanoseconds * 1e-9
+    _trigger(ros, "/robochlam/actuator/start")
+    ros.spin_until(
+        lambda: clock.now().nanoseconds * 1e-9 > t_start + 5 * period,
+        timeout_s=60,
+        what="five periods",
+    )
+    _trigger(ros, "/robochlam/actuator/stop")
+    ros.spin_for(3 * period)  # ramp down (two periods) and let the tail relax
+    _tare(ros, tare, end=True)
+    ros.spin_until(lambda: bool(trials), what="corrected trial")
+    t = np.asarray(trials[0].t)
+    f = np.asarray(trials[0].force)
+    window = (t >= t_start + 2 * period) & (t < t_start + 4 * period)
+    # Every sample of the window arrived (1 kHz), so the mean is over two whole periods.
+    assert window.sum() == pytest.approx(2 * period * 1000, abs=3)
+    measured = f[window].mean()
+    expected = predict(paper_scene(omega, 0.435), method="nonlinear").mean_force_n
+    noise = 0.5 * 1e-4 / math.sqrt(window.sum())  # 0.5 N/V x 0.1 mV / sqrt(n)
+    # 2 %: the virtual tail is stepped on the commanded path (100 Hz commands).
+    assert measured == pytest.approx(expected, abs=5 * noise + 0.02 * abs(expected))
+
+
+def test_tare_at_start_and_end_of_trial_publishes_the_drift_corrected_series(ros):
+    # Actuator idle (no load): the gauge sees only the offset, the drift and noise.
+    _nodes(ros, actuator=[("autostart", False)], rig=[("drift_rate_v_per_s", 1e-3)])
+    trials = ros.collect(CorrectedTrial, "/robochlam/strain_gauge/corrected_trial", STATE)
+    readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
+    ros.spin_until(lambda: len(readings) >= 10, timeout_s=60, what="gauge readings")
+    client = ros.node("tare_client").create_client(Tare, "/robochlam/strain_gauge/tare")
+    ros.spin_until(client.service_is_ready, what="tare service")
+
+    def call(end):
+        future = client.call_async(Tare.Request(duration=0.3, end_of_trial=end))
+        ros.spin_until(future.done, timeout_s=30, what="tare reply")
+        return future.result()
+
+    start = call(False)
+    assert start.success, start.message
+    assert start.zero_voltage == pytest.approx(0.05, abs=5e-3)
+    ros.spin_for(1.0)
+    end = call(True)
+    assert end.success, end.message
+    ros.spin_until(lambda: bool(trials), what="corrected trial")
+    trial = trials[0]
+    # 1 mV/s of drift at 0.5 N/V would read as +0.5 mN/s of thrust; corrected it is ~0.
+    force = np.array(trial.force)
+    assert abs(force.mean()) < 5 * 0.5 * 1e-4
+    raw_slope = (end.zero_voltage - start.zero_voltage) / (trial.end_time - trial.start_time)
+    assert raw_slope == pytest.approx(1e-3, rel=0.2)

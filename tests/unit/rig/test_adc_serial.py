@@ -1,0 +1,173 @@
+"""Serial ADC stream: parser robustness and a reader surviving a disconnect (pty fake)."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from robochlam_nodes.rig.adc_serial import (
+    LEVEL_ERROR,
+    LEVEL_OK,
+    LEVEL_WARN,
+    AdcLineParser,
+    AdcStreamReader,
+    FakeAdcDevice,
+    LinkState,
+    format_adc_sample,
+)
+
+pytestmark = pytest.mark.timeout(30)
+WAIT_S = 5.0
+
+
+def _lines(seqs):
+    return b"".join(format_adc_sample(s, 1000 * s, 500 + s) for s in seqs)
+
+
+def test_parser_yields_intact_samples_across_split_reads():
+    parser = AdcLineParser()
+    data = _lines(range(5))
+    out = []
+    for i in range(0, len(data), 3):
+        out += parser.feed(data[i : i + 3])
+    assert [s.seq for s in out] == [0, 1, 2, 3, 4]
+    assert out[2].t_us == 2000 and out[2].voltage_v == pytest.approx(502e-6)
+    assert parser.stats.garbage_lines == 0 and parser.stats.samples == 5
+
+
+def test_parser_skips_and_counts_garbage_and_damaged_lines():
+    parser = AdcLineParser()
+    good = _lines([0])
+    damaged = format_adc_sample(1, 1000, 501)
+    damaged = damaged[:4] + damaged[5:]  # a lost byte
+    merged = format_adc_sample(2, 2000, 502)[:-1] + format_adc_sample(3, 3000, 503)  # lost \n
+    noise = b"\x00\xff boot banner v1.2\n" + b"1,2,3\n" + b"x" * 200 + b"\n"
+    out = parser.feed(good + damaged + merged + noise + _lines([4, 5]))
+    assert [s.seq for s in out] == [0, 4, 5]
+    st = parser.stats
+    assert st.garbage_lines == 5  # damaged, merged, banner, unchecked line, overlong run
+    assert st.gaps == 1 and st.missing_samples == 3
+
+
+def test_parser_detects_gaps_duplicates_and_restarts():
+    parser = AdcLineParser()
+    out = parser.feed(_lines([10, 11, 15, 15, 16, 0, 1]))
+    assert [s.seq for s in out] == [10, 11, 15, 16, 0, 1]
+    st = parser.stats
+    assert (st.gaps, st.missing_samples, st.duplicates, st.restarts) == (1, 3, 1, 1)
+
+
+def test_parser_sequence_wraps_without_a_gap():
+    parser = AdcLineParser()
+    out = parser.feed(_lines([2**32 - 1]) + _lines([0]))
+    assert len(out) == 2 and parser.stats.gaps == 0 and parser.stats.restarts == 0
+
+
+def test_partial_line_discarded_at_disconnect_is_counted():
+    parser = AdcLineParser()
+    parser.feed(_lines([0]) + format_adc_sample(1, 1000, 1)[:6])
+    parser.discard_partial()
+    assert [s.seq for s in parser.feed(_lines([2]))] == [2]
+    assert parser.stats.partial_lines == 1 and parser.stats.missing_samples == 1
+
+
+def _count(n):
+    return lambda st: st.stats.samples >= n
+
+
+def test_reader_streams_from_the_pty_fake_with_garbage_and_lost_bytes(tmp_path):
+    link = tmp_path / "ttyADC"
+    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+        truth = dev.emit(50, drop_byte_in=frozenset({7, 30}))
+        dev.emit_raw(b"garbage!!\n")
+        truth += dev.emit(50)
+        assert reader.wait_for(lambda st: st.stats.samples >= len(truth), WAIT_S)
+        got = reader.drain()
+        assert got == truth
+        status = reader.status()
+        assert status.level == LEVEL_WARN and "3 bad lines" in status.message
+        assert reader.status().level == LEVEL_OK
+        assert status.stats.missing_samples == 2
+
+
+def test_reader_survives_disconnect_and_loses_no_intact_sample(tmp_path):
+    link = tmp_path / "ttyADC"
+    dev = FakeAdcDevice(link)
+    dev.connect()
+    reader = AdcStreamReader(link, read_timeout_s=0.02, backoff_initial_s=0.01,
+                             backoff_max_s=0.05)
+    with reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+        truth = dev.emit(40)
+        sent = sum(len(dev.sample_line(s)) for s in range(40)) + 5
+        dev.emit_raw(dev.sample_line(dev.seq)[:5])  # the device dies mid-line
+        dev.skip(1)
+        assert reader.wait_for(lambda st: st.stats.bytes_received == sent, WAIT_S)
+        dev.disconnect()
+        assert reader.wait_for(lambda st: st.state is LinkState.RECONNECTING, WAIT_S)
+        down = reader.status()
+        assert down.level == LEVEL_ERROR and "reconnecting" in down.message
+        dev.connect()
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED and st.reconnects == 1,
+                               WAIT_S)
+        truth += dev.emit(40)
+        assert reader.wait_for(_count(80), WAIT_S)
+        got = reader.drain()
+    dev.disconnect()
+    assert got == truth
+    st = reader.status().stats
+    assert st.partial_lines == 1 and st.missing_samples == 1 and st.gaps == 1
+    assert reader.status().state is LinkState.STOPPED
+
+
+def test_reader_reports_error_while_the_device_is_absent_and_stops_promptly(tmp_path):
+    reader = AdcStreamReader(tmp_path / "absent", backoff_initial_s=0.01, backoff_max_s=0.02)
+    with reader:
+        assert reader.wait_for(lambda st: bool(st.last_error), WAIT_S)
+        status = reader.status()
+        assert status.level == LEVEL_ERROR and status.state is LinkState.CONNECTING
+    assert reader.status().state is LinkState.STOPPED
+
+
+def test_reader_and_fake_close_every_descriptor(tmp_path):
+    before = set(os.listdir("/proc/self/fd"))
+    link = tmp_path / "ttyADC"
+    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+        dev.emit(5)
+        assert reader.wait_for(_count(5), WAIT_S)
+    assert set(os.listdir("/proc/self/fd")) <= before
+    assert not link.exists()
+
+
+class ManualClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_streaming_fake_prints_samples_due_by_its_clock(tmp_path):
+    link = tmp_path / "ttyADC"
+    clock = ManualClock()
+    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+        dev.start_streaming(1000.0, clock=clock, batch_s=0.005)
+        clock.t = 0.25
+        assert reader.wait_for(_count(250), WAIT_S)
+        clock.t = 0.5
+        assert reader.wait_for(_count(500), WAIT_S)
+        dev.stop_streaming()
+        got = reader.drain()
+    assert [s.seq for s in got] == list(range(500))
+    assert got[-1].t_us == 499_000
+
+
+def test_fake_drops_what_an_absent_reader_leaves_instead_of_blocking(tmp_path):
+    with FakeAdcDevice(tmp_path / "ttyADC") as dev:
+        dev.emit(5000)  # about 60 kB: more than the pty holds, nobody reads
+        assert dev.dropped_bytes > 0
+        assert dev.seq == 5000

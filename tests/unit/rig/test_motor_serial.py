@@ -1,0 +1,148 @@
+"""Motor controller protocol: the pyserial client against the fake device on a pty."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import pytest
+
+from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator, ScotchYokeLever
+from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
+from robochlam_nodes.rig.lineproto import FrameError, checksum, frame, unframe
+from robochlam_nodes.rig.motor_serial import FakeMotorController, MotorController, MotorDrive
+
+pytestmark = pytest.mark.timeout(20)
+
+
+class ManualClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock():
+    return ManualClock()
+
+
+@pytest.fixture
+def device(clock):
+    with FakeMotorController(clock=clock, max_speed_rad_s=10.0) as dev:
+        yield dev
+
+
+@pytest.fixture
+def client(device):
+    with MotorController(device.port, timeout_s=1.0) as c:
+        yield c
+
+
+def test_frame_round_trip_and_checksum_rejection():
+    assert frame("STOP") == b"STOP*%02X\n" % checksum(b"STOP")
+    assert unframe(frame("SPEED 1.5")) == "SPEED 1.5"
+    assert unframe(b"STOP\n") == "STOP"
+    with pytest.raises(FrameError, match="mismatch"):
+        unframe(b"STOP*00\n")
+    with pytest.raises(FrameError, match="no \\*HH"):
+        unframe(b"STOP\n", require_checksum=True)
+
+
+def test_identify_names_the_device(client):
+    assert client.identify() == "robochlam-fake-motor 1"
+
+
+def test_set_speed_then_angle_advances_with_device_time(client, device, clock):
+    client.set_speed(2.0)
+    assert client.read_speed() == pytest.approx(2.0)
+    first = client.read_angle()
+    clock.t += 0.5
+    second = client.read_angle()
+    assert second.t_us - first.t_us == 500_000
+    step = 2 * math.pi / 4096
+    assert second.crank_angle_rad - first.crank_angle_rad == pytest.approx(1.0, abs=step)
+    client.stop()
+    clock.t += 1.0
+    third = client.read_angle()
+    assert third.counts == client.read_angle().counts
+    assert third.crank_angle_rad == pytest.approx(second.crank_angle_rad, abs=2 * math.pi / 4096)
+
+
+def test_error_replies_raise_with_the_device_reason(client):
+    with pytest.raises(DeviceReplyError, match="limit") as info:
+        client.set_speed(50.0)
+    assert info.value.reason.startswith("limit")
+    with pytest.raises(DeviceReplyError, match="unknown-command"):
+        client.transact("JUMP")
+    with pytest.raises(DeviceReplyError, match="bad-argument"):
+        client.transact("SPEED fast")
+    # the device still answers after errors
+    client.set_speed(1.0)
+
+
+def test_silent_device_times_out(device):
+    with MotorController(device.port, timeout_s=0.2) as c:
+        device.silent = True
+        with pytest.raises(DeviceTimeoutError, match="did not answer"):
+            c.read_angle()
+        device.silent = False
+        assert c.identify().startswith("robochlam-fake-motor")
+
+
+def test_close_is_clean_and_further_use_raises(device):
+    c = MotorController(device.port, timeout_s=0.5)
+    c.identify()
+    c.close()
+    c.close()
+    assert not c.is_open
+    with pytest.raises(DeviceError, match="closed"):
+        c.read_angle()
+
+
+def test_fake_stop_closes_its_descriptors(clock):
+    before = set(os.listdir("/proc/self/fd"))
+    dev = FakeMotorController(clock=clock)
+    dev.start()
+    with MotorController(dev.port, timeout_s=0.5) as c:
+        c.identify()
+    dev.stop()
+    dev.stop()
+    assert set(os.listdir("/proc/self/fd")) <= before | set()
+
+
+def test_missing_port_is_a_device_error(tmp_path):
+    with pytest.raises(DeviceError, match="cannot open motor controller"):
+        MotorController(str(tmp_path / "no-such-tty"))
+
+
+def test_client_works_on_a_pyserial_url_loopback():
+    # loop:// echoes the command back: a valid frame but not a reply the client expects
+    with MotorController("loop://", timeout_s=0.2) as c, pytest.raises(DeviceError):
+        c.identify()
+
+
+def test_documented_frame_example_is_correct():
+    assert frame("STOP") == b"STOP*18\n"  # docs/serial_protocols.md
+    assert frame("1234,1234000,-5120") == b"1234,1234000,-5120*1B\n"
+
+
+def test_motor_drive_follows_the_generator_and_reads_the_lever_angle(client, device, clock):
+    gen = ActuationGenerator(ActuationConfig(0.435, 1.5, 0.0, 0.0))
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.04)
+    drive = MotorDrive(client, yoke)
+    drive.set_zero()
+    assert drive.command(gen.sample(0.0))  # IDLE: STOP
+    gen.start(0.0)
+    assert drive.command(gen.sample(0.0))
+    assert not drive.command(gen.sample(0.5))  # same speed: nothing sent
+    assert device.commands[-1] == "SPEED 1.500000"
+    clock.t += 0.7
+    reading = drive.read()
+    assert reading.crank_angle_rad == pytest.approx(1.05, abs=2 * math.pi / 4096)
+    assert reading.base_angle_rad == pytest.approx(math.atan(math.tan(0.435) * math.sin(1.05)),
+                                                   abs=1e-3)
+    gen.stop(1.0, ramp_time_s=0.0)
+    assert drive.command(gen.sample(1.0))
+    assert device.commands[-1] == "STOP"

@@ -1,0 +1,223 @@
+"""Tail tracker against rendered frames of known shapes (see wire_scenes.py for the renderer).
+
+Tolerances are the measured figures with a margin (about 3x), all inside the goals of issue 5
+(lateral RMS <= 0.05 mm clean/realistic, <= 0.2 mm with dust, bubbles, low contrast; tip RMS
+<= 0.5 mm; >= 95 % of visible-tip frames valid; hidden tips flagged or within 3 mm).
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from dataclasses import replace
+from functools import cache
+
+import cv2
+import numpy as np
+import pytest
+from wire_scenes import CONDITIONS, Renderer, evaluate, render_sequence, scene_calibration_values
+
+from robochlam_nodes.vision import (
+    REASON_BUDGET,
+    REASON_LENGTH_MISMATCH,
+    REASON_NO_TAIL,
+    REASON_TIP_OCCLUDED,
+    FrameError,
+    TailCalibration,
+    TailTracker,
+    TrackerConfig,
+    track_frame,
+)
+
+N_FRAMES = 14
+MM = 1e-3
+
+
+@cache
+def _frames(name: str, n: int = N_FRAMES, start_s: float = 0.0):
+    return render_sequence(CONDITIONS[name], n, seed=7, start_s=start_s)
+
+
+def _run(name: str, n: int = N_FRAMES, start_s: float = 0.0):
+    scene = CONDITIONS[name]
+    tracker = TailTracker(TailCalibration(*scene_calibration_values(scene)))
+    return evaluate(scene, _frames(name, n, start_s), lambda f, t: tracker.track(f, t).shape)
+
+
+# (condition, lateral RMS limit [mm], tip RMS limit [mm])
+ACCURACY = [
+    ("clean", 0.01, 0.05),
+    ("realistic", 0.035, 0.15),
+    ("mjpg", 0.02, 0.06),
+    ("inverted", 0.01, 0.05),
+    ("low_contrast", 0.05, 0.15),
+    ("dust_bubbles", 0.06, 0.15),
+    ("large_amplitude", 0.04, 0.2),
+    ("occlusion_middle", 0.03, 0.06),
+]
+
+
+@pytest.mark.parametrize(("name", "lateral_mm", "tip_mm"), ACCURACY)
+def test_tracker_reaches_sub_pixel_accuracy_per_condition(name, lateral_mm, tip_mm):
+    stats = _run(name)
+    assert stats.visible >= N_FRAMES - 2
+    assert stats.valid_fraction >= 0.95, stats
+    assert stats.lateral_rms_m <= lateral_mm * MM, stats
+    assert stats.tip_rms_m <= tip_mm * MM, stats
+
+
+@pytest.mark.parametrize("direction", [90.0, 180.0, -45.0])
+def test_tracker_works_for_any_rest_direction(direction):
+    base = {90.0: (360.0, 470.0), 180.0: (610.0, 240.0), -45.0: (60.0, 40.0)}[direction]
+    scene = replace(CONDITIONS["clean"], rest_direction_deg=direction, base_pixel=base,
+                    length_m=0.16, noise_sigma=2.0)
+    frames = render_sequence(scene, 5, seed=3, start_s=0.4)
+    tracker = TailTracker(TailCalibration(*scene_calibration_values(scene)))
+    stats = evaluate(scene, frames, lambda f, t: tracker.track(f, t).shape)
+    assert stats.valid_visible == stats.visible == 5
+    assert stats.lateral_rms_m <= 0.01 * MM
+    assert stats.tip_rms_m <= 0.05 * MM
+
+
+def test_hidden_tip_frames_are_flagged_not_wrong():
+    stats = _run("occlusion", n=24)
+    assert stats.hidden >= 2  # the sequence does hide the tip
+    assert stats.hidden_wrong == 0
+    assert stats.hidden_flagged >= 1
+    assert stats.valid_fraction >= 0.95
+    assert stats.lateral_rms_m <= 0.02 * MM
+
+
+def test_auto_polarity_finds_dark_and_bright_wires():
+    for name, expected in (("clean", "dark"), ("inverted", "bright")):
+        scene = CONDITIONS[name]
+        cal = TailCalibration(*scene_calibration_values(scene))
+        t, frame, _ = _frames(name)[0]
+        result = TailTracker(cal).track(frame, t)
+        assert result.shape.valid
+        assert result.polarity == expected
+
+
+def test_bgr8_frame_gives_the_same_shape_as_mono8():
+    scene = CONDITIONS["clean"]
+    cal = TailCalibration(*scene_calibration_values(scene))
+    t, frame, _ = _frames("clean")[3]
+    mono = track_frame(frame, cal, t)
+    bgr = track_frame(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR), cal, t)
+    assert mono.valid and bgr.valid
+    np.testing.assert_allclose(bgr.y_m, mono.y_m, atol=1e-7)
+
+
+def test_shape_is_sampled_at_equal_arc_length_from_the_base():
+    scene = CONDITIONS["clean"]
+    cal = TailCalibration(*scene_calibration_values(scene))
+    t, frame, _ = _frames("clean")[5]
+    shape = track_frame(frame, cal, t, config=TrackerConfig(n_samples=51))
+    assert shape.valid and shape.source == "camera" and shape.reason == ""
+    assert shape.s_m.size == 51
+    np.testing.assert_allclose(shape.s_m, np.linspace(0.0, scene.length_m, 51), atol=1e-12)
+    assert math.hypot(shape.x_m[0], shape.y_m[0]) < 0.01 * MM
+    seg = np.hypot(np.diff(shape.x_m), np.diff(shape.y_m))
+    np.testing.assert_allclose(seg, scene.length_m / 50, rtol=0.01)
+    assert 0.5 < shape.confidence <= 1.0
+
+
+def test_blank_frame_reports_no_tail_found():
+    scene = CONDITIONS["clean"]
+    cal = TailCalibration(*scene_calibration_values(scene))
+    frame = np.full((480, 720), 180, np.uint8)
+    frame = frame + np.random.default_rng(1).integers(0, 3, frame.shape).astype(np.uint8)
+    shape = track_frame(frame, cal, 1.5)
+    assert not shape.valid
+    assert shape.reason == REASON_NO_TAIL
+    assert shape.confidence == 0.0 and shape.t_s == 1.5
+
+
+def test_wrong_calibrated_length_is_reported():
+    scene = CONDITIONS["clean"]
+    t, frame, _ = _frames("clean")[2]
+    mpp, base, direction, _ = scene_calibration_values(scene)
+    too_short = track_frame(frame, TailCalibration(mpp, base, direction, 0.17), t)
+    assert not too_short.valid and too_short.reason == REASON_LENGTH_MISMATCH
+    # a wire that ends early looks like a hidden tip: the tracker cannot tell them apart
+    too_long = track_frame(frame, TailCalibration(mpp, base, direction, 0.23), t)
+    assert not too_long.valid and too_long.reason == REASON_TIP_OCCLUDED
+
+
+def test_time_budget_abandons_the_frame():
+    scene = CONDITIONS["clean"]
+    tracker = TailTracker(TailCalibration(*scene_calibration_values(scene)))
+    t, frame, _ = _frames("clean")[0]
+    ticks = iter(np.arange(0.0, 100.0, 0.001))
+
+    def clock() -> float:
+        return float(next(ticks))
+
+    result = tracker.track(frame, t, clock=clock, budget_s=0.01)
+    assert not result.shape.valid and result.shape.reason == REASON_BUDGET
+    assert result.n_profiles <= 12
+    ok = tracker.track(frame, t, clock=clock, budget_s=10.0)
+    assert ok.shape.valid
+
+
+def test_previous_shape_carries_the_march_across_an_occluder():
+    stats = _run("occlusion_middle", n=8, start_s=0.1)
+    assert stats.valid_visible == stats.visible
+    assert stats.lateral_max_m <= 0.3 * MM
+
+
+def test_tracker_forgets_its_memory_after_invalid_frames():
+    scene = CONDITIONS["clean"]
+    tracker = TailTracker(TailCalibration(*scene_calibration_values(scene)), forget_after=2)
+    t, frame, _ = _frames("clean")[0]
+    assert tracker.track(frame, t).shape.valid
+    blank = np.full((480, 720), 200, np.uint8)
+    tracker.track(blank, t)
+    assert tracker._previous is not None
+    tracker.track(blank, t)
+    assert tracker._previous is None and tracker._polarity is None
+
+
+def test_bad_frames_raise_frame_error():
+    cal = TailCalibration(4e-4, (10.0, 10.0), 0.0, 0.1)
+    with pytest.raises(FrameError, match="uint8"):
+        track_frame(np.zeros((48, 72), np.float32), cal)
+    with pytest.raises(FrameError, match="shape"):
+        track_frame(np.zeros((48, 72, 4), np.uint8), cal)
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="step_px"):
+        TrackerConfig(step_px=1.0)
+    with pytest.raises(ValueError, match="polarity"):
+        TrackerConfig(polarity="grey")
+    with pytest.raises(ValueError, match="n_samples"):
+        TrackerConfig(n_samples=1)
+
+
+def test_renderer_draws_a_wire_of_the_requested_contrast():
+    # guards the ground truth itself: a straight wire's profile integrates to width * contrast
+    scene = replace(CONDITIONS["clean"], base_amplitude_rad=0.0, wave_amplitude_rad=0.0,
+                    noise_sigma=0.0, base_pixel=(100.0, 240.3))
+    frame = Renderer(scene, 0).render(0.0, 0).astype(float)
+    column = frame[230:251, 300]
+    deficit = (scene.background - column).sum()
+    expected = scene.wire_width_px * (scene.background - scene.wire_level)
+    assert deficit == pytest.approx(expected, rel=0.03)
+    centre = 230 + ((scene.background - column) * np.arange(21)).sum() / deficit
+    assert centre == pytest.approx(240.3, abs=0.05)
+
+
+def test_vision_imports_without_rclpy():
+    code = (
+        "import sys; sys.modules['rclpy'] = None; "
+        "import robochlam_nodes.vision, robochlam_nodes.vision.tracker, "
+        "robochlam_nodes.cli.track"
+    )
+    env_path = str(__import__("pathlib").Path(__file__).resolve().parents[3] / "robochlam_nodes")
+    proc = subprocess.run(
+        [sys.executable, "-c", f"import sys; sys.path.insert(0, {env_path!r}); {code}"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
