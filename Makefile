@@ -52,8 +52,15 @@ test: lint
 	$(IN_ENV) python -m pytest $(PYTEST_ARGS) || { rc=$$?; \
 		[ $$rc -ne 5 ] || echo "ERROR: pytest collected no tests" >&2; exit $$rc; }
 
-bench: setup
-	$(IN_ENV) robochlam bench all $(ARGS)
+BENCH_STAMP := $(VENV)/.robochlam-bench-installed
+$(BENCH_STAMP): $(VENV_STAMP) requirements/bench.txt
+	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
+		-r requirements/bench.txt -c requirements/constraints.txt
+	@touch $@
+
+# ARGS selects one benchmark and its options: make bench ARGS="model --quick"
+bench: setup $(BENCH_STAMP)
+	$(IN_ENV) robochlam bench $(or $(ARGS),all)
 
 lock: $(VENV_STAMP)
 	( echo "# Exact versions of every package in the environment (pip constraints). Regenerate with: make lock"; \

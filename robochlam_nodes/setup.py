@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    package_data={PACKAGE: ["config/*"]},
+    package_data={PACKAGE: ["ehd/data/*.json"]},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="robochlam",

@@ -109,3 +109,30 @@ def test_stop_service_ramps_down_to_idle(ros):
         lambda: actuations and actuations[-1].state == Actuation.STATE_IDLE, what="idle after stop"
     )
     assert actuations[-1].effective_amplitude == 0.0
+
+
+def test_serial_motor_backend_drives_the_fake_controller_and_reads_the_lever_angle(ros):
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+    from robochlam_nodes.rig.motor_serial import FakeMotorController
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController() as motor:
+        node = _actuator(
+            ros,
+            motor_port=motor.port,
+            crank_radius_m=yoke.crank_radius_m,
+            lever_length_m=yoke.lever_length_m,
+            ramp_time_s=0.0,
+            angular_frequency_rad_s=2.0,
+        )
+        joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+        ros.spin_until(lambda: len(joints) >= 30, timeout_s=30, what="joint states")
+        assert any(c.startswith("SPEED") for c in motor.commands)
+        angles = [m.position[0] for m in joints]
+        # The encoder-driven lever angle moves and stays within the mechanism's amplitude.
+        assert max(abs(a) for a in angles) <= yoke.amplitude_rad + 1e-6
+        assert max(angles) - min(angles) > 0.05
+        ros.nodes.remove(node)
+        ros.executor.remove_node(node)
+        node.destroy_node()
+        assert motor.commands[-1].startswith("STOP")

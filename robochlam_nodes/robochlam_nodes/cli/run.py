@@ -8,12 +8,23 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+import yaml
+
+from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment
 
+if TYPE_CHECKING:
+    from robochlam_nodes.rig.config import RigConfig
+
+VIRTUAL_RIG = "robochlam_nodes.nodes.virtual_rig_node"
+MONITOR = "robochlam_nodes.nodes.monitor_node"
+CAMERA = "robochlam_nodes.nodes.camera_node"
 #: Node modules of the graph, in start order (each exposes ``NODE``, its Node class).
 GRAPH = (
     "robochlam_nodes.nodes.actuator_node",
@@ -38,18 +49,65 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no live terminal view")
 
 
-def _ros_args(args: argparse.Namespace) -> list[str]:
+def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
+    """Node parameters (by node) that select the backends of a rig configuration."""
+    out: dict[str, dict[str, object]] = {}
+    a = rig.actuator
+    if a.backend == "serial":
+        out["actuator"] = {
+            "motor_port": a.port,
+            "motor_baudrate": a.baudrate,
+            "crank_radius_m": a.crank_radius_m,
+            "lever_length_m": a.lever_length_m,
+            "counts_per_rev": a.counts_per_rev,
+            "amplitude_rad": float(a.yoke().amplitude_rad),
+        }
+    g = rig.strain_gauge
+    if g.backend == "serial":
+        out["strain_gauge"] = {"port": g.port, "baudrate": g.baudrate}
+        if g.calibration_file:
+            out["strain_gauge"]["calibration_file"] = g.calibration_file
+    c = rig.camera
+    if c.backend != "virtual":
+        out["camera"] = {
+            "source": c.device if c.backend == "v4l2" else c.path,
+            "mono": c.mono,
+            "loop": c.loop,
+        }
+        out["virtual_rig"] = {"frame_rate_hz": 0.0}
+    return out
+
+
+def _graph(rig: RigConfig | None) -> list[str]:
+    modules = list(GRAPH)
+    if rig is not None:
+        if not rig.needs_virtual_rig:
+            modules.remove(VIRTUAL_RIG)
+        if rig.camera.backend != "virtual":
+            modules.insert(modules.index(MONITOR), CAMERA)
+    return modules
+
+
+def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) -> list[str]:
     files = [config_file("robochlam.yaml"), *args.params]
+    if rig is not None:
+        overrides = {
+            f"{NAMESPACE}/{node}": {"ros__parameters": values}
+            for node, values in rig_parameters(rig).items()
+        }
+        path = workdir / "rig_parameters.yaml"
+        path.write_text(yaml.safe_dump(overrides, sort_keys=False))
+        files.insert(1, path)
     out: list[str] = []
     for f in files:
         out += ["--params-file", str(f)]
     return out
 
 
-def _modules(args: argparse.Namespace) -> list[str]:
-    modules = list(GRAPH)
+def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
+    modules = _graph(rig)
     if args.quiet:
-        modules.remove("robochlam_nodes.nodes.monitor_node")
+        modules.remove(MONITOR)
     return modules
 
 
@@ -57,31 +115,38 @@ def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    if args.rig is not None:
-        raise ValueError("--rig: hardware rig configurations are not available in this version")
     if args.record is not None:
         raise ValueError("--record: recording is not available in this version")
-    if args.processes:
-        return _run_processes(args)
-    return _run_in_process(args)
+    if args.rig is not None:
+        from robochlam_nodes.rig.config import load_rig_config
+
+        rig = load_rig_config(args.rig)
+    else:
+        rig = None
+    with tempfile.TemporaryDirectory(prefix="robochlam-run-") as workdir:
+        modules = _modules(args, rig)
+        ros_args = _ros_args(args, rig, Path(workdir))
+        if args.processes:
+            return _run_processes(args, modules, ros_args)
+        return _run_in_process(args, modules, ros_args)
 
 
-def _run_in_process(args: argparse.Namespace) -> int:
+def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
     import importlib
 
     from robochlam_nodes.ros.compose import spin_nodes
 
-    node_types = [importlib.import_module(m).NODE for m in _modules(args)]
+    node_types = [importlib.import_module(m).NODE for m in modules]
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
-        args=["robochlam", "--ros-args", *_ros_args(args)],
+        args=["robochlam", "--ros-args", *ros_args],
         dds=args.dds,
         on_spin=None if deadline is None else (lambda: time.monotonic() < deadline),
     )
 
 
-def _run_processes(args: argparse.Namespace) -> int:
+def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
     from robochlam_nodes.ros.compose import start_node_processes, stop_processes
 
     env = dds_environment(args.dds)
@@ -91,7 +156,7 @@ def _run_processes(args: argparse.Namespace) -> int:
         stop["now"] = True
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    children = start_node_processes(_modules(args), _ros_args(args), env=env)
+    children = start_node_processes(modules, ros_args, env=env)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):

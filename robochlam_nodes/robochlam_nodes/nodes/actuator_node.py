@@ -17,6 +17,7 @@ finite) answers with the reason and changes nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -41,9 +42,11 @@ from robochlam_nodes.rig.actuation import (
     ActuationLimits,
     ActuationSample,
     ActuationState,
+    ScotchYokeLever,
     omega_for_dimensionless_length,
 )
-from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.rig.errors import DeviceError, RigError
+from robochlam_nodes.rig.motor_serial import MotorController, MotorDrive
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
@@ -96,8 +99,27 @@ class ActuatorParams:
         default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
     )
 
+    motor_port: str = field(
+        default="",
+        metadata=param("motor controller serial port; empty: no motor (virtual)", read_only=True),
+    )
+    motor_baudrate: int = field(
+        default=115200, metadata=param("motor line speed [baud]", 300, 4_000_000, read_only=True)
+    )
+    crank_radius_m: float = field(
+        default=0.0, metadata=param("Scotch-yoke crank radius r [m]", 0.0, 1.0, read_only=True)
+    )
+    lever_length_m: float = field(
+        default=0.0, metadata=param("lever length l [m]", 0.0, 10.0, read_only=True)
+    )
+    counts_per_rev: int = field(
+        default=4096, metadata=param("encoder counts per crank turn", 1, 10_000_000, read_only=True)
+    )
+
     def __post_init__(self) -> None:
         self.limits().check(self.actuation_config())
+        if self.motor_port and not (self.crank_radius_m > 0 and self.lever_length_m > 0):
+            raise ValueError("a motor needs crank_radius_m > 0 and lever_length_m > 0")
 
     def omega(self) -> float:
         """The commanded angular frequency [rad/s]."""
@@ -159,6 +181,20 @@ class ActuatorNode(Node):
         self.create_service(Trigger, "actuator/stop", self._on_stop)
         self.create_service(SetActuation, "actuator/set_actuation", self._on_set_actuation)
         self._last_t = -math.inf
+        self.drive: MotorDrive | None = None
+        if p.motor_port:
+            yoke = ScotchYokeLever(p.crank_radius_m, p.lever_length_m)
+            controller = MotorController(
+                p.motor_port, baudrate=p.motor_baudrate, counts_per_rev=p.counts_per_rev
+            )
+            self._controller = controller
+            self.drive = MotorDrive(controller, yoke, counts_per_rev=p.counts_per_rev)
+            self.drive.set_zero()
+            if abs(yoke.amplitude_rad - p.amplitude_rad) > 1e-3:
+                self.get_logger().warning(
+                    f"the mechanism sets the amplitude: {yoke.amplitude_rad:.4f} rad, "
+                    f"not amplitude_rad = {p.amplitude_rad:.4f}"
+                )
         if p.autostart:
             self.generator.start(self._now())
         self._timer = self.create_timer(1.0 / p.publish_rate_hz, self._on_timer)
@@ -177,9 +213,22 @@ class ActuatorNode(Node):
             config.amplitude_rad, config.angular_frequency_rad_s, config.ramp_time_s, self._now()
         )
 
+    def destroy_node(self) -> None:
+        """Stop the motor (if any) and destroy the node."""
+        if self.drive is not None:
+            try:
+                self._controller.stop()
+            except DeviceError as error:
+                self.get_logger().error(f"could not stop the motor: {error}")
+            finally:
+                self._controller.close()
+        super().destroy_node()
+
     def _on_timer(self) -> None:
         t = self._now()
         sample = self.generator.sample(t)
+        if self.drive is not None:
+            sample = self._drive(sample)
         # Stamped with the time the angle was computed for (not a later clock read).
         joint, msg = sample_to_msgs(sample, seconds_to_stamp(t))
         self._joint_pub.publish(joint)
@@ -192,6 +241,19 @@ class ActuatorNode(Node):
             angular_frequency_rad_s=f"{sample.angular_frequency_rad_s:.4f}",
             cycle=sample.cycle,
         )
+
+    def _drive(self, sample: ActuationSample) -> ActuationSample:
+        """Command the motor and publish the base angle its encoder reads back."""
+        assert self.drive is not None
+        try:
+            self.drive.command(sample)
+            reading = self.drive.read()
+        except DeviceError as error:
+            self.diagnostics.count("motor_errors")
+            self.diagnostics.set("motor", diag.ERROR, f"motor controller: {error}")
+            return sample
+        self.diagnostics.set("motor", diag.OK, "encoder read", crank_rad=reading.crank_angle_rad)
+        return dataclasses.replace(sample, base_angle_rad=reading.base_angle_rad)
 
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.generator.start(self._now())
