@@ -20,8 +20,8 @@ def _wait_for_joint_states(ros, count=5):
 
 @pytest.mark.graph
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_run_brings_the_graph_up_and_stops_cleanly_on_signal(ros, procs, sig):
-    run = procs.start("run", [*ROBOCHLAM, "run"])
+def test_run_in_one_process_brings_the_graph_up_and_stops_cleanly_on_signal(ros, procs, sig):
+    run = procs.start("run", [*ROBOCHLAM, "run", "--single-process"])
     joints = _wait_for_joint_states(ros)
     assert joints[-1].name == ["tail_base"]
     assert run.stop(sig) == 0, run.output()
@@ -30,7 +30,7 @@ def test_run_brings_the_graph_up_and_stops_cleanly_on_signal(ros, procs, sig):
 
 @pytest.mark.graph
 def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
-    run = procs.start("run", [*ROBOCHLAM, "run", "--processes"])
+    run = procs.start("run", [*ROBOCHLAM, "run"])
     _wait_for_joint_states(ros)
     children = [p for p in descendants(run.popen.pid) if p != run.popen.pid]
     assert len(children) >= 2
@@ -49,7 +49,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.graph
 def test_run_stops_by_itself_after_duration(procs):
-    run = procs.start("run", [*ROBOCHLAM, "run", "--duration", "2"])
+    run = procs.start("run", [*ROBOCHLAM, "run", "--single-process", "--duration", "3"])
     code = run.popen.wait(timeout=60)
     assert code == 0, run.output()
     assert "[robochlam] base angle" in run.output()
@@ -57,7 +57,7 @@ def test_run_stops_by_itself_after_duration(procs):
 
 @pytest.mark.graph
 def test_default_run_binds_every_dds_socket_to_loopback(ros, procs):
-    run = procs.start("run", [*ROBOCHLAM, "run", "--processes", "--quiet"])
+    run = procs.start("run", [*ROBOCHLAM, "run", "--quiet"])
     _wait_for_joint_states(ros)
     sockets = udp_sockets(descendants(run.popen.pid))
     assert sockets, "expected DDS UDP sockets in loopback mode"

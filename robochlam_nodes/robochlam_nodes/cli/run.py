@@ -1,4 +1,4 @@
-"""Bring the robochlam graph up: by default every node in one process, on the virtual rig.
+"""Bring the robochlam graph up: by default one process per node, on the virtual rig.
 
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
 """
@@ -30,6 +30,7 @@ GRAPH = (
     "robochlam_nodes.nodes.actuator_node",
     "robochlam_nodes.nodes.virtual_rig_node",
     "robochlam_nodes.nodes.strain_gauge_node",
+    "robochlam_nodes.nodes.tracker_node",
     "robochlam_nodes.nodes.model_node",
     "robochlam_nodes.nodes.monitor_node",
 )
@@ -41,7 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", type=Path, help="also record the graph to this bag folder")
     parser.add_argument(
-        "--processes", action="store_true", help="one process per node instead of one executor"
+        "--single-process",
+        action="store_true",
+        help="compose every node in one process and one executor (default: one process per "
+        "node, which spreads the 1 kHz streams over the cores)",
     )
     parser.add_argument(
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
@@ -126,9 +130,9 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="robochlam-run-") as workdir:
         modules = _modules(args, rig)
         ros_args = _ros_args(args, rig, Path(workdir))
-        if args.processes:
-            return _run_processes(args, modules, ros_args)
-        return _run_in_process(args, modules, ros_args)
+        if args.single_process:
+            return _run_in_process(args, modules, ros_args)
+        return _run_processes(args, modules, ros_args)
 
 
 def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:

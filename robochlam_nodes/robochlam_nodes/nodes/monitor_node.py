@@ -14,12 +14,13 @@ from typing import TextIO
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.ros.qos import STATE
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -49,7 +50,9 @@ class MonitorNode(Node):
         self.worst: tuple[int, str] = (0, "")
         sub = self.create_subscription
         sub(JointState, "actuator/joint_states", self._on_joint_states, STATE)
-        sub(WrenchStamped, "thrust/measured", self._on_thrust_measured, SENSOR)
+        # Best effort like the stream, but deep enough to count a 1 kHz stream between spins.
+        deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
+        sub(WrenchStamped, "thrust/measured", self._on_thrust_measured, deep)
         sub(WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self._last = self.get_clock().now()

@@ -1,0 +1,150 @@
+"""Tail tracker node: camera frames -> tail/shape/measured (robochlam_msgs/TailShape).
+
+The science is ``robochlam_nodes.vision.tracker.TailTracker`` (sub-pixel centreline, auto
+polarity, temporal continuity). The calibration comes from ``calibration_file`` or, when that is
+empty, from the latched camera/tail_calibration topic (YAML text, as the virtual rig publishes).
+
+Each frame is tracked within a time budget of ``budget_fraction`` of the frame period, so the
+executor is never blocked for longer than a frame. Nothing is dropped silently: frames that were
+skipped upstream (gaps in the stamps), frames over budget, invalid frames (with their reason)
+and malformed images are counted on /diagnostics.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from rclpy.node import Node
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+from robochlam_msgs.msg import TailShape as TailShapeMsg
+from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.convert import msg_to_image, shape_to_msg, stamp_to_seconds
+from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
+from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
+from robochlam_nodes.vision.errors import VisionError
+from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerParams:
+    """Parameters of the tracker node."""
+
+    calibration_file: str = field(
+        default="",
+        metadata=param("tail calibration YAML; empty: camera/tail_calibration", read_only=True),
+    )
+    polarity: str = field(default="auto", metadata=param("dark, bright or auto", read_only=True))
+    n_samples: int = field(
+        default=101, metadata=param("arc-length samples per shape", 2, 2001, read_only=True)
+    )
+    budget_fraction: float = field(
+        default=0.8, metadata=param("tracking time budget / frame period [1]", 0.05, 1.0)
+    )
+    nominal_frame_rate_hz: float = field(
+        default=30.0,
+        metadata=param("frame rate assumed before two frames arrived [Hz]", 1.0, 1000.0),
+    )
+
+    def __post_init__(self) -> None:
+        if self.polarity not in POLARITIES:
+            raise ValueError(
+                f"polarity must be one of {', '.join(POLARITIES)}, got {self.polarity!r}"
+            )
+
+
+class TrackerNode(Node):
+    """Publishes the measured tail shape of every camera frame."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("tail_tracker", namespace=NAMESPACE, **kwargs)
+        self.params = ParameterBinding(self, TrackerParams)
+        p = self.params.value
+        self.diagnostics = diag.Diagnostics(self, hardware_id="tail_tracker")
+        self.diagnostics.set("tracking", diag.WARN, "waiting for the tail calibration")
+        self.tracker: TailTracker | None = None
+        self.reasons: Counter[str] = Counter()
+        self.frames = 0
+        self._last_stamp: float | None = None
+        self._period = 1.0 / p.nominal_frame_rate_hz
+        self._pub = self.create_publisher(TailShapeMsg, "tail/shape/measured", STATE)
+        if p.calibration_file:
+            self._use(load_calibration(Path(p.calibration_file)))
+        else:
+            self.create_subscription(
+                String, "camera/tail_calibration", self._on_tail_calibration, LATCHED
+            )
+        self.create_subscription(Image, "camera/image_raw", self._on_image_raw, SENSOR)
+
+    def _use(self, calibration: TailCalibration) -> None:
+        p = self.params.value
+        config = TrackerConfig(n_samples=p.n_samples, polarity=p.polarity)
+        self.tracker = TailTracker(calibration, config)
+        self.diagnostics.set("tracking", diag.OK, "calibrated")
+
+    def _on_tail_calibration(self, msg: String) -> None:
+        try:
+            data = yaml.safe_load(msg.data)
+            self._use(TailCalibration(**data))
+        except (yaml.YAMLError, TypeError, ValueError) as error:
+            self.diagnostics.count("malformed_calibration")
+            self.diagnostics.set("tracking", diag.ERROR, f"bad tail calibration: {error}")
+
+    def _on_image_raw(self, msg: Image) -> None:
+        if self.tracker is None:
+            self.diagnostics.count("frames_before_calibration")
+            return
+        t = stamp_to_seconds(msg.header.stamp)
+        if self._last_stamp is not None:
+            gap = t - self._last_stamp
+            if gap <= 0:
+                self.tracker.reset()  # time went backwards (a looping replay)
+            elif gap > 1.5 * self._period:
+                self.diagnostics.count("skipped_frames", max(1, round(gap / self._period) - 1))
+            else:
+                self._period = 0.9 * self._period + 0.1 * gap
+        self._last_stamp = t
+        try:
+            frame = msg_to_image(msg)
+            budget = self.params.value.budget_fraction * self._period
+            result = self.tracker.track(frame, t, clock=time.perf_counter, budget_s=budget)
+        except (ValueError, VisionError) as error:
+            self.diagnostics.count("malformed_images")
+            self.diagnostics.set("tracking", diag.WARN, f"frame not tracked: {error}")
+            return
+        self.frames += 1
+        shape = result.shape
+        if not shape.valid:
+            self.reasons[shape.reason] += 1
+            self.diagnostics.count(f"invalid: {shape.reason}")
+        self._pub.publish(shape_to_msg(shape))
+        valid = self.frames - sum(self.reasons.values())
+        self.diagnostics.set(
+            "tracking",
+            diag.OK if shape.valid else diag.WARN,
+            "tracking" if shape.valid else f"last frame invalid: {shape.reason}",
+            frames=self.frames,
+            valid_fraction=f"{valid / self.frames:.3f}",
+            confidence=f"{shape.confidence:.2f}",
+        )
+
+
+#: The node class of this module (``robochlam run`` composes it).
+NODE = TrackerNode
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the tracker node alone."""
+    return node_main(TrackerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
