@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import os
 import platform
@@ -52,8 +53,8 @@ FULL = {
     "nonlinear": [(10, 12), (13, 16), (17, 24), (21, 24), (25, 32), (33, 48)],
     "reference": (41, 192),
     "check": (33, 128),
-    "peer": [25],
-    "peer_goal": [16, 25, 50],
+    "peer": [20],
+    "peer_goal": [10, 20, 40],
     "peer_fallback_dt_s": 5e-5,
     "repeats": 5,
     "stab_points": [8, 12, 16, 24, 32, 48, 64],
@@ -66,8 +67,8 @@ QUICK = {
     "nonlinear": [(10, 12), (17, 24), (25, 32)],
     "reference": (33, 128),
     "check": (25, 96),
-    "peer": [16],
-    "peer_goal": [16, 25],
+    "peer": [10],
+    "peer_goal": [10, 20],
     "repeats": 3,
     "stab_points": [8, 16, 32],
     "stab_dts": np.logspace(-9, 1, 11),
@@ -105,10 +106,19 @@ def load_peer() -> tuple[Any, str]:
         return None, f"peer not available: {exc}"
     if getattr(module, "run_pyelastica", None) is None:
         return None, "peer not available: no run_pyelastica in bench/pyelastica_peer.py"
-    return module, (
+    note = (
         "bench/pyelastica_peer.py run_pyelastica (explicit Cosserat rod with RFT forcing and a "
-        "driven base angle), dt from its stable_dt"
+        "driven base angle, scaled inertia), dt from its stable_dt"
     )
+    if "base" in inspect.signature(module.run_pyelastica).parameters:
+        note += ", base='centred' (the peer bench's default)"
+    return module, note
+
+
+def peer_run(peer: Any, scene: Scene, n: int, dt: float) -> tuple[float, float]:
+    if "base" in inspect.signature(peer.run_pyelastica).parameters:
+        return peer.run_pyelastica(scene, n, dt, base="centred")
+    return peer.run_pyelastica(scene, n, dt)
 
 
 def peer_step(peer: Any, scene: Scene, n: int, cfg: dict) -> float:
@@ -176,7 +186,7 @@ def bench_scene(name: str, scene: Scene, cfg: dict, peer: Any) -> dict:
             dt = peer_step(peer, scene, n, cfg)
             progress(f"{name}: PyElastica n_elements={n} dt={dt:.3g} s")
             start = time.perf_counter()
-            force, cost = peer.run_pyelastica(scene, n, dt)
+            force, cost = peer_run(peer, scene, n, dt)
             wall = time.perf_counter() - start
             rows.append({"method": "PyElastica", "resolution": f"n={n}, dt={dt:.3g} s",
                          "n_points": n, "dt_s": dt, "cost_s": float(cost), "wall_s": wall,

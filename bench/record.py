@@ -7,7 +7,8 @@ seconds, into a `robochlam record` process (mcap, then sqlite3). Messages go out
 force.x change per message. Measured per storage: messages published vs written (the
 recorder's summary line, checked against the bag), lost messages and a gap check of the force
 sequence, the recorder's CPU (utime + stime from /proc, per second of the stream: median and
-peak, in % of one core), bytes per second and the publisher's achieved rates.
+peak, in % of one core), bytes per second and the publisher's achieved rates. A headroom run
+(mcap, ``--headroom`` times the force rate, half the duration) shows the margin.
 
 Writes bench/results/record.{md,json,png}.
 
@@ -172,11 +173,10 @@ def run_once(storage: str, args: argparse.Namespace, work: Path, env: dict[str, 
                 time.sleep(wait)
         stream_s = time.monotonic() - start
         pub_cpu = time.process_time() - pub_cpu0
+        cpu_samples.append((stream_s, _tree_cpu_s(recorder.pid)))
         acked = thrust_pub.wait_for_all_acked(Duration(seconds=30)) and (
             image_pub.wait_for_all_acked(Duration(seconds=30))
         )
-        cpu_end = _tree_cpu_s(recorder.pid)
-        cpu_samples.append((time.monotonic() - start, cpu_end))
         recorder.send_signal(signal.SIGINT)
         code = recorder.wait(timeout=60)
     finally:
@@ -207,6 +207,9 @@ def run_once(storage: str, args: argparse.Namespace, work: Path, env: dict[str, 
                     + published[IMAGE] * payloads.image_bytes) / stream_s
     return {
         "storage": storage,
+        "label": f"{storage} {args.force_rate:g} Hz",
+        "force_rate_hz": args.force_rate,
+        "duration_s": args.duration,
         "stream_s": stream_s,
         "published": published,
         "written": written,
@@ -233,22 +236,23 @@ def write_results(results: list[dict], args: argparse.Namespace, meta: dict) -> 
         "",
         f"WrenchStamped at {args.force_rate:g} Hz + Image {args.width}x{args.height} mono8 at "
         f"{args.image_rate:g} fps, reliable, {args.duration:g} s, into `robochlam record` "
-        f"(one run per storage, {meta['date']}, load average {meta['load_before']:.2f} before "
+        f"(one run per storage, plus a headroom run at {args.headroom:g}x the force rate for "
+        f"half the time; {meta['date']}, load average {meta['load_before']:.2f} before "
         f"the runs on {meta['cpus']} CPUs shared with other work).",
         "",
-        "| storage | topic | published | written | lost | achieved rate [Hz] |",
+        "| run | topic | published | written | lost | achieved rate [Hz] |",
         "|---|---|---:|---:|---:|---:|",
     ]
     for r in results:
         for topic in (THRUST, IMAGE):
             lines.append(
-                f"| {r['storage']} | {topic} | {r['published'][topic]} | "
+                f"| {r['label']} | {topic} | {r['published'][topic]} | "
                 f"{r['written'].get(topic, 0)} | {r['lost'][topic]} | "
                 f"{r['achieved_rate_hz'][topic]:.1f} |"
             )
     lines += [
         "",
-        "| storage | payload [MB/s] | bag [MB] | recorder CPU median [% of a core] | peak | "
+        "| run | payload [MB/s] | bag [MB] | recorder CPU median [% of a core] | peak | "
         "publisher CPU [%] | force sequence gaps | written / published |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
@@ -256,7 +260,7 @@ def write_results(results: list[dict], args: argparse.Namespace, meta: dict) -> 
         total_pub = sum(r["published"].values())
         total_written = sum(r["written"].values())
         lines.append(
-            f"| {r['storage']} | {r['payload_mb_s']:.2f} | {r['bag_mb']:.1f} | "
+            f"| {r['label']} | {r['payload_mb_s']:.2f} | {r['bag_mb']:.1f} | "
             f"{r['recorder_cpu_percent_median']:.0f} | {r['recorder_cpu_percent_peak']:.0f} | "
             f"{r['publisher_cpu_percent']:.0f} | {r['force_sequence_gaps']} | "
             f"{total_written / total_pub:.4f} |"
@@ -279,7 +283,7 @@ def write_results(results: list[dict], args: argparse.Namespace, meta: dict) -> 
     labels, pub, wri = [], [], []
     for r in results:
         for topic, short in ((THRUST, "force"), (IMAGE, "image")):
-            labels.append(f"{r['storage']}\n{short}")
+            labels.append(f"{r['label']}\n{short}")
             pub.append(r["published"][topic])
             wri.append(r["written"].get(topic, 0))
     x = np.arange(len(labels))
@@ -292,7 +296,7 @@ def write_results(results: list[dict], args: argparse.Namespace, meta: dict) -> 
     ax0.legend()
     for r in results:
         ax1.plot(np.arange(1, len(r["recorder_cpu_percent_per_second"]) + 1),
-                 r["recorder_cpu_percent_per_second"], marker="o", label=r["storage"])
+                 r["recorder_cpu_percent_per_second"], marker="o", label=r["label"])
     ax1.set_xlabel("stream time [s]")
     ax1.set_ylabel("recorder CPU [% of one core]")
     ax1.set_title("recorder CPU per second")
@@ -310,10 +314,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--width", type=int, default=720)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--storages", nargs="+", default=["mcap", "sqlite3"])
-    parser.add_argument("--quick", action="store_true", help="3 s, mcap only")
+    parser.add_argument(
+        "--headroom", type=float, default=4.0,
+        help="also run mcap at this multiple of the force rate for half the duration (1: skip)",
+    )
+    parser.add_argument("--quick", action="store_true", help="3 s, mcap only, no headroom run")
     args = parser.parse_args(argv)
     if args.quick:
-        args.duration, args.storages = 3.0, ["mcap"]
+        args.duration, args.storages, args.headroom = 3.0, ["mcap"], 1.0
 
     from robochlam_nodes.ros.dds import apply_dds_mode, dds_environment
 
@@ -330,12 +338,19 @@ def main(argv: list[str] | None = None) -> int:
         "load_before": os.getloadavg()[0],
         "domain_id": env["ROS_DOMAIN_ID"],
     }
+    runs = [(storage, args) for storage in args.storages]
+    if args.headroom > 1.0:
+        runs.append(("mcap", argparse.Namespace(**{
+            **vars(args), "force_rate": args.force_rate * args.headroom,
+            "duration": args.duration / 2})))
     results = []
     with tempfile.TemporaryDirectory(prefix="robochlam-bench-record-") as tmp:
-        for storage in args.storages:
-            result = run_once(storage, args, Path(tmp), env)
+        for k, (storage, run_args) in enumerate(runs):
+            work = Path(tmp) / f"run{k}"
+            work.mkdir()
+            result = run_once(storage, run_args, work, env)
             progress(
-                f"{storage}: published {sum(result['published'].values())}, written "
+                f"{result['label']}: published {sum(result['published'].values())}, written "
                 f"{sum(result['written'].values())}, lost {sum(result['lost'].values())}, "
                 f"CPU median {result['recorder_cpu_percent_median']:.0f} %"
             )

@@ -66,6 +66,7 @@ def bench_condition(name: str, n_frames: int, repeats: int, seed: int):
     scene = CONDITIONS[name]
     frames = render_sequence(scene, n_frames, seed=seed)
     cal = TailCalibration(*scene_calibration_values(scene))
+    TailTracker(cal).track(frames[0][1], frames[0][0])  # warm-up (caches, lazy imports), untimed
     wall: list[float] = []
     cpu: list[float] = []
     stats = None
@@ -106,6 +107,7 @@ def bench_condition(name: str, n_frames: int, repeats: int, seed: int):
         "p95_wall_ms": float(np.percentile(wall_a, 95)) * 1e3,
         "median_cpu_ms": float(np.median(cpu_a)) * 1e3,
         "max_wall_ms": float(wall_a.max()) * 1e3,
+        "max_cpu_ms": float(cpu_a.max()) * 1e3,
         "fps_wall": 1.0 / float(np.median(wall_a)),
         "fps_cpu": 1.0 / float(np.median(cpu_a)),
         "lateral_goal_mm": LATERAL_GOAL_MM[name],
@@ -133,8 +135,8 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
         "",
         "| condition | valid (visible tip) | hidden: flagged / wrong | lateral RMS mm | "
         "lateral max mm | tip RMS mm | tip max mm | median ms (wall) | p95 ms | median CPU ms "
-        "| frames/s (wall) | frames/s (CPU) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| max CPU ms | frames/s (wall) | frames/s (CPU) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -143,6 +145,7 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
             f"of {r['hidden_tip_frames']} | {_fmt(r['lateral_rms_mm'], 4)} | "
             f"{_fmt(r['lateral_max_mm'])} | {_fmt(r['tip_rms_mm'])} | {_fmt(r['tip_max_mm'])} | "
             f"{r['median_wall_ms']:.2f} | {r['p95_wall_ms']:.2f} | {r['median_cpu_ms']:.2f} | "
+            f"{r['max_cpu_ms']:.2f} | "
             f"{r['fps_wall']:.0f} | {r['fps_cpu']:.0f} |"
         )
     s = meta["summary"]
@@ -151,7 +154,8 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
         f"All frames: median {s['median_wall_ms']:.2f} ms wall ({s['fps_wall']:.0f} frames/s, "
         f"{s['fps_wall'] / FPS_GOAL:.2f}x the goal), median {s['median_cpu_ms']:.2f} ms CPU "
         f"({s['fps_cpu']:.0f} frames/s, {s['fps_cpu'] / FPS_GOAL:.2f}x the goal); slowest "
-        f"frame {s['max_wall_ms']:.1f} ms wall (frame period 33 ms).",
+        f"frame {s['max_cpu_ms']:.1f} ms CPU, {s['max_wall_ms']:.1f} ms wall (frame period "
+        "33 ms; wall spikes beyond the CPU time are preemption by other processes).",
         "",
         "`hard` is a stress scene beyond the stated conditions (wire 1.2 px wide at 35 grey "
         "levels of contrast, noise 3.5, JPEG 75, dense dust and bubbles, shadow, body, motion "
@@ -185,7 +189,7 @@ def write_png(rows: list[dict], path: Path) -> None:
     ax2.axhline(FPS_GOAL, color="k", ls="--", lw=1, label="goal 300 frames/s")
     ax2.set_ylabel("frames / s")
     ax2.set_xticks(x, names, rotation=30, ha="right")
-    ax2.legend(fontsize=8)
+    ax2.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -228,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         "fps_cpu": 1e3 / float(np.median(allc)),
         "frames_timed": int(allw.size),
         "max_wall_ms": max(r["max_wall_ms"] for r in rows),
+        "max_cpu_ms": max(r["max_cpu_ms"] for r in rows),
     }
     meta = {
         "frames": args.frames,

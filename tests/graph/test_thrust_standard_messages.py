@@ -45,3 +45,18 @@ def test_listener_without_robochlam_msgs_receives_thrust_as_wrench_stamped(ros, 
     ros.spin_until(publish_and_check, timeout_s=60, what="the listener got 3 messages and exited")
     assert listener.popen.wait(timeout=10) == 0, listener.output()
     wait_for_output(listener, "thrust +0.1500 mN  (swimmer_body)")
+
+
+@pytest.mark.graph
+def test_listener_without_robochlam_msgs_follows_the_strain_gauge_of_the_running_graph(
+    procs, tmp_path
+):
+    run = procs.python("run", "-m", "robochlam_nodes.cli.main", "run", "--quiet")
+    listener = procs.python(
+        "listener", str(ROOT / "examples" / "thrust_listener.py"), "--count", "50",
+        env=_environment_without_robochlam(), cwd=tmp_path,
+    )
+    assert listener.popen.wait(timeout=90) == 0, listener.output() + run.output()
+    lines = [line for line in listener.output().splitlines() if "thrust" in line]
+    assert len(lines) == 50 and all(line.endswith("(swimmer_body)") for line in lines)
+    assert run.stop() == 0, run.output()

@@ -4,6 +4,7 @@ import math
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -39,6 +40,7 @@ def _wrench(k):
 def test_records_every_namespace_topic_raw_with_its_type_qos_and_receive_time(ros, tmp_path):
     bag = tmp_path / "bag"
     node = _recorder(ros, bag)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
     src = ros.node("sources")
     thrust = src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR)
     actuation = src.create_publisher(Actuation, f"{NS}/actuator/actuation", STATE)
@@ -55,6 +57,15 @@ def test_records_every_namespace_topic_raw_with_its_type_qos_and_receive_time(ro
                        and node.counts.get(f"{NS}/thrust/measured", 0) > k,
                        what=f"message {k} written")
     after_ns = time.time_ns()
+
+    def reported(status):
+        values = {kv.key: kv.value for kv in status.values}
+        ok = status.level == DiagnosticStatus.OK
+        return ok and values.get(f"written {NS}/thrust/measured") == "20"
+
+    ros.spin_until(lambda: any(reported(s) for a in diagnostics for s in a.status
+                               if s.name.endswith("recorder: recording")),
+                   what="counts on /diagnostics")
     summary = node.close()
     assert f"{NS}/thrust/measured: 20" in summary and f"{NS}/actuator/actuation: 20" in summary
     with BagReader(bag) as reader:

@@ -15,7 +15,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from robochlam_nodes.nodes.recorder_node import STORAGES
+# Kept here (not imported from the node) so that building the parser does not import rclpy.
+STORAGES = ("mcap", "sqlite3")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 VIRTUAL_RIG = "robochlam_nodes.nodes.virtual_rig_node"
 MONITOR = "robochlam_nodes.nodes.monitor_node"
 CAMERA = "robochlam_nodes.nodes.camera_node"
+RECORDER = "robochlam_nodes.nodes.recorder_node"
 #: Node modules of the graph, in start order (each exposes ``NODE``, its Node class).
 GRAPH = (
     "robochlam_nodes.nodes.actuator_node",
@@ -32,6 +33,7 @@ GRAPH = (
     "robochlam_nodes.nodes.strain_gauge_node",
     "robochlam_nodes.nodes.tracker_node",
     "robochlam_nodes.nodes.model_node",
+    "robochlam_nodes.nodes.comparator_node",
     "robochlam_nodes.nodes.monitor_node",
 )
 
@@ -94,12 +96,16 @@ def _graph(rig: RigConfig | None) -> list[str]:
 
 def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) -> list[str]:
     files = [config_file("robochlam.yaml"), *args.params]
-    if rig is not None:
+    values = rig_parameters(rig) if rig is not None else {}
+    if args.record is not None:
+        # A recorded stream must lose nothing: the strain gauge publishes reliably.
+        values.setdefault("strain_gauge", {})["reliable"] = True
+    if values:
         overrides = {
-            f"{NAMESPACE}/{node}": {"ros__parameters": values}
-            for node, values in rig_parameters(rig).items()
+            f"{NAMESPACE}/{node}": {"ros__parameters": node_values}
+            for node, node_values in values.items()
         }
-        path = workdir / "rig_parameters.yaml"
+        path = workdir / "graph_parameters.yaml"
         path.write_text(yaml.safe_dump(overrides, sort_keys=False))
         files.insert(1, path)
     out: list[str] = []
@@ -119,8 +125,6 @@ def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    if args.record is not None:
-        raise ValueError("--record: recording is not available in this version")
     if args.rig is not None:
         from robochlam_nodes.rig.config import load_rig_config
 
@@ -141,6 +145,10 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
     from robochlam_nodes.ros.compose import spin_nodes
 
     node_types = [importlib.import_module(m).NODE for m in modules]
+    if args.record is not None:
+        from robochlam_nodes.nodes.recorder_node import recorder_factory
+
+        node_types.insert(0, recorder_factory(bag_path=args.record))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
@@ -160,7 +168,11 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         stop["now"] = True
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    children = start_node_processes(modules, ros_args, env=env)
+    children = []
+    if args.record is not None:
+        recorder = ["-p", f"bag_path:={args.record.resolve()}"]
+        children += start_node_processes([RECORDER], [*ros_args, *recorder], env=env)
+    children += start_node_processes(modules, ros_args, env=env)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):

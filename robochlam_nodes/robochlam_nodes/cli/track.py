@@ -18,9 +18,11 @@ from typing import TextIO
 import cv2
 import numpy as np
 
+from robochlam_nodes.bags.errors import BagError
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
+from robochlam_nodes.vision.images import frame_from_image
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
 
 
@@ -30,17 +32,25 @@ class VideoError(VisionError):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the arguments of ``robochlam track``."""
-    parser.add_argument("video", type=Path, help="video file (any format OpenCV reads)")
+    parser.add_argument(
+        "video",
+        type=Path,
+        help="video file (any format OpenCV reads) or a rosbag2 bag with camera/image_raw",
+    )
     parser.add_argument(
         "--calibration", type=Path, required=True, help="tail calibration YAML (DESIGN.md)"
     )
     parser.add_argument("--out", type=Path, required=True, help="SHAPES.json to write")
     parser.add_argument(
-        "--samples", type=int, default=TrackerConfig().n_samples,
+        "--samples",
+        type=int,
+        default=TrackerConfig().n_samples,
         help="arc-length samples per shape (default %(default)s)",
     )
     parser.add_argument(
-        "--polarity", choices=POLARITIES, default="auto",
+        "--polarity",
+        choices=POLARITIES,
+        default="auto",
         help="wire darker or brighter than the background (default %(default)s)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -49,8 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class ProgressBar:
     """A one-line text progress bar on a stream (stderr by default)."""
 
-    def __init__(self, total: int | None, label: str = "track", stream: TextIO | None = None,
-                 width: int = 30) -> None:
+    def __init__(
+        self, total: int | None, label: str = "track", stream: TextIO | None = None, width: int = 30
+    ) -> None:
         self.total = total if total and total > 0 else None
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
@@ -74,6 +85,41 @@ class ProgressBar:
         """End the line."""
         self.stream.write("\n")
         self.stream.flush()
+
+
+def is_bag(path: Path) -> bool:
+    """True for a rosbag2 bag (a folder with metadata.yaml, or an .mcap / .db3 file)."""
+    return (path.is_dir() and (path / "metadata.yaml").is_file()) or path.suffix in (
+        ".mcap",
+        ".db3",
+    )
+
+
+def bag_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | None]:
+    """Frames of the camera/image_raw topic of a bag, with their header stamps [s].
+
+    Raises:
+        VideoError: When the bag holds no sensor_msgs/Image camera/image_raw topic.
+        robochlam_nodes.bags.errors.BagError: When the bag cannot be read.
+    """
+    from robochlam_nodes.bags.reader import BagReader
+
+    reader = BagReader(path).open()
+    topic = reader.find_topic("camera/image_raw", "sensor_msgs/msg/Image")
+    if topic is None:
+        reader.close()
+        raise VideoError(f"bag {path} has no camera/image_raw (sensor_msgs/msg/Image) topic")
+    count = reader.topics()[topic].count
+
+    def generate() -> Iterator[tuple[float, np.ndarray]]:
+        try:
+            for item in reader.messages([topic]):
+                stamp = item.msg.header.stamp
+                yield stamp.sec + stamp.nanosec * 1e-9, frame_from_image(item.msg)
+        finally:
+            reader.close()
+
+    return generate(), count
 
 
 def video_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | None]:
@@ -113,7 +159,8 @@ def video_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | 
 def shape_to_json(shape: TailShape) -> dict[str, object]:
     """One SHAPES.json entry (meters, tail_base)."""
     finite = bool(
-        np.all(np.isfinite(shape.s_m)) and np.all(np.isfinite(shape.x_m))
+        np.all(np.isfinite(shape.s_m))
+        and np.all(np.isfinite(shape.x_m))
         and np.all(np.isfinite(shape.y_m))
     )
     return {
@@ -159,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cal = load_calibration(args.calibration)
         config = TrackerConfig(n_samples=args.samples, polarity=args.polarity)
-        frames, total = video_frames(args.video)
+        frames, total = bag_frames(args.video) if is_bag(args.video) else video_frames(args.video)
         bar = None if args.quiet else ProgressBar(total)
         n_valid = 0
 
@@ -172,7 +219,7 @@ def run(args: argparse.Namespace) -> int:
         shapes = track_frames(frames, cal, config, on_frame)
         if bar is not None:
             bar.close()
-    except (VisionError, ValueError) as exc:
+    except (VisionError, BagError, ValueError) as exc:
         print(f"ERROR: {exc}", file=sys.stderr)
         return 1
     if not shapes:

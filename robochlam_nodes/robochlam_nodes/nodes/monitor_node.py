@@ -17,6 +17,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
@@ -47,6 +48,7 @@ class MonitorNode(Node):
         self.base_angle: float | None = None
         self.thrust_measured: float | None = None
         self.thrust_predicted: float | None = None
+        self.provisional: bool | None = None
         self.worst: tuple[int, str] = (0, "")
         sub = self.create_subscription
         sub(JointState, "actuator/joint_states", self._on_joint_states, STATE)
@@ -54,6 +56,7 @@ class MonitorNode(Node):
         deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
         sub(WrenchStamped, "thrust/measured", self._on_thrust_measured, deep)
         sub(WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE)
+        sub(StrainGauge, "strain_gauge/reading", self._on_strain_gauge_reading, deep)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self._last = self.get_clock().now()
         self.create_timer(self.params.value.period_s, self._on_timer)
@@ -70,6 +73,9 @@ class MonitorNode(Node):
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
         self.counts["thrust/predicted"] += 1
         self.thrust_predicted = msg.wrench.force.x
+
+    def _on_strain_gauge_reading(self, msg: StrainGauge) -> None:
+        self.provisional = msg.provisional
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -88,10 +94,15 @@ class MonitorNode(Node):
         level, reason = self.worst
         return (
             f"[robochlam] base angle {fmt(self.base_angle, 'rad')} | thrust measured "
-            f"{fmt(self.thrust_measured, 'mN', 1e3)} "
+            f"{fmt(self.thrust_measured, 'mN', 1e3)}{self._flag()} "
             f"predicted {fmt(self.thrust_predicted, 'mN', 1e3)}"
             f" | {rates or 'no messages'} | {LEVELS.get(level, level)} {reason}"
         )
+
+    def _flag(self) -> str:
+        if self.provisional is None:
+            return ""
+        return " (provisional)" if self.provisional else " (drift-corrected)"
 
     def _on_timer(self) -> None:
         now = self.get_clock().now()

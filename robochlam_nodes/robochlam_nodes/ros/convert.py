@@ -16,6 +16,8 @@ from robochlam_nodes.compare.comparator import ResidualRecord
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Actuation as ActuationRecord
 from robochlam_nodes.records import TailShape
+from robochlam_nodes.vision.errors import FrameError
+from robochlam_nodes.vision.images import frame_from_image
 
 SWIMMER_BODY = "swimmer_body"
 TAIL_BASE = "tail_base"
@@ -136,30 +138,22 @@ def image_to_msg(frame: np.ndarray, stamp: Time, frame_id: str = "camera") -> Im
 
 
 def msg_to_image(msg: Image) -> np.ndarray:
-    """A mono8 or bgr8 sensor_msgs/Image as a uint8 array; ValueError for other encodings."""
-    channels = {"mono8": 1, "bgr8": 3, "rgb8": 3}.get(msg.encoding)
-    if channels is None:
-        raise ValueError(f"unsupported image encoding {msg.encoding!r} (mono8, bgr8, rgb8)")
-    expected = msg.height * msg.step
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if data.size != expected or msg.step < msg.width * channels:
-        raise ValueError(
-            f"malformed image: {data.size} bytes for {msg.height} rows of step {msg.step}"
-        )
-    rows = data.reshape(msg.height, msg.step)[:, : msg.width * channels]
-    frame = rows.reshape(msg.height, msg.width, channels) if channels == 3 else rows
-    if msg.encoding == "rgb8":
-        frame = frame[:, :, ::-1]
-    return np.ascontiguousarray(frame)
+    """A mono8 or bgr8 (or rgb8) sensor_msgs/Image as a uint8 array; ValueError if malformed."""
+    try:
+        return frame_from_image(msg)
+    except FrameError as error:
+        raise ValueError(str(error)) from None
 
 
 def residuals_to_msg(record: ResidualRecord) -> ResidualsMsg:
     """A comparator ResidualRecord as robochlam_msgs/Residuals in swimmer_body.
 
     Quantities not known yet (``None`` in the record: no stamp-aligned pair, no settled cycle,
-    no shape pair, a zero predicted mean) are published as 0.0: ``settled`` and ``cycles`` say
-    whether the means hold, and nothing non-finite is ever published (ValueError instead).
+    no shape pair, a zero predicted mean) are published as 0.0: ``settled``, ``cycles`` and
+    ``shapes_valid`` say whether they hold, and nothing non-finite is ever published
+    (ValueError instead).
     """
+
     def value(x: float | None, name: str) -> float:
         return 0.0 if x is None else finite(x, name)
 
@@ -176,6 +170,7 @@ def residuals_to_msg(record: ResidualRecord) -> ResidualsMsg:
     msg.predicted_mean_force = value(record.predicted_mean_force_n, "predicted mean force")
     msg.residual_mean_force = value(record.residual_mean_force_n, "residual mean force")
     msg.relative_mean_residual = value(record.relative_mean_residual, "relative mean residual")
+    msg.shapes_valid = record.shape_difference is not None
     msg.shape_difference = value(record.shape_difference, "shape difference")
     msg.mean_shape_difference = value(record.mean_shape_difference, "mean shape difference")
     msg.cycles = int(record.cycles)

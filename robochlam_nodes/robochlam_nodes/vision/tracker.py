@@ -3,24 +3,29 @@
 The method, per frame (all in pixel coordinates until the end):
 
 1. Start scan: the ridge response along an arc of radius ``start_radius_px`` around the base
-   pixel, within ``max_base_angle_deg`` of the rest direction, gives the direction in which the
-   tail leaves the swimmer body and, with ``polarity="auto"``, whether the wire is darker or
-   brighter than its surroundings.
-2. March: from there, steps of ``step_px`` along the predicted direction (the current heading
-   turned by the previous shape's curvature, or by the local curvature when there is no previous
-   shape); at each step a profile across the predicted direction is searched for the ridge
-   (centre minus surround, which ignores smooth illumination), preferring candidates near the
-   prediction. Steps without a ridge are bridged along the prediction up to ``max_gap_px``.
+   pixel, within ``max_base_angle_deg`` of the rest direction, gives the candidate directions in
+   which the tail leaves the swimmer body and, with ``polarity="auto"``, whether the wire is
+   darker or brighter than its surroundings.
+2. March: from the best candidate, steps of ``step_px`` along the predicted direction (the
+   current heading turned by the previous shape's curvature and pulled towards the previous
+   shape's heading, or by the local curvature when there is no previous shape); at each step a
+   profile across the predicted direction is searched for the ridge (centre minus the darker
+   side, which ignores smooth illumination and step edges), preferring candidates near the
+   prediction. Steps without a ridge are bridged along the prediction up to ``max_gap_px``; near
+   the tip the search narrows (the free end is straight). A march lost short of the tip is
+   retried from the next start candidate.
 3. Refinement: profiles perpendicular to a smooth curve through the march points, every
    ``station_spacing_px``, are background-subtracted (the background taken from the profile
    ends) and their centres found by a Gaussian-windowed centroid; the ridge amplitude along the
-   arc locates the tip to a fraction of a pixel.
+   arc locates the tip to a fraction of a pixel, the sustained run ending nearest the known
+   length being taken as the tail.
 4. Fit: a robust least-squares Chebyshev fit of u(s), v(s) through the base pixel and the
-   centres; the known tail length decides validity (tip hidden, length mismatch) and the shape is
-   resampled to ``n_samples`` points of equal arc length from s = 0 to s = L.
+   centres; the known tail length decides validity (tip hidden, length mismatch), a hook at the
+   free end or a large residual invalidates the shape, and the shape is resampled to
+   ``n_samples`` points of equal arc length from s = 0 to s = L.
 
-The cost per frame is bounded (a fixed maximum number of profiles) and an optional clock with a
-budget lets a caller bound it in time as well.
+The cost per frame is bounded (a fixed maximum number of profiles, at most
+``start_candidates`` marches) and an optional clock with a budget bounds it in time as well.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ from robochlam_nodes.vision.errors import FrameError
 REASON_NO_TAIL = "no tail found"
 REASON_TIP_OCCLUDED = "tip occluded"
 REASON_LENGTH_MISMATCH = "length mismatch"
+REASON_POOR_FIT = "poor fit"
 REASON_BUDGET = "time budget exceeded"
 
 POLARITIES = ("auto", "dark", "bright")
@@ -66,6 +72,13 @@ class TrackerConfig:
         max_turn_deg: Largest heading change from the prediction in one march step [deg],
             in (0, 80).
         prior_weight: Pull of the previous shape on the predicted heading, in [0, 1].
+        tip_reach_px: Lateral search half-width of the march near the tip [px], > 0.
+        tip_straight_fraction: Fraction of the length at the tip checked for a hook, in (0, 0.5).
+        max_tip_turn_deg: Largest heading change over that stretch before the tip is taken as
+            hidden by a distractor [deg], > 0.
+        max_residual_px: Largest robust RMS of the centres about the fit [px] of a valid
+            shape, > 0 (beyond it: reason "poor fit").
+        start_candidates: Start-scan crossings tried when a march is lost early, >= 1.
         min_relative_response: A ridge must reach this fraction of the running wire response,
             in (0, 1).
         noise_factor: A ridge must exceed this many standard deviations of the response
@@ -93,6 +106,11 @@ class TrackerConfig:
     continuity_sigma_px: float = 4.0
     max_turn_deg: float = 35.0
     prior_weight: float = 0.3
+    tip_reach_px: float = 3.0
+    tip_straight_fraction: float = 0.08
+    max_tip_turn_deg: float = 35.0
+    max_residual_px: float = 1.0
+    start_candidates: int = 3
     min_relative_response: float = 0.3
     noise_factor: float = 4.0
     max_gap_px: float = 50.0
@@ -116,6 +134,11 @@ class TrackerConfig:
             ("continuity_sigma_px", self.continuity_sigma_px > 0.0, "> 0 px"),
             ("max_turn_deg", 0.0 < self.max_turn_deg < 80.0, "in (0, 80) deg"),
             ("prior_weight", 0.0 <= self.prior_weight <= 1.0, "in [0, 1]"),
+            ("tip_reach_px", self.tip_reach_px > 0.0, "> 0 px"),
+            ("tip_straight_fraction", 0.0 < self.tip_straight_fraction < 0.5, "in (0, 0.5)"),
+            ("max_tip_turn_deg", self.max_tip_turn_deg > 0.0, "> 0 deg"),
+            ("max_residual_px", self.max_residual_px > 0.0, "> 0 px"),
+            ("start_candidates", self.start_candidates >= 1, ">= 1"),
             ("min_relative_response", 0.0 < self.min_relative_response < 1.0, "in (0, 1)"),
             ("noise_factor", self.noise_factor >= 0.0, ">= 0"),
             ("max_gap_px", self.max_gap_px >= 0.0, ">= 0 px"),
@@ -147,6 +170,7 @@ class TrackResult:
         detected_fraction: Fraction of the tail's refinement profiles that saw the wire, [0, 1].
         lateral_residual_px: Robust RMS of the centres about the fit [px].
         n_profiles: Profiles sampled in this frame (march and refinement), the cost measure.
+        left_frame: The march reached the image border (the tail leaves the view).
     """
 
     shape: TailShape
@@ -155,6 +179,7 @@ class TrackResult:
     detected_fraction: float = 0.0
     lateral_residual_px: float = 0.0
     n_profiles: int = 0
+    left_frame: bool = False
 
 
 def as_gray(frame: np.ndarray) -> np.ndarray:
@@ -265,7 +290,10 @@ def _usable_prior(previous: TailShape | None) -> bool:
 
 
 class TailTrackerCore:
-    """The per-frame tracking pipeline for one calibration and configuration (stateless)."""
+    """The per-frame tracking pipeline for one calibration and configuration.
+
+    It keeps no memory between frames (only constant tables); `TailTracker` adds the memory.
+    """
 
     def __init__(self, cal: TailCalibration, config: TrackerConfig | None = None) -> None:
         self.cal = cal
@@ -276,7 +304,6 @@ class TailTrackerCore:
         t = np.array([-0.35, 0.0, 0.35], dtype=np.float32) * cfg.step_px
         self._march_k = np.tile(k, (t.size, 1))
         self._march_t = np.repeat(t[:, None], k.size, axis=1)
-        self._march_half = half
         kk = np.arange(-half, half + 1, dtype=float)[_SURROUND + 1 : -(_SURROUND + 1)]
         self._march_offsets = kk
         n_out = kk.size
@@ -321,8 +348,14 @@ class TailTrackerCore:
         gray: np.ndarray,
         prior_heading: float | None,
         polarity: str,
-    ) -> tuple[float, float, int] | None:
-        """Heading [rad, screen] at which the tail crosses the start circle, its response, sign."""
+    ) -> list[tuple[float, float, int]]:
+        """Where the tail may cross the start circle, best first.
+
+        Returns:
+            Up to ``start_candidates`` (heading [rad, screen], response, sign) triples: the
+            strongest ridge crossings of the arc (sign +1 dark, -1 bright), weighted towards the
+            previous shape's base heading when there is one.
+        """
         cfg = self.config
         cal = self.cal
         r = cfg.start_radius_px
@@ -337,25 +370,24 @@ class TailTrackerCore:
             for radius in (r, r + 0.3 * cfg.step_px)
         ]
         phi_c = phi[2 * _SURROUND + 1 : -(2 * _SURROUND + 1)]
+        weight = np.ones_like(phi_c)
+        if prior_heading is not None:
+            dev = np.angle(np.exp(1j * (phi_c - prior_heading)))
+            weight = np.exp(-0.5 * (dev / math.radians(25.0)) ** 2) * 0.7 + 0.3
         signs = {"auto": (1, -1), "dark": (1,), "bright": (-1,)}[polarity]
-        best: tuple[float, float, int] | None = None
-        best_score = -math.inf
+        found: list[tuple[float, float, float, int]] = []
         for sign in signs:
-            rr = self._ridge(rings[0], 2, sign) + self._ridge(rings[1], 2, sign)
-            weight = np.ones_like(rr)
-            if prior_heading is not None:
-                dev = np.angle(np.exp(1j * (phi_c - prior_heading)))
-                weight = np.exp(-0.5 * (dev / math.radians(25.0)) ** 2) * 0.7 + 0.3
+            rr = 0.5 * (self._ridge(rings[0], 2, sign) + self._ridge(rings[1], 2, sign))
             score = rr * weight
-            i = int(np.argmax(score))
-            if score[i] > best_score and rr[i] > 0.0:
-                best_score = float(score[i])
+            peak = (score[1:-1] >= score[:-2]) & (score[1:-1] > score[2:]) & (rr[1:-1] > 0.0)
+            for i in np.flatnonzero(peak) + 1:
+                den = rr[i - 1] - 2.0 * rr[i] + rr[i + 1]
                 frac = 0.0
-                if 0 < i < rr.size - 1:
-                    den = rr[i - 1] - 2.0 * rr[i] + rr[i + 1]
-                    if den < 0.0:
-                        frac = min(0.5, max(-0.5, 0.5 * (rr[i - 1] - rr[i + 1]) / den))
-                best = (float(phi_c[i] + frac * dphi), float(rr[i]) * 0.5, sign)
+                if den < 0.0:
+                    frac = min(0.5, max(-0.5, 0.5 * (rr[i - 1] - rr[i + 1]) / den))
+                found.append((float(score[i]), float(phi_c[i] + frac * dphi), float(rr[i]), sign))
+        found.sort(reverse=True)
+        best = [(h, resp, sign) for _, h, resp, sign in found[: cfg.start_candidates]]
         return best
 
     # -- the march -------------------------------------------------------------------------
@@ -424,13 +456,16 @@ class TailTrackerCore:
                 resp = np.minimum(lrc[0], lrc[1]) - lrc[2]
             else:
                 resp = lrc[2] - np.maximum(lrc[0], lrc[1])
-            near_tip = s > lpx - h
             sigma = cfg.continuity_sigma_px * (1.0 + gap / max(cfg.step_px, 1.0))
-            if near_tip:
-                sigma = min(sigma, 2.0)
             reach = cfg.search_half_width_px
             if gap == 0.0:
                 reach = min(reach, h * self._max_turn_tan)
+            near_tip = s > lpx - 1.5 * h
+            if near_tip:
+                # the free end carries no bending moment, so the tail is nearly straight there:
+                # anything far off the extrapolation near the tip is a distractor
+                sigma = min(sigma, 2.0)
+                reach = min(reach, cfg.tip_reach_px)
             key = (sigma, reach)
             weight = self._weights.get(key)
             if weight is None:
@@ -456,7 +491,8 @@ class TailTrackerCore:
                 # the heading follows the measurement only partly: one point on a distractor
                 # (a bubble rim crossing the wire) must not turn the march away from the wire
                 measured = _screen_angle(nu - u, nv - v)
-                prev_heading, heading = heading, theta + 0.6 * _wrap(measured - theta)
+                follow = 0.2 if near_tip else 0.6
+                prev_heading, heading = heading, theta + follow * _wrap(measured - theta)
                 u, v = nu, nv
                 s += step
                 s_detected = s
@@ -495,7 +531,10 @@ class TailTrackerCore:
         """
         a = _chebvander(2.0 * s / s_max - 1.0, degree) * w[:, None]
         b = np.stack([u, v], axis=1) * w[:, None]
-        return np.linalg.solve(a.T @ a, a.T @ b)
+        try:
+            return np.linalg.solve(a.T @ a, a.T @ b)
+        except np.linalg.LinAlgError:
+            return np.linalg.lstsq(a, b, rcond=None)[0]
 
     @staticmethod
     def _cheb_eval(coef: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
@@ -554,20 +593,34 @@ class TailTrackerCore:
             polarity = polarity_hint
         prior = _Prior(cal, previous) if previous is not None and _usable_prior(previous) else None
         prior_heading = prior.heading(cfg.start_radius_px) if prior is not None else None
-        start = self._start_scan(gray, prior_heading, polarity)
-        if start is None:
+        starts = self._start_scan(gray, prior_heading, polarity)
+        if not starts:
             return invalid(REASON_NO_TAIL)
-        phi0, resp0, sign = start
-        pol_name = "dark" if sign > 0 else "bright"
         noise = estimate_noise_sigma(gray)
-        if resp0 < cfg.noise_factor * 0.5 * noise or resp0 <= 0.0:
-            return invalid(REASON_NO_TAIL, pol_name)
         u0, v0 = cal.base_pixel
         r = cfg.start_radius_px
-        start_uv = (u0 + r * math.cos(phi0), v0 - r * math.sin(phi0))
-        points, detected, _, left_frame, n_march = self._march(
-            gray, start_uv, phi0, resp0, sign, noise, prior, over_budget
-        )
+        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
+        # march from the best start; a march lost short of the tip is retried from the next
+        # candidate (a bubble rim near the base can outshine the wire there)
+        march = None
+        sign = starts[0][2]
+        n_march = 0
+        for phi0, resp0, cand_sign in starts:
+            if resp0 < cfg.noise_factor * 0.5 * noise:
+                continue
+            start_uv = (u0 + r * math.cos(phi0), v0 - r * math.sin(phi0))
+            attempt = self._march(
+                gray, start_uv, phi0, resp0, cand_sign, noise, prior, over_budget
+            )
+            n_march += attempt[4]
+            if march is None or attempt[2] > march[2]:
+                march, sign = attempt, cand_sign
+            if attempt[2] >= lpx - tol or attempt[3] or over_budget():
+                break
+        pol_name = "dark" if sign > 0 else "bright"
+        if march is None:
+            return invalid(REASON_NO_TAIL, pol_name)
+        points, detected, _, left_frame, _ = march
         if over_budget():
             return invalid(REASON_BUDGET, pol_name, n=n_march)
         if len(points) < 3:
@@ -667,9 +720,9 @@ class TailTrackerCore:
         amp_s[1:-1] = (amp_rel[:-2] + amp_rel[1:-1] + amp_rel[2:]) / 3.0
         above = np.concatenate([[False], (amp_s >= tip_level) & inside, [False]])
         edges = np.flatnonzero(np.diff(above.astype(np.int8)))
-        starts, ends = edges[0::2], edges[1::2]  # run i covers stations starts[i]..ends[i]-1
+        run_starts, ends = edges[0::2], edges[1::2]  # run i: stations run_starts[i]..ends[i]-1
         min_run = max(2, round(8.0 / cfg.station_spacing_px))
-        long_runs = np.flatnonzero(ends - starts >= min_run)
+        long_runs = np.flatnonzero(ends - run_starts >= min_run)
         if long_runs.size == 0:
             return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
         run_ends = []
@@ -684,7 +737,6 @@ class TailTrackerCore:
         # the known length decides which run ends at the tip: a bubble or speck just beyond
         # the tip makes a later, separate run that must not lengthen the tail
         tip_arc = min(run_ends, key=lambda e: abs(e - lpx))
-        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
         measured_m = tip_arc * mpp
 
         use = seen & (arc_st <= min(tip_arc, lpx + tol))
@@ -737,13 +789,24 @@ class TailTrackerCore:
         x_out, y_out = pixels_to_tail_base(cal, u_out, v_out)
 
         length_error = tip_arc - lpx
+        # the free end is nearly straight (no bending moment); a hook in the last stretch means
+        # the centreline ran onto a distractor at the tip (a bubble rim, a speck)
+        k_end = max(2, round(cfg.tip_straight_fraction * (cfg.n_samples - 1)))
+        hook = 0.0
+        if k_end + 1 < cfg.n_samples:
+            d_u = np.diff(u_out[-k_end - 1 :])
+            d_v = np.diff(v_out[-k_end - 1 :])
+            ang = np.unwrap(np.arctan2(d_v, d_u))
+            hook = float(np.max(ang) - np.min(ang))
         reason = ""
-        if length_error < -tol:
+        if tip_arc < 0.1 * lpx:
+            reason = REASON_NO_TAIL
+        elif length_error < -tol or hook > math.radians(cfg.max_tip_turn_deg):
             reason = REASON_TIP_OCCLUDED
-            if left_frame or tip_arc < 0.1 * lpx:
-                reason = REASON_TIP_OCCLUDED if tip_arc >= 0.1 * lpx else REASON_NO_TAIL
         elif length_error > tol:
             reason = REASON_LENGTH_MISMATCH
+        elif resid_rms > cfg.max_residual_px:
+            reason = REASON_POOR_FIT
         snr = ref / max(noise_rel, 1e-6)
         confidence = detected_fraction * math.exp(-0.5 * (length_error / max(tol, 1e-9)) ** 2)
         confidence *= min(1.0, snr / 10.0) / (1.0 + max(0.0, resid_rms - 0.3))
@@ -760,7 +823,9 @@ class TailTrackerCore:
             source="camera",
             length_m=length,
         )
-        return TrackResult(shape, pol_name, measured_m, detected_fraction, resid_rms, n_prof)
+        return TrackResult(
+            shape, pol_name, measured_m, detected_fraction, resid_rms, n_prof, left_frame
+        )
 
 
 def track_frame(
@@ -782,7 +847,8 @@ def track_frame(
     Returns:
         The centreline as ``config.n_samples`` points of equal arc length (s, x, y) in tail_base
         [m] from the base (s = 0) to the tip (s = tail_length_m); invalid with a reason
-        ("no tail found", "tip occluded", "length mismatch") when not usable.
+        ("no tail found", "tip occluded", "length mismatch", "poor fit") when not usable. An
+        invalid shape may still hold the best-effort samples (for display), with confidence 0.
     """
     return TailTrackerCore(cal, config).track(frame, t_s, previous).shape
 

@@ -16,7 +16,14 @@ from functools import cache
 import cv2
 import numpy as np
 import pytest
-from wire_scenes import CONDITIONS, Renderer, evaluate, render_sequence, scene_calibration_values
+from wire_scenes import (
+    CONDITIONS,
+    Renderer,
+    evaluate,
+    lateral_and_tip_errors,
+    render_sequence,
+    scene_calibration_values,
+)
 
 from robochlam_nodes.vision import (
     REASON_BUDGET,
@@ -221,3 +228,20 @@ def test_vision_imports_without_rclpy():
         capture_output=True, text=True, timeout=60, check=False,
     )
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("dy", [-12, 12])
+def test_start_scan_retries_when_a_ring_beside_the_base_outshines_the_wire(dy):
+    # a dark ring (an air bubble's rim) 16 px from the base, touching the wire, darker than it
+    scene = CONDITIONS["clean"]
+    cal = TailCalibration(*scene_calibration_values(scene))
+    t, frame, _ = _frames("clean")[0]
+    frame = frame.copy()
+    cv2.circle(frame, (126, 240 + dy), 9, 40, 2, cv2.LINE_AA)
+    single = track_frame(frame, cal, t, config=TrackerConfig(start_candidates=1))
+    assert not single.valid  # the first crossing found is the rim
+    shape = track_frame(frame, cal, t)
+    assert shape.valid
+    d, tip = lateral_and_tip_errors(scene, t, shape.s_m, shape.x_m, shape.y_m)
+    assert tip < 0.5 * MM
+    assert np.sqrt(np.mean(d**2)) < 0.3 * MM  # the rim still pulls the first 10 px (~1 mm)
