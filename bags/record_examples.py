@@ -10,7 +10,9 @@ quickly: calL = 3.11, period 1.2 s) and records, from the tail at rest on:
 - ``standard_topics_calL3.11/``: actuator/joint_states and thrust/measured only, as a bag from
   another rig without robochlam_msgs would hold (analyse it with ``--tail``).
 
-Both recorders run beside the graph as separate processes; the bags are mcap.
+Both recorders run beside the graph as separate processes; the bags are mcap. Then each bag is
+analysed offline (``robochlam analyze BAG --tail bags/paper_tail.yaml``) into
+``bags/reports/<bag>/`` (summary.json and the figures); ``--reports-only`` redoes just that.
 """
 
 from __future__ import annotations
@@ -50,7 +52,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=16.0, help="recorded span [s]")
     parser.add_argument("--out", type=Path, default=HERE, help="folder of the bags")
+    parser.add_argument("--reports-only", action="store_true", help="only redo the reports")
     args = parser.parse_args(argv)
+    if not args.reports_only and record(args) != 0:
+        return 1
+    for name in BAGS:
+        report = args.out / "reports" / name
+        shutil.rmtree(report, ignore_errors=True)
+        code = subprocess.call([*ROBOCHLAM, "analyze", str(args.out / name), "--out", str(report),
+                                "--tail", str(HERE / "paper_tail.yaml")])
+        if code:
+            return code
+    return 0
+
+
+def record(args: argparse.Namespace) -> int:
+    """Record the bags into ``args.out``."""
     with tempfile.TemporaryDirectory() as tmp:
         params = Path(tmp) / "params.yaml"
         params.write_text(PARAMS)

@@ -70,3 +70,27 @@ def test_default_run_binds_every_dds_socket_to_loopback(ros, procs):
             f"pid {pid} has a UDP socket on {address}:{port}"
         )
     assert run.stop() == 0, run.output()
+
+
+@pytest.mark.graph
+def test_rig_configuration_replaces_the_virtual_camera_by_a_video_file(ros, procs, tmp_path):
+    import cv2
+    import numpy as np
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Image
+
+    video = tmp_path / "tail.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (160, 120))
+    for k in range(30):
+        writer.write(np.full((120, 160, 3), 100 + k, np.uint8))
+    writer.release()
+    config = tmp_path / "rig.yaml"
+    config.write_text("camera: {backend: file, path: tail.avi, loop: true}\n")
+    run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(config)])
+    frames = ros.collect(Image, "/robochlam/camera/image_raw",
+                         QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+    ros.spin_until(lambda: len(frames) >= 10 and len(joints) >= 10, timeout_s=60,
+                   what="frames of the file and joint states of the virtual actuator")
+    assert {(f.width, f.height) for f in frames} == {(160, 120)}  # no 720x480 virtual frame
+    assert run.stop() == 0, run.output()

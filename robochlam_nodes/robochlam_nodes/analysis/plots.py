@@ -30,11 +30,14 @@ def force_time(summary: Summary, path: Path) -> None:
     """Measured vs predicted thrust over time."""
     fig = Figure(figsize=(9, 4), layout="constrained")
     ax = fig.add_subplot()
-    for k, seg in enumerate(summary.series["conditions"]):
+    segments = summary.series["conditions"]
+    # Epoch stamps (1.8e9 s) would push the axis into an offset: time from the first sample.
+    t0 = min((float(seg["t"][0]) for seg in segments if len(seg["t"])), default=0.0)
+    for k, seg in enumerate(segments):
         t, m, p = _thin(seg["t"], seg["measured"], seg["predicted"])
-        ax.plot(t, m, color="tab:blue", lw=0.8, label="measured" if k == 0 else None)
-        ax.plot(t, p, "--", color="k", lw=1.0, label="predicted" if k == 0 else None)
-    ax.set_xlabel("time [s]")
+        ax.plot(t - t0, m, color="tab:blue", lw=0.8, label="measured" if k == 0 else None)
+        ax.plot(t - t0, p, "--", color="k", lw=1.0, label="predicted" if k == 0 else None)
+    ax.set_xlabel(f"time [s] from t = {t0:.3f} s")
     ax.set_ylabel("thrust [N] (swimmer_body +x)")
     ax.set_title(f"thrust, settled cycles ({summary.conditions[0].method})")
     ax.legend(loc="upper right")
@@ -71,7 +74,7 @@ def tail_shapes(summary: Summary, path: Path) -> bool:
     ]
     if not rows:
         return False
-    fig = Figure(figsize=(10, 1.7 * len(rows) + 0.6), layout="constrained")
+    fig = Figure(figsize=(11, 2.6 * len(rows) + 0.8), layout="constrained")
     axes = fig.subplots(len(rows), 4, squeeze=False, sharex=True, sharey=True)
     for r, (cond, seg) in enumerate(rows):
         for j, snap in enumerate(seg["snapshots"]):
@@ -81,12 +84,15 @@ def tail_shapes(summary: Summary, path: Path) -> bool:
             for name, (_, x, y) in snap["theory"].items():
                 ax.plot(x, y, "-" if name == "linear" else "--", label=name)
             ax.set_title(
-                f"L={cond.dimensionless_length:.2f}, phase {snap['phase_rad']:.2f} rad", fontsize=8
+                rf"$\mathcal{{L}}$ = {cond.dimensionless_length:.2f}, "
+                f"phase {snap['phase_rad']:.2f} rad",
+                fontsize=9,
             )
-            ax.set_aspect("equal", adjustable="box")
-    axes[0][0].legend(fontsize=7)
-    axes[-1][0].set_xlabel("x [m] (tail_base)")
-    axes[-1][0].set_ylabel("y [m]")
+            ax.grid(alpha=0.3)
+    # Lateral motion is a small fraction of the length: y is magnified (not equal aspect).
+    fig.supylabel("y [m] (magnified)", fontsize=9)
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.supxlabel("x [m] (tail_base)", fontsize=9)
     fig.savefig(path, dpi=110)
     return True
 
