@@ -1,0 +1,228 @@
+"""The sweep plan: which actuation points, in which order, with which protocol timings.
+
+A sweep drives one tail (a :class:`~robochlam_nodes.analysis.tail.TailDescription`) at one
+base-angle amplitude a0 through a list of angular frequencies omega. The points can be given as
+omegas, or as a range of the dimensionless length calL = L (omega xi_perp / A)^(1/4) (paper,
+after eq. 6), converted with the tail: omega = A calL^4 / (xi_perp L^4).
+
+The protocol of every point (:mod:`.protocol`): a no-load tare of ``tare_s``, a ramp up over
+``ramp_periods`` periods, ``settle_periods`` periods of settling, ``cycles`` whole periods
+averaged, a ramp down over ``ramp_periods`` periods, ``rest_s`` of rest and the end-of-trial
+tare (the paper's drift correction interpolates the zero between the two tares).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.rig.actuation import omega_for_dimensionless_length
+from robochlam_nodes.sweep.errors import SweepPlanError
+
+METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")
+#: Longest list of points a plan accepts (a typo such as 1:3:1000 must not start a day's run).
+MAX_POINTS = 200
+
+
+def parse_omegas(text: str) -> tuple[float, ...]:
+    """Angular frequencies from ``"w1,w2,..."`` [rad/s], each finite and > 0.
+
+    Raises:
+        SweepPlanError: Naming the offending item.
+    """
+    items = [item.strip() for item in str(text).split(",")]
+    if not items or any(item == "" for item in items):
+        raise SweepPlanError(
+            f"--omegas must be a comma-separated list of angular frequencies in rad/s, "
+            f"e.g. 0.5,1.31,5.24; got {text!r}"
+        )
+    out = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            raise SweepPlanError(f"--omegas: {item!r} is not a number (rad/s)") from None
+        if not (math.isfinite(value) and value > 0.0):
+            raise SweepPlanError(f"--omegas: each omega must be a finite number > 0 rad/s, "
+                                 f"got {item}")
+        out.append(value)
+    return tuple(out)
+
+
+def parse_length_range(text: str) -> tuple[float, float, int]:
+    """A calL range ``"a:b:n"``: n points from a to b inclusive (a, b > 0, n >= 1).
+
+    Raises:
+        SweepPlanError: Naming the offending part.
+    """
+    parts = str(text).split(":")
+    if len(parts) != 3:
+        raise SweepPlanError(f"--calL-range must be a:b:n (start, stop, count), got {text!r}")
+    try:
+        a, b = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise SweepPlanError(f"--calL-range: start and stop must be numbers, got {text!r}"
+                             ) from None
+    try:
+        n = int(parts[2])
+    except ValueError:
+        raise SweepPlanError(f"--calL-range: the count must be an integer, got {parts[2]!r}"
+                             ) from None
+    if not (math.isfinite(a) and math.isfinite(b) and a > 0.0 and b > 0.0):
+        raise SweepPlanError(f"--calL-range: start and stop must be > 0, got {a} and {b}")
+    if not 1 <= n <= MAX_POINTS:
+        raise SweepPlanError(f"--calL-range: the count must be in [1, {MAX_POINTS}], got {n}")
+    if n == 1 and a != b:
+        raise SweepPlanError(f"--calL-range: one point needs start == stop, got {a} and {b}")
+    return a, b, n
+
+
+@dataclass(frozen=True, slots=True)
+class SweepSettings:
+    """Protocol timings and model options shared by every point.
+
+    Attributes:
+        amplitude_rad: Base-angle amplitude a0 [rad], in (0, pi/2).
+        cycles: Whole periods averaged per point, >= 1.
+        settle_periods: Periods excluded after the ramp, >= 0 (the paper: about two).
+        ramp_periods: Ramp-up and ramp-down duration in periods, >= 0.
+        tare_s: Length of each no-load window [s], > 0.
+        rest_s: Rest after the ramp down, before the end tare [s], >= 0.
+        method: Model method of the predicted force and the residual ("auto", "linear",
+            "linear-fd", "nonlinear").
+        tolerance: Relative tolerance passed to the model, in (0, 1).
+    """
+
+    amplitude_rad: float = 0.435
+    cycles: int = 3
+    settle_periods: float = 2.0
+    ramp_periods: float = 2.0
+    tare_s: float = 1.0
+    rest_s: float = 1.0
+    method: str = "auto"
+    tolerance: float = 0.01
+
+    def __post_init__(self) -> None:
+        a = float(self.amplitude_rad)
+        if not (math.isfinite(a) and 0.0 < a < math.pi / 2):
+            raise ValueError(f"amplitude_rad must be in (0, pi/2) rad, got {self.amplitude_rad}")
+        if isinstance(self.cycles, bool) or int(self.cycles) != self.cycles or self.cycles < 1:
+            raise ValueError(f"cycles must be an integer >= 1, got {self.cycles}")
+        for name, low, strict, unit in (
+            ("settle_periods", 0.0, False, "periods"),
+            ("ramp_periods", 0.0, False, "periods"),
+            ("tare_s", 0.0, True, "s"),
+            ("rest_s", 0.0, False, "s"),
+        ):
+            value = float(getattr(self, name))
+            ok = math.isfinite(value) and (value > low if strict else value >= low)
+            if not ok:
+                raise ValueError(f"{name} must be {'>' if strict else '>='} {low:g} {unit}, "
+                                 f"got {getattr(self, name)}")
+            object.__setattr__(self, name, value)
+        if self.method not in METHOD_CHOICES:
+            raise ValueError(f"method must be one of {', '.join(METHOD_CHOICES)}, "
+                             f"got {self.method!r}")
+        tol = float(self.tolerance)
+        if not (math.isfinite(tol) and 0.0 < tol < 1.0):
+            raise ValueError(f"tolerance must be in (0, 1), got {self.tolerance}")
+        object.__setattr__(self, "amplitude_rad", a)
+        object.__setattr__(self, "cycles", int(self.cycles))
+        object.__setattr__(self, "tolerance", tol)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+@dataclass(frozen=True, slots=True)
+class SweepPoint:
+    """One actuation point of a sweep.
+
+    Attributes:
+        index: Position in the plan (0-based).
+        angular_frequency_rad_s: omega [rad/s], > 0.
+        dimensionless_length: calL of the tail at omega (nominal tail description).
+    """
+
+    index: int
+    angular_frequency_rad_s: float
+    dimensionless_length: float
+
+    @property
+    def period_s(self) -> float:
+        """2 pi / omega [s]."""
+        return 2.0 * math.pi / self.angular_frequency_rad_s
+
+
+@dataclass(frozen=True, slots=True)
+class SweepPlan:
+    """A tail, the protocol settings and the points, in the order they are run.
+
+    Attributes:
+        tail: The (nominal) tail and fluid.
+        settings: Protocol timings and model options.
+        points: The points, indices 0..n-1, at least one.
+    """
+
+    tail: TailDescription
+    settings: SweepSettings
+    points: tuple[SweepPoint, ...]
+
+    def __post_init__(self) -> None:
+        if not self.points:
+            raise SweepPlanError("a sweep needs at least one point")
+        if len(self.points) > MAX_POINTS:
+            raise SweepPlanError(f"a sweep holds at most {MAX_POINTS} points, got "
+                                 f"{len(self.points)}")
+        for k, point in enumerate(self.points):
+            if point.index != k:
+                raise SweepPlanError(f"point {k} has index {point.index}; indices must be 0..n-1")
+
+    @classmethod
+    def from_omegas(cls, tail: TailDescription, settings: SweepSettings,
+                    omegas_rad_s: tuple[float, ...] | list[float]) -> SweepPlan:
+        """A plan over the given angular frequencies [rad/s] (run in the given order)."""
+        points = []
+        for k, omega in enumerate(omegas_rad_s):
+            omega = float(omega)
+            if not (math.isfinite(omega) and omega > 0.0):
+                raise SweepPlanError(f"omega {k} must be a finite number > 0 rad/s, got {omega}")
+            ell = tail.scene(settings.amplitude_rad, omega).dimensionless_length
+            points.append(SweepPoint(k, omega, ell))
+        return cls(tail, settings, tuple(points))
+
+    @classmethod
+    def from_length_range(cls, tail: TailDescription, settings: SweepSettings,
+                          start: float, stop: float, count: int) -> SweepPlan:
+        """A plan over ``count`` calL values from ``start`` to ``stop`` (inclusive)."""
+        ells = np.linspace(start, stop, count) if count > 1 else np.array([start])
+        omegas = [omega_for_dimensionless_length(float(e), tail.filament, tail.drag)
+                  for e in ells]
+        return cls.from_omegas(tail, settings, omegas)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready plan (tail, settings, points)."""
+        return {
+            "tail": self.tail.to_dict(),
+            "settings": self.settings.to_dict(),
+            "points": [
+                {"index": p.index, "angular_frequency_rad_s": p.angular_frequency_rad_s,
+                 "dimensionless_length": p.dimensionless_length}
+                for p in self.points
+            ],
+        }
+
+    def fingerprint(self) -> str:
+        """A hash of everything that defines the measurement (not the tail file's path)."""
+        data = self.to_dict()
+        data["tail"] = {k: v for k, v in data["tail"].items() if k not in ("source",)}
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]

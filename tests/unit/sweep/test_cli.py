@@ -1,0 +1,46 @@
+"""``robochlam sweep``: a short run through the dispatcher, and clear errors for bad arguments."""
+
+import json
+
+import pytest
+
+from robochlam_nodes.cli.main import main
+
+
+def test_sweep_command_runs_a_calL_range_and_prints_the_summary(tmp_path, capsys):
+    tail = tmp_path / "tail.yaml"
+    tail.write_text("length_m: 0.2\nstiffness_n_m2: 6.1e-4\nxi_perp_pa_s: 6.82\n"
+                    "xi_par_pa_s: 3.47\n")
+    out = tmp_path / "sweep"
+    code = main(["sweep", "--tail", str(tail), "--calL-range", "2.6:3.0:2", "--out", str(out),
+                 "--cycles", "2", "--tare-s", "0.5", "--no-figures", "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    summary = json.loads(captured.out)
+    ells = [r["dimensionless_length"] for r in summary["points"]]
+    assert ells == pytest.approx([2.6, 3.0], rel=1e-9)
+    assert "point 2/2" in captured.err
+    assert (out / "summary.json").exists() and summary["figures"] == []
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [(["--omegas", "1,abc"], "'abc' is not a number"),
+     (["--calL-range", "1:2"], "a:b:n"),
+     (["--omegas", "1", "--amplitude", "3"], "amplitude_rad must be in"),
+     (["--omegas", "1", "--cycles", "0"], "cycles must be"),
+     (["--omegas", "1", "--rig", "/nonexistent/rig.yaml"], "rig.yaml"),
+     (["--omegas", "1", "--tail", "/nonexistent/tail.yaml"], "cannot read tail description")],
+)
+def test_bad_arguments_give_a_clear_error(tmp_path, capsys, argv, needle):
+    code = main(["sweep", *argv, "--out", str(tmp_path / "x")])
+    assert code == 1
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_omegas_and_calL_range_are_mutually_exclusive(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", "--omegas", "1", "--calL-range", "1:2:2", "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert "not allowed with" in capsys.readouterr().err

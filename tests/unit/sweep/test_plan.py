@@ -1,0 +1,80 @@
+"""Sweep plans: parsing the points, converting calL to omega, validating the settings."""
+
+import math
+
+import pytest
+
+from robochlam_nodes.analysis.tail import paper_tail
+from robochlam_nodes.sweep.errors import SweepPlanError
+from robochlam_nodes.sweep.plan import (
+    SweepPlan,
+    SweepSettings,
+    parse_length_range,
+    parse_omegas,
+)
+
+
+def test_parse_omegas_reads_a_comma_separated_list():
+    assert parse_omegas("0.5, 1.31,5.24") == (0.5, 1.31, 5.24)
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("1,abc", "'abc' is not a number"), ("1,-2", "> 0 rad/s"), ("1,,2", "comma-separated"),
+     ("", "comma-separated"), ("1,nan", "> 0 rad/s")],
+)
+def test_parse_omegas_names_the_bad_item(text, needle):
+    with pytest.raises(SweepPlanError, match=needle):
+        parse_omegas(text)
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [("1:2", "a:b:n"), ("1:x:3", "numbers"), ("1:2:0", r"count must be in \[1"),
+     ("0:2:3", "> 0"), ("1:2:1", "start == stop"), ("1:2:2.5", "integer")],
+)
+def test_parse_length_range_rejects_malformed_ranges(text, needle):
+    with pytest.raises(SweepPlanError, match=needle):
+        parse_length_range(text)
+
+
+def test_length_range_plan_reaches_the_requested_dimensionless_lengths():
+    plan = SweepPlan.from_length_range(paper_tail(), SweepSettings(), *parse_length_range(
+        "1.5:3.0:4"))
+    ells = [p.dimensionless_length for p in plan.points]
+    assert ells == pytest.approx([1.5, 2.0, 2.5, 3.0], rel=1e-12)
+    # calL = L (omega xi_perp / A)^(1/4) at the paper's 1.31 rad/s is 2.20 (DESIGN.md).
+    omega = SweepPlan.from_length_range(paper_tail(), SweepSettings(), 2.20, 2.20, 1).points[0]
+    assert omega.angular_frequency_rad_s == pytest.approx(1.31, rel=0.01)
+    assert [p.index for p in plan.points] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "needle"),
+    [("amplitude_rad", 2.0, "amplitude_rad must be in"), ("cycles", 0, "cycles must be"),
+     ("settle_periods", -1.0, "settle_periods must be >= 0"), ("tare_s", 0.0, "tare_s must be >"),
+     ("method", "magic", "method must be one of"), ("tolerance", 1.5, "tolerance")],
+)
+def test_settings_reject_out_of_range_values_naming_the_field(field, value, needle):
+    with pytest.raises(ValueError, match=needle):
+        SweepSettings(**{field: value})
+
+
+def test_fingerprint_changes_with_points_and_settings_but_not_the_tail_file_name():
+    tail = paper_tail()
+    base = SweepPlan.from_omegas(tail, SweepSettings(), [1.0, 2.0])
+    assert base.fingerprint() == SweepPlan.from_omegas(tail, SweepSettings(), [1.0, 2.0]
+                                                       ).fingerprint()
+    assert base.fingerprint() != SweepPlan.from_omegas(tail, SweepSettings(), [1.0, 2.5]
+                                                       ).fingerprint()
+    assert base.fingerprint() != SweepPlan.from_omegas(tail, SweepSettings(cycles=4), [1.0, 2.0]
+                                                       ).fingerprint()
+    import dataclasses
+    renamed = dataclasses.replace(tail, source="elsewhere.yaml")
+    assert SweepPlan.from_omegas(renamed, SweepSettings(), [1.0, 2.0]).fingerprint() == (
+        base.fingerprint())
+
+
+def test_plan_rejects_a_non_positive_omega():
+    with pytest.raises(SweepPlanError, match="omega 1"):
+        SweepPlan.from_omegas(paper_tail(), SweepSettings(), [1.0, -math.pi])
