@@ -8,6 +8,7 @@ float64 start_zero_voltage          # V
 float64 end_time                    # s, mid-time of the end no-load window
 float64 end_zero_voltage            # V
 float64 noise_voltage               # V, mean no-load noise (one standard deviation)
+float64 gain_n_per_v                # N/V, calibration gain used (force = gain (V - zero))
 float64[] t                         # s, sample stamps
 float64[] force                     # N, drift-corrected thrust along swimmer_body +x
 float64[] uncertainty               # N, one standard deviation per sample

@@ -14,9 +14,10 @@ from rclpy.signals import SignalHandlerOptions
 
 from robochlam_msgs import msg as robochlam_msg
 
-TYPES = ["Actuation", "StrainGauge", "TailShape", "ThrustPrediction", "Residuals"]
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE)
+TYPES = ["Actuation", "StrainGauge", "TailShape", "ThrustPrediction", "Residuals", "CorrectedTrial"]
+QOS = QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+)
 
 
 def main() -> int:

@@ -117,6 +117,7 @@ def trial_to_msg(trial: CorrectedTrialRecord) -> CorrectedTrial:
         end_time=trial.end.t_s,
         end_zero_voltage=trial.end.zero_v,
         noise_voltage=0.5 * (trial.start.noise_v + trial.end.noise_v),
+        gain_n_per_v=trial.gain_n_per_v,
         t=trial.t_s.tolist(),
         force=trial.force_n.tolist(),
         uncertainty=trial.uncertainty_n.tolist(),

@@ -12,10 +12,9 @@ with the graph's own endpoints:
 - thrust/measured (provisional) feeds the running mean;
 - every standard topic of the graph is recorded raw (no deserialization) to the sweep's bag.
 
-Times are the graph's header stamps (ROS time). The corrected-trial message does not carry the
-calibration gain; its magnitude follows from the first sample's uncertainty,
-``sigma_0 = |gain| sqrt(noise^2 + sigma_zero(t_0)^2)`` (``rig.strain_gauge``), so the mean's
-uncertainty is the strain-gauge node's own formula.
+Times are the graph's header stamps (ROS time). The corrected-trial message carries the
+calibration gain, so the trial's voltages and the mean's uncertainty follow the strain-gauge
+node's own formulas (``rig.strain_gauge``).
 """
 
 from __future__ import annotations
@@ -224,12 +223,9 @@ class LiveSweepBackend:
         sigma = np.asarray(msg.uncertainty, dtype=float)
         if t.size == 0:
             raise BackendError("the corrected trial holds no sample")
-        w = (t[0] - start.t_s) / (end.t_s - start.t_s)
-        noise = float(msg.noise_voltage)
-        per_volt = math.sqrt(noise**2 + (1 - w) ** 2 * start.sem_v**2 + w**2 * end.sem_v**2)
-        if not (per_volt > 0.0 and sigma[0] > 0.0):
-            raise BackendError("the corrected trial carries no uncertainty: cannot weigh it")
-        gain = float(sigma[0]) / per_volt
+        gain = float(msg.gain_n_per_v)
+        if not (math.isfinite(gain) and gain != 0.0):
+            raise BackendError(f"the corrected trial carries no calibration gain ({gain})")
         zero = start.zero_v + (end.zero_v - start.zero_v) * (t - start.t_s) / (end.t_s - start.t_s)
         return CorrectedTrialRecord(
             trial=int(msg.trial), t_s=t, voltage_v=zero + force / gain, zero_v=zero,
