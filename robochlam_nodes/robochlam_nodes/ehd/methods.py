@@ -37,6 +37,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import signal
+from scipy.interpolate import BarycentricInterpolator
 
 from robochlam_nodes.ehd import linear, linear_fd
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
@@ -123,6 +125,34 @@ def _linear_fd_method(
     )
 
 
+#: Uniform arc-length samples and phases of the nonlinear method's output record.
+_SHAPE_POINTS = 101
+_MIN_PHASES = 64
+
+
+def _spectral_resample(
+    phases: np.ndarray, force: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The solver's output on a fine grid, interpolated spectrally.
+
+    The solver's nodes are few (Chebyshev-Lobatto in s, uniform steps in phase): the Prediction's
+    linear interpolation between them would cost shapes about 0.1-0.3 mm at the cheap
+    resolutions ``auto`` picks. Barycentric interpolation in s and trigonometric (FFT)
+    interpolation in the periodic phase keep the solver's own accuracy on 101 uniform points and
+    at least 64 phases.
+    """
+    m = max(_MIN_PHASES, phases.size)
+    if m > phases.size:
+        force = signal.resample(force, m)
+        x = signal.resample(x, m, axis=0)
+        y = signal.resample(y, m, axis=0)
+        phases = phases[0] + np.arange(m) * (2.0 * math.pi / m)
+    s_uniform = np.linspace(0.0, float(s[-1]), _SHAPE_POINTS)
+    x = BarycentricInterpolator(s, x, axis=1)(s_uniform)
+    y = BarycentricInterpolator(s, y, axis=1)(s_uniform)
+    return {"phases_rad": phases, "force_n": force, "s_m": s_uniform, "x_m": x, "y_m": y}
+
+
 def _nonlinear_method(
     scene: Scene,
     on_step: ProgressHook | None = None,
@@ -193,11 +223,7 @@ def _nonlinear_method(
             f"N = {n_points}, {steps_per_period} steps per period ({source}); periodic after "
             f"{sol.periods} periods; force forms differ by {forms:.1e}"
         ),
-        phases_rad=sol.phases_rad,
-        force_n=sol.thrust_base_n,
-        s_m=sol.s_m,
-        x_m=sol.x_m,
-        y_m=sol.y_m,
+        **_spectral_resample(sol.phases_rad, sol.thrust_base_n, sol.s_m, sol.x_m, sol.y_m),
     )
 
 

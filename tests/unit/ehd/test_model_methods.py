@@ -234,3 +234,18 @@ def test_full_second_order_thrust_matches_nonlinear_solver_at_small_amplitude(om
     eq7_only = mean - 0.5 * unit * scene.drag.difference_pa_s * (
         beta2 * np.exp(2j * sol.phases_rad)).real
     assert np.max(np.abs(sol.thrust_base_n - eq7_only)) > 0.2 * peak
+
+
+def test_nonlinear_shapes_between_solver_nodes_keep_the_solver_accuracy():
+    """Coarse solver nodes (13 in s, 24 phases) are interpolated spectrally, not linearly."""
+    scene = paper_scene(5.24, 0.435)
+    coarse = methods.predict(scene, method="nonlinear", n_points=13, steps_per_period=24)
+    fine = methods.predict(scene, method="nonlinear", n_points=33, steps_per_period=128)
+    assert coarse.s_m.size == 101 and coarse.phases_rad.size >= 64
+    worst = 0.0
+    for phase in np.linspace(0.0, 2 * math.pi, 25)[:-1] + 0.05:  # off the solver's phases
+        _, xc, yc = coarse.shape_at(phase)
+        _, xf, yf = fine.shape_at(phase)
+        worst = max(worst, float(np.sqrt(np.mean((np.interp(xf, xc, yc) - yf) ** 2))))
+    # Linear interpolation between those nodes was off by ~0.1-0.3 mm; spectral: < 0.02 mm.
+    assert worst < 2e-5
