@@ -49,7 +49,7 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.graph
 def test_run_stops_by_itself_after_duration(procs):
-    run = procs.start("run", [*ROBOCHLAM, "run", "--single-process", "--duration", "3"])
+    run = procs.start("run", [*ROBOCHLAM, "run", "--single-process", "--duration", "6"])
     code = run.popen.wait(timeout=60)
     assert code == 0, run.output()
     assert "[robochlam] base angle" in run.output()

@@ -74,10 +74,16 @@ def test_frequency_change_keeps_the_phase_continuous(ros):
     assert node.set_parameters([Parameter("angular_frequency_rad_s", value=3.0)])[0].successful
     n = len(actuations)
     ros.spin_until(lambda: len(actuations) >= n + 20, what="actuation after the change")
-    phases = [m.phase for m in actuations[n - 2 :]]
-    steps = [(b - a) % (2 * math.pi) for a, b in itertools.pairwise(phases)]
-    # 100 Hz at omega <= 3 rad/s: every phase step is below 3 / 100 rad (plus timer jitter).
-    assert max(steps) < 0.1
+    # Continuity whatever the timer's jitter: between two messages the phase advances by the
+    # integral of omega, so by between min(omega) and max(omega) times the stamp difference.
+    for a, b in itertools.pairwise(actuations[n - 2 :]):
+        dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (
+            b.header.stamp.nanosec - a.header.stamp.nanosec
+        )
+        step = (b.phase - a.phase) % (2 * math.pi)
+        low, high = sorted((a.angular_frequency, b.angular_frequency))
+        assert low * dt - 1e-6 <= step <= high * dt + 1e-6
+    assert actuations[-1].angular_frequency > actuations[n - 2].angular_frequency
 
 
 def test_set_actuation_service_applies_or_refuses_with_reason(ros):
