@@ -180,6 +180,7 @@ class Comparator:
         self._measured_means: deque[float] = deque(maxlen=c.max_cycles)
         self._predicted_means: deque[float] = deque(maxlen=c.max_cycles)
         self._shape_diffs: deque[float] = deque(maxlen=c.max_shapes)
+        self._actuation_seen = False
         self._last_pair: tuple[float, float] | None = None
         self._last_shape_diff: float | None = None
         self._last_actuation_t: float | None = None
@@ -231,6 +232,7 @@ class Comparator:
         if self._last_actuation_t is not None and t_s < self._last_actuation_t:
             return
         self._last_actuation_t = t_s
+        self._actuation_seen = True
         if not running or not omega_rad_s > 0.0 or not amplitude_rad > 0.0:
             self._new_condition()
             self._cycles.reset()
@@ -368,6 +370,7 @@ class Comparator:
         self._pending.clear()
         self._measured_means.clear()
         self._predicted_means.clear()
+        self._shape_diffs.clear()
 
     def _evaluate_pending(self) -> None:
         while self._pending:
@@ -418,4 +421,7 @@ class Comparator:
                     self._shapes_rejected += 1
                     continue
             self._last_shape_diff = d
-            self._shape_diffs.append(d)
+            # The Fig. 5 average is over the steady state: once an actuation is known, shapes of
+            # its transient (ramp, settle periods) show only in the instantaneous difference.
+            if not self._actuation_seen or self._cycles.settled(pair.primary.t_s):
+                self._shape_diffs.append(d)

@@ -159,3 +159,17 @@ def test_non_finite_samples_are_ignored():
 def test_config_is_validated(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ComparatorConfig(**kwargs)
+
+
+def test_shapes_of_the_transient_are_left_out_of_the_time_average():
+    comp = Comparator(ComparatorConfig(tolerance_s=0.01, settle_periods=2.0))
+    omega = 2 * math.pi  # period 1 s: settled from t = 2 s
+    for k in range(40):
+        t = 0.1 * k
+        comp.on_actuation(t, (omega * t) % (2 * math.pi), omega, 0.435)
+        # A large difference while settling, a small one after.
+        comp.on_shape_predicted(shape(t, 0.0))
+        comp.on_shape_measured(shape(t + 0.002, 1e-2 if t < 2.0 else 1e-3))
+    comp.on_shape_predicted(shape(4.0, 0.0))
+    r = comp.residuals(4.0)
+    assert r.mean_shape_difference == pytest.approx(1e-3 / (0.2 * math.sqrt(41)))
