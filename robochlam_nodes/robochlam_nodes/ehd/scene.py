@@ -23,6 +23,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from robochlam_nodes.checks import require_finite, require_positive
 from robochlam_nodes.ehd.errors import ModelError
 
 # Cox (1970) slender-body constants for a straight cylinder, as quoted by Brennen & Winet (1977):
@@ -31,20 +32,6 @@ _COX_PERP = 0.193
 _COX_PAR = -0.807
 # Smallest slenderness L/a accepted by the free-space formula (slender-body theory needs L >> a).
 _MIN_SLENDERNESS = 10.0
-
-
-def _check_positive(name: str, value: float, unit: str) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
-    return value
-
-
-def _check_finite(name: str, value: float, unit: str) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number {unit}, got {value}")
-    return value
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,11 +47,11 @@ class Filament:
     stiffness_n_m2: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "length_m", _check_positive("length_m", self.length_m, "m"))
+        object.__setattr__(self, "length_m", require_positive("length_m", self.length_m, "m"))
         object.__setattr__(
             self,
             "stiffness_n_m2",
-            _check_positive("stiffness_n_m2", self.stiffness_n_m2, "N m^2"),
+            require_positive("stiffness_n_m2", self.stiffness_n_m2, "N m^2"),
         )
 
     @classmethod
@@ -81,8 +68,8 @@ class Filament:
         Returns:
             The filament; a 0.5 mm steel wire gives A = 6.1e-4 N m^2 as in the paper.
         """
-        e = _check_positive("youngs_modulus_pa", youngs_modulus_pa, "Pa")
-        d = _check_positive("diameter_m", diameter_m, "m")
+        e = require_positive("youngs_modulus_pa", youngs_modulus_pa, "Pa")
+        d = require_positive("diameter_m", diameter_m, "m")
         return cls(length_m=length_m, stiffness_n_m2=e * math.pi * d**4 / 64.0)
 
 
@@ -105,8 +92,8 @@ class Drag:
     allow_xi_par_ge_xi_perp: bool = False
 
     def __post_init__(self) -> None:
-        perp = _check_positive("xi_perp_pa_s", self.xi_perp_pa_s, "Pa s")
-        par = _check_positive("xi_par_pa_s", self.xi_par_pa_s, "Pa s")
+        perp = require_positive("xi_perp_pa_s", self.xi_perp_pa_s, "Pa s")
+        par = require_positive("xi_par_pa_s", self.xi_par_pa_s, "Pa s")
         if par >= perp and not self.allow_xi_par_ge_xi_perp:
             raise ValueError(
                 f"xi_par_pa_s must be < xi_perp_pa_s = {perp} Pa s for a slender filament, got "
@@ -137,9 +124,9 @@ class Drag:
             The drag coefficients; for the paper's wire (0.5 mm, 0.20 m, 3.18 Pa s) their
             difference is 2.41 Pa s, about 40 % below the wall-corrected 3.35 Pa s.
         """
-        mu = _check_positive("viscosity_pa_s", viscosity_pa_s, "Pa s")
-        a = _check_positive("diameter_m", diameter_m, "m") / 2.0
-        length = _check_positive("length_m", length_m, "m")
+        mu = require_positive("viscosity_pa_s", viscosity_pa_s, "Pa s")
+        a = require_positive("diameter_m", diameter_m, "m") / 2.0
+        length = require_positive("length_m", length_m, "m")
         if length / a < _MIN_SLENDERNESS:
             raise ValueError(
                 f"length_m / (diameter_m / 2) must be >= {_MIN_SLENDERNESS} for slender-body "
@@ -169,9 +156,9 @@ class Drag:
         Returns:
             The wall-corrected drag coefficients.
         """
-        mu = _check_positive("viscosity_pa_s", viscosity_pa_s, "Pa s")
-        a = _check_positive("diameter_m", diameter_m, "m") / 2.0
-        h = _check_positive("wall_distance_m", wall_distance_m, "m")
+        mu = require_positive("viscosity_pa_s", viscosity_pa_s, "Pa s")
+        a = require_positive("diameter_m", diameter_m, "m") / 2.0
+        h = require_positive("wall_distance_m", wall_distance_m, "m")
         if h <= a:
             raise ValueError(
                 f"wall_distance_m must be > the wire radius {a} m, got {h}"
@@ -195,16 +182,16 @@ class Actuation:
     phase_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        a0 = _check_positive("amplitude_rad", self.amplitude_rad, "rad")
+        a0 = require_positive("amplitude_rad", self.amplitude_rad, "rad")
         if a0 > math.pi:
             raise ValueError(f"amplitude_rad must be in (0, pi] rad, got {a0}")
         object.__setattr__(self, "amplitude_rad", a0)
         object.__setattr__(
             self,
             "angular_frequency_rad_s",
-            _check_positive("angular_frequency_rad_s", self.angular_frequency_rad_s, "rad/s"),
+            require_positive("angular_frequency_rad_s", self.angular_frequency_rad_s, "rad/s"),
         )
-        object.__setattr__(self, "phase_rad", _check_finite("phase_rad", self.phase_rad, "rad"))
+        object.__setattr__(self, "phase_rad", require_finite("phase_rad", self.phase_rad, "rad"))
 
     @property
     def period_s(self) -> float:

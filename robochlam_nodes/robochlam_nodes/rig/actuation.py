@@ -22,6 +22,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from robochlam_nodes.checks import require_finite
 from robochlam_nodes.ehd.scene import Drag, Filament
 from robochlam_nodes.rig.errors import ActuationLimitError
 
@@ -35,13 +36,6 @@ class ActuationState(IntEnum):
     RAMPING = 1
     RUNNING = 2
     STOPPING = 3
-
-
-def _finite(name: str, value: float, unit: str) -> float:
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number {unit}, got {value}")
-    return value
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +55,7 @@ class ActuationLimits:
     max_ramp_time_s: float = 120.0
 
     def __post_init__(self) -> None:
-        a = _finite("max_amplitude_rad", self.max_amplitude_rad, "rad")
+        a = require_finite("max_amplitude_rad", self.max_amplitude_rad, "rad")
         if not 0.0 < a < math.pi / 2:
             raise ValueError(f"max_amplitude_rad must be in (0, pi/2) rad, got {a}")
         for name, unit in (
@@ -69,7 +63,7 @@ class ActuationLimits:
             ("max_base_rate_rad_s", "rad/s"),
             ("max_ramp_time_s", "s"),
         ):
-            value = _finite(name, getattr(self, name), unit)
+            value = require_finite(name, getattr(self, name), unit)
             if value <= 0.0:
                 raise ValueError(f"{name} must be > 0 {unit}, got {value}")
             object.__setattr__(self, name, value)
@@ -122,15 +116,15 @@ class ActuationConfig:
     ramp_time_s: float | None = None
 
     def __post_init__(self) -> None:
-        a = _finite("amplitude_rad", self.amplitude_rad, "rad")
+        a = require_finite("amplitude_rad", self.amplitude_rad, "rad")
         if not 0.0 <= a < math.pi / 2:
             raise ValueError(f"amplitude_rad must be in [0, pi/2) rad, got {a}")
-        w = _finite("angular_frequency_rad_s", self.angular_frequency_rad_s, "rad/s")
+        w = require_finite("angular_frequency_rad_s", self.angular_frequency_rad_s, "rad/s")
         if w <= 0.0:
             raise ValueError(f"angular_frequency_rad_s must be > 0 rad/s, got {w}")
-        phase = _finite("phase_rad", self.phase_rad, "rad")
+        phase = require_finite("phase_rad", self.phase_rad, "rad")
         ramp = 2.0 * TWO_PI / w if self.ramp_time_s is None else self.ramp_time_s
-        ramp = _finite("ramp_time_s", ramp, "s")
+        ramp = require_finite("ramp_time_s", ramp, "s")
         if ramp < 0.0:
             raise ValueError(f"ramp_time_s must be >= 0 s, got {ramp}")
         object.__setattr__(self, "amplitude_rad", a)
@@ -252,7 +246,7 @@ class ActuationGenerator:
         return self._limits
 
     def _check_time(self, t_s: float) -> float:
-        t = _finite("t_s", t_s, "s")
+        t = require_finite("t_s", t_s, "s")
         if t < self._seg.t0_s:
             raise ValueError(
                 f"t_s must not precede the last command at {self._seg.t0_s} s, got {t}"
@@ -423,7 +417,7 @@ class ScotchYokeLever:
 
     def __post_init__(self) -> None:
         for name in ("crank_radius_m", "lever_length_m"):
-            value = _finite(name, getattr(self, name), "m")
+            value = require_finite(name, getattr(self, name), "m")
             if value <= 0.0:
                 raise ValueError(f"{name} must be > 0 m, got {value}")
             object.__setattr__(self, name, value)
@@ -465,10 +459,10 @@ def crank_radius_for_amplitude(amplitude_rad: float, lever_length_m: float) -> f
         amplitude_rad: Target lever amplitude a0 [rad], in (0, pi/2).
         lever_length_m: Lever pivot to follower distance l [m], > 0.
     """
-    a = _finite("amplitude_rad", amplitude_rad, "rad")
+    a = require_finite("amplitude_rad", amplitude_rad, "rad")
     if not 0.0 < a < math.pi / 2:
         raise ValueError(f"amplitude_rad must be in (0, pi/2) rad, got {a}")
-    ell = _finite("lever_length_m", lever_length_m, "m")
+    ell = require_finite("lever_length_m", lever_length_m, "m")
     if ell <= 0.0:
         raise ValueError(f"lever_length_m must be > 0 m, got {ell}")
     return ell * math.tan(a)
@@ -485,7 +479,7 @@ def yoke_harmonics(amplitude_rad: float, n_harmonics: int = 5, n_samples: int = 
     Returns:
         Array (n_harmonics,) of |psi_k| [rad]; even harmonics vanish to rounding.
     """
-    a = _finite("amplitude_rad", amplitude_rad, "rad")
+    a = require_finite("amplitude_rad", amplitude_rad, "rad")
     if not 0.0 < a < math.pi / 2:
         raise ValueError(f"amplitude_rad must be in (0, pi/2) rad, got {a}")
     if n_harmonics < 1 or n_samples <= 2 * n_harmonics:
@@ -505,7 +499,7 @@ def omega_for_dimensionless_length(
 
     omega = A calL^4 / (xi_perp L^4) (paper, the definition after eq. 6).
     """
-    cal_l = _finite("dimensionless_length", dimensionless_length, "")
+    cal_l = require_finite("dimensionless_length", dimensionless_length, "")
     if cal_l <= 0.0:
         raise ValueError(f"dimensionless_length must be > 0, got {cal_l}")
     return filament.stiffness_n_m2 * cal_l**4 / (drag.xi_perp_pa_s * filament.length_m**4)

@@ -1,0 +1,21 @@
+"""Validation of scalar fields, shared by the records of every science subpackage."""
+
+from __future__ import annotations
+
+import math
+
+
+def require_finite(name: str, value: float, unit: str = "") -> float:
+    """``value`` as a float; ValueError naming the field if it is not finite."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number {unit}, got {value}")
+    return value
+
+
+def require_positive(name: str, value: float, unit: str = "") -> float:
+    """``value`` as a float; ValueError naming the field unless it is finite and > 0."""
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
+    return value
