@@ -43,6 +43,7 @@ from robochlam_nodes.analysis.conditions import (
 )
 from robochlam_nodes.analysis.errors import AnalysisError
 from robochlam_nodes.analysis.tail import TailDescription, paper_tail
+from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.cycles import TWO_PI, Cycle, settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError, ShapeError
@@ -150,7 +151,7 @@ def _stamp(msg: Any, t_ns: int) -> float:
     stamp = msg.header.stamp
     if stamp.sec == 0 and stamp.nanosec == 0:
         return t_ns * 1e-9
-    return stamp.sec + stamp.nanosec * 1e-9
+    return stamp_seconds(stamp)
 
 
 @dataclass

@@ -31,6 +31,11 @@ def stamp_fields(t_s: float) -> tuple[int, int]:
     return int(sec), int(nsec)
 
 
+def stamp_seconds(stamp: Any) -> float:
+    """Seconds of a builtin_interfaces/Time (any object with ``sec`` and ``nanosec``)."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 def _zero(store: Typestore, node: tuple) -> Any:
     kind, spec = node
     if kind == _BASE:

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from robochlam_nodes.bags.errors import BagError
+from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
@@ -114,8 +115,7 @@ def bag_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | No
     def generate() -> Iterator[tuple[float, np.ndarray]]:
         try:
             for item in reader.messages([topic]):
-                stamp = item.msg.header.stamp
-                yield stamp.sec + stamp.nanosec * 1e-9, frame_from_image(item.msg)
+                yield stamp_seconds(item.msg.header.stamp), frame_from_image(item.msg)
         finally:
             reader.close()
 

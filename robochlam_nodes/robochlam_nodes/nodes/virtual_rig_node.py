@@ -42,9 +42,10 @@ from robochlam_nodes.rig.adc_serial import FakeAdcDevice, format_adc_sample
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import image_to_msg, seconds_to_stamp
+from robochlam_nodes.ros.convert import image_to_msg, seconds_to_stamp, stamp_to_seconds
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
+from robochlam_nodes.vision.calibration import save_calibration
 
 ADC_LINK = "adc"
 #: Longest interval between two base-angle commands given to the simulated tail [s].
@@ -160,7 +161,8 @@ class VirtualRigNode(Node):
         calibration_pub = self.create_publisher(String, "camera/tail_calibration", LATCHED)
         self._config = p.config()
         self._calibration_path = self.device_dir / CALIBRATION_FILE
-        VirtualRig(self._config).write_calibration(self._calibration_path)
+        assert self._config.calibration is not None  # VirtualRigConfig always sets one
+        save_calibration(self._config.calibration, self._calibration_path)
         calibration_pub.publish(String(data=self._calibration_path.read_text()))
         self._frame = 0
         self.samples_written = 0
@@ -181,7 +183,7 @@ class VirtualRigNode(Node):
         ):
             self.diagnostics.count("malformed_joint_states")
             return
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = stamp_to_seconds(msg.header.stamp)
         angle, rate = float(msg.position[0]), float(msg.velocity[0])
         if self.rig is None or self._last is None or t < self._last[0]:
             # First command, or time went backwards (a replayed /clock): restart at rest.

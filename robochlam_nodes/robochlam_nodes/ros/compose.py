@@ -54,6 +54,8 @@ def spin_nodes(
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     if stop.is_set():
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
