@@ -30,9 +30,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "robochlam_nodes"))
-sys.path.insert(0, str(ROOT / "tests" / "unit" / "vision"))
+sys.path.insert(0, str(ROOT / "tests"))
 
-from wire_scenes import (  # noqa: E402
+from robochlam_nodes.vision import TailCalibration, TailTracker  # noqa: E402
+from unit.vision.wire_scenes import (  # noqa: E402
     CONDITIONS,
     HEIGHT,
     WIDTH,
@@ -40,8 +41,6 @@ from wire_scenes import (  # noqa: E402
     render_sequence,
     scene_calibration_values,
 )
-
-from robochlam_nodes.vision import TailCalibration, TailTracker  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 ORDER = [

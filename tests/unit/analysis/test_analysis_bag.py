@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 import pytest
-from analysis_synthetic import Segment, write_bag
 
 from robochlam_nodes.analysis.analyze import analyze_bag, summary_json, write_report
 from robochlam_nodes.analysis.errors import AnalysisError
@@ -16,6 +15,7 @@ from robochlam_nodes.bags.errors import BagNotFoundError, EmptyTopicError
 from robochlam_nodes.bags.writer import BagRecorder
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import Drag, Filament, paper_scene
+from unit.analysis.analysis_synthetic import Segment, write_bag
 
 SEGMENTS = [Segment(1.31, 0.435, 6.0), Segment(5.24, 0.435, 8.0)]
 SEED = 20061211

@@ -7,11 +7,11 @@ import json
 
 import numpy as np
 import pytest
-from analysis_synthetic import Segment, write_bag
 
 from robochlam_nodes.bags.errors import BagNotFoundError
 from robochlam_nodes.cli import analyze as cli
 from robochlam_nodes.ehd.scene import paper_scene
+from unit.analysis.analysis_synthetic import Segment, write_bag
 
 
 def parse(argv):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from analysis_synthetic import Segment, write_bag
 
 from robochlam_nodes.analysis.analyze import analyze_bag
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig
 from robochlam_nodes.ehd.scene import paper_scene
+from unit.analysis.analysis_synthetic import Segment, write_bag
 
 
 def stamp(msg) -> float:

@@ -7,15 +7,15 @@ import json
 
 import cv2
 import numpy as np
-from wire_scenes import (
+
+from robochlam_nodes.cli import track as track_cli
+from robochlam_nodes.vision import TailCalibration, save_calibration
+from unit.vision.wire_scenes import (
     CONDITIONS,
     lateral_and_tip_errors,
     render_sequence,
     scene_calibration_values,
 )
-
-from robochlam_nodes.cli import track as track_cli
-from robochlam_nodes.vision import TailCalibration, save_calibration
 
 MM = 1e-3
 

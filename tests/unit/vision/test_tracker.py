@@ -16,14 +16,6 @@ from functools import cache
 import cv2
 import numpy as np
 import pytest
-from wire_scenes import (
-    CONDITIONS,
-    Renderer,
-    evaluate,
-    lateral_and_tip_errors,
-    render_sequence,
-    scene_calibration_values,
-)
 
 from robochlam_nodes.vision import (
     REASON_BUDGET,
@@ -35,6 +27,14 @@ from robochlam_nodes.vision import (
     TailTracker,
     TrackerConfig,
     track_frame,
+)
+from unit.vision.wire_scenes import (
+    CONDITIONS,
+    Renderer,
+    evaluate,
+    lateral_and_tip_errors,
+    render_sequence,
+    scene_calibration_values,
 )
 
 N_FRAMES = 14
