@@ -37,6 +37,15 @@ def _command_module(name: str) -> ModuleType | None:
         raise
 
 
+def _dds_mode(text: str) -> str:
+    from robochlam_nodes.ros.dds import parse_dds_mode
+
+    try:
+        return str(parse_dds_mode(text))
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | None]]:
     """The argument parser and the module of each subcommand (None: not in this version)."""
     parser = argparse.ArgumentParser(
@@ -46,10 +55,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | None
     parser.add_argument("--version", action="version", version=f"robochlam {__version__}")
     parser.add_argument(
         "--dds",
-        choices=("loopback", "system"),
+        type=_dds_mode,
         default=os.environ.get("ROBOCHLAM_DDS", "loopback"),
-        help="where DDS may talk: loopback (default: this machine only) or system (every "
-        "interface, or the profile in your own FASTRTPS_DEFAULT_PROFILES_FILE)",
+        help="where DDS may talk: loopback (default: this machine only), system (your "
+        "environment as it is, e.g. your own FASTRTPS_DEFAULT_PROFILES_FILE), "
+        "interface:NAME[,NAME] (those interfaces plus loopback) or peers:ADDR[,ADDR] (unicast "
+        "discovery, no multicast); also ROBOCHLAM_DDS",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     modules: dict[str, ModuleType | None] = {}

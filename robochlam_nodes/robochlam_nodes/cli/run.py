@@ -17,7 +17,7 @@ import yaml
 
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.paths import config_file
-from robochlam_nodes.ros.dds import dds_environment
+from robochlam_nodes.ros.dds import dds_environment, describe_environment
 
 if TYPE_CHECKING:
     from robochlam_nodes.rig.config import RigConfig
@@ -36,6 +36,16 @@ GRAPH = (
     "robochlam_nodes.nodes.comparator_node",
     "robochlam_nodes.nodes.monitor_node",
 )
+#: Short node names (``--nodes``) of the node modules.
+NODE_NAMES = {module.rsplit(".", 1)[1].removesuffix("_node"): module for module in (*GRAPH, CAMERA)}
+#: ``--roles`` shorthands: the rig computer holds the devices, the analysis computer the rest
+#: (the recorder joins whichever side is given ``--record``).
+ROLES = {
+    "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tracker"),
+    "analysis": ("model", "comparator", "monitor"),
+}
+#: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
+SAME_HOST = (("virtual_rig", "strain_gauge"),)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,6 +63,70 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
     )
     parser.add_argument("--quiet", action="store_true", help="no live terminal view")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument(
+        "--nodes",
+        type=_node_list,
+        help=f"start only these nodes (comma-separated: {', '.join(NODE_NAMES)})",
+    )
+    which.add_argument(
+        "--roles",
+        type=_role_list,
+        help="start only the nodes of these roles (comma-separated): rig = "
+        f"{', '.join(ROLES['rig'])}; analysis = {', '.join(ROLES['analysis'])}",
+    )
+
+
+def _node_list(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in NODE_NAMES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown node {', '.join(unknown) or '(none)'}; nodes: {', '.join(NODE_NAMES)}"
+        )
+    return names
+
+
+def _role_list(text: str) -> tuple[str, ...]:
+    roles = tuple(r.strip() for r in text.split(",") if r.strip())
+    unknown = [r for r in roles if r not in ROLES]
+    if unknown or not roles:
+        raise argparse.ArgumentTypeError(
+            f"unknown role {', '.join(unknown) or '(none)'}; roles: {', '.join(ROLES)}"
+        )
+    return roles
+
+
+def select_nodes(modules: list[str], args: argparse.Namespace) -> list[str]:
+    """The graph's modules restricted by ``--nodes`` / ``--roles`` (graph order kept).
+
+    Raises:
+        ValueError: when the selection splits nodes that must share a host, or selects nothing
+            that this graph runs.
+    """
+    wanted: set[str] | None = None
+    if getattr(args, "nodes", None):
+        wanted = set(args.nodes)
+    elif getattr(args, "roles", None):
+        wanted = {name for role in args.roles for name in ROLES[role]}
+    if wanted is None:
+        return modules
+    present = {name for name, module in NODE_NAMES.items() if module in modules}
+    for pair in SAME_HOST:
+        chosen = [n for n in pair if n in wanted and n in present]
+        if len(chosen) == 1 and all(n in present for n in pair):
+            other = next(n for n in pair if n not in chosen)
+            raise ValueError(
+                f"{chosen[0]} and {other} must run on one host (the strain gauge reads the "
+                f"virtual rig's pseudo-terminal): select both, or neither"
+            )
+    selected = [m for m in modules if any(NODE_NAMES[n] == m for n in wanted)]
+    if not selected and getattr(args, "record", None) is None:
+        raise ValueError(
+            f"the selection ({', '.join(sorted(wanted))}) holds no node of this graph "
+            f"({', '.join(sorted(present))})"
+        )
+    return selected
 
 
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
@@ -115,8 +189,8 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
 
 
 def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
-    modules = _graph(rig)
-    if args.quiet:
+    modules = select_nodes(_graph(rig), args)
+    if args.quiet and MONITOR in modules:
         modules.remove(MONITOR)
     return modules
 
@@ -134,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="robochlam-run-") as workdir:
         modules = _modules(args, rig)
         ros_args = _ros_args(args, rig, Path(workdir))
+        print(f"[robochlam] {describe_environment(args.dds, dds_environment(args.dds))}",
+              file=sys.stderr, flush=True)
         if args.single_process:
             return _run_in_process(args, modules, ros_args)
         return _run_processes(args, modules, ros_args)

@@ -1,0 +1,55 @@
+import argparse
+
+import pytest
+
+from robochlam_nodes.cli import run as run_cli
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    run_cli.add_arguments(parser)
+    return parser.parse_args(list(argv))
+
+
+def _names(modules: list[str]) -> list[str]:
+    inverse = {m: n for n, m in run_cli.NODE_NAMES.items()}
+    return [inverse[m] for m in modules]
+
+
+def test_rig_role_holds_the_devices_and_the_tracker():
+    modules = run_cli.select_nodes(run_cli._graph(None), _args("--roles", "rig"))
+    assert _names(modules) == ["actuator", "virtual_rig", "strain_gauge", "tracker"]
+
+
+def test_analysis_role_holds_model_comparator_and_monitor():
+    modules = run_cli.select_nodes(run_cli._graph(None), _args("--roles", "analysis"))
+    assert _names(modules) == ["model", "comparator", "monitor"]
+
+
+def test_both_roles_are_the_whole_graph_in_graph_order():
+    graph = run_cli._graph(None)
+    assert run_cli.select_nodes(graph, _args("--roles", "analysis,rig")) == graph
+
+
+def test_nodes_selects_exactly_those_in_graph_order():
+    modules = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "model,actuator"))
+    assert _names(modules) == ["actuator", "model"]
+
+
+def test_splitting_the_virtual_rig_from_its_gauge_says_why():
+    with pytest.raises(ValueError, match="strain_gauge and virtual_rig must run on one host"):
+        run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "strain_gauge,model"))
+
+
+def test_unknown_node_and_role_names_list_the_valid_ones(capsys):
+    with pytest.raises(SystemExit):
+        _args("--nodes", "actuator,thruster")
+    assert "unknown node thruster; nodes: actuator" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        _args("--roles", "lab")
+    assert "unknown role lab; roles: rig, analysis" in capsys.readouterr().err
+
+
+def test_nodes_and_roles_exclude_each_other():
+    with pytest.raises(SystemExit):
+        _args("--nodes", "model", "--roles", "rig")
