@@ -28,7 +28,7 @@ def spin_nodes(
     factories: Sequence[NodeFactory],
     args: list[str] | None = None,
     *,
-    dds: str = "loopback",
+    dds: str | None = None,
     on_spin: Callable[[], bool] | None = None,
     stop: threading.Event | None = None,
 ) -> int:
@@ -41,12 +41,14 @@ def spin_nodes(
     Args:
         factories: Callables creating the nodes (after rclpy.init).
         args: ROS arguments (``--ros-args --params-file ...``).
-        dds: DDS confinement mode (see ``robochlam_nodes.ros.dds``).
+        dds: DDS confinement mode (see ``robochlam_nodes.ros.dds``); None keeps the
+            environment as it is (a child of ``robochlam run``, which prepared it).
         on_spin: Called after every executor iteration; returning False ends the spin.
         stop: An event that ends the spin when set (also by the signals); one already set
             (a signal during start-up) creates no node at all.
     """
-    apply_dds_mode(dds)
+    if dds is not None:
+        apply_dds_mode(dds)
     stop = threading.Event() if stop is None else stop
 
     def _on_signal(signum: int, _frame: object) -> None:
@@ -83,8 +85,13 @@ def spin_nodes(
 
 
 def node_main(node_type: type[Node], args: list[str] | None = None) -> int:
-    """The shared ``main()`` of every node module: one node, one process."""
-    return spin_nodes([node_type], args=sys.argv if args is None else args)
+    """The shared ``main()`` of every node module: one node, one process.
+
+    DDS is confined as ``ROBOCHLAM_DDS`` says (loopback when unset), like the ``robochlam``
+    command.
+    """
+    dds = os.environ.get("ROBOCHLAM_DDS", "loopback")
+    return spin_nodes([node_type], args=sys.argv if args is None else args, dds=dds)
 
 
 @dataclass
