@@ -1,17 +1,29 @@
-"""Simulated computers for graph tests: Linux network namespaces joined by a veth pair.
+"""Simulated computers for graph tests: Linux network namespaces joined by a link.
 
-``NetnsLab`` makes ``rig`` and ``analysis`` (joined by a veth link, 10.231.0.1 and .2, multicast
+``NetnsLab`` makes ``rig`` and ``analysis`` (joined by a link, 10.231.0.1 and .2, multicast
 routed on it) and ``outsider`` (loopback only), each with its own loopback. Names carry this
 process's id and a counter, so parallel test sessions never share one; everything is deleted at
 exit, even when the test fails. Addresses exist only inside these namespaces.
+
+The link is a veth pair (``link="veth"``), impaired with ``tc netem`` where the kernel has it,
+or two TUN devices bridged by ``LinkEmulator`` in this process (``link="emulated"``): a
+user-space netem (constant delay, independent random loss each direction, seeded) for kernels
+built without sch_netem, like this project's CI machines.
 """
 
 from __future__ import annotations
 
+import collections
+import fcntl
 import itertools
 import os
+import random
+import select
 import shutil
+import struct
 import subprocess
+import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -34,20 +46,109 @@ class Host:
         return ["ip", "netns", "exec", self.netns, *argv]
 
 
-@dataclass(frozen=True)
+class NetemUnavailable(RuntimeError):
+    """The kernel has no sch_netem (``tc`` says "Specified qdisc kind is unknown")."""
+
+
+class LinkEmulator:
+    """Moves IP packets between two TUN devices with a constant delay and random loss.
+
+    Args:
+        fds: The two TUN file descriptors (IFF_TUN | IFF_NO_PI).
+        delay_s: One-way delay added to every packet [s].
+        loss: Probability that a packet is dropped, each direction independently.
+        seed: Seed of the loss draws.
+    """
+
+    def __init__(self, fds: tuple[int, int], delay_s: float = 0.0, loss: float = 0.0,
+                 seed: int = 20061211) -> None:
+        self.fds = fds
+        self.delay_s = float(delay_s)
+        self.loss = float(loss)
+        self.forwarded = [0, 0]
+        self.dropped = [0, 0]
+        self._rng = random.Random(seed)
+        self._queue: collections.deque[tuple[float, int, bytes]] = collections.deque()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="link-emulator", daemon=True)
+        self._thread.start()
+
+    def set(self, delay_s: float, loss: float) -> None:
+        """Change the impairment (takes effect for the next packets)."""
+        self.delay_s, self.loss = float(delay_s), float(loss)
+
+    def close(self) -> None:
+        """Stop forwarding (bounded wait) and close the TUN devices."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        for fd in self.fds:
+            os.close(fd)
+
+    def _run(self) -> None:
+        a, b = self.fds
+        while not self._stop.is_set():
+            now = time.monotonic()
+            while self._queue and self._queue[0][0] <= now:
+                _, dst, packet = self._queue.popleft()
+                try:
+                    os.write(dst, packet)
+                except OSError:
+                    pass  # the device went down with its namespace
+            timeout = 0.05 if not self._queue else max(0.0, self._queue[0][0] - now)
+            try:
+                ready, _, _ = select.select([a, b], [], [], timeout)
+            except (OSError, ValueError):
+                return
+            for src in ready:
+                try:
+                    packet = os.read(src, 65536)
+                except OSError:
+                    continue
+                k = 0 if src == a else 1
+                if self.loss > 0.0 and self._rng.random() < self.loss:
+                    self.dropped[k] += 1
+                    continue
+                self.forwarded[k] += 1
+                self._queue.append((time.monotonic() + self.delay_s, b if k == 0 else a, packet))
+
+
+_TUNSETIFF = 0x400454CA
+_IFF_TUN, _IFF_NO_PI = 0x0001, 0x1000
+
+
+def _open_tun(name: str) -> int:
+    fd = os.open("/dev/net/tun", os.O_RDWR)
+    fcntl.ioctl(fd, _TUNSETIFF, struct.pack("16sH", name.encode(), _IFF_TUN | _IFF_NO_PI))
+    return fd
+
+
+@dataclass
 class NetnsLab:
     """Two linked hosts and an isolated third one."""
 
     rig: Host
     analysis: Host
     outsider: Host
+    emulator: LinkEmulator | None = None
 
     def netem(self, delay_ms: float = 0.0, loss_percent: float = 0.0) -> None:
-        """Impose delay and loss on both directions of the rig-analysis link (tc netem)."""
+        """Impose delay and loss on both directions of the rig-analysis link.
+
+        Raises:
+            NetemUnavailable: on a veth link when the kernel has no netem.
+        """
+        if self.emulator is not None:
+            self.emulator.set(delay_ms * 1e-3, loss_percent * 1e-2)
+            return
         for host in (self.rig, self.analysis):
             spec = ["delay", f"{delay_ms}ms", "loss", f"{loss_percent}%"]
-            _ip(["ip", "netns", "exec", host.netns, "tc", "qdisc", "replace", "dev",
-                 host.interface, "root", "netem", *spec])
+            try:
+                _ip(["ip", "netns", "exec", host.netns, "tc", "qdisc", "replace", "dev",
+                     host.interface, "root", "netem", *spec])
+            except RuntimeError as error:
+                if "qdisc kind is unknown" in str(error):
+                    raise NetemUnavailable("this kernel has no tc netem (sch_netem)") from None
+                raise
 
 
     def no_multicast(self) -> None:
@@ -79,29 +180,49 @@ def _ip(argv: Sequence[str]) -> None:
 
 
 @contextmanager
-def netns_lab() -> Iterator[NetnsLab]:
-    """Create the three hosts; delete them (and their link) on exit."""
+def netns_lab(link: str = "veth") -> Iterator[NetnsLab]:
+    """Create the three hosts, linked by ``veth`` or ``emulated``; delete them on exit."""
+    if link not in ("veth", "emulated"):
+        raise ValueError(f"link must be veth or emulated, got {link!r}")
     tag = f"rc{os.getpid() % 100000}n{next(_COUNTER)}"
     names = [f"{tag}{k}" for k in "rao"]
     links = (f"{tag}r", f"{tag}a")  # interface names: at most 15 characters
     made: list[str] = []
+    emulator = None
     try:
         for name in names:
             _ip(["ip", "netns", "add", name])
             made.append(name)
             _ip(["ip", "-n", name, "link", "set", "lo", "up"])
-        _ip(["ip", "link", "add", links[0], "type", "veth", "peer", "name", links[1]])
-        for k, (ns, link) in enumerate(zip(names[:2], links, strict=True)):
-            _ip(["ip", "link", "set", link, "netns", ns])
-            _ip(["ip", "-n", ns, "addr", "add", f"{SUBNET}.{k + 1}/24", "dev", link])
-            _ip(["ip", "-n", ns, "link", "set", link, "up"])
-            _ip(["ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", link])
+        if link == "veth":
+            _ip(["ip", "link", "add", links[0], "type", "veth", "peer", "name", links[1]])
+        else:
+            fds = []
+            try:
+                for name in links:
+                    fds.append(_open_tun(name))
+            except OSError:
+                for fd in fds:
+                    os.close(fd)
+                raise
+            emulator = LinkEmulator((fds[0], fds[1]))
+        for k, (ns, dev) in enumerate(zip(names[:2], links, strict=True)):
+            _ip(["ip", "link", "set", dev, "netns", ns])
+            _ip(["ip", "-n", ns, "addr", "add", f"{SUBNET}.{k + 1}/24", "dev", dev])
+            if link == "emulated":  # one IP datagram per DDS datagram, multicast allowed
+                _ip(["ip", "-n", ns, "link", "set", dev, "mtu", "65000", "multicast", "on",
+                     "txqueuelen", "10000"])
+            _ip(["ip", "-n", ns, "link", "set", dev, "up"])
+            _ip(["ip", "-n", ns, "route", "add", "224.0.0.0/4", "dev", dev])
         yield NetnsLab(
             rig=Host(names[0], links[0], f"{SUBNET}.1"),
             analysis=Host(names[1], links[1], f"{SUBNET}.2"),
             outsider=Host(names[2]),
+            emulator=emulator,
         )
     finally:
+        if emulator is not None:
+            emulator.close()
         for name in made:
             subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=20)
 
