@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -289,6 +290,68 @@ def _usable_prior(previous: TailShape | None) -> bool:
     return previous is not None and previous.valid and previous.s_m.size >= 3
 
 
+class _March(NamedTuple):
+    """One march along the ridge (pixels)."""
+
+    points: list[tuple[float, float]]  # (u, v) from the start circle on
+    detected: list[bool]  # per point: measured (True) or bridged along the prediction
+    s_detected: float  # arc length at the last detection [px]
+    left_frame: bool  # the march reached the image border
+    n_steps: int  # profiles sampled
+
+
+class _BestMarch(NamedTuple):
+    """The longest march over the start candidates."""
+
+    march: _March
+    sign: int  # +1 dark wire, -1 bright
+    n_profiles: int  # profiles of every march tried
+
+
+class _Stations(NamedTuple):
+    """Refinement stations along the coarse curve through the march points (pixels)."""
+
+    arc: np.ndarray  # arc length of each station [px]
+    centre: np.ndarray  # (N, 2) station position on the coarse curve
+    normal: np.ndarray  # (N, 2) unit normal at each station
+    s_end: float  # arc length of the coarse curve's end (the last march point) [px]
+
+
+class _Profiles(NamedTuple):
+    """Background-subtracted profiles across the stations."""
+
+    offset: np.ndarray  # centre offset along the normal [px]
+    amplitude: np.ndarray  # ridge amplitude relative to the background level
+    background: np.ndarray  # background level
+    inside: np.ndarray  # the whole profile lies inside the image
+
+
+class _Tip(NamedTuple):
+    """Where the tail ends and which stations belong to it."""
+
+    arc: float  # tip arc length [px]
+    use: np.ndarray  # stations used in the fit
+    detected_fraction: float
+    reference: float  # median relative amplitude along the tail
+    noise: float  # noise relative to the background level
+
+
+class _Fit(NamedTuple):
+    """The robust Chebyshev fit of the centreline."""
+
+    coef: np.ndarray
+    s_max: float  # arc-length parameter range [px]
+    residual_px: float  # robust RMS of the lateral residuals
+
+
+class _Rejected(Exception):
+    """A pipeline step gives up on the frame; ``track`` turns it into an invalid result."""
+
+    def __init__(self, reason: str, polarity: str = "", measured_m: float = 0.0, n: int = 0):
+        super().__init__(reason)
+        self.reason, self.polarity, self.measured_m, self.n = reason, polarity, measured_m, n
+
+
 class TailTrackerCore:
     """The per-frame tracking pipeline for one calibration and configuration.
 
@@ -402,8 +465,8 @@ class TailTrackerCore:
         noise: float,
         prior: _Prior | None,
         over_budget: Callable[[], bool],
-    ) -> tuple[list[tuple[float, float]], list[bool], float, bool, int]:
-        """March along the ridge; returns points, detected flags, end arc length, left-frame."""
+    ) -> _March:
+        """March along the ridge from one start candidate."""
         cfg = self.config
         h_img, w_img = gray.shape
         lpx = self.cal.tail_length_px
@@ -466,12 +529,7 @@ class TailTrackerCore:
                 # anything far off the extrapolation near the tip is a distractor
                 sigma = min(sigma, 2.0)
                 reach = min(reach, cfg.tip_reach_px)
-            key = (sigma, reach)
-            weight = self._weights.get(key)
-            if weight is None:
-                weight = np.exp(-0.5 * (offsets / sigma) ** 2).astype(np.float32)
-                weight[np.abs(offsets) > reach] = 0.0
-                self._weights[key] = weight
+            weight = self._continuity_weight(sigma, reach)
             # strength counts only up to 1.5x the wire's running response: a much stronger
             # ridge off the prediction (a bubble rim, the body's edge) cannot outbid the wire
             score = np.minimum(resp, 1.5 * running) * weight
@@ -512,7 +570,21 @@ class TailTrackerCore:
         while len(detected) > 1 and not detected[-1]:
             points.pop()
             detected.pop()
-        return points, detected, s_detected, left_frame, n_steps
+        return _March(points, detected, s_detected, left_frame, n_steps)
+
+    def _continuity_weight(self, sigma: float, reach: float) -> np.ndarray:
+        """Preference for march candidates near the prediction, cached per (sigma, reach).
+
+        A Gaussian of width ``sigma`` px in the candidate's offset, zero beyond ``reach`` px.
+        """
+        key = (sigma, reach)
+        weight = self._weights.get(key)
+        if weight is None:
+            offsets = self._march_offsets
+            weight = np.exp(-0.5 * (offsets / sigma) ** 2).astype(np.float32)
+            weight[np.abs(offsets) > reach] = 0.0
+            self._weights[key] = weight
+        return weight
 
     # -- geometry helpers ------------------------------------------------------------------
 
@@ -567,42 +639,60 @@ class TailTrackerCore:
         Returns:
             The shape (source "camera") and tracking diagnostics.
         """
+        gray = as_gray(frame)
+        over_budget = _make_budget(clock, budget_s)
+        try:
+            best = self._best_march(gray, previous, polarity_hint, over_budget)
+            polarity = "dark" if best.sign > 0 else "bright"
+            if over_budget():
+                raise _Rejected(REASON_BUDGET, polarity, n=best.n_profiles)
+            if len(best.march.points) < 3:
+                raise _Rejected(REASON_NO_TAIL, polarity, n=best.n_profiles)
+            stations = self._stations(best.march, polarity, best.n_profiles)
+            n_profiles = best.n_profiles + stations.arc.size
+            profiles = self._profiles(gray, stations, best.sign)
+            tip = self._tip(stations, profiles, estimate_noise_sigma(gray), polarity, n_profiles)
+            fit = self._fit(stations, profiles, tip)
+        except _Rejected as rejected:
+            shape = TailShape.invalid(t_s, rejected.reason, "camera", self.cal.tail_length_m)
+            return TrackResult(shape, rejected.polarity, rejected.measured_m, n_profiles=rejected.n)
+        shape = self._shape(t_s, fit, tip)
+        return TrackResult(
+            shape,
+            polarity,
+            tip.arc * self.cal.meters_per_pixel,
+            tip.detected_fraction,
+            fit.residual_px,
+            n_profiles,
+            best.march.left_frame,
+        )
+
+    def _best_march(
+        self,
+        gray: np.ndarray,
+        previous: TailShape | None,
+        polarity_hint: str | None,
+        over_budget: Callable[[], bool],
+    ) -> _BestMarch:
+        """Start scan, then marches from the best candidates; the longest march wins.
+
+        A march lost short of the tip is retried from the next candidate (a bubble rim near the
+        base can outshine the wire there).
+        """
         cfg = self.config
         cal = self.cal
-        gray = as_gray(frame)
-        length = cal.tail_length_m
-        mpp = cal.meters_per_pixel
-        lpx = cal.tail_length_px
-        if clock is not None and budget_s is not None:
-            t_end = clock() + budget_s
-
-            def over_budget() -> bool:
-                return clock() > t_end
-        else:
-
-            def over_budget() -> bool:
-                return False
-
-        def invalid(reason: str, polarity: str = "", measured: float = 0.0, n: int = 0):
-            return TrackResult(
-                TailShape.invalid(t_s, reason, "camera", length), polarity, measured, 0.0, 0.0, n
-            )
-
-        polarity = cfg.polarity
-        if polarity_hint in ("dark", "bright"):
-            polarity = polarity_hint
+        polarity = polarity_hint if polarity_hint in ("dark", "bright") else cfg.polarity
         prior = _Prior(cal, previous) if previous is not None and _usable_prior(previous) else None
         prior_heading = prior.heading(cfg.start_radius_px) if prior is not None else None
         starts = self._start_scan(gray, prior_heading, polarity)
         if not starts:
-            return invalid(REASON_NO_TAIL)
+            raise _Rejected(REASON_NO_TAIL)
         noise = estimate_noise_sigma(gray)
         u0, v0 = cal.base_pixel
         r = cfg.start_radius_px
+        lpx = cal.tail_length_px
         tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
-        # march from the best start; a march lost short of the tip is retried from the next
-        # candidate (a bubble rim near the base can outshine the wire there)
-        march = None
+        best: _March | None = None
         sign = starts[0][2]
         n_march = 0
         for phi0, resp0, cand_sign in starts:
@@ -612,33 +702,33 @@ class TailTrackerCore:
             attempt = self._march(
                 gray, start_uv, phi0, resp0, cand_sign, noise, prior, over_budget
             )
-            n_march += attempt[4]
-            if march is None or attempt[2] > march[2]:
-                march, sign = attempt, cand_sign
-            if attempt[2] >= lpx - tol or attempt[3] or over_budget():
+            n_march += attempt.n_steps
+            if best is None or attempt.s_detected > best.s_detected:
+                best, sign = attempt, cand_sign
+            if attempt.s_detected >= lpx - tol or attempt.left_frame or over_budget():
                 break
-        pol_name = "dark" if sign > 0 else "bright"
-        if march is None:
-            return invalid(REASON_NO_TAIL, pol_name)
-        points, detected, _, left_frame, _ = march
-        if over_budget():
-            return invalid(REASON_BUDGET, pol_name, n=n_march)
-        if len(points) < 3:
-            return invalid(REASON_NO_TAIL, pol_name, n=n_march)
+        if best is None:
+            raise _Rejected(REASON_NO_TAIL, "dark" if sign > 0 else "bright")
+        return _BestMarch(best, sign, n_march)
 
-        # coarse smooth curve through the base and the march points
-        pts = np.array([(u0, v0), *points])
+    def _stations(self, march: _March, polarity: str, n_profiles: int) -> _Stations:
+        """Stations every ``station_spacing_px`` along a smooth curve through the march.
+
+        They start beyond the start circle and continue straight for a step past the last
+        march point (where the tip can be).
+        """
+        cfg = self.config
+        u0, v0 = self.cal.base_pixel
+        r = cfg.start_radius_px
+        pts = np.array([(u0, v0), *march.points])
         seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
         chord = np.concatenate([[0.0], np.cumsum(seg)])
         s_end = float(chord[-1])
         w = np.ones(pts.shape[0])
         w[0] = 30.0
-        w[1:][~np.asarray(detected)] = 0.3
+        w[1:][~np.asarray(march.detected)] = 0.3
         deg = self._fit_degree(s_end, pts.shape[0])
         coef = self._cheb_fit(chord, pts[:, 0], pts[:, 1], w, s_end, min(deg, 8))
-
-        # stations every station_spacing_px along the coarse curve, beyond the start radius,
-        # continued straight for a step past the last march point (where the tip can be)
         dense_s = np.linspace(0.0, s_end, max(64, int(s_end / 2.0)))
         dense = self._cheb_eval(coef, dense_s, s_end)
         dense_len = np.concatenate(
@@ -647,7 +737,7 @@ class TailTrackerCore:
         curve_len = float(dense_len[-1])
         arc_st = np.arange(0.6 * r, curve_len + cfg.step_px + 4.0, cfg.station_spacing_px)
         if arc_st.size < 4 or curve_len <= 0.6 * r:
-            return invalid(REASON_NO_TAIL, pol_name, n=n_march)
+            raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
         on_curve = arc_st <= curve_len
         par = np.interp(arc_st[on_curve], dense_len, dense_s)
         c_in = self._cheb_eval(coef, par, s_end)
@@ -659,7 +749,18 @@ class TailTrackerCore:
         tnorm = np.hypot(tan[:, 0], tan[:, 1])
         tan = tan / np.where(tnorm > 1e-9, tnorm, 1.0)[:, None]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+        return _Stations(arc_st, c_st, nrm, s_end)
 
+    def _profiles(self, gray: np.ndarray, stations: _Stations, sign: int) -> _Profiles:
+        """Centre and amplitude of the ridge across every station.
+
+        Each profile is background-subtracted (a line through the least wire-like of the three
+        outer samples on each side, so a faint shadow or reflection beside the wire does not
+        lift the baseline); the centre is a 3-point parabola refined by two Gaussian-windowed
+        centroids.
+        """
+        cfg = self.config
+        c_st, nrm = stations.centre, stations.normal
         k = self._ref_k
         uu = c_st[:, 0:1] + k[None, :] * nrm[:, 0:1]
         vv = c_st[:, 1:2] + k[None, :] * nrm[:, 1:2]
@@ -668,8 +769,6 @@ class TailTrackerCore:
         inside &= (vv[:, 0] <= h_img - 1) & (uu[:, -1] >= 0) & (uu[:, -1] <= w_img - 1)
         inside &= (vv[:, -1] >= 0) & (vv[:, -1] <= h_img - 1)
         prof = _bilinear(gray, uu, vv) * float(-sign)  # larger = more wire-like
-        # background: the least wire-like of the three outer samples on each side (a faint
-        # shadow or reflection beside the wire must not lift the baseline)
         bl = np.min(prof[:, :3], axis=1)
         br = np.min(prof[:, -3:], axis=1)
         kl = float(k[1])
@@ -677,7 +776,6 @@ class TailTrackerCore:
         base_line = 0.5 * (bl + br)[:, None] + slope[:, None] * k[None, :]
         d = prof - base_line
         bg_level = np.abs(0.5 * (bl + br)) + 1.0
-        # first guess: 3-point parabola at the maximum within +-3 px
         mid = k.size // 2
         inner = d[:, mid - 3 : mid + 4]
         j = np.argmax(inner, axis=1) + (mid - 3)
@@ -700,22 +798,37 @@ class TailTrackerCore:
             np.divide(moment, mass, out=c_new, where=good)
             c = np.where(good, np.clip(c_new, k[1], k[-2]), c)
             amp = mass / wgt.sum(axis=1)
-        amp_rel = amp / bg_level
-        n_prof = n_march + arc_st.size
+        return _Profiles(c, amp / bg_level, bg_level, inside)
 
-        # amplitude along the tail: detection and the tip
-        body = inside & (arc_st < min(s_end, lpx))
+    def _tip(
+        self,
+        stations: _Stations,
+        profiles: _Profiles,
+        noise: float,
+        polarity: str,
+        n_profiles: int,
+    ) -> _Tip:
+        """The tip from the amplitude along the tail, and the stations that belong to it.
+
+        The tip ends the last sustained run above ``tip_amplitude_fraction`` of the median
+        amplitude: isolated noise blips, dust specks and compression artefacts beyond the tip
+        are shorter than the minimum run, and the known length decides which run ends at the tip
+        (a bubble just beyond it makes a later, separate run that must not lengthen the tail).
+        """
+        cfg = self.config
+        lpx = self.cal.tail_length_px
+        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
+        arc_st, amp_rel, inside = stations.arc, profiles.amplitude, profiles.inside
+        body = inside & (arc_st < min(stations.s_end, lpx))
         if np.count_nonzero(body) < 4:
-            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+            raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
         ref = float(np.median(amp_rel[body]))
-        noise_rel = noise / float(np.median(bg_level[body]))
+        noise_rel = noise / float(np.median(profiles.background[body]))
         seen_level = max(0.35 * ref, cfg.noise_factor * 0.3 * noise_rel)
         if ref <= seen_level * 0.999 or ref <= 0.0:
-            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+            raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
         seen = inside & (amp_rel >= seen_level)
         tip_level = cfg.tip_amplitude_fraction * ref
-        # the tip ends the last sustained run above the level: isolated noise blips, dust
-        # specks and compression artefacts beyond the tip are shorter than min_run stations
         amp_s = amp_rel.copy()
         amp_s[1:-1] = (amp_rel[:-2] + amp_rel[1:-1] + amp_rel[2:]) / 3.0
         above = np.concatenate([[False], (amp_s >= tip_level) & inside, [False]])
@@ -724,7 +837,7 @@ class TailTrackerCore:
         min_run = max(2, round(8.0 / cfg.station_spacing_px))
         long_runs = np.flatnonzero(ends - run_starts >= min_run)
         if long_runs.size == 0:
-            return invalid(REASON_NO_TAIL, pol_name, n=n_prof)
+            raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
         run_ends = []
         for run in long_runs:
             last = int(ends[run] - 1)
@@ -734,30 +847,33 @@ class TailTrackerCore:
                 if a0 > a1:
                     end_arc += cfg.station_spacing_px * min(1.0, (a0 - tip_level) / (a0 - a1))
             run_ends.append(end_arc)
-        # the known length decides which run ends at the tip: a bubble or speck just beyond
-        # the tip makes a later, separate run that must not lengthen the tail
         tip_arc = min(run_ends, key=lambda e: abs(e - lpx))
-        measured_m = tip_arc * mpp
-
         use = seen & (arc_st <= min(tip_arc, lpx + tol))
         if np.count_nonzero(use) < 4:
-            return invalid(REASON_NO_TAIL, pol_name, measured_m, n_prof)
+            raise _Rejected(REASON_NO_TAIL, polarity, tip_arc * self.cal.meters_per_pixel,
+                            n_profiles)
         n_tail = int(np.count_nonzero(arc_st <= min(tip_arc, lpx)))
         detected_fraction = float(np.count_nonzero(use & (arc_st <= lpx))) / max(n_tail, 1)
+        return _Tip(tip_arc, use, detected_fraction, ref, noise_rel)
 
-        cen = c_st + c[:, None] * nrm
-        s_fit = np.concatenate([[0.0], arc_st[use]])
+    def _fit(self, stations: _Stations, profiles: _Profiles, tip: _Tip) -> _Fit:
+        """Robust Chebyshev fit through the base pixel and the centres (outliers dropped)."""
+        cfg = self.config
+        u0, v0 = self.cal.base_pixel
+        use = tip.use
+        cen = stations.centre + profiles.offset[:, None] * stations.normal
+        s_fit = np.concatenate([[0.0], stations.arc[use]])
         u_fit = np.concatenate([[u0], cen[use, 0]])
         v_fit = np.concatenate([[v0], cen[use, 1]])
-        n_fit = np.concatenate([[[0.0, 0.0]], nrm[use]])
+        n_fit = np.concatenate([[[0.0, 0.0]], stations.normal[use]])
         wts = np.ones(s_fit.size)
         wts[0] = 50.0
         s_max = float(s_fit[-1])
         deg = self._fit_degree(s_max, s_fit.size)
         resid_rms = 0.0
         for _ in range(2):
-            coef2 = self._cheb_fit(s_fit, u_fit, v_fit, wts, s_max, deg)
-            fit = self._cheb_eval(coef2, s_fit, s_max)
+            coef = self._cheb_fit(s_fit, u_fit, v_fit, wts, s_max, deg)
+            fit = self._cheb_eval(coef, s_fit, s_max)
             lat = (u_fit - fit[:, 0]) * n_fit[:, 0] + (v_fit - fit[:, 1]) * n_fit[:, 1]
             mad = float(np.median(np.abs(lat[1:])))
             resid_rms = 1.4826 * mad
@@ -766,10 +882,18 @@ class TailTrackerCore:
             if np.count_nonzero(wts[1:]) < deg + 2:
                 wts[1:] = 1.0
                 break
+        return _Fit(coef, s_max, resid_rms)
 
-        # length constraint and resampling to equal arc length
-        dense_s = np.linspace(0.0, s_max, max(200, int(s_max)))
-        curve = self._cheb_eval(coef2, dense_s, s_max)
+    def _resample(self, fit: _Fit) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The fitted curve at ``n_samples`` points of equal arc length up to the known length.
+
+        Returns:
+            s [px], u [px], v [px]; beyond the fitted curve's end the curve continues straight.
+        """
+        cfg = self.config
+        lpx = self.cal.tail_length_px
+        dense_s = np.linspace(0.0, fit.s_max, max(200, int(fit.s_max)))
+        curve = self._cheb_eval(fit.coef, dense_s, fit.s_max)
         arc = np.concatenate(
             [[0.0], np.cumsum(np.hypot(np.diff(curve[:, 0]), np.diff(curve[:, 1])))]
         )
@@ -786,11 +910,20 @@ class TailTrackerCore:
                 extra = s_out[beyond] - arc_total
                 u_out[beyond] = curve[-1, 0] + extra * tu / tn
                 v_out[beyond] = curve[-1, 1] + extra * tv / tn
-        x_out, y_out = pixels_to_tail_base(cal, u_out, v_out)
+        return s_out, u_out, v_out
 
-        length_error = tip_arc - lpx
-        # the free end is nearly straight (no bending moment); a hook in the last stretch means
-        # the centreline ran onto a distractor at the tip (a bubble rim, a speck)
+    def _judge(
+        self, tip: _Tip, fit: _Fit, u_out: np.ndarray, v_out: np.ndarray
+    ) -> tuple[str, float]:
+        """Validity reason ("" when valid) and confidence in [0, 1] of a fitted shape.
+
+        The free end is nearly straight (no bending moment); a hook in the last stretch means
+        the centreline ran onto a distractor at the tip (a bubble rim, a speck).
+        """
+        cfg = self.config
+        lpx = self.cal.tail_length_px
+        tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
+        length_error = tip.arc - lpx
         k_end = max(2, round(cfg.tip_straight_fraction * (cfg.n_samples - 1)))
         hook = 0.0
         if k_end + 1 < cfg.n_samples:
@@ -799,33 +932,46 @@ class TailTrackerCore:
             ang = np.unwrap(np.arctan2(d_v, d_u))
             hook = float(np.max(ang) - np.min(ang))
         reason = ""
-        if tip_arc < 0.1 * lpx:
+        if tip.arc < 0.1 * lpx:
             reason = REASON_NO_TAIL
         elif length_error < -tol or hook > math.radians(cfg.max_tip_turn_deg):
             reason = REASON_TIP_OCCLUDED
         elif length_error > tol:
             reason = REASON_LENGTH_MISMATCH
-        elif resid_rms > cfg.max_residual_px:
+        elif fit.residual_px > cfg.max_residual_px:
             reason = REASON_POOR_FIT
-        snr = ref / max(noise_rel, 1e-6)
-        confidence = detected_fraction * math.exp(-0.5 * (length_error / max(tol, 1e-9)) ** 2)
-        confidence *= min(1.0, snr / 10.0) / (1.0 + max(0.0, resid_rms - 0.3))
-        confidence = float(min(1.0, max(0.0, confidence)))
+        snr = tip.reference / max(tip.noise, 1e-6)
+        confidence = tip.detected_fraction * math.exp(-0.5 * (length_error / max(tol, 1e-9)) ** 2)
+        confidence *= min(1.0, snr / 10.0) / (1.0 + max(0.0, fit.residual_px - 0.3))
+        return reason, float(min(1.0, max(0.0, confidence)))
+
+    def _shape(self, t_s: float, fit: _Fit, tip: _Tip) -> TailShape:
+        """The tail shape in tail_base [m] from the fit, judged valid or not."""
+        s_out, u_out, v_out = self._resample(fit)
+        x_out, y_out = pixels_to_tail_base(self.cal, u_out, v_out)
+        reason, confidence = self._judge(tip, fit, u_out, v_out)
         valid = reason == ""
-        shape = TailShape(
+        return TailShape(
             t_s=t_s,
-            s_m=s_out * mpp,
+            s_m=s_out * self.cal.meters_per_pixel,
             x_m=x_out,
             y_m=y_out,
             valid=valid,
             confidence=confidence if valid else 0.0,
             reason=reason,
             source="camera",
-            length_m=length,
+            length_m=self.cal.tail_length_m,
         )
-        return TrackResult(
-            shape, pol_name, measured_m, detected_fraction, resid_rms, n_prof, left_frame
-        )
+
+
+def _make_budget(
+    clock: Callable[[], float] | None, budget_s: float | None
+) -> Callable[[], bool]:
+    """A predicate that turns True once ``budget_s`` has passed on ``clock`` (never without)."""
+    if clock is None or budget_s is None:
+        return lambda: False
+    t_end = clock() + budget_s
+    return lambda: clock() > t_end
 
 
 def track_frame(
