@@ -16,7 +16,7 @@ WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml
 # Run every command inside the project environment: the venv, then the workspace overlay.
 IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
 
-.PHONY: help setup run test lint bench lock clean
+.PHONY: help setup run test lint bench lock clean firmware firmware-setup
 
 help:
 	@echo "make run    set up, then bring the graph up on the virtual rig (or: scripts/robochlam run)"
@@ -47,8 +47,15 @@ lint: setup
 	$(IN_ENV) ruff check .
 	$(IN_ENV) mypy
 
+# Firmware (firmware/README.md): the AVR toolchain and simavr from Debian packages, installed
+# when missing and possible (root); without them the firmware tests skip and say why.
+firmware-setup:
+	firmware/setup.sh --if-possible
+firmware: firmware-setup
+	if command -v avr-gcc > /dev/null; then $(MAKE) -C firmware all size; fi
+
 # pytest exits 5 when it collected nothing: that is a failure too.
-test: lint
+test: lint firmware
 	$(IN_ENV) python -m pytest $(PYTEST_ARGS) || { rc=$$?; \
 		[ $$rc -ne 5 ] || echo "ERROR: pytest collected no tests" >&2; exit $$rc; }
 

@@ -18,8 +18,9 @@
 // (Atmel AVR121). Microvolts = (sum + OVERSAMPLE / 2) * VREF_UV / (1024 * OVERSAMPLE), rounded
 // (each code read as the middle of its bin).
 //
-// t_us is the device clock at the sample: the Timer1 tick (ms) times 1000 plus the mean
-// sample-and-hold instant of the burst (SAMPLE_CENTER_US after the tick). It wraps with the
+// t_us is the device clock at the sample: the Timer1 tick (ms since the timer started, the
+// first sample at tick 1) times 1000 plus the mean sample-and-hold instant of the burst
+// (SAMPLE_CENTER_US after the tick). It wraps with the
 // 32-bit millisecond counter (after 49.7 days), as seq does.
 //
 // Serial: 500000 baud 8N1 (16 MHz / 8 / 4: exact, 0 % error). 1000 lines/s of up to 37 bytes
@@ -93,7 +94,7 @@ static volatile uint8_t adc_busy;
 static volatile uint32_t lost_samples;  // no slot, or a burst overran its period
 
 ISR(TIMER1_COMPA_vect) {
-  uint32_t tick = tick_ms++;
+  uint32_t tick = ++tick_ms;  // the device clock: ms since Timer1 started
   if (adc_busy) {  // the previous burst is not done (cannot happen at these settings)
     lost_samples++;
     next_seq++;

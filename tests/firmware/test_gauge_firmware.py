@@ -1,0 +1,70 @@
+"""The gauge firmware in simavr, read by the project's AdcStreamReader through the pty.
+
+The harness drives A0 with ref + gain (offset + amplitude sin(2 pi f t)); the test recovers
+gain, offset, amplitude and the sample instants from the stream alone, timed by the device
+clock (t_us), and checks that no sample is missing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robochlam_nodes.rig.adc_serial import AdcStreamReader
+
+pytestmark = pytest.mark.firmware
+
+OFFSET_UV, AMPLITUDE_UV, FREQUENCY_HZ, GAIN, REF_MV = 300.0, 2000.0, 7.0, 500.0, 2500.0
+GAUGE_BAUD = 500_000
+N_SAMPLES = 2500
+
+
+def _fit(t_s: np.ndarray, v: np.ndarray) -> tuple[float, float, float, float]:
+    """Least squares v = a + b sin(w t) + c cos(w t): mean, amplitude, delay [s], rms residual."""
+    w = 2 * np.pi * FREQUENCY_HZ
+    design = np.column_stack([np.ones_like(t_s), np.sin(w * t_s), np.cos(w * t_s)])
+    (a, b, c), *_ = np.linalg.lstsq(design, v, rcond=None)
+    residual = v - design @ np.array([a, b, c])
+    # b sin + c cos = A sin(w (t + delay))
+    return float(a), float(np.hypot(b, c)), float(np.arctan2(c, b) / w), \
+        float(np.sqrt(np.mean(residual**2)))
+
+
+def test_reader_recovers_the_injected_bridge_waveform_at_1khz_without_gaps(sim_devices):
+    gauge = sim_devices("gauge", "--wait-open", "--offset-uv", str(OFFSET_UV),
+                        "--amplitude-uv", str(AMPLITUDE_UV), "--frequency-hz", str(FREQUENCY_HZ),
+                        "--gain", str(GAIN), "--ref-mv", str(REF_MV))
+    with AdcStreamReader(gauge.port, baudrate=GAUGE_BAUD) as reader:
+        assert reader.wait_for(lambda s: s.stats.samples >= N_SAMPLES, timeout_s=90), \
+            f"only {reader.status().stats.samples} samples:\n{gauge.output()}"
+        samples = reader.drain()
+        stats = reader.status().stats
+    gauge.stop()
+
+    # the boot banner is the only garbage; no gap, duplicate or restart
+    assert stats.garbage_lines == 1
+    assert (stats.gaps, stats.missing_samples, stats.duplicates, stats.restarts) == (0, 0, 0, 0)
+    seq = np.array([s.seq for s in samples])
+    t_us = np.array([s.t_us for s in samples])
+    assert seq[0] == 0 and np.all(np.diff(seq) == 1)
+    assert t_us[0] == 1000 + 386  # tick 1 + the burst centre
+    # 1 kHz by the device clock: one sample per Timer1 millisecond
+    assert np.all(np.diff(t_us) == 1000)
+
+    t_s = t_us * 1e-6
+    v = np.array([s.voltage_v for s in samples])
+    mean, amplitude, delay_s, rms = _fit(t_s, v)
+    expected_mean_v = (REF_MV + GAIN * OFFSET_UV * 1e-3) * 1e-3
+    expected_amplitude_v = GAIN * AMPLITUDE_UV * 1e-6
+    lsb_v = 5.0 / 1024
+    assert mean == pytest.approx(expected_mean_v, abs=0.2 * lsb_v)  # offset
+    assert amplitude / AMPLITUDE_UV / 1e-6 == pytest.approx(GAIN, rel=1e-3)  # gain
+    assert rms < 0.4 * lsb_v  # what is left is quantisation (LSB / sqrt(12) = 0.29 LSB)
+    # t_us is the mean sample-and-hold instant of each burst on the device clock, which starts
+    # with Timer1 at the end of the set-up (well under a millisecond after reset: the delay to
+    # the simulated time since reset); the delay is the same at the start and the end (the
+    # device clock runs at the simulated 16 MHz)
+    assert 0.0 < delay_s < 1e-3
+    half = len(t_s) // 2
+    first, second = _fit(t_s[:half], v[:half])[2], _fit(t_s[half:], v[half:])[2]
+    assert abs(first - second) < 10e-6

@@ -1,0 +1,117 @@
+"""The motor firmware in simavr, commanded by the project's MotorController through the pty.
+
+The harness closes the loop through a first-order DC motor (a different no-load speed and
+time constant from the firmware's feed-forward, plus Coulomb friction) and a 4096-count
+encoder, and prints the simulated shaft ("shaft t_us angle speed duty counts") every 10 ms of
+simulated time: the test compares what the controller reports with that shaft.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robochlam_nodes.rig.errors import DeviceReplyError
+from robochlam_nodes.rig.lineproto import frame
+from robochlam_nodes.rig.motor_serial import MotorController
+
+pytestmark = pytest.mark.firmware
+
+COUNTS_PER_REV = 4096
+# simavr runs at or below real time: the replies come within a few ms of simulated time
+TIMEOUT_S = 2.0
+
+
+def _shaft(sim) -> np.ndarray:
+    """Columns t_us, angle_rad, speed_rad_s, duty, counts."""
+    return np.array(sim.records("shaft"))
+
+
+def _wait_sim_time(sim, t_us: float, timeout_s: float = 60.0) -> None:
+    sim.wait_until(lambda: len(s := sim.records("shaft")) > 0 and s[-1][0] >= t_us,
+                   timeout_s, f"simulated time {t_us * 1e-6:.3f} s")
+
+
+def test_controller_holds_the_commanded_speed_and_reports_the_simulated_shaft(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.identify() == "robochlam-motor 2"
+        assert motor.transact("WATCHDOG 0") == "OK"  # this test holds silences
+        with pytest.raises(DeviceReplyError) as refused:
+            motor.set_speed(12.0)
+        assert refused.value.reason == "limit 10.000000"
+        motor.set_speed(3.0)
+        t_start = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_start + 1.0e6)  # ramp and settle
+        readings = []
+        for _ in range(8):
+            readings.append(motor.read_angle())
+            _wait_sim_time(motor_sim, readings[-1].t_us + 0.1e6)
+        assert motor.read_speed() == pytest.approx(3.0)
+
+        shaft = _shaft(motor_sim)
+        for reading in readings:  # the counts are the simulated encoder's at the read time
+            angle = np.interp(reading.t_us, shaft[:, 0], shaft[:, 1])
+            assert reading.counts == pytest.approx(angle * COUNTS_PER_REV / (2 * math.pi), abs=3)
+        first, last = readings[0], readings[-1]
+        speed = (last.crank_angle_rad - first.crank_angle_rad) / ((last.t_us - first.t_us) * 1e-6)
+        assert speed == pytest.approx(3.0, rel=0.01)
+        settled = shaft[(shaft[:, 0] > first.t_us) & (shaft[:, 0] < last.t_us)]
+        assert np.all(np.abs(settled[:, 2] - 3.0) < 0.1)  # the PI loop holds it
+
+        motor.stop()
+        t_stop = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_stop + 0.5e6)
+        at_rest = motor.read_angle()
+        _wait_sim_time(motor_sim, at_rest.t_us + 0.2e6)
+        assert motor.read_angle().counts == at_rest.counts
+        assert motor.read_speed() == 0.0
+
+
+def test_protocol_errors_are_refused_with_their_reason(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        for command, reason in [("SPEED nan", "bad-argument nan"),
+                                ("SPEED fast", "bad-argument fast"),
+                                ("WATCHDOG 20", "bad-argument 20"),
+                                ("WATCHDOG 1.5", "bad-argument 1.5"),
+                                ("JUMP", "unknown-command JUMP")]:
+            with pytest.raises(DeviceReplyError) as refused:
+                motor.transact(command)
+            assert refused.value.reason == reason
+        motor._serial.write(b"STOP*00\n")  # a wrong checksum
+        assert motor._serial.read_until(b"\n") == frame("ERR bad-frame checksum mismatch")
+        motor._serial.write(b"HB\n")  # typed by a person: no checksum
+        assert motor._serial.read_until(b"\n") == frame("OK")
+        assert motor.transact("WATCHDOG 60000") == "OK"
+        assert motor.transact("WATCHDOG?").split()[:2] == ["WATCHDOG", "60000"]
+
+
+def test_watchdog_stops_the_motor_when_the_host_falls_silent(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 300") == "OK"
+        motor.set_speed(3.0)
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 0"
+        # talking often enough (ANGLE? polling feeds it): the motor keeps turning
+        t0 = motor.read_angle().t_us
+        last = t0
+        while last < t0 + 1.0e6:
+            last = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, last + 50e3)
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 0"
+        last = motor.read_angle().t_us  # the last frame before the silence
+        _wait_sim_time(motor_sim, last + 1.0e6)
+        shaft = _shaft(motor_sim)
+        after = shaft[shaft[:, 0] > last]
+        assert np.all(after[after[:, 0] < last + 290e3][:, 2] > 2.8)  # turning until the timeout
+        slowed = after[after[:, 2] < 2.8][0, 0]
+        assert last + 300e3 <= slowed <= last + 330e3  # stopped at once after 300 ms
+        assert np.all(np.abs(after[after[:, 0] > last + 700e3][:, 2]) < 0.02)  # at rest
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 1"
+        assert motor.read_speed() == 0.0
+        motor.set_speed(2.0)  # a new SPEED clears the trip
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 0"
+        motor.stop()
