@@ -58,7 +58,7 @@ def test_reader_recovers_the_injected_bridge_waveform_at_1khz_without_gaps(sim_d
     expected_amplitude_v = GAIN * AMPLITUDE_UV * 1e-6
     lsb_v = 5.0 / 1024
     assert mean == pytest.approx(expected_mean_v, abs=0.2 * lsb_v)  # offset
-    assert amplitude / AMPLITUDE_UV / 1e-6 == pytest.approx(GAIN, rel=1e-3)  # gain
+    assert amplitude == pytest.approx(expected_amplitude_v, rel=1e-3)  # gain x amplitude
     assert rms < 0.4 * lsb_v  # what is left is quantisation (LSB / sqrt(12) = 0.29 LSB)
     # t_us is the mean sample-and-hold instant of each burst on the device clock, which starts
     # with Timer1 at the end of the set-up (well under a millisecond after reset: the delay to
