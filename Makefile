@@ -52,7 +52,7 @@ lint: setup
 firmware-setup:
 	firmware/setup.sh --if-possible
 firmware: firmware-setup
-	if command -v avr-gcc > /dev/null; then $(MAKE) -C firmware all size; fi
+	if firmware/setup.sh --check; then $(MAKE) -C firmware all size; fi
 
 # pytest exits 5 when it collected nothing: that is a failure too.
 test: lint firmware

@@ -39,11 +39,13 @@ SIM_LIBS := $(shell pkg-config --libs simavr 2>/dev/null || echo -lsimavr) -lm
 SKETCHES := gauge motor
 ELFS := $(foreach s,$(SKETCHES),$(BUILD)/$(s)/$(s).elf)
 HEXES := $(ELFS:.elf=.hex)
+# The gauge at the protocol's nominal 115200 baud: too slow for 1 kHz (tests show the drops).
+SLOW_GAUGE := $(BUILD)/gauge115200/gauge.elf
 SIMS := $(BUILD)/sim/gauge_sim $(BUILD)/sim/motor_sim
 
 .PHONY: all firmware sim size clean flash-gauge flash-motor
 all: firmware sim
-firmware: $(HEXES)
+firmware: $(HEXES) $(SLOW_GAUGE)
 sim: $(SIMS)
 
 $(BUILD)/core/%.c.o: $(CORE)/%.c
@@ -62,6 +64,9 @@ $(BUILD)/core/libcore.a: $(CORE_OBJ)
 $(BUILD)/%.o: %.ino
 	@mkdir -p $(@D)
 	$(AVR_CXX) $(SKETCH_FLAGS) -c $< -o $@
+$(BUILD)/gauge115200/gauge.o: gauge/gauge.ino
+	@mkdir -p $(@D)
+	$(AVR_CXX) $(SKETCH_FLAGS) -DGAUGE_BAUD=115200UL -c $< -o $@
 $(BUILD)/%.elf: $(BUILD)/%.o $(BUILD)/core/libcore.a
 	$(AVR_CC) $(LDFLAGS) -o $@ $< $(BUILD)/core/libcore.a -lm
 $(BUILD)/%.hex: $(BUILD)/%.elf

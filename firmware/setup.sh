@@ -4,6 +4,7 @@
 #   firmware/setup.sh                 install what is missing; fail if that is not possible (CI)
 #   firmware/setup.sh --if-possible   the same, but only warn when not root / no apt-get
 #                                     (a developer machine: the firmware tests then skip)
+#   firmware/setup.sh --check         exit 0 when everything is installed, 1 if not (silent)
 set -euo pipefail
 
 PACKAGES=(gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libsimavrparts1)
@@ -13,7 +14,9 @@ CHECKS=(/usr/bin/avr-gcc /usr/lib/avr/include/avr/io.h
         /usr/include/simavr/sim_avr.h /usr/lib/x86_64-linux-gnu/libsimavrparts.so.1)
 
 strict=1
+check_only=0
 [[ "${1:-}" == "--if-possible" ]] && strict=0
+[[ "${1:-}" == "--check" ]] && check_only=1
 
 missing=()
 for i in "${!PACKAGES[@]}"; do
@@ -26,6 +29,7 @@ for i in "${!PACKAGES[@]}"; do
     fi
 done
 [[ ${#missing[@]} -eq 0 ]] && exit 0
+[[ $check_only -eq 1 ]] && exit 1
 
 if [[ $(id -u) -ne 0 ]] || ! command -v apt-get > /dev/null; then
     echo "firmware/setup.sh: missing Debian packages: ${missing[*]}" >&2

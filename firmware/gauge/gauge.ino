@@ -35,7 +35,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const uint32_t BAUD = 500000UL;
+#ifndef GAUGE_BAUD
+#define GAUGE_BAUD 500000UL  // the tests also build a 115200-baud variant to show the drops
+#endif
+static const uint32_t BAUD = GAUGE_BAUD;
 static const uint8_t OVERSAMPLE = 8;
 static const uint32_t VREF_UV = 5000000UL;  // AVCC; measure yours and set it here
 static const uint16_t SAMPLE_CENTER_US = 386;  // mean S/H instant of the burst after the tick

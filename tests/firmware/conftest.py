@@ -119,12 +119,15 @@ class SimDevice:
 
 @pytest.fixture
 def sim_devices(firmware_build: Path, tmp_path: Path) -> Iterator:
-    """A factory ``start(device, *options)`` of harnesses, all stopped at teardown."""
+    """A factory ``start(device, *options, variant=device)`` of harnesses, stopped at teardown.
+
+    ``variant`` names the build directory of the ELF (``gauge115200``: the gauge at 115200 baud).
+    """
     started: list[SimDevice] = []
 
-    def start(device: str, *options: str) -> SimDevice:
+    def start(device: str, *options: str, variant: str | None = None) -> SimDevice:
         argv = [str(firmware_build / "sim" / f"{device}_sim"),
-                str(firmware_build / device / f"{device}.elf"), *options]
+                str(firmware_build / (variant or device) / f"{device}.elf"), *options]
         sim = SimDevice(argv, tmp_path / f"{device}_sim_{len(started)}.log")
         started.append(sim)
         return sim

@@ -68,3 +68,21 @@ def test_reader_recovers_the_injected_bridge_waveform_at_1khz_without_gaps(sim_d
     half = len(t_s) // 2
     first, second = _fit(t_s[:half], v[:half])[2], _fit(t_s[half:], v[half:])[2]
     assert abs(first - second) < 10e-6
+
+
+def test_at_115200_baud_whole_lines_are_dropped_and_counted_as_gaps_never_damaged(sim_devices):
+    # 1000 lines/s of about 24 bytes need 24 kB/s; 115200 baud carries 11.5 kB/s (simavr's
+    # UART, counting a parity bit, 10.5 kB/s): more than half the samples cannot be sent.
+    gauge = sim_devices("gauge", "--wait-open", variant="gauge115200")
+    with AdcStreamReader(gauge.port, baudrate=115200) as reader:
+        assert reader.wait_for(lambda s: s.stats.samples >= 800, timeout_s=90), gauge.output()
+        samples = reader.drain()
+        stats = reader.status().stats
+    gauge.stop()
+    seq = np.array([s.seq for s in samples])
+    span = int(seq[-1] - seq[0] + 1)
+    assert stats.garbage_lines == 1  # the banner: no line arrives damaged
+    assert stats.samples + stats.missing_samples == span  # every loss shows as a gap
+    assert 0.4 < stats.missing_samples / span < 0.7
+    # the samples that do arrive keep their device time
+    assert np.all(np.array([s.t_us for s in samples]) == (seq + 1) * 1000 + 386)

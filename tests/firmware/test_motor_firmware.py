@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+import serial
 
 from robochlam_nodes.rig.errors import DeviceReplyError
 from robochlam_nodes.rig.lineproto import frame
@@ -81,12 +82,34 @@ def test_protocol_errors_are_refused_with_their_reason(sim_devices):
             with pytest.raises(DeviceReplyError) as refused:
                 motor.transact(command)
             assert refused.value.reason == reason
-        motor._serial.write(b"STOP*00\n")  # a wrong checksum
-        assert motor._serial.read_until(b"\n") == frame("ERR bad-frame checksum mismatch")
-        motor._serial.write(b"HB\n")  # typed by a person: no checksum
-        assert motor._serial.read_until(b"\n") == frame("OK")
         assert motor.transact("WATCHDOG 60000") == "OK"
         assert motor.transact("WATCHDOG?").split()[:2] == ["WATCHDOG", "60000"]
+    with serial.Serial(motor_sim.port, 115200, timeout=TIMEOUT_S) as port:
+        port.write(b"STOP*00\n")  # a wrong checksum
+        assert port.read_until(b"\n") == frame("ERR bad-frame checksum mismatch")
+        port.write(b"HB\r\n")  # typed by a person: no checksum, a carriage return
+        assert port.read_until(b"\n") == frame("OK")
+        port.write(b"\n")
+        assert port.read_until(b"\n") == frame("ERR empty")
+        port.write(b"ID?\x01\n")
+        assert port.read_until(b"\n") == frame("ERR bad-frame line holds non-printable bytes")
+
+
+def test_negative_speed_turns_the_crank_backwards(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        motor.set_speed(-2.0)
+        start = motor.read_angle()
+        _wait_sim_time(motor_sim, start.t_us + 1.0e6)
+        first = motor.read_angle()
+        _wait_sim_time(motor_sim, first.t_us + 0.5e6)
+        last = motor.read_angle()
+        speed = (last.crank_angle_rad - first.crank_angle_rad) / ((last.t_us - first.t_us) * 1e-6)
+        assert speed == pytest.approx(-2.0, rel=0.01)
+        angle = np.interp(last.t_us, *_shaft(motor_sim)[:, :2].T)
+        assert last.counts == pytest.approx(angle * COUNTS_PER_REV / (2 * math.pi), abs=3)
+        motor.stop()
 
 
 def test_watchdog_stops_the_motor_when_the_host_falls_silent(sim_devices):
