@@ -41,7 +41,11 @@
 static const uint32_t BAUD = GAUGE_BAUD;
 static const uint8_t OVERSAMPLE = 8;
 static const uint32_t VREF_UV = 5000000UL;  // AVCC; measure yours and set it here
-static const uint16_t SAMPLE_CENTER_US = 386;  // mean S/H instant of the burst after the tick
+// Mean sample-and-hold instant of the burst after the tick: Timer1 interrupt latency (3 us) +
+// S/H 1.5 ADC clocks (12 us) + 3.5 conversion spacings of 13 ADC clocks + the ADC interrupt
+// latency (107 us): 392 us (measured in the simulator; interrupts of Timer0 and the UART shift
+// single conversions by up to 3 us).
+static const uint16_t SAMPLE_CENTER_US = 392;
 static const uint8_t ADC_CHANNEL = 0;          // A0
 
 // ---- transmit ring (UART data-register-empty interrupt drains it) ----

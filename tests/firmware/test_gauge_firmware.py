@@ -17,6 +17,7 @@ pytestmark = pytest.mark.firmware
 OFFSET_UV, AMPLITUDE_UV, FREQUENCY_HZ, GAIN, REF_MV = 300.0, 2000.0, 7.0, 500.0, 2500.0
 GAUGE_BAUD = 500_000
 N_SAMPLES = 2500
+BURST_CENTER_US = 392  # the firmware's t_us offset of a sample from its Timer1 tick
 
 
 def _fit(t_s: np.ndarray, v: np.ndarray) -> tuple[float, float, float, float]:
@@ -47,7 +48,7 @@ def test_reader_recovers_the_injected_bridge_waveform_at_1khz_without_gaps(sim_d
     seq = np.array([s.seq for s in samples])
     t_us = np.array([s.t_us for s in samples])
     assert seq[0] == 0 and np.all(np.diff(seq) == 1)
-    assert t_us[0] == 1000 + 386  # tick 1 + the burst centre
+    assert t_us[0] == 1000 + BURST_CENTER_US  # tick 1 + the burst centre
     # 1 kHz by the device clock: one sample per Timer1 millisecond
     assert np.all(np.diff(t_us) == 1000)
 
@@ -61,10 +62,10 @@ def test_reader_recovers_the_injected_bridge_waveform_at_1khz_without_gaps(sim_d
     assert amplitude == pytest.approx(expected_amplitude_v, rel=1e-3)  # gain x amplitude
     assert rms < 0.4 * lsb_v  # what is left is quantisation (LSB / sqrt(12) = 0.29 LSB)
     # t_us is the mean sample-and-hold instant of each burst on the device clock, which starts
-    # with Timer1 at the end of the set-up (well under a millisecond after reset: the delay to
-    # the simulated time since reset); the delay is the same at the start and the end (the
-    # device clock runs at the simulated 16 MHz)
-    assert 0.0 < delay_s < 1e-3
+    # with Timer1 at the end of the set-up, 0.50 ms after reset (the boot, a 25-clock first
+    # conversion and the banner): the delay to the simulated time since reset; the same at the
+    # start and the end (the device clock runs at the simulated 16 MHz)
+    assert delay_s == pytest.approx(0.50e-3, abs=20e-6)
     half = len(t_s) // 2
     first, second = _fit(t_s[:half], v[:half])[2], _fit(t_s[half:], v[half:])[2]
     assert abs(first - second) < 10e-6
@@ -85,4 +86,4 @@ def test_at_115200_baud_whole_lines_are_dropped_and_counted_as_gaps_never_damage
     assert stats.samples + stats.missing_samples == span  # every loss shows as a gap
     assert 0.4 < stats.missing_samples / span < 0.7
     # the samples that do arrive keep their device time
-    assert np.all(np.array([s.t_us for s in samples]) == (seq + 1) * 1000 + 386)
+    assert np.all(np.array([s.t_us for s in samples]) == (seq + 1) * 1000 + BURST_CENTER_US)
