@@ -107,6 +107,7 @@ def test_negative_speed_turns_the_crank_backwards(sim_devices):
         last = motor.read_angle()
         speed = (last.crank_angle_rad - first.crank_angle_rad) / ((last.t_us - first.t_us) * 1e-6)
         assert speed == pytest.approx(-2.0, rel=0.01)
+        _wait_sim_time(motor_sim, last.t_us + 20e3)  # the trace covers the read
         angle = np.interp(last.t_us, *_shaft(motor_sim)[:, :2].T)
         assert last.counts == pytest.approx(angle * COUNTS_PER_REV / (2 * math.pi), abs=3)
         motor.stop()
