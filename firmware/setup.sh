@@ -40,5 +40,10 @@ if [[ $(id -u) -ne 0 ]] || ! command -v apt-get > /dev/null; then
 fi
 echo "firmware/setup.sh: installing ${missing[*]}" >&2
 export DEBIAN_FRONTEND=noninteractive
-apt-get update -q > /dev/null
-apt-get install -y -q -o DPkg::Lock::Timeout=600 --no-install-recommends "${missing[@]}" > /dev/null
+if ! { apt-get update -q > /dev/null &&
+        apt-get install -y -q -o DPkg::Lock::Timeout=600 --no-install-recommends \
+            "${missing[@]}" > /dev/null; }; then
+    echo "firmware/setup.sh: could not install ${missing[*]}" >&2
+    if [[ $strict -eq 1 ]]; then exit 1; fi
+    echo "  (the firmware tests will be skipped)" >&2
+fi
