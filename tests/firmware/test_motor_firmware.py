@@ -139,3 +139,27 @@ def test_watchdog_stops_the_motor_when_the_host_falls_silent(sim_devices):
         motor.set_speed(2.0)  # a new SPEED clears the trip
         assert motor.transact("WATCHDOG?") == "WATCHDOG 300 0"
         motor.stop()
+
+
+def test_lines_with_a_bad_checksum_do_not_feed_the_watchdog(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 300") == "OK"
+        motor.set_speed(3.0)
+        t0 = last = motor.read_angle().t_us
+        while last < t0 + 0.8e6:  # valid polling: up to speed
+            last = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, last + 50e3)
+        last = motor.read_angle().t_us  # the last valid frame
+    with serial.Serial(motor_sim.port, 115200, timeout=TIMEOUT_S) as port:
+        t = last
+        while t < last + 600e3:  # a bad frame every 50 ms of simulated time
+            port.write(b"HB*00\n")
+            assert port.read_until(b"\n") == frame("ERR bad-frame checksum mismatch")
+            t = motor_sim.records("shaft")[-1][0]
+            _wait_sim_time(motor_sim, t + 50e3)
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 1"
+    shaft = _shaft(motor_sim)
+    slowed = shaft[(shaft[:, 0] > last) & (shaft[:, 2] < 2.8)][0, 0]
+    assert last + 300e3 <= slowed <= last + 330e3
