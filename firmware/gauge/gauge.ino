@@ -49,38 +49,28 @@ static const uint16_t SAMPLE_CENTER_US = 392;
 static const uint8_t ADC_CHANNEL = 0;          // A0
 
 // ---- transmit ring (UART data-register-empty interrupt drains it) ----
-static const uint16_t TX_SIZE = 256;  // power of two
-static volatile uint8_t tx_buf[TX_SIZE];
-static volatile uint16_t tx_head;  // written by the main loop
-static volatile uint16_t tx_tail;  // written by the interrupt
+// 256 bytes with 8-bit indices: every index access is a single, atomic byte access.
+static volatile uint8_t tx_buf[256];
+static volatile uint8_t tx_head;  // written by the main loop only
+static volatile uint8_t tx_tail;  // written by the interrupt only
 
-static uint16_t tx_free(void) {
-  uint16_t head = tx_head, tail;
-  uint8_t sreg = SREG;
-  cli();
-  tail = tx_tail;
-  SREG = sreg;
-  return (uint16_t)(TX_SIZE - 1 - ((head - tail) & (TX_SIZE - 1)));
-}
+static uint8_t tx_free(void) { return (uint8_t)(255 - (uint8_t)(tx_head - tx_tail)); }
 
 static void tx_put(const char *data, uint8_t n) {  // caller checked tx_free() >= n
-  uint16_t head = tx_head;
-  for (uint8_t i = 0; i < n; i++) {
-    tx_buf[head] = (uint8_t)data[i];
-    head = (head + 1) & (TX_SIZE - 1);
-  }
+  uint8_t head = tx_head;
+  for (uint8_t i = 0; i < n; i++) tx_buf[head++] = (uint8_t)data[i];
   tx_head = head;
   UCSR0B |= _BV(UDRIE0);
 }
 
 ISR(USART_UDRE_vect) {
-  uint16_t tail = tx_tail;
+  uint8_t tail = tx_tail;
   if (tail == tx_head) {
     UCSR0B &= ~_BV(UDRIE0);
     return;
   }
   UDR0 = tx_buf[tail];
-  tx_tail = (tail + 1) & (TX_SIZE - 1);
+  tx_tail = (uint8_t)(tail + 1);
 }
 
 // ---- samples: interrupts produce, the main loop consumes ----
