@@ -8,7 +8,14 @@ XOR checksum (:mod:`.lineproto`), one reply per command::
     SPEED?         -> SPEED <rad/s>
     STOP           -> OK            speed 0 (immediate)
     ANGLE?         -> ANGLE <counts> <t_us>   accumulated encoder counts, device clock [us]
+    HB             -> OK            heartbeat (feeds the watchdog only)
+    WATCHDOG <ms>  -> OK            watchdog timeout: 0 (off) or 50..60000 ms
+    WATCHDOG?      -> WATCHDOG <ms> <tripped>
     anything wrong -> ERR <reason> [detail]
+
+The watchdog (protocol version 2): every valid frame of a known command feeds it; when no such
+frame has arrived for longer than the timeout, the controller sets the speed to 0 at once and
+sets ``tripped`` (cleared by the next ``SPEED``). Power-up timeout: 500 ms.
 
 The crank angle is ``counts * 2 pi / counts_per_rev``; the base (lever) angle follows from the
 Scotch-yoke kinematics (:class:`robochlam_nodes.rig.actuation.ScotchYokeLever`).
@@ -16,6 +23,7 @@ Scotch-yoke kinematics (:class:`robochlam_nodes.rig.actuation.ScotchYokeLever`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import select
@@ -24,7 +32,9 @@ import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
+from typing import TypeVar
 
 import serial
 
@@ -32,8 +42,51 @@ from robochlam_nodes.rig.actuation import ActuationSample, ActuationState, Scotc
 from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 DEFAULT_COUNTS_PER_REV = 4096
+#: Watchdog timeout of a controller at power-up [ms].
+DEFAULT_WATCHDOG_MS = 500
+#: Accepted non-zero watchdog timeouts [ms] (0 turns the watchdog off).
+WATCHDOG_RANGE_MS = (50, 60000)
+#: The command words of the protocol (a valid frame of one of these feeds the watchdog).
+COMMANDS = ("ID?", "SPEED", "SPEED?", "STOP", "ANGLE?", "HB", "WATCHDOG", "WATCHDOG?")
+
+
+_T = TypeVar("_T")
+
+
+class MotorLinkError(DeviceError):
+    """The motor controller's port failed or is gone (unplugged): reconnecting may help."""
+
+
+@dataclass(frozen=True, slots=True)
+class WatchdogState:
+    """The controller's watchdog (``WATCHDOG?``).
+
+    Attributes:
+        timeout_ms: Timeout [ms]; 0 when off.
+        tripped: True if the watchdog stopped the motor since the last ``SPEED``.
+    """
+
+    timeout_ms: int
+    tripped: bool
+
+
+def watchdog_ms(timeout_s: float) -> int:
+    """The ``WATCHDOG`` argument for a timeout in seconds (0: off).
+
+    Raises:
+        ValueError: Unless 0 or within 0.05..60 s.
+    """
+    if not math.isfinite(timeout_s):
+        raise ValueError(f"watchdog timeout must be finite, got {timeout_s}")
+    ms = round(timeout_s * 1000.0)
+    if ms != 0 and not WATCHDOG_RANGE_MS[0] <= ms <= WATCHDOG_RANGE_MS[1]:
+        raise ValueError(
+            f"watchdog timeout must be 0 (off) or {WATCHDOG_RANGE_MS[0] / 1000:g}.."
+            f"{WATCHDOG_RANGE_MS[1] / 1000:g} s, got {timeout_s} s"
+        )
+    return ms
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,11 +134,36 @@ class MotorController:
         self._counts_per_rev = int(counts_per_rev)
         self._lock = threading.Lock()
         self._port_name = port
+        self._open_port = open_port
+        self._settings = {"baudrate": baudrate, "timeout": timeout_s, "write_timeout": timeout_s}
+        self._clock = time.monotonic
+        #: Host monotonic time of the last command written [s] (heartbeat bookkeeping).
+        self.last_command_s = -math.inf
+        self._serial = self._open()
+
+    def _open(self) -> serial.SerialBase:
         try:
-            self._serial = open_port(port, baudrate=baudrate, timeout=timeout_s,
-                                     write_timeout=timeout_s)
+            return self._open_port(self._port_name, **self._settings)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise DeviceError(f"cannot open motor controller at {port}: {exc}") from None
+            raise MotorLinkError(
+                f"cannot open motor controller at {self._port_name}: {exc}"
+            ) from None
+
+    @property
+    def port(self) -> str:
+        """The port path or URL."""
+        return self._port_name
+
+    def reopen(self) -> None:
+        """Close the port and open it again (after an unplug).
+
+        Raises:
+            MotorLinkError: When the port cannot be opened (still unplugged).
+        """
+        with self._lock:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self._serial.close()
+            self._serial = self._open()
 
     def __enter__(self) -> MotorController:
         return self
@@ -114,7 +192,8 @@ class MotorController:
         Raises:
             DeviceTimeoutError: No complete reply within the timeout.
             DeviceReplyError: The device answered ``ERR <reason>``.
-            DeviceError: The port failed or the reply is not a valid frame.
+            MotorLinkError: The port failed (the device is gone).
+            DeviceError: The port is closed or the reply is not a valid frame.
         """
         with self._lock:
             if not self._serial.is_open:
@@ -122,9 +201,10 @@ class MotorController:
             try:
                 self._serial.reset_input_buffer()
                 self._serial.write(frame(command))
+                self.last_command_s = self._clock()
                 line = self._serial.read_until(b"\n")
             except (serial.SerialException, OSError) as exc:
-                raise DeviceError(f"motor controller {self._port_name}: {exc}") from None
+                raise MotorLinkError(f"motor controller {self._port_name}: {exc}") from None
         if not line.endswith(b"\n"):
             raise DeviceTimeoutError(
                 f"motor controller {self._port_name} did not answer {command!r} within "
@@ -145,6 +225,38 @@ class MotorController:
         if not reply.startswith("ID "):
             raise DeviceError(f"unexpected reply to ID?: {reply!r}")
         return reply[3:]
+
+    def protocol_version(self) -> int:
+        """The protocol version the device states in its ``ID`` reply."""
+        ident = self.identify()
+        try:
+            return int(ident.rsplit(" ", 1)[1])
+        except (IndexError, ValueError):
+            raise DeviceError(f"no protocol version in the ID reply {ident!r}") from None
+
+    def set_watchdog(self, timeout_s: float) -> None:
+        """Set the controller's watchdog timeout [s] (0: off; else 0.05..60 s).
+
+        Raises:
+            ValueError: For a timeout the protocol cannot express.
+            DeviceReplyError: When the device refuses it.
+        """
+        self._expect_ok(self.transact(f"WATCHDOG {watchdog_ms(timeout_s)}"))
+
+    def read_watchdog(self) -> WatchdogState:
+        """The watchdog timeout and whether it stopped the motor since the last SPEED."""
+        reply = self.transact("WATCHDOG?")
+        parts = reply.split()
+        if len(parts) != 3 or parts[0] != "WATCHDOG" or parts[2] not in ("0", "1"):
+            raise DeviceError(f"unexpected reply to WATCHDOG?: {reply!r}")
+        try:
+            return WatchdogState(int(parts[1]), parts[2] == "1")
+        except ValueError:
+            raise DeviceError(f"unexpected reply to WATCHDOG?: {reply!r}") from None
+
+    def heartbeat(self) -> None:
+        """Feed the watchdog (``HB``) when there is nothing else to say."""
+        self._expect_ok(self.transact("HB"))
 
     def set_speed(self, crank_rate_rad_s: float) -> None:
         """Command the crank angular speed [rad/s] (signed)."""
@@ -205,7 +317,15 @@ class MotorDrive:
 
     The crank turns at the sample's angular frequency (the crank phase is the actuation phase);
     the amplitude is set by the mechanism (r, l), not by the motor. A SPEED command is sent only
-    when the speed changes by more than ``speed_tolerance_rad_s``.
+    when the speed changes by more than ``speed_tolerance_rad_s``. This is the ``serial``
+    backend of :mod:`robochlam_nodes.rig.drive`.
+
+    The link reconnects by itself, like the ADC reader: after a port failure every call first
+    tries to reopen the port (no more often than the backoff, 50 ms doubling up to 1 s), then
+    identifies the device and sets the watchdog again; until then calls raise
+    :class:`MotorLinkError`. After a reconnect the next `command` sends the speed again (the
+    controller's watchdog stopped the motor while the link was down). The encoder zero is kept:
+    a controller that lost power meanwhile needs a new zero (`set_zero`).
 
     Args:
         controller: An open motor controller.
@@ -213,6 +333,8 @@ class MotorDrive:
         zero_counts: Encoder counts at which the lever is at psi = 0 moving up (theta = 0).
         speed_tolerance_rad_s: Smallest speed change worth a command [rad/s].
         counts_per_rev: Encoder counts per crank revolution.
+        watchdog_s: Controller watchdog timeout [s] set by `connect` (0: off).
+        clock: Host clock for the reconnect backoff [s].
     """
 
     def __init__(
@@ -223,13 +345,86 @@ class MotorDrive:
         zero_counts: int = 0,
         speed_tolerance_rad_s: float = 1e-3,
         counts_per_rev: int = DEFAULT_COUNTS_PER_REV,
+        watchdog_s: float = DEFAULT_WATCHDOG_MS / 1000.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        watchdog_ms(watchdog_s)  # validates
         self._controller = controller
         self._yoke = yoke
         self._zero = int(zero_counts)
         self._tolerance = float(speed_tolerance_rad_s)
         self._counts_per_rev = int(counts_per_rev)
         self._speed: float | None = None
+        self._watchdog_s = float(watchdog_s)
+        self._clock = clock
+        self._linked = True
+        self._backoff_s = 0.05
+        self._next_attempt_s = -math.inf
+        #: Successful reconnects since construction.
+        self.reconnects = 0
+        #: The ``ID`` reply of the last `connect`.
+        self.identity = ""
+
+    @property
+    def connected(self) -> bool:
+        """False from a port failure until the reconnect succeeds."""
+        return self._linked
+
+    @property
+    def watchdog_s(self) -> float:
+        """The watchdog timeout set on the controller [s] (0: off)."""
+        return self._watchdog_s
+
+    def connect(self) -> str:
+        """Identify the controller (protocol version 2 or later) and set its watchdog.
+
+        Returns:
+            The ``ID`` reply (name and version).
+
+        Raises:
+            DeviceError: When the device does not answer, answers an older protocol
+                (no watchdog), or refuses the watchdog.
+        """
+        ident = self._controller.identify()
+        version = ident.rsplit(" ", 1)[-1]
+        if not version.isdigit() or int(version) < PROTOCOL_VERSION:
+            raise DeviceError(
+                f"motor controller {self._controller.port} speaks protocol {version!r} "
+                f"({ident!r}); version {PROTOCOL_VERSION} (with the watchdog) is required"
+            )
+        self._controller.set_watchdog(self._watchdog_s)
+        self.identity = ident
+        return ident
+
+    def _call(self, action: Callable[[], _T]) -> _T:
+        if not self._linked:
+            self._reconnect()
+        try:
+            return action()
+        except MotorLinkError:
+            self._linked = False
+            self._speed = None
+            self._next_attempt_s = self._clock() + self._backoff_s
+            raise
+
+    def _reconnect(self) -> None:
+        now = self._clock()
+        if now < self._next_attempt_s:
+            raise MotorLinkError(
+                f"motor controller {self._controller.port} is disconnected; next reconnect "
+                f"attempt in {self._next_attempt_s - now:.2f} s"
+            )
+        try:
+            self._controller.reopen()
+            self.connect()
+        except DeviceError as error:
+            self._next_attempt_s = now + self._backoff_s
+            self._backoff_s = min(1.0, 2.0 * self._backoff_s)
+            raise MotorLinkError(f"reconnecting: {error}") from None
+        self._linked = True
+        self._backoff_s = 0.05
+        self._speed = None
+        self.reconnects += 1
 
     def command(self, sample: ActuationSample) -> bool:
         """Bring the motor speed to the sample's; True when a command was sent.
@@ -242,35 +437,73 @@ class MotorDrive:
         if self._speed is not None and abs(speed - self._speed) <= self._tolerance:
             return False
         if speed == 0.0:
-            self._controller.stop()
+            self._call(self._controller.stop)
         else:
-            self._controller.set_speed(speed)
+            self._call(lambda: self._controller.set_speed(speed))
         self._speed = speed
+        return True
+
+    def stop(self) -> None:
+        """Stop the motor (speed 0; the generator's ramp-down precedes it)."""
+        self._call(self._controller.stop)
+        self._speed = 0.0
+
+    def emergency_stop(self) -> None:
+        """Speed 0 at once (``STOP``)."""
+        self._speed = None
+        self._call(self._controller.stop)
+        self._speed = 0.0
+
+    def heartbeat(self) -> bool:
+        """Feed the watchdog unless a command went out within a third of its timeout.
+
+        Returns:
+            True when an ``HB`` was sent.
+        """
+        if self._watchdog_s <= 0.0:
+            return False
+        since = time.monotonic() - self._controller.last_command_s
+        if since < self._watchdog_s / 3.0:
+            return False
+        self._call(self._controller.heartbeat)
         return True
 
     def set_zero(self) -> int:
         """Take the current encoder position as theta = 0; returns its counts."""
-        self._zero = self._controller.read_angle().counts
+        self._zero = self._call(self._controller.read_angle).counts
         return self._zero
 
     def read(self) -> LeverReading:
         """Read the encoder and convert it to the lever angle."""
-        reading = self._controller.read_angle()
+        reading = self._call(self._controller.read_angle)
         theta = (reading.counts - self._zero) * 2.0 * math.pi / self._counts_per_rev
         return LeverReading(reading.t_us * 1e-6, theta, float(self._yoke.angle(theta)))
+
+    def close(self) -> None:
+        """Stop the motor if the link allows, then close the port (idempotent)."""
+        try:
+            if self._linked and self._controller.is_open:
+                self._controller.stop()
+        finally:
+            self._controller.close()
 
 
 class FakeMotorController:
     """A motor controller played by a thread on a pseudo-terminal (for tests and demos).
 
     It integrates the crank angle from the commanded speed with its own clock and answers
-    the protocol like the firmware does. Open ``port`` with :class:`MotorController`.
+    the protocol like the firmware does, watchdog included. Open ``port`` with
+    :class:`MotorController`. With ``link_path`` the pty is reached through that symlink and
+    `disconnect` / `connect` unplug and replug the device (the ``FakeAdcDevice`` way); the
+    controller state (speed, angle, watchdog) survives, as on a device that kept its power.
 
     Args:
         counts_per_rev: Encoder counts per crank revolution.
         max_speed_rad_s: Largest accepted |speed| [rad/s]; beyond it the reply is ``ERR limit``.
         clock: The device clock [s] (``time.monotonic`` by default; tests pass a manual one).
         name: The ``ID`` name.
+        link_path: A stable symlink to the pty (None: ``port`` is the pty itself).
+        watchdog_ms: The power-up watchdog timeout [ms].
     """
 
     def __init__(
@@ -280,23 +513,76 @@ class FakeMotorController:
         max_speed_rad_s: float = 20.0,
         clock: Callable[[], float] = time.monotonic,
         name: str = "robochlam-fake-motor",
+        link_path: str | Path | None = None,
+        watchdog_ms: int = DEFAULT_WATCHDOG_MS,
     ) -> None:
         self._counts_per_rev = counts_per_rev
         self._max_speed = max_speed_rad_s
         self._clock = clock
         self._name = name
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.port = os.ttyname(self._slave)
+        self._link = None if link_path is None else Path(link_path)
+        self._fd_lock = threading.Lock()
+        self._fds: tuple[int, int] | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake-motor", daemon=True)
         self._lock = threading.Lock()
         self._speed = 0.0
         self._angle = 0.0
         self._t_last = clock()
+        self._watchdog_ms = int(watchdog_ms)
+        self._last_valid_s = clock()
+        self.tripped = False
+        #: Device times at which the watchdog stopped the motor [s].
+        self.trips: list[float] = []
         self.silent = False
         self.commands: list[str] = []
+        #: (device time [s], command) of every command received.
+        self.log: list[tuple[float, str]] = []
         self._closed = False
+        # The version in the ID reply (a test plays an older firmware by lowering it).
+        self._reply_version = PROTOCOL_VERSION
+        self.connect()
+
+    @property
+    def port(self) -> str:
+        """The path to open: the symlink if any, else the pty slave."""
+        if self._link is not None:
+            return str(self._link)
+        assert self._fds is not None
+        return os.ttyname(self._fds[1])
+
+    @property
+    def connected(self) -> bool:
+        """True while the pty is open."""
+        return self._fds is not None
+
+    def connect(self) -> None:
+        """Open a new pty (and point the symlink at it): the device is plugged in."""
+        with self._fd_lock:
+            if self._fds is not None:
+                return
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            if self._link is not None:
+                tmp = self._link.with_name(self._link.name + ".new")
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+                os.symlink(os.ttyname(slave), tmp)
+                os.replace(tmp, self._link)
+            self._fds = (master, slave)
+
+    def disconnect(self) -> None:
+        """Close the pty and remove the symlink: the device is unplugged (idempotent)."""
+        with self._fd_lock:
+            if self._fds is None:
+                return
+            if self._link is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    self._link.unlink()
+            master, slave = self._fds
+            self._fds = None
+            os.close(master)
+            os.close(slave)
 
     def __enter__(self) -> FakeMotorController:
         self.start()
@@ -327,8 +613,7 @@ class FakeMotorController:
                 raise DeviceError(f"fake motor thread did not stop within {timeout_s} s")
         if not self._closed:
             self._closed = True
-            os.close(self._master)
-            os.close(self._slave)
+            self.disconnect()
 
     @property
     def crank_angle_rad(self) -> float:
@@ -336,6 +621,33 @@ class FakeMotorController:
         with self._lock:
             self._integrate()
             return self._angle
+
+    @property
+    def speed_rad_s(self) -> float:
+        """The crank speed the device holds now [rad/s] (after a watchdog check)."""
+        self.check_watchdog()
+        with self._lock:
+            return self._speed
+
+    @property
+    def watchdog_timeout_ms(self) -> int:
+        """The current watchdog timeout [ms] (0: off)."""
+        return self._watchdog_ms
+
+    def check_watchdog(self) -> bool:
+        """Apply the watchdog at the device's time now; True if it stopped the motor now."""
+        with self._lock:
+            if self._watchdog_ms <= 0 or (self.tripped and self._speed == 0.0):
+                return False
+            now = self._clock()
+            if now - self._last_valid_s <= self._watchdog_ms / 1000.0:
+                return False
+            self._integrate()
+            self._speed = 0.0
+            if not self.tripped:
+                self.tripped = True
+                self.trips.append(now)
+            return True
 
     def _integrate(self) -> None:
         now = self._clock()
@@ -345,53 +657,83 @@ class FakeMotorController:
     def _run(self) -> None:
         buffer = b""
         while not self._stop.is_set():
-            ready, _, _ = select.select([self._master], [], [], 0.02)
-            if not ready:
+            self.check_watchdog()
+            fds = self._fds
+            if fds is None:
+                self._stop.wait(0.01)
+                buffer = b""
                 continue
+            master = fds[0]
             try:
-                data = os.read(self._master, 1024)
-            except OSError:
-                return
+                ready, _, _ = select.select([master], [], [], 0.01)
+                if not ready:
+                    continue
+                data = os.read(master, 1024)
+            except (OSError, ValueError):
+                # unplugged meanwhile (the descriptor closed under us)
+                buffer = b""
+                continue
             buffer += data
             while b"\n" in buffer:
                 line, buffer = buffer.split(b"\n", 1)
                 reply = self._handle(line)
                 if reply is not None:
-                    os.write(self._master, frame(reply))
+                    with contextlib.suppress(OSError):
+                        os.write(master, frame(reply))
 
     def _handle(self, line: bytes) -> str | None:
         try:
             command = unframe(line)
         except FrameError as exc:
             return f"ERR bad-frame {str(exc).replace('*', '')}"
-        self.commands.append(command)
+        parts = command.split()
+        word = parts[0] if parts else ""
+        with self._lock:
+            now = self._clock()
+            self.commands.append(command)
+            self.log.append((now, command))
+            if word in COMMANDS:
+                self._last_valid_s = now
         if self.silent:
             return None
-        parts = command.split()
         if not parts:
             return "ERR empty"
-        word = parts[0]
         with self._lock:
             self._integrate()
-            if word == "ID?" and len(parts) == 1:
-                return f"ID {self._name} {PROTOCOL_VERSION}"
-            if word == "STOP" and len(parts) == 1:
-                self._speed = 0.0
-                return "OK"
-            if word == "SPEED?" and len(parts) == 1:
-                return f"SPEED {self._speed:.6f}"
-            if word == "ANGLE?" and len(parts) == 1:
-                counts = round(self._angle * self._counts_per_rev / (2.0 * math.pi))
-                return f"ANGLE {counts} {round(self._t_last * 1e6)}"
-            if word == "SPEED" and len(parts) == 2:
-                try:
-                    speed = float(parts[1])
-                except ValueError:
-                    return f"ERR bad-argument {parts[1]}"
-                if not math.isfinite(speed):
-                    return f"ERR bad-argument {parts[1]}"
-                if abs(speed) > self._max_speed:
-                    return f"ERR limit {self._max_speed:.6f}"
-                self._speed = speed
-                return "OK"
+            return self._reply(word, parts)
+
+    def _reply(self, word: str, parts: list[str]) -> str:
+        if word == "ID?" and len(parts) == 1:
+            return f"ID {self._name} {self._reply_version}"
+        if word == "STOP" and len(parts) == 1:
+            self._speed = 0.0
+            return "OK"
+        if word == "HB" and len(parts) == 1:
+            return "OK"
+        if word == "SPEED?" and len(parts) == 1:
+            return f"SPEED {self._speed:.6f}"
+        if word == "ANGLE?" and len(parts) == 1:
+            counts = round(self._angle * self._counts_per_rev / (2.0 * math.pi))
+            return f"ANGLE {counts} {round(self._t_last * 1e6)}"
+        if word == "WATCHDOG?" and len(parts) == 1:
+            return f"WATCHDOG {self._watchdog_ms} {int(self.tripped)}"
+        if word == "WATCHDOG" and len(parts) == 2:
+            text = parts[1]
+            low, high = WATCHDOG_RANGE_MS
+            if not text.isdigit() or not (int(text) == 0 or low <= int(text) <= high):
+                return f"ERR bad-argument {text}"
+            self._watchdog_ms = int(text)
+            return "OK"
+        if word == "SPEED" and len(parts) == 2:
+            try:
+                speed = float(parts[1])
+            except ValueError:
+                return f"ERR bad-argument {parts[1]}"
+            if not math.isfinite(speed):
+                return f"ERR bad-argument {parts[1]}"
+            if abs(speed) > self._max_speed:
+                return f"ERR limit {self._max_speed:.6f}"
+            self._speed = speed
+            self.tripped = False
+            return "OK"
         return f"ERR unknown-command {word}"

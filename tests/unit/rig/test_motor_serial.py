@@ -10,7 +10,14 @@ import pytest
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator, ScotchYokeLever
 from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import FrameError, checksum, frame, unframe
-from robochlam_nodes.rig.motor_serial import FakeMotorController, MotorController, MotorDrive
+from robochlam_nodes.rig.motor_serial import (
+    FakeMotorController,
+    MotorController,
+    MotorDrive,
+    MotorLinkError,
+    WatchdogState,
+    watchdog_ms,
+)
 
 pytestmark = pytest.mark.timeout(20)
 
@@ -51,7 +58,7 @@ def test_frame_round_trip_and_checksum_rejection():
 
 
 def test_identify_names_the_device(client):
-    assert client.identify() == "robochlam-fake-motor 1"
+    assert client.identify() == "robochlam-fake-motor 2"
 
 
 def test_set_speed_then_angle_advances_with_device_time(client, device, clock):
@@ -146,3 +153,119 @@ def test_motor_drive_follows_the_generator_and_reads_the_lever_angle(client, dev
     gen.stop(1.0, ramp_time_s=0.0)
     assert drive.command(gen.sample(1.0))
     assert device.commands[-1] == "STOP"
+
+
+def test_watchdog_is_on_at_power_up_and_settable(client):
+    assert client.read_watchdog() == WatchdogState(500, False)
+    client.set_watchdog(0.25)
+    assert client.read_watchdog() == WatchdogState(250, False)
+    client.set_watchdog(0.0)
+    assert client.read_watchdog().timeout_ms == 0
+    client.heartbeat()
+
+
+@pytest.mark.parametrize("text", ["49", "60001", "-5", "1.5", "soon"])
+def test_watchdog_refuses_timeouts_outside_the_spec(client, text):
+    with pytest.raises(DeviceReplyError, match="bad-argument"):
+        client.transact(f"WATCHDOG {text}")
+    assert client.read_watchdog().timeout_ms == 500
+
+
+@pytest.mark.parametrize("seconds", [0.01, 61.0, float("nan")])
+def test_host_refuses_watchdog_timeouts_it_cannot_send(seconds):
+    with pytest.raises(ValueError, match="watchdog timeout"):
+        watchdog_ms(seconds)
+
+
+def test_silence_longer_than_the_watchdog_stops_the_motor_and_speed_clears_tripped(
+    client, device, clock
+):
+    client.set_speed(2.0)
+    clock.t += 0.49
+    assert not device.check_watchdog()
+    client.heartbeat()  # feeds: the silence starts again
+    clock.t += 0.49
+    assert not device.check_watchdog()
+    assert device.speed_rad_s == 2.0
+    clock.t += 0.02  # 0.51 s since the heartbeat
+    assert device.check_watchdog()
+    assert device.trips == [clock.t]
+    assert client.read_speed() == 0.0
+    assert client.read_watchdog() == WatchdogState(500, True)
+    client.set_speed(1.0)
+    assert client.read_watchdog() == WatchdogState(500, False)
+
+
+def test_bad_frames_and_unknown_commands_do_not_feed_the_watchdog(client, device, clock):
+    client.set_speed(2.0)
+    clock.t += 0.3
+    with pytest.raises(DeviceReplyError, match="unknown-command"):
+        client.transact("JUMP")
+    device_line = b"SPEED 3*00\n"  # checksum mismatch
+    with MotorController(device.port, timeout_s=0.5) as raw:
+        raw._serial.write(device_line)
+        assert raw._serial.read_until(b"\n").startswith(b"ERR bad-frame")
+    clock.t += 0.25  # 0.55 s since SPEED
+    assert device.check_watchdog()
+    assert device.speed_rad_s == 0.0
+
+
+def test_watchdog_zero_never_trips(client, device, clock):
+    client.set_watchdog(0.0)
+    client.set_speed(2.0)
+    clock.t += 100.0
+    assert not device.check_watchdog()
+    assert device.speed_rad_s == 2.0
+
+
+def test_drive_sets_its_watchdog_on_connect_and_heartbeats_when_quiet(device):
+    controller = MotorController(device.port, timeout_s=1.0)
+    drive = MotorDrive(controller, ScotchYokeLever.for_amplitude(0.435, 0.04), watchdog_s=0.3)
+    assert drive.connect() == "robochlam-fake-motor 2"
+    assert device.watchdog_timeout_ms == 300
+    assert not drive.heartbeat()  # WATCHDOG was just sent
+    controller.last_command_s -= 0.2
+    assert drive.heartbeat()
+    assert device.commands[-1] == "HB"
+    drive.close()
+    assert device.commands[-1] == "STOP"
+    assert not controller.is_open
+
+
+def test_drive_refuses_a_controller_without_the_watchdog(clock):
+    with FakeMotorController(clock=clock, name="old-firmware") as device, MotorController(
+        device.port, timeout_s=1.0
+    ) as controller:
+        drive = MotorDrive(controller, ScotchYokeLever.for_amplitude(0.435, 0.04))
+        device._reply_version = 1
+        with pytest.raises(DeviceError, match="protocol '1'.*version 2"):
+            drive.connect()
+
+
+def test_drive_reconnects_after_unplug_and_sends_the_speed_again(tmp_path):
+    times = ManualClock()
+    gen = ActuationGenerator(ActuationConfig(0.435, 1.5, 0.0, 0.0))
+    gen.start(0.0)
+    with FakeMotorController(link_path=tmp_path / "motor") as device:
+        controller = MotorController(device.port, timeout_s=0.5)
+        drive = MotorDrive(controller, ScotchYokeLever.for_amplitude(0.435, 0.04),
+                           clock=times)
+        drive.connect()
+        assert drive.command(gen.sample(0.1))
+        device.disconnect()
+        with pytest.raises(MotorLinkError):
+            drive.read()
+        assert not drive.connected
+        with pytest.raises(MotorLinkError, match="disconnected; next reconnect"):
+            drive.read()  # within the backoff: no attempt
+        times.t += 0.06
+        with pytest.raises(MotorLinkError, match="reconnecting: cannot open"):
+            drive.read()  # still unplugged
+        device.connect()
+        times.t += 0.2
+        drive.read()
+        assert drive.connected and drive.reconnects == 1
+        assert device.commands[-3:-1] == ["ID?", "WATCHDOG 500"]
+        assert drive.command(gen.sample(0.2))  # the speed is sent again
+        assert device.commands[-1] == "SPEED 1.500000"
+        drive.close()
