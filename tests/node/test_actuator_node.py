@@ -107,8 +107,9 @@ def test_set_actuation_service_applies_or_refuses_with_reason(ros):
 
 
 def test_stop_service_ramps_down_to_idle(ros):
-    _actuator(ros, ramp_time_s=0.2)
+    node = _actuator(ros, ramp_time_s=0.2)
     actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    ros.spin_until(lambda: node.lifecycle_state == "active", what="active")
     reply = _call(ros, Trigger, "/robochlam/actuator/stop", Trigger.Request())
     assert reply.success
     ros.spin_until(
@@ -117,28 +118,129 @@ def test_stop_service_ramps_down_to_idle(ros):
     assert actuations[-1].effective_amplitude == 0.0
 
 
-def test_serial_motor_backend_drives_the_fake_controller_and_reads_the_lever_angle(ros):
+def _motor_params(motor_port, yoke, **extra):
+    return dict(
+        motor_port=motor_port,
+        crank_radius_m=yoke.crank_radius_m,
+        lever_length_m=yoke.lever_length_m,
+        ramp_time_s=0.0,
+        angular_frequency_rad_s=2.0,
+        **extra,
+    )
+
+
+def _remove(ros, node):
+    ros.nodes.remove(node)
+    ros.executor.remove_node(node)
+    node.destroy_node()
+
+
+def test_serial_motor_waits_for_start_then_drives_the_fake_and_reads_the_lever_angle(ros):
     from robochlam_nodes.rig.actuation import ScotchYokeLever
     from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     with FakeMotorController() as motor:
-        node = _actuator(
-            ros,
-            motor_port=motor.port,
-            crank_radius_m=yoke.crank_radius_m,
-            lever_length_m=yoke.lever_length_m,
-            ramp_time_s=0.0,
-            angular_frequency_rad_s=2.0,
-        )
+        node = _actuator(ros, **_motor_params(motor.port, yoke, watchdog_s=0.3))
         joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
         ros.spin_until(lambda: len(joints) >= 30, timeout_s=30, what="joint states")
-        assert any(c.startswith("SPEED") for c in motor.commands)
-        angles = [m.position[0] for m in joints]
+        assert motor.watchdog_timeout_ms == 300
+        assert not any(c.startswith("SPEED ") for c in motor.commands)  # never by itself
+        assert _call(ros, Trigger, "/robochlam/actuator/start", Trigger.Request()).success
+        n = len(joints)
+        ros.spin_until(lambda: len(joints) >= n + 60, timeout_s=30, what="joint states")
+        assert "SPEED 2.000000" in motor.commands
+        angles = [m.position[0] for m in joints[n:]]
         # The encoder-driven lever angle moves and stays within the mechanism's amplitude.
         assert max(abs(a) for a in angles) <= yoke.amplitude_rad + 1e-6
         assert max(angles) - min(angles) > 0.05
-        ros.nodes.remove(node)
-        ros.executor.remove_node(node)
-        node.destroy_node()
+        _remove(ros, node)
         assert motor.commands[-1].startswith("STOP")
+        assert motor.speed_rad_s == 0.0
+
+
+def test_emergency_stop_sets_the_motor_speed_to_zero_at_once(ros):
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+    from robochlam_nodes.rig.motor_serial import FakeMotorController
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController() as motor:
+        node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True))
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
+        actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+        reply = _call(ros, Trigger, "/robochlam/actuator/emergency_stop", Trigger.Request())
+        assert reply.success, reply.message
+        assert motor.speed_rad_s == 0.0 and motor.commands[-1] == "STOP"
+        ros.spin_until(lambda: len(actuations) >= 3, what="actuation after the stop")
+        assert actuations[-1].state == Actuation.STATE_IDLE
+        _remove(ros, node)
+
+
+def test_deactivate_stops_the_motor_and_activate_does_not_restart_it(ros):
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+    from robochlam_nodes.rig.motor_serial import FakeMotorController
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController() as motor:
+        node = _actuator(ros, **_motor_params(motor.port, yoke))
+        ros.spin_until(lambda: node.lifecycle_state == "active", what="active")
+        assert _call(ros, Trigger, "/robochlam/actuator/start", Trigger.Request()).success
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
+        node.trigger_deactivate()
+        assert motor.speed_rad_s == 0.0
+        node.trigger_cleanup()
+        assert node.drive is None
+        node.trigger_configure()
+        node.trigger_activate()
+        ros.spin_for(0.3)
+        assert motor.speed_rad_s == 0.0
+        reply = _call(ros, Trigger, "/robochlam/actuator/start", Trigger.Request())
+        assert reply.success
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="turning again")
+        _remove(ros, node)
+
+
+def test_missing_motor_port_is_an_error_that_retries_until_the_motor_is_plugged_in(
+    ros, tmp_path
+):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+    from robochlam_nodes.rig.motor_serial import FakeMotorController
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    link = tmp_path / "motor"
+    node = _actuator(ros, **_motor_params(str(link), yoke, retry_s=0.1))
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+
+    def motor_status():
+        return [s for d in diagnostics for s in d.status if s.name == "robochlam/actuator: motor"]
+
+    ros.spin_until(lambda: motor_status(), timeout_s=10, what="motor diagnostics")
+    assert motor_status()[-1].level == b"\x02"
+    assert "cannot open motor controller" in motor_status()[-1].message
+    assert node.lifecycle_state == "unconfigured"
+    with FakeMotorController(link_path=link) as motor:
+        ros.spin_until(lambda: node.lifecycle_state == "active", timeout_s=10, what="active")
+        assert motor.commands[:2] == ["ID?", "WATCHDOG 500"]
+        _remove(ros, node)
+
+
+def test_unplugged_motor_reconnects_and_resumes(ros, tmp_path):
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+    from robochlam_nodes.rig.motor_serial import FakeMotorController
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController(link_path=tmp_path / "motor") as motor:
+        node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True))
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
+        motor.disconnect()
+        ros.spin_until(lambda: node.drive is not None and not node.drive.connected,
+                       timeout_s=10, what="the link loss")
+        ros.spin_until(lambda: motor.speed_rad_s == 0.0, timeout_s=10, what="the watchdog")
+        assert motor.tripped
+        motor.connect()
+        ros.spin_until(lambda: node.drive.connected, timeout_s=10, what="the reconnect")
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=10, what="turning again")
+        assert node.drive.reconnects == 1
+        _remove(ros, node)

@@ -11,8 +11,19 @@ Publishes at ``publish_rate_hz``:
 - actuator/actuation (robochlam_msgs/Actuation: amplitude, frequency, phase, state, harmonics).
 
 Services: actuator/start and actuator/stop (std_srvs/Trigger; stop ramps down),
+actuator/emergency_stop (std_srvs/Trigger: the motor's speed 0 at once, the actuation IDLE),
 actuator/set_actuation (robochlam_msgs/SetActuation). A rejected command (beyond a limit, not
 finite) answers with the reason and changes nothing.
+
+A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure opens the motor's drive
+(``motor_port`` set; backend ``motor_backend`` of ``rig.drive.DRIVES``), identifies it and sets
+its watchdog (``watchdog_s``); activate starts publishing (and heartbeats the watchdog);
+deactivate, cleanup and shutdown stop the motor. A missing motor is ERROR on /diagnostics and
+the configure is retried every ``retry_s``; a motor unplugged later reconnects by itself.
+
+Safety: with a real motor the actuation never starts by itself: only actuator/start (or
+``start_motor: true``, which ``robochlam run --start`` sets) moves it. Without a motor (the
+virtual rig) ``autostart`` starts the demo at once.
 """
 
 from __future__ import annotations
@@ -22,7 +33,7 @@ import math
 from dataclasses import dataclass, field
 
 from builtin_interfaces.msg import Time
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -42,16 +53,17 @@ from robochlam_nodes.rig.actuation import (
     ActuationLimits,
     ActuationSample,
     ActuationState,
-    ScotchYokeLever,
     omega_for_dimensionless_length,
 )
+from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, open_drive
 from robochlam_nodes.rig.errors import DeviceError, RigError
-from robochlam_nodes.rig.motor_serial import MotorController, MotorDrive
+from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
+from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import STATE
 
 JOINT = "tail_base"
 
@@ -77,7 +89,24 @@ class ActuatorParams:
     publish_rate_hz: float = field(
         default=100.0, metadata=param("rate of joint_states and actuation [Hz]", 1.0, 1000.0)
     )
-    autostart: bool = field(default=True, metadata=param("start at launch", read_only=True))
+    autostart: bool = field(
+        default=True,
+        metadata=param("without a motor: start the actuation once active", read_only=True),
+    )
+    start_motor: bool = field(
+        default=False,
+        metadata=param("with a motor: start the actuation once active (run --start)",
+                       read_only=True),
+    )
+    activate_at_start: bool = field(
+        default=True,
+        metadata=param("configure and activate by itself (else: lifecycle services)",
+                       read_only=True),
+    )
+    retry_s: float = field(
+        default=1.0,
+        metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
+    )
     exact_yoke: bool = field(
         default=False,
         metadata=param("exact Scotch-yoke + lever law instead of a0 sin", read_only=True),
@@ -103,8 +132,22 @@ class ActuatorParams:
         default="",
         metadata=param("motor controller serial port; empty: no motor (virtual)", read_only=True),
     )
+    motor_backend: str = field(
+        default="serial",
+        metadata=param(f"drive backend: {', '.join(sorted(DRIVES))}", read_only=True),
+    )
     motor_baudrate: int = field(
         default=115200, metadata=param("motor line speed [baud]", 300, 4_000_000, read_only=True)
+    )
+    motor_timeout_s: float = field(
+        default=0.5, metadata=param("motor reply timeout [s]", 0.01, 10.0, read_only=True)
+    )
+    watchdog_s: float = field(
+        default=0.5,
+        metadata=param("motor watchdog timeout [s]; 0: off", 0.0, 60.0, read_only=True),
+    )
+    motor_id: int = field(
+        default=1, metadata=param("bus id of the motor (servo backends)", 0, 252, read_only=True)
     )
     crank_radius_m: float = field(
         default=0.0, metadata=param("Scotch-yoke crank radius r [m]", 0.0, 1.0, read_only=True)
@@ -118,8 +161,33 @@ class ActuatorParams:
 
     def __post_init__(self) -> None:
         self.limits().check(self.actuation_config())
-        if self.motor_port and not (self.crank_radius_m > 0 and self.lever_length_m > 0):
+        if self.motor_backend not in DRIVES:
+            raise ValueError(
+                f"motor_backend must be one of {', '.join(sorted(DRIVES))}, "
+                f"got {self.motor_backend!r}"
+            )
+        watchdog_ms(self.watchdog_s)
+        if (self.motor_port and self.motor_backend == "serial"
+                and not (self.crank_radius_m > 0 and self.lever_length_m > 0)):
             raise ValueError("a motor needs crank_radius_m > 0 and lever_length_m > 0")
+
+    def drive_settings(self) -> DriveSettings:
+        """The settings of the motor's drive."""
+        return DriveSettings(
+            port=self.motor_port,
+            baudrate=self.motor_baudrate,
+            timeout_s=self.motor_timeout_s,
+            watchdog_s=self.watchdog_s,
+            counts_per_rev=self.counts_per_rev,
+            crank_radius_m=self.crank_radius_m,
+            lever_length_m=self.lever_length_m,
+            device_id=self.motor_id,
+        )
+
+    @property
+    def starts_by_itself(self) -> bool:
+        """True when the actuation starts once active (never for a motor unless asked)."""
+        return self.start_motor if self.motor_port else self.autostart
 
     def omega(self) -> float:
         """The commanded angular frequency [rad/s]."""
@@ -164,40 +232,128 @@ def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, Ac
     return joint, msg
 
 
-class ActuatorNode(Node):
+class ActuatorNode(ManagedNode):
     """Publishes the commanded base angle of the tail and serves start/stop/set."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("actuator", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, ActuatorParams, on_change=self._on_params)
         p = self.params.value
-        self.diagnostics = diag.Diagnostics(self, hardware_id="actuator")
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator")
+        self.diagnostics.set("actuation", diag.WARN, "unconfigured")
         self.generator = ActuationGenerator(
             p.actuation_config(), p.limits(), exact_yoke=p.exact_yoke
         )
-        self._joint_pub = self.create_publisher(JointState, "actuator/joint_states", STATE)
-        self._actuation_pub = self.create_publisher(Actuation, "actuator/actuation", STATE)
+        self._joint_pub = self.create_publisher(
+            JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
+        )
+        self._actuation_pub = self.create_publisher(
+            Actuation, topics.ACTUATION.name, topics.ACTUATION.qos()
+        )
         self.create_service(Trigger, "actuator/start", self._on_start)
         self.create_service(Trigger, "actuator/stop", self._on_stop)
+        self.create_service(Trigger, "actuator/emergency_stop", self._on_emergency_stop)
         self.create_service(SetActuation, "actuator/set_actuation", self._on_set_actuation)
         self._last_t = -math.inf
-        self.drive: MotorDrive | None = None
-        if p.motor_port:
-            yoke = ScotchYokeLever(p.crank_radius_m, p.lever_length_m)
-            controller = MotorController(
-                p.motor_port, baudrate=p.motor_baudrate, counts_per_rev=p.counts_per_rev
+        self.drive: Drive | None = None
+        self._timer = None
+        self._heartbeat_timer = None
+        if p.activate_at_start:
+            self.bring_up(p.retry_s)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Open, identify and arm (watchdog) the motor's drive, if any."""
+        p = self.params.value
+        if not p.motor_port:
+            self.diagnostics.set("motor", diag.OK, "no motor (virtual rig)")
+            return SUCCESS
+        try:
+            drive = open_drive(p.motor_backend, p.drive_settings())
+        except (DeviceError, ValueError) as error:
+            return self._configure_failed(str(error))
+        try:
+            identity = drive.connect()
+        except DeviceError as error:
+            drive.close()
+            return self._configure_failed(str(error))
+        self.drive = drive
+        self.diagnostics.set("motor", diag.OK, f"connected: {identity}",
+                             watchdog_s=p.watchdog_s)
+        self.get_logger().info(f"motor {identity} on {p.motor_port}, watchdog {p.watchdog_s} s")
+        amplitude = getattr(drive, "mechanism_amplitude_rad", None)
+        if amplitude is not None and abs(amplitude - p.amplitude_rad) > 1e-3:
+            self.get_logger().warning(
+                f"the mechanism sets the amplitude: {amplitude:.4f} rad, "
+                f"not amplitude_rad = {p.amplitude_rad:.4f}"
             )
-            self._controller = controller
-            self.drive = MotorDrive(controller, yoke, counts_per_rev=p.counts_per_rev)
-            self.drive.set_zero()
-            if abs(yoke.amplitude_rad - p.amplitude_rad) > 1e-3:
-                self.get_logger().warning(
-                    f"the mechanism sets the amplitude: {yoke.amplitude_rad:.4f} rad, "
-                    f"not amplitude_rad = {p.amplitude_rad:.4f}"
-                )
-        if p.autostart:
-            self.generator.start(self._now())
+        return SUCCESS
+
+    def _configure_failed(self, reason: str) -> TransitionCallbackReturn:
+        retry = self.params.value.retry_s
+        self.diagnostics.set("motor", diag.ERROR, f"{reason}; retrying every {retry:g} s")
+        self.diagnostics.count("motor_connect_failures")
+        self.get_logger().error(f"motor: {reason}")
+        return FAILURE
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start publishing (and the motor, if it may start by itself)."""
+        p = self.params.value
         self._timer = self.create_timer(1.0 / p.publish_rate_hz, self._on_timer)
+        if self.drive is not None and p.watchdog_s > 0:
+            self._heartbeat_timer = self.create_timer(p.watchdog_s / 4.0, self._on_heartbeat)
+        if p.starts_by_itself:
+            self.generator.start(self._now())
+        self.diagnostics.set("actuation", diag.OK, "active")
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the actuation and the motor; stop publishing."""
+        self._halt("deactivated")
+        for timer in (self._timer, self._heartbeat_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        self._timer = self._heartbeat_timer = None
+        self.diagnostics.set("actuation", diag.OK, "inactive")
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the drive."""
+        self._close_drive()
+        return SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop and release the motor."""
+        self._halt("shutdown")
+        self._close_drive()
+        return SUCCESS
+
+    def _halt(self, why: str) -> None:
+        t = self._now()
+        if self.generator.state_at(t) != ActuationState.IDLE:
+            self.generator.stop(t, ramp_time_s=0.0)
+        if self.drive is not None:
+            try:
+                self.drive.emergency_stop()
+            except DeviceError as error:
+                self.get_logger().error(f"could not stop the motor ({why}): {error}")
+
+    def _close_drive(self) -> None:
+        drive, self.drive = self.drive, None
+        if drive is not None:
+            try:
+                drive.close()
+            except DeviceError as error:
+                self.get_logger().error(f"could not stop the motor: {error}")
+
+    def destroy_node(self) -> None:
+        """Stop the motor (if any) and destroy the node."""
+        self._halt("shutdown")
+        self._close_drive()
+        super().destroy_node()
+
+    # --- running ---------------------------------------------------------------------------
 
     def _now(self) -> float:
         # Commands must not precede the last one: a clock that jumps back (a looping /clock)
@@ -207,22 +363,12 @@ class ActuatorNode(Node):
         return self._last_t
 
     def _on_params(self, p: ActuatorParams) -> None:
-        self._timer.timer_period_ns = int(1e9 / p.publish_rate_hz)
+        if self._timer is not None:
+            self._timer.timer_period_ns = int(1e9 / p.publish_rate_hz)
         config = p.actuation_config()
         self.generator.set(
             config.amplitude_rad, config.angular_frequency_rad_s, config.ramp_time_s, self._now()
         )
-
-    def destroy_node(self) -> None:
-        """Stop the motor (if any) and destroy the node."""
-        if self.drive is not None:
-            try:
-                self._controller.stop()
-            except DeviceError as error:
-                self.get_logger().error(f"could not stop the motor: {error}")
-            finally:
-                self._controller.close()
-        super().destroy_node()
 
     def _on_timer(self) -> None:
         t = self._now()
@@ -242,6 +388,15 @@ class ActuatorNode(Node):
             cycle=sample.cycle,
         )
 
+    def _on_heartbeat(self) -> None:
+        if self.drive is None:
+            return
+        try:
+            self.drive.heartbeat()
+        except DeviceError as error:
+            self.diagnostics.count("motor_errors")
+            self.diagnostics.set("motor", diag.ERROR, f"motor controller: {error}")
+
     def _drive(self, sample: ActuationSample) -> ActuationSample:
         """Command the motor and publish the base angle its encoder reads back."""
         assert self.drive is not None
@@ -252,10 +407,32 @@ class ActuatorNode(Node):
             self.diagnostics.count("motor_errors")
             self.diagnostics.set("motor", diag.ERROR, f"motor controller: {error}")
             return sample
-        self.diagnostics.set("motor", diag.OK, "encoder read", crank_rad=reading.crank_angle_rad)
+        self.diagnostics.set("motor", diag.OK, "encoder read",
+                             t_device_s=f"{reading.t_device_s:.3f}")
         return dataclasses.replace(sample, base_angle_rad=reading.base_angle_rad)
 
+    def _on_emergency_stop(
+        self, _request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
+        t = self._now()
+        if self.generator.state_at(t) != ActuationState.IDLE:
+            self.generator.stop(t, ramp_time_s=0.0)
+        response.success, response.message = True, "stopped at once"
+        if self.drive is not None:
+            try:
+                self.drive.emergency_stop()
+            except DeviceError as error:
+                response.success = False
+                response.message = f"the motor did not confirm the stop: {error}"
+        self.diagnostics.count("emergency_stops")
+        self.get_logger().warning(f"emergency stop: {response.message}")
+        return response
+
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self.lifecycle_state != "active":
+            response.success = False
+            response.message = f"the actuator is {self.lifecycle_state}, not active"
+            return response
         self.generator.start(self._now())
         response.success, response.message = True, "started"
         return response
@@ -274,6 +451,8 @@ class ActuatorNode(Node):
                 request.amplitude, request.angular_frequency, ramp, self._now()
             )
             if request.start and self.generator.state_at(self._now()) == ActuationState.IDLE:
+                if self.lifecycle_state != "active":
+                    raise RigError(f"the actuator is {self.lifecycle_state}, not active")
                 self.generator.start(self._now())
         except (ValueError, RigError) as error:
             response.success, response.message = False, str(error)

@@ -34,13 +34,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import serial
 
 from robochlam_nodes.rig.actuation import ActuationSample, ActuationState, ScotchYokeLever
 from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
+
+if TYPE_CHECKING:
+    from robochlam_nodes.rig.drive import DriveSettings
 
 PROTOCOL_VERSION = 2
 DEFAULT_COUNTS_PER_REV = 4096
@@ -330,7 +333,8 @@ class MotorDrive:
     Args:
         controller: An open motor controller.
         yoke: The mechanism.
-        zero_counts: Encoder counts at which the lever is at psi = 0 moving up (theta = 0).
+        zero_counts: Encoder counts at which the lever is at psi = 0 moving up (theta = 0);
+            None takes the position at the first `connect` as the zero.
         speed_tolerance_rad_s: Smallest speed change worth a command [rad/s].
         counts_per_rev: Encoder counts per crank revolution.
         watchdog_s: Controller watchdog timeout [s] set by `connect` (0: off).
@@ -342,7 +346,7 @@ class MotorDrive:
         controller: MotorController,
         yoke: ScotchYokeLever,
         *,
-        zero_counts: int = 0,
+        zero_counts: int | None = None,
         speed_tolerance_rad_s: float = 1e-3,
         counts_per_rev: int = DEFAULT_COUNTS_PER_REV,
         watchdog_s: float = DEFAULT_WATCHDOG_MS / 1000.0,
@@ -351,7 +355,8 @@ class MotorDrive:
         watchdog_ms(watchdog_s)  # validates
         self._controller = controller
         self._yoke = yoke
-        self._zero = int(zero_counts)
+        self._zero = 0 if zero_counts is None else int(zero_counts)
+        self._zero_at_connect = zero_counts is None
         self._tolerance = float(speed_tolerance_rad_s)
         self._counts_per_rev = int(counts_per_rev)
         self._speed: float | None = None
@@ -365,10 +370,30 @@ class MotorDrive:
         #: The ``ID`` reply of the last `connect`.
         self.identity = ""
 
+    @classmethod
+    def from_settings(cls, settings: DriveSettings) -> MotorDrive:
+        """Open the controller of a drive's settings (the ``serial`` backend of rig.drive).
+
+        Raises:
+            MotorLinkError: When the port cannot be opened.
+            ValueError: For a mechanism or watchdog the settings cannot describe.
+        """
+        yoke = ScotchYokeLever(settings.crank_radius_m, settings.lever_length_m)
+        controller = MotorController(settings.port, baudrate=settings.baudrate,
+                                     timeout_s=settings.timeout_s,
+                                     counts_per_rev=settings.counts_per_rev)
+        return cls(controller, yoke, counts_per_rev=settings.counts_per_rev,
+                   watchdog_s=settings.watchdog_s)
+
     @property
     def connected(self) -> bool:
         """False from a port failure until the reconnect succeeds."""
         return self._linked
+
+    @property
+    def mechanism_amplitude_rad(self) -> float:
+        """The base-angle amplitude the yoke realises [rad]."""
+        return float(self._yoke.amplitude_rad)
 
     @property
     def watchdog_s(self) -> float:
@@ -377,6 +402,8 @@ class MotorDrive:
 
     def connect(self) -> str:
         """Identify the controller (protocol version 2 or later) and set its watchdog.
+
+        The first connect also takes the encoder zero when none was given.
 
         Returns:
             The ``ID`` reply (name and version).
@@ -394,6 +421,9 @@ class MotorDrive:
             )
         self._controller.set_watchdog(self._watchdog_s)
         self.identity = ident
+        if self._zero_at_connect:
+            self._zero = self._controller.read_angle().counts
+            self._zero_at_connect = False
         return ident
 
     def _call(self, action: Callable[[], _T]) -> _T:

@@ -198,3 +198,250 @@ def save_calibration(cal: TailCalibration, path: str | Path) -> None:
     """Write a tail calibration YAML file holding exactly the four keys."""
     text = yaml.safe_dump(calibration_to_dict(cal), sort_keys=False, default_flow_style=None)
     Path(path).write_text(text, encoding="utf-8")
+
+
+# --- Camera intrinsics (the ROS camera_calibration YAML) and the camera's pose ------------------
+
+#: Keys of a camera calibration file as ROS camera_calibration writes it (``ost.yaml``).
+CAMERA_INFO_KEYS = (
+    "image_width",
+    "image_height",
+    "camera_name",
+    "camera_matrix",
+    "distortion_model",
+    "distortion_coefficients",
+    "rectification_matrix",
+    "projection_matrix",
+)
+_MATRIX_SHAPES = {
+    "camera_matrix": (3, 3),
+    "rectification_matrix": (3, 3),
+    "projection_matrix": (3, 4),
+}
+#: Height of the virtual camera above the tail's plane [m] (its pinhole model; see
+#: `virtual_intrinsics`).
+VIRTUAL_CAMERA_HEIGHT_M = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class CameraIntrinsics:
+    """A pinhole camera's calibration (the fields of sensor_msgs/CameraInfo).
+
+    Attributes:
+        width: Image width [px], > 0.
+        height: Image height [px], > 0.
+        k: Camera matrix K, 9 values row-major [px] (fx, 0, cx, 0, fy, cy, 0, 0, 1).
+        distortion_model: "plumb_bob", "rational_polynomial", "equidistant" or "" (none).
+        d: Distortion coefficients [1].
+        r: Rectification matrix, 9 values row-major [1].
+        p: Projection matrix, 12 values row-major [px].
+        camera_name: The camera's name in the file.
+    """
+
+    width: int
+    height: int
+    k: tuple[float, ...]
+    distortion_model: str = "plumb_bob"
+    d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    r: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    p: tuple[float, ...] = ()
+    camera_name: str = "camera"
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                raise ValueError(f"{name} must be a positive integer [px], got {value!r}")
+        for name, size in (("k", 9), ("r", 9), ("p", 12)):
+            values = tuple(float(x) for x in getattr(self, name))
+            if name == "p" and not values:
+                fx, _, cx, _, fy, cy, _, _, _ = (float(x) for x in self.k)
+                values = (fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0)
+            if len(values) != size or not all(math.isfinite(x) for x in values):
+                raise ValueError(f"{name} must hold {size} finite numbers, got {values!r}")
+            object.__setattr__(self, name, values)
+        d = tuple(float(x) for x in self.d)
+        if not all(math.isfinite(x) for x in d):
+            raise ValueError(f"distortion coefficients must be finite, got {d!r}")
+        object.__setattr__(self, "d", d)
+        if not (self.fx > 0 and self.fy > 0):
+            raise ValueError(f"the focal lengths fx, fy must be > 0 px, got {self.fx}, {self.fy}")
+
+    @property
+    def fx(self) -> float:
+        """Focal length along u [px]."""
+        return self.k[0]
+
+    @property
+    def fy(self) -> float:
+        """Focal length along v [px]."""
+        return self.k[4]
+
+    @property
+    def principal_point(self) -> tuple[float, float]:
+        """(cx, cy) [px]."""
+        return self.k[2], self.k[5]
+
+
+def _matrix(path: Path, key: str, value: object, shape: tuple[int, int] | None) -> tuple:
+    if not isinstance(value, dict) or not {"rows", "cols", "data"} <= set(value):
+        raise CalibrationError(f"{path}: {key} must be a mapping of rows, cols and data")
+    rows, cols, data = value["rows"], value["cols"], value["data"]
+    if not isinstance(data, list) or not all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in data
+    ):
+        raise CalibrationError(f"{path}: {key}.data must be a list of numbers")
+    if shape is not None and (rows, cols) != shape:
+        raise CalibrationError(f"{path}: {key} must be {shape[0]}x{shape[1]}, got {rows}x{cols}")
+    if not isinstance(rows, int) or not isinstance(cols, int) or rows * cols != len(data):
+        raise CalibrationError(f"{path}: {key} holds {len(data)} values, not rows x cols")
+    return tuple(float(x) for x in data)
+
+
+def load_camera_intrinsics(path: str | Path) -> CameraIntrinsics:
+    """Read a camera calibration YAML as ROS camera_calibration writes it.
+
+    The file holds image_width, image_height, camera_name, camera_matrix, distortion_model,
+    distortion_coefficients, rectification_matrix and projection_matrix (each matrix a mapping
+    of rows, cols and data, row-major).
+
+    Raises:
+        CalibrationError: Missing file, invalid YAML, a missing or unknown key, a wrong shape.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CalibrationError(f"cannot read camera calibration {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise CalibrationError(f"camera calibration {path} is not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise CalibrationError(f"{path}: a camera calibration must be a mapping")
+    missing = [k for k in CAMERA_INFO_KEYS if k not in data and k != "camera_name"]
+    unknown = sorted(str(k) for k in data if k not in CAMERA_INFO_KEYS)
+    if missing or unknown:
+        raise CalibrationError(
+            f"{path}: a camera calibration holds {', '.join(CAMERA_INFO_KEYS)}; "
+            f"missing: {missing or 'none'}, unknown: {unknown or 'none'}"
+        )
+    try:
+        return CameraIntrinsics(
+            width=data["image_width"],
+            height=data["image_height"],
+            k=_matrix(path, "camera_matrix", data["camera_matrix"], (3, 3)),
+            distortion_model=str(data["distortion_model"] or ""),
+            d=_matrix(path, "distortion_coefficients", data["distortion_coefficients"], None),
+            r=_matrix(path, "rectification_matrix", data["rectification_matrix"], (3, 3)),
+            p=_matrix(path, "projection_matrix", data["projection_matrix"], (3, 4)),
+            camera_name=str(data.get("camera_name", "camera")),
+        )
+    except ValueError as exc:
+        raise CalibrationError(f"{path}: {exc}") from None
+
+
+def save_camera_intrinsics(intrinsics: CameraIntrinsics, path: str | Path) -> None:
+    """Write a camera calibration YAML in the ROS camera_calibration format."""
+
+    def matrix(values: tuple[float, ...], rows: int, cols: int) -> dict[str, object]:
+        return {"rows": rows, "cols": cols, "data": list(values)}
+
+    data = {
+        "image_width": intrinsics.width,
+        "image_height": intrinsics.height,
+        "camera_name": intrinsics.camera_name,
+        "camera_matrix": matrix(intrinsics.k, 3, 3),
+        "distortion_model": intrinsics.distortion_model,
+        "distortion_coefficients": matrix(intrinsics.d, 1, len(intrinsics.d)),
+        "rectification_matrix": matrix(intrinsics.r, 3, 3),
+        "projection_matrix": matrix(intrinsics.p, 3, 4),
+    }
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+
+
+def virtual_intrinsics(
+    cal: TailCalibration, width: int, height: int, height_m: float = VIRTUAL_CAMERA_HEIGHT_M
+) -> CameraIntrinsics:
+    """The true intrinsics of the virtual camera: a distortion-free pinhole looking straight down.
+
+    The virtual rig renders the plane of the tail at ``meters_per_pixel``; a pinhole at
+    ``height_m`` above that plane with f = height_m / meters_per_pixel and the principal point at
+    the image centre forms exactly that image of the plane.
+
+    Args:
+        cal: The virtual rig's tail calibration.
+        width: Image width [px].
+        height: Image height [px].
+        height_m: Camera height above the plane [m], > 0.
+    """
+    if not (math.isfinite(height_m) and height_m > 0):
+        raise ValueError(f"height_m must be > 0 m, got {height_m}")
+    f = height_m / cal.meters_per_pixel
+    cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
+    return CameraIntrinsics(
+        width=width,
+        height=height,
+        k=(f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0),
+        d=(0.0, 0.0, 0.0, 0.0, 0.0),
+        camera_name="virtual_camera",
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """A rigid transform: the child frame's origin and orientation in the parent frame.
+
+    Attributes:
+        translation: (x, y, z) [m] in the parent frame.
+        rotation: Unit quaternion (x, y, z, w).
+    """
+
+    translation: tuple[float, float, float]
+    rotation: tuple[float, float, float, float]
+
+
+def quaternion_from_matrix(m: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method)."""
+    trace = float(m[0, 0] + m[1, 1] + m[2, 2])
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        v = [0.0, 0.0, 0.0]
+        v[i] = s / 4
+        v[j] = (m[j, i] + m[i, j]) / s
+        v[k] = (m[k, i] + m[i, k]) / s
+        q = (v[0], v[1], v[2], (m[k, j] - m[j, k]) / s)
+    norm = math.sqrt(sum(c * c for c in q))
+    x, y, z, w = (float(c) / norm for c in q)
+    return (x, y, z, w) if w >= 0 else (-x, -y, -z, -w)
+
+
+#: swimmer_body -> tail_base: the same origin, tail_base x = -swimmer_body x, z up in both
+#: (a half turn about z).
+TAIL_BASE_IN_SWIMMER_BODY = Pose((0.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0))
+
+
+def camera_pose_in_tail_base(cal: TailCalibration, intrinsics: CameraIntrinsics) -> Pose:
+    """The camera's optical frame in tail_base, for a camera looking straight down at the tail.
+
+    The optical frame (REP 103 camera convention) has x along +u, y along +v and z along the
+    viewing direction. With the tail calibration's axes, +u and +v are the tail_base vectors
+    (cos d, -sin d, 0) and (-sin d, -cos d, 0), and z points down (-z of tail_base). The camera
+    stands above the pixel of its principal point, at the height f_x * meters_per_pixel (the
+    pinhole scale of the plane of the tail).
+
+    Returns:
+        The camera pose in tail_base (translation [m], quaternion).
+    """
+    d = math.radians(cal.rest_direction_deg)
+    x_axis = np.array([math.cos(d), -math.sin(d), 0.0])
+    y_axis = np.array([-math.sin(d), -math.cos(d), 0.0])
+    z_axis = np.cross(x_axis, y_axis)
+    rotation = np.column_stack([x_axis, y_axis, z_axis])
+    cx, cy = intrinsics.principal_point
+    x, y = pixels_to_tail_base(cal, cx, cy)
+    height = intrinsics.fx * cal.meters_per_pixel
+    return Pose((float(x), float(y), float(height)), quaternion_from_matrix(rotation))

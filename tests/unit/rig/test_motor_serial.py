@@ -238,7 +238,7 @@ def test_drive_refuses_a_controller_without_the_watchdog(clock):
     ) as controller:
         drive = MotorDrive(controller, ScotchYokeLever.for_amplitude(0.435, 0.04))
         device._reply_version = 1
-        with pytest.raises(DeviceError, match="protocol '1'.*version 2"):
+        with pytest.raises(DeviceError, match=r"protocol '1'.*version 2"):
             drive.connect()
 
 
@@ -265,7 +265,7 @@ def test_drive_reconnects_after_unplug_and_sends_the_speed_again(tmp_path):
         times.t += 0.2
         drive.read()
         assert drive.connected and drive.reconnects == 1
-        assert device.commands[-3:-1] == ["ID?", "WATCHDOG 500"]
+        assert device.commands[-3:-1] == ["ID?", "WATCHDOG 500"]  # no new zero
         assert drive.command(gen.sample(0.2))  # the speed is sent again
         assert device.commands[-1] == "SPEED 1.500000"
         drive.close()

@@ -1,0 +1,110 @@
+"""The actuator's motor, behind one small interface: a table of drive backends.
+
+The actuator node speaks to a :class:`Drive` only. A backend is one entry of :data:`DRIVES`
+(``"name": "module:Class"``, imported when chosen, so an SDK is needed only by its users); the
+class has a ``from_settings(DriveSettings)`` constructor that opens the device, and the methods
+of the protocol below. ``serial`` is the project's motor controller with a Scotch yoke
+(:class:`robochlam_nodes.rig.motor_serial.MotorDrive`); a position-controlled servo is added as
+one more entry (``"dynamixel": "robochlam_nodes.rig.servo_dynamixel:DynamixelDrive"``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Protocol
+
+from robochlam_nodes.rig.actuation import ActuationSample
+from robochlam_nodes.rig.errors import RigError
+
+
+class DriveError(RigError):
+    """An unknown drive backend or settings it cannot use."""
+
+
+class DriveReading(Protocol):
+    """What a drive reads back."""
+
+    @property
+    def base_angle_rad(self) -> float:
+        """The tail's base angle psi(0, t) [rad]."""
+
+    @property
+    def t_device_s(self) -> float:
+        """The device's clock at the read [s]."""
+
+
+class Drive(Protocol):
+    """A motor that realises the commanded base angle.
+
+    Every method raises ``robochlam_nodes.rig.errors.DeviceError`` (or a subclass) when the
+    device fails; a drive that lost its link reconnects by itself on a later call.
+    """
+
+    def connect(self) -> str:
+        """Identify the device and arm its safety (watchdog); returns its identity."""
+
+    def command(self, sample: ActuationSample) -> bool:
+        """Follow one actuation sample; True when a command was sent."""
+
+    def read(self) -> DriveReading:
+        """Read the actual base angle."""
+
+    def stop(self) -> None:
+        """Stop the motion (after the generator's ramp-down)."""
+
+    def emergency_stop(self) -> None:
+        """Stop at once (speed 0 / torque off)."""
+
+    def heartbeat(self) -> bool:
+        """Feed the device's watchdog if nothing else did lately; True when sent."""
+
+    def close(self) -> None:
+        """Stop and release the device (idempotent)."""
+
+
+@dataclass(frozen=True, slots=True)
+class DriveSettings:
+    """What a drive backend needs to open its device (the actuator node's parameters).
+
+    Attributes:
+        port: Serial port path or pyserial URL.
+        baudrate: Line speed [baud].
+        timeout_s: Reply timeout per command [s].
+        watchdog_s: Device watchdog timeout [s] (0: off).
+        counts_per_rev: Encoder counts per turn.
+        crank_radius_m: Scotch-yoke crank radius r [m] (serial).
+        lever_length_m: Lever length l [m] (serial).
+        device_id: Bus id of the device (servo backends).
+    """
+
+    port: str
+    baudrate: int = 115200
+    timeout_s: float = 0.5
+    watchdog_s: float = 0.5
+    counts_per_rev: int = 4096
+    crank_radius_m: float = 0.0
+    lever_length_m: float = 0.0
+    device_id: int = 1
+
+
+#: Drive backends: name -> "module:Class" (the class has ``from_settings``).
+DRIVES: dict[str, str] = {
+    "serial": "robochlam_nodes.rig.motor_serial:MotorDrive",
+}
+
+
+def open_drive(backend: str, settings: DriveSettings) -> Drive:
+    """Open the device of a drive backend (not yet connected: call ``connect``).
+
+    Raises:
+        DriveError: For a backend not in :data:`DRIVES`.
+        DeviceError: When the device cannot be opened.
+    """
+    if backend not in DRIVES:
+        raise DriveError(
+            f"unknown drive backend {backend!r}; registered: {', '.join(sorted(DRIVES))}"
+        )
+    module, _, name = DRIVES[backend].partition(":")
+    drive_type = getattr(importlib.import_module(module), name)
+    return drive_type.from_settings(settings)

@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <!-- The tf2_msgs interfaces of ROS 2 (geometry2), built here because the PyPI wheels of the
+       stack do not include them. Same package and type names: tf2 tools on a full ROS install
+       read what robochlam publishes. See NOTICE for the origin and licence of the definitions. -->
+  <name>tf2_msgs</name>
+  <version>0.36.0</version>
+  <description>tf2_msgs interface definitions (TFMessage, TF2Error, FrameGraph) for robochlam.</description>
+  <maintainer email="robochlam@example.org">robochlam</maintainer>
+  <license>BSD-3-Clause</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+  <depend>builtin_interfaces</depend>
+  <depend>geometry_msgs</depend>
+  <exec_depend>rosidl_default_runtime</exec_depend>
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>
