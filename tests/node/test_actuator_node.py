@@ -168,9 +168,10 @@ def test_emergency_stop_sets_the_motor_speed_to_zero_at_once(ros):
         node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True))
         ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
         actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+        n = len(motor.commands)
         reply = _call(ros, Trigger, "/robochlam/actuator/emergency_stop", Trigger.Request())
         assert reply.success, reply.message
-        assert motor.speed_rad_s == 0.0 and motor.commands[-1] == "STOP"
+        assert motor.speed_rad_s == 0.0 and "STOP" in motor.commands[n:]
         ros.spin_until(lambda: len(actuations) >= 3, what="actuation after the stop")
         assert actuations[-1].state == Actuation.STATE_IDLE
         _remove(ros, node)

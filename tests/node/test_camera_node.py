@@ -53,5 +53,6 @@ def test_missing_device_is_reported_not_raised(ros):
             context=ros.context, parameter_overrides=[Parameter("source", value="/dev/video97")]
         )
     )
-    assert node.finished.is_set()
+    ros.spin_until(node.finished.is_set, what="the failed configure")
     assert node.diagnostics.level("source") == 2
+    assert node.lifecycle_state == "unconfigured"

@@ -26,7 +26,8 @@ def test_node_publishes_every_intact_sample_and_reports_damage_and_reconnects(ro
     readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", DEEP)
     try:
         ros.spin_until(
-            lambda: node.reader.status().state.value == "connected",
+            lambda: node.lifecycle_state == "active"
+            and node.reader.status().state.value == "connected",
             timeout_s=30,
             what="reader connected",
         )

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 from builtin_interfaces.msg import Time
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -256,8 +257,8 @@ class ActuatorNode(ManagedNode):
         self.create_service(SetActuation, "actuator/set_actuation", self._on_set_actuation)
         self._last_t = -math.inf
         self.drive: Drive | None = None
-        self._timer = None
-        self._heartbeat_timer = None
+        self._timer: Timer | None = None
+        self._heartbeat_timer: Timer | None = None
         if p.activate_at_start:
             self.bring_up(p.retry_s)
 

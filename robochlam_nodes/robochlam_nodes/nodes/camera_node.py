@@ -1,10 +1,19 @@
-"""Camera node: publishes camera/image_raw and camera/camera_info from a real camera or a file.
+"""Camera node: camera/image_raw and camera/camera_info from a real camera or a file.
 
 Sources (``robochlam_nodes.rig.camera_source``): a V4L2 device (``source: /dev/video0`` or an
-index such as ``0``) or a video file (``source: /path/run.avi``), which can loop and can run
-faster than real time (``rate_factor``). Frames are mono8 or bgr8 (``mono``), stamped with the ROS
-clock when they are grabbed. A reader thread does the blocking reads, so the executor is never
-blocked; the node reports the frame rate, dropped frames and the end of a file on /diagnostics.
+index such as ``0``; ``width``, ``height``, ``fps`` requested from the driver) or a video file
+(``source: /path/run.avi``), which can loop and can run faster than real time (``rate_factor``).
+Frames are mono8 or bgr8 (``mono``), stamped with the ROS clock when they are grabbed. A reader
+thread does the blocking reads, so the executor is never blocked; the node reports the frame
+rate, dropped frames and the end of a file on /diagnostics.
+
+Calibrations: ``calibration_file`` (the tail calibration, DESIGN.md) is published latched on
+camera/tail_calibration (robochlam_msgs/TailCalibration) for the tracker; ``camera_info_file``
+(the YAML that ROS camera_calibration writes) fills camera/camera_info (K, D, R, P). With both,
+/tf_static gets swimmer_body -> tail_base -> camera (``rig_frames`` in ros.convert).
+
+A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure opens the source and reads the
+calibrations, activate starts the reader thread, deactivate stops it, cleanup closes the source.
 On the virtual rig the virtual rig node publishes these topics instead.
 """
 
@@ -15,17 +24,32 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, Image
+from tf2_msgs.msg import TFMessage
 
+from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import image_to_msg
+from robochlam_nodes.ros.convert import (
+    calibration_to_msg,
+    image_to_msg,
+    intrinsics_to_camera_info,
+    rig_frames,
+)
+from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR
+from robochlam_nodes.vision.calibration import (
+    CameraIntrinsics,
+    TailCalibration,
+    load_calibration,
+    load_camera_intrinsics,
+)
+from robochlam_nodes.vision.errors import CalibrationError
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,55 +62,159 @@ class CameraParams:
     )
     mono: bool = field(default=True, metadata=param("publish mono8 (else bgr8)", read_only=True))
     loop: bool = field(default=False, metadata=param("restart a file at its end", read_only=True))
+    realtime: bool = field(
+        default=True, metadata=param("pace a file at its frame rate", read_only=True)
+    )
     rate_factor: float = field(
         default=1.0,
         metadata=param("file playback speed (1: real time)", 0.01, 100.0, read_only=True),
     )
+    width: int = field(
+        default=0, metadata=param("V4L2 width [px]; 0: the driver's", 0, 100_000, read_only=True)
+    )
+    height: int = field(
+        default=0, metadata=param("V4L2 height [px]; 0: the driver's", 0, 100_000, read_only=True)
+    )
+    fps: float = field(
+        default=0.0,
+        metadata=param("V4L2 rate, or a file's if it has none [1/s]; 0: the source's",
+                       0.0, 1000.0, read_only=True),
+    )
     frame_id: str = field(default="camera", metadata=param("frame of the images", read_only=True))
+    calibration_file: str = field(
+        default="", metadata=param("tail calibration YAML; empty: none", read_only=True)
+    )
+    camera_info_file: str = field(
+        default="",
+        metadata=param("camera calibration YAML (ROS camera_calibration); empty: none",
+                       read_only=True),
+    )
+    activate_at_start: bool = field(
+        default=True,
+        metadata=param("configure and activate by itself (else: lifecycle services)",
+                       read_only=True),
+    )
+    retry_s: float = field(
+        default=1.0,
+        metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
+    )
 
     def open(self) -> CaptureSource:
         """Open the source (FrameSourceError says what is wrong)."""
-        if self.source.isdigit():
-            return V4L2Source(int(self.source), mono=self.mono)
-        if self.source.startswith("/dev/"):
-            return V4L2Source(self.source, mono=self.mono)
+        if self.source.isdigit() or self.source.startswith("/dev/"):
+            device: int | str = int(self.source) if self.source.isdigit() else self.source
+            return V4L2Source(device, width=self.width or None, height=self.height or None,
+                              fps=self.fps or None, mono=self.mono)
         factor = self.rate_factor
         return VideoFileSource(
             Path(self.source),
             loop=self.loop,
-            realtime=True,
+            realtime=self.realtime,
             mono=self.mono,
+            fps=self.fps or None,
             clock=lambda: time.monotonic() * factor,
             sleep=lambda s: time.sleep(s / factor),
         )
 
 
-class CameraNode(Node):
-    """Publishes frames of one camera source."""
+class CameraNode(ManagedNode):
+    """Publishes frames of one camera source, its camera info, tail calibration and frames."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("camera", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, CameraParams)
-        self.diagnostics = diag.Diagnostics(self, hardware_id=self.params.value.source)
-        self._image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR)
-        self._info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR)
+        p = self.params.value
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.source)
+        self.diagnostics.set("source", diag.WARN, "unconfigured")
+        self._image_pub = self.create_publisher(
+            Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
+        )
+        self._info_pub = self.create_publisher(
+            CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
+        )
+        self._calibration_pub = self.create_publisher(
+            TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
+        )
+        self._tf_pub = self.create_publisher(
+            TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos()
+        )
         self.frames = 0
         self.finished = threading.Event()
         self._stop = threading.Event()
+        self._source: CaptureSource | None = None
+        self._thread: threading.Thread | None = None
+        self.intrinsics: CameraIntrinsics | None = None
+        self.calibration: TailCalibration | None = None
+        if p.activate_at_start:
+            self.bring_up(p.retry_s)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read the calibrations, publish them (latched), open the source."""
+        p = self.params.value
         try:
-            self._source: CaptureSource | None = self.params.value.open()
+            self.calibration = load_calibration(p.calibration_file) if p.calibration_file else None
+            self.intrinsics = (
+                load_camera_intrinsics(p.camera_info_file) if p.camera_info_file else None
+            )
+        except CalibrationError as error:
+            return self._failed(str(error))
+        try:
+            self._source = p.open()
         except FrameSourceError as error:
-            self._source = None
-            self.diagnostics.set("source", diag.ERROR, str(error))
-            self.get_logger().error(str(error))
-            self.finished.set()
-            return
-        self.diagnostics.set("source", diag.OK, f"streaming {self._source.description}")
+            return self._failed(str(error))
+        stamp = self.get_clock().now().to_msg()
+        if self.calibration is not None:
+            self._calibration_pub.publish(calibration_to_msg(self.calibration, stamp, p.frame_id))
+        if self.calibration is not None and self.intrinsics is not None:
+            self._tf_pub.publish(rig_frames(self.calibration, self.intrinsics, stamp, p.frame_id))
+        self.diagnostics.set("source", diag.OK, f"opened {self._source.description}",
+                             tail_calibration=bool(self.calibration),
+                             camera_info=bool(self.intrinsics))
+        return SUCCESS
+
+    def _failed(self, reason: str) -> TransitionCallbackReturn:
+        self.diagnostics.set("source", diag.ERROR, reason)
+        self.get_logger().error(reason)
+        self.finished.set()
+        return FAILURE
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the reader thread."""
+        assert self._source is not None
+        self._stop.clear()
+        self.finished.clear()
         self._thread = threading.Thread(target=self._run, name="camera-reader", daemon=True)
         self._thread.start()
+        self.diagnostics.set("source", diag.OK, f"streaming {self._source.description}")
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the reader thread (bounded by one frame)."""
+        self._join()
+        self.diagnostics.set("source", diag.OK, "inactive")
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Close the source."""
+        if self._source is not None:
+            self._source.close()
+            self._source = None
+        return SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop reading and close the source."""
+        self._join()
+        return self.on_cleanup(state)
+
+    def _join(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
 
     def _run(self) -> None:
         assert self._source is not None
+        p = self.params.value
         try:
             while not self._stop.is_set():
                 frame = self._source.read()
@@ -94,9 +222,14 @@ class CameraNode(Node):
                     self.diagnostics.set("source", diag.WARN, "end of the video file")
                     break
                 stamp = self.get_clock().now().to_msg()
-                image = image_to_msg(frame.image, stamp, self.params.value.frame_id)
-                info = CameraInfo(height=image.height, width=image.width)
-                info.header = image.header
+                image = image_to_msg(frame.image, stamp, p.frame_id)
+                if self.intrinsics is not None:
+                    info = intrinsics_to_camera_info(self.intrinsics, stamp, p.frame_id)
+                    if (info.width, info.height) != (image.width, image.height):
+                        self.diagnostics.count("frames_not_matching_camera_info")
+                else:
+                    info = CameraInfo(height=image.height, width=image.width)
+                    info.header = image.header
                 self._image_pub.publish(image)
                 self._info_pub.publish(info)
                 self.frames += 1
@@ -107,10 +240,10 @@ class CameraNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the reader thread (bounded by one frame), close the source, destroy the node."""
-        self._stop.set()
+        self._join()
         if self._source is not None:
-            self._thread.join(timeout=5.0)
             self._source.close()
+            self._source = None
         super().destroy_node()
 
 

@@ -15,6 +15,10 @@ the no-load noise, as the paper's error bars.
 Device time is mapped to ROS time by the smallest observed (receive - device) offset, so the
 stamps carry the device's sample spacing without the serial latency jitter. Link loss, garbage
 lines and sequence gaps are reported on /diagnostics; the reader reconnects by itself.
+
+A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure loads the calibration,
+activate starts the reader thread (which opens the port and keeps reconnecting) and the
+publishing, deactivate stops the reader, cleanup drops it.
 """
 
 from __future__ import annotations
@@ -27,16 +31,17 @@ from pathlib import Path
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
+from rclpy.timer import Timer
 
 from robochlam_msgs.msg import CorrectedTrial, StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.rig.adc_serial import AdcStreamReader, LinkState
-from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
 from robochlam_nodes.rig.strain_gauge import (
     CorrectedTrial as CorrectedTrialRecord,
 )
@@ -50,6 +55,7 @@ from robochlam_nodes.rig.strain_gauge import (
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp, thrust_to_wrench
+from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
 
@@ -77,6 +83,15 @@ class StrainGaugeParams:
     drain_rate_hz: float = field(
         default=100.0,
         metadata=param("how often samples are published [Hz]", 1.0, 1000.0, read_only=True),
+    )
+    activate_at_start: bool = field(
+        default=True,
+        metadata=param("configure and activate by itself (else: lifecycle services)",
+                       read_only=True),
+    )
+    retry_s: float = field(
+        default=1.0,
+        metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
     )
 
     def port_path(self) -> str:
@@ -127,7 +142,7 @@ def trial_to_msg(trial: CorrectedTrialRecord) -> CorrectedTrial:
     return msg
 
 
-class StrainGaugeNode(Node):
+class StrainGaugeNode(ManagedNode):
     """Publishes the measured thrust of the strain gauge."""
 
     def __init__(self, **kwargs) -> None:
@@ -135,6 +150,7 @@ class StrainGaugeNode(Node):
         self.params = ParameterBinding(self, StrainGaugeParams)
         p = self.params.value
         self.diagnostics = diag.Diagnostics(self, hardware_id=p.port_path())
+        # The calibration is checked at once: a bad file fails the node with its reason.
         self.converter = StrainGaugeConverter(load_gauge_calibration(p.calibration_path()))
         qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
         self._reading_pub = self.create_publisher(StrainGauge, "strain_gauge/reading", qos)
@@ -154,10 +170,58 @@ class StrainGaugeNode(Node):
         self._tare = None
         self.samples = 0
         self.last_trial: CorrectedTrialRecord | None = None
+        self.reader: AdcStreamReader | None = None
+        self._timers: list[Timer] = []
+        if p.activate_at_start:
+            self.bring_up(p.retry_s)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load the gauge calibration again (it may have changed since the last cleanup)."""
+        p = self.params.value
+        try:
+            calibration = load_gauge_calibration(p.calibration_path())
+        except GaugeCalibrationError as error:
+            self.diagnostics.set("adc", diag.ERROR, str(error))
+            return FAILURE
+        if not self.converter.in_trial:
+            self.converter = StrainGaugeConverter(calibration)
         self.reader = AdcStreamReader(p.port_path(), baudrate=p.baudrate)
+        return SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the reader (it opens the port, and reopens it after an unplug) and publishing."""
+        assert self.reader is not None
+        p = self.params.value
         self.reader.start()
-        self.create_timer(1.0 / p.drain_rate_hz, self._on_drain_timer)
-        self.create_timer(1.0, self._on_status_timer)
+        self._timers = [
+            self.create_timer(1.0 / p.drain_rate_hz, self._on_drain_timer),
+            self.create_timer(1.0, self._on_status_timer),
+        ]
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the reader thread (bounded) and publishing."""
+        for timer in self._timers:
+            self.destroy_timer(timer)
+        self._timers = []
+        if self.reader is not None:
+            self.reader.stop()
+            # a stopped reader does not start again: a fresh one for the next activate
+            p = self.params.value
+            self.reader = AdcStreamReader(p.port_path(), baudrate=p.baudrate)
+        self.diagnostics.set("adc", diag.OK, "inactive")
+        return SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Drop the reader."""
+        self.reader = None
+        return SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the reader."""
+        if self.reader is not None:
+            self.reader.stop()
+        return SUCCESS
 
     def _stamp(self, device_t_s: float, now_s: float) -> float:
         offset = now_s - device_t_s
@@ -166,6 +230,8 @@ class StrainGaugeNode(Node):
         return device_t_s + self._offset
 
     def _on_drain_timer(self) -> None:
+        if self.reader is None:
+            return
         now = self.get_clock().now().nanoseconds * 1e-9
         for sample in self.reader.drain():
             t = self._stamp(sample.t_s, now)
@@ -223,6 +289,8 @@ class StrainGaugeNode(Node):
         return response
 
     def _on_status_timer(self) -> None:
+        if self.reader is None:
+            return
         status = self.reader.status()
         level = {0: diag.OK, 1: diag.WARN}.get(status.level, diag.ERROR)
         stats = status.stats
@@ -242,7 +310,8 @@ class StrainGaugeNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the reader thread (bounded), then destroy the node."""
-        self.reader.stop()
+        if self.reader is not None:
+            self.reader.stop()
         super().destroy_node()
 
 

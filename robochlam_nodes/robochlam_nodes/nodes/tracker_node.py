@@ -2,7 +2,8 @@
 
 The science is ``robochlam_nodes.vision.tracker.TailTracker`` (sub-pixel centreline, auto
 polarity, temporal continuity). The calibration comes from ``calibration_file`` or, when that is
-empty, from the latched camera/tail_calibration topic (YAML text, as the virtual rig publishes).
+empty, from the latched camera/tail_calibration topic (robochlam_msgs/TailCalibration, published
+by the camera node or the virtual rig).
 
 Each frame is tracked within a time budget of ``budget_fraction`` of the frame period, so the
 executor is never blocked for longer than a frame. Nothing is dropped silently: frames that were
@@ -17,18 +18,22 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
 from rclpy.node import Node
 from sensor_msgs.msg import Image
-from std_msgs.msg import String
 
+from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import msg_to_image, shape_to_msg, stamp_to_seconds
+from robochlam_nodes.ros.convert import (
+    msg_to_calibration,
+    msg_to_image,
+    shape_to_msg,
+    stamp_to_seconds,
+)
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
@@ -75,14 +80,21 @@ class TrackerNode(Node):
         self.frames = 0
         self._last_stamp: float | None = None
         self._period = 1.0 / p.nominal_frame_rate_hz
-        self._pub = self.create_publisher(TailShapeMsg, "tail/shape/measured", STATE)
+        self._pub = self.create_publisher(
+            TailShapeMsg, topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.qos()
+        )
         if p.calibration_file:
             self._use(load_calibration(Path(p.calibration_file)))
         else:
             self.create_subscription(
-                String, "camera/tail_calibration", self._on_tail_calibration, LATCHED
+                TailCalibrationMsg,
+                topics.TAIL_CALIBRATION.name,
+                self._on_tail_calibration,
+                topics.TAIL_CALIBRATION.qos(),
             )
-        self.create_subscription(Image, "camera/image_raw", self._on_image_raw, SENSOR)
+        self.create_subscription(
+            Image, topics.IMAGE_RAW.name, self._on_image_raw, topics.IMAGE_RAW.qos()
+        )
 
     def _use(self, calibration: TailCalibration) -> None:
         p = self.params.value
@@ -90,11 +102,10 @@ class TrackerNode(Node):
         self.tracker = TailTracker(calibration, config)
         self.diagnostics.set("tracking", diag.OK, "calibrated")
 
-    def _on_tail_calibration(self, msg: String) -> None:
+    def _on_tail_calibration(self, msg: TailCalibrationMsg) -> None:
         try:
-            data = yaml.safe_load(msg.data)
-            self._use(TailCalibration(**data))
-        except (yaml.YAMLError, TypeError, ValueError) as error:
+            self._use(msg_to_calibration(msg))
+        except (TypeError, ValueError) as error:
             self.diagnostics.count("malformed_calibration")
             self.diagnostics.set("tracking", diag.ERROR, f"bad tail calibration: {error}")
 

@@ -9,8 +9,11 @@ the rig's devices:
   and a slow thermal drift) are printed in the ADC line protocol on a pseudo-terminal, which the
   strain-gauge node reads with its serial backend exactly as it reads the real device;
 - the camera: 720x480 mono8 frames at ``frame_rate_hz`` on camera/image_raw and
-  camera/camera_info; the tail calibration is written to ``<device dir>/tail_calibration.yaml``
-  (DESIGN.md format) and published latched as YAML text on camera/tail_calibration.
+  camera/camera_info (the virtual camera's true K and P: a distortion-free pinhole looking
+  straight down, ``vision.calibration.virtual_intrinsics``); the tail calibration is written to
+  ``<device dir>/tail_calibration.yaml`` (DESIGN.md format) and published latched on
+  camera/tail_calibration (robochlam_msgs/TailCalibration); /tf_static gets
+  swimmer_body -> tail_base -> camera.
 
 Deterministic for a seed: the noise depends on the sample and frame numbers, not on timing.
 """
@@ -24,8 +27,9 @@ from pathlib import Path
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
+from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_nodes.ehd.errors import ConvergenceError
 from robochlam_nodes.ehd.scene import (
     PAPER_LENGTH_M,
@@ -41,11 +45,18 @@ from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.rig.adc_serial import FakeAdcDevice, format_adc_sample
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import image_to_msg, seconds_to_stamp, stamp_to_seconds
+from robochlam_nodes.ros.convert import (
+    calibration_to_msg,
+    image_to_msg,
+    intrinsics_to_camera_info,
+    rig_frames,
+    seconds_to_stamp,
+    stamp_to_seconds,
+)
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
-from robochlam_nodes.vision.calibration import save_calibration
+from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
 #: Longest interval between two base-angle commands given to the simulated tail [s].
@@ -156,17 +167,30 @@ class VirtualRigNode(Node):
         self._last: tuple[float, float, float] | None = None
         self.adc = FakeAdcDevice(self.device_dir / ADC_LINK)
         self.adc.connect()
-        self._image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR)
-        self._info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR)
-        calibration_pub = self.create_publisher(String, "camera/tail_calibration", LATCHED)
+        self._image_pub = self.create_publisher(
+            Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
+        )
+        self._info_pub = self.create_publisher(
+            CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
+        )
+        calibration_pub = self.create_publisher(
+            TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
+        )
+        tf_pub = self.create_publisher(TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos())
         self._config = p.config()
         self._calibration_path = self.device_dir / CALIBRATION_FILE
-        assert self._config.calibration is not None  # VirtualRigConfig always sets one
-        save_calibration(self._config.calibration, self._calibration_path)
-        calibration_pub.publish(String(data=self._calibration_path.read_text()))
+        calibration = self._config.calibration
+        assert calibration is not None  # VirtualRigConfig always sets one
+        save_calibration(calibration, self._calibration_path)
+        height, width = self._config.render.height_px, self._config.render.width_px
+        self.intrinsics = virtual_intrinsics(calibration, width, height)
+        now = self.get_clock().now().to_msg()
+        calibration_pub.publish(calibration_to_msg(calibration, now, "camera"))
+        tf_pub.publish(rig_frames(calibration, self.intrinsics, now, "camera"))
         self._frame = 0
         self.samples_written = 0
-        self.create_subscription(JointState, "actuator/joint_states", self._on_joint_states, STATE)
+        self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_joint_states,
+                                 topics.JOINT_STATES.qos())
         if p.frame_rate_hz > 0:
             self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
 
@@ -224,8 +248,7 @@ class VirtualRigNode(Node):
         stamp = seconds_to_stamp(self.rig.time_s)
         self._frame += 1
         image = image_to_msg(frame, stamp, frame_id="camera")
-        info = CameraInfo(height=image.height, width=image.width)
-        info.header = image.header
+        info = intrinsics_to_camera_info(self.intrinsics, stamp, "camera")
         self._image_pub.publish(image)
         self._info_pub.publish(info)
 

@@ -6,16 +6,25 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import WrenchStamped
-from sensor_msgs.msg import Image
+from geometry_msgs.msg import TransformStamped, WrenchStamped
+from sensor_msgs.msg import CameraInfo, Image
+from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Residuals as ResidualsMsg
+from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.compare.comparator import ResidualRecord
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Actuation as ActuationRecord
 from robochlam_nodes.records import TailShape
+from robochlam_nodes.vision.calibration import (
+    TAIL_BASE_IN_SWIMMER_BODY,
+    CameraIntrinsics,
+    Pose,
+    TailCalibration,
+    camera_pose_in_tail_base,
+)
 from robochlam_nodes.vision.errors import FrameError
 from robochlam_nodes.vision.images import frame_from_image
 
@@ -176,3 +185,67 @@ def residuals_to_msg(record: ResidualRecord) -> ResidualsMsg:
     msg.cycles = int(record.cycles)
     msg.settled = bool(record.settled)
     return msg
+
+
+def calibration_to_msg(cal: TailCalibration, stamp: Time, frame_id: str) -> TailCalibrationMsg:
+    """A tail calibration as robochlam_msgs/TailCalibration (header in the camera frame)."""
+    msg = TailCalibrationMsg(
+        meters_per_pixel=cal.meters_per_pixel,
+        base_pixel_u=cal.base_pixel[0],
+        base_pixel_v=cal.base_pixel[1],
+        rest_direction_deg=cal.rest_direction_deg,
+        tail_length_m=cal.tail_length_m,
+    )
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def msg_to_calibration(msg: TailCalibrationMsg) -> TailCalibration:
+    """A robochlam_msgs/TailCalibration as a record; ValueError when out of range."""
+    return TailCalibration(
+        meters_per_pixel=msg.meters_per_pixel,
+        base_pixel=(msg.base_pixel_u, msg.base_pixel_v),
+        rest_direction_deg=msg.rest_direction_deg,
+        tail_length_m=msg.tail_length_m,
+    )
+
+
+def intrinsics_to_camera_info(cam: CameraIntrinsics, stamp: Time, frame_id: str) -> CameraInfo:
+    """Camera intrinsics as sensor_msgs/CameraInfo (K, D, R, P, size, distortion model)."""
+    msg = CameraInfo(
+        width=cam.width,
+        height=cam.height,
+        distortion_model=cam.distortion_model,
+        d=list(cam.d),
+        k=list(cam.k),
+        r=list(cam.r),
+        p=list(cam.p),
+    )
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def _transform(parent: str, child: str, pose: Pose, stamp: Time) -> TransformStamped:
+    msg = TransformStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = parent
+    msg.child_frame_id = child
+    t = msg.transform.translation
+    t.x, t.y, t.z = (finite(v, "translation") for v in pose.translation)
+    r = msg.transform.rotation
+    r.x, r.y, r.z, r.w = (finite(v, "rotation") for v in pose.rotation)
+    return msg
+
+
+def rig_frames(
+    cal: TailCalibration, cam: CameraIntrinsics, stamp: Time, camera_frame: str = "camera"
+) -> TFMessage:
+    """The static frames of the rig: swimmer_body -> tail_base -> camera (for /tf_static)."""
+    return TFMessage(
+        transforms=[
+            _transform(SWIMMER_BODY, TAIL_BASE, TAIL_BASE_IN_SWIMMER_BODY, stamp),
+            _transform(TAIL_BASE, camera_frame, camera_pose_in_tail_base(cal, cam), stamp),
+        ]
+    )
