@@ -1,10 +1,20 @@
 """ament_python package of the robochlam nodes and tools."""
 
+import ast
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "robochlam_nodes"
+# The node table, read without importing the package (its modules need rclpy).
+_NODES_SOURCE = Path(__file__).parent / PACKAGE / "nodes" / "__init__.py"
+_table = ast.parse(_NODES_SOURCE.read_text()).body
+NODES: dict[str, str] = next(
+    ast.literal_eval(n.value)
+    for n in _table
+    if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES"
+)
 
 setup(
     name=PACKAGE,
@@ -22,8 +32,11 @@ setup(
     description="Nodes, elastohydrodynamic model, tracker and tools of the robochlam rig.",
     license="Apache-2.0",
     entry_points={
+        # One script per node (the ``ros2 run robochlam_nodes NAME`` convention; the names are
+        # robochlam_nodes.nodes.NODES) and the robochlam command.
         "console_scripts": [
             "robochlam = robochlam_nodes.cli.main:main",
+            *(f"{name} = {module}:main" for name, module in NODES.items()),
         ],
     },
 )

@@ -18,6 +18,7 @@ from robochlam_nodes.errors import RobochlamError
 
 COMMANDS = {
     "run": "bring the whole graph up (default: the virtual rig)",
+    "node": "run one node on its own",
     "record": "record topics to a rosbag2 bag (mcap by default)",
     "replay": "publish a bag into the graph with its original timing",
     "analyze": "offline predictions, residuals and report of a bag (no DDS)",

@@ -53,21 +53,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
     )
     parser.add_argument("--quiet", action="store_true", help="no live terminal view")
+    parser.add_argument(
+        "--namespace",
+        default=NAMESPACE,
+        help=f"namespace of every topic, service and parameter entry (default {NAMESPACE})",
+    )
+    parser.add_argument(
+        "--start",
+        action="store_true",
+        help="with a real motor: start the actuation once the graph is up (never by default)",
+    )
+    parser.add_argument(
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="everything after it goes to every node (remaps, -p name:=value, ...)",
+    )
 
 
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
     """Node parameters (by node) that select the backends of a rig configuration."""
     out: dict[str, dict[str, object]] = {}
     a = rig.actuator
-    if a.backend == "serial":
+    if a.backend != "virtual":
         out["actuator"] = {
+            "motor_backend": a.backend,
             "motor_port": a.port,
             "motor_baudrate": a.baudrate,
+            "motor_timeout_s": a.timeout_s,
+            "watchdog_s": a.watchdog_s,
             "crank_radius_m": a.crank_radius_m,
             "lever_length_m": a.lever_length_m,
             "counts_per_rev": a.counts_per_rev,
-            "amplitude_rad": float(a.yoke().amplitude_rad),
+            "motor_id": a.motor_id,
         }
+        if a.backend == "serial":
+            out["actuator"]["amplitude_rad"] = float(a.yoke().amplitude_rad)
     g = rig.strain_gauge
     if g.backend == "serial":
         out["strain_gauge"] = {"port": g.port, "baudrate": g.baudrate}
@@ -79,6 +101,12 @@ def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
             "source": c.device if c.backend == "v4l2" else c.path,
             "mono": c.mono,
             "loop": c.loop,
+            "realtime": c.realtime,
+            "width": c.width,
+            "height": c.height,
+            "fps": c.fps,
+            "calibration_file": c.calibration_file,
+            "camera_info_file": c.camera_info_file,
         }
         out["virtual_rig"] = {"frame_rate_hz": 0.0}
     return out
@@ -94,12 +122,36 @@ def _graph(rig: RigConfig | None) -> list[str]:
     return modules
 
 
+def namespaced_params_file(source: Path, namespace: str, target: Path) -> Path:
+    """``source`` with its ``/robochlam/...`` node entries moved under ``namespace``.
+
+    Returns ``source`` itself when nothing moves (the default namespace, or wildcard keys).
+    """
+    if namespace == NAMESPACE:
+        return source
+    data = yaml.safe_load(source.read_text(encoding="utf-8")) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: a params file is a mapping of node names")
+    moved = {
+        (namespace + str(key)[len(NAMESPACE):] if str(key).startswith(NAMESPACE + "/") else key):
+        value
+        for key, value in data.items()
+    }
+    target.write_text(yaml.safe_dump(moved, sort_keys=False), encoding="utf-8")
+    return target
+
+
 def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) -> list[str]:
+    from robochlam_nodes.ros.topics import namespace_of
+
+    namespace = namespace_of(args.namespace)
     files = [config_file("robochlam.yaml"), *args.params]
     values = rig_parameters(rig) if rig is not None else {}
     if args.record is not None:
         # A recorded stream must lose nothing: the strain gauge publishes reliably.
         values.setdefault("strain_gauge", {})["reliable"] = True
+    if args.start:
+        values.setdefault("actuator", {})["start_motor"] = True
     if values:
         overrides = {
             f"{NAMESPACE}/{node}": {"ros__parameters": node_values}
@@ -109,9 +161,12 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
         path.write_text(yaml.safe_dump(overrides, sort_keys=False))
         files.insert(1, path)
     out: list[str] = []
-    for f in files:
-        out += ["--params-file", str(f)]
-    return out
+    for k, f in enumerate(files):
+        moved = namespaced_params_file(Path(f), namespace, workdir / f"params_{k}.yaml")
+        out += ["--params-file", str(moved)]
+    if namespace != NAMESPACE:
+        out += ["-r", f"__ns:={namespace}"]
+    return [*out, *args.ros_args]
 
 
 def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
@@ -125,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    if args.ros_args and args.ros_args[0] == "--ros-args":
+        args.ros_args = args.ros_args[1:]
     if args.rig is not None:
         from robochlam_nodes.rig.config import load_rig_config
 

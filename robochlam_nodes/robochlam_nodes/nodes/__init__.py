@@ -4,8 +4,22 @@ import os
 import tempfile
 from pathlib import Path
 
-#: The namespace every robochlam topic lives under.
+#: The namespace every robochlam topic lives under (``robochlam run --namespace`` moves it).
 NAMESPACE = "/robochlam"
+
+#: Node name -> module (``robochlam node NAME``, ``ros2 run robochlam_nodes NAME``).
+NODES = {
+    "actuator": "robochlam_nodes.nodes.actuator_node",
+    "strain_gauge": "robochlam_nodes.nodes.strain_gauge_node",
+    "camera": "robochlam_nodes.nodes.camera_node",
+    "virtual_rig": "robochlam_nodes.nodes.virtual_rig_node",
+    "tail_tracker": "robochlam_nodes.nodes.tracker_node",
+    "model": "robochlam_nodes.nodes.model_node",
+    "comparator": "robochlam_nodes.nodes.comparator_node",
+    "monitor": "robochlam_nodes.nodes.monitor_node",
+    "recorder": "robochlam_nodes.nodes.recorder_node",
+    "player": "robochlam_nodes.nodes.player_node",
+}
 
 
 def virtual_device_dir() -> Path:

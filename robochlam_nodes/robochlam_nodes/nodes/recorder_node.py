@@ -179,7 +179,7 @@ class RecorderNode(Node):
         p = self.params.value
         if not p.bag_path:
             raise ValueError("bag_path must be set: the bag directory to create")
-        self._explicit = parse_topics(p.topics)
+        self._explicit = parse_topics(p.topics, self.get_namespace())
         self.diagnostics = diag.Diagnostics(self, hardware_id="recorder")
         self.bag = BagRecorder(
             Path(p.bag_path),
@@ -204,7 +204,7 @@ class RecorderNode(Node):
         """True if ``topic`` is to be recorded."""
         if self._explicit:
             return topic in self._explicit
-        return topic.startswith(NAMESPACE + "/") or topic in DEFAULT_EXTRA_TOPICS
+        return topic.startswith(self.get_namespace() + "/") or topic in DEFAULT_EXTRA_TOPICS
 
     @property
     def recorded_topics(self) -> list[str]:

@@ -184,9 +184,10 @@ class VirtualRigNode(Node):
         save_calibration(calibration, self._calibration_path)
         height, width = self._config.render.height_px, self._config.render.width_px
         self.intrinsics = virtual_intrinsics(calibration, width, height)
-        now = self.get_clock().now().to_msg()
-        calibration_pub.publish(calibration_to_msg(calibration, now, "camera"))
-        tf_pub.publish(rig_frames(calibration, self.intrinsics, now, "camera"))
+        if p.frame_rate_hz > 0:  # 0: a real camera publishes these
+            now = self.get_clock().now().to_msg()
+            calibration_pub.publish(calibration_to_msg(calibration, now, "camera"))
+            tf_pub.publish(rig_frames(calibration, self.intrinsics, now, "camera"))
         self._frame = 0
         self.samples_written = 0
         self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_joint_states,

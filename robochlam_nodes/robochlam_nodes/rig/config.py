@@ -8,6 +8,7 @@ Relative file paths are relative to the configuration file. Unknown keys are err
       port: /dev/serial/by-id/usb-robochlam-motor-if00
       baudrate: 115200
       timeout_s: 0.5
+      watchdog_s: 0.5              # the controller stops the motor after this silence
       counts_per_rev: 4096
       crank_radius_m: 0.0093       # Scotch yoke crank radius r
       lever_length_m: 0.02         # lever pivot to follower distance l
@@ -24,6 +25,7 @@ Relative file paths are relative to the configuration file. Unknown keys are err
       fps: 30
       mono: true
       calibration_file: tail_calibration.yaml
+      camera_info_file: camera_info.yaml   # ROS camera_calibration YAML (K, D, R, P)
       # file backend: path: run.avi, loop: true, realtime: true
 
 The serial protocols are in docs/serial_protocols.md, the gauge calibration procedure in
@@ -42,6 +44,7 @@ import yaml
 
 from robochlam_nodes.rig.actuation import ScotchYokeLever
 from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
+from robochlam_nodes.rig.drive import DRIVES
 from robochlam_nodes.rig.errors import RigError
 
 
@@ -64,31 +67,41 @@ class ActuatorBackend:
     """Actuator backend.
 
     Attributes:
-        backend: "serial" (a motor controller) or "virtual".
-        port: Serial port path or pyserial URL (serial only).
+        backend: A drive backend of ``rig.drive.DRIVES`` ("serial": the motor controller) or
+            "virtual".
+        port: Serial port path or pyserial URL (not virtual).
         baudrate: Line speed [baud], > 0.
         timeout_s: Reply timeout [s], > 0.
-        counts_per_rev: Encoder counts per crank turn, > 0.
+        watchdog_s: Controller watchdog timeout [s]: 0 (off) or 0.05..60.
+        counts_per_rev: Encoder counts per turn, > 0.
         crank_radius_m: Scotch-yoke crank radius r [m] (serial: > 0).
         lever_length_m: Lever pivot to follower distance l [m] (serial: > 0).
+        motor_id: Bus id of the motor (servo backends).
     """
 
     backend: str = "virtual"
     port: str = ""
     baudrate: int = 115200
     timeout_s: float = 0.5
+    watchdog_s: float = 0.5
     counts_per_rev: int = 4096
     crank_radius_m: float = 0.0
     lever_length_m: float = 0.0
+    motor_id: int = 1
 
     def __post_init__(self) -> None:
-        _choice("actuator.backend", self.backend, ("serial", "virtual"))
+        _choice("actuator.backend", self.backend, (*sorted(DRIVES), "virtual"))
         _positive("actuator.baudrate", self.baudrate)
         _positive("actuator.timeout_s", self.timeout_s)
         _positive("actuator.counts_per_rev", self.counts_per_rev)
+        ms = round(self.watchdog_s * 1000) if math.isfinite(self.watchdog_s) else -1
+        if not (ms == 0 or 50 <= ms <= 60000):
+            raise ValueError(
+                f"actuator.watchdog_s must be 0 (off) or 0.05..60 s, got {self.watchdog_s}"
+            )
+        if self.backend != "virtual" and not self.port:
+            raise ValueError(f"actuator.port is required with backend {self.backend}")
         if self.backend == "serial":
-            if not self.port:
-                raise ValueError("actuator.port is required with backend serial")
             _positive("actuator.crank_radius_m", self.crank_radius_m)
             _positive("actuator.lever_length_m", self.lever_length_m)
 
@@ -136,6 +149,8 @@ class CameraBackend:
             source's).
         mono: Publish mono8 instead of bgr8.
         calibration_file: Tail calibration YAML (DESIGN.md format; "" = none).
+        camera_info_file: Camera calibration YAML as ROS camera_calibration writes it
+            ("" = none: camera_info then holds the image size only).
     """
 
     backend: str = "virtual"
@@ -148,6 +163,7 @@ class CameraBackend:
     fps: float = 0.0
     mono: bool = True
     calibration_file: str = ""
+    camera_info_file: str = ""
 
     def __post_init__(self) -> None:
         _choice("camera.backend", self.backend, ("v4l2", "file", "virtual"))
@@ -197,7 +213,7 @@ _SECTIONS: dict[str, type] = {
     "strain_gauge": StrainGaugeBackend,
     "camera": CameraBackend,
 }
-_PATH_KEYS = ("calibration_file", "path")
+_PATH_KEYS = ("calibration_file", "camera_info_file", "path")
 
 
 def _section(name: str, kind: type, data: object, base: Path) -> Any:
