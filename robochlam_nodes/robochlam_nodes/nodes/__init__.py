@@ -22,12 +22,14 @@ NODES = {
 }
 
 
-def virtual_device_dir() -> Path:
+def virtual_device_dir(namespace: str = NAMESPACE) -> Path:
     """Folder of the virtual rig's device files (its ADC pseudo-terminal, its calibration).
 
-    One per user and ROS domain, so parallel graphs on one machine never share a device.
+    One per user, ROS domain and graph namespace, so parallel graphs on one machine never
+    share a device.
     """
     domain = os.environ.get("ROS_DOMAIN_ID", "0")
-    path = Path(tempfile.gettempdir()) / f"robochlam-{os.getuid()}-domain{domain}"
+    suffix = "" if namespace == NAMESPACE else "-" + namespace.strip("/").replace("/", "-")
+    path = Path(tempfile.gettempdir()) / f"robochlam-{os.getuid()}-domain{domain}{suffix}"
     path.mkdir(mode=0o700, exist_ok=True)
     return path

@@ -94,9 +94,9 @@ class StrainGaugeParams:
         metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
     )
 
-    def port_path(self) -> str:
-        """The port to open."""
-        return self.port or str(virtual_device_dir() / "adc")
+    def port_path(self, namespace: str = NAMESPACE) -> str:
+        """The port to open (the virtual rig's of the graph ``namespace`` by default)."""
+        return self.port or str(virtual_device_dir(namespace) / "adc")
 
     def calibration_path(self) -> Path:
         """The calibration file to load."""
@@ -149,7 +149,7 @@ class StrainGaugeNode(ManagedNode):
         super().__init__("strain_gauge", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, StrainGaugeParams)
         p = self.params.value
-        self.diagnostics = diag.Diagnostics(self, hardware_id=p.port_path())
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.port_path(self.get_namespace()))
         # The calibration is checked at once: a bad file fails the node with its reason.
         self.converter = StrainGaugeConverter(load_gauge_calibration(p.calibration_path()))
         qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
@@ -185,7 +185,7 @@ class StrainGaugeNode(ManagedNode):
             return FAILURE
         if not self.converter.in_trial:
             self.converter = StrainGaugeConverter(calibration)
-        self.reader = AdcStreamReader(p.port_path(), baudrate=p.baudrate)
+        self.reader = AdcStreamReader(p.port_path(self.get_namespace()), baudrate=p.baudrate)
         return SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -208,7 +208,7 @@ class StrainGaugeNode(ManagedNode):
             self.reader.stop()
             # a stopped reader does not start again: a fresh one for the next activate
             p = self.params.value
-            self.reader = AdcStreamReader(p.port_path(), baudrate=p.baudrate)
+            self.reader = AdcStreamReader(p.port_path(self.get_namespace()), baudrate=p.baudrate)
         self.diagnostics.set("adc", diag.OK, "inactive")
         return SUCCESS
 

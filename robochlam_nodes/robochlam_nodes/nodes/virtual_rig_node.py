@@ -160,7 +160,7 @@ class VirtualRigNode(Node):
         super().__init__("virtual_rig", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, VirtualRigParams)
         p = self.params.value
-        self.device_dir = device_dir or virtual_device_dir()
+        self.device_dir = device_dir or virtual_device_dir(self.get_namespace())
         self.diagnostics = diag.Diagnostics(self, hardware_id="virtual_rig")
         self.diagnostics.set("simulation", diag.WARN, "waiting for actuator/joint_states")
         self.rig: VirtualRig | None = None

@@ -1,0 +1,170 @@
+"""The graph on three real backends at the device boundary: motor and ADC fakes on ptys, a video
+file with tail and camera calibration files, no virtual rig (docs/rig_example is the rig)."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, JointState
+from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
+
+from robochlam_msgs.msg import Residuals, TailShape
+from robochlam_nodes.rig.adc_serial import FakeAdcDevice
+from robochlam_nodes.rig.motor_serial import FakeMotorController
+from robochlam_nodes.ros.qos import LATCHED, STATE
+from ros_harness import descendants
+
+ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
+BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _tail_video(path: Path, calibration: Path, frames: int = 60) -> None:
+    """A swinging tail filmed at 30 fps, rendered with the example calibration."""
+    import cv2
+
+    from robochlam_nodes.ehd.scene import (
+        PAPER_LENGTH_M,
+        PAPER_STIFFNESS_N_M2,
+        PAPER_XI_PAR_PA_S,
+        PAPER_XI_PERP_PA_S,
+        Actuation,
+        Drag,
+        Filament,
+        Scene,
+    )
+    from robochlam_nodes.rig.virtual import VirtualRig, VirtualRigConfig
+    from robochlam_nodes.vision.calibration import load_calibration
+
+    scene = Scene(Filament(PAPER_LENGTH_M, PAPER_STIFFNESS_N_M2),
+                  Drag(PAPER_XI_PERP_PA_S, PAPER_XI_PAR_PA_S), Actuation(0.435, 1.31))
+    config = VirtualRigConfig.from_scene(scene, calibration=load_calibration(calibration))
+    rig = VirtualRig(config)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (720, 480))
+    for k in range(frames):
+        t = (k + 1) / 30.0
+        rig.advance(t, 0.435 * math.sin(1.31 * t))
+        writer.write(cv2.cvtColor(rig.render_frame(k), cv2.COLOR_GRAY2BGR))
+    writer.release()
+
+
+def _call(ros, name, timeout_s=30.0):
+    client = ros.node(f"client_{len(ros.nodes)}").create_client(Trigger, name)
+    ros.spin_until(client.service_is_ready, timeout_s=timeout_s, what=f"service {name}")
+    future = client.call_async(Trigger.Request())
+    ros.spin_until(future.done, timeout_s=timeout_s, what=f"reply of {name}")
+    return future.result()
+
+
+@pytest.fixture
+def rig_file(tmp_path):
+    """The example rig with its ports pointing at the fakes and a rendered video."""
+    for name in ("tail_calibration.yaml", "camera_info.yaml", "gauge_calibration.yaml"):
+        shutil.copy(EXAMPLE / name, tmp_path / name)
+    _tail_video(tmp_path / "tail.avi", tmp_path / "tail_calibration.yaml")
+    rig = yaml.safe_load((EXAMPLE / "rig.yaml").read_text())
+    rig["actuator"]["port"] = str(tmp_path / "motor")
+    rig["strain_gauge"]["port"] = str(tmp_path / "adc")
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    return path
+
+
+@pytest.mark.graph
+@pytest.mark.timeout(240)
+def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_file, tmp_path):
+    motor = FakeMotorController(link_path=tmp_path / "motor")
+    adc = FakeAdcDevice(tmp_path / "adc",
+                        microvolts=lambda seq: 50_000 + round(2000 * math.sin(seq * 1.31e-3)))
+    motor.start()
+    adc.connect()
+    adc.start_streaming(1000.0)
+    try:
+        run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig_file)])
+        joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+        shapes = ros.collect(TailShape, "/robochlam/tail/shape/measured", STATE)
+        measured = ros.collect(WrenchStamped, "/robochlam/thrust/measured", BEST_EFFORT)
+        predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+        residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)
+        infos = ros.collect(CameraInfo, "/robochlam/camera/camera_info", BEST_EFFORT)
+        frames = ros.collect(TFMessage, "/tf_static", LATCHED)
+        ros.spin_until(lambda: len(joints) >= 20, timeout_s=90, what="the actuator active")
+        assert motor.commands[:2] == ["ID?", "WATCHDOG 500"]
+        assert not any(c.startswith("SPEED ") for c in motor.commands), "moved before start"
+        assert _call(ros, "/robochlam/actuator/start").success
+        ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=30, what="the motor turning")
+        ros.spin_until(
+            lambda: sum(s.valid for s in shapes) >= 5 and len(measured) >= 100
+            and len(predicted) >= 10 and len(residuals) >= 5 and infos and frames,
+            timeout_s=90, what="shapes, thrust, predictions, residuals, camera info, frames",
+        )
+        assert all(math.isfinite(m.wrench.force.x) for m in measured + predicted)
+        valid = [s for s in shapes if s.valid]
+        assert max(abs(y) for s in valid for y in s.y) > 0.005  # the tail swings
+        assert list(infos[-1].k) == [1200.0, 0.0, 359.5, 0.0, 1200.0, 239.5, 0.0, 0.0, 1.0]
+        pairs = {(t.header.frame_id, t.child_frame_id) for f in frames for t in f.transforms}
+        assert pairs == {("swimmer_body", "tail_base"), ("tail_base", "camera")}
+
+        # Emergency stop: speed 0 at the controller within 200 ms of the call.
+        called = time.monotonic()
+        assert _call(ros, "/robochlam/actuator/emergency_stop").success
+        stops = [t for t, c in motor.log if c == "STOP" and t >= called]
+        assert stops and stops[0] - called < 0.2
+        assert motor.speed_rad_s == 0.0
+
+        # The host dies: the controller's watchdog stops the motor.
+        assert _call(ros, "/robochlam/actuator/start").success
+        ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=30, what="turning again")
+        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+        assert len(actuator) == 1
+        os.kill(actuator[0], signal.SIGKILL)
+        killed = time.monotonic()
+        ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
+                       what="the watchdog stopping the motor")
+        last_frame = max(t for t, _ in motor.log)
+        assert motor.trips[-1] - last_frame <= 0.5 + 0.05  # timeout + the fake's 10 ms poll
+        assert motor.speed_rad_s == 0.0
+        run.stop()
+    finally:
+        adc.stop_streaming()
+        adc.disconnect()
+        motor.stop()
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode()
+    except FileNotFoundError:
+        return ""
+
+
+@pytest.mark.graph
+@pytest.mark.timeout(180)
+def test_two_graphs_in_their_namespaces_receive_only_their_own_thrust(ros, procs):
+    a = procs.start("rigA", [*ROBOCHLAM, "run", "--quiet", "--namespace", "rigA"])
+    b = procs.start("rigB", [*ROBOCHLAM, "run", "--quiet", "--namespace", "/rigB"])
+    thrust_a = ros.collect(WrenchStamped, "/rigA/thrust/measured", BEST_EFFORT)
+    thrust_b = ros.collect(WrenchStamped, "/rigB/thrust/measured", BEST_EFFORT)
+    default = ros.collect(WrenchStamped, "/robochlam/thrust/measured", BEST_EFFORT)
+    ros.spin_until(lambda: len(thrust_a) >= 50 and len(thrust_b) >= 50, timeout_s=120,
+                   what="thrust of both rigs")
+    probe = ros.node("ns_probe")
+    publishers_a = probe.get_publishers_info_by_topic("/rigA/thrust/measured")
+    assert {p.node_namespace for p in publishers_a} == {"/rigA"}
+    publishers_b = probe.get_publishers_info_by_topic("/rigB/thrust/measured")
+    assert {p.node_namespace for p in publishers_b} == {"/rigB"}
+    assert not default
+    assert a.stop() == 0, a.output()
+    assert b.stop() == 0, b.output()
