@@ -72,42 +72,69 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: Where every key of the rig file goes: section -> {key: parameter of the section's node}.
+#: None: the key chooses the graph (which nodes run) and is no node parameter. The camera's
+#: ``device`` (v4l2) or ``path`` (file) becomes its ``source``.
+RIG_KEYS: dict[str, dict[str, str | None]] = {
+    "actuator": {
+        "backend": "motor_backend",
+        "port": "motor_port",
+        "baudrate": "motor_baudrate",
+        "timeout_s": "motor_timeout_s",
+        "watchdog_s": "watchdog_s",
+        "counts_per_rev": "counts_per_rev",
+        "crank_radius_m": "crank_radius_m",
+        "lever_length_m": "lever_length_m",
+        "motor_id": "motor_id",
+    },
+    "strain_gauge": {
+        "backend": None,
+        "port": "port",
+        "baudrate": "baudrate",
+        "calibration_file": "calibration_file",
+    },
+    "camera": {
+        "backend": None,
+        "device": "source",
+        "path": "source",
+        "loop": "loop",
+        "realtime": "realtime",
+        "width": "width",
+        "height": "height",
+        "fps": "fps",
+        "mono": "mono",
+        "calibration_file": "calibration_file",
+        "camera_info_file": "camera_info_file",
+    },
+}
+
+
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
-    """Node parameters (by node) that select the backends of a rig configuration."""
+    """Node parameters (by node) that select the backends of a rig configuration.
+
+    Every key of a non-virtual section reaches its node (``RIG_KEYS``); a virtual section
+    leaves its device to the virtual rig.
+    """
     out: dict[str, dict[str, object]] = {}
-    a = rig.actuator
-    if a.backend != "virtual":
-        out["actuator"] = {
-            "motor_backend": a.backend,
-            "motor_port": a.port,
-            "motor_baudrate": a.baudrate,
-            "motor_timeout_s": a.timeout_s,
-            "watchdog_s": a.watchdog_s,
-            "crank_radius_m": a.crank_radius_m,
-            "lever_length_m": a.lever_length_m,
-            "counts_per_rev": a.counts_per_rev,
-            "motor_id": a.motor_id,
-        }
-        if a.backend == "serial":
-            out["actuator"]["amplitude_rad"] = float(a.yoke().amplitude_rad)
-    g = rig.strain_gauge
-    if g.backend == "serial":
-        out["strain_gauge"] = {"port": g.port, "baudrate": g.baudrate}
-        if g.calibration_file:
-            out["strain_gauge"]["calibration_file"] = g.calibration_file
-    c = rig.camera
-    if c.backend != "virtual":
-        out["camera"] = {
-            "source": c.device if c.backend == "v4l2" else c.path,
-            "mono": c.mono,
-            "loop": c.loop,
-            "realtime": c.realtime,
-            "width": c.width,
-            "height": c.height,
-            "fps": c.fps,
-            "calibration_file": c.calibration_file,
-            "camera_info_file": c.camera_info_file,
-        }
+    for section, keys in RIG_KEYS.items():
+        backend = getattr(rig, section)
+        if backend.backend == "virtual":
+            continue
+        values: dict[str, object] = {}
+        for key, parameter in keys.items():
+            if parameter is None:
+                continue
+            if section == "camera" and key in ("device", "path"):
+                if key != ("device" if backend.backend == "v4l2" else "path"):
+                    continue
+            value = getattr(backend, key)
+            if section == "strain_gauge" and key == "calibration_file" and not value:
+                continue  # empty: the node's default calibration
+            values[parameter] = value
+        out[section] = values
+    if rig.actuator.backend == "serial":
+        out["actuator"]["amplitude_rad"] = float(rig.actuator.yoke().amplitude_rad)
+    if rig.camera.backend != "virtual":
         out["virtual_rig"] = {"frame_rate_hz": 0.0}
     return out
 

@@ -29,3 +29,107 @@ def test_a_rig_with_only_a_real_camera_keeps_the_virtual_rig_without_its_frames(
     assert params["virtual_rig"]["frame_rate_hz"] == 0.0
     assert params["camera"]["source"] == str(tmp_path / "run.avi")
     assert "strain_gauge" not in params
+
+
+def test_every_key_of_every_rig_section_reaches_a_parameter_of_its_node():
+    import dataclasses
+
+    from robochlam_nodes.cli.run import RIG_KEYS
+    from robochlam_nodes.nodes.actuator_node import ActuatorParams
+    from robochlam_nodes.nodes.camera_node import CameraParams
+    from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeParams
+    from robochlam_nodes.rig.config import ActuatorBackend, CameraBackend, StrainGaugeBackend
+
+    sections = {
+        "actuator": (ActuatorBackend, ActuatorParams),
+        "strain_gauge": (StrainGaugeBackend, StrainGaugeParams),
+        "camera": (CameraBackend, CameraParams),
+    }
+    assert set(RIG_KEYS) == set(sections)
+    for name, (backend, node_params) in sections.items():
+        assert set(RIG_KEYS[name]) == {f.name for f in dataclasses.fields(backend)}, name
+        parameters = {f.name for f in dataclasses.fields(node_params)}
+        for key, parameter in RIG_KEYS[name].items():
+            assert parameter is None or parameter in parameters, f"{name}.{key} -> {parameter}"
+
+
+def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
+    for name in ("gauge.yaml", "tail.yaml", "ost.yaml"):
+        (tmp_path / name).write_text("")
+    config = tmp_path / "rig.yaml"
+    config.write_text(
+        "actuator: {backend: serial, port: /dev/ttyACM0, baudrate: 57600, timeout_s: 0.3,"
+        " watchdog_s: 0.2, counts_per_rev: 2048, crank_radius_m: 0.0093,"
+        " lever_length_m: 0.02, motor_id: 3}\n"
+        "strain_gauge: {backend: serial, port: /dev/ttyUSB0, baudrate: 9600,"
+        " calibration_file: gauge.yaml}\n"
+        "camera: {backend: v4l2, device: /dev/video2, loop: true, realtime: false, width: 640,"
+        " height: 400, fps: 25, mono: false, calibration_file: tail.yaml,"
+        " camera_info_file: ost.yaml}\n"
+    )
+    params = rig_parameters(load_rig_config(config))
+    assert params["actuator"] == {
+        "motor_backend": "serial", "motor_port": "/dev/ttyACM0", "motor_baudrate": 57600,
+        "motor_timeout_s": 0.3, "watchdog_s": 0.2, "counts_per_rev": 2048,
+        "crank_radius_m": 0.0093, "lever_length_m": 0.02, "motor_id": 3,
+        "amplitude_rad": params["actuator"]["amplitude_rad"],
+    }
+    assert params["strain_gauge"] == {
+        "port": "/dev/ttyUSB0", "baudrate": 9600, "calibration_file": str(tmp_path / "gauge.yaml")
+    }
+    assert params["camera"] == {
+        "source": "/dev/video2", "loop": True, "realtime": False, "width": 640, "height": 400,
+        "fps": 25.0, "mono": False, "calibration_file": str(tmp_path / "tail.yaml"),
+        "camera_info_file": str(tmp_path / "ost.yaml"),
+    }
+
+
+def test_namespace_moves_the_node_entries_of_a_params_file(tmp_path):
+    import yaml
+
+    from robochlam_nodes.cli.run import namespaced_params_file
+
+    source = tmp_path / "p.yaml"
+    source.write_text(
+        "/robochlam/actuator: {ros__parameters: {amplitude_rad: 0.3}}\n"
+        "/**: {ros__parameters: {use_sim_time: false}}\n"
+    )
+    moved = namespaced_params_file(source, "/rigA", tmp_path / "moved.yaml")
+    assert yaml.safe_load(moved.read_text()) == {
+        "/rigA/actuator": {"ros__parameters": {"amplitude_rad": 0.3}},
+        "/**": {"ros__parameters": {"use_sim_time": False}},
+    }
+    assert namespaced_params_file(source, "/robochlam", tmp_path / "same.yaml") == source
+
+
+def test_run_options_become_ros_arguments_for_every_node(tmp_path):
+    import argparse
+
+    from robochlam_nodes.cli.run import _ros_args, add_arguments
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(
+        ["--namespace", "rigA", "--start", "--ros-args", "-r", "a:=b", "-p", "x:=1"]
+    )
+    out = _ros_args(args, None, tmp_path)
+    assert out[-6:] == ["-r", "__ns:=/rigA", "-r", "a:=b", "-p", "x:=1"]
+    files = [out[k + 1] for k, v in enumerate(out) if v == "--params-file"]
+    import yaml
+
+    merged = {}
+    for f in files:
+        merged.update(yaml.safe_load(open(f)))
+    assert merged["/rigA/actuator"]["ros__parameters"]["start_motor"] is True
+    assert not any(str(k).startswith("/robochlam/") for k in merged)
+
+
+def test_bad_namespaces_are_refused_with_the_rule():
+    import pytest
+
+    from robochlam_nodes.ros.topics import namespace_of
+
+    assert namespace_of("rigA/") == "/rigA"
+    for bad in ("", "/", "1rig", "rig-A", "a//b"):
+        with pytest.raises(ValueError, match="namespace must be"):
+            namespace_of(bad)
