@@ -1,5 +1,6 @@
 import cv2
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
@@ -56,3 +57,81 @@ def test_missing_device_is_reported_not_raised(ros):
     ros.spin_until(node.finished.is_set, what="the failed configure")
     assert node.diagnostics.level("source") == 2
     assert node.lifecycle_state == "unconfigured"
+
+
+def test_calibration_files_give_the_tail_calibration_camera_info_k_and_static_frames(
+    ros, tmp_path
+):
+    from pathlib import Path
+
+    from tf2_msgs.msg import TFMessage
+
+    from robochlam_msgs.msg import TailCalibration
+    from robochlam_nodes.ros.qos import LATCHED
+
+    example = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
+    video = _video(tmp_path / "tail.avi", frames=40, size=(720, 480))
+    infos = ros.collect(CameraInfo, "/robochlam/camera/camera_info", DEEP)
+    calibrations = ros.collect(TailCalibration, "/robochlam/camera/tail_calibration", LATCHED)
+    frames = ros.collect(TFMessage, "/tf_static", LATCHED)
+    ros.add(
+        CameraNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter("source", value=str(video)),
+                Parameter("loop", value=True),
+                Parameter("calibration_file", value=str(example / "tail_calibration.yaml")),
+                Parameter("camera_info_file", value=str(example / "camera_info.yaml")),
+            ],
+        )
+    )
+    ros.spin_until(lambda: infos and calibrations and frames, timeout_s=30,
+                   what="camera info, tail calibration and frames")
+    info = infos[-1]
+    assert list(info.k) == [1200.0, 0.0, 359.5, 0.0, 1200.0, 239.5, 0.0, 0.0, 1.0]
+    assert info.distortion_model == "plumb_bob" and list(info.d) == [0.0] * 5
+    assert len(info.p) == 12 and info.p[0] == 1200.0
+    cal = calibrations[-1]
+    assert (cal.base_pixel_u, cal.base_pixel_v, cal.tail_length_m) == (150.0, 240.0, 0.2)
+    transforms = {(t.header.frame_id, t.child_frame_id): t for t in frames[-1].transforms}
+    assert set(transforms) == {("swimmer_body", "tail_base"), ("tail_base", "camera")}
+    camera = transforms[("tail_base", "camera")].transform
+    # above the principal point's pixel, at f * meters_per_pixel = 0.5 m, looking down
+    assert camera.translation.z == pytest.approx(0.5)
+    assert camera.translation.x == pytest.approx((359.5 - 150.0) * 0.2 / 480)
+    assert (camera.rotation.x, camera.rotation.w) == pytest.approx((1.0, 0.0), abs=1e-12)
+
+
+def test_a_node_left_to_the_lifecycle_services_streams_only_once_activated(ros, tmp_path):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    video = _video(tmp_path / "tail.avi")
+    images = ros.collect(Image, "/robochlam/camera/image_raw", DEEP)
+    node = ros.add(
+        CameraNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter("source", value=str(video)),
+                Parameter("loop", value=True),
+                Parameter("activate_at_start", value=False),
+            ],
+        )
+    )
+    client = ros.node("lifecycle_client").create_client(
+        ChangeState, "/robochlam/camera/change_state"
+    )
+    ros.spin_until(client.service_is_ready, what="the change_state service")
+    ros.spin_for(0.3)
+    assert node.lifecycle_state == "unconfigured" and not images
+    for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        future = client.call_async(ChangeState.Request(transition=Transition(id=transition)))
+        ros.spin_until(future.done, what="a transition")
+        assert future.result().success
+    ros.spin_until(lambda: len(images) >= 3, timeout_s=30, what="frames once active")
+    future = client.call_async(
+        ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE))
+    )
+    ros.spin_until(future.done, what="deactivate")
+    assert future.result().success and node.lifecycle_state == "inactive"
+    assert node._thread is None
