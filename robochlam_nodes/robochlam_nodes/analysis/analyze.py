@@ -52,16 +52,17 @@ from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.records import TailShape
+from robochlam_nodes.ros import topics
 
 Progress = Callable[[float, str], None]
 
-T_ACTUATION = ("actuator/actuation", "robochlam_msgs/msg/Actuation")
-T_JOINTS = ("actuator/joint_states", "sensor_msgs/msg/JointState")
-T_MEASURED = ("thrust/measured", "geometry_msgs/msg/WrenchStamped")
-T_GAUGE = ("strain_gauge/reading", "robochlam_msgs/msg/StrainGauge")
-T_PREDICTED = ("thrust/predicted", "geometry_msgs/msg/WrenchStamped")
-T_SHAPE = ("tail/shape/measured", "robochlam_msgs/msg/TailShape")
-T_MODEL = ("model/prediction", "robochlam_msgs/msg/ThrustPrediction")
+T_ACTUATION = (topics.ACTUATION.name, topics.ACTUATION.type_name)
+T_JOINTS = (topics.JOINT_STATES.name, topics.JOINT_STATES.type_name)
+T_MEASURED = (topics.THRUST_MEASURED.name, topics.THRUST_MEASURED.type_name)
+T_GAUGE = (topics.GAUGE_READING.name, topics.GAUGE_READING.type_name)
+T_PREDICTED = (topics.THRUST_PREDICTED.name, topics.THRUST_PREDICTED.type_name)
+T_SHAPE = (topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.type_name)
+T_MODEL = (topics.PREDICTION.name, topics.PREDICTION.type_name)
 # Relative calL difference between the live model (model/prediction) and the tail description
 # above which the summary says that they describe different tails.
 CALL_MISMATCH = 0.01

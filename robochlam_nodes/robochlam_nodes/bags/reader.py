@@ -32,6 +32,7 @@ from robochlam_nodes.bags.errors import (
     UnknownTopicError,
 )
 from robochlam_nodes.bags.typestore import get_typestore
+from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE
 
 # What a damaged storage file raises from inside rosbags (bad records, short reads, bad SQL).
 _STORAGE_ERRORS = (
@@ -219,7 +220,7 @@ class BagReader:
         ]
         if not matches:
             return None
-        preferred = f"/robochlam/{relative_name}"
+        preferred = f"{DEFAULT_NAMESPACE}/{relative_name}"
         return preferred if preferred in matches else min(matches, key=len)
 
     # -- messages ----------------------------------------------------------------------------

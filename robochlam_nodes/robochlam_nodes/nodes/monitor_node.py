@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE
@@ -51,13 +52,13 @@ class MonitorNode(Node):
         self.provisional: bool | None = None
         self.worst: tuple[int, str] = (0, "")
         sub = self.create_subscription
-        sub(JointState, "actuator/joint_states", self._on_joint_states, STATE)
+        sub(JointState, topics.JOINT_STATES.name, self._on_joint_states, STATE)
         # Best effort like the stream, but deep enough to count a 1 kHz stream between spins.
         deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
-        sub(WrenchStamped, "thrust/measured", self._on_thrust_measured, deep)
-        sub(WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE)
-        sub(StrainGauge, "strain_gauge/reading", self._on_strain_gauge_reading, deep)
-        sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        sub(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, deep)
+        sub(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
+        sub(StrainGauge, topics.GAUGE_READING.name, self._on_strain_gauge_reading, deep)
+        sub(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics, 10)
         self._last = self.get_clock().now()
         self.create_timer(self.params.value.period_s, self._on_timer)
 

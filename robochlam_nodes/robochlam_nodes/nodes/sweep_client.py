@@ -26,36 +26,36 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import WrenchStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from robochlam_msgs.msg import Actuation, CorrectedTrial, StrainGauge, TailShape
 from robochlam_msgs.srv import SetActuation, Tare
 from robochlam_nodes.bags.writer import BagRecorder
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.rig.actuation import ActuationState
 from robochlam_nodes.rig.strain_gauge import CorrectedTrial as CorrectedTrialRecord
 from robochlam_nodes.rig.strain_gauge import NoLoadReading
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.convert import stamp_to_seconds
 from robochlam_nodes.ros.dds import apply_dds_mode
-from robochlam_nodes.ros.qos import SENSOR, STATE
 from robochlam_nodes.sweep.errors import BackendError
 from robochlam_nodes.sweep.protocol import SampleSink, trial_window_mean
 
 #: Topics recorded from the graph: (relative name, type, type name in the bag, QoS).
-RECORDED = (
-    ("actuator/actuation", Actuation, "robochlam_msgs/msg/Actuation", STATE),
-    ("actuator/joint_states", JointState, "sensor_msgs/msg/JointState", STATE),
-    ("strain_gauge/reading", StrainGauge, "robochlam_msgs/msg/StrainGauge", SENSOR),
-    ("thrust/measured", WrenchStamped, "geometry_msgs/msg/WrenchStamped", SENSOR),
-    ("strain_gauge/corrected_trial", CorrectedTrial, "robochlam_msgs/msg/CorrectedTrial", STATE),
-    ("tail/shape/measured", TailShape, "robochlam_msgs/msg/TailShape", STATE),
+RECORDED = tuple(
+    (t.name, t.msg_type(), t.type_name, t.qos())
+    for t in (
+        topics.ACTUATION,
+        topics.JOINT_STATES,
+        topics.GAUGE_READING,
+        topics.THRUST_MEASURED,
+        topics.CORRECTED_TRIAL,
+        topics.SHAPE_MEASURED,
+    )
 )
 #: Longest wait for the graph to answer or to reach a state [s] beyond the expected time.
 GRACE_S = 20.0
@@ -68,16 +68,18 @@ class LiveSweepBackend:
         recorder: Open bag recorder for the graph's topics, or None.
         dds: DDS mode of the robochlam command ("loopback" or "system").
         connect_timeout_s: Longest wait for the graph's services [s].
+        namespace: The graph's namespace (``robochlam run --namespace``).
     """
 
     def __init__(self, recorder: BagRecorder | None = None, dds: str = "loopback",
-                 connect_timeout_s: float = 30.0) -> None:
+                 connect_timeout_s: float = 30.0, namespace: str = NAMESPACE) -> None:
         apply_dds_mode(dds)
         self._context = Context()
         # The sweep's own SIGINT/SIGTERM handler (a StopFlag) ends the sweep between two steps,
         # keeping the finished points; rclpy must not install its handlers over it.
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = Node("sweep_client", namespace=NAMESPACE, context=self._context)
+        self._namespace = namespace
+        self.node = Node("sweep_client", namespace=namespace, context=self._context)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._recorder = recorder
@@ -88,7 +90,7 @@ class LiveSweepBackend:
         self._start_reading: tuple[NoLoadReading, int] | None = None
         self._trial: CorrectedTrialRecord | None = None
         for rel, msg_type, type_name, qos in RECORDED:
-            topic = f"{NAMESPACE}/{rel}"
+            topic = f"{namespace}/{rel}"
             if recorder is not None:
                 recorder.add_topic(topic, type_name)
             self.node.create_subscription(msg_type, topic, self._handler(rel, msg_type, topic),
@@ -103,8 +105,8 @@ class LiveSweepBackend:
                 if time.monotonic() > deadline:
                     self.close()
                     raise BackendError(
-                        f"no {NAMESPACE}/{name} service within {connect_timeout_s:g} s: is the "
-                        "graph running ('robochlam run' or 'robochlam run --rig CONFIG')?"
+                        f"no {self._namespace}/{name} service within {connect_timeout_s:g} s: "
+                        "is the graph running ('robochlam run' or 'robochlam run --rig CONFIG')?"
                     )
                 self._executor.spin_once(timeout_sec=0.05)
 
