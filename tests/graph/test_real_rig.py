@@ -132,7 +132,7 @@ def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_fil
         killed = time.monotonic()
         ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
                        what="the watchdog stopping the motor")
-        last_frame = max(t for t, _ in motor.log)
+        last_frame = max(t for t, _ in motor.log if t <= motor.trips[-1])
         assert motor.trips[-1] - last_frame <= 0.5 + 0.05  # timeout + the fake's 10 ms poll
         assert motor.speed_rad_s == 0.0
         run.stop()

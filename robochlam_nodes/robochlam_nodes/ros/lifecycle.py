@@ -11,6 +11,7 @@ plugged in) it stays unconfigured, reports ERROR on /diagnostics and tries again
 
 from __future__ import annotations
 
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
@@ -30,7 +31,10 @@ class ManagedNode(LifecycleNode):
     def bring_up(self, retry_s: float) -> None:
         """Configure and activate once the executor spins; retry a failed configure."""
         self._retry_s = float(retry_s)
-        self._bring_up_timer = self.create_timer(0.01, self._on_bring_up_timer)
+        # A steady clock: the bring-up must not wait for a /clock (use_sim_time).
+        self._bring_up_timer = self.create_timer(
+            0.01, self._on_bring_up_timer, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
 
     def _on_bring_up_timer(self) -> None:
         timer = self._bring_up_timer
