@@ -59,11 +59,17 @@ def _tail_video(path: Path, calibration: Path, frames: int = 60) -> None:
     writer.release()
 
 
-def _call(ros, name, timeout_s=30.0):
+def _client(ros, name, timeout_s=30.0):
     client = ros.node(f"client_{len(ros.nodes)}").create_client(Trigger, name)
     ros.spin_until(client.service_is_ready, timeout_s=timeout_s, what=f"service {name}")
+    return client
+
+
+def _call(ros, name_or_client, timeout_s=30.0):
+    client = (_client(ros, name_or_client, timeout_s) if isinstance(name_or_client, str)
+              else name_or_client)
     future = client.call_async(Trigger.Request())
-    ros.spin_until(future.done, timeout_s=timeout_s, what=f"reply of {name}")
+    ros.spin_until(future.done, timeout_s=timeout_s, what=f"reply of {client.srv_name}")
     return future.result()
 
 
@@ -117,8 +123,9 @@ def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_fil
         assert pairs == {("swimmer_body", "tail_base"), ("tail_base", "camera")}
 
         # Emergency stop: speed 0 at the controller within 200 ms of the call.
+        emergency_stop = _client(ros, "/robochlam/actuator/emergency_stop")
         called = time.monotonic()
-        assert _call(ros, "/robochlam/actuator/emergency_stop").success
+        assert _call(ros, emergency_stop).success
         stops = [t for t, c in motor.log if c == "STOP" and t >= called]
         assert stops and stops[0] - called < 0.2
         assert motor.speed_rad_s == 0.0

@@ -48,13 +48,6 @@ class ManagedNode(LifecycleNode):
         self.destroy_timer(timer)
         self._bring_up_timer = None
 
-    def release(self) -> None:
-        """Deactivate and clean up whatever state the node is in (before destroy)."""
-        if self.lifecycle_state == "active":
-            self.trigger_deactivate()
-        if self.lifecycle_state == "inactive":
-            self.trigger_cleanup()
-
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """A callback raised: release what it opened and go back to unconfigured."""
         self.get_logger().error(f"lifecycle error in state {state.label}")
