@@ -462,8 +462,7 @@ class MotorDrive:
         Raises:
             DeviceError: (and subclasses) when the controller fails or refuses.
         """
-        moving = sample.state != ActuationState.IDLE
-        speed = sample.angular_frequency_rad_s if moving else 0.0
+        speed = self.speed_for(sample)
         if self._speed is not None and abs(speed - self._speed) <= self._tolerance:
             return False
         if speed == 0.0:
@@ -472,6 +471,23 @@ class MotorDrive:
             self._call(lambda: self._controller.set_speed(speed))
         self._speed = speed
         return True
+
+    @staticmethod
+    def speed_for(sample: ActuationSample) -> float:
+        """The crank speed for a sample [rad/s].
+
+        The yoke fixes the amplitude, so the generator's amplitude ramps become speed ramps:
+        while ramping up or stopping, the crank turns at omega times the ramp's fraction
+        (effective / target amplitude); a stop thus sends decreasing SPEED values, then STOP.
+        """
+        if sample.state == ActuationState.IDLE:
+            return 0.0
+        omega = sample.angular_frequency_rad_s
+        if sample.state in (ActuationState.RAMPING, ActuationState.STOPPING):
+            if sample.amplitude_rad > 0.0:
+                fraction = sample.effective_amplitude_rad / sample.amplitude_rad
+                return omega * min(1.0, max(0.0, fraction))
+        return omega
 
     def stop(self) -> None:
         """Stop the motor (speed 0; the generator's ramp-down precedes it)."""

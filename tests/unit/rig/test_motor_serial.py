@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 
@@ -269,3 +270,26 @@ def test_drive_reconnects_after_unplug_and_sends_the_speed_again(tmp_path):
         assert drive.command(gen.sample(0.2))  # the speed is sent again
         assert device.commands[-1] == "SPEED 1.500000"
         drive.close()
+
+
+def test_stop_ramps_the_speed_down_then_sends_stop(client, device):
+    gen = ActuationGenerator(ActuationConfig(0.435, 2.0, 0.0, 0.0))
+    drive = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04))
+    gen.start(0.0)
+    drive.command(gen.sample(0.0))
+    gen.stop(1.0, ramp_time_s=1.0)
+    for k in range(0, 12):
+        drive.command(gen.sample(1.0 + 0.1 * k))
+    speeds = [float(c.split()[1]) for c in device.commands if c.startswith("SPEED ")]
+    assert speeds[0] == 2.0
+    assert all(b < a for a, b in itertools.pairwise(speeds))
+    assert 0.0 < speeds[-1] < 0.2
+    assert device.commands[-1] == "STOP"
+
+
+def test_start_ramps_the_speed_up_with_the_amplitude_ramp():
+    gen = ActuationGenerator(ActuationConfig(0.435, 2.0, 0.0, 1.0))
+    gen.start(0.0)
+    speeds = [MotorDrive.speed_for(gen.sample(0.1 * k)) for k in range(12)]
+    assert speeds[0] == 0.0 and speeds[-1] == 2.0
+    assert all(b >= a for a, b in itertools.pairwise(speeds))
