@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
-from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.nodes import NAMESPACE, NODES
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment, describe_environment
 
@@ -37,11 +37,11 @@ GRAPH = (
     "robochlam_nodes.nodes.monitor_node",
 )
 #: Short node names (``--nodes``) of the node modules.
-NODE_NAMES = {module.rsplit(".", 1)[1].removesuffix("_node"): module for module in (*GRAPH, CAMERA)}
+NODE_NAMES = {name: module for name, module in NODES.items() if module in (*GRAPH, CAMERA)}
 #: ``--roles`` shorthands: the rig computer holds the devices, the analysis computer the rest
 #: (the recorder joins whichever side is given ``--record``).
 ROLES = {
-    "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tracker"),
+    "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tail_tracker"),
     "analysis": ("model", "comparator", "monitor"),
 }
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
@@ -74,6 +74,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_role_list,
         help="start only the nodes of these roles (comma-separated): rig = "
         f"{', '.join(ROLES['rig'])}; analysis = {', '.join(ROLES['analysis'])}",
+    )
+    parser.add_argument(
+        "--namespace",
+        default=NAMESPACE,
+        help=f"namespace of every topic, service and parameter entry (default {NAMESPACE})",
+    )
+    parser.add_argument(
+        "--start",
+        action="store_true",
+        help="with a real motor: start the actuation once the graph is up (never by default)",
+    )
+    parser.add_argument(
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="everything after it goes to every node (remaps, -p name:=value, ...)",
     )
 
 
@@ -129,31 +146,69 @@ def select_nodes(modules: list[str], args: argparse.Namespace) -> list[str]:
     return selected
 
 
+#: Where every key of the rig file goes: section -> {key: parameter of the section's node}.
+#: None: the key chooses the graph (which nodes run) and is no node parameter. The camera's
+#: ``device`` (v4l2) or ``path`` (file) becomes its ``source``.
+RIG_KEYS: dict[str, dict[str, str | None]] = {
+    "actuator": {
+        "backend": "motor_backend",
+        "port": "motor_port",
+        "baudrate": "motor_baudrate",
+        "timeout_s": "motor_timeout_s",
+        "watchdog_s": "watchdog_s",
+        "counts_per_rev": "counts_per_rev",
+        "crank_radius_m": "crank_radius_m",
+        "lever_length_m": "lever_length_m",
+        "motor_id": "motor_id",
+    },
+    "strain_gauge": {
+        "backend": None,
+        "port": "port",
+        "baudrate": "baudrate",
+        "calibration_file": "calibration_file",
+    },
+    "camera": {
+        "backend": None,
+        "device": "source",
+        "path": "source",
+        "loop": "loop",
+        "realtime": "realtime",
+        "width": "width",
+        "height": "height",
+        "fps": "fps",
+        "mono": "mono",
+        "calibration_file": "calibration_file",
+        "camera_info_file": "camera_info_file",
+    },
+}
+
+
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
-    """Node parameters (by node) that select the backends of a rig configuration."""
+    """Node parameters (by node) that select the backends of a rig configuration.
+
+    Every key of a non-virtual section reaches its node (``RIG_KEYS``); a virtual section
+    leaves its device to the virtual rig.
+    """
     out: dict[str, dict[str, object]] = {}
-    a = rig.actuator
-    if a.backend == "serial":
-        out["actuator"] = {
-            "motor_port": a.port,
-            "motor_baudrate": a.baudrate,
-            "crank_radius_m": a.crank_radius_m,
-            "lever_length_m": a.lever_length_m,
-            "counts_per_rev": a.counts_per_rev,
-            "amplitude_rad": float(a.yoke().amplitude_rad),
-        }
-    g = rig.strain_gauge
-    if g.backend == "serial":
-        out["strain_gauge"] = {"port": g.port, "baudrate": g.baudrate}
-        if g.calibration_file:
-            out["strain_gauge"]["calibration_file"] = g.calibration_file
-    c = rig.camera
-    if c.backend != "virtual":
-        out["camera"] = {
-            "source": c.device if c.backend == "v4l2" else c.path,
-            "mono": c.mono,
-            "loop": c.loop,
-        }
+    for section, keys in RIG_KEYS.items():
+        backend = getattr(rig, section)
+        if backend.backend == "virtual":
+            continue
+        values: dict[str, object] = {}
+        for key, parameter in keys.items():
+            if parameter is None:
+                continue
+            if section == "camera" and key in ("device", "path"):
+                if key != ("device" if backend.backend == "v4l2" else "path"):
+                    continue
+            value = getattr(backend, key)
+            if section == "strain_gauge" and key == "calibration_file" and not value:
+                continue  # empty: the node's default calibration
+            values[parameter] = value
+        out[section] = values
+    if rig.actuator.backend == "serial":
+        out["actuator"]["amplitude_rad"] = float(rig.actuator.yoke().amplitude_rad)
+    if rig.camera.backend != "virtual":
         out["virtual_rig"] = {"frame_rate_hz": 0.0}
     return out
 
@@ -168,12 +223,36 @@ def _graph(rig: RigConfig | None) -> list[str]:
     return modules
 
 
+def namespaced_params_file(source: Path, namespace: str, target: Path) -> Path:
+    """``source`` with its ``/robochlam/...`` node entries moved under ``namespace``.
+
+    Returns ``source`` itself when nothing moves (the default namespace, or wildcard keys).
+    """
+    if namespace == NAMESPACE:
+        return source
+    data = yaml.safe_load(source.read_text(encoding="utf-8")) or {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: a params file is a mapping of node names")
+    moved = {
+        (namespace + str(key)[len(NAMESPACE):] if str(key).startswith(NAMESPACE + "/") else key):
+        value
+        for key, value in data.items()
+    }
+    target.write_text(yaml.safe_dump(moved, sort_keys=False), encoding="utf-8")
+    return target
+
+
 def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) -> list[str]:
+    from robochlam_nodes.ros.topics import namespace_of
+
+    namespace = namespace_of(args.namespace)
     files = [config_file("robochlam.yaml"), *args.params]
     values = rig_parameters(rig) if rig is not None else {}
     if args.record is not None:
         # A recorded stream must lose nothing: the strain gauge publishes reliably.
         values.setdefault("strain_gauge", {})["reliable"] = True
+    if args.start:
+        values.setdefault("actuator", {})["start_motor"] = True
     if values:
         overrides = {
             f"{NAMESPACE}/{node}": {"ros__parameters": node_values}
@@ -183,9 +262,12 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
         path.write_text(yaml.safe_dump(overrides, sort_keys=False))
         files.insert(1, path)
     out: list[str] = []
-    for f in files:
-        out += ["--params-file", str(f)]
-    return out
+    for k, f in enumerate(files):
+        moved = namespaced_params_file(Path(f), namespace, workdir / f"params_{k}.yaml")
+        out += ["--params-file", str(moved)]
+    if namespace != NAMESPACE:
+        out += ["-r", f"__ns:={namespace}"]
+    return [*out, *args.ros_args]
 
 
 def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
@@ -199,6 +281,8 @@ def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    if args.ros_args and args.ros_args[0] == "--ros-args":
+        args.ros_args = args.ros_args[1:]
     if args.rig is not None:
         from robochlam_nodes.rig.config import load_rig_config
 

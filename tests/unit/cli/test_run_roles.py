@@ -18,7 +18,7 @@ def _names(modules: list[str]) -> list[str]:
 
 def test_rig_role_holds_the_devices_and_the_tracker():
     modules = run_cli.select_nodes(run_cli._graph(None), _args("--roles", "rig"))
-    assert _names(modules) == ["actuator", "virtual_rig", "strain_gauge", "tracker"]
+    assert _names(modules) == ["actuator", "virtual_rig", "strain_gauge", "tail_tracker"]
 
 
 def test_analysis_role_holds_model_comparator_and_monitor():
