@@ -54,6 +54,7 @@ ADDR_OPERATING_MODE = 11
 ADDR_MAX_POSITION_LIMIT = 48
 ADDR_MIN_POSITION_LIMIT = 52
 ADDR_TORQUE_ENABLE = 64
+ADDR_STATUS_RETURN_LEVEL = 68
 ADDR_HARDWARE_ERROR_STATUS = 70
 ADDR_PROFILE_VELOCITY = 112
 ADDR_GOAL_POSITION = 116
@@ -368,6 +369,7 @@ class DynamixelDrive:
     # -- internals ---------------------------------------------------------------------------
     def _configure(self) -> None:
         cfg = self.config
+        self._status_for_every_instruction()
         self._torque_off()
         low, high = cfg.position_limits_counts
         for address, value, name in (
@@ -380,6 +382,24 @@ class DynamixelDrive:
             if current != value:
                 self._write(address, size, value, name)
         self._write(ADDR_PROFILE_VELOCITY, 4, cfg.profile_velocity_raw, "Profile Velocity")
+
+    def _status_for_every_instruction(self) -> None:
+        """Status Return Level (68) 2: the drive confirms every write by its status packet.
+
+        At level 1 the servo answers only PING and READ, so the level is written without
+        waiting for a status and read back.
+        """
+        level = self._read(ADDR_STATUS_RETURN_LEVEL, 1, "Status Return Level")[0]
+        if level >= 2:
+            return
+        with self._lock:
+            self._packet.write1ByteTxOnly(self._port, self.config.servo_id,
+                                          ADDR_STATUS_RETURN_LEVEL, 2)
+            self._port.is_using = False
+        if self._read(ADDR_STATUS_RETURN_LEVEL, 1, "Status Return Level")[0] != 2:
+            raise DeviceError(
+                f"servo {self.config.servo_id} keeps Status Return Level {level}: the drive "
+                "needs 2 (a status packet for every instruction)")
 
     def _enable_torque(self) -> None:
         present = int.from_bytes(

@@ -5,7 +5,14 @@ from __future__ import annotations
 import math
 
 import pytest
-from dynamixel_sdk import COMM_SUCCESS, PacketHandler, Protocol2PacketHandler
+from dynamixel_sdk import (
+    COMM_RX_TIMEOUT,
+    COMM_SUCCESS,
+    GroupSyncRead,
+    GroupSyncWrite,
+    PacketHandler,
+    Protocol2PacketHandler,
+)
 
 from robochlam_nodes.rig.actuation import (
     ActuationConfig,
@@ -139,6 +146,64 @@ def test_opening_configures_position_mode_limits_and_profile_with_torque_off(ser
         assert servo.item("Max Position Limit") == 2048 + round(0.8 / COUNT)
         assert servo.item("Profile Velocity") == round(3.0 * 60 / (2 * math.pi) / 0.229)
         assert servo.item("Torque Enable") == 0
+
+
+def test_opening_sets_status_return_level_2_when_the_servo_answers_reads_only(servo, clock):
+    servo.set_item("Status Return Level", 1)
+    with DynamixelDrive(_config(servo), clock=clock) as drive:
+        assert servo.item("Status Return Level") == 2
+        assert drive.command(_sample(0.05))  # writes are confirmed again
+
+
+def test_status_return_level_decides_which_instructions_are_answered(servo):
+    port = _PortHandler(servo.port, MARGIN_MS)
+    assert port.setBaudRate(57600)
+    packet = PacketHandler(2.0)
+    try:
+        servo.set_item("Status Return Level", 1)
+        assert packet.write4ByteTxRx(port, 1, 116, 2100)[0] == COMM_RX_TIMEOUT  # no status
+        assert servo.item("Goal Position") == 2100  # but executed
+        assert packet.read4ByteTxRx(port, 1, 116) == (2100, COMM_SUCCESS, 0)
+        servo.set_item("Status Return Level", 0)
+        assert packet.read4ByteTxRx(port, 1, 116)[1] == COMM_RX_TIMEOUT
+        assert packet.ping(port, 1) == (1020, COMM_SUCCESS, 0)  # PING is always answered
+    finally:
+        port.closePort()
+
+
+def test_sync_write_and_sync_read_reach_the_servo_by_id(servo):
+    port = _PortHandler(servo.port, MARGIN_MS)
+    assert port.setBaudRate(57600)
+    packet = PacketHandler(2.0)
+    try:
+        writer = GroupSyncWrite(port, packet, 116, 4)
+        assert writer.addParam(1, list((2300).to_bytes(4, "little")))
+        assert writer.addParam(2, list((100).to_bytes(4, "little")))  # another servo's
+        assert writer.txPacket() == COMM_SUCCESS
+        reader = GroupSyncRead(port, packet, 116, 4)
+        assert reader.addParam(1)
+        assert reader.txRxPacket() == COMM_SUCCESS
+        assert reader.getData(1, 116, 4) == 2300
+    finally:
+        port.closePort()
+
+
+def test_reboot_clears_a_hardware_error_and_keeps_the_eeprom(servo):
+    port = _PortHandler(servo.port, MARGIN_MS)
+    assert port.setBaudRate(57600)
+    packet = PacketHandler(2.0)
+    try:
+        assert packet.write4ByteTxRx(port, 1, 48, 3000) == (COMM_SUCCESS, 0)
+        servo.inject_hardware_error(HW_OVERLOAD)
+        assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0x80)  # alert only
+        assert servo.item("Torque Enable") == 0  # held off
+        assert packet.reboot(port, 1) == (COMM_SUCCESS, 0x80)
+        assert packet.read1ByteTxRx(port, 1, 70) == (0, COMM_SUCCESS, 0)
+        assert packet.read4ByteTxRx(port, 1, 48) == (3000, COMM_SUCCESS, 0)
+        assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0)
+        assert servo.item("Torque Enable") == 1
+    finally:
+        port.closePort()
 
 
 def test_idle_samples_before_a_start_leave_the_torque_off(drive, servo):
