@@ -589,6 +589,29 @@ def chart(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+_DOMAIN_LOCK = None
+
+
+def claim_domain_id() -> int:
+    """Lock a ROS domain id in 1..100 for this process, as the test sessions do (same locks)."""
+    import fcntl
+
+    global _DOMAIN_LOCK
+    lock_dir = Path(tempfile.gettempdir()) / "robochlam-domain-locks"
+    lock_dir.mkdir(exist_ok=True)
+    for i in range(100):
+        domain = 1 + (os.getpid() + i) % 100
+        handle = open(lock_dir / f"{domain}.lock", "w")  # held until exit
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        _DOMAIN_LOCK = handle
+        return domain
+    raise RuntimeError("no free ROS domain id in 1..100")
+
+
 def _git_commit() -> str:
     """The checkout's commit (with ``+changes`` when the work tree differs from it)."""
     try:
@@ -624,7 +647,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from robochlam_nodes.ros.dds import apply_dds_mode, dds_environment
 
-    os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    if "ROS_DOMAIN_ID" not in os.environ:
+        os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
     apply_dds_mode("loopback")
     env = dds_environment("loopback")
     env["PYTHONPATH"] = os.pathsep.join(
