@@ -237,7 +237,9 @@ class DynamixelDrive:
     ) -> None:
         self.config = config
         self._clock = clock
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # one SDK transaction at a time
+        self._motion = threading.RLock()  # a command and a stop never interleave
+        self._armed = True  # False from an emergency stop until an idle sample
         self._packet = PacketHandler(PROTOCOL_VERSION)
         self._port = _PortHandler(config.port, config.timeout_margin_ms)
         self._open = False
@@ -293,7 +295,10 @@ class DynamixelDrive:
         """Send the sample's base angle as Goal Position; True when a goal was written.
 
         Idle samples before the first motion write nothing (torque stays off); the first moving
-        sample turns the torque on. A goal equal to the last one is not sent again.
+        sample turns the torque on. A goal equal to the last one is not sent again. After
+        :meth:`emergency_stop`, moving samples are ignored (False) until an idle sample shows
+        that the actuation has stopped too: samples already on their way cannot turn the torque
+        back on.
 
         Raises:
             ActuationLimitError: The angle is outside [min_angle_rad, max_angle_rad], or the
@@ -302,17 +307,25 @@ class DynamixelDrive:
             DeviceError: (and subclasses) when the servo fails or refuses.
         """
         angle = require_finite("base_angle_rad", sample.base_angle_rad, "rad")
-        if sample.state == ActuationState.IDLE and not self._torque_on:
-            return False
+        with self._motion:
+            if sample.state == ActuationState.IDLE:
+                self._armed = True
+                if not self._torque_on:
+                    return False
+            elif not self._armed:
+                return False
+            return self._command_angle(angle, sample.base_rate_rad_s)
+
+    def _command_angle(self, angle: float, rate: float) -> bool:
         cfg = self.config
         if not cfg.min_angle_rad <= angle <= cfg.max_angle_rad:
             raise ActuationLimitError(
                 f"base angle {angle:.6g} rad is outside the servo's limits "
                 f"[{cfg.min_angle_rad:.6g}, {cfg.max_angle_rad:.6g}] rad")
         speed = cfg.profile_velocity_rad_s
-        if speed > 0.0 and abs(sample.base_rate_rad_s) > speed:
+        if speed > 0.0 and abs(rate) > speed:
             raise ActuationLimitError(
-                f"base rate {abs(sample.base_rate_rad_s):.6g} rad/s exceeds the servo's "
+                f"base rate {abs(rate):.6g} rad/s exceeds the servo's "
                 f"profile velocity {speed:.6g} rad/s (profile_velocity_rad_s)")
         counts = cfg.angle_to_counts(angle)
         if not self._torque_on:
@@ -341,11 +354,19 @@ class DynamixelDrive:
 
     def stop(self) -> None:
         """Turn the torque off (the tail is free; the stop ramp has brought it to psi = 0)."""
-        self._torque_off()
+        with self._motion:
+            self._torque_off()
 
     def emergency_stop(self) -> None:
-        """Turn the torque off at once (retried; raises only if the servo never confirms)."""
-        self._torque_off()
+        """Turn the torque off at once and ignore moving samples until an idle one.
+
+        Waits at most for a command in progress (one transaction); retried on a timeout or a
+        corrupted reply; raises only when the servo never confirms.
+        """
+        self._armed = False
+        with self._motion:
+            self._armed = False
+            self._torque_off()
 
     def heartbeat(self) -> None:
         """Ping the servo: raises DeviceTimeoutError when it no longer answers."""

@@ -303,6 +303,16 @@ def test_stop_emergency_stop_and_close_turn_the_torque_off(drive, servo, action)
     assert not drive.torque_on
 
 
+def test_after_an_emergency_stop_only_an_idle_sample_rearms_the_drive(drive, servo):
+    drive.command(_sample(0.2))
+    drive.emergency_stop()
+    assert not drive.command(_sample(0.25))  # a sample already on its way
+    assert servo.item("Torque Enable") == 0
+    assert not drive.command(_sample(0.0, ActuationState.IDLE))
+    assert drive.command(_sample(0.01))  # a new start
+    assert servo.item("Torque Enable") == 1
+
+
 def test_a_goal_after_torque_off_is_not_followed(drive, servo, clock):
     drive.command(_sample(0.0))
     drive.stop()
