@@ -287,6 +287,15 @@ def params_file(case: GraphCase, work: Path) -> Path | None:
     return path
 
 
+def expected_nodes(case: GraphCase) -> set[str]:
+    """The process names ``graph_processes`` finds once the case's graph is up."""
+    if case.graph == "single-process":
+        return {"all nodes"}
+    from robochlam_nodes.cli.run import GRAPH
+
+    return {m.rsplit(".", 1)[-1].removesuffix("_node") for m in GRAPH} | {"launcher"}
+
+
 class Meter:
     """The measuring node: raw best-effort subscriptions, reception times from the message info."""
 
@@ -307,6 +316,8 @@ class Meter:
         self.logs = {name: TopicLog() for name in TOPICS}
         self.counts = dict.fromkeys(TOPICS, 0)
         self.running = False
+        self.since_ns = 0  # messages received before this (a previous graph's) are dropped
+        self.stale = 0
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
         for name, (topic, module, type_name) in TOPICS.items():
@@ -319,9 +330,12 @@ class Meter:
         counts = self.counts
 
         def on_message(data: bytes, info: dict) -> None:
+            received = int(info["received_timestamp"])
+            if received < self.since_ns:
+                self.stale += 1
+                return
             counts[name] += 1
-            log.add(stamp_ns(data), int(info["source_timestamp"]),
-                    int(info["received_timestamp"]))
+            log.add(stamp_ns(data), int(info["source_timestamp"]), received)
             if name == "actuation" and not self.running:
                 self.running = _actuation_state(data) == STATE_RUNNING
 
@@ -370,20 +384,25 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         cmd += ["--params", str(extra)]
     log_path = work / "run.log"
     load_before = os.getloadavg()
+    meter.spin_for(1.0)  # take what a previous graph left in the queues
     meter.clear()
     meter.running = False
+    meter.since_ns = time.time_ns()
     with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
     try:
         outputs = [topic for topic, _ in PATHS.values()]
+        nodes = expected_nodes(case)
         deadline = time.monotonic() + args.startup_timeout
-        while not (meter.running and all(meter.counts[t] for t in outputs)):
+        while not (meter.running and all(meter.counts[t] for t in outputs)
+                   and nodes <= set(graph_processes(proc.pid))):
             if proc.poll() is not None or time.monotonic() > deadline:
                 missing = [t for t in outputs if not meter.counts[t]]
                 raise RuntimeError(
                     f"{case.name}: no steady state (running={meter.running}, nothing on "
-                    f"{missing}); log:\n{log_path.read_text()[-3000:]}")
+                    f"{missing}, processes {sorted(graph_processes(proc.pid))}); log:\n"
+                    f"{log_path.read_text()[-3000:]}")
             meter.spin_for(0.2)
         progress(f"{case.name}: running; settling {args.settle:g} s")
         meter.spin_for(args.settle)

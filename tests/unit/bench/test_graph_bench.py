@@ -67,6 +67,12 @@ def test_node_processes_are_found_by_their_command_line(graph):
         child.communicate(b"", timeout=30)
 
 
+def test_the_expected_processes_of_each_graph(graph):
+    multi = graph.expected_nodes(graph.CASES[0])
+    assert {"actuator", "virtual_rig", "tracker", "monitor", "launcher"} <= multi
+    assert graph.expected_nodes(graph.GraphCase("single-process", 1000.0, 30.0)) == {"all nodes"}
+
+
 def test_stamp_is_read_from_the_serialized_header(graph):
     msg = make("geometry_msgs/msg/WrenchStamped", header=header(1234.25, "swimmer_body"))
     assert graph.stamp_ns(serialize(msg)) == 1234_250_000_000
