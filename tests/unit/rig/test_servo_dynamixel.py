@@ -89,6 +89,15 @@ def drive(servo, clock):
         servo.silent = servo.corrupt_crc = servo.truncate = False
 
 
+@pytest.fixture
+def sdk(servo):
+    """The SDK's own port and packet handlers on the emulator, for raw instructions."""
+    port = _PortHandler(servo.port, MARGIN_MS)
+    assert port.setBaudRate(57600)
+    yield port, PacketHandler(2.0)
+    port.closePort()
+
+
 def _sample(angle: float, state: ActuationState = ActuationState.RUNNING,
             rate: float = 0.0) -> ActuationSample:
     return ActuationSample(0.0, angle, rate, 0.0, 0.4, 0.4, 1.0, state, 0, ())
@@ -155,55 +164,40 @@ def test_opening_sets_status_return_level_2_when_the_servo_answers_reads_only(se
         assert drive.command(_sample(0.05))  # writes are confirmed again
 
 
-def test_status_return_level_decides_which_instructions_are_answered(servo):
-    port = _PortHandler(servo.port, MARGIN_MS)
-    assert port.setBaudRate(57600)
-    packet = PacketHandler(2.0)
-    try:
-        servo.set_item("Status Return Level", 1)
-        assert packet.write4ByteTxRx(port, 1, 116, 2100)[0] == COMM_RX_TIMEOUT  # no status
-        assert servo.item("Goal Position") == 2100  # but executed
-        assert packet.read4ByteTxRx(port, 1, 116) == (2100, COMM_SUCCESS, 0)
-        servo.set_item("Status Return Level", 0)
-        assert packet.read4ByteTxRx(port, 1, 116)[1] == COMM_RX_TIMEOUT
-        assert packet.ping(port, 1) == (1020, COMM_SUCCESS, 0)  # PING is always answered
-    finally:
-        port.closePort()
+def test_status_return_level_decides_which_instructions_are_answered(servo, sdk):
+    port, packet = sdk
+    servo.set_item("Status Return Level", 1)
+    assert packet.write4ByteTxRx(port, 1, 116, 2100)[0] == COMM_RX_TIMEOUT  # no status
+    assert servo.item("Goal Position") == 2100  # but executed
+    assert packet.read4ByteTxRx(port, 1, 116) == (2100, COMM_SUCCESS, 0)
+    servo.set_item("Status Return Level", 0)
+    assert packet.read4ByteTxRx(port, 1, 116)[1] == COMM_RX_TIMEOUT
+    assert packet.ping(port, 1) == (1020, COMM_SUCCESS, 0)  # PING is always answered
 
 
-def test_sync_write_and_sync_read_reach_the_servo_by_id(servo):
-    port = _PortHandler(servo.port, MARGIN_MS)
-    assert port.setBaudRate(57600)
-    packet = PacketHandler(2.0)
-    try:
-        writer = GroupSyncWrite(port, packet, 116, 4)
-        assert writer.addParam(1, list((2300).to_bytes(4, "little")))
-        assert writer.addParam(2, list((100).to_bytes(4, "little")))  # another servo's
-        assert writer.txPacket() == COMM_SUCCESS
-        reader = GroupSyncRead(port, packet, 116, 4)
-        assert reader.addParam(1)
-        assert reader.txRxPacket() == COMM_SUCCESS
-        assert reader.getData(1, 116, 4) == 2300
-    finally:
-        port.closePort()
+def test_sync_write_and_sync_read_reach_the_servo_by_id(servo, sdk):
+    port, packet = sdk
+    writer = GroupSyncWrite(port, packet, 116, 4)
+    assert writer.addParam(1, list((2300).to_bytes(4, "little")))
+    assert writer.addParam(2, list((100).to_bytes(4, "little")))  # another servo's
+    assert writer.txPacket() == COMM_SUCCESS
+    reader = GroupSyncRead(port, packet, 116, 4)
+    assert reader.addParam(1)
+    assert reader.txRxPacket() == COMM_SUCCESS
+    assert reader.getData(1, 116, 4) == 2300
 
 
-def test_reboot_clears_a_hardware_error_and_keeps_the_eeprom(servo):
-    port = _PortHandler(servo.port, MARGIN_MS)
-    assert port.setBaudRate(57600)
-    packet = PacketHandler(2.0)
-    try:
-        assert packet.write4ByteTxRx(port, 1, 48, 3000) == (COMM_SUCCESS, 0)
-        servo.inject_hardware_error(HW_OVERLOAD)
-        assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0x80)  # alert only
-        assert servo.item("Torque Enable") == 0  # held off
-        assert packet.reboot(port, 1) == (COMM_SUCCESS, 0x80)
-        assert packet.read1ByteTxRx(port, 1, 70) == (0, COMM_SUCCESS, 0)
-        assert packet.read4ByteTxRx(port, 1, 48) == (3000, COMM_SUCCESS, 0)
-        assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0)
-        assert servo.item("Torque Enable") == 1
-    finally:
-        port.closePort()
+def test_reboot_clears_a_hardware_error_and_keeps_the_eeprom(servo, sdk):
+    port, packet = sdk
+    assert packet.write4ByteTxRx(port, 1, 48, 3000) == (COMM_SUCCESS, 0)
+    servo.inject_hardware_error(HW_OVERLOAD)
+    assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0x80)  # alert only
+    assert servo.item("Torque Enable") == 0  # held off
+    assert packet.reboot(port, 1) == (COMM_SUCCESS, 0x80)
+    assert packet.read1ByteTxRx(port, 1, 70) == (0, COMM_SUCCESS, 0)
+    assert packet.read4ByteTxRx(port, 1, 48) == (3000, COMM_SUCCESS, 0)
+    assert packet.write1ByteTxRx(port, 1, 64, 1) == (COMM_SUCCESS, 0)
+    assert servo.item("Torque Enable") == 1
 
 
 def test_idle_samples_before_a_start_leave_the_torque_off(drive, servo):
@@ -269,24 +263,19 @@ def test_the_servo_refuses_a_goal_beyond_its_own_position_limits(drive, servo):
     assert servo.item("Goal Position") == 2048
 
 
-def test_the_sdk_sees_the_data_limit_error_in_the_status_packet(servo):
-    port = _PortHandler(servo.port, MARGIN_MS)
-    assert port.setBaudRate(57600)
-    try:
-        packet = PacketHandler(2.0)
-        result, error = packet.write1ByteTxRx(port, 1, 64, 2)
-        assert (result, error) == (COMM_SUCCESS, 0x04)  # beyond the item's range
-        result, error = packet.write4ByteTxRx(port, 1, 116, 4095 + 1)
-        assert (result, error) == (COMM_SUCCESS, ERR_DATA_LIMIT)  # position mode: the limits
-        servo.set_item("Max Position Limit", 3000)
-        result, error = packet.write4ByteTxRx(port, 1, 116, 3500)
-        assert (result, error) == (COMM_SUCCESS, ERR_DATA_LIMIT)
-        result, error = packet.write1ByteTxRx(port, 1, 64, 1)
-        assert (result, error) == (COMM_SUCCESS, 0)
-        result, error = packet.write4ByteTxRx(port, 1, 48, 4095)  # EEPROM with the torque on
-        assert (result, error) == (COMM_SUCCESS, 0x07)
-    finally:
-        port.closePort()
+def test_the_sdk_sees_the_data_limit_error_in_the_status_packet(servo, sdk):
+    port, packet = sdk
+    result, error = packet.write1ByteTxRx(port, 1, 64, 2)
+    assert (result, error) == (COMM_SUCCESS, 0x04)  # beyond the item's range
+    result, error = packet.write4ByteTxRx(port, 1, 116, 4095 + 1)
+    assert (result, error) == (COMM_SUCCESS, ERR_DATA_LIMIT)  # position mode: the limits
+    servo.set_item("Max Position Limit", 3000)
+    result, error = packet.write4ByteTxRx(port, 1, 116, 3500)
+    assert (result, error) == (COMM_SUCCESS, ERR_DATA_LIMIT)
+    result, error = packet.write1ByteTxRx(port, 1, 64, 1)
+    assert (result, error) == (COMM_SUCCESS, 0)
+    result, error = packet.write4ByteTxRx(port, 1, 48, 4095)  # EEPROM with the torque on
+    assert (result, error) == (COMM_SUCCESS, 0x07)
 
 
 def test_a_base_rate_beyond_the_profile_velocity_is_refused(drive):
