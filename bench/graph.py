@@ -51,6 +51,8 @@ NS = "/robochlam"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 NODE_PROCESS = "robochlam_nodes.ros.node_process"
 STATE_RUNNING = 2
+#: Virtual-rig parameters that set the gauge and camera rates.
+RATE_PARAMETERS = ("gauge_sample_rate_hz", "frame_rate_hz")
 SIMULATION = "virtual_rig"
 
 #: Subscribed topics: short name -> (topic, message module, type).
@@ -287,6 +289,17 @@ def params_file(case: GraphCase, work: Path) -> Path | None:
     return path
 
 
+def rate_parameter_notes(case: GraphCase, values: dict) -> list[str]:
+    """A note for each rate the virtual rig was asked for but has no parameter for."""
+    requested = {"gauge_sample_rate_hz": case.gauge_hz, "frame_rate_hz": case.camera_fps}
+    return [
+        f"{case.name}: the {SIMULATION} node declares no parameter {name}, so {value:g} was "
+        "asked for but its built-in default ran"
+        for name, value in requested.items()
+        if values.get(name) is None and not case.default_rates
+    ]
+
+
 def expected_nodes(case: GraphCase) -> set[str]:
     """The process names ``graph_processes`` finds once the case's graph is up."""
     if case.graph == "single-process":
@@ -340,6 +353,34 @@ class Meter:
                 self.running = _actuation_state(data) == STATE_RUNNING
 
         return on_message
+
+    def parameters(self, node: str, names: Sequence[str], timeout_s: float = 10.0) -> dict:
+        """Values of ``node``'s parameters (None for one it does not declare, or no answer).
+
+        One request per name: a node answers a request holding an undeclared name with no
+        values at all.
+        """
+        from rcl_interfaces.msg import ParameterType
+        from rcl_interfaces.srv import GetParameters
+
+        client = self.node.create_client(GetParameters, f"{node}/get_parameters")
+        out: dict[str, float | None] = dict.fromkeys(names)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout_s):
+                return out
+            for name in names:
+                future = client.call_async(GetParameters.Request(names=[name]))
+                end = time.monotonic() + timeout_s
+                while not future.done() and time.monotonic() < end:
+                    self.executor.spin_once(timeout_sec=0.05)
+                result = future.result() if future.done() else None
+                if result is not None and len(result.values) == 1:
+                    value = result.values[0]
+                    if value.type != ParameterType.PARAMETER_NOT_SET:
+                        out[name] = value.double_value
+            return out
+        finally:
+            self.node.destroy_client(client)
 
     def clear(self) -> None:
         for log in self.logs.values():
@@ -404,7 +445,8 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
                     f"{missing}, processes {sorted(graph_processes(proc.pid))}); log:\n"
                     f"{log_path.read_text()[-3000:]}")
             meter.spin_for(0.2)
-        progress(f"{case.name}: running; settling {args.settle:g} s")
+        rig_params = meter.parameters(f"{NS}/{SIMULATION}", RATE_PARAMETERS)
+        progress(f"{case.name}: running ({SIMULATION} {rig_params}); settling {args.settle:g} s")
         meter.spin_for(args.settle)
         procs = graph_processes(proc.pid)
         meter.clear()
@@ -460,6 +502,8 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         "machine_busy_percent": 100.0 * busy,
         "meter_cpu_percent": 100.0 * (own1 - own0) / elapsed,
         "exit_code": code,
+        "rig_parameters": rig_params,
+        "notes": rate_parameter_notes(case, rig_params),
     }
 
 
@@ -686,11 +730,12 @@ def main(argv: list[str] | None = None) -> int:
                 progress(f"{case.name}: starting")
                 row = run_case(case, args, work, env, meter)
                 row.update(label=args.label, date=date, quick=args.quick, commit=commit,
-                           notes=[*args.note, *(["--quick run"] if args.quick else [])])
+                           notes=[*args.note, *(["--quick run"] if args.quick else []),
+                                  *row["notes"]])
                 if _rate_note(row) != "as requested":
                     row["notes"].append(
-                        f"{case.name}: {_rate_note(row)} received (a rate the graph did not "
-                        "reach, or a parameter the virtual rig does not have)")
+                        f"{case.name}: {_rate_note(row)} received (the rates the graph reached "
+                        "on this machine at this load)")
                 progress(
                     f"{case.name}: CPU {row['cpu_total_percent']:.0f} % "
                     f"({_f(row['cpu_without_simulation_percent'], 0)} % without the simulation), "

@@ -73,6 +73,13 @@ def test_the_expected_processes_of_each_graph(graph):
     assert graph.expected_nodes(graph.GraphCase("single-process", 1000.0, 30.0)) == {"all nodes"}
 
 
+def test_a_rate_the_virtual_rig_has_no_parameter_for_is_noted(graph):
+    fast = graph.GraphCase("multi-process", 2000.0, 60.0)
+    notes = graph.rate_parameter_notes(fast, {"gauge_sample_rate_hz": None, "frame_rate_hz": 60.0})
+    assert len(notes) == 1 and "declares no parameter gauge_sample_rate_hz" in notes[0]
+    assert graph.rate_parameter_notes(graph.CASES[0], dict.fromkeys(graph.RATE_PARAMETERS)) == []
+
+
 def test_stamp_is_read_from_the_serialized_header(graph):
     msg = make("geometry_msgs/msg/WrenchStamped", header=header(1234.25, "swimmer_body"))
     assert graph.stamp_ns(serialize(msg)) == 1234_250_000_000
