@@ -6,6 +6,7 @@ Writes robochlam_nodes/robochlam_nodes/ehd/data/accuracy_map.json (the table the
 
     python bench/accuracy_map.py            # full map (about 3-4 min on one core)
     python bench/accuracy_map.py --quick    # coarse map (about 1 min)
+    python bench/accuracy_map.py --periodic-only   # re-measure only the periodic solver's tables
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ FULL = {
     "conv_lengths": [0.8, 1.5, 2.2, 3.11, 4.5, 6.0],
     "points": [11, 13, 17, 21, 25, 33],
     "steps": [12, 16, 24, 32, 48, 64, 96],
+    "periodic_amplitudes": [0.435, 0.814, 1.2],
+    "periodic_lengths": [0.8, 1.5, 1.73, 2.2, 3.11, 4.5, 6.0],
+    "periodic_points": [11, 13, 15, 17, 19, 21, 25, 33],
+    "periodic_harmonics": [4, 6, 8, 10, 12, 16],
 }
 QUICK = {
     "linear_amplitudes": [0.1, 0.435, 0.814, 1.2],
@@ -41,6 +46,10 @@ QUICK = {
     "conv_lengths": [0.8, 2.2, 6.0],
     "points": [13, 17, 21, 25, 33],
     "steps": [16, 24, 32, 48, 96],
+    "periodic_amplitudes": [0.435, 1.2],
+    "periodic_lengths": [0.8, 2.2, 6.0],
+    "periodic_points": [13, 17, 21, 25, 33],
+    "periodic_harmonics": [4, 8, 12, 16],
 }
 
 
@@ -193,9 +202,35 @@ def main(argv: list[str] | None = None) -> int:
         "--data", type=Path, default=accuracy.DATA_FILE, help="where to write the table JSON"
     )
     parser.add_argument("--results", type=Path, default=RESULTS, help="results directory")
+    parser.add_argument(
+        "--periodic-only",
+        action="store_true",
+        help="measure only the periodic solver's section and merge it into the existing table",
+    )
     args = parser.parse_args(argv)
     grid = QUICK if args.quick else FULL
     wall: dict[str, float] = {}
+    t0 = time.perf_counter()
+    per = accuracy.measure_periodic(
+        grid["periodic_amplitudes"],
+        grid["periodic_lengths"],
+        grid["periodic_points"],
+        grid["periodic_harmonics"],
+        on_step=Progress("periodic"),
+    )
+    wall["periodic"] = time.perf_counter() - t0
+    if args.periodic_only:
+        data = json.loads(args.data.read_text(encoding="utf-8"))
+        data["periodic"] = per
+        accuracy.AccuracyMap(data)  # validate before writing
+        args.data.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        saved = args.results / "accuracy_map.json"
+        old = json.loads(saved.read_text(encoding="utf-8")) if saved.exists() else {}
+        old.setdefault("wall_time_s", {})["periodic"] = wall["periodic"]
+        old["periodic"] = per
+        saved.write_text(json.dumps(old, indent=1) + "\n", encoding="utf-8")
+        sys.stderr.write(f"merged the periodic tables into {args.data} and {saved}\n")
+        return 0
     t0 = time.perf_counter()
     conv = accuracy.measure_convergence(
         grid["conv_amplitudes"],
@@ -218,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         "linear": lin,
         "convergence": conv,
         "cost": cost,
+        "periodic": per,
     }
     accuracy.AccuracyMap(data)  # validate before writing
     args.data.parent.mkdir(parents=True, exist_ok=True)

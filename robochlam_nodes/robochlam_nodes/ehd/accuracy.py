@@ -289,6 +289,118 @@ def measure_cost(
     }
 
 
+PERIODIC_REFERENCE_PHASES = 32
+"""Half-period samples of the periodic solver's references (harmonics up to 31)."""
+
+
+def measure_periodic(
+    amplitudes_rad: Sequence[float],
+    dimensionless_lengths: Sequence[float],
+    points: Sequence[int],
+    harmonics: Sequence[int],
+    cost_scene: Scene | None = None,
+    repeats: int = 5,
+    on_step: ProgressHook | None = None,
+) -> dict[str, Any]:
+    """Measure the periodic-orbit solver's discretization error and cost (:mod:`.periodic`).
+
+    For every scene: ``space_error[n] = |F(n, K_ref) / F(n_ref, K_ref) - 1|`` with
+    n_ref = :func:`space_reference_points` and K_ref = :data:`PERIODIC_REFERENCE_PHASES`, and
+    ``time_error[K] = |F(n_t, K) / F(n_t, K_ref) - 1|`` with n_t = :func:`time_reference_points`.
+    A solve that fails counts as error 1. ``cost_s[n][K]`` is the smallest CPU time of
+    ``repeats`` solves from the linear guess (as ``METHODS['periodic']`` runs) at
+    ``cost_scene`` (default a0 = 0.814, calL = 2.2); ``linear_cost_s`` the same for
+    ``METHODS['linear']``.
+
+    Args:
+        amplitudes_rad: a0 of the scenes [rad], increasing.
+        dimensionless_lengths: calL of the scenes, increasing.
+        points: Chebyshev node counts n.
+        harmonics: Half-period samples K (even).
+        cost_scene: Where the cost is measured.
+        repeats: Timed runs per pair.
+        on_step: Progress hook ``on_step(done, total)``.
+
+    Returns:
+        A JSON-ready dict (the ``periodic`` section of the accuracy map).
+    """
+    from robochlam_nodes.ehd import linear, periodic
+
+    amps = [float(a) for a in amplitudes_rad]
+    lens = [float(x) for x in dimensionless_lengths]
+    k_ref = PERIODIC_REFERENCE_PHASES
+    space = np.empty((len(amps), len(lens), len(points)))
+    timing = np.empty((len(amps), len(lens), len(harmonics)))
+    total = len(amps) * len(lens) * (2 + len(points) + len(harmonics)) + len(points) * len(
+        harmonics
+    )
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if on_step is not None:
+            on_step(done, total)
+
+    def force(scene: Scene, n: int, k: int) -> float:
+        return periodic.solve(scene, n, k).mean_force_n
+
+    def rel(scene: Scene, n: int, k: int, ref: float) -> float:
+        try:
+            return min(1.0, abs(force(scene, n, k) / ref - 1.0))
+        except ConvergenceError:
+            return 1.0
+
+    for i, a0 in enumerate(amps):
+        for j, ell in enumerate(lens):
+            scene = scene_at(a0, ell)
+            ref = force(scene, space_reference_points(ell), k_ref)
+            tick()
+            for m, n in enumerate(points):
+                space[i, j, m] = rel(scene, int(n), k_ref, ref)
+                tick()
+            n_t = time_reference_points(ell)
+            ref = force(scene, n_t, k_ref)
+            tick()
+            for m, k in enumerate(harmonics):
+                timing[i, j, m] = rel(scene, n_t, int(k), ref)
+                tick()
+    scene = scene_at(0.814, 2.2) if cost_scene is None else cost_scene
+    cost = np.empty((len(points), len(harmonics)))
+    for m, n in enumerate(points):
+        for l_, k in enumerate(harmonics):
+            cpu = []
+            for _ in range(repeats):
+                c0 = time.process_time()
+                try:
+                    periodic.solve(scene, int(n), int(k))
+                except ConvergenceError:
+                    pass
+                cpu.append(time.process_time() - c0)
+            cost[m, l_] = float(np.min(cpu))
+            tick()
+    cpu = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        linear.solve(scene)
+        cpu.append(time.process_time() - c0)
+    return {
+        "amplitudes_rad": amps,
+        "dimensionless_lengths": lens,
+        "points": [int(n) for n in points],
+        "harmonics": [int(k) for k in harmonics],
+        "reference_harmonics": k_ref,
+        "space_reference_points": {str(x): space_reference_points(x) for x in lens},
+        "time_reference_points": {str(x): time_reference_points(x) for x in lens},
+        "space_error": space.tolist(),
+        "time_error": timing.tolist(),
+        "cost_amplitude_rad": scene.actuation.amplitude_rad,
+        "cost_dimensionless_length": scene.dimensionless_length,
+        "cost_s": cost.tolist(),
+        "linear_cost_s": float(np.min(cpu)),
+    }
+
+
 def _bracket(grid: np.ndarray, value: float) -> tuple[int, int, bool]:
     """Indices of the grid points around ``value`` (the two edge ones outside), and outside?"""
     if value < grid[0]:
@@ -340,6 +452,12 @@ class AccuracyMap:
                 if n not in cost_points or s not in cost_steps:
                     raise ModelError(f"accuracy map has no cost for n = {n}, S = {s}")
                 self._cost[k, m] = cost_s[cost_points.index(n), cost_steps.index(s)]
+
+        self._periodic: dict[str, np.ndarray] | None = None
+        self._linear_cost = math.inf
+        if "periodic" in data:
+            self._periodic = _periodic_tables(data["periodic"])
+            self._linear_cost = float(data["periodic"].get("linear_cost_s", math.inf))
 
     @classmethod
     def load(cls, path: Path = DATA_FILE) -> AccuracyMap:
@@ -425,6 +543,106 @@ class AccuracyMap:
         return int(self._points[k]), int(self._steps[m]), float(min(1.0, err[k, m]))
 
 
+    def linear_cost(self) -> float:
+        """Measured cost [s] of METHODS['linear'] (inf when not measured)."""
+        return self._linear_cost
+
+    def nonlinear_cost(self, n_points: int, steps_per_period: int) -> float:
+        """Measured cost [s] of a nonlinear run at a table resolution (inf elsewhere)."""
+        k = np.nonzero(self._points == n_points)[0]
+        m = np.nonzero(self._steps == steps_per_period)[0]
+        if k.size == 0 or m.size == 0:
+            return math.inf
+        return float(self._cost[k[0], m[0]])
+
+    def _periodic_local(self, a0: float, ell: float) -> tuple[np.ndarray, np.ndarray, float]:
+        tab = self._periodic
+        if tab is None:
+            raise ModelError("the accuracy map has no periodic-solver tables")
+        i0, i1, _ = _bracket(tab["a"], a0)
+        if a0 < tab["a"][0]:
+            i0, i1 = 0, 0
+        j0, j1, outside = _bracket(tab["l"], ell)
+        space = tab["space"][i0 : i1 + 1, j0 : j1 + 1].max(axis=(0, 1))
+        timing = tab["time"][i0 : i1 + 1, j0 : j1 + 1].max(axis=(0, 1))
+        factor = _OUTSIDE_CALL_FACTOR if (outside or a0 > tab["a"][-1]) else 1.0
+        return space, timing, factor
+
+    def periodic_error(
+        self, n_points: int, n_harmonics: int, amplitude_rad: float, dimensionless_length: float
+    ) -> float:
+        """Estimated relative discretization error of the periodic solver at (n, K).
+
+        Off-table resolutions use the next coarser entries; below the table the answer is 1.
+        """
+        a0 = _check("amplitude_rad", amplitude_rad, allow_zero=True)
+        ell = _check("dimensionless_length", dimensionless_length)
+        tab = self._periodic
+        if tab is None:
+            raise ModelError("the accuracy map has no periodic-solver tables")
+        ks = np.nonzero(tab["points"] <= n_points)[0]
+        ms = np.nonzero(tab["harmonics"] <= n_harmonics)[0]
+        if ks.size == 0 or ms.size == 0:
+            return 1.0
+        space, timing, factor = self._periodic_local(a0, ell)
+        return float(min(1.0, factor * (space[ks[-1]] + timing[ms[-1]])))
+
+    def periodic_resolution(
+        self, tolerance: float, amplitude_rad: float, dimensionless_length: float
+    ) -> tuple[int, int, float, float]:
+        """Cheapest (n_points, n_harmonics) of the periodic solver within tolerance.
+
+        Returns:
+            (n_points, K, estimated relative error, measured cost [s]); when no resolution
+            meets the tolerance, the most accurate one with its (larger) error.
+        """
+        tol = _check("tolerance", tolerance)
+        a0 = _check("amplitude_rad", amplitude_rad, allow_zero=True)
+        ell = _check("dimensionless_length", dimensionless_length)
+        space, timing, factor = self._periodic_local(a0, ell)
+        tab = self._periodic
+        assert tab is not None
+        err = factor * (space[:, None] + timing[None, :])
+        ok = err <= tol
+        if np.any(ok):
+            k, m = np.unravel_index(int(np.argmin(np.where(ok, tab["cost"], np.inf))), err.shape)
+        else:
+            k, m = np.unravel_index(int(np.argmin(err)), err.shape)
+        return (
+            int(tab["points"][k]),
+            int(tab["harmonics"][m]),
+            float(min(1.0, err[k, m])),
+            float(tab["cost"][k, m]),
+        )
+
+
+def _periodic_tables(section: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The periodic section of the map as arrays, validated."""
+    try:
+        tab = {
+            "a": np.asarray(section["amplitudes_rad"], dtype=float),
+            "l": np.asarray(section["dimensionless_lengths"], dtype=float),
+            "points": np.asarray(section["points"], dtype=int),
+            "harmonics": np.asarray(section["harmonics"], dtype=int),
+            "space": np.asarray(section["space_error"], dtype=float),
+            "time": np.asarray(section["time_error"], dtype=float),
+            "cost": np.asarray(section["cost_s"], dtype=float),
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"malformed accuracy map (periodic): {exc}") from None
+    na, nl = tab["a"].size, tab["l"].size
+    if (
+        tab["space"].shape != (na, nl, tab["points"].size)
+        or tab["time"].shape != (na, nl, tab["harmonics"].size)
+        or tab["cost"].shape != (tab["points"].size, tab["harmonics"].size)
+    ):
+        raise ModelError("malformed accuracy map (periodic): table shapes do not match")
+    for key in ("space", "time", "cost"):
+        if not (np.all(np.isfinite(tab[key])) and np.all(tab[key] >= 0.0)):
+            raise ModelError("malformed accuracy map (periodic): values must be finite, >= 0")
+    return tab
+
+
 def _check(name: str, value: float, allow_zero: bool = False) -> float:
     value = float(value)
     if not math.isfinite(value) or value < 0.0 or (value == 0.0 and not allow_zero):
@@ -494,3 +712,35 @@ def nonlinear_error(
     """Estimated relative discretization error of a resolution (AccuracyMap.nonlinear_error)."""
     table = _table()
     return table.nonlinear_error(n_points, steps_per_period, amplitude_rad, dimensionless_length)
+
+
+def periodic_resolution(
+    tolerance: float, amplitude_rad: float, dimensionless_length: float
+) -> tuple[int, int, float, float]:
+    """Cheapest measured periodic-solver resolution within a relative tolerance.
+
+    Returns:
+        (n_points, K half-period samples, estimated relative error, measured cost [s]).
+
+    Raises:
+        ValueError: For non-finite or out-of-range arguments.
+        ModelError: If the measured table is missing or malformed.
+    """
+    return _table().periodic_resolution(tolerance, amplitude_rad, dimensionless_length)
+
+
+def periodic_error(
+    n_points: int, n_harmonics: int, amplitude_rad: float, dimensionless_length: float
+) -> float:
+    """Estimated relative error of the periodic solver at (n, K) (AccuracyMap.periodic_error)."""
+    return _table().periodic_error(n_points, n_harmonics, amplitude_rad, dimensionless_length)
+
+
+def linear_cost() -> float:
+    """Measured cost [s] of METHODS['linear'] (inf when the map has none)."""
+    return _table().linear_cost()
+
+
+def nonlinear_cost(n_points: int, steps_per_period: int) -> float:
+    """Measured cost [s] of a nonlinear run at a table resolution (inf elsewhere)."""
+    return _table().nonlinear_cost(n_points, steps_per_period)

@@ -1,30 +1,37 @@
-"""The method table, ``predict`` and the ``auto`` choice.
+"""The method registry, ``predict`` and the ``auto`` choice.
 
-Every entry of :data:`METHODS` is called as ``METHODS[name](scene, on_step=None, **options)``
-and returns a :class:`~robochlam_nodes.ehd.prediction.Prediction` whose ``error_estimate`` is
-the estimated relative error of the mean force against the converged nonlinear (eqs. 5-6)
-solution of resistive-force theory:
+Every entry of :data:`METHODS` is a :class:`Method`: the function (called as
+``METHODS[name](scene, on_step=None, **options)``, returning a
+:class:`~robochlam_nodes.ehd.prediction.Prediction` whose ``error_estimate`` is the estimated
+relative error of the mean force against the converged nonlinear (eqs. 5-6) solution of
+resistive-force theory), what it needs from the scene, whether it steps in time, whether it may
+fail to converge (then ``predict`` falls back to ``linear``), and its error estimate for
+``auto`` (``estimate(scene, tolerance) -> Candidate(options, error, cost_s)``). Adding a method
+is one entry; :func:`choose` has no special case by name.
 
 * ``linear``: closed form (:mod:`.linear`); error = the measured small-slope model error
   ``accuracy.linear_relative_error(a0, calL)``.
 * ``linear-fd``: time-stepped small-slope equation (:mod:`.linear_fd`); error = the model error
   plus its own discretization error (measured against the closed form). It is never more
-  accurate than ``linear``, so ``auto`` does not pick it; it exists for transients and checks.
+  accurate than ``linear``, so it offers ``auto`` no estimate; it exists for transients and
+  checks.
 * ``nonlinear``: eqs. 5-6 stepped to periodic steady state (:mod:`.nonlinear`); error = the
   largest of the tabulated discretization error of the chosen resolution
   (``accuracy.nonlinear_resolution``), the disagreement of its two force forms and its
   period-to-period change.
+* ``periodic``: eqs. 5-6, the periodic orbit solved directly by Newton, spectral in time and
+  arc length (:mod:`.periodic`); error = the tabulated discretization error of the resolution
+  (``accuracy.periodic_resolution``) or the force-form disagreement, whichever is larger.
 
-``auto`` takes the cheapest method whose estimate is within the tolerance: ``linear`` when the
-small-slope model error at (a0, calL) is small enough (small amplitudes), else ``nonlinear``
-at the cheapest resolution meeting the tolerance. The estimates come from the measured tables
+``auto`` takes the cheapest candidate (measured costs of the accuracy map) whose estimate is
+within the tolerance, else the most accurate one. The estimates come from the measured tables
 of :mod:`.accuracy`, not from a rule of thumb.
 
 All methods predict the periodic steady state. Transients from rest are stepped with
 :func:`robochlam_nodes.ehd.linear_fd.simulate` (small slopes) or
 :class:`robochlam_nodes.ehd.nonlinear.NonlinearTail`.
 
-Failures of a time-stepping method (:class:`~robochlam_nodes.ehd.errors.ConvergenceError`,
+Failures of a method that may fail (:class:`~robochlam_nodes.ehd.errors.ConvergenceError`,
 floating-point errors, non-finite values) make :func:`predict` fall back to ``linear``, with
 ``converged=False`` and the reason in ``message``; a Prediction never holds NaN.
 """
@@ -34,6 +41,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -227,14 +235,190 @@ def _nonlinear_method(
     )
 
 
-METHODS: dict[str, Callable[..., Prediction]] = {
-    "linear": _linear_method,
-    "linear-fd": _linear_fd_method,
-    "nonlinear": _nonlinear_method,
-}
-"""Registered methods, cheapest first."""
+def _periodic_method(
+    scene: Scene,
+    on_step: ProgressHook | None = None,
+    n_points: int | None = None,
+    n_harmonics: int | None = None,
+    tolerance: float = DEFAULT_TOLERANCE,
+    n_phases: int | None = None,
+    initial: Any = None,
+) -> Prediction:
+    """METHODS['periodic']: eqs. 5-6, periodic orbit solved directly (:mod:`.periodic`).
 
-_TIME_STEPPING = ("linear-fd", "nonlinear")
+    ``n_points`` Chebyshev nodes and ``n_harmonics`` half-period Fourier samples K (psi holds
+    the odd harmonics 1..K-1); without them the resolution comes from
+    ``accuracy.periodic_resolution(tolerance, a0, calL)``. Error estimate: the largest of the
+    tabulated discretization error of that resolution and the disagreement of the two force
+    forms. ``n_phases`` is accepted for symmetry (the output is resampled to >= 64 phases);
+    ``initial`` is a neighbouring :class:`~robochlam_nodes.ehd.periodic.PeriodicOrbit`.
+    """
+    from robochlam_nodes.ehd import periodic
+
+    del n_phases
+    start = time.perf_counter()
+    if scene.force_scale_n == 0.0:
+        raise ModelError("calF is undefined for isotropic drag (xi_perp == xi_par)")
+    a0 = scene.actuation.amplitude_rad
+    ell = scene.dimensionless_length
+    table_error = 0.0
+    source = "given"
+    acc = None
+    try:
+        acc = _accuracy()
+    except ModelError:
+        source = "given; no accuracy map"
+    if n_points is None or n_harmonics is None:
+        if acc is not None and hasattr(acc, "periodic_resolution"):
+            pts, harm, table_error, _ = acc.periodic_resolution(tolerance, a0, ell)
+            source = "from the accuracy map"
+        else:
+            pts, harm = periodic.DEFAULT_POINTS, periodic.DEFAULT_PHASES
+            source = "default (accuracy map unavailable)"
+        n_points = int(pts) if n_points is None else n_points
+        n_harmonics = int(harm) if n_harmonics is None else n_harmonics
+    elif acc is not None and hasattr(acc, "periodic_error"):
+        table_error = float(acc.periodic_error(n_points, n_harmonics, a0, ell))
+        source = "given; error from the accuracy map"
+    sol = periodic.solve(scene, n_points, n_harmonics, initial=initial, on_step=on_step)
+    mean = float(sol.mean_force_n)
+    forms = abs(float(np.mean(sol.thrust_drag_n)) - mean) / max(abs(mean), 1e-300)
+    return Prediction(
+        method="periodic",
+        mean_force_n=mean,
+        dimensionless_length=ell,
+        dimensionless_force=scene.dimensionless_force(mean),
+        compute_time_s=time.perf_counter() - start,
+        error_estimate=max(float(table_error), forms),
+        converged=True,
+        message=(
+            f"N = {n_points}, K = {n_harmonics} half-period samples ({source}); periodic orbit "
+            f"in {sol.newton_iterations} Newton iterations; force forms differ by {forms:.1e}"
+        ),
+        **_spectral_resample(sol.phases_rad, sol.thrust_base_n, sol.s_m, sol.x_m, sol.y_m),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Candidate:
+    """What a method offers ``auto`` for one scene and tolerance.
+
+    Attributes:
+        options: Keyword options the method is called with.
+        error: Its estimated relative error of the mean force (>= 0).
+        cost_s: Its estimated compute time [s] (measured tables).
+    """
+
+    options: dict[str, Any]
+    error: float
+    cost_s: float
+
+
+Estimator = Callable[[Scene, float], "Candidate | None"]
+
+
+@dataclass(frozen=True, slots=True)
+class Method:
+    """One registered method: everything ``predict`` and ``auto`` need to know about it.
+
+    Attributes:
+        function: ``function(scene, on_step=None, **options) -> Prediction``.
+        needs: Names of Scene attributes that must be present and not None (e.g. a wall
+            geometry); a scene without them is not offered to the method.
+        steps_in_time: True for methods that integrate a transient to steady state.
+        may_fail: True when the method can fail to converge (time stepping, Newton):
+            ``predict`` then falls back to ``linear`` instead of raising.
+        estimate: ``estimate(scene, tolerance) -> Candidate | None`` for ``auto`` (None, or
+            an estimator returning None: ``auto`` never picks it).
+        takes_tolerance: ``predict`` passes its ``tolerance`` to the method (resolution choice).
+    """
+
+    function: Callable[..., Prediction]
+    needs: tuple[str, ...] = ()
+    steps_in_time: bool = False
+    may_fail: bool = False
+    estimate: Estimator | None = None
+    takes_tolerance: bool = False
+
+    def __call__(
+        self, scene: Scene, on_step: ProgressHook | None = None, **options: Any
+    ) -> Prediction:
+        """Run the method: ``function(scene, on_step=on_step, **options)``."""
+        return self.function(scene, on_step=on_step, **options)
+
+    def missing(self, scene: Scene) -> list[str]:
+        """The needs the scene does not provide."""
+        return [need for need in self.needs if getattr(scene, need, None) is None]
+
+
+def _cost(acc: Any, name: str, *args: Any) -> float:
+    """A measured cost from the accuracy map, or inf when it has none."""
+    lookup = getattr(acc, name, None)
+    if lookup is None:
+        return math.inf
+    try:
+        return float(lookup(*args))
+    except (ModelError, ValueError):
+        return math.inf
+
+
+def _estimate_linear(scene: Scene, tolerance: float) -> Candidate:
+    acc = _accuracy()
+    a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
+    err = float(acc.linear_relative_error(a0, ell))
+    return Candidate({}, err, _cost(acc, "linear_cost"))
+
+
+def _estimate_nonlinear(scene: Scene, tolerance: float) -> Candidate:
+    acc = _accuracy()
+    pts, steps, err = acc.nonlinear_resolution(
+        tolerance, scene.actuation.amplitude_rad, scene.dimensionless_length
+    )
+    options = {"n_points": int(pts), "steps_per_period": int(steps), "tolerance": tolerance}
+    return Candidate(options, float(err), _cost(acc, "nonlinear_cost", int(pts), int(steps)))
+
+
+def _estimate_periodic(scene: Scene, tolerance: float) -> Candidate | None:
+    acc = _accuracy()
+    lookup = getattr(acc, "periodic_resolution", None)
+    if lookup is None:
+        return None
+    a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
+    pts, harm, err, cost = lookup(tolerance, a0, ell)
+    options = {"n_points": int(pts), "n_harmonics": int(harm), "tolerance": tolerance}
+    return Candidate(options, float(err), float(cost))
+
+
+METHODS: dict[str, Method | Callable[..., Prediction]] = {
+    "linear": Method(_linear_method, estimate=_estimate_linear),
+    "linear-fd": Method(_linear_fd_method, steps_in_time=True, may_fail=True),
+    "nonlinear": Method(
+        _nonlinear_method,
+        steps_in_time=True,
+        may_fail=True,
+        estimate=_estimate_nonlinear,
+        takes_tolerance=True,
+    ),
+    "periodic": Method(
+        _periodic_method, may_fail=True, estimate=_estimate_periodic, takes_tolerance=True
+    ),
+}
+"""Registered methods. An entry is a :class:`Method`; a bare function
+``f(scene, on_step=None, **options) -> Prediction`` is accepted as ``Method(f)`` (named
+explicitly only, never picked by ``auto``, no fall-back). ``auto`` ranks by estimated cost,
+not by this order."""
+
+
+def entry(name: str) -> Method:
+    """The registered :class:`Method` of a name (a bare function is wrapped as ``Method(f)``).
+
+    Raises:
+        ModelError: For an unknown name.
+    """
+    value = METHODS.get(name)
+    if value is None:
+        raise _unknown(name)
+    return value if isinstance(value, Method) else Method(value)
 
 
 def method_names() -> list[str]:
@@ -249,7 +433,10 @@ def _unknown(name: str) -> ModelError:
 
 
 def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dict[str, Any], float]:
-    """The ``auto`` choice: cheapest method whose estimated error is within ``tolerance``.
+    """The ``auto`` choice: cheapest registered method whose estimated error is within tolerance.
+
+    Every entry with an ``estimate`` and whose ``needs`` the scene provides is asked for a
+    :class:`Candidate`; the cheapest within ``tolerance`` wins (ties: registration order).
 
     Args:
         scene: The scene (a0 and calL matter).
@@ -263,17 +450,22 @@ def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dic
         ModelError: If the accuracy map is unavailable.
     """
     tol = _check_tolerance(tolerance)
-    acc = _accuracy()
-    a0 = scene.actuation.amplitude_rad
-    ell = scene.dimensionless_length
-    lin_err = float(acc.linear_relative_error(a0, ell))
-    if lin_err <= tol:
-        return "linear", {}, lin_err
-    pts, steps, nl_err = acc.nonlinear_resolution(tol, a0, ell)
-    options = {"n_points": int(pts), "steps_per_period": int(steps), "tolerance": tol}
-    if float(nl_err) <= lin_err:
-        return "nonlinear", options, float(nl_err)
-    return "linear", {}, lin_err
+    candidates: list[tuple[str, Candidate]] = []
+    for name in METHODS:
+        method = entry(name)
+        if method.estimate is None or method.missing(scene):
+            continue
+        cand = method.estimate(scene, tol)
+        if cand is not None:
+            candidates.append((name, cand))
+    if not candidates:
+        raise ModelError("no registered method offers an error estimate for this scene")
+    within = [(c.cost_s, i) for i, (_, c) in enumerate(candidates) if c.error <= tol]
+    if within:
+        best = candidates[min(within)[1]]
+    else:
+        best = min(candidates, key=lambda item: item[1].error)
+    return best[0], dict(best[1].options), float(best[1].error)
 
 
 def _check_tolerance(tolerance: float) -> float:
@@ -324,18 +516,20 @@ def predict(
             f"auto: {name} (estimated error {estimate:.2e}"
             f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}); "
         )
-    elif method in METHODS:
-        name = method
-        if name == "nonlinear":
-            options.setdefault("tolerance", tol)
     else:
-        raise _unknown(method)
+        name = method
+        if entry(name).takes_tolerance:
+            options.setdefault("tolerance", tol)
+    chosen_method = entry(name)
+    missing = chosen_method.missing(scene)
+    if missing:
+        raise ModelError(f"method {name!r} needs {', '.join(missing)}, which the scene lacks")
     try:
-        pred = METHODS[name](scene, on_step=on_step, **options)
+        pred = chosen_method(scene, on_step=on_step, **options)
     except (ConvergenceError, FloatingPointError, np.linalg.LinAlgError) as exc:
-        if name not in _TIME_STEPPING:
+        if not chosen_method.may_fail:
             raise
-        fallback = METHODS["linear"](scene)
+        fallback = entry("linear")(scene)
         return _with(
             fallback,
             converged=False,

@@ -41,7 +41,9 @@ def spy_nonlinear(monkeypatch):
         pred = linear.solve(scene, n_points=11, n_phases=8)
         return dataclasses.replace(pred, method="nonlinear", error_estimate=0.002)
 
-    monkeypatch.setitem(methods.METHODS, "nonlinear", fake)
+    monkeypatch.setitem(
+        methods.METHODS, "nonlinear", dataclasses.replace(methods.entry("nonlinear"), function=fake)
+    )
     return seen
 
 
@@ -49,13 +51,14 @@ def test_unknown_method_names_registered_ones():
     with pytest.raises(ModelError) as info:
         methods.predict(paper_scene(), method="spectral")
     assert str(info.value) == (
-        "unknown method 'spectral'; registered methods are: auto, linear, linear-fd, nonlinear"
+        "unknown method 'spectral'; registered methods are: auto, linear, linear-fd, nonlinear, "
+        "periodic"
     )
 
 
-def test_method_table_holds_the_three_methods_cheapest_first():
-    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear"]
-    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear"]
+def test_method_table_holds_the_four_methods():
+    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear", "periodic"]
+    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear", "periodic"]
 
 
 def test_auto_picks_linear_when_its_measured_error_is_within_tolerance(monkeypatch):
@@ -197,7 +200,8 @@ def test_linear_errors_are_not_swallowed(monkeypatch):
 
 def test_auto_with_the_measured_accuracy_map():
     # Integration with ehd.accuracy (measured table): small amplitude -> linear; the paper's
-    # a0 = 0.435 is about 2.5 % off in the linear theory -> nonlinear at 1 %, linear at 5 %.
+    # a0 = 0.435 is about 2.5 % off in the linear theory -> the periodic-orbit solver (the
+    # cheapest nonlinear method) at 1 %, linear at 5 %.
     accuracy = pytest.importorskip("robochlam_nodes.ehd.accuracy")
     small = methods.predict(paper_scene(1.31, 0.1))
     assert small.method == "linear"
@@ -207,7 +211,7 @@ def test_auto_with_the_measured_accuracy_map():
     assert small.error_estimate < 0.01
     paper = paper_scene(1.31, 0.435)
     strict = methods.predict(paper, tolerance=0.01)
-    assert strict.method == "nonlinear" and strict.converged
+    assert strict.method == "periodic" and strict.converged
     assert strict.error_estimate <= 0.01
     loose = methods.predict(paper, tolerance=0.05)
     assert loose.method == "linear"
