@@ -9,9 +9,16 @@ linear-fd schemes over (dt, ds); and the throughput / latency of the closed-form
 The PyElastica peer is included when bench/pyelastica_peer.py exists (function
 ``run_pyelastica(scene, n_elements, dt_s) -> (mean_force_n, compute_time_s)``).
 
+Also measured: the periodic-orbit solver (:mod:`robochlam_nodes.ehd.periodic`) at every scene
+and resolution (N nodes, K half-period samples), its goals (<= 5 ms for 1e-4 at the paper's
+scenes, the Fig. 2 nonlinear curves of 200 calL points at a0 = 0.435 and 0.814 in <= 1 s,
+>= 1000x PyElastica at equal error). ``--reuse-peer`` takes the PyElastica rows from the
+committed bench/results/model.json instead of running PyElastica again (it needs numba and
+takes minutes; its rows do not depend on our solvers).
+
 Writes bench/results/model.{md,json,png} and bench/results/model_stability.png.
 
-    taskset -c 1 python bench/model.py [--quick]
+    taskset -c 1 python bench/model.py [--quick] [--reuse-peer]
 """
 
 from __future__ import annotations
@@ -29,12 +36,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+# One BLAS thread: the solvers' matrices are small, and threads only contend on a shared machine.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "robochlam_nodes"))
 
-from robochlam_nodes.ehd import linear, linear_fd, methods, nonlinear  # noqa: E402
+from robochlam_nodes.ehd import linear, linear_fd, methods, nonlinear, periodic  # noqa: E402
 from robochlam_nodes.ehd.errors import ConvergenceError  # noqa: E402
 from robochlam_nodes.ehd.scene import Scene, paper_scene  # noqa: E402
 
@@ -51,6 +61,10 @@ GOAL_SCENE = "a0=0.814 calL=2.20"
 FULL = {
     "fd": [(20, 32), (40, 64), (80, 128), (160, 256)],
     "nonlinear": [(10, 12), (13, 16), (17, 24), (21, 24), (25, 32), (33, 48)],
+    "periodic": [(11, 4), (13, 4), (15, 4), (17, 4), (19, 4), (21, 6), (25, 8), (33, 12)],
+    "curve_resolution": (21, 4),
+    "curve_points": 200,
+    "curve_range": (0.5, 5.0),
     "reference": (41, 192),
     "check": (33, 128),
     "peer": [20],
@@ -65,6 +79,7 @@ QUICK = {
     **FULL,
     "fd": [(20, 32), (40, 64), (80, 128)],
     "nonlinear": [(10, 12), (17, 24), (25, 32)],
+    "periodic": [(13, 4), (17, 4), (21, 6)],
     "reference": (33, 128),
     "check": (25, 96),
     "peer": [10],
@@ -81,14 +96,18 @@ def progress(msg: str) -> None:
 
 
 def median_time(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    """Median wall time of ``fn()`` over ``repeats`` calls, and the last result."""
+    """Cost of ``fn()``: the smallest CPU time over ``repeats`` calls, and the last result.
+
+    CPU time, not wall time: the machine is shared, and other load inflates wall times by
+    up to an order of magnitude (the load average is recorded with the results).
+    """
     times = []
     out = None
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         out = fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), out
+        times.append(time.process_time() - start)
+    return min(times), out
 
 
 def load_peer() -> tuple[Any, str]:
@@ -171,13 +190,29 @@ def bench_scene(name: str, scene: Scene, cfg: dict, peer: Any) -> dict:
                      "dt_s": period / k, "cost_s": t, "mean_force_n": sol.mean_force_n,
                      "error": rel(sol.mean_force_n, ref),
                      "discretization_error": rel(sol.mean_force_n, ref)})
+    for n, k in cfg["periodic"]:
+        progress(f"{name}: periodic N={n} K={k}")
+        t, sol = median_time(lambda n=n, k=k: periodic.solve(scene, n, k), max(reps, 9))
+        rows.append({"method": "periodic", "resolution": f"N={n}, K={k}", "n_points": n,
+                     "dt_s": None, "cost_s": t, "mean_force_n": sol.mean_force_n,
+                     "error": rel(sol.mean_force_n, ref),
+                     "discretization_error": rel(sol.mean_force_n, ref)})
+    for tol in (1e-4,):
+        t_auto, pred = median_time(lambda tol=tol: methods.predict(scene, tolerance=tol), reps)
+        rows.append({"method": f"auto -> {pred.method}",
+                     "resolution": f"auto (tol {tol:g}, estimate {pred.error_estimate:.1e})",
+                     "n_points": None, "dt_s": None, "cost_s": t_auto,
+                     "mean_force_n": pred.mean_force_n, "error": rel(pred.mean_force_n, ref),
+                     "discretization_error": None, "estimate": pred.error_estimate})
     t_auto, pred = median_time(lambda: methods.predict(scene), reps)
     rows.append({"method": f"auto -> {pred.method}",
                  "resolution": f"auto (tol 1 %, estimate {pred.error_estimate:.1e})",
                  "n_points": None, "dt_s": None, "cost_s": t_auto,
                  "mean_force_n": pred.mean_force_n, "error": rel(pred.mean_force_n, ref),
                  "discretization_error": None, "estimate": pred.error_estimate})
-    if peer is None:
+    if isinstance(peer, dict):
+        rows.extend(dict(r, reused=True) for r in peer.get(name, []))
+    elif peer is None:
         rows.append({"method": "PyElastica", "resolution": "peer not available",
                      "n_points": None, "dt_s": None, "cost_s": None, "mean_force_n": None,
                      "error": None, "discretization_error": None})
@@ -262,7 +297,7 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(2, 3, figsize=(15, 9))
     styles = {"linear": ("k", "*"), "linear-fd (crank-nicolson)": ("tab:blue", "o"),
               "linear-fd (bdf2)": ("tab:cyan", "s"), "nonlinear": ("tab:red", "D"),
-              "PyElastica": ("tab:green", "^")}
+              "periodic": ("tab:purple", "v"), "PyElastica": ("tab:green", "^")}
     for ax, res in zip(axes.flat, results, strict=False):
         for method, (color, marker) in styles.items():
             rows = [r for r in res["rows"] if r["method"] == method and r["cost_s"] is not None]
@@ -335,8 +370,8 @@ def write_markdown(report: dict, path: Path) -> None:
     lines = ["# Model benchmark", "",
              f"Run {report['started_utc']} UTC on {report['machine']}; affinity "
              f"{report['affinity']}; load average at start {report['load_average']}. "
-             f"Total {report['total_s']:.0f} s. Medians of {report['repeats']} runs "
-             "(closed form: 50+).", "",
+             f"Total {report['total_s']:.0f} s. Cost = smallest CPU time of {report['repeats']} "
+             "runs (closed form: 50+; periodic: 9+; PyElastica: one run), one BLAS thread.", "",
              "Error = |<F> - <F>_ref| / |<F>_ref| against the converged nonlinear solution "
              "(eqs. 5-6) of the same scene; 'discretization' = against the method's own "
              "converged limit (closed form for linear-fd, the reference for nonlinear). "
@@ -353,7 +388,19 @@ def write_markdown(report: dict, path: Path) -> None:
               f"{tp['full_linear_prediction_s'] * 1e6:.0f} us | |", ""]
     g = report["goals"]
     lines += ["## Goals", "", f"- nonlinear within 0.5 % at {GOAL_SCENE}: {g['nonlinear_goal']}",
-              f"- PyElastica comparison: {g['peer_goal']}", ""]
+              f"- PyElastica comparison: {g['peer_goal']}"]
+    lines += ["- periodic within 1e-4 (goal <= 5 ms): " + "; ".join(g.get("periodic_goal", []))]
+    lines += ["- periodic vs PyElastica at equal or better error (goal >= 1000x): "
+              + ("; ".join(g.get("periodic_peer", [])) or "no PyElastica rows")]
+    c = report.get("fig2")
+    if c:
+        errs = ", ".join(f"a0={a}: {v['max_relative_error']:.1e}" for a, v in c["curves"].items())
+        lines += [f"- Fig. 2 nonlinear curves, {c['points']} calL points in "
+                  f"[{c['range'][0]}, {c['range'][1]}] at a0 = 0.435 and 0.814 (periodic "
+                  f"N={c['n_points']}, K={c['n_harmonics']}, continuation): {c['wall_s']:.2f} s "
+                  f"wall, {c['cpu_s']:.2f} s CPU for both (goal <= 1 s); largest calF error vs "
+                  f"N=33, K=16: {errs}"]
+    lines += [""]
     for res in report["scenes"]:
         r = res["reference"]
         lines += [f"## {res['scene']} (calL = {res['calL']:.3f})", "",
@@ -420,7 +467,58 @@ def goals(results: list[dict]) -> dict:
                 parts.append(f"PyElastica {p['resolution']}: error {p['error']:.1e} in "
                              f"{p['cost_s']:.2f} s (no nonlinear row as accurate)")
         peer_text = "; ".join(parts)
-    return {"nonlinear_goal": text, "peer_goal": peer_text}
+    return {"nonlinear_goal": text, "peer_goal": peer_text, **periodic_goals(results)}
+
+
+def periodic_goals(results: list[dict]) -> dict:
+    """The periodic solver's goals: 1e-4 in <= 5 ms per scene, >= 1000x PyElastica."""
+    per_scene = []
+    for res in results:
+        ok = [r for r in res["rows"] if r["method"] == "periodic" and r["error"] <= 1e-4]
+        if ok:
+            best = min(ok, key=lambda r: r["cost_s"])
+            per_scene.append(f"{res['scene']}: {best['resolution']}, error {best['error']:.1e} "
+                             f"in {best['cost_s'] * 1e3:.2f} ms")
+        else:
+            per_scene.append(f"{res['scene']}: no periodic row within 1e-4")
+    ratios = []
+    for res in results:
+        for p in (r for r in res["rows"] if r["method"] == "PyElastica" and r["cost_s"]):
+            ours = [r for r in res["rows"] if r["method"] == "periodic"
+                    and r["error"] <= p["error"]]
+            if ours:
+                o = min(ours, key=lambda r: r["cost_s"])
+                ratios.append(f"{res['scene']}, PyElastica {p['resolution']} (error "
+                              f"{p['error']:.1e}, {p['cost_s']:.2f} s) vs periodic "
+                              f"{o['resolution']} (error {o['error']:.1e}, "
+                              f"{o['cost_s'] * 1e3:.2f} ms): {p['cost_s'] / o['cost_s']:.0f}x")
+    return {"periodic_goal": per_scene, "periodic_peer": ratios}
+
+
+def fig2_curves(cfg: dict) -> dict:
+    """Time the Fig. 2 nonlinear curves (200 calL points, a0 = 0.435 and 0.814) by continuation."""
+    n, k = cfg.get("curve_resolution", (21, 4))
+    points = cfg.get("curve_points", 200)
+    lo, hi = cfg.get("curve_range", (0.5, 5.0))
+    ells = np.linspace(lo, hi, points)
+    out: dict[str, Any] = {"n_points": n, "n_harmonics": k, "points": points,
+                           "range": [lo, hi], "curves": {}}
+    wall = 0.0
+    cpu = 0.0
+    for a0 in (0.435, 0.814):
+        scene = paper_scene(1.31, a0)
+        progress(f"Fig. 2 curve a0={a0}: reference N=33, K=16")
+        ref = periodic.dimensionless_force_curve(scene, ells, 33, 16)
+        w0, c0 = time.perf_counter(), time.process_time()
+        curve = periodic.dimensionless_force_curve(scene, ells, n, k)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+        out["curves"][str(a0)] = {"max_relative_error": float(np.max(np.abs(curve / ref - 1))),
+                                  "dimensionless_length": ells.tolist(),
+                                  "dimensionless_force": curve.tolist()}
+    out["wall_s"] = wall
+    out["cpu_s"] = cpu
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -428,11 +526,21 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="coarser grids (about 1 min)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results directory")
+    parser.add_argument("--reuse-peer", action="store_true",
+                        help="take the PyElastica rows from the committed model.json")
     args = parser.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     started = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
-    peer, peer_note = load_peer()
+    peer: Any
+    if args.reuse_peer:
+        old = json.loads((args.out / "model.json").read_text())
+        peer = {res["scene"]: [r for r in res["rows"] if r["method"] == "PyElastica"
+                               and r["cost_s"] is not None] for res in old["scenes"]}
+        peer_note = (f"{old['peer']}; rows reused from the run of {old['started_utc']} UTC "
+                     "(not re-run)")
+    else:
+        peer, peer_note = load_peer()
     progress(peer_note)
     results = []
     for name, omega, a0 in SCENES:
@@ -453,6 +561,7 @@ def main(argv: list[str] | None = None) -> int:
         "throughput": tp,
         "stability": stab,
         "goals": goals(results),
+        "fig2": fig2_curves(cfg),
     }
     report["total_s"] = time.time() - started
     progress("writing results")

@@ -19,6 +19,8 @@ def _science_modules() -> list[str]:
 
 def test_science_subpackages_import_without_rclpy():
     modules = _science_modules()
+    # The fit (robochlam fit, the estimator node's science) is science too.
+    assert {"robochlam_nodes.fit.data", "robochlam_nodes.fit.fitter"} <= set(modules)
     code = (
         "import sys\n"
         "for m in ('rclpy', 'rosidl_runtime_py', 'robochlam_msgs', 'geometry_msgs'):\n"

@@ -1,0 +1,73 @@
+"""Fit the tail and the fluid from a bag: ``robochlam fit BAG --tail FILE [--calibration FILE]``.
+
+Estimates the bending stiffness A and the normal drag xi_perp (xi_par at the nominal ratio
+unless ``--fit xi_par``) with a constant gauge offset as nuisance parameter, from the steady
+conditions of the bag (found as ``robochlam analyze`` finds them): the period-mean thrust of
+thrust/measured and the first harmonic of the tail's shape along s (tail/shape/measured, or
+camera/image_raw tracked with the calibration). Uncertainties are one standard deviation.
+Writes a figure of the fit (``--figure``, default ``BAG_fit.png`` beside the bag).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+FITTABLE = ("stiffness", "xi_perp", "xi_par")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the fit options to ``parser``."""
+    parser.add_argument("bag", help="bag directory or .mcap/.db3 file")
+    parser.add_argument("--tail", required=True, metavar="TAIL.yaml",
+                        help="nominal tail description (its length is kept; A and xi start the "
+                        "fit and set the xi_par / xi_perp ratio)")
+    parser.add_argument("--calibration", metavar="CALIB.yaml",
+                        help="tail calibration, to track camera/image_raw when the bag has no "
+                        "tail/shape/measured")
+    parser.add_argument("--fit", action="append", default=[], metavar="NAME",
+                        help="also fit NAME (xi_par); stiffness and xi_perp are always fitted")
+    parser.add_argument("--figure", metavar="PNG", help="figure path (default: BAG_fit.png)")
+    parser.add_argument("--tolerance", type=float, default=1e-3,
+                        help="relative model tolerance for auto (default 1e-3)")
+    parser.add_argument("--settle-periods", type=float, default=2.0,
+                        help="periods excluded as transients")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the fit; errors (BagError, FitError, ValueError) propagate to the caller."""
+    from robochlam_nodes.analysis.tail import load_tail_description
+    from robochlam_nodes.fit.data import read_bag
+    from robochlam_nodes.fit.fitter import fit_data
+    from robochlam_nodes.fit.plot import write_figure
+
+    extra = [name for name in args.fit if name not in FITTABLE]
+    if extra:
+        raise ValueError(f"--fit accepts {', '.join(FITTABLE)}; got {', '.join(extra)}")
+    tail = load_tail_description(args.tail)
+    calibration = None
+    if args.calibration:
+        from robochlam_nodes.vision.calibration import load_calibration
+
+        calibration = load_calibration(args.calibration)
+    data = read_bag(args.bag, tail.filament.length_m, calibration, args.settle_periods)
+    result = fit_data(data, tail, fit_xi_par="xi_par" in args.fit, tolerance=args.tolerance)
+    bag = Path(args.bag)
+    figure = Path(args.figure) if args.figure else bag.with_name(bag.name.rstrip("/") + "_fit.png")
+    write_figure(result, figure)
+    out = result.to_dict()
+    out["figure"] = str(figure)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        p = out["parameters"]
+        for key in ("stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s", "gauge_offset_n"):
+            print(f"{key:16s} {p[key]['value']:.6g} +- {p[key]['uncertainty']:.2g}")
+        print(f"method {out['method']}; chi2/dof = {out['chi2']:.1f}/{out['dof']}; "
+              f"{len(out['conditions'])} conditions; figure {figure}")
+        for note in out["notes"]:
+            print(f"note: {note}", file=sys.stderr)
+    return 0

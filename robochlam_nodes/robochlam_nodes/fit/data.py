@@ -1,0 +1,386 @@
+"""The data a fit uses, per steady condition: period-mean thrust and the shape's first harmonic.
+
+Conditions and settled cycles are found exactly as ``robochlam analyze`` finds them
+(:mod:`robochlam_nodes.analysis.conditions`, :func:`robochlam_nodes.compare.cycles.settled_cycles`
+after ``settle_periods``), from the recorded actuation or, without it, from the base angle of
+actuator/joint_states.
+
+Thrust: the period mean of thrust/measured over the settled whole cycles, with its 1-sigma
+uncertainty from the scatter of the cycle means and the gauge's zero uncertainty
+(:func:`robochlam_nodes.compare.means.period_mean`).
+
+Shapes (tail/shape/measured, or camera/image_raw tracked with the project's tracker and a tail
+calibration): at arc-length stations ``s_k = f_k L`` (f = 0.2 ... 0.95) the lateral deflection
+y (``tail_base``) of every valid frame of the settled cycles is fitted by least squares with
+``c + Re[H e^{i phase}] + Re[H3 e^{3 i phase}]`` (phase = actuation phase at the frame stamp).
+``H`` (complex, [m]) carries the amplitude ``|H|`` and phase ``arg H`` of the bending wave along
+s; its standard errors come from the fit's residual scatter. The model's ``H`` is the same
+first harmonic of the predicted shapes (:func:`prediction_harmonics`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robochlam_nodes.analysis.analyze import (
+    T_ACTUATION,
+    T_GAUGE,
+    T_JOINTS,
+    T_MEASURED,
+    T_SHAPE,
+    _check_forward,
+    _read,
+    _sorted_columns,
+)
+from robochlam_nodes.analysis.conditions import (
+    Condition,
+    conditions_from_actuation,
+    conditions_from_base_angle,
+)
+from robochlam_nodes.bags.reader import BagReader
+from robochlam_nodes.compare.cycles import settled_cycles, wrap_times
+from robochlam_nodes.compare.errors import CompareError
+from robochlam_nodes.compare.means import period_mean
+from robochlam_nodes.ehd.prediction import Prediction
+from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
+from robochlam_nodes.records import TailShape
+
+Progress = Callable[[float, str], None]
+
+STATIONS = (0.2, 0.35, 0.5, 0.65, 0.8, 0.95)
+"""Arc-length stations of the shape harmonics, as fractions of the tail length."""
+
+MIN_FRAMES = 8
+"""Valid frames a condition needs for its shape harmonics (5 coefficients per station)."""
+
+T_IMAGE = ("camera/image_raw", "sensor_msgs/msg/Image")
+
+
+@dataclass(frozen=True, slots=True)
+class ShapeHarmonics:
+    """First harmonic of the lateral deflection at arc-length stations.
+
+    Attributes:
+        s_m: Stations [m].
+        value_m: Complex first harmonic H [m] (y = Re[H e^{i phase}] + ...).
+        sigma_re_m: 1-sigma of Re H [m].
+        sigma_im_m: 1-sigma of Im H [m].
+        frames: Frames used.
+    """
+
+    s_m: np.ndarray
+    value_m: np.ndarray
+    sigma_re_m: np.ndarray
+    sigma_im_m: np.ndarray
+    frames: int
+
+
+@dataclass(frozen=True, slots=True)
+class ConditionData:
+    """What one steady condition contributes to the fit.
+
+    Attributes:
+        amplitude_rad: a0 [rad].
+        angular_frequency_rad_s: omega [rad/s].
+        t_start_s: First settled cycle's start [s].
+        t_end_s: Last settled cycle's end [s].
+        cycles: Settled whole cycles.
+        thrust_mean_n: Period-mean measured thrust [N] (gauge offset included).
+        thrust_sigma_n: Its 1-sigma uncertainty [N].
+        shapes: Shape harmonics, or None without (valid) shapes.
+    """
+
+    amplitude_rad: float
+    angular_frequency_rad_s: float
+    t_start_s: float
+    t_end_s: float
+    cycles: int
+    thrust_mean_n: float
+    thrust_sigma_n: float
+    shapes: ShapeHarmonics | None
+
+
+@dataclass(frozen=True, slots=True)
+class FitData:
+    """Everything a fit reads from a bag.
+
+    Attributes:
+        conditions: One entry per steady condition with settled cycles.
+        notes: What was found, skipped and why.
+        shape_source: Where shapes came from ("tail/shape/measured", "camera/image_raw
+            (tracked)" or "none").
+        frames_total: Shape frames (or images) inside the settled cycles.
+        frames_valid: Of those, valid ones (tracked, inside the frame).
+    """
+
+    conditions: tuple[ConditionData, ...]
+    notes: tuple[str, ...]
+    shape_source: str
+    frames_total: int
+    frames_valid: int
+
+
+def shape_harmonics(
+    phases_rad: np.ndarray,
+    frames: Sequence[tuple[np.ndarray, np.ndarray]],
+    length_m: float,
+    stations: Sequence[float] = STATIONS,
+) -> ShapeHarmonics | None:
+    """Least-squares first harmonic of y at the stations (module docstring).
+
+    Args:
+        phases_rad: Actuation phase of every frame [rad].
+        frames: Per frame (s_m, y_m): arc length and lateral deflection samples.
+        length_m: Tail length L [m].
+        stations: Station fractions of L.
+
+    Returns:
+        The harmonics at the stations every frame reaches, or None with fewer than
+        :data:`MIN_FRAMES` frames reaching the first station.
+    """
+    s_k = np.asarray(stations, dtype=float) * length_m
+    rows = np.full((len(frames), s_k.size), np.nan)
+    for j, (s, y) in enumerate(frames):
+        s = np.asarray(s, dtype=float)
+        reach = s_k <= s[-1] + 1e-9
+        rows[j, reach] = np.interp(s_k[reach], s, np.asarray(y, dtype=float))
+    ph = np.asarray(phases_rad, dtype=float)
+    design = np.column_stack(
+        [np.ones_like(ph), np.cos(ph), np.sin(ph), np.cos(3 * ph), np.sin(3 * ph)]
+    )
+    keep_s, values, sig_re, sig_im = [], [], [], []
+    used = 0
+    for k in range(s_k.size):
+        ok = np.isfinite(rows[:, k])
+        if np.count_nonzero(ok) < MIN_FRAMES:
+            continue
+        x = design[ok]
+        coef, *_ = np.linalg.lstsq(x, rows[ok, k], rcond=None)
+        resid = rows[ok, k] - x @ coef
+        dof = max(int(np.count_nonzero(ok)) - x.shape[1], 1)
+        var = float(resid @ resid) / dof
+        cov = var * np.linalg.inv(x.T @ x)
+        # y = ... + a cos + b sin = Re[(a - i b) e^{i phase}]
+        values.append(complex(coef[1], -coef[2]))
+        sig_re.append(math.sqrt(max(cov[1, 1], 0.0)))
+        sig_im.append(math.sqrt(max(cov[2, 2], 0.0)))
+        keep_s.append(s_k[k])
+        used = max(used, int(np.count_nonzero(ok)))
+    if not keep_s:
+        return None
+    return ShapeHarmonics(
+        np.array(keep_s), np.array(values), np.array(sig_re), np.array(sig_im), used
+    )
+
+
+def prediction_harmonics(pred: Prediction, s_m: np.ndarray) -> np.ndarray:
+    """First harmonic H(s) [m] of a prediction's lateral deflection at ``s_m`` (complex).
+
+    ``H = (2 / M) sum_j y(phase_j) e^{-i phase_j}`` over the prediction's uniform phases.
+    """
+    ph = pred.phases_rad
+    h = (2.0 / ph.size) * (np.exp(-1j * ph) @ pred.y_m)
+    s = pred.s_m
+    return np.interp(s_m, s, h.real) + 1j * np.interp(s_m, s, h.imag)
+
+
+def _track_images(
+    reader: BagReader, topic: str, calibration: Any, progress: Progress | None
+) -> list[TailShape]:
+    """Valid tracked shapes of every image (invalid frames counted as shapes with valid=False)."""
+    from robochlam_nodes.bags.messages import stamp_seconds
+    from robochlam_nodes.vision.images import frame_from_image
+    from robochlam_nodes.vision.tracker import TailTracker
+
+    tracker = TailTracker(calibration)
+    total = reader.topics()[topic].count or 1
+    out: list[TailShape] = []
+    for k, item in enumerate(reader.messages([topic])):
+        result = tracker.track(frame_from_image(item.msg), stamp_seconds(item.msg.header.stamp))
+        out.append(result.shape)
+        if progress is not None and k % 50 == 0:
+            progress(0.5 * k / total, f"tracking image {k}/{total}")
+    return out
+
+
+def read_bag(
+    path: str | Path,
+    length_m: float,
+    calibration: Any = None,
+    settle_periods: float = 2.0,
+    progress: Progress | None = None,
+) -> FitData:
+    """Read the steady conditions, their thrust and their shape harmonics from a bag.
+
+    Args:
+        path: Bag directory or file.
+        length_m: Tail length L [m] (sets the stations).
+        calibration: A :class:`~robochlam_nodes.vision.calibration.TailCalibration`; needed
+            only when the shapes must be tracked from camera/image_raw.
+        settle_periods: Periods excluded as transients at the start of each condition.
+        progress: ``progress(fraction, message)``.
+
+    Returns:
+        The fit data.
+
+    Raises:
+        BagError: If the bag cannot be read.
+        FitError: Without thrust or actuation topics, or without any usable condition.
+        UnderdeterminedError: When images are present but no calibration is given.
+    """
+    notes: list[str] = []
+    with BagReader(path) as reader:
+        roles: dict[str, str] = {}
+        for role, spec in (
+            ("measured", T_MEASURED),
+            ("actuation", T_ACTUATION),
+            ("joint_states", T_JOINTS),
+            ("gauge", T_GAUGE),
+            ("shape", T_SHAPE),
+        ):
+            topic = reader.find_topic(*spec)
+            if topic is not None and reader.topics()[topic].count > 0:
+                roles[role] = topic
+        if "measured" not in roles:
+            raise FitError(
+                f"bag {path} has no {T_MEASURED[1]} topic ending in '{T_MEASURED[0]}' with "
+                "messages: the thrust cannot be fitted"
+            )
+        if "actuation" not in roles and "joint_states" not in roles:
+            raise FitError(
+                f"bag {path} holds neither {T_ACTUATION[0]} nor {T_JOINTS[0]}: the actuation "
+                "cannot be known"
+            )
+        image_topic = reader.find_topic(*T_IMAGE)
+        data = _read(reader, roles, progress)
+        shapes = sorted(data.shapes, key=lambda s: s.t_s)
+        tracked: list[TailShape] = []
+        shape_source = "tail/shape/measured" if shapes else "none"
+        if not shapes and image_topic is not None and reader.topics()[image_topic].count > 0:
+            if calibration is None:
+                raise UnderdeterminedError(
+                    f"bag {path} has camera images ({image_topic}) but no tail/shape/measured: "
+                    "pass --calibration FILE to track them (without shapes stiffness and drag "
+                    "cannot be separated)"
+                )
+            tracked = _track_images(reader, image_topic, calibration, progress)
+            shapes = sorted((s for s in tracked if s.valid), key=lambda s: s.t_s)
+            shape_source = "camera/image_raw (tracked)"
+    _check_forward(data.measured, roles["measured"])
+    if "actuation" in roles:
+        t, a, w, p, st = _sorted_columns(data.act, 5)
+        conditions: list[Condition] = conditions_from_actuation(t, a, w, p, st)
+        notes.append(f"conditions from the recorded actuation ({roles['actuation']})")
+    else:
+        t, ang = _sorted_columns(data.joints, 2)
+        conditions = conditions_from_base_angle(t, ang)
+        notes.append(f"conditions fitted to the base angle of {roles['joint_states']}")
+    tm, fm = _sorted_columns(data.measured, 2)
+    tg = sg = None
+    if data.gauge_sigma:
+        tg, sg = _sorted_columns(data.gauge_sigma, 2)
+    frames_total = frames_valid = 0
+    out: list[ConditionData] = []
+    for cond in conditions:
+        wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
+        cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, settle_periods)
+        cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+        label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
+                 f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
+        if not cycles:
+            notes.append(f"{label} skipped: no whole cycle after {settle_periods:g} settle periods")
+            continue
+        t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
+        lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
+        hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
+        sigma0 = 0.0
+        if tg is not None and sg is not None:
+            sel = (tg >= t0) & (tg <= t1)
+            if np.any(sel):
+                sigma0 = float(np.median(sg[sel]))
+        try:
+            mean = period_mean(tm[lo:hi], fm[lo:hi], cycles, systematic_sigma=sigma0)
+        except CompareError as exc:
+            notes.append(f"{label} skipped: {exc}")
+            continue
+        sigma = mean.uncertainty
+        if len(cycles) < 2 and not sigma > 0.0:
+            notes.append(f"{label} skipped: one settled cycle only, its thrust has no uncertainty "
+                         "(record longer)")
+            continue
+        frames_total += sum(1 for s in (tracked or shapes) if t0 <= s.t_s <= t1)
+        inside = [s for s in shapes if t0 <= s.t_s <= t1]
+        frames_valid += len(inside)
+        harm = None
+        if len(inside) >= MIN_FRAMES:
+            phases = cond.phase_at(np.array([s.t_s for s in inside]))
+            harm = shape_harmonics(phases, [(s.s_m, s.y_m) for s in inside], length_m)
+        elif shapes or tracked:
+            notes.append(f"{label}: {len(inside)} valid shape frames (< {MIN_FRAMES}), thrust only")
+        out.append(
+            ConditionData(
+                amplitude_rad=cond.amplitude_rad,
+                angular_frequency_rad_s=cond.angular_frequency_rad_s,
+                t_start_s=t0,
+                t_end_s=t1,
+                cycles=len(cycles),
+                thrust_mean_n=mean.mean,
+                thrust_sigma_n=sigma,
+                shapes=harm,
+            )
+        )
+    if not out:
+        raise FitError(f"bag {path}: no steady condition with settled whole cycles; " +
+                       "; ".join(notes))
+    return FitData(tuple(out), tuple(notes), shape_source, frames_total, frames_valid)
+
+
+def check_determined(data: FitData) -> None:
+    """Raise when the data cannot determine stiffness, drag and gauge offset together.
+
+    Raises:
+        UnderdeterminedError: With one condition only (the gauge offset and the thrust scale
+            are then one number), without any shape harmonics (thrust alone fixes only
+            sqrt(A xi_perp), not A / xi_perp), or when most frames are invalid (tail out of
+            frame or not tracked).
+    """
+    if len(data.conditions) < 2:
+        raise UnderdeterminedError(
+            f"one condition only ({len(data.conditions)} steady condition with settled cycles): "
+            "the gauge offset cannot be told from the thrust scale; record at least two "
+            "frequencies"
+        )
+    with_shapes = [c for c in data.conditions if c.shapes is not None]
+    if data.frames_total > 0 and data.frames_valid < 0.5 * data.frames_total:
+        raise UnderdeterminedError(
+            f"the tail is out of frame or not tracked: only {data.frames_valid} of "
+            f"{data.frames_total} frames in the settled cycles are valid ({data.shape_source})"
+        )
+    if not with_shapes:
+        if data.shape_source == "none":
+            raise UnderdeterminedError(
+                "no shapes: the bag has neither tail/shape/measured nor camera/image_raw, and "
+                "thrust alone determines only sqrt(A xi_perp), not A and xi_perp separately"
+            )
+        raise UnderdeterminedError(
+            f"no condition has enough valid shape frames (>= {MIN_FRAMES}) from "
+            f"{data.shape_source}: stiffness and drag cannot be separated"
+        )
+
+
+__all__ = [
+    "STATIONS",
+    "ConditionData",
+    "FitData",
+    "ShapeHarmonics",
+    "check_determined",
+    "prediction_harmonics",
+    "read_bag",
+    "shape_harmonics",
+]
