@@ -31,6 +31,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ThrustPrediction.msg"
   "msg/Residuals.msg"
   "msg/CorrectedTrial.msg"
+  "msg/ModelEstimate.msg"
   "srv/SetActuation.srv"
   "srv/Tare.srv"
   DEPENDENCIES std_msgs

@@ -34,6 +34,7 @@ GRAPH = (
     "robochlam_nodes.nodes.tracker_node",
     "robochlam_nodes.nodes.model_node",
     "robochlam_nodes.nodes.comparator_node",
+    "robochlam_nodes.nodes.estimator_node",
     "robochlam_nodes.nodes.monitor_node",
 )
 

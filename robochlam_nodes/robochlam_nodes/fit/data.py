@@ -209,6 +209,91 @@ def _track_images(
     return out
 
 
+def collect_conditions(
+    conditions: Sequence[Condition],
+    tm: np.ndarray,
+    fm: np.ndarray,
+    shapes: Sequence[TailShape],
+    length_m: float,
+    settle_periods: float,
+    notes: list[str],
+    tg: np.ndarray | None = None,
+    sg: np.ndarray | None = None,
+    all_frames: Sequence[float] | None = None,
+) -> tuple[list[ConditionData], int, int]:
+    """Per condition: settled cycles, period-mean thrust and shape harmonics.
+
+    Args:
+        conditions: Steady conditions (:mod:`robochlam_nodes.analysis.conditions`).
+        tm: Thrust stamps [s], increasing; ``fm`` the thrust [N].
+        fm: Measured thrust [N].
+        shapes: Valid shape frames, by stamp.
+        length_m: Tail length [m].
+        settle_periods: Periods excluded after each condition's start.
+        notes: Appended with what was skipped and why.
+        tg: Gauge-record stamps [s] (optional), with ``sg`` their zero uncertainty [N].
+        sg: Zero uncertainty of the gauge records [N].
+        all_frames: Stamps of every frame, valid or not (for the valid fraction).
+
+    Returns:
+        (condition data, frames in the settled cycles, valid frames among them).
+    """
+    frames = list(all_frames) if all_frames is not None else [s.t_s for s in shapes]
+    frames_total = frames_valid = 0
+    out: list[ConditionData] = []
+    if tm.size < 2:
+        return out, 0, 0
+    for cond in conditions:
+        wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
+        cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, settle_periods)
+        cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+        label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
+                 f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
+        if not cycles:
+            notes.append(f"{label} skipped: no whole cycle after {settle_periods:g} settle periods")
+            continue
+        t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
+        lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
+        hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
+        sigma0 = 0.0
+        if tg is not None and sg is not None:
+            sel = (tg >= t0) & (tg <= t1)
+            if np.any(sel):
+                sigma0 = float(np.median(sg[sel]))
+        try:
+            mean = period_mean(tm[lo:hi], fm[lo:hi], cycles, systematic_sigma=sigma0)
+        except CompareError as exc:
+            notes.append(f"{label} skipped: {exc}")
+            continue
+        sigma = mean.uncertainty
+        if not sigma > 0.0:
+            notes.append(f"{label} skipped: one settled cycle only, its thrust has no uncertainty "
+                         "(record longer)")
+            continue
+        frames_total += sum(1 for t in frames if t0 <= t <= t1)
+        inside = [s for s in shapes if t0 <= s.t_s <= t1]
+        frames_valid += len(inside)
+        harm = None
+        if len(inside) >= MIN_FRAMES:
+            phases = cond.phase_at(np.array([s.t_s for s in inside]))
+            harm = shape_harmonics(phases, [(s.s_m, s.y_m) for s in inside], length_m)
+        elif frames:
+            notes.append(f"{label}: {len(inside)} valid shape frames (< {MIN_FRAMES}), thrust only")
+        out.append(
+            ConditionData(
+                amplitude_rad=cond.amplitude_rad,
+                angular_frequency_rad_s=cond.angular_frequency_rad_s,
+                t_start_s=t0,
+                t_end_s=t1,
+                cycles=len(cycles),
+                thrust_mean_n=mean.mean,
+                thrust_sigma_n=sigma,
+                shapes=harm,
+            )
+        )
+    return out, frames_total, frames_valid
+
+
 def read_bag(
     path: str | Path,
     length_m: float,
@@ -285,63 +370,17 @@ def read_bag(
     tg = sg = None
     if data.gauge_sigma:
         tg, sg = _sorted_columns(data.gauge_sigma, 2)
-    frames_total = frames_valid = 0
-    out: list[ConditionData] = []
-    for cond in conditions:
-        wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
-        cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, settle_periods)
-        cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
-        label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
-                 f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
-        if not cycles:
-            notes.append(f"{label} skipped: no whole cycle after {settle_periods:g} settle periods")
-            continue
-        t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
-        lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
-        hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
-        sigma0 = 0.0
-        if tg is not None and sg is not None:
-            sel = (tg >= t0) & (tg <= t1)
-            if np.any(sel):
-                sigma0 = float(np.median(sg[sel]))
-        try:
-            mean = period_mean(tm[lo:hi], fm[lo:hi], cycles, systematic_sigma=sigma0)
-        except CompareError as exc:
-            notes.append(f"{label} skipped: {exc}")
-            continue
-        sigma = mean.uncertainty
-        if len(cycles) < 2 and not sigma > 0.0:
-            notes.append(f"{label} skipped: one settled cycle only, its thrust has no uncertainty "
-                         "(record longer)")
-            continue
-        frames_total += sum(1 for s in (tracked or shapes) if t0 <= s.t_s <= t1)
-        inside = [s for s in shapes if t0 <= s.t_s <= t1]
-        frames_valid += len(inside)
-        harm = None
-        if len(inside) >= MIN_FRAMES:
-            phases = cond.phase_at(np.array([s.t_s for s in inside]))
-            harm = shape_harmonics(phases, [(s.s_m, s.y_m) for s in inside], length_m)
-        elif shapes or tracked:
-            notes.append(f"{label}: {len(inside)} valid shape frames (< {MIN_FRAMES}), thrust only")
-        out.append(
-            ConditionData(
-                amplitude_rad=cond.amplitude_rad,
-                angular_frequency_rad_s=cond.angular_frequency_rad_s,
-                t_start_s=t0,
-                t_end_s=t1,
-                cycles=len(cycles),
-                thrust_mean_n=mean.mean,
-                thrust_sigma_n=sigma,
-                shapes=harm,
-            )
-        )
+    out, frames_total, frames_valid = collect_conditions(
+        conditions, tm, fm, shapes, length_m, settle_periods, notes, tg, sg,
+        all_frames=[s.t_s for s in (tracked or shapes)],
+    )
     if not out:
         raise FitError(f"bag {path}: no steady condition with settled whole cycles; " +
                        "; ".join(notes))
     return FitData(tuple(out), tuple(notes), shape_source, frames_total, frames_valid)
 
 
-def check_determined(data: FitData) -> None:
+def check_determined(data: FitData, fit_offset: bool = True) -> None:
     """Raise when the data cannot determine stiffness, drag and gauge offset together.
 
     Raises:
@@ -350,7 +389,9 @@ def check_determined(data: FitData) -> None:
             sqrt(A xi_perp), not A / xi_perp), or when most frames are invalid (tail out of
             frame or not tracked).
     """
-    if len(data.conditions) < 2:
+    if not data.conditions:
+        raise UnderdeterminedError("no steady condition with settled whole cycles")
+    if fit_offset and len(data.conditions) < 2:
         raise UnderdeterminedError(
             f"one condition only ({len(data.conditions)} steady condition with settled cycles): "
             "the gauge offset cannot be told from the thrust scale; record at least two "
@@ -380,6 +421,7 @@ __all__ = [
     "FitData",
     "ShapeHarmonics",
     "check_determined",
+    "collect_conditions",
     "prediction_harmonics",
     "read_bag",
     "shape_harmonics",

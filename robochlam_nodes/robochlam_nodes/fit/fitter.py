@@ -192,7 +192,9 @@ class _Model:
         fit_xi_par: bool,
         method: str,
         tolerance: float,
+        fit_offset: bool = True,
     ) -> None:
+        self.fit_offset = fit_offset
         self.data = data
         self.nominal = nominal
         self.fit_xi_par = fit_xi_par
@@ -216,15 +218,16 @@ class _Model:
         a = math.exp(x[0])
         perp = math.exp(x[1])
         par = math.exp(x[2]) if self.fit_xi_par else perp * self.ratio
-        offset = x[-1] * self.offset_scale
+        offset = x[-1] * self.offset_scale if self.fit_offset else 0.0
         return a, perp, par, offset
 
-    def start(self) -> np.ndarray:
-        x = [math.log(self.nominal.filament.stiffness_n_m2),
-             math.log(self.nominal.drag.xi_perp_pa_s)]
+    def start(self, tail: TailDescription | None = None) -> np.ndarray:
+        tail = self.nominal if tail is None else tail
+        x = [math.log(tail.filament.stiffness_n_m2), math.log(tail.drag.xi_perp_pa_s)]
         if self.fit_xi_par:
-            x.append(math.log(self.nominal.drag.xi_par_pa_s))
-        x.append(0.0)
+            x.append(math.log(tail.drag.xi_par_pa_s))
+        if self.fit_offset:
+            x.append(0.0)
         return np.array(x)
 
     def predictions(self, x: np.ndarray) -> list[Prediction]:
@@ -266,6 +269,8 @@ def fit_data(
     method: str = "auto",
     tolerance: float = DEFAULT_TOLERANCE,
     on_step: Callable[[int], None] | None = None,
+    fit_offset: bool = True,
+    start: TailDescription | None = None,
 ) -> FitResult:
     """Fit A, xi_perp (, xi_par) and the gauge offset to the data (module docstring).
 
@@ -276,6 +281,10 @@ def fit_data(
         method: Model method, "auto" (per condition, at ``tolerance``) or a registered name.
         tolerance: Relative model tolerance for ``auto``.
         on_step: Called with the number of model evaluations so far (progress).
+        fit_offset: Fit the constant gauge offset (needs two or more conditions); False keeps
+            it at 0 (a freshly tared gauge), so one condition with shapes suffices.
+        start: Starting point of the minimisation (default ``nominal``), e.g. the previous
+            estimate of a live fit.
 
     Returns:
         The fit.
@@ -284,8 +293,8 @@ def fit_data(
         UnderdeterminedError: When the data cannot determine the parameters.
         FitError: When the model fails or the minimisation does not converge.
     """
-    start = time.perf_counter()
-    check_determined(data)
+    t_start = time.perf_counter()
+    check_determined(data, fit_offset)
     notes = list(data.notes)
     for cond in data.conditions:
         if not cond.thrust_sigma_n > 0.0:
@@ -293,7 +302,7 @@ def fit_data(
                 f"condition omega = {cond.angular_frequency_rad_s:.4g} rad/s has a zero thrust "
                 "uncertainty: the weights are undefined"
             )
-    model = _Model(data, nominal, fit_xi_par, method, tolerance)
+    model = _Model(data, nominal, fit_xi_par, method, tolerance, fit_offset)
 
     def fun(x: np.ndarray) -> np.ndarray:
         r = model.residuals(x)
@@ -301,7 +310,7 @@ def fit_data(
             on_step(model.evaluations)
         return r
 
-    x0 = model.start()
+    x0 = model.start(start)
     result = least_squares(fun, x0, method="trf", x_scale=1.0, diff_step=1e-6, xtol=1e-10,
                            ftol=1e-10, max_nfev=200)
     if not result.success and result.status <= 0:
@@ -325,8 +334,9 @@ def fit_data(
     cov = cov * s2
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     corr = cov / np.outer(sig, sig)
-    names = ["ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []), "offset"]
-    for i, name in enumerate(names[:-1]):
+    names = ["ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []),
+             *(["offset"] if fit_offset else [])]
+    for i, name in enumerate(names[: 3 if fit_xi_par else 2]):
         if not sig[i] < _MAX_RELATIVE_UNCERTAINTY:
             others = ", ".join(f"{names[j]} {corr[i, j]:+.4f}" for j in range(p) if j != i)
             raise UnderdeterminedError(
@@ -341,7 +351,9 @@ def fit_data(
     else:
         sig_par = par * sig[1]
         notes.append(f"xi_par kept at the nominal ratio xi_par / xi_perp = {model.ratio:.4f}")
-    sig_offset = sig[-1] * model.offset_scale
+    sig_offset = sig[-1] * model.offset_scale if fit_offset else 0.0
+    if not fit_offset:
+        notes.append("gauge offset fixed at 0 (not fitted)")
     notes.append(
         f"covariance scaled by the residual variance chi^2 / dof = {chi2:.1f} / {dof} = {s2:.2f}"
     )
@@ -373,6 +385,6 @@ def fit_data(
         parameter_names=tuple(names),
         nominal=nominal,
         notes=tuple(notes),
-        compute_time_s=time.perf_counter() - start,
+        compute_time_s=time.perf_counter() - t_start,
         evaluations=model.evaluations,
     )

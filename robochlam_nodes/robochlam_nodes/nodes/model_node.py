@@ -10,6 +10,9 @@ computes one periodic-steady-state Prediction with ``robochlam_nodes.ehd.methods
 - model/prediction (ThrustPrediction) and tail/shape/predicted (TailShape) at
   ``prediction_rate_hz``.
 
+With ``follow_estimate`` (off by default) the scene's A, xi_perp and xi_par are those of the last
+model/estimate (the estimator node's live fit) instead of the nominal parameters.
+
 The linear closed form is computed at once (microseconds); a slower method chosen by ``auto`` or
 named in ``method`` runs in a worker thread, so the executor is never blocked, and replaces the
 linear prediction when it is ready. A method that fails falls back to linear and says so on
@@ -26,6 +29,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.ehd.errors import ModelError
@@ -78,6 +82,9 @@ class ModelParams:
     prediction_rate_hz: float = field(
         default=10.0, metadata=param("rate of model/prediction and shapes [Hz]", 0.1, 200.0)
     )
+    follow_estimate: bool = field(
+        default=False, metadata=param("use A and xi of model/estimate instead of the nominal")
+    )
 
     def __post_init__(self) -> None:
         if self.method not in METHOD_CHOICES:
@@ -106,16 +113,26 @@ class ModelNode(Node):
         self._prediction_pub = self.create_publisher(ThrustPredictionMsg, "model/prediction", STATE)
         self._shape_pub = self.create_publisher(TailShapeMsg, "tail/shape/predicted", STATE)
         self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
+        # (A [N m^2], xi_perp, xi_par [Pa s]) of the last model/estimate (follow_estimate).
+        self._estimate: tuple[float, float, float] | None = None
+        self.create_subscription(ModelEstimateMsg, "model/estimate", self._on_estimate, STATE)
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model")
         self._pending: Future | None = None
-        self._pending_key: tuple[float, float, ModelParams] | None = None
-        self._key: tuple[float, float, ModelParams] | None = None
+        self._pending_key: tuple[object, ...] | None = None
+        self._key: tuple[object, ...] | None = None
         self.prediction: Prediction | None = None
         self._actuation: Actuation | None = None
         self._last_record_t = -math.inf
 
     def _invalidate(self) -> None:
         self._key = None
+
+    def _on_estimate(self, msg: ModelEstimateMsg) -> None:
+        values = (msg.stiffness, msg.xi_perp, msg.xi_par)
+        if not all(math.isfinite(v) and v > 0.0 for v in values):
+            self.diagnostics.count("malformed_estimate")
+            return
+        self._estimate = (msg.stiffness, msg.xi_perp, msg.xi_par)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
         values = (msg.amplitude, msg.effective_amplitude, msg.angular_frequency, msg.phase)
@@ -142,13 +159,17 @@ class ModelNode(Node):
 
     def _refresh(self, amplitude: float, omega: float) -> None:
         p = self.params.value
-        key = (amplitude, omega, p)
+        est = self._estimate if p.follow_estimate else None
+        key = (amplitude, omega, p, est)
         if key == self._key:
             return
         self._key = key
         try:
             actuation = Actuation(amplitude, omega)
             scene = p.scene(actuation)
+            if est is not None:
+                scene = Scene(Filament(p.length_m, est[0]),
+                              Drag(est[1], est[2], allow_xi_par_ge_xi_perp=True), actuation)
             linear = predict(scene, method="linear", tolerance=p.tolerance)
         except (ModelError, ValueError) as error:
             self.prediction = None
