@@ -275,7 +275,7 @@ def analyze_bag(
     settle_periods: float = 2.0,
     tolerance: float = 0.01,
     theory_curves: bool = True,
-    nonlinear_curve_points: int = 12,
+    nonlinear_curve_points: int = 200,
 ) -> Summary:
     """Analyse a bag without DDS.
 
@@ -288,7 +288,8 @@ def analyze_bag(
         settle_periods: Periods excluded as transients at the start of each condition.
         tolerance: Relative tolerance passed to the model.
         theory_curves: Compute the linear and nonlinear calF(calL) curves for Fig. 2.
-        nonlinear_curve_points: Points of each nonlinear theory curve (costly; >= 2).
+        nonlinear_curve_points: Points of each nonlinear theory curve (periodic-orbit solver,
+            a few ms each; >= 2).
 
     Returns:
         The summary.
@@ -583,7 +584,7 @@ def _theory_curves(
         try:
             for ell in grid_n:
                 values.append(
-                    predict(tail.scene(amp, omega_for(ell)), method="nonlinear",
+                    predict(tail.scene(amp, omega_for(ell)), method="periodic",
                             tolerance=max(tolerance, 0.02)).dimensionless_force
                 )
         except ModelError as exc:

@@ -90,6 +90,7 @@ def write_figure(result: FitResult, path: str | Path) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=100)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, out)
     finally:
         plt.close(fig)

@@ -114,7 +114,7 @@ def theory_maximum(plan: SweepPlan, method: str, bounds: tuple[float, float] = (
 
 def theory_curves(
     tail: TailDescription, amplitude_rad: float, ells: list[float], tolerance: float,
-    nonlinear_points: int = 12,
+    nonlinear_points: int = 200,
 ) -> dict[str, dict[str, list[float]]]:
     """calF(calL) of the linear theory (universal) and of the nonlinear one at a0 (Fig. 2)."""
     lo, hi = 0.8 * min(ells), max(1.2 * max(ells), 3.5)
@@ -125,7 +125,7 @@ def theory_curves(
     values = []
     for ell in grid_n:
         omega = omega_for_dimensionless_length(float(ell), tail.filament, tail.drag)
-        values.append(predict(tail.scene(amplitude_rad, omega), method="nonlinear",
+        values.append(predict(tail.scene(amplitude_rad, omega), method="periodic",
                               tolerance=max(tolerance, 0.02)).dimensionless_force)
     curves[f"nonlinear a0={amplitude_rad:g}"] = {"dimensionless_length": grid_n.tolist(),
                                                 "dimensionless_force": values}

@@ -16,7 +16,7 @@ from robochlam_nodes.fit.data import STATIONS, read_bag, shape_harmonics
 from robochlam_nodes.fit.errors import UnderdeterminedError
 from robochlam_nodes.fit.fitter import fit_data
 from robochlam_nodes.fit.synthetic import synthetic_data
-from unit.fit.rig_bag import write_rig_bag
+from robochlam_nodes.fit.virtual_bag import write_rig_bag
 
 RIG_CONDITIONS = [(0.435, 1.8), (0.435, 3.2), (0.435, 5.24)]
 
@@ -148,7 +148,7 @@ def test_tail_out_of_frame_is_refused():
 def test_images_without_calibration_are_refused(tmp_path, capsys):
     from robochlam_nodes.bags.messages import header, make, serialize
     from robochlam_nodes.bags.writer import BagRecorder, qos_profile
-    from unit.fit.rig_bag import wrench
+    from robochlam_nodes.fit.virtual_bag import wrench
 
     frame = np.zeros((8, 8), dtype=np.uint8)
     bag = tmp_path / "bag"

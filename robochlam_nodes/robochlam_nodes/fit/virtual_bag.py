@@ -1,4 +1,4 @@
-"""A bag of the virtual rig's science (VirtualRig stepped directly), written with the recorder.
+"""A bag of the virtual rig's science (VirtualRig stepped directly), for fit checks and benchmarks.
 
 The rig's true tail and fluid differ from the nominal scene by the given factors
 (:meth:`robochlam_nodes.rig.virtual.VirtualRigConfig.from_scene`); the gauge voltage becomes
@@ -29,12 +29,14 @@ TOPICS = {
 
 
 def wrench(t_s: float, force_x: float) -> bytes:
+    """A serialized geometry_msgs/WrenchStamped (swimmer_body) with force.x [N]."""
     force = make("geometry_msgs/msg/Vector3", x=float(force_x))
     return serialize(make("geometry_msgs/msg/WrenchStamped", header=header(t_s, "swimmer_body"),
                           wrench=make("geometry_msgs/msg/Wrench", force=force)))
 
 
 def shape_msg(t_s: float, s: np.ndarray, x: np.ndarray, y: np.ndarray, length: float) -> bytes:
+    """A serialized robochlam_msgs/TailShape (tail_base, valid, from the camera)."""
     return serialize(make("robochlam_msgs/msg/TailShape", header=header(t_s, "tail_base"),
                           source="camera", length=length, valid=True, confidence=1.0,
                           s=s, x=x, y=y))
@@ -54,6 +56,19 @@ def write_rig_bag(
     shape_rate_hz: float = 15.0,
 ) -> VirtualRigConfig:
     """Run the rig through (a0 [rad], omega [rad/s]) conditions and write the bag.
+
+    Args:
+        path: Bag directory to create.
+        nominal: The nominal scene; the truth is it times the factors.
+        conditions: (amplitude_rad, angular_frequency_rad_s) run one after the other.
+        periods: Periods per condition.
+        rng: Noise of the shapes.
+        stiffness_factor: True A / nominal A.
+        drag_factor: True xi / nominal xi (viscosity ratio).
+        tare_error_n: Constant gauge offset left by the tare [N].
+        shape_noise_m: Lateral noise of each shape sample [m].
+        command_rate_hz: Rate of the base-angle commands and actuation messages [Hz].
+        shape_rate_hz: Rate of the shape messages [Hz].
 
     Returns:
         The rig configuration (its filament and drag are the truth).
