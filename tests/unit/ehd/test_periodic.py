@@ -145,3 +145,30 @@ def test_auto_skips_a_method_whose_needs_the_scene_lacks(monkeypatch):
     assert calls == []
     with pytest.raises(ModelError, match="needs wall"):
         methods.predict(paper_scene(), method="walled")
+
+
+def test_periodic_resolution_is_the_cheapest_measured_one_within_tolerance():
+    from robochlam_nodes.ehd import accuracy
+
+    table = accuracy.AccuracyMap.load()
+    for tol in (1e-2, 1e-3, 1e-4):
+        n, k, err, cost = table.periodic_resolution(tol, 0.814, 2.2)
+        assert err <= tol and cost > 0.0
+        assert table.periodic_error(n, k, 0.814, 2.2) == pytest.approx(err)
+        # The measured error of that resolution is within the tolerance (reference N=33, K=16).
+        scene = scene_at(0.814, 2.2)
+        ref = periodic.solve(scene, 33, 16).mean_force_n
+        assert abs(periodic.solve(scene, n, k).mean_force_n / ref - 1.0) <= tol
+    # Below the table's coarsest entries no claim is made.
+    assert table.periodic_error(4, 2, 0.814, 2.2) == 1.0
+
+
+def test_a_malformed_periodic_section_is_refused():
+    import json
+
+    from robochlam_nodes.ehd import accuracy
+
+    data = json.loads(accuracy.DATA_FILE.read_text())
+    data["periodic"]["cost_s"] = data["periodic"]["cost_s"][:-1]
+    with pytest.raises(ModelError, match="periodic"):
+        accuracy.AccuracyMap(data)
