@@ -11,3 +11,7 @@ class FitError(RobochlamError):
 
 class UnderdeterminedError(FitError):
     """The data cannot determine the parameters (one condition, no shapes, tail out of frame)."""
+
+
+class FitCancelled(FitError):
+    """A fit abandoned on request (a node shutting down)."""

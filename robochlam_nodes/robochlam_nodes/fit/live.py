@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ import numpy as np
 from robochlam_nodes.analysis.conditions import conditions_from_actuation
 from robochlam_nodes.analysis.tail import TailDescription
 from robochlam_nodes.fit.data import FitData, collect_conditions
+from robochlam_nodes.fit.errors import FitCancelled
 from robochlam_nodes.fit.fitter import DEFAULT_TOLERANCE, Estimate, FitResult, fit_data
 from robochlam_nodes.records import TailShape
 
@@ -140,8 +142,13 @@ class LiveEstimator:
         """Refit the window now (:meth:`data` then :meth:`fit`)."""
         return self.fit(self.data())
 
-    def fit(self, data: FitData) -> LiveEstimate:
+    def fit(self, data: FitData, should_stop: Callable[[], bool] | None = None) -> LiveEstimate:
         """Fit a snapshot of the window (safe to run in a worker thread).
+
+        Args:
+            data: The window (:meth:`data`).
+            should_stop: Polled at every model evaluation; True abandons the fit with
+                :class:`~robochlam_nodes.fit.errors.FitCancelled` (node shutdown).
 
         Returns:
             The estimate (also kept as :attr:`last`).
@@ -151,9 +158,13 @@ class LiveEstimator:
             FitError: When the model fails.
         """
         start = self.last.result.tail() if self.last is not None else None
+        def poll(_evaluations: int) -> None:
+            if should_stop is not None and should_stop():
+                raise FitCancelled("live fit abandoned")
+
         result = fit_data(data, self.nominal, method=self.config.method,
                           tolerance=self.config.tolerance,
-                          fit_offset=len(data.conditions) >= 2, start=start)
+                          fit_offset=len(data.conditions) >= 2, start=start, on_step=poll)
         est = LiveEstimate(result, data.conditions[0].t_start_s, data.conditions[-1].t_end_s)
         self.last = est
         return est

@@ -118,6 +118,7 @@ class EstimatorNode(Node):
         self.last_message: ModelEstimateMsg | None = None
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="estimator")
         self._pending: Future | None = None
+        self._stopping = False
         self._timer = self.create_timer(self.params.value.refit_period_s, self._on_timer)
 
     def _on_params(self, params: EstimatorParams) -> None:
@@ -165,7 +166,7 @@ class EstimatorNode(Node):
             self._pending = None
             self._finish(pending)
         data = self.core.data()
-        self._pending = self._worker.submit(self.core.fit, data)
+        self._pending = self._worker.submit(self.core.fit, data, lambda: self._stopping)
 
     def _finish(self, pending: Future) -> None:
         try:
@@ -215,7 +216,8 @@ class EstimatorNode(Node):
                                  f"{p.band:.0%}: {text}", method=r.method)
 
     def destroy_node(self) -> None:
-        """Stop the worker thread (waits for a running fit) and destroy the node."""
+        """Abandon a running fit, stop the worker thread and destroy the node."""
+        self._stopping = True
         self._worker.shutdown(wait=True, cancel_futures=True)
         super().destroy_node()
 
