@@ -32,6 +32,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Residuals.msg"
   "msg/CorrectedTrial.msg"
   "msg/TailCalibration.msg"
+  "msg/ModelEstimate.msg"
   "srv/SetActuation.srv"
   "srv/Tare.srv"
   DEPENDENCIES std_msgs
