@@ -43,7 +43,7 @@ NODE_NAMES = {name: module for name, module in NODES.items() if module in (*GRAP
 #: (the recorder joins whichever side is given ``--record``).
 ROLES = {
     "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tail_tracker"),
-    "analysis": ("model", "comparator", "monitor"),
+    "analysis": ("model", "comparator", "estimator", "monitor"),
 }
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
 SAME_HOST = (("virtual_rig", "strain_gauge"),)

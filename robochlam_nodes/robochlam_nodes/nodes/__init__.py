@@ -16,6 +16,7 @@ NODES = {
     "tail_tracker": "robochlam_nodes.nodes.tracker_node",
     "model": "robochlam_nodes.nodes.model_node",
     "comparator": "robochlam_nodes.nodes.comparator_node",
+    "estimator": "robochlam_nodes.nodes.estimator_node",
     "monitor": "robochlam_nodes.nodes.monitor_node",
     "recorder": "robochlam_nodes.nodes.recorder_node",
     "player": "robochlam_nodes.nodes.player_node",

@@ -21,9 +21,9 @@ def test_rig_role_holds_the_devices_and_the_tracker():
     assert _names(modules) == ["actuator", "virtual_rig", "strain_gauge", "tail_tracker"]
 
 
-def test_analysis_role_holds_model_comparator_and_monitor():
+def test_analysis_role_holds_model_comparator_estimator_and_monitor():
     modules = run_cli.select_nodes(run_cli._graph(None), _args("--roles", "analysis"))
-    assert _names(modules) == ["model", "comparator", "monitor"]
+    assert _names(modules) == ["model", "comparator", "estimator", "monitor"]
 
 
 def test_both_roles_are_the_whole_graph_in_graph_order():
