@@ -17,6 +17,14 @@ class BagFormatError(BagError):
     """The bag is malformed or truncated (bad metadata, missing or damaged storage file)."""
 
 
+class BagNotClosedError(BagFormatError):
+    """A bag cut short (recorder killed, power cut): ``robochlam repair`` rebuilds it."""
+
+
+class BagDamagedError(BagFormatError):
+    """A bag whose storage fails its checks (CRC, truncation) or disagrees with metadata.yaml."""
+
+
 class BagWriteError(BagError):
     """Writing failed (target exists, topic not added, recorder closed)."""
 

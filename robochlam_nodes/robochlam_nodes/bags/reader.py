@@ -26,6 +26,7 @@ from rosbags.typesys.store import Typestore
 from robochlam_nodes.bags.errors import (
     BagError,
     BagFormatError,
+    BagNotClosedError,
     BagNotFoundError,
     EmptyTopicError,
     UnknownMessageTypeError,
@@ -103,12 +104,22 @@ class BagReader:
         self._base_store = typestore
         self._store: Typestore | None = None
         self._reader: Reader | None = None
+        self._ros1 = False
+        self._ros1_source: Typestore | None = None
+        self._converters: dict[str, Any] = {}
 
     def open(self) -> BagReader:
         """Open the bag and check its metadata and storage files."""
         if not self.path.exists():
             raise BagNotFoundError(f"bag {self.path} does not exist")
+        if self.path.suffix == ".bag" and self.path.is_file():
+            return self._open_ros1()
         if self.path.is_dir() and not (self.path / "metadata.yaml").exists():
+            if _holds_storage(self.path):
+                raise BagNotClosedError(
+                    f"bag {self.path} was not closed (no metadata.yaml; was the recorder "
+                    f"killed?): run 'robochlam repair {self.path}'"
+                )
             raise BagNotFoundError(
                 f"{self.path} is not a rosbag2 bag: it has no metadata.yaml"
             )
@@ -121,7 +132,8 @@ class BagReader:
             raise
         except _STORAGE_ERRORS as exc:
             raise BagFormatError(
-                f"bag {self.path} is malformed or truncated: {type(exc).__name__}: {exc}"
+                f"bag {self.path} is malformed or truncated ({type(exc).__name__}: {exc}): "
+                f"run 'robochlam repair {self.path}'"
             ) from None
         self._reader = reader
         self._store = self._build_store(reader.connections)
@@ -240,7 +252,8 @@ class BagReader:
         conns = self._connections(topics)
         try:
             for conn, t_ns, raw in reader.messages(conns, start=start_ns, stop=stop_ns):
-                yield RawBagMessage(conn.topic, int(t_ns), bytes(raw), conn.msgtype)
+                data = self._ros1_to_cdr(conn, raw) if self._ros1 else raw
+                yield RawBagMessage(conn.topic, int(t_ns), bytes(data), conn.msgtype)
         except _STORAGE_ERRORS as exc:
             raise BagFormatError(
                 f"bag {self.path} is damaged while reading: {type(exc).__name__}: {exc}"
@@ -282,6 +295,59 @@ class BagReader:
             ) from None
 
     # -- internals ---------------------------------------------------------------------------
+
+    def _open_ros1(self) -> BagReader:
+        from rosbags.rosbag1 import Reader as Ros1Reader
+        from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+
+        try:
+            reader = Ros1Reader(self.path)
+            reader.open()
+        except (Ros1ReaderError, *_STORAGE_ERRORS) as exc:
+            raise BagFormatError(
+                f"ROS 1 bag {self.path} cannot be read: {type(exc).__name__}: {exc}"
+            ) from None
+        source = _rosbags_typestore(Stores.ROS1_NOETIC)
+        for conn in reader.connections:
+            try:
+                source.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+            except (ValueError, KeyError, TypeError):
+                continue  # such a topic fails with a clear error only if it is read
+        self._reader = reader  # type: ignore[assignment]
+        self._ros1_source = source
+        self._ros1 = True
+        self._store = self._base_store or get_typestore()
+        return self
+
+    @property
+    def is_ros1(self) -> bool:
+        """True for a ROS 1 ``.bag`` (its messages are handed out converted to ROS 2 CDR)."""
+        return self._ros1
+
+    def _ros1_to_cdr(self, conn: Connection, raw: bytes | memoryview) -> memoryview:
+        """ROS 2 CDR bytes of a ROS 1 message (the header's seq dropped, as rosbags converts)."""
+        from rosbags.convert.converter import generate_message_converter
+
+        convert = self._converters.get(conn.msgtype)
+        if convert is None:
+            store = self.typestore
+            assert self._ros1_source is not None
+            if conn.msgtype not in store.types or conn.msgtype not in self._ros1_source.types:
+                raise UnknownMessageTypeError(
+                    f"topic {conn.topic!r} of ROS 1 bag {self.path} has type {conn.msgtype!r}, "
+                    "which the ROS 2 typestore does not define"
+                )
+            convert = generate_message_converter(
+                self._ros1_source, store, conn.msgtype, conn.msgtype, {},
+                src_is2=False, dst_is2=True,
+            )
+            self._converters[conn.msgtype] = convert
+        try:
+            return convert(raw)
+        except (SerdeError, struct.error, IndexError, ValueError, KeyError) as exc:
+            raise BagFormatError(
+                f"message on {conn.topic!r} does not decode as ROS 1 {conn.msgtype}: {exc}"
+            ) from None
 
     def _check_open(self) -> None:
         if self._reader is None:
@@ -327,3 +393,11 @@ class BagReader:
                     f"embedded definition of {conn.msgtype!r} in {self.path} does not parse: {exc}"
                 ) from None
         return store
+
+
+def _holds_storage(path: Path) -> bool:
+    """True for a directory holding rosbag2 storage files (finished or not)."""
+    suffixes = (".mcap", ".db3")
+    return any(p.suffix in suffixes for p in path.iterdir()) or any(
+        (d / f"{d.name}{s}").is_file() for d in path.iterdir() if d.is_dir() for s in suffixes
+    )

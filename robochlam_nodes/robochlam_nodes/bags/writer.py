@@ -17,7 +17,11 @@ process must reach ``close()`` when it is asked to stop. Two signal-safe paths e
   waits for the operation. Writes after the close raise :class:`RecorderClosedError`.
 
 Files finished by a split are listed in ``metadata.yaml`` at once, so they stay readable even if
-the process is killed without a chance to close.
+the process is killed without a chance to close. The open file is flushed at least every
+``flush_period_s`` (mcap: the open chunk is closed and the file synced; sqlite3: the transaction
+is committed), on the next write or on :meth:`BagRecorder.flush_if_due` from a timer, so a
+SIGKILL or a power cut loses at most that last span; ``robochlam repair`` (:mod:`.repair`) then
+rebuilds the footer of the cut file and the bag's ``metadata.yaml``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,8 @@ from __future__ import annotations
 import shutil
 import signal
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
@@ -40,13 +45,14 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
 from robochlam_nodes.bags.errors import BagWriteError, UnknownMessageTypeError
+from robochlam_nodes.bags.storage import DurableWriter
 from robochlam_nodes.bags.typestore import get_typestore
 
 BAG_VERSION: Literal[9] = 9
@@ -57,6 +63,8 @@ _STORAGES: dict[str, tuple[StoragePlugin, str]] = {
 # Per-message bytes on disk besides the payload (mcap record header + message index entry),
 # used only to decide when a size split is due.
 _RECORD_OVERHEAD_BYTES = 40
+#: Default longest span [s] of messages that a kill of the recorder may lose.
+FLUSH_PERIOD_S = 0.5
 
 QosSpec = str | Qos | Mapping[str, Any] | Sequence[Qos | Mapping[str, Any]]
 
@@ -178,7 +186,9 @@ class _Topic:
 
 
 @dataclass(slots=True)
-class _FileInfo:
+class FileInfo:
+    """One storage file as ``metadata.yaml`` lists it (times [ns])."""
+
     path: str
     start_ns: int
     end_ns: int
@@ -188,7 +198,7 @@ class _FileInfo:
 @dataclass(slots=True)
 class _Part:
     index: int
-    writer: Writer
+    writer: DurableWriter
     file_name: str
     connections: dict[str, Any] = field(default_factory=dict)
     start_ns: int | None = None
@@ -208,6 +218,9 @@ class BagRecorder:
         split_duration_s: Start a new storage file once the current one spans this many
             seconds of message timestamps (None: no duration split).
         typestore: Typestore giving the message definitions; None uses :func:`get_typestore`.
+        flush_period_s: Longest time [s] between flushes of the open file (what a kill loses).
+        sync: ``fsync`` the mcap file on each flush (survives a power cut, not only a kill).
+        clock: Monotonic clock [s] deciding when a flush is due (injected by tests).
 
     Example:
         >>> with BagRecorder(path) as bag:  # doctest: +SKIP
@@ -222,6 +235,9 @@ class BagRecorder:
         split_size_bytes: int | None = None,
         split_duration_s: float | None = None,
         typestore: Typestore | None = None,
+        flush_period_s: float = FLUSH_PERIOD_S,
+        sync: bool = True,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if storage not in _STORAGES:
             raise ValueError(f"storage must be one of {', '.join(_STORAGES)}, got {storage!r}")
@@ -229,7 +245,14 @@ class BagRecorder:
             raise ValueError(f"split_size_bytes must be > 0 B, got {split_size_bytes}")
         if split_duration_s is not None and not split_duration_s > 0.0:
             raise ValueError(f"split_duration_s must be > 0 s, got {split_duration_s}")
+        if not 0.0 < flush_period_s <= 60.0:
+            raise ValueError(f"flush_period_s must be in (0, 60] s, got {flush_period_s}")
         self.path = Path(path)
+        self.flush_period_s = float(flush_period_s)
+        self._sync = sync
+        self._clock = clock
+        self._last_flush = clock()
+        self._dirty = False
         self.storage = storage
         self.split_size_bytes = split_size_bytes
         self.split_duration_ns = (
@@ -237,7 +260,7 @@ class BagRecorder:
         )
         self._typestore = typestore or get_typestore()
         self._topics: dict[str, _Topic] = {}
-        self._files: list[_FileInfo] = []
+        self._files: list[FileInfo] = []
         self._part: _Part | None = None
         # Re-entrant, so that a signal handler interrupting this thread inside write() can still
         # enter close(); ``_in_storage`` then tells it to defer (see close()).
@@ -351,6 +374,7 @@ class BagRecorder:
                 self._topics[topic] = _Topic(topic, msgtype, msgdef, rihs01, qos)
                 assert self._part is not None
                 self._add_connection(self._part, self._topics[topic])
+                self._dirty = True
             finally:
                 self._in_storage = False
                 if self._close_pending:
@@ -403,10 +427,45 @@ class BagRecorder:
         except WriterError as exc:
             raise BagWriteError(f"cannot write to {self.path}: {exc}") from None
         part.count += 1
+        self._dirty = True
         part.bytes += len(data) + _RECORD_OVERHEAD_BYTES
         part.start_ns = timestamp_ns if part.start_ns is None else min(part.start_ns, timestamp_ns)
         part.end_ns = max(part.end_ns, timestamp_ns)
         info.count += 1
+        if self._clock() - self._last_flush >= self.flush_period_s:
+            self._flush_locked()
+
+    def flush_if_due(self) -> bool:
+        """Flush the open file if the flush period has passed since the last flush.
+
+        For a timer of the writing process, so that the last messages before a quiet spell are
+        also made durable. Returns True when it flushed.
+        """
+        if self._closed or not self._opened:
+            return False
+        with self._lock:
+            if self._in_storage or self._closed:
+                return False
+            if self._clock() - self._last_flush < self.flush_period_s:
+                return False
+            self._in_storage = True
+            try:
+                self._flush_locked()
+            finally:
+                self._in_storage = False
+                if self._close_pending:
+                    self.close()
+            return True
+
+    def _flush_locked(self) -> None:
+        self._last_flush = self._clock()
+        if not self._dirty or self._part is None:
+            return
+        try:
+            self._part.writer.flush(self._sync)
+        except OSError as exc:
+            raise BagWriteError(f"cannot flush {self.path}: {exc}") from None
+        self._dirty = False
 
     @property
     def counts(self) -> dict[str, int]:
@@ -443,7 +502,7 @@ class BagRecorder:
     def _start_part(self, index: int) -> _Part:
         plugin, suffix = _STORAGES[self.storage]
         stem = f"{self.path.name}_{index}"
-        writer = Writer(self.path / stem, version=BAG_VERSION, storage_plugin=plugin)
+        writer = DurableWriter(self.path / stem, version=BAG_VERSION, storage_plugin=plugin)
         try:
             writer.open()
         except WriterError as exc:
@@ -452,6 +511,7 @@ class BagRecorder:
         for info in self._topics.values():
             self._add_connection(part, info)
         self._part = part
+        self._dirty = True
         return part
 
     def _add_connection(self, part: _Part, info: _Topic) -> None:
@@ -478,60 +538,81 @@ class BagRecorder:
         (inner / part.file_name).replace(self.path / part.file_name)
         shutil.rmtree(inner)
         start = part.start_ns if part.start_ns is not None else 0
-        self._files.append(_FileInfo(part.file_name, start, part.end_ns, part.count))
+        self._files.append(FileInfo(part.file_name, start, part.end_ns, part.count))
 
     def _write_metadata(self) -> None:
-        files = self._files
-        count = sum(f.count for f in files)
-        with_messages = [f for f in files if f.count]
-        start = min((f.start_ns for f in with_messages), default=0)
-        end = max((f.end_ns for f in with_messages), default=0)
         # Called only while no storage file is open, so every count is in a finished file.
         per_topic = self.counts
-        metadata = {
-            "rosbag2_bagfile_information": {
-                "version": BAG_VERSION,
-                "storage_identifier": self.storage,
-                "relative_file_paths": [f.path for f in files],
-                "duration": {"nanoseconds": max(0, end - start)},
-                "starting_time": {"nanoseconds_since_epoch": start},
-                "message_count": count,
-                "topics_with_message_count": [
-                    {
-                        "topic_metadata": {
-                            "name": t.name,
-                            "type": t.msgtype,
-                            "serialization_format": "cdr",
-                            "offered_qos_profiles": dump_qos_v9(t.qos),
-                            "type_description_hash": t.rihs01,
-                        },
-                        "message_count": per_topic.get(t.name, 0),
-                    }
-                    for t in self._topics.values()
-                ],
-                "compression_format": "",
-                "compression_mode": "",
-                "files": [
-                    {
-                        "path": f.path,
-                        "starting_time": {"nanoseconds_since_epoch": f.start_ns},
-                        "duration": {"nanoseconds": max(0, f.end_ns - f.start_ns)},
-                        "message_count": f.count,
-                    }
-                    for f in files
-                ],
-                "custom_data": None,
-                "ros_distro": "jazzy",
-            }
+        topics = [
+            TopicEntry(t.name, t.msgtype, tuple(t.qos), t.rihs01, per_topic.get(t.name, 0))
+            for t in self._topics.values()
+        ]
+        write_metadata(self.path, self.storage, self._files, topics)
+
+
+@dataclass(frozen=True, slots=True)
+class TopicEntry:
+    """One topic as ``metadata.yaml`` lists it (its offered QoS profiles as rosbags records)."""
+
+    name: str
+    msgtype: str
+    qos: tuple[Qos, ...]
+    rihs01: str
+    count: int
+
+
+def write_metadata(
+    path: Path, storage: str, files: Sequence[FileInfo], topics: Sequence[TopicEntry]
+) -> None:
+    """Write (atomically) the rosbag2 version 9 ``metadata.yaml`` of the bag directory ``path``."""
+    count = sum(f.count for f in files)
+    with_messages = [f for f in files if f.count]
+    start = min((f.start_ns for f in with_messages), default=0)
+    end = max((f.end_ns for f in with_messages), default=0)
+    metadata = {
+        "rosbag2_bagfile_information": {
+            "version": BAG_VERSION,
+            "storage_identifier": storage,
+            "relative_file_paths": [f.path for f in files],
+            "duration": {"nanoseconds": max(0, end - start)},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.msgtype,
+                        "serialization_format": "cdr",
+                        "offered_qos_profiles": dump_qos_v9(list(t.qos)),
+                        "type_description_hash": t.rihs01,
+                    },
+                    "message_count": t.count,
+                }
+                for t in topics
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "files": [
+                {
+                    "path": f.path,
+                    "starting_time": {"nanoseconds_since_epoch": f.start_ns},
+                    "duration": {"nanoseconds": max(0, f.end_ns - f.start_ns)},
+                    "message_count": f.count,
+                }
+                for f in files
+            ],
+            "custom_data": None,
+            "ros_distro": "jazzy",
         }
-        yaml = YAML(typ="safe")
-        yaml.default_flow_style = False
-        text = StringIO()
-        yaml.dump(metadata, text)
-        target = self.path / "metadata.yaml"
-        tmp = target.with_suffix(".yaml.tmp")
-        tmp.write_text(text.getvalue(), "utf8")
-        tmp.replace(target)
+    }
+    yaml = YAML(typ="safe")
+    yaml.default_flow_style = False
+    text = StringIO()
+    yaml.dump(metadata, text)
+    target = path / "metadata.yaml"
+    tmp = target.with_suffix(".yaml.tmp")
+    tmp.write_text(text.getvalue(), "utf8")
+    tmp.replace(target)
 
 
 def _full_type_name(msgtype: str) -> str:

@@ -1,0 +1,87 @@
+"""A recorder killed with SIGKILL at random (seeded) moments loses at most its last second.
+
+The child (kill_record_child.py) records one message per millisecond with BagRecorder and keeps
+its last written sequence number and bag time in a shared memory map, which survives the kill.
+After the kill, ``repair_bag`` must make the bag readable again, and the bag must hold a
+gap-free prefix of the sequence that reaches within one second of the last message written.
+"""
+
+from __future__ import annotations
+
+import random
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from robochlam_nodes.bags import BagReader
+from robochlam_nodes.bags.errors import BagNotClosedError
+from robochlam_nodes.bags.integrity import check_bag
+from robochlam_nodes.bags.repair import repair_bag
+
+CHILD = Path(__file__).with_name("kill_record_child.py")
+MAX_LOSS_S = 1.0
+
+
+def _kill_at_random(tmp_path: Path, storage: str, delay_s: float, split_s: float | None) -> tuple:
+    tmp_path.mkdir()
+    bag, progress = tmp_path / "bag", tmp_path / "progress"
+    cmd = [sys.executable, str(CHILD), str(bag), storage, str(progress)]
+    if split_s is not None:
+        cmd.append(str(split_s))
+    child = subprocess.Popen(cmd)
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and child.poll() is None:
+            if progress.is_file() and struct.unpack("<qqq", progress.read_bytes()[:24])[1] >= 0:
+                break
+            time.sleep(0.02)
+        assert child.poll() is None, "the recording child ended before it was killed"
+        time.sleep(delay_s)  # the random moment of the kill
+        child.send_signal(signal.SIGKILL)
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait(timeout=10)
+    first_ns, last_seq, last_ns = struct.unpack("<qqq", progress.read_bytes()[:24])
+    return bag, first_ns, last_seq, last_ns
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_sigkill_at_random_moments_then_repair_loses_at_most_the_last_second(
+    tmp_path: Path, storage: str
+) -> None:
+    rng = random.Random(11 if storage == "mcap" else 12)
+    for trial in range(3):
+        delay = rng.uniform(0.2, 2.5)
+        split = rng.choice([None, 0.6])
+        bag, first_ns, last_seq, last_ns = _kill_at_random(
+            tmp_path / f"t{trial}", storage, delay, split
+        )
+        # A kill just after a split finished a file leaves a complete bag: nothing to repair.
+        needs_repair = _needs_repair(bag)
+        report = repair_bag(bag)
+        assert report.was_intact is not needs_repair
+        with BagReader(bag) as reader:
+            rows = [(m.t_ns, int(m.msg.wrench.force.x)) for m in reader.messages()]
+            assert reader.message_count == len(rows) == report.message_count
+        seqs = [s for _, s in rows]
+        assert seqs == list(range(len(seqs))), "the repaired bag must be a gap-free prefix"
+        # Nothing recovered is fine only when the whole recording was shorter than the bound.
+        lost_s = (last_ns - (rows[-1][0] if rows else first_ns)) * 1e-9
+        assert 0.0 <= lost_s <= MAX_LOSS_S, (trial, delay, split, last_seq, len(seqs), lost_s)
+        assert repair_bag(bag).was_intact, "a repaired bag needs no second repair"
+
+
+def _needs_repair(bag: Path) -> bool:
+    """True when the bag is refused with the repair hint or its check reports a problem."""
+    try:
+        with BagReader(bag):
+            pass
+    except BagNotClosedError as error:
+        return "robochlam repair" in str(error)
+    return not check_bag(bag).ok
