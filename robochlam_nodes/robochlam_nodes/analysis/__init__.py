@@ -5,8 +5,7 @@ ROS-free: reads bags with :mod:`robochlam_nodes.bags`, predicts with
 """
 
 from robochlam_nodes.analysis.analyze import (
-    ConditionResult,
-    Summary,
+    TopicChoice,
     analyze_bag,
     summary_json,
     write_report,
@@ -17,6 +16,12 @@ from robochlam_nodes.analysis.conditions import (
     conditions_from_base_angle,
 )
 from robochlam_nodes.analysis.errors import AnalysisError, TailDescriptionError
+from robochlam_nodes.analysis.records import (
+    ConditionResult,
+    ConditionSeries,
+    ShapeSnapshot,
+    Summary,
+)
 from robochlam_nodes.analysis.tail import (
     TailDescription,
     load_tail_description,
@@ -28,9 +33,12 @@ __all__ = [
     "AnalysisError",
     "Condition",
     "ConditionResult",
+    "ConditionSeries",
+    "ShapeSnapshot",
     "Summary",
     "TailDescription",
     "TailDescriptionError",
+    "TopicChoice",
     "analyze_bag",
     "conditions_from_actuation",
     "conditions_from_base_angle",

@@ -18,21 +18,33 @@ required), ``strain_gauge/reading`` (robochlam_msgs/StrainGauge, for the zero un
 ``tail/shape/measured`` (robochlam_msgs/TailShape), ``model/prediction``
 (robochlam_msgs/ThrustPrediction: its calL is checked against the tail description's). Times are
 header stamps (bag time when a stamp is zero).
+
+Another lab's bag: :class:`TopicChoice` names the thrust, angle and image topics, the joint and
+the sensor axis that carries the thrust; where the bag holds rest segments, the paper's no-load
+correction is applied offline (:mod:`.no_load`); with a tail calibration (a file, or the bag's
+``camera/tail_calibration`` topic) the camera frames are tracked (:mod:`.images`). ROS 1
+``.bag`` files are read through rosbags. Before reading, the bag's integrity is checked
+(:mod:`robochlam_nodes.bags.integrity`): a damaged bag is an error, or, with ``allow_damaged``,
+is analysed from a salvaged copy with every loss in ``Summary.integrity``.
+
+The pipeline is a sequence of named steps with NamedTuples between them: ``_make_topics`` ->
+``_read_streams`` -> ``_make_columns`` -> ``_make_conditions`` -> ``_make_rests`` ->
+``_analyze_condition`` (per condition: ``_make_window``, ``_measured_mean``, ``_predicted_mean``,
+``_recorded_checks``, ``_shape_comparison``) -> theory curves -> :class:`Summary`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 import os
 import shutil
 import struct
 import tempfile
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,16 +54,30 @@ from robochlam_nodes.analysis.conditions import (
     conditions_from_base_angle,
 )
 from robochlam_nodes.analysis.errors import AnalysisError
+from robochlam_nodes.analysis.images import tracked_shapes
+from robochlam_nodes.analysis.jsonio import dumps
+from robochlam_nodes.analysis.no_load import Rest, correct_condition, find_rests
+from robochlam_nodes.analysis.records import (
+    ConditionResult,
+    ConditionSeries,
+    ShapeSnapshot,
+    Summary,
+)
 from robochlam_nodes.analysis.tail import TailDescription, paper_tail
+from robochlam_nodes.bags.integrity import BagIntegrity, damaged_error, readable_bag
 from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.cycles import TWO_PI, Cycle, settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError, ShapeError
-from robochlam_nodes.compare.means import period_mean, relative_residual
+from robochlam_nodes.compare.means import PeriodMean, period_mean, relative_residual
 from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.records import TailShape
+from robochlam_nodes.vision.calibration import TailCalibration
+
+__all__ = ["ConditionResult", "Summary", "TopicChoice", "analyze_bag", "summary_json",
+           "write_report"]
 
 Progress = Callable[[float, str], None]
 
@@ -62,89 +88,45 @@ T_GAUGE = ("strain_gauge/reading", "robochlam_msgs/msg/StrainGauge")
 T_PREDICTED = ("thrust/predicted", "geometry_msgs/msg/WrenchStamped")
 T_SHAPE = ("tail/shape/measured", "robochlam_msgs/msg/TailShape")
 T_MODEL = ("model/prediction", "robochlam_msgs/msg/ThrustPrediction")
+T_CORRECTED = ("strain_gauge/corrected_trial", "robochlam_msgs/msg/CorrectedTrial")
+T_IMAGE = ("camera/image_raw", "sensor_msgs/msg/Image")
+T_CALIBRATION = ("camera/tail_calibration", None)
 # Relative calL difference between the live model (model/prediction) and the tail description
 # above which the summary says that they describe different tails.
 CALL_MISMATCH = 0.01
 BASE_JOINT = "tail_base"
 SHAPE_PHASES_RAD = (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)
+AXES = {"x": (0, 1.0), "-x": (0, -1.0), "y": (1, 1.0), "-y": (1, -1.0), "z": (2, 1.0),
+        "-z": (2, -1.0)}
 _PROGRESS_EVERY = 5000
+# Header stamps may arrive slightly out of order; a larger step back means the bag holds
+# several passes over the same time (recorded from a looping replay).
+BACKWARDS_JUMP_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
-class ConditionResult:
-    """Measured against predicted thrust (and shape) in one steady condition.
-
-    Forces are thrust along swimmer_body +x [N]; means are over the settled whole cycles.
-    ``None`` marks a quantity the bag cannot give (no recorded prediction, no shapes).
-    """
-
-    index: int
-    source: str
-    t_start_s: float
-    t_end_s: float
-    amplitude_rad: float
-    angular_frequency_rad_s: float
-    dimensionless_length: float
-    cycles: int
-    measured_mean_force_n: float
-    measured_mean_force_uncertainty_n: float
-    predicted_mean_force_n: float
-    residual_mean_force_n: float
-    relative_mean_residual: float | None
-    measured_dimensionless_force: float
-    measured_dimensionless_force_uncertainty: float
-    predicted_dimensionless_force: float
-    rms_instantaneous_residual_n: float
-    method: str
-    prediction_converged: bool
-    prediction_message: str
-    prediction_error_estimate: float
-    recorded_predicted_mean_force_n: float | None
-    recorded_dimensionless_length: float | None
-    base_angle_fit_rms_rad: float
-    shape_frames: int
-    mean_shape_difference: float | None
-    shape_differences: dict[str, float] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready fields."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
-
-@dataclass(frozen=True, slots=True)
-class Summary:
-    """Result of :func:`analyze_bag`.
+class TopicChoice:
+    """Which topics, joint and sensor axis to read (None: found by name suffix and type).
 
     Attributes:
-        bag: Path of the bag analysed.
-        method: Model method asked for.
-        tail: The tail description used (its ``is_default`` says the paper tail was assumed).
-        conditions: One result per steady condition, in time order.
-        topics: Topics used, by role.
-        notes: Everything the reader of the report must know (assumptions, skipped items).
-        theory_curves: calL grid and calF per method (and amplitude) for the Fig. 2 plot.
+        thrust: geometry_msgs/WrenchStamped topic of the measured thrust.
+        angle: sensor_msgs/JointState topic of the base angle.
+        joint: Joint of the base angle in that topic (default tail_base, else the first).
+        image: sensor_msgs/Image topic of the camera.
+        thrust_axis: Sensor axis (and sign) along swimmer_body +x: x, -x, y, -y, z, -z.
     """
 
-    bag: str
-    method: str
-    tail: TailDescription
-    conditions: tuple[ConditionResult, ...]
-    topics: dict[str, str]
-    notes: tuple[str, ...]
-    theory_curves: dict[str, dict[str, list[float]]]
-    series: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    thrust: str | None = None
+    angle: str | None = None
+    joint: str | None = None
+    image: str | None = None
+    thrust_axis: str = "x"
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready summary (the plotted time series are left out)."""
-        return {
-            "bag": self.bag,
-            "method": self.method,
-            "tail": self.tail.to_dict(),
-            "conditions": [c.to_dict() for c in self.conditions],
-            "topics": dict(self.topics),
-            "notes": list(self.notes),
-            "theory_curves": self.theory_curves,
-        }
+    def __post_init__(self) -> None:
+        if self.thrust_axis not in AXES:
+            raise ValueError(
+                f"thrust_axis must be one of {', '.join(AXES)}, got {self.thrust_axis!r}"
+            )
 
 
 def _stamp(msg: Any, t_ns: int) -> float:
@@ -163,6 +145,7 @@ class _Data:
     predicted: list[tuple[float, float]] = field(default_factory=list)
     shapes: list[TailShape] = field(default_factory=list)
     model: list[tuple[float, float]] = field(default_factory=list)
+    read: Counter[str] = field(default_factory=Counter)
 
 
 def wrench_stamp_and_force_x(raw: bytes) -> tuple[float, float] | None:
@@ -172,6 +155,12 @@ def wrench_stamp_and_force_x(raw: bytes) -> tuple[float, float] | None:
     times faster than a full decode. Returns None when the layout is not the expected one (big
     endian, short buffer), and the caller decodes normally.
     """
+    fast = wrench_stamp_and_force(raw)
+    return None if fast is None else (fast[0], fast[1][0])
+
+
+def wrench_stamp_and_force(raw: bytes) -> tuple[float, tuple[float, float, float]] | None:
+    """Header stamp [s] and (force.x, .y, .z) [N] of a little-endian CDR WrenchStamped."""
     if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
         return None
     sec, nanosec, n = struct.unpack_from("<iII", raw, 4)
@@ -179,63 +168,157 @@ def wrench_stamp_and_force_x(raw: bytes) -> tuple[float, float] | None:
     # the payload (which starts after the 4-byte encapsulation header).
     end = 16 + n
     offset = 4 + ((end - 4 + 7) & ~7)
-    if offset + 8 > len(raw):
+    if offset + 24 > len(raw):
         return None
-    (force_x,) = struct.unpack_from("<d", raw, offset)
-    return sec + nanosec * 1e-9, force_x
+    return sec + nanosec * 1e-9, struct.unpack_from("<3d", raw, offset)
 
 
-def _read(reader: BagReader, roles: dict[str, str], progress: Progress | None) -> _Data:
+# -- step 1: topics --------------------------------------------------------------------------
+
+
+def _explicit_topic(reader: BagReader, topic: str, msgtype: str, flag: str) -> str:
+    topics = reader.topics()
+    if topic not in topics:
+        raise AnalysisError(
+            f"bag {reader.path} has no topic {topic!r} ({flag}); it has: "
+            + ", ".join(f"{t.name} ({t.msgtype})" for t in topics.values())
+        )
+    if topics[topic].msgtype != msgtype:
+        raise AnalysisError(
+            f"{flag} {topic} is {topics[topic].msgtype} in bag {reader.path}, not {msgtype}"
+        )
+    return topic
+
+
+def _make_topics(reader: BagReader, choice: TopicChoice, want_images: bool) -> dict[str, str]:
+    """Topic of each role: the explicit choices, else found by suffix and type."""
+    listing = ", ".join(f"{t.name} ({t.msgtype})" for t in reader.topics().values()) or "none"
+    roles: dict[str, str] = {}
+    if choice.thrust is not None:
+        roles["measured"] = _explicit_topic(reader, choice.thrust, T_MEASURED[1], "--thrust-topic")
+    elif (found := reader.find_topic(*T_MEASURED)) is not None:
+        roles["measured"] = found
+    else:
+        raise AnalysisError(
+            f"bag {reader.path} has no geometry_msgs/msg/WrenchStamped topic ending in "
+            f"'{T_MEASURED[0]}' (name it with --thrust-topic); it has: {listing}"
+        )
+    reader.require(roles["measured"])
+    if choice.angle is not None:
+        roles["joint_states"] = _explicit_topic(reader, choice.angle, T_JOINTS[1], "--angle-topic")
+    if choice.image is not None and want_images:
+        roles["image"] = _explicit_topic(reader, choice.image, T_IMAGE[1], "--image-topic")
+    specs = [("actuation", T_ACTUATION), ("joint_states", T_JOINTS), ("gauge", T_GAUGE),
+             ("predicted", T_PREDICTED), ("shape", T_SHAPE), ("model", T_MODEL),
+             ("corrected", T_CORRECTED)]
+    if want_images:
+        specs.append(("image", T_IMAGE))
+    for role, spec in specs:
+        if role in roles:
+            continue
+        topic = reader.find_topic(*spec)
+        if topic is not None and reader.topics()[topic].count > 0:
+            roles[role] = topic
+    if "actuation" not in roles and "joint_states" not in roles:
+        raise AnalysisError(
+            f"bag {reader.path} holds neither robochlam_msgs/msg/Actuation on "
+            f"'{T_ACTUATION[0]}' nor sensor_msgs/msg/JointState on '{T_JOINTS[0]}' "
+            f"with messages: the actuation cannot be known (name the angle topic with "
+            f"--angle-topic); it has: {listing}"
+        )
+    return roles
+
+
+# -- step 2: reading -------------------------------------------------------------------------
+
+
+class _JointPicker:
+    """Index of the base joint in JointState messages (chosen on the first message)."""
+
+    def __init__(self, joint: str | None, topic: str) -> None:
+        self.joint, self.topic = joint, topic
+        self.index: int | None = None
+
+    def __call__(self, names: list[str]) -> int:
+        if self.index is None:
+            if self.joint is not None:
+                if self.joint not in names:
+                    raise AnalysisError(
+                        f"--joint {self.joint!r} is not in {self.topic}; its joints are: "
+                        f"{', '.join(names) or 'none'}"
+                    )
+                self.index = names.index(self.joint)
+            else:
+                self.index = names.index(BASE_JOINT) if BASE_JOINT in names else 0
+        return int(self.index)
+
+
+def _read_streams(
+    reader: BagReader, roles: dict[str, str], choice: TopicChoice, progress: Progress | None
+) -> _Data:
     data = _Data()
-    by_topic = {topic: role for role, topic in roles.items()}
+    wanted = {r: t for r, t in roles.items() if r not in ("image", "corrected")}
+    by_topic = {topic: role for role, topic in wanted.items()}
     counts = reader.topics()
     total = sum(counts[t].count for t in by_topic) or 1
-    joint_index: int | None = None
+    axis, sign = AXES[choice.thrust_axis]
+    joint = _JointPicker(choice.joint, roles.get("joint_states", ""))
     for k, item in enumerate(reader.iter_raw(list(by_topic))):
+        data.read[item.topic] += 1
+        if progress is not None and k % _PROGRESS_EVERY == 0:
+            progress(0.6 * k / total, f"reading {k}/{total} messages")
         role = by_topic[item.topic]
         if role in ("measured", "predicted"):
-            fast = wrench_stamp_and_force_x(item.raw)
+            fast = wrench_stamp_and_force(item.raw)
             if fast is not None:
                 t_s = fast[0] if fast[0] != 0.0 else item.t_ns * 1e-9
-                (data.measured if role == "measured" else data.predicted).append((t_s, fast[1]))
-                if progress is not None and k % _PROGRESS_EVERY == 0:
-                    progress(0.8 * k / total, f"reading {k}/{total} messages")
+                value = sign * fast[1][axis] if role == "measured" else fast[1][0]
+                (data.measured if role == "measured" else data.predicted).append((t_s, value))
                 continue
-        msg = reader.decode(item)
-        if role == "actuation":
-            data.act.append(
-                (_stamp(msg, item.t_ns), msg.amplitude, msg.angular_frequency, msg.phase,
-                 int(msg.state))
-            )
-        elif role == "joint_states":
-            if joint_index is None:
-                names = list(msg.name)
-                joint_index = names.index(BASE_JOINT) if BASE_JOINT in names else 0
-            if len(msg.position) > joint_index:
-                data.joints.append((_stamp(msg, item.t_ns), float(msg.position[joint_index])))
-        elif role == "measured":
-            data.measured.append((_stamp(msg, item.t_ns), float(msg.wrench.force.x)))
-        elif role == "gauge":
-            data.gauge_sigma.append((_stamp(msg, item.t_ns), float(msg.uncertainty)))
-        elif role == "predicted":
-            data.predicted.append((_stamp(msg, item.t_ns), float(msg.wrench.force.x)))
-        elif role == "model":
-            data.model.append((_stamp(msg, item.t_ns), float(msg.dimensionless_length)))
-        elif role == "shape":
-            if msg.valid and len(msg.s) >= 2:
-                data.shapes.append(
-                    TailShape(_stamp(msg, item.t_ns), np.asarray(msg.s), np.asarray(msg.x),
-                              np.asarray(msg.y), True, float(msg.confidence), "",
-                              str(msg.source), float(msg.length))
-                )
-        if progress is not None and k % _PROGRESS_EVERY == 0:
-            progress(0.8 * k / total, f"reading {k}/{total} messages")
+        _decode_into(data, role, reader.decode(item), item.t_ns, joint, axis, sign)
     return data
 
 
-# Header stamps may arrive slightly out of order; a larger step back means the bag holds
-# several passes over the same time (recorded from a looping replay).
-BACKWARDS_JUMP_S = 0.5
+def _decode_into(data: _Data, role: str, msg: Any, t_ns: int, joint: _JointPicker, axis: int,
+                 sign: float) -> None:
+    if role == "actuation":
+        data.act.append((_stamp(msg, t_ns), msg.amplitude, msg.angular_frequency, msg.phase,
+                         int(msg.state)))
+    elif role == "joint_states":
+        index = joint(list(msg.name))
+        if len(msg.position) > index:
+            data.joints.append((_stamp(msg, t_ns), float(msg.position[index])))
+    elif role == "measured":
+        force = msg.wrench.force
+        data.measured.append((_stamp(msg, t_ns), sign * float((force.x, force.y, force.z)[axis])))
+    elif role == "gauge":
+        data.gauge_sigma.append((_stamp(msg, t_ns), float(msg.uncertainty)))
+    elif role == "predicted":
+        data.predicted.append((_stamp(msg, t_ns), float(msg.wrench.force.x)))
+    elif role == "model":
+        data.model.append((_stamp(msg, t_ns), float(msg.dimensionless_length)))
+    elif role == "shape" and msg.valid and len(msg.s) >= 2:
+        data.shapes.append(
+            TailShape(_stamp(msg, t_ns), np.asarray(msg.s), np.asarray(msg.x), np.asarray(msg.y),
+                      True, float(msg.confidence), "", str(msg.source), float(msg.length))
+        )
+
+
+def _check_counts(data: _Data, roles: dict[str, str], integrity: BagIntegrity,
+                  allow_damaged: bool, notes: list[str]) -> None:
+    """Messages read per topic must equal what the storage holds (catches a damaged index)."""
+    expected = integrity.found
+    if not expected:
+        return
+    short = {t: (data.read[t], expected[t]) for t in data.read if t in expected
+             and data.read[t] != expected[t]}
+    if not short:
+        return
+    text = "; ".join(f"{t}: read {a} of {b} messages" for t, (a, b) in sorted(short.items()))
+    if not allow_damaged:
+        raise damaged_error(BagIntegrity(integrity.path, integrity.files, (text,),
+                                         integrity.expected, integrity.found))
+    notes.append(f"DAMAGED BAG: {text}")
 
 
 def _check_forward(rows: list[tuple], topic: str) -> None:
@@ -255,6 +338,184 @@ def _sorted_columns(rows: list[tuple], n: int) -> list[np.ndarray]:
     return [arr[:, i] for i in range(n)]
 
 
+# -- step 3: columns and conditions ----------------------------------------------------------
+
+
+class Pair(NamedTuple):
+    """A sorted time series: times [s] and values."""
+
+    t: np.ndarray
+    v: np.ndarray
+
+
+class _Columns(NamedTuple):
+    measured: Pair
+    gauge_sigma: Pair | None
+    predicted: Pair | None
+    model: Pair | None
+    joints: Pair | None
+    shapes: list[TailShape]
+
+
+def _pair(rows: list[tuple[float, float]]) -> Pair | None:
+    return Pair(*_sorted_columns(rows, 2)) if rows else None
+
+
+def _make_columns(data: _Data, roles: dict[str, str], shapes: list[TailShape]) -> _Columns:
+    _check_forward(data.measured, roles["measured"])
+    measured = _pair(data.measured)
+    assert measured is not None
+    joints = None
+    if data.joints:
+        _check_forward(data.joints, roles["joint_states"])
+        joints = _pair(data.joints)
+    return _Columns(measured, _pair(data.gauge_sigma), _pair(data.predicted), _pair(data.model),
+                    joints, sorted([*data.shapes, *shapes], key=lambda s: s.t_s))
+
+
+def _make_conditions(data: _Data, roles: dict[str, str], cols: _Columns
+                     ) -> tuple[list[Condition], str]:
+    if "actuation" in roles and data.act:
+        _check_forward(data.act, roles["actuation"])
+        t, a, w, p, st = _sorted_columns(data.act, 5)
+        return (conditions_from_actuation(t, a, w, p, st),
+                f"conditions from the recorded actuation ({roles['actuation']})")
+    if cols.joints is None:
+        raise AnalysisError(f"{roles.get('joint_states')} holds no position of the base joint")
+    return (conditions_from_base_angle(cols.joints.t, cols.joints.v),
+            f"conditions inferred from the base angle of {roles['joint_states']} (amplitude, "
+            "frequency and phase fitted)")
+
+
+def _make_rests(conditions: list[Condition], cols: _Columns, roles: dict[str, str], tare: bool,
+                notes: list[str]) -> list[Rest]:
+    if not tare:
+        notes.append("no-load correction off (--no-tare): the measured force is used as recorded")
+        return []
+    if "corrected" in roles:
+        notes.append(f"the bag holds the gauge node's corrected trials ({roles['corrected']}): "
+                     "no offline no-load correction")
+        return []
+    joints = cols.joints
+    rests = find_rests(conditions, cols.measured.t, cols.measured.v,
+                       None if joints is None else joints.t, None if joints is None else joints.v)
+    if rests:
+        notes.append(
+            f"no-load correction from {len(rests)} rest segment(s) of the bag: "
+            + ", ".join(f"[{r.t_start_s:.2f}, {r.t_end_s:.2f}] s: {r.reading.zero_v:.4g} +- "
+                        f"{r.reading.sem_v:.2g} N" for r in rests)
+        )
+    else:
+        notes.append("no rest segment (still base angle) found: no no-load correction")
+    return rests
+
+
+# -- step 4: one condition -------------------------------------------------------------------
+
+
+@dataclass
+class _Context:
+    tail: TailDescription
+    method: str
+    tolerance: float
+    settle_periods: float
+    cols: _Columns
+    rests: list[Rest]
+    notes: list[str]
+    predict: Callable[..., Prediction]
+    cache: dict[tuple[float, float, str], Prediction] = field(default_factory=dict)
+
+    def prediction(self, cond: Condition, which: str) -> Prediction:
+        key = (round(cond.amplitude_rad, 6), round(cond.angular_frequency_rad_s, 6), which)
+        if key not in self.cache:
+            scene = self.tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+            self.cache[key] = self.predict(scene, method=which, tolerance=self.tolerance)
+        return self.cache[key]
+
+
+class _Window(NamedTuple):
+    cycles: list[Cycle]
+    t0: float
+    t1: float
+    t: np.ndarray
+    f: np.ndarray
+
+
+def _make_window(ctx: _Context, cond: Condition) -> _Window | None:
+    tm, fm = ctx.cols.measured
+    wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
+    cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, ctx.settle_periods)
+    cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+    if not cycles:
+        ctx.notes.append(
+            f"condition at t = {cond.t_start_s:.3f} s (omega = "
+            f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad) "
+            f"skipped: no whole cycle after {ctx.settle_periods:g} settle periods with thrust data"
+        )
+        return None
+    t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
+    lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
+    hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
+    return _Window(cycles, t0, t1, tm[lo:hi], fm[lo:hi])
+
+
+class _Measured(NamedTuple):
+    mean: PeriodMean
+    force: np.ndarray
+    no_load: dict[str, Any] | None
+
+
+def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | None:
+    sigma0 = 0.0
+    if ctx.cols.gauge_sigma is not None:
+        tg, sg = ctx.cols.gauge_sigma
+        sel = (tg >= win.t0) & (tg <= win.t1)
+        if np.any(sel):
+            sigma0 = float(np.median(sg[sel]))
+    force, no_load = win.f, None
+    if ctx.rests:
+        correction = correct_condition(cond, ctx.rests, win.t, win.f)
+        if correction is None:
+            ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s: no rest before or after "
+                             "it: no no-load correction")
+        else:
+            force, no_load = correction.force_n, correction.info
+            sigma0 = math.hypot(sigma0, correction.zero_sigma_n)
+    try:
+        return _Measured(period_mean(win.t, force, win.cycles, systematic_sigma=sigma0), force,
+                         no_load)
+    except CompareError as exc:
+        ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: {exc}")
+        return None
+
+
+def _recorded_checks(ctx: _Context, cond: Condition, win: _Window, ell: float
+                     ) -> tuple[float | None, float | None]:
+    """The live model's calL and the recorded prediction's period mean, where the bag has them."""
+    recorded_ell = None
+    if ctx.cols.model is not None:
+        t_model, ell_model = ctx.cols.model
+        sel = (t_model >= win.t0) & (t_model <= win.t1)
+        if np.any(sel):
+            recorded_ell = float(np.median(ell_model[sel]))
+            if abs(recorded_ell / ell - 1.0) > CALL_MISMATCH:
+                ctx.notes.append(
+                    f"condition at t = {cond.t_start_s:.3f} s: the live model used calL = "
+                    f"{recorded_ell:.4g} but the tail description gives {ell:.4g}; they "
+                    "describe different tails"
+                )
+    recorded = None
+    if ctx.cols.predicted is not None:
+        tp, fp = ctx.cols.predicted
+        sel = (tp >= win.t0 - cond.period_s) & (tp <= win.t1 + cond.period_s)
+        if np.count_nonzero(sel) >= 2:
+            try:
+                recorded = period_mean(tp[sel], fp[sel], win.cycles).mean
+            except CompareError as exc:
+                ctx.notes.append(f"recorded prediction not compared at t = {win.t0:.3f} s: {exc}")
+    return recorded_ell, recorded
+
+
 def _prediction_shape(pred: Prediction, phase: float, t_s: float, length: float) -> TailShape:
     s, x, y = pred.shape_at(phase)
     return TailShape(t_s, s, x, y, source=pred.method, length_m=length)
@@ -267,6 +528,108 @@ def _shape_diff(a: TailShape, b: TailShape, length: float) -> float:
         return shape_difference(a, b, length_m=length, along="s")
 
 
+class _Shapes(NamedTuple):
+    frames: int
+    mean_difference: float | None
+    differences: dict[str, float]
+    snapshots: tuple[ShapeSnapshot, ...]
+
+
+def _shape_comparison(ctx: _Context, cond: Condition, win: _Window, pred: Prediction) -> _Shapes:
+    """The Fig. 5 differences of the measured shapes against each theory, and Fig. 3 snapshots."""
+    cond_shapes = [s for s in ctx.cols.shapes if win.t0 <= s.t_s <= win.t1]
+    if not cond_shapes:
+        return _Shapes(0, None, {}, ())
+    length = ctx.tail.filament.length_m
+    theories = {pred.method: pred}
+    for other in ("linear", "nonlinear"):
+        if other not in theories:
+            try:
+                theories[other] = ctx.prediction(cond, other)
+            except ModelError as exc:
+                ctx.notes.append(f"{other} shapes not compared at t = {win.t0:.3f} s: {exc}")
+    phases = cond.phase_at(np.array([s.t_s for s in cond_shapes]))
+    per_method: dict[str, list[float]] = {m: [] for m in theories}
+    for shp, phase in zip(cond_shapes, phases, strict=True):
+        for name, theory in theories.items():
+            try:
+                per_method[name].append(
+                    _shape_diff(shp, _prediction_shape(theory, float(phase), shp.t_s, length),
+                                length))
+            except ShapeError:
+                continue
+    diffs = {f"E-{name}": float(np.mean(v)) for name, v in per_method.items() if v}
+    if "linear" in theories and "nonlinear" in theories:
+        grid = np.linspace(0.0, TWO_PI, 16, endpoint=False)
+        diffs["linear-nonlinear"] = float(np.mean([
+            _shape_diff(_prediction_shape(theories["linear"], ph, 0.0, length),
+                        _prediction_shape(theories["nonlinear"], ph, 0.0, length), length)
+            for ph in grid
+        ]))
+    snapshots = []
+    for target in SHAPE_PHASES_RAD:
+        j = int(np.argmin(np.abs(np.angle(np.exp(1j * (phases - target))))))
+        snapshots.append(ShapeSnapshot(target, cond_shapes[j], float(phases[j]),
+                                       {n: theories[n].shape_at(target) for n in theories}))
+    frames = len(per_method[pred.method])
+    mean = float(np.mean(per_method[pred.method])) if frames else None
+    return _Shapes(frames, mean, diffs, tuple(snapshots))
+
+
+def _analyze_condition(ctx: _Context, index: int, cond: Condition
+                       ) -> tuple[ConditionResult, ConditionSeries] | None:
+    win = _make_window(ctx, cond)
+    if win is None:
+        return None
+    measured = _measured_mean(ctx, cond, win)
+    if measured is None:
+        return None
+    try:
+        pred = ctx.prediction(cond, ctx.method)
+    except ModelError as exc:
+        ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: model failed: {exc}")
+        return None
+    scene = ctx.tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+    f_pred = np.interp(cond.phase_at(win.t), pred.phases_rad, pred.force_n, period=TWO_PI)
+    predicted = period_mean(win.t, f_pred, win.cycles)
+    inside = (win.t >= win.t0) & (win.t <= win.t1)
+    rms = float(np.sqrt(np.mean((measured.force[inside] - f_pred[inside]) ** 2)))
+    recorded_ell, recorded = _recorded_checks(ctx, cond, win, scene.dimensionless_length)
+    shapes = _shape_comparison(ctx, cond, win, pred)
+    scale = scene.force_scale_n
+    m = measured.mean
+    result = ConditionResult(
+        index=index, source=cond.source, t_start_s=cond.t_start_s, t_end_s=cond.t_end_s,
+        amplitude_rad=cond.amplitude_rad, angular_frequency_rad_s=cond.angular_frequency_rad_s,
+        dimensionless_length=scene.dimensionless_length, cycles=m.cycles,
+        measured_mean_force_n=m.mean, measured_mean_force_uncertainty_n=m.uncertainty,
+        predicted_mean_force_n=predicted.mean, residual_mean_force_n=m.mean - predicted.mean,
+        relative_mean_residual=relative_residual(m.mean, predicted.mean),
+        measured_dimensionless_force=m.mean / scale,
+        measured_dimensionless_force_uncertainty=m.uncertainty / scale,
+        predicted_dimensionless_force=predicted.mean / scale, rms_instantaneous_residual_n=rms,
+        method=pred.method, prediction_converged=pred.converged,
+        prediction_message=pred.message, prediction_error_estimate=pred.error_estimate,
+        recorded_predicted_mean_force_n=recorded, recorded_dimensionless_length=recorded_ell,
+        base_angle_fit_rms_rad=cond.fit_rms_rad, shape_frames=shapes.frames,
+        mean_shape_difference=shapes.mean_difference, shape_differences=shapes.differences,
+        no_load=measured.no_load,
+    )
+    return result, ConditionSeries(win.t, measured.force, f_pred, shapes.snapshots)
+
+
+# -- the pipeline ----------------------------------------------------------------------------
+
+
+def _paper_tail_note(tail: TailDescription) -> str:
+    return (
+        f"no tail description given: the paper's tail is assumed (L = "
+        f"{tail.filament.length_m:g} m, A = {tail.filament.stiffness_n_m2:g} N m^2, xi_perp "
+        f"= {tail.drag.xi_perp_pa_s:g} Pa s, xi_par = {tail.drag.xi_par_pa_s:g} Pa s); pass "
+        "--tail FILE"
+    )
+
+
 def analyze_bag(
     path: str | Path,
     method: str = "auto",
@@ -276,25 +639,38 @@ def analyze_bag(
     tolerance: float = 0.01,
     theory_curves: bool = True,
     nonlinear_curve_points: int = 12,
+    *,
+    topics: TopicChoice | None = None,
+    tare: bool = True,
+    calibration: TailCalibration | None = None,
+    every: int = 1,
+    allow_damaged: bool = False,
 ) -> Summary:
     """Analyse a bag without DDS.
 
     Args:
-        path: Bag directory or storage file.
+        path: Bag directory, storage file, or ROS 1 ``.bag``.
         method: Model method for the predictions ("auto", "linear", "linear-fd", "nonlinear").
         tail: Tail and fluid; None assumes the paper's tail (and says so in ``notes``).
-        progress: Called as ``progress(fraction, message)`` while the bag is read and the
-            predictions are computed.
+        progress: Called as ``progress(fraction, message)`` while the bag is read, its frames
+            tracked and the predictions computed.
         settle_periods: Periods excluded as transients at the start of each condition.
         tolerance: Relative tolerance passed to the model.
         theory_curves: Compute the linear and nonlinear calF(calL) curves for Fig. 2.
         nonlinear_curve_points: Points of each nonlinear theory curve (costly; >= 2).
+        topics: Topic names, joint and thrust axis of another lab's bag.
+        tare: Apply the no-load correction from the bag's rest segments.
+        calibration: Tail calibration for tracking the camera frames (None: the bag's
+            camera/tail_calibration topic if it has one, else no tracking).
+        every: Track one camera frame in ``every``.
+        allow_damaged: Analyse a salvaged copy of a damaged bag, reporting the losses.
 
     Returns:
         The summary.
 
     Raises:
-        BagError: If the bag is missing, damaged, or lacks the measured thrust.
+        BagError: If the bag is missing, damaged (BagDamagedError), not closed, or lacks the
+            measured thrust.
         AnalysisError: If no steady actuation condition with a whole settled cycle is found.
         ModelError: If the method name is unknown.
     """
@@ -306,307 +682,67 @@ def analyze_bag(
         )
     if not settle_periods >= 0.0:
         raise ValueError(f"settle_periods must be >= 0, got {settle_periods}")
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    choice = topics or TopicChoice()
     notes: list[str] = []
     if tail is None:
         tail = paper_tail()
-        notes.append(
-            f"no tail description given: the paper's tail is assumed (L = "
-            f"{tail.filament.length_m:g} m, A = {tail.filament.stiffness_n_m2:g} N m^2, xi_perp "
-            f"= {tail.drag.xi_perp_pa_s:g} Pa s, xi_par = {tail.drag.xi_par_pa_s:g} Pa s); pass "
-            "--tail FILE"
-        )
-    with BagReader(path) as reader:
-        roles: dict[str, str] = {}
-        measured_topic = reader.find_topic(*T_MEASURED)
-        if measured_topic is None:
-            raise AnalysisError(
-                f"bag {path} has no geometry_msgs/msg/WrenchStamped topic ending in "
-                f"'{T_MEASURED[0]}'; it has: {', '.join(reader.topics()) or 'none'}"
-            )
-        reader.require(measured_topic)
-        roles["measured"] = measured_topic
-        for role, spec in (
-            ("actuation", T_ACTUATION),
-            ("joint_states", T_JOINTS),
-            ("gauge", T_GAUGE),
-            ("predicted", T_PREDICTED),
-            ("shape", T_SHAPE),
-            ("model", T_MODEL),
-        ):
-            topic = reader.find_topic(*spec)
-            if topic is not None and reader.topics()[topic].count > 0:
-                roles[role] = topic
-        if "actuation" not in roles and "joint_states" not in roles:
-            raise AnalysisError(
-                f"bag {path} holds neither robochlam_msgs/msg/Actuation on "
-                f"'{T_ACTUATION[0]}' nor sensor_msgs/msg/JointState on '{T_JOINTS[0]}' "
-                "with messages: the actuation cannot be known"
-            )
-        data = _read(reader, roles, progress)
-
-    _check_forward(data.measured, roles["measured"])
-    if "actuation" in roles:
-        _check_forward(data.act, roles["actuation"])
-        t, a, w, p, st = _sorted_columns(data.act, 5)
-        conditions = conditions_from_actuation(t, a, w, p, st)
-        source_note = f"conditions from the recorded actuation ({roles['actuation']})"
-    else:
-        _check_forward(data.joints, roles["joint_states"])
-        t, ang = _sorted_columns(data.joints, 2)
-        conditions = conditions_from_base_angle(t, ang)
-        source_note = (
-            f"conditions inferred from the base angle of {roles['joint_states']} "
-            "(amplitude, frequency and phase fitted)"
-        )
+        notes.append(_paper_tail_note(tail))
+    with readable_bag(path, allow_damaged) as (read_path, integrity), BagReader(read_path) as rd:
+        if integrity.salvaged:
+            notes.append(f"DAMAGED BAG analysed from a salvaged copy: {integrity.describe()}")
+        roles = _make_topics(rd, choice, want_images=True)
+        data = _read_streams(rd, roles, choice, progress)
+        if not rd.is_ros1:
+            _check_counts(data, roles, integrity, allow_damaged, notes)
+        shapes = tracked_shapes(rd, roles, calibration, every, progress, notes)
+    cols = _make_columns(data, roles, shapes)
+    conditions, source_note = _make_conditions(data, roles, cols)
     notes.append(source_note)
-    tm, fm = _sorted_columns(data.measured, 2)
-    tg = sg = None
-    if data.gauge_sigma:
-        tg, sg = _sorted_columns(data.gauge_sigma, 2)
-    tp = fp = None
-    if data.predicted:
-        tp, fp = _sorted_columns(data.predicted, 2)
-    t_model = ell_model = None
-    if data.model:
-        t_model, ell_model = _sorted_columns(data.model, 2)
-    shapes = sorted(data.shapes, key=lambda s: s.t_s)
-
+    rests = _make_rests(conditions, cols, roles, tare, notes)
+    ctx = _Context(tail, method, tolerance, settle_periods, cols, rests, notes, predict)
     results: list[ConditionResult] = []
-    series: dict[str, Any] = {"conditions": []}
-    cache: dict[tuple[float, float, str], Prediction] = {}
-
-    def get_prediction(cond: Condition, which: str) -> Prediction:
-        key = (round(cond.amplitude_rad, 6), round(cond.angular_frequency_rad_s, 6), which)
-        if key not in cache:
-            scene = tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
-            cache[key] = predict(scene, method=which, tolerance=tolerance)
-        return cache[key]
-
+    series: list[ConditionSeries] = []
     for k, cond in enumerate(conditions):
         if progress is not None:
             progress(0.8 + 0.15 * k / max(len(conditions), 1), f"condition {k + 1}")
-        wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
-        cycles: list[Cycle] = settled_cycles(wraps, cond.t_start_s, cond.period_s, settle_periods)
-        cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
-        if not cycles:
-            notes.append(
-                f"condition at t = {cond.t_start_s:.3f} s (omega = "
-                f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad) "
-                f"skipped: no whole cycle after {settle_periods:g} settle periods with thrust data"
-            )
-            continue
-        t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
-        lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
-        hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
-        t_seg, f_seg = tm[lo:hi], fm[lo:hi]
-        sigma0 = 0.0
-        if tg is not None and sg is not None:
-            sel = (tg >= t0) & (tg <= t1)
-            if np.any(sel):
-                sigma0 = float(np.median(sg[sel]))
-        try:
-            measured = period_mean(t_seg, f_seg, cycles, systematic_sigma=sigma0)
-        except CompareError as exc:
-            notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: {exc}")
-            continue
-        try:
-            pred = get_prediction(cond, method)
-        except ModelError as exc:
-            notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: model failed: {exc}")
-            continue
-        scene = tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
-        recorded_ell = None
-        if t_model is not None and ell_model is not None:
-            sel = (t_model >= t0) & (t_model <= t1)
-            if np.any(sel):
-                recorded_ell = float(np.median(ell_model[sel]))
-                if abs(recorded_ell / scene.dimensionless_length - 1.0) > CALL_MISMATCH:
-                    notes.append(
-                        f"condition at t = {cond.t_start_s:.3f} s: the live model used calL = "
-                        f"{recorded_ell:.4g} but the tail description gives "
-                        f"{scene.dimensionless_length:.4g}; they describe different tails"
-                    )
-        phase_seg = cond.phase_at(t_seg)
-        f_pred = np.interp(phase_seg, pred.phases_rad, pred.force_n, period=TWO_PI)
-        predicted = period_mean(t_seg, f_pred, cycles)
-        inside = (t_seg >= t0) & (t_seg <= t1)
-        rms = float(np.sqrt(np.mean((f_seg[inside] - f_pred[inside]) ** 2)))
-        recorded = None
-        if tp is not None and fp is not None:
-            sel = (tp >= t0 - cond.period_s) & (tp <= t1 + cond.period_s)
-            if np.count_nonzero(sel) >= 2:
-                try:
-                    recorded = period_mean(tp[sel], fp[sel], cycles).mean
-                except CompareError as exc:
-                    notes.append(f"recorded prediction not compared at t = {t0:.3f} s: {exc}")
-        scale = scene.force_scale_n
-        length = tail.filament.length_m
-        shape_frames = 0
-        mean_diff = None
-        diffs: dict[str, float] = {}
-        snapshots: list[dict[str, Any]] = []
-        cond_shapes = [s for s in shapes if t0 <= s.t_s <= t1]
-        if cond_shapes:
-            theories = {pred.method: pred}
-            for other in ("linear", "nonlinear"):
-                if other not in theories:
-                    try:
-                        theories[other] = get_prediction(cond, other)
-                    except ModelError as exc:
-                        notes.append(f"{other} shapes not compared at t = {t0:.3f} s: {exc}")
-            per_method: dict[str, list[float]] = {m: [] for m in theories}
-            for shp in cond_shapes:
-                phase = float(cond.phase_at(np.array([shp.t_s]))[0])
-                for name, theory in theories.items():
-                    try:
-                        per_method[name].append(
-                            _shape_diff(shp, _prediction_shape(theory, phase, shp.t_s, length),
-                                        length)
-                        )
-                    except ShapeError:
-                        continue
-            shape_frames = len(per_method[pred.method])
-            if shape_frames:
-                mean_diff = float(np.mean(per_method[pred.method]))
-            for name, values in per_method.items():
-                if values:
-                    diffs[f"E-{name}"] = float(np.mean(values))
-            if "linear" in theories and "nonlinear" in theories:
-                grid = np.linspace(0.0, TWO_PI, 16, endpoint=False)
-                diffs["linear-nonlinear"] = float(np.mean([
-                    _shape_diff(_prediction_shape(theories["linear"], ph, 0.0, length),
-                                _prediction_shape(theories["nonlinear"], ph, 0.0, length), length)
-                    for ph in grid
-                ]))
-            cond_phases = cond.phase_at(np.array([s.t_s for s in cond_shapes]))
-            for target in SHAPE_PHASES_RAD:
-                dist = np.abs(np.angle(np.exp(1j * (cond_phases - target))))
-                j = int(np.argmin(dist))
-                snapshots.append({
-                    "phase_rad": target,
-                    "measured": cond_shapes[j],
-                    "measured_phase_rad": float(cond_phases[j]),
-                    "theory": {n: theories[n].shape_at(target) for n in theories},
-                })
-        results.append(
-            ConditionResult(
-                index=len(results),
-                source=cond.source,
-                t_start_s=cond.t_start_s,
-                t_end_s=cond.t_end_s,
-                amplitude_rad=cond.amplitude_rad,
-                angular_frequency_rad_s=cond.angular_frequency_rad_s,
-                dimensionless_length=scene.dimensionless_length,
-                cycles=measured.cycles,
-                measured_mean_force_n=measured.mean,
-                measured_mean_force_uncertainty_n=measured.uncertainty,
-                predicted_mean_force_n=predicted.mean,
-                residual_mean_force_n=measured.mean - predicted.mean,
-                relative_mean_residual=relative_residual(measured.mean, predicted.mean),
-                measured_dimensionless_force=measured.mean / scale,
-                measured_dimensionless_force_uncertainty=measured.uncertainty / scale,
-                predicted_dimensionless_force=predicted.mean / scale,
-                rms_instantaneous_residual_n=rms,
-                method=pred.method,
-                prediction_converged=pred.converged,
-                prediction_message=pred.message,
-                prediction_error_estimate=pred.error_estimate,
-                recorded_predicted_mean_force_n=recorded,
-                recorded_dimensionless_length=recorded_ell,
-                base_angle_fit_rms_rad=cond.fit_rms_rad,
-                shape_frames=shape_frames,
-                mean_shape_difference=mean_diff,
-                shape_differences=diffs,
-            )
-        )
-        series["conditions"].append(
-            {"t": t_seg, "measured": f_seg, "predicted": f_pred, "snapshots": snapshots}
-        )
+        done = _analyze_condition(ctx, len(results), cond)
+        if done is not None:
+            results.append(done[0])
+            series.append(done[1])
     if not results:
         raise AnalysisError(
             f"bag {path}: no steady actuation condition with a whole settled cycle "
             f"({len(conditions)} condition(s) found); " + "; ".join(notes)
         )
-    curves = _theory_curves(tail, results, tolerance, nonlinear_curve_points, notes, predict) if (
-        theory_curves
-    ) else {}
+    curves = _theory_curves(tail, results, tolerance, nonlinear_curve_points, notes) if (
+        theory_curves) else {}
     if progress is not None:
         progress(1.0, "analysis done")
     return Summary(
-        bag=str(path),
-        method=method,
-        tail=tail,
-        conditions=tuple(results),
-        topics=roles,
-        notes=tuple(notes),
-        theory_curves=curves,
-        series=series,
+        bag=str(path), method=method, tail=tail, conditions=tuple(results), topics=roles,
+        notes=tuple(notes), theory_curves=curves, series=tuple(series),
+        integrity=integrity.to_dict(),
+        rests=tuple({"t_start_s": r.t_start_s, "t_end_s": r.t_end_s,
+                     "mean_force_n": r.reading.zero_v, "uncertainty_n": r.reading.sem_v}
+                    for r in rests),
     )
 
 
-def _theory_curves(
-    tail: TailDescription,
-    results: list[ConditionResult],
-    tolerance: float,
-    nonlinear_points: int,
-    notes: list[str],
-    predict: Callable[..., Prediction],
-) -> dict[str, dict[str, list[float]]]:
+def _theory_curves(tail: TailDescription, results: list[ConditionResult], tolerance: float,
+                   nonlinear_points: int, notes: list[str]) -> dict[str, dict[str, list[float]]]:
     """calF(calL) of the linear theory and, per amplitude, of the nonlinear one (Fig. 2)."""
-    if nonlinear_points < 2:
-        raise ValueError(f"nonlinear_curve_points must be >= 2, got {nonlinear_points}")
-    ells = [r.dimensionless_length for r in results]
-    lo, hi = 0.5 * min(ells), max(1.5 * max(ells), 5.0)
+    from robochlam_nodes.analysis.theory import theory_curves
 
-    def omega_for(ell: float) -> float:
-        return (ell / tail.filament.length_m) ** 4 * tail.filament.stiffness_n_m2 / (
-            tail.drag.xi_perp_pa_s
-        )
-
-    curves: dict[str, dict[str, list[float]]] = {}
-    a_ref = results[0].amplitude_rad
-    grid = np.linspace(lo, hi, 40)
-    try:
-        curves["linear"] = {
-            "dimensionless_length": grid.tolist(),
-            "dimensionless_force": [
-                predict(tail.scene(a_ref, omega_for(ell)), method="linear",
-                        tolerance=tolerance).dimensionless_force
-                for ell in grid
-            ],
-        }
-    except ModelError as exc:
-        notes.append(f"linear theory curve not drawn: {exc}")
-    for amp in sorted({round(r.amplitude_rad, 4) for r in results}):
-        grid_n = np.linspace(lo, hi, nonlinear_points)
-        values = []
-        try:
-            for ell in grid_n:
-                values.append(
-                    predict(tail.scene(amp, omega_for(ell)), method="nonlinear",
-                            tolerance=max(tolerance, 0.02)).dimensionless_force
-                )
-        except ModelError as exc:
-            notes.append(f"nonlinear theory curve for a0 = {amp:g} rad not drawn: {exc}")
-            continue
-        curves[f"nonlinear a0={amp:g}"] = {
-            "dimensionless_length": grid_n.tolist(),
-            "dimensionless_force": values,
-        }
-    return curves
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+    return theory_curves(tail, [r.amplitude_rad for r in results],
+                         [r.dimensionless_length for r in results], tolerance, nonlinear_points,
+                         notes)
 
 
 def summary_json(summary: Summary) -> str:
     """The summary as JSON text (one object with a list "conditions")."""
-    return json.dumps(summary.to_dict(), indent=2, default=_json_default, allow_nan=False)
+    return dumps(summary.to_dict())
 
 
 def write_report(summary: Summary, out_dir: str | Path) -> list[Path]:

@@ -153,9 +153,13 @@ def load_tail_description(path: str | Path) -> TailDescription:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except OSError as exc:
         raise TailDescriptionError(f"cannot read tail description {path}: {exc}") from None
+    except UnicodeDecodeError:
+        raise TailDescriptionError(
+            f"tail description {path} is not a text (YAML) file: it holds binary data"
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

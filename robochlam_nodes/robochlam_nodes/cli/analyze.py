@@ -1,7 +1,13 @@
 """Offline analysis of a bag without DDS: ``robochlam analyze BAG --out DIR [--json]``.
 
 Finds the steady actuation conditions, recomputes the model's predictions, compares period
-means over the settled whole cycles and writes summary.json plus figures into DIR.
+means over the settled whole cycles and writes summary.json plus figures into DIR. Any lab's
+bag: ``--thrust-topic``, ``--angle-topic`` with ``--joint``, ``--image-topic`` and
+``--thrust-axis`` name what it holds; the rests between conditions give the paper's no-load
+correction (``--no-tare`` to skip it); ``--calibration FILE`` tracks its camera frames
+(``--every N`` for a subset); ROS 1 ``.bag`` files are read too. The bag is checked first
+(chunk CRCs, counts against metadata.yaml): a damaged bag is an error unless
+``--allow-damaged``, which analyses what is intact and reports every loss.
 """
 
 from __future__ import annotations
@@ -30,6 +36,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-theory-curves", action="store_true", help="skip the Fig. 2 theory curves"
     )
+    parser.add_argument("--no-tare", action="store_true",
+                        help="no no-load correction from the bag's rest segments")
+    parser.add_argument("--calibration", metavar="FILE",
+                        help="tail calibration YAML: track the bag's camera frames")
+    parser.add_argument("--every", type=int, default=1, metavar="N",
+                        help="track one camera frame in N (default 1)")
+    parser.add_argument("--thrust-topic", metavar="TOPIC",
+                        help="geometry_msgs/WrenchStamped topic of the measured thrust")
+    parser.add_argument("--angle-topic", metavar="TOPIC",
+                        help="sensor_msgs/JointState topic of the base angle")
+    parser.add_argument("--joint", metavar="NAME", help="joint of the base angle (tail_base)")
+    parser.add_argument("--image-topic", metavar="TOPIC",
+                        help="sensor_msgs/Image topic of the camera")
+    parser.add_argument("--thrust-axis", default="x", choices=("x", "-x", "y", "-y", "z", "-z"),
+                        help="sensor axis along the swimmer's +x (default x)")
+    parser.add_argument("--allow-damaged", action="store_true",
+                        help="analyse what is intact in a damaged bag, reporting every loss")
 
 
 class _Bar:
@@ -53,10 +76,21 @@ class _Bar:
 def run(args: argparse.Namespace) -> int:
     """Run the analysis; errors propagate (BagError, AnalysisError, ValueError) to the caller."""
     # Imported here so that building the robochlam parser stays cheap.
-    from robochlam_nodes.analysis.analyze import analyze_bag, summary_json, write_report
+    from robochlam_nodes.analysis.analyze import (
+        TopicChoice,
+        analyze_bag,
+        summary_json,
+        write_report,
+    )
+    from robochlam_nodes.analysis.images import read_calibration_file
     from robochlam_nodes.analysis.tail import load_tail_description
 
+    if not 1 <= args.every <= 1_000_000:
+        raise ValueError(f"--every must be in [1, 1000000], got {args.every}")
+    if not (0.0 <= args.settle_periods <= 1000.0):
+        raise ValueError(f"--settle-periods must be in [0, 1000], got {args.settle_periods}")
     tail = load_tail_description(args.tail) if args.tail else None
+    calibration = read_calibration_file(args.calibration) if args.calibration else None
     progress = _Bar() if sys.stderr.isatty() else None
     summary = analyze_bag(
         args.bag,
@@ -65,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
         settle_periods=args.settle_periods,
         theory_curves=not args.no_theory_curves,
+        topics=TopicChoice(thrust=args.thrust_topic, angle=args.angle_topic, joint=args.joint,
+                           image=args.image_topic, thrust_axis=args.thrust_axis),
+        tare=not args.no_tare,
+        calibration=calibration,
+        every=args.every,
+        allow_damaged=args.allow_damaged,
     )
     files = write_report(summary, args.out)
     if args.json:

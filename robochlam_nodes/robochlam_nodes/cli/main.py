@@ -20,6 +20,7 @@ COMMANDS = {
     "run": "bring the whole graph up (default: the virtual rig)",
     "record": "record topics to a rosbag2 bag (mcap by default)",
     "replay": "publish a bag into the graph with its original timing",
+    "repair": "rebuild a bag cut short by a kill or a power cut (like ros2 bag reindex)",
     "analyze": "offline predictions, residuals and report of a bag (no DDS)",
     "model": "one model prediction for one scene",
     "track": "offline tail tracking of a video file or bag",

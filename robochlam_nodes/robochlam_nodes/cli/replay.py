@@ -7,6 +7,11 @@ The serialized messages go out as recorded (no deserialization), with the QoS re
 bag. ``--clock`` also publishes /clock from the bag time, so nodes started with
 ``use_sim_time:=true`` follow it. Ends by itself at the end of the bag (exit code 0) unless
 ``--loop``; Ctrl-C or SIGTERM stop it at any time (exit code 0).
+
+The bag is checked before anything is published (mcap chunk CRCs, message counts against
+metadata.yaml): a damaged or cut-short bag is an error naming the damage (``robochlam
+repair`` fixes a cut-short one); ``--allow-damaged`` replays what is intact and says what was
+lost.
 """
 
 from __future__ import annotations
@@ -34,15 +39,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait up to S seconds for a subscriber on every topic before starting",
     )
+    parser.add_argument("--allow-damaged", action="store_true",
+                        help="replay what is intact in a damaged bag, reporting the losses")
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay the bag; 0 at its end or on a signal, 1 if the replay failed."""
+    from robochlam_nodes.bags.integrity import readable_bag
+
+    with readable_bag(args.bag, args.allow_damaged) as (path, integrity):
+        if integrity.salvaged:
+            print(f"WARNING: replaying a salvaged copy: {integrity.describe()}", file=sys.stderr)
+        return _replay(args, str(path))
+
+
+def _replay(args: argparse.Namespace, bag: str) -> int:
     from robochlam_nodes.nodes.player_node import PlayerNode, player_overrides
     from robochlam_nodes.ros.compose import spin_nodes
 
     overrides = player_overrides(
-        args.bag,
+        bag,
         rate=args.rate,
         loop=args.loop,
         clock=args.clock,

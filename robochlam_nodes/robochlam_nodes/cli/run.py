@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from robochlam_nodes.cli.record import add_split_arguments, split_options, split_ros_args
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment
@@ -43,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", type=Path, help="rig configuration YAML (default: virtual rig)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", type=Path, help="also record the graph to this bag folder")
+    add_split_arguments(parser, " (with --record)")
     parser.add_argument(
         "--single-process",
         action="store_true",
@@ -148,7 +150,7 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
     if args.record is not None:
         from robochlam_nodes.nodes.recorder_node import recorder_factory
 
-        node_types.insert(0, recorder_factory(bag_path=args.record))
+        node_types.insert(0, recorder_factory(bag_path=args.record, **split_options(args)))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
@@ -170,7 +172,7 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     children = []
     if args.record is not None:
-        recorder = ["-p", f"bag_path:={args.record.resolve()}"]
+        recorder = ["-p", f"bag_path:={args.record.resolve()}", *split_ros_args(args)]
         children += start_node_processes([RECORDER], [*ros_args, *recorder], env=env)
     children += start_node_processes(modules, ros_args, env=env)
     deadline = None if args.duration is None else time.monotonic() + args.duration

@@ -3,6 +3,11 @@
 The frame source is any iterable of (t [s], frame) pairs; `video_frames` reads a video file with
 OpenCV. SHAPES.json (DESIGN.md) is a list of frames
 ``{"t", "valid", "s", "x", "y", "confidence", "reason"}`` with s, x, y in meters in tail_base.
+
+A calibration that puts the tail outside the frame is refused before any frame is tracked; an
+unreadable or binary calibration file is an error naming it; SHAPES.json is written to a
+temporary file renamed into place, so a failed run never overwrites a previous output. ROS 1
+``.bag`` files are read through rosbags, like rosbag2 bags.
 """
 
 from __future__ import annotations
@@ -21,10 +26,12 @@ import numpy as np
 from robochlam_nodes.bags.errors import BagError
 from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.records import TailShape
-from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
+from robochlam_nodes.vision.calibration import TailCalibration
 from robochlam_nodes.vision.errors import VisionError
 from robochlam_nodes.vision.images import frame_from_image
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
+
+MAX_SAMPLES = 10_000
 
 
 class VideoError(VisionError):
@@ -36,7 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "video",
         type=Path,
-        help="video file (any format OpenCV reads) or a rosbag2 bag with camera/image_raw",
+        help="video file (any format OpenCV reads), or a rosbag2 or ROS 1 bag with "
+        "camera/image_raw",
     )
     parser.add_argument(
         "--calibration", type=Path, required=True, help="tail calibration YAML (DESIGN.md)"
@@ -89,11 +97,8 @@ class ProgressBar:
 
 
 def is_bag(path: Path) -> bool:
-    """True for a rosbag2 bag (a folder with metadata.yaml, or an .mcap / .db3 file)."""
-    return (path.is_dir() and (path / "metadata.yaml").is_file()) or path.suffix in (
-        ".mcap",
-        ".db3",
-    )
+    """True for a bag: a rosbag2 folder (closed or not), an .mcap / .db3 file or a ROS 1 .bag."""
+    return path.is_dir() or path.suffix in (".mcap", ".db3", ".bag")
 
 
 def bag_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | None]:
@@ -201,10 +206,30 @@ def track_frames(
     return shapes
 
 
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``robochlam track``; returns the exit code (1 with ``ERROR: ...`` on failure)."""
+    from robochlam_nodes.analysis.errors import AnalysisError
+    from robochlam_nodes.analysis.images import read_calibration_file, track_frames_checked
+
+    if not 2 <= args.samples <= MAX_SAMPLES:
+        print(f"ERROR: --samples must be in [2, {MAX_SAMPLES}], got {args.samples}",
+              file=sys.stderr)
+        return 1
+    bar: ProgressBar | None = None
     try:
-        cal = load_calibration(args.calibration)
+        cal = read_calibration_file(args.calibration)
         config = TrackerConfig(n_samples=args.samples, polarity=args.polarity)
         frames, total = bag_frames(args.video) if is_bag(args.video) else video_frames(args.video)
         bar = None if args.quiet else ProgressBar(total)
@@ -216,18 +241,19 @@ def run(args: argparse.Namespace) -> int:
             if bar is not None:
                 bar.update(index + 1, f"({n_valid} valid)")
 
-        shapes = track_frames(frames, cal, config, on_frame)
+        shapes = track_frames_checked(frames, cal, str(args.calibration), config, on_frame)
         if bar is not None:
             bar.close()
-    except (VisionError, BagError, ValueError) as exc:
+    except (VisionError, BagError, AnalysisError, ValueError) as exc:
+        if bar is not None:
+            bar.close()
         print(f"ERROR: {exc}", file=sys.stderr)
         return 1
     if not shapes:
         print(f"ERROR: no frame could be read from {args.video}", file=sys.stderr)
         return 1
     try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps([shape_to_json(s) for s in shapes]), encoding="utf-8")
+        _write_atomic(args.out, json.dumps([shape_to_json(s) for s in shapes]))
     except OSError as exc:
         print(f"ERROR: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
         return 1

@@ -16,7 +16,10 @@ offline tools read them from there.
 Stopping: SIGINT/SIGTERM end the spin (``ros.compose.spin_nodes``); :meth:`destroy_node` then
 takes the messages already received but not yet handed to a callback, writes them, and closes
 the bag, so the bag is complete and every message the middleware acknowledged before the stop is
-in it. Counts per topic go to /diagnostics and to :attr:`RecorderNode.summary`.
+in it. Killed without a chance to close (SIGKILL, power cut), the bag loses at most the last
+half second: the recorder flushes its open file at least that often (a timer covers quiet
+spells), and ``robochlam repair`` rebuilds what the kill left. Counts per topic go to
+/diagnostics and to :attr:`RecorderNode.summary`.
 """
 
 from __future__ import annotations
@@ -194,6 +197,8 @@ class RecorderNode(Node):
         self.diagnostics.set("recording", diag.WARN, "waiting for topics", bag=p.bag_path)
         self._scan()
         self._scan_timer = self.create_timer(p.rescan_period_s, self._scan)
+        # Makes the last messages before a quiet spell durable too (a kill loses < 1 s).
+        self._flush_timer = self.create_timer(0.1, self._flush)
 
     # -- topics ------------------------------------------------------------------------------
 
@@ -259,6 +264,14 @@ class RecorderNode(Node):
             self.write_errors += 1
             self.diagnostics.count("write_errors")
             self.diagnostics.set("recording", diag.ERROR, f"write failed: {error}")
+
+    def _flush(self) -> None:
+        try:
+            self.bag.flush_if_due()
+        except BagWriteError as error:
+            self.write_errors += 1
+            self.diagnostics.count("write_errors")
+            self.diagnostics.set("recording", diag.ERROR, f"flush failed: {error}")
 
     def _sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)

@@ -354,6 +354,35 @@ def _zero_variance(w: np.ndarray | float, start: NoLoadReading, end: NoLoadReadi
     return (1.0 - w) ** 2 * start.sem_v**2 + w**2 * end.sem_v**2
 
 
+def drift_zero(
+    start: NoLoadReading, end: NoLoadReading, times_s: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's no-load correction: the zero interpolated linearly between two no-load readings.
+
+    One implementation for the live strain-gauge node (bridge volts) and the offline analysis of
+    a bag's rest segments (newtons): the unit is that of the readings.
+
+    Args:
+        start: No-load reading before the trial (its ``t_s`` is the window's mid-time).
+        end: No-load reading after the trial (end.t_s > start.t_s).
+        times_s: Times [s] at which the zero is wanted.
+
+    Returns:
+        (zero, its standard error) at ``times_s``, in the readings' unit.
+
+    Raises:
+        TrialError: If the end reading does not follow the start reading.
+    """
+    if not end.t_s > start.t_s:
+        raise TrialError(
+            f"the end-of-trial zero (t = {end.t_s} s) must follow the start zero "
+            f"(t = {start.t_s} s)"
+        )
+    w = _weight(times_s, start, end)
+    zero = start.zero_v + (end.zero_v - start.zero_v) * w
+    return zero, np.sqrt(_zero_variance(w, start, end))
+
+
 def correct_drift(
     calibration: GaugeCalibration,
     start: NoLoadReading,
@@ -375,17 +404,11 @@ def correct_drift(
     Raises:
         TrialError: If the end reading does not follow the start reading.
     """
-    if not end.t_s > start.t_s:
-        raise TrialError(
-            f"the end-of-trial zero (t = {end.t_s} s) must follow the start zero "
-            f"(t = {start.t_s} s)"
-        )
     t = np.asarray(times_s, dtype=float).ravel()
     v = np.asarray(voltages_v, dtype=float).ravel()
-    w = _weight(t, start, end)
-    zero = start.zero_v + (end.zero_v - start.zero_v) * w
+    zero, zero_sigma = drift_zero(start, end, t)
     noise = 0.5 * (start.noise_v + end.noise_v)
-    sigma = abs(calibration.gain_n_per_v) * np.sqrt(noise**2 + _zero_variance(w, start, end))
+    sigma = abs(calibration.gain_n_per_v) * np.sqrt(noise**2 + zero_sigma**2)
     return CorrectedTrial(
         trial=trial,
         t_s=t,

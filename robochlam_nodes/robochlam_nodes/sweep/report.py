@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -31,8 +29,11 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from robochlam_nodes.analysis.analyze import ConditionResult, Summary, analyze_bag
+from robochlam_nodes.analysis.analyze import analyze_bag
+from robochlam_nodes.analysis.jsonio import write_json
+from robochlam_nodes.analysis.records import ConditionResult, ConditionSeries, Summary
 from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.analysis.theory import theory_curves as _shared_theory_curves
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.means import relative_residual
 from robochlam_nodes.ehd import linear
@@ -117,19 +118,7 @@ def theory_curves(
     nonlinear_points: int = 12,
 ) -> dict[str, dict[str, list[float]]]:
     """calF(calL) of the linear theory (universal) and of the nonlinear one at a0 (Fig. 2)."""
-    lo, hi = 0.8 * min(ells), max(1.2 * max(ells), 3.5)
-    grid = np.linspace(lo, hi, 60)
-    curves = {"linear": {"dimensionless_length": grid.tolist(),
-                         "dimensionless_force": np.asarray(linear.universal_force(grid)).tolist()}}
-    grid_n = np.linspace(lo, hi, nonlinear_points)
-    values = []
-    for ell in grid_n:
-        omega = omega_for_dimensionless_length(float(ell), tail.filament, tail.drag)
-        values.append(predict(tail.scene(amplitude_rad, omega), method="nonlinear",
-                              tolerance=max(tolerance, 0.02)).dimensionless_force)
-    curves[f"nonlinear a0={amplitude_rad:g}"] = {"dimensionless_length": grid_n.tolist(),
-                                                "dimensionless_force": values}
-    return curves
+    return _shared_theory_curves(tail, [amplitude_rad], ells, tolerance, nonlinear_points)
 
 
 def _corrected_series(bag: Path) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -143,10 +132,10 @@ def _corrected_series(bag: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _analyzed(plan: SweepPlan, folder: Path, segments: list[str],
               points: list[PointMeasurement], notes: list[str]
-              ) -> dict[int, tuple[ConditionResult, dict[str, Any]]]:
+              ) -> dict[int, tuple[ConditionResult, ConditionSeries]]:
     """Per point index: the analysis condition of its bag and its plotted series."""
     s = plan.settings
-    out: dict[int, tuple[ConditionResult, dict[str, Any]]] = {}
+    out: dict[int, tuple[ConditionResult, ConditionSeries]] = {}
     for seg_index, rel in enumerate(segments):
         mine = [m for m in points if m.segment == seg_index]
         if not mine:
@@ -159,7 +148,7 @@ def _analyzed(plan: SweepPlan, folder: Path, segments: list[str],
                               settle_periods=max(0.0, s.settle_periods - 0.25),
                               tolerance=s.tolerance, theory_curves=False)
         trials = _corrected_series(bag)
-        for cond, series in zip(summary.conditions, summary.series["conditions"], strict=True):
+        for cond, series in zip(summary.conditions, summary.series, strict=True):
             match = [m for m in mine
                      if abs(cond.t_start_s - m.t_running_s) < 0.25 * m.point.period_s]
             if not match:
@@ -169,7 +158,7 @@ def _analyzed(plan: SweepPlan, folder: Path, segments: list[str],
                      if tr[0].size and tr[0][0] <= m.t_average_start_s
                      and tr[0][-1] >= m.t_average_end_s - m.point.period_s]
             if trial:
-                series = dict(series, measured=np.interp(series["t"], *trial[0]))
+                series = series._replace(measured=np.interp(series.t, *trial[0]))
             else:
                 notes.append(f"point {m.point.index}: no corrected trial in {rel}; the force-time "
                              "plot shows its provisional samples")
@@ -294,7 +283,7 @@ def _figures(plan: SweepPlan, folder: Path, segments: list[str], points: list[Po
 
     analyzed = _analyzed(plan, folder, segments, points, notes)
     conditions: list[ConditionResult] = []
-    series: list[dict[str, Any]] = []
+    series: list[ConditionSeries] = []
     for row in rows:
         if row["index"] not in analyzed:
             continue
@@ -325,29 +314,13 @@ def _figures(plan: SweepPlan, folder: Path, segments: list[str], points: list[Po
         theory_curves=theory_curves(plan.tail, plan.settings.amplitude_rad,
                                     [r["dimensionless_length"] for r in rows],
                                     plan.settings.tolerance),
-        series={"conditions": series},
+        series=tuple(series),
     )
     return write_figures(summary, folder)
 
 
-def _default(value: Any) -> Any:
-    if isinstance(value, np.floating | np.integer):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")
-
-
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".summary.", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, default=_default, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_json(path, data, indent=2)
 
 
 def load_summary(folder: str | Path) -> dict[str, Any]:

@@ -8,8 +8,6 @@ temporary file and renamed over the old one, so an interrupted write leaves the 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -77,18 +75,9 @@ class SweepState:
 
 def save_state(state: SweepState, folder: str | Path) -> Path:
     """Write ``folder/sweep_state.json`` atomically; returns its path."""
-    folder = Path(folder)
-    path = folder / STATE_FILE
-    fd, tmp = tempfile.mkstemp(prefix=".sweep_state.", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(state.to_dict(), fh, indent=1, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    from robochlam_nodes.analysis.jsonio import write_json
+
+    return write_json(Path(folder) / STATE_FILE, state.to_dict(), indent=1)
 
 
 def load_state(folder: str | Path) -> SweepState:
