@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--image-topic", metavar="TOPIC",
                         help="sensor_msgs/Image topic of the camera")
     parser.add_argument("--thrust-axis", default="x", choices=("x", "-x", "y", "-y", "z", "-z"),
-                        help="sensor axis along the swimmer's +x (default x)")
+                        help="sensor axis along the swimmer's +x (default x; write a negative one "
+                        "as --thrust-axis=-z)")
     parser.add_argument("--allow-damaged", action="store_true",
                         help="analyse what is intact in a damaged bag, reporting every loss")
 
