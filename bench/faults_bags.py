@@ -32,9 +32,6 @@ import os
 import platform
 import random
 import shutil
-import signal
-import struct
-import subprocess
 import sys
 import tempfile
 import time
@@ -53,8 +50,10 @@ from robochlam_nodes.bags.repair import repair_bag  # noqa: E402
 from robochlam_nodes.bags.storage import scan_mcap  # noqa: E402
 from robochlam_nodes.bags.writer import BagRecorder  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "tests" / "bag"))
+from kill_record_child import record_and_kill  # noqa: E402
+
 RESULTS = ROOT / "bench" / "results"
-CHILD = ROOT / "tests" / "bag" / "kill_record_child.py"
 TOPIC = "/robochlam/thrust/measured"
 IMAGES = "/robochlam/camera/image_raw"
 MAX_LOSS_S = 1.0
@@ -111,25 +110,7 @@ def _sequence(path: Path) -> tuple[list[int], list[int]]:
 
 def kill_trial(work: Path, storage: str, delay_s: float, split_s: float | None) -> dict[str, Any]:
     """One recording killed after ``delay_s``, then repaired and checked."""
-    work.mkdir(parents=True)
-    bag, prog = work / "bag", work / "progress"
-    cmd = [sys.executable, str(CHILD), str(bag), storage, str(prog)]
-    if split_s is not None:
-        cmd.append(str(split_s))
-    child = subprocess.Popen(cmd)
-    try:
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and child.poll() is None:
-            if prog.is_file() and struct.unpack("<qqq", prog.read_bytes()[:24])[1] >= 0:
-                break
-            time.sleep(0.02)
-        time.sleep(delay_s)
-        child.send_signal(signal.SIGKILL)
-    finally:
-        if child.poll() is None:
-            child.kill()
-        child.wait(timeout=10)
-    first_ns, last_seq, last_ns = struct.unpack("<qqq", prog.read_bytes()[:24])
+    bag, first_ns, last_seq, last_ns = record_and_kill(work, storage, delay_s, split_s)
     report = repair_bag(bag)
     times, seqs = _sequence(bag)
     prefix = seqs == list(range(len(seqs)))

@@ -10,7 +10,9 @@ A second thread calls ``flush_if_due()`` as the recorder node's timer does.
 from __future__ import annotations
 
 import mmap
+import signal
 import struct
+import subprocess
 import sys
 import threading
 import time
@@ -31,6 +33,38 @@ def raw(k: int, t_s: float) -> bytes:
     wrench = make("geometry_msgs/msg/Wrench", force=force)
     return serialize(make("geometry_msgs/msg/WrenchStamped",
                           header=header(t_s, "swimmer_body"), wrench=wrench))
+
+
+def record_and_kill(
+    work: Path, storage: str, delay_s: float, split_s: float | None
+) -> tuple[Path, int, int, int]:
+    """Run this script as a child in ``work``, SIGKILL it ``delay_s`` after its first message.
+
+    Returns:
+        (bag path, first bag time [ns], last sequence number written, its bag time [ns]).
+    """
+    work.mkdir(parents=True)
+    bag, progress = work / "bag", work / "progress"
+    cmd = [sys.executable, __file__, str(bag), storage, str(progress)]
+    if split_s is not None:
+        cmd.append(str(split_s))
+    child = subprocess.Popen(cmd)
+    try:
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and child.poll() is None:
+            if progress.is_file() and struct.unpack("<qqq", progress.read_bytes()[:24])[1] >= 0:
+                break
+            time.sleep(0.02)
+        if child.poll() is not None:
+            raise RuntimeError(f"the recording child ended with {child.returncode} before the kill")
+        time.sleep(delay_s)  # the random moment of the kill
+        child.send_signal(signal.SIGKILL)
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait(timeout=10)
+    first_ns, last_seq, last_ns = struct.unpack("<qqq", progress.read_bytes()[:24])
+    return bag, first_ns, last_seq, last_ns
 
 
 def main() -> int:

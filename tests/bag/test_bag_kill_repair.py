@@ -9,46 +9,17 @@ gap-free prefix of the sequence that reaches within one second of the last messa
 from __future__ import annotations
 
 import random
-import signal
-import struct
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
+from bag.kill_record_child import record_and_kill
 
 from robochlam_nodes.bags import BagReader
 from robochlam_nodes.bags.errors import BagNotClosedError
 from robochlam_nodes.bags.integrity import check_bag
 from robochlam_nodes.bags.repair import repair_bag
 
-CHILD = Path(__file__).with_name("kill_record_child.py")
 MAX_LOSS_S = 1.0
-
-
-def _kill_at_random(tmp_path: Path, storage: str, delay_s: float, split_s: float | None) -> tuple:
-    tmp_path.mkdir()
-    bag, progress = tmp_path / "bag", tmp_path / "progress"
-    cmd = [sys.executable, str(CHILD), str(bag), storage, str(progress)]
-    if split_s is not None:
-        cmd.append(str(split_s))
-    child = subprocess.Popen(cmd)
-    try:
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and child.poll() is None:
-            if progress.is_file() and struct.unpack("<qqq", progress.read_bytes()[:24])[1] >= 0:
-                break
-            time.sleep(0.02)
-        assert child.poll() is None, "the recording child ended before it was killed"
-        time.sleep(delay_s)  # the random moment of the kill
-        child.send_signal(signal.SIGKILL)
-    finally:
-        if child.poll() is None:
-            child.kill()
-        child.wait(timeout=10)
-    first_ns, last_seq, last_ns = struct.unpack("<qqq", progress.read_bytes()[:24])
-    return bag, first_ns, last_seq, last_ns
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
@@ -59,7 +30,7 @@ def test_sigkill_at_random_moments_then_repair_loses_at_most_the_last_second(
     for trial in range(3):
         delay = rng.uniform(0.2, 2.5)
         split = rng.choice([None, 0.6])
-        bag, first_ns, last_seq, last_ns = _kill_at_random(
+        bag, first_ns, last_seq, last_ns = record_and_kill(
             tmp_path / f"t{trial}", storage, delay, split
         )
         # A kill just after a split finished a file leaves a complete bag: nothing to repair.
