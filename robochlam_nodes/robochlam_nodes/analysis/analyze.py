@@ -369,8 +369,9 @@ def _make_columns(data: _Data, roles: dict[str, str], shapes: list[TailShape]) -
     if data.joints:
         _check_forward(data.joints, roles["joint_states"])
         joints = _pair(data.joints)
+    # Shapes tracked from the frames replace the recorded ones (the same frames, tracked again).
     return _Columns(measured, _pair(data.gauge_sigma), _pair(data.predicted), _pair(data.model),
-                    joints, sorted([*data.shapes, *shapes], key=lambda s: s.t_s))
+                    joints, sorted(shapes or data.shapes, key=lambda s: s.t_s))
 
 
 def _make_conditions(data: _Data, roles: dict[str, str], cols: _Columns

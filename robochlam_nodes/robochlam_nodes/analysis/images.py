@@ -181,6 +181,10 @@ def tracked_shapes(
     if topic is None:
         return []
     source = "file"
+    if calibration is None and "shape" in roles:
+        notes.append(f"camera frames on {topic} not re-tracked: the bag holds the measured shapes "
+                     f"of {roles['shape']} (pass --calibration FILE to track the frames instead)")
+        return []
     if calibration is None:
         calibration = bag_calibration(reader, notes)
         source = "bag topic camera/tail_calibration"

@@ -24,6 +24,7 @@ end the file.
 
 from __future__ import annotations
 
+import mmap
 import os
 import sqlite3
 import struct
@@ -437,18 +438,30 @@ def scan_mcap(path: str | Path, sink: McapSink | None = None) -> McapScan:
     """
     path = Path(path)
     scan = McapScan(path)
-    data = path.read_bytes()
-    buf = memoryview(data)
+    with path.open("rb") as fh:
+        if fh.seek(0, os.SEEK_END) < len(MAGIC):
+            scan.problems.append("is shorter than the mcap magic")
+            return scan
+        # Mapped, not read: a bag of camera frames may be larger than the memory.
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+            buf = memoryview(mapped)
+            try:
+                _scan_buffer(scan, buf, sink)
+            finally:
+                buf.release()
+    return scan
+
+
+def _scan_buffer(scan: McapScan, buf: memoryview, sink: McapSink | None) -> None:
     if bytes(buf[:len(MAGIC)]) != MAGIC:
         scan.problems.append("does not start with the mcap magic")
-        return scan
+        return
     end = _data_section(scan, buf, sink)
     if end is None:
         if not any("cut short" in p for p in scan.problems):
             scan.problems.append("no DataEnd record: the file was not closed")
     else:
         _summary_section(scan, buf, end)
-    return scan
 
 
 def rebuild_mcap(source: str | Path, target: str | Path, rosbag2_metadata: str = "") -> McapScan:
