@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import shutil
 import signal
+import sqlite3
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -463,7 +464,7 @@ class BagRecorder:
             return
         try:
             self._part.writer.flush(self._sync)
-        except OSError as exc:
+        except (OSError, sqlite3.Error) as exc:
             raise BagWriteError(f"cannot flush {self.path}: {exc}") from None
         self._dirty = False
 
