@@ -193,6 +193,7 @@ class RecorderNode(Node):
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._skipped: dict[str, str] = {}
         self.write_errors = 0
+        self._last_stamp = 0
         self.summary: str | None = None
         self.diagnostics.set("recording", diag.WARN, "waiting for topics", bag=p.bag_path)
         self._scan()
@@ -254,8 +255,15 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, raw: bytes, info: dict[str, int] | None = None) -> None:
         stamp = int(info.get("received_timestamp", 0)) if info else 0
-        if stamp <= 0 or self._sim_time():
+        if self._sim_time():
             stamp = self.get_clock().now().nanoseconds
+        else:
+            if stamp <= 0:
+                stamp = self.get_clock().now().nanoseconds
+            # On the system clock bag time never goes back, so that readers (which order by
+            # bag time) keep the order of arrival.
+            stamp = max(stamp, self._last_stamp)
+            self._last_stamp = stamp
         try:
             self.bag.write(topic, stamp, raw)
         except RecorderClosedError:
