@@ -121,6 +121,18 @@ def run(args: argparse.Namespace) -> int:
                 f"{cond.predicted_mean_force_n:.4g} N"
                 + ("" if rel is None else f", relative residual {rel:+.1%}")
             )
+            if cond.no_load is not None:
+                drift = cond.no_load["drift_n_per_s"]
+                print(
+                    f"  no-load correction from {len(cond.no_load['rests'])} rest(s): offset "
+                    f"{cond.no_load['offset_n']:.3g} N"
+                    + ("" if drift is None else f", drift {drift:.3g} N/s")
+                    + f", zero uncertainty {cond.no_load['zero_uncertainty_n']:.2g} N"
+                )
+        if summary.integrity is not None and not summary.integrity["ok"]:
+            lost = summary.integrity["lost_messages"]
+            print("DAMAGED BAG: " + "; ".join(summary.integrity["problems"])
+                  + (f"; lost: {lost}" if lost else ""))
         for note in summary.notes:
             print(f"note: {note}")
         print(f"report: {', '.join(str(f) for f in files)}")
