@@ -36,7 +36,6 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.errors import WriterError
@@ -525,19 +524,3 @@ class _ChannelRef(NamedTuple):
     """The one attribute of a rosbags Connection that McapWriter.write reads."""
 
     id: int
-
-
-def channel_connection(channel: McapChannel, schema: McapSchema | None) -> Connection:
-    """A rosbags Connection for an mcap channel (used to describe a repaired file)."""
-    from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinition
-    from rosbags.interfaces import MessageDefinitionFormat as Fmt
-    from rosbags.rosbag2.storage_mcap import get_qos
-
-    msgdef = MessageDefinition(
-        Fmt.MSG if schema is not None and schema.encoding == "ros2msg" else Fmt.NONE,
-        schema.data if schema is not None else "",
-    )
-    return Connection(
-        channel.id, channel.topic, schema.name if schema is not None else "", msgdef, "", 0,
-        ConnectionExtRosbag2(channel.message_encoding, get_qos(channel.metadata)), None,
-    )
