@@ -16,7 +16,10 @@ offline tools read them from there.
 Stopping: SIGINT/SIGTERM end the spin (``ros.compose.spin_nodes``); :meth:`destroy_node` then
 takes the messages already received but not yet handed to a callback, writes them, and closes
 the bag, so the bag is complete and every message the middleware acknowledged before the stop is
-in it. Counts per topic go to /diagnostics and to :attr:`RecorderNode.summary`.
+in it. Killed without a chance to close (SIGKILL, power cut), the bag loses at most the last
+half second: the recorder flushes its open file at least that often (a timer covers quiet
+spells), and ``robochlam repair`` rebuilds what the kill left. Counts per topic go to
+/diagnostics and to :attr:`RecorderNode.summary`.
 """
 
 from __future__ import annotations
@@ -190,10 +193,13 @@ class RecorderNode(Node):
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._skipped: dict[str, str] = {}
         self.write_errors = 0
+        self._last_stamp = 0
         self.summary: str | None = None
         self.diagnostics.set("recording", diag.WARN, "waiting for topics", bag=p.bag_path)
         self._scan()
         self._scan_timer = self.create_timer(p.rescan_period_s, self._scan)
+        # Makes the last messages before a quiet spell durable too (a kill loses < 1 s).
+        self._flush_timer = self.create_timer(0.1, self._flush)
 
     # -- topics ------------------------------------------------------------------------------
 
@@ -249,8 +255,15 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, raw: bytes, info: dict[str, int] | None = None) -> None:
         stamp = int(info.get("received_timestamp", 0)) if info else 0
-        if stamp <= 0 or self._sim_time():
+        if self._sim_time():
             stamp = self.get_clock().now().nanoseconds
+        else:
+            if stamp <= 0:
+                stamp = self.get_clock().now().nanoseconds
+            # On the system clock bag time never goes back, so that readers (which order by
+            # bag time) keep the order of arrival.
+            stamp = max(stamp, self._last_stamp)
+            self._last_stamp = stamp
         try:
             self.bag.write(topic, stamp, raw)
         except RecorderClosedError:
@@ -259,6 +272,14 @@ class RecorderNode(Node):
             self.write_errors += 1
             self.diagnostics.count("write_errors")
             self.diagnostics.set("recording", diag.ERROR, f"write failed: {error}")
+
+    def _flush(self) -> None:
+        try:
+            self.bag.flush_if_due()
+        except BagWriteError as error:
+            self.write_errors += 1
+            self.diagnostics.count("write_errors")
+            self.diagnostics.set("recording", diag.ERROR, f"flush failed: {error}")
 
     def _sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)
