@@ -28,7 +28,7 @@ correction is applied offline (:mod:`.no_load`); with a tail calibration (a file
 is analysed from a salvaged copy with every loss in ``Summary.integrity``.
 
 The pipeline is a sequence of named steps with NamedTuples between them: ``_make_topics`` ->
-``_read_streams`` -> ``_make_columns`` -> ``_make_conditions`` -> ``_make_rests`` ->
+``read_streams`` -> ``_make_columns`` -> ``_make_conditions`` -> ``_make_rests`` ->
 ``_analyze_condition`` (per condition: ``_make_window``, ``_measured_mean``, ``_predicted_mean``,
 ``_recorded_checks``, ``_shape_comparison``) -> theory curves -> :class:`Summary`.
 """
@@ -255,9 +255,10 @@ class _JointPicker:
         return int(self.index)
 
 
-def _read_streams(
+def read_streams(
     reader: BagReader, roles: dict[str, str], choice: TopicChoice, progress: Progress | None
 ) -> _Data:
+    """Read the streams of the roles (topic per role) once, in bag order (also used by fit)."""
     data = _Data()
     wanted = {r: t for r, t in roles.items() if r not in ("image", "corrected")}
     by_topic = {topic: role for role, topic in wanted.items()}
@@ -697,7 +698,7 @@ def analyze_bag(
         if integrity.salvaged:
             notes.append(f"DAMAGED BAG analysed from a salvaged copy: {integrity.describe()}")
         roles = _make_topics(rd, choice, want_images=True)
-        data = _read_streams(rd, roles, choice, progress)
+        data = read_streams(rd, roles, choice, progress)
         if not rd.is_ros1:
             _check_counts(data, roles, integrity, allow_damaged, notes)
         shapes = tracked_shapes(rd, roles, calibration, every, progress, notes)

@@ -67,7 +67,7 @@ def theory_curves(
         try:
             # calF depends on (a0, calL, xi_par / xi_perp) only: one scene supplies a0 and the
             # drag ratio, and the orbit is continued along the grid.
-            values = dimensionless_force_curve(tail.scene(amp, omega_any), grid_n).tolist()
+            values = dimensionless_force_curve(tail.scene(amp, omega_any), grid_n.tolist()).tolist()
         except ModelError as exc:
             if notes is not None:
                 notes.append(f"nonlinear theory curve for a0 = {amp:g} rad not drawn: {exc}")

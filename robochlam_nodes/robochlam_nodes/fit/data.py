@@ -31,12 +31,14 @@ import numpy as np
 from robochlam_nodes.analysis.analyze import (
     T_ACTUATION,
     T_GAUGE,
+    T_IMAGE,
     T_JOINTS,
     T_MEASURED,
     T_SHAPE,
+    TopicChoice,
     _check_forward,
-    _read,
     _sorted_columns,
+    read_streams,
 )
 from robochlam_nodes.analysis.conditions import (
     Condition,
@@ -58,8 +60,6 @@ STATIONS = (0.2, 0.35, 0.5, 0.65, 0.8, 0.95)
 
 MIN_FRAMES = 8
 """Valid frames a condition needs for its shape harmonics (5 coefficients per station)."""
-
-T_IMAGE = ("camera/image_raw", "sensor_msgs/msg/Image")
 
 
 @dataclass(frozen=True, slots=True)
@@ -343,7 +343,7 @@ def read_bag(
                 "cannot be known"
             )
         image_topic = reader.find_topic(*T_IMAGE)
-        data = _read(reader, roles, progress)
+        data = read_streams(reader, roles, TopicChoice(), progress)
         shapes = sorted(data.shapes, key=lambda s: s.t_s)
         tracked: list[TailShape] = []
         shape_source = "tail/shape/measured" if shapes else "none"
