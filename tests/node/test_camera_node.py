@@ -135,3 +135,35 @@ def test_a_node_left_to_the_lifecycle_services_streams_only_once_activated(ros, 
     ros.spin_until(future.done, what="deactivate")
     assert future.result().success and node.lifecycle_state == "inactive"
     assert node._thread is None
+
+
+def test_without_calibration_files_only_the_body_frame_and_the_image_size_are_published(
+    ros, tmp_path
+):
+    from tf2_msgs.msg import TFMessage
+
+    from robochlam_nodes.ros.qos import LATCHED
+
+    video = _video(tmp_path / "tail.avi")
+    infos = ros.collect(CameraInfo, "/robochlam/camera/camera_info", DEEP)
+    frames = ros.collect(TFMessage, "/tf_static", LATCHED)
+    ros.add(CameraNode(context=ros.context, parameter_overrides=[
+        Parameter("source", value=str(video)), Parameter("loop", value=True)]))
+    ros.spin_until(lambda: infos and frames, timeout_s=30, what="camera info and frames")
+    assert [(t.header.frame_id, t.child_frame_id) for t in frames[-1].transforms] == [
+        ("swimmer_body", "tail_base")
+    ]
+    rotation = frames[-1].transforms[0].transform.rotation
+    assert (rotation.z, rotation.w) == (1.0, 0.0)  # tail_base x = -swimmer_body x
+    assert (infos[-1].width, infos[-1].height) == (160, 120) and list(infos[-1].k) == [0.0] * 9
+
+
+def test_a_bad_camera_calibration_file_fails_the_configure_with_its_reason(ros, tmp_path):
+    video = _video(tmp_path / "tail.avi")
+    bad = tmp_path / "ost.yaml"
+    bad.write_text("image_width: 160\n")
+    node = ros.add(CameraNode(context=ros.context, parameter_overrides=[
+        Parameter("source", value=str(video)), Parameter("camera_info_file", value=str(bad))]))
+    ros.spin_until(node.finished.is_set, what="the failed configure")
+    assert node.diagnostics.level("source") == 2
+    assert node.lifecycle_state == "unconfigured"

@@ -1,6 +1,13 @@
 """Bring the robochlam graph up: by default one process per node, on the virtual rig.
 
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
+
+``--rig CONFIG`` selects the hardware backends (every key of the file reaches its node:
+``RIG_KEYS``). The hardware nodes are lifecycle nodes that configure and activate by themselves
+(``activate_at_start``); a real motor then waits for ``actuator/start``, or starts at once with
+``--start``. ``--namespace NS`` moves every topic, service and params-file entry from
+/robochlam to NS (a ``__ns`` remap and rewritten params files); everything after
+``--ros-args`` goes to every node.
 """
 
 from __future__ import annotations

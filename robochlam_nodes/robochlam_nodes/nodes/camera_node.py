@@ -9,8 +9,8 @@ rate, dropped frames and the end of a file on /diagnostics.
 
 Calibrations: ``calibration_file`` (the tail calibration, DESIGN.md) is published latched on
 camera/tail_calibration (robochlam_msgs/TailCalibration) for the tracker; ``camera_info_file``
-(the YAML that ROS camera_calibration writes) fills camera/camera_info (K, D, R, P). With both,
-/tf_static gets swimmer_body -> tail_base -> camera (``rig_frames`` in ros.convert).
+(the YAML that ROS camera_calibration writes) fills camera/camera_info (K, D, R, P). /tf_static
+gets swimmer_body -> tail_base, and tail_base -> camera with both files (``rig_frames``).
 
 A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure opens the source and reads the
 calibrations, activate starts the reader thread, deactivate stops it, cleanup closes the source.
@@ -165,8 +165,8 @@ class CameraNode(ManagedNode):
         stamp = self.get_clock().now().to_msg()
         if self.calibration is not None:
             self._calibration_pub.publish(calibration_to_msg(self.calibration, stamp, p.frame_id))
-        if self.calibration is not None and self.intrinsics is not None:
-            self._tf_pub.publish(rig_frames(self.calibration, self.intrinsics, stamp, p.frame_id))
+        # Without both calibrations the camera's pose is unknown: swimmer_body -> tail_base only.
+        self._tf_pub.publish(rig_frames(self.calibration, self.intrinsics, stamp, p.frame_id))
         self.diagnostics.set("source", diag.OK, f"opened {self._source.description}",
                              tail_calibration=bool(self.calibration),
                              camera_info=bool(self.intrinsics))

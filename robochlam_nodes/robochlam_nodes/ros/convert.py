@@ -240,12 +240,17 @@ def _transform(parent: str, child: str, pose: Pose, stamp: Time) -> TransformSta
 
 
 def rig_frames(
-    cal: TailCalibration, cam: CameraIntrinsics, stamp: Time, camera_frame: str = "camera"
+    cal: TailCalibration | None,
+    cam: CameraIntrinsics | None,
+    stamp: Time,
+    camera_frame: str = "camera",
 ) -> TFMessage:
-    """The static frames of the rig: swimmer_body -> tail_base -> camera (for /tf_static)."""
-    return TFMessage(
-        transforms=[
-            _transform(SWIMMER_BODY, TAIL_BASE, TAIL_BASE_IN_SWIMMER_BODY, stamp),
-            _transform(TAIL_BASE, camera_frame, camera_pose_in_tail_base(cal, cam), stamp),
-        ]
-    )
+    """The static frames of the rig (for /tf_static).
+
+    swimmer_body -> tail_base always; tail_base -> camera when both calibrations are known.
+    """
+    transforms = [_transform(SWIMMER_BODY, TAIL_BASE, TAIL_BASE_IN_SWIMMER_BODY, stamp)]
+    if cal is not None and cam is not None:
+        pose = camera_pose_in_tail_base(cal, cam)
+        transforms.append(_transform(TAIL_BASE, camera_frame, pose, stamp))
+    return TFMessage(transforms=transforms)
