@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -53,6 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
     )
     parser.add_argument("--quiet", action="store_true", help="no live terminal view")
+    parser.add_argument(
+        "--no-respawn",
+        action="store_true",
+        help="leave a node that exits stopped (default: restart it with backoff, at most 5 "
+        "times a minute); the rest keeps running either way",
+    )
 
 
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
@@ -123,8 +130,9 @@ def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
-    if args.duration is not None and not args.duration > 0:
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    from robochlam_nodes.ros.preflight import check_run
+
+    check_run(args.params, args.record, args.duration)
     if args.rig is not None:
         from robochlam_nodes.rig.config import load_rig_config
 
@@ -159,7 +167,8 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
 
 
 def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
-    from robochlam_nodes.ros.compose import start_node_processes, stop_processes
+    from robochlam_nodes.ros.compose import start_node_processes
+    from robochlam_nodes.ros.supervise import RestartPolicy, Supervisor, SupervisorDiagnostics
 
     env = dds_environment(args.dds)
     stop = {"now": False}
@@ -168,23 +177,45 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         stop["now"] = True
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    children = []
+    extra: dict[str, list[str]] = {}
     if args.record is not None:
-        recorder = ["-p", f"bag_path:={args.record.resolve()}"]
-        children += start_node_processes([RECORDER], [*ros_args, *recorder], env=env)
-    children += start_node_processes(modules, ros_args, env=env)
+        extra[RECORDER] = ["-p", f"bag_path:={args.record.resolve()}"]
+        modules = [RECORDER, *modules]
+
+    def spawn(module: str) -> subprocess.Popen:
+        args_ = [*ros_args, *extra.get(module, [])]
+        return start_node_processes([module], args_, env=env)[0].process
+
+    policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
+    supervisor = Supervisor(modules, spawn, policy, once=frozenset({RECORDER}))
+    supervisor.start()
+    diagnostics: SupervisorDiagnostics | None = None
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
+        diagnostics = SupervisorDiagnostics(supervisor, args.dds)
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):
-            if any(c.process.poll() is not None for c in children):
-                break
-            time.sleep(0.05)
+            events = supervisor.poll()
+            for event in events:
+                print(f"[robochlam] {event.message}", file=sys.stderr, flush=True)
+            diagnostics.update(events)
+            if supervisor.config_errors:
+                break  # a node cannot start as configured: the graph is incomplete
+            if not any(state != "stopped" for _, state, _ in supervisor.states()):
+                break  # every node is down for good
+            diagnostics.spin_once(0.05)
     finally:
-        codes = stop_processes(children)
+        supervisor.stop()
+        if diagnostics is not None:
+            diagnostics.close()
         for s, handler in old.items():
             signal.signal(s, handler)
-    failed = [f"{c.name} exited {code}" for c, code in zip(children, codes, strict=True) if code]
-    if failed:
-        print("ERROR: " + "; ".join(failed), file=sys.stderr)
+    if supervisor.config_errors:
+        names = ", ".join(supervisor.config_errors)
+        print(f"ERROR: configuration error in {names} (see above); graph stopped",
+              file=sys.stderr)
+        return 2
+    summary = supervisor.summary()
+    if summary:
+        print(f"ERROR: {summary}", file=sys.stderr)
         return 1
     return 0

@@ -98,6 +98,17 @@ class ProgressBar:
             self._last = ""
 
 
+def _tail(path: str) -> Any:
+    """The tail description of ``--tail``; a binary file is an error naming it."""
+    from robochlam_nodes.analysis.tail import load_tail_description
+    from robochlam_nodes.sweep.errors import SweepError
+
+    try:
+        return load_tail_description(path)
+    except UnicodeDecodeError:
+        raise SweepError(f"--tail {path} is not a text (YAML) file") from None
+
+
 def _live_backend(rig: str, dds: str) -> tuple[Any, dict[str, Any]]:
     """The factory of the live-rig backend and its description (rclpy imported here only)."""
     info: dict[str, Any] = {"name": "live", "rig": rig}
@@ -127,7 +138,7 @@ def _live_backend(rig: str, dds: str) -> tuple[Any, dict[str, Any]]:
 
 def run(args: argparse.Namespace) -> int:
     """Plan, measure, report; returns 0, or 130 when interrupted (finished points kept)."""
-    from robochlam_nodes.analysis.tail import load_tail_description, paper_tail
+    from robochlam_nodes.analysis.tail import paper_tail
     from robochlam_nodes.bags.writer import StopFlag
     from robochlam_nodes.sweep.errors import SweepInterrupted
     from robochlam_nodes.sweep.plan import (
@@ -143,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     factory, info = None, None
     if args.rig is not None:
         factory, info = _live_backend(args.rig, args.dds)
-    tail = load_tail_description(args.tail) if args.tail else paper_tail()
+    tail = _tail(args.tail) if args.tail else paper_tail()
     if args.tail is None:
         print("note: no --tail given: the paper's tail is assumed", file=sys.stderr)
     settings = SweepSettings(

@@ -35,8 +35,15 @@ from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     msg_to_shape,
     residuals_to_msg,
-    stamp_to_seconds,
     wrench_to_thrust,
+)
+from robochlam_nodes.ros.guard import (
+    MAX_FORCE_N,
+    checked_finite,
+    checked_force,
+    checked_stamp,
+    clock_seconds,
+    guarded,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, STATE
@@ -54,7 +61,7 @@ _THRESHOLDS = (
 
 @dataclass(frozen=True, slots=True)
 class ComparatorParams:
-    """Parameters of the comparator node; all but ``publish_rate_hz`` map onto ComparatorConfig."""
+    """Parameters of the comparator node (the core's ComparatorConfig and two of the node)."""
 
     tolerance_s: float = field(
         default=0.02, metadata=param("largest stamp difference of a pair [s]", 0.0, 10.0)
@@ -89,6 +96,12 @@ class ComparatorParams:
     publish_rate_hz: float = field(
         default=10.0, metadata=param("rate of comparator/residuals [Hz]", 0.1, 1000.0)
     )
+    max_force_n: float = field(
+        default=MAX_FORCE_N,
+        metadata=param(
+            "physical bound of a thrust; beyond it a message is rejected [N]", 1e-6, 1e6
+        ),
+    )
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.publish_rate_hz) and self.publish_rate_hz > 0.0):
@@ -112,20 +125,40 @@ class ComparatorNode(Node):
         self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
         self._residuals_pub = self.create_publisher(ResidualsMsg, "comparator/residuals", STATE)
         self.create_subscription(
-            WrenchStamped, "thrust/measured", self._on_thrust_measured, SENSOR
+            WrenchStamped,
+            "thrust/measured",
+            guarded(self.diagnostics, "thrust_measured", self._on_thrust_measured),
+            SENSOR,
         )
         self.create_subscription(
-            WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE
+            WrenchStamped,
+            "thrust/predicted",
+            guarded(self.diagnostics, "thrust_predicted", self._on_thrust_predicted),
+            STATE,
         )
         self.create_subscription(
-            ThrustPredictionMsg, "model/prediction", self._on_model_prediction, STATE
+            ThrustPredictionMsg,
+            "model/prediction",
+            guarded(self.diagnostics, "model_prediction", self._on_model_prediction),
+            STATE,
         )
-        self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
         self.create_subscription(
-            TailShapeMsg, "tail/shape/measured", self._on_tail_shape_measured, STATE
+            ActuationMsg,
+            "actuator/actuation",
+            guarded(self.diagnostics, "actuation", self._on_actuation),
+            STATE,
         )
         self.create_subscription(
-            TailShapeMsg, "tail/shape/predicted", self._on_tail_shape_predicted, STATE
+            TailShapeMsg,
+            "tail/shape/measured",
+            guarded(self.diagnostics, "tail_shape_measured", self._on_tail_shape_measured),
+            STATE,
+        )
+        self.create_subscription(
+            TailShapeMsg,
+            "tail/shape/predicted",
+            guarded(self.diagnostics, "tail_shape_predicted", self._on_tail_shape_predicted),
+            STATE,
         )
         self._last_measured_t: float | None = None
         #: Messages received per input (malformed ones included).
@@ -149,47 +182,47 @@ class ComparatorNode(Node):
             self.comparator.config = new
         self._timer.timer_period_ns = int(1e9 / params.publish_rate_hz)
 
-    def _malformed(self, topic: str, error: Exception) -> None:
-        self.diagnostics.count(f"malformed_{topic}")
-        self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
+    def _thrust(self, msg: WrenchStamped) -> tuple[float, float]:
+        t, force = wrench_to_thrust(msg)
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        return t, checked_force(force, self.params.value.max_force_n, "thrust")
 
     # -- inputs ------------------------------------------------------------------------------
 
     def _on_thrust_measured(self, msg: WrenchStamped) -> None:
         self.received["thrust_measured"] += 1
-        try:
-            t, force = wrench_to_thrust(msg)
-        except ValueError as error:
-            self._malformed("thrust_measured", error)
-            return
+        t, force = self._thrust(msg)
         self.comparator.on_measured(t, force)
         self._last_measured_t = t
 
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
         self.received["thrust_predicted"] += 1
-        try:
-            t, force = wrench_to_thrust(msg)
-        except ValueError as error:
-            self._malformed("thrust_predicted", error)
-            return
+        t, force = self._thrust(msg)
         self.comparator.on_predicted(t, force)
 
     def _on_model_prediction(self, msg: ThrustPredictionMsg) -> None:
         self.received["model_prediction"] += 1
-        values = (msg.mean_force, msg.dimensionless_length, msg.dimensionless_force)
-        if not all(math.isfinite(v) for v in values):
-            self._malformed("model_prediction", ValueError("non-finite prediction"))
-            return
+        checked_finite(
+            {
+                "mean_force": msg.mean_force,
+                "dimensionless_length": msg.dimensionless_length,
+                "dimensionless_force": msg.dimensionless_force,
+            }
+        )
+        checked_force(msg.mean_force, self.params.value.max_force_n, "mean force")
         self._prediction = msg
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
         self.received["actuation"] += 1
-        values = (msg.phase, msg.angular_frequency, msg.amplitude)
-        if not all(math.isfinite(v) for v in values):
-            self._malformed("actuation", ValueError("non-finite actuation"))
-            return
+        checked_finite(
+            {
+                "phase": msg.phase,
+                "angular_frequency": msg.angular_frequency,
+                "amplitude": msg.amplitude,
+            }
+        )
         self.comparator.on_actuation(
-            stamp_to_seconds(msg.header.stamp),
+            checked_stamp(msg.header.stamp, clock_seconds(self)),
             msg.phase,
             msg.angular_frequency,
             msg.amplitude,
@@ -198,20 +231,14 @@ class ComparatorNode(Node):
 
     def _on_tail_shape_measured(self, msg: TailShapeMsg) -> None:
         self.received["tail_shape_measured"] += 1
-        try:
-            shape = msg_to_shape(msg)
-        except ValueError as error:
-            self._malformed("tail_shape_measured", error)
-            return
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        shape = msg_to_shape(msg)
         self.comparator.on_shape_measured(shape)
 
     def _on_tail_shape_predicted(self, msg: TailShapeMsg) -> None:
         self.received["tail_shape_predicted"] += 1
-        try:
-            shape = msg_to_shape(msg)
-        except ValueError as error:
-            self._malformed("tail_shape_predicted", error)
-            return
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        shape = msg_to_shape(msg)
         self.comparator.on_shape_predicted(shape)
 
     # -- output ------------------------------------------------------------------------------

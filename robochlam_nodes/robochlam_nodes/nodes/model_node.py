@@ -48,9 +48,9 @@ from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     prediction_to_msg,
     shape_to_msg,
-    stamp_to_seconds,
     thrust_to_wrench,
 )
+from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE
 
@@ -105,7 +105,12 @@ class ModelNode(Node):
         self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/predicted", STATE)
         self._prediction_pub = self.create_publisher(ThrustPredictionMsg, "model/prediction", STATE)
         self._shape_pub = self.create_publisher(TailShapeMsg, "tail/shape/predicted", STATE)
-        self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
+        self.create_subscription(
+            ActuationMsg,
+            "actuator/actuation",
+            guarded(self.diagnostics, "actuation", self._on_actuation),
+            STATE,
+        )
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model")
         self._pending: Future | None = None
         self._pending_key: tuple[float, float, ModelParams] | None = None
@@ -118,12 +123,15 @@ class ModelNode(Node):
         self._key = None
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
-        values = (msg.amplitude, msg.effective_amplitude, msg.angular_frequency, msg.phase)
-        if not all(math.isfinite(v) for v in values):
-            self.diagnostics.count("malformed_actuation")
-            self.diagnostics.set("input", diag.WARN, "non-finite actuation message ignored")
-            return
-        t = stamp_to_seconds(msg.header.stamp)
+        checked_finite(
+            {
+                "amplitude": msg.amplitude,
+                "effective_amplitude": msg.effective_amplitude,
+                "angular_frequency": msg.angular_frequency,
+                "phase": msg.phase,
+            }
+        )
+        t = checked_stamp(msg.header.stamp, clock_seconds(self))
         if msg.amplitude <= 0.0 or msg.angular_frequency <= 0.0 or msg.effective_amplitude <= 0.0:
             self._publish_thrust(t, 0.0)  # idle: the tail at rest pushes nothing
             return

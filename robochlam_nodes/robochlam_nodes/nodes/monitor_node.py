@@ -1,13 +1,24 @@
-"""Monitor node: the live terminal view of ``robochlam run``.
+"""Monitor node: the live terminal view of ``robochlam run``, and the graph's watchdog.
 
 Subscribes to the graph's main topics and prints, once per ``period_s``, the message rates, the
 base angle, the measured and predicted thrust and the worst diagnostic.
+
+It also watches the streams: every ``watch_period_s`` it checks that no stream seen before has
+been silent for more than ``stall_s`` (WARN; ERROR past three times that) and that no watched
+topic has more than ``max_publishers`` publishers (an impostor doubling a stream: ERROR). Both
+go to /diagnostics (task ``streams`` and ``publishers``) and, when a problem appears, a status
+line is printed at once instead of at the next period. A stalled value is shown as stale, never
+as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
+before 0 are counted as malformed (nothing non-finite is ever displayed).
 """
 
 from __future__ import annotations
 
+import math
 import sys
+import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -19,11 +30,22 @@ from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.guard import (
+    MAX_FORCE_N,
+    checked_finite,
+    checked_force,
+    checked_stamp,
+    clock_seconds,
+    guarded,
+)
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+#: Streams the monitor watches for stalls and second publishers.
+WATCHED = ("actuator/joint_states", "thrust/measured", "thrust/predicted", "strain_gauge/reading")
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,26 +53,58 @@ class MonitorParams:
     """Parameters of the monitor node."""
 
     period_s: float = field(default=1.0, metadata=param("time between two lines [s]", 0.05, 60.0))
+    stall_s: float = field(
+        default=1.0, metadata=param("silence after which a stream is stalled [s]", 0.05, 600.0)
+    )
+    watch_period_s: float = field(
+        default=0.2,
+        metadata=param("how often streams and publishers are checked [s]", 0.01, 10.0),
+    )
+    max_publishers: int = field(
+        default=1, metadata=param("publishers expected at most per watched topic", 1, 100)
+    )
+    max_force_n: float = field(
+        default=MAX_FORCE_N,
+        metadata=param("physical bound of a displayed force; beyond it rejected [N]", 1e-6, 1e6),
+    )
 
     def __post_init__(self) -> None:
-        if not self.period_s > 0:
-            raise ValueError(f"period_s must be > 0 s, got {self.period_s}")
+        for name in ("period_s", "stall_s", "watch_period_s", "max_force_n"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be > 0, got {value}")
 
 
 class MonitorNode(Node):
-    """Prints one status line per period."""
+    """Prints one status line per period and reports stalls and impostors."""
 
-    def __init__(self, out: TextIO | None = None, **kwargs) -> None:
+    def __init__(
+        self,
+        out: TextIO | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        **kwargs,
+    ) -> None:
         super().__init__("monitor", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, MonitorParams)
+        self.diagnostics = diag.Diagnostics(self, hardware_id="monitor")
         self._out = out or sys.stdout
+        self._monotonic = clock
         self.counts: Counter[str] = Counter()
         self.base_angle: float | None = None
         self.thrust_measured: float | None = None
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
         self.worst: tuple[int, str] = (0, "")
-        sub = self.create_subscription
+        #: Monotonic time [s] of the last message of each watched stream.
+        self.last_seen: dict[str, float] = {}
+        #: Current problems: stream or topic -> (level, text).
+        self.problems: dict[str, tuple[int, str]] = {}
+        d = self.diagnostics
+
+        def sub(msg_type: type, topic: str, callback: Callable, qos: QoSProfile | int) -> None:
+            key = topic.replace("/", "_")
+            self.create_subscription(msg_type, topic, guarded(d, key, callback), qos)
+
         sub(JointState, "actuator/joint_states", self._on_joint_states, STATE)
         # Best effort like the stream, but deep enough to count a 1 kHz stream between spins.
         deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -59,22 +113,40 @@ class MonitorNode(Node):
         sub(StrainGauge, "strain_gauge/reading", self._on_strain_gauge_reading, deep)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self._last = self.get_clock().now()
+        self.diagnostics.set("streams", diag.OK, "no stream seen yet")
+        self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
         self.create_timer(self.params.value.period_s, self._on_timer)
+        self.create_timer(self.params.value.watch_period_s, self._on_watch_timer)
+
+    def _seen(self, stream: str) -> None:
+        self.counts[stream] += 1
+        self.last_seen[stream] = self._monotonic()
 
     def _on_joint_states(self, msg: JointState) -> None:
-        self.counts["joint_states"] += 1
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        if msg.position:
+            checked_finite({"position": msg.position[0]})
+        self._seen("actuator/joint_states")
         if msg.position:
             self.base_angle = msg.position[0]
 
+    def _force(self, msg: WrenchStamped) -> float:
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        return checked_force(msg.wrench.force.x, self.params.value.max_force_n, "thrust")
+
     def _on_thrust_measured(self, msg: WrenchStamped) -> None:
-        self.counts["thrust/measured"] += 1
-        self.thrust_measured = msg.wrench.force.x
+        force = self._force(msg)
+        self._seen("thrust/measured")
+        self.thrust_measured = force
 
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
-        self.counts["thrust/predicted"] += 1
-        self.thrust_predicted = msg.wrench.force.x
+        force = self._force(msg)
+        self._seen("thrust/predicted")
+        self.thrust_predicted = force
 
     def _on_strain_gauge_reading(self, msg: StrainGauge) -> None:
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        self._seen("strain_gauge/reading")
         self.provisional = msg.provisional
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
@@ -83,19 +155,86 @@ class MonitorNode(Node):
             if level >= self.worst[0]:
                 self.worst = (level, f"{status.name}: {status.message}")
 
+    # -- watchdog ------------------------------------------------------------------------------
+
+    def check_streams(self) -> dict[str, tuple[int, str]]:
+        """Stalled streams now: stream -> (level, text)."""
+        p = self.params.value
+        now = self._monotonic()
+        out = {}
+        for stream, seen in self.last_seen.items():
+            silent = now - seen
+            if silent > p.stall_s:
+                level = diag.ERROR if silent > 3.0 * p.stall_s else diag.WARN
+                out[stream] = (level, f"{stream} silent for {silent:.1f} s")
+        return out
+
+    def check_publishers(self) -> dict[str, tuple[int, str]]:
+        """Watched topics with more publishers than expected: topic -> (level, text)."""
+        limit = self.params.value.max_publishers
+        out = {}
+        for topic in WATCHED:
+            name = f"{NAMESPACE}/{topic}"
+            if self.count_publishers(name) <= limit:
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            nodes = sorted(
+                f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
+            )
+            out[f"publishers:{topic}"] = (
+                diag.ERROR,
+                f"{len(infos)} publishers on {topic} (expected {limit}): {', '.join(nodes)}",
+            )
+        return out
+
+    def _on_watch_timer(self) -> None:
+        streams, publishers = self.check_streams(), self.check_publishers()
+        problems = {**streams, **publishers}
+        new = any(
+            key not in self.problems or level > self.problems[key][0]
+            for key, (level, _) in problems.items()
+        )
+        changed = problems.keys() != self.problems.keys()
+        self.problems = problems
+        d = self.diagnostics
+        for task, found, fine in (
+            ("streams", streams, f"{len(self.last_seen)} streams live"),
+            ("publishers", publishers, "one publisher per watched topic"),
+        ):
+            if found:
+                level = max(level for level, _ in found.values())
+                d.set(task, level, "; ".join(text for _, text in found.values()))
+            else:
+                d.set(task, diag.OK, fine)
+        if new or changed:
+            d.publish()
+        if new:
+            self._on_timer()  # a new stall or impostor reaches the status line at once
+
+    # -- status line ---------------------------------------------------------------------------
+
     def status_line(self, elapsed_s: float) -> str:
         """The line printed for the last period."""
         counts = sorted(self.counts.items())
         rates = " ".join(f"{k} {v / elapsed_s:6.1f} Hz" for k, v in counts)
+        stale = {k for k in self.problems if not k.startswith("publishers:")}
 
-        def fmt(v: float | None, unit: str, scale: float = 1.0) -> str:
-            return "   --   " if v is None else f"{v * scale:+8.4f} {unit}"
+        def fmt(v: float | None, unit: str, stream: str, scale: float = 1.0) -> str:
+            if stream in stale:
+                return "  stale  "
+            if v is None or not math.isfinite(v * scale):
+                return "   --   "
+            return f"{v * scale:+8.4f} {unit}"
 
         level, reason = self.worst
+        for problem_level, text in self.problems.values():
+            if problem_level >= level:
+                level, reason = problem_level, f"{self.get_name()}: {text}"
         return (
-            f"[robochlam] base angle {fmt(self.base_angle, 'rad')} | thrust measured "
-            f"{fmt(self.thrust_measured, 'mN', 1e3)}{self._flag()} "
-            f"predicted {fmt(self.thrust_predicted, 'mN', 1e3)}"
+            f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')} | "
+            f"thrust measured {fmt(self.thrust_measured, 'mN', 'thrust/measured', 1e3)}"
+            f"{self._flag()} "
+            f"predicted {fmt(self.thrust_predicted, 'mN', 'thrust/predicted', 1e3)}"
             f" | {rates or 'no messages'} | {LEVELS.get(level, level)} {reason}"
         )
 

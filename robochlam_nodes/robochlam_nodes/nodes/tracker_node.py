@@ -26,12 +26,16 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import msg_to_image, shape_to_msg, stamp_to_seconds
+from robochlam_nodes.ros.convert import msg_to_image, shape_to_msg
+from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import LATCHED, SENSOR, STATE
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
+
+#: A gap between two frame stamps beyond this is a new stream, not skipped frames [s].
+MAX_FRAME_GAP_S = 60.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,9 +84,17 @@ class TrackerNode(Node):
             self._use(load_calibration(Path(p.calibration_file)))
         else:
             self.create_subscription(
-                String, "camera/tail_calibration", self._on_tail_calibration, LATCHED
+                String,
+                "camera/tail_calibration",
+                guarded(self.diagnostics, "tail_calibration", self._on_tail_calibration),
+                LATCHED,
             )
-        self.create_subscription(Image, "camera/image_raw", self._on_image_raw, SENSOR)
+        self.create_subscription(
+            Image,
+            "camera/image_raw",
+            guarded(self.diagnostics, "image_raw", self._on_image_raw),
+            SENSOR,
+        )
 
     def _use(self, calibration: TailCalibration) -> None:
         p = self.params.value
@@ -102,11 +114,21 @@ class TrackerNode(Node):
         if self.tracker is None:
             self.diagnostics.count("frames_before_calibration")
             return
-        t = stamp_to_seconds(msg.header.stamp)
+        try:
+            t = checked_stamp(msg.header.stamp, clock_seconds(self))
+        except RejectedMessage as error:
+            # Counted with the malformed images: a far-future stamp must not count as
+            # billions of skipped frames nor become the reference of the next gap.
+            self.diagnostics.count("malformed_images")
+            self.diagnostics.set("tracking", diag.WARN, f"frame not tracked: {error}")
+            return
         if self._last_stamp is not None:
             gap = t - self._last_stamp
-            if gap <= 0:
-                self.tracker.reset()  # time went backwards (a looping replay)
+            if gap <= 0 or gap > MAX_FRAME_GAP_S:
+                # Time went backwards (a looping replay) or jumped: a new stream.
+                self.tracker.reset()
+                if gap > MAX_FRAME_GAP_S:
+                    self.diagnostics.count("stamp_jumps")
             elif gap > 1.5 * self._period:
                 self.diagnostics.count("skipped_frames", max(1, round(gap / self._period) - 1))
             else:

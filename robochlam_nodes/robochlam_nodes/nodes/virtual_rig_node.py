@@ -154,7 +154,9 @@ class VirtualRigNode(Node):
         self.diagnostics.set("simulation", diag.WARN, "waiting for actuator/joint_states")
         self.rig: VirtualRig | None = None
         self._last: tuple[float, float, float] | None = None
-        self.adc = FakeAdcDevice(self.device_dir / ADC_LINK)
+        # A transmit buffer of ~10 s: a burst after a CPU stall reaches the reader, the pty
+        # (a few kB) does not overrun.
+        self.adc = FakeAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18)
         self.adc.connect()
         self._image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR)
         self._info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR)

@@ -437,7 +437,13 @@ class FakeAdcDevice:
         microvolts: Value of sample ``seq`` [uV] (a function of the sequence number).
         write_timeout_s: Longest wait for room in the pty buffer (about 16 kB) per write [s];
             what does not fit then is dropped and counted in ``dropped_bytes``, as a device's
-            UART drops bytes a host does not read (0: never block the caller).
+            UART drops bytes a host does not read (0: never block the caller). After a drop the
+            device stops waiting until a write fits again: a reader that is gone (or never
+            came) costs the caller one timeout, not one per write.
+        tx_buffer_bytes: With > 0, the device's transmit buffer: `emit_raw` only queues (never
+            blocks, drops and counts what exceeds the buffer) and a thread writes the queue to
+            the pty as fast as the reader takes it, so a burst larger than the pty buffer
+            (the simulation catching up after a CPU stall) reaches a reader that keeps up.
     """
 
     def __init__(
@@ -447,11 +453,20 @@ class FakeAdcDevice:
         sample_period_us: int = 1000,
         microvolts: Callable[[int], int] = lambda seq: 1000 + seq % 7,
         write_timeout_s: float = 0.0,
+        tx_buffer_bytes: int = 0,
     ) -> None:
         if not (math.isfinite(write_timeout_s) and write_timeout_s >= 0.0):
             raise ValueError(f"write_timeout_s must be >= 0 s, got {write_timeout_s}")
+        if tx_buffer_bytes < 0:
+            raise ValueError(f"tx_buffer_bytes must be >= 0, got {tx_buffer_bytes}")
+        self._tx_capacity = int(tx_buffer_bytes)
+        self._tx = bytearray()
+        self._tx_wake = threading.Event()
+        self._tx_stop = threading.Event()
+        self._tx_thread: threading.Thread | None = None
         self.link_path = Path(link_path)
         self._write_timeout = float(write_timeout_s)
+        self._overrun = False
         self.dropped_bytes = 0
         self._period = int(sample_period_us)
         self._microvolts = microvolts
@@ -483,6 +498,31 @@ class FakeAdcDevice:
         """Open a new pty and point the symlink at its slave."""
         with self._lock:
             self._connect()
+        if self._tx_capacity and self._tx_thread is None:
+            self._tx_stop.clear()
+            self._tx_thread = threading.Thread(target=self._transmit, name="fake-adc-tx",
+                                               daemon=True)
+            self._tx_thread.start()
+
+    def _transmit(self) -> None:
+        while not self._tx_stop.is_set():
+            self._tx_wake.wait(0.05)
+            master = None
+            with self._lock:
+                self._tx_wake.clear()
+                if self._fds is None or not self._tx:
+                    continue
+                master = self._fds[0]
+                try:
+                    del self._tx[: os.write(master, self._tx)]
+                except BlockingIOError:
+                    pass
+                pending = bool(self._tx)
+            if pending:
+                # Wait for the reader to make room (outside the lock: emit_raw keeps queuing).
+                with contextlib.suppress(OSError, ValueError):
+                    select.select([], [master], [], 0.05)
+                self._tx_wake.set()
 
     def _connect(self) -> None:
         if self._fds is not None:
@@ -498,8 +538,15 @@ class FakeAdcDevice:
         self._fds = (master, slave)
 
     def disconnect(self) -> None:
-        """Remove the symlink and close the pty (idempotent)."""
+        """Remove the symlink and close the pty (idempotent); the transmit queue is lost."""
+        thread, self._tx_thread = self._tx_thread, None
+        if thread is not None:
+            self._tx_stop.set()
+            self._tx_wake.set()
+            thread.join(2.0)
         with self._lock:
+            self.dropped_bytes += len(self._tx)
+            self._tx.clear()
             self._disconnect()
 
     def _disconnect(self) -> None:
@@ -555,9 +602,16 @@ class FakeAdcDevice:
         with self._lock:
             if self._fds is None:
                 raise DeviceError("fake ADC is disconnected")
+            if self._tx_capacity:
+                room = self._tx_capacity - len(self._tx)
+                self._tx.extend(data[: max(room, 0)])
+                self.dropped_bytes += max(len(data) - max(room, 0), 0)
+                self._tx_wake.set()
+                return
             master = self._fds[0]
             view = memoryview(data)
-            deadline = time.monotonic() + self._write_timeout
+            timeout = 0.0 if self._overrun else self._write_timeout
+            deadline = time.monotonic() + timeout
             while view:
                 try:
                     view = view[os.write(master, view) :]
@@ -567,7 +621,9 @@ class FakeAdcDevice:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0 or not select.select([], [master], [], remaining)[1]:
                     self.dropped_bytes += len(view)
+                    self._overrun = True
                     return
+            self._overrun = False
 
     def start_streaming(
         self,

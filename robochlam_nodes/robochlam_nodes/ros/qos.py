@@ -10,10 +10,12 @@ from rclpy.qos import (
 
 #: High-rate sensor streams (strain gauge, camera): best effort, shallow.
 SENSOR = qos_profile_sensor_data
-#: A reliable variant for recording sensor streams without loss.
+#: A reliable variant for recording sensor streams without loss. The history keeps 10 s of a
+#: 1 kHz stream: a subscriber starved of CPU for seconds (a loaded machine) still gets every
+#: sample once it runs again (1000 lost about 3 % of the samples under two CPU hogs for 30 s).
 SENSOR_RELIABLE = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
-    depth=1000,
+    depth=10000,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )

@@ -84,6 +84,12 @@ def parse_length_range(text: str) -> tuple[float, float, int]:
     return a, b, n
 
 
+#: Bounds of the settings: a sweep point lasts hours at most, not years.
+MAX_CYCLES = 10_000
+MAX_PERIODS = 1_000.0
+MAX_WINDOW_S = 3_600.0
+
+
 @dataclass(frozen=True, slots=True)
 class SweepSettings:
     """Protocol timings and model options shared by every point.
@@ -113,19 +119,20 @@ class SweepSettings:
         a = float(self.amplitude_rad)
         if not (math.isfinite(a) and 0.0 < a < math.pi / 2):
             raise ValueError(f"amplitude_rad must be in (0, pi/2) rad, got {self.amplitude_rad}")
-        if isinstance(self.cycles, bool) or int(self.cycles) != self.cycles or self.cycles < 1:
-            raise ValueError(f"cycles must be an integer >= 1, got {self.cycles}")
-        for name, low, strict, unit in (
-            ("settle_periods", 0.0, False, "periods"),
-            ("ramp_periods", 0.0, False, "periods"),
-            ("tare_s", 0.0, True, "s"),
-            ("rest_s", 0.0, False, "s"),
+        if (isinstance(self.cycles, bool) or int(self.cycles) != self.cycles
+                or not 1 <= self.cycles <= MAX_CYCLES):
+            raise ValueError(f"cycles must be an integer in 1..{MAX_CYCLES}, got {self.cycles}")
+        for name, low, strict, high, unit in (
+            ("settle_periods", 0.0, False, MAX_PERIODS, "periods"),
+            ("ramp_periods", 0.0, False, MAX_PERIODS, "periods"),
+            ("tare_s", 0.0, True, MAX_WINDOW_S, "s"),
+            ("rest_s", 0.0, False, MAX_WINDOW_S, "s"),
         ):
             value = float(getattr(self, name))
             ok = math.isfinite(value) and (value > low if strict else value >= low)
-            if not ok:
-                raise ValueError(f"{name} must be {'>' if strict else '>='} {low:g} {unit}, "
-                                 f"got {getattr(self, name)}")
+            if not ok or value > high:
+                raise ValueError(f"{name} must be {'>' if strict else '>='} {low:g} {unit} and "
+                                 f"<= {high:g} {unit}, got {getattr(self, name)}")
             object.__setattr__(self, name, value)
         if self.method not in METHOD_CHOICES:
             raise ValueError(f"method must be one of {', '.join(METHOD_CHOICES)}, "

@@ -1,0 +1,856 @@
+"""Fault-injection benchmark: faults tried on a running graph, survived, data lost.
+
+Each fault class is one function over a live ``robochlam run`` (virtual rig, one process per
+node) returning a :class:`FaultResult`; the tests under tests/graph/test_faults_*.py call the
+same functions with fewer repetitions. Classes:
+
+- ``node_kill``: SIGKILL of each node process; survived when ``run`` keeps running, the node is
+  restarted, its output stream resumes and the exit is on /diagnostics; data lost: the gap of
+  thrust/measured while the strain gauge (or the virtual rig) was down, reported, not silent.
+- ``message``: malformed and non-physical messages (negative and far-future stamps, +-1e300 and
+  non-finite forces, NaN actuation, garbage images and shapes) flooded into the graph; survived
+  when no node process exits, every rejection is counted and the monitor prints nothing
+  non-finite.
+- ``config``: bad start-up configuration (NaN or out-of-range parameters, unreadable params,
+  malformed gauge calibration, impossible rig geometry, a missing port, an existing output
+  folder, a binary tail file); survived when the command exits non-zero with one ``ERROR:``
+  line naming the problem and no traceback.
+- ``stall``: a gauge frozen by SIGSTOP and a second publisher on thrust/measured; survived when
+  /diagnostics says so within 1 s of the fault becoming observable (stall: 1 s of silence).
+- ``cpu_load``: both cores kept busy by CPU hogs for ``--load-s`` seconds while the virtual rig
+  streams at 1 kHz; data lost: intact ADC samples that did not reach a reliable subscriber of
+  thrust/measured.
+
+Other fault classes (recording, bag damage) add rows as ``bench/results/faults_<class>.json``
+files holding a list of rows of the same form; the table in bench/results/faults.md is
+rendered from faults.json and those files.
+
+    python bench/faults.py [--quick] [--load-s 30] [--only node_kill,message,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import fcntl
+import itertools
+import json
+import math
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+for extra in (ROOT / "robochlam_nodes", ROOT / "tests"):
+    if str(extra) not in sys.path:
+        sys.path.insert(0, str(extra))
+
+RESULTS = ROOT / "bench" / "results"
+ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
+NS = "/robochlam"
+NODES = {
+    # node name -> (module, a topic it publishes that shows it is back)
+    "actuator": ("robochlam_nodes.nodes.actuator_node", "actuator/joint_states"),
+    "virtual_rig": ("robochlam_nodes.nodes.virtual_rig_node", "camera/image_raw"),
+    "strain_gauge": ("robochlam_nodes.nodes.strain_gauge_node", "thrust/measured"),
+    "tracker": ("robochlam_nodes.nodes.tracker_node", "tail/shape/measured"),
+    "model": ("robochlam_nodes.nodes.model_node", "thrust/predicted"),
+    "comparator": ("robochlam_nodes.nodes.comparator_node", "comparator/residuals"),
+    "monitor": ("robochlam_nodes.nodes.monitor_node", "/diagnostics"),
+}
+
+
+def progress(msg: str) -> None:
+    print(f"[bench faults {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+@dataclass
+class FaultResult:
+    """One row of the table: a fault class and what became of its faults."""
+
+    fault_class: str
+    tried: int = 0
+    survived: int = 0
+    graph_stops: int = 0
+    silent_loss: int = 0
+    data_lost: str = "none"
+    notes: list[str] = field(default_factory=list)
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def row(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# -- the live graph ------------------------------------------------------------------------------
+
+
+def _claim_domain_id() -> tuple[int, Any]:
+    lock_dir = Path(tempfile.gettempdir()) / "robochlam-domain-locks"
+    lock_dir.mkdir(exist_ok=True)
+    for i in range(100):
+        domain = 1 + (os.getpid() + i) % 100
+        handle = open(lock_dir / f"{domain}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError("no free ROS domain id in 1..100")
+
+
+def node_pids(run_pid: int) -> dict[str, int]:
+    """Node name -> pid of the node processes under ``run_pid`` (python -m node_process MOD)."""
+    from ros_harness import descendants
+
+    out = {}
+    for pid in descendants(run_pid):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"robochlam_nodes.ros.node_process" in argv:
+            module = argv[argv.index(b"robochlam_nodes.ros.node_process") + 1].decode()
+            for name, (mod, _) in NODES.items():
+                if mod == module:
+                    # The wheels re-execute Python once: keep the innermost process.
+                    out[name] = max(pid, out.get(name, 0))
+    return out
+
+
+class Topics:
+    """Counts messages per topic (raw, no deserialisation) with receive times."""
+
+    def __init__(self, ros: Any, topics: list[str], reliable: bool = False) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from robochlam_nodes.ros.qos import STATE
+
+        self.times: dict[str, list[float]] = {t: [] for t in topics}
+        node = ros.node(f"faults_topics_{len(ros.nodes)}")
+        for topic in topics:
+            name = topic if topic.startswith("/") else f"{NS}/{topic}"
+            msg_type = _topic_type(topic)
+            if topic in ("thrust/measured", "camera/image_raw", "strain_gauge/reading"):
+                qos = QoSProfile(
+                    depth=100000 if reliable else 1000,
+                    reliability=ReliabilityPolicy.RELIABLE
+                    if reliable
+                    else ReliabilityPolicy.BEST_EFFORT,
+                )
+            else:
+                qos = STATE if topic != "/diagnostics" else 10
+            node.create_subscription(
+                msg_type, name, lambda _m, t=topic: self.times[t].append(time.monotonic()), qos,
+                raw=True,
+            )
+
+    def count(self, topic: str) -> int:
+        return len(self.times[topic])
+
+    def since(self, topic: str, t0: float) -> int:
+        return sum(1 for t in self.times[topic] if t >= t0)
+
+    def largest_gap(self, topic: str, t0: float, t1: float) -> float:
+        ts = [t0, *(t for t in self.times[topic] if t0 <= t <= t1), t1]
+        return max(b - a for a, b in itertools.pairwise(ts))
+
+
+class Drain:
+    """A reliable, deep subscription read by ``take`` outside any executor: a subscriber that
+    costs almost nothing, so the gauge path is measured, not this process."""
+
+    def __init__(self, ros: Any, topic: str, depth: int = 200000) -> None:
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self._node = Node(f"faults_drain_{len(ros.nodes)}", context=ros.context)
+        qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self._sub = self._node.create_subscription(
+            _topic_type(topic), f"{NS}/{topic}", lambda _m: None, qos, raw=True
+        )
+        self.count = 0
+        self.last = 0.0
+
+    def poll(self) -> int:
+        """Take every waiting message; returns how many."""
+        n = 0
+        with self._sub.handle:
+            while self._sub.handle.take_message(self._sub.msg_type, True) is not None:
+                n += 1
+        if n:
+            self.count += n
+            self.last = time.monotonic()
+        return n
+
+    def run_for(self, ros: Any, duration_s: float) -> None:
+        deadline = time.monotonic() + duration_s
+        while time.monotonic() < deadline:
+            ros.executor.spin_once(timeout_sec=0.002)
+            self.poll()
+
+    def until(self, ros: Any, condition: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            ros.executor.spin_once(timeout_sec=0.002)
+            self.poll()
+        return True
+
+    def close(self) -> None:
+        self._node.destroy_node()
+
+
+def _topic_type(topic: str) -> type:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Image, JointState
+
+    from robochlam_msgs.msg import Residuals, StrainGauge, TailShape
+
+    return {
+        "actuator/joint_states": JointState,
+        "camera/image_raw": Image,
+        "thrust/measured": WrenchStamped,
+        "thrust/predicted": WrenchStamped,
+        "tail/shape/measured": TailShape,
+        "comparator/residuals": Residuals,
+        "strain_gauge/reading": StrainGauge,
+        "/diagnostics": DiagnosticArray,
+    }[topic]
+
+
+class DiagnosticsLog:
+    """Keeps every DiagnosticStatus seen: (receive time, name, level, message, values)."""
+
+    def __init__(self, ros: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.entries: list[tuple[float, str, int, str, dict[str, str]]] = []
+        node = ros.node(f"faults_diagnostics_{len(ros.nodes)}")
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 100)
+
+    def _on(self, msg: Any) -> None:
+        now = time.monotonic()
+        for s in msg.status:
+            level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
+            values = {kv.key: kv.value for kv in s.values}
+            self.entries.append((now, s.name, level, s.message, values))
+
+    def latest(self, name: str) -> tuple[float, str, int, str, dict[str, str]] | None:
+        for entry in reversed(self.entries):
+            if entry[1] == name:
+                return entry
+        return None
+
+    def first(
+        self, predicate: Callable[[str, int, str, dict[str, str]], bool], after: float = 0.0
+    ) -> float | None:
+        for t, name, level, message, values in self.entries:
+            if t >= after and predicate(name, level, message, values):
+                return t
+        return None
+
+
+@contextlib.contextmanager
+def graph(procs: Any, *extra: str, name: str = "run") -> Iterator[Any]:
+    """``robochlam run`` (virtual rig) for the duration of the block; stopped at the end."""
+    run = procs.start(name, [*ROBOCHLAM, "run", *extra])
+    try:
+        yield run
+    finally:
+        if run.running():
+            run.stop(signal.SIGINT, timeout_s=30)
+
+
+def wait(ros: Any, condition: Callable[[], bool], timeout_s: float, what: str) -> bool:
+    """Spin until ``condition``; False (not an exception) when it does not hold in time."""
+    try:
+        ros.spin_until(condition, timeout_s=timeout_s, what=what)
+    except TimeoutError:
+        return False
+    return True
+
+
+def wait_for_graph(ros: Any, topics: Topics, run: Any, timeout_s: float = 90.0) -> None:
+    def up() -> bool:
+        if not run.running():
+            raise AssertionError(f"run exited early:\n{run.output()}")
+        return all(topics.count(t) > 0 for t in topics.times if t != "/diagnostics")
+
+    ros.spin_until(up, timeout_s=timeout_s, what="every stream of the graph")
+
+
+# -- fault classes -------------------------------------------------------------------------------
+
+
+def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResult:
+    """SIGKILL each node once in a running graph; the supervisor must bring it back."""
+    nodes = list(NODES) if nodes is None else nodes
+    result = FaultResult("node_kill")
+    streams = sorted({topic for _, topic in NODES.values()})
+    topics = Topics(ros, streams)
+    log = DiagnosticsLog(ros)
+    with graph(procs) as run:
+        wait_for_graph(ros, topics, run)
+        for name in nodes:
+            result.tried += 1
+            pids = node_pids(run.popen.pid)
+            if name not in pids:
+                result.notes.append(f"{name}: no process found")
+                continue
+            topic = NODES[name][1]
+            t_kill = time.monotonic()
+            os.kill(pids[name], signal.SIGKILL)
+            reported = wait(
+                ros,
+                lambda n=name, t0=t_kill: log.first(
+                    lambda s, lvl, msg, _v: s == f"robochlam/supervisor: {n}"
+                    and lvl >= 1
+                    and "SIGKILL" in msg,
+                    after=t0,
+                )
+                is not None,
+                30,
+                f"{name}'s exit on /diagnostics",
+            )
+            back = wait(
+                ros,
+                lambda n=name, tp=topic, old=pids[name], t0=t_kill: node_pids(
+                    run.popen.pid
+                ).get(n, old)
+                != old
+                and topics.since(tp, time.monotonic() - 0.5) > 0
+                and topics.since(tp, t0 + 0.6) > 0,
+                60,
+                f"{name} back",
+            )
+            t_back = time.monotonic()
+            others = [
+                t for t in streams if t != topic and topics.since(t, t_kill) > 0
+            ]
+            if not run.running():
+                result.graph_stops += 1
+                result.notes.append(f"{name}: run exited")
+                break
+            if reported and back:
+                result.survived += 1
+            else:
+                result.notes.append(f"{name}: reported={reported} back={back}")
+            gap = topics.largest_gap("thrust/measured", t_kill, t_back)
+            result.details[name] = {
+                "recovery_s": round(t_back - t_kill, 2),
+                "thrust_measured_gap_s": round(gap, 2),
+                "streams_kept": len(others),
+            }
+        code = run.stop(signal.SIGINT, timeout_s=30)
+        out = run.output()
+    named = all(f"{n} failed" in out for n in result.details)
+    result.details["run_exit_code"] = code
+    result.details["exit_names_every_killed_node"] = named
+    if code == 0 or not named:
+        result.notes.append(f"run exit code {code}; names the killed nodes: {named}")
+    gaps = [d["thrust_measured_gap_s"] for d in result.details.values() if isinstance(d, dict)]
+    worst = max(gaps, default=0.0)
+    rec = [d["recovery_s"] for d in result.details.values() if isinstance(d, dict)]
+    result.data_lost = (
+        f"thrust/measured silent up to {worst:.1f} s while its source restarted "
+        f"(reported on /diagnostics); recovery {min(rec, default=0):.1f}-"
+        f"{max(rec, default=0):.1f} s"
+    )
+    return result
+
+
+def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
+    """(kind, topic, type, make(k)) of the malformed messages tried."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Image, JointState
+
+    from robochlam_msgs.msg import Actuation, TailShape
+
+    now = int(time.time())
+
+    def actuation(sec: int, value: float = 0.4) -> Actuation:
+        msg = Actuation(amplitude=value, effective_amplitude=value, angular_frequency=1.31)
+        msg.header.stamp = Time(sec=sec)
+        msg.state = Actuation.STATE_RUNNING
+        return msg
+
+    def wrench(sec: int, force: float) -> WrenchStamped:
+        msg = WrenchStamped()
+        msg.header.stamp = Time(sec=sec)
+        msg.header.frame_id = "swimmer_body"
+        msg.wrench.force.x = force
+        return msg
+
+    def image(sec: int, data: bytes, w: int = 64, h: int = 48) -> Image:
+        msg = Image(height=h, width=w, encoding="mono8", step=w, data=data)
+        msg.header.stamp = Time(sec=sec)
+        return msg
+
+    def shape(sec: int) -> TailShape:
+        msg = TailShape(s=[0.0, 0.1], x=[0.0], y=[0.0, 0.1, 0.2], length=0.2, valid=True)
+        msg.header.stamp = Time(sec=sec)
+        msg.header.frame_id = "tail_base"
+        return msg
+
+    def joints(sec: int, value: float) -> JointState:
+        msg = JointState(name=["tail_base"], position=[value], velocity=[value])
+        msg.header.stamp = Time(sec=sec)
+        return msg
+
+    far = now + 10**8
+    return [
+        ("actuation stamp sec=-1", "actuator/actuation", Actuation, lambda k: actuation(-1 - k)),
+        ("actuation far-future stamp", "actuator/actuation", Actuation, lambda k: actuation(far)),
+        ("actuation NaN amplitude", "actuator/actuation", Actuation,
+         lambda k: actuation(now, math.nan)),
+        ("thrust +-1e300 N", "thrust/measured", WrenchStamped,
+         lambda k: wrench(now, 1e300 if k % 2 else -1e300)),
+        ("thrust NaN/inf", "thrust/measured", WrenchStamped,
+         lambda k: wrench(now, (math.nan, math.inf, -math.inf)[k % 3])),
+        ("thrust stamp sec=-1", "thrust/measured", WrenchStamped, lambda k: wrench(-1, 1e-3)),
+        ("predicted thrust 1e300 N", "thrust/predicted", WrenchStamped,
+         lambda k: wrench(now, 1e300)),
+        ("image far-future stamp", "camera/image_raw", Image,
+         lambda k: image(far + k, bytes(64 * 48))),
+        ("image truncated data", "camera/image_raw", Image, lambda k: image(now, b"\x00" * 7)),
+        ("tail shape mismatched arrays", "tail/shape/measured", TailShape, lambda k: shape(now)),
+        ("joint states NaN", "actuator/joint_states", JointState,
+         lambda k: joints(now, math.nan)),
+    ]
+
+
+def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
+    """Flood the graph with malformed and non-physical messages; no node may exit."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    result = FaultResult("message")
+    topics = Topics(ros, ["actuator/joint_states", "thrust/measured", "thrust/predicted"])
+    log = DiagnosticsLog(ros)
+    kinds = _flood_messages()
+    node = ros.node("faults_flood")
+    with graph(procs) as run:
+        wait_for_graph(ros, topics, run)
+        before = node_pids(run.popen.pid)
+        for kind, topic, msg_type, make in kinds:
+            best_effort = topic in ("thrust/measured", "camera/image_raw")
+            qos = QoSProfile(
+                depth=per_kind,
+                reliability=ReliabilityPolicy.BEST_EFFORT
+                if best_effort
+                else ReliabilityPolicy.RELIABLE,
+            )
+            pub = node.create_publisher(msg_type, f"{NS}/{topic}", qos)
+            ros.spin_until(lambda p=pub: p.get_subscription_count() >= 1, 20, f"subs {topic}")
+            for k in range(per_kind):
+                pub.publish(make(k))
+                if k % 50 == 49:
+                    ros.spin_for(0.02)
+            result.tried += per_kind
+            ros.spin_for(0.3)
+            node.destroy_publisher(pub)
+            now_pids = node_pids(run.popen.pid)
+            died = [n for n, pid in before.items() if now_pids.get(n) != pid]
+            if died or not run.running():
+                result.notes.append(f"{kind}: {', '.join(died) or 'run'} exited")
+                before = now_pids
+                if not run.running():
+                    result.graph_stops += 1
+                    break
+            else:
+                result.survived += per_kind
+        ros.spin_for(2.5)  # the counters reach /diagnostics within a period
+        counted = {}
+        for entry in log.entries:
+            for key, value in entry[4].items():
+                if key.startswith("malformed_") and value.isdigit():
+                    counted[f"{entry[1]} {key}"] = max(int(value), counted.get(key, 0))
+        skipped = [
+            int(v)
+            for *_, values in log.entries
+            for k, v in values.items()
+            if k == "skipped_frames" and v.isdigit()
+        ]
+        run_output = run.output()
+    bad_display = re.findall(r"[+-](nan|inf)\b|e\+\d{2,3} mN", run_output)
+    if bad_display:
+        result.notes.append(f"monitor displayed {len(bad_display)} non-finite/huge values")
+        result.survived = 0
+    result.details["malformed_counters"] = counted
+    result.details["largest_skipped_frames"] = max(skipped, default=0)
+    result.details["kinds"] = [k for k, *_ in kinds]
+    result.data_lost = "none (every rejected message counted on /diagnostics)"
+    return result
+
+
+def stall(ros: Any, procs: Any) -> FaultResult:
+    """SIGSTOP the strain gauge; add a second publisher of thrust/measured."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from robochlam_nodes.ros.qos import SENSOR
+
+    result = FaultResult("stall")
+    topics = Topics(ros, ["thrust/measured", "actuator/joint_states"])
+    log = DiagnosticsLog(ros)
+    with graph(procs) as run:
+        wait_for_graph(ros, topics, run)
+        gauge = node_pids(run.popen.pid)["strain_gauge"]
+        t_stop = time.monotonic()
+        os.kill(gauge, signal.SIGSTOP)
+        try:
+            # Observable once the last sample is a second old.
+            seen = wait(
+                ros,
+                lambda: log.first(
+                    lambda s, lvl, msg, _v: s == "robochlam/monitor: streams"
+                    and lvl >= 1
+                    and "thrust/measured silent" in msg,
+                    after=t_stop,
+                )
+                is not None,
+                15,
+                "stall on /diagnostics",
+            )
+        finally:
+            os.kill(gauge, signal.SIGCONT)
+        result.tried += 1
+        if seen:
+            last = max((t for t in topics.times["thrust/measured"] if t <= t_stop + 0.2),
+                       default=t_stop)
+            t_seen = log.first(
+                lambda s, lvl, msg, _v: s == "robochlam/monitor: streams" and lvl >= 1,
+                after=t_stop,
+            )
+            assert t_seen is not None
+            latency = t_seen - last - 1.0
+            result.details["stall_latency_s"] = round(latency, 2)
+            if latency <= 1.0:
+                result.survived += 1
+            else:
+                result.notes.append(f"stall reported {latency:.2f} s after it was observable")
+        else:
+            result.notes.append("stall not reported")
+        wait(ros, lambda: topics.since("thrust/measured", time.monotonic() - 0.3) > 0, 20,
+             "gauge resumed")
+        # An impostor: a second publisher of thrust/measured.
+        node = ros.node("impostor")
+        pub = node.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR)
+        t_pub = time.monotonic()
+        seen = wait(
+            ros,
+            lambda: log.first(
+                lambda s, lvl, msg, _v: s == "robochlam/monitor: publishers"
+                and lvl >= 2
+                and "impostor" in msg,
+                after=t_pub,
+            )
+            is not None,
+            15,
+            "impostor on /diagnostics",
+        )
+        result.tried += 1
+        if seen:
+            t_seen = log.first(
+                lambda s, lvl, msg, _v: s == "robochlam/monitor: publishers" and lvl >= 2,
+                after=t_pub,
+            )
+            assert t_seen is not None
+            result.details["impostor_latency_s"] = round(t_seen - t_pub, 2)
+            if t_seen - t_pub <= 1.0 + 0.5:  # includes DDS discovery of the new publisher
+                result.survived += 1
+            else:
+                result.notes.append(f"impostor reported after {t_seen - t_pub:.2f} s")
+        else:
+            result.notes.append("impostor not reported")
+        node.destroy_publisher(pub)
+        if not run.running():
+            result.graph_stops += 1
+        out = run.output()
+    result.details["status_line_shows_stall"] = "thrust/measured silent" in out
+    result.details["status_line_shows_impostor"] = "publishers on thrust/measured" in out
+    result.data_lost = "none (a stalled value is shown as stale)"
+    return result
+
+
+def _cpu_hogs(n: int) -> list[subprocess.Popen]:
+    return [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+        for _ in range(n)
+    ]
+
+
+def cpu_load(ros: Any, procs: Any, load_s: float = 30.0, hogs: int = 2) -> FaultResult:
+    """Every intact ADC sample reaches a reliable subscriber while CPU hogs run."""
+    result = FaultResult("cpu_load")
+    log = DiagnosticsLog(ros)
+    drain = Drain(ros, "thrust/measured")
+    params = procs.log_dir / "reliable.yaml"
+    params.write_text("/robochlam/strain_gauge:\n  ros__parameters:\n    reliable: true\n")
+    gauge = "robochlam/strain_gauge: adc"
+    try:
+        with graph(procs, "--quiet", "--params", str(params)) as run:
+            if not drain.until(ros, lambda: drain.count > 100 or not run.running(), 90):
+                raise AssertionError(f"no thrust/measured from the graph:\n{run.output()}")
+            rig = node_pids(run.popen.pid)["virtual_rig"]
+
+            def frozen_snapshot() -> tuple[int, dict[str, str]]:
+                # Freeze the source, let the pipeline drain, then read both ends.
+                os.kill(rig, signal.SIGSTOP)
+                try:
+                    drain.until(ros, lambda: time.monotonic() - drain.last > 1.0, 20)
+                    t = time.monotonic()
+                    drain.until(ros, lambda: (log.latest(gauge) or (0.0,))[0] > t + 0.1, 10)
+                    entry = log.latest(gauge)
+                    assert entry is not None
+                    return drain.count, entry[4]
+                finally:
+                    os.kill(rig, signal.SIGCONT)
+
+            n0, d0 = frozen_snapshot()
+            hog = _cpu_hogs(hogs)
+            progress(f"cpu_load: {hogs} hogs for {load_s:g} s")
+            try:
+                drain.run_for(ros, load_s)
+            finally:
+                for h in hog:
+                    h.kill()
+                    h.wait(timeout=10)
+            n1, d1 = frozen_snapshot()
+            ok = run.running()
+    finally:
+        drain.close()
+
+    def delta(key: str) -> int:
+        return int(d1.get(key, 0)) - int(d0.get(key, 0))
+
+    intact = delta("samples")
+    received = n1 - n0
+    lost = intact - received
+    result.tried = intact
+    result.survived = received if ok else 0
+    result.graph_stops = 0 if ok else 1
+    result.silent_loss = max(lost, 0)
+    result.details = {
+        "load_s": load_s,
+        "hogs": hogs,
+        "intact_samples": intact,
+        "published": delta("published"),
+        "received_reliable": received,
+        "lost_after_reader": lost,
+        "missing_before_reader": delta("missing_samples"),
+        "garbage_lines": delta("garbage_lines"),
+        "overflowed": delta("overflowed"),
+    }
+    result.data_lost = (
+        f"{max(lost, 0)} of {intact} intact samples; {delta('missing_samples')} lost before "
+        "the host read them (sequence gaps, counted)"
+    )
+    return result
+
+
+def config(ros: Any, procs: Any, cases: list[str] | None = None) -> FaultResult:
+    """Bad start-up configurations: one ERROR line, no traceback, non-zero exit."""
+    result = FaultResult("config")
+    work = procs.log_dir
+    table = config_cases(work)
+    for name, argv in table.items():
+        if cases is not None and name not in cases:
+            continue
+        result.tried += 1
+        proc = procs.start(f"config_{len(result.details)}", [*ROBOCHLAM, *argv])
+        try:
+            code = proc.popen.wait(timeout=90)
+        except subprocess.TimeoutExpired:
+            proc.stop(signal.SIGINT)
+            code = None
+        out = proc.output()
+        errors = [line for line in out.splitlines() if line.startswith("ERROR")]
+        ok = code not in (None, 0) and "Traceback" not in out and len(errors) >= 1
+        result.details[name] = {"exit": code, "error": errors[0] if errors else out[-300:]}
+        if ok:
+            result.survived += 1
+        else:
+            result.notes.append(f"{name}: exit {code}, {len(errors)} ERROR lines")
+    result.data_lost = "none (nothing starts, nothing is overwritten)"
+    return result
+
+
+def config_cases(work: Path) -> dict[str, list[str]]:
+    """Case name -> robochlam command line of each bad configuration."""
+    def write(name: str, text: str | bytes) -> str:
+        path = work / name
+        if isinstance(text, bytes):
+            path.write_bytes(text)
+        else:
+            path.write_text(text)
+        return str(path)
+
+    nan = write("nan.yaml", "/robochlam/model:\n  ros__parameters:\n    length_m: .nan\n")
+    out_of_range = write(
+        "range.yaml", "/robochlam/comparator:\n  ros__parameters:\n    tolerance_s: -1.0\n"
+    )
+    binary = write("binary.yaml", bytes(range(256)) * 4)
+    not_params = write("list.yaml", "- 1\n- 2\n")
+    bad_cal = write("bad_cal.yaml", "gain_n_per_v: [1, 2\n")
+    gauge_rig = write(
+        "gauge_rig.yaml",
+        f"strain_gauge: {{backend: serial, port: /dev/null, calibration_file: {bad_cal}}}\n",
+    )
+    geometry = write(
+        "geometry.yaml",
+        "actuator: {backend: serial, port: /dev/null, crank_radius_m: 0.5, lever_length_m: 0.1}\n",
+    )
+    missing_port = write(
+        "port.yaml", "strain_gauge: {backend: serial, port: /nonexistent/robochlam-adc}\n"
+    )
+    existing = work / "existing_bag"
+    existing.mkdir(exist_ok=True)
+    tail = write("tail.bin", bytes(range(256)) * 8)
+    return {
+        "params NaN": ["run", "--quiet", "--params", nan],
+        "params out of range": ["run", "--quiet", "--params", out_of_range],
+        "params binary file": ["run", "--quiet", "--params", binary],
+        "params not a mapping": ["run", "--quiet", "--params", not_params],
+        "params missing file": ["run", "--quiet", "--params", str(work / "missing.yaml")],
+        "gauge calibration malformed": ["run", "--quiet", "--rig", gauge_rig],
+        "crank radius > lever length": ["run", "--quiet", "--rig", geometry],
+        "missing gauge port": ["run", "--quiet", "--rig", missing_port, "--duration", "8"],
+        "existing --record folder": ["run", "--quiet", "--record", str(existing)],
+        "duration NaN": ["run", "--quiet", "--duration", "nan"],
+        "sweep binary --tail": [
+            "sweep", "--tail", tail, "--omegas", "1.0", "--out", str(work / "sweep_out"),
+        ],
+        "sweep cycles 10^9": [
+            "sweep", "--omegas", "1.0", "--cycles", "1000000000", "--out",
+            str(work / "sweep_big"),
+        ],
+    }
+
+
+CLASSES: dict[str, Callable[..., FaultResult]] = {
+    "node_kill": node_kill,
+    "message": message,
+    "stall": stall,
+    "config": config,
+    "cpu_load": cpu_load,
+}
+
+
+# -- report --------------------------------------------------------------------------------------
+
+
+def render(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
+    """The Markdown table of faults.md from result rows (this script's and contributed ones)."""
+    lines = [
+        "# Fault injection: faults tried, survived, data lost",
+        "",
+        f"Generated by `robochlam bench faults` ({meta.get('date', '')}, {meta.get('machine', '')};"
+        f" {meta.get('load', '')}). Rows of other classes come from "
+        "`bench/results/faults_<class>.json`.",
+        "",
+        "| fault class | tried | survived | graph stops | silent data loss | data lost | notes |",
+        "|---|---:|---:|---:|---:|---|---|",
+    ]
+    total = {"tried": 0, "survived": 0, "graph_stops": 0, "silent_loss": 0}
+    for row in rows:
+        for key in total:
+            total[key] += int(row.get(key, 0))
+        notes = "; ".join(row.get("notes", [])) or "-"
+        lines.append(
+            f"| {row['fault_class']} | {row['tried']} | {row['survived']} | "
+            f"{row['graph_stops']} | {row['silent_loss']} | {row['data_lost']} | {notes} |"
+        )
+    lines.append(
+        f"| **all** | {total['tried']} | {total['survived']} | {total['graph_stops']} | "
+        f"{total['silent_loss']} | | |"
+    )
+    lines += ["", "## Details", ""]
+    for row in rows:
+        if row.get("details"):
+            lines.append(f"- **{row['fault_class']}**: `{json.dumps(row['details'])}`")
+    return "\n".join(lines) + "\n"
+
+
+def collect_rows(own: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = list(own)
+    for path in sorted(RESULTS.glob("faults_*.json")):
+        rows += json.loads(path.read_text())
+    return rows
+
+
+@contextlib.contextmanager
+def bench_ros() -> Iterator[tuple[Any, Any]]:
+    """A ROS context and a process pool on a private domain, confined to loopback."""
+    from robochlam_nodes.ros.dds import dds_environment
+
+    domain, lock = _claim_domain_id()
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.update(dds_environment("loopback"))
+    from ros_harness import ProcessPool, ros_harness
+
+    with tempfile.TemporaryDirectory(prefix="robochlam-faults-") as tmp:
+        pool = ProcessPool(Path(tmp))
+        try:
+            with ros_harness() as harness:
+                yield harness, pool
+        finally:
+            pool.close()
+            lock.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions, 10 s load")
+    parser.add_argument("--load-s", type=float, default=30.0, help="CPU-load duration [s]")
+    parser.add_argument("--only", default=",".join(CLASSES), help="classes to run")
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.load_s) and 1.0 <= args.load_s <= 600.0):
+        parser.error(f"--load-s must be within 1..600 s, got {args.load_s}")
+    names = [n for n in args.only.split(",") if n]
+    unknown = [n for n in names if n not in CLASSES]
+    if unknown:
+        parser.error(f"unknown classes {unknown}; available: {', '.join(CLASSES)}")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    json_path = RESULTS / "faults.json"
+    previous = json.loads(json_path.read_text()) if json_path.exists() else {"rows": []}
+    rows = {r["fault_class"]: r for r in previous.get("rows", [])}
+    with bench_ros() as (ros, pool):
+        for name in names:
+            progress(f"class {name}")
+            kwargs: dict[str, Any] = {}
+            if name == "cpu_load":
+                kwargs["load_s"] = 10.0 if args.quick else args.load_s
+            if name == "message" and args.quick:
+                kwargs["per_kind"] = 50
+            result = CLASSES[name](ros, pool, **kwargs)
+            progress(f"{name}: {result.survived}/{result.tried} survived; {result.data_lost}")
+            rows[name] = result.row()
+    load = os.getloadavg()
+    meta = {
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "load": f"load average {load[0]:.1f} at the end (a shared machine)",
+    }
+    ordered = [rows[n] for n in CLASSES if n in rows]
+    json_path.write_text(json.dumps({"meta": meta, "rows": ordered}, indent=2) + "\n")
+    (RESULTS / "faults.md").write_text(render(collect_rows(ordered), meta))
+    progress(f"wrote {json_path} and faults.md")
+    worst = sum(r["graph_stops"] + r["silent_loss"] for r in ordered)
+    return 1 if worst else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

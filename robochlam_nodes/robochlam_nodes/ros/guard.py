@@ -1,0 +1,111 @@
+"""No message can kill a node: guarded subscription callbacks and checks of physical values.
+
+:func:`guarded` wraps a subscription callback: any exception it raises on a message is counted
+on the node's /diagnostics as ``malformed_<topic>`` with its reason (task ``input``, WARN) and
+never propagates to the executor. The checks below reject values that no rig can produce,
+raising :class:`RejectedMessage` (a ValueError) with the reason:
+
+- :func:`checked_stamp`: stamps before 0 (``builtin_interfaces/Time.sec`` is signed), a
+  ``nanosec`` of a second or more, or stamps far ahead of the node's clock;
+- :func:`checked_force`: non-finite forces or forces beyond a physical bound [N].
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+
+from robochlam_nodes.ros import diagnostics as diag
+
+M = TypeVar("M")
+
+#: Default largest lead of a stamp over the receiving node's clock [s].
+MAX_STAMP_LEAD_S = 60.0
+#: Default physical bound of a thrust or gauge force [N] (the rig measures milli-newtons).
+MAX_FORCE_N = 10.0
+
+
+class RejectedMessage(ValueError):
+    """A message holding a non-physical value (the text says which and why)."""
+
+
+def guarded(
+    diagnostics: diag.Diagnostics, topic: str, callback: Callable[[M], Any]
+) -> Callable[[M], None]:
+    """``callback`` made safe: an exception on a message is counted, reported and swallowed.
+
+    Args:
+        diagnostics: The node's diagnostics (counter ``malformed_<topic>``, task ``input``).
+        topic: Short topic name for the counter (``thrust_measured``).
+        callback: The subscription callback.
+    """
+    key = "malformed_" + topic.strip("/").replace("/", "_")
+
+    @functools.wraps(callback)
+    def wrapper(msg: M) -> None:
+        try:
+            callback(msg)
+        except Exception as error:
+            diagnostics.count(key)
+            reason = " ".join(str(error).split()) or type(error).__name__
+            if not isinstance(error, ValueError):
+                reason = f"{type(error).__name__}: {reason}"
+            diagnostics.set("input", diag.WARN, f"{topic} message rejected: {reason}")
+
+    return wrapper
+
+
+def clock_seconds(node: Node) -> float:
+    """The node's clock now [s] (0 while a simulated clock has not started)."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def checked_stamp(stamp: Time, now_s: float, max_lead_s: float = MAX_STAMP_LEAD_S) -> float:
+    """A header stamp as seconds, if physical.
+
+    Args:
+        stamp: The header stamp.
+        now_s: The receiving node's clock [s]; 0 (a simulated clock not started) skips the
+            check of the lead.
+        max_lead_s: Largest accepted lead of the stamp over ``now_s`` [s].
+
+    Raises:
+        RejectedMessage: For a stamp before 0, a nanosec field >= 1e9, or a stamp more than
+            ``max_lead_s`` ahead of the clock.
+    """
+    if stamp.sec < 0:
+        raise RejectedMessage(f"stamp before 0 (sec = {stamp.sec})")
+    if not 0 <= stamp.nanosec < 1_000_000_000:
+        raise RejectedMessage(f"stamp nanosec out of range ({stamp.nanosec})")
+    t = stamp.sec + stamp.nanosec * 1e-9
+    if now_s > 0.0 and t - now_s > max_lead_s:
+        raise RejectedMessage(
+            f"stamp {t:.3f} s is {t - now_s:.3g} s ahead of the clock (limit {max_lead_s:g} s)"
+        )
+    return t
+
+
+def checked_force(value: float, bound_n: float = MAX_FORCE_N, name: str = "force") -> float:
+    """``value`` [N] if finite and within +-``bound_n``.
+
+    Raises:
+        RejectedMessage: Otherwise.
+    """
+    value = float(value)
+    if not math.isfinite(value):
+        raise RejectedMessage(f"{name} is not finite ({value})")
+    if abs(value) > bound_n:
+        raise RejectedMessage(f"{name} {value:.3g} N is beyond the physical bound +-{bound_n:g} N")
+    return value
+
+
+def checked_finite(values: dict[str, float]) -> None:
+    """Raise RejectedMessage naming the first non-finite entry of ``values``."""
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise RejectedMessage(f"{name} is not finite ({value})")

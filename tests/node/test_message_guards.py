@@ -1,0 +1,145 @@
+"""No message can kill a node: non-physical values are rejected, counted and never propagate."""
+
+import io
+import math
+import time
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import WrenchStamped
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image
+
+from robochlam_msgs.msg import Actuation
+from robochlam_nodes.nodes.comparator_node import ComparatorNode
+from robochlam_nodes.nodes.model_node import ModelNode
+from robochlam_nodes.nodes.monitor_node import MonitorNode
+from robochlam_nodes.nodes.tracker_node import TrackerNode
+from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.guard import (
+    RejectedMessage,
+    checked_force,
+    checked_stamp,
+    guarded,
+)
+from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.vision.calibration import TailCalibration
+
+
+def _actuation(sec: int, phase: float = 1.0) -> Actuation:
+    msg = Actuation(amplitude=0.435, effective_amplitude=0.435, angular_frequency=1.31,
+                    phase=phase, state=Actuation.STATE_RUNNING)
+    msg.header.stamp = Time(sec=sec)
+    return msg
+
+
+def _wrench(sec: int, force: float) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = Time(sec=sec)
+    msg.header.frame_id = "swimmer_body"
+    msg.wrench.force.x = force
+    return msg
+
+
+def test_checks_reject_stamps_before_zero_far_future_stamps_and_unphysical_forces():
+    now = 1000.0
+    assert checked_stamp(Time(sec=999, nanosec=5), now) == 999 + 5e-9
+    for stamp, text in ((Time(sec=-1), "before 0"), (Time(sec=now + 3600), "ahead of the clock")):
+        try:
+            checked_stamp(stamp, now)
+        except RejectedMessage as error:
+            assert text in str(error)
+        else:
+            raise AssertionError(f"{stamp} accepted")
+    assert checked_stamp(Time(sec=5000), 0.0) == 5000.0  # a simulated clock not started yet
+    assert checked_force(-2e-3) == -2e-3
+    for value in (1e300, -1e300, math.nan, math.inf):
+        try:
+            checked_force(value, 10.0)
+        except RejectedMessage:
+            continue
+        raise AssertionError(f"{value} N accepted")
+
+
+def test_guarded_callback_counts_any_failure_with_its_reason_and_returns(ros):
+    node = ros.node("guarded")
+    d = diag.Diagnostics(node)
+
+    def boom(_msg):
+        raise ZeroDivisionError("division by zero")
+
+    guarded(d, "actuator/actuation", boom)(object())
+    assert d.counters["malformed_actuator_actuation"] == 1
+    assert d.level("input") == diag.WARN
+
+
+def _spin_publish(ros, pub, msgs, condition, what):
+    ros.wait_for_subscribers(pub)
+
+    def step():
+        for m in msgs:
+            pub.publish(m)
+        return condition()
+
+    ros.spin_until(step, timeout_s=15, what=what)
+
+
+def test_model_node_survives_a_negative_stamp_and_counts_it(ros):
+    node = ros.add(ModelNode(context=ros.context,
+                             parameter_overrides=[Parameter("method", value="linear")]))
+    thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    pub = ros.node("pub").create_publisher(Actuation, "/robochlam/actuator/actuation", STATE)
+    far = int(time.time()) + 10**8
+    _spin_publish(ros, pub, [_actuation(-1), _actuation(far)],
+                  lambda: node.diagnostics.counters["malformed_actuation"] >= 2,
+                  "negative and future stamps counted")
+    assert thrust == []
+    good = _actuation(int(time.time()))
+    _spin_publish(ros, pub, [good], lambda: len(thrust) > 0, "a good actuation still works")
+    assert all(math.isfinite(m.wrench.force.x) for m in thrust)
+
+
+def test_far_future_image_stamps_are_rejected_not_counted_as_skipped_frames(ros):
+    tracker = ros.add(TrackerNode(context=ros.context))
+    tracker._use(TailCalibration(**_calibration()))
+    pub = ros.node("cam").create_publisher(Image, "/robochlam/camera/image_raw", SENSOR)
+    now = int(time.time())
+    frames = []
+    for sec in (now, now + 10**8, now + 1):
+        msg = Image(height=48, width=64, encoding="mono8", step=64, data=bytes(64 * 48))
+        msg.header.stamp = Time(sec=sec)
+        frames.append(msg)
+    _spin_publish(ros, pub, frames,
+                  lambda: tracker.diagnostics.counters["malformed_images"] >= 3,
+                  "future frames rejected")
+    assert tracker._last_stamp < now + 10  # the far-future stamp never became the reference
+    assert tracker.diagnostics.counters["skipped_frames"] < 1000
+
+
+def _calibration() -> dict:
+    return {"meters_per_pixel": 0.005, "base_pixel": (10.0, 24.0), "rest_direction_deg": 0.0,
+            "tail_length_m": 0.2}
+
+
+def test_comparator_rejects_huge_and_non_finite_thrust_within_its_bound(ros):
+    node = ros.add(ComparatorNode(context=ros.context))
+    pub = ros.node("pub").create_publisher(WrenchStamped, "/robochlam/thrust/measured", SENSOR)
+    now = int(time.time())
+    _spin_publish(ros, pub, [_wrench(now, 1e300), _wrench(now, -1e300), _wrench(-1, 1e-3)],
+                  lambda: node.diagnostics.counters["malformed_thrust_measured"] >= 3,
+                  "huge forces counted")
+    assert node.comparator.stats.force_overflow == 0
+
+
+def test_monitor_never_displays_non_finite_or_unphysical_forces(ros):
+    out = io.StringIO()
+    node = ros.add(MonitorNode(out=out, context=ros.context,
+                               parameter_overrides=[Parameter("period_s", value=0.2)]))
+    pub = ros.node("pub").create_publisher(WrenchStamped, "/robochlam/thrust/measured", SENSOR)
+    now = int(time.time())
+    bad = [_wrench(now, v) for v in (1e300, -1e300, math.inf, math.nan)]
+    _spin_publish(ros, pub, bad,
+                  lambda: node.diagnostics.counters["malformed_thrust_measured"] >= 4
+                  and out.getvalue().count("\n") >= 2, "rejections counted, lines printed")
+    text = out.getvalue()
+    assert "nan" not in text and "inf" not in text and "e+" not in text
+    assert node.thrust_measured is None

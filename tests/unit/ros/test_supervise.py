@@ -1,0 +1,140 @@
+"""The supervisor of `robochlam run`: restarts with backoff, a budget, config errors left down."""
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from robochlam_nodes.ros.supervise import (
+    CONFIG_EXIT,
+    RestartPolicy,
+    Supervisor,
+    describe_exit,
+    node_name,
+)
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _spawner(code_of: dict[str, list[int]], started: list[str]):
+    """Children exiting at once with the next code of their module (-1: keep running)."""
+
+    def spawn(module: str) -> subprocess.Popen:
+        started.append(module)
+        codes = code_of[module]
+        code = codes.pop(0) if len(codes) > 1 else codes[0]
+        forever = ("import signal, sys, time; "
+                   "signal.signal(signal.SIGINT, lambda *_: sys.exit(0)); time.sleep(60)")
+        script = forever if code == -1 else f"raise SystemExit({code})"
+        return subprocess.Popen([sys.executable, "-c", script])
+
+    return spawn
+
+
+def _poll_until(sup: Supervisor, clock: FakeClock, kinds: set[str], timeout_s: float = 20.0):
+    """Poll (real time for the children, the fake clock unchanged) until an event kind shows."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        events = sup.poll()
+        if any(e.kind in kinds for e in events):
+            return events
+        time.sleep(0.01)
+    raise TimeoutError(f"no {kinds} event within {timeout_s} s")
+
+
+def test_an_exited_node_is_restarted_after_a_doubling_backoff_within_its_budget():
+    clock = FakeClock()
+    started: list[str] = []
+    policy = RestartPolicy(backoff_initial_s=0.5, backoff_max_s=1.5, budget=3, window_s=60)
+    sup = Supervisor(["pkg.model_node", "pkg.other_node"],
+                     _spawner({"pkg.model_node": [1], "pkg.other_node": [-1]}, started),
+                     policy, clock=clock)
+    sup.start()
+    delays = []
+    try:
+        for _ in range(3):
+            exited = _poll_until(sup, clock, {"exited"})
+            (event,) = exited
+            assert event.node == "model" and event.code == 1
+            delays.append(float(event.message.split(" in ")[1].split(" s")[0]))
+            assert sup.poll() == []  # not yet due
+            clock.t += delays[-1]
+            assert [e.kind for e in sup.poll()] == ["restarted"]
+        given_up = _poll_until(sup, clock, {"given_up"})
+        assert "budget of 3" in given_up[0].message
+        assert delays == [0.5, 1.0, 1.5]
+        assert started.count("pkg.model_node") == 4
+        assert sup.alive() == ["other"]  # the rest keeps running
+        assert "model failed: exited 1 at" in sup.summary()
+    finally:
+        sup.stop()
+    assert "other" not in sup.failures()
+
+
+def test_a_configuration_error_is_never_restarted():
+    clock = FakeClock()
+    started: list[str] = []
+    sup = Supervisor(["pkg.gauge_node"], _spawner({"pkg.gauge_node": [CONFIG_EXIT]}, started),
+                     clock=clock)
+    sup.start()
+    events = _poll_until(sup, clock, {"given_up"})
+    clock.t += 100.0
+    assert sup.poll() == []
+    assert started == ["pkg.gauge_node"]
+    assert sup.config_errors == ["gauge"]
+    assert "configuration error" in events[0].message
+
+
+def test_no_respawn_leaves_the_node_stopped_and_names_it():
+    clock = FakeClock()
+    started: list[str] = []
+    sup = Supervisor(["pkg.model_node"], _spawner({"pkg.model_node": [3]}, started),
+                     RestartPolicy(respawn=False), clock=clock)
+    sup.start()
+    (event,) = _poll_until(sup, clock, {"exited"})
+    assert "--no-respawn" in event.message
+    clock.t += 100.0
+    assert sup.poll() == []
+    assert sup.states() == [("model", "stopped", 0)]
+
+
+def test_a_killed_child_is_described_by_its_signal():
+    assert describe_exit(-9) == "killed by SIGKILL"
+    assert describe_exit(1) == "exited 1"
+    assert "configuration" in describe_exit(CONFIG_EXIT)
+    assert node_name("robochlam_nodes.nodes.strain_gauge_node") == "strain_gauge"
+
+
+def test_a_child_that_ran_long_enough_restarts_after_the_initial_delay_again():
+    clock = FakeClock()
+    started: list[str] = []
+    policy = RestartPolicy(backoff_initial_s=0.5, backoff_max_s=8.0, stable_s=10.0)
+    sup = Supervisor(["pkg.m_node"], _spawner({"pkg.m_node": [1]}, started), policy, clock=clock)
+    sup.start()
+    for expected in (0.5, 1.0):
+        (event,) = _poll_until(sup, clock, {"exited"})
+        assert f"in {expected:.1f} s" in event.message
+        clock.t += expected
+        sup.poll()
+    clock.t += 20.0  # ran (by the clock) longer than stable_s before it exits
+    (event,) = _poll_until(sup, clock, {"exited"})
+    assert "in 0.5 s" in event.message
+    sup.stop()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [({"backoff_initial_s": 0.0}, "backoff_initial_s"), ({"budget": -1}, "budget"),
+     ({"backoff_initial_s": 2.0, "backoff_max_s": 1.0}, "backoff_max_s"),
+     ({"window_s": float("nan")}, "window_s")],
+)
+def test_a_bad_policy_is_refused_with_its_reason(kwargs, text):
+    with pytest.raises(ValueError, match=text):
+        RestartPolicy(**kwargs)
