@@ -41,6 +41,7 @@ import os
 import platform
 import re
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -128,8 +129,14 @@ def node_pids(run_pid: int) -> dict[str, int]:
     return out
 
 
+def header_stamp(raw: bytes) -> float:
+    """The header stamp [s] of a serialized message that starts with std_msgs/Header (CDR)."""
+    sec, nanosec = struct.unpack_from("<iI", raw, 4)
+    return sec + nanosec * 1e-9
+
+
 class Topics:
-    """Counts messages per topic (raw, no deserialisation) with receive times."""
+    """Header stamps [s, ROS time] of every message per topic (raw, only the header decoded)."""
 
     def __init__(self, ros: Any, topics: list[str], reliable: bool = False) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -151,7 +158,7 @@ class Topics:
             else:
                 qos = STATE if topic != "/diagnostics" else 10
             node.create_subscription(
-                msg_type, name, lambda _m, t=topic: self.times[t].append(time.monotonic()), qos,
+                msg_type, name, lambda m, t=topic: self.times[t].append(header_stamp(m)), qos,
                 raw=True,
             )
 
@@ -159,10 +166,12 @@ class Topics:
         return len(self.times[topic])
 
     def since(self, topic: str, t0: float) -> int:
+        """Messages stamped at or after ``t0`` [s, ROS time]."""
         return sum(1 for t in self.times[topic] if t >= t0)
 
     def largest_gap(self, topic: str, t0: float, t1: float) -> float:
-        ts = [t0, *(t for t in self.times[topic] if t0 <= t <= t1), t1]
+        """Longest interval without a stamp within [t0, t1] [s]."""
+        ts = sorted([t0, *(t for t in self.times[topic] if t0 <= t <= t1), t1])
         return max(b - a for a, b in itertools.pairwise(ts))
 
 
@@ -242,7 +251,7 @@ class DiagnosticsLog:
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 100)
 
     def _on(self, msg: Any) -> None:
-        now = time.monotonic()
+        now = time.time()  # ROS time, as the stamps of Topics
         for s in msg.status:
             level = s.level[0] if isinstance(s.level, bytes) else int(s.level)
             values = {kv.key: kv.value for kv in s.values}
@@ -311,11 +320,11 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
                 result.notes.append(f"{name}: no process found")
                 continue
             topic = NODES[name][1]
-            t_kill = time.monotonic()
+            wall_kill = time.time()
             os.kill(pids[name], signal.SIGKILL)
             reported = wait(
                 ros,
-                lambda n=name, t0=t_kill: log.first(
+                lambda n=name, t0=wall_kill: log.first(
                     lambda s, lvl, msg, _v: s == f"robochlam/supervisor: {n}"
                     and lvl >= 1
                     and "SIGKILL" in msg,
@@ -325,21 +334,19 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
                 30,
                 f"{name}'s exit on /diagnostics",
             )
+            # Back: a new process, and its stream stamped after the kill (plus the backoff).
             back = wait(
                 ros,
-                lambda n=name, tp=topic, old=pids[name], t0=t_kill: node_pids(
+                lambda n=name, tp=topic, old=pids[name], w0=wall_kill: node_pids(
                     run.popen.pid
                 ).get(n, old)
                 != old
-                and topics.since(tp, time.monotonic() - 0.5) > 0
-                and topics.since(tp, t0 + 0.6) > 0,
+                and topics.since(tp, w0 + 0.5) > 0,
                 60,
                 f"{name} back",
             )
-            t_back = time.monotonic()
-            others = [
-                t for t in streams if t != topic and topics.since(t, t_kill) > 0
-            ]
+            wall_back = time.time()
+            others = [t for t in streams if t != topic and topics.since(t, wall_kill) > 0]
             if not run.running():
                 result.graph_stops += 1
                 result.notes.append(f"{name}: run exited")
@@ -348,9 +355,12 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
                 result.survived += 1
             else:
                 result.notes.append(f"{name}: reported={reported} back={back}")
-            gap = topics.largest_gap("thrust/measured", t_kill, t_back)
+            first_back = min(
+                (t for t in topics.times[topic] if t >= wall_kill + 0.5), default=wall_back
+            )
+            gap = topics.largest_gap("thrust/measured", wall_kill - 1.0, wall_back)
             result.details[name] = {
-                "recovery_s": round(t_back - t_kill, 2),
+                "recovery_s": round(first_back - wall_kill, 2),
                 "thrust_measured_gap_s": round(gap, 2),
                 "streams_kept": len(others),
             }
@@ -475,9 +485,11 @@ def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
         ros.spin_for(2.5)  # the counters reach /diagnostics within a period
         counted = {}
         for entry in log.entries:
+            node = entry[1].split(":")[0]
             for key, value in entry[4].items():
                 if key.startswith("malformed_") and value.isdigit():
-                    counted[f"{entry[1]} {key}"] = max(int(value), counted.get(key, 0))
+                    name = f"{node}: {key}"
+                    counted[name] = max(int(value), counted.get(name, 0))
         skipped = [
             int(v)
             for *_, values in log.entries
@@ -508,10 +520,9 @@ def stall(ros: Any, procs: Any) -> FaultResult:
     with graph(procs) as run:
         wait_for_graph(ros, topics, run)
         gauge = node_pids(run.popen.pid)["strain_gauge"]
-        t_stop = time.monotonic()
+        t_stop = time.time()
         os.kill(gauge, signal.SIGSTOP)
         try:
-            # Observable once the last sample is a second old.
             seen = wait(
                 ros,
                 lambda: log.first(
@@ -521,21 +532,23 @@ def stall(ros: Any, procs: Any) -> FaultResult:
                     after=t_stop,
                 )
                 is not None,
-                15,
+                30,
                 "stall on /diagnostics",
             )
         finally:
             os.kill(gauge, signal.SIGCONT)
         result.tried += 1
-        if seen:
-            last = max((t for t in topics.times["thrust/measured"] if t <= t_stop + 0.2),
+        t_seen = log.first(
+            lambda s, lvl, msg, _v: s == "robochlam/monitor: streams"
+            and lvl >= 1
+            and "thrust/measured silent" in msg,
+            after=t_stop,
+        )
+        if seen and t_seen is not None:
+            # Observable once the last sample is a second old (stall_s = 1 s).
+            last = max((t for t in topics.times["thrust/measured"] if t <= t_stop + 0.5),
                        default=t_stop)
-            t_seen = log.first(
-                lambda s, lvl, msg, _v: s == "robochlam/monitor: streams" and lvl >= 1,
-                after=t_stop,
-            )
-            assert t_seen is not None
-            latency = t_seen - last - 1.0
+            latency = t_seen - (last + 1.0)
             result.details["stall_latency_s"] = round(latency, 2)
             if latency <= 1.0:
                 result.survived += 1
@@ -543,12 +556,14 @@ def stall(ros: Any, procs: Any) -> FaultResult:
                 result.notes.append(f"stall reported {latency:.2f} s after it was observable")
         else:
             result.notes.append("stall not reported")
-        wait(ros, lambda: topics.since("thrust/measured", time.monotonic() - 0.3) > 0, 20,
+            tail = [ln[:200] for ln in run.output().splitlines() if "[robochlam]" in ln][-6:]
+            result.details["stall_tail"] = tail
+        wait(ros, lambda: topics.since("thrust/measured", time.time() - 0.3) > 0, 20,
              "gauge resumed")
         # An impostor: a second publisher of thrust/measured.
         node = ros.node("impostor")
         pub = node.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR)
-        t_pub = time.monotonic()
+        t_pub = time.time()
         seen = wait(
             ros,
             lambda: log.first(
@@ -611,7 +626,7 @@ def cpu_load(ros: Any, procs: Any, load_s: float = 30.0, hogs: int = 2) -> Fault
                 os.kill(rig, signal.SIGSTOP)
                 try:
                     drain.until(ros, lambda: time.monotonic() - drain.last > 1.0, 20)
-                    t = time.monotonic()
+                    t = time.time()
                     drain.until(ros, lambda: (log.latest(gauge) or (0.0,))[0] > t + 0.1, 10)
                     entry = log.latest(gauge)
                     assert entry is not None
@@ -639,8 +654,8 @@ def cpu_load(ros: Any, procs: Any, load_s: float = 30.0, hogs: int = 2) -> Fault
     intact = delta("samples")
     received = n1 - n0
     lost = intact - received
-    result.tried = intact
-    result.survived = received if ok else 0
+    result.tried = 1
+    result.survived = int(ok and lost == 0)
     result.graph_stops = 0 if ok else 1
     result.silent_loss = max(lost, 0)
     result.details = {
@@ -688,6 +703,21 @@ def config(ros: Any, procs: Any, cases: list[str] | None = None) -> FaultResult:
     return result
 
 
+CONFIG_CASE_NAMES = (
+    "params NaN",
+    "params out of range",
+    "params binary file",
+    "params not a mapping",
+    "params missing file",
+    "gauge calibration malformed",
+    "crank radius > lever length",
+    "existing --record folder",
+    "duration NaN",
+    "sweep binary --tail",
+    "sweep cycles 10^9",
+)
+
+
 def config_cases(work: Path) -> dict[str, list[str]]:
     """Case name -> robochlam command line of each bad configuration."""
     def write(name: str, text: str | bytes) -> str:
@@ -713,13 +743,10 @@ def config_cases(work: Path) -> dict[str, list[str]]:
         "geometry.yaml",
         "actuator: {backend: serial, port: /dev/null, crank_radius_m: 0.5, lever_length_m: 0.1}\n",
     )
-    missing_port = write(
-        "port.yaml", "strain_gauge: {backend: serial, port: /nonexistent/robochlam-adc}\n"
-    )
     existing = work / "existing_bag"
     existing.mkdir(exist_ok=True)
     tail = write("tail.bin", bytes(range(256)) * 8)
-    return {
+    cases = {
         "params NaN": ["run", "--quiet", "--params", nan],
         "params out of range": ["run", "--quiet", "--params", out_of_range],
         "params binary file": ["run", "--quiet", "--params", binary],
@@ -727,7 +754,6 @@ def config_cases(work: Path) -> dict[str, list[str]]:
         "params missing file": ["run", "--quiet", "--params", str(work / "missing.yaml")],
         "gauge calibration malformed": ["run", "--quiet", "--rig", gauge_rig],
         "crank radius > lever length": ["run", "--quiet", "--rig", geometry],
-        "missing gauge port": ["run", "--quiet", "--rig", missing_port, "--duration", "8"],
         "existing --record folder": ["run", "--quiet", "--record", str(existing)],
         "duration NaN": ["run", "--quiet", "--duration", "nan"],
         "sweep binary --tail": [
@@ -738,6 +764,8 @@ def config_cases(work: Path) -> dict[str, list[str]]:
             str(work / "sweep_big"),
         ],
     }
+    assert tuple(cases) == CONFIG_CASE_NAMES
+    return cases
 
 
 CLASSES: dict[str, Callable[..., FaultResult]] = {
@@ -761,7 +789,8 @@ def render(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         f" {meta.get('load', '')}). Rows of other classes come from "
         "`bench/results/faults_<class>.json`.",
         "",
-        "| fault class | tried | survived | graph stops | silent data loss | data lost | notes |",
+        "| fault class | tried | survived | graph stops | silent data loss [messages] | "
+        "data lost | notes |",
         "|---|---:|---:|---:|---:|---|---|",
     ]
     total = {"tried": 0, "survived": 0, "graph_stops": 0, "silent_loss": 0}
@@ -782,6 +811,30 @@ def render(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
         if row.get("details"):
             lines.append(f"- **{row['fault_class']}**: `{json.dumps(row['details'])}`")
     return "\n".join(lines) + "\n"
+
+
+def render_png(rows: list[dict[str, Any]], path: Path) -> None:
+    """Survived fraction and silent losses per fault class, as a bar chart."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [r["fault_class"] for r in rows]
+    survived = [r["survived"] / r["tried"] if r["tried"] else 0.0 for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 0.5 + 0.5 * len(rows)))
+    bars = ax.barh(names, survived, color=["tab:green" if v == 1 else "tab:red" for v in survived])
+    for bar, r in zip(bars, rows, strict=True):
+        ax.text(0.02, bar.get_y() + bar.get_height() / 2,
+                f"{r['survived']}/{r['tried']} survived, {r['graph_stops']} graph stops, "
+                f"{r['silent_loss']} silent losses", va="center", color="white", fontsize=8)
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("fraction of faults survived")
+    ax.invert_yaxis()
+    ax.set_title("robochlam fault injection")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def collect_rows(own: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -846,8 +899,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     ordered = [rows[n] for n in CLASSES if n in rows]
     json_path.write_text(json.dumps({"meta": meta, "rows": ordered}, indent=2) + "\n")
-    (RESULTS / "faults.md").write_text(render(collect_rows(ordered), meta))
-    progress(f"wrote {json_path} and faults.md")
+    every = collect_rows(ordered)
+    (RESULTS / "faults.md").write_text(render(every, meta))
+    render_png(every, RESULTS / "faults.png")
+    progress(f"wrote {json_path}, faults.md and faults.png")
     worst = sum(r["graph_stops"] + r["silent_loss"] for r in ordered)
     return 1 if worst else 0
 

@@ -2,7 +2,7 @@
 
 Wraps :class:`robochlam_nodes.compare.Comparator` (bounded approximate-time pairing by header
 stamp, period means over settled whole actuation cycles, the paper's Fig. 5 shape difference).
-Subscribes to thrust/measured (sensor QoS: best effort, so it matches any publisher),
+Subscribes to thrust/measured (best effort, so it matches any publisher, 1000 deep),
 thrust/predicted, model/prediction, actuator/actuation, tail/shape/measured and
 tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) at
 ``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
@@ -46,7 +46,7 @@ from robochlam_nodes.ros.guard import (
     guarded,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
 # Config fields that only change how the status is judged: changing them keeps the windows.
@@ -128,7 +128,7 @@ class ComparatorNode(Node):
             WrenchStamped,
             "thrust/measured",
             guarded(self.diagnostics, "thrust_measured", self._on_thrust_measured),
-            SENSOR,
+            SENSOR_DEEP,
         )
         self.create_subscription(
             WrenchStamped,

@@ -227,9 +227,11 @@ class MonitorNode(Node):
             return f"{v * scale:+8.4f} {unit}"
 
         level, reason = self.worst
-        for problem_level, text in self.problems.values():
-            if problem_level >= level:
-                level, reason = problem_level, f"{self.get_name()}: {text}"
+        if self.problems:
+            worst = max(problem_level for problem_level, _ in self.problems.values())
+            if worst >= level:
+                texts = [text for lvl, text in self.problems.values() if lvl == worst]
+                level, reason = worst, f"{self.get_name()}: {'; '.join(texts)}"
         return (
             f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')} | "
             f"thrust measured {fmt(self.thrust_measured, 'mN', 'thrust/measured', 1e3)}"

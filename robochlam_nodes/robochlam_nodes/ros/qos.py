@@ -10,6 +10,14 @@ from rclpy.qos import (
 
 #: High-rate sensor streams (strain gauge, camera): best effort, shallow.
 SENSOR = qos_profile_sensor_data
+#: Subscribing to a high-rate best-effort stream: deep enough to hold a second of a 1 kHz stream
+#: between two spins of a busy executor (the publisher's depth does not protect a reader).
+SENSOR_DEEP = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: A reliable variant for recording sensor streams without loss. The history keeps 10 s of a
 #: 1 kHz stream: a subscriber starved of CPU for seconds (a loaded machine) still gets every
 #: sample once it runs again (1000 lost about 3 % of the samples under two CPU hogs for 30 s).
