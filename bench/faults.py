@@ -693,7 +693,7 @@ def config(ros: Any, procs: Any, cases: list[str] | None = None) -> FaultResult:
             code = None
         out = proc.output()
         errors = [line for line in out.splitlines() if line.startswith("ERROR")]
-        ok = code not in (None, 0) and "Traceback" not in out and len(errors) >= 1
+        ok = code not in (None, 0) and "Traceback" not in out and len(errors) == 1
         result.details[name] = {"exit": code, "error": errors[0] if errors else out[-300:]}
         if ok:
             result.survived += 1

@@ -38,6 +38,7 @@ def _load(path: Path) -> ModuleType:
     if spec is None or spec.loader is None:
         raise RobochlamError(f"cannot load benchmark {path}")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 

@@ -168,7 +168,12 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
 
 def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
     from robochlam_nodes.ros.compose import start_node_processes
-    from robochlam_nodes.ros.supervise import RestartPolicy, Supervisor, SupervisorDiagnostics
+    from robochlam_nodes.ros.supervise import (
+        CONFIG_EXIT,
+        RestartPolicy,
+        Supervisor,
+        SupervisorDiagnostics,
+    )
 
     env = dds_environment(args.dds)
     stop = {"now": False}
@@ -196,7 +201,8 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):
             events = supervisor.poll()
             for event in events:
-                print(f"[robochlam] {event.message}", file=sys.stderr, flush=True)
+                if event.code != CONFIG_EXIT:  # the node printed its one ERROR line itself
+                    print(f"[robochlam] {event.message}", file=sys.stderr, flush=True)
             diagnostics.update(events)
             if supervisor.config_errors:
                 break  # a node cannot start as configured: the graph is incomplete
@@ -211,8 +217,7 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
             signal.signal(s, handler)
     if supervisor.config_errors:
         names = ", ".join(supervisor.config_errors)
-        print(f"ERROR: configuration error in {names} (see above); graph stopped",
-              file=sys.stderr)
+        print(f"[robochlam] graph stopped: {names} cannot start as configured", file=sys.stderr)
         return 2
     summary = supervisor.summary()
     if summary:
