@@ -5,9 +5,9 @@ so SIGINT or SIGTERM during a slow start-up ends the process cleanly with exit c
 KeyboardInterrupt traceback.
 
 A node that cannot be created as configured (a bad parameter value or params file, a malformed
-calibration, impossible rig geometry, a missing port or an existing output folder) prints one
-line, ``ERROR: <node>: <reason>``, and exits with ``supervise.CONFIG_EXIT`` (2): the supervisor
-of ``robochlam run`` does not restart it. Any other failure keeps its traceback (a bug).
+calibration, impossible rig geometry, an existing output folder) prints one line,
+``ERROR: <node>: <reason>``, and exits with ``supervise.CONFIG_EXIT`` (2): the supervisor of
+``robochlam run`` does not restart it. Any other failure keeps its traceback (a bug).
 """
 
 import signal

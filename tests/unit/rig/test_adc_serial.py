@@ -171,3 +171,23 @@ def test_fake_drops_what_an_absent_reader_leaves_instead_of_blocking(tmp_path):
         dev.emit(5000)  # about 60 kB: more than the pty holds, nobody reads
         assert dev.dropped_bytes > 0
         assert dev.seq == 5000
+
+
+def test_a_burst_larger_than_the_pty_buffer_reaches_the_reader_through_the_tx_buffer(tmp_path):
+    # The virtual rig catching up after a CPU stall writes seconds of samples at once.
+    n = 4000  # about 100 kB: far more than a pty holds
+    for tx_buffer, expect_drop in ((0, True), (1 << 18, False)):
+        link = tmp_path / f"adc{tx_buffer}"
+        with FakeAdcDevice(link, tx_buffer_bytes=tx_buffer) as dev, AdcStreamReader(
+            link, read_timeout_s=0.02
+        ) as reader:
+            assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+            truth = dev.emit(n)
+            if expect_drop:
+                assert dev.dropped_bytes > 0
+                continue
+            assert reader.wait_for(lambda st: st.stats.samples >= n, WAIT_S)
+            got = reader.drain()
+            assert dev.dropped_bytes == 0
+        assert [s.seq for s in got] == [s.seq for s in truth]
+        assert reader.status().stats.missing_samples == 0
