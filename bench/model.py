@@ -271,6 +271,7 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
             ax.loglog([r["cost_s"] for r in rows], [max(r["error"], 1e-9) for r in rows],
                       color=color, marker=marker, label=method)
         ax.axhline(res["reference"]["uncertainty"] or 1e-9, color="gray", ls=":", lw=1)
+        plot_sbt_rung(ax, res, own_limit=False)
         ax.set_title(f"{res['scene']}")
         ax.set_xlabel("cost per prediction [s]")
         ax.set_ylabel("relative error of <F> vs nonlinear ref.")
@@ -284,6 +285,7 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
             ax.loglog([r["cost_s"] for r in rows],
                       [max(r["discretization_error"], 1e-9) for r in rows],
                       color=color, marker=marker, label=method)
+    plot_sbt_rung(ax, res, own_limit=True)
     ax.set_title("discretization error only (own limit), calL=2.20")
     ax.set_xlabel("cost per prediction [s]")
     ax.set_ylabel("relative error vs own converged limit")
@@ -293,6 +295,29 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+# ---- The non-local rung (ehd.sbt), from bench/results/sbt.json (written by bench/sbt.py) ----
+
+
+def plot_sbt_rung(ax: Any, res: dict, own_limit: bool) -> None:
+    """Add the SBT curve (Richardson-extrapolated runs, CPU time) to one panel, if measured.
+
+    own_limit=False: error against the panel's nonlinear RFT reference, i.e. RFT's own model
+    error seen from the rung above; own_limit=True: SBT against its own converged value.
+    """
+    path = RESULTS / "sbt.json"
+    if not path.exists() or abs(res.get("a0", 0.435) - 0.435) > 1e-9:
+        return
+    for scene in json.loads(path.read_text())["cost"]:
+        if abs(scene["calL"] - res["calL"]) > 0.01:
+            continue
+        rows = [r for r in scene["rows"] if r["richardson"]]
+        ref = res["reference"]["mean_force_n"]
+        errors = [r["error"] if own_limit else abs(r["mean_force_n"] / ref - 1.0) for r in rows]
+        label = "sbt (own limit)" if own_limit else "sbt (vs RFT: RFT's model error)"
+        ax.loglog([r["cost_s"] for r in rows], [max(e, 1e-9) for e in errors],
+                  color="tab:purple", marker="P", label=label)
 
 
 def plot_stability(stab: dict, path: Path) -> None:

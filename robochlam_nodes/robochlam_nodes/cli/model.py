@@ -123,6 +123,19 @@ def scene_from_args(args: argparse.Namespace) -> scn.Scene:
     return scn.Scene(filament, drag, actuation)
 
 
+def wire_from_args(args: argparse.Namespace) -> Any:
+    """The wire geometry for the non-local rung: from --viscosity and --diameter, else None.
+
+    With it, ``sbt`` uses this wire (without: the paper's, mu = 3.18 Pa s, D = 0.5 mm,
+    h = 4.5 cm) and ``auto`` and the RFT methods count RFT's own model error.
+    """
+    if args.viscosity is None or args.diameter is None:
+        return None
+    from robochlam_nodes.ehd.sbt import Wire
+
+    return Wire(args.viscosity, args.diameter, args.wall_distance)
+
+
 def prediction_summary(scene: scn.Scene, pred: Prediction) -> dict[str, Any]:
     """The JSON object printed by ``robochlam model --json``."""
     return {
@@ -157,7 +170,9 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``robochlam model`` with parsed options; prints the result, returns 0."""
     scene = scene_from_args(args)
     hook = _progress if sys.stderr.isatty() and not args.json else None
-    pred = predict(scene, method=args.method, tolerance=args.tolerance, on_step=hook)
+    wire = wire_from_args(args)
+    extra = {} if wire is None else {"wire": wire}
+    pred = predict(scene, method=args.method, tolerance=args.tolerance, on_step=hook, **extra)
     if hook is not None:
         print(file=sys.stderr)
     summary = prediction_summary(scene, pred)

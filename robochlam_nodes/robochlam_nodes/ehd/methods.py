@@ -14,6 +14,10 @@ solution of resistive-force theory:
   largest of the tabulated discretization error of the chosen resolution
   (``accuracy.nonlinear_resolution``), the disagreement of its two force forms and its
   period-to-period change.
+* ``sbt``: the rung above RFT, non-local hydrodynamics with the tank's wall (:mod:`.sbt`);
+  error = its own discretization error against converged Stokes flow. Given a ``wire``
+  (viscosity, diameter, wall), the RFT methods add RFT's own model error measured against it
+  (``sbt.rft_model_error``), and ``auto`` climbs to ``sbt`` where RFT then misses the tolerance.
 
 ``auto`` takes the cheapest method whose estimate is within the tolerance: ``linear`` when the
 small-slope model error at (a0, calL) is small enough (small amplitudes), else ``nonlinear``
@@ -227,14 +231,36 @@ def _nonlinear_method(
     )
 
 
+def _sbt_method(scene: Scene, on_step: ProgressHook | None = None, **options: Any) -> Prediction:
+    """METHODS['sbt']: non-local hydrodynamics with the wall (:func:`.sbt.predict`)."""
+    from robochlam_nodes.ehd import sbt
+
+    return sbt.predict(scene, on_step=on_step, **options)
+
+
 METHODS: dict[str, Callable[..., Prediction]] = {
     "linear": _linear_method,
     "linear-fd": _linear_fd_method,
     "nonlinear": _nonlinear_method,
+    "sbt": _sbt_method,
 }
 """Registered methods, cheapest first."""
 
-_TIME_STEPPING = ("linear-fd", "nonlinear")
+_TIME_STEPPING = ("linear-fd", "nonlinear", "sbt")
+
+
+def _rft_model_error(scene: Scene, wire: Any) -> tuple[float, str]:
+    """RFT's own model error (measured against ``sbt``) for a scene with a known wire.
+
+    Returns (relative error, note). Without a wire (viscosity, diameter, wall) RFT's error
+    cannot be looked up and is not counted (0, with a note saying so).
+    """
+    if wire is None:
+        return 0.0, "RFT model error not counted (no wire: give viscosity and diameter)"
+    from robochlam_nodes.ehd import sbt
+
+    err = float(sbt.rft_model_error(scene, wire))
+    return err, f"RFT model error {err:.1e} (RFT-vs-SBT map)"
 
 
 def method_names() -> list[str]:
@@ -248,12 +274,27 @@ def _unknown(name: str) -> ModelError:
     )
 
 
-def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dict[str, Any], float]:
+def _ladder_reason(scene: Scene, wire: Any, name: str) -> str:
+    """Why ``auto`` stopped at its rung, as far as RFT's own model error is concerned."""
+    if wire is None:
+        return ""
+    _, rft_note = _rft_model_error(scene, wire)
+    if name == "sbt":
+        return f"; climbed to sbt: RFT misses it, {rft_note}"
+    return f"; {rft_note} included"
+
+
+def choose(
+    scene: Scene, tolerance: float = DEFAULT_TOLERANCE, wire: Any = None
+) -> tuple[str, dict[str, Any], float]:
     """The ``auto`` choice: cheapest method whose estimated error is within ``tolerance``.
 
     Args:
         scene: The scene (a0 and calL matter).
         tolerance: Requested relative error of the mean force (> 0).
+        wire: Optional :class:`~robochlam_nodes.ehd.sbt.Wire` (viscosity, diameter, wall): with
+            it, RFT's own model error (the RFT-vs-SBT map) is added to the estimates of the RFT
+            methods, and ``sbt`` is chosen when they then miss the tolerance.
 
     Returns:
         (method name, options for it, estimated relative error). When no method reaches the
@@ -267,13 +308,19 @@ def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dic
     a0 = scene.actuation.amplitude_rad
     ell = scene.dimensionless_length
     lin_err = float(acc.linear_relative_error(a0, ell))
-    if lin_err <= tol:
-        return "linear", {}, lin_err
+    rft_err, _ = _rft_model_error(scene, wire)
+    if lin_err + rft_err <= tol:
+        return "linear", {}, lin_err + rft_err
     pts, steps, nl_err = acc.nonlinear_resolution(tol, a0, ell)
     options = {"n_points": int(pts), "steps_per_period": int(steps), "tolerance": tol}
+    name, chosen, best = "linear", {}, lin_err
     if float(nl_err) <= lin_err:
-        return "nonlinear", options, float(nl_err)
-    return "linear", {}, lin_err
+        name, chosen, best = "nonlinear", options, float(nl_err)
+    if wire is not None and best + rft_err > tol:
+        from robochlam_nodes.ehd import sbt
+
+        return "sbt", {"wire": wire}, float(sbt.expected_error(scene, wire))
+    return name, chosen, best + rft_err
 
 
 def _check_tolerance(tolerance: float) -> float:
@@ -299,7 +346,9 @@ def predict(
             also passed to ``nonlinear`` to choose its resolution.
         on_step: Optional progress hook ``on_step(done, total)``.
         **options: Method options (e.g. ``n_points``, ``steps_per_period``, ``scheme``);
-            with ``auto`` only ``n_phases`` is accepted.
+            with ``auto`` only ``n_phases`` and ``wire`` are accepted. ``wire`` (a
+            :class:`~robochlam_nodes.ehd.sbt.Wire`) is the geometry of ``sbt``; given to an RFT
+            method or ``auto``, RFT's own model error is added to the estimate.
 
     Returns:
         The prediction. If a time-stepping method fails it is the ``linear`` prediction with
@@ -312,17 +361,19 @@ def predict(
     tol = _check_tolerance(tolerance)
     start = time.perf_counter()
     note = ""
+    wire = options.pop("wire", None)
     if method == "auto":
         extra = set(options) - {"n_phases"}
         if extra:
             raise ModelError(
                 f"options {sorted(extra)} are not accepted with method 'auto'; name a method"
             )
-        name, chosen, estimate = choose(scene, tol)
+        name, chosen, estimate = choose(scene, tol, wire)
         options = {**chosen, **options}
         note = (
             f"auto: {name} (estimated error {estimate:.2e}"
-            f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}); "
+            f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}"
+            f"{_ladder_reason(scene, wire, name)}); "
         )
     elif method in METHODS:
         name = method
@@ -330,6 +381,8 @@ def predict(
             options.setdefault("tolerance", tol)
     else:
         raise _unknown(method)
+    if name == "sbt" and wire is not None:
+        options["wire"] = wire
     try:
         pred = METHODS[name](scene, on_step=on_step, **options)
     except (ConvergenceError, FloatingPointError, np.linalg.LinAlgError) as exc:
@@ -341,6 +394,13 @@ def predict(
             converged=False,
             message=f"{note}{name} failed ({exc}); fell back to linear: {fallback.message}",
             compute_time_s=time.perf_counter() - start,
+        )
+    if wire is not None and name != "sbt":
+        rft_err, rft_note = _rft_model_error(scene, wire)
+        pred = _with(
+            pred,
+            error_estimate=pred.error_estimate + rft_err,
+            message=pred.message if note else f"{pred.message}; {rft_note} included",
         )
     if note:
         pred = _with(

@@ -49,13 +49,13 @@ def test_unknown_method_names_registered_ones():
     with pytest.raises(ModelError) as info:
         methods.predict(paper_scene(), method="spectral")
     assert str(info.value) == (
-        "unknown method 'spectral'; registered methods are: auto, linear, linear-fd, nonlinear"
+        "unknown method 'spectral'; registered methods are: auto, linear, linear-fd, nonlinear, sbt"
     )
 
 
-def test_method_table_holds_the_three_methods_cheapest_first():
-    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear"]
-    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear"]
+def test_method_table_holds_the_four_methods_cheapest_first():
+    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear", "sbt"]
+    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear", "sbt"]
 
 
 def test_auto_picks_linear_when_its_measured_error_is_within_tolerance(monkeypatch):

@@ -1,0 +1,876 @@
+r"""Non-local hydrodynamics of the elastic tail: regularized Stokeslets with a plane wall.
+
+This is the rung above resistive-force theory (RFT, paper eq. 1): the force per unit length
+the tail exerts on the fluid at one point moves the fluid everywhere, and a plane wall at
+distance h (the tank) adds its image flow. RFT is the local, leading-order-in-1/ln(L/a) limit of
+this model; comparing the two measures RFT's own model error (``bench/rft_vs_sbt.py``).
+
+Formulation and why
+-------------------
+The centreline carries a line of regularized Stokeslets (Cortez, SIAM J. Sci. Comput. 23, 1204,
+2001; Cortez, Fauci & Medovikov, Phys. Fluids 17, 031504, 2005) with the blob
+``phi_eps = 15 eps^4 / (8 pi (r^2 + eps^2)^(7/2))``, whose velocity is::
+
+    8 pi mu u(x) = [ (r^2 + 2 eps^2) I + r r ] / (r^2 + eps^2)^(3/2) . f,     r = x - X.
+
+Integrated along a straight filament with uniform force density, this kernel gives at the
+filament ``8 pi mu u = [ln(4 l1 l2 / eps^2) + 2] f_n + 2 ln(4 l1 l2 / eps^2) f_t`` (l1, l2 the
+distances to the two ends), and the slender-body theory of Keller & Rubinow (J. Fluid Mech. 75,
+705, 1976) and Johnson (J. Fluid Mech. 99, 411, 1980) for a cylinder of radius a gives
+``[ln(4 l1 l2 / a^2) + 1] f_n + [2 ln(4 l1 l2 / a^2) - 2] f_t``. Both components agree exactly
+for **eps = a sqrt(e)** (the choice of Cortez & Nicholas, Commun. Appl. Math. Comput. Sci. 7, 33,
+2012, for this blob), so the model is slender-body theory to all orders in 1/ln(L/a) (error
+O((a/L)^2 ln) and O(a kappa)), not only to the leading one RFT keeps. Compared with the
+singular Keller-Rubinow/Johnson integral operator, the regularized kernel
+
+* is bounded: no finite-part integral, and none of the spurious high-wavenumber modes of the
+  singular operator that need extra regularization in time stepping (Tornberg & Shelley,
+  J. Comput. Phys. 196, 8, 2004);
+* treats the free end and the clamped base without special cases: ``ln(4 l1 l2 / a^2)`` of the
+  slender-body operator diverges at the ends of a blunt cylinder, the regularized integral
+  (``asinh(l / eps)``) stays finite, the end force concentrates over a length of order a as it
+  does on a real blunt end;
+* costs the same: a dense (2N x 2N) mobility matrix per step, O(N^2) kernel values.
+
+Quadrature. The centreline is the discrete rod of the elastic problem: N straight segments of
+length ds = L / N, each with a constant force density. The free-space kernel is integrated over
+every segment in closed form (the integrals of ``R^-1``, ``R^-3``, ``u R^-3``, ``u^2 R^-3`` with
+``R^2 = u^2 + c^2``, written without cancellation), so ds need not resolve eps (the paper's wire:
+L / eps = 490 with N = 32 segments): the quadrature error is O(ds^2) at every L / a.
+
+Wall. The tail moves in a plane parallel to a no-slip plane wall at height h. The image system is
+Blake's (Proc. Camb. Phil. Soc. 70, 303, 1971): a Stokeslet, a Stokes doublet and a source dipole
+at the mirror point. For forces parallel to the wall, evaluated at the height h of the tail, it
+reduces to (rho the in-plane separation, R^2 = rho^2 + 4 h^2)::
+
+    8 pi mu u_img = -[ I / R + rho rho / R^3 + 2 h^2 I / R^3 - 6 h^2 rho rho / R^5 ] . f
+
+(at rho = 0: Faxen's -9 / 16 h wall correction of a sphere moving parallel to a wall). The images
+are at least 2h from every target, so the regularized image system of Ainley, Durkin, Embid,
+Boindala & Cortez (J. Comput. Phys. 227, 4600, 2008) differs from the singular one by
+O((eps / 2h)^2), 2e-5 for the paper's wire at h = 4.5 cm: the singular images are used,
+integrated with two-point Gauss quadrature per segment (error O((ds / 2h)^4)). Checks
+(``tests/unit/ehd/test_sbt.py``): a long rod parallel to the wall has the drag
+``4 pi mu / ln(2 h / a)`` (normal) and ``2 pi mu / ln(2 h / a)`` (axial) per unit length of Katz,
+Blake & Paveri-Fontana (J. Fluid Mech. 72, 529, 1975) in the limit a << h << L, which is exact
+for this kernel. The out-of-plane velocity that the wall induces by axial forces is left out (the
+tail is taken to stay in its plane, as in RFT).
+
+Elastic tail. The same mechanics as :mod:`.nonlinear` (bending moment ``A psi_s``, inextensible,
+clamped base angle ``psi(0, t) = a0 sin(omega t)``, force- and moment-free end), discretized as
+a discrete Kirchhoff rod: segment angles psi_j, joints X_k; the base clamp is a ghost segment with
+angle ``2 g - psi_0``, so the moment at the base joint is ``2 A (psi_0 - g) / ds``. Inextensibility
+and the fixed base are built into the kinematics (the joint velocities are sums of
+``ds psi_t n``), so the tension is the Lagrange multiplier that never needs to be solved for:
+the moment balance of the part of the tail beyond every joint k,
+
+    A (psi_k - psi_{k-1}) / ds = -sum_{j >= k} ds (c_j - X_k) x f_j,     f = M^{-1} U(psi_t),
+
+(M the mobility, U the segment-midpoint velocities, c_j the midpoints) is an ODE
+``G(psi) psi_t = -A (B psi - b g(t))`` with the (N x N) hydrodynamic matrix ``G = T M^{-1} K``.
+It is stiff (like the fourth derivative of eq. 5) and is integrated by linearly implicit BDF of
+order 4 (default; 1-4 available): the geometry (G) is extrapolated from the previous steps, the
+elastic term is implicit, so every step is one dense solve. The motion is a viscous relaxation
+of the bending energy (G is the dissipation matrix of the rates): its eigenvalues lie near the
+negative real axis, inside the stability region of BDF4 (A(73 deg)-stable). The order is
+the scheme's (measured in the tests); with 64 steps per period the time error of the mean
+force is about 1e-4, far below the space error, which is why order 4 and not 2. The thrust is
+the total force the tail exerts on the fluid along tail_base x, ``sum_j ds f_j . e_x`` (the same
+as -F_x(0) of :mod:`.nonlinear`); the tension, if wanted, is ``F . t`` of the internal force
+``F(s) = -(sum of ds f_j beyond s)``. Replacing M^-1 by the local RFT resistance
+(``hydrodynamics="rft"``) gives the RFT model of eqs. 5-6 on the same rod: a test checks that it
+reproduces :mod:`.nonlinear`, which validates the discrete mechanics independently of the
+hydrodynamics.
+
+Accuracy and cost. Second order in ds (the segment quadrature and the discrete rod), fourth in
+the time step (measured in the tests); a prediction extrapolates in ds (Richardson) and
+estimates its error from runs at half the segments (module :func:`predict`). The paper scene
+(N = 32, 64 steps per period) costs well under the 2 s goal (``bench/results/sbt.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from robochlam_nodes.checks import require_positive
+from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
+from robochlam_nodes.ehd.prediction import TWO_PI, Prediction
+from robochlam_nodes.ehd.scene import (
+    PAPER_DIAMETER_M,
+    PAPER_VISCOSITY_PA_S,
+    PAPER_WALL_DISTANCE_M,
+    Actuation,
+    Drag,
+    Scene,
+)
+
+ProgressHook = Callable[[int, int], None]
+
+#: Blob size per wire radius that makes the regularized line match slender-body theory.
+EPS_PER_RADIUS = math.sqrt(math.e)
+#: Default resolution of a prediction (segments, BDF steps per period, BDF order).
+DEFAULT_SEGMENTS = 32
+DEFAULT_STEPS = 64
+DEFAULT_ORDER = 4
+# BDF coefficients (psi_t = sum_i alpha_i psi^{n+1-i} / dt) and the extrapolation of the
+# geometry from the q latest states to the new one (exact for polynomials of degree q - 1).
+_BDF = {
+    1: (1.0, -1.0),
+    2: (1.5, -2.0, 0.5),
+    3: (11.0 / 6.0, -3.0, 1.5, -1.0 / 3.0),
+    4: (25.0 / 12.0, -4.0, 3.0, -4.0 / 3.0, 0.25),
+}
+_EXTRAPOLATION = {1: (1.0,), 2: (2.0, -1.0), 3: (3.0, -3.0, 1.0), 4: (4.0, -6.0, 4.0, -1.0)}
+_GAUSS2 = (0.5 - 0.5 / math.sqrt(3.0), 0.5 + 0.5 / math.sqrt(3.0))
+
+
+@dataclass(frozen=True, slots=True)
+class Wire:
+    """What the non-local hydrodynamics needs beyond RFT's coefficients.
+
+    Attributes:
+        viscosity_pa_s: Fluid viscosity mu [Pa s], > 0.
+        diameter_m: Wire diameter 2a [m], > 0.
+        wall_distance_m: Height h [m] of the tail's plane above a no-slip plane wall parallel to
+            it, > a; None for unbounded fluid.
+    """
+
+    viscosity_pa_s: float
+    diameter_m: float
+    wall_distance_m: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "viscosity_pa_s", require_positive("viscosity_pa_s", self.viscosity_pa_s, "Pa s")
+        )
+        object.__setattr__(
+            self, "diameter_m", require_positive("diameter_m", self.diameter_m, "m")
+        )
+        if self.wall_distance_m is not None:
+            h = require_positive("wall_distance_m", self.wall_distance_m, "m")
+            if h <= self.radius_m:
+                raise ValueError(
+                    f"wall_distance_m must be > the wire radius {self.radius_m} m, got {h}"
+                )
+            object.__setattr__(self, "wall_distance_m", h)
+
+    @property
+    def radius_m(self) -> float:
+        """Wire radius a [m]."""
+        return self.diameter_m / 2.0
+
+
+def paper_wire() -> Wire:
+    """The paper's wire and tank: mu = 3.18 Pa s, D = 0.5 mm, wall at h = 4.5 cm."""
+    return Wire(PAPER_VISCOSITY_PA_S, PAPER_DIAMETER_M, PAPER_WALL_DISTANCE_M)
+
+
+# --------------------------------------------------------------------------------------------
+# Mobility kernels (array functions; planar geometry, forces and velocities in the plane).
+# --------------------------------------------------------------------------------------------
+
+
+def segment_mobility(
+    targets: np.ndarray,
+    starts: np.ndarray,
+    tangents: np.ndarray,
+    lengths: np.ndarray,
+    eps: np.ndarray,
+    viscosity_pa_s: float,
+    wall_distance_m: float | None = None,
+) -> np.ndarray:
+    """Mobility of straight segments with constant force density, as a (2P, 2Q) matrix.
+
+    ``u[2p:2p+2] = sum_q M[2p:2p+2, 2q:2q+2] @ f_q``: velocity [m/s] at target p from the force
+    per unit length f_q [N/m] that segment q exerts on the fluid. Free-space regularized Stokeslet
+    integrated exactly over each segment, plus (``wall_distance_m``) the wall's image system at
+    two Gauss points per segment (module docstring).
+
+    Args:
+        targets: (P, 2) points in the plane [m].
+        starts: (Q, 2) segment start points [m].
+        tangents: (Q, 2) unit segment directions.
+        lengths: (Q,) segment lengths [m].
+        eps: (Q,) regularization lengths [m] (a sqrt(e) for a wire of radius a).
+        viscosity_pa_s: mu [Pa s].
+        wall_distance_m: Height of the plane above the wall [m], or None.
+
+    Returns:
+        The (2P, 2Q) matrix.
+    """
+    x = np.asarray(targets, dtype=float)
+    x0 = np.asarray(starts, dtype=float)
+    e = np.asarray(tangents, dtype=float)
+    ell = np.broadcast_to(np.asarray(lengths, dtype=float), (x0.shape[0],))
+    ep2 = np.broadcast_to(np.asarray(eps, dtype=float), (x0.shape[0],)) ** 2
+    d = x[:, None, :] - x0[None, :, :]
+    b = np.einsum("pqk,qk->pq", d, e)
+    p = d - b[..., None] * e[None, :, :]
+    c2 = np.einsum("pqk,pqk->pq", p, p) + ep2[None, :]
+    u0 = -b
+    u1 = ell[None, :] - b
+    r0 = np.sqrt(u0 * u0 + c2)
+    r1 = np.sqrt(u1 * u1 + c2)
+    after = u0 >= 0.0  # the whole segment lies behind the target's foot point
+    before = u1 <= 0.0
+    beside = ~(after | before)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        i1 = np.where(
+            after,
+            np.log((u1 + r1) / np.where(after, u0 + r0, 1.0)),
+            np.where(
+                before,
+                np.log((r0 - u0) / np.where(before, r1 - u1, 1.0)),
+                np.log((u1 + r1) * (r0 - u0) / c2),
+            ),
+        )
+        same = ell[None, :] * (u0 + u1) / (r0 * r1)
+        i3 = np.where(beside, (u1 / r1 - u0 / r0) / c2, same / (u1 * r0 + u0 * r1))
+    j3 = same / (r0 + r1)
+    k3 = i1 - c2 * i3
+    scalar = i1 + ep2[None, :] * i3
+    px, py = p[..., 0], p[..., 1]
+    ex, ey = e[None, :, 0], e[None, :, 1]
+    mxx = scalar + i3 * px * px - 2.0 * j3 * px * ex + k3 * ex * ex
+    mxy = i3 * px * py - j3 * (px * ey + ex * py) + k3 * ex * ey
+    myy = scalar + i3 * py * py - 2.0 * j3 * py * ey + k3 * ey * ey
+    if wall_distance_m is not None:
+        ixx, ixy, iyy = _image_mobility(x, x0, e, ell, float(wall_distance_m))
+        mxx, mxy, myy = mxx + ixx, mxy + ixy, myy + iyy
+    n_t, n_s = x.shape[0], x0.shape[0]
+    mob = np.empty((2 * n_t, 2 * n_s))
+    scale = 1.0 / (8.0 * math.pi * viscosity_pa_s)
+    mob[0::2, 0::2] = mxx * scale
+    mob[0::2, 1::2] = mxy * scale
+    mob[1::2, 0::2] = mxy * scale
+    mob[1::2, 1::2] = myy * scale
+    return mob
+
+
+def _image_mobility(
+    x: np.ndarray, x0: np.ndarray, e: np.ndarray, ell: np.ndarray, h: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blake's image kernel (times 8 pi mu) integrated over the segments: xx, xy, yy (P, Q)."""
+    shape = (x.shape[0], x0.shape[0])
+    ixx, ixy, iyy = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    w = 0.5 * ell[None, :]
+    for g in _GAUSS2:
+        y = x0 + g * ell[:, None] * e
+        rx = x[:, None, 0] - y[None, :, 0]
+        ry = x[:, None, 1] - y[None, :, 1]
+        r2 = rx * rx + ry * ry + 4.0 * h * h
+        r = np.sqrt(r2)
+        r3 = r * r2
+        iso = w * (1.0 / r + 2.0 * h * h / r3)
+        aniso = w * (1.0 / r3 - 6.0 * h * h / (r3 * r2))
+        ixx -= iso + aniso * rx * rx
+        ixy -= aniso * rx * ry
+        iyy -= iso + aniso * ry * ry
+    return ixx, ixy, iyy
+
+
+# --------------------------------------------------------------------------------------------
+# The discrete rod.
+# --------------------------------------------------------------------------------------------
+
+
+class _Rod:
+    """Geometry and operators of the discrete rod (N segments of length ds, base at origin)."""
+
+    def __init__(self, n_segments: int, length_m: float, stiffness_n_m2: float) -> None:
+        n = int(n_segments)
+        self.n = n
+        self.ds = length_m / n
+        self.stiffness = stiffness_n_m2
+        ds = self.ds
+        # Elastic operator: moment at joint k is A (B psi - b g)_k.
+        bmat = (np.eye(n) - np.eye(n, k=-1)) / ds
+        bmat[0, 0] = 2.0 / ds
+        self.bmat = stiffness_n_m2 * bmat
+        self.bvec = np.zeros(n)
+        self.bvec[0] = 2.0 * stiffness_n_m2 / ds
+        self.lower = np.tril(np.ones((n, n)), k=-1)  # j < k
+        self.upper = np.triu(np.ones((n, n)))  # j >= k
+
+    def geometry(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(tangents, normals, joints (N+1, 2), midpoints) of the shape with angles psi."""
+        t = np.column_stack([np.cos(psi), np.sin(psi)])
+        nrm = np.column_stack([-t[:, 1], t[:, 0]])
+        joints = np.vstack([np.zeros((1, 2)), np.cumsum(self.ds * t, axis=0)])
+        mids = joints[:-1] + 0.5 * self.ds * t
+        return t, nrm, joints, mids
+
+    def kinematics(self, nrm: np.ndarray) -> np.ndarray:
+        """K (2N, N): segment-midpoint velocities from the angular rates psi_t."""
+        ds = self.ds
+        weights = ds * self.lower + 0.5 * ds * np.eye(self.n)  # [j, i]
+        k = weights[:, None, :] * nrm.T[None, :, :]  # (j, comp, i)
+        return k.reshape(2 * self.n, self.n)
+
+    def torque(self, joints: np.ndarray, mids: np.ndarray) -> np.ndarray:
+        """T (N, 2N): torque about every joint k of the segment forces beyond it (per f)."""
+        arm = mids[None, :, :] - joints[:-1, None, :]  # (k, j, 2)
+        t = np.empty((self.n, self.n, 2))
+        t[..., 0] = -arm[..., 1]
+        t[..., 1] = arm[..., 0]
+        t *= (self.ds * self.upper)[..., None]
+        return t.reshape(self.n, 2 * self.n)
+
+
+@dataclass(frozen=True, slots=True)
+class _Hydro:
+    """Resistance of the rod: non-local (``sbt``) or local (``rft``)."""
+
+    kind: str
+    viscosity_pa_s: float
+    eps_m: float
+    wall_distance_m: float | None
+    xi_perp_pa_s: float
+    xi_par_pa_s: float
+
+    def resistance_times(
+        self, rod: _Rod, t: np.ndarray, joints: np.ndarray, mids: np.ndarray, rhs: np.ndarray
+    ) -> np.ndarray:
+        """Force densities f = R rhs: (2N, k) that produce the midpoint velocities ``rhs``."""
+        if self.kind == "rft":
+            u = rhs.reshape(rod.n, 2, -1)
+            tu = np.einsum("jc,jck->jk", t, u)
+            f = self.xi_par_pa_s * t[:, :, None] * tu[:, None, :] + self.xi_perp_pa_s * (
+                u - t[:, :, None] * tu[:, None, :]
+            )
+            return f.reshape(2 * rod.n, -1)
+        mob = segment_mobility(
+            mids,
+            joints[:-1],
+            t,
+            np.full(rod.n, rod.ds),
+            np.full(rod.n, self.eps_m),
+            self.viscosity_pa_s,
+            self.wall_distance_m,
+        )
+        return np.asarray(scipy.linalg.solve(mob, rhs, assume_a="gen", check_finite=False))
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodicSolution:
+    """Last period of a periodic run of the discrete rod.
+
+    Attributes:
+        phases_rad: Phases 2 pi k / S of the samples.
+        thrust_n: Instantaneous thrust along swimmer_body +x [N] at those phases.
+        s_m: Arc length of the joints [m] (N + 1).
+        x_m: Joint x in tail_base [m], (S, N + 1).
+        y_m: Joint y in tail_base [m], (S, N + 1).
+        mean_force_n: Period-mean thrust [N].
+        periods: Periods integrated.
+        periodic_change: Relative change of the mean over the last period.
+    """
+
+    phases_rad: np.ndarray
+    thrust_n: np.ndarray
+    s_m: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    mean_force_n: float
+    periods: int
+    periodic_change: float
+
+
+def _linear_history(scene: Scene, rod: _Rod, dt: float, order: int) -> list[np.ndarray]:
+    """Segment angles of the small-slope periodic motion at t = 0, -dt, ... (newest first)."""
+    from robochlam_nodes.ehd import linear
+
+    joints = np.linspace(0.0, scene.filament.length_m, rod.n + 1)
+    big_y = linear.complex_amplitude(scene, joints)
+    omega = scene.actuation.angular_frequency_rad_s
+    out = []
+    for k in range(order):
+        y = (big_y * np.exp(-1j * omega * dt * k)).real
+        out.append(np.arctan2(np.diff(y), np.diff(joints)))
+    return out
+
+
+def _hydro(scene: Scene, wire: Wire, hydrodynamics: str) -> _Hydro:
+    if hydrodynamics not in ("sbt", "rft"):
+        raise ValueError(f"hydrodynamics must be 'sbt' or 'rft', got {hydrodynamics!r}")
+    length = scene.filament.length_m
+    if hydrodynamics == "sbt" and length / wire.radius_m < 10.0:
+        raise ModelError(
+            f"the tail is not slender: L / a = {length / wire.radius_m:.3g} < 10"
+        )
+    return _Hydro(
+        kind=hydrodynamics,
+        viscosity_pa_s=wire.viscosity_pa_s,
+        eps_m=EPS_PER_RADIUS * wire.radius_m,
+        wall_distance_m=wire.wall_distance_m,
+        xi_perp_pa_s=scene.drag.xi_perp_pa_s,
+        xi_par_pa_s=scene.drag.xi_par_pa_s,
+    )
+
+
+def solve_periodic(
+    scene: Scene,
+    wire: Wire | None = None,
+    n_segments: int = DEFAULT_SEGMENTS,
+    steps_per_period: int = DEFAULT_STEPS,
+    *,
+    hydrodynamics: str = "sbt",
+    periodic_tolerance: float = 1e-4,
+    min_periods: int = 3,
+    max_periods: int = 80,
+    order: int = DEFAULT_ORDER,
+    initial: str = "linear",
+    on_step: ProgressHook | None = None,
+) -> PeriodicSolution:
+    """Step the tail to periodic steady state, from the linear RFT motion or from rest.
+
+    Args:
+        scene: Filament and actuation (its drag coefficients are used only with
+            ``hydrodynamics="rft"``; the phase offset only relabels time).
+        wire: Viscosity, radius and wall (default :func:`paper_wire`).
+        n_segments: Segments N of the discrete rod (>= 4).
+        steps_per_period: BDF steps per actuation period (>= 8).
+        hydrodynamics: "sbt" (regularized Stokeslets and wall images) or "rft" (local drag of
+            paper eq. 1 with the scene's coefficients).
+        periodic_tolerance: Relative period-to-period change of the mean thrust accepted.
+        min_periods: Periods integrated at least.
+        max_periods: Periods after which ConvergenceError is raised.
+        order: Order of the linearly implicit BDF scheme (1 to 4).
+        initial: "linear" (start on the small-slope RFT periodic motion, :mod:`.linear`, at
+            the last ``order`` steps before phase 0: the transient is then only the
+            difference of the two models) or "rest" (straight tail at rest, as the rig starts).
+        on_step: Progress hook ``on_step(done, planned)`` after every step.
+
+    Returns:
+        The last period.
+
+    Raises:
+        ValueError: Out-of-range options.
+        ModelError: A tail that is not slender (L / a < 10).
+        ConvergenceError: Non-finite values, or not periodic within ``max_periods``.
+    """
+    if int(n_segments) != n_segments or n_segments < 4:
+        raise ValueError(f"n_segments must be an integer >= 4, got {n_segments}")
+    if int(steps_per_period) != steps_per_period or steps_per_period < 8:
+        raise ValueError(f"steps_per_period must be an integer >= 8, got {steps_per_period}")
+    if int(min_periods) != min_periods or min_periods < 2:
+        raise ValueError(f"min_periods must be an integer >= 2, got {min_periods}")
+    if max_periods <= min_periods:
+        raise ValueError(f"max_periods must be > min_periods = {min_periods}, got {max_periods}")
+    if not periodic_tolerance > 0.0:
+        raise ValueError(f"periodic_tolerance must be > 0, got {periodic_tolerance}")
+    if order not in _BDF:
+        raise ValueError(f"order must be 1, 2, 3 or 4, got {order}")
+    if initial not in ("linear", "rest"):
+        raise ValueError(f"initial must be 'linear' or 'rest', got {initial!r}")
+    wire = paper_wire() if wire is None else wire
+    hyd = _hydro(scene, wire, hydrodynamics)
+    fil, act = scene.filament, scene.actuation
+    rod = _Rod(int(n_segments), fil.length_m, fil.stiffness_n_m2)
+    steps = int(steps_per_period)
+    omega = act.angular_frequency_rad_s
+    a0 = act.amplitude_rad
+    dt = TWO_PI / omega / steps
+    n = rod.n
+    # psi at the latest steps, newest first
+    history = _linear_history(scene, rod, dt, order) if initial == "linear" else [np.zeros(n)]
+    thrust = np.empty(steps)
+    shapes = np.empty((steps, n))
+    previous = math.nan
+    change = math.inf
+    period = 0
+    while True:
+        period += 1
+        for k in range(steps):
+            step_index = (period - 1) * steps + k + 1
+            g = a0 * math.sin(omega * dt * step_index)
+            q = min(len(history), order)  # start-up: orders 1, 2, ... up to ``order``
+            alpha = _BDF[q]
+            guess = np.zeros(n)
+            for c, past_psi in zip(_EXTRAPOLATION[q], history, strict=False):
+                guess = guess + c * past_psi
+            t, nrm, joints, mids = rod.geometry(guess)
+            kin = rod.kinematics(nrm)
+            fk = hyd.resistance_times(rod, t, joints, mids, kin)  # f per unit psi_t
+            gmat = rod.torque(joints, mids) @ fk
+            past = np.zeros(n)
+            for c, past_psi in zip(alpha[1:], history, strict=False):
+                past = past + c * past_psi
+            lhs = alpha[0] * gmat / dt + rod.bmat
+            rhs = rod.bvec * g - gmat @ past / dt
+            new = scipy.linalg.solve(lhs, rhs, check_finite=False)
+            rate = (alpha[0] * new + past) / dt
+            force = fk @ rate
+            if not (np.all(np.isfinite(new)) and np.all(np.isfinite(force))):
+                raise ConvergenceError(f"non-finite state at step {step_index}")
+            history = [new, *history[: order - 1]]
+            thrust[k] = rod.ds * float(np.sum(force[0::2]))
+            shapes[k] = new
+            if on_step is not None:
+                on_step(step_index, max(period + 1, min_periods) * steps)
+        mean = float(np.mean(thrust))
+        if period > 1:
+            change = abs(mean - previous) / max(abs(mean), 1e-300)
+            if period >= min_periods and change <= periodic_tolerance:
+                break
+        if period >= max_periods:
+            raise ConvergenceError(
+                f"SBT run not periodic after {period} periods (mean force still changes by "
+                f"{change:.2e} per period)"
+            )
+        previous = mean
+    roll = np.roll(np.arange(steps), 1)  # sample k is phase 2 pi (k + 1) / S
+    thrust = thrust[roll]
+    shapes = shapes[roll]
+    xs = np.empty((steps, n + 1))
+    ys = np.empty((steps, n + 1))
+    for k in range(steps):
+        joints = rod.geometry(shapes[k])[2]
+        xs[k], ys[k] = joints[:, 0], joints[:, 1]
+    return PeriodicSolution(
+        phases_rad=TWO_PI * np.arange(steps) / steps,
+        thrust_n=thrust,
+        s_m=np.linspace(0.0, fil.length_m, n + 1),
+        x_m=xs,
+        y_m=ys,
+        mean_force_n=mean,
+        periods=period,
+        periodic_change=change,
+    )
+
+
+def predict(
+    scene: Scene,
+    on_step: ProgressHook | None = None,
+    wire: Wire | None = None,
+    n_segments: int = DEFAULT_SEGMENTS,
+    steps_per_period: int = DEFAULT_STEPS,
+    error_check: bool = True,
+    n_phases: int | None = None,
+    **solver_options: object,
+) -> Prediction:
+    """METHODS['sbt']: periodic steady state with non-local hydrodynamics and the wall.
+
+    With ``error_check`` (default) two more runs at N / 2 segments (S and S / 2 steps) give the
+    error: the space error of the N-segment mean force by Richardson's rule for second order,
+    ``|F_N - F_N/2| / 3``, the time error ``|F_S - F_S/2| / (2^order - 1)`` and the
+    period-to-period changes; the mean force returned is the Richardson extrapolation
+    ``(4 F_N - F_N/2) / 3``, whose error is smaller than the estimate (the estimate bounds the
+    unextrapolated value; the shapes and instantaneous force are those of the N-segment run).
+    Without ``error_check`` the estimate is the period-to-period change only. It is the error
+    against the converged regularized-Stokeslet model (itself
+    slender-body theory to O((a / L)^2 ln(L / a)) and O((eps / 2h)^2) for the wall), not
+    against RFT. ``calL`` and ``calF`` use the scene's RFT coefficients for the scales, as every
+    other method does, so the numbers compare directly.
+
+    Args:
+        scene: The scene (filament, actuation; its drag sets calL and the calF scale).
+        on_step: Progress hook.
+        wire: Viscosity, diameter and wall (default :func:`paper_wire`).
+        n_segments: Segments of the rod (even, >= 8 with ``error_check``).
+        steps_per_period: BDF steps per period (even, >= 16 with ``error_check``).
+        error_check: Run the half-resolution checks (cost about 40 % more).
+        n_phases: Accepted for symmetry with the other methods (the phases are the steps).
+        **solver_options: Passed to :func:`solve_periodic`.
+
+    Returns:
+        The Prediction (method "sbt").
+    """
+    del n_phases
+    start = time.perf_counter()
+    wire = paper_wire() if wire is None else wire
+    sol = solve_periodic(scene, wire, n_segments, steps_per_period, on_step=on_step,
+                         **solver_options)  # type: ignore[arg-type]
+    mean = sol.mean_force_n
+    ref = max(abs(mean), 1e-300)
+    note = "no resolution check"
+    error = sol.periodic_change
+    if error_check:
+        if n_segments % 2 or steps_per_period % 2 or n_segments < 8 or steps_per_period < 16:
+            raise ValueError(
+                "error_check needs even n_segments >= 8 and steps_per_period >= 16, got "
+                f"{n_segments}, {steps_per_period}"
+            )
+        half = n_segments // 2
+        coarse = solve_periodic(scene, wire, half, steps_per_period, **solver_options)  # type: ignore[arg-type]
+        slow = solve_periodic(scene, wire, half, steps_per_period // 2, **solver_options)  # type: ignore[arg-type]
+        space = abs(mean - coarse.mean_force_n) / 3.0 / ref
+        order = int(solver_options.get("order", DEFAULT_ORDER))  # type: ignore[call-overload]
+        timing = abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref
+        mean = (4.0 * mean - coarse.mean_force_n) / 3.0
+        error = space + timing + sol.periodic_change + coarse.periodic_change
+        note = (
+            f"mean force Richardson-extrapolated in ds from N = {half} (space error "
+            f"{space:.1e} before extrapolation, time error {timing:.1e})"
+        )
+    wall = (
+        "unbounded fluid"
+        if wire.wall_distance_m is None
+        else f"wall at h = {wire.wall_distance_m:g} m"
+    )
+    return Prediction(
+        method="sbt",
+        mean_force_n=mean,
+        dimensionless_length=scene.dimensionless_length,
+        dimensionless_force=scene.dimensionless_force(mean),
+        compute_time_s=time.perf_counter() - start,
+        error_estimate=error,
+        converged=True,
+        message=(
+            f"regularized Stokeslets, a = {wire.radius_m:g} m, {wall}; N = {n_segments}, "
+            f"{steps_per_period} steps per period; periodic after {sol.periods} periods; {note}"
+        ),
+        phases_rad=sol.phases_rad,
+        force_n=sol.thrust_n,
+        s_m=sol.s_m,
+        x_m=sol.x_m,
+        y_m=sol.y_m,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# RFT's own model error: the measured RFT-vs-SBT map (built by bench/rft_vs_sbt.py).
+# --------------------------------------------------------------------------------------------
+
+MAP_FILE = Path(__file__).resolve().parent / "data" / "rft_vs_sbt.json"
+"""The committed RFT-vs-SBT map (``bench/rft_vs_sbt.py`` writes it)."""
+#: Safety factor on look-ups outside the map's range (edge values are used).
+_OUTSIDE_FACTOR = 2.0
+
+
+def rft_drag_for(wire: Wire, length_m: float) -> Drag:
+    """The RFT coefficients the project uses for a wire: near-wall formula, or Cox's in free space.
+
+    Args:
+        wire: Viscosity, diameter and wall.
+        length_m: Tail length L [m].
+
+    Returns:
+        :meth:`Drag.near_wall` with a wall, :meth:`Drag.free_space` without.
+    """
+    if wire.wall_distance_m is None:
+        return Drag.free_space(wire.viscosity_pa_s, wire.diameter_m, length_m)
+    return Drag.near_wall(wire.viscosity_pa_s, wire.diameter_m, wire.wall_distance_m)
+
+
+def map_scene(
+    slenderness: float,
+    length_over_wall: float,
+    dimensionless_length: float,
+    amplitude_rad: float,
+    base: Scene | None = None,
+    viscosity_pa_s: float = PAPER_VISCOSITY_PA_S,
+) -> tuple[Scene, Wire]:
+    """The scene and wire of one map point: the paper's tail (L, A) with a = L / (L/a).
+
+    Args:
+        slenderness: L / a.
+        length_over_wall: L / h (0 for no wall).
+        dimensionless_length: calL (with the RFT coefficients of :func:`rft_drag_for`).
+        amplitude_rad: a0 [rad].
+        base: Filament to use (default: the paper's).
+        viscosity_pa_s: mu [Pa s].
+
+    Returns:
+        (scene with the RFT drag of :func:`rft_drag_for` and omega giving calL, wire).
+    """
+    from robochlam_nodes.ehd.scene import paper_scene
+
+    base = paper_scene() if base is None else base
+    fil = base.filament
+    radius = fil.length_m / float(slenderness)
+    h = None if length_over_wall == 0.0 else fil.length_m / float(length_over_wall)
+    wire = Wire(viscosity_pa_s, 2.0 * radius, h)
+    drag = rft_drag_for(wire, fil.length_m)
+    omega = dimensionless_length**4 * fil.stiffness_n_m2 / (drag.xi_perp_pa_s * fil.length_m**4)
+    scene = Scene(fil, drag, Actuation(amplitude_rad, omega))
+    return scene, wire
+
+
+def measure_rft_errors(
+    slenderness: Sequence[float],
+    length_over_wall: Sequence[float],
+    dimensionless_lengths: Sequence[float],
+    amplitudes_rad: Sequence[float],
+    on_step: ProgressHook | None = None,
+) -> dict[str, Any]:
+    """Measure RFT's model error against SBT on a grid (the map of :func:`rft_model_error`).
+
+    At every point (L/a, L/h, calL, a0) of :func:`map_scene`: the SBT mean force
+    (:func:`predict`, default resolution, Richardson-extrapolated) and the converged nonlinear
+    RFT mean force (:func:`robochlam_nodes.ehd.nonlinear.solve_periodic` at the reference
+    resolution of :func:`robochlam_nodes.ehd.accuracy.reference_resolution`) with the RFT
+    coefficients of :func:`rft_drag_for`.
+
+    Returns:
+        A JSON-ready dict: the grids, ``relative_error`` |RFT - SBT| / |SBT|, ``signed_error``
+        (RFT - SBT) / SBT, ``sbt_error_estimate`` and both mean forces [N], each of shape
+        (len(L/a), len(L/h), len(calL), len(a0)).
+    """
+    from robochlam_nodes.ehd import accuracy, nonlinear
+
+    grids = [[float(v) for v in g] for g in (
+        slenderness, length_over_wall, dimensionless_lengths, amplitudes_rad
+    )]
+    shape = tuple(len(g) for g in grids)
+    signed = np.empty(shape)
+    sbt_err = np.empty(shape)
+    f_sbt = np.empty(shape)
+    f_rft = np.empty(shape)
+    total = int(np.prod(shape))
+    done = 0
+    for idx in np.ndindex(*shape):
+        la, lh, ell, a0 = (grids[k][i] for k, i in enumerate(idx))
+        scene, wire = map_scene(la, lh, ell, a0)
+        pred = predict(scene, wire=wire)
+        n_ref, s_ref = accuracy.reference_resolution(ell)
+        rft = nonlinear.solve_periodic(
+            scene, n_ref, s_ref, periodic_tolerance=1e-6, max_periods=200
+        ).mean_force_n
+        f_sbt[idx], f_rft[idx], sbt_err[idx] = pred.mean_force_n, rft, pred.error_estimate
+        signed[idx] = (rft - pred.mean_force_n) / pred.mean_force_n
+        done += 1
+        if on_step is not None:
+            on_step(done, total)
+    return {
+        "slenderness": grids[0],
+        "length_over_wall": grids[1],
+        "dimensionless_lengths": grids[2],
+        "amplitudes_rad": grids[3],
+        "relative_error": np.abs(signed).tolist(),
+        "signed_error": signed.tolist(),
+        "sbt_error_estimate": sbt_err.tolist(),
+        "sbt_mean_force_n": f_sbt.tolist(),
+        "rft_mean_force_n": f_rft.tolist(),
+        "sbt_resolution": {"n_segments": DEFAULT_SEGMENTS, "steps_per_period": DEFAULT_STEPS,
+                           "order": DEFAULT_ORDER},
+        "rft_coefficients": (
+            "near wall: xi_perp = 4 pi mu / ln(2h/a), xi_par = xi_perp / 2; no wall (L/h = 0): "
+            "Cox 1970"
+        ),
+    }
+
+
+def _bracket(grid: np.ndarray, value: float) -> tuple[int, int, bool]:
+    """Indices of the grid points around ``value`` (the edge one outside), and outside?"""
+    if value <= grid[0]:
+        return 0, 0, bool(value < grid[0])
+    if value >= grid[-1]:
+        return grid.size - 1, grid.size - 1, bool(value > grid[-1])
+    j = int(np.searchsorted(grid, value, side="left"))
+    return (j, j, False) if grid[j] == value else (j - 1, j, False)
+
+
+class RftErrorMap:
+    """The measured RFT-vs-SBT tables and their conservative look-ups.
+
+    A look-up takes the largest value over the (up to 16) grid points around the query in
+    (L/a, L/h, calL, a0); outside the grid the edge values are used, times 2. Without a wall
+    L/h = 0 (the first column of the map).
+    """
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        try:
+            self._grids = [
+                np.asarray(data[k], dtype=float)
+                for k in ("slenderness", "length_over_wall", "dimensionless_lengths",
+                          "amplitudes_rad")
+            ]
+            self._error = np.asarray(data["relative_error"], dtype=float)
+            self._sbt = np.asarray(data["sbt_error_estimate"], dtype=float)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"malformed RFT-vs-SBT map: {exc}") from None
+        shape = tuple(g.size for g in self._grids)
+        if self._error.shape != shape or self._sbt.shape != shape:
+            raise ModelError("malformed RFT-vs-SBT map: table shapes do not match their grids")
+        walls = self._grids[1]
+        if walls.size < 2 or walls[0] != 0.0 or np.any(np.diff(walls) <= 0.0):
+            raise ModelError("malformed RFT-vs-SBT map: L/h must start at 0 (no wall), increasing")
+        for table in (self._error, self._sbt):
+            if not (np.all(np.isfinite(table)) and np.all(table >= 0.0)):
+                raise ModelError("malformed RFT-vs-SBT map: tables must hold finite values >= 0")
+
+    @classmethod
+    def load(cls, path: Path = MAP_FILE) -> RftErrorMap:
+        """Read the committed JSON map."""
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ModelError(f"cannot read the RFT-vs-SBT map {path}: {exc}") from None
+        return cls(data)
+
+    def _lookup(self, table: np.ndarray, scene: Scene, wire: Wire) -> float:
+        length = scene.filament.length_m
+        h = wire.wall_distance_m
+        query = (
+            length / wire.radius_m,
+            0.0 if h is None else length / h,
+            scene.dimensionless_length,
+            scene.actuation.amplitude_rad,
+        )
+        slices = []
+        outside = False
+        for axis, (grid, value) in enumerate(zip(self._grids, query, strict=True)):
+            offset = 0
+            if axis == 1:  # L/h: column 0 is the unbounded fluid, the others have a wall
+                if h is None:
+                    slices.append(slice(0, 1))
+                    continue
+                grid, offset = grid[1:], 1
+            i0, i1, out = _bracket(grid, value)
+            outside = outside or out
+            slices.append(slice(i0 + offset, i1 + offset + 1))
+        value = float(table[tuple(slices)].max())
+        return value * (_OUTSIDE_FACTOR if outside else 1.0)
+
+    def rft_error(self, scene: Scene, wire: Wire) -> float:
+        """Relative error of RFT's mean force against SBT (conservative look-up)."""
+        return self._lookup(self._error, scene, wire)
+
+    def sbt_error(self, scene: Scene, wire: Wire) -> float:
+        """SBT's own error estimate at its default resolution (conservative look-up)."""
+        return self._lookup(self._sbt, scene, wire)
+
+
+_RFT_MAP: RftErrorMap | None = None
+
+
+def _rft_map() -> RftErrorMap:
+    global _RFT_MAP
+    if _RFT_MAP is None:
+        _RFT_MAP = RftErrorMap.load()
+    return _RFT_MAP
+
+
+def rft_model_error(scene: Scene, wire: Wire) -> float:
+    """RFT's own model error: relative error of its mean force against SBT, from the map.
+
+    Measured with the RFT coefficients of :func:`rft_drag_for` (the near-wall formula or Cox's);
+    a scene whose coefficients differ from those (for instance the paper's quoted 6.82 / 3.47 Pa s
+    against the formula's 6.79 / 3.39) is looked up at its own calL, a0, L/a and L/h.
+
+    Args:
+        scene: The scene (calL, a0, L).
+        wire: Viscosity, diameter and wall.
+
+    Returns:
+        The relative error (>= 0).
+
+    Raises:
+        ModelError: If the committed map is missing or malformed.
+    """
+    return _rft_map().rft_error(scene, wire)
+
+
+def expected_error(scene: Scene, wire: Wire) -> float:
+    """SBT's own relative error at its default resolution, from the map (for ``auto``)."""
+    return _rft_map().sbt_error(scene, wire)
