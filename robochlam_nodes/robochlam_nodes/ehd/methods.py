@@ -276,11 +276,11 @@ def _unknown(name: str) -> ModelError:
 
 def _ladder_reason(scene: Scene, wire: Any, name: str) -> str:
     """Why ``auto`` stopped at its rung, as far as RFT's own model error is concerned."""
-    if wire is None:
-        return ""
     _, rft_note = _rft_model_error(scene, wire)
+    if wire is None:
+        return f"; {rft_note}"
     if name == "sbt":
-        return f"; climbed to sbt: RFT misses it, {rft_note}"
+        return f"; climbed to sbt: RFT misses the tolerance, {rft_note}"
     return f"; {rft_note} included"
 
 

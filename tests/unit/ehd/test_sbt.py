@@ -304,3 +304,10 @@ def test_committed_map_covers_the_paper_scene():
     error = sbt.rft_model_error(scene, sbt.paper_wire())
     assert 0.0 < error < 0.5
     assert 0.0 < sbt.expected_error(scene, sbt.paper_wire()) < 0.01
+
+
+def test_auto_without_a_wire_says_rft_model_error_is_not_counted(monkeypatch):
+    monkeypatch.setattr(sbt, "_RFT_MAP", _map(0.5))
+    pred = methods.predict(paper_scene(1.31, 0.1), tolerance=0.05)
+    assert pred.method == "linear"
+    assert "RFT model error not counted (no wire" in pred.message
