@@ -567,10 +567,10 @@ def predict(
     ``(4 F_N - F_N/2) / 3``, whose error is smaller than the estimate (the estimate bounds the
     unextrapolated value; the shapes and instantaneous force are those of the N-segment run).
     Without ``error_check`` the estimate is the period-to-period change only. It is the error
-    against the converged regularized-Stokeslet model (itself
-    slender-body theory to O((a / L)^2 ln(L / a)) and O((eps / 2h)^2) for the wall), not
-    against RFT. ``calL`` and ``calF`` use the scene's RFT coefficients for the scales, as every
-    other method does, so the numbers compare directly.
+    against the converged regularized-Stokeslet model (itself slender-body theory to
+    O((a / L)^2 ln(L / a)), and to O((eps / 2h)^2) for the wall), not against RFT. ``calL``
+    and ``calF`` use the scene's RFT coefficients for the scales, as every other method does,
+    so the numbers compare directly.
 
     Args:
         scene: The scene (filament, actuation; its drag sets calL and the calF scale).
