@@ -100,6 +100,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+from threadpoolctl import threadpool_limits
 
 from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
@@ -474,9 +475,29 @@ def solve_periodic(
         raise ValueError(f"initial must be 'linear' or 'rest', got {initial!r}")
     wire = paper_wire() if wire is None else wire
     hyd = _hydro(scene, wire, hydrodynamics)
+    # The matrices are small (2N <= a few hundred): a threaded BLAS only adds contention
+    # (measured: 11x the CPU time on a loaded 2-core machine).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _integrate(scene, hyd, int(n_segments), int(steps_per_period), order, initial,
+                          periodic_tolerance, min_periods, max_periods, on_step)
+
+
+def _integrate(
+    scene: Scene,
+    hyd: _Hydro,
+    n_segments: int,
+    steps_per_period: int,
+    order: int,
+    initial: str,
+    periodic_tolerance: float,
+    min_periods: int,
+    max_periods: int,
+    on_step: ProgressHook | None,
+) -> PeriodicSolution:
+    """The time loop of :func:`solve_periodic` (arguments already checked)."""
     fil, act = scene.filament, scene.actuation
-    rod = _Rod(int(n_segments), fil.length_m, fil.stiffness_n_m2)
-    steps = int(steps_per_period)
+    rod = _Rod(n_segments, fil.length_m, fil.stiffness_n_m2)
+    steps = steps_per_period
     omega = act.angular_frequency_rad_s
     a0 = act.amplitude_rad
     dt = TWO_PI / omega / steps
