@@ -22,6 +22,10 @@ is one entry; :func:`choose` has no special case by name.
 * ``periodic``: eqs. 5-6, the periodic orbit solved directly by Newton, spectral in time and
   arc length (:mod:`.periodic`); error = the tabulated discretization error of the resolution
   (``accuracy.periodic_resolution``) or the force-form disagreement, whichever is larger.
+* ``sbt``: the rung above RFT, non-local hydrodynamics with the tank's wall (:mod:`.sbt`);
+  error = its own discretization error against converged Stokes flow. Given a ``wire``
+  (viscosity, diameter, wall), the RFT methods add RFT's own model error measured against it
+  (``sbt.rft_model_error``), and ``auto`` climbs to ``sbt`` where RFT then misses the tolerance.
 
 ``auto`` takes the cheapest candidate (measured costs of the accuracy map) whose estimate is
 within the tolerance, else the most accurate one. The estimates come from the measured tables
@@ -38,6 +42,7 @@ floating-point errors, non-finite values) make :func:`predict` fall back to ``li
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -81,13 +86,6 @@ def _model_error(scene: Scene) -> tuple[float, str]:
     return err, ""
 
 
-def _with(prediction: Prediction, **changes: Any) -> Prediction:
-    """A copy of a Prediction with some fields replaced (keeps validation)."""
-    fields = {name: getattr(prediction, name) for name in Prediction.__dataclass_fields__}
-    fields.update(changes)
-    return Prediction(**fields)
-
-
 def _linear_method(
     scene: Scene,
     on_step: ProgressHook | None = None,
@@ -98,7 +96,7 @@ def _linear_method(
     start = time.perf_counter()
     pred = linear.solve(scene, n_points=n_points, n_phases=n_phases, on_step=on_step)
     model, note = _model_error(scene)
-    return _with(
+    return dataclasses.replace(
         pred,
         error_estimate=model + pred.error_estimate,
         message=pred.message + note,
@@ -125,7 +123,7 @@ def _linear_fd_method(
         on_step=on_step,
     )
     model, note = _model_error(scene)
-    return _with(
+    return dataclasses.replace(
         pred,
         error_estimate=model + pred.error_estimate,
         message=pred.message + note,
@@ -331,6 +329,10 @@ class Method:
         estimate: ``estimate(scene, tolerance) -> Candidate | None`` for ``auto`` (None, or
             an estimator returning None: ``auto`` never picks it).
         takes_tolerance: ``predict`` passes its ``tolerance`` to the method (resolution choice).
+        local_drag: Resistive-force theory (local drag): when the wire is known, RFT's own
+            model error (measured against non-local hydrodynamics) is added to its estimates.
+        takes_wire: The method needs the wire (radius, wall): it and its estimator receive it
+            (``estimate(scene, tolerance, wire)``, wire possibly None).
     """
 
     function: Callable[..., Prediction]
@@ -339,6 +341,8 @@ class Method:
     may_fail: bool = False
     estimate: Estimator | None = None
     takes_tolerance: bool = False
+    local_drag: bool = True
+    takes_wire: bool = False
 
     def __call__(
         self, scene: Scene, on_step: ProgressHook | None = None, **options: Any
@@ -389,6 +393,22 @@ def _estimate_periodic(scene: Scene, tolerance: float) -> Candidate | None:
     return Candidate(options, float(err), float(cost))
 
 
+def _sbt_method(scene: Scene, on_step: ProgressHook | None = None, **options: Any) -> Prediction:
+    """METHODS['sbt']: non-local hydrodynamics with the wall (:func:`.sbt.predict`)."""
+    from robochlam_nodes.ehd import sbt
+
+    return sbt.predict(scene, on_step=on_step, **options)
+
+
+def _estimate_sbt(scene: Scene, tolerance: float, wire: Any) -> Candidate | None:
+    """``sbt`` is offered only with a wire; its cost is the measured one of the paper scene."""
+    if wire is None:
+        return None
+    from robochlam_nodes.ehd import sbt
+
+    return Candidate({"wire": wire}, float(sbt.expected_error(scene, wire)), sbt.TYPICAL_COST_S)
+
+
 METHODS: dict[str, Method | Callable[..., Prediction]] = {
     "linear": Method(_linear_method, estimate=_estimate_linear),
     "linear-fd": Method(_linear_fd_method, steps_in_time=True, may_fail=True),
@@ -401,6 +421,14 @@ METHODS: dict[str, Method | Callable[..., Prediction]] = {
     ),
     "periodic": Method(
         _periodic_method, may_fail=True, estimate=_estimate_periodic, takes_tolerance=True
+    ),
+    "sbt": Method(
+        _sbt_method,
+        steps_in_time=True,
+        may_fail=True,
+        estimate=_estimate_sbt,
+        local_drag=False,
+        takes_wire=True,
     ),
 }
 """Registered methods. An entry is a :class:`Method`; a bare function
@@ -421,6 +449,20 @@ def entry(name: str) -> Method:
     return value if isinstance(value, Method) else Method(value)
 
 
+def _rft_model_error(scene: Scene, wire: Any) -> tuple[float, str]:
+    """RFT's own model error (measured against ``sbt``) for a scene with a known wire.
+
+    Returns (relative error, note). Without a wire (viscosity, diameter, wall) RFT's error
+    cannot be looked up and is not counted (0, with a note saying so).
+    """
+    if wire is None:
+        return 0.0, "RFT model error not counted (no wire: give viscosity and diameter)"
+    from robochlam_nodes.ehd import sbt
+
+    err = float(sbt.rft_model_error(scene, wire))
+    return err, f"RFT model error {err:.1e} (RFT-vs-SBT map)"
+
+
 def method_names() -> list[str]:
     """Names accepted by :func:`predict`: ``auto`` and the registered methods."""
     return ["auto", *METHODS]
@@ -432,15 +474,32 @@ def _unknown(name: str) -> ModelError:
     )
 
 
-def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dict[str, Any], float]:
+def _ladder_reason(scene: Scene, wire: Any, name: str) -> str:
+    """Why ``auto`` stopped at its rung, as far as RFT's own model error is concerned."""
+    _, rft_note = _rft_model_error(scene, wire)
+    if wire is None:
+        return f"; {rft_note}"
+    if name == "sbt":
+        return f"; climbed to sbt: RFT misses the tolerance, {rft_note}"
+    return f"; {rft_note} included"
+
+
+def choose(
+    scene: Scene, tolerance: float = DEFAULT_TOLERANCE, wire: Any = None
+) -> tuple[str, dict[str, Any], float]:
     """The ``auto`` choice: cheapest registered method whose estimated error is within tolerance.
 
     Every entry with an ``estimate`` and whose ``needs`` the scene provides is asked for a
-    :class:`Candidate`; the cheapest within ``tolerance`` wins (ties: registration order).
+    :class:`Candidate`; the cheapest within ``tolerance`` wins (ties: registration order). With
+    a ``wire``, RFT's own model error is added to the local-drag methods' estimates, so
+    ``auto`` climbs to the non-local rung only where RFT misses the tolerance.
 
     Args:
         scene: The scene (a0 and calL matter).
         tolerance: Requested relative error of the mean force (> 0).
+        wire: Optional :class:`~robochlam_nodes.ehd.sbt.Wire` (viscosity, diameter, wall): with
+            it, RFT's own model error (the RFT-vs-SBT map) is added to the estimates of the RFT
+            methods, and ``sbt`` is chosen when they then miss the tolerance.
 
     Returns:
         (method name, options for it, estimated relative error). When no method reaches the
@@ -450,14 +509,21 @@ def choose(scene: Scene, tolerance: float = DEFAULT_TOLERANCE) -> tuple[str, dic
         ModelError: If the accuracy map is unavailable.
     """
     tol = _check_tolerance(tolerance)
+    rft_err, _ = _rft_model_error(scene, wire)
     candidates: list[tuple[str, Candidate]] = []
     for name in METHODS:
         method = entry(name)
         if method.estimate is None or method.missing(scene):
             continue
-        cand = method.estimate(scene, tol)
-        if cand is not None:
-            candidates.append((name, cand))
+        if method.takes_wire:
+            cand = method.estimate(scene, tol, wire)  # type: ignore[call-arg]
+        else:
+            cand = method.estimate(scene, tol)
+        if cand is None:
+            continue
+        if method.local_drag and rft_err:
+            cand = dataclasses.replace(cand, error=cand.error + rft_err)
+        candidates.append((name, cand))
     if not candidates:
         raise ModelError("no registered method offers an error estimate for this scene")
     within = [(c.cost_s, i) for i, (_, c) in enumerate(candidates) if c.error <= tol]
@@ -491,7 +557,9 @@ def predict(
             also passed to ``nonlinear`` to choose its resolution.
         on_step: Optional progress hook ``on_step(done, total)``.
         **options: Method options (e.g. ``n_points``, ``steps_per_period``, ``scheme``);
-            with ``auto`` only ``n_phases`` is accepted.
+            with ``auto`` only ``n_phases`` and ``wire`` are accepted. ``wire`` (a
+            :class:`~robochlam_nodes.ehd.sbt.Wire`) is the geometry of ``sbt``; given to an RFT
+            method or ``auto``, RFT's own model error is added to the estimate.
 
     Returns:
         The prediction. If a time-stepping method fails it is the ``linear`` prediction with
@@ -504,23 +572,27 @@ def predict(
     tol = _check_tolerance(tolerance)
     start = time.perf_counter()
     note = ""
+    wire = options.pop("wire", None)
     if method == "auto":
         extra = set(options) - {"n_phases"}
         if extra:
             raise ModelError(
                 f"options {sorted(extra)} are not accepted with method 'auto'; name a method"
             )
-        name, chosen, estimate = choose(scene, tol)
+        name, chosen, estimate = choose(scene, tol, wire)
         options = {**chosen, **options}
         note = (
             f"auto: {name} (estimated error {estimate:.2e}"
-            f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}); "
+            f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}"
+            f"{_ladder_reason(scene, wire, name)}); "
         )
     else:
         name = method
         if entry(name).takes_tolerance:
             options.setdefault("tolerance", tol)
     chosen_method = entry(name)
+    if chosen_method.takes_wire and wire is not None:
+        options.setdefault("wire", wire)
     missing = chosen_method.missing(scene)
     if missing:
         raise ModelError(f"method {name!r} needs {', '.join(missing)}, which the scene lacks")
@@ -530,14 +602,21 @@ def predict(
         if not chosen_method.may_fail:
             raise
         fallback = entry("linear")(scene)
-        return _with(
+        return dataclasses.replace(
             fallback,
             converged=False,
             message=f"{note}{name} failed ({exc}); fell back to linear: {fallback.message}",
             compute_time_s=time.perf_counter() - start,
         )
+    if wire is not None and chosen_method.local_drag:
+        rft_err, rft_note = _rft_model_error(scene, wire)
+        pred = dataclasses.replace(
+            pred,
+            error_estimate=pred.error_estimate + rft_err,
+            message=pred.message if note else f"{pred.message}; {rft_note} included",
+        )
     if note:
-        pred = _with(
+        pred = dataclasses.replace(
             pred, message=note + pred.message, compute_time_s=time.perf_counter() - start
         )
     return pred

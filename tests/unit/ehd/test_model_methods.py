@@ -52,13 +52,13 @@ def test_unknown_method_names_registered_ones():
         methods.predict(paper_scene(), method="spectral")
     assert str(info.value) == (
         "unknown method 'spectral'; registered methods are: auto, linear, linear-fd, nonlinear, "
-        "periodic"
+        "periodic, sbt"
     )
 
 
-def test_method_table_holds_the_four_methods():
-    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear", "periodic"]
-    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear", "periodic"]
+def test_method_table_holds_the_five_methods():
+    assert list(methods.METHODS) == ["linear", "linear-fd", "nonlinear", "periodic", "sbt"]
+    assert methods.method_names() == ["auto", "linear", "linear-fd", "nonlinear", "periodic", "sbt"]
 
 
 def test_auto_picks_linear_when_its_measured_error_is_within_tolerance(monkeypatch):
