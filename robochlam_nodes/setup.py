@@ -15,7 +15,7 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*")),
     ],
-    package_data={PACKAGE: ["ehd/data/*.json"]},
+    package_data={PACKAGE: ["ehd/data/*.json", "view/static/*"]},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="robochlam",

@@ -25,6 +25,7 @@ COMMANDS = {
     "track": "offline tail tracking of a video file or bag",
     "sweep": "the paper's experiment: a frequency sweep with tare, settle, average",
     "bench": "the benchmarks under bench/",
+    "view": "see the rig live: Foxglove WebSocket bridge and dashboard page",
 }
 
 

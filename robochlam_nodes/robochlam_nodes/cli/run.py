@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from robochlam_nodes.cli import view
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment
@@ -53,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
     )
     parser.add_argument("--quiet", action="store_true", help="no live terminal view")
+    parser.add_argument("--view", action="store_true",
+                        help="also start the Foxglove bridge and the dashboard (robochlam view)")
+    view.add_view_arguments(parser)
 
 
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
@@ -149,6 +153,9 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
         from robochlam_nodes.nodes.recorder_node import recorder_factory
 
         node_types.insert(0, recorder_factory(bag_path=args.record))
+    if args.view:
+        view.warn_if_wide(args)
+        node_types.append(view.view_factory(args))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
@@ -173,6 +180,10 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         recorder = ["-p", f"bag_path:={args.record.resolve()}"]
         children += start_node_processes([RECORDER], [*ros_args, *recorder], env=env)
     children += start_node_processes(modules, ros_args, env=env)
+    if args.view:
+        view.warn_if_wide(args)
+        children += start_node_processes([view.VIEW], [*ros_args, *view.view_ros_arguments(args)],
+                                         env=view.view_environment(args, env))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):
