@@ -5,8 +5,9 @@ One process, three parts:
 * the Foxglove WebSocket server (``view_host:view_port``, loopback by default): every topic of
   the graph, found with ``get_topic_names_and_types()`` and re-scanned every ``scan_period_s``
   so that new topics appear, is advertised with its ros2msg schema; a topic is subscribed from
-  DDS raw (``raw=True``) only while a Foxglove client or the dashboard wants it, and its CDR
-  bytes are forwarded as they are. The control services (``services``: start, stop, emergency
+  DDS raw (``raw=True``) only while a Foxglove client or the dashboard wants it, its messages
+  taken in batches every ``intake_period_s`` (no executor callback per sample), and its CDR
+  bytes forwarded as they are. The control services (``services``: start, stop, emergency
   stop, set actuation, tare, each only while it exists in the graph) are callable from
   Foxglove's Service Call panel, on a loopback binding only (the protocol has no
   authentication);
@@ -92,6 +93,10 @@ SHAPES = ("tail/shape/measured", "tail/shape/predicted")
 _MALFORMED = (ValueError, IndexError, KeyError, TypeError, AttributeError, struct.error,
               UnicodeDecodeError, DecodeError, CalibrationError, BagError)
 _SERVICE_TIMEOUT_S = 15.0
+#: History depth of the intake subscriptions by relative topic (others: 20), for one drain.
+_DEPTHS = {"thrust/measured": 500, "strain_gauge/reading": 500, IMAGE: 2}
+# Most messages taken from one subscription per drain (a live publisher cannot hold it).
+_DRAIN_LIMIT = 2000
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,6 +128,10 @@ class ViewParams:
         default=15.0, metadata=param("most JPEG frames per second made [Hz]", 0.1, 60.0)
     )
     jpeg_quality: int = field(default=80, metadata=param("JPEG quality", 1, 100))
+    intake_period_s: float = field(
+        default=0.02, metadata=param("period of the batch take of subscribed messages [s]",
+                                     0.005, 1.0, read_only=True)
+    )
     page_frame_rate_hz: float = field(
         default=10.0, metadata=param("most frames per second sent to a page [Hz]", 0.1, 60.0,
                                      read_only=True)
@@ -136,7 +145,8 @@ class ViewParams:
     def __post_init__(self) -> None:
         if not self.view_host.strip():
             raise ValueError("view_host must be an address, got an empty string")
-        for name in ("scan_period_s", "compressed_rate_hz", "page_frame_rate_hz"):
+        for name in ("scan_period_s", "compressed_rate_hz", "page_frame_rate_hz",
+                     "intake_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value}")
@@ -166,8 +176,11 @@ class ViewBridgeNode(Node):
         self._service_types: dict[str, str] = {}
         self._calibration: TailCalibration | None = None
         self._last_frame_s = -math.inf
-        self._lock = threading.Lock()
         self.counts: dict[str, int] = {}
+        # Raw subscriptions live on a node no executor spins: a timer takes their messages in
+        # batches (``_drain``), far cheaper than one executor callback per 1 kHz sample.
+        self._intake = Node("view_bridge_intake", namespace=NAMESPACE, context=self.context,
+                            start_parameter_services=False)
         self.foxglove = FoxgloveBridge(FoxgloveConfig(
             host=p.view_host, port=p.view_port, backlog=p.foxglove_backlog,
             services=is_loopback(p.view_host),
@@ -206,6 +219,7 @@ class ViewBridgeNode(Node):
         self._scan()
         self._scan_timer = self.create_timer(p.scan_period_s, self._scan)
         self.create_timer(0.1, self._sync_subscriptions)
+        self.create_timer(p.intake_period_s, self._drain)
 
     # -- names ----------------------------------------------------------------------------------
 
@@ -297,17 +311,36 @@ class ViewBridgeNode(Node):
         wanted = {t for t in self.wanted_topics() if t in self._topic_types}
         for topic in list(self._subscriptions_by_topic):
             if topic not in wanted:
-                self.destroy_subscription(self._subscriptions_by_topic.pop(topic))
+                self._intake.destroy_subscription(self._subscriptions_by_topic.pop(topic))
         for topic in wanted - set(self._subscriptions_by_topic):
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if not offered:
                 continue  # no publisher yet: the QoS to match is not known
-            depth = 200 if topic == self._full("thrust/measured") else 10
-            qos: QoSProfile = subscription_qos(offered, depth)
-            self._subscriptions_by_topic[topic] = self.create_subscription(
-                message_class(self._topic_types[topic]), topic,
-                functools.partial(self._on_raw, topic), qos, raw=True,
+            qos: QoSProfile = subscription_qos(offered, _DEPTHS.get(topic.rsplit(
+                self._ns + "/", 1)[-1], 20))
+            self._subscriptions_by_topic[topic] = self._intake.create_subscription(
+                message_class(self._topic_types[topic]), topic, _never_called, qos, raw=True,
             )
+
+    def _drain(self) -> None:
+        """Take every waiting message of every subscription (the intake node is not spun)."""
+        image = self._full(IMAGE)
+        for topic, sub in list(self._subscriptions_by_topic.items()):
+            newest: tuple[bytes, dict[str, int]] | None = None
+            for _ in range(_DRAIN_LIMIT):
+                with sub.handle:
+                    item = sub.handle.take_message(sub.msg_type, sub.raw)
+                if item is None:
+                    break
+                raw, info = item
+                if topic == image:
+                    # Frames: all go to Foxglove, only the newest is compressed and shown.
+                    self.foxglove.log(topic, raw, _received_ns(info))
+                    newest = item
+                else:
+                    self._on_raw(topic, raw, info)
+            if newest is not None:
+                self._handle(topic, newest[0])
 
     @property
     def subscribed_topics(self) -> list[str]:
@@ -317,11 +350,11 @@ class ViewBridgeNode(Node):
     # -- messages -------------------------------------------------------------------------------
 
     def _on_raw(self, topic: str, raw: bytes, info: dict[str, int] | None = None) -> None:
-        stamp = int(info.get("received_timestamp", 0)) if info else 0
-        if stamp <= 0:
-            stamp = time.time_ns()
+        self.foxglove.log(topic, raw, _received_ns(info))
+        self._handle(topic, raw)
+
+    def _handle(self, topic: str, raw: bytes) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        self.foxglove.log(topic, raw, stamp)
         handler = self._handlers.get(topic)
         if handler is None:
             return
@@ -435,7 +468,7 @@ class ViewBridgeNode(Node):
             kind = fields[key]
             if kind == "boolean":
                 setattr(request, key, bool(value))
-            elif kind.startswith("float"):
+            elif kind in ("double", "float"):
                 number = float(value)
                 if not math.isfinite(number):
                     raise ValueError(f"{control}: {key} must be finite, got {value!r}")
@@ -462,10 +495,21 @@ class ViewBridgeNode(Node):
         )
 
     def destroy_node(self) -> None:
-        """Stop both servers, then destroy the node."""
+        """Stop both servers, then destroy the nodes."""
         self.web.stop()
         self.foxglove.stop()
+        self._intake.destroy_node()
         super().destroy_node()
+
+
+def _never_called(_msg: bytes) -> None:
+    """Callback of the intake subscriptions (their node is never spun)."""
+
+
+def _received_ns(info: dict[str, int] | None) -> int:
+    """The middleware's reception stamp [ns] of a sample, else the system clock now."""
+    stamp = int(info.get("received_timestamp", 0)) if info else 0
+    return stamp if stamp > 0 else time.time_ns()
 
 
 #: The node class of this module (``robochlam run --view`` starts it).
