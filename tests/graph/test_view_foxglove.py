@@ -13,6 +13,7 @@ from view_harness import ROBOCHLAM, view_ports
 from robochlam_nodes.bags.messages import deserialize, make, serialize, stamp_seconds
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.view.derive import LINE_STRIP
+from robochlam_nodes.view.layout import build_layout, layout_topics
 from robochlam_nodes.view.schemas import message_definition, service_definition
 from ros_harness import ProcessPool
 
@@ -44,6 +45,8 @@ def test_thrust_and_compressed_frames_decode_from_the_bridge(graph):
     _, url = graph
     with FoxgloveClient(url) as client:
         client.wait_for_channels([THRUST, COMPRESSED], 90)
+        # every topic of the committed Foxglove layout is there
+        client.wait_for_channels(sorted(layout_topics(build_layout())), 30)
         assert client.server_info["capabilities"] == ["services"]
         thrust = client.channels[THRUST]
         assert thrust["schemaName"] == "geometry_msgs/msg/WrenchStamped"
