@@ -39,6 +39,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.serde import SerdeError
 from sensor_msgs.msg import CompressedImage
 from visualization_msgs.msg import Marker
 
@@ -91,7 +92,7 @@ MARKERS = "tail/markers"
 SHAPES = ("tail/shape/measured", "tail/shape/predicted")
 # Raised by rosbags' generated CDR readers and our field access on a malformed message.
 _MALFORMED = (ValueError, IndexError, KeyError, TypeError, AttributeError, struct.error,
-              UnicodeDecodeError, DecodeError, CalibrationError, BagError)
+              UnicodeDecodeError, SerdeError, DecodeError, CalibrationError, BagError)
 _SERVICE_TIMEOUT_S = 15.0
 #: History depth of the intake subscriptions by relative topic (others: 20), for one drain.
 _DEPTHS = {"thrust/measured": 500, "strain_gauge/reading": 500, IMAGE: 2}

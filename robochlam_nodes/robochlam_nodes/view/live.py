@@ -321,6 +321,10 @@ class LiveState:
                            "frames_skipped": cursor.frames_skipped},
             }
 
+    def snapshot(self) -> dict[str, Any]:
+        """The whole current state as one update (the last window of thrust included)."""
+        return self.update_for(Cursor())
+
     def frame_for(self, cursor: Cursor) -> Frame | None:
         """The latest frame if this client has not had it (frames it missed count as skipped)."""
         with self._lock:

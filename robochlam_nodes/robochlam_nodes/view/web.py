@@ -225,7 +225,7 @@ class DashboardServer:
         if url.path.startswith("/static/"):
             return self._file(url.path.removeprefix("/static/"))
         if url.path == "/api/state":
-            return _json(200, self.state.update_for(Cursor()))
+            return _json(200, self.state.snapshot())
         if url.path == "/api/clients":
             return _json(200, {"clients": self.clients()})
         if url.path == "/api/theory":
