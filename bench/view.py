@@ -11,7 +11,9 @@ stream rates once a second), then runs phases of ``--phase-s`` seconds each:
    WebSocket client reading the page's stream stands in, and the table says so);
 5. ``stalled Foxglove client``: a client subscribed to the raw 720x480 camera stream that
    stops reading: the bridge's resident memory must stay bounded (its per-client backlog drops
-   the oldest messages).
+   the oldest messages);
+6. ``graph only, again``: the view stopped, to show how much the rates move with the machine's
+   load alone.
 
 Per phase: the bridge process's CPU (utime + stime from /proc over the phase, % of one core),
 its peak resident memory, the CPU of the graph's node processes, the graph's stream rates (the
@@ -307,10 +309,16 @@ def run(phase_s: float, tmp: Path) -> dict:
         phases.append(phase)
         stalled.done.set()
         stalled.join(10)
+        codes_view = _stop(view)
+        view = None
+        time.sleep(2.0)
+        phases.append(_measure("graph only, again (view stopped)", phase_s, graph, log, None))
     finally:
         codes = {}
         if view is not None:
             codes["view"] = _stop(view)
+        elif "codes_view" in locals():
+            codes["view"] = codes_view
         codes["graph"] = _stop(graph)
     return {
         "phase_s": phase_s,
@@ -377,7 +385,9 @@ def write(result: dict) -> None:
         rss = f"{p['view_rss_mb_peak']:.0f}" if "view_rss_mb_peak" in p else "-"
         rates = " | ".join(f"{p['rates_hz'].get(s, float('nan')):.1f}" for s in STREAMS)
         lines.append(f"| {p['phase']} | {cpu} | {rss} | {p['graph_cpu_percent']:.0f} | {rates} |")
-    lines += ["", "Rates are the monitor's (median of its one-second lines in the phase); "
+    lines += ["", "Rates are the monitor's (median of its one-second lines in the phase; the "
+              "monitor is a Python node of the graph, so on a loaded machine its counts drop "
+              "with the load, whatever the view does: compare the two graph-only phases); "
               f"without the view: {', '.join(f'{k} {v:.1f} Hz' for k, v in base.items())}."]
     for p in phases:
         if "client_messages_per_s" in p:
@@ -392,7 +402,8 @@ def write(result: dict) -> None:
                       f" at the start of the phase, {p['view_rss_mb_peak']:.0f} MB at most, "
                       f"{p['view_rss_mb_end']:.0f} MB at the end, while the camera offered about "
                       f"{30 * 0.35 * result['phase_s']:.0f} MB (mono8 720x480 at 30 fps): the "
-                      "per-client backlog (256 messages) drops the oldest, memory stays bounded."]
+                      "per-client backlog of 256 messages (256 x 0.35 MB = 88 MB of frames) fills "
+                      "and then drops the oldest, so memory stays bounded."]
     lines += ["", f"Exit codes at the stop: {result['exit_codes']} (0: clean).", ""]
     (RESULTS / "view.md").write_text("\n".join(lines))
     _plot(result)
