@@ -400,10 +400,9 @@ def write(result: dict) -> None:
         if p["phase"].startswith("stalled"):
             lines += ["", f"Stalled client: bridge resident memory {p['view_rss_mb_start']:.0f} MB"
                       f" at the start of the phase, {p['view_rss_mb_peak']:.0f} MB at most, "
-                      f"{p['view_rss_mb_end']:.0f} MB at the end, while the camera offered about "
-                      f"{30 * 0.35 * result['phase_s']:.0f} MB (mono8 720x480 at 30 fps): the "
-                      "per-client backlog of 256 messages (256 x 0.35 MB = 88 MB of frames) fills "
-                      "and then drops the oldest, so memory stays bounded."]
+                      f"{p['view_rss_mb_end']:.0f} MB at the end: the client's backlog of 256 "
+                      "messages (256 raw 720x480 mono8 frames are 88 MB) fills, then the oldest "
+                      "are dropped and memory grows no further."]
     lines += ["", f"Exit codes at the stop: {result['exit_codes']} (0: clean).", ""]
     (RESULTS / "view.md").write_text("\n".join(lines))
     _plot(result)
@@ -443,7 +442,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--phase-s", type=float, default=20.0, help="seconds per phase")
     parser.add_argument("--quick", action="store_true", help="6 s phases (a smoke run)")
+    parser.add_argument("--report-only", action="store_true",
+                        help="rewrite view.md and view.png from view.json, measuring nothing")
     args = parser.parse_args(argv)
+    if args.report_only:
+        write(json.loads((RESULTS / "view.json").read_text()))
+        return 0
     phase_s = 6.0 if args.quick else args.phase_s
     with tempfile.TemporaryDirectory(prefix="robochlam-bench-view-") as tmp:
         result = run(phase_s, Path(tmp))
