@@ -45,9 +45,9 @@ def test_dashboard_shows_the_live_graph_and_its_controls_change_the_actuation(pr
         # the camera frame updates, with both centrelines over it
         seq = browser.wait_for(FRAME, 60, "a first camera frame")
         browser.wait_for(f"{FRAME} > {seq}", 30, "a newer camera frame")
-        browser.wait_for("view.latest.shapes.measured && view.latest.shapes.measured.pixels"
-                         " && view.latest.shapes.predicted.pixels.length > 2", 60,
-                         "measured and predicted centrelines in pixels")
+        browser.wait_for("view.frameShapes.measured && view.frameShapes.measured.pixels"
+                         " && view.frameShapes.predicted.pixels.length > 2", 60,
+                         "measured and predicted centrelines of a frame's time, in pixels")
         # the live Fig. 2: a settled period mean over the theory curves
         browser.wait_for("view.latest.points.length > 0 && Object.keys(view.theory).length > 0",
                          120, "a period mean and the theory curves")

@@ -22,6 +22,8 @@ from robochlam_nodes.bags.messages import stamp_seconds as _stamp
 
 #: Levels of diagnostic_msgs/DiagnosticStatus, by value.
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+#: Shapes kept per kind for :meth:`LiveState.shapes_near` (3 s at 30 frames/s).
+SHAPE_HISTORY = 90
 #: States of robochlam_msgs/Actuation, by value.
 ACTUATION_STATES = {0: "idle", 1: "ramping", 2: "running", 3: "stopping"}
 
@@ -143,6 +145,8 @@ class LiveState:
         self._frame: Frame | None = None
         self._frame_seq = 0
         self._shapes: dict[str, dict[str, Any]] = {}
+        # Recent shapes by kind, to draw over a frame the ones of its own time.
+        self._shape_history: dict[str, deque[dict[str, Any]]] = {}
         self._calibration: dict[str, Any] | None = None
         self._actuation: dict[str, Any] | None = None
         self._prediction: dict[str, Any] | None = None
@@ -175,7 +179,23 @@ class LiveState:
                   valid: bool) -> None:
         """The latest shape of a kind ("measured"/"predicted") in image pixels, or None."""
         with self._lock:
-            self._shapes[which] = {"stamp": stamp_s, "valid": valid, "pixels": pixels}
+            entry = {"stamp": stamp_s, "valid": valid, "pixels": pixels}
+            self._shapes[which] = entry
+            self._shape_history.setdefault(which, deque(maxlen=SHAPE_HISTORY)).append(entry)
+
+    def shapes_near(self, stamp_s: float, max_gap_s: float = 0.1) -> dict[str, dict[str, Any]]:
+        """Per kind, the recent shape stamped closest to ``stamp_s`` [s] (within ``max_gap_s``).
+
+        The measured shape of a frame carries the frame's own stamp; the predicted one is the
+        model's at the nearest actuation stamp. Kinds with no shape that close are left out.
+        """
+        with self._lock:
+            out = {}
+            for which, history in self._shape_history.items():
+                best = min(history, key=lambda e: abs(e["stamp"] - stamp_s), default=None)
+                if best is not None and abs(best["stamp"] - stamp_s) <= max_gap_s:
+                    out[which] = best
+            return out
 
     def set_calibration(self, calibration: dict[str, Any]) -> None:
         """The tail calibration (the four DESIGN.md keys)."""

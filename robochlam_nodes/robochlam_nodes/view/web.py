@@ -5,7 +5,8 @@ One port serves the page (``/``, its script and style from ``static/``, no CDN, 
 ``/api/clients`` (per-client counters) and the WebSocket ``/ws`` the page keeps open. Every
 ``update_period_s`` each client gets one JSON update (thrust since its cursor, the latest state)
 and, at most ``frame_rate_hz`` times a second, the latest camera frame as a binary message
-(4-byte little-endian header length, a JSON header, the JPEG bytes).
+(4-byte little-endian header length, a JSON header with the shapes of the frame's own time,
+the JPEG bytes).
 
 Bounded per client: a client's sender waits on the socket (``websockets`` applies back-pressure
 above ``write_limit`` buffered bytes), and what it missed meanwhile is summed up in its next
@@ -300,7 +301,9 @@ class DashboardServer:
                 if now >= next_frame:
                     frame = self.state.frame_for(client.cursor)
                     if frame is not None:
-                        head = json.dumps({"seq": frame.seq, "stamp": frame.stamp_s}).encode()
+                        head = json.dumps({"seq": frame.seq, "stamp": frame.stamp_s,
+                                           "shapes": self.state.shapes_near(frame.stamp_s)}
+                                          ).encode()
                         await client.connection.send(
                             struct.pack("<I", len(head)) + head + frame.jpeg
                         )

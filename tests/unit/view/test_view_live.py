@@ -103,3 +103,15 @@ def test_worst_diagnostics_come_first_and_old_entries_expire():
     assert names == ["b", "c", "d"]
     assert [d["name"] for d in state.worst_diagnostics(now_s=140.0)] == ["d"]
     assert state.worst_diagnostics(now_s=140.0)[0]["level_name"] == "WARN"
+
+
+def test_a_frame_gets_the_shapes_of_its_own_time():
+    state = LiveState()
+    for k in range(10):
+        state.set_shape("measured", 5.0 + k / 30, [[float(k), 0.0]], True)
+        state.set_shape("predicted", 5.0 + k / 100, [[float(k), 1.0]], True)
+    near = state.shapes_near(5.0 + 4 / 30)
+    assert near["measured"]["pixels"] == [[4.0, 0.0]]
+    assert near["predicted"]["stamp"] == pytest.approx(5.09)  # the newest is the closest
+    assert "predicted" not in state.shapes_near(5.3)  # none within 0.1 s
+    assert state.shapes_near(99.0) == {}

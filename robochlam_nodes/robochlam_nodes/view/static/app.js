@@ -79,7 +79,7 @@ function onFrame(buffer) {
   const blob = new Blob([new Uint8Array(buffer, 4 + n)], { type: "image/jpeg" });
   createImageBitmap(blob).then((bitmap) => {
     if (view.frame) view.frame.close();
-    view.frame = bitmap; view.frameSeq = head.seq;
+    view.frame = bitmap; view.frameSeq = head.seq; view.frameShapes = head.shapes || {};
     const info = $("frame-info");
     info.dataset.seq = String(head.seq);
     info.textContent = `frame ${head.seq}, t = ${head.stamp.toFixed(3)} s, ${bitmap.width}x${bitmap.height}`;
@@ -209,12 +209,13 @@ function axes(ctx, box, xr, yr, xlabel, ylabel, xfmt, yfmt) {
   ctx.textBaseline = "top"; ctx.fillText(ylabel, 0, 0); ctx.restore();
 }
 
-function line(ctx, box, xr, yr, xs, ys, color, width) {
+function line(ctx, box, xr, yr, xs, ys, color, width, gap) {
+  // gap: a step in x larger than this starts a new stroke (missing samples are not bridged).
   ctx.strokeStyle = color; ctx.lineWidth = width || 1.5; ctx.beginPath();
   for (let i = 0; i < xs.length; i++) {
     const px = box.x + (xs[i] - xr[0]) / (xr[1] - xr[0]) * box.w;
     const py = box.y + box.h - (ys[i] - yr[0]) / (yr[1] - yr[0]) * box.h;
-    if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py);
+    if (i === 0 || (gap && xs[i] - xs[i - 1] > gap)) ctx.moveTo(px, py); else ctx.lineTo(px, py);
   }
   ctx.stroke();
 }
@@ -233,8 +234,8 @@ function drawThrust() {
   axes(ctx, box, xr, yr, "time [s] (header stamps, 0 = newest sample)", "thrust [mN]",
     (x) => (x - tEnd).toFixed(0), (y) => y.toPrecision(3));
   ctx.save(); ctx.beginPath(); ctx.rect(box.x, box.y, box.w, box.h); ctx.clip();
-  line(ctx, box, xr, yr, view.measured.t, view.measured.f.map((f) => f * 1e3), COLORS.measured, 1.2);
-  line(ctx, box, xr, yr, view.predicted.t, view.predicted.f.map((f) => f * 1e3), COLORS.predicted, 2);
+  line(ctx, box, xr, yr, view.measured.t, view.measured.f.map((f) => f * 1e3), COLORS.measured, 1.2, 0.5);
+  line(ctx, box, xr, yr, view.predicted.t, view.predicted.f.map((f) => f * 1e3), COLORS.predicted, 2, 0.5);
   ctx.restore();
 }
 
@@ -248,7 +249,8 @@ function drawCamera() {
   const s = Math.min(w / view.frame.width, h / view.frame.height);
   const ox = (w - view.frame.width * s) / 2, oy = (h - view.frame.height * s) / 2;
   ctx.drawImage(view.frame, ox, oy, view.frame.width * s, view.frame.height * s);
-  const shapes = (view.latest && view.latest.shapes) || {};
+  // The centrelines of the frame's own time (the latest ones may be a few frames newer).
+  const shapes = view.frameShapes || {};
   for (const [which, color] of [["predicted", COLORS.predicted], ["measured", COLORS.measured]]) {
     const shape = shapes[which];
     if (!shape || !shape.pixels || shape.pixels.length < 2) continue;
