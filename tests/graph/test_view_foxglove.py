@@ -11,10 +11,13 @@ from mcap_ros2._dynamic import generate_dynamic
 from view_harness import ROBOCHLAM, view_ports
 
 from robochlam_nodes.bags.messages import deserialize, make, serialize, stamp_seconds
-from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.view.derive import LINE_STRIP
 from robochlam_nodes.view.layout import build_layout, layout_topics
-from robochlam_nodes.view.schemas import message_definition, service_definition
+from robochlam_nodes.view.schemas import (
+    message_definition,
+    service_definition,
+    service_typestore,
+)
 from ros_harness import ProcessPool
 
 NS = "/robochlam"
@@ -94,8 +97,8 @@ def test_robochlam_messages_decode_from_the_advertised_schema_and_markers_are_li
 @pytest.mark.timeout(180)
 def test_set_actuation_is_callable_through_the_bridge(graph):
     _, url = graph
-    store = get_typestore()
-    definition = service_definition("robochlam_msgs/srv/SetActuation", store)
+    store = service_typestore()
+    definition = service_definition("robochlam_msgs/srv/SetActuation")
     name = f"{NS}/actuator/set_actuation"
     with FoxgloveClient(url) as client:
         client.wait_for_services([name, f"{NS}/actuator/start", f"{NS}/actuator/stop",

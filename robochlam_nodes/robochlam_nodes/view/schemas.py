@@ -5,9 +5,11 @@ A message definition is the type's own text followed by every type it depends on
 project's typestore (``robochlam_nodes.bags.typestore``: ROS 2 Jazzy plus robochlam_msgs)
 generates it. A service's request and response come from the ``.srv`` file found through the
 ament index (``<prefix>/share/<pkg>/srv/<Name>.srv``, the Python environment's prefix last) or,
-for robochlam_msgs, beside its .msg files; they are registered in that typestore (as
-``pkg/msg/Name_Request``, rosbags' form) and advertised as ``pkg/srv/Name_Request`` and
-``pkg/srv/Name_Response``. An empty part (std_srvs/Trigger's request) has an empty definition.
+for robochlam_msgs, beside its .msg files; they are registered (as ``pkg/msg/Name_Request``,
+rosbags' form) in a copy of that typestore kept for services (:func:`service_typestore`), so
+the project's own typestore keeps exactly its message types, and advertised as
+``pkg/srv/Name_Request`` and ``pkg/srv/Name_Response``. An empty part (std_srvs/Trigger's
+request) has an empty definition.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from rosbags.typesys import get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg
+from rosbags.typesys import get_typestore as _rosbags_typestore
 from rosbags.typesys.store import Typestore
 
 from robochlam_nodes.bags.errors import BagError
@@ -93,18 +96,46 @@ def parse_srv(text: str) -> tuple[str, str]:
     return parts[0].strip() + "\n", parts[1].strip() + "\n"
 
 
+_SERVICE_STORES: dict[int, Typestore] = {}
+
+
+def service_typestore(store: Typestore | None = None) -> Typestore:
+    """The typestore holding the service parts: ROS 2 Jazzy plus the messages of ``store``.
+
+    Args:
+        store: The message typestore to extend (default: the project's); it is not changed.
+
+    Returns:
+        A separate typestore (one per ``store``) where :func:`service_definition` registers
+        ``pkg/msg/Name_Request`` and ``pkg/msg/Name_Response``, to build or decode requests.
+    """
+    base = store or get_typestore()
+    key = id(base)
+    if key not in _SERVICE_STORES:
+        extended = _rosbags_typestore(Stores.ROS2_JAZZY)
+        extended.register({
+            name: base.fielddefs[name] for name in base.types if name not in extended.types
+        })
+        _SERVICE_STORES[key] = extended
+    return _SERVICE_STORES[key]
+
+
 def service_definition(srvtype: str, store: Typestore | None = None) -> ServiceDefinition:
     """Request and response definitions of ``srvtype`` ("pkg/srv/Type"), cached per type.
+
+    Args:
+        srvtype: The service type.
+        store: The message typestore whose types the service may use (default: the
+            project's); the parts are registered in :func:`service_typestore` of it.
 
     Raises:
         SchemaError: If no .srv file is found or it does not parse.
     """
-    return _service_definition(srvtype, id(store) if store is not None else 0, store)
+    return _service_definition(srvtype, service_typestore(store))
 
 
 @functools.lru_cache(maxsize=64)
-def _service_definition(srvtype: str, _key: int, store: Typestore | None) -> ServiceDefinition:
-    store = store or get_typestore()
+def _service_definition(srvtype: str, store: Typestore) -> ServiceDefinition:
     package, _, name = _split(srvtype)
     # rosbags keeps types as pkg/msg/Name: the parts live there, advertised as pkg/srv/Name_*.
     request_key, response_key = f"{package}/msg/{name}_Request", f"{package}/msg/{name}_Response"

@@ -5,8 +5,14 @@ import pytest
 from mcap_ros2._dynamic import generate_dynamic
 
 from robochlam_nodes.bags.messages import header, make, serialize
+from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.view.errors import SchemaError
-from robochlam_nodes.view.schemas import message_definition, parse_srv, service_definition
+from robochlam_nodes.view.schemas import (
+    message_definition,
+    parse_srv,
+    service_definition,
+    service_typestore,
+)
 
 
 def test_message_definition_concatenates_every_dependency():
@@ -47,6 +53,15 @@ def test_robochlam_service_definitions_come_from_the_srv_files():
     d = service_definition("robochlam_msgs/srv/SetActuation")
     assert "float64 amplitude" in d.request and "bool start" in d.request
     assert "bool success" in d.response and "amplitude" not in d.response
+
+
+def test_service_parts_stay_out_of_the_project_typestore():
+    service_definition("robochlam_msgs/srv/Tare")
+    assert "robochlam_msgs/msg/Tare_Request" not in get_typestore().types
+    assert "robochlam_msgs/msg/Tare_Request" in service_typestore().types
+    raw = serialize(make("robochlam_msgs/msg/Tare_Request", store=service_typestore(),
+                         duration=2.0, end_of_trial=True), service_typestore())
+    assert raw[:4] == b"\x00\x01\x00\x00"
 
 
 def test_srv_text_needs_exactly_one_separator():
