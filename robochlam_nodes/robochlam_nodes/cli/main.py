@@ -28,6 +28,7 @@ COMMANDS = {
     "sweep": "the paper's experiment: a frequency sweep with tare, settle, average",
     "bench": "the benchmarks under bench/",
     "fit": "fit the tail's stiffness and the fluid's drag from a bag",
+    "view": "see the rig live: Foxglove WebSocket bridge and dashboard page",
 }
 
 

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from robochlam_nodes.cli import view
 from robochlam_nodes.cli.record import add_split_arguments, split_options, split_ros_args
 from robochlam_nodes.nodes import NAMESPACE, NODES
 from robochlam_nodes.paths import config_file
@@ -109,6 +110,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="leave a node that exits stopped (default: restart it with backoff, at most 5 "
         "times a minute); the rest keeps running either way",
     )
+    parser.add_argument("--view", action="store_true",
+                        help="also start the Foxglove bridge and the dashboard (robochlam view)")
+    view.add_view_arguments(parser)
 
 
 def _node_list(text: str) -> tuple[str, ...]:
@@ -327,6 +331,9 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
         from robochlam_nodes.nodes.recorder_node import recorder_factory
 
         node_types.insert(0, recorder_factory(bag_path=args.record, **split_options(args)))
+    if args.view:
+        view.warn_if_wide(args)
+        node_types.append(view.view_factory(args))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
@@ -356,6 +363,11 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
     if args.record is not None:
         extra[RECORDER] = ["-p", f"bag_path:={args.record.resolve()}", *split_ros_args(args)]
         modules = [RECORDER, *modules]
+    if args.view:
+        view.warn_if_wide(args)
+        extra[view.VIEW] = view.view_ros_arguments(args)
+        modules = [*modules, view.VIEW]
+    view_env = view.view_environment(args, env) if args.view else env
 
     started: set[str] = set()
 
@@ -365,7 +377,8 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
             # A restarted actuator comes back stopped, even after `run --start`.
             args_ += ["-p", "start_motor:=false"]
         started.add(module)
-        return start_node_processes([module], args_, env=env)[0].process
+        env_ = view_env if module == view.VIEW else env
+        return start_node_processes([module], args_, env=env_)[0].process
 
     policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
     supervisor = Supervisor(modules, spawn, policy, once=frozenset({RECORDER}))

@@ -312,7 +312,8 @@ class Candidate:
     cost_s: float
 
 
-Estimator = Callable[[Scene, float], "Candidate | None"]
+#: ``estimate(scene, tolerance)`` (``estimate(scene, tolerance, wire)`` for ``takes_wire``).
+Estimator = Callable[..., "Candidate | None"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -516,7 +517,7 @@ def choose(
         if method.estimate is None or method.missing(scene):
             continue
         if method.takes_wire:
-            cand = method.estimate(scene, tol, wire)  # type: ignore[call-arg]
+            cand = method.estimate(scene, tol, wire)
         else:
             cand = method.estimate(scene, tol)
         if cand is None:

@@ -20,6 +20,7 @@ NODES = {
     "monitor": "robochlam_nodes.nodes.monitor_node",
     "recorder": "robochlam_nodes.nodes.recorder_node",
     "player": "robochlam_nodes.nodes.player_node",
+    "view_bridge": "robochlam_nodes.nodes.view_bridge_node",
 }
 
 
