@@ -14,7 +14,8 @@ WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml
 	robochlam_msgs/msg/*.msg robochlam_msgs/srv/*.srv robochlam_nodes/package.xml \
 	robochlam_nodes/setup.py robochlam_nodes/setup.cfg robochlam_nodes/config/* \
 	ros_ws/src/tf2_msgs/CMakeLists.txt ros_ws/src/tf2_msgs/package.xml \
-	ros_ws/src/tf2_msgs/msg/*.msg ros_ws/src/tf2_msgs/srv/*.srv)
+	ros_ws/src/tf2_msgs/msg/*.msg ros_ws/src/tf2_msgs/srv/*.srv \
+	robochlam_nodes/robochlam_nodes/nodes/__init__.py)
 # Run every command inside the project environment: the venv, then the workspace overlay.
 IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
 
