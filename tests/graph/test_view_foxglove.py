@@ -11,6 +11,7 @@ from mcap_ros2._dynamic import generate_dynamic
 from view_harness import ROBOCHLAM, view_ports
 
 from robochlam_nodes.bags.messages import deserialize, make, serialize, stamp_seconds
+from robochlam_nodes.ehd import methods
 from robochlam_nodes.view.derive import LINE_STRIP
 from robochlam_nodes.view.layout import build_layout, layout_topics
 from robochlam_nodes.view.schemas import (
@@ -82,7 +83,7 @@ def test_robochlam_messages_decode_from_the_advertised_schema_and_markers_are_li
         got = client.collect({PREDICTION: 3, MARKERS: 6}, 90)
     for message in got[PREDICTION]:
         prediction = decode(message.payload)  # no robochlam_msgs: the schema text only
-        assert prediction.method in ("linear", "linear-fd", "nonlinear")
+        assert prediction.method in methods.METHODS
         assert prediction.dimensionless_length == pytest.approx(2.20, abs=0.01)
     markers = [deserialize(m.payload, "visualization_msgs/msg/Marker") for m in got[MARKERS]]
     assert {m.type for m in markers} == {LINE_STRIP}

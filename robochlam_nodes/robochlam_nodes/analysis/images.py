@@ -16,18 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from robochlam_nodes.analysis.errors import AnalysisError
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.vision.calibration import (
     TailCalibration,
-    calibration_from_dict,
+    calibration_from_message,
     load_calibration,
 )
 from robochlam_nodes.vision.errors import VisionError
-
-FIELDS = ("meters_per_pixel", "base_pixel", "rest_direction_deg", "tail_length_m")
 
 
 class CalibrationOutsideFrameError(AnalysisError):
@@ -50,33 +47,6 @@ def read_calibration_file(path: str | Path) -> TailCalibration:
             f"tail calibration {path} is not a text (YAML) file: it holds binary data"
         ) from None
     return load_calibration(path)
-
-
-def calibration_from_message(msg: Any) -> TailCalibration:
-    """A calibration from a std_msgs/String YAML message or a message with the four fields.
-
-    Raises:
-        VisionError: If the message holds no valid calibration.
-    """
-    if hasattr(msg, "data") and isinstance(msg.data, str) and not hasattr(msg, "base_pixel"):
-        try:
-            return calibration_from_dict(yaml.safe_load(msg.data))
-        except yaml.YAMLError as exc:
-            raise VisionError(f"tail calibration text is not valid YAML: {exc}") from None
-    missing = [f for f in FIELDS if not hasattr(msg, f)]
-    if missing:
-        raise VisionError(f"tail calibration message lacks the field(s) {', '.join(missing)}")
-    base = msg.base_pixel
-    if hasattr(base, "u") and hasattr(base, "v"):
-        pixel = [float(base.u), float(base.v)]
-    else:
-        pixel = [float(x) for x in np.asarray(base, dtype=float).ravel()]
-    return calibration_from_dict({
-        "meters_per_pixel": float(msg.meters_per_pixel),
-        "base_pixel": pixel,
-        "rest_direction_deg": float(msg.rest_direction_deg),
-        "tail_length_m": float(msg.tail_length_m),
-    })
 
 
 def check_in_frame(cal: TailCalibration, width_px: int, height_px: int, source: str) -> None:

@@ -46,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay the bag; 0 at its end or on a signal, 1 if the replay failed."""
     from robochlam_nodes.bags.integrity import readable_bag
+    from robochlam_nodes.bags.replay import ReplayConfig
+
+    # The options are checked before the bag is opened (and possibly salvaged).
+    ReplayConfig(rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
+                 clock=args.clock)
 
     with readable_bag(args.bag, args.allow_damaged) as (path, integrity):
         if integrity.salvaged:

@@ -57,7 +57,6 @@ from robochlam_nodes.ros.qos import SENSOR, STATE
 from robochlam_nodes.view.derive import (
     MEASURED_STYLE,
     PREDICTED_STYLE,
-    calibration_from_message,
     compressed_image_cdr,
     marker_cdr,
     shape_pixels,
@@ -68,7 +67,11 @@ from robochlam_nodes.view.live import LiveState
 from robochlam_nodes.view.schemas import message_definition, service_definition
 from robochlam_nodes.view.theory import TheoryCache
 from robochlam_nodes.view.web import DashboardServer, WebConfig, is_loopback
-from robochlam_nodes.vision.calibration import TailCalibration, calibration_to_dict
+from robochlam_nodes.vision.calibration import (
+    TailCalibration,
+    calibration_from_message,
+    calibration_to_dict,
+)
 from robochlam_nodes.vision.errors import CalibrationError
 
 #: Environment variable holding the dashboard token (kept out of parameters and argv).

@@ -19,19 +19,15 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
 from rosbags.typesys.store import Typestore
 
 from robochlam_nodes.bags.messages import make, serialize
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.view.errors import DecodeError
 from robochlam_nodes.vision.calibration import (
-    CALIBRATION_KEYS,
     TailCalibration,
-    calibration_from_dict,
     tail_base_to_pixels,
 )
-from robochlam_nodes.vision.errors import CalibrationError
 
 MARKER = "visualization_msgs/msg/Marker"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
@@ -150,47 +146,6 @@ def compressed_image_cdr(
     msg = make(COMPRESSED_IMAGE, store=store, header=image.header, format="jpeg",
                data=np.frombuffer(jpeg, dtype=np.uint8))
     return serialize(msg, store), jpeg
-
-
-def _pair(value: Any) -> tuple[float, float]:
-    if hasattr(value, "x") and hasattr(value, "y"):
-        return float(value.x), float(value.y)
-    items = [float(v) for v in value]
-    if len(items) != 2:
-        raise CalibrationError(f"base_pixel must hold two values (u, v), got {len(items)}")
-    return items[0], items[1]
-
-
-def calibration_from_message(msg: Any) -> TailCalibration:
-    """The tail calibration carried by a decoded ``camera/tail_calibration`` message.
-
-    Accepts std_msgs/String (``data`` holds the calibration YAML file) or a message with the
-    fields meters_per_pixel, base_pixel (two values, or a point with x, y), rest_direction_deg
-    and tail_length_m; fields are matched by name.
-
-    Raises:
-        CalibrationError: For a message of neither form or values out of range.
-    """
-    if all(hasattr(msg, key) for key in CALIBRATION_KEYS):
-        try:
-            return TailCalibration(
-                meters_per_pixel=float(msg.meters_per_pixel),
-                base_pixel=_pair(msg.base_pixel),
-                rest_direction_deg=float(msg.rest_direction_deg),
-                tail_length_m=float(msg.tail_length_m),
-            )
-        except (TypeError, ValueError) as error:
-            raise CalibrationError(f"invalid tail calibration message: {error}") from None
-    if hasattr(msg, "data") and isinstance(msg.data, str):
-        try:
-            data = yaml.safe_load(msg.data)
-        except yaml.YAMLError as error:
-            raise CalibrationError(f"tail calibration text is not YAML: {error}") from None
-        return calibration_from_dict(data)
-    raise CalibrationError(
-        "a tail calibration message holds either 'data' (the YAML file) or the fields "
-        + ", ".join(CALIBRATION_KEYS)
-    )
 
 
 def shape_pixels(cal: TailCalibration, x: Sequence[float], y: Sequence[float]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -171,6 +172,59 @@ def calibration_from_dict(data: object) -> TailCalibration:
         )
     except (TypeError, ValueError) as exc:
         raise CalibrationError(f"invalid tail calibration: {exc}") from None
+
+
+def _pair(value: Any) -> tuple[float, float]:
+    if hasattr(value, "x") and hasattr(value, "y"):
+        return float(value.x), float(value.y)
+    if hasattr(value, "u") and hasattr(value, "v"):
+        return float(value.u), float(value.v)
+    items = [float(v) for v in value]
+    if len(items) != 2:
+        raise CalibrationError(f"base_pixel must hold two values (u, v), got {len(items)}")
+    return items[0], items[1]
+
+
+def calibration_from_message(msg: Any) -> TailCalibration:
+    """The tail calibration carried by a decoded ``camera/tail_calibration`` message.
+
+    One decoder for rclpy and rosbags messages alike (fields matched by name): the project's
+    robochlam_msgs/TailCalibration (``base_pixel_u``, ``base_pixel_v``), another lab's message
+    with ``base_pixel`` (two values, or a point with x, y), or std_msgs/String whose ``data``
+    holds the calibration YAML file (older bags).
+
+    Raises:
+        CalibrationError: For a message of neither form or values out of range.
+    """
+    if hasattr(msg, "base_pixel_u") and hasattr(msg, "base_pixel_v"):
+        base = (float(msg.base_pixel_u), float(msg.base_pixel_v))
+    elif hasattr(msg, "base_pixel"):
+        base = _pair(msg.base_pixel)
+    else:
+        base = None
+    scalars = [key for key in CALIBRATION_KEYS if key != "base_pixel"]
+    if base is not None and all(hasattr(msg, key) for key in scalars):
+        try:
+            return TailCalibration(
+                meters_per_pixel=float(msg.meters_per_pixel),
+                base_pixel=base,
+                rest_direction_deg=float(msg.rest_direction_deg),
+                tail_length_m=float(msg.tail_length_m),
+            )
+        except (TypeError, ValueError) as error:
+            raise CalibrationError(f"invalid tail calibration message: {error}") from None
+    if hasattr(msg, "data") and isinstance(msg.data, str):
+        try:
+            data = yaml.safe_load(msg.data)
+        except yaml.YAMLError as error:
+            raise CalibrationError(f"tail calibration text is not YAML: {error}") from None
+        return calibration_from_dict(data)
+    missing = [key for key in scalars if not hasattr(msg, key)] + ([] if base else ["base_pixel"])
+    raise CalibrationError(
+        "a tail calibration message holds either 'data' (the YAML file) or the fields "
+        + ", ".join(CALIBRATION_KEYS)
+        + f": this one lacks the field(s) {', '.join(missing)}"
+    )
 
 
 def load_calibration(path: str | Path) -> TailCalibration:

@@ -7,13 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from robochlam_nodes.analysis.images import (
-    CalibrationOutsideFrameError,
-    calibration_from_message,
-    check_in_frame,
-)
+from robochlam_nodes.analysis.images import CalibrationOutsideFrameError, check_in_frame
 from robochlam_nodes.cli.main import build_parser
 from robochlam_nodes.cli.record import split_options, split_ros_args
+from robochlam_nodes.vision.calibration import calibration_from_message
 from robochlam_nodes.vision.errors import VisionError
 
 TEXT = "meters_per_pixel: 0.0008\nbase_pixel: [30.0, 80.0]\nrest_direction_deg: 0.0\n" \
@@ -28,6 +25,11 @@ def test_string_yaml_and_field_messages_give_the_same_calibration() -> None:
     from_uv = calibration_from_message(SimpleNamespace(
         meters_per_pixel=8e-4, base_pixel=SimpleNamespace(u=30.0, v=80.0),
         rest_direction_deg=0.0, tail_length_m=0.2))
+    # The project's robochlam_msgs/TailCalibration: base_pixel_u, base_pixel_v.
+    from_msg = calibration_from_message(SimpleNamespace(
+        meters_per_pixel=8e-4, base_pixel_u=30.0, base_pixel_v=80.0, rest_direction_deg=0.0,
+        tail_length_m=0.2))
+    assert from_msg == from_text
     assert from_text == from_array == from_uv
     with pytest.raises(VisionError, match="lacks the field"):
         calibration_from_message(SimpleNamespace(meters_per_pixel=1e-3))

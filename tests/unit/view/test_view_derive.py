@@ -13,14 +13,17 @@ from robochlam_nodes.view.derive import (
     MARKER,
     MEASURED_STYLE,
     PREDICTED_STYLE,
-    calibration_from_message,
     compressed_image_cdr,
     image_array,
     marker_cdr,
     shape_pixels,
 )
 from robochlam_nodes.view.errors import DecodeError
-from robochlam_nodes.vision.calibration import TailCalibration, pixels_to_tail_base
+from robochlam_nodes.vision.calibration import (
+    TailCalibration,
+    calibration_from_message,
+    pixels_to_tail_base,
+)
 from robochlam_nodes.vision.errors import CalibrationError
 
 
