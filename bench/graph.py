@@ -1,0 +1,671 @@
+"""Graph benchmark: CPU, memory, message rates and latencies of a running `robochlam run`.
+
+Runs the default graph on the virtual rig, one process per node and then ``--single-process``,
+each at the default rates (1 kHz gauge, 30 fps camera) and at 2 kHz gauge / 60 fps camera
+(a ``--params`` file for the virtual rig: ``gauge_sample_rate_hz``, ``frame_rate_hz``). Each run
+waits for steady state (the actuation RUNNING and every output flowing, then ``--settle``
+seconds), then measures over ``--window`` seconds:
+
+* per node process: CPU (utime + stime from /proc/<pid>/stat, in % of one core), RSS (VmRSS)
+  and PSS (smaps_rollup, which shares the libraries fairly between processes);
+* the rates of the main topics, received by a measuring node in this process (best-effort
+  subscriptions, raw bytes: only the header stamps are decoded);
+* latencies [ms] from a message's header stamp to its reception (the DDS reception time from
+  the message info): gauge sample -> thrust/measured, frame -> tail/shape/measured,
+  actuation -> thrust/predicted, sample -> comparator/residuals (median, p99, max), and, where
+  the input message carries the same stamp, from the input's reception to the output's ("in
+  node": the node's own delay, without what happened upstream);
+* the machine's load: 1-minute load average before and after, the busy share of all CPUs over
+  the window (/proc/stat), and the CPU this measuring process used.
+
+Results go to bench/results/graph.{json,md,png}; a run replaces the rows of its ``--label``
+and keeps the others, so a "before" and an "after" table live side by side.
+
+    python bench/graph.py [--label before|after] [--quick] [--window 12] [--settle 3]
+"""
+
+import argparse
+import json
+import os
+import platform
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+# No ``from __future__ import annotations``: `robochlam bench` loads this file as a module that
+# is not in sys.modules, where dataclasses cannot resolve string annotations.
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "robochlam_nodes"))
+
+RESULTS = ROOT / "bench" / "results"
+NS = "/robochlam"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+NODE_PROCESS = "robochlam_nodes.ros.node_process"
+STATE_RUNNING = 2
+SIMULATION = "virtual_rig"
+
+#: Subscribed topics: short name -> (topic, message module, type).
+TOPICS = {
+    "joint_states": ("actuator/joint_states", "sensor_msgs.msg", "JointState"),
+    "actuation": ("actuator/actuation", "robochlam_msgs.msg", "Actuation"),
+    "thrust_measured": ("thrust/measured", "geometry_msgs.msg", "WrenchStamped"),
+    "image": ("camera/image_raw", "sensor_msgs.msg", "Image"),
+    "shape_measured": ("tail/shape/measured", "robochlam_msgs.msg", "TailShape"),
+    "thrust_predicted": ("thrust/predicted", "geometry_msgs.msg", "WrenchStamped"),
+    "residuals": ("comparator/residuals", "robochlam_msgs.msg", "Residuals"),
+}
+#: Latency paths: label -> (output topic, input topic carrying the same stamp or None).
+PATHS = {
+    "gauge sample -> thrust/measured": ("thrust_measured", None),
+    "frame -> tail/shape/measured": ("shape_measured", "image"),
+    "actuation -> thrust/predicted": ("thrust_predicted", "actuation"),
+    "sample -> comparator/residuals": ("residuals", "thrust_measured"),
+}
+NODE_ORDER = ("actuator", "virtual_rig", "strain_gauge", "tracker", "model", "comparator",
+              "monitor", "launcher", "all nodes")
+
+
+@dataclass(frozen=True)
+class GraphCase:
+    """One graph configuration to measure."""
+
+    graph: str  # "multi-process" or "single-process"
+    gauge_hz: float
+    camera_fps: float
+
+    @property
+    def name(self) -> str:
+        return f"{self.graph}, {self.gauge_hz / 1000:g} kHz / {self.camera_fps:g} fps"
+
+    @property
+    def default_rates(self) -> bool:
+        return self.gauge_hz == 1000.0 and self.camera_fps == 30.0
+
+
+CASES = (
+    GraphCase("multi-process", 1000.0, 30.0),
+    GraphCase("multi-process", 2000.0, 60.0),
+    GraphCase("single-process", 1000.0, 30.0),
+    GraphCase("single-process", 2000.0, 60.0),
+)
+
+
+def progress(msg: str) -> None:
+    print(f"[bench graph {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# -- /proc readers ---------------------------------------------------------------------------
+def parse_stat_cpu_ticks(text: str) -> int:
+    """utime + stime [clock ticks] from the text of /proc/<pid>/stat (the name may hold ')')."""
+    fields = text.rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
+
+
+def parse_status_kb(text: str, key: str = "VmRSS") -> int:
+    """A ``key:  N kB`` line of /proc/<pid>/status [kB]; 0 when absent (a zombie)."""
+    for line in text.splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def parse_smaps_rollup_pss_kb(text: str) -> int:
+    """The ``Pss:`` total of /proc/<pid>/smaps_rollup [kB]; 0 when absent."""
+    return parse_status_kb(text, "Pss")
+
+
+def parse_proc_stat_cpu(text: str) -> tuple[int, int]:
+    """(busy, total) jiffies of all CPUs from the first line of /proc/stat."""
+    values = [int(v) for v in text.splitlines()[0].split()[1:]]
+    idle = values[3] + (values[4] if len(values) > 4 else 0)  # idle + iowait
+    total = sum(values[:8])  # guest time is already counted in user
+    return total - idle, total
+
+
+def node_of_cmdline(argv: Sequence[str]) -> str | None:
+    """The node name of a ``python -m robochlam_nodes.ros.node_process <module>`` command."""
+    for i, arg in enumerate(argv[:-1]):
+        if arg == NODE_PROCESS:
+            module = argv[i + 1].rsplit(".", 1)[-1]
+            return module.removesuffix("_node")
+    return None
+
+
+def _read(path: str) -> str:
+    try:
+        return Path(path).read_text()
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return ""
+
+
+def cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) of ``pid``; 0 once it is gone."""
+    text = _read(f"/proc/{pid}/stat")
+    return parse_stat_cpu_ticks(text) / CLK_TCK if text else 0.0
+
+
+def children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (every thread's list)."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        out += [int(c) for c in _read(f"{task}/children").split()]
+    return out
+
+
+def tree(pid: int) -> list[int]:
+    """``pid`` and all its descendants."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += children(p)
+    return out
+
+
+def memory_kb(pid: int) -> tuple[int, int]:
+    """(RSS, PSS) of ``pid`` [kB]."""
+    return (parse_status_kb(_read(f"/proc/{pid}/status")),
+            parse_smaps_rollup_pss_kb(_read(f"/proc/{pid}/smaps_rollup")))
+
+
+def graph_processes(run_pid: int) -> dict[str, list[int]]:
+    """Node name -> pids for a `robochlam run` process tree ('launcher': the run process).
+
+    With ``--single-process`` every node lives in the launcher: it is named 'all nodes'.
+    """
+    out: dict[str, list[int]] = {}
+    kids = children(run_pid)
+    for kid in kids:
+        argv = _read(f"/proc/{kid}/cmdline").split("\0")
+        name = node_of_cmdline(argv)
+        if name is not None:
+            out[name] = tree(kid)
+    out["launcher" if out else "all nodes"] = [run_pid]
+    return out
+
+
+# -- message statistics -------------------------------------------------------------------------
+def stamp_ns(data: bytes) -> int:
+    """``header.stamp`` [ns] of a CDR-serialized message whose first field is a std_msgs/Header."""
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def latency_stats(values_ms: Iterable[float]) -> dict[str, float | int | None]:
+    """Count, median, 99th percentile and maximum of latencies [ms] (None when empty)."""
+    values = np.asarray(list(values_ms), dtype=float)
+    if values.size == 0:
+        return {"n": 0, "median": None, "p99": None, "max": None}
+    return {"n": int(values.size), "median": float(np.median(values)),
+            "p99": float(np.percentile(values, 99)), "max": float(values.max())}
+
+
+def match_by_stamp(up_stamps_ns: np.ndarray, up_received_ns: np.ndarray,
+                   stamps_ns: np.ndarray, tolerance_ns: int = 2000) -> np.ndarray:
+    """Reception time of the input message with (nearly) each stamp; NaN where none matches.
+
+    Stamps travel through float seconds in the nodes (about 0.24 us resolution at today's
+    epoch), hence the tolerance.
+    """
+    out = np.full(len(stamps_ns), np.nan)
+    if len(up_stamps_ns) == 0 or len(stamps_ns) == 0:
+        return out
+    order = np.argsort(up_stamps_ns)
+    ups, upr = np.asarray(up_stamps_ns)[order], np.asarray(up_received_ns)[order]
+    idx = np.clip(np.searchsorted(ups, stamps_ns), 1, len(ups) - 1) if len(ups) > 1 else (
+        np.zeros(len(stamps_ns), dtype=int))
+    best = idx.copy()
+    if len(ups) > 1:
+        left_closer = np.abs(ups[idx - 1] - stamps_ns) < np.abs(ups[idx] - stamps_ns)
+        best = np.where(left_closer, idx - 1, idx)
+    ok = np.abs(ups[best] - stamps_ns) <= tolerance_ns
+    out[ok] = upr[best[ok]].astype(float)
+    return out
+
+
+@dataclass
+class TopicLog:
+    """What the measuring node received on one topic (header stamp, source and reception ns)."""
+
+    stamp: list[int] = field(default_factory=list)
+    source: list[int] = field(default_factory=list)
+    received: list[int] = field(default_factory=list)
+
+    def add(self, stamp: int, source: int, received: int) -> None:
+        self.stamp.append(stamp)
+        self.source.append(source)
+        self.received.append(received)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (np.asarray(self.stamp, dtype=np.int64), np.asarray(self.source, dtype=np.int64),
+                np.asarray(self.received, dtype=np.int64))
+
+
+def path_latencies(logs: dict[str, TopicLog], window: tuple[int, int]) -> dict[str, dict]:
+    """Stamp -> reception and input reception -> output reception statistics per path [ms]."""
+    out = {}
+    lo, hi = window
+    for label, (topic, upstream) in PATHS.items():
+        stamps, sources, received = logs[topic].arrays()
+        keep = (received >= lo) & (received <= hi)
+        stamps, sources, received = stamps[keep], sources[keep], received[keep]
+        entry = {
+            "end_to_end": latency_stats((received - stamps) / 1e6),
+            "transport": latency_stats((received - sources) / 1e6),
+        }
+        if upstream is not None:
+            up_stamps, _, up_received = logs[upstream].arrays()
+            arrived = match_by_stamp(up_stamps, up_received, stamps)
+            found = ~np.isnan(arrived)
+            entry["in_node"] = latency_stats((received[found] - arrived[found]) / 1e6)
+            entry["matched_fraction"] = float(found.mean()) if len(found) else None
+        out[label] = entry
+    return out
+
+
+# -- one run ------------------------------------------------------------------------------------
+def params_file(case: GraphCase, work: Path) -> Path | None:
+    """The ``--params`` file that sets the case's gauge and camera rates (None: the defaults)."""
+    if case.default_rates:
+        return None
+    path = work / "rates.yaml"
+    path.write_text(
+        f"{NS}/virtual_rig:\n"
+        "  ros__parameters:\n"
+        f"    gauge_sample_rate_hz: {case.gauge_hz:.1f}\n"
+        f"    frame_rate_hz: {case.camera_fps:.1f}\n"
+    )
+    return path
+
+
+class Meter:
+    """The measuring node: raw best-effort subscriptions, reception times from the message info."""
+
+    def __init__(self, domain_id: int) -> None:
+        import importlib
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("bench_graph_meter", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.logs = {name: TopicLog() for name in TOPICS}
+        self.counts = dict.fromkeys(TOPICS, 0)
+        self.running = False
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+        for name, (topic, module, type_name) in TOPICS.items():
+            msg_type = getattr(importlib.import_module(module), type_name)
+            self.node.create_subscription(msg_type, f"{NS}/{topic}", self._callback(name), qos,
+                                          raw=True)
+
+    def _callback(self, name: str):
+        log = self.logs[name]
+        counts = self.counts
+
+        def on_message(data: bytes, info: dict) -> None:
+            counts[name] += 1
+            log.add(stamp_ns(data), int(info["source_timestamp"]),
+                    int(info["received_timestamp"]))
+            if name == "actuation" and not self.running:
+                self.running = _actuation_state(data) == STATE_RUNNING
+
+        return on_message
+
+    def clear(self) -> None:
+        for log in self.logs.values():
+            log.stamp.clear()
+            log.source.clear()
+            log.received.clear()
+        for name in self.counts:
+            self.counts[name] = 0
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def close(self) -> None:
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+        self.executor.shutdown()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def _actuation_state(data: bytes) -> int:
+    from rclpy.serialization import deserialize_message
+
+    from robochlam_msgs.msg import Actuation
+
+    return int(deserialize_message(data, Actuation).state)
+
+
+def _sample_processes(procs: dict[str, list[int]]) -> dict[str, float]:
+    return {name: sum(cpu_s(p) for p in pids) for name, pids in procs.items()}
+
+
+def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[str, str],
+             meter: Meter) -> dict:
+    """Start the graph, wait for steady state, measure over the window, stop it."""
+    cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
+    if case.graph == "single-process":
+        cmd.append("--single-process")
+    extra = params_file(case, work)
+    if extra is not None:
+        cmd += ["--params", str(extra)]
+    log_path = work / "run.log"
+    load_before = os.getloadavg()
+    meter.clear()
+    meter.running = False
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        outputs = [topic for topic, _ in PATHS.values()]
+        deadline = time.monotonic() + args.startup_timeout
+        while not (meter.running and all(meter.counts[t] for t in outputs)):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                missing = [t for t in outputs if not meter.counts[t]]
+                raise RuntimeError(
+                    f"{case.name}: no steady state (running={meter.running}, nothing on "
+                    f"{missing}); log:\n{log_path.read_text()[-3000:]}")
+            meter.spin_for(0.2)
+        progress(f"{case.name}: running; settling {args.settle:g} s")
+        meter.spin_for(args.settle)
+        procs = graph_processes(proc.pid)
+        meter.clear()
+        stat0 = parse_proc_stat_cpu(_read("/proc/stat"))
+        cpu0 = _sample_processes(procs)
+        own0 = cpu_s(os.getpid())
+        t0_ns, t0 = time.time_ns(), time.monotonic()
+        memory: dict[str, tuple[int, int]] = {}
+        for half in (0, 1):
+            meter.spin_for(args.window / 2)
+            for name, pids in procs.items():  # the larger of two samples
+                rss, pss = (sum(v) for v in zip(*(memory_kb(p) for p in pids), strict=True))
+                old = memory.get(name, (0, 0))
+                memory[name] = (max(old[0], rss), max(old[1], pss))
+            if half == 0:
+                progress(f"{case.name}: half of the {args.window:g} s window done")
+        elapsed = time.monotonic() - t0
+        t1_ns = time.time_ns()
+        cpu1 = _sample_processes(procs)
+        own1 = cpu_s(os.getpid())
+        stat1 = parse_proc_stat_cpu(_read("/proc/stat"))
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            code = proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            code = proc.wait(timeout=10)
+    busy = (stat1[0] - stat0[0]) / max(1, stat1[1] - stat0[1])
+    cpu = {name: 100.0 * (cpu1[name] - cpu0[name]) / elapsed for name in procs}
+    counts = {name: sum(1 for r in meter.logs[name].received if t0_ns <= r <= t1_ns)
+              for name in TOPICS}
+    nodes_total = sum(cpu.values())
+    return {
+        "case": case.name,
+        "graph": case.graph,
+        "gauge_hz_requested": case.gauge_hz,
+        "camera_fps_requested": case.camera_fps,
+        "window_s": elapsed,
+        "cpu_percent": cpu,
+        "cpu_total_percent": nodes_total,
+        "cpu_without_simulation_percent": (
+            nodes_total - cpu[SIMULATION] if SIMULATION in cpu else None),
+        "rss_mb": {name: m[0] / 1024 for name, m in memory.items()},
+        "pss_mb": {name: m[1] / 1024 for name, m in memory.items()},
+        "rss_total_mb": sum(m[0] for m in memory.values()) / 1024,
+        "pss_total_mb": sum(m[1] for m in memory.values()) / 1024,
+        "rates_hz": {name: n / elapsed for name, n in counts.items()},
+        "latency_ms": path_latencies(meter.logs, (t0_ns, t1_ns)),
+        "load_before": load_before[0],
+        "load_after": os.getloadavg()[0],
+        "machine_busy_percent": 100.0 * busy,
+        "meter_cpu_percent": 100.0 * (own1 - own0) / elapsed,
+        "exit_code": code,
+    }
+
+
+# -- results ------------------------------------------------------------------------------------
+def merge_rows(previous: list[dict], new: list[dict], label: str) -> list[dict]:
+    """The rows of other labels, then the new ones (a label's rows are replaced as a whole)."""
+    return [r for r in previous if r.get("label") != label] + new
+
+
+def _f(value: float | None, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _lat(stats: dict | None) -> str:
+    if not stats or not stats.get("n"):
+        return "-"
+    return f"{_f(stats['median'], 2)} / {_f(stats['p99'], 1)} / {_f(stats['max'], 0)}"
+
+
+def _rate_note(row: dict) -> str:
+    gauge = row["rates_hz"]["thrust_measured"]
+    camera = row["rates_hz"]["image"]
+    notes = []
+    if gauge < 0.9 * row["gauge_hz_requested"]:
+        notes.append(f"gauge {gauge:.0f} of {row['gauge_hz_requested']:.0f} Hz")
+    if camera < 0.9 * row["camera_fps_requested"]:
+        notes.append(f"camera {camera:.1f} of {row['camera_fps_requested']:.0f} fps")
+    return "; ".join(notes) or "as requested"
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    """bench/results/graph.md from every stored row."""
+    lines = [
+        "# The running graph: CPU, memory, rates and latency",
+        "",
+        "`robochlam run` on the virtual rig (`python bench/graph.py`), each graph measured in "
+        "steady state (actuation RUNNING and every output flowing, then a settling time) over "
+        "a window; CPU in % of one core from /proc/<pid>/stat, memory from /proc/<pid>/status "
+        "(RSS) and smaps_rollup (PSS), rates and latencies from a measuring node in the "
+        "benchmark's own process (best-effort subscriptions; latencies from header stamp, or "
+        "from the input message's reception, to the DDS reception time).",
+        "",
+        f"Machine: {meta['cpus']} CPUs, Python {meta['python']}. **The machine was shared with "
+        "other work while these rows were measured**: the load average and the busy share of "
+        "all CPUs during the window are in the first table; read every figure against them.",
+        "",
+        "## Summary and load",
+        "",
+        "| label | date, commit | graph | gauge / camera (measured) | CPU all nodes [% core] | "
+        "without the simulation | RSS total [MB] | PSS total [MB] | load avg before -> after | "
+        "all CPUs busy [%] | measuring process CPU [% core] | window [s] |",
+        "|---|---|---|---|---:|---:|---:|---:|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['label']} | {r['date']}, {r.get('commit', '?')} | {r['case']} | "
+            f"{_rate_note(r)} | "
+            f"{r['cpu_total_percent']:.0f} | {_f(r['cpu_without_simulation_percent'], 0)} | "
+            f"{r['rss_total_mb']:.0f} | {r['pss_total_mb']:.0f} | "
+            f"{r['load_before']:.2f} -> {r['load_after']:.2f} | {r['machine_busy_percent']:.0f} | "
+            f"{r['meter_cpu_percent']:.0f} | {r['window_s']:.1f} |")
+    names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
+    lines += ["", "## CPU [% of one core] and RSS [MB] per process", "",
+              "| label | graph | " + " | ".join(names) + " |",
+              "|---|---|" + "---:|" * len(names)]
+    for r in rows:
+        cells = [f"{r['cpu_percent'][n]:.0f} % / {r['rss_mb'][n]:.0f}" if n in r["cpu_percent"]
+                 else "-" for n in names]
+        lines.append(f"| {r['label']} | {r['case']} | " + " | ".join(cells) + " |")
+    lines += ["", "## Received rates [Hz]", "",
+              "| label | graph | " + " | ".join(t for t, _, _ in TOPICS.values()) + " |",
+              "|---|---|" + "---:|" * len(TOPICS)]
+    for r in rows:
+        lines.append(f"| {r['label']} | {r['case']} | " + " | ".join(
+            f"{r['rates_hz'][n]:.1f}" for n in TOPICS) + " |")
+    lines += ["", "## Latency [ms]: median / p99 / max", "",
+              "From the output's header stamp (the source's time: the gauge node's stamp of the "
+              "ADC sample, the frame's, the actuation's, the newest measured sample's) to its "
+              "reception; *in node*: from the reception of the input with the same stamp "
+              "(camera/image_raw, actuator/actuation, thrust/measured) to the output's.", "",
+              "| label | graph | " + " | ".join(
+                  f"{p} | in node" if PATHS[p][1] else p for p in PATHS) + " |",
+              "|---|---|" + "---:|" * (len(PATHS) + sum(1 for p in PATHS.values() if p[1]))]
+    for r in rows:
+        cells = []
+        for p, (_, upstream) in PATHS.items():
+            entry = r["latency_ms"][p]
+            cells.append(_lat(entry["end_to_end"]))
+            if upstream:
+                cells.append(_lat(entry.get("in_node")))
+        lines.append(f"| {r['label']} | {r['case']} | " + " | ".join(cells) + " |")
+    notes = sorted({n for r in rows for n in r.get("notes", [])})
+    if notes:
+        lines += ["", "## Notes", ""] + [f"- {n}" for n in notes]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def chart(rows: list[dict], path: Path) -> None:
+    """CPU per process (stacked), memory, and latency medians with p99 whiskers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{r['label']}\n{r['case'].replace(', ', chr(10))}" for r in rows]
+    x = np.arange(len(rows))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
+    names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
+    bottom = np.zeros(len(rows))
+    for name in names:
+        values = np.array([r["cpu_percent"].get(name, 0.0) for r in rows])
+        axes[0].bar(x, values, bottom=bottom, label=name)
+        bottom += values
+    cpus = os.cpu_count() or 1
+    axes[0].plot(x, [r["machine_busy_percent"] * cpus for r in rows], "k_", markersize=30,
+                 label="whole machine (all work)")
+    axes[0].set_ylabel("CPU [% of one core]")
+    axes[0].set_title("CPU per process")
+    axes[0].legend(fontsize=7)
+    bottom = np.zeros(len(rows))
+    for name in names:
+        values = np.array([r["pss_mb"].get(name, 0.0) for r in rows])
+        axes[1].bar(x, values, bottom=bottom, label=name)
+        bottom += values
+    axes[1].plot(x, [r["rss_total_mb"] for r in rows], "kx", label="RSS total")
+    axes[1].set_ylabel("memory [MB]")
+    axes[1].set_title("PSS per process (bars), RSS total (x)")
+    axes[1].legend(fontsize=7)
+    width = 0.8 / len(PATHS)
+    for k, p in enumerate(PATHS):
+        med = np.array([r["latency_ms"][p]["end_to_end"]["median"] or np.nan for r in rows])
+        p99 = np.array([r["latency_ms"][p]["end_to_end"]["p99"] or np.nan for r in rows])
+        pos = x - 0.4 + width * (k + 0.5)
+        axes[2].bar(pos, med, width, label=p)
+        axes[2].errorbar(pos, med, yerr=[np.zeros_like(med), np.maximum(p99 - med, 0)],
+                         fmt="none", ecolor="k", capsize=2)
+    axes[2].set_yscale("log")
+    axes[2].set_ylabel("latency [ms] (median, whisker to p99)")
+    axes[2].set_title("stamp -> reception")
+    axes[2].legend(fontsize=7)
+    for ax in axes:
+        ax.set_xticks(x, labels, fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _git_commit() -> str:
+    """The checkout's commit (with ``+changes`` when the work tree differs from it)."""
+    try:
+        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    return (head or "unknown") + ("+changes" if dirty else "")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--label", default="before", help="row label (before, after, ...)")
+    parser.add_argument("--window", type=float, default=12.0, help="measuring window [s]")
+    parser.add_argument("--settle", type=float, default=3.0,
+                        help="wait after steady state is reached [s]")
+    parser.add_argument("--startup-timeout", type=float, default=120.0,
+                        help="longest wait for steady state [s]")
+    parser.add_argument("--cases", nargs="+", type=int, default=list(range(len(CASES))),
+                        help="indices into " + "; ".join(c.name for c in CASES))
+    parser.add_argument("--note", action="append", default=[],
+                        help="a note stored with these rows (repeatable)")
+    parser.add_argument("--quick", action="store_true",
+                        help="4 s windows, 1 s settling: a check that it works, not a figure")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="output folder")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.window, args.settle = 4.0, 1.0
+    if not (args.window > 0 and args.settle >= 0):
+        parser.error("--window must be > 0 s and --settle >= 0 s")
+
+    from robochlam_nodes.ros.dds import apply_dds_mode, dds_environment
+
+    os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    apply_dds_mode("loopback")
+    env = dds_environment("loopback")
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(ROOT / "robochlam_nodes"), *filter(None, [env.get("PYTHONPATH")])])
+    meta = {"python": platform.python_version(), "cpus": os.cpu_count()}
+    date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    commit = _git_commit()
+    rows = []
+    meter = Meter(int(env["ROS_DOMAIN_ID"]))
+    try:
+        with tempfile.TemporaryDirectory(prefix="robochlam-bench-graph-") as tmp:
+            for k in args.cases:
+                case = CASES[k]
+                work = Path(tmp) / f"case{k}"
+                work.mkdir()
+                progress(f"{case.name}: starting")
+                row = run_case(case, args, work, env, meter)
+                row.update(label=args.label, date=date, quick=args.quick, commit=commit,
+                           notes=[*args.note, *(["--quick run"] if args.quick else [])])
+                if _rate_note(row) != "as requested":
+                    row["notes"].append(
+                        f"{case.name}: {_rate_note(row)} received (a rate the graph did not "
+                        "reach, or a parameter the virtual rig does not have)")
+                progress(
+                    f"{case.name}: CPU {row['cpu_total_percent']:.0f} % "
+                    f"({_f(row['cpu_without_simulation_percent'], 0)} % without the simulation), "
+                    f"RSS {row['rss_total_mb']:.0f} MB, load {row['load_after']:.2f}, "
+                    f"exit {row['exit_code']}")
+                rows.append(row)
+    finally:
+        meter.close()
+    args.results.mkdir(parents=True, exist_ok=True)
+    json_path = args.results / "graph.json"
+    previous = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
+    all_rows = merge_rows(previous, rows, args.label)
+    json_path.write_text(json.dumps({"meta": meta, "rows": all_rows}, indent=2))
+    (args.results / "graph.md").write_text(markdown(all_rows, meta))
+    chart(all_rows, args.results / "graph.png")
+    progress(f"wrote {args.results / 'graph.md'}")
+    return 0 if all(r["exit_code"] == 0 for r in rows) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
