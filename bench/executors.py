@@ -105,9 +105,19 @@ def progress(msg: str) -> None:
     print(f"[bench executors {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
+def _loopback_environment() -> dict[str, str]:
+    """This process's environment with DDS confined to loopback (the project's profile)."""
+    sys.path.insert(0, str(ROOT / "robochlam_nodes"))
+    from robochlam_nodes.ros.dds import dds_environment
+
+    env = dds_environment("loopback")
+    env.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
+    return env
+
+
 def run_case(kind: str, raw: bool, rate: float, duration: float) -> dict[str, float | str]:
     """One executor and subscription kind against one publisher; returns the measurements."""
-    env = os.environ.copy()
+    env = _loopback_environment()
     topic = f"{TOPIC}_{kind}_{'raw' if raw else 'typed'}"
     sub = subprocess.Popen(
         [sys.executable, "-c", SUBSCRIBER, kind, "raw" if raw else "typed", str(duration - 1.0),

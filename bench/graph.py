@@ -22,6 +22,15 @@ Results go to bench/results/graph.{json,md,png}; a run replaces the rows of its 
 and keeps the others, so a "before" and an "after" table live side by side.
 
     python bench/graph.py [--label before|after] [--quick] [--window 12] [--settle 3]
+                          [--repo PATH]
+
+``--repo PATH`` runs the graph from another checkout of robochlam (its ``robochlam_nodes``
+first on PYTHONPATH; the messages of this environment), e.g. a "before" row of an older commit
+measured in the same session as the "after" row of this one::
+
+    git worktree add /tmp/robochlam-before <commit>
+    python bench/graph.py --label before --repo /tmp/robochlam-before
+    python bench/graph.py --label after
 """
 
 import argparse
@@ -360,7 +369,7 @@ def _sample_processes(procs: dict[str, list[int]]) -> dict[str, float]:
 
 
 def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[str, str],
-             meter: Meter) -> dict:
+             meter: Meter, repo: Path = ROOT) -> dict:
     """Start the graph, wait for steady state, measure over the window, stop it."""
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
     if case.graph == "single-process":
@@ -374,7 +383,7 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
     meter.running = False
     with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+                                stdin=subprocess.DEVNULL, start_new_session=True, cwd=repo)
     try:
         outputs = [topic for topic, _ in PATHS.values()]
         deadline = time.monotonic() + args.startup_timeout
@@ -589,12 +598,12 @@ def chart(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def _git_commit() -> str:
+def _git_commit(repo: Path = ROOT) -> str:
     """The checkout's commit (with ``+changes`` when the work tree differs from it)."""
     try:
-        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
                               capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain"],
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain"],
                                capture_output=True, text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
@@ -616,7 +625,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help="4 s windows, 1 s settling: a check that it works, not a figure")
     parser.add_argument("--results", type=Path, default=RESULTS, help="output folder")
+    parser.add_argument("--repo", type=Path, default=ROOT,
+                        help="checkout whose robochlam_nodes runs the graph (default: this one)")
     args = parser.parse_args(argv)
+    args.repo = args.repo.resolve()
+    if not (args.repo / "robochlam_nodes" / "robochlam_nodes").is_dir():
+        parser.error(f"--repo {args.repo}: no robochlam_nodes/robochlam_nodes in it")
     if args.quick:
         args.window, args.settle = 4.0, 1.0
     if not (args.window > 0 and args.settle >= 0):
@@ -628,10 +642,10 @@ def main(argv: list[str] | None = None) -> int:
     apply_dds_mode("loopback")
     env = dds_environment("loopback")
     env["PYTHONPATH"] = os.pathsep.join(
-        [str(ROOT / "robochlam_nodes"), *filter(None, [env.get("PYTHONPATH")])])
+        [str(args.repo / "robochlam_nodes"), *filter(None, [env.get("PYTHONPATH")])])
     meta = {"python": platform.python_version(), "cpus": os.cpu_count()}
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    commit = _git_commit()
+    commit = _git_commit(args.repo)
     rows = []
     meter = Meter(int(env["ROS_DOMAIN_ID"]))
     try:
@@ -641,7 +655,7 @@ def main(argv: list[str] | None = None) -> int:
                 work = Path(tmp) / f"case{k}"
                 work.mkdir()
                 progress(f"{case.name}: starting")
-                row = run_case(case, args, work, env, meter)
+                row = run_case(case, args, work, env, meter, args.repo)
                 row.update(label=args.label, date=date, quick=args.quick, commit=commit,
                            notes=[*args.note, *(["--quick run"] if args.quick else [])])
                 if _rate_note(row) != "as requested":
