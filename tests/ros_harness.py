@@ -18,8 +18,10 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
+
+from robochlam_nodes.ros.compose import make_executor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 class Harness:
     """One private ROS context with an executor; nodes added here spin together."""
 
-    def __init__(self, context: Context, executor: SingleThreadedExecutor) -> None:
+    def __init__(self, context: Context, executor: Executor) -> None:
         self.context = context
         self.executor = executor
         self.nodes: list[Node] = []
@@ -86,10 +88,13 @@ class Harness:
 
 @contextmanager
 def ros_harness() -> Iterator[Harness]:
-    """A private Context and executor, torn down in reverse order."""
+    """A private Context and the nodes' executor (``make_executor``), torn down in reverse order.
+
+    ``ROBOCHLAM_EXECUTOR=single`` runs the node tests on the SingleThreadedExecutor instead.
+    """
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     harness = Harness(context, executor)
     try:
         yield harness

@@ -15,13 +15,45 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from robochlam_nodes.ros.dds import apply_dds_mode
 
 NodeFactory = Callable[[], Node]
+
+#: Environment variable choosing the executor of ``spin_nodes``: ``events`` (the default) or
+#: ``single``.
+EXECUTOR_ENV = "ROBOCHLAM_EXECUTOR"
+EXECUTORS = ("events", "single")
+
+
+def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
+    """The executor ``spin_nodes`` spins the nodes in.
+
+    ``events`` is rclpy's EventsExecutor (callbacks dispatched from C++: about half the CPU per
+    message of the SingleThreadedExecutor, bench/results/executors.md); ``single`` is the
+    SingleThreadedExecutor. Both run timers, subscriptions, services and clients (async
+    callbacks included), parameter and lifecycle services and guard conditions, one callback at
+    a time, so the nodes need no locks in either.
+
+    Args:
+        kind: ``events`` or ``single``; None reads ``ROBOCHLAM_EXECUTOR`` (default ``events``).
+        context: The context of the nodes (default: rclpy's default context).
+
+    Raises:
+        ValueError: An unknown kind.
+    """
+    kind = os.environ.get(EXECUTOR_ENV, "events") if kind is None else kind
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    if kind == "events":
+        from rclpy.experimental.events_executor import EventsExecutor
+
+        return EventsExecutor(context=context)
+    raise ValueError(f"{EXECUTOR_ENV}={kind!r}: expected one of {', '.join(EXECUTORS)}")
 
 
 def spin_nodes(
@@ -61,7 +93,7 @@ def spin_nodes(
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     try:
         for factory in factories:
             node = factory()
