@@ -2,6 +2,11 @@
 
 Subscribes to the graph's main topics and prints, once per ``period_s``, the message rates, the
 base angle, the measured and predicted thrust and the worst diagnostic.
+
+The streams (actuator/joint_states, thrust/measured, strain_gauge/reading) do not wake the node
+per message: they are raw subscriptions of a second node, ``monitor_streams``, that no executor
+spins; a ``drain_rate_hz`` timer takes what they queued (counting bytes, no deserialization) and
+only the newest message of each is deserialized, once per line.
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
@@ -31,10 +38,15 @@ class MonitorParams:
     """Parameters of the monitor node."""
 
     period_s: float = field(default=1.0, metadata=param("time between two lines [s]", 0.05, 60.0))
+    drain_rate_hz: float = field(
+        default=20.0, metadata=param("rate of taking the queued stream messages [Hz]", 1.0, 1000.0)
+    )
 
     def __post_init__(self) -> None:
         if not self.period_s > 0:
             raise ValueError(f"period_s must be > 0 s, got {self.period_s}")
+        if not self.drain_rate_hz > 0:
+            raise ValueError(f"drain_rate_hz must be > 0 Hz, got {self.drain_rate_hz}")
 
 
 class MonitorNode(Node):
@@ -50,32 +62,72 @@ class MonitorNode(Node):
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
         self.worst: tuple[int, str] = (0, "")
+        #: The unspun node holding the stream subscriptions (taken from by the drain timer).
+        self._streams_node = Node(
+            "monitor_streams", namespace=NAMESPACE, context=self.context,
+            start_parameter_services=False,
+        )
+        # Best effort like the stream, deep enough to hold a 2 kHz stream between two drains.
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        stream = self._streams_node.create_subscription
+        self._streams: list[tuple[str, Subscription, bool]] = [
+            ("joint_states",
+             stream(JointState, "actuator/joint_states", _never, STATE, raw=True), True),
+            ("thrust/measured",
+             stream(WrenchStamped, "thrust/measured", _never, deep, raw=True), True),
+            ("strain_gauge/reading",
+             stream(StrainGauge, "strain_gauge/reading", _never, deep, raw=True), False),
+        ]
+        #: Newest serialized message per stream, deserialized when a line is printed.
+        self._latest: dict[str, bytes] = {}
         sub = self.create_subscription
-        sub(JointState, "actuator/joint_states", self._on_joint_states, STATE)
-        # Best effort like the stream, but deep enough to count a 1 kHz stream between spins.
-        deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
-        sub(WrenchStamped, "thrust/measured", self._on_thrust_measured, deep)
         sub(WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE)
-        sub(StrainGauge, "strain_gauge/reading", self._on_strain_gauge_reading, deep)
         sub(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self._last = self.get_clock().now()
         self.create_timer(self.params.value.period_s, self._on_timer)
+        self.create_timer(1.0 / self.params.value.drain_rate_hz, self._drain)
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        self.counts["joint_states"] += 1
-        if msg.position:
-            self.base_angle = msg.position[0]
+    def destroy_node(self) -> None:
+        """Destroy the stream node with this one."""
+        self._streams_node.destroy_node()
+        super().destroy_node()
 
-    def _on_thrust_measured(self, msg: WrenchStamped) -> None:
-        self.counts["thrust/measured"] += 1
-        self.thrust_measured = msg.wrench.force.x
+    def _drain(self) -> None:
+        """Take every queued stream message: count it, keep the newest one's bytes."""
+        for name, subscription, counted in self._streams:
+            newest = None
+            taken = 0
+            with subscription.handle:
+                while True:
+                    taken_msg = subscription.handle.take_message(subscription.msg_type, True)
+                    if taken_msg is None:
+                        break
+                    newest = taken_msg[0]
+                    taken += 1
+            if newest is not None:
+                self._latest[name] = newest
+                if counted:
+                    self.counts[name] += taken
+
+    def _decode_latest(self) -> None:
+        """Deserialize the newest message of each stream; a malformed one is skipped."""
+        latest, self._latest = self._latest, {}
+        for name, data in latest.items():
+            try:
+                if name == "joint_states":
+                    joint = deserialize_message(data, JointState)
+                    if joint.position:
+                        self.base_angle = joint.position[0]
+                elif name == "thrust/measured":
+                    self.thrust_measured = deserialize_message(data, WrenchStamped).wrench.force.x
+                else:
+                    self.provisional = deserialize_message(data, StrainGauge).provisional
+            except Exception as error:  # the bytes came from the network
+                self.get_logger().warning(f"undecodable {name} message skipped: {error}")
 
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
         self.counts["thrust/predicted"] += 1
         self.thrust_predicted = msg.wrench.force.x
-
-    def _on_strain_gauge_reading(self, msg: StrainGauge) -> None:
-        self.provisional = msg.provisional
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -108,9 +160,15 @@ class MonitorNode(Node):
         now = self.get_clock().now()
         elapsed = max((now - self._last).nanoseconds * 1e-9, 1e-9)
         self._last = now
+        self._drain()
+        self._decode_latest()
         print(self.status_line(elapsed), file=self._out, flush=True)
         self.counts.clear()
         self.worst = (0, "")
+
+
+def _never(_data: bytes) -> None:
+    """The callback of a subscription no executor spins (its messages are taken by a timer)."""
 
 
 #: The node class of this module (``robochlam run`` composes it).
