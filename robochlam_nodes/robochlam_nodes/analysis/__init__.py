@@ -4,25 +4,48 @@ ROS-free: reads bags with :mod:`robochlam_nodes.bags`, predicts with
 :mod:`robochlam_nodes.ehd`, compares with :mod:`robochlam_nodes.compare`.
 """
 
-from robochlam_nodes.analysis.analyze import (
-    ConditionResult,
-    Summary,
-    analyze_bag,
-    summary_json,
-    write_report,
-)
-from robochlam_nodes.analysis.conditions import (
-    Condition,
-    conditions_from_actuation,
-    conditions_from_base_angle,
-)
-from robochlam_nodes.analysis.errors import AnalysisError, TailDescriptionError
-from robochlam_nodes.analysis.tail import (
-    TailDescription,
-    load_tail_description,
-    paper_tail,
-    tail_from_mapping,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from robochlam_nodes.analysis.analyze import (
+        ConditionResult,
+        Summary,
+        analyze_bag,
+        summary_json,
+        write_report,
+    )
+    from robochlam_nodes.analysis.conditions import (
+        Condition,
+        conditions_from_actuation,
+        conditions_from_base_angle,
+    )
+    from robochlam_nodes.analysis.errors import AnalysisError, TailDescriptionError
+    from robochlam_nodes.analysis.tail import (
+        TailDescription,
+        load_tail_description,
+        paper_tail,
+        tail_from_mapping,
+    )
+
+#: Public name -> the submodule defining it, imported on first use (PEP 562): importing
+#: one submodule, or this package, does not import the others.
+_LAZY = {
+    "AnalysisError": "robochlam_nodes.analysis.errors",
+    "Condition": "robochlam_nodes.analysis.conditions",
+    "ConditionResult": "robochlam_nodes.analysis.analyze",
+    "Summary": "robochlam_nodes.analysis.analyze",
+    "TailDescription": "robochlam_nodes.analysis.tail",
+    "TailDescriptionError": "robochlam_nodes.analysis.errors",
+    "analyze_bag": "robochlam_nodes.analysis.analyze",
+    "conditions_from_actuation": "robochlam_nodes.analysis.conditions",
+    "conditions_from_base_angle": "robochlam_nodes.analysis.conditions",
+    "load_tail_description": "robochlam_nodes.analysis.tail",
+    "paper_tail": "robochlam_nodes.analysis.tail",
+    "summary_json": "robochlam_nodes.analysis.analyze",
+    "tail_from_mapping": "robochlam_nodes.analysis.tail",
+    "write_report": "robochlam_nodes.analysis.analyze",
+}
 
 __all__ = [
     "AnalysisError",
@@ -40,3 +63,16 @@ __all__ = [
     "tail_from_mapping",
     "write_report",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -3,25 +3,55 @@
 ROS-free (numpy only); the comparator node wraps :class:`Comparator`.
 """
 
-from robochlam_nodes.compare.comparator import (
-    Comparator,
-    ComparatorConfig,
-    ComparatorStats,
-    ResidualRecord,
-    StatusLevel,
-)
-from robochlam_nodes.compare.cycles import Cycle, CycleTracker, settled_cycles, wrap_times
-from robochlam_nodes.compare.errors import CompareError, ShapeError
-from robochlam_nodes.compare.means import (
-    PeriodMean,
-    combine_cycle_means,
-    cycle_means,
-    interval_mean,
-    period_mean,
-    relative_residual,
-)
-from robochlam_nodes.compare.shape import shape_difference
-from robochlam_nodes.compare.sync import ApproximateTimeSynchronizer, Pair, SyncStats
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from robochlam_nodes.compare.comparator import (
+        Comparator,
+        ComparatorConfig,
+        ComparatorStats,
+        ResidualRecord,
+        StatusLevel,
+    )
+    from robochlam_nodes.compare.cycles import Cycle, CycleTracker, settled_cycles, wrap_times
+    from robochlam_nodes.compare.errors import CompareError, ShapeError
+    from robochlam_nodes.compare.means import (
+        PeriodMean,
+        combine_cycle_means,
+        cycle_means,
+        interval_mean,
+        period_mean,
+        relative_residual,
+    )
+    from robochlam_nodes.compare.shape import shape_difference
+    from robochlam_nodes.compare.sync import ApproximateTimeSynchronizer, Pair, SyncStats
+
+#: Public name -> the submodule defining it, imported on first use (PEP 562): importing
+#: one submodule, or this package, does not import the others.
+_LAZY = {
+    "ApproximateTimeSynchronizer": "robochlam_nodes.compare.sync",
+    "Comparator": "robochlam_nodes.compare.comparator",
+    "ComparatorConfig": "robochlam_nodes.compare.comparator",
+    "ComparatorStats": "robochlam_nodes.compare.comparator",
+    "CompareError": "robochlam_nodes.compare.errors",
+    "Cycle": "robochlam_nodes.compare.cycles",
+    "CycleTracker": "robochlam_nodes.compare.cycles",
+    "Pair": "robochlam_nodes.compare.sync",
+    "PeriodMean": "robochlam_nodes.compare.means",
+    "ResidualRecord": "robochlam_nodes.compare.comparator",
+    "ShapeError": "robochlam_nodes.compare.errors",
+    "StatusLevel": "robochlam_nodes.compare.comparator",
+    "SyncStats": "robochlam_nodes.compare.sync",
+    "combine_cycle_means": "robochlam_nodes.compare.means",
+    "cycle_means": "robochlam_nodes.compare.means",
+    "interval_mean": "robochlam_nodes.compare.means",
+    "period_mean": "robochlam_nodes.compare.means",
+    "relative_residual": "robochlam_nodes.compare.means",
+    "settled_cycles": "robochlam_nodes.compare.cycles",
+    "shape_difference": "robochlam_nodes.compare.shape",
+    "wrap_times": "robochlam_nodes.compare.cycles",
+}
 
 __all__ = [
     "ApproximateTimeSynchronizer",
@@ -46,3 +76,16 @@ __all__ = [
     "shape_difference",
     "wrap_times",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -37,8 +37,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy import signal
-from scipy.interpolate import BarycentricInterpolator
 
 from robochlam_nodes.ehd import linear, linear_fd
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
@@ -141,6 +139,10 @@ def _spectral_resample(
     interpolation in the periodic phase keep the solver's own accuracy on 101 uniform points and
     at least 64 phases.
     """
+    # Imported here: scipy.signal loads scipy.stats (~40 MB), which only the nonlinear method needs.
+    from scipy import signal
+    from scipy.interpolate import BarycentricInterpolator
+
     m = max(_MIN_PHASES, phases.size)
     if m > phases.size:
         force = signal.resample(force, m)

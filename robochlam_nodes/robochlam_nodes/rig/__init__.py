@@ -14,40 +14,77 @@ a camera's timestamps, real-time pacing) it is a constructor argument.
 * :mod:`.lineproto`: the framing shared by the serial protocols.
 """
 
-from robochlam_nodes.rig.actuation import (
-    ActuationConfig,
-    ActuationGenerator,
-    ActuationLimits,
-    ActuationSample,
-    ActuationState,
-    ScotchYokeLever,
-    crank_radius_for_amplitude,
-    omega_for_dimensionless_length,
-    yoke_harmonics,
-)
-from robochlam_nodes.rig.errors import (
-    ActuationLimitError,
-    DeviceError,
-    DeviceReplyError,
-    DeviceTimeoutError,
-    FrameSourceError,
-    GaugeCalibrationError,
-    RigError,
-    TrialError,
-)
-from robochlam_nodes.rig.strain_gauge import (
-    CorrectedTrial,
-    GaugeCalibration,
-    GaugeReading,
-    NoLoadAccumulator,
-    NoLoadReading,
-    StrainGaugeConverter,
-    correct_drift,
-    fit_calibration,
-    load_gauge_calibration,
-    save_gauge_calibration,
-    tare,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from robochlam_nodes.rig.actuation import (
+        ActuationConfig,
+        ActuationGenerator,
+        ActuationLimits,
+        ActuationSample,
+        ActuationState,
+        ScotchYokeLever,
+        crank_radius_for_amplitude,
+        omega_for_dimensionless_length,
+        yoke_harmonics,
+    )
+    from robochlam_nodes.rig.errors import (
+        ActuationLimitError,
+        DeviceError,
+        DeviceReplyError,
+        DeviceTimeoutError,
+        FrameSourceError,
+        GaugeCalibrationError,
+        RigError,
+        TrialError,
+    )
+    from robochlam_nodes.rig.strain_gauge import (
+        CorrectedTrial,
+        GaugeCalibration,
+        GaugeReading,
+        NoLoadAccumulator,
+        NoLoadReading,
+        StrainGaugeConverter,
+        correct_drift,
+        fit_calibration,
+        load_gauge_calibration,
+        save_gauge_calibration,
+        tare,
+    )
+
+#: Public name -> the submodule defining it, imported on first use (PEP 562): importing
+#: one submodule, or this package, does not import the others.
+_LAZY = {
+    "ActuationConfig": "robochlam_nodes.rig.actuation",
+    "ActuationGenerator": "robochlam_nodes.rig.actuation",
+    "ActuationLimitError": "robochlam_nodes.rig.errors",
+    "ActuationLimits": "robochlam_nodes.rig.actuation",
+    "ActuationSample": "robochlam_nodes.rig.actuation",
+    "ActuationState": "robochlam_nodes.rig.actuation",
+    "CorrectedTrial": "robochlam_nodes.rig.strain_gauge",
+    "DeviceError": "robochlam_nodes.rig.errors",
+    "DeviceReplyError": "robochlam_nodes.rig.errors",
+    "DeviceTimeoutError": "robochlam_nodes.rig.errors",
+    "FrameSourceError": "robochlam_nodes.rig.errors",
+    "GaugeCalibration": "robochlam_nodes.rig.strain_gauge",
+    "GaugeCalibrationError": "robochlam_nodes.rig.errors",
+    "GaugeReading": "robochlam_nodes.rig.strain_gauge",
+    "NoLoadAccumulator": "robochlam_nodes.rig.strain_gauge",
+    "NoLoadReading": "robochlam_nodes.rig.strain_gauge",
+    "RigError": "robochlam_nodes.rig.errors",
+    "ScotchYokeLever": "robochlam_nodes.rig.actuation",
+    "StrainGaugeConverter": "robochlam_nodes.rig.strain_gauge",
+    "TrialError": "robochlam_nodes.rig.errors",
+    "correct_drift": "robochlam_nodes.rig.strain_gauge",
+    "crank_radius_for_amplitude": "robochlam_nodes.rig.actuation",
+    "fit_calibration": "robochlam_nodes.rig.strain_gauge",
+    "load_gauge_calibration": "robochlam_nodes.rig.strain_gauge",
+    "omega_for_dimensionless_length": "robochlam_nodes.rig.actuation",
+    "save_gauge_calibration": "robochlam_nodes.rig.strain_gauge",
+    "tare": "robochlam_nodes.rig.strain_gauge",
+    "yoke_harmonics": "robochlam_nodes.rig.actuation",
+}
 
 __all__ = [
     "ActuationConfig",
@@ -79,3 +116,16 @@ __all__ = [
     "tare",
     "yoke_harmonics",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -11,30 +11,63 @@
 The live-rig backend (the same protocol over ROS) is ``robochlam_nodes.nodes.sweep_client``.
 """
 
-from robochlam_nodes.sweep.errors import (
-    BackendError,
-    SweepError,
-    SweepInterrupted,
-    SweepPlanError,
-    SweepStateError,
-)
-from robochlam_nodes.sweep.plan import (
-    SweepPlan,
-    SweepPoint,
-    SweepSettings,
-    parse_length_range,
-    parse_omegas,
-)
-from robochlam_nodes.sweep.protocol import (
-    PointMeasurement,
-    Progress,
-    SweepBackend,
-    measure_point,
-)
-from robochlam_nodes.sweep.report import build_summary, parabola_vertex, theory_maximum
-from robochlam_nodes.sweep.runner import SweepResult, run_sweep
-from robochlam_nodes.sweep.state import SweepState, load_state, save_state
-from robochlam_nodes.sweep.virtual import VirtualBackendConfig, VirtualSweepBackend
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from robochlam_nodes.sweep.errors import (
+        BackendError,
+        SweepError,
+        SweepInterrupted,
+        SweepPlanError,
+        SweepStateError,
+    )
+    from robochlam_nodes.sweep.plan import (
+        SweepPlan,
+        SweepPoint,
+        SweepSettings,
+        parse_length_range,
+        parse_omegas,
+    )
+    from robochlam_nodes.sweep.protocol import (
+        PointMeasurement,
+        Progress,
+        SweepBackend,
+        measure_point,
+    )
+    from robochlam_nodes.sweep.report import build_summary, parabola_vertex, theory_maximum
+    from robochlam_nodes.sweep.runner import SweepResult, run_sweep
+    from robochlam_nodes.sweep.state import SweepState, load_state, save_state
+    from robochlam_nodes.sweep.virtual import VirtualBackendConfig, VirtualSweepBackend
+
+#: Public name -> the submodule defining it, imported on first use (PEP 562): importing
+#: one submodule, or this package, does not import the others.
+_LAZY = {
+    "BackendError": "robochlam_nodes.sweep.errors",
+    "PointMeasurement": "robochlam_nodes.sweep.protocol",
+    "Progress": "robochlam_nodes.sweep.protocol",
+    "SweepBackend": "robochlam_nodes.sweep.protocol",
+    "SweepError": "robochlam_nodes.sweep.errors",
+    "SweepInterrupted": "robochlam_nodes.sweep.errors",
+    "SweepPlan": "robochlam_nodes.sweep.plan",
+    "SweepPlanError": "robochlam_nodes.sweep.errors",
+    "SweepPoint": "robochlam_nodes.sweep.plan",
+    "SweepResult": "robochlam_nodes.sweep.runner",
+    "SweepSettings": "robochlam_nodes.sweep.plan",
+    "SweepState": "robochlam_nodes.sweep.state",
+    "SweepStateError": "robochlam_nodes.sweep.errors",
+    "VirtualBackendConfig": "robochlam_nodes.sweep.virtual",
+    "VirtualSweepBackend": "robochlam_nodes.sweep.virtual",
+    "build_summary": "robochlam_nodes.sweep.report",
+    "load_state": "robochlam_nodes.sweep.state",
+    "measure_point": "robochlam_nodes.sweep.protocol",
+    "parabola_vertex": "robochlam_nodes.sweep.report",
+    "parse_length_range": "robochlam_nodes.sweep.plan",
+    "parse_omegas": "robochlam_nodes.sweep.plan",
+    "run_sweep": "robochlam_nodes.sweep.runner",
+    "save_state": "robochlam_nodes.sweep.state",
+    "theory_maximum": "robochlam_nodes.sweep.report",
+}
 
 __all__ = [
     "BackendError",
@@ -62,3 +95,16 @@ __all__ = [
     "save_state",
     "theory_maximum",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
