@@ -18,10 +18,10 @@ from typing import Any
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import Executor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
 
-from robochlam_nodes.ros.compose import make_executor
+from robochlam_nodes.ros.compose import make_executor, needs_coroutines
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,7 +35,17 @@ class Harness:
         self.nodes: list[Node] = []
 
     def add(self, node: Node) -> Node:
-        """Spin ``node`` with the others (it must have been created with this context)."""
+        """Spin ``node`` with the others (it must have been created with this context).
+
+        A node with coroutine callbacks moves every node to a SingleThreadedExecutor, as
+        ``spin_nodes`` would have chosen for them.
+        """
+        if needs_coroutines(node) and not isinstance(self.executor, SingleThreadedExecutor):
+            old, self.executor = self.executor, SingleThreadedExecutor(context=self.context)
+            for other in self.nodes:
+                old.remove_node(other)
+                self.executor.add_node(other)
+            old.shutdown()
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
@@ -94,15 +104,14 @@ def ros_harness() -> Iterator[Harness]:
     """
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
-    executor = make_executor(context=context)
-    harness = Harness(context, executor)
+    harness = Harness(context, make_executor(context=context))
     try:
         yield harness
     finally:
         for node in reversed(harness.nodes):
-            executor.remove_node(node)
+            harness.executor.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        harness.executor.shutdown()
         rclpy.try_shutdown(context=context)
 
 

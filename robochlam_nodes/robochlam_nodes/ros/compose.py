@@ -6,6 +6,7 @@ Every node module exposes its Node class; ``robochlam run`` and the tests compos
 from __future__ import annotations
 
 import ctypes
+import inspect
 import os
 import signal
 import subprocess
@@ -33,11 +34,13 @@ EXECUTORS = ("events", "single")
 def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
     """The executor ``spin_nodes`` spins the nodes in.
 
-    ``events`` is rclpy's EventsExecutor (callbacks dispatched from C++: about half the CPU per
-    message of the SingleThreadedExecutor, bench/results/executors.md); ``single`` is the
-    SingleThreadedExecutor. Both run timers, subscriptions, services and clients (async
-    callbacks included), parameter and lifecycle services and guard conditions, one callback at
-    a time, so the nodes need no locks in either.
+    ``events`` is rclpy's EventsExecutor (callbacks dispatched from C++: about a third of the CPU
+    per message of the SingleThreadedExecutor, bench/results/executors.md); ``single`` is the
+    SingleThreadedExecutor. Both run timers, subscriptions, services, clients, parameter and
+    lifecycle services and guard conditions one callback at a time, so the nodes need no locks
+    in either; only the SingleThreadedExecutor runs coroutine (``async def``) callbacks (the
+    EventsExecutor sends the coroutine object as a service's response): ``spin_nodes`` uses it
+    for nodes that have them (``needs_coroutines``).
 
     Args:
         kind: ``events`` or ``single``; None reads ``ROBOCHLAM_EXECUTOR`` (default ``events``).
@@ -54,6 +57,30 @@ def make_executor(kind: str | None = None, context: Context | None = None) -> Ex
 
         return EventsExecutor(context=context)
     raise ValueError(f"{EXECUTOR_ENV}={kind!r}: expected one of {', '.join(EXECUTORS)}")
+
+
+def needs_coroutines(node: Node) -> bool:
+    """True when ``node`` has a coroutine callback, or a coroutine method that may become one.
+
+    The class is inspected too, so a service created later (a lifecycle node's on_configure)
+    with an ``async def`` callback counts from the start.
+    """
+    callbacks = [
+        *(s.callback for s in node.services),
+        *(s.callback for s in node.subscriptions),
+        *(t.callback for t in node.timers),
+        *(g.callback for g in node.guards),
+    ]
+    if any(inspect.iscoroutinefunction(c) for c in callbacks):
+        return True
+    return any(inspect.iscoroutinefunction(v) for _, v in inspect.getmembers(type(node)))
+
+
+def executor_for(nodes: Sequence[Node], context: Context | None = None) -> Executor:
+    """``make_executor()``, or the SingleThreadedExecutor when a node ``needs_coroutines``."""
+    if any(needs_coroutines(node) for node in nodes):
+        return make_executor("single", context)
+    return make_executor(None, context)
 
 
 def spin_nodes(
@@ -93,11 +120,12 @@ def spin_nodes(
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
-    executor = make_executor()
+    executor: Executor | None = None
     try:
         for factory in factories:
-            node = factory()
-            nodes.append(node)
+            nodes.append(factory())
+        executor = executor_for(nodes)
+        for node in nodes:
             executor.add_node(node)
         while rclpy.ok() and not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
@@ -107,9 +135,11 @@ def spin_nodes(
         pass
     finally:
         for node in reversed(nodes):
-            executor.remove_node(node)
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
