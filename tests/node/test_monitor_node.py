@@ -46,7 +46,7 @@ def test_monitor_skips_an_undecodable_stream_message_and_keeps_printing(ros):
     source = ros.node("stream_source")
     thrust = source.create_publisher(WrenchStamped, "/robochlam/thrust/measured", STREAM)
     ros.wait_for_subscribers(thrust)
-    monitor._latest["joint_states"] = b"\x00\x01"  # a truncated JointState
+    monitor._latest["actuator/joint_states"] = b"\x00\x01"  # a truncated JointState
     msg = WrenchStamped()
     msg.wrench.force.x = 0.002
     thrust.publish(msg)

@@ -5,8 +5,9 @@ base angle, the measured and predicted thrust and the worst diagnostic.
 
 The streams (actuator/joint_states, thrust/measured, strain_gauge/reading) do not wake the node
 per message: they are raw subscriptions of a second node, ``monitor_streams``, that no executor
-spins; a ``drain_rate_hz`` timer takes what they queued (counting bytes, no deserialization) and
-only the newest message of each is deserialized, once per line.
+spins (``robochlam_nodes.ros.taken``); a ``drain_rate_hz`` timer takes what they queued
+(counting bytes, no deserialization) and only the newest message of each is deserialized, once
+per line.
 """
 
 from __future__ import annotations
@@ -19,9 +20,7 @@ from typing import TextIO
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
@@ -29,6 +28,7 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.taken import TakenStreams
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -62,23 +62,14 @@ class MonitorNode(Node):
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
         self.worst: tuple[int, str] = (0, "")
-        #: The unspun node holding the stream subscriptions (taken from by the drain timer).
-        self._streams_node = Node(
-            "monitor_streams", namespace=NAMESPACE, context=self.context,
-            start_parameter_services=False,
-        )
-        # Best effort like the stream, deep enough to hold a 2 kHz stream between two drains.
-        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        stream = self._streams_node.create_subscription
-        self._streams: list[tuple[str, Subscription, bool]] = [
-            ("joint_states",
-             stream(JointState, "actuator/joint_states", _never, STATE, raw=True), True),
-            ("thrust/measured",
-             stream(WrenchStamped, "thrust/measured", _never, deep, raw=True), True),
-            ("strain_gauge/reading",
-             stream(StrainGauge, "strain_gauge/reading", _never, deep, raw=True), False),
-        ]
-        #: Newest serialized message per stream, deserialized when a line is printed.
+        #: The streams, taken from by the drain timer: topic -> its name in the line's rates.
+        self._streams = TakenStreams(self)
+        self._counted = {"actuator/joint_states": "joint_states",
+                         "thrust/measured": "thrust/measured", "strain_gauge/reading": None}
+        self._streams.add(JointState, "actuator/joint_states", STATE)
+        self._streams.add(WrenchStamped, "thrust/measured")
+        self._streams.add(StrainGauge, "strain_gauge/reading")
+        #: Newest serialized message per stream topic, deserialized when a line is printed.
         self._latest: dict[str, bytes] = {}
         sub = self.create_subscription
         sub(WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE)
@@ -89,32 +80,24 @@ class MonitorNode(Node):
 
     def destroy_node(self) -> None:
         """Destroy the stream node with this one."""
-        self._streams_node.destroy_node()
+        self._streams.destroy()
         super().destroy_node()
 
     def _drain(self) -> None:
         """Take every queued stream message: count it, keep the newest one's bytes."""
-        for name, subscription, counted in self._streams:
-            newest = None
-            taken = 0
-            with subscription.handle:
-                while True:
-                    taken_msg = subscription.handle.take_message(subscription.msg_type, True)
-                    if taken_msg is None:
-                        break
-                    newest = taken_msg[0]
-                    taken += 1
-            if newest is not None:
-                self._latest[name] = newest
-                if counted:
-                    self.counts[name] += taken
+        for topic, counted in self._counted.items():
+            taken = self._streams.take(topic)
+            if taken:
+                self._latest[topic] = taken[-1]
+                if counted is not None:
+                    self.counts[counted] += len(taken)
 
     def _decode_latest(self) -> None:
         """Deserialize the newest message of each stream; a malformed one is skipped."""
         latest, self._latest = self._latest, {}
         for name, data in latest.items():
             try:
-                if name == "joint_states":
+                if name == "actuator/joint_states":
                     joint = deserialize_message(data, JointState)
                     if joint.position:
                         self.base_angle = joint.position[0]
@@ -165,10 +148,6 @@ class MonitorNode(Node):
         print(self.status_line(elapsed), file=self._out, flush=True)
         self.counts.clear()
         self.worst = (0, "")
-
-
-def _never(_data: bytes) -> None:
-    """The callback of a subscription no executor spins (its messages are taken by a timer)."""
 
 
 #: The node class of this module (``robochlam run`` composes it).
