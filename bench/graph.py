@@ -379,6 +379,7 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         cmd += ["--params", str(extra)]
     log_path = work / "run.log"
     load_before = os.getloadavg()
+    meter.spin_for(1.0)  # take what the previous case's graph left queued, then forget it
     meter.clear()
     meter.running = False
     with open(log_path, "w") as log:
@@ -480,6 +481,14 @@ def _rate_note(row: dict) -> str:
     return "; ".join(notes) or "as requested"
 
 
+def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
+    """CPU [us] per received gauge sample of a CPU share [% of one core]."""
+    rate = row["rates_hz"].get("thrust_measured") or 0.0
+    if cpu_percent is None or rate <= 0:
+        return None
+    return 1e4 * cpu_percent / rate
+
+
 def markdown(rows: list[dict], meta: dict) -> str:
     """bench/results/graph.md from every stored row."""
     lines = [
@@ -499,19 +508,33 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "## Summary and load",
         "",
         "| label | date, commit | graph | gauge / camera (measured) | CPU all nodes [% core] | "
-        "without the simulation | RSS total [MB] | PSS total [MB] | load avg before -> after | "
+        "without the simulation | without the simulation, per gauge sample [us] | "
+        "RSS total [MB] | PSS total [MB] | load avg before -> after | "
         "all CPUs busy [%] | measuring process CPU [% core] | window [s] |",
-        "|---|---|---|---|---:|---:|---:|---:|---|---:|---:|---:|",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['label']} | {r['date']}, {r.get('commit', '?')} | {r['case']} | "
             f"{_rate_note(r)} | "
             f"{r['cpu_total_percent']:.0f} | {_f(r['cpu_without_simulation_percent'], 0)} | "
+            f"{_f(_per_sample_us(r, r['cpu_without_simulation_percent']), 0)} | "
             f"{r['rss_total_mb']:.0f} | {r['pss_total_mb']:.0f} | "
             f"{r['load_before']:.2f} -> {r['load_after']:.2f} | {r['machine_busy_percent']:.0f} | "
             f"{r['meter_cpu_percent']:.0f} | {r['window_s']:.1f} |")
+    lines += ["", "On a loaded machine the graph gets less CPU than it asks for and the gauge rate "
+              "falls short; *per gauge sample* divides each CPU figure by the rate of "
+              "thrust/measured received (CPU seconds per sample: the cost that scales with the "
+              "stream, less sensitive to the load than % of a core). At 1 kHz, 10 us per "
+              "sample is 1 % of a core.", ""]
     names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
+    lines += ["## CPU per gauge sample [us] per process", "",
+              "| label | graph | " + " | ".join(names) + " |",
+              "|---|---|" + "---:|" * len(names)]
+    for r in rows:
+        cells = [_f(_per_sample_us(r, r["cpu_percent"][n]), 0) if n in r["cpu_percent"]
+                 else "-" for n in names]
+        lines.append(f"| {r['label']} | {r['case']} | " + " | ".join(cells) + " |")
     lines += ["", "## CPU [% of one core] and RSS [MB] per process", "",
               "| label | graph | " + " | ".join(names) + " |",
               "|---|---|" + "---:|" * len(names)]
