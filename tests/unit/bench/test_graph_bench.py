@@ -123,7 +123,9 @@ def test_the_table_renders_rows_with_missing_figures(graph, tmp_path):
     }
     text = graph.markdown([row], {"cpus": 2, "python": "3.11"})
     assert "| single-process, 1 kHz / 30 fps | gauge 400 of 1000 Hz; camera 10.0 of 30" in text
-    assert "| 90 | - | 300 | 250 | 3.00 -> 4.00 |" in text
+    assert "| 90 | - | - | 300 | 250 | 3.00 -> 4.00 |" in text
+    # Per gauge sample: 90 % of a core over 400 samples/s is 2250 us per sample.
+    assert "| before | single-process, 1 kHz / 30 fps | 2250 |" in text
     assert "- shared machine" in text
     graph.chart([row], tmp_path / "graph.png")
     assert (tmp_path / "graph.png").read_bytes()[:4] == b"\x89PNG"
