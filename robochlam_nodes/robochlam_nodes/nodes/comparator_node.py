@@ -3,7 +3,8 @@
 Wraps :class:`robochlam_nodes.compare.Comparator` (bounded approximate-time pairing by header
 stamp, period means over settled whole actuation cycles, the paper's Fig. 5 shape difference).
 Subscribes to thrust/measured (best effort, so it matches any publisher; taken from its queue by
-a 20 Hz timer and before each publication rather than one callback per sample),
+a 20 Hz timer, before every other input and before each publication, in order, rather than one
+callback per sample),
 thrust/predicted, model/prediction, actuator/actuation, tail/shape/measured and
 tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) at
 ``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
@@ -187,6 +188,7 @@ class ComparatorNode(Node):
         self._last_measured_t = t
 
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
+        self._take_measured()  # the samples queued before this message go first
         self.received["thrust_predicted"] += 1
         try:
             t, force = wrench_to_thrust(msg)
@@ -204,6 +206,7 @@ class ComparatorNode(Node):
         self._prediction = msg
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
+        self._take_measured()  # the samples queued before this message go first
         self.received["actuation"] += 1
         values = (msg.phase, msg.angular_frequency, msg.amplitude)
         if not all(math.isfinite(v) for v in values):
@@ -218,6 +221,7 @@ class ComparatorNode(Node):
         )
 
     def _on_tail_shape_measured(self, msg: TailShapeMsg) -> None:
+        self._take_measured()  # the samples queued before this message go first
         self.received["tail_shape_measured"] += 1
         try:
             shape = msg_to_shape(msg)
@@ -227,6 +231,7 @@ class ComparatorNode(Node):
         self.comparator.on_shape_measured(shape)
 
     def _on_tail_shape_predicted(self, msg: TailShapeMsg) -> None:
+        self._take_measured()  # the samples queued before this message go first
         self.received["tail_shape_predicted"] += 1
         try:
             shape = msg_to_shape(msg)
