@@ -2,9 +2,7 @@
 
 Wraps :class:`robochlam_nodes.compare.Comparator` (bounded approximate-time pairing by header
 stamp, period means over settled whole actuation cycles, the paper's Fig. 5 shape difference).
-Subscribes to thrust/measured (best effort, so it matches any publisher; taken from its queue by
-a 20 Hz timer, before every other input and before each publication, in order, rather than one
-callback per sample),
+Subscribes to thrust/measured (sensor QoS: best effort, so it matches any publisher),
 thrust/predicted, model/prediction, actuator/actuation, tail/shape/measured and
 tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) at
 ``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
@@ -25,7 +23,6 @@ from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import Residuals as ResidualsMsg
@@ -42,11 +39,8 @@ from robochlam_nodes.ros.convert import (
     wrench_to_thrust,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import STATE
-from robochlam_nodes.ros.taken import TakenStreams
+from robochlam_nodes.ros.qos import SENSOR, STATE
 
-#: Rate of taking the queued thrust/measured samples [Hz] (the queue holds 2 kHz for 0.5 s).
-TAKE_RATE_HZ = 20.0
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
 # Config fields that only change how the status is judged: changing them keeps the windows.
 _THRESHOLDS = (
@@ -117,10 +111,9 @@ class ComparatorNode(Node):
         self.diagnostics = diag.Diagnostics(self, hardware_id="comparator")
         self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
         self._residuals_pub = self.create_publisher(ResidualsMsg, "comparator/residuals", STATE)
-        # The 1 kHz stream is taken by a timer (and before each publication), not per message.
-        self._streams = TakenStreams(self)
-        self._streams.add(WrenchStamped, "thrust/measured")
-        self.create_timer(1.0 / TAKE_RATE_HZ, self._take_measured)
+        self.create_subscription(
+            WrenchStamped, "thrust/measured", self._on_thrust_measured, SENSOR
+        )
         self.create_subscription(
             WrenchStamped, "thrust/predicted", self._on_thrust_predicted, STATE
         )
@@ -160,22 +153,7 @@ class ComparatorNode(Node):
         self.diagnostics.count(f"malformed_{topic}")
         self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
 
-    def destroy_node(self) -> None:
-        """Destroy the stream node with this one."""
-        self._streams.destroy()
-        super().destroy_node()
-
     # -- inputs ------------------------------------------------------------------------------
-
-    def _take_measured(self) -> None:
-        for data in self._streams.take("thrust/measured"):
-            try:
-                msg = deserialize_message(data, WrenchStamped)
-            except Exception as error:  # the bytes came from the network
-                self.received["thrust_measured"] += 1
-                self._malformed("thrust_measured", ValueError(f"undecodable: {error}"))
-                continue
-            self._on_thrust_measured(msg)
 
     def _on_thrust_measured(self, msg: WrenchStamped) -> None:
         self.received["thrust_measured"] += 1
@@ -188,7 +166,6 @@ class ComparatorNode(Node):
         self._last_measured_t = t
 
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
-        self._take_measured()  # the samples queued before this message go first
         self.received["thrust_predicted"] += 1
         try:
             t, force = wrench_to_thrust(msg)
@@ -206,7 +183,6 @@ class ComparatorNode(Node):
         self._prediction = msg
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
-        self._take_measured()  # the samples queued before this message go first
         self.received["actuation"] += 1
         values = (msg.phase, msg.angular_frequency, msg.amplitude)
         if not all(math.isfinite(v) for v in values):
@@ -221,7 +197,6 @@ class ComparatorNode(Node):
         )
 
     def _on_tail_shape_measured(self, msg: TailShapeMsg) -> None:
-        self._take_measured()  # the samples queued before this message go first
         self.received["tail_shape_measured"] += 1
         try:
             shape = msg_to_shape(msg)
@@ -231,7 +206,6 @@ class ComparatorNode(Node):
         self.comparator.on_shape_measured(shape)
 
     def _on_tail_shape_predicted(self, msg: TailShapeMsg) -> None:
-        self._take_measured()  # the samples queued before this message go first
         self.received["tail_shape_predicted"] += 1
         try:
             shape = msg_to_shape(msg)
@@ -243,7 +217,6 @@ class ComparatorNode(Node):
     # -- output ------------------------------------------------------------------------------
 
     def _on_timer(self) -> None:
-        self._take_measured()
         level, reason = self.comparator.status()
         stats = self.comparator.stats
         values: dict[str, object] = {
