@@ -22,6 +22,15 @@ Results go to bench/results/graph.{json,md,png}; a run replaces the rows of its 
 and keeps the others, so a "before" and an "after" table live side by side.
 
     python bench/graph.py [--label before|after] [--quick] [--window 12] [--settle 3]
+                          [--repo PATH]
+
+``--repo PATH`` runs the graph from another checkout of robochlam (its ``robochlam_nodes``
+first on PYTHONPATH; the messages of this environment), e.g. a "before" row of an older commit
+measured in the same session as the "after" row of this one::
+
+    git worktree add /tmp/robochlam-before <commit>
+    python bench/graph.py --label before --repo /tmp/robochlam-before
+    python bench/graph.py --label after
 """
 
 import argparse
@@ -51,8 +60,6 @@ NS = "/robochlam"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 NODE_PROCESS = "robochlam_nodes.ros.node_process"
 STATE_RUNNING = 2
-#: Virtual-rig parameters that set the gauge and camera rates.
-RATE_PARAMETERS = ("gauge_sample_rate_hz", "frame_rate_hz")
 SIMULATION = "virtual_rig"
 
 #: Subscribed topics: short name -> (topic, message module, type).
@@ -289,26 +296,6 @@ def params_file(case: GraphCase, work: Path) -> Path | None:
     return path
 
 
-def rate_parameter_notes(case: GraphCase, values: dict) -> list[str]:
-    """A note for each rate the virtual rig was asked for but has no parameter for."""
-    requested = {"gauge_sample_rate_hz": case.gauge_hz, "frame_rate_hz": case.camera_fps}
-    return [
-        f"{case.name}: the {SIMULATION} node declares no parameter {name}, so {value:g} was "
-        "asked for but its built-in default ran"
-        for name, value in requested.items()
-        if values.get(name) is None and not case.default_rates
-    ]
-
-
-def expected_nodes(case: GraphCase) -> set[str]:
-    """The process names ``graph_processes`` finds once the case's graph is up."""
-    if case.graph == "single-process":
-        return {"all nodes"}
-    from robochlam_nodes.cli.run import GRAPH
-
-    return {m.rsplit(".", 1)[-1].removesuffix("_node") for m in GRAPH} | {"launcher"}
-
-
 class Meter:
     """The measuring node: raw best-effort subscriptions, reception times from the message info."""
 
@@ -329,8 +316,6 @@ class Meter:
         self.logs = {name: TopicLog() for name in TOPICS}
         self.counts = dict.fromkeys(TOPICS, 0)
         self.running = False
-        self.since_ns = 0  # messages received before this (a previous graph's) are dropped
-        self.stale = 0
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
         for name, (topic, module, type_name) in TOPICS.items():
@@ -343,44 +328,13 @@ class Meter:
         counts = self.counts
 
         def on_message(data: bytes, info: dict) -> None:
-            received = int(info["received_timestamp"])
-            if received < self.since_ns:
-                self.stale += 1
-                return
             counts[name] += 1
-            log.add(stamp_ns(data), int(info["source_timestamp"]), received)
+            log.add(stamp_ns(data), int(info["source_timestamp"]),
+                    int(info["received_timestamp"]))
             if name == "actuation" and not self.running:
                 self.running = _actuation_state(data) == STATE_RUNNING
 
         return on_message
-
-    def parameters(self, node: str, names: Sequence[str], timeout_s: float = 10.0) -> dict:
-        """Values of ``node``'s parameters (None for one it does not declare, or no answer).
-
-        One request per name: a node answers a request holding an undeclared name with no
-        values at all.
-        """
-        from rcl_interfaces.msg import ParameterType
-        from rcl_interfaces.srv import GetParameters
-
-        client = self.node.create_client(GetParameters, f"{node}/get_parameters")
-        out: dict[str, float | None] = dict.fromkeys(names)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout_s):
-                return out
-            for name in names:
-                future = client.call_async(GetParameters.Request(names=[name]))
-                end = time.monotonic() + timeout_s
-                while not future.done() and time.monotonic() < end:
-                    self.executor.spin_once(timeout_sec=0.05)
-                result = future.result() if future.done() else None
-                if result is not None and len(result.values) == 1:
-                    value = result.values[0]
-                    if value.type != ParameterType.PARAMETER_NOT_SET:
-                        out[name] = value.double_value
-            return out
-        finally:
-            self.node.destroy_client(client)
 
     def clear(self) -> None:
         for log in self.logs.values():
@@ -415,7 +369,7 @@ def _sample_processes(procs: dict[str, list[int]]) -> dict[str, float]:
 
 
 def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[str, str],
-             meter: Meter) -> dict:
+             meter: Meter, repo: Path = ROOT) -> dict:
     """Start the graph, wait for steady state, measure over the window, stop it."""
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
     if case.graph == "single-process":
@@ -425,28 +379,23 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         cmd += ["--params", str(extra)]
     log_path = work / "run.log"
     load_before = os.getloadavg()
-    meter.spin_for(1.0)  # take what a previous graph left in the queues
+    meter.spin_for(1.0)  # take what the previous case's graph left queued, then forget it
     meter.clear()
     meter.running = False
-    meter.since_ns = time.time_ns()
     with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+                                stdin=subprocess.DEVNULL, start_new_session=True, cwd=repo)
     try:
         outputs = [topic for topic, _ in PATHS.values()]
-        nodes = expected_nodes(case)
         deadline = time.monotonic() + args.startup_timeout
-        while not (meter.running and all(meter.counts[t] for t in outputs)
-                   and nodes <= set(graph_processes(proc.pid))):
+        while not (meter.running and all(meter.counts[t] for t in outputs)):
             if proc.poll() is not None or time.monotonic() > deadline:
                 missing = [t for t in outputs if not meter.counts[t]]
                 raise RuntimeError(
                     f"{case.name}: no steady state (running={meter.running}, nothing on "
-                    f"{missing}, processes {sorted(graph_processes(proc.pid))}); log:\n"
-                    f"{log_path.read_text()[-3000:]}")
+                    f"{missing}); log:\n{log_path.read_text()[-3000:]}")
             meter.spin_for(0.2)
-        rig_params = meter.parameters(f"{NS}/{SIMULATION}", RATE_PARAMETERS)
-        progress(f"{case.name}: running ({SIMULATION} {rig_params}); settling {args.settle:g} s")
+        progress(f"{case.name}: running; settling {args.settle:g} s")
         meter.spin_for(args.settle)
         procs = graph_processes(proc.pid)
         meter.clear()
@@ -502,8 +451,6 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         "machine_busy_percent": 100.0 * busy,
         "meter_cpu_percent": 100.0 * (own1 - own0) / elapsed,
         "exit_code": code,
-        "rig_parameters": rig_params,
-        "notes": rate_parameter_notes(case, rig_params),
     }
 
 
@@ -534,6 +481,14 @@ def _rate_note(row: dict) -> str:
     return "; ".join(notes) or "as requested"
 
 
+def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
+    """CPU [us] per received gauge sample of a CPU share [% of one core]."""
+    rate = row["rates_hz"].get("thrust_measured") or 0.0
+    if cpu_percent is None or rate <= 0:
+        return None
+    return 1e4 * cpu_percent / rate
+
+
 def markdown(rows: list[dict], meta: dict) -> str:
     """bench/results/graph.md from every stored row."""
     lines = [
@@ -553,19 +508,33 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "## Summary and load",
         "",
         "| label | date, commit | graph | gauge / camera (measured) | CPU all nodes [% core] | "
-        "without the simulation | RSS total [MB] | PSS total [MB] | load avg before -> after | "
+        "without the simulation | without the simulation, per gauge sample [us] | "
+        "RSS total [MB] | PSS total [MB] | load avg before -> after | "
         "all CPUs busy [%] | measuring process CPU [% core] | window [s] |",
-        "|---|---|---|---|---:|---:|---:|---:|---|---:|---:|---:|",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['label']} | {r['date']}, {r.get('commit', '?')} | {r['case']} | "
             f"{_rate_note(r)} | "
             f"{r['cpu_total_percent']:.0f} | {_f(r['cpu_without_simulation_percent'], 0)} | "
+            f"{_f(_per_sample_us(r, r['cpu_without_simulation_percent']), 0)} | "
             f"{r['rss_total_mb']:.0f} | {r['pss_total_mb']:.0f} | "
             f"{r['load_before']:.2f} -> {r['load_after']:.2f} | {r['machine_busy_percent']:.0f} | "
             f"{r['meter_cpu_percent']:.0f} | {r['window_s']:.1f} |")
+    lines += ["", "On a loaded machine the graph gets less CPU than it asks for and the gauge rate "
+              "falls short; *per gauge sample* divides each CPU figure by the rate of "
+              "thrust/measured received (CPU seconds per sample: the cost that scales with the "
+              "stream, less sensitive to the load than % of a core). At 1 kHz, 10 us per "
+              "sample is 1 % of a core.", ""]
     names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
+    lines += ["## CPU per gauge sample [us] per process", "",
+              "| label | graph | " + " | ".join(names) + " |",
+              "|---|---|" + "---:|" * len(names)]
+    for r in rows:
+        cells = [_f(_per_sample_us(r, r["cpu_percent"][n]), 0) if n in r["cpu_percent"]
+                 else "-" for n in names]
+        lines.append(f"| {r['label']} | {r['case']} | " + " | ".join(cells) + " |")
     lines += ["", "## CPU [% of one core] and RSS [MB] per process", "",
               "| label | graph | " + " | ".join(names) + " |",
               "|---|---|" + "---:|" * len(names)]
@@ -652,35 +621,12 @@ def chart(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-_DOMAIN_LOCK = None
-
-
-def claim_domain_id() -> int:
-    """Lock a ROS domain id in 1..100 for this process, as the test sessions do (same locks)."""
-    import fcntl
-
-    global _DOMAIN_LOCK
-    lock_dir = Path(tempfile.gettempdir()) / "robochlam-domain-locks"
-    lock_dir.mkdir(exist_ok=True)
-    for i in range(100):
-        domain = 1 + (os.getpid() + i) % 100
-        handle = open(lock_dir / f"{domain}.lock", "w")  # held until exit
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        _DOMAIN_LOCK = handle
-        return domain
-    raise RuntimeError("no free ROS domain id in 1..100")
-
-
-def _git_commit() -> str:
+def _git_commit(repo: Path = ROOT) -> str:
     """The checkout's commit (with ``+changes`` when the work tree differs from it)."""
     try:
-        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
                               capture_output=True, text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain"],
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain"],
                                capture_output=True, text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
@@ -702,7 +648,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true",
                         help="4 s windows, 1 s settling: a check that it works, not a figure")
     parser.add_argument("--results", type=Path, default=RESULTS, help="output folder")
+    parser.add_argument("--repo", type=Path, default=ROOT,
+                        help="checkout whose robochlam_nodes runs the graph (default: this one)")
     args = parser.parse_args(argv)
+    args.repo = args.repo.resolve()
+    if not (args.repo / "robochlam_nodes" / "robochlam_nodes").is_dir():
+        parser.error(f"--repo {args.repo}: no robochlam_nodes/robochlam_nodes in it")
     if args.quick:
         args.window, args.settle = 4.0, 1.0
     if not (args.window > 0 and args.settle >= 0):
@@ -710,15 +661,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from robochlam_nodes.ros.dds import apply_dds_mode, dds_environment
 
-    if "ROS_DOMAIN_ID" not in os.environ:
-        os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
+    os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
     apply_dds_mode("loopback")
     env = dds_environment("loopback")
     env["PYTHONPATH"] = os.pathsep.join(
-        [str(ROOT / "robochlam_nodes"), *filter(None, [env.get("PYTHONPATH")])])
+        [str(args.repo / "robochlam_nodes"), *filter(None, [env.get("PYTHONPATH")])])
     meta = {"python": platform.python_version(), "cpus": os.cpu_count()}
     date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    commit = _git_commit()
+    commit = _git_commit(args.repo)
     rows = []
     meter = Meter(int(env["ROS_DOMAIN_ID"]))
     try:
@@ -728,14 +678,13 @@ def main(argv: list[str] | None = None) -> int:
                 work = Path(tmp) / f"case{k}"
                 work.mkdir()
                 progress(f"{case.name}: starting")
-                row = run_case(case, args, work, env, meter)
+                row = run_case(case, args, work, env, meter, args.repo)
                 row.update(label=args.label, date=date, quick=args.quick, commit=commit,
-                           notes=[*args.note, *(["--quick run"] if args.quick else []),
-                                  *row["notes"]])
+                           notes=[*args.note, *(["--quick run"] if args.quick else [])])
                 if _rate_note(row) != "as requested":
                     row["notes"].append(
-                        f"{case.name}: {_rate_note(row)} received (the rates the graph reached "
-                        "on this machine at this load)")
+                        f"{case.name}: {_rate_note(row)} received (a rate the graph did not "
+                        "reach, or a parameter the virtual rig does not have)")
                 progress(
                     f"{case.name}: CPU {row['cpu_total_percent']:.0f} % "
                     f"({_f(row['cpu_without_simulation_percent'], 0)} % without the simulation), "

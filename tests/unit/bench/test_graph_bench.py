@@ -54,30 +54,14 @@ def test_node_processes_are_found_by_their_command_line(graph):
     assert graph.node_of_cmdline(argv) == "model"
     assert graph.node_of_cmdline([sys.executable, "-m", "robochlam_nodes.cli.main"]) is None
     child = subprocess.Popen(
-        [sys.executable, "-c", "import sys; print('ready', flush=True); sys.stdin.read()",
-         graph.NODE_PROCESS, "robochlam_nodes.nodes.tracker_node"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        [sys.executable, "-c", "import sys; sys.stdin.read()", graph.NODE_PROCESS,
+         "robochlam_nodes.nodes.tracker_node"], stdin=subprocess.PIPE)
     try:
-        assert child.stdout is not None
-        assert child.stdout.readline() == b"ready\n"  # past the interpreter's own re-exec
-        procs = graph.graph_processes(os.getpid())
+        procs = graph.graph_processes(os.getpid())  # Popen returns once the child has exec'd
         assert procs["tracker"] == [child.pid]
         assert procs["launcher"] == [os.getpid()]
     finally:
         child.communicate(b"", timeout=30)
-
-
-def test_the_expected_processes_of_each_graph(graph):
-    multi = graph.expected_nodes(graph.CASES[0])
-    assert {"actuator", "virtual_rig", "tracker", "monitor", "launcher"} <= multi
-    assert graph.expected_nodes(graph.GraphCase("single-process", 1000.0, 30.0)) == {"all nodes"}
-
-
-def test_a_rate_the_virtual_rig_has_no_parameter_for_is_noted(graph):
-    fast = graph.GraphCase("multi-process", 2000.0, 60.0)
-    notes = graph.rate_parameter_notes(fast, {"gauge_sample_rate_hz": None, "frame_rate_hz": 60.0})
-    assert len(notes) == 1 and "declares no parameter gauge_sample_rate_hz" in notes[0]
-    assert graph.rate_parameter_notes(graph.CASES[0], dict.fromkeys(graph.RATE_PARAMETERS)) == []
 
 
 def test_stamp_is_read_from_the_serialized_header(graph):
@@ -139,7 +123,9 @@ def test_the_table_renders_rows_with_missing_figures(graph, tmp_path):
     }
     text = graph.markdown([row], {"cpus": 2, "python": "3.11"})
     assert "| single-process, 1 kHz / 30 fps | gauge 400 of 1000 Hz; camera 10.0 of 30" in text
-    assert "| 90 | - | 300 | 250 | 3.00 -> 4.00 |" in text
+    assert "| 90 | - | - | 300 | 250 | 3.00 -> 4.00 |" in text
+    # Per gauge sample: 90 % of a core over 400 samples/s is 2250 us per sample.
+    assert "| before | single-process, 1 kHz / 30 fps | 2250 |" in text
     assert "- shared machine" in text
     graph.chart([row], tmp_path / "graph.png")
     assert (tmp_path / "graph.png").read_bytes()[:4] == b"\x89PNG"
