@@ -74,10 +74,14 @@ def test_guarded_callback_counts_any_failure_with_its_reason_and_returns(ros):
 
 def _spin_publish(ros, pub, msgs, condition, what):
     ros.wait_for_subscribers(pub)
+    spins = [0]
 
     def step():
-        for m in msgs:
-            pub.publish(m)
+        # A batch every fifth spin: the node's timers get their turn between the messages.
+        if spins[0] % 5 == 0:
+            for m in msgs:
+                pub.publish(m)
+        spins[0] += 1
         return condition()
 
     ros.spin_until(step, timeout_s=15, what=what)

@@ -98,9 +98,10 @@ def checked_force(value: float, bound_n: float = MAX_FORCE_N, name: str = "force
     """
     value = float(value)
     if not math.isfinite(value):
-        raise RejectedMessage(f"{name} is not finite ({value})")
+        # The reason reaches the status line: it names the fault, not the value.
+        raise RejectedMessage(f"{name} is not finite")
     if abs(value) > bound_n:
-        raise RejectedMessage(f"{name} {value:.3g} N is beyond the physical bound +-{bound_n:g} N")
+        raise RejectedMessage(f"{name} is beyond the physical bound +-{bound_n:g} N")
     return value
 
 

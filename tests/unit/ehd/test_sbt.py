@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -272,8 +273,11 @@ def test_map_lookup_is_conservative_and_keeps_wall_and_free_space_apart():
 )
 def test_auto_climbs_to_sbt_only_where_rft_misses_the_tolerance(monkeypatch, rft_error, expected):
     monkeypatch.setattr(sbt, "_RFT_MAP", _map(rft_error))
-    monkeypatch.setitem(methods.METHODS, "sbt", lambda scene, on_step=None, **o: dataclass_sbt(
-        scene, o))
+    # The registered sbt entry (its estimate, its wire) with a cheap stand-in for the solver.
+    fake = dataclasses.replace(
+        methods.entry("sbt"), function=lambda scene, on_step=None, **o: dataclass_sbt(scene, o)
+    )
+    monkeypatch.setitem(methods.METHODS, "sbt", fake)
     scene = paper_scene(1.31, 0.1)
     pred = methods.predict(scene, tolerance=0.05, wire=sbt.Wire(3.18, 5e-4, 0.04))
     assert pred.method == expected
