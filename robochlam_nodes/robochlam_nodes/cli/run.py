@@ -160,6 +160,11 @@ RIG_KEYS: dict[str, dict[str, str | None]] = {
         "crank_radius_m": "crank_radius_m",
         "lever_length_m": "lever_length_m",
         "motor_id": "motor_id",
+        "zero_position": "servo_zero_position",
+        "direction": "servo_direction",
+        "min_angle_rad": "servo_min_angle_rad",
+        "max_angle_rad": "servo_max_angle_rad",
+        "profile_velocity_rad_s": "servo_profile_velocity_rad_s",
     },
     "strain_gauge": {
         "backend": None,

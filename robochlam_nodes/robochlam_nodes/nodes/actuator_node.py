@@ -56,8 +56,8 @@ from robochlam_nodes.rig.actuation import (
     ActuationState,
     omega_for_dimensionless_length,
 )
-from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, open_drive
-from robochlam_nodes.rig.errors import DeviceError, RigError
+from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, check_settings, open_drive
+from robochlam_nodes.rig.errors import ActuationLimitError, DeviceError, RigError
 from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -159,6 +159,27 @@ class ActuatorParams:
     counts_per_rev: int = field(
         default=4096, metadata=param("encoder counts per crank turn", 1, 10_000_000, read_only=True)
     )
+    servo_zero_position: int = field(
+        default=2048,
+        metadata=param("servo position at base angle 0 [counts]", 0, 10_000_000, read_only=True),
+    )
+    servo_direction: int = field(
+        default=1, metadata=param("+1 or -1: base-angle sign per servo count", -1, 1,
+                                  read_only=True)
+    )
+    servo_min_angle_rad: float = field(
+        default=-math.pi / 2,
+        metadata=param("smallest base angle the servo may reach [rad]", -3.2, 0.0, read_only=True),
+    )
+    servo_max_angle_rad: float = field(
+        default=math.pi / 2,
+        metadata=param("largest base angle the servo may reach [rad]", 0.0, 3.2, read_only=True),
+    )
+    servo_profile_velocity_rad_s: float = field(
+        default=4.0,
+        metadata=param("servo profile velocity [rad/s]; 0: the servo's limit", 0.0, 100.0,
+                       read_only=True),
+    )
 
     def __post_init__(self) -> None:
         self.limits().check(self.actuation_config())
@@ -171,6 +192,8 @@ class ActuatorParams:
         if (self.motor_port and self.motor_backend == "serial"
                 and not (self.crank_radius_m > 0 and self.lever_length_m > 0)):
             raise ValueError("a motor needs crank_radius_m > 0 and lever_length_m > 0")
+        if self.motor_port and self.motor_backend != "serial":
+            check_settings(self.motor_backend, self.drive_settings())
 
     def drive_settings(self) -> DriveSettings:
         """The settings of the motor's drive."""
@@ -183,6 +206,11 @@ class ActuatorParams:
             crank_radius_m=self.crank_radius_m,
             lever_length_m=self.lever_length_m,
             device_id=self.motor_id,
+            zero_position=self.servo_zero_position,
+            direction=self.servo_direction,
+            min_angle_rad=self.servo_min_angle_rad,
+            max_angle_rad=self.servo_max_angle_rad,
+            profile_velocity_rad_s=self.servo_profile_velocity_rad_s,
         )
 
     @property
@@ -205,10 +233,13 @@ class ActuatorParams:
         return ActuationConfig(self.amplitude_rad, self.omega(), self.phase_rad, ramp)
 
     def limits(self) -> ActuationLimits:
-        """The actuator limits."""
-        return ActuationLimits(
-            self.max_amplitude_rad, self.max_angular_frequency_rad_s, self.max_base_rate_rad_s
-        )
+        """The actuator limits (a servo's angle limits and profile velocity tighten them)."""
+        amplitude, rate = self.max_amplitude_rad, self.max_base_rate_rad_s
+        if self.motor_port and self.motor_backend == "dynamixel":
+            amplitude = min(amplitude, -self.servo_min_angle_rad, self.servo_max_angle_rad)
+            if self.servo_profile_velocity_rad_s > 0:
+                rate = min(rate, self.servo_profile_velocity_rad_s)
+        return ActuationLimits(amplitude, self.max_angular_frequency_rad_s, rate)
 
 
 def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, Actuation]:
@@ -407,6 +438,11 @@ class ActuatorNode(ManagedNode):
         except DeviceError as error:
             self.diagnostics.count("motor_errors")
             self.diagnostics.set("motor", diag.ERROR, f"motor controller: {error}")
+            return sample
+        except ActuationLimitError as error:  # the drive refused the sample: stop at once
+            self.diagnostics.count("motor_errors")
+            self.diagnostics.set("motor", diag.ERROR, f"stopped: {error}")
+            self._halt(f"refused sample: {error}")
             return sample
         self.diagnostics.set("motor", diag.OK, "encoder read",
                              t_device_s=f"{reading.t_device_s:.3f}")

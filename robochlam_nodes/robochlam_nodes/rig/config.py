@@ -4,7 +4,7 @@ YAML with up to three sections; a missing section means the virtual rig serves t
 Relative file paths are relative to the configuration file. Unknown keys are errors::
 
     actuator:
-      backend: serial              # serial | virtual
+      backend: serial              # serial | dynamixel | virtual
       port: /dev/serial/by-id/usb-robochlam-motor-if00
       baudrate: 115200
       timeout_s: 0.5
@@ -12,6 +12,8 @@ Relative file paths are relative to the configuration file. Unknown keys are err
       counts_per_rev: 4096
       crank_radius_m: 0.0093       # Scotch yoke crank radius r
       lever_length_m: 0.02         # lever pivot to follower distance l
+      # dynamixel (docs/servo_dynamixel.md): motor_id, zero_position, direction,
+      # min_angle_rad, max_angle_rad, profile_velocity_rad_s; no crank or lever
     strain_gauge:
       backend: serial              # serial | virtual
       port: /dev/serial/by-id/usb-robochlam-adc-if00
@@ -44,7 +46,7 @@ import yaml
 
 from robochlam_nodes.rig.actuation import ScotchYokeLever
 from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
-from robochlam_nodes.rig.drive import DRIVES
+from robochlam_nodes.rig.drive import DRIVES, DriveSettings, check_settings
 from robochlam_nodes.rig.errors import RigError
 
 
@@ -67,8 +69,8 @@ class ActuatorBackend:
     """Actuator backend.
 
     Attributes:
-        backend: A drive backend of ``rig.drive.DRIVES`` ("serial": the motor controller) or
-            "virtual".
+        backend: A drive backend of ``rig.drive.DRIVES`` ("serial": the motor controller,
+            "dynamixel": a position-controlled servo) or "virtual".
         port: Serial port path or pyserial URL (not virtual).
         baudrate: Line speed [baud], > 0.
         timeout_s: Reply timeout [s], > 0.
@@ -77,6 +79,12 @@ class ActuatorBackend:
         crank_radius_m: Scotch-yoke crank radius r [m] (serial: > 0).
         lever_length_m: Lever pivot to follower distance l [m] (serial: > 0).
         motor_id: Bus id of the motor (servo backends).
+        zero_position: Servo position at base angle 0 [counts] (dynamixel).
+        direction: +1 or -1, the sign of the base angle per servo count (dynamixel).
+        min_angle_rad: Smallest base angle the servo may reach [rad], < 0 (dynamixel).
+        max_angle_rad: Largest base angle the servo may reach [rad], > 0 (dynamixel).
+        profile_velocity_rad_s: Servo profile velocity [rad/s] (dynamixel; 0: its own
+            limit); must exceed the peak base rate a0 omega.
     """
 
     backend: str = "virtual"
@@ -88,6 +96,11 @@ class ActuatorBackend:
     crank_radius_m: float = 0.0
     lever_length_m: float = 0.0
     motor_id: int = 1
+    zero_position: int = 2048
+    direction: int = 1
+    min_angle_rad: float = -math.pi / 2
+    max_angle_rad: float = math.pi / 2
+    profile_velocity_rad_s: float = 4.0
 
     def __post_init__(self) -> None:
         _choice("actuator.backend", self.backend, (*sorted(DRIVES), "virtual"))
@@ -104,6 +117,27 @@ class ActuatorBackend:
         if self.backend == "serial":
             _positive("actuator.crank_radius_m", self.crank_radius_m)
             _positive("actuator.lever_length_m", self.lever_length_m)
+        if self.backend == "dynamixel":
+            if self.crank_radius_m or self.lever_length_m:
+                raise ValueError(
+                    "actuator.crank_radius_m and lever_length_m describe a Scotch yoke; a "
+                    "dynamixel servo turns the tail base itself: remove them")
+            try:
+                check_settings(self.backend, self.drive_settings())
+            except ValueError as exc:
+                raise ValueError(f"actuator: {exc}") from None
+
+    def drive_settings(self) -> DriveSettings:
+        """The drive settings of this section (not virtual)."""
+        return DriveSettings(
+            port=self.port, baudrate=self.baudrate, timeout_s=self.timeout_s,
+            watchdog_s=self.watchdog_s, counts_per_rev=self.counts_per_rev,
+            crank_radius_m=self.crank_radius_m, lever_length_m=self.lever_length_m,
+            device_id=self.motor_id, zero_position=self.zero_position,
+            direction=self.direction, min_angle_rad=self.min_angle_rad,
+            max_angle_rad=self.max_angle_rad,
+            profile_velocity_rad_s=self.profile_velocity_rad_s,
+        )
 
     def yoke(self) -> ScotchYokeLever:
         """The mechanism (serial backend)."""

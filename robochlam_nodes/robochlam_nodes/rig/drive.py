@@ -5,12 +5,15 @@ The actuator node speaks to a :class:`Drive` only. A backend is one entry of :da
 class has a ``from_settings(DriveSettings)`` constructor that opens the device, and the methods
 of the protocol below. ``serial`` is the project's motor controller with a Scotch yoke
 (:class:`robochlam_nodes.rig.motor_serial.MotorDrive`); a position-controlled servo is added as
-one more entry (``"dynamixel": "robochlam_nodes.rig.servo_dynamixel:DynamixelDrive"``).
+one more entry (``"dynamixel": "robochlam_nodes.rig.servo_dynamixel:DynamixelDrive"``,
+docs/servo_dynamixel.md). A class may also have ``check_settings(DriveSettings)``, raising
+ValueError for settings it cannot use (see :func:`check_settings`).
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -76,6 +79,13 @@ class DriveSettings:
         crank_radius_m: Scotch-yoke crank radius r [m] (serial).
         lever_length_m: Lever length l [m] (serial).
         device_id: Bus id of the device (servo backends).
+        zero_position: Position at base angle 0 [counts] (servo backends; the serial backend
+            takes its zero at connect).
+        direction: +1 or -1: the sign of the base angle per position count (servo backends).
+        min_angle_rad: Smallest base angle the device may reach [rad] (servo backends).
+        max_angle_rad: Largest base angle the device may reach [rad] (servo backends).
+        profile_velocity_rad_s: Largest shaft speed of the servo's motion profile [rad/s]
+            (servo backends; 0: the servo's own velocity limit).
     """
 
     port: str
@@ -86,12 +96,40 @@ class DriveSettings:
     crank_radius_m: float = 0.0
     lever_length_m: float = 0.0
     device_id: int = 1
+    zero_position: int = 2048
+    direction: int = 1
+    min_angle_rad: float = -math.pi / 2
+    max_angle_rad: float = math.pi / 2
+    profile_velocity_rad_s: float = 4.0
 
 
 #: Drive backends: name -> "module:Class" (the class has ``from_settings``).
 DRIVES: dict[str, str] = {
     "serial": "robochlam_nodes.rig.motor_serial:MotorDrive",
+    "dynamixel": "robochlam_nodes.rig.servo_dynamixel:DynamixelDrive",
 }
+
+
+def _drive_type(backend: str) -> type:
+    if backend not in DRIVES:
+        raise DriveError(
+            f"unknown drive backend {backend!r}; registered: {', '.join(sorted(DRIVES))}"
+        )
+    module, _, name = DRIVES[backend].partition(":")
+    drive_type: type = getattr(importlib.import_module(module), name)
+    return drive_type
+
+
+def check_settings(backend: str, settings: DriveSettings) -> None:
+    """Check settings without opening the device (the backend's ``check_settings``, if any).
+
+    Raises:
+        DriveError: For a backend not in :data:`DRIVES`.
+        ValueError: Naming the setting the backend cannot use and why.
+    """
+    check = getattr(_drive_type(backend), "check_settings", None)
+    if check is not None:
+        check(settings)
 
 
 def open_drive(backend: str, settings: DriveSettings) -> Drive:
@@ -101,10 +139,5 @@ def open_drive(backend: str, settings: DriveSettings) -> Drive:
         DriveError: For a backend not in :data:`DRIVES`.
         DeviceError: When the device cannot be opened.
     """
-    if backend not in DRIVES:
-        raise DriveError(
-            f"unknown drive backend {backend!r}; registered: {', '.join(sorted(DRIVES))}"
-        )
-    module, _, name = DRIVES[backend].partition(":")
-    drive_type = getattr(importlib.import_module(module), name)
-    return drive_type.from_settings(settings)
+    drive: Drive = _drive_type(backend).from_settings(settings)  # type: ignore[attr-defined]
+    return drive

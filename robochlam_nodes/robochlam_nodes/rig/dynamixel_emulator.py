@@ -29,20 +29,32 @@ The emulator answers the real ``dynamixel_sdk`` (its ``PortHandler`` opens
   carries the alert bit), ``silent`` (no replies), ``corrupt_crc`` (replies with a wrong CRC)
   and ``truncate`` (replies cut in half).
 
+Run it as a process (a servo for a graph or a demo)::
+
+    python -m robochlam_nodes.rig.dynamixel_emulator --link /tmp/servo [--id 1] [--position 2048]
+
+prints ``ready <link> -> <pty>`` once it answers, a line per write to Torque Enable (64)
+(``torque <0|1> <host monotonic s>``) and ends on SIGINT or SIGTERM.
+
 What it leaves out: indirect addresses, the bus watchdog, homing offset applied to the position,
 velocity/current/PWM control dynamics, and the line's transmission time (a pty is instant).
 """
 
 from __future__ import annotations
 
+import argparse
+import contextlib
 import math
 import os
 import select
+import signal
+import sys
 import threading
 import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 
 from robochlam_nodes.rig.errors import DeviceError
@@ -292,6 +304,12 @@ class FakeDynamixel:
         initial_position: Present Position at power-up [counts]; Goal Position starts there.
         lag_s: Time constant of the position's first-order lag behind the goal [s], >= 0.
         clock: The servo's clock [s] (``time.monotonic`` by default; tests pass a manual one).
+        link_path: A stable symlink to the pty (like ``/dev/serial/by-id/...``), removed by
+            :meth:`stop`; :attr:`port` is then the symlink.
+
+    Attributes:
+        writes: Every item a write changed or set, as ``(host monotonic time [s], item name,
+            value)`` in order (the test's view of what the bus did, and when).
     """
 
     def __init__(
@@ -303,6 +321,7 @@ class FakeDynamixel:
         initial_position: int = 2048,
         lag_s: float = 0.01,
         clock: Callable[[], float] = time.monotonic,
+        link_path: str | Path | None = None,
     ) -> None:
         if not 0 <= servo_id <= MAX_ID:
             raise ValueError(f"servo_id must be in [0, {MAX_ID}], got {servo_id}")
@@ -323,7 +342,16 @@ class FakeDynamixel:
         self._power_up(servo_id)
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
-        self.port = os.ttyname(self._slave)
+        self.pty = os.ttyname(self._slave)
+        self.link_path = None if link_path is None else Path(link_path)
+        if self.link_path is not None:
+            tmp = self.link_path.with_name(self.link_path.name + ".new")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            os.symlink(self.pty, tmp)
+            os.replace(tmp, self.link_path)
+        self.port = self.pty if self.link_path is None else str(self.link_path)
+        self.writes: list[tuple[float, str, int]] = []
         self._reader = PacketReader()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fake-dynamixel", daemon=True)
@@ -363,6 +391,9 @@ class FakeDynamixel:
                 raise DeviceError(f"fake servo thread did not stop within {timeout_s} s")
         if not self._closed:
             self._closed = True
+            if self.link_path is not None:
+                with contextlib.suppress(FileNotFoundError):
+                    self.link_path.unlink()
             os.close(self._master)
             os.close(self._slave)
 
@@ -578,6 +609,7 @@ class FakeDynamixel:
                     self._item("Hardware Error Status")) & self._get(self._item("Shutdown")):
                 continue  # held off until REBOOT; the status carries the alert bit
             self._put(item, value)
+            self.writes.append((time.monotonic(), item.name, value))
         self._refresh(self._t_last)
         return 0
 
@@ -636,3 +668,41 @@ def _follow(position: float, goal: float, dt: float, lag_s: float,
         return goal, 0.0
     remaining = error * math.exp(-dt / lag_s)
     return goal - remaining, remaining / lag_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one emulated servo until SIGINT or SIGTERM (see the module docstring)."""
+    parser = argparse.ArgumentParser(
+        prog="python -m robochlam_nodes.rig.dynamixel_emulator",
+        description="An emulated Dynamixel X-series servo (Protocol 2.0) on a pseudo-terminal.")
+    parser.add_argument("--link", required=True, help="symlink to create for the pty")
+    parser.add_argument("--id", type=int, default=1, help="servo ID (default 1)")
+    parser.add_argument("--position", type=int, default=2048,
+                        help="Present Position at power-up [counts] (default 2048)")
+    parser.add_argument("--lag", type=float, default=0.01,
+                        help="position lag time constant [s] (default 0.01)")
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        servo = FakeDynamixel(servo_id=args.id, initial_position=args.position,
+                              lag_s=args.lag, link_path=args.link)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 2
+    with servo:
+        print(f"ready {servo.port} -> {servo.pty}", flush=True)
+        seen = 0
+        while not stop.wait(0.01):
+            with servo._lock:
+                new, seen = servo.writes[seen:], len(servo.writes)
+            for t, name, value in new:
+                if name == "Torque Enable":
+                    print(f"torque {value} {t:.6f}", flush=True)
+    print("stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

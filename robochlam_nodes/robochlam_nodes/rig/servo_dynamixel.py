@@ -16,7 +16,13 @@ the present position, so enabling never jumps); :meth:`DynamixelDrive.stop`,
 :meth:`~DynamixelDrive.emergency_stop` and :meth:`~DynamixelDrive.close` turn the torque off
 (the tail is then free: the actuator's stop ramp has already brought it to rest at psi = 0).
 If the host dies while streaming, the servo holds the last goal it received: it stops moving
-but keeps its torque until power is cut or the next host turns it off.
+but keeps its torque until power is cut or the next host turns it off. The X series has no
+watchdog of its own that this drive could arm (the bus watchdog, item 98, is for velocity and
+PWM control and does not release a position goal): :meth:`DynamixelDrive.heartbeat` only checks
+the link.
+
+As the ``"dynamixel"`` backend of ``rig.drive.DRIVES``, :meth:`DynamixelDrive.from_settings`
+opens the port and :meth:`DynamixelDrive.connect` identifies and configures the servo.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from dynamixel_sdk.port_handler import LATENCY_TIMER
 
 from robochlam_nodes.checks import require_finite
 from robochlam_nodes.rig.actuation import ActuationSample, ActuationState
+from robochlam_nodes.rig.drive import DriveSettings
 from robochlam_nodes.rig.errors import (
     ActuationLimitError,
     DeviceError,
@@ -223,6 +230,10 @@ class DynamixelDrive:
     Args:
         config: The servo's configuration.
         clock: Host clock [s] used to unwrap the servo's 32.768 s tick (``time.monotonic``).
+        link_check_s: :meth:`heartbeat` pings the servo when no transaction happened for
+            this long [s] (0: never).
+        connect: Ping and configure the servo now (False: only open the port, and leave
+            it to :meth:`connect`, as ``rig.drive.open_drive`` does).
 
     Raises:
         DeviceError: The port cannot be opened, or the servo does not answer or refuses the
@@ -234,9 +245,13 @@ class DynamixelDrive:
         config: DynamixelConfig,
         *,
         clock: Callable[[], float] = time.monotonic,
+        link_check_s: float = 0.5,
+        connect: bool = True,
     ) -> None:
         self.config = config
         self._clock = clock
+        self._link_check_s = link_check_s
+        self._last_transaction_s = -math.inf
         self._lock = threading.Lock()  # one SDK transaction at a time
         self._motion = threading.RLock()  # a command and a stop never interleave
         self._armed = True  # False from an emergency stop until an idle sample
@@ -253,13 +268,57 @@ class DynamixelDrive:
         if not opened:
             raise DeviceError(f"cannot open the servo port {config.port} at {config.baudrate} baud")
         self._open = True
-        try:
-            self._ping()
-            self._configure()
-        except DeviceError:
-            self._port.closePort()
-            self._open = False
-            raise
+        if connect:
+            try:
+                self._ping()
+                self._configure()
+            except DeviceError:
+                self._port.closePort()
+                self._open = False
+                raise
+
+    @staticmethod
+    def config_from_settings(settings: DriveSettings) -> DynamixelConfig:
+        """The servo configuration of a drive's settings (``device_id`` is the servo ID).
+
+        ``timeout_s`` is the least reply timeout: the margin added to the SDK's own (2 x the
+        adapter's 16 ms latency timer + 2 ms + line time) brings it to ``timeout_s``.
+        ``watchdog_s`` becomes the link-check period of :meth:`heartbeat` (the servo has no
+        watchdog).
+
+        Raises:
+            ValueError: Naming the setting the servo cannot use and why.
+        """
+        return DynamixelConfig(
+            port=settings.port,
+            baudrate=settings.baudrate,
+            servo_id=settings.device_id,
+            zero_position=settings.zero_position,
+            counts_per_rev=settings.counts_per_rev,
+            direction=settings.direction,
+            min_angle_rad=settings.min_angle_rad,
+            max_angle_rad=settings.max_angle_rad,
+            profile_velocity_rad_s=settings.profile_velocity_rad_s,
+            timeout_margin_ms=max(0.0, 1000.0 * settings.timeout_s - (2 * LATENCY_TIMER + 2)),
+        )
+
+    @classmethod
+    def check_settings(cls, settings: DriveSettings) -> None:
+        """Raise ValueError for settings the servo cannot use (nothing is opened)."""
+        cls.config_from_settings(settings)
+
+    @classmethod
+    def from_settings(cls, settings: DriveSettings) -> DynamixelDrive:
+        """Open the port of a drive's settings (the ``dynamixel`` backend of rig.drive).
+
+        The servo is not contacted before :meth:`connect`.
+
+        Raises:
+            ValueError: For settings the servo cannot use.
+            DeviceError: When the port cannot be opened.
+        """
+        return cls(cls.config_from_settings(settings), link_check_s=settings.watchdog_s,
+                   connect=False)
 
     def __enter__(self) -> DynamixelDrive:
         return self
@@ -283,6 +342,20 @@ class DynamixelDrive:
         return self._torque_on
 
     # -- the drive interface ---------------------------------------------------------------------
+    def connect(self) -> str:
+        """Ping and configure the servo with the torque off; returns :meth:`identify`.
+
+        Safe to call again (a reconfigure: EEPROM items are written only when they differ).
+        There is no watchdog to arm: if the host dies the servo holds its last goal.
+
+        Raises:
+            DeviceError: (and subclasses) when the servo does not answer or refuses.
+        """
+        with self._motion:
+            self._ping()
+            self._configure()
+            return self.identify()
+
     def identify(self) -> str:
         """Model, model number, firmware version and ID, e.g. ``XM430-W350 (model 1020) ...``."""
         model = self._ping()
@@ -368,9 +441,24 @@ class DynamixelDrive:
             self._armed = False
             self._torque_off()
 
-    def heartbeat(self) -> None:
-        """Ping the servo: raises DeviceTimeoutError when it no longer answers."""
+    def heartbeat(self) -> bool:
+        """Check the link: PING when no transaction happened for ``link_check_s``.
+
+        The servo has no watchdog to feed; this only finds a lost servo while the actuator
+        is quiet.
+
+        Returns:
+            True when a PING was sent.
+
+        Raises:
+            DeviceTimeoutError: When the servo no longer answers.
+        """
+        if self._link_check_s <= 0.0:
+            return False
+        if self._clock() - self._last_transaction_s < self._link_check_s:
+            return False
         self._ping()
+        return True
 
     def close(self) -> None:
         """Turn the torque off, then close the port (idempotent; the port closes either way).
@@ -476,6 +564,7 @@ class DynamixelDrive:
                     raise DeviceError(f"servo port {cfg.port}: {exc}") from None
                 finally:
                     self._port.is_using = False  # the SDK leaves it set after a failed write
+                    self._last_transaction_s = self._clock()
             if result == COMM_SUCCESS:
                 break
             retry = result in (COMM_RX_TIMEOUT, COMM_RX_CORRUPT) and attempt < cfg.retries

@@ -1,5 +1,10 @@
+import math
+
+import pytest
+
 from robochlam_nodes.cli.run import CAMERA, VIRTUAL_RIG, _graph, rig_parameters
 from robochlam_nodes.rig.config import load_rig_config
+from robochlam_nodes.rig.errors import ActuationLimitError
 
 
 def test_a_full_hardware_rig_drops_the_virtual_rig_and_selects_every_backend(tmp_path):
@@ -73,6 +78,9 @@ def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
         "motor_timeout_s": 0.3, "watchdog_s": 0.2, "counts_per_rev": 2048,
         "crank_radius_m": 0.0093, "lever_length_m": 0.02, "motor_id": 3,
         "amplitude_rad": params["actuator"]["amplitude_rad"],
+        "servo_zero_position": 2048, "servo_direction": 1,
+        "servo_min_angle_rad": -math.pi / 2, "servo_max_angle_rad": math.pi / 2,
+        "servo_profile_velocity_rad_s": 4.0,
     }
     assert params["strain_gauge"] == {
         "port": "/dev/ttyUSB0", "baudrate": 9600, "calibration_file": str(tmp_path / "gauge.yaml")
@@ -82,6 +90,44 @@ def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
         "fps": 25.0, "mono": False, "calibration_file": str(tmp_path / "tail.yaml"),
         "camera_info_file": str(tmp_path / "ost.yaml"),
     }
+
+
+def test_a_servo_rig_passes_its_servo_keys_and_leaves_the_amplitude_to_the_actuator(tmp_path):
+    from robochlam_nodes.nodes.actuator_node import ActuatorParams
+
+    config = tmp_path / "rig.yaml"
+    config.write_text(
+        "actuator: {backend: dynamixel, port: /dev/ttyUSB1, baudrate: 1000000, motor_id: 4,"
+        " zero_position: 1000, direction: -1, min_angle_rad: -0.8, max_angle_rad: 0.9,"
+        " profile_velocity_rad_s: 3.0}\n"
+    )
+    params = rig_parameters(load_rig_config(config))["actuator"]
+    assert "amplitude_rad" not in params  # a servo realises the commanded a0 sin(omega t)
+    assert {k: params[k] for k in ("motor_backend", "motor_baudrate", "motor_id",
+                                   "servo_zero_position", "servo_direction",
+                                   "servo_min_angle_rad", "servo_max_angle_rad",
+                                   "servo_profile_velocity_rad_s")} == {
+        "motor_backend": "dynamixel", "motor_baudrate": 1000000, "motor_id": 4,
+        "servo_zero_position": 1000, "servo_direction": -1, "servo_min_angle_rad": -0.8,
+        "servo_max_angle_rad": 0.9, "servo_profile_velocity_rad_s": 3.0,
+    }
+    node = ActuatorParams(**params)
+    assert node.limits().max_amplitude_rad == 0.8  # the servo's limits tighten the actuator's
+    assert node.limits().max_base_rate_rad_s == 3.0
+    assert node.drive_settings().direction == -1
+
+
+def test_servo_actuator_parameters_the_servo_cannot_use_are_refused_with_the_reason():
+    from robochlam_nodes.nodes.actuator_node import ActuatorParams
+
+    with pytest.raises(ValueError, match="direction must be \\+1 or -1, got 0"):
+        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel", servo_direction=0)
+    with pytest.raises(ValueError, match="baudrate must be one of"):
+        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel",
+                       motor_baudrate=250000)
+    with pytest.raises(ActuationLimitError, match="max_amplitude_rad"):
+        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel",
+                       servo_max_angle_rad=0.3)  # the default a0 = 0.435 rad is beyond it
 
 
 def test_namespace_moves_the_node_entries_of_a_params_file(tmp_path):

@@ -11,7 +11,8 @@ pytestmark = pytest.mark.timeout(20)
 
 
 def test_unknown_backend_names_the_registered_ones():
-    with pytest.raises(DriveError, match="unknown drive backend 'stepper'; registered: serial"):
+    with pytest.raises(DriveError,
+                       match="unknown drive backend 'stepper'; registered: dynamixel, serial"):
         open_drive("stepper", DriveSettings(port="/dev/null"))
 
 

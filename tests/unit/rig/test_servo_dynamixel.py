@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 from dynamixel_sdk import (
@@ -20,9 +27,11 @@ from robochlam_nodes.rig.actuation import (
     ActuationSample,
     ActuationState,
 )
+from robochlam_nodes.rig.drive import DriveSettings, check_settings, open_drive
 from robochlam_nodes.rig.dynamixel_emulator import (
     ERR_DATA_LIMIT,
     HW_OVERLOAD,
+    INST_PING,
     INST_WRITE,
     FakeDynamixel,
     PacketReader,
@@ -312,12 +321,23 @@ def test_a_goal_after_torque_off_is_not_followed(drive, servo, clock):
     assert servo.position_counts == before
 
 
-def test_a_silent_servo_raises_device_timeout_error(drive, servo):
+def test_a_silent_servo_raises_device_timeout_error(drive, servo, clock):
     servo.silent = True
     with pytest.raises(DeviceTimeoutError, match="did not answer READ Present Position"):
         drive.read()
+    clock.t += 1.0  # the link check is due
     with pytest.raises(DeviceTimeoutError):
         drive.heartbeat()
+
+
+def test_heartbeat_pings_only_when_the_line_was_quiet_for_the_link_check(drive, servo, clock):
+    drive.read()
+    pings = sum(p.instruction == INST_PING for p in servo.instructions)
+    assert drive.heartbeat() is False  # a read just now: the link is known good
+    clock.t += 0.6
+    assert drive.heartbeat() is True
+    assert sum(p.instruction == INST_PING for p in servo.instructions) == pings + 1
+    assert drive.heartbeat() is False
 
 
 def test_corrupted_replies_raise_device_error(drive, servo):
@@ -390,3 +410,90 @@ def test_config_rejects_bad_values_with_a_clear_message(field, value, message):
     kwargs = {"port": "/dev/ttyUSB0", field: value}
     with pytest.raises(ValueError, match=message):
         DynamixelConfig(**kwargs)
+
+
+def _settings(port: str, **kwargs) -> DriveSettings:
+    return DriveSettings(port=port, baudrate=57600, timeout_s=0.3, **kwargs)
+
+
+def test_open_drive_dynamixel_opens_without_contact_and_connect_configures(tmp_path):
+    link = tmp_path / "servo"
+    with FakeDynamixel(link_path=link, initial_position=2000) as servo:
+        assert servo.port == str(link) and link.resolve() == Path(servo.pty)
+        drive = open_drive("dynamixel", _settings(str(link), zero_position=2000, direction=-1,
+                                                  max_angle_rad=1.0, min_angle_rad=-0.5))
+        try:
+            assert servo.instructions == []  # opened, not yet contacted
+            identity = drive.connect()
+            assert identity.startswith("XM430-W350 (model 1020)") and "id 1" in identity
+            assert servo.item("Torque Enable") == 0
+            assert (servo.item("Min Position Limit"), servo.item("Max Position Limit")) == (
+                2000 - round(1.0 / COUNT), 2000 + round(0.5 / COUNT))
+            assert drive.config.timeout_margin_ms == pytest.approx(300.0 - 34.0)
+            drive.command(_sample(0.2))
+            assert servo.item("Goal Position") == 2000 - round(0.2 / COUNT)
+            drive.emergency_stop()
+            assert servo.item("Torque Enable") == 0
+        finally:
+            drive.close()
+    assert not link.exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"direction": 2}, "direction must be"),
+        ({"zero_position": 5000}, "zero_position must be in"),
+        ({"baudrate": 250000}, "baudrate must be one of"),
+        ({"profile_velocity_rad_s": -0.1}, "profile_velocity_rad_s must be in"),
+        ({"max_angle_rad": -0.1}, "must enclose 0"),
+    ],
+)
+def test_drive_settings_a_servo_cannot_use_are_refused_before_opening(kwargs, message):
+    settings = dataclasses.replace(_settings("/nonexistent/tty"), **kwargs)
+    with pytest.raises(ValueError, match=message):
+        check_settings("dynamixel", settings)
+    with pytest.raises(ValueError, match=message):
+        open_drive("dynamixel", settings)
+
+
+def test_the_emulator_logs_each_write_with_the_host_time(drive, servo):
+    before = time.monotonic()
+    drive.command(_sample(0.1))
+    drive.stop()
+    torque = [(t, v) for t, name, v in servo.writes if name == "Torque Enable"]
+    assert [v for _, v in torque][-2:] == [1, 0]
+    assert all(before <= t <= time.monotonic() for t, _ in torque[-2:])
+
+
+def test_the_emulator_process_answers_the_sdk_reports_torque_and_ends_on_sigint(tmp_path):
+    import robochlam_nodes
+
+    link = tmp_path / "servo"
+    package_root = str(Path(robochlam_nodes.__file__).resolve().parents[1])
+    env = {**os.environ,
+           "PYTHONPATH": os.pathsep.join(filter(None, [package_root,
+                                                       os.environ.get("PYTHONPATH")]))}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robochlam_nodes.rig.dynamixel_emulator", "--link", str(link),
+         "--position", "2100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=env)
+    try:
+        assert proc.stdout is not None
+        ready = proc.stdout.readline().split()
+        assert ready[:3] == ["ready", str(link), "->"] and ready[3].startswith("/dev/pts/")
+        with DynamixelDrive(DynamixelConfig(str(link), timeout_margin_ms=MARGIN_MS)) as drive:
+            assert drive.read().present_counts == 2100
+            drive.command(_sample(0.0))
+            # Configure writes torque off first, then the first motion turns it on.
+            assert proc.stdout.readline().split()[:2] == ["torque", "0"]
+            assert proc.stdout.readline().split()[:2] == ["torque", "1"]
+        assert proc.stdout.readline().split()[:2] == ["torque", "0"]  # close: torque off
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+        assert proc.returncode == 0, err
+        assert out.strip().endswith("stopped") and not link.exists()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)

@@ -1,0 +1,165 @@
+"""The real-rig graph with the servo backend: the X-series emulator on a pty (read by the real
+dynamixel_sdk), the ADC fake on a pty and the video file with both calibration files, no
+virtual rig (docs/rig_example/rig_servo.yaml is the rig)."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import signal
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from geometry_msgs.msg import WrenchStamped
+from graph.test_real_rig import _call, _client, _cmdline, _drop_collectors, _tail_video
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
+
+from robochlam_msgs.msg import Actuation, Residuals, TailShape
+from robochlam_nodes.rig.adc_serial import FakeAdcDevice
+from robochlam_nodes.rig.dynamixel_emulator import FakeDynamixel
+from robochlam_nodes.ros.qos import LATCHED, STATE
+from ros_harness import descendants
+
+ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
+BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+COUNT_RAD = 2.0 * math.pi / 4096
+
+
+@pytest.fixture
+def servo_rig(tmp_path):
+    """The servo example rig with its ports pointing at the fakes, and its actuator section."""
+    for name in ("tail_calibration.yaml", "camera_info.yaml", "gauge_calibration.yaml"):
+        shutil.copy(EXAMPLE / name, tmp_path / name)
+    _tail_video(tmp_path / "tail.avi", tmp_path / "tail_calibration.yaml")
+    rig = yaml.safe_load((EXAMPLE / "rig_servo.yaml").read_text())
+    rig["actuator"]["port"] = str(tmp_path / "servo")
+    rig["strain_gauge"]["port"] = str(tmp_path / "adc")
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    return path, rig["actuator"]
+
+
+def _torque_writes(servo: FakeDynamixel, value: int, after: float = -math.inf) -> list[float]:
+    return [t for t, name, v in list(servo.writes)
+            if name == "Torque Enable" and v == value and t >= after]
+
+
+@pytest.mark.graph
+@pytest.mark.timeout(240)
+def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
+        ros, procs, servo_rig, tmp_path):
+    rig_file, section = servo_rig
+    zero, direction = section["zero_position"], section["direction"]
+    servo = FakeDynamixel(link_path=tmp_path / "servo", initial_position=zero)
+    adc = FakeAdcDevice(tmp_path / "adc",
+                        microvolts=lambda seq: 50_000 + round(2000 * math.sin(seq * 1.31e-3)))
+    servo.start()
+    adc.connect()
+    adc.start_streaming(1000.0)
+    try:
+        run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig_file)])
+        joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+        actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+        shapes = ros.collect(TailShape, "/robochlam/tail/shape/measured", STATE)
+        measured = ros.collect(WrenchStamped, "/robochlam/thrust/measured", BEST_EFFORT)
+        predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+        residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)
+        frames = ros.collect(TFMessage, "/tf_static", LATCHED)
+        ros.spin_until(lambda: len(joints) >= 20, timeout_s=90, what="the actuator active")
+
+        # Configured (position mode, limits, profile) with the torque off; no goal, no torque.
+        assert servo.item("Operating Mode") == 3
+        assert servo.item("Max Position Limit") == zero + round(1.0 / COUNT_RAD)
+        assert servo.item("Profile Velocity") == round(4.0 * 60 / (2 * math.pi) / 0.229)
+        assert servo.item("Torque Enable") == 0
+        assert not _torque_writes(servo, 1), "torque on before start"
+        assert not [w for w in servo.writes if w[1] == "Goal Position"], "goal before start"
+        assert all(j.position[0] == 0.0 for j in joints)
+
+        assert _call(ros, "/robochlam/actuator/start").success
+        ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
+                       what="the servo's torque on")
+        started = len(joints)
+        ros.spin_until(
+            lambda: sum(s.valid for s in shapes) >= 5 and len(measured) >= 100
+            and len(predicted) >= 10 and len(residuals) >= 5 and frames
+            and max(abs(j.position[0]) for j in joints[started:]) > 0.2,
+            timeout_s=120, what="shapes, thrust, predictions, residuals, frames, a0 > 0.2 rad",
+        )
+        assert all(math.isfinite(m.wrench.force.x) for m in measured + predicted)
+        valid = [s for s in shapes if s.valid]
+        assert max(abs(y) for s in valid for y in s.y) > 0.005  # the tail swings
+
+        # joint_states are the servo's Present Position (whole counts about zero_position) and
+        # follow the commanded a(t) sin(phase) (exactly a0 sin: no yoke) within the servo's
+        # lag of a publish period or two: a0 omega x 20 ms = 0.011 rad.
+        by_stamp = {(a.header.stamp.sec, a.header.stamp.nanosec): a for a in actuations}
+        errors = []
+        for joint in joints[started:]:
+            counts = zero + direction * joint.position[0] / COUNT_RAD
+            assert abs(counts - round(counts)) < 1e-6
+            command = by_stamp.get((joint.header.stamp.sec, joint.header.stamp.nanosec))
+            if command is not None:
+                errors.append(joint.position[0]
+                              - command.effective_amplitude * math.sin(command.phase))
+        assert len(errors) >= 100
+        assert statistics.median(abs(e) for e in errors) < 0.03, statistics.median(errors)
+        goals = [v for _, name, v in servo.writes if name == "Goal Position"]
+        assert len(set(goals)) > 50  # a streamed sine, not a few set points
+
+        # Emergency stop: torque off at the servo within 200 ms of the call (median of three;
+        # the 1 kHz collectors go first: the emulator's thread shares this process).
+        _drop_collectors(ros)
+        emergency_stop = _client(ros, "/robochlam/actuator/emergency_stop")
+        start = _client(ros, "/robochlam/actuator/start")
+        latencies = []
+        for trial in range(3):
+            if trial:
+                assert _call(ros, start).success
+                ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
+                               what="torque on again")
+            called = time.monotonic()
+            assert _call(ros, emergency_stop).success
+            offs = _torque_writes(servo, 0, after=called)
+            assert offs and servo.item("Torque Enable") == 0
+            latencies.append(offs[0] - called)
+        assert sorted(latencies)[1] < 0.2, latencies
+        assert max(latencies) < 1.0, latencies
+
+        # The host dies: the servo has no watchdog. It holds the last goal it received, with
+        # its torque on, until power is cut or the next host turns the torque off.
+        assert _call(ros, start).success
+        ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
+                       what="torque on for the kill")
+        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+        assert len(actuator) == 1
+        os.kill(actuator[0], signal.SIGKILL)
+        ros.spin_until(lambda: not _alive(actuator[0]), timeout_s=10, what="the actuator gone")
+        last = len(servo.writes)
+        ros.spin_until(lambda: abs(servo.position_counts - servo.item("Goal Position")) < 0.5,
+                       timeout_s=10, what="the servo at its last goal")
+        assert len(servo.writes) == last  # nobody speaks to the servo any more
+        assert servo.item("Torque Enable") == 1  # holding
+        held = servo.item("Goal Position")
+        assert held == [v for _, name, v in servo.writes if name == "Goal Position"][-1]
+        run.stop()
+    finally:
+        adc.stop_streaming()
+        adc.disconnect()
+        servo.stop()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
