@@ -4,7 +4,7 @@ actuator:
   backend: dynamixel                  # X series, Protocol 2.0, position control
   port: /dev/serial/by-id/usb-FTDI_USB__-__Serial_Converter_FT4NNZ55-if00-port0
   baudrate: 57600                     # the servo's factory setting
-  timeout_s: 0.1                      # least reply timeout (the SDK's own is ~34 ms + line)
+  timeout_s: 0.5                      # least reply timeout (the SDK alone waits ~34 ms + line)
   watchdog_s: 0.5                     # link check only: the servo has no watchdog
   motor_id: 1
   counts_per_rev: 4096

@@ -1,9 +1,11 @@
-"""The real-rig graph with the servo backend: the X-series emulator on a pty (read by the real
-dynamixel_sdk), the ADC fake on a pty and the video file with both calibration files, no
-virtual rig (docs/rig_example/rig_servo.yaml is the rig)."""
+"""The real-rig graph with the servo backend: the X-series emulator on a pty, in its own process
+(``python -m robochlam_nodes.rig.dynamixel_emulator``; the actuator's real dynamixel_sdk talks
+to it), the ADC fake on a pty and the video file with both calibration files, no virtual rig
+(docs/rig_example/rig_servo.yaml is the rig)."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -23,9 +25,8 @@ from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Actuation, Residuals, TailShape
 from robochlam_nodes.rig.adc_serial import FakeAdcDevice
-from robochlam_nodes.rig.dynamixel_emulator import FakeDynamixel
 from robochlam_nodes.ros.qos import LATCHED, STATE
-from ros_harness import descendants
+from ros_harness import descendants, wait_for_output
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
@@ -47,9 +48,38 @@ def servo_rig(tmp_path):
     return path, rig["actuator"]
 
 
-def _torque_writes(servo: FakeDynamixel, value: int, after: float = -math.inf) -> list[float]:
-    return [t for t, name, v in list(servo.writes)
-            if name == "Torque Enable" and v == value and t >= after]
+class ServoProcess:
+    """The emulator process seen through its output: its writes, and its table on demand."""
+
+    def __init__(self, proc) -> None:
+        self.proc = proc
+
+    def writes(self) -> list[tuple[float, str, int]]:
+        """(monotonic time [s], item name, value) of every write so far."""
+        out = []
+        for line in self.proc.output().splitlines():
+            if line.startswith("write "):
+                _, t, value, name = line.split(" ", 3)
+                out.append((float(t), name, int(value)))
+        return out
+
+    def table(self, timeout_s: float = 10.0) -> dict[str, int]:
+        """The control table now (SIGUSR1, then its ``state`` line)."""
+        count = self.proc.output().count("\nstate ")
+        self.proc.popen.send_signal(signal.SIGUSR1)
+        deadline = time.monotonic() + timeout_s
+        while self.proc.output().count("\nstate ") == count:
+            assert self.proc.running() and time.monotonic() < deadline, "no state from the servo"
+            time.sleep(0.01)
+        last = self.proc.output().rsplit("\nstate ", 1)[1].splitlines()[0]
+        return json.loads(last.split(" ", 1)[1])
+
+    def item(self, name: str) -> int:
+        return self.table()[name]
+
+    def torque_writes(self, value: int, after: float = -math.inf) -> list[float]:
+        return [t for t, name, v in self.writes()
+                if name == "Torque Enable" and v == value and t >= after]
 
 
 @pytest.mark.graph
@@ -58,10 +88,12 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         ros, procs, servo_rig, tmp_path):
     rig_file, section = servo_rig
     zero, direction = section["zero_position"], section["direction"]
-    servo = FakeDynamixel(link_path=tmp_path / "servo", initial_position=zero)
+    servo = ServoProcess(procs.start("servo", [
+        sys.executable, "-m", "robochlam_nodes.rig.dynamixel_emulator",
+        "--link", str(tmp_path / "servo"), "--position", str(zero)]))
+    wait_for_output(servo.proc, "ready ")
     adc = FakeAdcDevice(tmp_path / "adc",
                         microvolts=lambda seq: 50_000 + round(2000 * math.sin(seq * 1.31e-3)))
-    servo.start()
     adc.connect()
     adc.start_streaming(1000.0)
     try:
@@ -76,17 +108,17 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         ros.spin_until(lambda: len(joints) >= 20, timeout_s=90, what="the actuator active")
 
         # Configured (position mode, limits, profile) with the torque off; no goal, no torque.
-        assert servo.item("Operating Mode") == 3
-        assert servo.item("Max Position Limit") == zero + round(1.0 / COUNT_RAD)
-        assert servo.item("Profile Velocity") == round(4.0 * 60 / (2 * math.pi) / 0.229)
-        assert servo.item("Torque Enable") == 0
-        assert not _torque_writes(servo, 1), "torque on before start"
-        assert not [w for w in servo.writes if w[1] == "Goal Position"], "goal before start"
+        table = servo.table()
+        assert table["Operating Mode"] == 3
+        assert table["Max Position Limit"] == zero + round(1.0 / COUNT_RAD)
+        assert table["Profile Velocity"] == round(4.0 * 60 / (2 * math.pi) / 0.229)
+        assert table["Torque Enable"] == 0
+        assert not servo.torque_writes(1), "torque on before start"
+        assert not [w for w in servo.writes() if w[1] == "Goal Position"], "goal before start"
         assert all(j.position[0] == 0.0 for j in joints)
 
         assert _call(ros, "/robochlam/actuator/start").success
-        ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
-                       what="the servo's torque on")
+        ros.spin_until(lambda: servo.torque_writes(1), timeout_s=30, what="the torque on")
         started = len(joints)
         ros.spin_until(
             lambda: sum(s.valid for s in shapes) >= 5 and len(measured) >= 100
@@ -112,11 +144,11 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
                               - command.effective_amplitude * math.sin(command.phase))
         assert len(errors) >= 100
         assert statistics.median(abs(e) for e in errors) < 0.03, statistics.median(errors)
-        goals = [v for _, name, v in servo.writes if name == "Goal Position"]
+        goals = [v for _, name, v in servo.writes() if name == "Goal Position"]
         assert len(set(goals)) > 50  # a streamed sine, not a few set points
 
-        # Emergency stop: torque off at the servo within 200 ms of the call (median of three;
-        # the 1 kHz collectors go first: the emulator's thread shares this process).
+        # Emergency stop: torque off at the servo within 200 ms of the call (median of three:
+        # one can meet a scheduling stall of a loaded machine; the 1 kHz collectors go first).
         _drop_collectors(ros)
         emergency_stop = _client(ros, "/robochlam/actuator/emergency_stop")
         start = _client(ros, "/robochlam/actuator/start")
@@ -124,12 +156,15 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         for trial in range(3):
             if trial:
                 assert _call(ros, start).success
-                ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
+                ros.spin_until(lambda n=trial: len(servo.torque_writes(1)) > n, timeout_s=30,
                                what="torque on again")
             called = time.monotonic()
             assert _call(ros, emergency_stop).success
-            offs = _torque_writes(servo, 0, after=called)
-            assert offs and servo.item("Torque Enable") == 0
+            # The emulator prints its writes every 5 ms, stamped when they happened.
+            ros.spin_until(lambda c=called: servo.torque_writes(0, after=c), timeout_s=10,
+                           what="the torque-off write in the servo's log")
+            offs = servo.torque_writes(0, after=called)
+            assert servo.item("Torque Enable") == 0
             latencies.append(offs[0] - called)
         assert sorted(latencies)[1] < 0.2, latencies
         assert max(latencies) < 1.0, latencies
@@ -137,24 +172,26 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         # The host dies: the servo has no watchdog. It holds the last goal it received, with
         # its torque on, until power is cut or the next host turns the torque off.
         assert _call(ros, start).success
-        ros.spin_until(lambda: servo.item("Torque Enable") == 1, timeout_s=30,
+        ros.spin_until(lambda: len(servo.torque_writes(1)) > 3, timeout_s=30,
                        what="torque on for the kill")
         actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
         assert len(actuator) == 1
         os.kill(actuator[0], signal.SIGKILL)
         ros.spin_until(lambda: not _alive(actuator[0]), timeout_s=10, what="the actuator gone")
-        last = len(servo.writes)
-        ros.spin_until(lambda: abs(servo.position_counts - servo.item("Goal Position")) < 0.5,
-                       timeout_s=10, what="the servo at its last goal")
-        assert len(servo.writes) == last  # nobody speaks to the servo any more
-        assert servo.item("Torque Enable") == 1  # holding
-        held = servo.item("Goal Position")
-        assert held == [v for _, name, v in servo.writes if name == "Goal Position"][-1]
+        last = len(servo.writes())
+        ros.spin_until(lambda: servo.item("Moving") == 0, timeout_s=10,
+                       what="the servo at rest")
+        table = servo.table()
+        assert len(servo.writes()) == last  # nobody speaks to the servo any more
+        assert table["Torque Enable"] == 1  # holding, with the torque on
+        assert abs(table["Present Position"] - table["Goal Position"]) <= table["Moving Threshold"]
+        assert table["Goal Position"] == [
+            v for _, name, v in servo.writes() if name == "Goal Position"][-1]
         run.stop()
+        assert servo.proc.stop() == 0
     finally:
         adc.stop_streaming()
         adc.disconnect()
-        servo.stop()
 
 
 def _alive(pid: int) -> bool:

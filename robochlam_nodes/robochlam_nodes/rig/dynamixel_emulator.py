@@ -33,8 +33,11 @@ Run it as a process (a servo for a graph or a demo)::
 
     python -m robochlam_nodes.rig.dynamixel_emulator --link /tmp/servo [--id 1] [--position 2048]
 
-prints ``ready <link> -> <pty>`` once it answers, a line per write to Torque Enable (64)
-(``torque <0|1> <host monotonic s>``) and ends on SIGINT or SIGTERM.
+prints ``ready <link> -> <pty>`` once it answers, then a line per item a write changed
+(``write <host monotonic s> <value> <item name>``, in order), on SIGUSR1 the whole control
+table (``state <host monotonic s> <JSON object: item name -> value>``), and ends on SIGINT or
+SIGTERM (``stopped``). CLOCK_MONOTONIC is shared by the processes of one machine, so a test
+can time the servo's writes against its own calls.
 
 What it leaves out: indirect addresses, the bus watchdog, homing offset applied to the position,
 velocity/current/PWM control dynamics, and the line's transmission time (a pty is instant).
@@ -44,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import os
 import select
@@ -683,8 +687,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="position lag time constant [s] (default 0.01)")
     args = parser.parse_args(argv)
     stop = threading.Event()
+    dump = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    signal.signal(signal.SIGUSR1, lambda *_: dump.set())
     try:
         servo = FakeDynamixel(servo_id=args.id, initial_position=args.position,
                               lag_s=args.lag, link_path=args.link)
@@ -694,12 +700,16 @@ def main(argv: list[str] | None = None) -> int:
     with servo:
         print(f"ready {servo.port} -> {servo.pty}", flush=True)
         seen = 0
-        while not stop.wait(0.01):
+        while not stop.wait(0.005):
             with servo._lock:
                 new, seen = servo.writes[seen:], len(servo.writes)
-            for t, name, value in new:
-                if name == "Torque Enable":
-                    print(f"torque {value} {t:.6f}", flush=True)
+            lines = [f"write {t:.6f} {value} {name}" for t, name, value in new]
+            if dump.is_set():
+                dump.clear()
+                table = {item.name: servo.item(item.name) for item in servo._items}
+                lines.append(f"state {time.monotonic():.6f} {json.dumps(table)}")
+            if lines:
+                print("\n".join(lines), flush=True)
     print("stopped", flush=True)
     return 0
 

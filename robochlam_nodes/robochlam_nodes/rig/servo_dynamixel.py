@@ -559,6 +559,7 @@ class DynamixelDrive:
                 if not self._open:
                     raise DeviceError(f"servo port {cfg.port} is closed")
                 try:
+                    self._port.clearPort()  # a late reply to a timed-out transaction
                     value, result, error = call()
                 except (serial.SerialException, OSError) as exc:
                     raise DeviceError(f"servo port {cfg.port}: {exc}") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import signal
@@ -466,7 +467,7 @@ def test_the_emulator_logs_each_write_with_the_host_time(drive, servo):
     assert all(before <= t <= time.monotonic() for t, _ in torque[-2:])
 
 
-def test_the_emulator_process_answers_the_sdk_reports_torque_and_ends_on_sigint(tmp_path):
+def test_the_emulator_process_answers_the_sdk_logs_writes_dumps_and_ends_on_sigint(tmp_path):
     import robochlam_nodes
 
     link = tmp_path / "servo"
@@ -482,13 +483,26 @@ def test_the_emulator_process_answers_the_sdk_reports_torque_and_ends_on_sigint(
         assert proc.stdout is not None
         ready = proc.stdout.readline().split()
         assert ready[:3] == ["ready", str(link), "->"] and ready[3].startswith("/dev/pts/")
+        before = time.monotonic()
         with DynamixelDrive(DynamixelConfig(str(link), timeout_margin_ms=MARGIN_MS)) as drive:
             assert drive.read().present_counts == 2100
-            drive.command(_sample(0.0))
-            # Configure writes torque off first, then the first motion turns it on.
-            assert proc.stdout.readline().split()[:2] == ["torque", "0"]
-            assert proc.stdout.readline().split()[:2] == ["torque", "1"]
-        assert proc.stdout.readline().split()[:2] == ["torque", "0"]  # close: torque off
+            drive.command(_sample(0.1))
+        after = time.monotonic()
+        writes = []
+        while sum(name == "Torque Enable" for _, _, name in writes) < 3:
+            kind, t, value, name = proc.stdout.readline().rstrip("\n").split(" ", 3)
+            assert kind == "write"
+            writes.append((float(t), int(value), name))
+        torque = [v for _, v, name in writes if name == "Torque Enable"]
+        assert torque == [0, 1, 0]  # configure, first motion, close
+        goals = [v for _, v, name in writes if name == "Goal Position"]
+        assert goals == [2100, 2048 + round(0.1 / COUNT)]  # present first: no jump
+        assert all(before <= t <= after for t, _, _ in writes)  # one monotonic clock
+        proc.send_signal(signal.SIGUSR1)
+        kind, _, table = proc.stdout.readline().split(" ", 2)
+        assert kind == "state"
+        state = json.loads(table)
+        assert state["Torque Enable"] == 0 and state["Goal Position"] == goals[-1]
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
