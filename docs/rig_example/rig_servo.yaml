@@ -3,7 +3,7 @@
 actuator:
   backend: dynamixel                  # X series, Protocol 2.0, position control
   port: /dev/serial/by-id/usb-FTDI_USB__-__Serial_Converter_FT4NNZ55-if00-port0
-  baudrate: 57600                     # the servo's factory setting
+  baudrate: 1000000                   # Baud Rate (8) set to 3 once (57600 as shipped: too slow at 100 Hz)
   timeout_s: 0.5                      # least reply timeout (the SDK alone waits ~34 ms + line)
   watchdog_s: 0.5                     # link check only: the servo has no watchdog
   motor_id: 1
