@@ -470,9 +470,20 @@ class ActuatorNode(ManagedNode):
             response.success = False
             response.message = f"the actuator is {self.lifecycle_state}, not active"
             return response
+        self._rearm_drive()
         self.generator.start(self._now())
         response.success, response.message = True, "started"
         return response
+
+    def _rearm_drive(self) -> None:
+        """Show the drive the idle actuation before a start.
+
+        A drive that ignores moving samples after an emergency stop until an idle one (the
+        servo's) is armed again by the operator's start, even within one publish period.
+        """
+        t = self._now()
+        if self.drive is not None and self.generator.state_at(t) == ActuationState.IDLE:
+            self._drive(self.generator.sample(t))
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self.generator.stop(self._now())
@@ -490,6 +501,7 @@ class ActuatorNode(ManagedNode):
             if request.start and self.generator.state_at(self._now()) == ActuationState.IDLE:
                 if self.lifecycle_state != "active":
                     raise RigError(f"the actuator is {self.lifecycle_state}, not active")
+                self._rearm_drive()
                 self.generator.start(self._now())
         except (ValueError, RigError) as error:
             response.success, response.message = False, str(error)
