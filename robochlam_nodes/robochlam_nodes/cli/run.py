@@ -1,12 +1,20 @@
 """Bring the robochlam graph up: by default one process per node, on the virtual rig.
 
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
+
+``--rig CONFIG`` selects the hardware backends (every key of the file reaches its node:
+``RIG_KEYS``). The hardware nodes are lifecycle nodes that configure and activate by themselves
+(``activate_at_start``); a real motor then waits for ``actuator/start``, or starts at once with
+``--start``. ``--namespace NS`` moves every topic, service and params-file entry from
+/robochlam to NS (a ``__ns`` remap and rewritten params files); everything after
+``--ros-args`` goes to every node.
 """
 
 from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -15,6 +23,8 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from robochlam_nodes.cli import view
+from robochlam_nodes.cli.record import add_split_arguments, split_options, split_ros_args
 from robochlam_nodes.nodes import NAMESPACE, NODES
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment, describe_environment
@@ -34,6 +44,7 @@ GRAPH = (
     "robochlam_nodes.nodes.tracker_node",
     "robochlam_nodes.nodes.model_node",
     "robochlam_nodes.nodes.comparator_node",
+    "robochlam_nodes.nodes.estimator_node",
     "robochlam_nodes.nodes.monitor_node",
 )
 #: Short node names (``--nodes``) of the node modules.
@@ -42,7 +53,7 @@ NODE_NAMES = {name: module for name, module in NODES.items() if module in (*GRAP
 #: (the recorder joins whichever side is given ``--record``).
 ROLES = {
     "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tail_tracker"),
-    "analysis": ("model", "comparator", "monitor"),
+    "analysis": ("model", "comparator", "estimator", "monitor"),
 }
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
 SAME_HOST = (("virtual_rig", "strain_gauge"),)
@@ -53,6 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", type=Path, help="rig configuration YAML (default: virtual rig)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", type=Path, help="also record the graph to this bag folder")
+    add_split_arguments(parser, " (with --record)")
     parser.add_argument(
         "--single-process",
         action="store_true",
@@ -92,6 +104,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         help="everything after it goes to every node (remaps, -p name:=value, ...)",
     )
+    parser.add_argument(
+        "--no-respawn",
+        action="store_true",
+        help="leave a node that exits stopped (default: restart it with backoff, at most 5 "
+        "times a minute); the rest keeps running either way",
+    )
+    parser.add_argument("--view", action="store_true",
+                        help="also start the Foxglove bridge and the dashboard (robochlam view)")
+    view.add_view_arguments(parser)
 
 
 def _node_list(text: str) -> tuple[str, ...]:
@@ -284,8 +305,9 @@ def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the graph until a signal or the duration; 0 on a clean stop."""
-    if args.duration is not None and not args.duration > 0:
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    from robochlam_nodes.ros.preflight import check_run
+
+    check_run(args.params, args.record, args.duration)
     if args.ros_args and args.ros_args[0] == "--ros-args":
         args.ros_args = args.ros_args[1:]
     if args.rig is not None:
@@ -313,7 +335,10 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
     if args.record is not None:
         from robochlam_nodes.nodes.recorder_node import recorder_factory
 
-        node_types.insert(0, recorder_factory(bag_path=args.record))
+        node_types.insert(0, recorder_factory(bag_path=args.record, **split_options(args)))
+    if args.view:
+        view.warn_if_wide(args)
+        node_types.append(view.view_factory(args))
     deadline = None if args.duration is None else time.monotonic() + args.duration
     return spin_nodes(
         node_types,
@@ -324,7 +349,13 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
 
 
 def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
-    from robochlam_nodes.ros.compose import start_node_processes, stop_processes
+    from robochlam_nodes.ros.compose import start_node_processes
+    from robochlam_nodes.ros.supervise import (
+        CONFIG_EXIT,
+        RestartPolicy,
+        Supervisor,
+        SupervisorDiagnostics,
+    )
 
     env = dds_environment(args.dds)
     stop = {"now": False}
@@ -333,23 +364,57 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         stop["now"] = True
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    children = []
+    extra: dict[str, list[str]] = {}
     if args.record is not None:
-        recorder = ["-p", f"bag_path:={args.record.resolve()}"]
-        children += start_node_processes([RECORDER], [*ros_args, *recorder], env=env)
-    children += start_node_processes(modules, ros_args, env=env)
+        extra[RECORDER] = ["-p", f"bag_path:={args.record.resolve()}", *split_ros_args(args)]
+        modules = [RECORDER, *modules]
+    if args.view:
+        view.warn_if_wide(args)
+        extra[view.VIEW] = view.view_ros_arguments(args)
+        modules = [*modules, view.VIEW]
+    view_env = view.view_environment(args, env) if args.view else env
+
+    started: set[str] = set()
+
+    def spawn(module: str) -> subprocess.Popen:
+        args_ = [*ros_args, *extra.get(module, [])]
+        if module == NODES["actuator"] and module in started:
+            # A restarted actuator comes back stopped, even after `run --start`.
+            args_ += ["-p", "start_motor:=false"]
+        started.add(module)
+        env_ = view_env if module == view.VIEW else env
+        return start_node_processes([module], args_, env=env_)[0].process
+
+    policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
+    supervisor = Supervisor(modules, spawn, policy, once=frozenset({RECORDER}))
+    supervisor.start()
+    diagnostics: SupervisorDiagnostics | None = None
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
+        diagnostics = SupervisorDiagnostics(supervisor, args.dds)
         while not stop["now"] and (deadline is None or time.monotonic() < deadline):
-            if any(c.process.poll() is not None for c in children):
-                break
-            time.sleep(0.05)
+            events = supervisor.poll()
+            for event in events:
+                if event.code != CONFIG_EXIT:  # the node printed its one ERROR line itself
+                    print(f"[robochlam] {event.message}", file=sys.stderr, flush=True)
+            diagnostics.update(events)
+            if supervisor.config_errors:
+                break  # a node cannot start as configured: the graph is incomplete
+            if not any(state != "stopped" for _, state, _ in supervisor.states()):
+                break  # every node is down for good
+            diagnostics.spin_once(0.05)
     finally:
-        codes = stop_processes(children)
+        supervisor.stop()
+        if diagnostics is not None:
+            diagnostics.close()
         for s, handler in old.items():
             signal.signal(s, handler)
-    failed = [f"{c.name} exited {code}" for c, code in zip(children, codes, strict=True) if code]
-    if failed:
-        print("ERROR: " + "; ".join(failed), file=sys.stderr)
+    if supervisor.config_errors:
+        names = ", ".join(supervisor.config_errors)
+        print(f"[robochlam] graph stopped: {names} cannot start as configured", file=sys.stderr)
+        return 2
+    summary = supervisor.summary()
+    if summary:
+        print(f"ERROR: {summary}", file=sys.stderr)
         return 1
     return 0
