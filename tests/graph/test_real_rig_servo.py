@@ -84,8 +84,9 @@ class ServoProcess:
 
 @pytest.mark.graph
 @pytest.mark.timeout(240)
+@pytest.mark.parametrize("respawn", [False, True], ids=["no-respawn", "respawn"])
 def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
-        ros, procs, servo_rig, tmp_path):
+        ros, procs, servo_rig, tmp_path, respawn):
     rig_file, section = servo_rig
     zero, direction = section["zero_position"], section["direction"]
     servo = ServoProcess(procs.start("servo", [
@@ -97,7 +98,8 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
     adc.connect()
     adc.start_streaming(1000.0)
     try:
-        run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig_file)])
+        run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig_file),
+                                  *([] if respawn else ["--no-respawn"])])
         joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
         actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
         shapes = ros.collect(TailShape, "/robochlam/tail/shape/measured", STATE)
@@ -169,24 +171,38 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         assert sorted(latencies)[1] < 0.2, latencies
         assert max(latencies) < 1.0, latencies
 
-        # The host dies: the servo has no watchdog. It holds the last goal it received, with
-        # its torque on, until power is cut or the next host turns the torque off.
+        # The actuator dies (SIGKILL): the servo has no watchdog. It holds the last goal it
+        # received, with its torque on: for good with --no-respawn (as when the host dies),
+        # until the supervisor's restarted actuator connects and turns the torque off.
         assert _call(ros, start).success
         ros.spin_until(lambda: len(servo.torque_writes(1)) > 3, timeout_s=30,
                        what="torque on for the kill")
         actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
         assert len(actuator) == 1
         os.kill(actuator[0], signal.SIGKILL)
+        killed = time.monotonic()
         ros.spin_until(lambda: not _alive(actuator[0]), timeout_s=10, what="the actuator gone")
-        last = len(servo.writes())
-        ros.spin_until(lambda: servo.item("Moving") == 0, timeout_s=10,
-                       what="the servo at rest")
-        table = servo.table()
-        assert len(servo.writes()) == last  # nobody speaks to the servo any more
-        assert table["Torque Enable"] == 1  # holding, with the torque on
-        assert abs(table["Present Position"] - table["Goal Position"]) <= table["Moving Threshold"]
-        assert table["Goal Position"] == [
-            v for _, name, v in servo.writes() if name == "Goal Position"][-1]
+        last_goal = [v for _, name, v in servo.writes() if name == "Goal Position"][-1]
+        if not respawn:
+            last = len(servo.writes())
+            ros.spin_until(lambda: servo.item("Moving") == 0, timeout_s=10,
+                           what="the servo at rest")
+            table = servo.table()
+            assert len(servo.writes()) == last  # nobody speaks to the servo any more
+            assert table["Torque Enable"] == 1  # holding, with the torque on
+            assert abs(table["Present Position"] - table["Goal Position"]) <= table[
+                "Moving Threshold"]
+            assert table["Goal Position"] == last_goal
+        else:
+            ros.spin_until(lambda: servo.torque_writes(0, after=killed), timeout_s=60,
+                           what="the restarted actuator turning the torque off")
+            after = [(name, v) for t, name, v in servo.writes() if t >= killed]
+            assert after[0] == ("Torque Enable", 0)  # its connect: nothing moved in between
+            assert "Goal Position" not in {name for name, _ in after}
+            table = servo.table()
+            assert table["Torque Enable"] == 0 and table["Goal Position"] == last_goal
+            restarted = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+            assert restarted and actuator[0] not in restarted
         run.stop()
         assert servo.proc.stop() == 0
     finally:
