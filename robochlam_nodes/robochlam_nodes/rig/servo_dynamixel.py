@@ -537,8 +537,15 @@ class DynamixelDrive:
         return int(model)
 
     def _read(self, address: int, length: int, name: str) -> bytes:
-        data, _ = self._transact(f"READ {name}", lambda: self._packet.readTxRx(
-            self._port, self.config.servo_id, address, length))
+        def call() -> tuple[Any, int, int]:
+            data, result, error = self._packet.readTxRx(
+                self._port, self.config.servo_id, address, length)
+            if result == COMM_SUCCESS and len(data) != length:
+                # The late status of an earlier, timed-out transaction: retried like corruption.
+                return data, COMM_RX_CORRUPT, error
+            return data, result, error
+
+        data, _ = self._transact(f"READ {name}", call)
         if len(data) != length:
             raise DeviceError(
                 f"servo {self.config.servo_id} sent {len(data)} bytes of {name}, expected {length}")
