@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Residuals, TailShape
-from robochlam_nodes.rig.adc_serial import FakeAdcDevice
+from robochlam_nodes.rig.adc_serial import PtyAdcDevice
 from robochlam_nodes.rig.motor_serial import FakeMotorController
 from robochlam_nodes.ros.qos import LATCHED, STATE
 from ros_harness import descendants
@@ -91,7 +91,7 @@ def rig_file(tmp_path):
 @pytest.mark.timeout(240)
 def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_file, tmp_path):
     motor = FakeMotorController(link_path=tmp_path / "motor")
-    adc = FakeAdcDevice(tmp_path / "adc",
+    adc = PtyAdcDevice(tmp_path / "adc",
                         microvolts=lambda seq: 50_000 + round(2000 * math.sin(seq * 1.31e-3)))
     motor.start()
     adc.connect()

@@ -5,14 +5,14 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
-from robochlam_nodes.rig.adc_serial import FakeAdcDevice
+from robochlam_nodes.rig.adc_serial import PtyAdcDevice
 
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def test_node_publishes_every_intact_sample_and_reports_damage_and_reconnects(ros, tmp_path):
     link = tmp_path / "adc"
-    device = FakeAdcDevice(link, microvolts=lambda seq: 50_000 + 10 * seq)
+    device = PtyAdcDevice(link, microvolts=lambda seq: 50_000 + 10 * seq)
     device.connect()
     node = ros.add(
         StrainGaugeNode(

@@ -42,7 +42,7 @@ from robochlam_nodes.ehd.scene import (
     Scene,
 )
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
-from robochlam_nodes.rig.adc_serial import FakeAdcDevice, format_adc_sample
+from robochlam_nodes.rig.adc_serial import PtyAdcDevice, format_adc_sample
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -167,7 +167,7 @@ class VirtualRigNode(Node):
         self._last: tuple[float, float, float] | None = None
         # A transmit buffer of ~10 s: a burst after a CPU stall reaches the reader, the pty
         # (a few kB) does not overrun.
-        self.adc = FakeAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18)
+        self.adc = PtyAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18)
         self.adc.connect()
         self._image_pub = self.create_publisher(
             Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()

@@ -6,7 +6,7 @@ a camera's timestamps, real-time pacing) it is a constructor argument.
 
 * :mod:`.actuation`: base-angle generator with ramps, limits and Scotch-yoke kinematics.
 * :mod:`.motor_serial`: motor-controller line protocol, pyserial client, pty fake.
-* :mod:`.adc_serial`: strain-gauge ADC stream parser, reconnecting reader, pty fake.
+* :mod:`.adc_serial`: strain-gauge ADC stream parser, reconnecting reader, pty device.
 * :mod:`.strain_gauge`: calibration, tare, thermal-drift correction, uncertainty.
 * :mod:`.camera_source`: video-file and V4L2 frame sources.
 * :mod:`.render` and :mod:`.virtual`: the virtual rig (simulated tail, gauge and camera).

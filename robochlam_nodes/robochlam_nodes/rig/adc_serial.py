@@ -1,4 +1,4 @@
-"""Serial ADC stream of the strain-gauge bridge: parser, resilient reader, fake device on a pty.
+"""Serial ADC stream of the strain-gauge bridge: parser, resilient reader, the device on a pty.
 
 Each sample is one frame (docs/serial_protocols.md, "ADC stream")::
 
@@ -423,7 +423,7 @@ class AdcStreamReader:
             self._cond.notify_all()
 
 
-class FakeAdcDevice:
+class PtyAdcDevice:
     """A microcontroller printing ADC samples on a pseudo-terminal behind a stable symlink.
 
     A test drives it explicitly: `emit` writes samples, `emit_raw` writes arbitrary bytes,
@@ -476,7 +476,7 @@ class FakeAdcDevice:
         self._stream_thread: threading.Thread | None = None
         self.seq = 0
 
-    def __enter__(self) -> FakeAdcDevice:
+    def __enter__(self) -> PtyAdcDevice:
         self.connect()
         return self
 

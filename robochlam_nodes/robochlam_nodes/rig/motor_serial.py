@@ -540,7 +540,7 @@ class FakeMotorController:
     It integrates the crank angle from the commanded speed with its own clock and answers
     the protocol like the firmware does, watchdog included. Open ``port`` with
     :class:`MotorController`. With ``link_path`` the pty is reached through that symlink and
-    `disconnect` / `connect` unplug and replug the device (the ``FakeAdcDevice`` way); the
+    `disconnect` / `connect` unplug and replug the device (the ``PtyAdcDevice`` way); the
     controller state (speed, angle, watchdog) survives, as on a device that kept its power.
 
     Args:

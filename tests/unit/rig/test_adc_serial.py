@@ -12,8 +12,8 @@ from robochlam_nodes.rig.adc_serial import (
     LEVEL_WARN,
     AdcLineParser,
     AdcStreamReader,
-    FakeAdcDevice,
     LinkState,
+    PtyAdcDevice,
     format_adc_sample,
 )
 
@@ -78,7 +78,7 @@ def _count(n):
 
 def test_reader_streams_from_the_pty_fake_with_garbage_and_lost_bytes(tmp_path):
     link = tmp_path / "ttyADC"
-    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+    with PtyAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
         truth = dev.emit(50, drop_byte_in=frozenset({7, 30}))
         dev.emit_raw(b"garbage!!\n")
@@ -94,7 +94,7 @@ def test_reader_streams_from_the_pty_fake_with_garbage_and_lost_bytes(tmp_path):
 
 def test_reader_survives_disconnect_and_loses_no_intact_sample(tmp_path):
     link = tmp_path / "ttyADC"
-    dev = FakeAdcDevice(link)
+    dev = PtyAdcDevice(link)
     dev.connect()
     reader = AdcStreamReader(link, read_timeout_s=0.02, backoff_initial_s=0.01,
                              backoff_max_s=0.05)
@@ -134,7 +134,7 @@ def test_reader_reports_error_while_the_device_is_absent_and_stops_promptly(tmp_
 def test_reader_and_fake_close_every_descriptor(tmp_path):
     before = set(os.listdir("/proc/self/fd"))
     link = tmp_path / "ttyADC"
-    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+    with PtyAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
         dev.emit(5)
         assert reader.wait_for(_count(5), WAIT_S)
@@ -153,7 +153,7 @@ class ManualClock:
 def test_streaming_fake_prints_samples_due_by_its_clock(tmp_path):
     link = tmp_path / "ttyADC"
     clock = ManualClock()
-    with FakeAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
+    with PtyAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
         dev.start_streaming(1000.0, clock=clock, batch_s=0.005)
         clock.t = 0.25
@@ -167,7 +167,7 @@ def test_streaming_fake_prints_samples_due_by_its_clock(tmp_path):
 
 
 def test_fake_drops_what_an_absent_reader_leaves_instead_of_blocking(tmp_path):
-    with FakeAdcDevice(tmp_path / "ttyADC") as dev:
+    with PtyAdcDevice(tmp_path / "ttyADC") as dev:
         dev.emit(5000)  # about 60 kB: more than the pty holds, nobody reads
         assert dev.dropped_bytes > 0
         assert dev.seq == 5000
@@ -178,7 +178,7 @@ def test_a_burst_larger_than_the_pty_buffer_reaches_the_reader_through_the_tx_bu
     n = 4000  # about 100 kB: far more than a pty holds
     for tx_buffer, expect_drop in ((0, True), (1 << 18, False)):
         link = tmp_path / f"adc{tx_buffer}"
-        with FakeAdcDevice(link, tx_buffer_bytes=tx_buffer) as dev, AdcStreamReader(
+        with PtyAdcDevice(link, tx_buffer_bytes=tx_buffer) as dev, AdcStreamReader(
             link, read_timeout_s=0.02
         ) as reader:
             assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
