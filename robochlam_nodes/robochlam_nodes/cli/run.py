@@ -168,8 +168,9 @@ def select_nodes(modules: list[str], args: argparse.Namespace) -> list[str]:
 
 
 #: Where every key of the rig file goes: section -> {key: parameter of the section's node}.
-#: None: the key chooses the graph (which nodes run) and is no node parameter. The camera's
-#: ``device`` (v4l2) or ``path`` (file) becomes its ``source``.
+#: None: the key chooses the graph (which nodes run) and is no node parameter; a backend both
+#: chooses the graph (virtual or not) and reaches its node. The camera's ``device`` (v4l2) or
+#: ``path`` (file) becomes its ``source``.
 RIG_KEYS: dict[str, dict[str, str | None]] = {
     "actuator": {
         "backend": "motor_backend",
@@ -183,13 +184,13 @@ RIG_KEYS: dict[str, dict[str, str | None]] = {
         "motor_id": "motor_id",
     },
     "strain_gauge": {
-        "backend": None,
+        "backend": "backend",
         "port": "port",
         "baudrate": "baudrate",
         "calibration_file": "calibration_file",
     },
     "camera": {
-        "backend": None,
+        "backend": "backend",
         "device": "source",
         "path": "source",
         "loop": "loop",

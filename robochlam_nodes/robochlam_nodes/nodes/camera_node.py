@@ -1,8 +1,9 @@
 """Camera node: camera/image_raw and camera/camera_info from a real camera or a file.
 
-Sources (``robochlam_nodes.rig.camera_source``): a V4L2 device (``source: /dev/video0`` or an
-index such as ``0``; ``width``, ``height``, ``fps`` requested from the driver) or a video file
-(``source: /path/run.avi``), which can loop and can run faster than real time (``rate_factor``).
+Sources (``backend`` of ``robochlam_nodes.rig.camera_source.CAMERAS``; empty: chosen from
+``source``): a V4L2 device (``source: /dev/video0`` or an index such as ``0``; ``width``,
+``height``, ``fps`` requested from the driver) or a video file (``source: /path/run.avi``),
+which can loop and can run faster than real time (``rate_factor``).
 Frames are mono8 or bgr8 (``mono``), stamped with the ROS clock when they are grabbed. A reader
 thread does the blocking reads, so the executor is never blocked; the node reports the frame
 rate, dropped frames and the end of a file on /diagnostics.
@@ -20,9 +21,7 @@ On the virtual rig the virtual rig node publishes these topics instead.
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import CameraInfo, Image
@@ -30,7 +29,7 @@ from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_nodes.nodes import NAMESPACE
-from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
+from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSource, open_camera
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -56,6 +55,11 @@ from robochlam_nodes.vision.errors import CalibrationError
 class CameraParams:
     """Parameters of the camera node."""
 
+    backend: str = field(
+        default="",
+        metadata=param(f"camera backend: {', '.join(sorted(CAMERAS))}; empty: v4l2 for a "
+                       "/dev path or an index, else file", read_only=True),
+    )
     source: str = field(
         default="/dev/video0",
         metadata=param("V4L2 device path or index, or a video file", read_only=True),
@@ -99,22 +103,26 @@ class CameraParams:
         metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
     )
 
-    def open(self) -> CaptureSource:
+    def __post_init__(self) -> None:
+        if self.backend and self.backend not in CAMERAS:
+            raise ValueError(
+                f"backend must be one of {', '.join(sorted(CAMERAS))} or empty, "
+                f"got {self.backend!r}"
+            )
+
+    def camera_backend(self) -> str:
+        """The backend to open: ``backend``, or v4l2 for a /dev path or an index, else file."""
+        if self.backend:
+            return self.backend
+        return "v4l2" if self.source.isdigit() or self.source.startswith("/dev/") else "file"
+
+    def open(self) -> FrameSource:
         """Open the source (FrameSourceError says what is wrong)."""
-        if self.source.isdigit() or self.source.startswith("/dev/"):
-            device: int | str = int(self.source) if self.source.isdigit() else self.source
-            return V4L2Source(device, width=self.width or None, height=self.height or None,
-                              fps=self.fps or None, mono=self.mono)
-        factor = self.rate_factor
-        return VideoFileSource(
-            Path(self.source),
-            loop=self.loop,
-            realtime=self.realtime,
-            mono=self.mono,
-            fps=self.fps or None,
-            clock=lambda: time.monotonic() * factor,
-            sleep=lambda s: time.sleep(s / factor),
-        )
+        return open_camera(self.camera_backend(), CameraSettings(
+            source=self.source, width=self.width, height=self.height, fps=self.fps,
+            mono=self.mono, loop=self.loop, realtime=self.realtime,
+            rate_factor=self.rate_factor,
+        ))
 
 
 class CameraNode(ManagedNode):
@@ -141,7 +149,7 @@ class CameraNode(ManagedNode):
         self.frames = 0
         self.finished = threading.Event()
         self._stop = threading.Event()
-        self._source: CaptureSource | None = None
+        self._source: FrameSource | None = None
         self._thread: threading.Thread | None = None
         self.intrinsics: CameraIntrinsics | None = None
         self.calibration: TailCalibration | None = None

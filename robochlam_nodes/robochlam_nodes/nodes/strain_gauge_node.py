@@ -1,7 +1,8 @@
 """Strain-gauge node: bridge voltage -> propulsive force, with tare and thermal-drift correction.
 
-Reads the serial ADC stream (``robochlam_nodes.rig.adc_serial.AdcStreamReader``: a real
-microcontroller, or the virtual rig's pseudo-terminal by default) and converts each sample with
+Reads a gauge source (``backend`` of ``rig.gauge_source.GAUGES``; ``serial``, the default, is
+the ADC stream ``rig.adc_serial.AdcStreamReader``: a real microcontroller, or the virtual rig's
+pseudo-terminal by default) and converts each sample with
 the calibration F = gain (V - zero) (``rig.strain_gauge.StrainGaugeConverter``). Publishes every
 sample on strain_gauge/reading (robochlam_msgs/StrainGauge) and thrust/measured (WrenchStamped,
 swimmer_body, force.x [N]) with sensor-data QoS (``reliable: true`` for recording without loss).
@@ -40,8 +41,9 @@ from robochlam_msgs.msg import CorrectedTrial, StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
-from robochlam_nodes.rig.adc_serial import AdcStreamReader, LinkState
+from robochlam_nodes.rig.adc_serial import LinkState
 from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
+from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings, GaugeSource, open_gauge
 from robochlam_nodes.rig.strain_gauge import (
     CorrectedTrial as CorrectedTrialRecord,
 )
@@ -64,6 +66,10 @@ from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
 class StrainGaugeParams:
     """Parameters of the strain-gauge node."""
 
+    backend: str = field(
+        default="serial",
+        metadata=param(f"gauge backend: {', '.join(sorted(GAUGES))}", read_only=True),
+    )
     port: str = field(
         default="", metadata=param("ADC serial port; empty: the virtual rig's", read_only=True)
     )
@@ -93,6 +99,16 @@ class StrainGaugeParams:
         default=1.0,
         metadata=param("retry period of a failed configure [s]", 0.05, 60.0, read_only=True),
     )
+
+    def __post_init__(self) -> None:
+        if self.backend not in GAUGES:
+            raise ValueError(
+                f"backend must be one of {', '.join(sorted(GAUGES))}, got {self.backend!r}"
+            )
+
+    def gauge_settings(self, namespace: str = NAMESPACE) -> GaugeSettings:
+        """What the gauge backend opens (the virtual rig's port of ``namespace`` by default)."""
+        return GaugeSettings(port=self.port_path(namespace), baudrate=self.baudrate)
 
     def port_path(self, namespace: str = NAMESPACE) -> str:
         """The port to open (the virtual rig's of the graph ``namespace`` by default)."""
@@ -170,7 +186,7 @@ class StrainGaugeNode(ManagedNode):
         self._tare = None
         self.samples = 0
         self.last_trial: CorrectedTrialRecord | None = None
-        self.reader: AdcStreamReader | None = None
+        self.reader: GaugeSource | None = None
         self._timers: list[Timer] = []
         if p.activate_at_start:
             self.bring_up(p.retry_s)
@@ -185,7 +201,11 @@ class StrainGaugeNode(ManagedNode):
             return FAILURE
         if not self.converter.in_trial:
             self.converter = StrainGaugeConverter(calibration)
-        self.reader = AdcStreamReader(p.port_path(self.get_namespace()), baudrate=p.baudrate)
+        try:
+            self.reader = open_gauge(p.backend, p.gauge_settings(self.get_namespace()))
+        except (RigError, ValueError) as error:
+            self.diagnostics.set("adc", diag.ERROR, str(error))
+            return FAILURE
         return SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -208,7 +228,7 @@ class StrainGaugeNode(ManagedNode):
             self.reader.stop()
             # a stopped reader does not start again: a fresh one for the next activate
             p = self.params.value
-            self.reader = AdcStreamReader(p.port_path(self.get_namespace()), baudrate=p.baudrate)
+            self.reader = open_gauge(p.backend, p.gauge_settings(self.get_namespace()))
         self.diagnostics.set("adc", diag.OK, "inactive")
         return SUCCESS
 

@@ -8,7 +8,10 @@ a camera's timestamps, real-time pacing) it is a constructor argument.
 * :mod:`.motor_serial`: motor-controller line protocol, pyserial client, pty fake.
 * :mod:`.adc_serial`: strain-gauge ADC stream parser, reconnecting reader, pty device.
 * :mod:`.strain_gauge`: calibration, tare, thermal-drift correction, uncertainty.
-* :mod:`.camera_source`: video-file and V4L2 frame sources.
+* :mod:`.camera_source`: video-file and V4L2 frame sources, the camera backend table.
+* :mod:`.gauge_source`: the strain gauge's sample-source protocol and backend table.
+* :mod:`.drive`: the motor protocol and drive backend table.
+* :mod:`.backends`: how a backend table entry is looked up and imported.
 * :mod:`.render` and :mod:`.virtual`: the virtual rig (simulated tail, gauge and camera).
 * :mod:`.config`: the rig configuration file (which backend serves each device).
 * :mod:`.lineproto`: the framing shared by the serial protocols.

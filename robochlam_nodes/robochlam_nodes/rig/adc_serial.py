@@ -28,11 +28,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import serial
 
 from robochlam_nodes.rig.errors import DeviceError
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
+
+if TYPE_CHECKING:
+    from robochlam_nodes.rig.gauge_source import GaugeSettings
 
 SEQ_MODULUS = 2**32
 MAX_ADC_LINE_BYTES = 48
@@ -280,6 +284,11 @@ class AdcStreamReader:
         self._reconnects = 0
         self._last_error = ""
         self._reported = AdcStats()
+
+    @classmethod
+    def from_settings(cls, settings: GaugeSettings) -> AdcStreamReader:
+        """The reader of the ``serial`` gauge backend (``rig.gauge_source.GAUGES``)."""
+        return cls(settings.port, baudrate=settings.baudrate)
 
     def __enter__(self) -> AdcStreamReader:
         self.start()

@@ -9,6 +9,11 @@ sharing one code path (:class:`CaptureSource`); they differ in where the timesta
   ROS clock).
 
 Images are bgr8 (H, W, 3) uint8, or mono8 (H, W) uint8 with ``mono=True``.
+
+The camera node and the rig configuration speak to a :class:`FrameSource` only, chosen by name
+from :data:`CAMERAS` (``"name": "module:Class"``, imported when chosen; the class has a
+``from_settings(CameraSettings)`` constructor). A camera with its own SDK is one more class and
+one more entry.
 """
 
 from __future__ import annotations
@@ -16,13 +21,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import cv2
 import numpy as np
 
+from robochlam_nodes.rig.backends import backend_class
 from robochlam_nodes.rig.errors import FrameSourceError
 
 
@@ -32,6 +39,58 @@ class TimedFrame(NamedTuple):
     t_s: float
     image: np.ndarray
     frame_index: int
+
+
+class CameraSourceError(FrameSourceError):
+    """An unknown camera backend (the message lists the registered ones)."""
+
+
+class FrameSource(Protocol):
+    """A pull source of timed frames (what the camera node reads on its thread)."""
+
+    @property
+    def description(self) -> str:
+        """What this source reads (for messages and /diagnostics)."""
+
+    def read(self) -> TimedFrame | None:
+        """The next frame (blocking), or None at the end of the stream.
+
+        Raises:
+            FrameSourceError: When the source is closed or a frame cannot be read.
+        """
+
+    def close(self) -> None:
+        """Release the device or file (idempotent)."""
+
+
+@dataclass(frozen=True, slots=True)
+class CameraSettings:
+    """What a camera backend needs to open its source (the camera node's parameters).
+
+    Attributes:
+        source: Device path or index as text (v4l2), or video file path (file).
+        width: Requested width [px] (0: the driver's).
+        height: Requested height [px] (0: the driver's).
+        fps: Requested (v4l2) or assumed (a file without a rate) frame rate [1/s] (0: the
+            source's).
+        mono: Deliver mono8 instead of bgr8.
+        loop: Restart a file at its end.
+        realtime: Pace a file at its frame rate.
+        rate_factor: File playback speed (1: real time).
+        clock: Clock [s] for timestamps (v4l2) or pacing (file); None: the backend's own.
+        sleep: Sleep function [s] for pacing (file); None: time.sleep.
+    """
+
+    source: str
+    width: int = 0
+    height: int = 0
+    fps: float = 0.0
+    mono: bool = True
+    loop: bool = False
+    realtime: bool = True
+    rate_factor: float = 1.0
+    clock: Callable[[], float] | None = None
+    sleep: Callable[[float], None] | None = None
 
 
 class CaptureSource:
@@ -174,6 +233,24 @@ class VideoFileSource(CaptureSource):
         self._t_first: float | None = None
         self.loops = 0
 
+    @classmethod
+    def from_settings(cls, settings: CameraSettings) -> VideoFileSource:
+        """The source of the ``file`` camera backend (``CAMERAS``), paced at ``rate_factor``."""
+        base_clock = settings.clock or time.monotonic
+        base_sleep = settings.sleep or time.sleep
+        factor = settings.rate_factor
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise FrameSourceError(f"rate_factor must be > 0, got {factor}")
+
+        def clock() -> float:
+            return base_clock() * factor
+
+        def sleep(seconds: float) -> None:
+            base_sleep(seconds / factor)
+
+        return cls(Path(settings.source), loop=settings.loop, realtime=settings.realtime,
+                   mono=settings.mono, fps=settings.fps or None, clock=clock, sleep=sleep)
+
     @property
     def frame_rate(self) -> float:
         """Frame rate used for the timestamps [1/s]."""
@@ -235,5 +312,32 @@ class V4L2Source(CaptureSource):
                 self._capture.set(prop, float(value))
         self._clock = clock
 
+    @classmethod
+    def from_settings(cls, settings: CameraSettings) -> V4L2Source:
+        """The source of the ``v4l2`` camera backend (``CAMERAS``); "2" means /dev/video2."""
+        device: int | str = int(settings.source) if settings.source.isdigit() else settings.source
+        return cls(device, width=settings.width or None, height=settings.height or None,
+                   fps=settings.fps or None, mono=settings.mono,
+                   clock=settings.clock or time.time)
+
     def _timestamp(self, index: int) -> float:
         return float(self._clock())
+
+
+#: Camera backends: name -> "module:Class" (the class has ``from_settings``).
+CAMERAS: dict[str, str] = {
+    "v4l2": "robochlam_nodes.rig.camera_source:V4L2Source",
+    "file": "robochlam_nodes.rig.camera_source:VideoFileSource",
+}
+
+
+def open_camera(backend: str, settings: CameraSettings) -> FrameSource:
+    """Open the frame source of camera ``backend``.
+
+    Raises:
+        CameraSourceError: For a backend not in :data:`CAMERAS` (the message lists them).
+        FrameSourceError: When the source does not open.
+    """
+    cls = backend_class(CAMERAS, "camera", backend, CameraSourceError)
+    source: FrameSource = cls.from_settings(settings)
+    return source

@@ -13,12 +13,12 @@ Relative file paths are relative to the configuration file. Unknown keys are err
       crank_radius_m: 0.0093       # Scotch yoke crank radius r
       lever_length_m: 0.02         # lever pivot to follower distance l
     strain_gauge:
-      backend: serial              # serial | virtual
+      backend: serial              # a gauge backend of rig.gauge_source.GAUGES | virtual
       port: /dev/serial/by-id/usb-robochlam-adc-if00
       baudrate: 115200
       calibration_file: gauge_calibration.yaml
     camera:
-      backend: v4l2                # v4l2 | file | virtual
+      backend: v4l2                # a camera backend of rig.camera_source.CAMERAS | virtual
       device: /dev/video0          # v4l2: path or index
       width: 720
       height: 480
@@ -43,9 +43,10 @@ from typing import Any
 import yaml
 
 from robochlam_nodes.rig.actuation import ScotchYokeLever
-from robochlam_nodes.rig.camera_source import CaptureSource, V4L2Source, VideoFileSource
+from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSource, open_camera
 from robochlam_nodes.rig.drive import DRIVES
 from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings
 
 
 class RigConfigError(RigError):
@@ -115,8 +116,9 @@ class StrainGaugeBackend:
     """Strain-gauge backend.
 
     Attributes:
-        backend: "serial" (an ADC stream) or "virtual".
-        port: Serial port path (serial only; use a stable /dev/serial/by-id path).
+        backend: A gauge backend of ``rig.gauge_source.GAUGES`` ("serial": an ADC stream) or
+            "virtual".
+        port: Device path (not virtual; for serial a stable /dev/serial/by-id path).
         baudrate: Line speed [baud], > 0.
         calibration_file: Gauge calibration YAML (absolute after loading; "" = the node's).
     """
@@ -127,10 +129,14 @@ class StrainGaugeBackend:
     calibration_file: str = ""
 
     def __post_init__(self) -> None:
-        _choice("strain_gauge.backend", self.backend, ("serial", "virtual"))
+        _choice("strain_gauge.backend", self.backend, (*sorted(GAUGES), "virtual"))
         _positive("strain_gauge.baudrate", self.baudrate)
-        if self.backend == "serial" and not self.port:
-            raise ValueError("strain_gauge.port is required with backend serial")
+        if self.backend != "virtual" and not self.port:
+            raise ValueError(f"strain_gauge.port is required with backend {self.backend}")
+
+    def settings(self) -> GaugeSettings:
+        """What the gauge backend opens (``rig.gauge_source.open_gauge``)."""
+        return GaugeSettings(port=self.port, baudrate=self.baudrate)
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,7 +144,8 @@ class CameraBackend:
     """Camera backend.
 
     Attributes:
-        backend: "v4l2", "file" or "virtual".
+        backend: A camera backend of ``rig.camera_source.CAMERAS`` ("v4l2", "file") or
+            "virtual".
         device: V4L2 device path or index (as text: "0" means /dev/video0).
         path: Video file (file backend).
         loop: Restart the file at its end.
@@ -166,7 +173,7 @@ class CameraBackend:
     camera_info_file: str = ""
 
     def __post_init__(self) -> None:
-        _choice("camera.backend", self.backend, ("v4l2", "file", "virtual"))
+        _choice("camera.backend", self.backend, (*sorted(CAMERAS), "virtual"))
         for name in ("width", "height", "fps"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -176,21 +183,29 @@ class CameraBackend:
         if self.backend == "file" and not self.path:
             raise ValueError("camera.path is required with backend file")
 
-    def open(self, clock: Callable[[], float]) -> CaptureSource:
-        """Open the frame source (file or v4l2) with ``clock`` for timestamps or pacing.
+    @property
+    def source(self) -> str:
+        """What the backend opens: the device (v4l2) or the file (the other backends)."""
+        return self.device if self.backend == "v4l2" else self.path
+
+    def settings(self, clock: Callable[[], float] | None = None) -> CameraSettings:
+        """What the camera backend opens, with ``clock`` for timestamps or pacing."""
+        return CameraSettings(source=self.source, width=self.width, height=self.height,
+                              fps=self.fps, mono=self.mono, loop=self.loop,
+                              realtime=self.realtime, clock=clock)
+
+    def open(self, clock: Callable[[], float]) -> FrameSource:
+        """Open the frame source of the backend with ``clock`` for timestamps or pacing.
 
         Raises:
             RigConfigError: For the virtual backend (the virtual rig renders its own frames).
             FrameSourceError: When the source does not open.
         """
-        if self.backend == "file":
-            return VideoFileSource(self.path, loop=self.loop, realtime=self.realtime,
-                                   mono=self.mono, fps=self.fps or None, clock=clock)
-        if self.backend == "v4l2":
-            device: int | str = int(self.device) if self.device.isdigit() else self.device
-            return V4L2Source(device, width=self.width or None, height=self.height or None,
-                              fps=self.fps or None, mono=self.mono, clock=clock)
-        raise RigConfigError("the virtual camera has no frame source: the virtual rig renders")
+        if self.backend == "virtual":
+            raise RigConfigError(
+                "the virtual camera has no frame source: the virtual rig renders"
+            )
+        return open_camera(self.backend, self.settings(clock))
 
 
 @dataclass(frozen=True, slots=True)

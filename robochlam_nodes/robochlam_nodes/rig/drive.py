@@ -10,11 +10,11 @@ one more entry (``"dynamixel": "robochlam_nodes.rig.servo_dynamixel:DynamixelDri
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Protocol
 
 from robochlam_nodes.rig.actuation import ActuationSample
+from robochlam_nodes.rig.backends import backend_class
 from robochlam_nodes.rig.errors import RigError
 
 
@@ -101,10 +101,5 @@ def open_drive(backend: str, settings: DriveSettings) -> Drive:
         DriveError: For a backend not in :data:`DRIVES`.
         DeviceError: When the device cannot be opened.
     """
-    if backend not in DRIVES:
-        raise DriveError(
-            f"unknown drive backend {backend!r}; registered: {', '.join(sorted(DRIVES))}"
-        )
-    module, _, name = DRIVES[backend].partition(":")
-    drive_type = getattr(importlib.import_module(module), name)
-    return drive_type.from_settings(settings)
+    drive: Drive = backend_class(DRIVES, "drive", backend, DriveError).from_settings(settings)
+    return drive

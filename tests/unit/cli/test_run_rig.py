@@ -75,11 +75,13 @@ def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
         "amplitude_rad": params["actuator"]["amplitude_rad"],
     }
     assert params["strain_gauge"] == {
-        "port": "/dev/ttyUSB0", "baudrate": 9600, "calibration_file": str(tmp_path / "gauge.yaml")
+        "backend": "serial", "port": "/dev/ttyUSB0", "baudrate": 9600,
+        "calibration_file": str(tmp_path / "gauge.yaml"),
     }
     assert params["camera"] == {
-        "source": "/dev/video2", "loop": True, "realtime": False, "width": 640, "height": 400,
-        "fps": 25.0, "mono": False, "calibration_file": str(tmp_path / "tail.yaml"),
+        "backend": "v4l2", "source": "/dev/video2", "loop": True, "realtime": False,
+        "width": 640, "height": 400, "fps": 25.0, "mono": False,
+        "calibration_file": str(tmp_path / "tail.yaml"),
         "camera_info_file": str(tmp_path / "ost.yaml"),
     }
 
