@@ -47,3 +47,13 @@ def backend_class(table: Mapping[str, str], kind: str, name: str,
     if not isinstance(cls, type):
         raise error(f"{kind} backend {name!r} ({table[name]}) is not a class")
     return cls
+
+
+def open_backend(table: Mapping[str, str], kind: str, name: str, settings: object,
+                 error: type[RigError] = RigError) -> Any:
+    """``from_settings(settings)`` of backend ``name`` of ``table`` (see :func:`backend_class`).
+
+    Raises:
+        error: For a name not in the table or an entry that names no class.
+    """
+    return backend_class(table, kind, name, error).from_settings(settings)

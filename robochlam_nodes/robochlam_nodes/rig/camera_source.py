@@ -29,7 +29,7 @@ from typing import NamedTuple, Protocol
 import cv2
 import numpy as np
 
-from robochlam_nodes.rig.backends import backend_class
+from robochlam_nodes.rig.backends import open_backend
 from robochlam_nodes.rig.errors import FrameSourceError
 
 
@@ -338,6 +338,5 @@ def open_camera(backend: str, settings: CameraSettings) -> FrameSource:
         CameraSourceError: For a backend not in :data:`CAMERAS` (the message lists them).
         FrameSourceError: When the source does not open.
     """
-    cls = backend_class(CAMERAS, "camera", backend, CameraSourceError)
-    source: FrameSource = cls.from_settings(settings)
+    source: FrameSource = open_backend(CAMERAS, "camera", backend, settings, CameraSourceError)
     return source

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from robochlam_nodes.rig.actuation import ActuationSample
-from robochlam_nodes.rig.backends import backend_class
+from robochlam_nodes.rig.backends import open_backend
 from robochlam_nodes.rig.errors import RigError
 
 
@@ -101,5 +101,5 @@ def open_drive(backend: str, settings: DriveSettings) -> Drive:
         DriveError: For a backend not in :data:`DRIVES`.
         DeviceError: When the device cannot be opened.
     """
-    drive: Drive = backend_class(DRIVES, "drive", backend, DriveError).from_settings(settings)
+    drive: Drive = open_backend(DRIVES, "drive", backend, settings, DriveError)
     return drive

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-from robochlam_nodes.rig.backends import backend_class
+from robochlam_nodes.rig.backends import open_backend
 from robochlam_nodes.rig.errors import RigError
 
 if TYPE_CHECKING:
@@ -73,6 +73,5 @@ def open_gauge(backend: str, settings: GaugeSettings) -> GaugeSource:
         GaugeSourceError: For a backend not in :data:`GAUGES` (the message lists them).
         ValueError: For settings the backend cannot use.
     """
-    cls = backend_class(GAUGES, "gauge", backend, GaugeSourceError)
-    source: GaugeSource = cls.from_settings(settings)
+    source: GaugeSource = open_backend(GAUGES, "gauge", backend, settings, GaugeSourceError)
     return source
