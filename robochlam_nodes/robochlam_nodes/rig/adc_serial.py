@@ -1,4 +1,4 @@
-"""Serial ADC stream of the strain-gauge bridge: parser, resilient reader, fake device on a pty.
+"""Serial ADC stream of the strain-gauge bridge: parser, resilient reader, the device on a pty.
 
 Each sample is one frame (docs/serial_protocols.md, "ADC stream")::
 
@@ -28,11 +28,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import serial
 
 from robochlam_nodes.rig.errors import DeviceError
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
+
+if TYPE_CHECKING:
+    from robochlam_nodes.rig.gauge_source import GaugeSettings
 
 SEQ_MODULUS = 2**32
 MAX_ADC_LINE_BYTES = 48
@@ -281,6 +285,11 @@ class AdcStreamReader:
         self._last_error = ""
         self._reported = AdcStats()
 
+    @classmethod
+    def from_settings(cls, settings: GaugeSettings) -> AdcStreamReader:
+        """The reader of the ``serial`` gauge backend (``rig.gauge_source.GAUGES``)."""
+        return cls(settings.port, baudrate=settings.baudrate)
+
     def __enter__(self) -> AdcStreamReader:
         self.start()
         return self
@@ -423,7 +432,7 @@ class AdcStreamReader:
             self._cond.notify_all()
 
 
-class FakeAdcDevice:
+class PtyAdcDevice:
     """A microcontroller printing ADC samples on a pseudo-terminal behind a stable symlink.
 
     A test drives it explicitly: `emit` writes samples, `emit_raw` writes arbitrary bytes,
@@ -476,7 +485,7 @@ class FakeAdcDevice:
         self._stream_thread: threading.Thread | None = None
         self.seq = 0
 
-    def __enter__(self) -> FakeAdcDevice:
+    def __enter__(self) -> PtyAdcDevice:
         self.connect()
         return self
 

@@ -12,12 +12,12 @@ ValueError for settings it cannot use (see :func:`check_settings`).
 
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass
 from typing import Protocol
 
 from robochlam_nodes.rig.actuation import ActuationSample
+from robochlam_nodes.rig.backends import backend_class, open_backend
 from robochlam_nodes.rig.errors import RigError
 
 
@@ -110,16 +110,6 @@ DRIVES: dict[str, str] = {
 }
 
 
-def _drive_type(backend: str) -> type:
-    if backend not in DRIVES:
-        raise DriveError(
-            f"unknown drive backend {backend!r}; registered: {', '.join(sorted(DRIVES))}"
-        )
-    module, _, name = DRIVES[backend].partition(":")
-    drive_type: type = getattr(importlib.import_module(module), name)
-    return drive_type
-
-
 def check_settings(backend: str, settings: DriveSettings) -> None:
     """Check settings without opening the device (the backend's ``check_settings``, if any).
 
@@ -127,7 +117,7 @@ def check_settings(backend: str, settings: DriveSettings) -> None:
         DriveError: For a backend not in :data:`DRIVES`.
         ValueError: Naming the setting the backend cannot use and why.
     """
-    check = getattr(_drive_type(backend), "check_settings", None)
+    check = getattr(backend_class(DRIVES, "drive", backend, DriveError), "check_settings", None)
     if check is not None:
         check(settings)
 
@@ -139,5 +129,5 @@ def open_drive(backend: str, settings: DriveSettings) -> Drive:
         DriveError: For a backend not in :data:`DRIVES`.
         DeviceError: When the device cannot be opened.
     """
-    drive: Drive = _drive_type(backend).from_settings(settings)  # type: ignore[attr-defined]
+    drive: Drive = open_backend(DRIVES, "drive", backend, settings, DriveError)
     return drive
