@@ -837,10 +837,45 @@ def render_png(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def _bag_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """Rows of bench/results/faults_bags.json (written by bench/faults_bags.py)."""
+    rows = []
+    for storage in ("mcap", "sqlite3"):
+        kills = [k for k in data.get("kills", []) if k["storage"] == storage]
+        if kills:
+            worst = max(k["lost_s"] for k in kills)
+            ok = sum(1 for k in kills if k["repaired"] and k["gap_free"] and k["lost_s"] <= 1.0)
+            rows.append({"fault_class": f"recorder SIGKILL ({storage})", "tried": len(kills),
+                         "survived": ok, "graph_stops": 0, "silent_loss": 0,
+                         "data_lost": f"repaired; at most the last {worst:.3f} s before the kill",
+                         "notes": []})
+    flips = data.get("flips")
+    if flips:
+        rows.append({"fault_class": "mcap bit flips", "tried": flips["tried"],
+                     "survived": flips["detected"] + flips["harmless"], "graph_stops": 0,
+                     "silent_loss": flips["silent"],
+                     "data_lost": f"{flips['detected']} detected and named, {flips['harmless']} "
+                                  "harmless", "notes": []})
+    cuts = data.get("cuts")
+    if cuts:
+        rows.append({"fault_class": "mcap cut short", "tried": cuts["tried"],
+                     "survived": cuts["repaired"], "graph_stops": 0, "silent_loss": 0,
+                     "data_lost": "the cut chunk (<= 0.5 s)", "notes": []})
+    bad = data.get("bad_inputs", [])
+    if bad:
+        rows.append({"fault_class": "bad bag-tool input", "tried": len(bad),
+                     "survived": sum(1 for b in bad if b["handled"]), "graph_stops": 0,
+                     "silent_loss": 0, "data_lost": "none (one-line errors, outputs kept)",
+                     "notes": []})
+    return rows
+
+
 def collect_rows(own: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """This script's rows and the contributed ones (``faults_<class>.json``)."""
     rows = list(own)
     for path in sorted(RESULTS.glob("faults_*.json")):
-        rows += json.loads(path.read_text())
+        data = json.loads(path.read_text())
+        rows += _bag_rows(data) if isinstance(data, dict) else data
     return rows
 
 
@@ -869,7 +904,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, 10 s load")
     parser.add_argument("--load-s", type=float, default=30.0, help="CPU-load duration [s]")
     parser.add_argument("--only", default=",".join(CLASSES), help="classes to run")
+    parser.add_argument("--table-only", action="store_true",
+                        help="run nothing: rebuild faults.md/png from the committed JSON files")
     args = parser.parse_args(argv)
+    if args.table_only:
+        saved = json.loads((RESULTS / "faults.json").read_text())
+        every = collect_rows(saved["rows"])
+        (RESULTS / "faults.md").write_text(render(every, saved["meta"]))
+        render_png(every, RESULTS / "faults.png")
+        return 0
     if not (math.isfinite(args.load_s) and 1.0 <= args.load_s <= 600.0):
         parser.error(f"--load-s must be within 1..600 s, got {args.load_s}")
     names = [n for n in args.only.split(",") if n]
