@@ -212,7 +212,8 @@ def run_setting(setting: Setting, duration_s: float, workdir: Path, link: str) -
     """One run: both roles, both recorders, the impairment on the link."""
     rig_bag, analysis_bag = workdir / "rig_bag", workdir / "analysis_bag"
     with netns_lab(setting.link or link) as lab:
-        lab.netem(setting.delay_ms, setting.loss_percent)
+        if setting.delay_ms or setting.loss_percent or lab.emulator is not None:
+            lab.netem(setting.delay_ms, setting.loss_percent)
         dds_rig, env_rig = _dds_args(setting, lab.rig, workdir)
         dds_an, env_an = _dds_args(setting, lab.analysis, workdir)
         procs = []
