@@ -12,7 +12,7 @@ import numpy as np
 from robochlam_nodes.analysis.tail import TailDescription
 from robochlam_nodes.ehd import linear
 from robochlam_nodes.ehd.errors import ModelError
-from robochlam_nodes.rig.actuation import omega_for_dimensionless_length
+from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
 
 LINEAR_POINTS = 60
 

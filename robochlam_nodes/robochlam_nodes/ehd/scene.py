@@ -269,6 +269,19 @@ class Scene:
         return dataclasses.replace(self, actuation=dataclasses.replace(self.actuation, **changes))
 
 
+def omega_for_dimensionless_length(
+    dimensionless_length: float, filament: Filament, drag: Drag
+) -> float:
+    """Angular frequency giving a target calL = L (omega xi_perp / A)^(1/4) [rad/s].
+
+    omega = A calL^4 / (xi_perp L^4) (paper, the definition after eq. 6).
+    """
+    cal_l = require_finite("dimensionless_length", dimensionless_length, "")
+    if cal_l <= 0.0:
+        raise ValueError(f"dimensionless_length must be > 0, got {cal_l}")
+    return filament.stiffness_n_m2 * cal_l**4 / (drag.xi_perp_pa_s * filament.length_m**4)
+
+
 # Paper scene (Yu, Lauga & Hosoi 2006, Fig. 3): xi_perp = 6.82 Pa s reproduces the quoted
 # calL = 1.73 / 2.20 / 3.11 at omega = 0.50 / 1.31 / 5.24 rad/s to two decimals; xi_par is then
 # chosen so that xi_perp - xi_par = 3.35 Pa s exactly (xi_par / xi_perp = 0.509). The strict

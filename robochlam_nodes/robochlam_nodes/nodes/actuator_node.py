@@ -46,6 +46,7 @@ from robochlam_nodes.ehd.scene import (
     PAPER_XI_PERP_PA_S,
     Drag,
     Filament,
+    omega_for_dimensionless_length,
 )
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.rig.actuation import (
@@ -54,7 +55,6 @@ from robochlam_nodes.rig.actuation import (
     ActuationLimits,
     ActuationSample,
     ActuationState,
-    omega_for_dimensionless_length,
 )
 from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, open_drive
 from robochlam_nodes.rig.errors import DeviceError, RigError

@@ -22,7 +22,6 @@ from robochlam_nodes.rig.actuation import (
     ActuationState,
     ScotchYokeLever,
     crank_radius_for_amplitude,
-    omega_for_dimensionless_length,
     yoke_harmonics,
 )
 from robochlam_nodes.rig.errors import (
@@ -74,7 +73,6 @@ __all__ = [
     "crank_radius_for_amplitude",
     "fit_calibration",
     "load_gauge_calibration",
-    "omega_for_dimensionless_length",
     "save_gauge_calibration",
     "tare",
     "yoke_harmonics",

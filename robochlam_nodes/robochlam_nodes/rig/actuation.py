@@ -23,7 +23,6 @@ from enum import IntEnum
 import numpy as np
 
 from robochlam_nodes.checks import require_finite
-from robochlam_nodes.ehd.scene import Drag, Filament
 from robochlam_nodes.rig.errors import ActuationLimitError
 
 TWO_PI = 2.0 * math.pi
@@ -491,15 +490,3 @@ def yoke_harmonics(amplitude_rad: float, n_harmonics: int = 5, n_samples: int = 
     spectrum = np.fft.rfft(psi) / n_samples
     return 2.0 * np.abs(spectrum[1 : n_harmonics + 1])
 
-
-def omega_for_dimensionless_length(
-    dimensionless_length: float, filament: Filament, drag: Drag
-) -> float:
-    """Angular frequency giving a target calL = L (omega xi_perp / A)^(1/4) [rad/s].
-
-    omega = A calL^4 / (xi_perp L^4) (paper, the definition after eq. 6).
-    """
-    cal_l = require_finite("dimensionless_length", dimensionless_length, "")
-    if cal_l <= 0.0:
-        raise ValueError(f"dimensionless_length must be > 0, got {cal_l}")
-    return filament.stiffness_n_m2 * cal_l**4 / (drag.xi_perp_pa_s * filament.length_m**4)

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from robochlam_nodes.analysis.tail import TailDescription
-from robochlam_nodes.rig.actuation import omega_for_dimensionless_length
+from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
 from robochlam_nodes.sweep.errors import SweepPlanError
 
 METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")

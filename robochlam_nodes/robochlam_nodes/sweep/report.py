@@ -39,7 +39,7 @@ from robochlam_nodes.compare.means import relative_residual
 from robochlam_nodes.ehd import linear
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.prediction import Prediction
-from robochlam_nodes.rig.actuation import omega_for_dimensionless_length
+from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
 from robochlam_nodes.sweep.errors import SweepError
 from robochlam_nodes.sweep.plan import SweepPlan
 from robochlam_nodes.sweep.protocol import PointMeasurement

@@ -13,6 +13,7 @@ from robochlam_nodes.ehd.scene import (
     Drag,
     Filament,
     Scene,
+    omega_for_dimensionless_length,
     paper_scene,
 )
 
@@ -117,3 +118,9 @@ def test_with_actuation_replaces_only_named_fields_and_revalidates():
         scene.with_actuation(amplitude_rad=-1.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         scene.drag.xi_perp_pa_s = 1.0  # type: ignore[misc]
+
+
+def test_omega_for_dimensionless_length_inverts_the_scene_definition():
+    scene = paper_scene(1.31)
+    w = omega_for_dimensionless_length(scene.dimensionless_length, scene.filament, scene.drag)
+    assert w == pytest.approx(1.31, rel=1e-12)

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from robochlam_nodes.ehd.scene import paper_scene
 from robochlam_nodes.rig.actuation import (
     ActuationConfig,
     ActuationGenerator,
@@ -15,7 +14,6 @@ from robochlam_nodes.rig.actuation import (
     ActuationState,
     ScotchYokeLever,
     crank_radius_for_amplitude,
-    omega_for_dimensionless_length,
     yoke_harmonics,
 )
 from robochlam_nodes.rig.errors import ActuationLimitError
@@ -167,12 +165,6 @@ def test_exact_yoke_generator_reports_harmonics_and_exact_angle():
     assert s.harmonic_amplitudes_rad[1] < 1e-12
     plain = _running(a=0.814, w=1.0, ramp=0.0).sample(1.0)
     assert plain.harmonic_amplitudes_rad == (0.814, 0.0, 0.0, 0.0, 0.0)
-
-
-def test_omega_for_dimensionless_length_inverts_the_scene_definition():
-    scene = paper_scene(1.31)
-    w = omega_for_dimensionless_length(scene.dimensionless_length, scene.filament, scene.drag)
-    assert w == pytest.approx(1.31, rel=1e-12)
 
 
 def test_start_while_stopping_resumes_from_the_current_amplitude_without_a_phase_jump():
