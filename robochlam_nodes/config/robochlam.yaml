@@ -1,5 +1,13 @@
 # Default parameters of the robochlam graph (ROS 2 params-file format).
 # Override any of them with `robochlam run --params FILE` or `--ros-args -p name:=value`.
+# The tail and fluid (ros/params.py TailParams), set once for every node that declares them
+# (actuator, model, estimator, virtual rig): the paper's 20 cm tail (ehd/scene.py paper_scene).
+/**:
+  ros__parameters:
+    length_m: 0.2                   # tail length L [m]
+    stiffness_n_m2: 6.1e-4          # bending stiffness A [N m^2]
+    xi_perp_pa_s: 6.82              # normal drag coefficient [Pa s]
+
 /robochlam/actuator:
   ros__parameters:
     amplitude_rad: 0.435            # a0 [rad]

@@ -62,3 +62,25 @@ def test_invalid_startup_override_fails_the_node_with_the_reason(ros):
     )
     with pytest.raises(ValueError, match="points must be odd"):
         ParameterBinding(node, Config)
+
+
+def test_the_tail_parameters_have_one_home_and_one_value_for_all_nodes():
+    import dataclasses
+
+    import yaml
+
+    from robochlam_nodes.nodes.actuator_node import ActuatorParams
+    from robochlam_nodes.nodes.estimator_node import EstimatorParams
+    from robochlam_nodes.nodes.model_node import ModelParams
+    from robochlam_nodes.paths import config_file
+    from robochlam_nodes.ros.params import TailParams
+
+    tail = {f.name for f in dataclasses.fields(TailParams)}
+    assert tail == {"length_m", "stiffness_n_m2", "xi_perp_pa_s"}
+    for params in (ActuatorParams, ModelParams, EstimatorParams):
+        assert issubclass(params, TailParams)
+    data = yaml.safe_load(config_file("robochlam.yaml").read_text(encoding="utf-8"))
+    assert data["/**"]["ros__parameters"] == dataclasses.asdict(TailParams())
+    for key, entry in data.items():
+        if key != "/**":
+            assert not tail & set(entry["ros__parameters"]), key

@@ -41,9 +41,6 @@ from std_srvs.srv import Trigger
 from robochlam_msgs.msg import Actuation
 from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.ehd.scene import (
-    PAPER_LENGTH_M,
-    PAPER_STIFFNESS_N_M2,
-    PAPER_XI_PERP_PA_S,
     Drag,
     Filament,
     omega_for_dimensionless_length,
@@ -64,13 +61,13 @@ from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
-from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
 JOINT = "tail_base"
 
 
 @dataclass(frozen=True, slots=True)
-class ActuatorParams:
+class ActuatorParams(TailParams):
     """Parameters of the actuator node (validated as a whole; see ``actuation_config``)."""
 
     amplitude_rad: float = field(
@@ -120,13 +117,6 @@ class ActuatorParams:
     )
     max_base_rate_rad_s: float = field(
         default=5.0, metadata=param("limit on a0 omega [rad/s]", 0.01, 100.0, read_only=True)
-    )
-    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length [m]", 1e-3, 10.0))
-    stiffness_n_m2: float = field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness [N m^2]", 1e-9, 1e3)
-    )
-    xi_perp_pa_s: float = field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
     )
 
     motor_port: str = field(

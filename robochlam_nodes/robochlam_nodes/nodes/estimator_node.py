@@ -30,10 +30,7 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.analysis.tail import TailDescription
 from robochlam_nodes.ehd.methods import METHODS
 from robochlam_nodes.ehd.scene import (
-    PAPER_LENGTH_M,
-    PAPER_STIFFNESS_N_M2,
     PAPER_XI_PAR_PA_S,
-    PAPER_XI_PERP_PA_S,
     Drag,
     Filament,
 )
@@ -48,24 +45,16 @@ from robochlam_nodes.ros.convert import (
     stamp_to_seconds,
     wrench_to_thrust,
 )
-from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR, STATE
 
 METHOD_CHOICES = ("auto", *METHODS)
 
 
 @dataclass(frozen=True, slots=True)
-class EstimatorParams:
+class EstimatorParams(TailParams):
     """The nominal scene, the window and the band of the estimator node."""
 
-    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0))
-    stiffness_n_m2: float = field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("nominal bending stiffness A [N m^2]",
-                                                     1e-9, 1e3)
-    )
-    xi_perp_pa_s: float = field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("nominal normal drag [Pa s]", 1e-6, 1e6)
-    )
     xi_par_pa_s: float = field(
         default=PAPER_XI_PAR_PA_S, metadata=param("nominal tangential drag [Pa s]", 1e-6, 1e6)
     )

@@ -36,10 +36,7 @@ from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.methods import METHODS, predict
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import (
-    PAPER_LENGTH_M,
-    PAPER_STIFFNESS_N_M2,
     PAPER_XI_PAR_PA_S,
-    PAPER_XI_PERP_PA_S,
     Actuation,
     Drag,
     Filament,
@@ -55,23 +52,16 @@ from robochlam_nodes.ros.convert import (
     thrust_to_wrench,
 )
 from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
-from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE
 
 METHOD_CHOICES = ("auto", *METHODS)
 
 
 @dataclass(frozen=True, slots=True)
-class ModelParams:
+class ModelParams(TailParams):
     """The nominal scene and the method of the model node."""
 
-    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0))
-    stiffness_n_m2: float = field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness A [N m^2]", 1e-9, 1e3)
-    )
-    xi_perp_pa_s: float = field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
-    )
     xi_par_pa_s: float = field(
         default=PAPER_XI_PAR_PA_S, metadata=param("tangential drag coefficient [Pa s]", 1e-6, 1e6)
     )

@@ -22,6 +22,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from robochlam_nodes.ehd.scene import PAPER_LENGTH_M, PAPER_STIFFNESS_N_M2, PAPER_XI_PERP_PA_S
 from robochlam_nodes.errors import RobochlamError
 
 T = TypeVar("T")
@@ -45,6 +46,27 @@ def param(
     if (low is None) != (high is None):
         raise ValueError("param() needs both low and high, or neither")
     return {"ros": {"description": description, "low": low, "high": high, "read_only": read_only}}
+
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TailParams:
+    """The tail's L and A and the fluid's xi_perp: the one home of these parameters.
+
+    Every node that needs them (actuator, model, estimator) derives its parameter dataclass
+    from this one, so they share names, units and ranges; config/robochlam.yaml sets their
+    values once for all nodes under the ``/**:`` key.
+    """
+
+    length_m: float = dataclasses.field(
+        default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0)
+    )
+    stiffness_n_m2: float = dataclasses.field(
+        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness A [N m^2]", 1e-9, 1e3)
+    )
+    xi_perp_pa_s: float = dataclasses.field(
+        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
+    )
 
 
 def _descriptor(field: dataclasses.Field, default: Any) -> ParameterDescriptor:
