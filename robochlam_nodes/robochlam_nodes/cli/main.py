@@ -32,13 +32,8 @@ COMMANDS = {
 }
 
 
-def _command_module(name: str) -> ModuleType | None:
-    try:
-        return importlib.import_module(f"robochlam_nodes.cli.{name}")
-    except ModuleNotFoundError as error:
-        if error.name == f"robochlam_nodes.cli.{name}":
-            return None
-        raise
+def _command_module(name: str) -> ModuleType:
+    return importlib.import_module(f"robochlam_nodes.cli.{name}")
 
 
 def _dds_mode(text: str) -> str:
@@ -50,8 +45,8 @@ def _dds_mode(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | None]]:
-    """The argument parser and the module of each subcommand (None: not in this version)."""
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+    """The argument parser and the module of each subcommand."""
     parser = argparse.ArgumentParser(
         prog="robochlam",
         description="robochlam: the flexible-oar elastic-tail swimmer rig.",
@@ -67,15 +62,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | None
         "discovery, no multicast); also ROBOCHLAM_DDS",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    modules: dict[str, ModuleType | None] = {}
+    modules: dict[str, ModuleType] = {}
     for name, help_text in COMMANDS.items():
         module = _command_module(name)
         modules[name] = module
-        if module is None:
-            sub.add_parser(name, help=f"{help_text} (not available in this version)")
-        else:
-            p = sub.add_parser(name, help=help_text, description=module.__doc__)
-            module.add_arguments(p)
+        p = sub.add_parser(name, help=help_text, description=module.__doc__)
+        module.add_arguments(p)
     return parser, modules
 
 
@@ -84,14 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser()
     args, extra = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
     module = modules[args.command]
-    if module is not None and extra:
+    if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    if module is None:
-        print(
-            f"ERROR: 'robochlam {args.command}' is not available in this version",
-            file=sys.stderr,
-        )
-        return 2
     try:
         return int(module.run(args))
     except (RobochlamError, ValueError, FileNotFoundError) as error:

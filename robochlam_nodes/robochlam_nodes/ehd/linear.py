@@ -188,13 +188,6 @@ def mean_thrust(scene: Scene) -> float:
     return scene.force_scale_n * float(universal_force(scene.dimensionless_length))
 
 
-def _pair_cumulative(p: complex, beta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """int_0^sigma exp(p xi + beta) dxi, for bounded integrands (sigma <= calL)."""
-    if p == 0:
-        return sigma * np.exp(beta)
-    return (np.exp(p * sigma + beta) - np.exp(beta)) / p
-
-
 def _pair_weighted(p: complex, beta: np.ndarray, ell: np.ndarray) -> np.ndarray:
     """int_0^ell (ell - xi) exp(p xi + beta) dxi, written without overflow for either sign."""
     if p == 0:

@@ -197,11 +197,6 @@ class VirtualRigNode(Node):
         if p.frame_rate_hz > 0:
             self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
 
-    @property
-    def adc_path(self) -> Path:
-        """The pseudo-terminal path the strain-gauge node reads."""
-        return self.adc.link_path
-
     def _on_joint_states(self, msg: JointState) -> None:
         if (
             not msg.position

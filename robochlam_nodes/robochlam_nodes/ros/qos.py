@@ -34,7 +34,7 @@ STATE = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
-#: Latched configuration (camera calibration, scene): late joiners get the last one.
+#: Latched configuration (camera tail calibration, /tf_static): late joiners get the last one.
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1,

@@ -12,10 +12,11 @@ def test_help_lists_every_design_command(capsys):
         assert name in out
 
 
-def test_unavailable_command_exits_nonzero_with_a_clear_message(capsys, monkeypatch):
-    monkeypatch.setitem(cli.COMMANDS, "frobnicate", "a command of a later version")
-    assert cli.main(["frobnicate", "--anything"]) == 2
-    assert "'robochlam frobnicate' is not available" in capsys.readouterr().err
+def test_every_command_has_its_module_with_add_arguments_and_run():
+    _, modules = cli.build_parser()
+    assert set(modules) == set(cli.COMMANDS)
+    for module in modules.values():
+        assert callable(module.add_arguments) and callable(module.run)
 
 
 def test_user_errors_print_error_and_exit_one(capsys):
