@@ -684,6 +684,26 @@ class PeriodicSolution:
     retries: int
 
 
+def _check_periodic_options(
+    n_points: int,
+    steps_per_period: int,
+    min_periods: int,
+    max_periods: int,
+    periodic_tolerance: float,
+) -> None:
+    """ValueError naming the first out-of-range option of :func:`solve_periodic`."""
+    if int(steps_per_period) != steps_per_period or steps_per_period < 4:
+        raise ValueError(f"steps_per_period must be an integer >= 4, got {steps_per_period}")
+    if int(min_periods) != min_periods or min_periods < 1:
+        raise ValueError(f"min_periods must be an integer >= 1, got {min_periods}")
+    if max_periods < min_periods + 1:
+        raise ValueError(f"max_periods must be > min_periods = {min_periods}, got {max_periods}")
+    if not periodic_tolerance > 0.0:
+        raise ValueError(f"periodic_tolerance must be > 0, got {periodic_tolerance}")
+    if int(n_points) != n_points or not 8 <= n_points <= 129:
+        raise ValueError(f"n_points must be an integer in [8, 129], got {n_points}")
+
+
 def solve_periodic(
     scene: Scene,
     n_points: int = 21,
@@ -724,16 +744,8 @@ def solve_periodic(
         ValueError: For out-of-range options.
         ConvergenceError: If a step fails after all retries or periodicity is not reached.
     """
-    if int(steps_per_period) != steps_per_period or steps_per_period < 4:
-        raise ValueError(f"steps_per_period must be an integer >= 4, got {steps_per_period}")
-    if int(min_periods) != min_periods or min_periods < 1:
-        raise ValueError(f"min_periods must be an integer >= 1, got {min_periods}")
-    if max_periods < min_periods + 1:
-        raise ValueError(f"max_periods must be > min_periods = {min_periods}, got {max_periods}")
-    if not periodic_tolerance > 0.0:
-        raise ValueError(f"periodic_tolerance must be > 0, got {periodic_tolerance}")
-    if int(n_points) != n_points or not 8 <= n_points <= 129:
-        raise ValueError(f"n_points must be an integer in [8, 129], got {n_points}")
+    _check_periodic_options(n_points, steps_per_period, min_periods, max_periods,
+                            periodic_tolerance)
     filament, drag, act = scene.filament, scene.drag, scene.actuation
     kernel = _Kernel(int(n_points), drag.xi_par_pa_s / drag.xi_perp_pa_s, _printed_eq6)
     stepper = _Radau(kernel, max_halvings=max_halvings)
