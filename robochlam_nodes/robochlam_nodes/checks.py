@@ -19,3 +19,13 @@ def require_positive(name: str, value: float, unit: str = "") -> float:
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
     return value
+
+
+def require_above_zero(name: str, value: float, unit: str = "") -> float:
+    """``value`` as a float; ``ValueError("NAME must be > 0 UNIT, got VALUE")`` unless finite, > 0.
+
+    The short message of the configuration records (the value is shown as given).
+    """
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be > 0{' ' + unit if unit else ''}, got {value}")
+    return float(value)

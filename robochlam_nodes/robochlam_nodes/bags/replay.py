@@ -21,6 +21,7 @@ from rosbags.typesys.store import Typestore
 
 from robochlam_nodes.bags.reader import RawBagMessage
 from robochlam_nodes.bags.typestore import get_typestore
+from robochlam_nodes.checks import require_above_zero
 
 CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -52,8 +53,7 @@ class ReplayConfig:
             raise ValueError(f"rate must be a finite number > 0, got {self.rate}")
         if not (math.isfinite(self.start_offset_s) and self.start_offset_s >= 0.0):
             raise ValueError(f"start_offset_s must be >= 0 s, got {self.start_offset_s}")
-        if not (math.isfinite(self.clock_frequency_hz) and self.clock_frequency_hz > 0.0):
-            raise ValueError(f"clock_frequency_hz must be > 0 Hz, got {self.clock_frequency_hz}")
+        require_above_zero("clock_frequency_hz", self.clock_frequency_hz, "Hz")
         if self.topics is not None:
             object.__setattr__(self, "topics", tuple(self.topics))
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from robochlam_nodes.analysis.conditions import conditions_from_actuation
 from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.fit.data import FitData, collect_conditions
 from robochlam_nodes.fit.errors import FitCancelled
 from robochlam_nodes.fit.fitter import DEFAULT_TOLERANCE, Estimate, FitResult, fit_data
@@ -47,8 +48,7 @@ class LiveConfig:
     tolerance: float = DEFAULT_TOLERANCE
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.window_s) and self.window_s > 0.0):
-            raise ValueError(f"window_s must be > 0 s, got {self.window_s}")
+        require_above_zero("window_s", self.window_s, "s")
         if not (math.isfinite(self.settle_periods) and self.settle_periods >= 0.0):
             raise ValueError(f"settle_periods must be >= 0, got {self.settle_periods}")
 

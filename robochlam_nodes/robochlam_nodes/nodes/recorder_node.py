@@ -43,6 +43,7 @@ from rclpy.qos import (
 
 from robochlam_nodes.bags.errors import BagWriteError, UnknownMessageTypeError
 from robochlam_nodes.bags.writer import BagRecorder, RecorderClosedError, qos_profile
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.compose import node_main
@@ -112,8 +113,7 @@ class RecorderParams:
             raise ValueError(f"split_size_bytes must be >= 0 B, got {self.split_size_bytes}")
         if not (math.isfinite(self.split_duration_s) and self.split_duration_s >= 0.0):
             raise ValueError(f"split_duration_s must be >= 0 s, got {self.split_duration_s}")
-        if not (math.isfinite(self.rescan_period_s) and self.rescan_period_s > 0.0):
-            raise ValueError(f"rescan_period_s must be > 0 s, got {self.rescan_period_s}")
+        require_above_zero("rescan_period_s", self.rescan_period_s, "s")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
         parse_topics(self.topics)

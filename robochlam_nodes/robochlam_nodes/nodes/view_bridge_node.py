@@ -48,6 +48,7 @@ from robochlam_nodes.analysis.tail import load_tail_description, paper_tail
 from robochlam_nodes.bags.errors import BagError, UnknownMessageTypeError
 from robochlam_nodes.bags.messages import deserialize, stamp_seconds
 from robochlam_nodes.bags.typestore import get_typestore
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.nodes.recorder_node import message_class, subscription_qos
 from robochlam_nodes.ros import diagnostics as diag
@@ -148,9 +149,7 @@ class ViewParams:
             raise ValueError("view_host must be an address, got an empty string")
         for name in ("scan_period_s", "compressed_rate_hz", "page_frame_rate_hz",
                      "intake_period_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be > 0, got {value}")
+            require_above_zero(name, getattr(self, name))
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
 

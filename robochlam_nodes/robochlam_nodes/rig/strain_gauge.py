@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.rig.errors import GaugeCalibrationError, TrialError
 
 CALIBRATION_KEYS = ("gain_n_per_v", "offset_v", "gain_stderr_n_per_v", "offset_stderr_v")
@@ -236,8 +237,7 @@ class NoLoadAccumulator:
     """
 
     def __init__(self, t_start_s: float, duration_s: float) -> None:
-        if not (math.isfinite(duration_s) and duration_s > 0.0):
-            raise ValueError(f"duration_s must be > 0 s, got {duration_s}")
+        require_above_zero("duration_s", duration_s, "s")
         self._t0 = float(t_start_s)
         self._t1 = self._t0 + float(duration_s)
         self._t: list[float] = []

@@ -15,12 +15,13 @@ The supervisor itself is plain Python (processes and a clock): the tests drive i
 
 from __future__ import annotations
 
-import math
 import signal
 import subprocess
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+
+from robochlam_nodes.checks import require_above_zero
 
 #: Exit code of a node process whose configuration is invalid (never restarted).
 CONFIG_EXIT = 2
@@ -48,9 +49,7 @@ class RestartPolicy:
 
     def __post_init__(self) -> None:
         for name in ("backoff_initial_s", "backoff_max_s", "window_s", "stable_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be > 0 s, got {value}")
+            require_above_zero(name, getattr(self, name), "s")
         if self.backoff_max_s < self.backoff_initial_s:
             raise ValueError(
                 f"backoff_max_s ({self.backoff_max_s} s) must be >= backoff_initial_s "

@@ -32,6 +32,7 @@ import numpy as np
 from robochlam_nodes.analysis.tail import TailDescription
 from robochlam_nodes.bags.messages import header, make, serialize
 from robochlam_nodes.bags.writer import BagRecorder
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.rig.actuation import (
     ActuationConfig,
     ActuationGenerator,
@@ -100,9 +101,7 @@ class VirtualBackendConfig:
 
     def __post_init__(self) -> None:
         for name in ("stiffness_factor", "drag_factor"):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be > 0, got {value}")
+            require_above_zero(name, float(getattr(self, name)))
         for name, low, high in (("collocation_points", 8, 65), ("steps_per_period", 16, 100000),
                                 ("shapes_per_period", 0, 1000), ("shape_points", 2, 10000)):
             count = getattr(self, name)

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.vision.errors import CalibrationError
 
 CALIBRATION_KEYS = ("meters_per_pixel", "base_pixel", "rest_direction_deg", "tail_length_m")
@@ -373,8 +374,7 @@ def virtual_intrinsics(
         height: Image height [px].
         height_m: Camera height above the plane [m], > 0.
     """
-    if not (math.isfinite(height_m) and height_m > 0):
-        raise ValueError(f"height_m must be > 0 m, got {height_m}")
+    require_above_zero("height_m", height_m, "m")
     f = height_m / cal.meters_per_pixel
     cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
     return CameraIntrinsics(
