@@ -226,14 +226,15 @@ def _topic_type(topic: str) -> type:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Image, JointState
 
-    from robochlam_msgs.msg import Residuals, StrainGauge, TailShape
+    from robochlam_msgs.msg import Residuals, StrainGauge
+    from robochlam_msgs.msg import TailShape as TailShapeMsg
 
     return {
         "actuator/joint_states": JointState,
         "camera/image_raw": Image,
         "thrust/measured": WrenchStamped,
         "thrust/predicted": WrenchStamped,
-        "tail/shape/measured": TailShape,
+        "tail/shape/measured": TailShapeMsg,
         "comparator/residuals": Residuals,
         "strain_gauge/reading": StrainGauge,
         "/diagnostics": DiagnosticArray,
@@ -388,14 +389,15 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
     from geometry_msgs.msg import WrenchStamped
     from sensor_msgs.msg import Image, JointState
 
-    from robochlam_msgs.msg import Actuation, TailShape
+    from robochlam_msgs.msg import Actuation as ActuationMsg
+    from robochlam_msgs.msg import TailShape as TailShapeMsg
 
     now = int(time.time())
 
-    def actuation(sec: int, value: float = 0.4) -> Actuation:
-        msg = Actuation(amplitude=value, effective_amplitude=value, angular_frequency=1.31)
+    def actuation(sec: int, value: float = 0.4) -> ActuationMsg:
+        msg = ActuationMsg(amplitude=value, effective_amplitude=value, angular_frequency=1.31)
         msg.header.stamp = Time(sec=sec)
-        msg.state = Actuation.STATE_RUNNING
+        msg.state = ActuationMsg.STATE_RUNNING
         return msg
 
     def wrench(sec: int, force: float) -> WrenchStamped:
@@ -410,8 +412,8 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
         msg.header.stamp = Time(sec=sec)
         return msg
 
-    def shape(sec: int) -> TailShape:
-        msg = TailShape(s=[0.0, 0.1], x=[0.0], y=[0.0, 0.1, 0.2], length=0.2, valid=True)
+    def shape(sec: int) -> TailShapeMsg:
+        msg = TailShapeMsg(s=[0.0, 0.1], x=[0.0], y=[0.0, 0.1, 0.2], length=0.2, valid=True)
         msg.header.stamp = Time(sec=sec)
         msg.header.frame_id = "tail_base"
         return msg
@@ -423,9 +425,10 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
 
     far = now + 10**8
     return [
-        ("actuation stamp sec=-1", "actuator/actuation", Actuation, lambda k: actuation(-1 - k)),
-        ("actuation far-future stamp", "actuator/actuation", Actuation, lambda k: actuation(far)),
-        ("actuation NaN amplitude", "actuator/actuation", Actuation,
+        ("actuation stamp sec=-1", "actuator/actuation", ActuationMsg, lambda k: actuation(-1 - k)),
+        ("actuation far-future stamp", "actuator/actuation", ActuationMsg,
+         lambda k: actuation(far)),
+        ("actuation NaN amplitude", "actuator/actuation", ActuationMsg,
          lambda k: actuation(now, math.nan)),
         ("thrust +-1e300 N", "thrust/measured", WrenchStamped,
          lambda k: wrench(now, 1e300 if k % 2 else -1e300)),
@@ -437,7 +440,7 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
         ("image far-future stamp", "camera/image_raw", Image,
          lambda k: image(far + k, bytes(64 * 48))),
         ("image truncated data", "camera/image_raw", Image, lambda k: image(now, b"\x00" * 7)),
-        ("tail shape mismatched arrays", "tail/shape/measured", TailShape, lambda k: shape(now)),
+        ("tail shape mismatched arrays", "tail/shape/measured", TailShapeMsg, lambda k: shape(now)),
         ("joint states NaN", "actuator/joint_states", JointState,
          lambda k: joints(now, math.nan)),
     ]

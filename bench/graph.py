@@ -405,9 +405,9 @@ class Meter:
 def _actuation_state(data: bytes) -> int:
     from rclpy.serialization import deserialize_message
 
-    from robochlam_msgs.msg import Actuation
+    from robochlam_msgs.msg import Actuation as ActuationMsg
 
-    return int(deserialize_message(data, Actuation).state)
+    return int(deserialize_message(data, ActuationMsg).state)
 
 
 def _sample_processes(procs: dict[str, list[int]]) -> dict[str, float]:

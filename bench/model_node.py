@@ -40,7 +40,7 @@ def run_case(method: str, amplitude: float, n: int) -> dict:
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from robochlam_msgs.msg import Actuation
+    from robochlam_msgs.msg import Actuation as ActuationMsg
     from robochlam_nodes.nodes.model_node import ModelNode
     from robochlam_nodes.ros.dds import apply_dds_mode
 
@@ -51,12 +51,13 @@ def run_case(method: str, amplitude: float, n: int) -> dict:
     try:
         omega = 1.31
 
-        def message(k: int) -> Actuation:
+        def message(k: int) -> ActuationMsg:
             t = 100.0 + k / 100.0
             phase = (omega * k / 100.0) % (2 * math.pi)
-            msg = Actuation(amplitude=amplitude, effective_amplitude=amplitude,
-                            angular_frequency=omega, phase=phase,
-                            base_angle=amplitude * math.sin(phase), state=Actuation.STATE_RUNNING)
+            msg = ActuationMsg(amplitude=amplitude, effective_amplitude=amplitude,
+                               angular_frequency=omega, phase=phase,
+                               base_angle=amplitude * math.sin(phase),
+                               state=ActuationMsg.STATE_RUNNING)
             msg.header.stamp.sec = int(t)
             msg.header.stamp.nanosec = round((t % 1) * 1e9) % 1_000_000_000
             return msg

@@ -16,7 +16,7 @@ from rclpy.duration import Duration
 from rclpy.qos import QoSProfile
 from rosbags.rosbag2 import Reader
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 THRUST = "/robochlam/thrust/measured"
@@ -60,14 +60,14 @@ def test_record_stopped_mid_stream_leaves_a_complete_bag_with_every_acknowledged
     src = ros.node("live_source")
     qos = QoSProfile(depth=1000)  # reliable, deeper than what is in flight
     thrust = src.create_publisher(WrenchStamped, THRUST, qos)
-    actuation = src.create_publisher(Actuation, ACTUATION, qos)
+    actuation = src.create_publisher(ActuationMsg, ACTUATION, qos)
     ros.wait_for_subscribers(thrust, timeout_s=60)
     ros.wait_for_subscribers(actuation, timeout_s=60)
 
     def publish(k):
         thrust.publish(_wrench(k))
         if k % 10 == 0:
-            actuation.publish(Actuation(cycle=k, amplitude=0.435, angular_frequency=1.31))
+            actuation.publish(ActuationMsg(cycle=k, amplitude=0.435, angular_frequency=1.31))
         ros.executor.spin_once(timeout_sec=0.001)
 
     k = 0

@@ -1,14 +1,14 @@
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
 from robochlam_msgs.msg import (
-    Actuation,
-    CorrectedTrial,
     Residuals,
     StrainGauge,
-    TailShape,
     ThrustPrediction,
 )
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from ros_harness import ROOT
 
 QOS = QoSProfile(
@@ -17,14 +17,14 @@ QOS = QoSProfile(
 
 
 def _samples():
-    a = Actuation(
+    a = ActuationMsg(
         amplitude=0.435,
         effective_amplitude=0.2,
         angular_frequency=1.31,
         phase=1.0,
         base_angle=0.1683,
         base_angular_rate=0.0942,
-        state=Actuation.STATE_RAMPING,
+        state=ActuationMsg.STATE_RAMPING,
         cycle=7,
         harmonic_amplitudes=[0.435, 0.002],
     )
@@ -37,7 +37,7 @@ def _samples():
         provisional=True,
         trial=3,
     )
-    s = TailShape(
+    s = TailShapeMsg(
         source="camera",
         length=0.2,
         valid=True,
@@ -75,7 +75,7 @@ def _samples():
         cycles=4,
         settled=True,
     )
-    c = CorrectedTrial(
+    c = CorrectedTrialMsg(
         trial=2,
         start_time=1.0,
         start_zero_voltage=0.05,

@@ -19,7 +19,8 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
-from robochlam_msgs.msg import Residuals, TailShape
+from robochlam_msgs.msg import Residuals
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.rig.adc_serial import FakeAdcDevice
 from robochlam_nodes.rig.motor_serial import FakeMotorController
 from robochlam_nodes.ros.qos import LATCHED, STATE
@@ -99,7 +100,7 @@ def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_fil
     try:
         run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig_file)])
         joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
-        shapes = ros.collect(TailShape, "/robochlam/tail/shape/measured", STATE)
+        shapes = ros.collect(TailShapeMsg, "/robochlam/tail/shape/measured", STATE)
         measured = ros.collect(WrenchStamped, "/robochlam/thrust/measured", BEST_EFFORT)
         predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
         residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)

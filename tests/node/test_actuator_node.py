@@ -5,7 +5,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
 from robochlam_nodes.ros.qos import STATE
@@ -36,10 +36,10 @@ def test_actuator_publishes_base_angle_as_joint_state(ros):
 
 def test_actuation_starts_from_rest_with_a_ramp_and_consistent_phase(ros):
     _actuator(ros, ramp_time_s=5.0)
-    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     ros.spin_until(lambda: len(actuations) >= 3, what="3 actuation messages")
     msg = actuations[-1]
-    assert msg.state == Actuation.STATE_RAMPING
+    assert msg.state == ActuationMsg.STATE_RAMPING
     assert 0.0 <= msg.effective_amplitude < msg.amplitude
     assert 0.0 <= msg.phase < 2 * math.pi
     assert math.isclose(msg.base_angle, msg.effective_amplitude * math.sin(msg.phase), abs_tol=1e-9)
@@ -69,7 +69,7 @@ def test_amplitude_beyond_the_actuator_limit_is_rejected_with_the_limit_name(ros
 
 def test_frequency_change_keeps_the_phase_continuous(ros):
     node = _actuator(ros, ramp_time_s=0.5)
-    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     ros.spin_until(lambda: len(actuations) >= 5, what="actuation")
     assert node.set_parameters([Parameter("angular_frequency_rad_s", value=3.0)])[0].successful
     n = len(actuations)
@@ -108,12 +108,13 @@ def test_set_actuation_service_applies_or_refuses_with_reason(ros):
 
 def test_stop_service_ramps_down_to_idle(ros):
     node = _actuator(ros, ramp_time_s=0.2)
-    actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+    actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     ros.spin_until(lambda: node.lifecycle_state == "active", what="active")
     reply = _call(ros, Trigger, "/robochlam/actuator/stop", Trigger.Request())
     assert reply.success
     ros.spin_until(
-        lambda: actuations and actuations[-1].state == Actuation.STATE_IDLE, what="idle after stop"
+        lambda: actuations and actuations[-1].state == ActuationMsg.STATE_IDLE,
+        what="idle after stop",
     )
     assert actuations[-1].effective_amplitude == 0.0
 
@@ -167,13 +168,13 @@ def test_emergency_stop_sets_the_motor_speed_to_zero_at_once(ros):
     with FakeMotorController() as motor:
         node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True))
         ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
-        actuations = ros.collect(Actuation, "/robochlam/actuator/actuation", STATE)
+        actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
         n = len(motor.commands)
         reply = _call(ros, Trigger, "/robochlam/actuator/emergency_stop", Trigger.Request())
         assert reply.success, reply.message
         assert motor.speed_rad_s == 0.0 and "STOP" in motor.commands[n:]
         ros.spin_until(lambda: len(actuations) >= 3, what="actuation after the stop")
-        assert actuations[-1].state == Actuation.STATE_IDLE
+        assert actuations[-1].state == ActuationMsg.STATE_IDLE
         _remove(ros, node)
 
 

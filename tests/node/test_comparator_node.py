@@ -12,7 +12,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
-from robochlam_msgs.msg import Actuation, Residuals, TailShape
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import Residuals
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.compare.comparator import Comparator
 from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.nodes.comparator_node import ComparatorNode, ComparatorParams
@@ -37,8 +39,9 @@ def _wrench(t, force, frame="swimmer_body"):
 
 def _actuation(t, t0):
     phase = (OMEGA * (t - t0)) % (2 * math.pi)
-    msg = Actuation(amplitude=0.435, effective_amplitude=0.435, angular_frequency=OMEGA,
-                    phase=phase, base_angle=0.435 * math.sin(phase), state=Actuation.STATE_RUNNING)
+    msg = ActuationMsg(amplitude=0.435, effective_amplitude=0.435, angular_frequency=OMEGA,
+                       phase=phase, base_angle=0.435 * math.sin(phase),
+                       state=ActuationMsg.STATE_RUNNING)
     msg.header.stamp = seconds_to_stamp(t)
     msg.header.frame_id = "tail_base"
     return msg
@@ -53,9 +56,10 @@ class Rig:
         self.measured = src.create_publisher(
             WrenchStamped, f"{NS}/thrust/measured", SENSOR_RELIABLE)
         self.predicted = src.create_publisher(WrenchStamped, f"{NS}/thrust/predicted", STATE)
-        self.actuation = src.create_publisher(Actuation, f"{NS}/actuator/actuation", STATE)
-        self.shape_measured = src.create_publisher(TailShape, f"{NS}/tail/shape/measured", STATE)
-        self.shape_predicted = src.create_publisher(TailShape, f"{NS}/tail/shape/predicted", STATE)
+        self.actuation = src.create_publisher(ActuationMsg, f"{NS}/actuator/actuation", STATE)
+        self.shape_measured = src.create_publisher(TailShapeMsg, f"{NS}/tail/shape/measured", STATE)
+        self.shape_predicted = src.create_publisher(TailShapeMsg, f"{NS}/tail/shape/predicted",
+                                                    STATE)
         for pub in (self.measured, self.predicted, self.actuation, self.shape_measured,
                     self.shape_predicted):
             ros.wait_for_subscribers(pub)
@@ -160,7 +164,7 @@ def test_malformed_messages_are_counted_and_ignored(ros):
     rig = Rig(ros, node)
     rig.measured.publish(_wrench(10.0, float("nan")))
     rig.measured.publish(_wrench(10.1, 1e-3, frame="camera"))
-    bad_shape = TailShape(valid=True, s=[0.0, 0.1], x=[0.0], y=[0.0, 0.0])
+    bad_shape = TailShapeMsg(valid=True, s=[0.0, 0.1], x=[0.0], y=[0.0, 0.0])
     bad_shape.header.frame_id = "tail_base"
     rig.shape_measured.publish(bad_shape)
     rig.measured.publish(_wrench(10.2, 1e-3))

@@ -15,7 +15,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
-from robochlam_msgs.msg import Actuation, ModelEstimate, TailShape
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import ModelEstimate
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import Drag, Scene, paper_scene
 from robochlam_nodes.nodes.estimator_node import EstimatorNode
@@ -47,9 +49,9 @@ def _messages(t0: float, factor: float, rng: np.random.Generator) -> list[tuple[
             t = float(t)
             ph = (OMEGA * (t - t0)) % (2.0 * math.pi)
             if key == "act":
-                msg = Actuation(amplitude=A0, effective_amplitude=A0, angular_frequency=OMEGA,
-                                phase=ph, base_angle=A0 * math.sin(ph),
-                                state=Actuation.STATE_RUNNING)
+                msg = ActuationMsg(amplitude=A0, effective_amplitude=A0, angular_frequency=OMEGA,
+                                   phase=ph, base_angle=A0 * math.sin(ph),
+                                   state=ActuationMsg.STATE_RUNNING)
                 msg.header.stamp = seconds_to_stamp(t)
                 msg.header.frame_id = "tail_base"
             elif key == "thrust":
@@ -76,9 +78,9 @@ def test_estimator_follows_a_viscosity_ramp_and_warns_outside_the_band(ros):
     diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
     src = ros.node("sources")
     pubs = {
-        "act": src.create_publisher(Actuation, f"{NS}/actuator/actuation", STATE),
+        "act": src.create_publisher(ActuationMsg, f"{NS}/actuator/actuation", STATE),
         "thrust": src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR_RELIABLE),
-        "shape": src.create_publisher(TailShape, f"{NS}/tail/shape/measured", STATE),
+        "shape": src.create_publisher(TailShapeMsg, f"{NS}/tail/shape/measured", STATE),
     }
     for pub in pubs.values():
         ros.wait_for_subscribers(pub)
@@ -120,8 +122,8 @@ def test_estimator_follows_a_viscosity_ramp_and_warns_outside_the_band(ros):
     ros.spin_until(warned, timeout_s=5.0, what="the WARN on /diagnostics")
     # The model node follows the estimate once an actuation arrives.
     model._on_estimate(seen[-1])
-    act = Actuation(amplitude=A0, effective_amplitude=A0, angular_frequency=OMEGA, phase=0.3,
-                    state=Actuation.STATE_RUNNING)
+    act = ActuationMsg(amplitude=A0, effective_amplitude=A0, angular_frequency=OMEGA, phase=0.3,
+                       state=ActuationMsg.STATE_RUNNING)
     act.header.stamp = seconds_to_stamp(100.0)
     model._on_actuation(act)
     assert model.prediction is not None

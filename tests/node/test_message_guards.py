@@ -9,7 +9,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_nodes.nodes.comparator_node import ComparatorNode
 from robochlam_nodes.nodes.model_node import ModelNode
 from robochlam_nodes.nodes.monitor_node import MonitorNode
@@ -25,9 +25,9 @@ from robochlam_nodes.ros.qos import SENSOR, STATE
 from robochlam_nodes.vision.calibration import TailCalibration
 
 
-def _actuation(sec: int, phase: float = 1.0) -> Actuation:
-    msg = Actuation(amplitude=0.435, effective_amplitude=0.435, angular_frequency=1.31,
-                    phase=phase, state=Actuation.STATE_RUNNING)
+def _actuation(sec: int, phase: float = 1.0) -> ActuationMsg:
+    msg = ActuationMsg(amplitude=0.435, effective_amplitude=0.435, angular_frequency=1.31,
+                       phase=phase, state=ActuationMsg.STATE_RUNNING)
     msg.header.stamp = Time(sec=sec)
     return msg
 
@@ -87,7 +87,7 @@ def test_model_node_survives_a_negative_stamp_and_counts_it(ros):
     node = ros.add(ModelNode(context=ros.context,
                              parameter_overrides=[Parameter("method", value="linear")]))
     thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
-    pub = ros.node("pub").create_publisher(Actuation, "/robochlam/actuator/actuation", STATE)
+    pub = ros.node("pub").create_publisher(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     far = int(time.time()) + 10**8
     _spin_publish(ros, pub, [_actuation(-1), _actuation(far)],
                   lambda: node.diagnostics.counters["malformed_actuation"] >= 2,

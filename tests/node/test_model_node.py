@@ -5,7 +5,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
-from robochlam_msgs.msg import Actuation, TailShape, ThrustPrediction
+from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import TailShape as TailShapeMsg
+from robochlam_msgs.msg import ThrustPrediction
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import paper_scene
 from robochlam_nodes.nodes.model_node import ModelNode
@@ -13,13 +15,13 @@ from robochlam_nodes.ros.qos import STATE
 
 
 def _actuation(t, phase, amplitude=0.435, omega=1.31, effective=None):
-    msg = Actuation(
+    msg = ActuationMsg(
         amplitude=amplitude,
         effective_amplitude=effective or amplitude,
         angular_frequency=omega,
         phase=phase,
         base_angle=amplitude * math.sin(phase),
-        state=Actuation.STATE_RUNNING,
+        state=ActuationMsg.STATE_RUNNING,
     )
     msg.header.stamp.sec = int(t)
     msg.header.stamp.nanosec = int((t % 1) * 1e9)
@@ -33,7 +35,7 @@ def _model(ros, **overrides):
 
 def _publisher(ros):
     node = ros.node("actuation_source")
-    pub = node.create_publisher(Actuation, "/robochlam/actuator/actuation", STATE)
+    pub = node.create_publisher(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     ros.wait_for_subscribers(pub)
     return pub
 
@@ -59,7 +61,7 @@ def test_predicted_thrust_is_the_linear_force_at_the_actuation_phase(ros):
 def test_prediction_record_and_shape_are_published_with_the_scene(ros):
     _model(ros, method="linear", prediction_rate_hz=100.0)
     records = ros.collect(ThrustPrediction, "/robochlam/model/prediction", STATE)
-    shapes = ros.collect(TailShape, "/robochlam/tail/shape/predicted", STATE)
+    shapes = ros.collect(TailShapeMsg, "/robochlam/tail/shape/predicted", STATE)
     pub = _publisher(ros)
     ros.spin_until(
         lambda: (pub.publish(_actuation(20.0 + len(records), 1.0)), bool(records and shapes))[1],

@@ -5,7 +5,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_nodes.bags.errors import UnknownTopicError
 from robochlam_nodes.bags.messages import header, make, serialize
 from robochlam_nodes.bags.writer import BagRecorder, qos_profile
@@ -52,7 +52,7 @@ def _reliable_collect(ros, msg_type, topic):
 
 def test_every_message_is_published_in_order_and_the_player_finishes(ros, bag):
     thrust = ros.collect(WrenchStamped, THRUST, SENSOR)
-    actuation = _reliable_collect(ros, Actuation, ACTUATION)
+    actuation = _reliable_collect(ros, ActuationMsg, ACTUATION)
     player = _player(ros, bag, rate=4.0)
     ros.spin_until(player.finished.is_set, what="the end of the bag")
     ros.spin_until(lambda: len(actuation) == N_THRUST // 4, what="every actuation message")
@@ -67,7 +67,7 @@ def test_every_message_is_published_in_order_and_the_player_finishes(ros, bag):
 def test_publisher_qos_follows_the_qos_recorded_in_the_bag(ros, bag):
     player = _player(ros, bag, rate=4.0)
     ros.collect(WrenchStamped, THRUST, SENSOR)
-    ros.collect(Actuation, ACTUATION, QoSProfile(depth=10))
+    ros.collect(ActuationMsg, ACTUATION, QoSProfile(depth=10))
     ros.spin_until(player.finished.is_set, what="the end of the bag")
     offered = {
         topic: next(i.qos_profile.reliability for i in player.get_publishers_info_by_topic(topic)
@@ -80,7 +80,7 @@ def test_publisher_qos_follows_the_qos_recorded_in_the_bag(ros, bag):
 
 def test_clock_follows_bag_time_and_topics_and_offset_select_messages(ros, bag):
     clock = _reliable_collect(ros, Clock, "/clock")
-    actuation = _reliable_collect(ros, Actuation, ACTUATION)
+    actuation = _reliable_collect(ros, ActuationMsg, ACTUATION)
     player = _player(ros, bag, rate=4.0, clock=True, topics=[ACTUATION], start_offset_s=0.05)
     ros.spin_until(player.finished.is_set, what="the end of the bag")
     ros.spin_until(lambda: len(actuation) == 7, what="actuation from 0.05 s on")
@@ -99,7 +99,7 @@ def test_clock_follows_bag_time_and_topics_and_offset_select_messages(ros, bag):
 
 
 def test_loop_starts_over_until_stopped(ros, bag):
-    actuation = _reliable_collect(ros, Actuation, ACTUATION)
+    actuation = _reliable_collect(ros, ActuationMsg, ACTUATION)
     player = _player(ros, bag, rate=4.0, loop=True, topics=[ACTUATION])
     ros.spin_until(lambda: len(actuation) >= 3 * (N_THRUST // 4), what="three passes")
     assert not player.finished.is_set()

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosReliability
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.nodes.recorder_node import (
     RecorderNode,
@@ -43,7 +43,7 @@ def test_records_every_namespace_topic_raw_with_its_type_qos_and_receive_time(ro
     diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
     src = ros.node("sources")
     thrust = src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR)
-    actuation = src.create_publisher(Actuation, f"{NS}/actuator/actuation", STATE)
+    actuation = src.create_publisher(ActuationMsg, f"{NS}/actuator/actuation", STATE)
     src.create_publisher(WrenchStamped, "/elsewhere/thrust", STATE)  # not ours: not recorded
     ros.wait_for_subscribers(thrust)
     ros.wait_for_subscribers(actuation)
@@ -52,7 +52,7 @@ def test_records_every_namespace_topic_raw_with_its_type_qos_and_receive_time(ro
     before_ns = time.time_ns()
     for k in range(20):
         thrust.publish(_wrench(k))
-        actuation.publish(Actuation(cycle=k, amplitude=0.4))
+        actuation.publish(ActuationMsg(cycle=k, amplitude=0.4))
         ros.spin_until(lambda k=k: node.counts.get(f"{NS}/actuator/actuation", 0) > k
                        and node.counts.get(f"{NS}/thrust/measured", 0) > k,
                        what=f"message {k} written")

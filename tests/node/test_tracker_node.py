@@ -3,7 +3,7 @@ import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-from robochlam_msgs.msg import TailShape
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
 from robochlam_nodes.nodes.tracker_node import TrackerNode
 from robochlam_nodes.nodes.virtual_rig_node import VirtualRigNode
@@ -16,7 +16,7 @@ def test_tracker_follows_the_virtual_rig_tail_from_its_published_calibration(ros
     ros.add(ActuatorNode(context=ros.context))
     rig = ros.add(VirtualRigNode(context=ros.context))
     tracker = ros.add(TrackerNode(context=ros.context))
-    shapes = ros.collect(TailShape, "/robochlam/tail/shape/measured", DEEP)
+    shapes = ros.collect(TailShapeMsg, "/robochlam/tail/shape/measured", DEEP)
     ros.spin_until(lambda: len(shapes) >= 15, timeout_s=60, what="15 tracked shapes")
     valid = [s for s in shapes if s.valid]
     assert len(valid) >= 0.9 * len(shapes)

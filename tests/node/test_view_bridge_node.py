@@ -10,7 +10,8 @@ from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker
 from websockets.sync.client import connect
 
-from robochlam_msgs.msg import Residuals, TailShape
+from robochlam_msgs.msg import Residuals
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes.view_bridge_node import ViewBridgeNode
 from robochlam_nodes.ros.qos import SENSOR, STATE
 
@@ -68,12 +69,12 @@ def test_a_malformed_message_is_counted_and_the_bridge_goes_on(ros):
 def test_shapes_become_markers_while_someone_subscribes(ros):
     view = _view(ros, scan_period_s=0.1)
     probe = ros.node("shape_source")
-    pub = probe.create_publisher(TailShape, "/robochlam/tail/shape/predicted", STATE)
+    pub = probe.create_publisher(TailShapeMsg, "/robochlam/tail/shape/predicted", STATE)
     markers = ros.collect(Marker, "/robochlam/tail/markers", STATE)
     ros.spin_until(lambda: "/robochlam/tail/shape/predicted" in view.subscribed_topics, 10,
                    "shapes subscribed for the markers")
     s = np.linspace(0.0, 0.2, 9)
-    shape = TailShape(valid=True, length=0.2, s=s.tolist(), x=s.tolist(), y=(0.01 * s).tolist())
+    shape = TailShapeMsg(valid=True, length=0.2, s=s.tolist(), x=s.tolist(), y=(0.01 * s).tolist())
     shape.header.frame_id = "tail_base"
     for _ in range(3):
         pub.publish(shape)

@@ -8,7 +8,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
-from robochlam_msgs.msg import CorrectedTrial, StrainGauge
+from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
+from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import paper_scene
@@ -79,7 +80,7 @@ def test_measured_mean_thrust_of_the_virtual_rig_matches_the_model_within_noise(
         actuator=[("angular_frequency_rad_s", omega), ("ramp_time_s", 0.0), ("autostart", False)],
         rig=[("stiffness_factor", 1.0)],
     )
-    trials = ros.collect(CorrectedTrial, "/robochlam/strain_gauge/corrected_trial", STATE)
+    trials = ros.collect(CorrectedTrialMsg, "/robochlam/strain_gauge/corrected_trial", STATE)
     readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
     ros.spin_until(lambda: len(readings) >= 10, timeout_s=60, what="gauge readings")
     tare = ros.node("tare_client").create_client(Tare, "/robochlam/strain_gauge/tare")
@@ -113,7 +114,7 @@ def test_measured_mean_thrust_of_the_virtual_rig_matches_the_model_within_noise(
 def test_tare_at_start_and_end_of_trial_publishes_the_drift_corrected_series(ros):
     # Actuator idle (no load): the gauge sees only the offset, the drift and noise.
     _nodes(ros, actuator=[("autostart", False)], rig=[("drift_rate_v_per_s", 1e-3)])
-    trials = ros.collect(CorrectedTrial, "/robochlam/strain_gauge/corrected_trial", STATE)
+    trials = ros.collect(CorrectedTrialMsg, "/robochlam/strain_gauge/corrected_trial", STATE)
     readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
     ros.spin_until(lambda: len(readings) >= 10, timeout_s=60, what="gauge readings")
     client = ros.node("tare_client").create_client(Tare, "/robochlam/strain_gauge/tare")

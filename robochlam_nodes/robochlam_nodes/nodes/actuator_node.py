@@ -38,7 +38,7 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.ehd.scene import (
     Drag,
@@ -201,13 +201,13 @@ class ActuatorParams(TailParams):
         )
 
 
-def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, Actuation]:
+def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, ActuationMsg]:
     """The JointState and Actuation messages of one actuation sample."""
     joint = JointState(
         name=[JOINT], position=[sample.base_angle_rad], velocity=[sample.base_rate_rad_s]
     )
     joint.header.stamp = stamp
-    msg = Actuation(
+    msg = ActuationMsg(
         amplitude=sample.amplitude_rad,
         effective_amplitude=sample.effective_amplitude_rad,
         angular_frequency=sample.angular_frequency_rad_s,
@@ -239,7 +239,7 @@ class ActuatorNode(ManagedNode):
             JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
         )
         self._actuation_pub = self.create_publisher(
-            Actuation, topics.ACTUATION.name, topics.ACTUATION.qos()
+            ActuationMsg, topics.ACTUATION.name, topics.ACTUATION.qos()
         )
         self.create_service(Trigger, "actuator/start", self._on_start)
         self.create_service(Trigger, "actuator/stop", self._on_stop)

@@ -36,7 +36,8 @@ from rclpy.qos import QoSProfile
 from rclpy.task import Future
 from rclpy.timer import Timer
 
-from robochlam_msgs.msg import CorrectedTrial, StrainGauge
+from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
+from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
@@ -123,9 +124,9 @@ def reading_to_msg(reading: GaugeReading, stamp_s: float) -> StrainGauge:
     return msg
 
 
-def trial_to_msg(trial: CorrectedTrialRecord) -> CorrectedTrial:
+def trial_to_msg(trial: CorrectedTrialRecord) -> CorrectedTrialMsg:
     """A drift-corrected trial as robochlam_msgs/CorrectedTrial."""
-    msg = CorrectedTrial(
+    msg = CorrectedTrialMsg(
         trial=trial.trial,
         start_time=trial.start.t_s,
         start_zero_voltage=trial.start.zero_v,
@@ -156,7 +157,7 @@ class StrainGaugeNode(ManagedNode):
         self._reading_pub = self.create_publisher(StrainGauge, "strain_gauge/reading", qos)
         self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/measured", qos)
         self._trial_pub = self.create_publisher(
-            CorrectedTrial, "strain_gauge/corrected_trial", STATE
+            CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
         )
         # Its own callback group: the tare awaits samples that the drain timer delivers.
         self.create_service(
