@@ -7,12 +7,14 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parents[2] / "robochlam_nodes" / "robochlam_nodes"
 ROS_LAYERS = {"nodes", "ros", "cli"}
+#: Modules of a science subpackage that are its ROS adapter (the live-rig sweep backend).
+ROS_MODULES = {"robochlam_nodes.sweep.live"}
 
 
 def _science_modules() -> list[str]:
     names = ["robochlam_nodes.records", "robochlam_nodes.errors", "robochlam_nodes.paths"]
     for info in pkgutil.walk_packages([str(PACKAGE_DIR)], prefix="robochlam_nodes."):
-        if info.name.split(".")[1] not in ROS_LAYERS:
+        if info.name.split(".")[1] not in ROS_LAYERS and info.name not in ROS_MODULES:
             names.append(info.name)
     return names
 

@@ -118,7 +118,7 @@ def _live_backend(rig: str, dds: str) -> tuple[Any, dict[str, Any]]:
         load_rig_config(rig)  # a wrong file fails here, before the sweep folder is made
         info["rig"] = str(Path(rig).resolve())
     try:
-        from robochlam_nodes.nodes.sweep_client import LiveSweepBackend
+        from robochlam_nodes.sweep.live import LiveSweepBackend
     except ImportError as exc:
         from robochlam_nodes.sweep.errors import BackendError
 

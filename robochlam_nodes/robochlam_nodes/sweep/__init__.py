@@ -1,4 +1,4 @@
-"""The paper's experiment as one run: a frequency sweep with tare, settle and average (ROS-free).
+"""The paper's experiment as one run: a frequency sweep with tare, settle and average.
 
 * :mod:`.plan`: the points (omegas or a calL range, converted with the tail) and the timings.
 * :mod:`.protocol`: the per-point protocol over a backend interface (tare, ramp, settle,
@@ -8,7 +8,8 @@
 * :mod:`.report`: predictions, summary.json, the calF maximum, the figures.
 * :mod:`.runner`: :func:`run_sweep`, the folder layout, segments and resume.
 
-The live-rig backend (the same protocol over ROS) is ``robochlam_nodes.nodes.sweep_client``.
+All of it is ROS-free but :mod:`.live`, the live-rig backend (the same protocol over ROS, a
+running graph), which only the ``--rig`` sweep imports.
 """
 
 from robochlam_nodes.sweep.errors import (
