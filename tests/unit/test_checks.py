@@ -25,6 +25,13 @@ def test_require_above_zero_returns_the_value_as_a_float():
     assert value == 2.0 and isinstance(value, float)
 
 
+def test_a_dimensionless_field_has_no_stray_space_in_the_message():
+    with pytest.raises(ValueError, match=r"^rate must be a finite number > 0, got 0.0$"):
+        require_positive("rate", 0)
+    with pytest.raises(ValueError, match=r"^ell must be a finite number, got inf$"):
+        require_finite("ell", math.inf)
+
+
 def test_require_positive_and_finite_keep_their_messages():
     with pytest.raises(ValueError, match=r"^length_m must be a finite number > 0 m, got -1.0$"):
         require_positive("length_m", -1.0, "m")

@@ -21,7 +21,7 @@ from rosbags.typesys.store import Typestore
 
 from robochlam_nodes.bags.reader import RawBagMessage
 from robochlam_nodes.bags.typestore import get_typestore
-from robochlam_nodes.checks import require_above_zero
+from robochlam_nodes.checks import require_above_zero, require_positive
 
 CLOCK_TOPIC = "/clock"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
@@ -49,8 +49,7 @@ class ReplayConfig:
     clock_frequency_hz: float = 100.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate) and self.rate > 0.0):
-            raise ValueError(f"rate must be a finite number > 0, got {self.rate}")
+        require_positive("rate", self.rate)
         if not (math.isfinite(self.start_offset_s) and self.start_offset_s >= 0.0):
             raise ValueError(f"start_offset_s must be >= 0 s, got {self.start_offset_s}")
         require_above_zero("clock_frequency_hz", self.clock_frequency_hz, "Hz")

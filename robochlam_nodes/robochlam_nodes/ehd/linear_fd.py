@@ -37,7 +37,6 @@ derivation); its period mean is eq. 7.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -45,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd import linear
 from robochlam_nodes.ehd.errors import ConvergenceError
 from robochlam_nodes.ehd.prediction import TWO_PI, Prediction
@@ -160,10 +160,7 @@ def amplification_radius(scene: Scene, n_points: int, dt_s: float, scheme: str) 
 
 
 def _check_dt(dt_s: float) -> float:
-    dt = float(dt_s)
-    if not math.isfinite(dt) or dt <= 0.0:
-        raise ValueError(f"dt_s must be a finite number > 0 s, got {dt}")
-    return dt
+    return require_positive("dt_s", dt_s, "s")
 
 
 def _base_slope(scene: Scene, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -87,6 +87,7 @@ import numpy as np
 import scipy.linalg
 from numpy.polynomial import chebyshev as cheb
 
+from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd.errors import ConvergenceError
 from robochlam_nodes.ehd.scene import Drag, Filament, Scene
 
@@ -597,10 +598,8 @@ class NonlinearTail:
             ConvergenceError: If the step fails even after the retries with smaller steps; the
                 state is then left unchanged.
         """
-        dt = float(dt_s)
+        dt = require_positive("dt_s", dt_s, "s")
         angle = float(base_angle_rad)
-        if not math.isfinite(dt) or dt <= 0.0:
-            raise ValueError(f"dt_s must be a finite number > 0 s, got {dt}")
         if not math.isfinite(angle):
             raise ValueError(f"base_angle_rad must be finite, got {angle}")
         h = dt / self._time_scale_s

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from robochlam_nodes.bags.messages import stamp_seconds as _stamp
+from robochlam_nodes.checks import require_above_zero
 
 #: Levels of diagnostic_msgs/DiagnosticStatus, by value.
 LEVEL_NAMES = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -37,8 +38,7 @@ class BinnedSeries:
     """
 
     def __init__(self, window_s: float, bin_s: float) -> None:
-        if not (math.isfinite(window_s) and window_s > 0):
-            raise ValueError(f"window_s must be > 0 s, got {window_s}")
+        require_above_zero("window_s", window_s, "s")
         if not (math.isfinite(bin_s) and 0 < bin_s <= window_s):
             raise ValueError(f"bin_s must be in (0, window_s] s, got {bin_s}")
         self.window_s = float(window_s)
