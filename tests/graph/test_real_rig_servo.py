@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Actuation, Residuals, TailShape
-from robochlam_nodes.rig.adc_serial import FakeAdcDevice
+from robochlam_nodes.rig.adc_serial import PtyAdcDevice
 from robochlam_nodes.ros.qos import LATCHED, STATE
 from ros_harness import descendants, wait_for_output
 
@@ -93,7 +93,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         sys.executable, "-m", "robochlam_nodes.rig.dynamixel_emulator",
         "--link", str(tmp_path / "servo"), "--position", str(zero)]))
     wait_for_output(servo.proc, "ready ")
-    adc = FakeAdcDevice(tmp_path / "adc",
+    adc = PtyAdcDevice(tmp_path / "adc",
                         microvolts=lambda seq: 50_000 + round(2000 * math.sin(seq * 1.31e-3)))
     adc.connect()
     adc.start_streaming(1000.0)

@@ -38,14 +38,12 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from robochlam_msgs.msg import Actuation
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.ehd.scene import (
-    PAPER_LENGTH_M,
-    PAPER_STIFFNESS_N_M2,
-    PAPER_XI_PERP_PA_S,
     Drag,
     Filament,
+    omega_for_dimensionless_length,
 )
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.rig.actuation import (
@@ -54,7 +52,6 @@ from robochlam_nodes.rig.actuation import (
     ActuationLimits,
     ActuationSample,
     ActuationState,
-    omega_for_dimensionless_length,
 )
 from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, check_settings, open_drive
 from robochlam_nodes.rig.errors import ActuationLimitError, DeviceError, RigError
@@ -64,13 +61,13 @@ from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
-from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
 JOINT = "tail_base"
 
 
 @dataclass(frozen=True, slots=True)
-class ActuatorParams:
+class ActuatorParams(TailParams):
     """Parameters of the actuator node (validated as a whole; see ``actuation_config``)."""
 
     amplitude_rad: float = field(
@@ -120,13 +117,6 @@ class ActuatorParams:
     )
     max_base_rate_rad_s: float = field(
         default=5.0, metadata=param("limit on a0 omega [rad/s]", 0.01, 100.0, read_only=True)
-    )
-    length_m: float = field(default=PAPER_LENGTH_M, metadata=param("tail length [m]", 1e-3, 10.0))
-    stiffness_n_m2: float = field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness [N m^2]", 1e-9, 1e3)
-    )
-    xi_perp_pa_s: float = field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
     )
 
     motor_port: str = field(
@@ -242,13 +232,13 @@ class ActuatorParams:
         return ActuationLimits(amplitude, self.max_angular_frequency_rad_s, rate)
 
 
-def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, Actuation]:
+def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, ActuationMsg]:
     """The JointState and Actuation messages of one actuation sample."""
     joint = JointState(
         name=[JOINT], position=[sample.base_angle_rad], velocity=[sample.base_rate_rad_s]
     )
     joint.header.stamp = stamp
-    msg = Actuation(
+    msg = ActuationMsg(
         amplitude=sample.amplitude_rad,
         effective_amplitude=sample.effective_amplitude_rad,
         angular_frequency=sample.angular_frequency_rad_s,
@@ -280,7 +270,7 @@ class ActuatorNode(ManagedNode):
             JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
         )
         self._actuation_pub = self.create_publisher(
-            Actuation, topics.ACTUATION.name, topics.ACTUATION.qos()
+            ActuationMsg, topics.ACTUATION.name, topics.ACTUATION.qos()
         )
         self.create_service(Trigger, "actuator/start", self._on_start)
         self.create_service(Trigger, "actuator/stop", self._on_stop)

@@ -29,7 +29,6 @@ if TYPE_CHECKING:
         ActuationState,
         ScotchYokeLever,
         crank_radius_for_amplitude,
-        omega_for_dimensionless_length,
         yoke_harmonics,
     )
     from robochlam_nodes.rig.errors import (
@@ -83,7 +82,6 @@ _LAZY = {
     "crank_radius_for_amplitude": "robochlam_nodes.rig.actuation",
     "fit_calibration": "robochlam_nodes.rig.strain_gauge",
     "load_gauge_calibration": "robochlam_nodes.rig.strain_gauge",
-    "omega_for_dimensionless_length": "robochlam_nodes.rig.actuation",
     "save_gauge_calibration": "robochlam_nodes.rig.strain_gauge",
     "tare": "robochlam_nodes.rig.strain_gauge",
     "yoke_harmonics": "robochlam_nodes.rig.actuation",
@@ -114,7 +112,6 @@ __all__ = [
     "crank_radius_for_amplitude",
     "fit_calibration",
     "load_gauge_calibration",
-    "omega_for_dimensionless_length",
     "save_gauge_calibration",
     "tare",
     "yoke_harmonics",
