@@ -57,9 +57,7 @@ def scene_at(amplitude_rad: float, dimensionless_length: float, base: Scene | No
         The scene.
     """
     base = paper_scene() if base is None else base
-    fil, drag = base.filament, base.drag
-    omega = dimensionless_length**4 * fil.stiffness_n_m2 / (drag.xi_perp_pa_s * fil.length_m**4)
-    return base.with_actuation(amplitude_rad=amplitude_rad, angular_frequency_rad_s=omega)
+    return base.at_dimensionless_length(dimensionless_length, amplitude_rad)
 
 
 def reference_resolution(dimensionless_length: float) -> tuple[int, int]:

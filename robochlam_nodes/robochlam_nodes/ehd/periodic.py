@@ -538,8 +538,6 @@ def dimensionless_force_curve(
     Raises:
         ConvergenceError: If a point has no periodic orbit even from the linear guess.
     """
-    from robochlam_nodes.ehd.accuracy import scene_at
-
     ells = [float(x) for x in dimensionless_lengths]
     out = np.empty(len(ells))
     history: list[tuple[float, np.ndarray]] = []
@@ -551,7 +549,9 @@ def dimensionless_force_curve(
             guess = y1 + (y1 - y0) * ((ell - l1) / (l1 - l0)) if l1 != l0 else y1
         elif history:
             guess = history[-1][1]
-        orbit, _, _ = solve_orbit(scene_at(a0, ell, scene), n_points, n_phases, initial=guess)
+        orbit, _, _ = solve_orbit(
+            scene.at_dimensionless_length(ell, a0), n_points, n_phases, initial=guess
+        )
         history = [*history[-1:], (ell, orbit.state)]
         out[i] = mean_dimensionless_force(orbit)
         if on_step is not None:

@@ -268,6 +268,19 @@ class Scene:
             changes["phase_rad"] = phase_rad
         return dataclasses.replace(self, actuation=dataclasses.replace(self.actuation, **changes))
 
+    def at_dimensionless_length(
+        self, dimensionless_length: float, amplitude_rad: float | None = None
+    ) -> Scene:
+        """A copy driven at the omega that gives calL, omega = calL^4 A / (xi_perp L^4) [rad/s].
+
+        Args:
+            dimensionless_length: calL (> 0).
+            amplitude_rad: a0 [rad]; None keeps the current one.
+        """
+        fil, drag = self.filament, self.drag
+        omega = dimensionless_length**4 * fil.stiffness_n_m2 / (drag.xi_perp_pa_s * fil.length_m**4)
+        return self.with_actuation(amplitude_rad=amplitude_rad, angular_frequency_rad_s=omega)
+
 
 # Paper scene (Yu, Lauga & Hosoi 2006, Fig. 3): xi_perp = 6.82 Pa s reproduces the quoted
 # calL = 1.73 / 2.20 / 3.11 at omega = 0.50 / 1.31 / 5.24 rad/s to two decimals; xi_par is then

@@ -262,6 +262,24 @@ class _Model:
         return np.concatenate(parts)
 
 
+def _condition_fits(data: FitData, model: _Model, x: np.ndarray, offset: float
+                    ) -> list[ConditionFit]:
+    """Each condition's prediction at the fitted parameters, its residuals and chi^2 share."""
+    out = []
+    for cond, pred, (name, _) in zip(data.conditions, model.predictions(x), model.choices,
+                                     strict=True):
+        resid_f = cond.thrust_mean_n - (pred.mean_force_n + offset)
+        c2 = (resid_f / cond.thrust_sigma_n) ** 2
+        rms = None
+        if cond.shapes is not None:
+            d = prediction_harmonics(pred, cond.shapes.s_m) - cond.shapes.value_m
+            rms = float(np.sqrt(np.mean(np.abs(d) ** 2)))
+            c2 += float(np.sum((d.real / cond.shapes.sigma_re_m) ** 2
+                               + (d.imag / cond.shapes.sigma_im_m) ** 2))
+        out.append(ConditionFit(cond, pred, name, pred.dimensionless_length, resid_f, rms, c2))
+    return out
+
+
 def fit_data(
     data: FitData,
     nominal: TailDescription,
@@ -357,19 +375,7 @@ def fit_data(
     notes.append(
         f"covariance scaled by the residual variance chi^2 / dof = {chi2:.1f} / {dof} = {s2:.2f}"
     )
-    preds = model.predictions(x)
-    cond_fits = []
-    for cond, pred, (name, _) in zip(data.conditions, preds, model.choices, strict=True):
-        resid_f = cond.thrust_mean_n - (pred.mean_force_n + offset)
-        c2 = (resid_f / cond.thrust_sigma_n) ** 2
-        rms = None
-        if cond.shapes is not None:
-            d = prediction_harmonics(pred, cond.shapes.s_m) - cond.shapes.value_m
-            rms = float(np.sqrt(np.mean(np.abs(d) ** 2)))
-            c2 += float(np.sum((d.real / cond.shapes.sigma_re_m) ** 2
-                               + (d.imag / cond.shapes.sigma_im_m) ** 2))
-        cond_fits.append(ConditionFit(cond, pred, name, pred.dimensionless_length, resid_f, rms,
-                                      c2))
+    cond_fits = _condition_fits(data, model, x, offset)
     methods_used = sorted({name for name, _ in model.choices})
     return FitResult(
         stiffness=Estimate(a, sig_a),

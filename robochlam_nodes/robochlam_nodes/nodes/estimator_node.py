@@ -41,6 +41,7 @@ from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, band_check
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     msg_to_shape,
@@ -109,7 +110,7 @@ class EstimatorNode(Node):
         self.core = LiveEstimator(self.params.value.nominal(), self.params.value.live())
         self.diagnostics = diag.Diagnostics(self, hardware_id="estimator")
         self.diagnostics.set("estimate", diag.OK, "waiting for data")
-        self._pub = self.create_publisher(ModelEstimateMsg, "model/estimate", STATE)
+        self._pub = self.create_publisher(ModelEstimateMsg, topics.ESTIMATE.name, STATE)
         self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
         self.create_subscription(WrenchStamped, "thrust/measured", self._on_thrust, SENSOR)
         self.create_subscription(TailShapeMsg, "tail/shape/measured", self._on_shape, STATE)

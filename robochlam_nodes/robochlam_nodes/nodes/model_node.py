@@ -48,6 +48,7 @@ from robochlam_nodes.ehd.scene import (
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     prediction_to_msg,
@@ -122,7 +123,7 @@ class ModelNode(Node):
         self._estimate: tuple[float, float, float] | None = None
         self.create_subscription(
             ModelEstimateMsg,
-            "model/estimate",
+            topics.ESTIMATE.name,
             guarded(self.diagnostics, "estimate", self._on_estimate),
             STATE,
         )

@@ -51,6 +51,7 @@ from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.nodes.recorder_node import message_class, subscription_qos
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, STATE
@@ -87,8 +88,8 @@ ALWAYS = ("model/prediction", "comparator/residuals", "camera/tail_calibration",
 WITH_PAGE = ("thrust/measured", "thrust/predicted", "actuator/actuation",
              "tail/shape/measured", "tail/shape/predicted")
 IMAGE = "camera/image_raw"
-COMPRESSED = "camera/image_raw/compressed"
-MARKERS = "tail/markers"
+COMPRESSED = topics.IMAGE_COMPRESSED.name
+MARKERS = topics.TAIL_MARKERS.name
 SHAPES = ("tail/shape/measured", "tail/shape/predicted")
 # Raised by rosbags' generated CDR readers and our field access on a malformed message.
 _MALFORMED = (ValueError, IndexError, KeyError, TypeError, AttributeError, struct.error,

@@ -65,6 +65,11 @@ SHAPE_PREDICTED = Topic("tail/shape/predicted", "robochlam_msgs/msg/TailShape", 
 THRUST_PREDICTED = Topic("thrust/predicted", "geometry_msgs/msg/WrenchStamped", "STATE")
 PREDICTION = Topic("model/prediction", "robochlam_msgs/msg/ThrustPrediction", "STATE")
 RESIDUALS = Topic("comparator/residuals", "robochlam_msgs/msg/Residuals", "STATE")
+ESTIMATE = Topic("model/estimate", "robochlam_msgs/msg/ModelEstimate", "STATE")
+IMAGE_COMPRESSED = Topic(
+    "camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage", "SENSOR"
+)
+TAIL_MARKERS = Topic("tail/markers", "visualization_msgs/msg/Marker", "STATE")
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "STATE")
 TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", "LATCHED")
 
@@ -74,7 +79,8 @@ TOPICS: dict[str, Topic] = {
     for t in (
         JOINT_STATES, ACTUATION, GAUGE_READING, CORRECTED_TRIAL, THRUST_MEASURED, IMAGE_RAW,
         CAMERA_INFO, TAIL_CALIBRATION, SHAPE_MEASURED, SHAPE_PREDICTED, THRUST_PREDICTED,
-        PREDICTION, RESIDUALS, DIAGNOSTICS, TF_STATIC,
+        PREDICTION, RESIDUALS, ESTIMATE, IMAGE_COMPRESSED, TAIL_MARKERS, DIAGNOSTICS,
+        TF_STATIC,
     )
 }
 
