@@ -277,8 +277,7 @@ class Scene:
             dimensionless_length: calL (> 0).
             amplitude_rad: a0 [rad]; None keeps the current one.
         """
-        fil, drag = self.filament, self.drag
-        omega = dimensionless_length**4 * fil.stiffness_n_m2 / (drag.xi_perp_pa_s * fil.length_m**4)
+        omega = omega_for_dimensionless_length(dimensionless_length, self.filament, self.drag)
         return self.with_actuation(amplitude_rad=amplitude_rad, angular_frequency_rad_s=omega)
 
 
