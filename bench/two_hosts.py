@@ -281,6 +281,10 @@ def write_results(results: list[dict], load: tuple[float, float, float]) -> None
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
+        if "error" in r:
+            lines.append(f"| {Setting(**r['setting']).label} | failed: {r['error']} |"
+                         + " |" * 9)
+            continue
         s = r["streams"]
         cells = [Setting(**r["setting"]).label]
         for topic in ("thrust/measured", "camera/image_raw", "tail/shape/measured",
@@ -309,6 +313,7 @@ def _chart(results: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    results = [r for r in results if "error" not in r]
     labels = [Setting(**r["setting"]).label.replace(" (", "\n(") for r in results]
     x = np.arange(len(results))
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
@@ -368,7 +373,14 @@ def main(argv: list[str] | None = None) -> int:
     for k, setting in enumerate(grid, 1):
         progress(f"[{k}/{len(grid)}] {setting.label}")
         workdir = Path(tempfile.mkdtemp(prefix="robochlam-two-hosts-"))
-        result = run_setting(setting, duration, workdir, link)
+        try:
+            result = run_setting(setting, duration, workdir, link)
+        except (RuntimeError, subprocess.TimeoutExpired) as error:
+            progress(f"  failed: {error}"[:300])
+            results.append({"setting": setting.__dict__, "link": setting.link or link,
+                            "error": str(error).splitlines()[0][:200]})
+            shutil.rmtree(workdir, ignore_errors=True)
+            continue
         results.append(result)
         s = result["streams"]
         progress(f"  thrust {_fmt(s['thrust/measured']['fraction'], '.1%')}, images "
