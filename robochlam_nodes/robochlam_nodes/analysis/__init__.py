@@ -4,8 +4,9 @@ ROS-free: reads bags with :mod:`robochlam_nodes.bags`, predicts with
 :mod:`robochlam_nodes.ehd`, compares with :mod:`robochlam_nodes.compare`.
 """
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robochlam_nodes.lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from robochlam_nodes.analysis.analyze import (
@@ -76,14 +77,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())

@@ -6,8 +6,9 @@ here imports rclpy: the recorder and player nodes feed these classes the seriali
 delivers with ``raw=True`` and publish the bytes these classes return.
 """
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from robochlam_nodes.lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from robochlam_nodes.bags.errors import (
@@ -84,14 +85,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
