@@ -336,7 +336,9 @@ def _chart(results: list[dict]) -> None:
     ax2.set_ylabel("stamp to receipt [ms]")
     ax2.set_xticks(x, labels, fontsize=7)
     ax2.legend(fontsize=8)
-    fig.suptitle("rig -> analysis computer over a veth link with tc netem")
+    link = results[-1]["link"] if results else "veth"
+    how = "tc netem on a veth pair" if link == "veth" else "a user-space link emulator (TUN)"
+    fig.suptitle(f"rig -> analysis computer, delay and loss by {how}")
     fig.tight_layout()
     fig.savefig(RESULTS / "two_hosts.png", dpi=110)
     plt.close(fig)
