@@ -55,8 +55,9 @@ def test_run_on_the_simulated_gauge_and_motor_gives_thrust_and_actuation(
         "  calibration_file: gauge_calibration.yaml}\n"
         "camera: {backend: file, path: tail.avi, loop: true}\n")
 
+    # No ramp: the motor turns at the actuation's omega as soon as it is started.
     run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--single-process",
-                              "--rig", str(config)])
+                              "--rig", str(config), "--ros-args", "-p", "ramp_time_s:=0.0"])
     thrust = ros.collect(WrenchStamped, "/robochlam/thrust/measured", SENSOR)
     joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
     client = ros.node("starter").create_client(Trigger, "/robochlam/actuator/start")
