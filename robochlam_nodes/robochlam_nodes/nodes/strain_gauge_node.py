@@ -337,6 +337,9 @@ class StrainGaugeNode(ManagedNode):
         )
         if status.state == LinkState.STOPPED:
             self.diagnostics.set("adc", diag.ERROR, "reader stopped")
+        # Published from here too: while active, the status timer is the one this node is
+        # sure to keep (its diagnostics timer was seen dropped from the node after bring-up).
+        self.diagnostics.publish()
 
     def destroy_node(self) -> None:
         """Stop the reader thread (bounded), then destroy the node."""
