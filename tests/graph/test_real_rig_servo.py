@@ -125,7 +125,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         ros.spin_until(
             lambda: sum(s.valid for s in shapes) >= 5 and len(measured) >= 100
             and len(predicted) >= 10 and len(residuals) >= 5 and frames
-            and max(abs(j.position[0]) for j in joints[started:]) > 0.2,
+            and max((abs(j.position[0]) for j in joints[started:]), default=0.0) > 0.2,
             timeout_s=120, what="shapes, thrust, predictions, residuals, frames, a0 > 0.2 rad",
         )
         assert all(math.isfinite(m.wrench.force.x) for m in measured + predicted)

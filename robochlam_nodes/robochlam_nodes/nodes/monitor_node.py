@@ -230,7 +230,9 @@ class MonitorNode(Node):
         level, reason = self.worst
         if self.problems:
             worst = max(problem_level for problem_level, _ in self.problems.values())
-            if worst >= level:
+            # The monitor's own findings (a stall, an impostor) say more than an entry that
+            # merely went stale, so STALE does not outrank them.
+            if worst >= min(level, diag.ERROR):
                 texts = [text for lvl, text in self.problems.values() if lvl == worst]
                 level, reason = worst, f"{self.get_name()}: {'; '.join(texts)}"
         return (
