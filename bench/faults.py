@@ -467,7 +467,15 @@ def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
                 else ReliabilityPolicy.RELIABLE,
             )
             pub = node.create_publisher(msg_type, f"{NS}/{topic}", qos)
-            ros.spin_until(lambda p=pub: p.get_subscription_count() >= 1, 20, f"subs {topic}")
+            # Every subscriber in the graph must have matched this new writer, and a reader
+            # must know the writer too: a best-effort sample sent before that is dropped.
+            ros.spin_until(
+                lambda p=pub, t=f"{NS}/{topic}": p.get_subscription_count()
+                >= max(1, node.count_subscribers(t)),
+                20,
+                f"subs {topic}",
+            )
+            ros.spin_for(0.5)
             for k in range(per_kind):
                 pub.publish(make(k))
                 if k % 50 == 49:

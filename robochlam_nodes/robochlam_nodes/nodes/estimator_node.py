@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,6 +48,7 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.ros.worker import LatestWorker
 
 METHOD_CHOICES = ("auto", *METHODS)
 
@@ -106,7 +107,7 @@ class EstimatorNode(Node):
         self.received: Counter[str] = Counter()
         self.published = 0
         self.last_message: ModelEstimateMsg | None = None
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="estimator")
+        self._worker = LatestWorker("estimator")
         self._pending: Future | None = None
         self._stopping = False
         self._timer = self.create_timer(self.params.value.refit_period_s, self._on_timer)
@@ -208,7 +209,7 @@ class EstimatorNode(Node):
     def destroy_node(self) -> None:
         """Abandon a running fit, stop the worker thread and destroy the node."""
         self._stopping = True
-        self._worker.shutdown(wait=True, cancel_futures=True)
+        self._worker.shutdown(timeout_s=2.0)
         super().destroy_node()
 
 

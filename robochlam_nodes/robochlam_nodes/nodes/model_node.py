@@ -22,7 +22,7 @@ linear prediction when it is ready. A method that fails falls back to linear and
 from __future__ import annotations
 
 import math
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 from geometry_msgs.msg import WrenchStamped
@@ -55,6 +55,7 @@ from robochlam_nodes.ros.convert import (
 from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.worker import LatestWorker
 
 METHOD_CHOICES = ("auto", *METHODS)
 
@@ -117,7 +118,7 @@ class ModelNode(Node):
             guarded(self.diagnostics, "estimate", self._on_estimate),
             STATE,
         )
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model")
+        self._worker = LatestWorker("model")
         self._pending: Future | None = None
         self._pending_key: tuple[object, ...] | None = None
         self._key: tuple[object, ...] | None = None
@@ -183,8 +184,6 @@ class ModelNode(Node):
         self.prediction = linear
         self._report(linear)
         if p.method != "linear":
-            if self._pending is not None:
-                self._pending.cancel()
             self._pending = self._worker.submit(
                 predict, scene, method=p.method, tolerance=p.tolerance
             )
@@ -241,8 +240,8 @@ class ModelNode(Node):
         self._shape_pub.publish(shape_to_msg(shape))
 
     def destroy_node(self) -> None:
-        """Stop the worker thread (waits for a running computation) and destroy the node."""
-        self._worker.shutdown(wait=True, cancel_futures=True)
+        """Stop the worker (a running computation is abandoned after 1 s) and destroy the node."""
+        self._worker.shutdown(timeout_s=1.0)
         super().destroy_node()
 
 

@@ -1,0 +1,78 @@
+"""LatestWorker: newest job wins, results and errors reach the future, shutdown never hangs."""
+
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+
+from robochlam_nodes.ros.worker import LatestWorker
+
+
+def test_result_and_exception_reach_the_future():
+    worker = LatestWorker("t")
+    try:
+        assert worker.submit(lambda a, b=0: a + b, 2, b=3).result(timeout=5) == 5
+        failing = worker.submit(lambda: 1 / 0)
+        with pytest.raises(ZeroDivisionError):
+            failing.result(timeout=5)
+    finally:
+        assert worker.shutdown(timeout_s=5)
+
+
+def test_a_queued_job_is_cancelled_by_a_newer_one_and_a_running_one_finishes():
+    worker = LatestWorker("t")
+    release = threading.Event()
+    started = threading.Event()
+
+    def block() -> str:
+        started.set()
+        release.wait(5)
+        return "first"
+
+    try:
+        running = worker.submit(block)
+        assert started.wait(5)
+        stale = worker.submit(lambda: "stale")
+        newest = worker.submit(lambda: "newest")
+        assert stale.cancelled()
+        release.set()
+        assert running.result(timeout=5) == "first"
+        assert newest.result(timeout=5) == "newest"
+    finally:
+        release.set()
+        worker.shutdown(timeout_s=5)
+
+
+def test_shutdown_abandons_a_running_job_after_its_timeout_and_refuses_new_ones():
+    worker = LatestWorker("t")
+    release = threading.Event()
+    started = threading.Event()
+    worker.submit(lambda: (started.set(), release.wait(30)))
+    assert started.wait(5)
+    queued = worker.submit(lambda: None)
+    t0 = time.monotonic()
+    assert worker.shutdown(timeout_s=0.2) is False
+    assert time.monotonic() - t0 < 2.0
+    assert queued.cancelled()
+    with pytest.raises(RuntimeError):
+        worker.submit(lambda: None)
+    release.set()
+
+
+def test_a_process_exits_at_once_while_its_worker_computes():
+    script = textwrap.dedent(
+        """
+        import time
+        from robochlam_nodes.ros.worker import LatestWorker
+        w = LatestWorker("busy")
+        w.submit(time.sleep, 60)
+        time.sleep(0.2)
+        w.shutdown(timeout_s=0.1)
+        """
+    )
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", script], check=True, timeout=20)
+    assert time.monotonic() - t0 < 15.0
