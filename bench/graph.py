@@ -297,44 +297,53 @@ def params_file(case: GraphCase, work: Path) -> Path | None:
 
 
 class Meter:
-    """The measuring node: raw best-effort subscriptions, reception times from the message info."""
+    """The measuring node: raw best-effort subscriptions, reception times from the message info.
+
+    No executor spins the node: ``spin_for`` takes what the subscriptions queued every few
+    milliseconds (``take_message`` returns the bytes and the message info, with the DDS
+    reception time), so the meter costs a few microseconds per message instead of an executor
+    wake per message: on a 2-core machine the meter shares the CPUs with the graph it measures.
+    """
+
+    #: Time between two takes [s]: well within a queue of 1000 at 2 kHz.
+    TAKE_PERIOD_S = 0.01
 
     def __init__(self, domain_id: int) -> None:
         import importlib
 
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node("bench_graph_meter", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
         self.logs = {name: TopicLog() for name in TOPICS}
         self.counts = dict.fromkeys(TOPICS, 0)
         self.running = False
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
+        self._subscriptions = []
         for name, (topic, module, type_name) in TOPICS.items():
             msg_type = getattr(importlib.import_module(module), type_name)
-            self.node.create_subscription(msg_type, f"{NS}/{topic}", self._callback(name), qos,
-                                          raw=True)
+            sub = self.node.create_subscription(msg_type, f"{NS}/{topic}", _never, qos, raw=True)
+            self._subscriptions.append((name, sub))
 
-    def _callback(self, name: str):
-        log = self.logs[name]
-        counts = self.counts
-
-        def on_message(data: bytes, info: dict) -> None:
-            counts[name] += 1
-            log.add(stamp_ns(data), int(info["source_timestamp"]),
-                    int(info["received_timestamp"]))
-            if name == "actuation" and not self.running:
-                self.running = _actuation_state(data) == STATE_RUNNING
-
-        return on_message
+    def take(self) -> None:
+        """Take every queued message of every topic and log its stamps."""
+        for name, sub in self._subscriptions:
+            log = self.logs[name]
+            taken = 0
+            with sub.handle:
+                while (item := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    data, info = item
+                    log.add(stamp_ns(data), int(info["source_timestamp"]),
+                            int(info["received_timestamp"]))
+                    taken += 1
+                    if name == "actuation" and not self.running:
+                        self.running = _actuation_state(data) == STATE_RUNNING
+            self.counts[name] += taken
 
     def clear(self) -> None:
         for log in self.logs.values():
@@ -346,14 +355,20 @@ class Meter:
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+        while True:
+            self.take()
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(self.TAKE_PERIOD_S, left))
 
     def close(self) -> None:
-        self.executor.remove_node(self.node)
         self.node.destroy_node()
-        self.executor.shutdown()
         self._rclpy.try_shutdown(context=self.context)
+
+
+def _never(_data: bytes) -> None:
+    """The callback of a subscription no executor spins (``Meter.take`` takes its messages)."""
 
 
 def _actuation_state(data: bytes) -> int:

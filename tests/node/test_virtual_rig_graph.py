@@ -55,6 +55,14 @@ def test_virtual_rig_streams_gauge_samples_and_frames(ros):
     assert (rig.device_dir / "tail_calibration.yaml").is_file()
 
 
+def test_gauge_sample_rate_parameter_sets_the_spacing_of_the_samples(ros):
+    _nodes(ros, rig=[("gauge_sample_rate_hz", 2000.0)])
+    readings = ros.collect(StrainGauge, "/robochlam/strain_gauge/reading", SENSOR)
+    ros.spin_until(lambda: len(readings) >= 1000, timeout_s=60, what="gauge readings")
+    stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in readings])
+    assert np.median(np.diff(stamps)) == pytest.approx(0.5e-3, rel=1e-3)
+
+
 def _tare(ros, client, end, duration=0.3):
     future = client.call_async(Tare.Request(duration=duration, end_of_trial=end))
     ros.spin_until(future.done, timeout_s=30, what="tare reply")

@@ -105,6 +105,10 @@ class VirtualRigParams:
     frame_rate_hz: float = field(
         default=30.0, metadata=param("camera frame rate [Hz]", 0.0, 120.0, read_only=True)
     )
+    gauge_sample_rate_hz: float = field(
+        default=1000.0,
+        metadata=param("strain-gauge ADC sample rate [Hz]", 1.0, 20000.0, read_only=True),
+    )
 
     def config(self) -> VirtualRigConfig:
         """The VirtualRig configuration (validates every field)."""
@@ -123,6 +127,7 @@ class VirtualRigParams:
             gauge_noise_v=self.gauge_noise_v,
             drift_rate_v_per_s=self.drift_rate_v_per_s,
             frame_rate_hz=self.frame_rate_hz if self.frame_rate_hz > 0 else 30.0,
+            gauge_sample_rate_hz=self.gauge_sample_rate_hz,
         )
 
     def __post_init__(self) -> None:

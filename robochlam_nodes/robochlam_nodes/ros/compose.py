@@ -25,8 +25,8 @@ from robochlam_nodes.ros.dds import apply_dds_mode
 
 NodeFactory = Callable[[], Node]
 
-#: Environment variable choosing the executor of ``spin_nodes``: ``single`` (the default) or
-#: ``events`` (rclpy's experimental EventsExecutor, opt-in: see ``make_executor``).
+#: Environment variable choosing the executor of ``spin_nodes``: ``events`` (the default, rclpy's
+#: EventsExecutor) or ``single`` (the SingleThreadedExecutor).
 EXECUTOR_ENV = "ROBOCHLAM_EXECUTOR"
 EXECUTORS = ("events", "single")
 
@@ -43,15 +43,13 @@ def make_executor(kind: str | None = None, context: Context | None = None) -> Ex
     for nodes that have them (``needs_coroutines``).
 
     Args:
-        kind: ``events`` or ``single``; None reads ``ROBOCHLAM_EXECUTOR`` (default ``single``:
-            with ``events`` a node was once seen not to stop within 10 s of SIGINT in the graph
-            tests, so the cheaper executor stays opt-in until that is understood).
+        kind: ``events`` or ``single``; None reads ``ROBOCHLAM_EXECUTOR`` (default ``events``).
         context: The context of the nodes (default: rclpy's default context).
 
     Raises:
         ValueError: An unknown kind.
     """
-    kind = os.environ.get(EXECUTOR_ENV, "single") if kind is None else kind
+    kind = os.environ.get(EXECUTOR_ENV, "events") if kind is None else kind
     if kind == "single":
         return SingleThreadedExecutor(context=context)
     if kind == "events":
