@@ -6,6 +6,7 @@ import importlib.util
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +58,12 @@ def test_node_processes_are_found_by_their_command_line(graph):
         [sys.executable, "-c", "import sys; sys.stdin.read()", graph.NODE_PROCESS,
          "robochlam_nodes.nodes.tracker_node"], stdin=subprocess.PIPE)
     try:
-        procs = graph.graph_processes(os.getpid())  # Popen returns once the child has exec'd
+        # The new process's command line can read empty for a moment after Popen returns.
+        deadline = time.monotonic() + 10.0
+        procs = graph.graph_processes(os.getpid())
+        while "tracker" not in procs and time.monotonic() < deadline:
+            time.sleep(0.01)
+            procs = graph.graph_processes(os.getpid())
         assert procs["tracker"] == [child.pid]
         assert procs["launcher"] == [os.getpid()]
     finally:
