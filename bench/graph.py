@@ -80,7 +80,7 @@ PATHS = {
     "sample -> comparator/residuals": ("residuals", "thrust_measured"),
 }
 NODE_ORDER = ("actuator", "virtual_rig", "strain_gauge", "tracker", "model", "comparator",
-              "monitor", "launcher", "all nodes")
+              "estimator", "monitor", "launcher", "all nodes")
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,29 @@ def _dds_mode(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
-    """The argument parser and the module of each subcommand."""
+def selected_command(argv: list[str]) -> str | None:
+    """The subcommand named on the command line (after the global options), or None."""
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--dds":
+            skip = True
+        elif not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(
+    only: str | None = None,
+) -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+    """The argument parser and the module of each subcommand.
+
+    With ``only``, just that subcommand's module is imported and given its arguments (the
+    others are listed by name): ``robochlam run`` then does not load the modules, and the
+    memory, of the offline tools (scipy, OpenCV, the web view) into the process that
+    supervises the graph.
+    """
     parser = argparse.ArgumentParser(
         prog="robochlam",
         description="robochlam: the flexible-oar elastic-tail swimmer rig.",
@@ -64,6 +85,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     modules: dict[str, ModuleType] = {}
     for name, help_text in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name, help=help_text)
+            continue
         module = _command_module(name)
         modules[name] = module
         p = sub.add_parser(name, help=help_text, description=module.__doc__)
@@ -73,8 +97,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the subcommand; returns the exit code."""
-    parser, modules = build_parser()
-    args, extra = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    parser, modules = build_parser(only=selected_command(argv))
+    args, extra = parser.parse_known_args(argv)
     module = modules[args.command]
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")

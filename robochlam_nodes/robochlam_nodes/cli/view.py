@@ -16,8 +16,6 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from robochlam_nodes.view.web import is_loopback
-
 VIEW = "robochlam_nodes.nodes.view_bridge_node"
 TOKEN_ENV = "ROBOCHLAM_VIEW_TOKEN"
 
@@ -63,6 +61,8 @@ def view_parameters(args: argparse.Namespace) -> dict[str, Any]:
 
 def warn_if_wide(args: argparse.Namespace) -> None:
     """Say on stderr what a binding beyond loopback means."""
+    from robochlam_nodes.view.web import is_loopback  # the web view's modules load only here
+
     if not is_loopback(args.view_host):
         controls = "need the token" if args.token else "are off (no --token)"
         print(f"WARNING: the view listens on {args.view_host}: anyone who reaches that address "

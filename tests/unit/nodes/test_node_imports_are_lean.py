@@ -33,3 +33,20 @@ def test_package_names_still_resolve_lazily():
     assert vision.TailTracker.__module__ == "robochlam_nodes.vision.tracker"
     with pytest.raises(AttributeError):
         _ = vision.NoSuchName
+
+
+def test_the_run_command_loads_no_offline_tool_into_the_supervising_process():
+    code = (
+        "import sys\n"
+        "from robochlam_nodes.cli.main import build_parser, selected_command\n"
+        "assert selected_command(['--dds', 'loopback', 'run', '--duration', '1']) == 'run'\n"
+        "parser, modules = build_parser(only='run')\n"
+        "assert set(modules) == {'run'}\n"
+        "parser.parse_known_args(['run', '--duration', '1'])\n"
+        "heavy = ('cv2', 'scipy', 'matplotlib', 'robochlam_nodes.view.web', 'rosbags')\n"
+        "print(' '.join(m for m in heavy if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=100, check=True
+    ).stdout.strip()
+    assert out == "", f"robochlam run imports {out}"
