@@ -18,6 +18,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -74,6 +75,9 @@ class TrackerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("tail_tracker", namespace=NAMESPACE, **kwargs)
+        # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
+        # thread pool costs more CPU than it saves on 2 cores (tracking 5.3 -> 3.7 ms per frame).
+        cv2.setNumThreads(1)
         self.params = ParameterBinding(self, TrackerParams)
         p = self.params.value
         self.diagnostics = diag.Diagnostics(self, hardware_id="tail_tracker")

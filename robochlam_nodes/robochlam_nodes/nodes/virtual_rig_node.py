@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -163,6 +164,9 @@ class VirtualRigNode(Node):
 
     def __init__(self, device_dir: Path | None = None, **kwargs) -> None:
         super().__init__("virtual_rig", namespace=NAMESPACE, **kwargs)
+        # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
+        # thread pool costs more CPU than it saves on 2 cores (tracking 5.3 -> 3.7 ms per frame).
+        cv2.setNumThreads(1)
         self.params = ParameterBinding(self, VirtualRigParams)
         p = self.params.value
         self.device_dir = device_dir or virtual_device_dir(self.get_namespace())
