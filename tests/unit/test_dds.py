@@ -32,6 +32,12 @@ def test_loopback_mode_points_fast_dds_at_the_packaged_profile():
     assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env
 
 
+def test_packaged_profile_is_well_formed_xml():
+    # Fast DDS's parser forgives "--" inside a comment; other XML tools do not.
+    root = _profile(dds_environment("loopback"))
+    assert root.tag == f"{NS}dds"
+
+
 def test_system_mode_keeps_a_lab_profile():
     env = dds_environment("system", {PROFILE_ENV: "/etc/lab/fastdds.xml"})
     assert env[PROFILE_ENV] == "/etc/lab/fastdds.xml"
