@@ -19,6 +19,7 @@ from robochlam_nodes.ros.guard import (
     RejectedMessage,
     checked_force,
     checked_stamp,
+    checked_stamp_fields,
     guarded,
 )
 from robochlam_nodes.ros.qos import SENSOR, STATE
@@ -51,6 +52,16 @@ def test_checks_reject_stamps_before_zero_far_future_stamps_and_unphysical_force
         else:
             raise AssertionError(f"{stamp} accepted")
     assert checked_stamp(Time(sec=5000), 0.0) == 5000.0  # a simulated clock not started yet
+    # The same check on the two fields as read from serialized bytes (no Time message).
+    assert checked_stamp_fields(999, 5, now) == 999 + 5e-9
+    for sec, nanosec, text in ((-1, 0, "before 0"), (1, 10**9, "nanosec out of range"),
+                               (int(now) + 3600, 0, "ahead of the clock")):
+        try:
+            checked_stamp_fields(sec, nanosec, now)
+        except RejectedMessage as error:
+            assert text in str(error)
+        else:
+            raise AssertionError(f"sec {sec} nanosec {nanosec} accepted")
     assert checked_force(-2e-3) == -2e-3
     for value in (1e300, -1e300, math.nan, math.inf):
         try:

@@ -38,7 +38,6 @@ from __future__ import annotations
 import math
 import os
 import shutil
-import struct
 import tempfile
 from collections import Counter
 from collections.abc import Callable
@@ -75,6 +74,7 @@ from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER
 from robochlam_nodes.vision.calibration import TailCalibration
 
 __all__ = ["ConditionResult", "Summary", "TopicChoice", "analyze_bag", "summary_json",
@@ -163,16 +163,11 @@ def wrench_stamp_and_force_x(raw: bytes) -> tuple[float, float] | None:
 
 def wrench_stamp_and_force(raw: bytes) -> tuple[float, tuple[float, float, float]] | None:
     """Header stamp [s] and (force.x, .y, .z) [N] of a little-endian CDR WrenchStamped."""
-    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+    fields = WRENCH_STAMPED_READER.unpack(raw)
+    if fields is None:
         return None
-    sec, nanosec, n = struct.unpack_from("<iII", raw, 4)
-    # frame_id: uint32 length (with the NUL), characters; then float64s aligned to 8 bytes of
-    # the payload (which starts after the 4-byte encapsulation header).
-    end = 16 + n
-    offset = 4 + ((end - 4 + 7) & ~7)
-    if offset + 24 > len(raw):
-        return None
-    return sec + nanosec * 1e-9, struct.unpack_from("<3d", raw, offset)
+    sec, nanosec, (fx, fy, fz, *_torque) = fields
+    return sec + nanosec * 1e-9, (fx, fy, fz)
 
 
 # -- step 1: topics --------------------------------------------------------------------------

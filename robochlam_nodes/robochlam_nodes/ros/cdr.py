@@ -1,17 +1,24 @@
-"""Serialized (CDR, little endian) messages of the 1 kHz gauge stream, packed without rclpy.
+"""Serialized (CDR, little endian) messages of the 1 kHz streams, packed and read without rclpy.
 
 Building a rosidl message in Python and serializing it costs about 12 us per message; packing
 the same bytes with :mod:`struct` costs about 1 us. A publisher accepts the bytes as they are
-(``publisher.publish(data)``). tests/unit/ros/test_cdr.py deserializes every packer's bytes with
-rclpy and compares them with the equivalent message.
+(``publisher.publish(data)``). Reading is the same in reverse: :class:`StampedUnpacker` takes the
+stamp and the fields of a raw message (``raw=True`` subscription, a bag) in place, several times
+faster than ``deserialize_message``. tests/unit/ros/test_cdr.py deserializes every packer's
+bytes with rclpy and compares them with the equivalent message, and reads rclpy's own bytes back.
+
+This module imports no rclpy: the offline analysis reads bags with it.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+#: After the encapsulation: the header's stamp (sec, nanosec) and its frame_id's length.
+_STAMP_AND_FRAME_LENGTH = struct.Struct("<iII")
 
 
 def _header_tail(frame_id: str) -> tuple[bytes, int]:
@@ -53,6 +60,36 @@ class StampedPacker:
         )
 
 
+class StampedUnpacker:
+    """Reads messages of one type whose body is a Header (any frame_id) then plain fields.
+
+    The inverse of :class:`StampedPacker` for little-endian CDR, the encapsulation every ROS 2
+    middleware on these hosts writes.
+
+    Args:
+        body_format: :mod:`struct` format of the fields after the header, as for the packer.
+    """
+
+    def __init__(self, body_format: str) -> None:
+        self._body = struct.Struct(f"<{body_format.lstrip('<')}")
+
+    def unpack(self, raw: bytes) -> tuple[int, int, tuple[Any, ...]] | None:
+        """``(stamp sec [s], stamp nanosec [ns], field values)`` of a serialized message.
+
+        The stamp comes as it is in the bytes (it may be before 0 or out of range: the caller
+        checks it). None when the bytes cannot be this message: shorter than the header or the
+        fields, another encapsulation (big endian, XCDR2), or a frame_id running past the end.
+        """
+        if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+            return None
+        sec, nanosec, frame_length = _STAMP_AND_FRAME_LENGTH.unpack_from(raw, 4)
+        # The fields start 8-aligned in the payload, which begins after the 4-byte encapsulation.
+        offset = 4 + ((12 + frame_length + 7) & ~7)
+        if offset + self._body.size > len(raw):
+            return None
+        return sec, nanosec, self._body.unpack_from(raw, offset)
+
+
 #: geometry_msgs/WrenchStamped: force x, y, z, torque x, y, z [N, N m].
 WRENCH_STAMPED = "6d"
 #: robochlam_msgs/StrainGauge: voltage, zero_voltage, drift, force, uncertainty, provisional,
@@ -71,3 +108,9 @@ def strain_gauge_packer(frame_id: str = "swimmer_body") -> StampedPacker:
     ``pack(t_s, voltage, zero, drift, force, sigma, provisional, trial)``.
     """
     return StampedPacker(frame_id, STRAIN_GAUGE)
+
+
+#: Reads thrust/measured and thrust/predicted: fields (force x, y, z, torque x, y, z).
+WRENCH_STAMPED_READER = StampedUnpacker(WRENCH_STAMPED)
+#: Reads strain_gauge/reading: fields (voltage, zero, drift, force, sigma, provisional, trial).
+STRAIN_GAUGE_READER = StampedUnpacker(STRAIN_GAUGE)

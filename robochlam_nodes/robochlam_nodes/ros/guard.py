@@ -2,10 +2,12 @@
 
 :func:`guarded` wraps a subscription callback: any exception it raises on a message is counted
 on the node's /diagnostics as ``malformed_<topic>`` with its reason (task ``input``, WARN) and
-never propagates to the executor. The checks below reject values that no rig can produce,
-raising :class:`RejectedMessage` (a ValueError) with the reason:
+never propagates to the executor; :func:`count_rejected` counts and reports in the same way a
+message that a node checks itself (one taken from a queue as bytes). The checks below reject
+values that no rig can produce, raising :class:`RejectedMessage` (a ValueError) with the reason:
 
-- :func:`checked_stamp`: stamps before 0 (``builtin_interfaces/Time.sec`` is signed), a
+- :func:`checked_stamp` (a Time message) and :func:`checked_stamp_fields` (its two integers, as
+  read from serialized bytes): stamps before 0 (``builtin_interfaces/Time.sec`` is signed), a
   ``nanosec`` of a second or more, or stamps far ahead of the node's clock;
 - :func:`checked_force`: non-finite forces or forces beyond a physical bound [N].
 """
@@ -44,20 +46,30 @@ def guarded(
         topic: Short topic name for the counter (``thrust_measured``).
         callback: The subscription callback.
     """
-    key = "malformed_" + topic.strip("/").replace("/", "_")
 
     @functools.wraps(callback)
     def wrapper(msg: M) -> None:
         try:
             callback(msg)
         except Exception as error:
-            diagnostics.count(key)
-            reason = " ".join(str(error).split()) or type(error).__name__
-            if not isinstance(error, ValueError):
-                reason = f"{type(error).__name__}: {reason}"
-            diagnostics.set("input", diag.WARN, f"{topic} message rejected: {reason}")
+            count_rejected(diagnostics, topic, error)
 
     return wrapper
+
+
+def count_rejected(diagnostics: diag.Diagnostics, topic: str, error: Exception) -> None:
+    """Count a message of ``topic`` rejected by ``error`` and report why (what guarded does).
+
+    Args:
+        diagnostics: The node's diagnostics (counter ``malformed_<topic>``, task ``input``).
+        topic: Short topic name for the counter (``thrust_measured``).
+        error: Why the message was rejected (its type is named unless it is a ValueError).
+    """
+    diagnostics.count("malformed_" + topic.strip("/").replace("/", "_"))
+    reason = " ".join(str(error).split()) or type(error).__name__
+    if not isinstance(error, ValueError):
+        reason = f"{type(error).__name__}: {reason}"
+    diagnostics.set("input", diag.WARN, f"{topic} message rejected: {reason}")
 
 
 def clock_seconds(node: Node) -> float:
@@ -66,10 +78,18 @@ def clock_seconds(node: Node) -> float:
 
 
 def checked_stamp(stamp: Time, now_s: float, max_lead_s: float = MAX_STAMP_LEAD_S) -> float:
-    """A header stamp as seconds, if physical.
+    """A header stamp as seconds, if physical (:func:`checked_stamp_fields` of its fields)."""
+    return checked_stamp_fields(stamp.sec, stamp.nanosec, now_s, max_lead_s)
+
+
+def checked_stamp_fields(
+    sec: int, nanosec: int, now_s: float, max_lead_s: float = MAX_STAMP_LEAD_S
+) -> float:
+    """A stamp given as its ``sec`` and ``nanosec`` fields, as seconds, if physical.
 
     Args:
-        stamp: The header stamp.
+        sec: ``builtin_interfaces/Time.sec`` (signed) [s].
+        nanosec: ``builtin_interfaces/Time.nanosec`` [ns].
         now_s: The receiving node's clock [s]; 0 (a simulated clock not started) skips the
             check of the lead.
         max_lead_s: Largest accepted lead of the stamp over ``now_s`` [s].
@@ -78,11 +98,11 @@ def checked_stamp(stamp: Time, now_s: float, max_lead_s: float = MAX_STAMP_LEAD_
         RejectedMessage: For a stamp before 0, a nanosec field >= 1e9, or a stamp more than
             ``max_lead_s`` ahead of the clock.
     """
-    if stamp.sec < 0:
-        raise RejectedMessage(f"stamp before 0 (sec = {stamp.sec})")
-    if not 0 <= stamp.nanosec < 1_000_000_000:
-        raise RejectedMessage(f"stamp nanosec out of range ({stamp.nanosec})")
-    t = stamp.sec + stamp.nanosec * 1e-9
+    if sec < 0:
+        raise RejectedMessage(f"stamp before 0 (sec = {sec})")
+    if not 0 <= nanosec < 1_000_000_000:
+        raise RejectedMessage(f"stamp nanosec out of range ({nanosec})")
+    t = sec + nanosec * 1e-9
     if now_s > 0.0 and t - now_s > max_lead_s:
         raise RejectedMessage(
             f"stamp {t:.3f} s is {t - now_s:.3g} s ahead of the clock (limit {max_lead_s:g} s)"

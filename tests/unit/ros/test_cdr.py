@@ -2,12 +2,17 @@ import math
 
 import pytest
 from geometry_msgs.msg import WrenchStamped
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes.strain_gauge_node import reading_to_msg
 from robochlam_nodes.rig.strain_gauge import GaugeReading
-from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
+from robochlam_nodes.ros.cdr import (
+    STRAIN_GAUGE_READER,
+    WRENCH_STAMPED_READER,
+    strain_gauge_packer,
+    thrust_wrench_packer,
+)
 from robochlam_nodes.ros.convert import thrust_to_wrench
 
 
@@ -37,3 +42,59 @@ def test_packer_refuses_non_finite_values_and_negative_stamps():
         packer.pack(1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="stamp"):
         packer.pack(-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+FRAMES = ["", "a", "abc", "swimmer_body", "seven77", "eight888", "a_frame_id_of_thirty_one_chars"]
+
+
+def _wrench_msg(sec: int, nanosec: int, frame: str, force: tuple[float, ...]) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.frame_id = frame
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = force
+    return msg
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("sec, nanosec", [(0, 0), (1_700_000_000, 999_999_999), (-1, 5)])
+def test_wrench_reader_reads_what_rclpy_serializes(frame, sec, nanosec):
+    force = (-1.5e-3, 2.0, -3.25, 4e-9, 5.5, -6e300)
+    raw = serialize_message(_wrench_msg(sec, nanosec, frame, force))
+    assert WRENCH_STAMPED_READER.unpack(raw) == (sec, nanosec, force)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("provisional", [True, False])
+def test_strain_gauge_reader_reads_what_rclpy_serializes(frame, provisional):
+    reading = GaugeReading(5.25, 0.0123, 0.002, -1e-6, 0.0042, 3e-5, provisional, 7)
+    msg = reading_to_msg(reading, 12.5)
+    msg.header.frame_id = frame
+    raw = serialize_message(msg)
+    sec, nanosec, fields = STRAIN_GAUGE_READER.unpack(raw)
+    assert (sec, nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)
+    assert fields == (0.0123, 0.002, -1e-6, 0.0042, 3e-5, provisional, 7)
+
+
+@pytest.mark.parametrize("frame", ["swimmer_body", "", "abcdefgh"])
+def test_readers_read_back_what_the_packers_write(frame):
+    raw = thrust_wrench_packer(frame).pack(3.5, 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert WRENCH_STAMPED_READER.unpack(raw) == (3, 500_000_000, (1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    raw = strain_gauge_packer(frame).pack(2.0, 1.0, 0.5, 0.0, 1e-3, 1e-5, True, 4)
+    assert STRAIN_GAUGE_READER.unpack(raw) == (2, 0, (1.0, 0.5, 0.0, 1e-3, 1e-5, True, 4))
+
+
+def test_readers_refuse_short_big_endian_and_garbage_bytes(rng):
+    wrench = serialize_message(_wrench_msg(5, 6, "swimmer_body", (1.0,) * 6))
+    gauge = serialize_message(StrainGauge())
+    for reader, raw in ((WRENCH_STAMPED_READER, wrench), (STRAIN_GAUGE_READER, gauge)):
+        assert all(reader.unpack(raw[:n]) is None for n in range(len(raw)))  # every truncation
+        assert reader.unpack(b"\x00\x00" + raw[2:]) is None  # big-endian encapsulation
+        assert reader.unpack(b"\x00\x07" + raw[2:]) is None  # XCDR2
+        overrun = bytearray(raw)
+        overrun[12:16] = (len(raw)).to_bytes(4, "little")  # frame_id running past the end
+        assert reader.unpack(bytes(overrun)) is None
+        assert reader.unpack(b"") is None
+        for _ in range(50):  # garbage of the message's length, also after a plausible header
+            assert reader.unpack(rng.bytes(len(raw))) is None
+            assert reader.unpack(b"\x00\x01\x00\x00" + rng.bytes(len(raw) - 4)) is None
