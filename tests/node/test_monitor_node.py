@@ -1,15 +1,23 @@
 """Monitor node: a silent stream and a second publisher show on /diagnostics and the status line."""
 
 import io
+import math
 import time
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
+from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes.monitor_node import MonitorNode
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
 from robochlam_nodes.ros.qos import SENSOR
+
+THRUST = "/robochlam/thrust/measured"
+GAUGE = "/robochlam/strain_gauge/reading"
 
 
 def _wrench(force: float) -> WrenchStamped:
@@ -60,3 +68,118 @@ def test_a_second_publisher_on_a_watched_topic_is_an_error_naming_both(ros):
     assert "2 publishers on thrust/measured" in text and "impostor" in text
     assert "strain_gauge" in text
     assert "2 publishers on thrust/measured" in out.getvalue()
+
+
+def _gauge_publishers(ros):
+    node = ros.node("strain_gauge")
+    pubs = (node.create_publisher(WrenchStamped, THRUST, SENSOR),
+            node.create_publisher(StrainGauge, GAUGE, SENSOR))
+    for pub in pubs:
+        ros.wait_for_subscribers(pub)
+    return pubs
+
+
+def _published(diagnostics: list, task: str):
+    """The monitor's newest status of ``task`` on /diagnostics, or None."""
+    found = [s for array in diagnostics for s in array.status
+             if s.name == f"robochlam/monitor: {task}"]
+    return found[-1] if found else None
+
+
+def _reading(t_s: float, provisional: bool) -> bytes:
+    return strain_gauge_packer().pack(t_s, 1.0, 0.5, 0.0, 1e-3, 1e-5, provisional, 1)
+
+
+def _serialized_wrench(sec: int, nanosec: int, force: float) -> bytes:
+    msg = _wrench(force)
+    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+    return serialize_message(msg)
+
+
+def _serialized_reading(sec: int, nanosec: int) -> bytes:
+    msg = StrainGauge()
+    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+    return serialize_message(msg)
+
+
+def test_every_queued_message_of_the_1khz_streams_is_counted_and_the_newest_shown(ros):
+    monitor = _monitor(ros, io.StringIO(), period_s=30.0)
+    thrust, reading = _gauge_publishers(ros)
+    packer, now, n = thrust_wrench_packer(), time.time(), 300
+    for i in range(n):
+        thrust.publish(packer.pack(now, 1e-6 * (i + 1), 0.0, 0.0, 0.0, 0.0, 0.0))
+        reading.publish(_reading(now, provisional=i < n - 1))
+        if i % 50 == 0:
+            ros.spin_for(0.01)  # drains run between the batches too
+    ros.spin_until(lambda: min(monitor.counts["thrust/measured"],
+                               monitor.counts["strain_gauge/reading"]) >= n,
+                   what="every message counted")
+    ros.spin_for(0.2)
+    assert monitor.counts == {"thrust/measured": n, "strain_gauge/reading": n}
+    assert monitor.thrust_measured == 1e-6 * n
+    assert monitor.provisional is False
+    line = monitor.status_line(1.0)
+    assert "strain_gauge/reading  300.0 Hz thrust/measured  300.0 Hz" in line
+    assert "+0.3000 mN (drift-corrected)" in line
+    assert not any(k.startswith("malformed_") for k in monitor.diagnostics.counters)
+
+
+def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen(ros):
+    monitor = _monitor(ros, io.StringIO(), period_s=30.0)
+    published = ros.collect(DiagnosticArray, "/diagnostics", 10)
+    thrust, reading = _gauge_publishers(ros)
+    now = int(time.time())
+    good = serialize_message(_wrench(2e-3))
+    bad_thrust = [
+        b"\x00\x01\x00\x00\x01",  # short
+        b"\x00\x00" + good[2:],  # big endian
+        bytes(range(7, 7 + len(good))),  # garbage
+        _serialized_wrench(-1, 0, 1e-3),  # stamp before 0
+        _serialized_wrench(now, 2_000_000_000, 1e-3),  # nanosec out of range
+        _serialized_wrench(now + 10**6, 0, 1e-3),  # far ahead of the clock
+        _serialized_wrench(now, 0, math.nan),
+        _serialized_wrench(now, 0, math.inf),
+        _serialized_wrench(now, 0, 1e300),  # beyond max_force_n
+    ]
+    bad_gauge = [b"\x00\x01\x00", _serialized_reading(-5, 0),
+                 _serialized_reading(now, 10**9), _serialized_reading(now + 10**6, 0)]
+    for raw in bad_thrust:
+        thrust.publish(raw)
+    for raw in bad_gauge:
+        reading.publish(raw)
+    counters = monitor.diagnostics.counters
+    ros.spin_until(lambda: counters["malformed_thrust_measured"] >= len(bad_thrust)
+                   and counters["malformed_strain_gauge_reading"] >= len(bad_gauge),
+                   what="every malformed message counted")
+    assert counters["malformed_thrust_measured"] == len(bad_thrust)
+    assert counters["malformed_strain_gauge_reading"] == len(bad_gauge)
+    ros.spin_until(lambda: _published(published, "input") is not None, what="input published")
+    status = _published(published, "input")
+    assert status.level == bytes([diag.WARN])
+    assert "strain_gauge_reading message rejected: stamp" in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["malformed_thrust_measured"] == str(len(bad_thrust))
+    assert values["malformed_strain_gauge_reading"] == str(len(bad_gauge))
+    assert monitor.last_seen == {} and not monitor.counts  # a rejected message is not seen
+    assert monitor.thrust_measured is None and monitor.provisional is None
+    thrust.publish(good)
+    reading.publish(_reading(now, provisional=True))
+    ros.spin_until(lambda: monitor.provisional is True and monitor.thrust_measured == 2e-3,
+                   what="good messages still shown")
+    assert monitor.counts == {"thrust/measured": 1, "strain_gauge/reading": 1}
+
+
+def test_a_raw_stream_that_stops_is_reported_as_stalled(ros):
+    out = io.StringIO()
+    monitor = _monitor(ros, out, period_s=30.0, stall_s=0.3, watch_period_s=0.05)
+    published = ros.collect(DiagnosticArray, "/diagnostics", 10)
+    _, reading = _gauge_publishers(ros)
+    ros.spin_until(lambda: (reading.publish(_reading(time.time(), True)),
+                            "strain_gauge/reading" in monitor.last_seen)[1],
+                   what="a live gauge stream")
+    assert monitor.diagnostics.level("streams") == diag.OK
+    ros.spin_until(lambda: "strain_gauge/reading silent" in out.getvalue(), timeout_s=10,
+                   what="the stall on the status line")
+    assert monitor.diagnostics.level("streams") >= diag.WARN
+    ros.spin_until(lambda: "strain_gauge/reading silent" in getattr(
+        _published(published, "streams"), "message", ""), what="the stall on /diagnostics")

@@ -10,6 +10,14 @@ go to /diagnostics (task ``streams`` and ``publishers``) and, when a problem app
 line is printed at once instead of at the next period. A stalled value is shown as stale, never
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
+
+The two 1 kHz streams (thrust/measured, strain_gauge/reading) do not wake the node per message:
+they are raw (serialized) subscriptions of a second node, ``monitor_streams``, that no executor
+spins. A ``drain_rate_hz`` timer, and every status line and watch check just before it looks,
+takes what they queued and reads each message in place (:mod:`robochlam_nodes.ros.cdr`): every
+one is checked as a guarded callback would check it (stamp, force, bytes that are no such
+message), counted when accepted, and the newest accepted value shown. joint_states,
+thrust/predicted (100 Hz) and /diagnostics keep one guarded callback per message.
 """
 
 from __future__ import annotations
@@ -20,33 +28,41 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import Any, TextIO
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER, WRENCH_STAMPED_READER
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
+    RejectedMessage,
     checked_finite,
     checked_force,
     checked_stamp,
+    checked_stamp_fields,
     clock_seconds,
+    count_rejected,
     guarded,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
 WATCHED = ("actuator/joint_states", "thrust/measured", "thrust/predicted", "strain_gauge/reading")
+#: Most messages taken from one stream per drain (a flood cannot hold the node in one drain);
+#: the queue itself (SENSOR_DEEP, 1000) holds 0.5 s of a 2 kHz stream, ten default drains.
+_DRAIN_LIMIT = 2 * SENSOR_DEEP.depth
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +70,11 @@ class MonitorParams:
     """Parameters of the monitor node."""
 
     period_s: float = field(default=1.0, metadata=param("time between two lines [s]", 0.05, 60.0))
+    drain_rate_hz: float = field(
+        default=20.0,
+        metadata=param("rate of taking the 1 kHz streams' queued messages [Hz]", 2.0, 1000.0,
+                       read_only=True),
+    )
     stall_s: float = field(
         default=1.0, metadata=param("silence after which a stream is stalled [s]", 0.05, 600.0)
     )
@@ -70,7 +91,7 @@ class MonitorParams:
     )
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "stall_s", "watch_period_s", "max_force_n"):
+        for name in ("period_s", "drain_rate_hz", "stall_s", "watch_period_s", "max_force_n"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value}")
@@ -107,21 +128,87 @@ class MonitorNode(Node):
             self.create_subscription(msg_type, topic, guarded(d, key, callback), qos)
 
         sub(JointState, topics.JOINT_STATES.name, self._on_joint_states, STATE)
-        # Best effort like the stream, but deep enough to count a 1 kHz stream between spins.
-        deep = QoSProfile(depth=500, reliability=ReliabilityPolicy.BEST_EFFORT)
-        sub(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, deep)
         sub(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
-        sub(StrainGauge, topics.GAUGE_READING.name, self._on_strain_gauge_reading, deep)
         sub(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics, 10)
+        #: The unspun node holding the raw stream subscriptions (taken from by :meth:`drain`).
+        self._streams_node = Node("monitor_streams", namespace=NAMESPACE, context=self.context,
+                                  start_parameter_services=False)
+        self._raw_streams = (
+            self._raw_stream(WrenchStamped, topics.THRUST_MEASURED.name, self._thrust_value,
+                             "thrust_measured"),
+            self._raw_stream(StrainGauge, topics.GAUGE_READING.name, self._provisional_value,
+                             "provisional"),
+        )
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
         self.create_timer(self.params.value.period_s, self._on_timer)
         self.create_timer(self.params.value.watch_period_s, self._on_watch_timer)
+        self.create_timer(1.0 / self.params.value.drain_rate_hz, self.drain)
 
-    def _seen(self, stream: str) -> None:
-        self.counts[stream] += 1
+    def destroy_node(self) -> None:
+        """Destroy the stream node with this one."""
+        self._streams_node.destroy_node()
+        super().destroy_node()
+
+    def _seen(self, stream: str, n: int = 1) -> None:
+        self.counts[stream] += n
         self.last_seen[stream] = self._monotonic()
+
+    # -- the raw 1 kHz streams -----------------------------------------------------------------
+
+    def _raw_stream(
+        self, msg_type: type, topic: str, value: Callable[[bytes, float], Any], attribute: str
+    ) -> _RawStream:
+        # Best effort like the stream, deep enough to hold it between two drains.
+        subscription = self._streams_node.create_subscription(
+            msg_type, topic, _never_called, SENSOR_DEEP, raw=True
+        )
+        return _RawStream(topic, topic.replace("/", "_"), subscription, value, attribute)
+
+    def drain(self) -> None:
+        """Take every message the raw streams queued: check each, count and show the accepted."""
+        now_s = clock_seconds(self)
+        for stream in self._raw_streams:
+            accepted, newest = self._take(stream, now_s)
+            if accepted:
+                self._seen(stream.name, accepted)
+                setattr(self, stream.attribute, newest)
+
+    def _take(self, stream: _RawStream, now_s: float) -> tuple[int, Any]:
+        """(accepted messages, newest accepted value) of what ``stream`` queued."""
+        sub = stream.subscription
+        accepted, newest = 0, None
+        with sub.handle:
+            for _ in range(_DRAIN_LIMIT):
+                item = sub.handle.take_message(sub.msg_type, True)
+                if item is None:
+                    break
+                try:
+                    newest = stream.value(item[0], now_s)
+                except Exception as error:  # what guarded() catches: counted, never raised
+                    count_rejected(self.diagnostics, stream.key, error)
+                    continue
+                accepted += 1
+        return accepted, newest
+
+    def _thrust_value(self, raw: bytes, now_s: float) -> float:
+        """The force [N] of a serialized thrust/measured message, if physical."""
+        fields = WRENCH_STAMPED_READER.unpack(raw)
+        if fields is None:
+            raise RejectedMessage(f"undecodable WrenchStamped ({len(raw)} bytes)")
+        sec, nanosec, wrench = fields
+        checked_stamp_fields(sec, nanosec, now_s)
+        return checked_force(wrench[0], self.params.value.max_force_n, "thrust")
+
+    def _provisional_value(self, raw: bytes, now_s: float) -> bool:
+        """The provisional flag of a serialized strain_gauge/reading message, if physical."""
+        fields = STRAIN_GAUGE_READER.unpack(raw)
+        if fields is None:
+            raise RejectedMessage(f"undecodable StrainGauge ({len(raw)} bytes)")
+        sec, nanosec, reading = fields
+        checked_stamp_fields(sec, nanosec, now_s)
+        return bool(reading[5])
 
     def _on_joint_states(self, msg: JointState) -> None:
         checked_stamp(msg.header.stamp, clock_seconds(self))
@@ -131,24 +218,11 @@ class MonitorNode(Node):
         if msg.position:
             self.base_angle = msg.position[0]
 
-    def _force(self, msg: WrenchStamped) -> float:
-        checked_stamp(msg.header.stamp, clock_seconds(self))
-        return checked_force(msg.wrench.force.x, self.params.value.max_force_n, "thrust")
-
-    def _on_thrust_measured(self, msg: WrenchStamped) -> None:
-        force = self._force(msg)
-        self._seen("thrust/measured")
-        self.thrust_measured = force
-
     def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
-        force = self._force(msg)
+        checked_stamp(msg.header.stamp, clock_seconds(self))
+        force = checked_force(msg.wrench.force.x, self.params.value.max_force_n, "thrust")
         self._seen("thrust/predicted")
         self.thrust_predicted = force
-
-    def _on_strain_gauge_reading(self, msg: StrainGauge) -> None:
-        checked_stamp(msg.header.stamp, clock_seconds(self))
-        self._seen("strain_gauge/reading")
-        self.provisional = msg.provisional
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -189,6 +263,7 @@ class MonitorNode(Node):
         return out
 
     def _on_watch_timer(self) -> None:
+        self.drain()  # a stream's last messages may still wait in its queue
         streams, publishers = self.check_streams(), self.check_publishers()
         problems = {**streams, **publishers}
         new = any(
@@ -207,10 +282,12 @@ class MonitorNode(Node):
                 d.set(task, level, "; ".join(text for _, text in found.values()))
             else:
                 d.set(task, diag.OK, fine)
+        if new:
+            # A new stall or impostor reaches the status line at once, and before /diagnostics
+            # (whoever reads the entry finds the line printed).
+            self._on_timer()
         if new or changed:
             d.publish()
-        if new:
-            self._on_timer()  # a new stall or impostor reaches the status line at once
 
     # -- status line ---------------------------------------------------------------------------
 
@@ -249,12 +326,32 @@ class MonitorNode(Node):
         return " (provisional)" if self.provisional else " (drift-corrected)"
 
     def _on_timer(self) -> None:
+        self.drain()
         now = self.get_clock().now()
         elapsed = max((now - self._last).nanoseconds * 1e-9, 1e-9)
         self._last = now
         print(self.status_line(elapsed), file=self._out, flush=True)
         self.counts.clear()
         self.worst = (0, "")
+
+
+@dataclass(frozen=True, slots=True)
+class _RawStream:
+    """A stream taken from its queue as bytes by the monitor's drain."""
+
+    #: Topic relative to the namespace: the key of ``counts`` and ``last_seen``.
+    name: str
+    #: Short topic name of the ``malformed_<key>`` counter.
+    key: str
+    subscription: Subscription
+    #: The checked value of one serialized message (raises RejectedMessage).
+    value: Callable[[bytes, float], Any]
+    #: The node attribute showing the newest accepted value.
+    attribute: str
+
+
+def _never_called(_data: bytes) -> None:
+    """The callback of a subscription no executor spins (its messages are drained)."""
 
 
 #: The node class of this module (``robochlam run`` composes it).
