@@ -20,6 +20,7 @@ from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from robochlam_nodes.ros.dds import apply_dds_mode
 
@@ -29,6 +30,8 @@ NodeFactory = Callable[[], Node]
 #: EventsExecutor) or ``single`` (the SingleThreadedExecutor).
 EXECUTOR_ENV = "ROBOCHLAM_EXECUTOR"
 EXECUTORS = ("events", "single")
+#: Longest time [s] between two checks of the stop event and ``on_spin`` while spinning.
+SPIN_SLICE_S = 0.2
 
 
 def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
@@ -109,9 +112,13 @@ def spin_nodes(
     if dds is not None:
         apply_dds_mode(dds)
     stop = threading.Event() if stop is None else stop
+    # Completed by a signal: the executor then returns after the callback it is in.
+    stopped = Future()
 
     def _on_signal(signum: int, _frame: object) -> None:
         stop.set()
+        if not stopped.done():
+            stopped.set_result(signum)
 
     previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     if stop.is_set():
@@ -127,8 +134,10 @@ def spin_nodes(
         executor = executor_for(nodes)
         for node in nodes:
             executor.add_node(node)
+        # Slices of spinning, not one spin_once per callback: each return to this loop costs
+        # the EventsExecutor about as much as a callback (bench/results/graph.md).
         while rclpy.ok() and not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_until_future_complete(stopped, timeout_sec=SPIN_SLICE_S)
             if on_spin is not None and not on_spin():
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
