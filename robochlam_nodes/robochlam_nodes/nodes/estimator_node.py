@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
@@ -39,15 +41,23 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, header_frame_id
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
+    SWIMMER_BODY,
     msg_to_shape,
     seconds_to_stamp,
     stamp_to_seconds,
-    wrench_to_thrust,
+)
+from robochlam_nodes.ros.guard import (
+    MAX_FORCE_N,
+    checked_force,
+    checked_stamp_fields,
+    clock_seconds,
 )
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
-from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.queued import QueuedInputs
 from robochlam_nodes.ros.worker import LatestWorker
 
 METHOD_CHOICES = ("auto", *METHODS)
@@ -73,6 +83,11 @@ class EstimatorParams(TailParams):
     method: str = field(default="auto", metadata=param("model method of the fit"))
     tolerance: float = field(default=1e-3, metadata=param("model tolerance of auto [1]",
                                                           1e-6, 0.5))
+    take_rate_hz: float = field(
+        default=20.0,
+        metadata=param("how often the queued inputs are taken [Hz]", 1.0, 1000.0,
+                       read_only=True),
+    )
 
     def __post_init__(self) -> None:
         if self.method not in METHOD_CHOICES:
@@ -101,9 +116,17 @@ class EstimatorNode(Node):
         self.diagnostics = diag.Diagnostics(self, hardware_id="estimator")
         self.diagnostics.set("estimate", diag.OK, "waiting for data")
         self._pub = self.create_publisher(ModelEstimateMsg, topics.ESTIMATE.name, STATE)
-        self.create_subscription(ActuationMsg, "actuator/actuation", self._on_actuation, STATE)
-        self.create_subscription(WrenchStamped, "thrust/measured", self._on_thrust, SENSOR)
-        self.create_subscription(TailShapeMsg, "tail/shape/measured", self._on_shape, STATE)
+        # Taken from their queues (in arrival order) by a timer: a wake per 1 kHz sample would
+        # cost the node more than the fit.
+        self._inputs = QueuedInputs(self)
+        self._inputs.subscribe(ActuationMsg, "actuator/actuation",
+                               self._decoded("actuation", ActuationMsg, self._on_actuation),
+                               STATE, raw=True)
+        self._inputs.subscribe(WrenchStamped, "thrust/measured", self._on_thrust_raw,
+                               SENSOR_DEEP, raw=True)
+        self._inputs.subscribe(TailShapeMsg, "tail/shape/measured",
+                               self._decoded("tail_shape_measured", TailShapeMsg, self._on_shape),
+                               STATE, raw=True)
         self.received: Counter[str] = Counter()
         self.published = 0
         self.last_message: ModelEstimateMsg | None = None
@@ -111,6 +134,7 @@ class EstimatorNode(Node):
         self._pending: Future | None = None
         self._stopping = False
         self._timer = self.create_timer(self.params.value.refit_period_s, self._on_timer)
+        self.create_timer(1.0 / self.params.value.take_rate_hz, self._inputs.take)
 
     def _on_params(self, params: EstimatorParams) -> None:
         self.core.nominal = params.nominal()
@@ -120,6 +144,42 @@ class EstimatorNode(Node):
     def _malformed(self, topic: str, error: Exception) -> None:
         self.diagnostics.count(f"malformed_{topic}")
         self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
+
+    def _decoded(
+        self, topic: str, msg_type: type, handler: Callable[[Any], None]
+    ) -> Callable[[bytes], None]:
+        """``handler`` of the deserialized message; bytes that are no message are malformed."""
+
+        def handle(raw: bytes) -> None:
+            try:
+                msg = deserialize_message(raw, msg_type)
+            except Exception as error:  # the bytes came from the network
+                self.received[topic] += 1
+                self._malformed(topic, ValueError(f"undecodable message: {error}"))
+                return
+            handler(msg)
+
+        return handle
+
+    def _on_thrust_raw(self, raw: bytes) -> None:
+        self.received["thrust_measured"] += 1
+        fields = WRENCH_STAMPED_READER.unpack(raw)
+        if fields is None:
+            self._malformed("thrust_measured", ValueError(f"undecodable ({len(raw)} bytes)"))
+            return
+        sec, nanosec, wrench = fields
+        frame = header_frame_id(raw)
+        if frame not in (SWIMMER_BODY, ""):
+            self._malformed("thrust_measured", ValueError(
+                f"thrust must be in frame {SWIMMER_BODY!r}, got {frame!r}"))
+            return
+        try:
+            t = checked_stamp_fields(sec, nanosec, clock_seconds(self))
+            force = checked_force(wrench[0], MAX_FORCE_N, "thrust")
+        except ValueError as error:
+            self._malformed("thrust_measured", error)
+            return
+        self.core.on_thrust(t, force)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
         self.received["actuation"] += 1
@@ -131,15 +191,6 @@ class EstimatorNode(Node):
                                msg.angular_frequency, msg.amplitude,
                                msg.state == ActuationMsg.STATE_RUNNING)
 
-    def _on_thrust(self, msg: WrenchStamped) -> None:
-        self.received["thrust_measured"] += 1
-        try:
-            t, force = wrench_to_thrust(msg)
-        except ValueError as error:
-            self._malformed("thrust_measured", error)
-            return
-        self.core.on_thrust(t, force)
-
     def _on_shape(self, msg: TailShapeMsg) -> None:
         self.received["tail_shape_measured"] += 1
         try:
@@ -150,6 +201,7 @@ class EstimatorNode(Node):
         self.core.on_shape(shape)
 
     def _on_timer(self) -> None:
+        self._inputs.take()
         pending = self._pending
         if pending is not None:
             if not pending.done():
@@ -210,6 +262,7 @@ class EstimatorNode(Node):
         """Abandon a running fit, stop the worker thread and destroy the node."""
         self._stopping = True
         self._worker.shutdown(timeout_s=2.0)
+        self._inputs.destroy()
         super().destroy_node()
 
 

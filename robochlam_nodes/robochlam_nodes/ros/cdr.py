@@ -90,6 +90,19 @@ class StampedUnpacker:
         return sec, nanosec, self._body.unpack_from(raw, offset)
 
 
+def header_frame_id(raw: bytes) -> str | None:
+    """The header's frame_id of a serialized stamped message (little-endian CDR), or None."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+        return None
+    n = int.from_bytes(raw[12:16], "little")
+    if n == 0 or 16 + n > len(raw):
+        return None
+    try:
+        return raw[16 : 16 + n - 1].decode()
+    except UnicodeDecodeError:
+        return None
+
+
 #: geometry_msgs/WrenchStamped: force x, y, z, torque x, y, z [N, N m].
 WRENCH_STAMPED = "6d"
 #: robochlam_msgs/StrainGauge: voltage, zero_voltage, drift, force, uncertainty, provisional,

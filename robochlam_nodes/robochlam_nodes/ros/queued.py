@@ -1,0 +1,87 @@
+"""A node's inputs taken from their queues in arrival order, instead of one wake per message.
+
+Every message an executor dispatches costs a wake of the node's thread, far more than the work
+of most callbacks on a 1 kHz stream (bench/results/executors.md). ``QueuedInputs`` subscribes
+from a second node of the same context that no executor spins, so the messages wait in their
+DDS queues; ``take`` (from the owner's timer, or before the owner looks at its state) takes all
+of them and hands each to its handler in the order the messages were received (the DDS
+reception time of each), the order one callback per message would have seen them in.
+
+A handler's exception is the caller's to catch: pass handlers wrapped by
+``robochlam_nodes.ros.guard.guarded``.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
+
+#: Messages taken per input and call at most (a 2 kHz stream holds 1000 between 20 Hz takes).
+TAKE_LIMIT = 5000
+
+
+def _never_called(_msg: Any) -> None:
+    """The callback of a subscription that no executor spins."""
+
+
+class QueuedInputs:
+    """Subscriptions whose messages wait in their queues until ``take``.
+
+    Args:
+        owner: The node the inputs belong to (its context and namespace).
+        suffix: Name of the hidden node: ``<owner name>_<suffix>``.
+    """
+
+    def __init__(self, owner: Node, suffix: str = "inputs") -> None:
+        self.node = Node(
+            f"{owner.get_name()}_{suffix}",
+            namespace=owner.get_namespace(),
+            context=owner.context,
+            start_parameter_services=False,
+        )
+        self._inputs: list[tuple[Subscription, Callable[[Any], None]]] = []
+
+    def subscribe(
+        self,
+        msg_type: type,
+        topic: str,
+        handler: Callable[[Any], None],
+        qos: QoSProfile,
+        *,
+        raw: bool = False,
+    ) -> Subscription:
+        """Queue ``topic``; ``take`` passes each message (bytes when ``raw``) to ``handler``.
+
+        The queue must hold what arrives between two takes (``qos.depth``).
+        """
+        sub = self.node.create_subscription(msg_type, topic, _never_called, qos, raw=raw)
+        self._inputs.append((sub, handler))
+        return sub
+
+    def take(self) -> int:
+        """Hand every queued message to its handler, in reception order; the number taken."""
+        queues: list[list[tuple[int, int, Any]]] = []
+        for index, (sub, _) in enumerate(self._inputs):
+            queue = []
+            with sub.handle:
+                for _ in range(TAKE_LIMIT):
+                    item = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if item is None:
+                        break
+                    queue.append((int(item[1]["received_timestamp"]), index, item[0]))
+            queues.append(queue)
+        # Each queue keeps its own order; the queues interleave by reception time.
+        n = 0
+        for _, index, msg in heapq.merge(*queues, key=lambda item: (item[0], item[1])):
+            self._inputs[index][1](msg)
+            n += 1
+        return n
+
+    def destroy(self) -> None:
+        """Destroy the hidden node and its subscriptions."""
+        self.node.destroy_node()
