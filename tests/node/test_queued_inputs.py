@@ -11,18 +11,19 @@ from std_msgs.msg import Int32
 from robochlam_nodes.nodes.estimator_node import EstimatorNode
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
-from robochlam_nodes.ros.queued import QueuedInputs
+from robochlam_nodes.ros.queued import QueuedInputs, decoded
 
 
 def test_messages_wait_until_taken_and_reach_handlers_in_arrival_order(ros):
     owner = ros.node("owner")
     inputs = QueuedInputs(owner)
     seen: list[tuple[str, int]] = []
-    inputs.subscribe(Int32, "/queued/a", lambda m: seen.append(("a", m.data)), STATE)
+    inputs.subscribe(Int32, "/queued/a", decoded(Int32, lambda m: seen.append(("a", m.data))),
+                     STATE)
     def on_b(raw: bytes) -> None:  # raw: the serialized Int32
         seen.append(("b", struct.unpack_from("<i", raw, 4)[0]))
 
-    inputs.subscribe(Int32, "/queued/b", on_b, STATE, raw=True)
+    inputs.subscribe(Int32, "/queued/b", on_b, STATE)
     try:
         sender = ros.node("sender")
         pub_a = sender.create_publisher(Int32, "/queued/a", STATE)

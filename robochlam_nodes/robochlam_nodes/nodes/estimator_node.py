@@ -24,7 +24,6 @@ from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
@@ -57,7 +56,7 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
-from robochlam_nodes.ros.queued import QueuedInputs
+from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
 METHOD_CHOICES = ("auto", *METHODS)
@@ -121,12 +120,12 @@ class EstimatorNode(Node):
         self._inputs = QueuedInputs(self)
         self._inputs.subscribe(ActuationMsg, "actuator/actuation",
                                self._decoded("actuation", ActuationMsg, self._on_actuation),
-                               STATE, raw=True)
+                               STATE)
         self._inputs.subscribe(WrenchStamped, "thrust/measured", self._on_thrust_raw,
-                               SENSOR_DEEP, raw=True)
+                               SENSOR_DEEP)
         self._inputs.subscribe(TailShapeMsg, "tail/shape/measured",
                                self._decoded("tail_shape_measured", TailShapeMsg, self._on_shape),
-                               STATE, raw=True)
+                               STATE)
         self.received: Counter[str] = Counter()
         self.published = 0
         self.last_message: ModelEstimateMsg | None = None
@@ -145,21 +144,19 @@ class EstimatorNode(Node):
         self.diagnostics.count(f"malformed_{topic}")
         self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
 
-    def _decoded(
-        self, topic: str, msg_type: type, handler: Callable[[Any], None]
-    ) -> Callable[[bytes], None]:
+    def _decoded(self, topic: str, msg_type: type, handler: Callable[[Any], None]
+                 ) -> Callable[[bytes], None]:
         """``handler`` of the deserialized message; bytes that are no message are malformed."""
+        handle = decoded(msg_type, handler)
 
-        def handle(raw: bytes) -> None:
+        def checked(raw: bytes) -> None:
             try:
-                msg = deserialize_message(raw, msg_type)
-            except Exception as error:  # the bytes came from the network
+                handle(raw)
+            except UndecodableMessage as error:
                 self.received[topic] += 1
-                self._malformed(topic, ValueError(f"undecodable message: {error}"))
-                return
-            handler(msg)
+                self._malformed(topic, error)
 
-        return handle
+        return checked
 
     def _on_thrust_raw(self, raw: bytes) -> None:
         self.received["thrust_measured"] += 1

@@ -7,7 +7,9 @@ DDS queues; ``take`` (from the owner's timer, or before the owner looks at its s
 of them and hands each to its handler in the order the messages were received (the DDS
 reception time of each), the order one callback per message would have seen them in.
 
-A handler's exception is the caller's to catch: pass handlers wrapped by
+The subscriptions are raw: a handler gets the serialized bytes (taking bytes never fails on a
+malformed message; :func:`decoded` deserializes for a handler that wants the message). A
+handler's exception is the caller's to catch: pass handlers wrapped by
 ``robochlam_nodes.ros.guard.guarded``.
 """
 
@@ -19,6 +21,7 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 
 #: Messages taken per input and call at most (a 2 kHz stream holds 1000 between 20 Hz takes).
@@ -27,6 +30,29 @@ TAKE_LIMIT = 5000
 
 def _never_called(_msg: Any) -> None:
     """The callback of a subscription that no executor spins."""
+
+
+class UndecodableMessage(ValueError):
+    """Serialized bytes that are not a message of the expected type."""
+
+
+def decoded(msg_type: type, handler: Callable[[Any], None]) -> Callable[[bytes], None]:
+    """A handler of serialized bytes that deserializes them for ``handler``.
+
+    Bytes that are no ``msg_type`` raise UndecodableMessage (``guarded`` counts it as
+    malformed).
+    """
+
+    def handle(raw: bytes) -> None:
+        try:
+            msg = deserialize_message(raw, msg_type)
+        except Exception as error:  # the bytes came from the network
+            raise UndecodableMessage(
+                f"undecodable {msg_type.__name__} ({len(raw)} bytes): {error}"
+            ) from None
+        handler(msg)
+
+    return handle
 
 
 class QueuedInputs:
@@ -44,22 +70,16 @@ class QueuedInputs:
             context=owner.context,
             start_parameter_services=False,
         )
-        self._inputs: list[tuple[Subscription, Callable[[Any], None]]] = []
+        self._inputs: list[tuple[Subscription, Callable[[bytes], None]]] = []
 
     def subscribe(
-        self,
-        msg_type: type,
-        topic: str,
-        handler: Callable[[Any], None],
-        qos: QoSProfile,
-        *,
-        raw: bool = False,
+        self, msg_type: type, topic: str, handler: Callable[[bytes], None], qos: QoSProfile
     ) -> Subscription:
-        """Queue ``topic``; ``take`` passes each message (bytes when ``raw``) to ``handler``.
+        """Queue ``topic``; ``take`` passes each serialized message to ``handler``.
 
         The queue must hold what arrives between two takes (``qos.depth``).
         """
-        sub = self.node.create_subscription(msg_type, topic, _never_called, qos, raw=raw)
+        sub = self.node.create_subscription(msg_type, topic, _never_called, qos, raw=True)
         self._inputs.append((sub, handler))
         return sub
 
@@ -70,7 +90,7 @@ class QueuedInputs:
             queue = []
             with sub.handle:
                 for _ in range(TAKE_LIMIT):
-                    item = sub.handle.take_message(sub.msg_type, sub.raw)
+                    item = sub.handle.take_message(sub.msg_type, True)
                     if item is None:
                         break
                     queue.append((int(item[1]["received_timestamp"]), index, item[0]))
