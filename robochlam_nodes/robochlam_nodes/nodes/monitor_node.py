@@ -11,13 +11,14 @@ line is printed at once instead of at the next period. A stalled value is shown 
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
 
-The two 1 kHz streams (thrust/measured, strain_gauge/reading) do not wake the node per message:
-they are raw (serialized) subscriptions of a second node, ``monitor_streams``, that no executor
-spins. A ``drain_rate_hz`` timer, and every status line and watch check just before it looks,
-takes what they queued and reads each message in place (:mod:`robochlam_nodes.ros.cdr`): every
-one is checked as a guarded callback would check it (stamp, force, bytes that are no such
-message), counted when accepted, and the newest accepted value shown. joint_states,
-thrust/predicted (100 Hz) and /diagnostics keep one guarded callback per message.
+The streams (actuator/joint_states and thrust/predicted at 100 Hz, thrust/measured and
+strain_gauge/reading at 1 kHz) do not wake the node per message: they wait in their queues
+(:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node ``monitor_streams`` that no executor
+spins) until a ``drain_rate_hz`` timer, or a status line or a watch check just before it looks,
+takes them in arrival order. The 1 kHz messages are read in place
+(:mod:`robochlam_nodes.ros.cdr`); every message is checked as a guarded callback would check it
+(stamp, force, bytes that are no such message), counted when accepted, and the newest accepted
+value shown. /diagnostics keeps one guarded callback per message.
 """
 
 from __future__ import annotations
@@ -28,13 +29,12 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, TextIO
+from typing import TextIO
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import StrainGauge
@@ -51,18 +51,15 @@ from robochlam_nodes.ros.guard import (
     checked_stamp,
     checked_stamp_fields,
     clock_seconds,
-    count_rejected,
     guarded,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.queued import QueuedInputs, decoded
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
 WATCHED = ("actuator/joint_states", "thrust/measured", "thrust/predicted", "strain_gauge/reading")
-#: Most messages taken from one stream per drain (a flood cannot hold the node in one drain);
-#: the queue itself (SENSOR_DEEP, 1000) holds 0.5 s of a 2 kHz stream, ten default drains.
-_DRAIN_LIMIT = 2 * SENSOR_DEEP.depth
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +69,7 @@ class MonitorParams:
     period_s: float = field(default=1.0, metadata=param("time between two lines [s]", 0.05, 60.0))
     drain_rate_hz: float = field(
         default=20.0,
-        metadata=param("rate of taking the 1 kHz streams' queued messages [Hz]", 2.0, 1000.0,
+        metadata=param("rate of taking the streams' queued messages [Hz]", 2.0, 1000.0,
                        read_only=True),
     )
     stall_s: float = field(
@@ -123,22 +120,24 @@ class MonitorNode(Node):
         self.problems: dict[str, tuple[int, str]] = {}
         d = self.diagnostics
 
-        def sub(msg_type: type, topic: str, callback: Callable, qos: QoSProfile | int) -> None:
-            key = topic.replace("/", "_")
-            self.create_subscription(msg_type, topic, guarded(d, key, callback), qos)
-
-        sub(JointState, topics.JOINT_STATES.name, self._on_joint_states, STATE)
-        sub(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
-        sub(DiagnosticArray, topics.DIAGNOSTICS.name, self._on_diagnostics, 10)
-        #: The unspun node holding the raw stream subscriptions (taken from by :meth:`drain`).
-        self._streams_node = Node("monitor_streams", namespace=NAMESPACE, context=self.context,
-                                  start_parameter_services=False)
-        self._raw_streams = (
-            self._raw_stream(WrenchStamped, topics.THRUST_MEASURED.name, self._thrust_value,
-                             "thrust_measured"),
-            self._raw_stream(StrainGauge, topics.GAUGE_READING.name, self._provisional_value,
-                             "provisional"),
+        self.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS.name,
+            guarded(d, "diagnostics", self._on_diagnostics), 10,
         )
+        #: The streams wait in their queues (a node no executor spins, ``monitor_streams``)
+        #: until :meth:`drain` takes them: no wake per message.
+        self._inputs = QueuedInputs(self, "streams")
+
+        def queued(msg_type: type, topic: str, handler: Callable[[bytes], None],
+                   qos: QoSProfile) -> None:
+            self._inputs.subscribe(msg_type, topic, guarded(d, topic.replace("/", "_"), handler),
+                                   qos)
+
+        queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
+               STATE)
+        queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
+        queued(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, SENSOR_DEEP)
+        queued(StrainGauge, topics.GAUGE_READING.name, self._on_gauge_reading, SENSOR_DEEP)
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
@@ -148,67 +147,44 @@ class MonitorNode(Node):
 
     def destroy_node(self) -> None:
         """Destroy the stream node with this one."""
-        self._streams_node.destroy_node()
+        self._inputs.destroy()
         super().destroy_node()
 
     def _seen(self, stream: str, n: int = 1) -> None:
         self.counts[stream] += n
         self.last_seen[stream] = self._monotonic()
 
-    # -- the raw 1 kHz streams -----------------------------------------------------------------
-
-    def _raw_stream(
-        self, msg_type: type, topic: str, value: Callable[[bytes, float], Any], attribute: str
-    ) -> _RawStream:
-        # Best effort like the stream, deep enough to hold it between two drains.
-        subscription = self._streams_node.create_subscription(
-            msg_type, topic, _never_called, SENSOR_DEEP, raw=True
-        )
-        return _RawStream(topic, topic.replace("/", "_"), subscription, value, attribute)
+    # -- the streams ---------------------------------------------------------------------------
 
     def drain(self) -> None:
-        """Take every message the raw streams queued: check each, count and show the accepted."""
-        now_s = clock_seconds(self)
-        for stream in self._raw_streams:
-            accepted, newest = self._take(stream, now_s)
-            if accepted:
-                self._seen(stream.name, accepted)
-                setattr(self, stream.attribute, newest)
+        """Take every message the streams queued: check each, count and show the accepted."""
+        self._inputs.take()
 
-    def _take(self, stream: _RawStream, now_s: float) -> tuple[int, Any]:
-        """(accepted messages, newest accepted value) of what ``stream`` queued."""
-        sub = stream.subscription
-        accepted, newest = 0, None
-        with sub.handle:
-            for _ in range(_DRAIN_LIMIT):
-                item = sub.handle.take_message(sub.msg_type, True)
-                if item is None:
-                    break
-                try:
-                    newest = stream.value(item[0], now_s)
-                except Exception as error:  # what guarded() catches: counted, never raised
-                    count_rejected(self.diagnostics, stream.key, error)
-                    continue
-                accepted += 1
-        return accepted, newest
-
-    def _thrust_value(self, raw: bytes, now_s: float) -> float:
-        """The force [N] of a serialized thrust/measured message, if physical."""
+    def _force(self, raw: bytes) -> float:
+        """The force [N] of a serialized WrenchStamped, if physical."""
         fields = WRENCH_STAMPED_READER.unpack(raw)
         if fields is None:
             raise RejectedMessage(f"undecodable WrenchStamped ({len(raw)} bytes)")
         sec, nanosec, wrench = fields
-        checked_stamp_fields(sec, nanosec, now_s)
+        checked_stamp_fields(sec, nanosec, clock_seconds(self))
         return checked_force(wrench[0], self.params.value.max_force_n, "thrust")
 
-    def _provisional_value(self, raw: bytes, now_s: float) -> bool:
-        """The provisional flag of a serialized strain_gauge/reading message, if physical."""
+    def _on_thrust_measured(self, raw: bytes) -> None:
+        self.thrust_measured = self._force(raw)
+        self._seen("thrust/measured")
+
+    def _on_thrust_predicted(self, raw: bytes) -> None:
+        self.thrust_predicted = self._force(raw)
+        self._seen("thrust/predicted")
+
+    def _on_gauge_reading(self, raw: bytes) -> None:
         fields = STRAIN_GAUGE_READER.unpack(raw)
         if fields is None:
             raise RejectedMessage(f"undecodable StrainGauge ({len(raw)} bytes)")
         sec, nanosec, reading = fields
-        checked_stamp_fields(sec, nanosec, now_s)
-        return bool(reading[5])
+        checked_stamp_fields(sec, nanosec, clock_seconds(self))
+        self.provisional = bool(reading[5])
+        self._seen("strain_gauge/reading")
 
     def _on_joint_states(self, msg: JointState) -> None:
         checked_stamp(msg.header.stamp, clock_seconds(self))
@@ -217,12 +193,6 @@ class MonitorNode(Node):
         self._seen("actuator/joint_states")
         if msg.position:
             self.base_angle = msg.position[0]
-
-    def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
-        checked_stamp(msg.header.stamp, clock_seconds(self))
-        force = checked_force(msg.wrench.force.x, self.params.value.max_force_n, "thrust")
-        self._seen("thrust/predicted")
-        self.thrust_predicted = force
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -333,25 +303,6 @@ class MonitorNode(Node):
         print(self.status_line(elapsed), file=self._out, flush=True)
         self.counts.clear()
         self.worst = (0, "")
-
-
-@dataclass(frozen=True, slots=True)
-class _RawStream:
-    """A stream taken from its queue as bytes by the monitor's drain."""
-
-    #: Topic relative to the namespace: the key of ``counts`` and ``last_seen``.
-    name: str
-    #: Short topic name of the ``malformed_<key>`` counter.
-    key: str
-    subscription: Subscription
-    #: The checked value of one serialized message (raises RejectedMessage).
-    value: Callable[[bytes, float], Any]
-    #: The node attribute showing the newest accepted value.
-    attribute: str
-
-
-def _never_called(_data: bytes) -> None:
-    """The callback of a subscription no executor spins (its messages are drained)."""
 
 
 #: The node class of this module (``robochlam run`` composes it).
