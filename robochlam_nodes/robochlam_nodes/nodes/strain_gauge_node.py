@@ -26,15 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from geometry_msgs.msg import WrenchStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSProfile
-from rclpy.task import Future
 from rclpy.timer import Timer
 
 from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
@@ -62,6 +61,7 @@ from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
+from robochlam_nodes.ros.service_thread import BlockingService
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +125,8 @@ class StrainGaugeParams:
         )
 
 
+#: Time [s] a tare waits beyond its window for the samples to arrive.
+TARE_GRACE_S = 10.0
 _READING = strain_gauge_packer()
 _THRUST = thrust_wrench_packer()
 
@@ -180,13 +182,9 @@ class StrainGaugeNode(ManagedNode):
         self._trial_pub = self.create_publisher(
             CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
         )
-        # Its own callback group: the tare awaits samples that the drain timer delivers.
-        self.create_service(
-            Tare,
-            "strain_gauge/tare",
-            self._on_tare,
-            callback_group=MutuallyExclusiveCallbackGroup(),
-        )
+        # The tare waits for the samples the drain timer delivers: its service runs on a thread
+        # of its own, so this node spins on the cheapest executor (no coroutine callbacks).
+        self._tare_server = BlockingService(self, Tare, "strain_gauge/tare", self._on_tare)
         self._offset: float | None = None
         self._tare: tuple[NoLoadAccumulator, bool, Callable[[NoLoadReading | str], None]] | None
         self._tare = None
@@ -298,15 +296,29 @@ class StrainGaugeNode(ManagedNode):
             return
         done(reading)
 
-    async def _on_tare(self, request: Tare.Request, response: Tare.Response) -> Tare.Response:
+    def _on_tare(self, request: Tare.Request, response: Tare.Response) -> Tare.Response:
+        """Collect the no-load window from the drained samples (on the service's thread)."""
         if self._tare is not None:
             response.success, response.message = False, "a tare is already in progress"
             return response
         duration = request.duration if request.duration > 0 else self.params.value.tare_duration_s
         now = self.get_clock().now().nanoseconds * 1e-9
-        future: Future = Future(executor=self.executor)
-        self._tare = (NoLoadAccumulator(now, duration), request.end_of_trial, future.set_result)
-        result = await future
+        finished = threading.Event()
+        outcome: list[NoLoadReading | str] = []
+
+        def done(result: NoLoadReading | str) -> None:
+            outcome.append(result)
+            finished.set()
+
+        self._tare = (NoLoadAccumulator(now, duration), request.end_of_trial, done)
+        # Samples come at the device's rate: a window that does not fill in its duration plus
+        # a grace is a stalled gauge, not a slow one.
+        if not self._tare_server.wait(finished, duration + TARE_GRACE_S):
+            self._tare = None
+            response.success = False
+            response.message = f"no-load window of {duration:g} s not filled: no gauge samples"
+            return response
+        result = outcome[0]
         if isinstance(result, str):
             response.success, response.message = False, result
             return response
@@ -342,7 +354,8 @@ class StrainGaugeNode(ManagedNode):
         self.diagnostics.publish()
 
     def destroy_node(self) -> None:
-        """Stop the reader thread (bounded), then destroy the node."""
+        """Stop the tare service's and the reader's threads (bounded), then destroy the node."""
+        self._tare_server.close()
         if self.reader is not None:
             self.reader.stop()
         super().destroy_node()
