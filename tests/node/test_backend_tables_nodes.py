@@ -6,6 +6,7 @@ by their ``backend`` parameter, with no module of the project changed.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
@@ -48,12 +49,24 @@ class DaqGauge:
     def stop(self, timeout_s: float = 2.0) -> None:
         self._state = LinkState.STOPPED
 
+    def set_listener(self, listener: Callable[[], None] | None) -> None:
+        """A polled source: it never notifies (the node drains it on its timer)."""
+
     def drain(self, max_samples: int | None = None) -> list[AdcSample]:
         out, self._pending = self._pending[:7], self._pending[7:]  # a few per call, in order
         return out
 
     def status(self) -> AdcStatus:
         return AdcStatus(self._state, 0, "daq", 0, "", len(self._pending), 0, AdcStats())
+
+
+class NotifyingGauge(DaqGauge):
+    """A source with a thread of its own: it names the listener the node must be told of."""
+
+    listener: Callable[[], None] | None = None
+
+    def set_listener(self, listener: Callable[[], None] | None) -> None:
+        NotifyingGauge.listener = listener
 
 
 class GigECamera:
@@ -109,6 +122,23 @@ def test_the_strain_gauge_node_publishes_the_samples_of_a_gauge_registered_by_a_
     assert isinstance(node.reader, DaqGauge)
     assert [r.voltage for r in readings] == VOLTS
     assert node.samples == len(VOLTS)
+
+
+def test_a_notifying_gauge_has_its_samples_published_in_its_own_call_not_at_a_tick(
+        ros, monkeypatch):
+    monkeypatch.setitem(gauge_source.GAUGES, "notifying", f"{__name__}:NotifyingGauge")
+    node = ros.add(StrainGaugeNode(context=ros.context, parameter_overrides=[
+        Parameter("backend", value="notifying"),
+        Parameter("port", value="daq0/ai1"),
+        Parameter("drain_rate_hz", value=1.0),
+    ]))
+    ros.spin_until(lambda: NotifyingGauge.listener is not None and node.reader is not None,
+                   timeout_s=30, what="the active gauge")
+    ros.spin_until(lambda: node.lifecycle_state == "active", timeout_s=30, what="active")
+    before = node.samples
+    assert NotifyingGauge.listener is not None
+    NotifyingGauge.listener()  # as the source's thread would, with no executor spin between
+    assert node.samples > before
 
 
 def test_the_camera_node_publishes_the_frames_of_a_camera_registered_by_a_test(

@@ -18,8 +18,9 @@ stamps carry the device's sample spacing without the serial latency jitter. Link
 lines and sequence gaps are reported on /diagnostics; the reader reconnects by itself.
 
 A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure loads the calibration,
-activate starts the reader thread (which opens the port and keeps reconnecting) and the
-publishing, deactivate stops the reader, cleanup drops it.
+activate starts the reader thread (which opens the port and keeps reconnecting, and publishes
+each sample as soon as it has read it: no timer between the ADC and thrust/measured),
+deactivate stops the reader, cleanup drops it.
 """
 
 from __future__ import annotations
@@ -89,8 +90,10 @@ class StrainGaugeParams:
         default=1.0, metadata=param("default no-load window [s]", 0.01, 600.0)
     )
     drain_rate_hz: float = field(
-        default=100.0,
-        metadata=param("how often samples are published [Hz]", 1.0, 1000.0, read_only=True),
+        default=20.0,
+        metadata=param("samples are published at least this often [Hz] (a source that "
+                       "notifies its samples has them published at once)", 1.0, 1000.0,
+                       read_only=True),
     )
     activate_at_start: bool = field(
         default=True,
@@ -182,10 +185,12 @@ class StrainGaugeNode(ManagedNode):
         self._trial_pub = self.create_publisher(
             CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
         )
-        # The tare waits for the samples the drain timer delivers: its service runs on a thread
+        # The tare waits for the samples the reader's thread delivers: its service runs on a thread
         # of its own, so this node spins on the cheapest executor (no coroutine callbacks).
         self._tare_server = BlockingService(self, Tare, "strain_gauge/tare", self._on_tare)
         self._offset: float | None = None
+        self._publish_lock = threading.Lock()
+        self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
         self._tare: tuple[NoLoadAccumulator, bool, Callable[[NoLoadReading | str], None]] | None
         self._tare = None
         self.samples = 0
@@ -215,10 +220,13 @@ class StrainGaugeNode(ManagedNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start the reader (it opens the port, and reopens it after an unplug) and publishing."""
         assert self.reader is not None
-        p = self.params.value
+        # Samples are published by the reader's thread as they arrive: no timer tick between
+        # a sample and its message.
+        self.reader.set_listener(self._publish_ready)
         self.reader.start()
+        p = self.params.value
         self._timers = [
-            self.create_timer(1.0 / p.drain_rate_hz, self._on_drain_timer),
+            self.create_timer(1.0 / p.drain_rate_hz, self._publish_ready),
             self.create_timer(1.0, self._on_status_timer),
         ]
         return SUCCESS
@@ -229,6 +237,7 @@ class StrainGaugeNode(ManagedNode):
             self.destroy_timer(timer)
         self._timers = []
         if self.reader is not None:
+            self.reader.set_listener(None)
             self.reader.stop()
             # a stopped reader does not start again: a fresh one for the next activate
             p = self.params.value
@@ -253,25 +262,27 @@ class StrainGaugeNode(ManagedNode):
             self._offset = offset
         return device_t_s + self._offset
 
-    def _on_drain_timer(self) -> None:
-        if self.reader is None:
+    def _publish_ready(self) -> None:
+        """Convert and publish the samples that arrived (on the reader's thread)."""
+        reader = self.reader
+        if reader is None:
             return
-        now = self.get_clock().now().nanoseconds * 1e-9
-        for sample in self.reader.drain():
-            t = self._stamp(sample.t_s, now)
-            if not math.isfinite(sample.voltage_v):
-                self.diagnostics.count("non_finite_samples")
-                continue
-            if self._tare is not None:
-                self._feed_tare(t, sample.voltage_v)
-            reading = self.converter.process(t, sample.voltage_v)
-            # Packed bytes: a third of the CPU of building and serializing the two messages.
-            r = reading
-            self._reading_pub.publish(_READING.pack(
-                t, r.voltage_v, r.zero_voltage_v, r.drift_v, r.force_n, r.uncertainty_n,
-                r.provisional, r.trial))
-            self._thrust_pub.publish(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
-            self.samples += 1
+        with self._publish_lock:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            for sample in reader.drain():
+                t = self._stamp(sample.t_s, now)
+                if not math.isfinite(sample.voltage_v):
+                    self._non_finite += 1  # reported by the status timer (the executor's thread)
+                    continue
+                if self._tare is not None:
+                    self._feed_tare(t, sample.voltage_v)
+                r = self.converter.process(t, sample.voltage_v)
+                # Packed bytes: a third of the CPU of building and serializing the two messages.
+                self._reading_pub.publish(_READING.pack(
+                    t, r.voltage_v, r.zero_voltage_v, r.drift_v, r.force_n, r.uncertainty_n,
+                    r.provisional, r.trial))
+                self._thrust_pub.publish(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
+                self.samples += 1
 
     def _feed_tare(self, t: float, voltage: float) -> None:
         assert self._tare is not None
@@ -334,6 +345,9 @@ class StrainGaugeNode(ManagedNode):
         if self.reader is None:
             return
         status = self.reader.status()
+        if self._non_finite:
+            count, self._non_finite = self._non_finite, 0
+            self.diagnostics.count("non_finite_samples", count)
         level = {0: diag.OK, 1: diag.WARN}.get(status.level, diag.ERROR)
         stats = status.stats
         self.diagnostics.set(

@@ -284,6 +284,7 @@ class AdcStreamReader:
         self._reconnects = 0
         self._last_error = ""
         self._reported = AdcStats()
+        self._listener: Callable[[], None] | None = None
 
     @classmethod
     def from_settings(cls, settings: GaugeSettings) -> AdcStreamReader:
@@ -301,6 +302,10 @@ class AdcStreamReader:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+    def set_listener(self, listener: Callable[[], None] | None) -> None:
+        """Call ``listener()`` on the reader thread each time new samples can be drained."""
+        self._listener = listener
 
     def start(self) -> None:
         """Start the reader thread (once)."""
@@ -430,6 +435,9 @@ class AdcStreamReader:
                 samples = samples[:room]
             self._buffer.extend(samples)
             self._cond.notify_all()
+        listener = self._listener
+        if samples and listener is not None:
+            listener()
 
 
 class PtyAdcDevice:

@@ -10,6 +10,7 @@ and one more entry (``"daq": "robochlam_nodes.rig.gauge_daq:DaqGauge"``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -27,12 +28,17 @@ class GaugeSourceError(RigError):
 class GaugeSource(Protocol):
     """A stream of bridge-voltage samples, read on the source's own thread.
 
-    ``start`` begins reading (a source that loses its device reconnects by itself), ``drain``
+    ``start`` begins reading (a source that loses its device reconnects by itself),
+    ``set_listener`` names a function the source calls on its thread as soon as new samples
+    are ready (so they are published at once, not at the next timer tick), ``drain``
     hands over the samples that arrived since the last call (in order, each
     :class:`~robochlam_nodes.rig.adc_serial.AdcSample`: device time and voltage [V]), ``status``
     is a snapshot for /diagnostics (:class:`~robochlam_nodes.rig.adc_serial.AdcStatus`), and
     ``stop`` ends the thread (bounded); a stopped source does not start again.
     """
+
+    def set_listener(self, listener: Callable[[], None] | None) -> None:
+        """Call ``listener()`` on the source's thread whenever new samples can be drained."""
 
     def start(self) -> None:
         """Start reading (once)."""

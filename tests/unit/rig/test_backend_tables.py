@@ -7,6 +7,8 @@ changes. They are selected through the calls the rig configuration and the nodes
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -55,6 +57,9 @@ class ToyGauge:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         self._state = LinkState.STOPPED
+
+    def set_listener(self, listener: Callable[[], None] | None) -> None:
+        """A polled source: it never notifies (the node drains it on its timer)."""
 
     def drain(self, max_samples: int | None = None) -> list[AdcSample]:
         n = len(self._pending) if max_samples is None else max_samples
