@@ -2,25 +2,25 @@
 
 Each primary sample (e.g. measured thrust) is paired with the secondary sample (e.g. predicted
 thrust) nearest to it in header stamp, if that one is within ``tolerance_s``. A secondary sample
-may serve several primary samples (the streams have different rates). A pair is decided once the
-secondary stream has a sample at or after the primary stamp, or has moved past
-``stamp + tolerance_s``, so later arrivals cannot improve it. Both buffers are bounded; samples
-dropped for overflow or for having no partner are counted.
+may serve several primary samples (the streams have different rates); of secondary samples with
+one stamp, the last is used. A pair is decided once the secondary stream has a sample after the
+primary stamp, so no later arrival (not even one with the same stamp) could change it: the pairs
+depend on the two streams' stamps, not on how the streams interleave on arrival. Both buffers
+are bounded; samples dropped for overflow or for having no partner are counted.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Generic, NamedTuple, TypeVar
 
 P = TypeVar("P")
 S = TypeVar("S")
 
 
-@dataclass(frozen=True, slots=True)
-class Pair(Generic[P, S]):
-    """A matched pair: stamps [s] and payloads."""
+class Pair(NamedTuple, Generic[P, S]):
+    """A matched pair: stamps [s] and payloads (a tuple: one is made per primary sample)."""
 
     t_primary: float
     primary: P
@@ -120,15 +120,23 @@ class ApproximateTimeSynchronizer(Generic[P, S]):
                 self._secondary.popleft()
             if not self._secondary:
                 return pairs
-            newest = self._secondary[-1][0]
-            if newest < t_p:
+            if self._secondary[-1][0] <= t_p:
                 # A later secondary sample might still be nearer (or the first within
-                # tolerance): wait for it; the bounded buffer limits the wait.
+                # tolerance, or one more with this stamp): wait for it; the bounded buffer
+                # limits the wait.
                 return pairs
-            candidates = [c for c in list(self._secondary)[:2] if abs(c[0] - t_p) <= tol]
             self._primary.popleft()
-            if candidates:
-                best = min(candidates, key=lambda c: abs(c[0] - t_p))
+            # The candidates: the last secondary sample at or before t_p (or the first one) and
+            # the one after it; the nearer within the tolerance, the earlier on a tie.
+            best = self._secondary[0]
+            d_best = abs(best[0] - t_p)
+            within = d_best <= tol
+            if len(self._secondary) > 1:
+                after = self._secondary[1]
+                d_after = abs(after[0] - t_p)
+                if d_after <= tol and (not within or d_after < d_best):
+                    best, within = after, True
+            if within:
                 pairs.append(Pair(t_p, value_p, best[0], best[1]))
                 self._matched += 1
             else:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import bisect
+
+import numpy as np
 import pytest
 
 from robochlam_nodes.compare.sync import ApproximateTimeSynchronizer
@@ -15,7 +18,7 @@ def test_each_primary_pairs_with_the_nearest_secondary_within_tolerance():
         pairs += sync.add_secondary(0.125 * k, f"s{k}")
     for k in range(40):  # 0 .. 1.21875 s, arriving after the secondary samples
         pairs += sync.add_primary(k / 32, f"p{k}")
-    assert len(pairs) == 37  # primaries after 1.125 s wait for a later secondary sample
+    assert len(pairs) == 36  # primaries from 1.125 s on wait for a later secondary sample
     for pair in pairs:
         assert abs(pair.t_primary - pair.t_secondary) <= 0.0625
         offset = pair.t_primary / 0.125 - round(pair.t_primary / 0.125)
@@ -66,3 +69,38 @@ def test_invalid_parameters_are_refused():
         ApproximateTimeSynchronizer(-1.0)
     with pytest.raises(ValueError, match="max_buffer"):
         ApproximateTimeSynchronizer(0.1, max_buffer=0)
+
+
+def _nearest(secondary: list[float], t_p: float, tolerance_s: float) -> int | None:
+    """Index of the partner of t_p: of the last secondary at or before it (the last of equal
+    stamps) and the first after it, the nearer within the tolerance, the one before on a tie
+    (None: no partner)."""
+    k = bisect.bisect_right(secondary, t_p)
+    candidates = [i for i in (k - 1, k) if 0 <= i < len(secondary)]
+    best = min(candidates, key=lambda i: abs(secondary[i] - t_p))
+    return best if abs(secondary[best] - t_p) <= tolerance_s else None
+
+
+def test_pairs_depend_on_the_stamps_not_on_how_the_two_streams_interleave(rng):
+    # stamps on a 1 ms grid: ties and equal stamps happen
+    primary = np.round(1.0 + np.cumsum(rng.choice([0.0, 1e-3, 2e-3], 2000)), 3).tolist()
+    secondary = np.round(1.0 + np.cumsum(rng.choice([0.0, 1e-2, 2e-2], 150)), 3).tolist()
+    tolerance_s = 4e-3
+    expected = {}
+    for k, t_p in enumerate(primary):
+        if secondary[-1] > t_p:  # decided: the secondary stream went past it
+            expected[k] = _nearest(secondary, t_p, tolerance_s)
+    for lead_s in (0.0, 0.05, -0.05, 5.0, -5.0):  # either stream ahead, or all of one first
+        sync: ApproximateTimeSynchronizer[int, int] = ApproximateTimeSynchronizer(
+            tolerance_s, max_buffer=4096)
+        pairs, i, j = [], 0, 0
+        while i < len(primary) or j < len(secondary):
+            if j < len(secondary) and (i == len(primary) or secondary[j] <= primary[i] + lead_s):
+                pairs += sync.add_secondary(secondary[j], j)
+                j += 1
+            else:
+                pairs += sync.add_primary(primary[i], i)
+                i += 1
+        assert {p.primary: p.secondary for p in pairs} == {
+            k: s for k, s in expected.items() if s is not None}, f"lead {lead_s} s"
+        assert sync.stats.unmatched == sum(s is None for s in expected.values())
