@@ -8,6 +8,12 @@ tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) 
 ``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
 OK/WARN/ERROR against the thresholds.
 
+The inputs do not wake the node per message: they wait in their queues
+(:class:`robochlam_nodes.ros.queued.QueuedInputs`) until a ``take_rate_hz`` timer, or the
+publication of residuals, takes them in arrival order; thrust messages are read in place
+(:mod:`robochlam_nodes.ros.cdr`). The core's results depend on the stamps only, not on how the
+streams interleave (tests/unit/compare/test_compare_arrival_order.py).
+
 Time going backwards on a stream (a looping bag) resets every window in the core; the node
 counts the resets. Malformed messages (non-finite values, a wrong frame, shapes whose arrays do
 not match) are counted per topic and ignored.
@@ -18,11 +24,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import Residuals as ResidualsMsg
@@ -31,22 +39,26 @@ from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, StatusLevel
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, header_frame_id
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
+    SWIMMER_BODY,
     msg_to_shape,
     residuals_to_msg,
-    wrench_to_thrust,
 )
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
+    RejectedMessage,
     checked_finite,
     checked_force,
     checked_stamp,
+    checked_stamp_fields,
     clock_seconds,
     guarded,
 )
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.queued import QueuedInputs, decoded
 
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
 # Config fields that only change how the status is judged: changing them keeps the windows.
@@ -96,6 +108,11 @@ class ComparatorParams:
     publish_rate_hz: float = field(
         default=10.0, metadata=param("rate of comparator/residuals [Hz]", 0.1, 1000.0)
     )
+    take_rate_hz: float = field(
+        default=20.0,
+        metadata=param("how often the queued inputs are taken [Hz]", 1.0, 1000.0,
+                       read_only=True),
+    )
     max_force_n: float = field(
         default=MAX_FORCE_N,
         metadata=param(
@@ -124,48 +141,34 @@ class ComparatorNode(Node):
         self.diagnostics = diag.Diagnostics(self, hardware_id="comparator")
         self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
         self._residuals_pub = self.create_publisher(ResidualsMsg, "comparator/residuals", STATE)
-        self.create_subscription(
-            WrenchStamped,
-            "thrust/measured",
-            guarded(self.diagnostics, "thrust_measured", self._on_thrust_measured),
-            SENSOR_DEEP,
-        )
-        self.create_subscription(
-            WrenchStamped,
-            "thrust/predicted",
-            guarded(self.diagnostics, "thrust_predicted", self._on_thrust_predicted),
-            STATE,
-        )
-        self.create_subscription(
-            ThrustPredictionMsg,
-            "model/prediction",
-            guarded(self.diagnostics, "model_prediction", self._on_model_prediction),
-            STATE,
-        )
-        self.create_subscription(
-            ActuationMsg,
-            "actuator/actuation",
-            guarded(self.diagnostics, "actuation", self._on_actuation),
-            STATE,
-        )
-        self.create_subscription(
-            TailShapeMsg,
-            "tail/shape/measured",
-            guarded(self.diagnostics, "tail_shape_measured", self._on_tail_shape_measured),
-            STATE,
-        )
-        self.create_subscription(
-            TailShapeMsg,
-            "tail/shape/predicted",
-            guarded(self.diagnostics, "tail_shape_predicted", self._on_tail_shape_predicted),
-            STATE,
-        )
+        # The inputs wait in their queues and are taken in arrival order by a timer and before
+        # every publication: no executor wake per 1 kHz sample.
+        self._inputs = QueuedInputs(self)
+        d = self.diagnostics
+
+        def queued(msg_type: type, topic: str, key: str, handler: Callable[[Any], None],
+                   qos: QoSProfile) -> None:
+            self._inputs.subscribe(msg_type, topic, guarded(d, key, handler), qos)
+
+        queued(WrenchStamped, "thrust/measured", "thrust_measured", self._on_thrust_measured,
+               SENSOR_DEEP)
+        queued(WrenchStamped, "thrust/predicted", "thrust_predicted", self._on_thrust_predicted,
+               STATE)
+        queued(ThrustPredictionMsg, "model/prediction", "model_prediction",
+               decoded(ThrustPredictionMsg, self._on_model_prediction), STATE)
+        queued(ActuationMsg, "actuator/actuation", "actuation",
+               decoded(ActuationMsg, self._on_actuation), STATE)
+        queued(TailShapeMsg, "tail/shape/measured", "tail_shape_measured",
+               decoded(TailShapeMsg, self._on_tail_shape_measured), STATE)
+        queued(TailShapeMsg, "tail/shape/predicted", "tail_shape_predicted",
+               decoded(TailShapeMsg, self._on_tail_shape_predicted), STATE)
         self._last_measured_t: float | None = None
         #: Messages received per input (malformed ones included).
         self.received: Counter[str] = Counter()
         self._prediction: ThrustPredictionMsg | None = None
         self.published = 0
         self._timer = self.create_timer(1.0 / self.params.value.publish_rate_hz, self._on_timer)
+        self.create_timer(1.0 / self.params.value.take_rate_hz, self._inputs.take)
 
     def _on_params(self, params: ComparatorParams) -> None:
         old = self.comparator.config
@@ -182,22 +185,29 @@ class ComparatorNode(Node):
             self.comparator.config = new
         self._timer.timer_period_ns = int(1e9 / params.publish_rate_hz)
 
-    def _thrust(self, msg: WrenchStamped) -> tuple[float, float]:
-        t, force = wrench_to_thrust(msg)
-        checked_stamp(msg.header.stamp, clock_seconds(self))
-        return t, checked_force(force, self.params.value.max_force_n, "thrust")
+    def _thrust(self, raw: bytes) -> tuple[float, float]:
+        """(t [s], force [N]) of a serialized thrust message, if physical and in swimmer_body."""
+        fields = WRENCH_STAMPED_READER.unpack(raw)
+        if fields is None:
+            raise RejectedMessage(f"undecodable WrenchStamped ({len(raw)} bytes)")
+        frame = header_frame_id(raw)
+        if frame not in (SWIMMER_BODY, ""):
+            raise RejectedMessage(f"thrust must be in frame {SWIMMER_BODY!r}, got {frame!r}")
+        sec, nanosec, wrench = fields
+        t = checked_stamp_fields(sec, nanosec, clock_seconds(self))
+        return t, checked_force(wrench[0], self.params.value.max_force_n, "thrust")
 
     # -- inputs ------------------------------------------------------------------------------
 
-    def _on_thrust_measured(self, msg: WrenchStamped) -> None:
+    def _on_thrust_measured(self, raw: bytes) -> None:
         self.received["thrust_measured"] += 1
-        t, force = self._thrust(msg)
+        t, force = self._thrust(raw)
         self.comparator.on_measured(t, force)
         self._last_measured_t = t
 
-    def _on_thrust_predicted(self, msg: WrenchStamped) -> None:
+    def _on_thrust_predicted(self, raw: bytes) -> None:
         self.received["thrust_predicted"] += 1
-        t, force = self._thrust(msg)
+        t, force = self._thrust(raw)
         self.comparator.on_predicted(t, force)
 
     def _on_model_prediction(self, msg: ThrustPredictionMsg) -> None:
@@ -244,6 +254,7 @@ class ComparatorNode(Node):
     # -- output ------------------------------------------------------------------------------
 
     def _on_timer(self) -> None:
+        self._inputs.take()
         level, reason = self.comparator.status()
         stats = self.comparator.stats
         values: dict[str, object] = {
@@ -273,6 +284,11 @@ class ComparatorNode(Node):
             return
         self._residuals_pub.publish(msg)
         self.published += 1
+
+    def destroy_node(self) -> None:
+        """Destroy the node of the queued inputs with this one."""
+        self._inputs.destroy()
+        super().destroy_node()
 
 
 #: The node class of this module (``robochlam run`` composes it).
