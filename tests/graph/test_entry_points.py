@@ -44,8 +44,9 @@ def test_run_passes_remaps_to_every_node(ros, procs):
     ros.spin_until(lambda: len(remapped) >= 50, timeout_s=90, what="remapped thrust")
     probe = ros.node("remap_probe")
     assert probe.get_publishers_info_by_topic("/robochlam/thrust/measured") == []
-    # the comparator follows the remap too: its subscription moved with it
+    # the comparator follows the remap too: its subscription (held by its queued-inputs node)
+    # moved with it
     subscribers = {i.node_name for i in probe.get_subscriptions_info_by_topic(
         "/robochlam/thrust/gauge")}
-    assert "comparator" in subscribers
+    assert "comparator_inputs" in subscribers
     assert run.stop() == 0, run.output()

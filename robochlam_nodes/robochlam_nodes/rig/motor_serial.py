@@ -27,6 +27,7 @@ import contextlib
 import math
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -206,7 +207,9 @@ class MotorController:
                 self._serial.write(frame(command))
                 self.last_command_s = self._clock()
                 line = self._serial.read_until(b"\n")
-            except (serial.SerialException, OSError) as exc:
+            # termios.error: flushing a terminal that has just gone (an unplugged USB adapter,
+            # a closed pty) fails in tcflush, whose error is not an OSError.
+            except (serial.SerialException, OSError, termios.error) as exc:
                 raise MotorLinkError(f"motor controller {self._port_name}: {exc}") from None
         if not line.endswith(b"\n"):
             raise DeviceTimeoutError(

@@ -293,3 +293,21 @@ def test_start_ramps_the_speed_up_with_the_amplitude_ramp():
     speeds = [MotorDrive.speed_for(gen.sample(0.1 * k)) for k in range(12)]
     assert speeds[0] == 0.0 and speeds[-1] == 2.0
     assert all(b >= a for a, b in itertools.pairwise(speeds))
+
+
+def test_a_terminal_gone_during_the_flush_is_a_link_error_not_a_crash():
+    import termios
+
+    class GoneTerminal:
+        is_open = True
+        timeout = 0.5
+
+        def reset_input_buffer(self) -> None:
+            raise termios.error(5, "Input/output error")  # tcflush on an unplugged adapter
+
+        def close(self) -> None:
+            self.is_open = False
+
+    controller = MotorController("/dev/ttyGONE", open_port=lambda *_a, **_k: GoneTerminal())
+    with pytest.raises(MotorLinkError, match="Input/output error"):
+        controller.transact("ID?")
