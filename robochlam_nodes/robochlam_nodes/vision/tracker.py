@@ -55,6 +55,7 @@ REASON_BUDGET = "time budget exceeded"
 POLARITIES = ("auto", "dark", "bright")
 
 _SURROUND = 4  # surround offset of the march ridge kernel [px]; the kernel spans +-(4..5) px
+_TURN_LEFT = np.array([-1.0, 1.0])  # (t_v, t_u) * this = the normal (-t_v, t_u) of a tangent
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,7 +214,29 @@ def estimate_noise_sigma(gray: np.ndarray) -> float:
     """
     rows = gray[:: max(1, gray.shape[0] // 10)].astype(np.int16)
     d2 = rows[:, :-2] - 2 * rows[:, 1:-1] + rows[:, 2:]
-    return float(np.median(np.abs(d2))) * 1.4826 / math.sqrt(6.0)
+    # the median (np.median's value) from the histogram of the values 0..1020: no sort
+    cum = np.cumsum(np.bincount(np.abs(d2).ravel()))
+    n = int(cum[-1])
+    low, high = np.searchsorted(cum, ((n - 1) // 2, n // 2), side="right")
+    return (int(low) + int(high)) / 2.0 * 1.4826 / math.sqrt(6.0)
+
+
+def _median(values: np.ndarray) -> float:
+    """The median of a 1-D array: the value of ``np.median`` (NaN when one is NaN).
+
+    A partition around the middle (and the end, where NaN sorts) without ``np.median``'s
+    overhead, which dominates on the small arrays of a frame.
+    """
+    n = values.size
+    if n == 0:
+        return math.nan
+    half = n // 2
+    part = np.partition(values, (half, n - 1) if n % 2 else (half - 1, half, n - 1))
+    if part.dtype.kind == "f" and math.isnan(part[-1]):
+        return math.nan
+    if n % 2:
+        return float(part[half])
+    return (float(part[half - 1]) + float(part[half])) / 2.0
 
 
 def _bilinear(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -223,29 +246,34 @@ def _bilinear(gray: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     v = np.clip(v, 0.0, h - 1.001)
     u0 = u.astype(np.intp)
     v0 = v.astype(np.intp)
-    fu = u - u0
-    fv = v - v0
-    flat = gray.ravel()
-    i00 = v0 * w + u0
-    a = flat[i00].astype(float)
-    b = flat[i00 + 1].astype(float)
-    c = flat[i00 + w].astype(float)
-    d = flat[i00 + w + 1].astype(float)
-    top = a + (b - a) * fu
-    bottom = c + (d - c) * fu
-    return top + (bottom - top) * fv
+    corners = np.array([0, w, 1, w + 1]).reshape((4,) + (1,) * u0.ndim)
+    # (u0, v0), (u0, v0 + 1), (u0 + 1, v0), (u0 + 1, v0 + 1), in one gather
+    q = gray.ravel()[v0 * w + u0 + corners].astype(float)
+    rows = q[:2] + (q[2:] - q[:2]) * (u - u0)  # along u on rows v0 and v0 + 1
+    return rows[0] + (rows[1] - rows[0]) * (v - v0)
 
 
 def _chebvander(x: np.ndarray, degree: int) -> np.ndarray:
     """Chebyshev polynomials T_0..T_degree at x, shape (x.size, degree + 1)."""
-    out = np.empty((x.size, degree + 1))
-    out[:, 0] = 1.0
+    out = np.empty((degree + 1, x.size))  # the recurrence along contiguous rows
+    rows = list(out)
+    rows[0][:] = 1.0
     if degree >= 1:
-        out[:, 1] = x
+        rows[1][:] = x
     two_x = 2.0 * x
     for n in range(2, degree + 1):
-        out[:, n] = two_x * out[:, n - 1] - out[:, n - 2]
-    return out
+        np.multiply(two_x, rows[n - 1], out=rows[n])
+        rows[n] -= rows[n - 2]
+    return out.T.copy()
+
+
+def _polyline_arc(points: np.ndarray) -> np.ndarray:
+    """Cumulative length along a polyline of (N, 2) points [px], from 0 at the first."""
+    d = points[1:] - points[:-1]
+    arc = np.empty(points.shape[0])
+    arc[0] = 0.0
+    np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=arc[1:])
+    return arc
 
 
 def _wrap(angle: float) -> float:
@@ -265,11 +293,11 @@ class _Prior:
 
     def __init__(self, cal: TailCalibration, previous: TailShape) -> None:
         u, v = tail_base_to_pixels(cal, previous.x_m, previous.y_m)
-        du = np.diff(u)
-        dv = np.diff(v)
+        du = u[1:] - u[:-1]
+        dv = v[1:] - v[:-1]
         keep = np.hypot(du, dv) > 1e-9
         s_m = np.asarray(previous.s_m)
-        s_mid = (s_m[:-1] + 0.5 * np.diff(s_m))[keep] / cal.meters_per_pixel
+        s_mid = (s_m[:-1] + 0.5 * (s_m[1:] - s_m[:-1]))[keep] / cal.meters_per_pixel
         theta = np.unwrap(np.arctan2(-dv[keep], du[keep]))
         n = math.ceil(float(s_mid[-1])) + 2 if s_mid.size else 2
         grid = np.interp(np.arange(n, dtype=float), s_mid, theta) if s_mid.size else np.zeros(n)
@@ -306,6 +334,7 @@ class _BestMarch(NamedTuple):
     march: _March
     sign: int  # +1 dark wire, -1 bright
     n_profiles: int  # profiles of every march tried
+    noise: float  # pixel noise of the frame [grey levels] (`estimate_noise_sigma`)
 
 
 class _Stations(NamedTuple):
@@ -344,6 +373,73 @@ class _Fit(NamedTuple):
     residual_px: float  # robust RMS of the lateral residuals
 
 
+class _Probe:
+    """The ridge response across one march step, in buffers reused from step to step.
+
+    The (3, K) patch is sampled at ``(q + k n) + t e`` [px] (float32 maps, rounded in that
+    order; k across, t along the step of tangent e and normal n), its rows summed and the ridge
+    kernel applied: (left, right, centre) per candidate offset; the response is the darker side
+    minus the centre (dark wire, sign +1) or the centre minus the brighter side (bright wire,
+    sign -1).
+    """
+
+    __slots__ = (
+        "_along", "_cap", "_centre", "_dark", "_k", "_left", "_lrc", "_mx", "_my", "_params",
+        "_patch", "_ridge", "_right", "_scalars", "_score", "_sums", "_t", "resp",
+    )
+
+    def __init__(self, k_grid: np.ndarray, t_grid: np.ndarray, ridge: np.ndarray, sign: int):
+        self._k, self._t, self._ridge, self._dark = k_grid, t_grid, ridge, sign > 0
+        # n_u, n_v, q_u, q_v, e_u, e_v of the step as 0-d float32 views: a ufunc with a 0-d
+        # operand skips the broadcasting machinery, the cost of these small arrays
+        self._params = np.zeros(6, dtype=np.float32)
+        self._scalars = tuple(self._params[i : i + 1].reshape(()) for i in range(6))
+        self._mx = np.empty_like(k_grid)  # (3, K) maps [px]
+        self._my = np.empty_like(k_grid)
+        self._along = np.empty_like(k_grid)
+        self._patch = np.empty(k_grid.shape, dtype=np.uint8)
+        self._sums = np.empty((1, k_grid.shape[1]), dtype=np.float32)  # the patch's row sum
+        self._lrc = np.empty(ridge.shape[0], dtype=np.float32)
+        self._left, self._right, self._centre = self._lrc.reshape(3, -1)  # views
+        self.resp = np.empty(self._left.size, dtype=np.float32)
+        self._cap = np.zeros((), dtype=np.float32)
+        self._score = np.empty_like(self.resp)
+
+    def strongest(
+        self, gray: np.ndarray, step: tuple[float, ...], weight: np.ndarray, cap: float
+    ) -> int:
+        """The candidate offset with the best score of the step (n_u, n_v, q_u, q_v, e_u, e_v).
+
+        The score is the ridge response, counted up to ``cap``, times ``weight``; the responses
+        are left in ``resp`` (valid until the next call).
+        """
+        self._params[:] = step
+        n_u, n_v, q_u, q_v, e_u, e_v = self._scalars
+        k, t, mx, my, along = self._k, self._t, self._mx, self._my, self._along
+        np.multiply(k, n_u, out=mx)
+        np.add(mx, q_u, out=mx)
+        np.multiply(t, e_u, out=along)
+        np.add(mx, along, out=mx)
+        np.multiply(k, n_v, out=my)
+        np.add(my, q_v, out=my)
+        np.multiply(t, e_v, out=along)
+        np.add(my, along, out=my)
+        cv2.remap(gray, mx, my, cv2.INTER_LINEAR, self._patch, cv2.BORDER_REPLICATE)
+        cv2.reduce(self._patch, 0, cv2.REDUCE_SUM, self._sums, cv2.CV_32F)
+        np.matmul(self._ridge, self._sums[0], out=self._lrc)
+        resp = self.resp
+        if self._dark:
+            np.minimum(self._left, self._right, out=resp)
+            np.subtract(resp, self._centre, out=resp)
+        else:
+            np.maximum(self._left, self._right, out=resp)
+            np.subtract(self._centre, resp, out=resp)
+        self._cap[()] = cap  # rounded to float32, as numpy rounds a Python float operand
+        np.minimum(resp, self._cap, out=self._score)
+        np.multiply(self._score, weight, out=self._score)
+        return int(self._score.argmax())
+
+
 class _Rejected(Exception):
     """A pipeline step gives up on the frame; ``track`` turns it into an invalid result."""
 
@@ -365,8 +461,9 @@ class TailTrackerCore:
         half = math.ceil(cfg.search_half_width_px) + _SURROUND + 1
         k = np.arange(-half, half + 1, dtype=np.float32)
         t = np.array([-0.35, 0.0, 0.35], dtype=np.float32) * cfg.step_px
-        self._march_k = np.tile(k, (t.size, 1))
-        self._march_t = np.repeat(t[:, None], k.size, axis=1)
+        k_grid = np.tile(k, (t.size, 1))  # (3, K) offset across the step of each sample [px]
+        t_grid = np.repeat(t[:, None], k.size, axis=1)  # (3, K) offset along the step [px]
+        self._march_k, self._march_t = k_grid, t_grid
         kk = np.arange(-half, half + 1, dtype=float)[_SURROUND + 1 : -(_SURROUND + 1)]
         self._march_offsets = kk
         n_out = kk.size
@@ -379,6 +476,20 @@ class TailTrackerCore:
         # one product gives (left, right, centre) for every candidate; rows of the patch summed
         self._march_ridge = (mats / float(t.size)).reshape(3 * n_out, k.size)
         self._weights: dict[tuple[float, float], np.ndarray] = {}
+        self._dense_bases: dict[tuple[int, int], np.ndarray] = {}
+        # the start scan's two rings around the base, two samples per pixel of arc
+        r = cfg.start_radius_px
+        self._scan_dphi = 0.5 / r
+        n_half = int(math.radians(cfg.max_base_angle_deg) / self._scan_dphi) + 2 * _SURROUND + 2
+        phi = math.radians(cal.rest_direction_deg) + self._scan_dphi * np.arange(
+            -n_half, n_half + 1
+        )
+        radii = np.array([[r], [r + 0.3 * cfg.step_px]])
+        self._scan_u = cal.base_pixel[0] + radii * np.cos(phi)  # (2, M) [px]
+        self._scan_v = cal.base_pixel[1] - radii * np.sin(phi)
+        self._scan_phi = phi[2 * _SURROUND + 1 : -(2 * _SURROUND + 1)]  # ridge centres [rad]
+        self._s_out = np.linspace(0.0, cal.tail_length_px, cfg.n_samples)  # output arc [px]
+        self._s_out.flags.writeable = False
         self._max_turn_tan = math.tan(math.radians(cfg.max_turn_deg))
         hw = cfg.profile_half_width_px
         self._ref_k = np.arange(-hw, hw + 1, dtype=float)
@@ -420,19 +531,9 @@ class TailTrackerCore:
             previous shape's base heading when there is one.
         """
         cfg = self.config
-        cal = self.cal
-        r = cfg.start_radius_px
-        rest = math.radians(cal.rest_direction_deg)
-        half_span = math.radians(cfg.max_base_angle_deg)
-        dphi = 0.5 / r  # two samples per pixel of arc
-        n_half = int(half_span / dphi) + 2 * _SURROUND + 2
-        phi = rest + dphi * np.arange(-n_half, n_half + 1)
-        u0, v0 = cal.base_pixel
-        rings = [
-            _bilinear(gray, u0 + radius * np.cos(phi), v0 - radius * np.sin(phi))
-            for radius in (r, r + 0.3 * cfg.step_px)
-        ]
-        phi_c = phi[2 * _SURROUND + 1 : -(2 * _SURROUND + 1)]
+        dphi = self._scan_dphi
+        rings = _bilinear(gray, self._scan_u, self._scan_v)
+        phi_c = self._scan_phi
         weight = np.ones_like(phi_c)
         if prior_heading is not None:
             dev = np.angle(np.exp(1j * (phi_c - prior_heading)))
@@ -440,15 +541,20 @@ class TailTrackerCore:
         signs = {"auto": (1, -1), "dark": (1,), "bright": (-1,)}[polarity]
         found: list[tuple[float, float, float, int]] = []
         for sign in signs:
-            rr = 0.5 * (self._ridge(rings[0], 2, sign) + self._ridge(rings[1], 2, sign))
+            ridge = self._ridge(rings, 2, sign)
+            rr = 0.5 * (ridge[0] + ridge[1])
             score = rr * weight
             peak = (score[1:-1] >= score[:-2]) & (score[1:-1] > score[2:]) & (rr[1:-1] > 0.0)
-            for i in np.flatnonzero(peak) + 1:
-                den = rr[i - 1] - 2.0 * rr[i] + rr[i + 1]
-                frac = 0.0
-                if den < 0.0:
-                    frac = min(0.5, max(-0.5, 0.5 * (rr[i - 1] - rr[i + 1]) / den))
-                found.append((float(score[i]), float(phi_c[i] + frac * dphi), float(rr[i]), sign))
+            i = np.flatnonzero(peak) + 1
+            r_m, r_0, r_p = rr[i - 1], rr[i], rr[i + 1]
+            den = r_m - 2.0 * r_0 + r_p
+            frac = np.zeros(i.size)
+            bent = den < 0.0
+            frac[bent] = np.clip(0.5 * (r_m[bent] - r_p[bent]) / den[bent], -0.5, 0.5)
+            heading = phi_c[i] + frac * dphi
+            found += zip(
+                score[i].tolist(), heading.tolist(), r_0.tolist(), [sign] * i.size, strict=True
+            )
         found.sort(reverse=True)
         best = [(h, resp, sign) for _, h, resp, sign in found[: cfg.start_candidates]]
         return best
@@ -469,9 +575,16 @@ class TailTrackerCore:
         """March along the ridge from one start candidate."""
         cfg = self.config
         h_img, w_img = gray.shape
+        u_max, v_max = w_img - 1.0, h_img - 1.0
         lpx = self.cal.tail_length_px
         tol = max(cfg.length_tolerance * lpx, cfg.min_length_tolerance_px)
-        s_limit = lpx + tol + cfg.step_px
+        h = cfg.step_px
+        s_limit = lpx + tol + h
+        s_near_tip = lpx - 1.5 * h
+        gap_scale = max(h, 1.0)
+        sigma0, reach0 = cfg.continuity_sigma_px, cfg.search_half_width_px
+        reach_free = min(reach0, h * self._max_turn_tan)
+        min_relative, max_gap = cfg.min_relative_response, cfg.max_gap_px
         u, v = start
         s = cfg.start_radius_px
         points = [(u, v)]
@@ -483,16 +596,20 @@ class TailTrackerCore:
         floor = cfg.noise_factor * 0.46 * noise
         gap = 0.0
         left_frame = False
-        offsets = self._march_offsets
+        offsets = self._march_offsets.tolist()
+        last = len(offsets) - 1
+        probe = _Probe(self._march_k, self._march_t, self._march_ridge, sign)
+        resp = probe.resp
         n_steps = 0
-        max_steps = int((s_limit + cfg.max_gap_px) / (0.5 * cfg.step_px)) + 4
+        max_steps = int((s_limit + max_gap) / (0.5 * h)) + 4
         while s < s_limit and n_steps < max_steps:
             n_steps += 1
             if over_budget():
                 break
-            h = cfg.step_px
+            ahead = 0.0
             if prior is not None:
-                turn = prior.heading(s + 0.5 * h) - prior.heading(s - 0.5 * h)
+                ahead = prior.heading(s + 0.5 * h)
+                turn = ahead - prior.heading(s - 0.5 * h)
             else:
                 turn = 0.5 * _wrap(heading - prev_heading)
             turn = max(-0.6, min(0.6, turn))
@@ -500,55 +617,44 @@ class TailTrackerCore:
             if prior is not None:
                 # temporal continuity: the previous shape, turned with the base, pulls the
                 # prediction (fully while bridging a gap, where there is no measurement)
-                theta_prior = prior.heading(s + 0.5 * h) + base_offset
                 pull = 1.0 if gap > 0.0 else cfg.prior_weight
-                theta = theta + pull * _wrap(theta_prior - theta)
+                theta = theta + pull * _wrap(ahead + base_offset - theta)
             ct, st = math.cos(theta), -math.sin(theta)  # tangent in pixels
             nx, ny = -st, ct  # a normal in pixels
             qu, qv = u + h * ct, v + h * st
-            if not (0.0 <= qu <= w_img - 1.0 and 0.0 <= qv <= h_img - 1.0):
+            if not (0.0 <= qu <= u_max and 0.0 <= qv <= v_max):
                 left_frame = True
                 break
-            mapx = qu + self._march_k * nx + self._march_t * ct
-            mapy = qv + self._march_k * ny + self._march_t * st
-            patch = cv2.remap(
-                gray, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-            )
-            lrc = (self._march_ridge @ patch.sum(axis=0, dtype=np.float32)).reshape(3, -1)
-            if sign > 0:
-                resp = np.minimum(lrc[0], lrc[1]) - lrc[2]
-            else:
-                resp = lrc[2] - np.maximum(lrc[0], lrc[1])
-            sigma = cfg.continuity_sigma_px * (1.0 + gap / max(cfg.step_px, 1.0))
-            reach = cfg.search_half_width_px
-            if gap == 0.0:
-                reach = min(reach, h * self._max_turn_tan)
-            near_tip = s > lpx - 1.5 * h
+            sigma = sigma0 * (1.0 + gap / gap_scale)
+            reach = reach_free if gap == 0.0 else reach0
+            near_tip = s > s_near_tip
             if near_tip:
                 # the free end carries no bending moment, so the tail is nearly straight there:
                 # anything far off the extrapolation near the tip is a distractor
                 sigma = min(sigma, 2.0)
                 reach = min(reach, cfg.tip_reach_px)
-            weight = self._continuity_weight(sigma, reach)
             # strength counts only up to 1.5x the wire's running response: a much stronger
             # ridge off the prediction (a bubble rim, the body's edge) cannot outbid the wire
-            score = np.minimum(resp, 1.5 * running) * weight
-            i = int(np.argmax(score))
-            threshold = max(cfg.min_relative_response * running, floor)
-            if resp[i] >= threshold:
+            weight = self._continuity_weight(sigma, reach)
+            i = probe.strongest(gray, (nx, ny, qu, qv, ct, st), weight, 1.5 * running)
+            threshold = max(min_relative * running, floor)
+            r_i = resp[i]
+            if r_i >= threshold:
                 frac = 0.0
-                if 0 < i < resp.size - 1:
-                    den = resp[i - 1] - 2.0 * resp[i] + resp[i + 1]
+                if 0 < i < last:
+                    r_m, r_p = resp[i - 1], resp[i + 1]
+                    den = r_m - 2.0 * r_i + r_p
                     if den < 0.0:
-                        frac = min(0.5, max(-0.5, 0.5 * (resp[i - 1] - resp[i + 1]) / den))
-                k = float(offsets[i]) + frac
+                        frac = min(0.5, max(-0.5, 0.5 * (r_m - r_p) / den))
+                k = offsets[i] + frac
                 nu, nv = qu + k * nx, qv + k * ny
                 # a much stronger ridge (a bubble rim, the body) must not raise the bar for the wire
-                running = 0.8 * running + 0.2 * min(float(resp[i]), 1.5 * running)
-                step = math.hypot(nu - u, nv - v)
+                running = 0.8 * running + 0.2 * min(float(r_i), 1.5 * running)
+                du, dv = nu - u, nv - v
+                step = math.hypot(du, dv)
                 # the heading follows the measurement only partly: one point on a distractor
                 # (a bubble rim crossing the wire) must not turn the march away from the wire
-                measured = _screen_angle(nu - u, nv - v)
+                measured = _screen_angle(du, dv)
                 follow = 0.2 if near_tip else 0.6
                 prev_heading, heading = heading, theta + follow * _wrap(measured - theta)
                 u, v = nu, nv
@@ -559,7 +665,7 @@ class TailTrackerCore:
                 detected.append(True)
             else:
                 gap += h
-                if gap > cfg.max_gap_px:
+                if gap > max_gap:
                     break
                 prev_heading, heading = heading, theta
                 u, v = qu, qv
@@ -594,23 +700,46 @@ class TailTrackerCore:
         return int(max(2, min(cfg.max_fit_degree, deg, n_points - 2)))
 
     @staticmethod
-    def _cheb_fit(
-        s: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, s_max: float, degree: int
-    ) -> np.ndarray:
+    def _cheb_basis(s: np.ndarray, s_max: float, degree: int) -> np.ndarray:
+        """Chebyshev polynomials of s [px] mapped from [0, s_max] to [-1, 1], (s.size, degree+1)."""
+        return _chebvander(2.0 * s / s_max - 1.0, degree)
+
+    @staticmethod
+    def _cheb_solve(basis: np.ndarray, uv: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Weighted least-squares Chebyshev coefficients of u(s), v(s), shape (degree+1, 2).
+
+        Args:
+            basis: `_cheb_basis` at the points' s.
+            uv: (N, 2) points (u, v) [px].
+            w: (N,) weights.
 
         Normal equations: the Chebyshev basis on [-1, 1] is well conditioned at these degrees.
         """
-        a = _chebvander(2.0 * s / s_max - 1.0, degree) * w[:, None]
-        b = np.stack([u, v], axis=1) * w[:, None]
+        a = basis * w[:, None]
+        b = uv * w[:, None]
         try:
             return np.linalg.solve(a.T @ a, a.T @ b)
         except np.linalg.LinAlgError:
             return np.linalg.lstsq(a, b, rcond=None)[0]
 
-    @staticmethod
-    def _cheb_eval(coef: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
-        return _chebvander(2.0 * s / s_max - 1.0, coef.shape[0] - 1) @ coef
+    @classmethod
+    def _cheb_eval(cls, coef: np.ndarray, s: np.ndarray, s_max: float) -> np.ndarray:
+        return cls._cheb_basis(s, s_max, coef.shape[0] - 1) @ coef
+
+    def _dense_basis(self, n: int, degree: int) -> np.ndarray:
+        """`_cheb_basis` at n equally spaced s from 0 to s_max (any s_max), cached per (n, degree).
+
+        The same as ``_cheb_basis(np.linspace(0, s_max, n), s_max, degree)`` to rounding.
+        """
+        key = (n, degree)
+        basis = self._dense_bases.get(key)
+        if basis is None:
+            if len(self._dense_bases) >= 64:  # a bound on the memory (n * (degree + 1) floats each)
+                self._dense_bases.clear()
+            basis = _chebvander(np.linspace(-1.0, 1.0, n), degree)
+            basis.flags.writeable = False
+            self._dense_bases[key] = basis
+        return basis
 
     # -- the pipeline ----------------------------------------------------------------------
 
@@ -651,7 +780,7 @@ class TailTrackerCore:
             stations = self._stations(best.march, polarity, best.n_profiles)
             n_profiles = best.n_profiles + stations.arc.size
             profiles = self._profiles(gray, stations, best.sign)
-            tip = self._tip(stations, profiles, estimate_noise_sigma(gray), polarity, n_profiles)
+            tip = self._tip(stations, profiles, best.noise, polarity, n_profiles)
             fit = self._fit(stations, profiles, tip)
         except _Rejected as rejected:
             shape = TailShape.invalid(t_s, rejected.reason, "camera", self.cal.tail_length_m)
@@ -709,7 +838,7 @@ class TailTrackerCore:
                 break
         if best is None:
             raise _Rejected(REASON_NO_TAIL, "dark" if sign > 0 else "bright")
-        return _BestMarch(best, sign, n_march)
+        return _BestMarch(best, sign, n_march, noise)
 
     def _stations(self, march: _March, polarity: str, n_profiles: int) -> _Stations:
         """Stations every ``station_spacing_px`` along a smooth curve through the march.
@@ -721,19 +850,18 @@ class TailTrackerCore:
         u0, v0 = self.cal.base_pixel
         r = cfg.start_radius_px
         pts = np.array([(u0, v0), *march.points])
-        seg = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
-        chord = np.concatenate([[0.0], np.cumsum(seg)])
+        chord = _polyline_arc(pts)
         s_end = float(chord[-1])
         w = np.ones(pts.shape[0])
         w[0] = 30.0
         w[1:][~np.asarray(march.detected)] = 0.3
-        deg = self._fit_degree(s_end, pts.shape[0])
-        coef = self._cheb_fit(chord, pts[:, 0], pts[:, 1], w, s_end, min(deg, 8))
+        deg = min(self._fit_degree(s_end, pts.shape[0]), 8)
         dense_s = np.linspace(0.0, s_end, max(64, int(s_end / 2.0)))
-        dense = self._cheb_eval(coef, dense_s, s_end)
-        dense_len = np.concatenate(
-            [[0.0], np.cumsum(np.hypot(np.diff(dense[:, 0]), np.diff(dense[:, 1])))]
-        )
+        # the basis at the march points and along the dense curve, in one
+        basis = self._cheb_basis(np.concatenate([chord, dense_s]), s_end, deg)
+        coef = self._cheb_solve(basis[: chord.size], pts, w)
+        dense = basis[chord.size :] @ coef
+        dense_len = _polyline_arc(dense)
         curve_len = float(dense_len[-1])
         arc_st = np.arange(0.6 * r, curve_len + cfg.step_px + 4.0, cfg.station_spacing_px)
         if arc_st.size < 4 or curve_len <= 0.6 * r:
@@ -745,10 +873,13 @@ class TailTrackerCore:
         tan_end = tan_end / max(float(np.hypot(tan_end[0], tan_end[1])), 1e-9)
         ext = arc_st[~on_curve] - curve_len
         c_st = np.concatenate([c_in, dense[-1][None, :] + ext[:, None] * tan_end[None, :]])
-        tan = np.gradient(c_st, axis=0)
+        tan = np.empty_like(c_st)  # np.gradient along the stations
+        tan[1:-1] = (c_st[2:] - c_st[:-2]) / 2.0
+        tan[0] = c_st[1] - c_st[0]
+        tan[-1] = c_st[-1] - c_st[-2]
         tnorm = np.hypot(tan[:, 0], tan[:, 1])
-        tan = tan / np.where(tnorm > 1e-9, tnorm, 1.0)[:, None]
-        nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+        tan /= np.where(tnorm > 1e-9, tnorm, 1.0)[:, None]
+        nrm = tan[:, ::-1] * _TURN_LEFT
         return _Stations(arc_st, c_st, nrm, s_end)
 
     def _profiles(self, gray: np.ndarray, stations: _Stations, sign: int) -> _Profiles:
@@ -761,43 +892,50 @@ class TailTrackerCore:
         """
         cfg = self.config
         c_st, nrm = stations.centre, stations.normal
-        k = self._ref_k
-        uu = c_st[:, 0:1] + k[None, :] * nrm[:, 0:1]
-        vv = c_st[:, 1:2] + k[None, :] * nrm[:, 1:2]
+        k_row = self._ref_k
+        k = k_row[:, None]  # (K, 1): the samples of a profile down, the stations across
+        uu = c_st[:, 0] + k * nrm[:, 0]
+        vv = c_st[:, 1] + k * nrm[:, 1]
         h_img, w_img = gray.shape
-        inside = (uu[:, 0] >= 0) & (uu[:, 0] <= w_img - 1) & (vv[:, 0] >= 0)
-        inside &= (vv[:, 0] <= h_img - 1) & (uu[:, -1] >= 0) & (uu[:, -1] <= w_img - 1)
-        inside &= (vv[:, -1] >= 0) & (vv[:, -1] <= h_img - 1)
-        prof = _bilinear(gray, uu, vv) * float(-sign)  # larger = more wire-like
-        bl = np.min(prof[:, :3], axis=1)
-        br = np.min(prof[:, -3:], axis=1)
-        kl = float(k[1])
+        inside = (uu[0] >= 0) & (uu[0] <= w_img - 1) & (vv[0] >= 0)
+        inside &= (vv[0] <= h_img - 1) & (uu[-1] >= 0) & (uu[-1] <= w_img - 1)
+        inside &= (vv[-1] >= 0) & (vv[-1] <= h_img - 1)
+        prof = _bilinear(gray, uu, vv)
+        prof *= float(-sign)  # larger = more wire-like
+        bl = np.minimum.reduce(prof[:3], axis=0)
+        br = np.minimum.reduce(prof[-3:], axis=0)
+        kl = float(k_row[1])
         slope = (br - bl) / (2.0 * -kl)
-        base_line = 0.5 * (bl + br)[:, None] + slope[:, None] * k[None, :]
-        d = prof - base_line
-        bg_level = np.abs(0.5 * (bl + br)) + 1.0
-        mid = k.size // 2
-        inner = d[:, mid - 3 : mid + 4]
-        j = np.argmax(inner, axis=1) + (mid - 3)
-        j = np.clip(j, 1, k.size - 2)
-        rows = np.arange(d.shape[0])
-        dm, d0, dp = d[rows, j - 1], d[rows, j], d[rows, j + 1]
+        level = 0.5 * (bl + br)
+        d = prof - (level + slope * k)
+        bg_level = np.abs(level) + 1.0
+        mid = k_row.size // 2
+        j = d[mid - 3 : mid + 4].argmax(axis=0) + (mid - 3)  # in [1, K - 2]: half-width >= 4
+        cols = np.arange(d.shape[1])
+        dm, d0, dp = d[j - 1, cols], d[j, cols], d[j + 1, cols]
         den = dm - 2.0 * d0 + dp
         ok_den = den < -1e-9
         frac = np.zeros_like(d0)
         np.divide(0.5 * (dm - dp), den, out=frac, where=ok_den)
-        c = k[j] + np.clip(frac, -0.5, 0.5)
-        amp = np.zeros_like(c)
+        c = k_row[j] + np.clip(frac, -0.5, 0.5)
+        wgt = np.empty_like(d)
+        dw = np.empty_like(d)
+        mass = np.zeros_like(c)
         for _ in range(2):
-            wgt = np.exp(-0.5 * ((k[None, :] - c[:, None]) / cfg.centroid_sigma_px) ** 2)
-            dw = d * wgt
-            mass = dw.sum(axis=1)
+            np.subtract(k, c, out=wgt)
+            wgt /= cfg.centroid_sigma_px
+            np.square(wgt, out=wgt)
+            wgt *= -0.5
+            np.exp(wgt, out=wgt)
+            np.multiply(d, wgt, out=dw)
+            mass = np.add.reduce(dw, axis=0)
             good = mass > 1e-6
-            moment = (dw * k[None, :]).sum(axis=1)
+            dw *= k
+            moment = np.add.reduce(dw, axis=0)
             c_new = np.zeros_like(c)
             np.divide(moment, mass, out=c_new, where=good)
-            c = np.where(good, np.clip(c_new, k[1], k[-2]), c)
-            amp = mass / wgt.sum(axis=1)
+            c = np.where(good, np.clip(c_new, k_row[1], k_row[-2]), c)
+        amp = mass / np.add.reduce(wgt, axis=0)
         return _Profiles(c, amp / bg_level, bg_level, inside)
 
     def _tip(
@@ -822,8 +960,8 @@ class TailTrackerCore:
         body = inside & (arc_st < min(stations.s_end, lpx))
         if np.count_nonzero(body) < 4:
             raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
-        ref = float(np.median(amp_rel[body]))
-        noise_rel = noise / float(np.median(profiles.background[body]))
+        ref = _median(amp_rel[body])
+        noise_rel = noise / _median(profiles.background[body])
         seen_level = max(0.35 * ref, cfg.noise_factor * 0.3 * noise_rel)
         if ref <= seen_level * 0.999 or ref <= 0.0:
             raise _Rejected(REASON_NO_TAIL, polarity, n=n_profiles)
@@ -861,24 +999,24 @@ class TailTrackerCore:
         cfg = self.config
         u0, v0 = self.cal.base_pixel
         use = tip.use
-        cen = stations.centre + profiles.offset[:, None] * stations.normal
+        nrm = stations.normal[use]
         s_fit = np.concatenate([[0.0], stations.arc[use]])
-        u_fit = np.concatenate([[u0], cen[use, 0]])
-        v_fit = np.concatenate([[v0], cen[use, 1]])
-        n_fit = np.concatenate([[[0.0, 0.0]], stations.normal[use]])
+        uv_fit = np.empty((s_fit.size, 2))  # the base pixel, then the centres
+        uv_fit[0] = (u0, v0)
+        np.add(stations.centre[use], profiles.offset[use, None] * nrm, out=uv_fit[1:])
         wts = np.ones(s_fit.size)
         wts[0] = 50.0
         s_max = float(s_fit[-1])
         deg = self._fit_degree(s_max, s_fit.size)
+        basis = self._cheb_basis(s_fit, s_max, deg)
         resid_rms = 0.0
         for _ in range(2):
-            coef = self._cheb_fit(s_fit, u_fit, v_fit, wts, s_max, deg)
-            fit = self._cheb_eval(coef, s_fit, s_max)
-            lat = (u_fit - fit[:, 0]) * n_fit[:, 0] + (v_fit - fit[:, 1]) * n_fit[:, 1]
-            mad = float(np.median(np.abs(lat[1:])))
-            resid_rms = 1.4826 * mad
+            coef = self._cheb_solve(basis, uv_fit, wts)
+            d = (uv_fit[1:] - basis[1:] @ coef) * nrm
+            lat = np.abs(d[:, 0] + d[:, 1])  # lateral residual of each centre [px]
+            resid_rms = 1.4826 * _median(lat)
             limit = max(4.0 * resid_rms, cfg.outlier_px)
-            wts[1:] = np.where(np.abs(lat[1:]) <= limit, 1.0, 0.0)
+            wts[1:] = np.where(lat <= limit, 1.0, 0.0)
             if np.count_nonzero(wts[1:]) < deg + 2:
                 wts[1:] = 1.0
                 break
@@ -890,15 +1028,10 @@ class TailTrackerCore:
         Returns:
             s [px], u [px], v [px]; beyond the fitted curve's end the curve continues straight.
         """
-        cfg = self.config
-        lpx = self.cal.tail_length_px
-        dense_s = np.linspace(0.0, fit.s_max, max(200, int(fit.s_max)))
-        curve = self._cheb_eval(fit.coef, dense_s, fit.s_max)
-        arc = np.concatenate(
-            [[0.0], np.cumsum(np.hypot(np.diff(curve[:, 0]), np.diff(curve[:, 1])))]
-        )
+        curve = self._dense_basis(max(200, int(fit.s_max)), fit.coef.shape[0] - 1) @ fit.coef
+        arc = _polyline_arc(curve)
         arc_total = float(arc[-1])
-        s_out = np.linspace(0.0, lpx, cfg.n_samples)
+        s_out = self._s_out
         u_out = np.interp(s_out, arc, curve[:, 0])
         v_out = np.interp(s_out, arc, curve[:, 1])
         beyond = s_out > arc_total
@@ -927,10 +1060,10 @@ class TailTrackerCore:
         k_end = max(2, round(cfg.tip_straight_fraction * (cfg.n_samples - 1)))
         hook = 0.0
         if k_end + 1 < cfg.n_samples:
-            d_u = np.diff(u_out[-k_end - 1 :])
-            d_v = np.diff(v_out[-k_end - 1 :])
+            d_u = u_out[-k_end:] - u_out[-k_end - 1 : -1]
+            d_v = v_out[-k_end:] - v_out[-k_end - 1 : -1]
             ang = np.unwrap(np.arctan2(d_v, d_u))
-            hook = float(np.max(ang) - np.min(ang))
+            hook = float(ang.max() - ang.min())
         reason = ""
         if tip.arc < 0.1 * lpx:
             reason = REASON_NO_TAIL

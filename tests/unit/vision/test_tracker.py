@@ -245,3 +245,21 @@ def test_start_scan_retries_when_a_ring_beside_the_base_outshines_the_wire(dy):
     d, tip = lateral_and_tip_errors(scene, t, shape.s_m, shape.x_m, shape.y_m)
     assert tip < 0.5 * MM
     assert np.sqrt(np.mean(d**2)) < 0.3 * MM  # the rim still pulls the first 10 px (~1 mm)
+
+
+def test_noise_estimate_and_median_keep_the_values_of_np_median():
+    # the tracker's own medians (a histogram, a partition) stand in for np.median per frame
+    from robochlam_nodes.vision.tracker import _median, estimate_noise_sigma
+
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        h, w = (int(x) for x in rng.integers(16, 120, 2))
+        spread = (0.0, 1.5, 40.0)[trial % 3]
+        gray = np.clip(128 + rng.normal(0.0, spread, (h, w)), 0, 255).astype(np.uint8)
+        rows = gray[:: max(1, h // 10)].astype(np.int16)
+        d2 = rows[:, :-2] - 2 * rows[:, 1:-1] + rows[:, 2:]
+        expected = float(np.median(np.abs(d2))) * 1.4826 / math.sqrt(6.0)
+        assert estimate_noise_sigma(gray) == expected
+        values = rng.normal(0.0, 1.0, int(rng.integers(1, 40)))
+        assert _median(values) == float(np.median(values))
+    assert math.isnan(_median(np.array([1.0, math.nan, 0.5, 2.0])))
