@@ -440,6 +440,9 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             code = proc.wait(timeout=10)
+    if code != 0:  # the reason, from the run's own output (its ERROR lines)
+        errors = [line for line in log_path.read_text().splitlines() if "ERROR" in line]
+        progress(f"{case.name}: the run exited {code}: {' | '.join(errors[-3:]) or 'no ERROR'}")
     busy = (stat1[0] - stat0[0]) / max(1, stat1[1] - stat0[1])
     cpu = {name: 100.0 * (cpu1[name] - cpu0[name]) / elapsed for name in procs}
     counts = {name: sum(1 for r in meter.logs[name].received if t0_ns <= r <= t1_ns)
