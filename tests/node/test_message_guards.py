@@ -158,3 +158,30 @@ def test_monitor_never_displays_non_finite_or_unphysical_forces(ros):
     text = out.getvalue()
     assert "nan" not in text and "inf" not in text and "e+" not in text
     assert node.thrust_measured is None
+
+
+def test_serialized_thrust_is_read_and_checked_in_place():
+    from rclpy.serialization import serialize_message
+
+    from robochlam_nodes.ros.convert import seconds_to_stamp
+    from robochlam_nodes.ros.guard import RejectedMessage, checked_serialized_thrust
+
+    def raw(force: float, frame: str = "swimmer_body", t: float = 12.5) -> bytes:
+        msg = WrenchStamped()
+        msg.header.stamp = seconds_to_stamp(t)
+        msg.header.frame_id = frame
+        msg.wrench.force.x = force
+        return serialize_message(msg)
+
+    body = ("swimmer_body", "")
+    assert checked_serialized_thrust(raw(2e-3), 13.0, 10.0, body) == (12.5, 2e-3)
+    assert checked_serialized_thrust(raw(2e-3, "camera"), 13.0)[1] == 2e-3  # any frame
+    for bad, reason in ((raw(2e-3, "camera"), "frame"), (raw(math.inf), "not finite"),
+                        (raw(50.0), "bound"), (raw(1e-3)[:20], "undecodable"),
+                        (raw(1e-3, t=1e6), "ahead of the clock")):
+        try:
+            checked_serialized_thrust(bad, 13.0, 10.0, body)
+        except RejectedMessage as error:
+            assert reason in str(error)
+        else:
+            raise AssertionError(f"accepted a message with a bad {reason}")

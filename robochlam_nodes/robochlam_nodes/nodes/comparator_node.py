@@ -39,7 +39,6 @@ from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, StatusLevel
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, header_frame_id
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
@@ -48,11 +47,10 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
-    RejectedMessage,
     checked_finite,
     checked_force,
+    checked_serialized_thrust,
     checked_stamp,
-    checked_stamp_fields,
     clock_seconds,
     guarded,
 )
@@ -187,15 +185,8 @@ class ComparatorNode(Node):
 
     def _thrust(self, raw: bytes) -> tuple[float, float]:
         """(t [s], force [N]) of a serialized thrust message, if physical and in swimmer_body."""
-        fields = WRENCH_STAMPED_READER.unpack(raw)
-        if fields is None:
-            raise RejectedMessage(f"undecodable WrenchStamped ({len(raw)} bytes)")
-        frame = header_frame_id(raw)
-        if frame not in (SWIMMER_BODY, ""):
-            raise RejectedMessage(f"thrust must be in frame {SWIMMER_BODY!r}, got {frame!r}")
-        sec, nanosec, wrench = fields
-        t = checked_stamp_fields(sec, nanosec, clock_seconds(self))
-        return t, checked_force(wrench[0], self.params.value.max_force_n, "thrust")
+        return checked_serialized_thrust(raw, clock_seconds(self), self.params.value.max_force_n,
+                                         (SWIMMER_BODY, ""))
 
     # -- inputs ------------------------------------------------------------------------------
 

@@ -40,7 +40,6 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, header_frame_id
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
@@ -50,8 +49,7 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
-    checked_force,
-    checked_stamp_fields,
+    checked_serialized_thrust,
     clock_seconds,
 )
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
@@ -160,19 +158,9 @@ class EstimatorNode(Node):
 
     def _on_thrust_raw(self, raw: bytes) -> None:
         self.received["thrust_measured"] += 1
-        fields = WRENCH_STAMPED_READER.unpack(raw)
-        if fields is None:
-            self._malformed("thrust_measured", ValueError(f"undecodable ({len(raw)} bytes)"))
-            return
-        sec, nanosec, wrench = fields
-        frame = header_frame_id(raw)
-        if frame not in (SWIMMER_BODY, ""):
-            self._malformed("thrust_measured", ValueError(
-                f"thrust must be in frame {SWIMMER_BODY!r}, got {frame!r}"))
-            return
         try:
-            t = checked_stamp_fields(sec, nanosec, clock_seconds(self))
-            force = checked_force(wrench[0], MAX_FORCE_N, "thrust")
+            t, force = checked_serialized_thrust(raw, clock_seconds(self), MAX_FORCE_N,
+                                                 (SWIMMER_BODY, ""))
         except ValueError as error:
             self._malformed("thrust_measured", error)
             return

@@ -41,15 +41,14 @@ from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER, WRENCH_STAMPED_READER
+from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
-    RejectedMessage,
     checked_finite,
-    checked_force,
+    checked_serialized,
+    checked_serialized_thrust,
     checked_stamp,
-    checked_stamp_fields,
     clock_seconds,
     guarded,
 )
@@ -162,12 +161,8 @@ class MonitorNode(Node):
 
     def _force(self, raw: bytes) -> float:
         """The force [N] of a serialized WrenchStamped, if physical."""
-        fields = WRENCH_STAMPED_READER.unpack(raw)
-        if fields is None:
-            raise RejectedMessage(f"undecodable WrenchStamped ({len(raw)} bytes)")
-        sec, nanosec, wrench = fields
-        checked_stamp_fields(sec, nanosec, clock_seconds(self))
-        return checked_force(wrench[0], self.params.value.max_force_n, "thrust")
+        return checked_serialized_thrust(raw, clock_seconds(self),
+                                         self.params.value.max_force_n)[1]
 
     def _on_thrust_measured(self, raw: bytes) -> None:
         self.thrust_measured = self._force(raw)
@@ -178,11 +173,8 @@ class MonitorNode(Node):
         self._seen("thrust/predicted")
 
     def _on_gauge_reading(self, raw: bytes) -> None:
-        fields = STRAIN_GAUGE_READER.unpack(raw)
-        if fields is None:
-            raise RejectedMessage(f"undecodable StrainGauge ({len(raw)} bytes)")
-        sec, nanosec, reading = fields
-        checked_stamp_fields(sec, nanosec, clock_seconds(self))
+        _, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
+                                        clock_seconds(self))
         self.provisional = bool(reading[5])
         self._seen("strain_gauge/reading")
 

@@ -23,6 +23,7 @@ from builtin_interfaces.msg import Time
 from rclpy.node import Node
 
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, StampedUnpacker, header_frame_id
 
 M = TypeVar("M")
 
@@ -108,6 +109,46 @@ def checked_stamp_fields(
             f"stamp {t:.3f} s is {t - now_s:.3g} s ahead of the clock (limit {max_lead_s:g} s)"
         )
     return t
+
+
+def checked_serialized(
+    raw: bytes, reader: StampedUnpacker, type_name: str, now_s: float
+) -> tuple[float, tuple[Any, ...]]:
+    """(stamp [s], body fields) of a serialized stamped message read in place, if physical.
+
+    Raises:
+        RejectedMessage: For bytes that are no ``type_name`` or a stamp ``checked_stamp_fields``
+            rejects.
+    """
+    fields = reader.unpack(raw)
+    if fields is None:
+        raise RejectedMessage(f"undecodable {type_name} ({len(raw)} bytes)")
+    sec, nanosec, body = fields
+    return checked_stamp_fields(sec, nanosec, now_s), body
+
+
+def checked_serialized_thrust(
+    raw: bytes, now_s: float, bound_n: float = MAX_FORCE_N,
+    frames: tuple[str, ...] | None = None,
+) -> tuple[float, float]:
+    """(stamp [s], force.x [N]) of a serialized thrust WrenchStamped, if physical.
+
+    Args:
+        raw: The serialized message.
+        now_s: The receiving node's clock [s] (see ``checked_stamp_fields``).
+        bound_n: Physical bound of the force [N].
+        frames: Accepted header frames (None: any).
+
+    Raises:
+        RejectedMessage: Undecodable bytes, a stamp that is not physical, a frame not in
+            ``frames``, a force that is not physical (checked in that order).
+    """
+    t, wrench = checked_serialized(raw, WRENCH_STAMPED_READER, "WrenchStamped", now_s)
+    if frames is not None:
+        frame = header_frame_id(raw)
+        if frame not in frames:
+            raise RejectedMessage(f"thrust must be in frame {frames[0]!r}, got {frame!r}")
+    return t, checked_force(wrench[0], bound_n, "thrust")
 
 
 def checked_force(value: float, bound_n: float = MAX_FORCE_N, name: str = "force") -> float:
