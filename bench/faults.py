@@ -111,7 +111,7 @@ def _claim_domain_id() -> tuple[int, Any]:
 
 
 def node_pids(run_pid: int) -> dict[str, int]:
-    """Node name -> pid of the node processes under ``run_pid`` (python -m node_process MOD)."""
+    """Node name -> pid of its process under ``run_pid`` (python -m node_process MOD...)."""
     from ros_harness import descendants
 
     out = {}
@@ -121,9 +121,11 @@ def node_pids(run_pid: int) -> dict[str, int]:
         except OSError:
             continue
         if b"robochlam_nodes.ros.node_process" in argv:
-            module = argv[argv.index(b"robochlam_nodes.ros.node_process") + 1].decode()
+            # One module, or several composed in the process (the analysis group).
+            modules = {a.decode() for a in argv[argv.index(b"robochlam_nodes.ros.node_process")
+                                                + 1:] if a.startswith(b"robochlam_nodes.nodes.")}
             for name, (mod, _) in NODES.items():
-                if mod == module:
+                if mod in modules:
                     # The wheels re-execute Python once: keep the innermost process.
                     out[name] = max(pid, out.get(name, 0))
     return out

@@ -1,6 +1,7 @@
 """Graph benchmark: CPU, memory, message rates and latencies of a running `robochlam run`.
 
-Runs the default graph on the virtual rig, one process per node and then ``--single-process``,
+Runs the graph on the virtual rig as ``robochlam run`` starts it (the device nodes in a process
+each, the analysis nodes composed in one), then ``--process-per-node`` and ``--single-process``,
 each at the default rates (1 kHz gauge, 30 fps camera) and at 2 kHz gauge / 60 fps camera
 (a ``--params`` file for the virtual rig: ``gauge_sample_rate_hz``, ``frame_rate_hz``). Each run
 waits for steady state (the actuation RUNNING and every output flowing, then ``--settle``
@@ -80,14 +81,16 @@ PATHS = {
     "sample -> comparator/residuals": ("residuals", "thrust_measured"),
 }
 NODE_ORDER = ("actuator", "virtual_rig", "strain_gauge", "tracker", "model", "comparator",
-              "estimator", "monitor", "launcher", "all nodes")
+              "estimator", "monitor", "model+comparator+estimator+monitor", "launcher",
+              "all nodes")
 
 
 @dataclass(frozen=True)
 class GraphCase:
     """One graph configuration to measure."""
 
-    graph: str  # "multi-process" or "single-process"
+    #: "multi-process" (the default graph), "process-per-node" or "single-process"
+    graph: str
     gauge_hz: float
     camera_fps: float
 
@@ -103,6 +106,8 @@ class GraphCase:
 CASES = (
     GraphCase("multi-process", 1000.0, 30.0),
     GraphCase("multi-process", 2000.0, 60.0),
+    GraphCase("process-per-node", 1000.0, 30.0),
+    GraphCase("process-per-node", 2000.0, 60.0),
     GraphCase("single-process", 1000.0, 30.0),
     GraphCase("single-process", 2000.0, 60.0),
 )
@@ -141,11 +146,16 @@ def parse_proc_stat_cpu(text: str) -> tuple[int, int]:
 
 
 def node_of_cmdline(argv: Sequence[str]) -> str | None:
-    """The node name of a ``python -m robochlam_nodes.ros.node_process <module>`` command."""
+    """The node name of a ``python -m robochlam_nodes.ros.node_process <module>...`` command
+    (the names joined by '+' for several modules composed in the process)."""
     for i, arg in enumerate(argv[:-1]):
         if arg == NODE_PROCESS:
-            module = argv[i + 1].rsplit(".", 1)[-1]
-            return module.removesuffix("_node")
+            names = []
+            for module in argv[i + 1:]:
+                if not module or module.startswith("-"):
+                    break
+                names.append(module.rsplit(".", 1)[-1].removesuffix("_node"))
+            return "+".join(names) or None
     return None
 
 
@@ -387,8 +397,8 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
              meter: Meter, repo: Path = ROOT) -> dict:
     """Start the graph, wait for steady state, measure over the window, stop it."""
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
-    if case.graph == "single-process":
-        cmd.append("--single-process")
+    if case.graph in ("single-process", "process-per-node"):
+        cmd.append(f"--{case.graph}")
     extra = params_file(case, work)
     if extra is not None:
         cmd += ["--params", str(extra)]

@@ -1,4 +1,7 @@
-"""Bring the robochlam graph up: by default one process per node, on the virtual rig.
+"""Bring the robochlam graph up: by default on the virtual rig, a process per device node.
+
+The analysis nodes are composed in one process (``PROCESS_GROUPS``; ``--process-per-node``
+gives each its own, ``--single-process`` puts every node in one).
 
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
 
@@ -55,6 +58,11 @@ ROLES = {
     "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tail_tracker"),
     "analysis": ("model", "comparator", "estimator", "monitor"),
 }
+#: Nodes composed in one process by default (``--process-per-node`` gives each its own). The
+#: analysis nodes read the same 1 kHz stream: in one process, DDS delivers each sample to the
+#: process once, and they share one interpreter (bench/results/graph.md). The device nodes stay
+#: apart, so that a fault in one never stops the motor or the gauge.
+PROCESS_GROUPS = {"analysis": ("model", "comparator", "estimator", "monitor")}
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
 SAME_HOST = (("virtual_rig", "strain_gauge"),)
 
@@ -65,11 +73,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", type=Path, help="also record the graph to this bag folder")
     add_split_arguments(parser, " (with --record)")
-    parser.add_argument(
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument(
         "--single-process",
         action="store_true",
-        help="compose every node in one process and one executor (default: one process per "
-        "node, which spreads the 1 kHz streams over the cores)",
+        help="compose every node in one process and one executor (default: a process per "
+        "device node, which spreads the 1 kHz stream and the camera over the cores, and one for "
+        "the analysis nodes)",
+    )
+    layout.add_argument(
+        "--process-per-node",
+        action="store_true",
+        help="every node in a process of its own (default: the analysis nodes "
+        f"{', '.join(PROCESS_GROUPS['analysis'])} share one process, restarted together)",
     )
     parser.add_argument(
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
@@ -297,6 +313,29 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
     return [*out, *args.ros_args]
 
 
+def process_units(modules: list[str], grouped: bool = True) -> list[str | tuple[str, ...]]:
+    """The processes to start: a module each, or a tuple for the members of a group.
+
+    The selected members of a ``PROCESS_GROUPS`` entry share one process (at the place of the
+    first) when there are two or more of them.
+    """
+    if not grouped:
+        return list(modules)
+    group_of = {NODES[name]: key for key, names in PROCESS_GROUPS.items() for name in names}
+    members: dict[str, list[str]] = {}
+    for module in modules:
+        if module in group_of:
+            members.setdefault(group_of[module], []).append(module)
+    units: list[str | tuple[str, ...]] = []
+    for module in modules:
+        key = group_of.get(module)
+        if key is None or len(members[key]) < 2:
+            units.append(module)
+        elif members[key][0] == module:
+            units.append(tuple(members[key]))
+    return units
+
+
 def _modules(args: argparse.Namespace, rig: RigConfig | None) -> list[str]:
     modules = select_nodes(_graph(rig), args)
     if args.quiet and MONITOR in modules:
@@ -350,12 +389,14 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
 
 
 def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
-    from robochlam_nodes.ros.compose import start_node_processes
+    from robochlam_nodes.ros.compose import start_node_process
     from robochlam_nodes.ros.supervise import (
         CONFIG_EXIT,
         RestartPolicy,
         Supervisor,
         SupervisorDiagnostics,
+        Unit,
+        unit_modules,
     )
 
     env = dds_environment(args.dds)
@@ -377,17 +418,19 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
 
     started: set[str] = set()
 
-    def spawn(module: str) -> subprocess.Popen:
-        args_ = [*ros_args, *extra.get(module, [])]
-        if module == NODES["actuator"] and module in started:
+    def spawn(unit: Unit) -> subprocess.Popen:
+        members = unit_modules(unit)
+        args_ = [*ros_args, *(a for m in members for a in extra.get(m, []))]
+        if NODES["actuator"] in members and NODES["actuator"] in started:
             # A restarted actuator comes back stopped, even after `run --start`.
             args_ += ["-p", "start_motor:=false"]
-        started.add(module)
-        env_ = view_env if module == view.VIEW else env
-        return start_node_processes([module], args_, env=env_)[0].process
+        started.update(members)
+        env_ = view_env if view.VIEW in members else env
+        return start_node_process(members, args_, env=env_)
 
     policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
-    supervisor = Supervisor(modules, spawn, policy, once=frozenset({RECORDER}))
+    units = process_units(modules, grouped=not getattr(args, "process_per_node", False))
+    supervisor = Supervisor(units, spawn, policy, once=frozenset({RECORDER}))
     supervisor.start()
     diagnostics: SupervisorDiagnostics | None = None
     deadline = None if args.duration is None else time.monotonic() + args.duration

@@ -180,31 +180,29 @@ def _die_with_parent() -> None:
     libc.prctl(pr_set_pdeathsig, signal.SIGTERM)
 
 
+def start_node_process(
+    modules: Sequence[str], ros_args: Sequence[str], env: dict[str, str] | None = None
+) -> subprocess.Popen:
+    """Start ``python -m robochlam_nodes.ros.node_process MODULE... --ros-args ...``.
+
+    Several modules are composed in that one process (one context, one executor). The child
+    stays in the parent's process group (a terminal's Ctrl-C or a group kill reaches it too) and
+    is signalled if the parent dies.
+    """
+    cmd = [sys.executable, "-m", "robochlam_nodes.ros.node_process", *modules,
+           "--ros-args", *ros_args]
+    return subprocess.Popen(
+        cmd,
+        env=env or os.environ.copy(),
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+    )
+
+
 def start_node_processes(
     modules: Sequence[str], ros_args: Sequence[str], env: dict[str, str] | None = None
 ) -> list[ChildProcess]:
-    """Start ``python -m <module>`` for each node module.
-
-    The children stay in the parent's process group (a terminal's Ctrl-C or a group kill reaches
-    them too) and are signalled if the parent dies.
-    """
-    children = []
-    for module in modules:
-        cmd = [
-            sys.executable,
-            "-m",
-            "robochlam_nodes.ros.node_process",
-            module,
-            "--ros-args",
-            *ros_args,
-        ]
-        proc = subprocess.Popen(
-            cmd,
-            env=env or os.environ.copy(),
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
-        )
-        children.append(ChildProcess(module, proc))
-    return children
+    """Start one :func:`start_node_process` for each node module."""
+    return [ChildProcess(m, start_node_process([m], ros_args, env)) for m in modules]
 
 
 def stop_processes(children: Sequence[ChildProcess], timeout_s: float = 10.0) -> list[int]:

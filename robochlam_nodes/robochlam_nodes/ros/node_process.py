@@ -1,4 +1,7 @@
-"""One node in a process of its own: ``python -m robochlam_nodes.ros.node_process MODULE ...``.
+"""Nodes in a process of their own: ``python -m robochlam_nodes.ros.node_process MODULE...``.
+
+One module is one node in its process; several are composed in one context and one executor
+(``robochlam run``'s analysis group). Everything from ``--ros-args`` on goes to the nodes.
 
 The signal handlers are installed before the node module (and numpy, scipy, OpenCV) is imported,
 so SIGINT or SIGTERM during a slow start-up ends the process cleanly with exit code 0 instead of a
@@ -40,20 +43,22 @@ def _reason(error: BaseException) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Import MODULE, then spin its ``NODE`` with the remaining (ROS) arguments."""
+    """Import each MODULE, then spin their ``NODE``s with the remaining (ROS) arguments."""
     argv = sys.argv if argv is None else argv
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _signum, _frame: stop.set())
-    if len(argv) < 2:
+    end = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    names = argv[1:end]
+    if not names:
         print(
-            "usage: python -m robochlam_nodes.ros.node_process MODULE [--ros-args ...]",
+            "usage: python -m robochlam_nodes.ros.node_process MODULE... [--ros-args ...]",
             file=sys.stderr,
         )
         return 2
     import importlib
 
-    module = importlib.import_module(argv[1])
+    modules = [importlib.import_module(name) for name in names]
     if stop.is_set():
         return 0
     from robochlam_nodes.ros.compose import spin_nodes
@@ -61,16 +66,20 @@ def main(argv: list[str] | None = None) -> int:
 
     errors = _configuration_errors()
 
-    def create():
-        try:
-            return module.NODE()
-        except errors as error:
-            raise _StartupError(_reason(error)) from error
+    def factory(name: str, module: object):
+        def create():
+            try:
+                return module.NODE()  # type: ignore[attr-defined]
+            except errors as error:
+                raise _StartupError(f"{node_name(name)}: {_reason(error)}") from error
+
+        return create
 
     try:
-        return spin_nodes([create], args=[argv[0], *argv[2:]], stop=stop)
+        return spin_nodes([factory(n, m) for n, m in zip(names, modules, strict=True)],
+                          args=[argv[0], *argv[end:]], stop=stop)
     except _StartupError as error:
-        print(f"ERROR: {node_name(argv[1])}: {error}", file=sys.stderr, flush=True)
+        print(f"ERROR: {error}", file=sys.stderr, flush=True)
         return CONFIG_EXIT
 
 

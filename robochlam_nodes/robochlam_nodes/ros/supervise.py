@@ -1,6 +1,8 @@
 """Supervision of the node processes of ``robochlam run``: restart, backoff, a restart budget.
 
-A :class:`Supervisor` owns one child process per node module. When a child exits while the run
+A :class:`Supervisor` owns one child process per unit: a node module, or a process group of
+modules composed in one process (``robochlam run`` composes the analysis nodes; every node of a
+group exits, restarts and is reported with its process). When a child exits while the run
 goes on, it is restarted after an exponential backoff (``backoff_initial_s`` doubling up to
 ``backoff_max_s``; a child that ran for ``stable_s`` starts again from the initial delay), at
 most ``budget`` times per ``window_s`` seconds; past the budget, or with ``respawn=False``, it
@@ -90,10 +92,19 @@ class Event:
     code: int | None = None
 
 
+#: What one child process runs: a node module, or several composed in one process.
+Unit = str | tuple[str, ...]
+
+
+def unit_modules(unit: Unit) -> tuple[str, ...]:
+    """The node modules of a unit, in start order."""
+    return (unit,) if isinstance(unit, str) else tuple(unit)
+
+
 @dataclass
 class _Child:
-    module: str
-    name: str
+    unit: Unit
+    names: tuple[str, ...]
     process: subprocess.Popen | None = None
     started_s: float = 0.0
     delay_s: float = 0.0
@@ -115,8 +126,9 @@ class Supervisor:
     """Starts, watches and restarts one process per node module.
 
     Args:
-        modules: Node modules, in start order.
-        spawn: Starts the process of one module (``compose.start_node_processes``).
+        modules: Units (a node module, or a tuple of modules run in one process), in start
+            order.
+        spawn: Starts the process of one unit (``compose.start_node_process``).
         policy: The restart policy.
         clock: Monotonic clock [s].
         once: Modules never restarted (the recorder: a restart would need a new bag).
@@ -124,8 +136,8 @@ class Supervisor:
 
     def __init__(
         self,
-        modules: Sequence[str],
-        spawn: Callable[[str], subprocess.Popen],
+        modules: Sequence[Unit],
+        spawn: Callable[[Unit], subprocess.Popen],
         policy: RestartPolicy | None = None,
         clock: Callable[[], float] | None = None,
         once: frozenset[str] = frozenset(),
@@ -136,7 +148,9 @@ class Supervisor:
         self._spawn = spawn
         self._clock = clock or time.monotonic
         self._t0 = self._clock()
-        self._children = [_Child(m, node_name(m)) for m in modules]
+        self._children = [
+            _Child(u, tuple(node_name(m) for m in unit_modules(u))) for u in modules
+        ]
         self._once = once
         self.events: list[Event] = []
 
@@ -147,7 +161,7 @@ class Supervisor:
     @property
     def names(self) -> list[str]:
         """Node names, in start order."""
-        return [c.name for c in self._children]
+        return [name for c in self._children for name in c.names]
 
     def start(self) -> None:
         """Start every child (once)."""
@@ -155,7 +169,7 @@ class Supervisor:
             self._start(child)
 
     def _start(self, child: _Child) -> None:
-        child.process = self._spawn(child.module)
+        child.process = self._spawn(child.unit)
         child.started_s = self.now()
         child.restart_at_s = None
 
@@ -165,6 +179,11 @@ class Supervisor:
         now = self.now()
         p = self.policy
         for child in self._children:
+
+            def events(kind: str, text: str, code: int | None = None, c: _Child = child) -> None:
+                # One event per node of the process, each naming its node.
+                new.extend(Event(now, name, kind, f"{name} {text}", code) for name in c.names)
+
             proc = child.process
             if proc is not None:
                 code = proc.poll()
@@ -176,52 +195,47 @@ class Supervisor:
                 child.failures.append(f"{what} at {now:.1f} s")
                 if code == CONFIG_EXIT:
                     child.config_error = True
-                    new.append(Event(now, child.name, "given_up", f"{child.name} {what}; not "
-                                     "restarted (fix the configuration)", code))
+                    events("given_up", f"{what}; not restarted (fix the configuration)", code)
                     continue
                 while child.restarts and now - child.restarts[0] > p.window_s:
                     child.restarts.popleft()
-                if not p.respawn or child.module in self._once:
+                if not p.respawn or any(m in self._once for m in unit_modules(child.unit)):
                     child.given_up = True
                     why = "--no-respawn" if not p.respawn else "it is not restarted"
-                    new.append(Event(now, child.name, "exited",
-                                     f"{child.name} {what}; not restarted ({why})", code))
+                    events("exited", f"{what}; not restarted ({why})", code)
                     continue
                 if len(child.restarts) >= p.budget:
                     child.given_up = True
-                    new.append(Event(now, child.name, "given_up",
-                                     f"{child.name} {what}; restart budget of {p.budget} per "
-                                     f"{p.window_s:g} s used up, left stopped", code))
+                    events("given_up", f"{what}; restart budget of {p.budget} per "
+                           f"{p.window_s:g} s used up, left stopped", code)
                     continue
                 if ran_s >= p.stable_s or child.delay_s == 0.0:
                     child.delay_s = p.backoff_initial_s
                 else:
                     child.delay_s = min(2.0 * child.delay_s, p.backoff_max_s)
                 child.restart_at_s = now + child.delay_s
-                new.append(Event(now, child.name, "exited",
-                                 f"{child.name} {what}; restart {len(child.restarts) + 1} of "
-                                 f"{p.budget} in {child.delay_s:.1f} s", code))
+                events("exited", f"{what}; restart {len(child.restarts) + 1} of {p.budget} in "
+                       f"{child.delay_s:.1f} s", code)
             elif child.restart_at_s is not None and now >= child.restart_at_s:
                 child.restarts.append(now)
                 child.restart_count += 1
                 self._start(child)
-                new.append(Event(now, child.name, "restarted",
-                                 f"{child.name} restarted ({child.restart_count} so far)"))
+                events("restarted", f"restarted ({child.restart_count} so far)")
         self.events.extend(new)
         return new
 
     @property
     def config_errors(self) -> list[str]:
         """Nodes that stopped on a configuration error."""
-        return [c.name for c in self._children if c.config_error]
+        return [name for c in self._children if c.config_error for name in c.names]
 
     def alive(self) -> list[str]:
         """Nodes whose process is running now."""
-        return [c.name for c in self._children if c.process is not None]
+        return [name for c in self._children if c.process is not None for name in c.names]
 
     def states(self) -> list[tuple[str, str, int]]:
         """(node, state, restarts) of every node; state: running, restarting, stopped."""
-        out = []
+        out: list[tuple[str, str, int]] = []
         for c in self._children:
             if c.process is not None:
                 state = "running"
@@ -229,12 +243,12 @@ class Supervisor:
                 state = "restarting"
             else:
                 state = "stopped"
-            out.append((c.name, state, c.restart_count))
+            out.extend((name, state, c.restart_count) for name in c.names)
         return out
 
     def failures(self) -> dict[str, list[str]]:
         """Node -> its failures (every exit while the run went on), for the nodes that failed."""
-        return {c.name: list(c.failures) for c in self._children if c.failures}
+        return {name: list(c.failures) for c in self._children if c.failures for name in c.names}
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, int]:
         """SIGINT every running child, wait (bounded), kill what is left; node -> exit code.
@@ -258,7 +272,7 @@ class Supervisor:
             else:
                 if code:
                     child.failures.append(f"{describe_exit(code)} at the stop")
-            codes[child.name] = code
+            codes.update(dict.fromkeys(child.names, code))
             child.process = None
         return codes
 

@@ -53,6 +53,9 @@ def test_node_processes_are_found_by_their_command_line(graph):
     argv = [sys.executable, "-m", graph.NODE_PROCESS, "robochlam_nodes.nodes.model_node",
             "--ros-args", "--params-file", "x.yaml"]
     assert graph.node_of_cmdline(argv) == "model"
+    composed = [sys.executable, "-m", graph.NODE_PROCESS, "robochlam_nodes.nodes.model_node",
+                "robochlam_nodes.nodes.monitor_node", "--ros-args"]
+    assert graph.node_of_cmdline(composed) == "model+monitor"
     assert graph.node_of_cmdline([sys.executable, "-m", "robochlam_nodes.cli.main"]) is None
     child = subprocess.Popen(
         [sys.executable, "-c", "import sys; sys.stdin.read()", graph.NODE_PROCESS,

@@ -53,3 +53,22 @@ def test_unknown_node_and_role_names_list_the_valid_ones(capsys):
 def test_nodes_and_roles_exclude_each_other():
     with pytest.raises(SystemExit):
         _args("--nodes", "model", "--roles", "rig")
+
+
+def test_the_analysis_nodes_share_one_process_and_the_devices_have_one_each():
+    graph = run_cli._graph(None)
+    units = run_cli.process_units(graph)
+    analysis = tuple(run_cli.NODE_NAMES[n] for n in run_cli.PROCESS_GROUPS["analysis"])
+    assert analysis in units
+    singles = [u for u in units if isinstance(u, str)]
+    assert _names(singles) == ["actuator", "virtual_rig", "strain_gauge", "tail_tracker"]
+    assert run_cli.process_units(graph, grouped=False) == graph
+
+
+def test_a_group_of_one_selected_node_is_a_process_of_its_own():
+    modules = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "model,actuator"))
+    assert run_cli.process_units(modules) == modules
+    two = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "monitor,model,actuator"))
+    assert run_cli.process_units(two) == [run_cli.NODE_NAMES["actuator"],
+                                          (run_cli.NODE_NAMES["model"],
+                                           run_cli.NODE_NAMES["monitor"])]

@@ -138,3 +138,36 @@ def test_a_child_that_ran_long_enough_restarts_after_the_initial_delay_again():
 def test_a_bad_policy_is_refused_with_its_reason(kwargs, text):
     with pytest.raises(ValueError, match=text):
         RestartPolicy(**kwargs)
+
+
+def test_a_process_group_exits_restarts_and_fails_as_each_of_its_nodes():
+    clock = FakeClock()
+    started: list = []
+    group = ("pkg.model_node", "pkg.monitor_node")
+
+    def spawn(unit):
+        started.append(unit)
+        script = "raise SystemExit(1)" if len(started) == 1 else "import time; time.sleep(60)"
+        return subprocess.Popen([sys.executable, "-c", script])
+
+    sup = Supervisor([group], spawn,
+                     RestartPolicy(backoff_initial_s=0.5), clock=clock)
+    sup.start()
+    try:
+        exited = _poll_until(sup, clock, {"exited"})
+        assert [(e.node, e.kind, e.code) for e in exited] == [("model", "exited", 1),
+                                                               ("monitor", "exited", 1)]
+        assert exited[1].message.startswith("monitor exited 1; restart 1 of")
+        assert sup.names == ["model", "monitor"]
+        assert [s for _, s, _ in sup.states()] == ["restarting", "restarting"]
+        clock.t += 0.5
+        restarted = sup.poll()
+        assert [(e.node, e.kind) for e in restarted] == [("model", "restarted"),
+                                                          ("monitor", "restarted")]
+        assert started == [group, group]  # one process for both, started again as one
+        assert sup.alive() == ["model", "monitor"]
+        summary = sup.summary()
+        assert "model failed: exited 1 at" in summary and "monitor failed: exited 1 at" in summary
+    finally:
+        codes = sup.stop()
+    assert set(codes) == {"model", "monitor"}
