@@ -83,6 +83,24 @@ def test_guarded_callback_counts_any_failure_with_its_reason_and_returns(ros):
     assert d.level("input") == diag.WARN
 
 
+def test_clock_seconds_reuses_one_reading_for_a_batch_and_reads_again_after(ros, monkeypatch):
+    from robochlam_nodes.ros import guard
+
+    node = ros.node("clocked")
+    mono = [100.0]
+    monkeypatch.setattr(guard.time, "monotonic", lambda: mono[0])
+    first = guard.clock_seconds(node)
+    time.sleep(0.02)  # the ROS clock moves on; the reading is reused within CLOCK_REUSE_S
+    mono[0] += 0.5 * guard.CLOCK_REUSE_S
+    assert guard.clock_seconds(node) == first
+    mono[0] += guard.CLOCK_REUSE_S
+    second = guard.clock_seconds(node)
+    assert second >= first + 0.015
+    assert abs(second - time.time()) < 5.0
+    other = ros.node("clocked_other")
+    assert guard.clock_seconds(other) >= second  # one reading per node, not shared
+
+
 def _spin_publish(ros, pub, msgs, condition, what):
     ros.wait_for_subscribers(pub)
     spins = [0]

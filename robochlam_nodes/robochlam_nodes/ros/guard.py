@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import functools
 import math
+import time
+import weakref
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -73,9 +75,26 @@ def count_rejected(diagnostics: diag.Diagnostics, topic: str, error: Exception) 
     diagnostics.set("input", diag.WARN, f"{topic} message rejected: {reason}")
 
 
+#: How long :func:`clock_seconds` reuses a reading of a node's clock [s]. Reading it costs
+#: about as much as checking a message, and the stamp checks allow a lead of
+#: ``MAX_STAMP_LEAD_S``: a reading this old makes them stricter by no more than this.
+CLOCK_REUSE_S = 0.005
+_readings: weakref.WeakKeyDictionary[Node, tuple[float, float]] = weakref.WeakKeyDictionary()
+
+
 def clock_seconds(node: Node) -> float:
-    """The node's clock now [s] (0 while a simulated clock has not started)."""
-    return node.get_clock().now().nanoseconds * 1e-9
+    """The node's clock now [s] (0 while a simulated clock has not started).
+
+    Read at most every ``CLOCK_REUSE_S`` of monotonic time: a batch of messages is checked
+    against one reading.
+    """
+    mono = time.monotonic()
+    reading = _readings.get(node)
+    if reading is not None and 0.0 <= mono - reading[0] < CLOCK_REUSE_S:
+        return reading[1]
+    now = node.get_clock().now().nanoseconds * 1e-9
+    _readings[node] = (mono, now)
+    return now
 
 
 def checked_stamp(stamp: Time, now_s: float, max_lead_s: float = MAX_STAMP_LEAD_S) -> float:
