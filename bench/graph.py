@@ -44,7 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -517,6 +517,67 @@ def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
     return 1e4 * cpu_percent / rate
 
 
+#: The graph's goals: label -> (graph and rates of the row it is read from, the row's value or
+#: None, the bound, unit). Memory is PSS: the libraries the processes share counted once. The
+#: monitor's own CPU needs a process of its own: the process-per-node row, or a default graph
+#: that had one (before the analysis nodes were composed).
+GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
+    "CPU of all nodes but the simulation": (
+        "multi-process, 1 kHz / 30 fps", lambda r: r["cpu_without_simulation_percent"], 40.0,
+        "% core"),
+    "CPU of the monitor (in a process of its own)": (
+        "process-per-node, 1 kHz / 30 fps|multi-process, 1 kHz / 30 fps",
+        lambda r: r["cpu_percent"].get("monitor"), 3.0,
+        "% core"),
+    "memory of the whole graph (PSS)": (
+        "multi-process, 1 kHz / 30 fps", lambda r: r["pss_total_mb"], 500.0, "MB"),
+    "gauge sample -> thrust/measured, median": (
+        "multi-process, 1 kHz / 30 fps",
+        lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["median"],
+        2.0, "ms"),
+    "gauge sample -> thrust/measured, p99": (
+        "multi-process, 1 kHz / 30 fps",
+        lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["p99"],
+        10.0, "ms"),
+    "frame -> tail/shape/measured in node, median": (
+        "multi-process, 1 kHz / 30 fps",
+        lambda r: (r["latency_ms"]["frame -> tail/shape/measured"].get("in_node") or {}).get(
+            "median"), 5.0, "ms"),
+    "gauge samples lost at 2 kHz": (
+        "multi-process, 2 kHz / 60 fps",
+        lambda r: max(0.0, 100.0 * (1.0 - r["rates_hz"]["thrust_measured"]
+                                    / r["gauge_hz_requested"])), 1.0, "%"),
+    "camera frames lost at 60 fps (not rendered, or not tracked)": (
+        "multi-process, 2 kHz / 60 fps",
+        lambda r: max(0.0, 100.0 * (1.0 - min(r["rates_hz"]["image"],
+                                             r["rates_hz"]["shape_measured"])
+                                    / r["camera_fps_requested"])), 1.0, "%"),
+}
+
+
+def goal_lines(rows: list[dict]) -> list[str]:
+    """The goals table: each label's value of each goal, and whether it is met."""
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    lines = ["## Goals", "",
+             "Each goal read from one row per label (its graph and rates); a bound is met when "
+             "the value is at or below it. Lost samples and frames: the shortfall of the "
+             "received rate from the requested one over the window.", "",
+             "| goal | row | bound | " + " | ".join(labels) + " |",
+             "|---|---|---:|" + "---:|" * len(labels)]
+    for goal, (case, value, bound, unit) in GOALS.items():
+        cells = []
+        for label in labels:
+            # The first of the cases (separated by '|') whose row has the value.
+            values = (value(r) for c in case.split("|") for r in rows
+                      if r["label"] == label and r["case"] == c)
+            v = next((x for x in values if x is not None), None)
+            cells.append("-" if v is None else
+                         f"{v:.3g} {'met' if v <= bound else '**not met**'}")
+        shown = case.split("|")[0]
+        lines.append(f"| {goal} | {shown} | {bound:g} {unit} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def markdown(rows: list[dict], meta: dict) -> str:
     """bench/results/graph.md from every stored row."""
     lines = [
@@ -554,7 +615,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
               "falls short; *per gauge sample* divides each CPU figure by the rate of "
               "thrust/measured received (CPU seconds per sample: the cost that scales with the "
               "stream, less sensitive to the load than % of a core). At 1 kHz, 10 us per "
-              "sample is 1 % of a core.", ""]
+              "sample is 1 % of a core.", "", *goal_lines(rows)]
     names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
     lines += ["## CPU per gauge sample [us] per process", "",
               "| label | graph | " + " | ".join(names) + " |",

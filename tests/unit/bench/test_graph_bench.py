@@ -138,3 +138,25 @@ def test_the_table_renders_rows_with_missing_figures(graph, tmp_path):
     assert "- shared machine" in text
     graph.chart([row], tmp_path / "graph.png")
     assert (tmp_path / "graph.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_goals_are_read_from_their_rows_and_judged_against_their_bounds(graph):
+    lat = {p: {"end_to_end": {"median": 1.5, "p99": 12.0}, "in_node": {"median": 4.0}}
+           for p in graph.PATHS}
+    rates = {"thrust_measured": 2000.0, "image": 60.0, "shape_measured": 48.0}
+    base = {"label": "after", "cpu_without_simulation_percent": 39.0, "pss_total_mb": 520.0,
+            "latency_ms": lat, "gauge_hz_requested": 2000.0, "camera_fps_requested": 60.0}
+    rows = [
+        {**base, "case": "multi-process, 1 kHz / 30 fps", "cpu_percent": {"actuator": 2.0}},
+        {**base, "case": "process-per-node, 1 kHz / 30 fps", "cpu_percent": {"monitor": 2.5}},
+        {**base, "case": "multi-process, 2 kHz / 60 fps", "cpu_percent": {}, "rates_hz": rates},
+    ]
+    table = {line.split(" | ")[0].lstrip("| "): line for line in graph.goal_lines(rows)}
+    assert table["CPU of all nodes but the simulation"].endswith("| 39 met |")
+    assert table["CPU of the monitor (in a process of its own)"].endswith("| 2.5 met |")
+    assert table["memory of the whole graph (PSS)"].endswith("| 520 **not met** |")
+    assert table["gauge sample -> thrust/measured, p99"].endswith("| 12 **not met** |")
+    assert table["gauge samples lost at 2 kHz"].endswith("| 0 met |")
+    # 48 of 60 frames tracked: 20 % lost.
+    assert table["camera frames lost at 60 fps (not rendered, or not tracked)"].endswith(
+        "| 20 **not met** |")
