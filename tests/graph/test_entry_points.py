@@ -45,8 +45,14 @@ def test_run_passes_remaps_to_every_node(ros, procs):
     probe = ros.node("remap_probe")
     assert probe.get_publishers_info_by_topic("/robochlam/thrust/measured") == []
     # the comparator follows the remap too: its subscription (held by its queued-inputs node)
-    # moved with it
-    subscribers = {i.node_name for i in probe.get_subscriptions_info_by_topic(
-        "/robochlam/thrust/gauge")}
-    assert "comparator_inputs" in subscribers
+    # moved with it, once its process (the analysis nodes, slower to start) is up
+
+    def subscribers() -> set[str]:
+        return {i.node_name for i in probe.get_subscriptions_info_by_topic(
+            "/robochlam/thrust/gauge")}
+
+    ros.spin_until(lambda: "comparator_inputs" in subscribers(), timeout_s=90,
+                   what="the comparator's subscription on the remapped topic")
+    assert not any(i.node_name == "comparator_inputs"
+                   for i in probe.get_subscriptions_info_by_topic("/robochlam/thrust/measured"))
     assert run.stop() == 0, run.output()
