@@ -162,6 +162,10 @@ def hermite_steps(
 class VirtualRigNode(Node):
     """Simulates the rig under the commanded base angle and plays its devices."""
 
+    #: Each joint-state callback integrates the tail, which on a loaded machine can fill the
+    #: thread; the camera's frame timer must still fire (``compose.NEEDS_FAIR_TIMERS``).
+    needs_fair_timers = True
+
     def __init__(self, device_dir: Path | None = None, **kwargs) -> None:
         super().__init__("virtual_rig", namespace=NAMESPACE, **kwargs)
         # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
