@@ -7,7 +7,8 @@ from std_srvs.srv import Trigger
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.srv import SetActuation
-from robochlam_nodes.nodes.actuator_node import ActuatorNode
+from robochlam_nodes.nodes.actuator_node import ActuatorNode, sample_to_msgs
+from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.qos import STATE
 
 
@@ -43,6 +44,54 @@ def test_actuation_starts_from_rest_with_a_ramp_and_consistent_phase(ros):
     assert 0.0 <= msg.effective_amplitude < msg.amplitude
     assert 0.0 <= msg.phase < 2 * math.pi
     assert math.isclose(msg.base_angle, msg.effective_amplitude * math.sin(msg.phase), abs_tol=1e-9)
+
+
+def test_published_messages_are_those_of_the_generator_samples_at_their_stamps(ros):
+    node = _actuator(ros, ramp_time_s=0.3)
+    sampled = {}
+    sample = node.generator.sample
+
+    def recorded(t_s):
+        s = sample(t_s)
+        sampled[round(t_s * 1e9)] = (t_s, s)
+        return s
+
+    node.generator.sample = recorded
+    joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+    actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
+    ros.spin_until(lambda: len(joints) >= 40 and len(actuations) >= 40, what="40 of each")
+    for msg_joint, msg_actuation in zip(joints, actuations, strict=False):
+        ns = msg_joint.header.stamp.sec * 1_000_000_000 + msg_joint.header.stamp.nanosec
+        t_s, s = sampled[ns]
+        want_joint, want_actuation = sample_to_msgs(s, seconds_to_stamp(t_s))
+        assert msg_joint == want_joint
+        assert msg_actuation == want_actuation
+    assert {a.state for a in actuations} >= {ActuationMsg.STATE_RAMPING,
+                                             ActuationMsg.STATE_RUNNING}
+
+
+def test_diagnostics_show_the_last_sample_and_inactive_once_deactivated(ros):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    node = _actuator(ros, ramp_time_s=0.0)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+
+    def actuation_status():
+        return [s for d in diagnostics for s in d.status
+                if s.name == "robochlam/actuator: actuation"]
+
+    ros.spin_until(lambda: any(s.message == "running" for s in actuation_status()),
+                   timeout_s=10, what="a running actuation on /diagnostics")
+    values = {kv.key: kv.value for kv in actuation_status()[-1].values}
+    assert float(values["amplitude_rad"]) == round(node.params.value.amplitude_rad, 4)
+    assert float(values["angular_frequency_rad_s"]) == round(node.params.value.omega(), 4)
+    assert int(values["cycle"]) >= 0
+    node.trigger_deactivate()
+    n = len(actuation_status())
+    ros.spin_until(lambda: len(actuation_status()) >= n + 2, timeout_s=10,
+                   what="two more statuses")
+    assert [s.message for s in actuation_status()[n:]] == ["inactive"] * (
+        len(actuation_status()) - n)
 
 
 def test_target_dimensionless_length_sets_the_frequency(ros):

@@ -58,8 +58,8 @@ from robochlam_nodes.rig.errors import ActuationLimitError, DeviceError, RigErro
 from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import JointStatePacker, actuation_packer
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
@@ -233,7 +233,10 @@ class ActuatorParams(TailParams):
 
 
 def sample_to_msgs(sample: ActuationSample, stamp: Time) -> tuple[JointState, ActuationMsg]:
-    """The JointState and Actuation messages of one actuation sample."""
+    """The JointState and Actuation messages of one actuation sample.
+
+    The node publishes the same messages packed (``ros.cdr``); tests compare the two.
+    """
     joint = JointState(
         name=[JOINT], position=[sample.base_angle_rad], velocity=[sample.base_rate_rad_s]
     )
@@ -261,11 +264,18 @@ class ActuatorNode(ManagedNode):
         super().__init__("actuator", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, ActuatorParams, on_change=self._on_params)
         p = self.params.value
-        self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator")
+        self._shown: ActuationSample | None = None  # the last sample, for /diagnostics
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator",
+                                            refresh=self._refresh_diagnostics)
         self.diagnostics.set("actuation", diag.WARN, "unconfigured")
         self.generator = ActuationGenerator(
             p.actuation_config(), p.limits(), exact_yoke=p.exact_yoke
         )
+        # Both messages are packed as bytes (the tick then costs a third of the CPU it took to
+        # build and serialize them in rclpy); /diagnostics formats the last sample once per
+        # publish (_refresh_diagnostics), not once per tick.
+        self._joint_packer = JointStatePacker(JOINT)
+        self._actuation_packer = actuation_packer(self.generator.n_harmonics, JOINT)
         self._joint_pub = self.create_publisher(
             JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
         )
@@ -337,6 +347,7 @@ class ActuatorNode(ManagedNode):
             if timer is not None:
                 self.destroy_timer(timer)
         self._timer = self._heartbeat_timer = None
+        self._shown = None
         self.diagnostics.set("actuation", diag.OK, "inactive")
         return SUCCESS
 
@@ -398,9 +409,22 @@ class ActuatorNode(ManagedNode):
         if self.drive is not None:
             sample = self._drive(sample)
         # Stamped with the time the angle was computed for (not a later clock read).
-        joint, msg = sample_to_msgs(sample, seconds_to_stamp(t))
-        self._joint_pub.publish(joint)
-        self._actuation_pub.publish(msg)
+        self._joint_pub.publish(
+            self._joint_packer.pack(t, sample.base_angle_rad, sample.base_rate_rad_s)
+        )
+        harmonics = sample.harmonic_amplitudes_rad
+        self._actuation_pub.publish(self._actuation_packer.pack(
+            t, sample.amplitude_rad, sample.effective_amplitude_rad,
+            sample.angular_frequency_rad_s, sample.phase_rad, sample.base_angle_rad,
+            sample.base_rate_rad_s, int(sample.state), sample.cycle, len(harmonics), *harmonics,
+        ))
+        self._shown = sample
+
+    def _refresh_diagnostics(self) -> None:
+        """The actuation task from the last published sample (at each /diagnostics publish)."""
+        sample, self._shown = self._shown, None
+        if sample is None:
+            return
         self.diagnostics.set(
             "actuation",
             diag.OK,

@@ -244,6 +244,11 @@ class ActuationGenerator:
         """The actuator limits."""
         return self._limits
 
+    @property
+    def n_harmonics(self) -> int:
+        """Number of harmonic amplitudes in each sample."""
+        return self._n_harmonics
+
     def _check_time(self, t_s: float) -> float:
         t = require_finite("t_s", t_s, "s")
         if t < self._seg.t0_s:
@@ -273,7 +278,10 @@ class ActuationGenerator:
 
     def state_at(self, t_s: float) -> ActuationState:
         """The actuator state at ``t_s``."""
-        t = self._check_time(t_s)
+        return self._state(self._check_time(t_s))
+
+    def _state(self, t: float) -> ActuationState:
+        """The actuator state at a checked time ``t``."""
         seg = self._seg
         in_ramp = seg.ramp_s > 0.0 and t - seg.t0_s < seg.ramp_s and seg.amp0 != seg.amp1
         if seg.stopping:
@@ -374,7 +382,7 @@ class ActuationGenerator:
         """
         t = self._check_time(t_s)
         phase, omega, amp, amp_rate = self._evaluate(t)
-        state = self.state_at(t)
+        state = self._state(t)
         s, c = math.sin(phase), math.cos(phase)
         moving = state != ActuationState.IDLE
         if self._exact_yoke:

@@ -49,15 +49,28 @@ class StampedPacker:
         Raises:
             ValueError: A non-finite or negative stamp, or a non-finite float field.
         """
-        if not math.isfinite(t_s) or t_s < 0:
-            raise ValueError(f"stamp time must be finite and >= 0 s, got {t_s}")
-        for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"non-finite field value {v}")
-        ns = round(t_s * 1e9)
-        return self._format.pack(
-            _ENCAPSULATION, ns // 1_000_000_000, ns % 1_000_000_000, self._tail, *values
-        )
+        sec, nanosec = _stamp(t_s)
+        _check_finite(values)
+        return self._format.pack(_ENCAPSULATION, sec, nanosec, self._tail, *values)
+
+
+def _stamp(t_s: float) -> tuple[int, int]:
+    """``(sec, nanosec)`` of a stamp ``t_s`` [s] rounded to the nanosecond (finite, >= 0)."""
+    if not math.isfinite(t_s) or t_s < 0:
+        raise ValueError(f"stamp time must be finite and >= 0 s, got {t_s}")
+    return divmod(round(t_s * 1e9), 1_000_000_000)
+
+
+def _check_finite(values: tuple[Any, ...]) -> None:
+    """Refuse a non-finite float among ``values`` (others are left to :mod:`struct`)."""
+    try:
+        if all(map(math.isfinite, values)):  # one pass in C: the common case
+            return
+    except (TypeError, OverflowError):  # a value that is no number, or an int beyond float
+        pass
+    for v in values:
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"non-finite field value {v}")
 
 
 class StampedUnpacker:
@@ -108,6 +121,9 @@ WRENCH_STAMPED = "6d"
 #: robochlam_msgs/StrainGauge: voltage, zero_voltage, drift, force, uncertainty, provisional,
 #: (3 bytes padding), trial.
 STRAIN_GAUGE = "5d?3xI"
+#: robochlam_msgs/Actuation up to its harmonic amplitudes: amplitude, effective_amplitude,
+#: angular_frequency, phase, base_angle, base_angular_rate, state, (3 bytes padding), cycle.
+ACTUATION_FIXED = "6dB3xI"
 
 
 def thrust_wrench_packer(frame_id: str = "swimmer_body") -> StampedPacker:
@@ -121,6 +137,58 @@ def strain_gauge_packer(frame_id: str = "swimmer_body") -> StampedPacker:
     ``pack(t_s, voltage, zero, drift, force, sigma, provisional, trial)``.
     """
     return StampedPacker(frame_id, STRAIN_GAUGE)
+
+
+def actuation_packer(n_harmonics: int, frame_id: str = "tail_base") -> StampedPacker:
+    """A packer of actuator/actuation with ``n_harmonics`` (>= 1) harmonic amplitudes.
+
+    ``pack(t_s, amplitude, effective_amplitude, angular_frequency, phase, base_angle,
+    base_angular_rate, state, cycle, n_harmonics, *harmonic_amplitudes)`` [rad, rad/s].
+    """
+    if n_harmonics < 1:
+        raise ValueError(f"n_harmonics must be >= 1, got {n_harmonics}")
+    # After the fixed fields: the sequence's length and its 8-aligned float64s.
+    return StampedPacker(frame_id, f"{ACTUATION_FIXED}I4x{n_harmonics}d")
+
+
+class JointStatePacker:
+    """Packs sensor_msgs/JointState of one joint: position and velocity, no effort.
+
+    Args:
+        joint: The joint's name.
+        frame_id: The header's frame.
+    """
+
+    def __init__(self, joint: str, frame_id: str = "") -> None:
+        tail, _ = _header_tail(frame_id)
+        name = joint.encode() + b"\x00"
+        # After the header: name, a sequence of one string (its length and the string's,
+        # 4-aligned), position's length (4-aligned) and its one float64 (8-aligned).
+        head = bytearray(tail)
+        for chunk, alignment in ((struct.pack("<II", 1, len(name)) + name, 4),
+                                 (struct.pack("<I", 1), 4), (b"", 8)):
+            head += _pad(8 + len(head), alignment) + chunk  # offsets count from the stamp
+        # Position ends 8-aligned: velocity's length, padding to its float64; effort's length 0
+        # and the padding to its (absent) float64s, as rclpy writes it.
+        middle = struct.pack("<I", 1) + _pad(4, 8)
+        self._format = struct.Struct(f"<4siI{len(head)}sd{len(middle)}sdI4x")
+        self._head, self._middle = bytes(head), middle
+
+    def pack(self, t_s: float, position: float, velocity: float) -> bytes:
+        """The serialized message stamped ``t_s`` [s] with the joint's position and velocity.
+
+        Raises:
+            ValueError: A non-finite or negative stamp, or a non-finite position or velocity.
+        """
+        sec, nanosec = _stamp(t_s)
+        _check_finite((position, velocity))
+        return self._format.pack(_ENCAPSULATION, sec, nanosec, self._head, position,
+                                 self._middle, velocity, 0)
+
+
+def _pad(offset: int, alignment: int) -> bytes:
+    """The zero bytes that align ``offset`` (in the payload) to ``alignment``."""
+    return b"\x00" * ((-offset) % alignment)
 
 
 #: Reads thrust/measured and thrust/predicted: fields (force x, y, z, torque x, y, z).

@@ -1,12 +1,14 @@
 """A small /diagnostics publisher (diagnostic_updater is not in the PyPI wheels).
 
 Each node owns one :class:`Diagnostics`; it publishes one DiagnosticStatus per named task at a
-fixed period, with counters (malformed messages, dropped frames, ...) as key/values.
+fixed period, with counters (malformed messages, dropped frames, ...) as key/values. A task whose
+values change with every message sets them in a ``refresh`` hook, once per publish.
 """
 
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -27,11 +29,21 @@ class _Task:
 
 
 class Diagnostics:
-    """Publishes the state of a node's tasks on the absolute topic /diagnostics."""
+    """Publishes the state of a node's tasks on the absolute topic /diagnostics.
 
-    def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0) -> None:
+    Args:
+        node: The node publishing.
+        hardware_id: The hardware_id of every status.
+        period_s: Publish period [s].
+        refresh: Called at the start of every publish (it may ``set`` tasks): values that
+            change at a high rate are formatted once per publish, not once per message.
+    """
+
+    def __init__(self, node: Node, hardware_id: str = "", period_s: float = 1.0,
+                 refresh: Callable[[], None] | None = None) -> None:
         self._node = node
         self._hardware_id = hardware_id
+        self._refresh = refresh
         self._tasks: dict[str, _Task] = {}
         self.counters: Counter[str] = Counter()
         self._publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -53,6 +65,8 @@ class Diagnostics:
 
     def publish(self) -> None:
         """Publish all tasks now (also called by the node's timer)."""
+        if self._refresh is not None:
+            self._refresh()
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()
         name = self._node.get_fully_qualified_name().lstrip("/")

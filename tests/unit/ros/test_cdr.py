@@ -3,17 +3,29 @@ import math
 import pytest
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import Actuation, StrainGauge
+from robochlam_nodes.nodes.actuator_node import sample_to_msgs
 from robochlam_nodes.nodes.strain_gauge_node import reading_to_msg
+from robochlam_nodes.rig.actuation import (
+    ActuationConfig,
+    ActuationGenerator,
+    ActuationLimits,
+    ActuationState,
+)
 from robochlam_nodes.rig.strain_gauge import GaugeReading
 from robochlam_nodes.ros.cdr import (
     STRAIN_GAUGE_READER,
     WRENCH_STAMPED_READER,
+    JointStatePacker,
+    actuation_packer,
     strain_gauge_packer,
     thrust_wrench_packer,
 )
-from robochlam_nodes.ros.convert import thrust_to_wrench
+from robochlam_nodes.ros.convert import seconds_to_stamp, thrust_to_wrench
+
+FRAMES = ["", "a", "abc", "swimmer_body", "seven77", "eight888", "a_frame_id_of_thirty_one_chars"]
 
 
 @pytest.mark.parametrize("t_s", [0.0, 12.3456789, 1.7e9 + 0.000123])
@@ -40,11 +52,76 @@ def test_packer_refuses_non_finite_values_and_negative_stamps():
     packer = thrust_wrench_packer()
     with pytest.raises(ValueError, match="non-finite"):
         packer.pack(1.0, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="non-finite"):
+        strain_gauge_packer().pack(1.0, 0.0, 0.0, 0.0, -math.inf, 0.0, True, 2**40)
     with pytest.raises(ValueError, match="stamp"):
         packer.pack(-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    joints = JointStatePacker("tail_base")
+    for position, velocity in ((math.nan, 0.0), (0.0, math.inf)):
+        with pytest.raises(ValueError, match="non-finite"):
+            joints.pack(1.0, position, velocity)
+    with pytest.raises(ValueError, match="stamp"):
+        joints.pack(math.nan, 0.0, 0.0)
 
 
-FRAMES = ["", "a", "abc", "swimmer_body", "seven77", "eight888", "a_frame_id_of_thirty_one_chars"]
+def _samples(exact_yoke: bool, n_harmonics: int) -> list:
+    """Actuation samples through a ramp, a run and a stop (every state, wrapped phases)."""
+    generator = ActuationGenerator(ActuationConfig(0.435, 1.31, 0.5, 2.0), ActuationLimits(),
+                                   exact_yoke=exact_yoke, n_harmonics=n_harmonics)
+    samples = [generator.sample(0.0)]
+    generator.start(1.0)
+    samples += [generator.sample(1.0 + 0.37 * k) for k in range(30)]
+    generator.stop(12.5)
+    samples += [generator.sample(12.5 + 0.5 * k) for k in range(6)]
+    assert {s.state for s in samples} == set(ActuationState)
+    return samples
+
+
+@pytest.mark.parametrize("exact_yoke, n_harmonics", [(False, 5), (True, 5), (True, 1)])
+def test_packed_actuation_and_joint_state_deserialize_to_the_messages_sample_to_msgs_builds(
+    exact_yoke, n_harmonics
+):
+    joints, actuations = JointStatePacker("tail_base"), actuation_packer(n_harmonics)
+    for sample in _samples(exact_yoke, n_harmonics):
+        t = sample.t_s + 1.7e9
+        joint, actuation = sample_to_msgs(sample, seconds_to_stamp(t))
+        h = sample.harmonic_amplitudes_rad
+        packed = actuations.pack(
+            t, sample.amplitude_rad, sample.effective_amplitude_rad,
+            sample.angular_frequency_rad_s, sample.phase_rad, sample.base_angle_rad,
+            sample.base_rate_rad_s, int(sample.state), sample.cycle, len(h), *h,
+        )
+        assert deserialize_message(packed, Actuation) == actuation
+        assert len(packed) == len(serialize_message(actuation))
+        packed = joints.pack(t, sample.base_angle_rad, sample.base_rate_rad_s)
+        assert deserialize_message(packed, JointState) == joint
+        assert len(packed) == len(serialize_message(joint))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("joint", ["", "j", "abc", "tail_base", "a_joint_named_at_length"])
+def test_packed_joint_state_is_the_message_rclpy_serializes_for_any_names(frame, joint):
+    msg = JointState(name=[joint], position=[-0.25], velocity=[3.5])
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 7, 250_000_000
+    packed = JointStatePacker(joint, frame).pack(7.25, -0.25, 3.5)
+    assert deserialize_message(packed, JointState) == msg
+    assert len(packed) == len(serialize_message(msg))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_packed_actuation_is_the_message_rclpy_serializes_for_any_frame(frame):
+    msg = Actuation(amplitude=0.4, effective_amplitude=0.3, angular_frequency=1.31, phase=6.2,
+                    base_angle=-0.1, base_angular_rate=0.2, state=3, cycle=2**32 - 1,
+                    harmonic_amplitudes=[0.3, 0.0, 0.01])
+    msg.header.frame_id = frame
+    msg.header.stamp.sec = 4
+    packed = actuation_packer(3, frame).pack(4.0, 0.4, 0.3, 1.31, 6.2, -0.1, 0.2, 3, 2**32 - 1,
+                                             3, 0.3, 0.0, 0.01)
+    assert deserialize_message(packed, Actuation) == msg
+    assert len(packed) == len(serialize_message(msg))
+    with pytest.raises(ValueError, match="n_harmonics"):
+        actuation_packer(0)
 
 
 def _wrench_msg(sec: int, nanosec: int, frame: str, force: tuple[float, ...]) -> WrenchStamped:
