@@ -34,6 +34,7 @@ from pathlib import Path
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 
@@ -134,6 +135,11 @@ _READING = strain_gauge_packer()
 _THRUST = thrust_wrench_packer()
 
 
+def _publisher_if_read(publisher: Publisher) -> Callable[[bytes], None] | None:
+    """``publisher.publish`` while a subscription is matched, else None."""
+    return publisher.publish if publisher.get_subscription_count() > 0 else None
+
+
 def reading_to_msg(reading: GaugeReading, stamp_s: float) -> StrainGauge:
     """One converted sample as robochlam_msgs/StrainGauge."""
     msg = StrainGauge(
@@ -193,7 +199,7 @@ class StrainGaugeNode(ManagedNode):
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
         self._tare: tuple[NoLoadAccumulator, bool, Callable[[NoLoadReading | str], None]] | None
         self._tare = None
-        self.samples = 0
+        self.samples = 0  # samples converted (and published to the topics that have readers)
         self.last_trial: CorrectedTrialRecord | None = None
         self.reader: GaugeSource | None = None
         self._timers: list[Timer] = []
@@ -256,32 +262,41 @@ class StrainGaugeNode(ManagedNode):
             self.reader.stop()
         return SUCCESS
 
-    def _stamp(self, device_t_s: float, now_s: float) -> float:
-        offset = now_s - device_t_s
-        if self._offset is None or offset < self._offset:
-            self._offset = offset
-        return device_t_s + self._offset
-
     def _publish_ready(self) -> None:
-        """Convert and publish the samples that arrived (on the reader's thread)."""
+        """Convert and publish the samples that arrived (on the reader's thread).
+
+        Device time is mapped to ROS time by the smallest (receive - device) offset seen so
+        far, the receive time being the clock read before the drain.
+        """
         reader = self.reader
         if reader is None:
             return
         with self._publish_lock:
             now = self.get_clock().now().nanoseconds * 1e-9
+            # A topic nobody reads is neither packed nor published (strain_gauge/reading has no
+            # reader in the default graph); a reader matched now gets the next batch.
+            publish_reading = _publisher_if_read(self._reading_pub)
+            publish_thrust = _publisher_if_read(self._thrust_pub)
+            offset = self._offset
             for sample in reader.drain():
-                t = self._stamp(sample.t_s, now)
-                if not math.isfinite(sample.voltage_v):
+                device_t = sample.t_s
+                if offset is None or now - device_t < offset:
+                    offset = self._offset = now - device_t
+                t = device_t + offset
+                voltage = sample.voltage_v
+                if not math.isfinite(voltage):
                     self._non_finite += 1  # reported by the status timer (the executor's thread)
                     continue
                 if self._tare is not None:
-                    self._feed_tare(t, sample.voltage_v)
-                r = self.converter.process(t, sample.voltage_v)
+                    self._feed_tare(t, voltage)
+                r = self.converter.process(t, voltage)
                 # Packed bytes: a third of the CPU of building and serializing the two messages.
-                self._reading_pub.publish(_READING.pack(
-                    t, r.voltage_v, r.zero_voltage_v, r.drift_v, r.force_n, r.uncertainty_n,
-                    r.provisional, r.trial))
-                self._thrust_pub.publish(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
+                if publish_reading is not None:
+                    publish_reading(_READING.pack(
+                        t, r.voltage_v, r.zero_voltage_v, r.drift_v, r.force_n, r.uncertainty_n,
+                        r.provisional, r.trial))
+                if publish_thrust is not None:
+                    publish_thrust(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
                 self.samples += 1
 
     def _feed_tare(self, t: float, voltage: float) -> None:

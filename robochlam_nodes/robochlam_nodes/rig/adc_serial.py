@@ -25,7 +25,7 @@ import threading
 import time
 import tty
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING
@@ -97,7 +97,7 @@ def parse_adc_payload(payload: str) -> tuple[int, int, int]:
     if len(parts) != 3:
         raise FrameError(f"expected seq,t_us,microvolts, got {payload!r}")
     try:
-        seq, t_us, microvolts = (int(p, 10) for p in parts)
+        seq, t_us, microvolts = map(int, parts)
     except ValueError:
         raise FrameError(f"expected three integers, got {payload!r}") from None
     if not 0 <= seq < SEQ_MODULUS or t_us < 0:
@@ -113,6 +113,9 @@ def format_adc_sample(seq: int, t_us: int, microvolts: int) -> bytes:
 class AdcLineParser:
     """Incremental parser of the ADC byte stream (not thread-safe; one per reader).
 
+    Each `feed` takes every line its bytes complete in one pass, and counts in plain integers
+    (`stats` is a snapshot): the per-sample work is the frame's checks and the sample itself.
+
     Args:
         max_line_bytes: Longest acceptable line; a longer run without a newline is garbage
             and the parser resynchronises at the next newline.
@@ -123,68 +126,66 @@ class AdcLineParser:
         self._buffer = bytearray()
         self._skipping = False
         self._last_seq: int | None = None
-        self._stats = AdcStats()
+        self._counts = dict.fromkeys((f.name for f in fields(AdcStats)), 0)
 
     @property
     def stats(self) -> AdcStats:
         """Counters so far."""
-        return self._stats
-
-    def _count(self, **increments: int) -> None:
-        self._stats = replace(
-            self._stats, **{k: getattr(self._stats, k) + v for k, v in increments.items()}
-        )
+        return AdcStats(**self._counts)
 
     def feed(self, data: bytes) -> list[AdcSample]:
         """Consume received bytes; return the intact samples completed by them, in order."""
-        self._count(bytes_received=len(data))
-        self._buffer.extend(data)
+        counts = self._counts
+        counts["bytes_received"] += len(data)
+        buffer = self._buffer
+        buffer += data
+        end = buffer.rfind(b"\n")
         samples: list[AdcSample] = []
-        while True:
-            end = self._buffer.find(b"\n")
-            if end < 0:
-                if len(self._buffer) > self._max:
-                    self._buffer.clear()
-                    if not self._skipping:
-                        self._count(garbage_lines=1)
-                    self._skipping = True
-                break
-            line = bytes(self._buffer[:end])
-            del self._buffer[: end + 1]
-            if self._skipping:
+        if end >= 0:
+            lines = bytes(memoryview(buffer)[:end]).split(b"\n")
+            del buffer[: end + 1]
+            if self._skipping:  # the first line ends an overlong run
                 self._skipping = False
-                continue
-            sample = self._parse_line(line)
-            if sample is not None:
-                samples.append(sample)
+                del lines[0]
+            for line in lines:
+                sample = self._parse_line(line)
+                if sample is not None:
+                    samples.append(sample)
+        if len(buffer) > self._max:  # no newline within the longest line: resynchronise
+            buffer.clear()
+            if not self._skipping:
+                counts["garbage_lines"] += 1
+            self._skipping = True
         return samples
 
     def _parse_line(self, line: bytes) -> AdcSample | None:
+        counts = self._counts
         if len(line) > self._max:
-            self._count(garbage_lines=1)
+            counts["garbage_lines"] += 1
             return None
         try:
             seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
         except FrameError:
-            self._count(garbage_lines=1)
+            counts["garbage_lines"] += 1
             return None
         if self._last_seq is not None:
             step = (seq - self._last_seq) % SEQ_MODULUS
             if step == 0:
-                self._count(duplicates=1)
+                counts["duplicates"] += 1
                 return None
             if step > SEQ_MODULUS // 2:
-                self._count(restarts=1)
+                counts["restarts"] += 1
             elif step > 1:
-                self._count(gaps=1, missing_samples=step - 1)
+                counts["gaps"] += 1
+                counts["missing_samples"] += step - 1
         self._last_seq = seq
-        self._count(samples=1)
+        counts["samples"] += 1
         return AdcSample(seq, t_us, microvolts * 1e-6)
 
     def discard_partial(self) -> None:
         """Drop an unterminated line (the link went down mid-line); count it if non-empty."""
         if self._buffer and not self._skipping:
-            self._count(partial_lines=1)
+            self._counts["partial_lines"] += 1
         self._buffer.clear()
         self._skipping = False
 
@@ -336,8 +337,11 @@ class AdcStreamReader:
     def drain(self, max_samples: int | None = None) -> list[AdcSample]:
         """Take the buffered samples (oldest first), at most ``max_samples``."""
         with self._cond:
-            n = len(self._buffer) if max_samples is None else min(max_samples, len(self._buffer))
-            return [self._buffer.popleft() for _ in range(n)]
+            if max_samples is None or max_samples >= len(self._buffer):
+                samples = list(self._buffer)
+                self._buffer.clear()
+                return samples
+            return [self._buffer.popleft() for _ in range(max_samples)]
 
     def status(self) -> AdcStatus:
         """The link status now (WARN reflects damage since the previous call)."""
@@ -409,6 +413,12 @@ class AdcStreamReader:
                 try:
                     waiting = port.in_waiting
                     data = port.read(waiting if waiting > 0 else 1)
+                    if waiting == 0 and data:
+                        # Woken by the first byte of a burst: take the rest of it now, one
+                        # delivery (and one pass of the parser) per burst, not two.
+                        waiting = port.in_waiting
+                        if waiting > 0:
+                            data += port.read(waiting)
                 except (serial.SerialException, OSError) as exc:
                     with contextlib.suppress(serial.SerialException, OSError):
                         port.close()

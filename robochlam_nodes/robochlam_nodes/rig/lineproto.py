@@ -9,13 +9,16 @@ terminal).
 from __future__ import annotations
 
 from functools import reduce
+from operator import xor
 
 MAX_LINE_BYTES = 128
+#: The bytes a frame may hold (printable ASCII).
+_PRINTABLE = bytes(range(0x20, 0x7F))
 
 
 def checksum(payload: bytes) -> int:
     """XOR of all bytes of ``payload`` (0..255)."""
-    return reduce(lambda acc, b: acc ^ b, payload, 0)
+    return reduce(xor, payload, 0)
 
 
 def frame(payload: str) -> bytes:
@@ -44,7 +47,7 @@ def unframe(line: bytes, *, require_checksum: bool = False) -> str:
     line = line.rstrip(b"\r\n")
     if len(line) > MAX_LINE_BYTES:
         raise FrameError(f"line longer than {MAX_LINE_BYTES} bytes")
-    if any(b < 0x20 or b > 0x7E for b in line):
+    if line.translate(None, _PRINTABLE):  # what is left once the printable bytes are deleted
         raise FrameError("line holds non-printable bytes")
     payload, star, tail = line.rpartition(b"*")
     if not star:
@@ -57,7 +60,8 @@ def unframe(line: bytes, *, require_checksum: bool = False) -> str:
         expected = int(tail, 16)
     except ValueError:
         raise FrameError(f"checksum must be two hex digits, got {tail!r}") from None
-    if checksum(payload) != expected:
+    actual = checksum(payload)
+    if actual != expected:
         raise FrameError(f"checksum mismatch: line says {expected:02X}, payload gives "
-                         f"{checksum(payload):02X}")
+                         f"{actual:02X}")
     return payload.decode("ascii")

@@ -4,18 +4,23 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from robochlam_nodes.rig.adc_serial import (
     LEVEL_ERROR,
     LEVEL_OK,
     LEVEL_WARN,
+    SEQ_MODULUS,
     AdcLineParser,
+    AdcSample,
+    AdcStats,
     AdcStreamReader,
     LinkState,
     PtyAdcDevice,
     format_adc_sample,
 )
+from robochlam_nodes.rig.lineproto import FrameError
 
 pytestmark = pytest.mark.timeout(30)
 WAIT_S = 5.0
@@ -72,6 +77,142 @@ def test_partial_line_discarded_at_disconnect_is_counted():
     assert parser.stats.partial_lines == 1 and parser.stats.missing_samples == 1
 
 
+class _LineByLineParser:
+    """The parser's contract written plainly: one line at a time, every check spelled out."""
+
+    def __init__(self, max_line_bytes=48):
+        self.max, self.buffer, self.skipping, self.last = max_line_bytes, b"", False, None
+        self.counts = dict.fromkeys(AdcStats().__dataclass_fields__, 0)
+
+    def feed(self, data):
+        self.counts["bytes_received"] += len(data)
+        self.buffer += data
+        out = []
+        while True:
+            end = self.buffer.find(b"\n")
+            if end < 0:
+                if len(self.buffer) > self.max:
+                    self.buffer = b""
+                    self.counts["garbage_lines"] += not self.skipping
+                    self.skipping = True
+                return out
+            line, self.buffer = self.buffer[:end], self.buffer[end + 1 :]
+            if self.skipping:
+                self.skipping = False
+            elif (sample := self.parse(line)) is not None:
+                out.append(sample)
+
+    def parse(self, line):
+        try:
+            seq, t_us, uv = self.fields(line)
+        except FrameError:
+            self.counts["garbage_lines"] += 1
+            return None
+        if self.last is not None:
+            step = (seq - self.last) % SEQ_MODULUS
+            if step == 0:
+                self.counts["duplicates"] += 1
+                return None
+            if step > SEQ_MODULUS // 2:
+                self.counts["restarts"] += 1
+            elif step > 1:
+                self.counts["gaps"] += 1
+                self.counts["missing_samples"] += step - 1
+        self.last = seq
+        self.counts["samples"] += 1
+        return AdcSample(seq, t_us, uv * 1e-6)
+
+    def fields(self, line):
+        if len(line) > self.max:
+            raise FrameError("overlong")
+        line = line.rstrip(b"\r\n")
+        if any(b < 0x20 or b > 0x7E for b in line):
+            raise FrameError("non-printable")
+        payload, star, tail = line.rpartition(b"*")
+        if not star or len(tail) != 2:
+            raise FrameError("no checksum")
+        try:
+            expected = int(tail, 16)
+        except ValueError:
+            raise FrameError("bad checksum") from None
+        x = 0
+        for b in payload:
+            x ^= b
+        if x != expected:
+            raise FrameError("checksum mismatch")
+        parts = payload.decode().split(",")
+        if len(parts) != 3:
+            raise FrameError("not three fields")
+        try:
+            seq, t_us, uv = (int(p, 10) for p in parts)
+        except ValueError:
+            raise FrameError("not integers") from None
+        if not 0 <= seq < SEQ_MODULUS or t_us < 0:
+            raise FrameError("out of range")
+        return seq, t_us, uv
+
+
+def _damaged_stream(rng, n_lines):
+    """ADC lines with every kind of damage: lost, flipped and inserted bytes, lost newlines,
+    CRs, bad and lower-case checksums, odd integers, sequence jumps, overlong runs."""
+    out = bytearray()
+    seq = 0
+    for _ in range(n_lines):
+        seq += int(rng.choice([1, 1, 1, 0, 2, 5, -3, 2**32 - 1]))
+        line = bytearray(format_adc_sample(seq, int(rng.integers(0, 2**40)),
+                                           int(rng.integers(-(10**7), 10**7))))
+        kind = rng.integers(0, 14)
+        if kind == 0:
+            del line[int(rng.integers(0, len(line)))]  # a lost byte (maybe the newline)
+        elif kind == 1:
+            line[int(rng.integers(0, len(line) - 1))] ^= 1 << int(rng.integers(0, 8))
+        elif kind == 2:
+            line.insert(int(rng.integers(0, len(line))), int(rng.integers(0, 256)))
+        elif kind == 3:
+            line[-1:] = b"\r\r\n"
+        elif kind == 4:
+            line[-3:-1] = line[-3:-1].lower()
+        elif kind == 5:
+            payload = rng.choice([b" 7,1,2", b"+7,1_000,-2", b"7,1", b"-1,0,0", b"7,-1,0",
+                                  b"7,1,2,3", b"", b"7,,2", b"4294967296,0,0", b"\xe9,1,2"])
+            line = bytearray(payload + b"*%02X\n" % _xor(payload))
+        elif kind == 6:
+            line = bytearray(rng.integers(0, 256, int(rng.integers(1, 120)), dtype=np.uint8))
+        elif kind == 7:
+            line = bytearray(b"x" * int(rng.integers(40, 130)) + b"\n")
+        out += line
+    return bytes(out)
+
+
+def _xor(payload):
+    x = 0
+    for b in payload:
+        x ^= b
+    return x
+
+
+def test_parser_takes_the_same_samples_and_counts_as_one_line_at_a_time(rng):
+    for trial in range(40):
+        data = _damaged_stream(rng, 300)
+        parser, reference = AdcLineParser(), _LineByLineParser()
+        got, want = [], []
+        start = 0
+        while start < len(data):  # reads of every size: bytes, lines, bursts
+            n = int(rng.choice([1, 2, 7, 25, 26, 60, 256, 4096]))
+            chunk = data[start : start + n]
+            start += n
+            got += parser.feed(chunk)
+            want += reference.feed(chunk)
+            if rng.random() < 0.02:  # the link went down mid-line
+                parser.discard_partial()
+                reference.counts["partial_lines"] += bool(reference.buffer) and (
+                    not reference.skipping)
+                reference.buffer, reference.skipping = b"", False
+        assert got == want, trial
+        assert parser.stats == AdcStats(**reference.counts), trial
+        assert parser.stats.garbage_lines > 0 and parser.stats.samples > 0
+
+
 def _count(n):
     return lambda st: st.stats.samples >= n
 
@@ -84,8 +225,8 @@ def test_reader_streams_from_the_pty_fake_with_garbage_and_lost_bytes(tmp_path):
         dev.emit_raw(b"garbage!!\n")
         truth += dev.emit(50)
         assert reader.wait_for(lambda st: st.stats.samples >= len(truth), WAIT_S)
-        got = reader.drain()
-        assert got == truth
+        got = reader.drain(0) + reader.drain(5) + reader.drain(len(truth))
+        assert got == truth and reader.drain() == []
         status = reader.status()
         assert status.level == LEVEL_WARN and "3 bad lines" in status.message
         assert reader.status().level == LEVEL_OK
