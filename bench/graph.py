@@ -1,7 +1,7 @@
 """Graph benchmark: CPU, memory, message rates and latencies of a running `robochlam run`.
 
-Runs the graph on the virtual rig as ``robochlam run`` starts it (the device nodes in a process
-each, the analysis nodes composed in one), then ``--process-per-node`` and ``--single-process``,
+Runs the default graph on the virtual rig (one process per node), then ``--compose-analysis``
+(the analysis nodes in one process) and ``--single-process``,
 each at the default rates (1 kHz gauge, 30 fps camera) and at 2 kHz gauge / 60 fps camera
 (a ``--params`` file for the virtual rig: ``gauge_sample_rate_hz``, ``frame_rate_hz``). Each run
 waits for steady state (the actuation RUNNING and every output flowing, then ``--settle``
@@ -89,7 +89,7 @@ NODE_ORDER = ("actuator", "virtual_rig", "strain_gauge", "tracker", "model", "co
 class GraphCase:
     """One graph configuration to measure."""
 
-    #: "multi-process" (the default graph), "process-per-node" or "single-process"
+    #: "multi-process" (the default graph), "compose-analysis" or "single-process"
     graph: str
     gauge_hz: float
     camera_fps: float
@@ -106,8 +106,8 @@ class GraphCase:
 CASES = (
     GraphCase("multi-process", 1000.0, 30.0),
     GraphCase("multi-process", 2000.0, 60.0),
-    GraphCase("process-per-node", 1000.0, 30.0),
-    GraphCase("process-per-node", 2000.0, 60.0),
+    GraphCase("compose-analysis", 1000.0, 30.0),
+    GraphCase("compose-analysis", 2000.0, 60.0),
     GraphCase("single-process", 1000.0, 30.0),
     GraphCase("single-process", 2000.0, 60.0),
 )
@@ -397,7 +397,7 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
              meter: Meter, repo: Path = ROOT) -> dict:
     """Start the graph, wait for steady state, measure over the window, stop it."""
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
-    if case.graph in ("single-process", "process-per-node"):
+    if case.graph in ("single-process", "compose-analysis"):
         cmd.append(f"--{case.graph}")
     extra = params_file(case, work)
     if extra is not None:
@@ -518,16 +518,13 @@ def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
 
 
 #: The graph's goals: label -> (graph and rates of the row it is read from, the row's value or
-#: None, the bound, unit). Memory is PSS: the libraries the processes share counted once. The
-#: monitor's own CPU needs a process of its own: the process-per-node row, or a default graph
-#: that had one (before the analysis nodes were composed).
+#: None, the bound, unit). Memory is PSS: the libraries the processes share counted once.
 GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
     "CPU of all nodes but the simulation": (
         "multi-process, 1 kHz / 30 fps", lambda r: r["cpu_without_simulation_percent"], 40.0,
         "% core"),
     "CPU of the monitor (in a process of its own)": (
-        "process-per-node, 1 kHz / 30 fps|multi-process, 1 kHz / 30 fps",
-        lambda r: r["cpu_percent"].get("monitor"), 3.0,
+        "multi-process, 1 kHz / 30 fps", lambda r: r["cpu_percent"].get("monitor"), 3.0,
         "% core"),
     "memory of the whole graph (PSS)": (
         "multi-process, 1 kHz / 30 fps", lambda r: r["pss_total_mb"], 500.0, "MB"),

@@ -11,9 +11,6 @@ from sensor_msgs.msg import JointState
 from robochlam_nodes.ros.qos import STATE
 
 faults = load()
-#: The nodes of the analysis process under `run --quiet` (no monitor); faults.node_pids knows
-#: all but the estimator.
-ANALYSIS = ("model", "comparator", "estimator")
 
 
 @pytest.mark.graph
@@ -33,12 +30,7 @@ def test_no_respawn_leaves_a_killed_node_down_and_the_rest_running(ros, procs):
     run = procs.start("run", [sys.executable, "-m", "robochlam_nodes.cli.main", "run",
                               "--quiet", "--no-respawn"])
     ros.spin_until(lambda: len(joints) > 5, timeout_s=90, what="the graph")
-    pids = faults.node_pids(run.popen.pid)
-    pid = pids["model"]
-    # The analysis nodes share one process; the devices have one each.
-    assert {pids[n] for n in ANALYSIS if n != "estimator"} == {pid}
-    devices = ("actuator", "virtual_rig", "strain_gauge", "tracker")
-    assert len({pids[n] for n in devices} | {pid}) == len(devices) + 1
+    pid = faults.node_pids(run.popen.pid)["model"]
     os.kill(pid, signal.SIGKILL)
     ros.spin_until(
         lambda: log.first(lambda s, lvl, msg, _v: s == "robochlam/supervisor: model"
@@ -53,6 +45,4 @@ def test_no_respawn_leaves_a_killed_node_down_and_the_rest_running(ros, procs):
     out = run.output()
     assert code == 1, out
     assert "ERROR: model failed: killed by SIGKILL" in out
-    for name in ANALYSIS:  # every node of the killed process is named
-        assert f"{name} failed: killed by SIGKILL" in out, out
     assert "Traceback" not in out

@@ -39,6 +39,27 @@ def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
         assert not _alive(pid), f"node process {pid} still running"
 
 
+@pytest.mark.graph
+def test_compose_analysis_runs_the_analysis_nodes_in_one_process_and_they_all_work(ros, procs):
+    from fault_injection import load
+    from geometry_msgs.msg import WrenchStamped
+
+    from robochlam_msgs.msg import Residuals
+
+    faults = load()
+    predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)
+    run = procs.start("run", [*ROBOCHLAM, "run", "--compose-analysis"])
+    ros.spin_until(lambda: len(predicted) >= 5 and len(residuals) >= 2, timeout_s=90,
+                   what="predictions and residuals from the composed analysis process")
+    pids = faults.node_pids(run.popen.pid)
+    assert pids["model"] == pids["comparator"] == pids["monitor"]
+    assert len({pids[n] for n in ("actuator", "strain_gauge", "tracker", "model")}) == 4
+    assert run.stop(signal.SIGINT) == 0, run.output()
+    assert "[robochlam] base angle" in run.output()  # the monitor printed from that process
+    assert "Traceback" not in run.output()
+
+
 def _alive(pid: int) -> bool:
     try:
         with open(f"/proc/{pid}/stat") as f:

@@ -147,8 +147,8 @@ def test_goals_are_read_from_their_rows_and_judged_against_their_bounds(graph):
     base = {"label": "after", "cpu_without_simulation_percent": 39.0, "pss_total_mb": 520.0,
             "latency_ms": lat, "gauge_hz_requested": 2000.0, "camera_fps_requested": 60.0}
     rows = [
-        {**base, "case": "multi-process, 1 kHz / 30 fps", "cpu_percent": {"actuator": 2.0}},
-        {**base, "case": "process-per-node, 1 kHz / 30 fps", "cpu_percent": {"monitor": 2.5}},
+        {**base, "case": "multi-process, 1 kHz / 30 fps", "cpu_percent": {"monitor": 2.5}},
+        {**base, "case": "compose-analysis, 1 kHz / 30 fps", "cpu_percent": {"monitor": 9.0}},
         {**base, "case": "multi-process, 2 kHz / 60 fps", "cpu_percent": {}, "rates_hz": rates},
     ]
     table = {line.split(" | ")[0].lstrip("| "): line for line in graph.goal_lines(rows)}

@@ -55,20 +55,20 @@ def test_nodes_and_roles_exclude_each_other():
         _args("--nodes", "model", "--roles", "rig")
 
 
-def test_the_analysis_nodes_share_one_process_and_the_devices_have_one_each():
+def test_composed_the_analysis_nodes_share_one_process_and_the_devices_have_one_each():
     graph = run_cli._graph(None)
-    units = run_cli.process_units(graph)
+    assert run_cli.process_units(graph) == graph  # the default: one process per node
+    units = run_cli.process_units(graph, grouped=True)
     analysis = tuple(run_cli.NODE_NAMES[n] for n in run_cli.PROCESS_GROUPS["analysis"])
     assert analysis in units
     singles = [u for u in units if isinstance(u, str)]
     assert _names(singles) == ["actuator", "virtual_rig", "strain_gauge", "tail_tracker"]
-    assert run_cli.process_units(graph, grouped=False) == graph
 
 
 def test_a_group_of_one_selected_node_is_a_process_of_its_own():
     modules = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "model,actuator"))
-    assert run_cli.process_units(modules) == modules
+    assert run_cli.process_units(modules, grouped=True) == modules
     two = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "monitor,model,actuator"))
-    assert run_cli.process_units(two) == [run_cli.NODE_NAMES["actuator"],
+    assert run_cli.process_units(two, grouped=True) == [run_cli.NODE_NAMES["actuator"],
                                           (run_cli.NODE_NAMES["model"],
                                            run_cli.NODE_NAMES["monitor"])]
