@@ -34,6 +34,7 @@ from robochlam_nodes.ros.convert import (
     shape_to_msg,
 )
 from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
+from robochlam_nodes.ros.memory import retain_freed_memory
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
@@ -78,6 +79,9 @@ class TrackerNode(Node):
         # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
         # thread pool costs more CPU than it saves on 2 cores (tracking 5.3 -> 3.7 ms per frame).
         cv2.setNumThreads(1)
+        # Every frame allocates and frees frame-sized buffers (the message rclpy builds, the
+        # tracker's arrays): kept by the allocator, not faulted back in at the next frame.
+        retain_freed_memory()
         self.params = ParameterBinding(self, TrackerParams)
         p = self.params.value
         self.diagnostics = diag.Diagnostics(self, hardware_id="tail_tracker")
