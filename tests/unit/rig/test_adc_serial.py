@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 
 import pytest
@@ -12,6 +13,7 @@ from robochlam_nodes.rig.adc_serial import (
     LEVEL_WARN,
     AdcLineParser,
     AdcStreamReader,
+    DueQueue,
     LinkState,
     PtyAdcDevice,
     format_adc_sample,
@@ -191,3 +193,89 @@ def test_a_burst_larger_than_the_pty_buffer_reaches_the_reader_through_the_tx_bu
             assert dev.dropped_bytes == 0
         assert [s.seq for s in got] == [s.seq for s in truth]
         assert reader.status().stats.missing_samples == 0
+
+
+def _run_paced(queue, now, end, late_s):
+    """Play a transmit thread that sleeps until `wake_s` and wakes ``late_s`` after it.
+
+    Returns the writes as (time, bytes).
+    """
+    writes = []
+    while now <= end:
+        wake = queue.wake_s(now)
+        if wake is None:
+            break
+        now = max(now, wake) + late_s
+        data = queue.take(now)
+        assert data, "a wake at or after wake_s writes something"
+        writes.append((now, data))
+    return writes
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 2000.0, 20000.0])
+def test_due_queue_releases_each_frame_once_due_in_order_in_batches_of_one_interval(rate_hz):
+    n = int(0.2 * rate_hz)
+    due = [k / rate_hz for k in range(n)]
+    frames = [format_adc_sample(k, round(t * 1e6), k) for k, t in enumerate(due)]
+    queue = DueQueue(min_interval_s=0.001)
+    queue.put(due, frames)
+    assert queue.pending_bytes == sum(map(len, frames))
+    writes = _run_paced(queue, -0.05, 1.0, late_s=1e-4)
+    # None lost, none duplicated, in order.
+    assert b"".join(data for _, data in writes) == b"".join(frames)
+    assert len(queue) == 0 and queue.pending_bytes == 0
+    released = [t for t, data in writes for _ in range(data.count(b"\n"))]
+    # Never before its due time, and not later than one write interval after it.
+    assert all(0.0 <= r - d <= 0.001 + 1e-4 + 1e-12 for r, d in zip(released, due, strict=True))
+    gaps = [b[0] - a[0] for a, b in itertools.pairwise(writes)]
+    assert min(gaps) >= 0.001 - 1e-12  # 20 kHz: 20 samples a write, not one write each
+    assert len(writes) == pytest.approx(min(n, 0.2 / 0.001), abs=1)
+
+
+def test_due_queue_holds_nothing_before_its_time_and_catches_up_after_a_stall():
+    queue = DueQueue(min_interval_s=0.001)
+    queue.put([0.010, 0.011, 0.012], [b"a\n", b"b\n", b"c\n"])
+    assert queue.take(0.0099) == b""
+    assert queue.wake_s(0.0099) == 0.010
+    assert queue.take(0.5) == b"a\nb\nc\n"  # the caller was late: everything due at once
+    queue.put([0.5005], [b"d\n"])
+    assert queue.wake_s(0.5) == 0.5005  # no backlog of write intervals after the stall
+
+
+def test_due_queue_does_not_hold_frames_of_a_clock_that_went_back():
+    queue = DueQueue(max_hold_s=1.0)
+    queue.put([100.0, 100.001, 0.2], [b"old1\n", b"old2\n", b"new\n"])
+    assert queue.take(0.0) == b"old1\nold2\n"  # due 100 s ahead: the clock restarted
+    assert queue.take(0.1) == b""  # 0.2 s ahead is within the hold
+    assert queue.take(0.2) == b"new\n"
+
+
+def test_paced_fake_writes_each_frame_when_its_clock_reaches_the_due_time(tmp_path):
+    link = tmp_path / "ttyADC"
+    clock = ManualClock()
+    with PtyAdcDevice(link, tx_buffer_bytes=1 << 16, clock=clock) as dev, AdcStreamReader(
+        link, read_timeout_s=0.02
+    ) as reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
+        due = [1.0 + k * 1e-3 for k in range(100)]
+        dev.emit_at(due, [dev.sample_line(k) for k in range(100)])
+        assert not reader.wait_for(_count(1), 0.2)  # the clock stands before the first
+        clock.t = 1.0495
+        assert reader.wait_for(_count(50), WAIT_S)
+        assert not reader.wait_for(_count(51), 0.2)  # the 51st is due at 1.050 s
+        clock.t = 2.0
+        assert reader.wait_for(_count(100), WAIT_S)
+        got = reader.drain()
+    assert [s.seq for s in got] == list(range(100))
+    assert reader.status().stats.missing_samples == 0 and dev.dropped_bytes == 0
+
+
+def test_paced_fake_drops_whole_frames_beyond_its_buffer_and_needs_a_clock(tmp_path):
+    line = format_adc_sample(0, 0, 0)
+    with PtyAdcDevice(tmp_path / "a", tx_buffer_bytes=3 * len(line), clock=lambda: 0.0) as dev:
+        dev.emit_at([1.0] * 5, [line] * 5)  # not due yet: three fit, two are dropped
+        assert dev.dropped_bytes == 2 * len(line)
+    with pytest.raises(ValueError, match="tx_buffer_bytes"):
+        PtyAdcDevice(tmp_path / "b", clock=lambda: 0.0)
+    with PtyAdcDevice(tmp_path / "c") as dev, pytest.raises(ValueError, match="clock"):
+        dev.emit_at([0.0], [line])
