@@ -1,6 +1,7 @@
 """The virtual rig in one process: actuator -> virtual rig -> (pty ADC) -> strain gauge."""
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import paper_scene
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
-from robochlam_nodes.nodes.virtual_rig_node import VirtualRigNode
+from robochlam_nodes.nodes.virtual_rig_node import ADC_LINK, VirtualRigNode, lead_target
+from robochlam_nodes.rig.adc_serial import AdcStreamReader, LinkState
 from robochlam_nodes.ros.qos import SENSOR, STATE
 
 
@@ -61,6 +63,62 @@ def test_gauge_sample_rate_parameter_sets_the_spacing_of_the_samples(ros):
     ros.spin_until(lambda: len(readings) >= 1000, timeout_s=60, what="gauge readings")
     stamps = np.array([r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in readings])
     assert np.median(np.diff(stamps)) == pytest.approx(0.5e-3, rel=1e-3)
+
+
+def test_lead_target_extrapolates_the_command_to_second_order():
+    a0, omega, dt, lead = 0.435, 5.24, 0.01, 0.025
+
+    def command(t):
+        return (t, a0 * math.sin(omega * t), a0 * omega * math.cos(omega * t))
+
+    for t in np.linspace(0.3, 1.5, 13):
+        t_end, angle, rate = lead_target(command(t - dt), command(t), lead)
+        _, true_angle, true_rate = command(t + lead)
+        assert t_end == t + lead
+        # Third order in omega * lead (0.13 rad), the acceleration a backward difference:
+        # < 1e-3 of a0 and 1.5 % of a0 omega (first order would be 9e-3 and 13 %).
+        assert abs(angle - true_angle) < 1e-3 * a0
+        assert abs(rate - true_rate) < 0.015 * a0 * omega
+    assert lead_target(command(0.0), command(0.01), 0.0) == command(0.01)
+    assert lead_target(command(0.01), command(0.01), 0.1)[1:] == pytest.approx(
+        (command(0.01)[1] + 0.1 * command(0.01)[2], command(0.01)[2]))
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 20000.0])
+def test_adc_samples_reach_the_pty_once_due_and_frames_are_not_ahead_of_the_clock(ros, rate_hz):
+    """The simulation runs lead_s ahead of the commands; what it shows never does."""
+    ros.add(ActuatorNode(context=ros.context))
+    overrides = [Parameter("lead_s", value=0.05), Parameter("gauge_sample_rate_hz", value=rate_hz)]
+    rig = ros.add(VirtualRigNode(context=ros.context, parameter_overrides=overrides))
+    clock = rig.get_clock()
+    arrivals = []  # (ROS time at arrival [s], sample)
+    frames = []  # (stamp, ROS time at reception) [s]
+    lock = threading.Lock()
+
+    def on_samples():
+        with lock:
+            now = clock.now().nanoseconds * 1e-9
+            arrivals.extend((now, sample) for sample in reader.drain())
+
+    def on_frame(msg):
+        frames.append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9,
+                       clock.now().nanoseconds * 1e-9))
+
+    ros.node("frames").create_subscription(Image, "/robochlam/camera/image_raw", on_frame,
+                                           SENSOR)
+    reader = AdcStreamReader(rig.device_dir / ADC_LINK, read_timeout_s=0.02)
+    reader.set_listener(on_samples)
+    with reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 10.0)
+        ros.spin_until(lambda: len(arrivals) >= 0.6 * rate_hz and len(frames) >= 5, timeout_s=60,
+                       what="ADC samples and frames")
+        assert rig.rig is not None and rig.rig.time_s > rig._command[0]  # ahead of its command
+    with lock:
+        seqs = [sample.seq for _, sample in arrivals]
+        early = [sample.t_s - now for now, sample in arrivals if sample.t_s > now + 1e-6]
+    assert not early, f"{len(early)} samples arrived before their time (up to {max(early)} s)"
+    assert np.all(np.diff(seqs) == 1)  # in order, none lost or duplicated
+    assert all(stamp <= received for stamp, received in frames)
 
 
 def _tare(ros, client, end, duration=0.3):

@@ -7,10 +7,15 @@ the rig's devices:
 
 - the strain-gauge ADC: samples (bridge voltage through the cantilever gain, with seeded noise
   and a slow thermal drift) are printed in the ADC line protocol on a pseudo-terminal, which the
-  strain-gauge node reads with its serial backend exactly as it reads the real device;
+  strain-gauge node reads with its serial backend exactly as it reads the real device; each
+  sample is written when its acquisition time comes, as a converter prints it: the simulation
+  runs ``lead_s`` ahead of the newest command (extrapolated, `lead_target`), so a sample is
+  ready before it is due, and the device's transmit thread writes the due samples every
+  millisecond or so (``rig.adc_serial.DueQueue``);
 - the camera: 720x480 mono8 frames at ``frame_rate_hz`` on camera/image_raw and
   camera/camera_info (the virtual camera's true K and P: a distortion-free pinhole looking
-  straight down, ``vision.calibration.virtual_intrinsics``); the tail calibration is written to
+  straight down, ``vision.calibration.virtual_intrinsics``), each showing the newest simulated
+  shape that is not ahead of the clock, stamped with its time; the tail calibration is written to
   ``<device dir>/tail_calibration.yaml`` (DESIGN.md format) and published latched on
   camera/tail_calibration (robochlam_msgs/TailCalibration); /tf_static gets
   swimmer_body -> tail_base -> camera.
@@ -20,6 +25,7 @@ Deterministic for a seed: the noise depends on the sample and frame numbers, not
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -110,6 +116,15 @@ class VirtualRigParams:
         default=1000.0,
         metadata=param("strain-gauge ADC sample rate [Hz]", 1.0, 20000.0, read_only=True),
     )
+    lead_s: float = field(
+        default=0.025,
+        metadata=param(
+            "how far the simulation runs ahead of the newest base-angle command (extrapolated), "
+            "so that each ADC sample is ready before its acquisition time [s]; 0: samples are "
+            "computed when their command arrives and written late, at once", 0.0, 0.5,
+            read_only=True,
+        ),
+    )
 
     def config(self) -> VirtualRigConfig:
         """The VirtualRig configuration (validates every field)."""
@@ -159,6 +174,20 @@ def hermite_steps(
     return out
 
 
+def lead_target(
+    previous: tuple[float, float, float], command: tuple[float, float, float], lead_s: float
+) -> tuple[float, float, float]:
+    """The commanded (t, angle, rate) extrapolated ``lead_s`` past ``command`` [s, rad, rad/s].
+
+    Second order in time: the angular acceleration is the change of rate from the ``previous``
+    command to this one (zero when they share a time). With ``lead_s`` 0 it is ``command``.
+    """
+    t0, _, r0 = previous
+    t1, a1, r1 = command
+    acc = (r1 - r0) / (t1 - t0) if t1 > t0 else 0.0
+    return (t1 + lead_s, a1 + r1 * lead_s + 0.5 * acc * lead_s**2, r1 + acc * lead_s)
+
+
 class VirtualRigNode(Node):
     """Simulates the rig under the commanded base angle and plays its devices."""
 
@@ -173,10 +202,17 @@ class VirtualRigNode(Node):
         self.diagnostics = diag.Diagnostics(self, hardware_id="virtual_rig")
         self.diagnostics.set("simulation", diag.WARN, "waiting for actuator/joint_states")
         self.rig: VirtualRig | None = None
+        # The newest command and the end of the simulated path (lead_s ahead of it).
+        self._command: tuple[float, float, float] | None = None
         self._last: tuple[float, float, float] | None = None
-        # A transmit buffer of ~10 s: a burst after a CPU stall reaches the reader, the pty
-        # (a few kB) does not overrun.
-        self.adc = PtyAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18)
+        # Simulated centrelines (t, x_m, y_m), oldest first, for frames that are not ahead of
+        # the clock.
+        self._shapes: collections.deque[tuple[float, np.ndarray, np.ndarray]]
+        self._shapes = collections.deque()
+        # A transmit buffer of ~10 s at 1 kHz: a burst after a CPU stall reaches the reader,
+        # the pty (a few kB) does not overrun. The samples go out at their ROS-time stamps.
+        self.adc = PtyAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18,
+                                clock=self._now_s)
         self.adc.connect()
         self._image_pub = self.create_publisher(
             Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
@@ -206,6 +242,10 @@ class VirtualRigNode(Node):
         if p.frame_rate_hz > 0:
             self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
 
+    def _now_s(self) -> float:
+        """ROS time now [s] (the time base of the commands and of the samples)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _on_joint_states(self, msg: JointState) -> None:
         if (
             not msg.position
@@ -215,21 +255,26 @@ class VirtualRigNode(Node):
             self.diagnostics.count("malformed_joint_states")
             return
         t = stamp_to_seconds(msg.header.stamp)
-        angle, rate = float(msg.position[0]), float(msg.velocity[0])
-        if self.rig is None or self._last is None or t < self._last[0]:
+        command = (t, float(msg.position[0]), float(msg.velocity[0]))
+        if self.rig is None or self._command is None or self._last is None or t < self._command[0]:
             # First command, or time went backwards (a replayed /clock): restart at rest.
-            self.rig = VirtualRig(self._config, t0_s=t, base_angle_rad=angle)
-            self._last = (t, angle, rate)
+            self.rig = VirtualRig(self._config, t0_s=t, base_angle_rad=command[1])
+            self._command = self._last = command
+            self._shapes.clear()
+            self._record_shape()
             self.diagnostics.count("restarts")
             return
+        target = lead_target(self._command, command, self.params.value.lead_s)
+        self._command = command
         try:
-            for t_k, angle_k in hermite_steps(self._last, (t, angle, rate), MAX_COMMAND_STEP_S):
+            for t_k, angle_k in hermite_steps(self._last, target, MAX_COMMAND_STEP_S):
                 self._emit(self.rig.advance(t_k, angle_k))
+                self._record_shape()
         except ConvergenceError as error:
             self.diagnostics.set("simulation", diag.ERROR, f"tail integration failed: {error}")
             self.rig = None
             return
-        self._last = (t, angle, rate)
+        self._last = target
         self.diagnostics.set(
             "simulation",
             diag.OK,
@@ -240,19 +285,36 @@ class VirtualRigNode(Node):
         )
 
     def _emit(self, block: GaugeBlock) -> None:
+        """Queue the block's samples on the ADC, each due at its acquisition time."""
         seq = (block.index % 2**32).tolist()
         t_us = np.rint(block.t_s * 1e6).astype(np.int64).tolist()
         microvolts = np.rint(block.voltage_v * 1e6).astype(np.int64).tolist()
-        data = b"".join(map(format_adc_sample, seq, t_us, microvolts))
-        if data:
-            self.adc.emit_raw(data)
-            self.samples_written += len(block.index)
+        frames = list(map(format_adc_sample, seq, t_us, microvolts))
+        if frames:
+            self.adc.emit_at(block.t_s.tolist(), frames)
+            self.samples_written += len(frames)
+
+    def _record_shape(self) -> None:
+        """Keep the rig's centreline now for the frames; drop those no frame can show."""
+        if self.rig is None or self.params.value.frame_rate_hz <= 0:
+            return
+        _, x, y = self.rig.shape()
+        self._shapes.append((self.rig.time_s, x, y))
+        self._past_shape(self._now_s())
+
+    def _past_shape(self, now_s: float) -> tuple[float, np.ndarray, np.ndarray]:
+        """The newest recorded centreline not ahead of ``now_s`` (else the oldest one)."""
+        shapes = self._shapes
+        while len(shapes) > 1 and shapes[1][0] <= now_s:
+            shapes.popleft()
+        return shapes[0]
 
     def _on_frame_timer(self) -> None:
-        if self.rig is None:
+        if self.rig is None or not self._shapes:
             return
-        frame = self.rig.render_frame(self._frame)
-        stamp = seconds_to_stamp(self.rig.time_s)
+        t, x, y = self._past_shape(self._now_s())
+        frame = self.rig.render_frame(self._frame, centreline=(x, y))
+        stamp = seconds_to_stamp(t)
         self._frame += 1
         image = image_to_msg(frame, stamp, frame_id="camera")
         info = intrinsics_to_camera_info(self.intrinsics, stamp, "camera")

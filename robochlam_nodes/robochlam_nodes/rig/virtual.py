@@ -268,7 +268,19 @@ class VirtualRig:
                    + self.drift_v(sample_t) + self._noise(index))
         return GaugeBlock(index, sample_t, voltage, sample_thrust)
 
-    def render_frame(self, frame_index: int, *, noise: bool = True) -> np.ndarray:
-        """A camera frame (mono8, H x W) of the current shape; noise depends on the index."""
-        _, x, y = self.shape()
+    def render_frame(
+        self,
+        frame_index: int,
+        *,
+        noise: bool = True,
+        centreline: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
+        """A camera frame (mono8, H x W); noise depends on the index.
+
+        Args:
+            frame_index: Frame number (seeds the noise).
+            noise: Add the camera noise.
+            centreline: (x_m, y_m) of an earlier `shape`; None: the current shape.
+        """
+        x, y = self.shape()[1:] if centreline is None else centreline
         return self._renderer.render(x, y, frame_index, noise=noise)

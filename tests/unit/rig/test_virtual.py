@@ -138,6 +138,10 @@ def test_rendered_frame_shows_the_simulated_shape(trial, tmp_path):
     path = tmp_path / "cal.yaml"
     rig.write_calibration(path)
     assert load_calibration(path) == rig.calibration
+    # A centreline recorded earlier renders that shape, not the current one.
+    _run(rig, gen, rig.time_s + 0.3)
+    assert np.array_equal(rig.render_frame(0, noise=False, centreline=(x, y)), frame)
+    assert not np.array_equal(rig.render_frame(0, noise=False), frame)
 
 
 def test_advance_rejects_time_going_backwards():
