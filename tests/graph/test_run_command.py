@@ -52,11 +52,13 @@ def test_compose_analysis_runs_the_analysis_nodes_in_one_process_and_they_all_wo
     run = procs.start("run", [*ROBOCHLAM, "run", "--compose-analysis"])
     ros.spin_until(lambda: len(predicted) >= 5 and len(residuals) >= 2, timeout_s=90,
                    what="predictions and residuals from the composed analysis process")
+    # The monitor prints its first line a period after it starts, from that process too.
+    ros.spin_until(lambda: "[robochlam] base angle" in run.output(), timeout_s=30,
+                   what="the monitor's status line")
     pids = faults.node_pids(run.popen.pid)
     assert pids["model"] == pids["comparator"] == pids["monitor"]
     assert len({pids[n] for n in ("actuator", "strain_gauge", "tracker", "model")}) == 4
     assert run.stop(signal.SIGINT) == 0, run.output()
-    assert "[robochlam] base angle" in run.output()  # the monitor printed from that process
     assert "Traceback" not in run.output()
 
 
