@@ -6,10 +6,16 @@ are joined when the interpreter exits, so a computation of tens of seconds keeps
 long after SIGINT (the supervisor then kills it and reports a failed stop). ``LatestWorker``
 runs jobs on a daemon thread, keeps only the newest queued job (an older one is cancelled: its
 inputs are stale), and ``shutdown`` waits a bounded time and then abandons a running job.
+
+The worker thread runs at a lower CPU priority than the node's other threads (``nice``, +10 by
+default): a refit that needs a whole core for half a second must not take it from the data path
+(on a 2-core machine a 10 s-periodic live fit at the same priority delayed the virtual rig's ADC
+and the strain gauge by up to 0.3 s: bench/results/graph.md).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -17,15 +23,41 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
+#: Nice increment of a worker thread: background work yields the CPU to the data path.
+BACKGROUND_NICE = 10
+
+
+def lower_thread_priority(increment: int) -> bool:
+    """Raise the calling thread's nice value by ``increment`` (capped at 19).
+
+    Linux keeps a nice value per thread (``setpriority`` on the thread id), so only this
+    thread yields. Returns False where that is not possible (no thread ids, not permitted).
+    """
+    if increment <= 0:
+        return False
+    try:
+        tid = threading.get_native_id()
+        current = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, current + increment))
+    except (AttributeError, OSError):
+        return False
+    return True
+
 
 class LatestWorker:
-    """A daemon worker thread running the newest submitted job."""
+    """A daemon worker thread running the newest submitted job.
 
-    def __init__(self, name: str) -> None:
+    Args:
+        name: The thread's name.
+        nice: Nice increment of the thread (0: the node's own priority).
+    """
+
+    def __init__(self, name: str, nice: int = BACKGROUND_NICE) -> None:
         self._cond = threading.Condition()
         self._job: tuple[Future[Any], Callable[..., Any], tuple[Any, ...], dict[str, Any]] | None
         self._job = None
         self._closed = False
+        self._nice = nice
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -42,6 +74,7 @@ class LatestWorker:
         return future
 
     def _run(self) -> None:
+        lower_thread_priority(self._nice)
         while True:
             with self._cond:
                 while self._job is None and not self._closed:

@@ -1,5 +1,7 @@
-"""LatestWorker: newest job wins, results and errors reach the future, shutdown never hangs."""
+"""LatestWorker: newest job wins, results and errors reach the future, shutdown never hangs,
+and its thread yields the CPU to the node's other threads."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -8,7 +10,7 @@ import time
 
 import pytest
 
-from robochlam_nodes.ros.worker import LatestWorker
+from robochlam_nodes.ros.worker import BACKGROUND_NICE, LatestWorker
 
 
 def test_result_and_exception_reach_the_future():
@@ -66,7 +68,7 @@ def test_a_process_exits_at_once_while_its_worker_computes():
     script = textwrap.dedent(
         """
         import time
-        from robochlam_nodes.ros.worker import LatestWorker
+        from robochlam_nodes.ros.worker import BACKGROUND_NICE, LatestWorker
         w = LatestWorker("busy")
         w.submit(time.sleep, 60)
         time.sleep(0.2)
@@ -76,3 +78,26 @@ def test_a_process_exits_at_once_while_its_worker_computes():
     t0 = time.monotonic()
     subprocess.run([sys.executable, "-c", script], check=True, timeout=20)
     assert time.monotonic() - t0 < 15.0
+
+
+def _nice_of_this_thread() -> int:
+    return os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+
+
+def test_jobs_run_at_a_lower_cpu_priority_than_the_thread_that_submits_them():
+    worker = LatestWorker("nice", nice=BACKGROUND_NICE)
+    try:
+        own = _nice_of_this_thread()
+        job_nice = worker.submit(_nice_of_this_thread).result(timeout=10)
+        assert job_nice == min(19, own + BACKGROUND_NICE)
+        assert _nice_of_this_thread() == own  # only the worker's thread yields
+    finally:
+        worker.shutdown()
+
+
+def test_a_worker_with_nice_zero_keeps_the_priority_of_its_process():
+    worker = LatestWorker("same", nice=0)
+    try:
+        assert worker.submit(_nice_of_this_thread).result(timeout=10) == _nice_of_this_thread()
+    finally:
+        worker.shutdown()
