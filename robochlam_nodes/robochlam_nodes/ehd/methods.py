@@ -55,6 +55,7 @@ from robochlam_nodes.ehd import linear, linear_fd
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Scene
+from robochlam_nodes.ehd.spectral import barycentric_interpolate, periodic_resample
 
 ProgressHook = Callable[[int, int], None]
 DEFAULT_TOLERANCE = 0.01
@@ -145,19 +146,15 @@ def _spectral_resample(
     interpolation in the periodic phase keep the solver's own accuracy on 101 uniform points and
     at least 64 phases.
     """
-    # Imported here: scipy.signal loads scipy.stats (~40 MB), which only the nonlinear method needs.
-    from scipy import signal
-    from scipy.interpolate import BarycentricInterpolator
-
     m = max(_MIN_PHASES, phases.size)
     if m > phases.size:
-        force = signal.resample(force, m)
-        x = signal.resample(x, m, axis=0)
-        y = signal.resample(y, m, axis=0)
+        force = periodic_resample(force, m)
+        x = periodic_resample(x, m, axis=0)
+        y = periodic_resample(y, m, axis=0)
         phases = phases[0] + np.arange(m) * (2.0 * math.pi / m)
     s_uniform = np.linspace(0.0, float(s[-1]), _SHAPE_POINTS)
-    x = BarycentricInterpolator(s, x, axis=1)(s_uniform)
-    y = BarycentricInterpolator(s, y, axis=1)(s_uniform)
+    x = barycentric_interpolate(s, x, s_uniform, axis=1)
+    y = barycentric_interpolate(s, y, s_uniform, axis=1)
     return {"phases_rad": phases, "force_n": force, "s_m": s_uniform, "x_m": x, "y_m": y}
 
 
