@@ -24,34 +24,24 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robochlam_nodes.analysis.analyze import (
-    T_ACTUATION,
-    T_GAUGE,
-    T_IMAGE,
-    T_JOINTS,
-    T_MEASURED,
-    T_SHAPE,
-    TopicChoice,
-    _check_forward,
-    _sorted_columns,
-    read_streams,
-)
 from robochlam_nodes.analysis.conditions import (
     Condition,
     conditions_from_actuation,
     conditions_from_base_angle,
 )
-from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.cycles import settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError
 from robochlam_nodes.compare.means import period_mean
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 from robochlam_nodes.records import TailShape
+
+if TYPE_CHECKING:
+    from robochlam_nodes.bags.reader import BagReader
 
 Progress = Callable[[float, str], None]
 
@@ -319,6 +309,22 @@ def read_bag(
         FitError: Without thrust or actuation topics, or without any usable condition.
         UnderdeterminedError: When images are present but no calibration is given.
     """
+    # Imported here: reading bags loads rosbags and the offline analysis (~8 MB), which the
+    # live estimator (this module's FitData and collect_conditions) never needs.
+    from robochlam_nodes.analysis.analyze import (
+        T_ACTUATION,
+        T_GAUGE,
+        T_IMAGE,
+        T_JOINTS,
+        T_MEASURED,
+        T_SHAPE,
+        TopicChoice,
+        _check_forward,
+        _sorted_columns,
+        read_streams,
+    )
+    from robochlam_nodes.bags.reader import BagReader
+
     notes: list[str] = []
     with BagReader(path) as reader:
         roles: dict[str, str] = {}
