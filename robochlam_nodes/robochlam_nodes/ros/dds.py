@@ -36,7 +36,6 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import escape
 
 from robochlam_nodes.paths import config_file
 
@@ -55,6 +54,15 @@ SOCKET_BUFFER_BYTES = 4 * 1024 * 1024
 #: Participants per host reached by unicast discovery (one per robochlam process, with room).
 MAX_PARTICIPANTS_PER_HOST = 32
 _SIOCGIFADDR = 0x8915
+
+
+def escape(text: str) -> str:
+    """``text`` as XML character data.
+
+    ``xml.sax.saxutils.escape`` would do, but importing it imports urllib.request and with it
+    ssl: ~8 MB in every node process.
+    """
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
 @dataclass(frozen=True, slots=True)
