@@ -31,7 +31,7 @@ from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     msg_to_calibration,
     msg_to_image,
-    shape_to_msg,
+    shape_to_bytes,
 )
 from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.memory import retain_freed_memory
@@ -160,7 +160,7 @@ class TrackerNode(Node):
         if not shape.valid:
             self.reasons[shape.reason] += 1
             self.diagnostics.count(f"invalid: {shape.reason}")
-        self._pub.publish(shape_to_msg(shape))
+        self._pub.publish(shape_to_bytes(shape))
         valid = self.frames - sum(self.reasons.values())
         self.diagnostics.set(
             "tracking",

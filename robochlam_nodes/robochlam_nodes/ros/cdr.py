@@ -16,6 +16,8 @@ import math
 import struct
 from typing import Any
 
+import numpy as np
+
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 #: After the encapsulation: the header's stamp (sec, nanosec) and its frame_id's length.
 _STAMP_AND_FRAME_LENGTH = struct.Struct("<iII")
@@ -184,6 +186,52 @@ class JointStatePacker:
         _check_finite((position, velocity))
         return self._format.pack(_ENCAPSULATION, sec, nanosec, self._head, position,
                                  self._middle, velocity, 0)
+
+
+def _cdr_string(text: str, offset: int) -> bytes:
+    """A CDR string (4-aligned length with the NUL, then the bytes) written at ``offset``."""
+    data = text.encode() + b"\x00"
+    return _pad(offset, 4) + struct.pack("<I", len(data)) + data
+
+
+def pack_tail_shape(
+    t_s: float,
+    source: str,
+    length_m: float,
+    valid: bool,
+    confidence: float,
+    reason: str,
+    s_m: np.ndarray,
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    frame_id: str = "tail_base",
+) -> bytes:
+    """A serialized robochlam_msgs/TailShape: rclpy's layout of the same message, padding zeroed.
+
+    Building the message in Python (three float64 lists, checked element by element) and
+    serializing it cost the tracker node about 0.3 ms a frame; this costs a few microseconds.
+
+    Raises:
+        ValueError: A non-finite or negative stamp, a non-finite length, or arrays of
+            different lengths.
+    """
+    sec, nanosec = _stamp(t_s)
+    if not math.isfinite(length_m):
+        raise ValueError(f"non-finite tail length {length_m}")
+    arrays = [np.ascontiguousarray(a, dtype="<f8").ravel() for a in (s_m, x_m, y_m)]
+    if len({a.size for a in arrays}) != 1:
+        raise ValueError(f"s, x and y differ in length: {[a.size for a in arrays]}")
+    # Offsets count from the payload (after the encapsulation), where CDR alignment starts.
+    out = bytearray(struct.pack("<iI", sec, nanosec))
+    for text in (frame_id, source):
+        out += _cdr_string(text, len(out))
+    out += _pad(len(out), 8) + struct.pack("<d?", float(length_m), bool(valid))
+    out += _pad(len(out), 8) + struct.pack("<d", float(confidence))
+    out += _cdr_string(reason, len(out))
+    for a in arrays:
+        out += _pad(len(out), 4) + struct.pack("<I", a.size)
+        out += _pad(len(out), 8) + a.tobytes()
+    return _ENCAPSULATION + bytes(out)
 
 
 def _pad(offset: int, alignment: int) -> bytes:

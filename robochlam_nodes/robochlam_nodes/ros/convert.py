@@ -18,6 +18,7 @@ from robochlam_nodes.compare.comparator import ResidualRecord
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Actuation as ActuationRecord
 from robochlam_nodes.records import TailShape
+from robochlam_nodes.ros.cdr import pack_tail_shape
 from robochlam_nodes.vision.calibration import (
     TAIL_BASE_IN_SWIMMER_BODY,
     CameraIntrinsics,
@@ -83,6 +84,16 @@ def shape_to_msg(shape: TailShape) -> TailShapeMsg:
     msg.x = shape.x_m.tolist()
     msg.y = shape.y_m.tolist()
     return msg
+
+
+def shape_to_bytes(shape: TailShape) -> bytes:
+    """A TailShape record serialized as the robochlam_msgs/TailShape ``shape_to_msg`` builds.
+
+    A publisher takes the bytes as they are, without the Python message (``ros.cdr``).
+    """
+    return pack_tail_shape(shape.t_s, shape.source, shape.length_m, shape.valid,
+                           float(shape.confidence), shape.reason, shape.s_m, shape.x_m,
+                           shape.y_m, frame_id=TAIL_BASE)
 
 
 def msg_to_shape(msg: TailShapeMsg) -> TailShape:

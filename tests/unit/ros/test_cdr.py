@@ -1,13 +1,16 @@
 import math
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import Actuation, StrainGauge
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes.actuator_node import sample_to_msgs
 from robochlam_nodes.nodes.strain_gauge_node import reading_to_msg
+from robochlam_nodes.records import TailShape
 from robochlam_nodes.rig.actuation import (
     ActuationConfig,
     ActuationGenerator,
@@ -20,10 +23,16 @@ from robochlam_nodes.ros.cdr import (
     WRENCH_STAMPED_READER,
     JointStatePacker,
     actuation_packer,
+    pack_tail_shape,
     strain_gauge_packer,
     thrust_wrench_packer,
 )
-from robochlam_nodes.ros.convert import seconds_to_stamp, thrust_to_wrench
+from robochlam_nodes.ros.convert import (
+    seconds_to_stamp,
+    shape_to_bytes,
+    shape_to_msg,
+    thrust_to_wrench,
+)
 
 FRAMES = ["", "a", "abc", "swimmer_body", "seven77", "eight888", "a_frame_id_of_thirty_one_chars"]
 
@@ -175,3 +184,30 @@ def test_readers_refuse_short_big_endian_and_garbage_bytes(rng):
         for _ in range(50):  # garbage of the message's length, also after a plausible header
             assert reader.unpack(rng.bytes(len(raw))) is None
             assert reader.unpack(b"\x00\x01\x00\x00" + rng.bytes(len(raw) - 4)) is None
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 101])
+@pytest.mark.parametrize(("source", "reason", "valid"), [
+    ("camera", "", True), ("camera", "time budget exceeded", False), ("nonlinear", "x", True),
+    ("", "ab", False), ("linear-fd", "abcdefg", True),
+])
+def test_packed_tail_shape_deserializes_to_the_message_shape_to_msg_builds(n, source, reason,
+                                                                             valid):
+    rng = np.random.default_rng(n)
+    shape = TailShape(t_s=1.7e9 + 0.0123456789, s_m=np.linspace(0.0, 0.03, n),
+                      x_m=rng.normal(size=n), y_m=rng.normal(size=n), valid=valid,
+                      confidence=0.625, reason=reason, source=source, length_m=0.03)
+    raw = shape_to_bytes(shape)
+    assert deserialize_message(raw, TailShapeMsg) == shape_to_msg(shape)
+    # rclpy leaves CDR padding unwritten (its bytes vary there): compare the layout's size.
+    assert len(raw) == len(serialize_message(shape_to_msg(shape)))
+
+
+def test_tail_shape_packer_refuses_a_bad_stamp_length_or_ragged_arrays():
+    s = np.linspace(0.0, 0.03, 5)
+    with pytest.raises(ValueError, match="stamp"):
+        pack_tail_shape(-1.0, "camera", 0.03, True, 1.0, "", s, s, s)
+    with pytest.raises(ValueError, match="length"):
+        pack_tail_shape(1.0, "camera", math.nan, True, 1.0, "", s, s, s)
+    with pytest.raises(ValueError, match="differ"):
+        pack_tail_shape(1.0, "camera", 0.03, True, 1.0, "", s, s, s[:4])
