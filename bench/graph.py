@@ -22,7 +22,7 @@ seconds), then measures over ``--window`` seconds:
 Results go to bench/results/graph.{json,md,png}; a run replaces the rows of its ``--label``
 and keeps the others, so a "before" and an "after" table live side by side.
 
-    python bench/graph.py [--label before|after] [--quick] [--window 12] [--settle 3]
+    python bench/graph.py [--label before|after] [--quick] [--window 30] [--settle 3]
                           [--repo PATH]
 
 ``--repo PATH`` runs the graph from another checkout of robochlam (its ``robochlam_nodes``
@@ -722,7 +722,9 @@ def _git_commit(repo: Path = ROOT) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--label", default="before", help="row label (before, after, ...)")
-    parser.add_argument("--window", type=float, default=12.0, help="measuring window [s]")
+    # 30 s: three of the estimator's 10 s refits fall in the window, so their effect on the
+    # other processes is in the tails of the latencies.
+    parser.add_argument("--window", type=float, default=30.0, help="measuring window [s]")
     parser.add_argument("--settle", type=float, default=3.0,
                         help="wait after steady state is reached [s]")
     parser.add_argument("--startup-timeout", type=float, default=120.0,
