@@ -171,8 +171,13 @@ def node_main(node_type: type[Node], args: list[str] | None = None) -> int:
     DDS is confined as ``ROBOCHLAM_DDS`` says (loopback when unset), like the ``robochlam``
     command.
     """
+    from robochlam_nodes.ros.node_process import ignore_stop_signals
+
     dds = os.environ.get("ROBOCHLAM_DDS", "loopback")
-    return spin_nodes([node_type], args=sys.argv if args is None else args, dds=dds)
+    try:
+        return spin_nodes([node_type], args=sys.argv if args is None else args, dds=dds)
+    finally:
+        ignore_stop_signals()
 
 
 @dataclass

@@ -44,7 +44,25 @@ def _reason(error: BaseException) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Import each MODULE, then spin their ``NODE``s with the remaining (ROS) arguments."""
-    argv = sys.argv if argv is None else argv
+    try:
+        return _serve(sys.argv if argv is None else argv)
+    finally:
+        ignore_stop_signals()
+
+
+def ignore_stop_signals() -> None:
+    """Ignore SIGINT and SIGTERM from now on: for a node process whose stop has begun.
+
+    A terminal's Ctrl-C reaches the whole process group and the supervisor (or ros2 launch) then
+    signals each node process too; a second SIGINT could land while the interpreter finalizes,
+    after it has put back the default action, and kill the process (exit -2: "killed by SIGINT
+    at the stop").
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+
+
+def _serve(argv: list[str]) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda _signum, _frame: stop.set())
