@@ -587,9 +587,12 @@ def markdown(rows: list[dict], meta: dict) -> str:
         "benchmark's own process (best-effort subscriptions; latencies from header stamp, or "
         "from the input message's reception, to the DDS reception time).",
         "",
-        f"Machine: {meta['cpus']} CPUs, Python {meta['python']}. **The machine was shared with "
-        "other work while these rows were measured**: the load average and the busy share of "
-        "all CPUs during the window are in the first table; read every figure against them.",
+        f"Machine: {meta['cpus']} CPUs, Python {meta['python']}. The load average and the busy "
+        "share of all CPUs during each window are in the first table (the graph's own load, "
+        "and any other work on the machine); read every figure against them. Runs of the same "
+        "code minutes apart can differ by a quarter in CPU on this virtual machine, every "
+        "process alike (the host's load does not show as steal time): compare rows of one "
+        "session.",
         "",
         "## Summary and load",
         "",
@@ -664,9 +667,9 @@ def chart(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = [f"{r['label']}\n{r['case'].replace(', ', chr(10))}" for r in rows]
+    labels = [f"{r['label']}: {r['case']}" for r in rows]
     x = np.arange(len(rows))
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
+    fig, axes = plt.subplots(1, 3, figsize=(max(16.0, 1.2 * len(rows)), 8.0))
     names = [n for n in NODE_ORDER if any(n in r["cpu_percent"] for r in rows)]
     bottom = np.zeros(len(rows))
     for name in names:
@@ -701,7 +704,7 @@ def chart(rows: list[dict], path: Path) -> None:
     axes[2].set_title("stamp -> reception")
     axes[2].legend(fontsize=7)
     for ax in axes:
-        ax.set_xticks(x, labels, fontsize=7)
+        ax.set_xticks(x, labels, fontsize=7, rotation=90)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
