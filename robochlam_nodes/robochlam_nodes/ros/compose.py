@@ -23,6 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robochlam_nodes.ros.dds import apply_dds_mode
+from robochlam_nodes.ros.stop_signals import ignore_stop_signals
 
 NodeFactory = Callable[[], Node]
 
@@ -171,8 +172,6 @@ def node_main(node_type: type[Node], args: list[str] | None = None) -> int:
     DDS is confined as ``ROBOCHLAM_DDS`` says (loopback when unset), like the ``robochlam``
     command.
     """
-    from robochlam_nodes.ros.node_process import ignore_stop_signals
-
     dds = os.environ.get("ROBOCHLAM_DDS", "loopback")
     try:
         return spin_nodes([node_type], args=sys.argv if args is None else args, dds=dds)

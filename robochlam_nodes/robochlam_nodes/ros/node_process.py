@@ -17,6 +17,8 @@ import signal
 import sys
 import threading
 
+from robochlam_nodes.ros.stop_signals import ignore_stop_signals
+
 #: Exit code of a configuration error (the value of ``supervise.CONFIG_EXIT``, kept here so
 #: this module imports nothing before its signal handlers are installed).
 CONFIG_EXIT = 2
@@ -48,18 +50,6 @@ def main(argv: list[str] | None = None) -> int:
         return _serve(sys.argv if argv is None else argv)
     finally:
         ignore_stop_signals()
-
-
-def ignore_stop_signals() -> None:
-    """Ignore SIGINT and SIGTERM from now on: for a node process whose stop has begun.
-
-    A terminal's Ctrl-C reaches the whole process group and the supervisor (or ros2 launch) then
-    signals each node process too; a second SIGINT could land while the interpreter finalizes,
-    after it has put back the default action, and kill the process (exit -2: "killed by SIGINT
-    at the stop").
-    """
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
 
 
 def _serve(argv: list[str]) -> int:
