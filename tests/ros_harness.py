@@ -55,12 +55,28 @@ class Harness:
         return self.add(Node(name, context=self.context, **kwargs))
 
     def spin_until(
-        self, condition: Callable[[], bool], timeout_s: float = 10.0, what: str = "condition"
+        self,
+        condition: Callable[[], bool],
+        timeout_s: float = 10.0,
+        what: str = "condition",
+        poll_s: float = 0.01,
     ) -> None:
-        """Spin until ``condition()`` holds; TimeoutError after ``timeout_s``."""
+        """Spin until ``condition()`` holds; TimeoutError after ``timeout_s``.
+
+        ``condition`` is evaluated at most once per ``poll_s`` [s], not after every callback:
+        with a 1 kHz stream subscribed, a condition that walks /proc or a list of stamps after
+        each message starved this process, its shared-memory port overflowed and it stopped
+        hearing publishers that appeared later (a restarted node).
+        """
         deadline = time.monotonic() + timeout_s
-        while not condition():
-            if time.monotonic() > deadline:
+        next_check = 0.0
+        while True:
+            now = time.monotonic()
+            if now >= next_check:
+                if condition():
+                    return
+                next_check = now + poll_s
+            if now > deadline:
                 raise TimeoutError(f"{what} did not hold within {timeout_s} s")
             self.executor.spin_once(timeout_sec=0.02)
 
