@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robochlam_nodes.ros.dds import apply_dds_mode
-from robochlam_nodes.ros.stop_signals import ignore_stop_signals
+from robochlam_nodes.ros.stop_signals import StopOnSignal, ignore_stop_signals
 
 NodeFactory = Callable[[], Node]
 
@@ -117,21 +117,18 @@ def spin_nodes(
         dds: DDS confinement mode (see ``robochlam_nodes.ros.dds``); None keeps the
             environment as it is (a child of ``robochlam run``, which prepared it).
         on_spin: Called after every executor iteration; returning False ends the spin.
-        stop: An event that ends the spin when set (also by the signals); one already set
-            (a signal during start-up) creates no node at all.
+        stop: An event that ends the spin when set (also by the signals, and by any thread);
+            one already set (a signal during start-up) creates no node at all. It is set when
+            the spin ends.
     """
     if dds is not None:
         apply_dds_mode(dds)
     stop = threading.Event() if stop is None else stop
-    # Completed by a signal: the executor then returns after the callback it is in.
+    on_signal = StopOnSignal(stop)
+    # Completed once the stop event is set, by a thread of its own: completing an rclpy Future
+    # takes its lock, which the executor may hold on this thread when a signal lands.
     stopped = Future()
-
-    def _on_signal(signum: int, _frame: object) -> None:
-        stop.set()
-        if not stopped.done():
-            stopped.set_result(signum)
-
-    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     if stop.is_set():
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -139,12 +136,16 @@ def spin_nodes(
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor: Executor | None = None
+    waker: threading.Thread | None = None
     try:
         for factory in factories:
             nodes.append(factory())
         executor = executor_for(nodes)
         for node in nodes:
             executor.add_node(node)
+        waker = threading.Thread(target=_complete_when_set, args=(stop, stopped),
+                                 name="stop-waker", daemon=True)
+        waker.start()
         # Slices of spinning, not one spin_once per callback: each return to this loop costs
         # the EventsExecutor about as much as a callback (bench/results/graph.md).
         while rclpy.ok() and not stop.is_set():
@@ -154,6 +155,10 @@ def spin_nodes(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if waker is not None:
+            on_signal.disarm()
+            stop.set()
+            waker.join(timeout=5.0)
         for node in reversed(nodes):
             if executor is not None:
                 executor.remove_node(node)
@@ -164,6 +169,12 @@ def spin_nodes(
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
+
+
+def _complete_when_set(stop: threading.Event, stopped: Future) -> None:
+    stop.wait()
+    if not stopped.done():
+        stopped.set_result(True)
 
 
 def node_main(node_type: type[Node], args: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ import signal
 import sys
 import threading
 
-from robochlam_nodes.ros.stop_signals import ignore_stop_signals
+from robochlam_nodes.ros.stop_signals import StopOnSignal, ignore_stop_signals
 
 #: Exit code of a configuration error (the value of ``supervise.CONFIG_EXIT``, kept here so
 #: this module imports nothing before its signal handlers are installed).
@@ -54,8 +54,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _serve(argv: list[str]) -> int:
     stop = threading.Event()
+    on_signal = StopOnSignal(stop)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda _signum, _frame: stop.set())
+        signal.signal(sig, on_signal)
     end = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     names = argv[1:end]
     if not names:

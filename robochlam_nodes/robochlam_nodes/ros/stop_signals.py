@@ -1,6 +1,38 @@
-"""What a node process does with stop signals once its stop has begun (imports only signal)."""
+"""What a node process does with stop signals (imports only the standard library)."""
+
+from __future__ import annotations
 
 import signal
+import threading
+from types import FrameType
+
+
+class StopOnSignal:
+    """A SIGINT/SIGTERM handler that sets a stop event on the first signal and then does nothing.
+
+    Python runs a handler on the main thread between two bytecodes, possibly inside a lock that
+    thread holds. A handler that set the event on every signal was interrupted by the next one
+    inside ``Event.set``, whose lock its outer call held: the inner call waited on that lock, each
+    further signal nested one more call, and at the recursion limit the process aborted (SIGINT
+    every millisecond during a stop, ``tests/graph/test_node_process_signals.py``). So the handler
+    takes no lock but the event's, once, and the process's own code calls ``disarm`` before it
+    touches the event itself.
+    """
+
+    def __init__(self, stop: threading.Event) -> None:
+        self.stop = stop
+        self.fired = False
+
+    def __call__(self, signum: int, _frame: FrameType | None) -> None:
+        """The handler: set the stop event unless a signal already did (or ``disarm``)."""
+        if self.fired:
+            return
+        self.fired = True
+        self.stop.set()
+
+    def disarm(self) -> None:
+        """From now on the handler does nothing (call before setting the event from this thread)."""
+        self.fired = True
 
 
 def ignore_stop_signals() -> None:
