@@ -25,8 +25,7 @@ _STAMP_AND_FRAME_LENGTH = struct.Struct("<iII")
 
 def _header_tail(frame_id: str) -> tuple[bytes, int]:
     """The frame_id part of a std_msgs/Header, and the padding that 8-aligns what follows."""
-    name = frame_id.encode() + b"\x00"
-    tail = struct.pack("<I", len(name)) + name
+    tail = _cdr_string(frame_id, 8)  # after the stamp: already 4-aligned
     end = 8 + len(tail)  # body offset after the stamp (sec, nanosec) and the frame_id
     return tail, (-end) % 8
 
