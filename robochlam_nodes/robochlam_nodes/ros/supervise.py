@@ -201,7 +201,7 @@ class Supervisor:
                     child.restarts.popleft()
                 if not p.respawn or any(m in self._once for m in unit_modules(child.unit)):
                     child.given_up = True
-                    why = "--no-respawn" if not p.respawn else "it is not restarted"
+                    why = "--no-respawn" if not p.respawn else "it runs once per run"
                     events("exited", f"{what}; not restarted ({why})", code)
                     continue
                 if len(child.restarts) >= p.budget:
