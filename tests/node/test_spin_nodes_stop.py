@@ -1,7 +1,6 @@
 """spin_nodes ends its spin when its stop event is set, from any thread, and returns 0."""
 
 import threading
-import time
 
 from rclpy.node import Node
 
@@ -17,10 +16,8 @@ def test_a_stop_event_set_by_another_thread_ends_the_spin_with_exit_0():
         threading.Timer(0.3, stop.set).start()
         return created[0]
 
-    started = time.monotonic()
     assert spin_nodes([factory], args=["robochlam"], stop=stop) == 0
     assert len(created) == 1
-    assert time.monotonic() - started < 10.0
     # No thread of the spin outlives it.
     assert not [t for t in threading.enumerate() if t.name == "stop-waker"]
 

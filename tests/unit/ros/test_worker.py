@@ -68,7 +68,7 @@ def test_a_process_exits_at_once_while_its_worker_computes():
     script = textwrap.dedent(
         """
         import time
-        from robochlam_nodes.ros.worker import BACKGROUND_NICE, LatestWorker
+        from robochlam_nodes.ros.worker import LatestWorker
         w = LatestWorker("busy")
         w.submit(time.sleep, 60)
         time.sleep(0.2)
