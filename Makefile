@@ -19,27 +19,40 @@ WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml
 # Run every command inside the project environment: the venv, then the workspace overlay.
 IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
 
-.PHONY: help setup run test lint bench lock clean firmware firmware-setup
+.PHONY: help setup run test lint bench lock clean firmware firmware-setup firmware-build
 
 help:
 	@echo "make run    set up, then bring the graph up on the virtual rig (or: scripts/robochlam run)"
 	@echo "make test   set up, then lint, type-check and run the whole test suite"
 	@echo "make bench  set up, then run the benchmarks under bench/"
 
+STAGE := $(CURDIR)/scripts/setup-stage
+
 $(VENV_STAMP): $(REQS)
-	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
+	@test -x $(VENV)/bin/python || $(STAGE) "Python virtual environment (.venv)" $(PYTHON) -m venv $(VENV)
+	@$(STAGE) "Python packages (requirements/constraints.txt)" \
+		$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
 		-r requirements/runtime.txt -r requirements/dev.txt -c requirements/constraints.txt
 	@touch $@
 
 $(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
-	source $(VENV)/bin/activate && cd $(WS) && \
+	@source $(VENV)/bin/activate && cd $(WS) && \
 		AMENT_PREFIX_PATH=$(VENV) CMAKE_PREFIX_PATH=$(VENV) \
-		colcon --log-level error build --symlink-install \
-		> $(WS)/colcon-build.out 2>&1 || { cat $(WS)/colcon-build.out; exit 1; }
+		$(STAGE) "colcon workspace (robochlam_msgs, tf2_msgs, robochlam_nodes)" bash -c \
+		'colcon --log-level error build --symlink-install > colcon-build.out 2>&1 \
+		|| { cat colcon-build.out; exit 1; }'
 	@touch $@
 
-setup: $(WS_STAMP)
+# The firmware is built when its toolchain is there (`make firmware` installs it as root).
+firmware-build:
+	@if ! firmware/setup.sh --check; then \
+		echo "[robochlam setup] firmware: skipped, the AVR toolchain or simavr is missing" \
+			"(make firmware installs them as root; firmware/README.md)" >&2; \
+	elif ! $(MAKE) -s -q -C firmware all 2>/dev/null; then \
+		$(STAGE) "firmware (AVR images and simavr harnesses)" $(MAKE) -s -C firmware all; \
+	fi
+
+setup: $(WS_STAMP) firmware-build
 
 # ARGS passes options through: make run ARGS="--duration 10". For a clean exit code on Ctrl-C
 # use scripts/robochlam run (make itself reports an interrupt as an error).
