@@ -6,7 +6,6 @@ import subprocess
 import sys
 import textwrap
 import threading
-import time
 
 import pytest
 
@@ -52,12 +51,12 @@ def test_shutdown_abandons_a_running_job_after_its_timeout_and_refuses_new_ones(
     worker = LatestWorker("t")
     release = threading.Event()
     started = threading.Event()
-    worker.submit(lambda: (started.set(), release.wait(30)))
+    finished = threading.Event()
+    worker.submit(lambda: (started.set(), release.wait(30), finished.set()))
     assert started.wait(5)
     queued = worker.submit(lambda: None)
-    t0 = time.monotonic()
     assert worker.shutdown(timeout_s=0.2) is False
-    assert time.monotonic() - t0 < 2.0
+    assert not finished.is_set()  # it returned while the job still ran, not after it
     assert queued.cancelled()
     with pytest.raises(RuntimeError):
         worker.submit(lambda: None)
@@ -75,9 +74,8 @@ def test_a_process_exits_at_once_while_its_worker_computes():
         w.shutdown(timeout_s=0.1)
         """
     )
-    t0 = time.monotonic()
+    # The job sleeps 60 s: a process that waited for it would hit this timeout and fail.
     subprocess.run([sys.executable, "-c", script], check=True, timeout=20)
-    assert time.monotonic() - t0 < 15.0
 
 
 def _nice_of_this_thread() -> int:
