@@ -1,5 +1,5 @@
 # The mapping between camera pixels and the tail_base frame (the tail calibration file,
-# DESIGN.md). Published latched (transient local) on camera/tail_calibration.
+# docs/formats.md). Published latched (transient local) on camera/tail_calibration.
 # Pixel coordinates (u, v): u to the right, v growing downwards. The undeflected tail points
 # along (cos d, -sin d) in pixels (d = rest_direction_deg); tail_base +y is +x turned 90 degrees
 # counter-clockwise as seen on screen.

@@ -1,6 +1,6 @@
 """Tail description: the filament and drag of a rig, from a YAML file or the paper's tail.
 
-File format (DESIGN.md, ``--tail FILE``), SI units, exactly these keys:
+File format (docs/formats.md, ``--tail FILE``), SI units, exactly these keys:
 
 * ``length_m``;
 * ``stiffness_n_m2``, or ``youngs_modulus_pa`` with ``diameter_m``;

@@ -1,6 +1,6 @@
 """``robochlam model``: one elastohydrodynamic prediction for one scene.
 
-Scene options (SI units) follow DESIGN.md; anything not given comes from the paper scene
+Scene options (SI units) follow docs/formats.md; anything not given comes from the paper scene
 (L = 0.20 m, A = 6.1e-4 N m^2, xi_perp = 6.82 Pa s, xi_par = 3.47 Pa s, a0 = 0.435 rad,
 omega = 1.31 rad/s). Errors are raised as ModelError / ValueError for the dispatcher to print.
 """

@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the sweep options to ``parser``."""
     parser.add_argument(
         "--tail", metavar="CONFIG",
-        help="tail description YAML (DESIGN.md: length_m; stiffness or Young's modulus + "
+        help="tail description YAML (docs/formats.md: length_m; stiffness or Young's modulus + "
         "diameter; drag or viscosity + diameter [+ wall distance]); default: the paper's tail",
     )
     points = parser.add_mutually_exclusive_group(required=True)

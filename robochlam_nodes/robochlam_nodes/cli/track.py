@@ -1,7 +1,7 @@
 """``robochlam track VIDEO --calibration FILE --out SHAPES.json``: offline tail tracking.
 
 The frame source is any iterable of (t [s], frame) pairs; `video_frames` reads a video file with
-OpenCV. SHAPES.json (DESIGN.md) is a list of frames
+OpenCV. SHAPES.json (docs/formats.md) is a list of frames
 ``{"t", "valid", "s", "x", "y", "confidence", "reason"}`` with s, x, y in meters in tail_base.
 
 A calibration that puts the tail outside the frame is refused before any frame is tracked; an
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "camera/image_raw",
     )
     parser.add_argument(
-        "--calibration", type=Path, required=True, help="tail calibration YAML (DESIGN.md)"
+        "--calibration", type=Path, required=True, help="tail calibration YAML (docs/formats.md)"
     )
     parser.add_argument("--out", type=Path, required=True, help="SHAPES.json to write")
     parser.add_argument(

@@ -1,6 +1,6 @@
 """Scene records: filament, drag coefficients, actuation, and the paper scene.
 
-All quantities are SI. The frames are those of DESIGN.md: ``tail_base`` has its origin at the
+All quantities are SI. The frames are those of docs/formats.md: ``tail_base`` has its origin at the
 tail's base and x along the undeflected tail.
 
 Dimensionless groups (as in the paper; its eq. 8 for calF):

@@ -131,7 +131,7 @@ class FitResult:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``robochlam fit --json`` (DESIGN.md)."""
+        """The JSON object of ``robochlam fit --json`` (docs/formats.md)."""
         conds = []
         for c in self.conditions:
             conds.append({

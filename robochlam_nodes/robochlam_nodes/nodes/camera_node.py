@@ -8,7 +8,7 @@ Frames are mono8 or bgr8 (``mono``), stamped with the ROS clock when they are gr
 thread does the blocking reads, so the executor is never blocked; the node reports the frame
 rate, dropped frames and the end of a file on /diagnostics.
 
-Calibrations: ``calibration_file`` (the tail calibration, DESIGN.md) is published latched on
+Calibrations: ``calibration_file`` (the tail calibration, docs/formats.md) is published latched on
 camera/tail_calibration (robochlam_msgs/TailCalibration) for the tracker; ``camera_info_file``
 (the YAML that ROS camera_calibration writes) fills camera/camera_info (K, D, R, P). /tf_static
 gets swimmer_body -> tail_base, and tail_base -> camera with both files (``rig_frames``).

@@ -16,7 +16,7 @@ the rig's devices:
   camera/camera_info (the virtual camera's true K and P: a distortion-free pinhole looking
   straight down, ``vision.calibration.virtual_intrinsics``), each showing the newest simulated
   shape that is not ahead of the clock, stamped with its time; the tail calibration is written to
-  ``<device dir>/tail_calibration.yaml`` (DESIGN.md format) and published latched on
+  ``<device dir>/tail_calibration.yaml`` (docs/formats.md) and published latched on
   camera/tail_calibration (robochlam_msgs/TailCalibration); /tf_static gets
   swimmer_body -> tail_base -> camera.
 

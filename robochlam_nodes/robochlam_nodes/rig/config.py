@@ -189,7 +189,7 @@ class CameraBackend:
         fps: Requested (v4l2) or assumed (file without a rate) frame rate [1/s] (0: the
             source's).
         mono: Publish mono8 instead of bgr8.
-        calibration_file: Tail calibration YAML (DESIGN.md format; "" = none).
+        calibration_file: Tail calibration YAML (docs/formats.md; "" = none).
         camera_info_file: Camera calibration YAML as ROS camera_calibration writes it
             ("" = none: camera_info then holds the image size only).
     """

@@ -78,7 +78,7 @@ class TailRenderer:
     """Renders tail centrelines (tail_base, meters) into frames seen through a calibration.
 
     Args:
-        calibration: Pixel <-> tail_base mapping (DESIGN.md).
+        calibration: Pixel <-> tail_base mapping (docs/formats.md).
         config: Appearance.
         seed: Seed of the noise (frames depend only on seed and frame index).
     """

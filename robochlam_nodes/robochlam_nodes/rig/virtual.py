@@ -206,7 +206,7 @@ class VirtualRig:
         return self._renderer
 
     def write_calibration(self, path: str | Path) -> None:
-        """Write the camera calibration YAML (DESIGN.md format)."""
+        """Write the tail calibration YAML of the rendered camera (docs/formats.md)."""
         save_calibration(self.calibration, path)
 
     def shape(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

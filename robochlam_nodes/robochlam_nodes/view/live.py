@@ -198,7 +198,7 @@ class LiveState:
             return out
 
     def set_calibration(self, calibration: dict[str, Any]) -> None:
-        """The tail calibration (the four DESIGN.md keys)."""
+        """The tail calibration (its four keys, docs/formats.md)."""
         with self._lock:
             self._calibration = dict(calibration)
 

@@ -1,6 +1,6 @@
 """Tail calibration: the mapping between camera pixels and the ``tail_base`` frame.
 
-The calibration file (YAML, DESIGN.md) holds exactly four keys::
+The calibration file (YAML, docs/formats.md) holds exactly four keys::
 
     meters_per_pixel: 0.0004
     base_pixel: [120.0, 240.0]
@@ -229,7 +229,7 @@ def calibration_from_message(msg: Any) -> TailCalibration:
 
 
 def load_calibration(path: str | Path) -> TailCalibration:
-    """Read a tail calibration YAML file (the DESIGN.md format).
+    """Read a tail calibration YAML file (docs/formats.md).
 
     Raises:
         CalibrationError: When the file is missing, not YAML, or not a valid calibration.

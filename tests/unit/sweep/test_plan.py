@@ -43,7 +43,7 @@ def test_length_range_plan_reaches_the_requested_dimensionless_lengths():
         "1.5:3.0:4"))
     ells = [p.dimensionless_length for p in plan.points]
     assert ells == pytest.approx([1.5, 2.0, 2.5, 3.0], rel=1e-12)
-    # calL = L (omega xi_perp / A)^(1/4) at the paper's 1.31 rad/s is 2.20 (DESIGN.md).
+    # calL = L (omega xi_perp / A)^(1/4) at the paper's 1.31 rad/s is 2.20 (docs/formats.md).
     omega = SweepPlan.from_length_range(paper_tail(), SweepSettings(), 2.20, 2.20, 1).points[0]
     assert omega.angular_frequency_rad_s == pytest.approx(1.31, rel=0.01)
     assert [p.index for p in plan.points] == [0, 1, 2, 3]
