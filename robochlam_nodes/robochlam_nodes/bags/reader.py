@@ -32,6 +32,7 @@ from robochlam_nodes.bags.errors import (
     UnknownMessageTypeError,
     UnknownTopicError,
 )
+from robochlam_nodes.bags.messages import deserialize
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE
 
@@ -288,8 +289,8 @@ class BagReader:
                 "nor the bag defines"
             )
         try:
-            return store.deserialize_cdr(item.raw, item.msgtype)
-        except (SerdeError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
+            return deserialize(item.raw, item.msgtype, store)
+        except (SerdeError, ValueError) as exc:
             raise BagFormatError(
                 f"message on {item.topic!r} at t = {item.t_ns} ns does not decode as "
                 f"{item.msgtype}: {type(exc).__name__}: {exc}"

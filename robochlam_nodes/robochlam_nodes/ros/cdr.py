@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,57 @@ import numpy as np
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 #: After the encapsulation: the header's stamp (sec, nanosec) and its frame_id's length.
 _STAMP_AND_FRAME_LENGTH = struct.Struct("<iII")
+
+
+class CdrLengthError(ValueError):
+    """Serialized bytes that go on after their message's last field further than any padding."""
+
+
+def _round4(n: int) -> int:
+    return (n + 3) & ~3
+
+
+def check_cdr_end(
+    length: int, end: int, type_name: str, estimate: Callable[[], int | None] | None = None
+) -> None:
+    """Accept the bytes after a message's last field where, and only where, a ROS 2 writer pads.
+
+    Two writers on these hosts leave bytes after the last field, whatever their content:
+
+    - Fast DDS sends a payload rounded up to a multiple of 4 bytes (seen on every topic the
+      graph publishes as messages: /diagnostics, camera_info, residuals; 1 to 3 bytes, the
+      encapsulation's options left 0).
+    - rclpy's ``serialize_message`` (rmw_fastrtps ``rmw_serialize``) gives a buffer as long as
+      Fast CDR's size estimate (the typesupport's ``get_serialized_size``), which counts the
+      alignment of the elements of an empty sequence of 8-byte values that the serializer never
+      writes (4 bytes each, not zeroed): JointState with one joint and no effort is 76 bytes
+      for a 72-byte message. Bags of such bytes (a packer copying that layout, a recorder of
+      a publisher that sends them) hold the same.
+
+    Everything else after the last field is data this message definition does not have.
+
+    Args:
+        length: Size of the serialized message [bytes], the 4-byte encapsulation included.
+        end: Where its last field ends [bytes from the start of the buffer].
+        type_name: The message type, for the error.
+        estimate: Where Fast CDR's size estimate ends [bytes from the start of the buffer];
+            called only when ``length`` is beyond ``end`` and its 4-byte rounding. None (or
+            returning None): the type's estimate is its exact size.
+
+    Raises:
+        CdrLengthError: For trailing bytes that are no such padding, with how many and where.
+    """
+    if length == end or length == _round4(end):
+        return
+    padded = None if estimate is None else estimate()
+    if padded is not None and length in (padded, _round4(padded)):
+        return
+    allowed = f"{_round4(end)}" if padded in (None, end) else f"{_round4(end)} or {padded}"
+    raise CdrLengthError(
+        f"{type_name} ends at byte {end} but the message has {length} bytes: {length - end} "
+        f"bytes of trailing data, more than the padding a ROS 2 writer adds (to {allowed} "
+        f"bytes); the writer's definition of {type_name} differs from this one"
+    )
 
 
 def _header_tail(frame_id: str) -> tuple[bytes, int]:
@@ -91,16 +143,35 @@ class StampedUnpacker:
         """``(stamp sec [s], stamp nanosec [ns], field values)`` of a serialized message.
 
         The stamp comes as it is in the bytes (it may be before 0 or out of range: the caller
-        checks it). None when the bytes cannot be this message: shorter than the header or the
-        fields, another encapsulation (big endian, XCDR2), or a frame_id running past the end.
+        checks it). None when the bytes cannot be this message (:meth:`read` says why).
+        """
+        try:
+            return self.read(raw)
+        except ValueError:
+            return None
+
+    def read(
+        self, raw: bytes, type_name: str = "the message"
+    ) -> tuple[int, int, tuple[Any, ...]]:
+        """What :meth:`unpack` returns, or an error saying why the bytes are no such message.
+
+        Raises:
+            ValueError: Bytes shorter than the header or the fields, another encapsulation
+                (big endian, XCDR2), a frame_id running past the end, or
+                :class:`CdrLengthError` for trailing data (:func:`check_cdr_end`; these types
+                hold no sequence, so Fast CDR's estimate is their exact size).
         """
         if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
-            return None
+            raise ValueError(f"{type_name} is not little-endian CDR of a stamped message "
+                             f"({len(raw)} bytes)")
         sec, nanosec, frame_length = _STAMP_AND_FRAME_LENGTH.unpack_from(raw, 4)
         # The fields start 8-aligned in the payload, which begins after the 4-byte encapsulation.
         offset = 4 + ((12 + frame_length + 7) & ~7)
-        if offset + self._body.size > len(raw):
-            return None
+        end = offset + self._body.size
+        if end > len(raw):
+            raise ValueError(f"{type_name} is cut short: its fields end at byte {end}, "
+                             f"the message has {len(raw)} bytes")
+        check_cdr_end(len(raw), end, type_name)
         return sec, nanosec, self._body.unpack_from(raw, offset)
 
 

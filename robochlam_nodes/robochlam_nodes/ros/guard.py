@@ -136,13 +136,13 @@ def checked_serialized(
     """(stamp [s], body fields) of a serialized stamped message read in place, if physical.
 
     Raises:
-        RejectedMessage: For bytes that are no ``type_name`` or a stamp ``checked_stamp_fields``
-            rejects.
+        RejectedMessage: For bytes that are no ``type_name`` (saying why: cut short, another
+            encapsulation, trailing data) or a stamp ``checked_stamp_fields`` rejects.
     """
-    fields = reader.unpack(raw)
-    if fields is None:
-        raise RejectedMessage(f"undecodable {type_name} ({len(raw)} bytes)")
-    sec, nanosec, body = fields
+    try:
+        sec, nanosec, body = reader.read(raw, type_name)
+    except ValueError as exc:
+        raise RejectedMessage(f"undecodable {type_name}: {exc}") from None
     return checked_stamp_fields(sec, nanosec, now_s), body
 
 

@@ -211,3 +211,18 @@ def test_tail_shape_packer_refuses_a_bad_stamp_length_or_ragged_arrays():
         pack_tail_shape(1.0, "camera", math.nan, True, 1.0, "", s, s, s)
     with pytest.raises(ValueError, match="differ"):
         pack_tail_shape(1.0, "camera", 0.03, True, 1.0, "", s, s, s[:4])
+
+
+def test_readers_refuse_trailing_data_and_say_why():
+    from robochlam_nodes.ros.guard import RejectedMessage, checked_serialized_thrust
+
+    raw = serialize_message(_wrench_msg(5, 6, "swimmer_body", (1e-3,) * 6))  # ends 8-aligned
+    assert WRENCH_STAMPED_READER.unpack(raw + b"\x00" * 4) is None
+    with pytest.raises(ValueError, match=r"ends at byte 84 but the message has 92 bytes: "
+                                         r"8 bytes of trailing data"):
+        WRENCH_STAMPED_READER.read(raw + b"\xa5" * 8, "WrenchStamped")
+    with pytest.raises(RejectedMessage, match=r"undecodable WrenchStamped: .*4 bytes of trailing"):
+        checked_serialized_thrust(raw + b"\x00" * 4, 0.0)
+    with pytest.raises(RejectedMessage, match=r"undecodable WrenchStamped: .*cut short"):
+        checked_serialized_thrust(raw[:-8], 0.0)
+    assert checked_serialized_thrust(raw, 0.0) == (5 + 6e-9, 1e-3)
