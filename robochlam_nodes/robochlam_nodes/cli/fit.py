@@ -1,7 +1,9 @@
 """Fit the tail and the fluid from a bag: ``robochlam fit BAG --tail FILE [--calibration FILE]``.
 
 Estimates the bending stiffness A and the normal drag xi_perp (xi_par at the nominal ratio
-unless ``--fit xi_par``) with a constant gauge offset as nuisance parameter, from the steady
+unless ``--fit xi_par``) with a constant gauge offset as nuisance parameter (kept at 0, the
+tared gauge, when the bag holds one condition only, as the live estimator does: a bag of
+``robochlam run --record``), from the steady
 conditions of the bag (found as ``robochlam analyze`` finds them): the period-mean thrust of
 thrust/measured and the first harmonic of the tail's shape along s (tail/shape/measured, or
 camera/image_raw tracked with the calibration). Uncertainties are one standard deviation.
@@ -54,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
         calibration = load_calibration(args.calibration)
     data = read_bag(args.bag, tail.filament.length_m, calibration, args.settle_periods)
-    result = fit_data(data, tail, fit_xi_par="xi_par" in args.fit, tolerance=args.tolerance)
+    result = fit_data(data, tail, fit_xi_par="xi_par" in args.fit, tolerance=args.tolerance,
+                      fit_offset=len(data.conditions) >= 2)
     bag = Path(args.bag)
     figure = Path(args.figure) if args.figure else bag.with_name(bag.name.rstrip("/") + "_fit.png")
     write_figure(result, figure)

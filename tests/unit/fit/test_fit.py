@@ -80,6 +80,29 @@ def test_fit_command_prints_the_design_json_and_writes_the_figure(rig_bag, tmp_p
     assert figure.stat().st_size > 10_000
 
 
+def test_fit_command_on_one_condition_keeps_the_gauge_offset_at_zero(tmp_path, capsys):
+    # A bag of 'robochlam run --record': one frequency, a freshly tared gauge.
+    path = tmp_path / "bag"
+    old = np.seterr(divide="raise", over="raise", invalid="raise", under="ignore")
+    try:
+        cfg = write_rig_bag(path, paper_scene(), [(0.435, 3.2)], 6, np.random.default_rng(2),
+                            tare_error_n=0.0)
+    finally:
+        np.seterr(**old)
+    tail = _tail_yaml(tmp_path / "tail.yaml", paper_tail())
+    code = cli.main(["fit", str(path), "--tail", str(tail), "--json", "--figure",
+                     str(tmp_path / "fit.png")])
+    assert code == 0, capsys.readouterr().err
+    out = json.loads(capsys.readouterr().out)
+    assert out["parameters"]["gauge_offset_n"] == {"value": 0.0, "uncertainty": 0.0}
+    assert "gauge offset fixed at 0 (not fitted)" in out["notes"]
+    assert len(out["conditions"]) == 1
+    # The truth (3 % stiffer, 5 % less drag than nominal) within 1 % (seen: 0.2 % and 0.02 %).
+    p = out["parameters"]
+    assert p["stiffness_n_m2"]["value"] == pytest.approx(cfg.filament.stiffness_n_m2, rel=0.01)
+    assert p["xi_perp_pa_s"]["value"] == pytest.approx(cfg.drag.xi_perp_pa_s, rel=0.01)
+
+
 def test_one_sigma_intervals_cover_the_truth_about_68_percent_of_the_time():
     # 48 noise realisations of a cheap synthetic data path (closed-form model); the fraction
     # of 1-sigma intervals holding the truth must be in [0.50, 0.85] for both parameters.
