@@ -84,6 +84,39 @@ def test_shapes_become_markers_while_someone_subscribes(ros):
     assert [p.y for p in markers[0].points] == pytest.approx((0.01 * s).tolist())
 
 
+def test_the_trackers_bytes_with_padding_after_the_last_field_are_no_malformed_message(ros):
+    from robochlam_nodes.bags.messages import deserialize, serialize
+    from robochlam_nodes.records import TailShape
+    from robochlam_nodes.ros.convert import shape_to_bytes
+
+    measured = "/robochlam/tail/shape/measured"
+    view = _view(ros, scan_period_s=0.1)
+    pub = ros.node("tracker_source").create_publisher(TailShapeMsg, measured, STATE)
+    markers = ros.collect(Marker, "/robochlam/tail/markers", STATE)
+    ros.spin_until(lambda: measured in view.subscribed_topics, 10, "measured shapes subscribed")
+    # An invalid shape as the tracker publishes it: empty s, x, y leave bytes after the last
+    # field (rclpy's layout, 8 or 12 bytes by the reason's length), made non-zero as rclpy
+    # leaves them.
+    invalid = shape_to_bytes(TailShape(t_s=5.0, s_m=np.zeros(0), x_m=np.zeros(0),
+                                       y_m=np.zeros(0), valid=False, reason="tail out of frame"))
+    end = len(serialize(deserialize(invalid, "robochlam_msgs/msg/TailShape")))
+    assert len(invalid) - end > 3  # more than rosbags' own decoder accepts
+    invalid = invalid[:end] + b"\xa5" * (len(invalid) - end)
+    s = np.linspace(0.0, 0.2, 9)
+    valid = shape_to_bytes(TailShape(t_s=5.1, s_m=s, x_m=s, y_m=0.01 * s))
+    for _ in range(3):
+        pub.publish(invalid)
+        pub.publish(valid)
+        ros.spin_for(0.05)
+    ros.spin_until(lambda: view.counts.get(measured, 0) >= 2 and markers, 10,
+                   "both shapes taken and a marker drawn")
+    assert view.diagnostics.counters["malformed_messages"] == 0
+    pub.publish(valid + b"\x00" * 8)  # trailing data: refused with its reason
+    ros.spin_until(lambda: view.diagnostics.counters["malformed_messages"] == 1, 10,
+                   "the shape with trailing data counted")
+    assert "8 bytes of trailing data" in view.diagnostics._tasks["view"].message
+
+
 def test_a_bad_parameter_is_refused_with_its_reason(ros):
     with pytest.raises(Exception, match="jpeg_quality"):
         _view(ros, jpeg_quality=0)
