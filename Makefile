@@ -12,7 +12,7 @@ WS_STAMP := $(WS)/install/.robochlam-built
 REQS := requirements/runtime.txt requirements/dev.txt requirements/constraints.txt
 WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml \
 	robochlam_msgs/msg/*.msg robochlam_msgs/srv/*.srv robochlam_nodes/package.xml \
-	robochlam_nodes/setup.py robochlam_nodes/setup.cfg robochlam_nodes/config/* \
+	robochlam_nodes/setup.py robochlam_nodes/setup.cfg robochlam_nodes/config/* robochlam_nodes/bin/* \
 	ros_ws/src/tf2_msgs/CMakeLists.txt ros_ws/src/tf2_msgs/package.xml \
 	ros_ws/src/tf2_msgs/msg/*.msg ros_ws/src/tf2_msgs/srv/*.srv \
 	robochlam_nodes/robochlam_nodes/nodes/__init__.py)
@@ -35,7 +35,11 @@ $(VENV_STAMP): $(REQS)
 		-r requirements/runtime.txt -r requirements/dev.txt -c requirements/constraints.txt
 	@touch $@
 
+# install/robochlam_nodes/bin holds only bin/robochlam, linked anew by every build: a workspace
+# built before the executables moved to lib/robochlam_nodes has console scripts there, which
+# colcon would refuse to replace by the link.
 $(WS_STAMP): $(VENV_STAMP) $(WS_INPUTS)
+	@rm -rf $(WS)/install/robochlam_nodes/bin
 	@source $(VENV)/bin/activate && cd $(WS) && \
 		AMENT_PREFIX_PATH=$(VENV) CMAKE_PREFIX_PATH=$(VENV) \
 		$(STAGE) "colcon workspace (robochlam_msgs, tf2_msgs, robochlam_nodes)" bash -c \

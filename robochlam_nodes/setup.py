@@ -24,6 +24,9 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*")),
+        # The robochlam command on PATH: the console scripts are in lib/robochlam_nodes
+        # (setup.cfg), which install/setup.bash does not put on PATH.
+        ("bin", ["bin/robochlam"]),
     ],
     package_data={PACKAGE: ["ehd/data/*.json", "view/static/*"]},
     install_requires=["setuptools"],
@@ -32,8 +35,9 @@ setup(
     description="Nodes, elastohydrodynamic model, tracker and tools of the robochlam rig.",
     license="Apache-2.0",
     entry_points={
-        # One script per node (the ``ros2 run robochlam_nodes NAME`` convention; the names are
-        # robochlam_nodes.nodes.NODES) and the robochlam command.
+        # One executable per node in lib/robochlam_nodes (setup.cfg), where ``ros2 run
+        # robochlam_nodes NAME`` finds it (the names are robochlam_nodes.nodes.NODES), and the
+        # robochlam command, reached on PATH through bin/robochlam.
         "console_scripts": [
             "robochlam = robochlam_nodes.cli.main:main",
             *(f"{name} = {module}:main" for name, module in NODES.items()),

@@ -301,3 +301,18 @@ def multicast_groups_by_interface() -> dict[str, set[str]]:
             hex_group = line.split()[0]
             groups.setdefault(current, set()).add(_decode_ip(hex_group, False))
     return groups
+
+
+def sockets_off_loopback(pids: Sequence[int]) -> list[str]:
+    """The UDP sockets of ``pids`` that could reach past this machine, as ``pid P: ADDR:PORT``.
+
+    A socket bound to 127.0.0.1 stays on loopback; so does one bound to a multicast group joined
+    on ``lo``: it receives only what is sent to that group on the interfaces it joined.
+    """
+    lo_groups = multicast_groups_by_interface().get("lo", set())
+    off = []
+    for pid, address, port in udp_sockets(pids):
+        multicast = 224 <= int(address.split(".")[0]) <= 239 if "." in address else False
+        if not (address == "127.0.0.1" or (multicast and address in lo_groups)):
+            off.append(f"pid {pid}: {address}:{port}")
+    return off

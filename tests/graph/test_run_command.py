@@ -7,7 +7,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from robochlam_nodes.ros.qos import STATE
-from ros_harness import descendants, multicast_groups_by_interface, udp_sockets
+from ros_harness import descendants, sockets_off_loopback, udp_sockets
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 
@@ -82,16 +82,9 @@ def test_run_stops_by_itself_after_duration(procs):
 def test_default_run_binds_every_dds_socket_to_loopback(ros, procs):
     run = procs.start("run", [*ROBOCHLAM, "run", "--quiet"])
     _wait_for_joint_states(ros)
-    sockets = udp_sockets(descendants(run.popen.pid))
-    assert sockets, "expected DDS UDP sockets in loopback mode"
-    lo_groups = multicast_groups_by_interface().get("lo", set())
-    for pid, address, port in sockets:
-        multicast = 224 <= int(address.split(".")[0]) <= 239 if "." in address else False
-        # A discovery socket bound to a multicast group receives only what is sent to that
-        # group on the interfaces it joined: loopback only.
-        assert address == "127.0.0.1" or (multicast and address in lo_groups), (
-            f"pid {pid} has a UDP socket on {address}:{port}"
-        )
+    pids = descendants(run.popen.pid)
+    assert udp_sockets(pids), "expected DDS UDP sockets in loopback mode"
+    assert sockets_off_loopback(pids) == []
     assert run.stop() == 0, run.output()
 
 

@@ -1,9 +1,10 @@
 """Run one node on its own: ``robochlam node NAME [--ros-args ...]``.
 
-NAME is one of robochlam_nodes.nodes.NODES (also ``ros2 run robochlam_nodes NAME`` on a full
-ROS install). The node lives under /robochlam unless remapped (``--ros-args -r __ns:=/rigA``);
-hardware nodes configure and activate themselves (``-p activate_at_start:=false`` leaves that
-to the lifecycle services).
+NAME is one of robochlam_nodes.nodes.NODES (its executable ``lib/robochlam_nodes/NAME`` is what
+``ros2 run robochlam_nodes NAME`` starts). The node lives under /robochlam unless remapped
+(``--ros-args -r __ns:=/rigA``); hardware nodes configure and activate themselves
+(``-p activate_at_start:=false`` leaves that to the lifecycle services). DDS is confined as
+``robochlam --dds`` (or ``ROBOCHLAM_DDS``) says: loopback by default, like every other command.
 """
 
 from __future__ import annotations
@@ -24,6 +25,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the node until a signal; 0 on a clean stop."""
-    from robochlam_nodes.ros.node_process import main
+    from robochlam_nodes.ros.node_process import run_alone
 
-    return main(["robochlam-node", NODES[args.name], "--ros-args", *args.ros_args])
+    return run_alone(NODES[args.name], list(args.ros_args), args.dds)

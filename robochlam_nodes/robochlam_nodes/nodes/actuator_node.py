@@ -59,8 +59,8 @@ from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import JointStatePacker, actuation_packer
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
 JOINT = "tail_base"

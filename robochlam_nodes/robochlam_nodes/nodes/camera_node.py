@@ -33,7 +33,6 @@ from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSour
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     calibration_to_msg,
     image_to_msg,
@@ -41,6 +40,7 @@ from robochlam_nodes.ros.convert import (
     rig_frames,
 )
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.vision.calibration import (
     CameraIntrinsics,

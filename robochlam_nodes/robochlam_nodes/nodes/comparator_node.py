@@ -39,7 +39,6 @@ from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, StatusLevel
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
     msg_to_shape,
@@ -54,6 +53,7 @@ from robochlam_nodes.ros.guard import (
     clock_seconds,
     guarded,
 )
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 from robochlam_nodes.ros.queued import QueuedInputs, decoded

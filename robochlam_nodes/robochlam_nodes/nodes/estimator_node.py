@@ -40,7 +40,6 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
     msg_to_shape,
@@ -52,6 +51,7 @@ from robochlam_nodes.ros.guard import (
     checked_serialized_thrust,
     clock_seconds,
 )
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded

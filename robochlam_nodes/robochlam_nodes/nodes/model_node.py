@@ -46,13 +46,13 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     prediction_to_msg,
     shape_to_msg,
     thrust_to_wrench,
 )
 from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE
 from robochlam_nodes.ros.worker import LatestWorker

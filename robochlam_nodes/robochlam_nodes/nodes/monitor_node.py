@@ -42,7 +42,6 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
     checked_finite,
@@ -52,6 +51,7 @@ from robochlam_nodes.ros.guard import (
     clock_seconds,
     guarded,
 )
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 from robochlam_nodes.ros.queued import QueuedInputs, decoded

@@ -35,7 +35,7 @@ from robochlam_nodes.bags.replay import CLOCK_TOPIC, ReplayConfig, replay_schedu
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.nodes.recorder_node import message_class, parse_topics
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 
 # Sleep no shorter than this; messages due within it are published at once.

@@ -46,7 +46,7 @@ from robochlam_nodes.bags.writer import BagRecorder, RecorderClosedError, qos_pr
 from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 
 #: Absolute topics recorded by default besides everything under the namespace.

@@ -58,9 +58,9 @@ from robochlam_nodes.rig.strain_gauge import (
 )
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
 from robochlam_nodes.ros.service_thread import BlockingService

@@ -27,7 +27,6 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     msg_to_calibration,
     msg_to_image,
@@ -35,6 +34,7 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.memory import retain_freed_memory
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError

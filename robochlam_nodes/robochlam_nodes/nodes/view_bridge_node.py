@@ -53,7 +53,7 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.nodes.recorder_node import message_class, subscription_qos
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, STATE
 from robochlam_nodes.view.derive import (

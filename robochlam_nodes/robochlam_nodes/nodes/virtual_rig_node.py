@@ -53,7 +53,6 @@ from robochlam_nodes.rig.adc_serial import PtyAdcDevice, format_adc_sample
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     calibration_to_msg,
     image_to_msg,
@@ -62,6 +61,7 @@ from robochlam_nodes.ros.convert import (
     seconds_to_stamp,
     stamp_to_seconds,
 )
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 

@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robochlam_nodes.ros.dds import apply_dds_mode
-from robochlam_nodes.ros.stop_signals import StopOnSignal, ignore_stop_signals
+from robochlam_nodes.ros.stop_signals import StopOnSignal
 
 NodeFactory = Callable[[], Node]
 
@@ -175,19 +175,6 @@ def _complete_when_set(stop: threading.Event, stopped: Future) -> None:
     stop.wait()
     if not stopped.done():
         stopped.set_result(True)
-
-
-def node_main(node_type: type[Node], args: list[str] | None = None) -> int:
-    """The shared ``main()`` of every node module: one node, one process.
-
-    DDS is confined as ``ROBOCHLAM_DDS`` says (loopback when unset), like the ``robochlam``
-    command.
-    """
-    dds = os.environ.get("ROBOCHLAM_DDS", "loopback")
-    try:
-        return spin_nodes([node_type], args=sys.argv if args is None else args, dds=dds)
-    finally:
-        ignore_stop_signals()
 
 
 @dataclass

@@ -11,8 +11,14 @@ A node that cannot be created as configured (a bad parameter value or params fil
 calibration, impossible rig geometry, an existing output folder) prints one line,
 ``ERROR: <node>: <reason>``, and exits with ``supervise.CONFIG_EXIT`` (2): the supervisor of
 ``robochlam run`` does not restart it. Any other failure keeps its traceback (a bug).
+
+A node run alone (``robochlam node NAME``, or its executable ``lib/robochlam_nodes/NAME`` that
+``ros2 run robochlam_nodes NAME`` starts: :func:`run_alone`) confines DDS first, as the
+``robochlam`` command does; under ``robochlam run`` the supervisor has prepared the environment
+and this module leaves it as it is.
 """
 
+import os
 import signal
 import sys
 import threading
@@ -50,6 +56,47 @@ def main(argv: list[str] | None = None) -> int:
         return _serve(sys.argv if argv is None else argv)
     finally:
         ignore_stop_signals()
+
+
+def run_alone(module: str, ros_args: list[str], dds: str, program: str = "robochlam-node") -> int:
+    """Run one node module on its own, DDS confined as ``dds`` says; the exit code.
+
+    Args:
+        module: The node module (``robochlam_nodes.nodes.NODES`` values).
+        ros_args: What follows ``--ros-args`` (remaps, ``-p``, ``--params-file``).
+        dds: A ``--dds`` mode (``robochlam_nodes.ros.dds``); ``system`` keeps the environment.
+        program: The program name rclpy is given.
+
+    Returns:
+        0 on a stop by signal, ``CONFIG_EXIT`` when the DDS mode or the node's configuration is
+        refused (one ``ERROR:`` line says why).
+    """
+    from robochlam_nodes.ros.dds import apply_dds_mode, describe_environment
+
+    try:
+        apply_dds_mode(dds)
+    except ValueError as error:
+        print(f"ERROR: {error}", file=sys.stderr, flush=True)
+        return CONFIG_EXIT
+    print(f"[robochlam] {describe_environment(dds)}", file=sys.stderr, flush=True)
+    return main([program, module, "--ros-args", *ros_args])
+
+
+def node_main(node_type: type, args: list[str] | None = None) -> int:
+    """The shared ``main()`` of every node module: its executable in ``lib/robochlam_nodes``.
+
+    ``ros2 run robochlam_nodes NAME [--ros-args ...]`` starts it. DDS is confined as
+    ``ROBOCHLAM_DDS`` says, loopback when unset (the project's default, as for the ``robochlam``
+    command); ``ROBOCHLAM_DDS=system`` keeps a lab's own ROS environment as it is.
+
+    Args:
+        node_type: The node class (its module's ``NODE``).
+        args: The command line (default ``sys.argv``); only what follows ``--ros-args`` is used.
+    """
+    argv = sys.argv if args is None else args
+    ros_args = argv[argv.index("--ros-args") + 1:] if "--ros-args" in argv else []
+    dds = os.environ.get("ROBOCHLAM_DDS", "loopback")
+    return run_alone(node_type.__module__, ros_args, dds, program=argv[0] if argv else "node")
 
 
 def _serve(argv: list[str]) -> int:
