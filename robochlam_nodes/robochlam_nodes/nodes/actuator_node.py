@@ -62,6 +62,7 @@ from robochlam_nodes.ros.cdr import JointStatePacker, actuation_packer
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
+from robochlam_nodes.ros.qos import create_publisher
 
 JOINT = "tail_base"
 
@@ -276,11 +277,11 @@ class ActuatorNode(ManagedNode):
         # publish (_refresh_diagnostics), not once per tick.
         self._joint_packer = JointStatePacker(JOINT)
         self._actuation_packer = actuation_packer(self.generator.n_harmonics, JOINT)
-        self._joint_pub = self.create_publisher(
-            JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
+        self._joint_pub = create_publisher(
+            self, JointState, topics.JOINT_STATES.name, topics.JOINT_STATES.qos()
         )
-        self._actuation_pub = self.create_publisher(
-            ActuationMsg, topics.ACTUATION.name, topics.ACTUATION.qos()
+        self._actuation_pub = create_publisher(
+            self, ActuationMsg, topics.ACTUATION.name, topics.ACTUATION.qos()
         )
         self.create_service(Trigger, "actuator/start", self._on_start)
         self.create_service(Trigger, "actuator/stop", self._on_stop)

@@ -42,6 +42,7 @@ from robochlam_nodes.ros.convert import (
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import (
     CameraIntrinsics,
     TailCalibration,
@@ -134,17 +135,17 @@ class CameraNode(ManagedNode):
         p = self.params.value
         self.diagnostics = diag.Diagnostics(self, hardware_id=p.source)
         self.diagnostics.set("source", diag.WARN, "unconfigured")
-        self._image_pub = self.create_publisher(
-            Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
+        self._image_pub = create_publisher(
+            self, Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
         )
-        self._info_pub = self.create_publisher(
-            CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
+        self._info_pub = create_publisher(
+            self, CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
         )
-        self._calibration_pub = self.create_publisher(
-            TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
+        self._calibration_pub = create_publisher(
+            self, TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
         )
-        self._tf_pub = self.create_publisher(
-            TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos()
+        self._tf_pub = create_publisher(
+            self, TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos()
         )
         self.frames = 0
         self.finished = threading.Event()

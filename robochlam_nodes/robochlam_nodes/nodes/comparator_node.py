@@ -55,7 +55,7 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
 
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
@@ -138,7 +138,7 @@ class ComparatorNode(Node):
         self.comparator = Comparator(self.params.value.config())
         self.diagnostics = diag.Diagnostics(self, hardware_id="comparator")
         self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
-        self._residuals_pub = self.create_publisher(ResidualsMsg, "comparator/residuals", STATE)
+        self._residuals_pub = create_publisher(self, ResidualsMsg, "comparator/residuals", STATE)
         # The inputs wait in their queues and are taken in arrival order by a timer and before
         # every publication: no executor wake per 1 kHz sample.
         self._inputs = QueuedInputs(self)

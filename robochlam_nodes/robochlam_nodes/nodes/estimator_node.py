@@ -53,7 +53,7 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
@@ -112,7 +112,7 @@ class EstimatorNode(Node):
         self.core = LiveEstimator(self.params.value.nominal(), self.params.value.live())
         self.diagnostics = diag.Diagnostics(self, hardware_id="estimator")
         self.diagnostics.set("estimate", diag.OK, "waiting for data")
-        self._pub = self.create_publisher(ModelEstimateMsg, topics.ESTIMATE.name, STATE)
+        self._pub = create_publisher(self, ModelEstimateMsg, topics.ESTIMATE.name, STATE)
         # Taken from their queues (in arrival order) by a timer: a wake per 1 kHz sample would
         # cost the node more than the fit.
         self._inputs = QueuedInputs(self)

@@ -54,7 +54,7 @@ from robochlam_nodes.ros.convert import (
 from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
-from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.worker import LatestWorker
 
 METHOD_CHOICES = ("auto", *METHODS)
@@ -101,9 +101,11 @@ class ModelNode(Node):
         self.params = ParameterBinding(self, ModelParams, on_change=lambda _p: self._invalidate())
         self.diagnostics = diag.Diagnostics(self, hardware_id="model")
         self.diagnostics.set("prediction", diag.WARN, "waiting for actuator/actuation")
-        self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/predicted", STATE)
-        self._prediction_pub = self.create_publisher(ThrustPredictionMsg, "model/prediction", STATE)
-        self._shape_pub = self.create_publisher(TailShapeMsg, "tail/shape/predicted", STATE)
+        self._thrust_pub = create_publisher(self, WrenchStamped, "thrust/predicted", STATE)
+        self._prediction_pub = create_publisher(
+            self, ThrustPredictionMsg, "model/prediction", STATE
+        )
+        self._shape_pub = create_publisher(self, TailShapeMsg, "tail/shape/predicted", STATE)
         self.create_subscription(
             ActuationMsg,
             "actuator/actuation",

@@ -37,6 +37,7 @@ from robochlam_nodes.nodes.recorder_node import message_class, parse_topics
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import create_publisher
 
 # Sleep no shorter than this; messages due within it are published at once.
 _MIN_SLEEP_S = 2e-4
@@ -126,7 +127,7 @@ class PlayerNode(Node):
             self._reader.close()
             raise
         self._clock_pub = (
-            self.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10)) if p.clock else None
+            create_publisher(self, Clock, CLOCK_TOPIC, QoSProfile(depth=10)) if p.clock else None
         )
         self.published = 0
         self.loops = 0
@@ -156,7 +157,7 @@ class PlayerNode(Node):
                     raise
                 self.get_logger().warning(f"not replaying {topic}: {error}")
                 continue
-            publishers[topic] = self.create_publisher(cls, topic, publisher_qos(summary.qos))
+            publishers[topic] = create_publisher(self, cls, topic, publisher_qos(summary.qos))
         if not publishers:
             raise UnknownMessageTypeError(
                 f"nothing to replay from {self._reader.path}: no topic has an installed type"

@@ -62,7 +62,7 @@ from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
+from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE, create_publisher
 from robochlam_nodes.ros.service_thread import BlockingService
 
 
@@ -186,10 +186,10 @@ class StrainGaugeNode(ManagedNode):
         # The calibration is checked at once: a bad file fails the node with its reason.
         self.converter = StrainGaugeConverter(load_gauge_calibration(p.calibration_path()))
         qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
-        self._reading_pub = self.create_publisher(StrainGauge, "strain_gauge/reading", qos)
-        self._thrust_pub = self.create_publisher(WrenchStamped, "thrust/measured", qos)
-        self._trial_pub = self.create_publisher(
-            CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
+        self._reading_pub = create_publisher(self, StrainGauge, "strain_gauge/reading", qos)
+        self._thrust_pub = create_publisher(self, WrenchStamped, "thrust/measured", qos)
+        self._trial_pub = create_publisher(
+            self, CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
         )
         # The tare waits for the samples the reader's thread delivers: its service runs on a thread
         # of its own, so this node spins on the cheapest executor (no coroutine callbacks).

@@ -36,6 +36,7 @@ from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seco
 from robochlam_nodes.ros.memory import retain_freed_memory
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
@@ -91,8 +92,8 @@ class TrackerNode(Node):
         self.frames = 0
         self._last_stamp: float | None = None
         self._period = 1.0 / p.nominal_frame_rate_hz
-        self._pub = self.create_publisher(
-            TailShapeMsg, topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.qos()
+        self._pub = create_publisher(
+            self, TailShapeMsg, topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.qos()
         )
         if p.calibration_file:
             self._use(load_calibration(Path(p.calibration_file)))

@@ -55,7 +55,7 @@ from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR, STATE
+from robochlam_nodes.ros.qos import SENSOR, STATE, create_publisher
 from robochlam_nodes.view.derive import (
     MEASURED_STYLE,
     PREDICTED_STYLE,
@@ -200,8 +200,8 @@ class ViewBridgeNode(Node):
         except ViewError:
             self.foxglove.stop()
             raise
-        self._compressed_pub = self.create_publisher(CompressedImage, COMPRESSED, SENSOR)
-        self._markers_pub = self.create_publisher(Marker, MARKERS, STATE)
+        self._compressed_pub = create_publisher(self, CompressedImage, COMPRESSED, SENSOR)
+        self._markers_pub = create_publisher(self, Marker, MARKERS, STATE)
         self._handlers: dict[str, Callable[[bytes], None]] = {
             self._full("thrust/measured"): functools.partial(self._on_thrust, "measured"),
             self._full("thrust/predicted"): functools.partial(self._on_thrust, "predicted"),

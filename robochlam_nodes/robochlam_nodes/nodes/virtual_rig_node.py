@@ -63,6 +63,7 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
@@ -218,16 +219,16 @@ class VirtualRigNode(Node):
         self.adc = PtyAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18,
                                 clock=self._now_s)
         self.adc.connect()
-        self._image_pub = self.create_publisher(
-            Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
+        self._image_pub = create_publisher(
+            self, Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
         )
-        self._info_pub = self.create_publisher(
-            CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
+        self._info_pub = create_publisher(
+            self, CameraInfo, topics.CAMERA_INFO.name, topics.CAMERA_INFO.qos()
         )
-        calibration_pub = self.create_publisher(
-            TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
+        calibration_pub = create_publisher(
+            self, TailCalibrationMsg, topics.TAIL_CALIBRATION.name, topics.TAIL_CALIBRATION.qos()
         )
-        tf_pub = self.create_publisher(TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos())
+        tf_pub = create_publisher(self, TFMessage, topics.TF_STATIC.name, topics.TF_STATIC.qos())
         self._config = p.config()
         self._calibration_path = self.device_dir / CALIBRATION_FILE
         calibration = self._config.calibration

@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from robochlam_nodes.ros.qos import create_publisher
+from robochlam_nodes.ros.topics import DIAGNOSTICS
+
 # Levels as plain ints (the message's byte constants, decoded) so they compare and sort.
 OK = DiagnosticStatus.OK[0]
 WARN = DiagnosticStatus.WARN[0]
@@ -46,7 +49,9 @@ class Diagnostics:
         self._refresh = refresh
         self._tasks: dict[str, _Task] = {}
         self.counters: Counter[str] = Counter()
-        self._publisher = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._publisher = create_publisher(
+            node, DiagnosticArray, DIAGNOSTICS.name, DIAGNOSTICS.qos()
+        )
         self._timer = node.create_timer(period_s, self.publish)
 
     def set(self, task: str, level: int, message: str, **values: object) -> None:
