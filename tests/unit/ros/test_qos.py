@@ -18,3 +18,22 @@ def test_every_publisher_is_made_by_qos_create_publisher():
                 if path.name != "qos.py" or "qos_overriding_options" not in keywords:
                     direct.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
     assert direct == []
+
+
+def test_the_readme_topic_table_gives_each_topic_its_publisher_qos():
+    from robochlam_nodes.ros.topics import TOPICS
+
+    readme = (PACKAGE.parents[1] / "README.md").read_text()
+    section = readme.split("### Topics and their QoS", 1)[1].split("\n#", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| `") and len(cells) == 5:
+            rows[cells[0].strip("`")] = (cells[1], cells[2], cells[3], int(cells[4]))
+    expected = {}
+    for name, topic in TOPICS.items():
+        qos = topic.qos()
+        package, _, kind = topic.type_name.split("/")
+        expected[name] = (f"{package}/{kind}", qos.reliability.name.lower(),
+                          qos.durability.name.lower(), qos.depth)
+    assert rows == expected
