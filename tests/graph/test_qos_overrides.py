@@ -31,9 +31,11 @@ def test_a_default_qos_subscriber_gets_thrust_once_run_is_told_to_publish_it_rel
 
 
 @pytest.mark.graph
-def test_a_bad_override_value_stops_run_with_one_error_line(procs):
+@pytest.mark.parametrize("command", [["run", "--quiet"], ["node", "strain_gauge"]],
+                         ids=["robochlam run", "robochlam node"])
+def test_a_bad_override_value_stops_the_command_with_one_error_line(procs, command):
     bogus = f"qos_overrides.{THRUST}.publisher.reliability:=bogus"
-    run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--ros-args", "-p", bogus])
+    run = procs.start("run", [*ROBOCHLAM, *command, "--ros-args", "-p", bogus])
     code = run.popen.wait(timeout=120)
     out = run.output()
     errors = [line for line in out.splitlines() if line.startswith("ERROR")]
