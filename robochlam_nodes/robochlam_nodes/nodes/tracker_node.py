@@ -27,7 +27,6 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import (
     msg_to_calibration,
     msg_to_image,
@@ -35,7 +34,9 @@ from robochlam_nodes.ros.convert import (
 )
 from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
 from robochlam_nodes.ros.memory import retain_freed_memory
+from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import TailCalibration, load_calibration
 from robochlam_nodes.vision.errors import VisionError
 from robochlam_nodes.vision.tracker import POLARITIES, TailTracker, TrackerConfig
@@ -91,8 +92,8 @@ class TrackerNode(Node):
         self.frames = 0
         self._last_stamp: float | None = None
         self._period = 1.0 / p.nominal_frame_rate_hz
-        self._pub = self.create_publisher(
-            TailShapeMsg, topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.qos()
+        self._pub = create_publisher(
+            self, TailShapeMsg, topics.SHAPE_MEASURED.name, topics.SHAPE_MEASURED.qos()
         )
         if p.calibration_file:
             self._use(load_calibration(Path(p.calibration_file)))
