@@ -38,6 +38,7 @@ class FoxgloveClient:
     """Connects, collects advertisements, subscribes by topic and reads messages."""
 
     url: str
+    subprotocols: list[str] = field(default_factory=lambda: [SUBPROTOCOL])  # offered, in order
     ws: ClientConnection | None = None
     server_info: dict[str, Any] | None = None
     channels: dict[str, dict[str, Any]] = field(default_factory=dict)  # topic -> channel
@@ -48,10 +49,16 @@ class FoxgloveClient:
     responses: dict[int, tuple[str, bytes] | str] = field(default_factory=dict)
 
     def __enter__(self) -> FoxgloveClient:
-        self._connection = connect(self.url, subprotocols=[SUBPROTOCOL], max_size=64 * 2**20,
-                                   open_timeout=20, compression=None)
+        self._connection = connect(self.url, subprotocols=self.subprotocols,
+                                   max_size=64 * 2**20, open_timeout=20, compression=None)
         self.ws = self._connection.__enter__()
         return self
+
+    @property
+    def subprotocol(self) -> str | None:
+        """The subprotocol the server chose."""
+        assert self.ws is not None
+        return self.ws.subprotocol
 
     def __exit__(self, *exc: object) -> None:
         if self.ws is not None:

@@ -9,6 +9,13 @@ takes from DDS only what someone watches.
 Bounded memory: each client's outgoing queue holds at most ``backlog`` messages; when it is full
 the oldest data message is dropped (the SDK's ``message_backlog_size``), so a slow client loses
 old messages, never the server's memory.
+
+Both names of the protocol: foxglove-sdk negotiates only ``foxglove.sdk.v1`` (and ``.v1.1``) and
+refuses clients that offer only ``foxglove.websocket.v1`` (the reference ws-protocol client,
+Lichtblick up to late 2025, roslibjs-foxglove, older Foxglove apps), and it cannot be told
+otherwise. So the SDK listens on an ephemeral loopback port and a
+:class:`~robochlam_nodes.view.subprotocol_gate.SubprotocolGate` owns the configured address: it
+maps the one handshake header and then copies bytes unchanged (see that module for the cost).
 """
 
 from __future__ import annotations
@@ -25,9 +32,14 @@ from foxglove.websocket import Capability, ServerListener
 
 from robochlam_nodes.view.errors import ViewError
 from robochlam_nodes.view.schemas import CDR, ROS2MSG, ServiceDefinition
+from robochlam_nodes.view.subprotocol_gate import (
+    LEGACY_SUBPROTOCOL,
+    SDK_SUBPROTOCOLS,
+    SubprotocolGate,
+)
 
-#: The pinned SDK's protocol subprotocols (a client offers one of them).
-SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
+#: The subprotocols a client may offer (the gate maps the legacy name to the SDK's).
+SUBPROTOCOLS = (*SDK_SUBPROTOCOLS, LEGACY_SUBPROTOCOL)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,8 +99,8 @@ class FoxgloveBridge:
         try:
             self._server = foxglove.start_server(
                 name=config.name,
-                host=config.host,
-                port=config.port,
+                host="127.0.0.1",
+                port=0,  # the gate owns the configured address
                 capabilities=[Capability.Services] if config.services else [],
                 supported_encodings=[CDR],
                 server_listener=self._subscriptions,
@@ -97,14 +109,21 @@ class FoxgloveBridge:
             )
         except Exception as error:  # the SDK raises its own error types for bind failures
             raise ViewError(
+                f"cannot start the Foxglove WebSocket server on 127.0.0.1: {error}"
+            ) from None
+        try:
+            self._gate = SubprotocolGate(config.host, config.port, int(self._server.port)).start()
+        except OSError as error:
+            self._server.stop()
+            raise ViewError(
                 f"cannot start the Foxglove WebSocket server on {config.host}:{config.port}: "
                 f"{error}"
             ) from None
 
     @property
     def port(self) -> int:
-        """The TCP port the server listens on."""
-        return int(self._server.port)
+        """The TCP port clients connect to."""
+        return self._gate.port
 
     @property
     def url(self) -> str:
@@ -193,6 +212,7 @@ class FoxgloveBridge:
 
     def stop(self) -> None:
         """Stop the server (clients are disconnected)."""
+        self._gate.stop()
         for topic in self.topics:
             self.remove_topic(topic)
         self._server.stop()

@@ -6,6 +6,7 @@ import time
 
 import pytest
 from foxglove_client import FoxgloveClient
+from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
 from robochlam_nodes.bags.messages import deserialize, header, make, serialize
@@ -55,6 +56,43 @@ def test_topics_are_advertised_with_their_ros2msg_schema_and_bytes_pass_unchange
     assert message.payload == raw and message.log_time_ns == 123_456_789
     assert deserialize(message.payload, WRENCH).header.frame_id == "swimmer_body"
     _wait(lambda: b.subscribed() == set())  # the client left
+
+
+@pytest.mark.parametrize(("offered", "chosen"), [
+    (["foxglove.websocket.v1"], "foxglove.websocket.v1"),  # ws-protocol, older Lichtblick
+    (["foxglove.sdk.v1"], "foxglove.sdk.v1"),
+    (["foxglove.websocket.v1", "foxglove.sdk.v1"], "foxglove.sdk.v1"),
+])
+def test_both_names_of_the_protocol_connect_and_get_the_same_messages(bridge, offered, chosen):
+    b = bridge()
+    b.add_topic(THRUST, WRENCH, message_definition(WRENCH))
+    raw = serialize(make(WRENCH, header=header(4.5, "swimmer_body")))
+    with FoxgloveClient(b.url, subprotocols=offered) as client:
+        assert client.subprotocol == chosen
+        client.wait_for_channels([THRUST], 10)
+        assert client.server_info["capabilities"] == ["services"]
+        assert client.channels[THRUST]["schema"] == message_definition(WRENCH)
+        client.subscribe([THRUST])
+        _wait(lambda: b.subscribed() == {THRUST})
+        b.log(THRUST, raw, 42)
+        (message,) = client.collect({THRUST: 1}, 10)[THRUST]
+    assert (message.payload, message.log_time_ns) == (raw, 42)
+    _wait(lambda: b.subscribed() == set())
+
+
+def test_the_sdks_newer_subprotocol_still_reaches_the_sdk(bridge):
+    b = bridge()
+    with connect(b.url, subprotocols=["foxglove.sdk.v1.1"], open_timeout=10) as ws:
+        assert ws.subprotocol == "foxglove.sdk.v1.1"
+        assert '"op":"serverInfo"' in ws.recv(timeout=10)
+
+
+@pytest.mark.parametrize("offered", [["x.other"], None])
+def test_a_client_offering_no_foxglove_subprotocol_is_refused_with_400(bridge, offered):
+    b = bridge()
+    with pytest.raises(InvalidStatus, match="400"):
+        with connect(b.url, subprotocols=offered, open_timeout=10):
+            pass
 
 
 def test_services_take_and_give_cdr_and_failures_reach_the_client(bridge):
