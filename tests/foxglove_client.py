@@ -97,6 +97,15 @@ class FoxgloveClient:
             encoding = bytes(frame[13:13 + n]).decode()
             self.responses[call_id] = (encoding, bytes(frame[13 + n:]))
 
+    def read_frame(self, timeout_s: float) -> bool:
+        """Read and handle one frame; False if none came within ``timeout_s``."""
+        assert self.ws is not None
+        try:
+            self._handle(self.ws.recv(timeout=timeout_s))
+        except TimeoutError:
+            return False
+        return True
+
     def pump(self, timeout_s: float) -> None:
         """Read frames for up to ``timeout_s`` (returns early when nothing more is waiting)."""
         assert self.ws is not None
