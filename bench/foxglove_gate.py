@@ -11,7 +11,9 @@ in batches of ``--batch`` (the bridge drains DDS in batches too), plus ``--jpeg-
 1. ``SDK alone``: foxglove-sdk's server with the bridge's settings, no gate (the "before": a
    ``foxglove.sdk.v1`` client, the only kind it accepts);
 2. ``gate, foxglove.sdk.v1 client``;
-3. ``gate, foxglove.websocket.v1 client`` (the clients the gate exists for).
+3. ``gate, foxglove.websocket.v1 client`` (the clients the gate exists for);
+
+``--rounds`` times, interleaved, so that the shared machine's load moves all phases alike.
 
 Per phase: this process's CPU (utime + stime over the phase, % of one core: the logging loop,
 the SDK's threads and the gate's), the messages per second the client received, and the delay
@@ -19,7 +21,7 @@ from ``log`` to the client's ``recv`` (same host clock; median and 99th percenti
 
 Writes bench/results/foxglove_gate.{md,json,png}.
 
-    python bench/foxglove_gate.py [--duration 15] [--batch 0.01]
+    python bench/foxglove_gate.py [--duration 12] [--rounds 3] [--batch 0.01]
 """
 
 from __future__ import annotations
@@ -194,6 +196,13 @@ def phase(label: str, server: _SdkAlone | _Gated, subprotocol: str, args: argpar
     return row
 
 
+PHASES = (
+    ("SDK alone", _SdkAlone, "foxglove.sdk.v1"),
+    ("gate, foxglove.sdk.v1 client", _Gated, "foxglove.sdk.v1"),
+    ("gate, foxglove.websocket.v1 client", _Gated, "foxglove.websocket.v1"),
+)
+
+
 def write_results(result: dict, folder: Path) -> None:
     """bench/results/foxglove_gate.{json,md,png}."""
     import matplotlib
@@ -208,20 +217,22 @@ def write_results(result: dict, folder: Path) -> None:
         "# Foxglove gate benchmark: the cost of accepting both subprotocol names",
         "",
         f"`python bench/foxglove_gate.py` (or `robochlam bench foxglove_gate`), {result['date']}, "
-        f"commit {result['commit']}; {result['duration_s']:g} s per phase, thrust 1 kHz logged "
-        f"every {1000 * result['batch_s']:g} ms plus {result['jpeg_hz']:g} JPEG frames/s of "
+        f"commit {result['commit']}; {result['rounds']} rounds of the three phases interleaved, "
+        f"{result['duration_s']:g} s each (the table: medians over the rounds); thrust 1 kHz "
+        f"logged every {1000 * result['batch_s']:g} ms plus {result['jpeg_hz']:g} JPEG frames/s of "
         f"{result['jpeg_bytes'] // 1000} kB, one client in another process; load average "
         f"{result['load'][0]:.1f} at the start, {result['load'][1]:.1f} at the end on "
         f"{result['cpus']} cores (CPU figures are upper bounds on a shared machine).",
         "",
-        "| phase | client got | server process CPU [% of a core] | thrust received [/s] | "
+        "| phase | client got | server process CPU [% of a core] (range) | thrust received [/s] | "
         "thrust delay median [ms] | thrust delay p99 [ms] | JPEG received [/s] | "
         "JPEG delay median [ms] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['phase']} | {r['subprotocol']} | {r['cpu_percent']:.1f} | "
+            f"| {r['phase']} | {r['subprotocol']} | {r['cpu_percent']:.1f} "
+            f"({r['cpu_percent_range'][0]:.1f}-{r['cpu_percent_range'][1]:.1f}) | "
             f"{r['thrust_received_per_s']:.0f} | {r['thrust_delay_median_ms']:.2f} | "
             f"{r['thrust_delay_p99_ms']:.2f} | {r['jpeg_received_per_s']:.1f} | "
             f"{r['jpeg_delay_median_ms']:.2f} |")
@@ -258,33 +269,40 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--client"]:
         return client_main(argv[1], argv[2], float(argv[3]))
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--duration", type=float, default=15.0, help="per phase [s]")
+    parser.add_argument("--duration", type=float, default=12.0, help="per phase [s]")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of the three phases")
     parser.add_argument("--batch", type=float, default=0.01, help="logging period [s]")
     parser.add_argument("--jpeg-hz", type=float, default=15.0, help="JPEG frames per second")
     parser.add_argument("--jpeg-bytes", type=int, default=40_000, help="JPEG frame size [B]")
     parser.add_argument("--backlog", type=int, default=256, help="per-client backlog")
     parser.add_argument("--results", type=Path, default=RESULTS, help="output folder")
     args = parser.parse_args(argv)
-    if not (1.0 <= args.duration <= 600.0 and 1e-3 <= args.batch <= 0.1
+    if not (1.0 <= args.duration <= 600.0 and 1 <= args.rounds <= 20 and 1e-3 <= args.batch <= 0.1
             and 0.0 <= args.jpeg_hz <= 60.0 and 0 <= args.jpeg_bytes <= 10_000_000):
-        parser.error("--duration 1..600 s, --batch 1..100 ms, --jpeg-hz 0..60, "
+        parser.error("--duration 1..600 s, --rounds 1..20, --batch 1..100 ms, --jpeg-hz 0..60, "
                      "--jpeg-bytes 0..10 MB")
     load = [os.getloadavg()[0]]
-    rows = []
-    for label, make, subprotocol in (
-            ("SDK alone", _SdkAlone, "foxglove.sdk.v1"),
-            ("gate, foxglove.sdk.v1 client", _Gated, "foxglove.sdk.v1"),
-            ("gate, foxglove.websocket.v1 client", _Gated, "foxglove.websocket.v1")):
-        server = make(args.backlog)
-        try:
-            rows.append(phase(label, server, subprotocol, args))
-        finally:
-            server.stop()
+    runs = []
+    for round_ in range(args.rounds):  # interleaved, so that the machine's load moves all alike
+        for label, make, subprotocol in PHASES:
+            server = make(args.backlog)
+            try:
+                runs.append({"round": round_, **phase(label, server, subprotocol, args)})
+            finally:
+                server.stop()
     load.append(os.getloadavg()[0])
+    rows = []
+    for label, _, _ in PHASES:
+        mine = [r for r in runs if r["phase"] == label]
+        row = {key: statistics.median(r[key] for r in mine) for key in mine[0]
+               if key not in ("phase", "subprotocol", "sent", "round")}
+        rows.append({"phase": label, "subprotocol": mine[0]["subprotocol"],
+                     "cpu_percent_range": [min(r["cpu_percent"] for r in mine),
+                                           max(r["cpu_percent"] for r in mine)], **row})
     result = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "commit": _commit(),
-              "duration_s": args.duration, "batch_s": args.batch, "jpeg_hz": args.jpeg_hz,
-              "jpeg_bytes": args.jpeg_bytes, "load": load, "cpus": os.cpu_count(),
-              "machine": platform.machine(), "rows": rows}
+              "duration_s": args.duration, "rounds": args.rounds, "batch_s": args.batch,
+              "jpeg_hz": args.jpeg_hz, "jpeg_bytes": args.jpeg_bytes, "load": load,
+              "cpus": os.cpu_count(), "machine": platform.machine(), "rows": rows, "runs": runs}
     write_results(result, args.results)
     progress(f"wrote {args.results / 'foxglove_gate.md'}")
     return 0

@@ -258,8 +258,10 @@ class SubprotocolGate:
                 _refuse(client, "502 Bad Gateway")
                 return False
             client.sendall(rewrite_response(answer[0]) + _END + answer[1])
-        client.settimeout(None)
-        upstream.settimeout(None)
+        for sock in (client, upstream):
+            sock.settimeout(None)
+            # small frames (1 kHz thrust) go out at once, not held back for the peer's ACK
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         return True
 
     @staticmethod
