@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from foxglove_client import FoxgloveClient
 from mcap_ros2._dynamic import generate_dynamic
-from view_harness import ROBOCHLAM, view_ports
+from view_harness import view_graph
 
 from robochlam_nodes.bags.messages import deserialize, make, serialize, stamp_seconds
 from robochlam_nodes.ehd import methods
@@ -19,7 +19,6 @@ from robochlam_nodes.view.schemas import (
     service_definition,
     service_typestore,
 )
-from ros_harness import ProcessPool
 
 NS = "/robochlam"
 THRUST = f"{NS}/thrust/measured"
@@ -31,16 +30,8 @@ ACTUATION = f"{NS}/actuator/actuation"
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    pool = ProcessPool(tmp_path_factory.mktemp("view_graph"))
-    try:
-        run = pool.start("run", [*ROBOCHLAM, "run", "--quiet", "--view", "--view-port", "0",
-                                 "--web-port", "0"])
-        foxglove_port, _ = view_ports(run)
-        yield run, f"ws://127.0.0.1:{foxglove_port}"
-        assert run.stop() == 0, run.output()[-3000:]
-        assert "Traceback" not in run.output(), run.output()[-3000:]
-    finally:
-        pool.close()
+    with view_graph(tmp_path_factory.mktemp("view_graph")) as running:
+        yield running
 
 
 @pytest.mark.graph

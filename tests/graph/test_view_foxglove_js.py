@@ -21,11 +21,11 @@ from pathlib import Path
 import pytest
 from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from view_harness import ROBOCHLAM, view_ports
+from view_harness import view_graph
 
 from robochlam_nodes.bags.messages import deserialize, stamp_seconds
 from robochlam_nodes.view.layout import build_layout, layout_topics
-from ros_harness import ROOT, ProcessPool, ros_harness
+from ros_harness import ROOT, ros_harness
 
 JS = ROOT / "tests" / "js"
 SCRIPT = JS / "foxglove_check.js"
@@ -78,16 +78,8 @@ def node_client() -> Path:
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    pool = ProcessPool(tmp_path_factory.mktemp("view_js_graph"))
-    try:
-        run = pool.start("run", [*ROBOCHLAM, "run", "--quiet", "--view", "--view-port", "0",
-                                 "--web-port", "0"])
-        foxglove_port, _ = view_ports(run)
-        yield run, f"ws://127.0.0.1:{foxglove_port}"
-        assert run.stop() == 0, run.output()[-3000:]
-        assert "Traceback" not in run.output(), run.output()[-3000:]
-    finally:
-        pool.close()
+    with view_graph(tmp_path_factory.mktemp("view_js_graph")) as running:
+        yield running
 
 
 def _run_js(script: Path, url: str, subprotocol: str, tmp_path: Path) -> tuple[list[dict], list]:
