@@ -8,7 +8,7 @@ old one. The SDK has no setting for this (its handshake callback is compiled in)
 owns the public port and fixes the one header that differs:
 
 * it reads a connection's HTTP upgrade request (at most :data:`MAX_HEAD_BYTES`, within
-  :data:`HANDSHAKE_TIMEOUT_S`);
+  :data:`HANDSHAKE_TIMEOUT_S`; at most ``max_connections`` at once, more are answered 503);
 * when the client offers ``foxglove.websocket.v1`` and no name the SDK knows, the request goes to
   the SDK with ``foxglove.sdk.v1`` in its place, and the SDK's ``101`` answer comes back with
   ``foxglove.websocket.v1`` as the chosen subprotocol (``Sec-WebSocket-Accept`` depends on the
@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
+import time
 from dataclasses import dataclass, field
 
 #: The protocol's name in the ws-protocol specification and the clients that follow it.
@@ -105,12 +106,21 @@ def rewrite_response(head: bytes) -> bytes:
     return b"\r\n".join(lines)
 
 
+class _HeadTooLarge(Exception):
+    """No blank line within :data:`MAX_HEAD_BYTES`."""
+
+
 def _read_head(sock: socket.socket) -> tuple[bytes, bytes] | None:
-    """Read up to the blank line: (head without it, bytes after it); None if none in bounds."""
+    """Read up to the blank line: (head without it, bytes after it); None at end of stream.
+
+    Raises:
+        _HeadTooLarge: If the head is longer than :data:`MAX_HEAD_BYTES`.
+        TimeoutError: If the socket's timeout passes first.
+    """
     data = b""
     while _END not in data:
         if len(data) > MAX_HEAD_BYTES:
-            return None
+            raise _HeadTooLarge
         chunk = sock.recv(4096)
         if not chunk:
             return None
@@ -155,11 +165,13 @@ class SubprotocolGate:
         host: Interface address to bind.
         port: TCP port (0: any free one; the bound one once :meth:`start` returned).
         upstream_port: The SDK server's port on 127.0.0.1.
+        max_connections: Connections served at once (two threads each); more are answered 503.
     """
 
     host: str
     port: int
     upstream_port: int
+    max_connections: int = 64
     _listener: socket.socket | None = field(default=None, repr=False)
     _acceptor: threading.Thread | None = field(default=None, repr=False)
     _connections: dict[_Connection, threading.Thread] = field(default_factory=dict, repr=False)
@@ -195,7 +207,10 @@ class SubprotocolGate:
             except TimeoutError:
                 continue
             except OSError:
-                return  # the listener was closed by stop()
+                if self._stopping.is_set():
+                    return  # the listener was closed by stop()
+                time.sleep(0.1)  # out of file descriptors, say: the next accept may work
+                continue
             connection = _Connection(client)
             thread = threading.Thread(target=self._serve, args=(connection,),
                                       name="foxglove-gate-down", daemon=True)
@@ -203,7 +218,13 @@ class SubprotocolGate:
                 if self._stopping.is_set():
                     client.close()
                     return
-                self._connections[connection] = thread
+                full = len(self._connections) >= self.max_connections
+                if not full:
+                    self._connections[connection] = thread
+            if full:
+                _refuse(client, "503 Service Unavailable")
+                client.close()
+                continue
             thread.start()
 
     def _serve(self, connection: _Connection) -> None:
@@ -236,9 +257,11 @@ class SubprotocolGate:
         except TimeoutError:
             _refuse(client, "408 Request Timeout")
             return False
-        if request is None:
+        except _HeadTooLarge:
             _refuse(client, "431 Request Header Fields Too Large")
             return False
+        if request is None:
+            return False  # the client left before asking anything
         head, rest = request
         head, mapped = rewrite_request(head)
         try:
@@ -252,7 +275,7 @@ class SubprotocolGate:
         if mapped:
             try:
                 answer = _read_head(upstream)
-            except TimeoutError:
+            except (TimeoutError, _HeadTooLarge):
                 answer = None
             if answer is None:
                 _refuse(client, "502 Bad Gateway")

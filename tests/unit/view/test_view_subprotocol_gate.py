@@ -190,3 +190,31 @@ def test_stop_ends_open_connections_and_frees_the_port(echo_upstream):
     finally:
         sock.close()
     socket.create_server(("127.0.0.1", g.port)).close()  # bindable again
+
+
+def test_connections_beyond_the_limit_are_answered_503_and_a_freed_place_is_reused(
+        echo_upstream):
+    port, _ = echo_upstream
+    g = SubprotocolGate("127.0.0.1", 0, port, max_connections=1).start()
+    try:
+        with socket.create_connection(("127.0.0.1", g.port), timeout=10) as first:
+            first.sendall(_request("Sec-WebSocket-Protocol: foxglove.sdk.v1") + b"\r\n\r\n")
+            assert b"HELLO" in _read_until(first, b"HELLO")
+            with socket.create_connection(("127.0.0.1", g.port), timeout=10) as second:
+                assert _read_until(second, b"\r\n\r\n").startswith(b"HTTP/1.1 503 ")
+        _wait(lambda: g.connections == 0)
+        with socket.create_connection(("127.0.0.1", g.port), timeout=10) as third:
+            third.sendall(_request("Sec-WebSocket-Protocol: foxglove.sdk.v1") + b"\r\n\r\n")
+            assert b"HELLO" in _read_until(third, b"HELLO")
+    finally:
+        g.stop()
+
+
+def test_a_client_that_leaves_before_its_request_ends_is_dropped_quietly(gate):
+    g, seen = gate
+    with socket.create_connection(("127.0.0.1", g.port), timeout=10) as sock:
+        sock.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n")
+        sock.shutdown(socket.SHUT_WR)
+        assert _read_until(sock, b"\r\n\r\n") == b""  # no answer, the connection just ends
+    _wait(lambda: g.connections == 0)
+    assert seen == []  # nothing reached the SDK
