@@ -38,6 +38,7 @@ class FoxgloveClient:
     """Connects, collects advertisements, subscribes by topic and reads messages."""
 
     url: str
+    subprotocols: list[str] = field(default_factory=lambda: [SUBPROTOCOL])  # offered, in order
     ws: ClientConnection | None = None
     server_info: dict[str, Any] | None = None
     channels: dict[str, dict[str, Any]] = field(default_factory=dict)  # topic -> channel
@@ -48,10 +49,16 @@ class FoxgloveClient:
     responses: dict[int, tuple[str, bytes] | str] = field(default_factory=dict)
 
     def __enter__(self) -> FoxgloveClient:
-        self._connection = connect(self.url, subprotocols=[SUBPROTOCOL], max_size=64 * 2**20,
-                                   open_timeout=20, compression=None)
+        self._connection = connect(self.url, subprotocols=self.subprotocols,
+                                   max_size=64 * 2**20, open_timeout=20, compression=None)
         self.ws = self._connection.__enter__()
         return self
+
+    @property
+    def subprotocol(self) -> str | None:
+        """The subprotocol the server chose."""
+        assert self.ws is not None
+        return self.ws.subprotocol
 
     def __exit__(self, *exc: object) -> None:
         if self.ws is not None:
@@ -89,6 +96,15 @@ class FoxgloveClient:
             _service_id, call_id, n = struct.unpack_from("<III", frame, 1)
             encoding = bytes(frame[13:13 + n]).decode()
             self.responses[call_id] = (encoding, bytes(frame[13 + n:]))
+
+    def read_frame(self, timeout_s: float) -> bool:
+        """Read and handle one frame; False if none came within ``timeout_s``."""
+        assert self.ws is not None
+        try:
+            self._handle(self.ws.recv(timeout=timeout_s))
+        except TimeoutError:
+            return False
+        return True
 
     def pump(self, timeout_s: float) -> None:
         """Read frames for up to ``timeout_s`` (returns early when nothing more is waiting)."""
