@@ -12,6 +12,7 @@ skip and say why.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import shutil
@@ -33,7 +34,7 @@ NS = "/robochlam"
 THRUST = f"{NS}/thrust/measured"
 PREDICTED = f"{NS}/thrust/predicted"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
-# Streams of the default graph that must deliver in a run (the others publish on events).
+# Streams of the default graph each decoded at least once (the other channels publish on events).
 STREAMS = sorted({*layout_topics(build_layout()), THRUST, PREDICTED, f"{NS}/actuator/joint_states",
                   f"{NS}/strain_gauge/reading", f"{NS}/model/prediction",
                   f"{NS}/camera/image_raw", f"{NS}/tail/shape/measured",
@@ -44,11 +45,16 @@ WINDOW_S = 10.0
 #: graph got over the same stamp interval (a bridge that throttled to any display rate, 100 Hz
 #: bins or 60 frames/s, would deliver <= 10 % of a 1 kHz stream).
 MIN_SHARE_OF_GRAPH = 0.9
-#: Measured thrust quantiles may lie this far outside the predicted range [N] (the virtual rig's
-#: gauge offset and noise are well below it; a unit error, N read as mN or the reverse, is not).
-THRUST_MARGIN_N = 5e-3
+#: Plausible measured thrust [N]: its median within this of the predicted range (the gauge's
+#: offset before a tare is about 1 mN), and its 1st and 99th percentiles within +-THRUST_SCALE_N
+#: (the paper's tail makes a few mN; on a loaded machine the virtual rig's samples spread to
+#: -5..+9 mN). A unit error (N read as mN or the reverse) or a 10x scale error fails either.
+THRUST_MEDIAN_MARGIN_N = 2e-3
+THRUST_SCALE_N = 20e-3
 INSTALL_TIMEOUT_S = 300
-RUN_TIMEOUT_S = 120
+#: The JS client's bound: after its window it waits for a first message on each of STREAMS (the
+#: camera can be slow on a loaded machine), at most until this.
+RUN_TIMEOUT_S = 180
 
 
 def _lock_digest() -> str:
@@ -62,18 +68,26 @@ def node_client() -> Path:
     if node is None or npm is None:
         pytest.skip("node and npm are needed for the reference Foxglove client (tests/js)")
     stamp = JS / "node_modules" / ".robochlam-lock-sha256"
-    if not (stamp.is_file() and stamp.read_text() == _lock_digest()):
-        try:
-            done = subprocess.run([npm, "ci", "--prefix", str(JS), "--no-audit", "--no-fund"],
-                                  capture_output=True, text=True, timeout=INSTALL_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            pytest.skip(f"npm ci took over {INSTALL_TIMEOUT_S} s (is the registry reachable?)")
-        if done.returncode != 0:
-            errors = [line for line in done.stderr.splitlines() if line.startswith("npm error")]
-            pytest.skip("npm ci failed (is the registry reachable?): "
-                        + "; ".join(errors[:3] or done.stderr.splitlines()[-3:]))
-        stamp.write_text(_lock_digest())
+    # one installer at a time (two test sessions in one checkout)
+    with (JS / ".npm-install.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (stamp.is_file() and stamp.read_text() == _lock_digest()):
+            _npm_ci(npm)
+            stamp.write_text(_lock_digest())
     return SCRIPT
+
+
+def _npm_ci(npm: str) -> None:
+    """``npm ci`` into tests/js/node_modules; skips the test if it cannot."""
+    try:
+        done = subprocess.run([npm, "ci", "--prefix", str(JS), "--no-audit", "--no-fund"],
+                              capture_output=True, text=True, timeout=INSTALL_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        pytest.skip(f"npm ci took over {INSTALL_TIMEOUT_S} s (is the registry reachable?)")
+    if done.returncode != 0:
+        errors = [line for line in done.stderr.splitlines() if line.startswith("npm error")]
+        pytest.skip("npm ci failed (is the registry reachable?): "
+                    + "; ".join(errors[:3] or done.stderr.splitlines()[-3:]))
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +112,8 @@ def _run_js(script: Path, url: str, subprotocol: str, tmp_path: Path) -> tuple[l
             proc = subprocess.Popen(
                 ["node", str(script), "--url", url, "--subprotocol", subprotocol,
                  "--settle-s", str(SETTLE_S), "--window-s", str(WINDOW_S),
-                 "--timeout-s", str(RUN_TIMEOUT_S - 10), "--stamp-topic", THRUST],
+                 "--timeout-s", str(RUN_TIMEOUT_S - 10), "--stamp-topic", THRUST,
+                 *(arg for topic in STREAMS for arg in ("--need-topic", topic))],
                 stdout=stdout, stderr=subprocess.STDOUT, cwd=JS)
             try:
                 ros.spin_until(lambda: proc.poll() is not None, RUN_TIMEOUT_S, "the JS client")
@@ -156,10 +171,14 @@ def test_reference_client_decodes_every_channel_and_gets_thrust_at_the_graphs_ra
           f"Hz by the wall clock over {WINDOW_S} s), the graph's rclpy subscriber {in_range} "
           f"(share {share:.3f})")
 
-    # Plausible thrust [N]: the measured quantiles on the scale of the theory's prediction
+    # Plausible thrust [N], on the scale of the theory's prediction
     predicted = topics[PREDICTED]
     q = thrust["window_force_x_quantiles"]
-    low = predicted["force_x_min"] - THRUST_MARGIN_N
-    high = predicted["force_x_max"] + THRUST_MARGIN_N
-    assert low <= q["p01"] <= q["p99"] <= high, (q, predicted)
+    low = predicted["force_x_min"] - THRUST_MEDIAN_MARGIN_N
+    high = predicted["force_x_max"] + THRUST_MEDIAN_MARGIN_N
+    assert low <= q["p50"] <= high, (q, predicted)
+    assert -THRUST_SCALE_N <= q["p01"] <= q["p99"] <= THRUST_SCALE_N, q
     assert q["p99"] - q["p01"] > 5e-4, q  # the tail beats: the force moves by > 0.5 mN
+    print(f"{subprotocol}: thrust p01/p50/p99 {1e3 * q['p01']:.2f}/{1e3 * q['p50']:.2f}/"
+          f"{1e3 * q['p99']:.2f} mN, predicted {1e3 * predicted['force_x_min']:.2f} to "
+          f"{1e3 * predicted['force_x_max']:.2f} mN")

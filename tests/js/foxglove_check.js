@@ -7,7 +7,10 @@
 // subscription, counts for --window-s, prints one JSON object per line and exits.
 //
 //   node foxglove_check.js --url ws://127.0.0.1:8765 --subprotocol foxglove.websocket.v1 \
-//     [--settle-s 3] [--window-s 10] [--timeout-s 90] [--stamp-topic T]...
+//     [--settle-s 3] [--window-s 10] [--timeout-s 90] [--stamp-topic T]... [--need-topic T]...
+//
+// After the window it goes on reading (until --timeout-s) while a --need-topic has had no
+// message yet (a slow stream, the camera on a loaded machine), so that each is decoded once.
 //
 // Lines: {"event":"open","protocol"}, {"event":"serverInfo",...}, {"event":"channel",...} per
 // advertised channel, {"event":"window","start_ms"}, then {"event":"summary","topics":{...}};
@@ -20,7 +23,8 @@ const { MessageReader } = require("@foxglove/rosmsg2-serialization");
 const WebSocket = require("ws");
 
 function options(argv) {
-  const out = { subprotocol: [], settleS: 3, windowS: 10, timeoutS: 90, stampTopic: [] };
+  const out = { subprotocol: [], settleS: 3, windowS: 10, timeoutS: 90, stampTopic: [],
+    needTopic: [] };
   for (let i = 2; i < argv.length; i += 2) {
     const [key, value] = [argv[i], argv[i + 1]];
     if (value === undefined) throw new Error(`${key} needs a value`);
@@ -30,6 +34,7 @@ function options(argv) {
     else if (key === "--window-s") out.windowS = Number(value);
     else if (key === "--timeout-s") out.timeoutS = Number(value);
     else if (key === "--stamp-topic") out.stampTopic.push(value);
+    else if (key === "--need-topic") out.needTopic.push(value);
     else throw new Error(`unknown option ${key}`);
   }
   if (!out.url || out.subprotocol.length === 0) throw new Error("--url and --subprotocol needed");
@@ -78,9 +83,20 @@ function main() {
     ws.terminate();
     process.exitCode = 2;
   };
-  const timer = setTimeout(() => fail(`no summary within ${opts.timeoutS} s`),
-    opts.timeoutS * 1000);
+  const timer = setTimeout(() => {
+    const missing = opts.needTopic.filter((t) => !stats[t] || stats[t].decoded === 0);
+    fail(`no summary within ${opts.timeoutS} s (no message yet on: ${missing.join(", ")})`);
+  }, opts.timeoutS * 1000);
 
+  const waitForNeeded = () => {
+    if (finished) return;
+    const missing = opts.needTopic.filter((t) => !stats[t] || stats[t].decoded === 0);
+    if (missing.length > 0) {
+      setTimeout(waitForNeeded, 100); // bounded by the --timeout-s timer
+      return;
+    }
+    finish();
+  };
   const finish = () => {
     finished = true;
     clearTimeout(timer);
@@ -101,7 +117,8 @@ function main() {
       }
       delete s.window_force_x;
     }
-    emit({ event: "summary", window_s: opts.windowS, topics: stats });
+    emit({ event: "summary", window_s: opts.windowS,
+      waited_after_window_s: (Date.now() - windowEnd) / 1000, topics: stats });
     client.close();
   };
 
@@ -133,7 +150,7 @@ function main() {
           windowStart = Date.now();
           windowEnd = windowStart + opts.windowS * 1000;
           emit({ event: "window", start_ms: windowStart });
-          setTimeout(finish, opts.windowS * 1000);
+          setTimeout(waitForNeeded, opts.windowS * 1000);
         }, opts.settleS * 1000);
       }
     }
