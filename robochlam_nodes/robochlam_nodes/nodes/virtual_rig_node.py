@@ -20,6 +20,15 @@ the rig's devices:
   camera/tail_calibration (robochlam_msgs/TailCalibration); /tf_static gets
   swimmer_body -> tail_base -> camera.
 
+Real time (``rig.realtime.RealTimeLag``): on a starved CPU the simulation can fall behind ROS
+time. /diagnostics (task ``real_time``) says how far, WARN past ``lag_warn_s`` and ERROR past
+``lag_error_s``; once it is ``lag_drop_s`` behind it drops simulated time: it jumps to the newest
+command (the tail restarts at rest there), the gauge samples of the span are never produced (the
+strain gauge sees a counted sequence gap, its stamps catch up with the clock) and the jump is
+counted with its length. Commands older than ``lag_drop_s`` are not simulated, and an
+integration that falls that far behind stops at once, so no callback runs for long (the node
+stops within its bound).
+
 Deterministic for a seed: the noise depends on the sample and frame numbers, not on timing.
 """
 
@@ -50,6 +59,7 @@ from robochlam_nodes.ehd.scene import (
 )
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.rig.adc_serial import PtyAdcDevice, format_adc_sample
+from robochlam_nodes.rig.realtime import LagBounds, RealTimeLag
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -125,6 +135,26 @@ class VirtualRigParams:
             read_only=True,
         ),
     )
+    lag_warn_s: float = field(
+        default=0.25,
+        metadata=param("the simulation this far behind real time is a WARN [s]", 1e-3, 3600.0),
+    )
+    lag_error_s: float = field(
+        default=1.0,
+        metadata=param("the simulation this far behind real time is an ERROR [s] (>= "
+                       "lag_warn_s)", 1e-3, 3600.0),
+    )
+    lag_drop_s: float = field(
+        default=2.0,
+        metadata=param("the simulation this far behind real time drops simulated time: it "
+                       "jumps to the newest command, the span is a gap in the gauge samples "
+                       "(counted, reported) [s]", 1e-3, 3600.0),
+    )
+
+    def lag_bounds(self) -> LagBounds:
+        """The real-time bounds (validates them)."""
+        return LagBounds(warn_s=self.lag_warn_s, error_s=self.lag_error_s,
+                         drop_s=self.lag_drop_s)
 
     def config(self) -> VirtualRigConfig:
         """The VirtualRig configuration (validates every field)."""
@@ -148,6 +178,7 @@ class VirtualRigParams:
 
     def __post_init__(self) -> None:
         self.config()
+        self.lag_bounds()
 
 
 def hermite_steps(
@@ -200,10 +231,13 @@ class VirtualRigNode(Node):
         # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
         # thread pool costs more CPU than it saves on 2 cores (tracking 5.3 -> 3.7 ms per frame).
         cv2.setNumThreads(1)
-        self.params = ParameterBinding(self, VirtualRigParams)
+        self.params = ParameterBinding(self, VirtualRigParams, on_change=self._on_params)
         p = self.params.value
         self.device_dir = device_dir or virtual_device_dir(self.get_namespace())
-        self.diagnostics = diag.Diagnostics(self, hardware_id="virtual_rig")
+        #: How far the simulation lags ROS time; when it drops simulated time.
+        self.lag = RealTimeLag(p.lag_bounds())
+        self.diagnostics = diag.Diagnostics(self, hardware_id="virtual_rig",
+                                            refresh=self._refresh_diagnostics)
         self.diagnostics.set("simulation", diag.WARN, "waiting for actuator/joint_states")
         self.rig: VirtualRig | None = None
         # The newest command and the end of the simulated path (lead_s ahead of it).
@@ -250,6 +284,9 @@ class VirtualRigNode(Node):
         """ROS time now [s] (the time base of the commands and of the samples)."""
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _on_params(self, p: VirtualRigParams) -> None:
+        self.lag.bounds = p.lag_bounds()
+
     def _on_joint_states(self, msg: JointState) -> None:
         if (
             not msg.position
@@ -260,25 +297,40 @@ class VirtualRigNode(Node):
             return
         t = stamp_to_seconds(msg.header.stamp)
         command = (t, float(msg.position[0]), float(msg.velocity[0]))
+        now = self._now_s()
+        if self.lag.stale(t, now):
+            # Simulating a command this old would only push the simulation further behind: it
+            # falls in the span the next fresh command jumps over (and costs nothing here, so a
+            # backlog of commands drains at once).
+            return
         if self.rig is None or self._command is None or self._last is None or t < self._command[0]:
             # First command, or time went backwards (a replayed /clock): restart at rest.
             self.rig = VirtualRig(self._config, t0_s=t, base_angle_rad=command[1])
-            self._command = self._last = command
-            self._shapes.clear()
-            self._record_shape()
+            self._restart_at(command)
             self.diagnostics.count("restarts")
             return
+        if self.lag.must_drop(self.rig.time_s, now):
+            start = self.rig.time_s
+            self.rig.skip_to(t, command[1])
+            self.lag.dropped(start, t, now)
+            self._restart_at(command)
         target = lead_target(self._command, command, self.params.value.lead_s)
         self._command = command
         try:
             for t_k, angle_k in hermite_steps(self._last, target, MAX_COMMAND_STEP_S):
                 self._emit(self.rig.advance(t_k, angle_k))
                 self._record_shape()
+                if self.lag.must_drop(t_k, self._now_s()):
+                    # Fell behind during this command: the next fresh one jumps (the callback
+                    # ends here, so neither the frames nor a stop wait for the rest).
+                    self._last = (t_k, angle_k, command[2])
+                    break
+            else:
+                self._last = target
         except ConvergenceError as error:
             self.diagnostics.set("simulation", diag.ERROR, f"tail integration failed: {error}")
             self.rig = None
             return
-        self._last = target
         self.diagnostics.set(
             "simulation",
             diag.OK,
@@ -286,6 +338,27 @@ class VirtualRigNode(Node):
             thrust_mn=f"{self.rig.thrust_n * 1e3:.4f}",
             adc_samples=self.samples_written,
             adc_dropped_bytes=self.adc.dropped_bytes,
+        )
+
+    def _restart_at(self, command: tuple[float, float, float]) -> None:
+        """The simulated path starts again at ``command`` (t, angle, rate)."""
+        self._command = self._last = command
+        self._shapes.clear()
+        self._record_shape()
+
+    def _refresh_diagnostics(self) -> None:
+        """The real-time task: how far the simulation is behind ROS time, and its jumps."""
+        status = self.lag.status(None if self.rig is None else self.rig.time_s, self._now_s())
+        self.diagnostics.set(
+            "real_time",
+            status.level,
+            status.message,
+            behind_s=f"{status.behind_s:.3f}",
+            worst_behind_s=f"{status.worst_behind_s:.3f}",
+            jumps=status.jumps,
+            dropped_s=f"{status.dropped_s:.3f}",
+            last_jump_s=f"{status.last_jump_s:.3f}",
+            stale_commands=status.stale_commands,
         )
 
     def _emit(self, block: GaugeBlock) -> None:

@@ -268,6 +268,32 @@ class VirtualRig:
                    + self.drift_v(sample_t) + self._noise(index))
         return GaugeBlock(index, sample_t, voltage, sample_thrust)
 
+    def skip_to(self, t_s: float, base_angle_rad: float) -> float:
+        """Drop simulated time: jump to ``t_s`` without integrating (a simulation behind the clock).
+
+        The tail restarts straight and at rest along ``base_angle_rad`` (its state after the
+        dropped span is unknown); no gauge sample is produced for the span, so the ADC sequence
+        shows it as a gap, and the drift and noise keep their timeline (they depend on the time
+        and the sample number only).
+
+        Returns:
+            The length of the dropped span [s].
+
+        Raises:
+            ValueError: If t_s goes backwards or the angle is not finite.
+        """
+        t1, angle1 = float(t_s), float(base_angle_rad)
+        if not (math.isfinite(t1) and t1 >= self._t):
+            raise ValueError(f"t_s must be finite and >= the rig time {self._t} s, got {t1}")
+        if not math.isfinite(angle1):
+            raise ValueError(f"base_angle_rad must be finite, got {angle1}")
+        span = t1 - self._t
+        self._tail.reset(angle1)
+        self._t, self._angle, self._thrust = t1, angle1, 0.0
+        self._next_sample = max(self._next_sample,
+                                math.ceil(t1 * self._cfg.gauge_sample_rate_hz - 1e-9))
+        return span
+
     def render_frame(
         self,
         frame_index: int,

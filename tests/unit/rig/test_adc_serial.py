@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+from manual_clock import ManualClock
 
 from robochlam_nodes.rig.adc_serial import (
     LEVEL_ERROR,
@@ -285,17 +286,9 @@ def test_reader_and_fake_close_every_descriptor(tmp_path):
     assert not link.exists()
 
 
-class ManualClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
 def test_streaming_fake_prints_samples_due_by_its_clock(tmp_path):
     link = tmp_path / "ttyADC"
-    clock = ManualClock()
+    clock = ManualClock(0.0)
     with PtyAdcDevice(link) as dev, AdcStreamReader(link, read_timeout_s=0.02) as reader:
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, WAIT_S)
         dev.start_streaming(1000.0, clock=clock, batch_s=0.005)
@@ -393,7 +386,7 @@ def test_due_queue_does_not_hold_frames_of_a_clock_that_went_back():
 
 def test_paced_fake_writes_each_frame_when_its_clock_reaches_the_due_time(tmp_path):
     link = tmp_path / "ttyADC"
-    clock = ManualClock()
+    clock = ManualClock(0.0)
     with PtyAdcDevice(link, tx_buffer_bytes=1 << 16, clock=clock) as dev, AdcStreamReader(
         link, read_timeout_s=0.02
     ) as reader:

@@ -7,6 +7,7 @@ import math
 import os
 
 import pytest
+from manual_clock import ManualClock
 
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator, ScotchYokeLever
 from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
@@ -21,14 +22,6 @@ from robochlam_nodes.rig.motor_serial import (
 )
 
 pytestmark = pytest.mark.timeout(20)
-
-
-class ManualClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture

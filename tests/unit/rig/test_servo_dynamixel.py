@@ -21,6 +21,7 @@ from dynamixel_sdk import (
     PacketHandler,
     Protocol2PacketHandler,
 )
+from manual_clock import ManualClock
 
 from robochlam_nodes.rig.actuation import (
     ActuationConfig,
@@ -66,14 +67,6 @@ DOCUMENTED_PACKETS = [
     "FF FF FD 00 01 04 00 55 00 A1 0C",  # its status
     "FF FF FD 00 FE 03 00 01 31 42",  # broadcast PING
 ]
-
-
-class ManualClock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture
