@@ -120,7 +120,7 @@ def test_every_queued_message_of_the_1khz_streams_is_counted_and_the_newest_show
     assert monitor.provisional is False
     line = monitor.status_line(1.0)
     assert "strain_gauge/reading  300.0 Hz thrust/measured  300.0 Hz" in line
-    assert "+0.3000 mN (drift-corrected)" in line
+    assert "+0.3000 mN (drift-corrected, " in line and " s behind)" in line
     assert not any(k.startswith("malformed_") for k in monitor.diagnostics.counters)
 
 
@@ -183,3 +183,15 @@ def test_a_raw_stream_that_stops_is_reported_as_stalled(ros):
     assert monitor.diagnostics.level("streams") >= diag.WARN
     ros.spin_until(lambda: "strain_gauge/reading silent" in getattr(
         _published(published, "streams"), "message", ""), what="the stall on /diagnostics")
+
+
+def test_the_status_line_says_how_far_the_newest_measured_stamp_is_behind_the_clock(ros):
+    monitor = _monitor(ros, io.StringIO(), period_s=30.0)
+    thrust, _ = _gauge_publishers(ros)
+    packer, stamp = thrust_wrench_packer(), time.time() - 7.0
+    for i in range(3):  # the newest stamp counts, not the last to arrive
+        thrust.publish(packer.pack(stamp - 0.5 * (i == 2), 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    ros.spin_until(lambda: monitor.counts["thrust/measured"] >= 3, what="three thrusts")
+    assert "+1.0000 mN (7.25 s behind)" in monitor.status_line(1.0, now_s=stamp + 7.25)
+    # A stream on time says so.
+    assert "+1.0000 mN (0.00 s behind)" in monitor.status_line(1.0, now_s=stamp)

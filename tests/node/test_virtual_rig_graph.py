@@ -112,7 +112,11 @@ def test_adc_samples_reach_the_pty_once_due_and_frames_are_not_ahead_of_the_cloc
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 10.0)
         ros.spin_until(lambda: len(arrivals) >= 0.6 * rate_hz and len(frames) >= 5, timeout_s=60,
                        what="ADC samples and frames")
-        assert rig.rig is not None and rig.rig.time_s > rig._command[0]  # ahead of its command
+        assert rig.rig is not None
+        # Ahead of its command, unless a starved CPU left it lag_drop_s behind the clock: then
+        # the integration stopped short and the next command jumps (rig.realtime).
+        behind = rig.lag.behind_s(rig.rig.time_s, rig._now_s()) > rig.lag.bounds.drop_s
+        assert rig.rig.time_s > rig._command[0] or behind
     with lock:
         seqs = [sample.seq for _, sample in arrivals]
         early = [sample.t_s - now for now, sample in arrivals if sample.t_s > now + 1e-6]

@@ -112,6 +112,9 @@ class MonitorNode(Node):
         self.thrust_measured: float | None = None
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
+        #: Newest stamp of thrust/measured [s, ROS time]: the status line says how far it is
+        #: behind the clock (a simulated rig that fell behind real time, a delayed gauge).
+        self.measured_stamp: float | None = None
         self.worst: tuple[int, str] = (0, "")
         #: Monotonic time [s] of the last message of each watched stream.
         self.last_seen: dict[str, float] = {}
@@ -165,7 +168,9 @@ class MonitorNode(Node):
                                          self.params.value.max_force_n)[1]
 
     def _on_thrust_measured(self, raw: bytes) -> None:
-        self.thrust_measured = self._force(raw)
+        stamp, self.thrust_measured = checked_serialized_thrust(
+            raw, clock_seconds(self), self.params.value.max_force_n)
+        self.measured_stamp = max(stamp, self.measured_stamp or stamp)
         self._seen("thrust/measured")
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
@@ -253,8 +258,8 @@ class MonitorNode(Node):
 
     # -- status line ---------------------------------------------------------------------------
 
-    def status_line(self, elapsed_s: float) -> str:
-        """The line printed for the last period."""
+    def status_line(self, elapsed_s: float, now_s: float | None = None) -> str:
+        """The line printed for the last period (``now_s``: ROS time [s], default the clock's)."""
         counts = sorted(self.counts.items())
         rates = " ".join(f"{k} {v / elapsed_s:6.1f} Hz" for k, v in counts)
         stale = {k for k in self.problems if not k.startswith("publishers:")}
@@ -277,15 +282,20 @@ class MonitorNode(Node):
         return (
             f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')} | "
             f"thrust measured {fmt(self.thrust_measured, 'mN', 'thrust/measured', 1e3)}"
-            f"{self._flag()} "
+            f"{self._flag(now_s)} "
             f"predicted {fmt(self.thrust_predicted, 'mN', 'thrust/predicted', 1e3)}"
             f" | {rates or 'no messages'} | {LEVELS.get(level, level)} {reason}"
         )
 
-    def _flag(self) -> str:
-        if self.provisional is None:
-            return ""
-        return " (provisional)" if self.provisional else " (drift-corrected)"
+    def _flag(self, now_s: float | None) -> str:
+        """(provisional or drift-corrected, how far the newest measured stamp is behind now)."""
+        flags = []
+        if self.provisional is not None:
+            flags.append("provisional" if self.provisional else "drift-corrected")
+        if self.measured_stamp is not None:
+            now = self.get_clock().now().nanoseconds * 1e-9 if now_s is None else now_s
+            flags.append(f"{max(now - self.measured_stamp, 0.0):.2f} s behind")
+        return f" ({', '.join(flags)})" if flags else ""
 
     def _on_timer(self) -> None:
         self.drain()
