@@ -301,3 +301,12 @@ def multicast_groups_by_interface() -> dict[str, set[str]]:
             hex_group = line.split()[0]
             groups.setdefault(current, set()).add(_decode_ip(hex_group, False))
     return groups
+
+
+def alive(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie (from /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

@@ -26,7 +26,7 @@ from tf2_msgs.msg import TFMessage
 from robochlam_msgs.msg import Actuation, Residuals, TailShape
 from robochlam_nodes.rig.adc_serial import PtyAdcDevice
 from robochlam_nodes.ros.qos import LATCHED, STATE
-from ros_harness import descendants, wait_for_output
+from ros_harness import alive, descendants, wait_for_output
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
@@ -181,7 +181,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         assert len(actuator) == 1
         os.kill(actuator[0], signal.SIGKILL)
         killed = time.monotonic()
-        ros.spin_until(lambda: not _alive(actuator[0]), timeout_s=10, what="the actuator gone")
+        ros.spin_until(lambda: not alive(actuator[0]), timeout_s=10, what="the actuator gone")
         last_goal = [v for _, name, v in servo.writes() if name == "Goal Position"][-1]
         if not respawn:
             last = len(servo.writes())
@@ -209,10 +209,3 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         adc.stop_streaming()
         adc.disconnect()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False

@@ -7,7 +7,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from robochlam_nodes.ros.qos import STATE
-from ros_harness import descendants, multicast_groups_by_interface, udp_sockets
+from ros_harness import alive, descendants, multicast_groups_by_interface, udp_sockets
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 
@@ -36,7 +36,7 @@ def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
     assert len(children) >= 2
     assert run.stop(signal.SIGTERM) == 0, run.output()
     for pid in children:
-        assert not _alive(pid), f"node process {pid} still running"
+        assert not alive(pid), f"node process {pid} still running"
 
 
 @pytest.mark.graph
@@ -61,13 +61,6 @@ def test_compose_analysis_runs_the_analysis_nodes_in_one_process_and_they_all_wo
     assert run.stop(signal.SIGINT) == 0, run.output()
     assert "Traceback" not in run.output()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 @pytest.mark.graph

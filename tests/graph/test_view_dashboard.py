@@ -24,6 +24,7 @@ DOCS_SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "dashboard.png"
 LATEST = "document.getElementById('thrust-latest').dataset"
 FRAME = "Number(document.getElementById('frame-info').dataset.seq)"
 ACTUATION = "document.getElementById('actuation').dataset"
+LAG = "document.getElementById('thrust-lag')"
 
 
 @pytest.mark.graph
@@ -63,6 +64,21 @@ def test_dashboard_shows_the_live_graph_and_its_controls_change_the_actuation(pr
                          "the service's answer")
         browser.wait_for(f"Number({ACTUATION}.omega) === 2.2 && Number({ACTUATION}.amplitude)"
                          " === 0.4", 30, "the new actuation on the page")
+        # How far the measured thrust is behind the clock is on the page; a second or less is
+        # on time (no badge).
+        behind, hidden = browser.wait_for(
+            f"{LAG}.dataset.behind !== '' && [Number({LAG}.dataset.behind), {LAG}.hidden]", 30,
+            "the lag of the measured thrust")
+        assert hidden is (behind <= 1.0)
+        # A rig 31 s behind real time (the page's own update handler, one update): the badge
+        # says so and the measured trace stays, drawn on its own time axis.
+        lagging = browser.evaluate(
+            "onUpdate({type: 'update', reset: true, window_s: 20, measured_behind_s: 31.0,"
+            " measured: {t: [100, 105, 110], f: [1e-3, 2e-3, 1e-3]},"
+            " predicted: {t: [130, 135, 141], f: [1e-3, 2e-3, 1e-3]}});"
+            f"[{LAG}.hidden, {LAG}.textContent, view.measured.t.length]")
+        assert lagging == [False, "measured thrust 31.0 s behind real time: drawn on its own "
+                                  "time axis", 3]
         assert not [line for line in browser.console if line.startswith("exception")]
     if os.environ.get("ROBOCHLAM_UPDATE_SCREENSHOT") == "1":
         shutil.copyfile(tmp_path / "dashboard.png", DOCS_SCREENSHOT)

@@ -68,7 +68,12 @@ from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.cycles import TWO_PI, Cycle, settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError, ShapeError
-from robochlam_nodes.compare.means import PeriodMean, period_mean, relative_residual
+from robochlam_nodes.compare.means import (
+    PeriodMean,
+    covered_cycles,
+    period_mean,
+    relative_residual,
+)
 from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.prediction import Prediction
@@ -445,6 +450,13 @@ def _make_window(ctx: _Context, cond: Condition) -> _Window | None:
     wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
     cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, ctx.settle_periods)
     cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+    covered = covered_cycles(tm, cycles)
+    if len(covered) < len(cycles):
+        ctx.notes.append(
+            f"condition at t = {cond.t_start_s:.3f} s: {len(cycles) - len(covered)} cycles left "
+            "out for gaps in the thrust data"
+        )
+    cycles = covered
     if not cycles:
         ctx.notes.append(
             f"condition at t = {cond.t_start_s:.3f} s (omega = "

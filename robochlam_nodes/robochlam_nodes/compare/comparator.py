@@ -55,6 +55,9 @@ class ComparatorConfig:
         warn_shape_difference: Mean shape difference at or above which status is WARN.
         error_shape_difference: ... ERROR (>= the warn threshold).
         force_uncertainty_n: Systematic uncertainty of the measured mean [N] (gauge zero).
+        gap_s: A silence of the measured thrust this long is a gap [s] (> 0): a cycle it falls
+            in is not averaged, nor are the cycles of the next ``settle_periods`` (the tail
+            after a gap, e.g. a virtual rig that dropped simulated time, is in a transient).
     """
 
     tolerance_s: float = 0.02
@@ -67,6 +70,7 @@ class ComparatorConfig:
     warn_shape_difference: float = 0.005
     error_shape_difference: float = 0.02
     force_uncertainty_n: float = 0.0
+    gap_s: float = 0.1
 
     def __post_init__(self) -> None:
         checks = (
@@ -88,6 +92,7 @@ class ComparatorConfig:
                 f">= warn_shape_difference = {self.warn_shape_difference}",
             ),
             ("force_uncertainty_n", self.force_uncertainty_n >= 0.0, ">= 0 N"),
+            ("gap_s", self.gap_s > 0.0, "> 0 s"),
         )
         for name, ok, allowed in checks:
             value = getattr(self, name)
@@ -187,14 +192,20 @@ class Comparator:
         self._last_shape_t: dict[str, float] = {}
         self._resets = 0
         self._dropped_cycles = 0
+        self._gap_cycles = 0
+        #: The newest gap in the measured thrust: (last sample before, first after) [s].
+        self._gap: tuple[float, float] | None = None
         self._shapes_rejected = 0
 
     # -- inputs ------------------------------------------------------------------------------
 
     def on_measured(self, t_s: float, force_n: float) -> None:
         """A measured thrust sample [N] (thrust/measured force.x) stamped ``t_s`` [s]."""
-        if not self._accept(self._measured.last_t, t_s, force_n):
+        last_t = self._measured.last_t
+        if not self._accept(last_t, t_s, force_n):
             return
+        if last_t is not None and t_s - last_t > self.config.gap_s:
+            self._gap = (last_t, t_s)
         self._measured.t.append(t_s)
         self._measured.v.append(force_n)
         for pair in self._force_sync.add_primary(t_s, force_n):
@@ -268,6 +279,7 @@ class Comparator:
         self._last_shape_diff = None
         self._last_actuation_t = None
         self._last_shape_t.clear()
+        self._gap = None
 
     # -- outputs -----------------------------------------------------------------------------
 
@@ -354,6 +366,8 @@ class Comparator:
             reasons.append(text)
         if self._dropped_cycles:
             reasons.append(f"{self._dropped_cycles} cycles dropped for missing data")
+        if self._gap_cycles:
+            reasons.append(f"{self._gap_cycles} cycles left out at gaps in the measured thrust")
         return level, "; ".join(reasons)
 
     # -- internals ---------------------------------------------------------------------------
@@ -383,6 +397,12 @@ class Comparator:
                     continue
                 return
             self._pending.popleft()
+            gap = self._gap
+            if gap is not None and cycle.t_end_s > gap[0] and cycle.t_start_s < gap[1] + (
+                self.config.settle_periods * cycle.duration_s
+            ):
+                self._gap_cycles += 1
+                continue
             try:
                 m = self._cycle_mean(self._measured, cycle)
                 p = self._cycle_mean(self._predicted, cycle)

@@ -21,7 +21,8 @@ import numpy as np
 from robochlam_nodes.compare.cycles import Cycle
 from robochlam_nodes.compare.errors import CompareError
 
-# A cycle is usable if the samples span at least this fraction of it.
+# A cycle is usable if the samples cover at least this fraction of it; a spacing between two
+# samples longer than the rest (1 - MIN_COVERAGE) is a gap, not covered.
 MIN_COVERAGE = 0.9
 
 
@@ -42,11 +43,38 @@ class PeriodMean:
     cycle_means: tuple[float, ...]
 
 
+def covered_s(t_s: np.ndarray, t0: float, t1: float) -> float:
+    """Time of [t0, t1] the sorted samples ``t_s`` cover [s].
+
+    The span from the first to the last sample inside the interval, less every spacing between
+    two samples longer than ``(1 - MIN_COVERAGE) * (t1 - t0)``: a stream that stopped for that
+    long (samples lost, a simulation that dropped time) has a gap there, which the linear
+    interpolant would fill with a straight line that is no measurement.
+    """
+    t = np.asarray(t_s, dtype=float)
+    if t.size < 2 or not t1 > t0:
+        return 0.0
+    lo = max(int(np.searchsorted(t, t0, side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(t, t1, side="left")) + 1, t.size)
+    inside = np.clip(t[lo:hi], t0, t1)
+    spacing = np.diff(inside)
+    gaps = spacing[spacing > (1.0 - MIN_COVERAGE) * (t1 - t0)]
+    return max(float(inside[-1] - inside[0] - gaps.sum()), 0.0)
+
+
+def covered_cycles(t_s: np.ndarray, cycles: Sequence[Cycle]) -> list[Cycle]:
+    """The cycles the sorted samples ``t_s`` cover (:func:`covered_s`, ``MIN_COVERAGE``)."""
+    t = np.asarray(t_s, dtype=float)
+    return [c for c in cycles
+            if covered_s(t, c.t_start_s, c.t_end_s) >= MIN_COVERAGE * c.duration_s]
+
+
 def interval_mean(t_s: np.ndarray, values: np.ndarray, t0: float, t1: float) -> float:
     """Time average of the piecewise-linear interpolant of (t_s, values) over [t0, t1].
 
     Raises:
-        CompareError: If t1 <= t0 or the samples cover less than 90 % of the interval.
+        CompareError: If t1 <= t0 or the samples cover less than 90 % of the interval (a gap
+            inside it counts as not covered, see :func:`covered_s`).
     """
     if not t1 > t0:
         raise CompareError(f"interval end {t1} s must be after its start {t0} s")
@@ -54,10 +82,10 @@ def interval_mean(t_s: np.ndarray, values: np.ndarray, t0: float, t1: float) -> 
     v = np.asarray(values, dtype=float)
     if t.size < 2:
         raise CompareError(f"need >= 2 samples for a mean over [{t0}, {t1}] s, got {t.size}")
-    covered = min(t[-1], t1) - max(t[0], t0)
+    covered = covered_s(t, t0, t1)
     if covered < MIN_COVERAGE * (t1 - t0):
         raise CompareError(
-            f"samples cover {max(covered, 0.0):.3g} s of the {t1 - t0:.3g} s interval "
+            f"samples cover {covered:.3g} s of the {t1 - t0:.3g} s interval "
             f"[{t0:.6g}, {t1:.6g}] s"
         )
     inside = (t > t0) & (t < t1)

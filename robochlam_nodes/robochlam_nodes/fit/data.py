@@ -35,7 +35,7 @@ from robochlam_nodes.analysis.conditions import (
 )
 from robochlam_nodes.compare.cycles import settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError
-from robochlam_nodes.compare.means import period_mean
+from robochlam_nodes.compare.means import covered_cycles, period_mean
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 from robochlam_nodes.records import TailShape
@@ -239,6 +239,11 @@ def collect_conditions(
         cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
         label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
                  f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
+        covered = covered_cycles(tm, cycles)
+        if len(covered) < len(cycles):
+            notes.append(f"{label}: {len(cycles) - len(covered)} cycles left out for gaps in the "
+                         "thrust data")
+        cycles = covered
         if not cycles:
             notes.append(f"{label} skipped: no whole cycle after {settle_periods:g} settle periods")
             continue

@@ -103,6 +103,11 @@ class ComparatorParams:
     force_uncertainty_n: float = field(
         default=0.0, metadata=param("systematic uncertainty of the measured mean [N]", 0.0, 1e6)
     )
+    gap_s: float = field(
+        default=0.1,
+        metadata=param("a silence of thrust/measured this long is a gap: its cycle and the "
+                       "next settle_periods are not averaged [s]", 1e-4, 1e6),
+    )
     publish_rate_hz: float = field(
         default=10.0, metadata=param("rate of comparator/residuals [Hz]", 0.1, 1000.0)
     )

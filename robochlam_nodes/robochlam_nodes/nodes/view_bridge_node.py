@@ -169,7 +169,7 @@ class ViewBridgeNode(Node):
         self.diagnostics = diag.Diagnostics(self, hardware_id="view")
         self._store = get_typestore()
         self._ns = self.get_namespace().rstrip("/")
-        self.state = LiveState()
+        self.state = LiveState(clock=lambda: self.get_clock().now().nanoseconds * 1e-9)
         tail = load_tail_description(p.tail_file) if p.tail_file else paper_tail()
         self._theory = TheoryCache(tail)
         self._theory_warmed: set[float] = set()

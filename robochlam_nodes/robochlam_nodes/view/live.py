@@ -14,7 +14,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -82,6 +82,11 @@ class BinnedSeries:
             self._points.popleft()
 
     @property
+    def last_t(self) -> float | None:
+        """Stamp of the newest sample [s] (None: none yet)."""
+        return self._last_t if math.isfinite(self._last_t) else None
+
+    @property
     def last_seq(self) -> int:
         """Sequence number of the newest finished point (0: none yet)."""
         return self._next_seq - 1
@@ -132,11 +137,14 @@ class LiveState:
         window_s: Span of the thrust plot [s].
         bin_s: Bin width of the thrust series [s] (1 kHz samples averaged per bin).
         diagnostics_max_age_s: A diagnostic entry not refreshed for this long is dropped [s].
+        clock: The time the stamps are on, now [s] (ROS time; the bridge passes its node's
+            clock): an update says how far the newest measured thrust is behind it.
     """
 
     window_s: float = 20.0
     bin_s: float = 0.01
     diagnostics_max_age_s: float = 30.0
+    clock: Callable[[], float] = time.time
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def __post_init__(self) -> None:
@@ -321,12 +329,16 @@ class LiveState:
             cursor.measured_seq = self.measured.last_seq
             cursor.predicted_seq = self.predicted.last_seq
             cursor.updates_sent += 1
+            newest = self.measured.last_t
             return {
                 "type": "update",
                 "reset": reset,
                 "window_s": self.window_s,
                 "measured": {"t": mt, "f": mv},
                 "predicted": {"t": pt, "f": pv},
+                # A simulated rig behind real time, a delayed gauge: the page says so and draws
+                # the measured thrust on its own time axis.
+                "measured_behind_s": None if newest is None else max(self.clock() - newest, 0.0),
                 "actuation": self._actuation,
                 "prediction": self._prediction,
                 "residuals": self._residuals,

@@ -173,3 +173,30 @@ def test_shapes_of_the_transient_are_left_out_of_the_time_average():
     comp.on_shape_predicted(shape(4.0, 0.0))
     r = comp.residuals(4.0)
     assert r.mean_shape_difference == pytest.approx(1e-3 / (0.2 * math.sqrt(41)))
+
+
+def test_a_gap_in_the_measured_thrust_leaves_its_cycle_and_the_transient_after_it_out():
+    """A virtual rig that dropped simulated time: no samples in the span, a transient after."""
+    comp = Comparator(ComparatorConfig(tolerance_s=0.02, gap_s=0.1))
+    t0, periods, gap = 0.0, 12.0, (4.3 * PERIOD, 4.6 * PERIOD)
+    tm = np.arange(0.0, periods * PERIOD, 1 / 400)
+    tm = tm[(tm <= gap[0]) | (tm >= gap[1])]
+    ta = np.arange(0.0, periods * PERIOD, 1 / 50)
+    events = sorted([(t, "a") for t in ta] + [(t, "m") for t in tm])
+    for t, kind in events:
+        phase = (OMEGA * (t - t0)) % (2 * math.pi)
+        if kind == "a":
+            comp.on_actuation(t, phase, OMEGA, AMP)
+            comp.on_predicted(t, float(predicted_force(phase)))
+        else:
+            # The tail restarted at rest: half the thrust for a period after the gap.
+            transient = 0.5 if gap[1] <= t < gap[1] + PERIOD else 1.0
+            comp.on_measured(t, float(predicted_force(phase)) * 1.1 * transient)
+    r = comp.residuals(periods * PERIOD)
+    # Settled whole cycles [2,3] .. [10,11]: 9; [4,5] holds the gap and [5,6], [6,7] start
+    # within two periods after it: 6 averaged, and the mean is the untouched one.
+    assert r.cycles == 6
+    assert r.relative_mean_residual == pytest.approx(0.1, abs=1e-3)
+    _, reason = comp.status()
+    assert "3 cycles left out at gaps in the measured thrust" in reason
+

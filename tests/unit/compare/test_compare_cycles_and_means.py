@@ -11,6 +11,8 @@ from robochlam_nodes.compare.cycles import Cycle, CycleTracker, settled_cycles, 
 from robochlam_nodes.compare.errors import CompareError
 from robochlam_nodes.compare.means import (
     combine_cycle_means,
+    covered_cycles,
+    covered_s,
     cycle_means,
     interval_mean,
     period_mean,
@@ -87,6 +89,22 @@ def test_interval_mean_refuses_intervals_the_data_do_not_cover():
         interval_mean(t, t, 0.5, 2.0)
     with pytest.raises(CompareError, match="after its start"):
         interval_mean(t, t, 0.5, 0.5)
+
+
+def test_interval_mean_counts_a_gap_inside_the_interval_as_not_covered():
+    # Samples stop for 0.5 s (lost, or a simulation that dropped time): the interpolant's line
+    # across the gap is no measurement.
+    t = np.concatenate([np.arange(0.0, 1.0, 0.001), np.arange(1.5, 3.0, 0.001)])
+    assert covered_s(t, 0.0, 3.0) == pytest.approx(2.498)  # (0, 0.999) and (1.5, 2.999)
+    assert covered_s(t, 1.6, 2.9) == pytest.approx(1.3)
+    with pytest.raises(CompareError, match=r"cover 2\.5 s of the 3 s interval"):
+        interval_mean(t, np.ones_like(t), 0.0, 3.0)
+    # A gap of a tenth of the interval or less is sample spacing, not a gap.
+    cycles = [Cycle(0.0, 0.9), Cycle(0.9, 1.8), Cycle(1.8, 2.7)]
+    assert covered_cycles(t, cycles) == [cycles[0], cycles[2]]  # the second holds the gap
+    t = np.concatenate([np.arange(0.0, 1.0, 0.001), np.arange(1.5, 6.0, 0.001)])
+    assert covered_s(t, 0.0, 5.999) == pytest.approx(5.999)
+    assert interval_mean(t, 2.0 * t, 0.0, 5.999) == pytest.approx(5.999)
 
 
 def test_period_mean_over_cycles_recovers_a_known_mean_with_noise(rng):

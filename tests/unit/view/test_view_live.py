@@ -4,6 +4,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from manual_clock import ManualClock
 
 from robochlam_nodes.bags.messages import header, make
 from robochlam_nodes.view.live import BinnedSeries, Cursor, LiveState
@@ -48,6 +49,21 @@ def test_a_cursor_gets_each_thrust_point_once_and_a_reset_after_a_restart():
     assert state.update_for(cursor)["measured"]["t"] == []
     state.add_thrust("measured", 1.0, 0.0)
     assert state.update_for(cursor)["reset"]
+
+
+def test_an_update_says_how_far_the_newest_measured_thrust_is_behind_the_clock():
+    clock = ManualClock(1000.0)
+    state = LiveState(clock=clock)
+    assert state.snapshot()["measured_behind_s"] is None  # nothing measured yet
+    for i in range(100):
+        state.add_thrust("measured", 900.0 + i * 0.001, 1e-3)
+        state.add_thrust("predicted", 1000.0 + i * 0.001, 1e-3)
+    update = state.snapshot()
+    assert update["measured_behind_s"] == pytest.approx(1000.0 - 900.099)
+    # The measured series keeps its own last window: the page can draw it on its time axis.
+    assert len(update["measured"]["t"]) == 9 and update["measured"]["t"][-1] < 900.1
+    clock.t = 900.0  # on time (or ahead, by a lead): never negative
+    assert state.snapshot()["measured_behind_s"] == 0.0
 
 
 def test_a_client_that_misses_frames_counts_them_as_skipped():

@@ -5,8 +5,10 @@
 
 const COLORS = { measured: "#1aa34a", predicted: "#f08c0d", linear: "#3b6fd8",
                  nonlinear: "#9333ea", grid: "#e5e7eb", axis: "#6b7280", ink: "#1d2330" };
+// Measured thrust further behind the clock than this [s] is drawn on its own time axis.
+const LAG_SHOWN_S = 1.0;
 const view = {
-  windowS: 20, measured: { t: [], f: [] }, predicted: { t: [], f: [] },
+  windowS: 20, behindS: null, measured: { t: [], f: [] }, predicted: { t: [], f: [] },
   latest: null, frame: null, frameSeq: 0, theory: {}, theoryPending: {}, controls: false,
   calls: 0, dirty: true,
 };
@@ -61,9 +63,10 @@ function prune(series, tMin) {
 function onUpdate(msg) {
   if (msg.reset) { view.measured = { t: [], f: [] }; view.predicted = { t: [], f: [] }; }
   view.windowS = msg.window_s || 20;
+  view.behindS = msg.measured_behind_s === undefined ? null : msg.measured_behind_s;
   append(view.measured, msg.measured); append(view.predicted, msg.predicted);
-  const tEnd = Math.max(last(view.measured.t, -Infinity), last(view.predicted.t, -Infinity));
-  prune(view.measured, tEnd - view.windowS); prune(view.predicted, tEnd - view.windowS);
+  // Each series keeps its own last window: one that lags (a rig behind real time) is not lost.
+  for (const s of [view.measured, view.predicted]) prune(s, last(s.t, -Infinity) - view.windowS);
   view.latest = msg;
   if (msg.prediction) wantTheory(msg.prediction.amplitude);
   for (const p of msg.points || []) wantTheory(p.amplitude);
@@ -106,6 +109,10 @@ function renderText(msg) {
   latest.dataset.predicted = p === null ? "" : String(p);
   latest.dataset.t = String(last(view.measured.t, ""));
   latest.textContent = `measured ${fmt(m === null ? null : m * 1e3)} mN · predicted ${fmt(p === null ? null : p * 1e3)} mN`;
+  const lag = $("thrust-lag"), behind = view.behindS;
+  lag.dataset.behind = behind === null ? "" : String(behind);
+  lag.hidden = !(behind > LAG_SHOWN_S);
+  lag.textContent = lag.hidden ? "" : `measured thrust ${behind.toFixed(1)} s behind real time: drawn on its own time axis`;
   const a = msg.actuation, act = $("actuation");
   if (a) {
     act.textContent = `${a.state} · a0 ${a.amplitude.toFixed(3)} rad · ω ${a.angular_frequency.toFixed(3)} rad/s · cycle ${a.cycle}`;
@@ -224,14 +231,16 @@ function drawThrust() {
   const { ctx, w, h } = setup($("thrust"));
   ctx.clearRect(0, 0, w, h);
   const box = { x: 62, y: 8, w: w - 74, h: h - 48 };
-  const tEnd = Math.max(last(view.measured.t, 0), last(view.predicted.t, 0));
+  const lagging = view.behindS > LAG_SHOWN_S && view.measured.t.length > 0;
+  const tEnd = lagging ? last(view.measured.t, 0)
+    : Math.max(last(view.measured.t, 0), last(view.predicted.t, 0));
   const xr = [tEnd - view.windowS, tEnd];
   let lo = Infinity, hi = -Infinity;
   for (const s of [view.measured, view.predicted]) for (const f of s.f) { lo = Math.min(lo, f); hi = Math.max(hi, f); }
   if (!isFinite(lo)) { lo = -1e-3; hi = 1e-3; }
   const pad = 0.08 * (hi - lo || 1e-3);
   const yr = [(lo - pad) * 1e3, (hi + pad) * 1e3];
-  axes(ctx, box, xr, yr, "time [s] (header stamps, 0 = newest sample)", "thrust [mN]",
+  axes(ctx, box, xr, yr, `time [s] (header stamps, 0 = newest ${lagging ? "measured " : ""}sample)`, "thrust [mN]",
     (x) => (x - tEnd).toFixed(0), (y) => y.toPrecision(3));
   ctx.save(); ctx.beginPath(); ctx.rect(box.x, box.y, box.w, box.h); ctx.clip();
   line(ctx, box, xr, yr, view.measured.t, view.measured.f.map((f) => f * 1e3), COLORS.measured, 1.2, 0.5);
