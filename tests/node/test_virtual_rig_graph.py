@@ -208,3 +208,57 @@ def test_tare_at_start_and_end_of_trial_publishes_the_drift_corrected_series(ros
     assert abs(force.mean()) < 5 * 0.5 * 1e-4
     raw_slope = (end.zero_voltage - start.zero_voltage) / (trial.end_time - trial.start_time)
     assert raw_slope == pytest.approx(1e-3, rel=0.2)
+
+
+def test_a_rig_behind_its_clock_drops_simulated_time_and_the_adc_shows_the_gap(ros):
+    """A manual /clock: commands on time are simulated, a jump of the clock makes a counted gap."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    overrides = [Parameter("use_sim_time", value=True), Parameter("frame_rate_hz", value=0.0)]
+    rig = ros.add(VirtualRigNode(context=ros.context, parameter_overrides=overrides))
+    probe = ros.node("clock_and_commands")
+    clock_pub = probe.create_publisher(Clock, "/clock", 10)
+    joints = probe.create_publisher(JointState, "/robochlam/actuator/joint_states", STATE)
+    ros.wait_for_subscribers(joints)
+
+    def at(t):
+        """Set the clock to t and command the angle of t [s]."""
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = int(t), round((t % 1) * 1e9)
+        clock_pub.publish(msg)
+        ros.spin_until(lambda: abs(rig._now_s() - t) < 1e-6, what=f"the rig's clock at {t} s")
+        joint = JointState(name=["tail_base"], position=[0.3 * math.sin(t)],
+                           velocity=[0.3 * math.cos(t)])
+        joint.header.stamp = msg.clock
+        joints.publish(joint)
+
+    reader = AdcStreamReader(rig.device_dir / ADC_LINK, read_timeout_s=0.02)
+    with reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 10.0)
+        for k in range(20):  # on time: 0.2 s simulated
+            at(100.0 + 0.01 * k)
+        ros.spin_until(lambda: rig.rig is not None and rig.rig.time_s > 100.19, what="0.2 s")
+        assert rig.lag.jumps == 0
+        at(110.0)  # the clock ran 9.8 s ahead: past lag_drop_s (2 s) behind, a jump
+        ros.spin_until(lambda: rig.lag.jumps == 1, what="the jump")
+        assert rig.lag.last_jump_s == pytest.approx(110.0 - 100.19 - 0.025, abs=0.011)
+        assert rig.rig.time_s > 110.0  # caught up, lead_s ahead of the command again
+        stale = JointState(name=["tail_base"], position=[0.0], velocity=[0.0])
+        stale.header.stamp.sec = 105  # older than lag_drop_s: never simulated
+        joints.publish(stale)
+        ros.spin_until(lambda: rig.lag.stale_commands == 1, what="the stale command counted")
+        for k in range(1, 20):
+            at(110.0 + 0.01 * k)
+        ros.spin_until(lambda: reader.wait_for(lambda st: st.stats.samples > 350, 0.0),
+                       what="the samples on both sides of the gap")
+        got = reader.drain()
+    seqs = np.array([s.seq for s in got])
+    steps = np.diff(seqs)
+    # One gap in the sequence, the dropped span: the strain gauge counts it as missing samples.
+    assert np.count_nonzero(steps != 1) == 1
+    assert steps.max() == pytest.approx(rig.lag.last_jump_s * 1000.0, abs=2)
+    assert all(math.isfinite(s.voltage_v) for s in got)
+    rig._refresh_diagnostics()
+    status = rig.lag.status(rig.rig.time_s, rig._now_s())
+    assert status.jumps == 1 and status.level == 1  # WARN: a jump in the last report_s
