@@ -14,13 +14,10 @@ with a manual clock.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-# diagnostic_msgs/DiagnosticStatus levels
-LEVEL_OK = 0
-LEVEL_WARN = 1
-LEVEL_ERROR = 2
+from robochlam_nodes.checks import require_above_zero
+from robochlam_nodes.rig.adc_serial import LEVEL_ERROR, LEVEL_OK, LEVEL_WARN
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,9 +39,7 @@ class LagBounds:
 
     def __post_init__(self) -> None:
         for name in ("warn_s", "error_s", "drop_s", "report_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be > 0 s, got {value}")
+            require_above_zero(name, getattr(self, name), "s")
         if self.error_s < self.warn_s:
             raise ValueError(
                 f"error_s must be >= warn_s = {self.warn_s} s, got {self.error_s}"

@@ -20,9 +20,15 @@ def predicted_force(phase):
     return MEAN + 1.2e-3 * np.sin(2 * phase + 0.7)
 
 
-def feed(comp: Comparator, t0: float, periods: float, bias: float, rng=None, noise=0.0):
-    """Actuation and prediction at 50 Hz, measurement at 400 Hz = prediction * (1 + bias)."""
+def feed(comp: Comparator, t0: float, periods: float, bias: float, rng=None, noise=0.0,
+         gap=None, transient=None):
+    """Actuation and prediction at 50 Hz, measurement at 400 Hz = prediction * (1 + bias).
+
+    ``gap``: (t0, t1) without measured samples; ``transient(t)``: a factor on the measurement.
+    """
     tm = t0 + np.arange(0.0, periods * PERIOD, 1 / 400)
+    if gap is not None:
+        tm = tm[(tm <= gap[0]) | (tm >= gap[1])]
     ta = t0 + np.arange(0.0, periods * PERIOD, 1 / 50)
     events = [(t, "a") for t in ta] + [(t, "m") for t in tm]
     events.sort(key=lambda e: (e[0], e[1]))
@@ -33,6 +39,8 @@ def feed(comp: Comparator, t0: float, periods: float, bias: float, rng=None, noi
             comp.on_predicted(t, float(predicted_force(phase)))
         else:
             f = float(predicted_force(phase)) * (1 + bias)
+            if transient is not None:
+                f *= transient(t)
             if rng is not None:
                 f += rng.normal(0.0, noise)
             comp.on_measured(t, f)
@@ -178,20 +186,10 @@ def test_shapes_of_the_transient_are_left_out_of_the_time_average():
 def test_a_gap_in_the_measured_thrust_leaves_its_cycle_and_the_transient_after_it_out():
     """A virtual rig that dropped simulated time: no samples in the span, a transient after."""
     comp = Comparator(ComparatorConfig(tolerance_s=0.02, gap_s=0.1))
-    t0, periods, gap = 0.0, 12.0, (4.3 * PERIOD, 4.6 * PERIOD)
-    tm = np.arange(0.0, periods * PERIOD, 1 / 400)
-    tm = tm[(tm <= gap[0]) | (tm >= gap[1])]
-    ta = np.arange(0.0, periods * PERIOD, 1 / 50)
-    events = sorted([(t, "a") for t in ta] + [(t, "m") for t in tm])
-    for t, kind in events:
-        phase = (OMEGA * (t - t0)) % (2 * math.pi)
-        if kind == "a":
-            comp.on_actuation(t, phase, OMEGA, AMP)
-            comp.on_predicted(t, float(predicted_force(phase)))
-        else:
-            # The tail restarted at rest: half the thrust for a period after the gap.
-            transient = 0.5 if gap[1] <= t < gap[1] + PERIOD else 1.0
-            comp.on_measured(t, float(predicted_force(phase)) * 1.1 * transient)
+    periods, gap = 12.0, (4.3 * PERIOD, 4.6 * PERIOD)
+    # The tail restarted at rest: half the thrust for a period after the gap.
+    feed(comp, 0.0, periods, bias=0.1, gap=gap,
+         transient=lambda t: 0.5 if gap[1] <= t < gap[1] + PERIOD else 1.0)
     r = comp.residuals(periods * PERIOD)
     # Settled whole cycles [2,3] .. [10,11]: 9; [4,5] holds the gap and [5,6], [6,7] start
     # within two periods after it: 6 averaged, and the mean is the untouched one.
