@@ -72,12 +72,16 @@ from robochlam_nodes.ros.convert import (
     seconds_to_stamp,
     stamp_to_seconds,
 )
+from robochlam_nodes.ros.memory import retain_freed_memory
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
-#: Longest interval between two base-angle commands given to the simulated tail [s].
-MAX_COMMAND_STEP_S = 0.005
+#: Longest interval between two base-angle commands given to the simulated tail, and its
+#: longest integration step [s]: one step per 100 Hz command. Against 5 ms steps the mean thrust
+#: differs by 1e-4 and the instantaneous by 6e-4 of its swing at omega = 5.24 rad/s (4e-6 and
+#: 5e-5 at 1.31), for half the CPU.
+MAX_COMMAND_STEP_S = 0.01
 CALIBRATION_FILE = "tail_calibration.yaml"
 
 
@@ -174,6 +178,7 @@ class VirtualRigParams:
             drift_rate_v_per_s=self.drift_rate_v_per_s,
             frame_rate_hz=self.frame_rate_hz if self.frame_rate_hz > 0 else 30.0,
             gauge_sample_rate_hz=self.gauge_sample_rate_hz,
+            max_step_s=MAX_COMMAND_STEP_S,
         )
 
     def __post_init__(self) -> None:
@@ -231,6 +236,8 @@ class VirtualRigNode(Node):
         # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
         # thread pool costs more CPU than it saves on 2 cores (tracking 5.3 -> 3.7 ms per frame).
         cv2.setNumThreads(1)
+        # Each frame allocates and frees frame-sized buffers (the render, the image message).
+        retain_freed_memory()
         self.params = ParameterBinding(self, VirtualRigParams, on_change=self._on_params)
         p = self.params.value
         self.device_dir = device_dir or virtual_device_dir(self.get_namespace())

@@ -89,6 +89,7 @@ class TailRenderer:
         self._cfg = config if config is not None else RenderConfig()
         self._seed = int(seed)
         self._background = self._make_background()
+        self._work = np.empty_like(self._background)
         rng = np.random.default_rng([self._seed, 7])
         h, w = self._cfg.height_px, self._cfg.width_px
         noise = rng.normal(0.0, self._cfg.noise_std, (h + _NOISE_PAD, w + _NOISE_PAD))
@@ -202,7 +203,10 @@ class TailRenderer:
             mono8 image (H, W) uint8.
         """
         u, v = tail_base_to_pixels(self._cal, np.asarray(x_m, float), np.asarray(y_m, float))
-        image = self._background.copy()
+        # One float frame reused from render to render (a fresh 1.4 MB one, and its rounded
+        # copy, cost page faults at 30 fps); what is returned is the caller's own uint8 frame.
+        image = self._work
+        np.copyto(image, self._background)
         coverage, u0, v0 = self.wire_coverage(np.asarray(u), np.asarray(v))
         if coverage.size:
             h, w = coverage.shape
@@ -212,4 +216,5 @@ class TailRenderer:
             dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD, 2))
             image += self._noise[dy : dy + self._cfg.height_px, dx : dx + self._cfg.width_px]
         np.clip(image, 0.0, 255.0, out=image)
-        return np.rint(image).astype(np.uint8)
+        np.rint(image, out=image)
+        return image.astype(np.uint8)
