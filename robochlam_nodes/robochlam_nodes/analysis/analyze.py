@@ -450,7 +450,7 @@ def _make_window(ctx: _Context, cond: Condition) -> _Window | None:
     wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
     cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, ctx.settle_periods)
     cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
-    covered = covered_cycles(tm, cycles)
+    covered = covered_cycles(tm, cycles, ctx.settle_periods)
     if len(covered) < len(cycles):
         ctx.notes.append(
             f"condition at t = {cond.t_start_s:.3f} s: {len(cycles) - len(covered)} cycles left "

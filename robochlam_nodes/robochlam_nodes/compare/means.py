@@ -62,11 +62,30 @@ def covered_s(t_s: np.ndarray, t0: float, t1: float) -> float:
     return max(float(inside[-1] - inside[0] - gaps.sum()), 0.0)
 
 
-def covered_cycles(t_s: np.ndarray, cycles: Sequence[Cycle]) -> list[Cycle]:
-    """The cycles the sorted samples ``t_s`` cover (:func:`covered_s`, ``MIN_COVERAGE``)."""
+def covered_cycles(t_s: np.ndarray, cycles: Sequence[Cycle],
+                   settle_periods: float = 0.0) -> list[Cycle]:
+    """The cycles the sorted samples ``t_s`` cover (:func:`covered_s`, ``MIN_COVERAGE``).
+
+    A cycle with a gap is left out, and so are the cycles that start less than
+    ``settle_periods`` cycles after the gap ends: what follows a gap may be a transient (a
+    virtual rig that dropped simulated time restarts its tail at rest), as after a start.
+    """
     t = np.asarray(t_s, dtype=float)
-    return [c for c in cycles
-            if covered_s(t, c.t_start_s, c.t_end_s) >= MIN_COVERAGE * c.duration_s]
+    out: list[Cycle] = []
+    resumed: float | None = None  # first sample after the newest gap [s]
+    for c in cycles:
+        if covered_s(t, c.t_start_s, c.t_end_s) < MIN_COVERAGE * c.duration_s:
+            lo = int(np.searchsorted(t, c.t_start_s))
+            hi = int(np.searchsorted(t, c.t_end_s, side="right"))
+            inside = t[max(lo - 1, 0) : min(hi + 1, t.size)]
+            spacing = np.diff(inside)
+            resumed = (float(inside[int(np.argmax(spacing)) + 1]) if spacing.size
+                       else c.t_end_s)
+            continue
+        if resumed is not None and c.t_start_s < resumed + settle_periods * c.duration_s:
+            continue
+        out.append(c)
+    return out
 
 
 def interval_mean(t_s: np.ndarray, values: np.ndarray, t0: float, t1: float) -> float:

@@ -239,7 +239,7 @@ def collect_conditions(
         cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
         label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
                  f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
-        covered = covered_cycles(tm, cycles)
+        covered = covered_cycles(tm, cycles, settle_periods)
         if len(covered) < len(cycles):
             notes.append(f"{label}: {len(cycles) - len(covered)} cycles left out for gaps in the "
                          "thrust data")

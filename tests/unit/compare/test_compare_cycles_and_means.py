@@ -102,6 +102,9 @@ def test_interval_mean_counts_a_gap_inside_the_interval_as_not_covered():
     # A gap of a tenth of the interval or less is sample spacing, not a gap.
     cycles = [Cycle(0.0, 0.9), Cycle(0.9, 1.8), Cycle(1.8, 2.7)]
     assert covered_cycles(t, cycles) == [cycles[0], cycles[2]]  # the second holds the gap
+    # After a gap (ending at 1.5 s), the cycles of the next settle periods may be a transient.
+    assert covered_cycles(t, cycles, settle_periods=0.5) == [cycles[0]]
+    assert covered_cycles(t, cycles, settle_periods=0.3) == [cycles[0], cycles[2]]
     t = np.concatenate([np.arange(0.0, 1.0, 0.001), np.arange(1.5, 6.0, 0.001)])
     assert covered_s(t, 0.0, 5.999) == pytest.approx(5.999)
     assert interval_mean(t, 2.0 * t, 0.0, 5.999) == pytest.approx(5.999)
