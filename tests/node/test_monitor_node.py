@@ -189,8 +189,8 @@ def test_the_status_line_says_how_far_the_newest_measured_stamp_is_behind_the_cl
     monitor = _monitor(ros, io.StringIO(), period_s=30.0)
     thrust, _ = _gauge_publishers(ros)
     packer, stamp = thrust_wrench_packer(), time.time() - 7.0
-    for i in range(3):  # the newest stamp counts, not the last to arrive
-        thrust.publish(packer.pack(stamp - 0.5 * (i == 2), 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    for i in range(3):
+        thrust.publish(packer.pack(stamp - 0.5 * (2 - i), 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
     ros.spin_until(lambda: monitor.counts["thrust/measured"] >= 3, what="three thrusts")
     assert "+1.0000 mN (7.25 s behind)" in monitor.status_line(1.0, now_s=stamp + 7.25)
     # A stream on time says so.

@@ -112,8 +112,8 @@ class MonitorNode(Node):
         self.thrust_measured: float | None = None
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
-        #: Newest stamp of thrust/measured [s, ROS time]: the status line says how far it is
-        #: behind the clock (a simulated rig that fell behind real time, a delayed gauge).
+        #: Stamp of the newest thrust/measured [s, ROS time]: the status line says how far it
+        #: is behind the clock (a simulated rig that fell behind real time, a delayed gauge).
         self.measured_stamp: float | None = None
         self.worst: tuple[int, str] = (0, "")
         #: Monotonic time [s] of the last message of each watched stream.
@@ -170,7 +170,7 @@ class MonitorNode(Node):
     def _on_thrust_measured(self, raw: bytes) -> None:
         stamp, self.thrust_measured = checked_serialized_thrust(
             raw, clock_seconds(self), self.params.value.max_force_n)
-        self.measured_stamp = max(stamp, self.measured_stamp or stamp)
+        self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
         self._seen("thrust/measured")
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
