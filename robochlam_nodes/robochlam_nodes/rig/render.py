@@ -172,19 +172,23 @@ class TailRenderer:
         corner = np.floor(np.minimum(a, a + d) - reach).astype(np.int64)
         size = math.ceil(float(np.max(np.abs(d))) + 2 * reach) + 2
         offs = np.arange(size)
-        shape = (a.shape[0], size, size)
+        # The per-segment pixel grids in float32, relative to each segment's corner (small
+        # numbers: no precision lost), half the memory and time of float64.
+        rel = (corner - a).astype(np.float32)
+        dd = d.astype(np.float32)
+        ru = rel[:, 0, None, None] + offs.astype(np.float32)[None, None, :]
+        rv = rel[:, 1, None, None] + offs.astype(np.float32)[None, :, None]
+        len2 = np.maximum(np.sum(dd * dd, axis=1), np.float32(1e-12))[:, None, None]
+        t = np.clip((ru * dd[:, 0, None, None] + rv * dd[:, 1, None, None]) / len2, 0.0, 1.0)
+        dist = np.hypot(ru - t * dd[:, 0, None, None], rv - t * dd[:, 1, None, None])
+        cover = np.clip(np.minimum(dist + 0.5, half) - np.maximum(dist - 0.5, -half), 0.0, 1.0)
+        shape = cover.shape
         gu = np.broadcast_to(corner[:, 0, None, None] + offs[None, None, :], shape)
         gv = np.broadcast_to(corner[:, 1, None, None] + offs[None, :, None], shape)
-        ru = gu - a[:, 0, None, None]
-        rv = gv - a[:, 1, None, None]
-        len2 = np.maximum(np.sum(d * d, axis=1), 1e-12)[:, None, None]
-        t = np.clip((ru * d[:, 0, None, None] + rv * d[:, 1, None, None]) / len2, 0.0, 1.0)
-        dist = np.hypot(ru - t * d[:, 0, None, None], rv - t * d[:, 1, None, None])
-        cover = np.clip(np.minimum(dist + 0.5, half) - np.maximum(dist - 0.5, -half), 0.0, 1.0)
         inside = (cover > 0.0) & (gu >= u0) & (gu < u1) & (gv >= v0) & (gv < v1)
         coverage: np.ndarray = np.zeros((v1 - v0, u1 - u0), np.float32)
         flat = (gv[inside] - v0) * (u1 - u0) + (gu[inside] - u0)
-        np.maximum.at(coverage.ravel(), flat, cover[inside].astype(np.float32))
+        np.maximum.at(coverage.ravel(), flat, cover[inside])
         if cfg.blur_sigma_px > 0.0:
             coverage = cv2.GaussianBlur(coverage, (0, 0), cfg.blur_sigma_px)
         return coverage, u0, v0
