@@ -14,7 +14,13 @@ omega 1.31 rad/s: the integration (``VirtualRig.advance`` on the node's steps), 
 the centrelines and the 30 fps frames; the machine's load inflates it less than wall-clock
 shares.
 
+``--jump S`` measures how long the rig's joint-state callback takes when its clock (a manual
+/clock, ``use_sim_time``) runs S seconds ahead of the simulation, as a starved CPU makes it: a
+rig that integrates the whole span in one callback cannot stop meanwhile (``--repo``: that
+checkout's rig).
+
     python bench/virtual_rig.py [--window 20] [--warmup 8] [--repo PATH] [--science 10]
+    python bench/virtual_rig.py --jump 20 [--repo PATH]
 """
 
 from __future__ import annotations
@@ -111,6 +117,71 @@ def science(duration_s: float) -> dict[str, float]:
     return {k: 100.0 * v / duration_s for k, v in cpu.items()}
 
 
+def jump(ahead_s: float) -> tuple[float, float]:
+    """Wall time [s] of a joint-state callback on time, and with the clock ``ahead_s`` ahead."""
+    import math
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from robochlam_nodes.nodes.virtual_rig_node import VirtualRigNode
+    from robochlam_nodes.ros.dds import dds_environment
+    from robochlam_nodes.ros.qos import STATE
+
+    os.environ.update(dds_environment("loopback", dict(os.environ)))
+    os.environ["ROS_DOMAIN_ID"] = str(150 + os.getpid() % 50)
+    rclpy.init()
+    rig = VirtualRigNode(parameter_overrides=[Parameter("use_sim_time", value=True),
+                                              Parameter("frame_rate_hz", value=0.0)])
+    probe = rclpy.create_node("virtual_rig_bench")
+    clock_pub = probe.create_publisher(Clock, "/clock", 10)
+    joints = probe.create_publisher(JointState, "/robochlam/actuator/joint_states", STATE)
+    executor = SingleThreadedExecutor()
+    executor.add_node(rig)
+    executor.add_node(probe)
+    durations: list[float] = []
+    sub = next(s for s in rig.subscriptions if s.topic_name.endswith("joint_states"))
+    callback = sub.callback
+
+    def timed(msg: JointState) -> None:
+        t0 = time.monotonic()
+        callback(msg)
+        durations.append(time.monotonic() - t0)
+
+    sub.callback = timed
+
+    def spin_until(condition, timeout_s: float = 120.0) -> None:  # type: ignore[no-untyped-def]
+        deadline = time.monotonic() + timeout_s
+        while not condition() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+
+    def at(t: float) -> None:
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = int(t), round((t % 1) * 1e9)
+        clock_pub.publish(clock)
+        spin_until(lambda: abs(rig.get_clock().now().nanoseconds * 1e-9 - t) < 1e-6, 10.0)
+        msg = JointState(name=["tail_base"], position=[0.3 * math.sin(t)],
+                         velocity=[0.3 * math.cos(t)])
+        msg.header.stamp = clock.clock
+        n = len(durations)
+        joints.publish(msg)
+        spin_until(lambda: len(durations) > n)
+
+    try:
+        spin_until(lambda: joints.get_subscription_count() > 0, 10.0)
+        for k in range(10):
+            at(100.0 + 0.01 * k)
+        at(100.09 + ahead_s)
+        return sum(durations[1:10]) / 9, durations[-1]
+    finally:
+        rig.destroy_node()
+        probe.destroy_node()
+        rclpy.try_shutdown()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Measure; print one table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -119,7 +190,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repo", type=Path, default=ROOT, help="checkout to run")
     parser.add_argument("--science", type=float, default=0.0,
                         help="measure the rig's work without ROS over this simulated time [s]")
+    parser.add_argument("--jump", type=float, default=0.0,
+                        help="time a callback with the clock this far ahead of the rig [s]")
     args = parser.parse_args(argv)
+    if args.jump > 0:
+        sys.path.insert(0, str(args.repo.resolve() / "robochlam_nodes"))
+        on_time, behind = jump(args.jump)
+        print(f"joint-state callback of the virtual rig: {on_time * 1e3:.1f} ms on time, "
+              f"{behind:.2f} s with its clock {args.jump:g} s ahead")
+        return 0
     if args.science > 0:
         shares = science(args.science)
         print(f"virtual rig work per simulated second ({args.science:g} s, load average "
