@@ -337,15 +337,6 @@ class VirtualRigNode(Node):
         except ConvergenceError as error:
             self.diagnostics.set("simulation", diag.ERROR, f"tail integration failed: {error}")
             self.rig = None
-            return
-        self.diagnostics.set(
-            "simulation",
-            diag.OK,
-            "running",
-            thrust_mn=f"{self.rig.thrust_n * 1e3:.4f}",
-            adc_samples=self.samples_written,
-            adc_dropped_bytes=self.adc.dropped_bytes,
-        )
 
     def _restart_at(self, command: tuple[float, float, float]) -> None:
         """The simulated path starts again at ``command`` (t, angle, rate)."""
@@ -354,7 +345,16 @@ class VirtualRigNode(Node):
         self._record_shape()
 
     def _refresh_diagnostics(self) -> None:
-        """The real-time task: how far the simulation is behind ROS time, and its jumps."""
+        """The simulation's state, and how far it is behind ROS time (once per publish)."""
+        if self.rig is not None:
+            self.diagnostics.set(
+                "simulation",
+                diag.OK,
+                "running",
+                thrust_mn=f"{self.rig.thrust_n * 1e3:.4f}",
+                adc_samples=self.samples_written,
+                adc_dropped_bytes=self.adc.dropped_bytes,
+            )
         status = self.lag.status(None if self.rig is None else self.rig.time_s, self._now_s())
         self.diagnostics.set(
             "real_time",
