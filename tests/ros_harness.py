@@ -316,3 +316,12 @@ def sockets_off_loopback(pids: Sequence[int]) -> list[str]:
         if not (address == "127.0.0.1" or (multicast and address in lo_groups)):
             off.append(f"pid {pid}: {address}:{port}")
     return off
+
+
+def alive(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie (from /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
