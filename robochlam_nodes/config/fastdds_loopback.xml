@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Keeps every DDS socket of robochlam on this machine: shared memory between processes,
      UDPv4 bound to 127.0.0.1 only. Selected by default (the DDS mode "loopback").
-     To reach a lab network, see README.md, "Opening DDS to the rig network". -->
+     To reach a lab network, see docs/operations.md, "Running on two computers". -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>

@@ -1,4 +1,4 @@
-"""Other robot software follows thrust with geometry_msgs only: the README's listener, as is."""
+"""Other robot software follows thrust with geometry_msgs only: examples/thrust_listener.py."""
 
 import os
 

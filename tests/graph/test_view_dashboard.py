@@ -2,7 +2,7 @@
 
 Skipped, saying why, when no Chromium is installed (``.ci/run`` installs Debian's package). The
 screenshot goes to the test's folder; with ``ROBOCHLAM_UPDATE_SCREENSHOT=1`` it also replaces
-``docs/dashboard.png`` (the README's picture).
+``docs/dashboard.png`` (the picture of docs/view.md).
 """
 
 import os

@@ -21,7 +21,7 @@ The generated profiles raise the UDP socket buffers (``SOCKET_BUFFER_BYTES``): a
 frame is ~350 kB, six 64 kB datagrams, and with the kernel's default ~200 kB receive buffer a
 burst of frames overflows it and whole frames are lost (measured in ``bench/two_hosts.py``). The
 kernel caps the request at ``net.core.rmem_max`` / ``wmem_max``: raise those on both computers
-(README, "Running on two computers").
+(docs/operations.md, "Running on two computers").
 """
 
 from __future__ import annotations

@@ -20,10 +20,10 @@ def test_every_publisher_is_made_by_qos_create_publisher():
     assert direct == []
 
 
-def test_the_readme_topic_table_gives_each_topic_its_publisher_qos():
+def test_the_topics_page_gives_each_topic_its_publisher_qos():
     from robochlam_nodes.ros.topics import TOPICS
 
-    readme = (PACKAGE.parents[1] / "README.md").read_text()
+    readme = (PACKAGE.parents[1] / "docs" / "topics.md").read_text()
     section = readme.split("### Topics and their QoS", 1)[1].split("\n#", 1)[0]
     rows = {}
     for line in section.splitlines():
