@@ -33,6 +33,27 @@ def test_a_model_method_is_one_registry_entry(monkeypatch):
     assert chosen.method == "toy" and chosen.message.startswith("auto: toy")
 
 
+def test_every_method_choice_comes_from_the_registry(monkeypatch):
+    """The CLI's --method, the sweep plan and the nodes' method parameters take a new entry."""
+    from robochlam_nodes.cli import analyze, sweep
+    from robochlam_nodes.nodes.estimator_node import EstimatorParams
+    from robochlam_nodes.nodes.model_node import ModelParams
+    from robochlam_nodes.sweep.plan import SweepSettings
+
+    monkeypatch.setitem(methods.METHODS, "toy", methods.entry("linear"))
+    for command in (analyze, sweep):
+        parser = argparse.ArgumentParser()
+        command.add_arguments(parser)
+        (action,) = [a for a in parser._actions if a.dest == "method"]
+        assert list(action.choices) == methods.method_names(), command.__name__
+    assert ModelParams(method="toy").method == "toy"
+    assert EstimatorParams(method="toy").method == "toy"
+    assert SweepSettings(method="toy").method == "toy"
+    for params in (ModelParams, EstimatorParams, SweepSettings):
+        with pytest.raises(ValueError, match="toy"):  # the error lists the registry
+            params(method="no such method")
+
+
 def test_a_topic_is_one_table_entry(monkeypatch):
     toy = topics.Topic("toy/stream", "std_msgs/msg/Float64", "STATE")
     monkeypatch.setitem(topics.TOPICS, toy.name, toy)

@@ -15,11 +15,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the analyze options to ``parser``."""
+    from robochlam_nodes.ehd.methods import method_names  # the registry: the one list
+
     parser.add_argument("bag", help="bag directory or .mcap/.db3 file")
     parser.add_argument("--out", required=True, help="report directory (summary.json + PNGs)")
     parser.add_argument("--json", action="store_true", help="print the summary JSON to stdout")
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="tail description YAML (length_m; stiffness or Young's modulus + diameter; drag "
         "or viscosity + diameter [+ wall distance]); default: the paper's tail",
     )
-    parser.add_argument("--method", default="auto", choices=METHOD_CHOICES, help="model method")
+    parser.add_argument("--method", default="auto", choices=method_names(), help="model method")
     parser.add_argument(
         "--settle-periods", type=float, default=2.0, help="periods excluded as transients"
     )

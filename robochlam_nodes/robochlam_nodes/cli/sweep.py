@@ -18,11 +18,11 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the sweep options to ``parser``."""
+    from robochlam_nodes.ehd.methods import method_names  # the registry: the one list
+
     parser.add_argument(
         "--tail", metavar="CONFIG",
         help="tail description YAML (docs/formats.md: length_m; stiffness or Young's modulus + "
@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ramp-up and ramp-down duration in periods (default 2)")
     parser.add_argument("--tare-s", type=float, default=1.0,
                         help="length of each no-load tare [s] (default 1)")
-    parser.add_argument("--method", default="auto", choices=METHOD_CHOICES,
+    parser.add_argument("--method", default="auto", choices=method_names(),
                         help="model method of the prediction and residual (default auto)")
     parser.add_argument("--rig", metavar="RIGCONFIG|graph",
                         help="drive a running robochlam graph over ROS instead of the "

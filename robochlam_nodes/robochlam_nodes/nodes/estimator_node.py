@@ -29,7 +29,7 @@ from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.analysis.tail import TailDescription
-from robochlam_nodes.ehd.methods import METHODS
+from robochlam_nodes.ehd.methods import method_names
 from robochlam_nodes.ehd.scene import (
     PAPER_XI_PAR_PA_S,
     Drag,
@@ -57,8 +57,6 @@ from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
-METHOD_CHOICES = ("auto", *METHODS)
-
 
 @dataclass(frozen=True, slots=True)
 class EstimatorParams(TailParams):
@@ -77,7 +75,9 @@ class EstimatorParams(TailParams):
         default=0.1, metadata=param("relative deviation from nominal that raises WARN [1]",
                                     1e-6, 10.0)
     )
-    method: str = field(default="auto", metadata=param("model method of the fit"))
+    method: str = field(
+        default="auto", metadata=param("model method of the fit: " + ", ".join(method_names()))
+    )
     tolerance: float = field(default=1e-3, metadata=param("model tolerance of auto [1]",
                                                           1e-6, 0.5))
     take_rate_hz: float = field(
@@ -87,8 +87,8 @@ class EstimatorParams(TailParams):
     )
 
     def __post_init__(self) -> None:
-        if self.method not in METHOD_CHOICES:
-            raise ValueError(f"method must be one of {', '.join(METHOD_CHOICES)}, "
+        if self.method not in method_names():
+            raise ValueError(f"method must be one of {', '.join(method_names())}, "
                              f"got {self.method!r}")
         self.nominal()
         self.live()

@@ -33,7 +33,7 @@ from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.ehd.errors import ModelError
-from robochlam_nodes.ehd.methods import METHODS, predict
+from robochlam_nodes.ehd.methods import method_names, predict
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import (
     PAPER_XI_PAR_PA_S,
@@ -57,8 +57,6 @@ from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.worker import LatestWorker
 
-METHOD_CHOICES = ("auto", *METHODS)
-
 
 @dataclass(frozen=True, slots=True)
 class ModelParams(TailParams):
@@ -67,7 +65,9 @@ class ModelParams(TailParams):
     xi_par_pa_s: float = field(
         default=PAPER_XI_PAR_PA_S, metadata=param("tangential drag coefficient [Pa s]", 1e-6, 1e6)
     )
-    method: str = field(default="auto", metadata=param("auto, linear, linear-fd or nonlinear"))
+    method: str = field(
+        default="auto", metadata=param("model method: " + ", ".join(method_names()))
+    )
     tolerance: float = field(
         default=0.01, metadata=param("relative error accepted by auto [1]", 1e-5, 0.5)
     )
@@ -79,8 +79,8 @@ class ModelParams(TailParams):
     )
 
     def __post_init__(self) -> None:
-        if self.method not in METHOD_CHOICES:
-            choices = ", ".join(METHOD_CHOICES)
+        if self.method not in method_names():
+            choices = ", ".join(method_names())
             raise ValueError(f"method must be one of {choices}, got {self.method!r}")
         self.scene(Actuation(0.435, 1.0))  # validates the filament and the drag
 

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.ehd.methods import method_names
 from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
 from robochlam_nodes.sweep.errors import SweepPlanError
 
-METHOD_CHOICES = ("auto", "linear", "linear-fd", "nonlinear")
 #: Longest list of points a plan accepts (a typo such as 1:3:1000 must not start a day's run).
 MAX_POINTS = 200
 
@@ -101,8 +101,8 @@ class SweepSettings:
         ramp_periods: Ramp-up and ramp-down duration in periods, >= 0.
         tare_s: Length of each no-load window [s], > 0.
         rest_s: Rest after the ramp down, before the end tare [s], >= 0.
-        method: Model method of the predicted force and the residual ("auto", "linear",
-            "linear-fd", "nonlinear").
+        method: Model method of the predicted force and the residual: ``auto`` or a name of
+            the registry (``ehd.methods.method_names()``).
         tolerance: Relative tolerance passed to the model, in (0, 1).
     """
 
@@ -134,8 +134,8 @@ class SweepSettings:
                 raise ValueError(f"{name} must be {'>' if strict else '>='} {low:g} {unit} and "
                                  f"<= {high:g} {unit}, got {getattr(self, name)}")
             object.__setattr__(self, name, value)
-        if self.method not in METHOD_CHOICES:
-            raise ValueError(f"method must be one of {', '.join(METHOD_CHOICES)}, "
+        if self.method not in method_names():
+            raise ValueError(f"method must be one of {', '.join(method_names())}, "
                              f"got {self.method!r}")
         tol = float(self.tolerance)
         if not (math.isfinite(tol) and 0.0 < tol < 1.0):
