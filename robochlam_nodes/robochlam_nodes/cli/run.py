@@ -28,9 +28,10 @@ import yaml
 
 from robochlam_nodes.cli import view
 from robochlam_nodes.cli.record import add_split_arguments, split_options, split_ros_args
-from robochlam_nodes.nodes import NAMESPACE, NODES
+from robochlam_nodes.nodes import NODES
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment, describe_environment
+from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 
 if TYPE_CHECKING:
     from robochlam_nodes.rig.config import RigConfig

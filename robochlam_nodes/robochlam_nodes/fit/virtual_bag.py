@@ -19,12 +19,16 @@ from robochlam_nodes.bags.messages import header, make, serialize
 from robochlam_nodes.bags.writer import BagRecorder, qos_profile
 from robochlam_nodes.ehd.scene import Scene
 from robochlam_nodes.rig.virtual import VirtualRig, VirtualRigConfig
+from robochlam_nodes.ros import topics as graph_topics
 
-NS = "/robochlam"
+#: The bag's topics (full name, type), taken from the graph's table.
 TOPICS = {
-    "act": (f"{NS}/actuator/actuation", "robochlam_msgs/msg/Actuation"),
-    "meas": (f"{NS}/thrust/measured", "geometry_msgs/msg/WrenchStamped"),
-    "shape": (f"{NS}/tail/shape/measured", "robochlam_msgs/msg/TailShape"),
+    key: (topic.full_name(), topic.type_name)
+    for key, topic in (
+        ("act", graph_topics.ACTUATION),
+        ("meas", graph_topics.THRUST_MEASURED),
+        ("shape", graph_topics.SHAPE_MEASURED),
+    )
 }
 
 

@@ -4,8 +4,9 @@ import os
 import tempfile
 from pathlib import Path
 
-#: The namespace every robochlam topic lives under (``robochlam run --namespace`` moves it).
-NAMESPACE = "/robochlam"
+# The namespace every robochlam topic lives under (``robochlam run --namespace`` moves it),
+# defined once in the topic table.
+from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 
 #: Node name -> module (``robochlam node NAME``, ``ros2 run robochlam_nodes NAME``).
 NODES = {

@@ -297,9 +297,9 @@ class SupervisorDiagnostics:
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
 
-        from robochlam_nodes.nodes import NAMESPACE
         from robochlam_nodes.ros import diagnostics as diag
         from robochlam_nodes.ros.dds import apply_dds_mode
+        from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 
         apply_dds_mode(dds)
         self._supervisor = supervisor

@@ -35,13 +35,13 @@ from std_srvs.srv import Trigger
 
 from robochlam_msgs.srv import SetActuation, Tare
 from robochlam_nodes.bags.writer import BagRecorder
-from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.rig.actuation import ActuationState
 from robochlam_nodes.rig.strain_gauge import CorrectedTrial as CorrectedTrialRecord
 from robochlam_nodes.rig.strain_gauge import NoLoadReading
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.convert import stamp_to_seconds
 from robochlam_nodes.ros.dds import apply_dds_mode
+from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 from robochlam_nodes.sweep.errors import BackendError
 from robochlam_nodes.sweep.protocol import SampleSink, trial_window_mean
 

@@ -46,18 +46,21 @@ from robochlam_nodes.rig.strain_gauge import (
     StrainGaugeConverter,
 )
 from robochlam_nodes.rig.virtual import VirtualRig, VirtualRigConfig
+from robochlam_nodes.ros import topics as graph_topics
 from robochlam_nodes.sweep.errors import BackendError
 from robochlam_nodes.sweep.protocol import SampleSink, trial_window_mean
 
-NAMESPACE = "/robochlam"
+#: The bag's topics (full name, type), taken from the graph's table.
 TOPICS = {
-    "actuation": (f"{NAMESPACE}/actuator/actuation", "robochlam_msgs/msg/Actuation"),
-    "joint_states": (f"{NAMESPACE}/actuator/joint_states", "sensor_msgs/msg/JointState"),
-    "reading": (f"{NAMESPACE}/strain_gauge/reading", "robochlam_msgs/msg/StrainGauge"),
-    "measured": (f"{NAMESPACE}/thrust/measured", "geometry_msgs/msg/WrenchStamped"),
-    "corrected_trial": (f"{NAMESPACE}/strain_gauge/corrected_trial",
-                        "robochlam_msgs/msg/CorrectedTrial"),
-    "shape": (f"{NAMESPACE}/tail/shape/measured", "robochlam_msgs/msg/TailShape"),
+    key: (topic.full_name(), topic.type_name)
+    for key, topic in (
+        ("actuation", graph_topics.ACTUATION),
+        ("joint_states", graph_topics.JOINT_STATES),
+        ("reading", graph_topics.GAUGE_READING),
+        ("measured", graph_topics.THRUST_MEASURED),
+        ("corrected_trial", graph_topics.CORRECTED_TRIAL),
+        ("shape", graph_topics.SHAPE_MEASURED),
+    )
 }
 JOINT = "tail_base"
 SWIMMER_BODY = "swimmer_body"

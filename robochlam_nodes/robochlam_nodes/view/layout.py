@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from robochlam_nodes.nodes import NAMESPACE
+from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 
 
 def _plot(title: str, series: list[tuple[str, str, str]], window_s: float = 20.0
