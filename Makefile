@@ -19,11 +19,12 @@ WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml
 # Run every command inside the project environment: the venv, then the workspace overlay.
 IN_ENV := source $(VENV)/bin/activate && source $(WS)/install/setup.bash &&
 
-.PHONY: help setup run test lint bench lock clean firmware firmware-setup firmware-build
+.PHONY: help setup run test test-fast lint bench lock clean firmware firmware-setup firmware-build
 
 help:
 	@echo "make run    set up, then bring the graph up on the virtual rig (or: scripts/robochlam run)"
 	@echo "make test   set up, then lint, type-check and run the whole test suite"
+	@echo "make test-fast   set up, then the unit tests without the slow ones (the edit loop)"
 	@echo "make bench  set up, then run the benchmarks under bench/"
 
 STAGE := $(CURDIR)/scripts/setup-stage
@@ -73,6 +74,10 @@ firmware-setup:
 	firmware/setup.sh --if-possible
 firmware: firmware-setup
 	if firmware/setup.sh --check; then $(MAKE) -C firmware all size; fi
+
+# The fast tier: the unit tests without the slow ones (no ROS process, no DDS), for the edit loop.
+test-fast: setup
+	$(IN_ENV) python -m pytest tests/unit -m "not slow and not ros" -q $(PYTEST_ARGS)
 
 # pytest exits 5 when it collected nothing: that is a failure too.
 test: lint firmware

@@ -4,6 +4,9 @@
 - One ROS_DOMAIN_ID per test session, held with a lock file so that parallel runs on this
   machine never share a domain; set before anything imports rclpy, inherited by subprocesses.
 - DDS confined to loopback + shared memory for this process and every child it starts.
+- Tiers by folder: ``unit/`` needs no DDS; every test of ``node/``, ``graph/``, ``bag/`` and
+  ``firmware/`` is marked ``ros`` (rclpy in this process or ROS processes), so
+  ``-m "not ros and not slow"`` is the fast tier (``make test-fast``).
 """
 
 from __future__ import annotations
@@ -88,3 +91,15 @@ def procs(tmp_path):
         yield pool
     finally:
         pool.close()
+
+
+_ROS_TIERS = frozenset({"node", "graph", "bag", "firmware"})
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test of the ROS tiers ``ros`` (see the module docstring)."""
+    for item in items:
+        parts = Path(str(item.fspath)).relative_to(ROOT / "tests").parts
+        if parts and parts[0] in _ROS_TIERS:
+            item.add_marker(pytest.mark.ros)
+

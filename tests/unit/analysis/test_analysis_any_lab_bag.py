@@ -58,6 +58,7 @@ def test_without_the_correction_the_offset_biases_the_means(lab: Path) -> None:
     assert any("--no-tare" in n for n in summary.notes)
 
 
+@pytest.mark.slow
 def test_camera_frames_are_tracked_with_a_calibration_file_and_fig5_is_drawn(
     lab_summary, tmp_path: Path
 ) -> None:
@@ -75,6 +76,7 @@ def test_without_a_calibration_the_frames_are_not_tracked_and_the_note_says_why(
     assert any("--calibration FILE" in n for n in summary.notes)
 
 
+@pytest.mark.slow
 def test_the_same_bag_as_ros1_gives_the_same_numbers(lab: Path, lab_summary, tmp_path) -> None:
     from rosbags.convert import convert
 
@@ -93,6 +95,7 @@ def renamed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return write_any_lab_bag(tmp_path_factory.mktemp("renamed") / "lab", RENAMED)
 
 
+@pytest.mark.slow
 def test_renamed_topics_work_with_the_flags(renamed: Path, lab_summary) -> None:
     choice = TopicChoice(thrust=RENAMED.thrust, angle=RENAMED.joints, joint=RENAMED.joint,
                          image=RENAMED.image, thrust_axis=RENAMED.axis)
@@ -112,6 +115,7 @@ def test_a_bag_whose_topics_do_not_match_lists_its_topics(renamed: Path, capsys)
             thrust=RENAMED.thrust, angle=RENAMED.joints, joint="elbow"))
 
 
+@pytest.mark.slow
 def test_cli_analyze_with_the_flags_writes_the_report(renamed: Path, tmp_path, capsys) -> None:
     out = tmp_path / "report"
     code = main(["analyze", str(renamed), "--out", str(out), "--json", "--no-theory-curves",

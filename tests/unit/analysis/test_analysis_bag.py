@@ -34,6 +34,7 @@ def full_summary(full_bag):
     return analyze_bag(full_bag[0], method="linear", nonlinear_curve_points=3)
 
 
+@pytest.mark.slow
 def test_predicted_and_measured_means_are_recovered_per_condition(full_bag, full_summary):
     _, preds = full_bag
     conds = full_summary.conditions
@@ -85,6 +86,7 @@ def test_theory_curves_span_the_conditions(full_summary):
     assert 1.7 < ells[int(np.argmax(forces))] < 2.6
 
 
+@pytest.mark.slow
 def test_report_holds_summary_and_every_figure(full_summary, tmp_path):
     files = write_report(full_summary, tmp_path / "report")
     names = sorted(f.name for f in files)
@@ -97,6 +99,7 @@ def test_report_holds_summary_and_every_figure(full_summary, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no temporary left behind
 
 
+@pytest.mark.slow
 def test_report_replaces_a_previous_report_but_not_other_directories(full_summary, tmp_path):
     out = tmp_path / "report"
     write_report(full_summary, out)

@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from robochlam_nodes.cli.main import main
 from unit.analysis.any_lab_bag import write_any_lab_bag
 
 
+@pytest.mark.slow
 def test_track_gives_the_same_shapes_from_the_ros1_copy(tmp_path: Path) -> None:
     from rosbags.convert import convert
 

@@ -67,6 +67,7 @@ def test_recorded_mcap_chunks_carry_crcs_and_the_check_passes(clean_bag: Path) -
     assert integrity.ok and integrity.found == {TOPIC: N} == integrity.expected
 
 
+@pytest.mark.slow
 def test_bit_flips_are_detected_or_harmless(clean_bag: Path, tmp_path: Path) -> None:
     """200 seeded 2-bit flips: each is reported by the check, or reading gives the same data."""
     original = _read_all(clean_bag)

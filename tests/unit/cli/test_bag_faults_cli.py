@@ -32,6 +32,7 @@ def _cut_short(lab: Path, target: Path) -> Path:
     return target
 
 
+@pytest.mark.slow
 def test_analyze_replay_and_track_point_to_repair_for_a_cut_short_bag(
     lab: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -51,6 +52,7 @@ def test_analyze_replay_and_track_point_to_repair_for_a_cut_short_bag(
     assert main(["analyze", str(bag), "--out", str(tmp_path / "r"), "--no-theory-curves"]) == 0
 
 
+@pytest.mark.slow
 def test_a_damaged_bag_is_an_error_naming_the_chunk_unless_allowed(
     lab: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

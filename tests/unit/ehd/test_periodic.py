@@ -36,6 +36,7 @@ def test_batched_jacobian_is_the_kernel_jacobian():
         assert np.max(np.abs(jac[k] - prob.kernel.jacobian(y[k]))) <= 1e-14 * scale
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("omega", [0.50, 1.31, 5.24])
 def test_periodic_orbit_equals_the_time_stepped_steady_state(omega):
     # The paper's scenes at the larger amplitude: mean force within 2e-6 (measured 5e-7), the
@@ -70,6 +71,7 @@ def test_orbit_has_the_half_wave_symmetry():
     assert np.allclose(sol.thrust_base_n[k:], sol.thrust_base_n[:k], rtol=1e-12, atol=0.0)
 
 
+@pytest.mark.slow
 def test_convergence_is_geometric_in_harmonics_and_nodes():
     scene = scene_at(0.814, 3.11)
     ref = periodic.solve(scene, 33, 32).mean_force_n
@@ -147,6 +149,7 @@ def test_auto_skips_a_method_whose_needs_the_scene_lacks(monkeypatch):
         methods.predict(paper_scene(), method="walled")
 
 
+@pytest.mark.slow
 def test_periodic_resolution_is_the_cheapest_measured_one_within_tolerance():
     from robochlam_nodes.ehd import accuracy
 

@@ -152,6 +152,7 @@ def test_rod_parallel_to_a_wall_has_the_katz_blake_drag():
 # ---------------------------------------------------------------- the discrete tail
 
 
+@pytest.mark.slow
 def test_rod_with_local_drag_reproduces_the_nonlinear_rft_solver():
     # Same mechanics, RFT drag: must converge to ehd.nonlinear (eqs. 5-6) at second order in ds.
     scene = paper_scene(1.31, 0.435)
@@ -187,6 +188,7 @@ def _free_scene(slenderness: float, amplitude: float, ell: float = 2.2) -> tuple
     return scene, sbt.Wire(mu, 2.0 * a, None)
 
 
+@pytest.mark.slow
 def test_sbt_tends_to_rft_as_ln_slenderness_grows_and_gives_the_linear_limit():
     from robochlam_nodes.ehd import linear
 

@@ -41,6 +41,7 @@ def _tail_yaml(path, tail: TailDescription):
     return path
 
 
+@pytest.mark.slow
 def test_fit_recovers_the_virtual_rigs_stiffer_tail_and_thinner_oil(rig_bag):
     path, cfg = rig_bag
     nominal = paper_tail()
@@ -63,6 +64,7 @@ def test_fit_recovers_the_virtual_rigs_stiffer_tail_and_thinner_oil(rig_bag):
     assert result.chi2 / result.dof < 3.0
 
 
+@pytest.mark.slow
 def test_fit_command_prints_the_design_json_and_writes_the_figure(rig_bag, tmp_path, capsys):
     path, _ = rig_bag
     tail = _tail_yaml(tmp_path / "tail.yaml", paper_tail())
@@ -103,6 +105,7 @@ def test_fit_command_on_one_condition_keeps_the_gauge_offset_at_zero(tmp_path, c
     assert p["xi_perp_pa_s"]["value"] == pytest.approx(cfg.drag.xi_perp_pa_s, rel=0.01)
 
 
+@pytest.mark.slow
 def test_one_sigma_intervals_cover_the_truth_about_68_percent_of_the_time():
     # 48 noise realisations of a cheap synthetic data path (closed-form model); the fraction
     # of 1-sigma intervals holding the truth must be in [0.50, 0.85] for both parameters.

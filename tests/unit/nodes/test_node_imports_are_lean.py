@@ -15,6 +15,7 @@ LEAN = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("module", sorted(LEAN))
 def test_node_module_does_not_import_modules_it_does_not_use(module):
     code = (

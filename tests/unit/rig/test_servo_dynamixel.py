@@ -219,6 +219,7 @@ def test_first_motion_turns_the_torque_on_without_jumping(drive, servo, clock):
     assert goal_writes[-2:] == [2100, 2048 + round(0.01 / COUNT)]  # held first, then moved
 
 
+@pytest.mark.slow
 def test_streamed_sine_is_read_back_within_the_servo_lag(drive, servo, clock):
     amplitude, omega, dt = 0.435, 5.0, 0.01
     gen = ActuationGenerator(ActuationConfig(amplitude, omega, 0.0, 0.0))
@@ -315,6 +316,7 @@ def test_a_goal_after_torque_off_is_not_followed(drive, servo, clock):
     assert servo.position_counts == before
 
 
+@pytest.mark.slow
 def test_a_silent_servo_raises_device_timeout_error(drive, servo, clock):
     servo.silent = True
     with pytest.raises(DeviceTimeoutError, match="did not answer READ Present Position"):

@@ -56,6 +56,7 @@ def trial():
             "start": start, "true_force": f_run}
 
 
+@pytest.mark.slow
 def test_virtual_rig_mean_thrust_matches_the_model_for_the_true_scene(trial):
     cfg = trial["cfg"]
     t0, t1 = trial["window"]

@@ -140,6 +140,7 @@ def test_a_bad_policy_is_refused_with_its_reason(kwargs, text):
         RestartPolicy(**kwargs)
 
 
+@pytest.mark.slow
 def test_a_process_group_exits_restarts_and_fails_as_each_of_its_nodes():
     clock = FakeClock()
     started: list = []

@@ -7,6 +7,7 @@ import pytest
 from robochlam_nodes.cli.main import main
 
 
+@pytest.mark.slow
 def test_sweep_command_runs_a_calL_range_and_prints_the_summary(tmp_path, capsys):
     tail = tmp_path / "tail.yaml"
     tail.write_text("length_m: 0.2\nstiffness_n_m2: 6.1e-4\nxi_perp_pa_s: 6.82\n"

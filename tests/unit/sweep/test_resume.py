@@ -40,6 +40,7 @@ def _interrupt_after_first_point(plan, folder):
     return finished
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption_measures_each_point_once(short_plan, tmp_path):
     folder = tmp_path / "sweep"
     finished = _interrupt_after_first_point(short_plan, folder)
@@ -65,6 +66,7 @@ def test_resume_after_an_interruption_measures_each_point_once(short_plan, tmp_p
     assert all(r.get("analyzed_cycles") == 2 for r in rows)
 
 
+@pytest.mark.slow
 def test_resume_of_a_finished_sweep_measures_nothing(short_plan, tmp_path):
     plan = SweepPlan.from_omegas(paper_tail(), SHORT, OMEGAS[2:])
     folder = tmp_path / "done"
@@ -106,6 +108,7 @@ def test_a_new_sweep_refuses_a_used_folder_and_resume_needs_a_state(short_plan, 
         run_sweep(short_plan, tmp_path / "empty", resume=True, figures=False)
 
 
+@pytest.mark.slow
 def test_sigint_to_the_command_keeps_the_finished_points(tmp_path):
     folder = tmp_path / "cli"
     args = [sys.executable, "-m", "robochlam_nodes.cli.main", "sweep", "--omegas",

@@ -29,6 +29,7 @@ def swept(tmp_path_factory):
     return plan, folder, result, progress
 
 
+@pytest.mark.slow
 def test_measured_mean_force_matches_the_true_tail_within_one_percent(swept):
     plan, _, result, _ = swept
     cfg = VirtualBackendConfig()

@@ -138,6 +138,7 @@ def _rss_bytes():
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+@pytest.mark.slow
 def test_a_client_that_does_not_read_costs_a_bounded_backlog_not_memory(bridge):
     b = bridge(backlog=8)
     topic = "/robochlam/camera/image_raw"

@@ -147,6 +147,7 @@ def test_beyond_loopback_the_controls_need_a_token():
         WebConfig(token="short")
 
 
+@pytest.mark.slow
 def test_a_slow_client_loses_old_frames_not_memory(served):
     """A client that stops reading holds at most the socket buffers and one write limit."""
     limit = 64 * 1024

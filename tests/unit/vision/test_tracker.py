@@ -65,6 +65,7 @@ ACCURACY = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "lateral_mm", "tip_mm"), ACCURACY)
 def test_tracker_reaches_sub_pixel_accuracy_per_condition(name, lateral_mm, tip_mm):
     stats = _run(name)
@@ -87,6 +88,7 @@ def test_tracker_works_for_any_rest_direction(direction):
     assert stats.tip_rms_m <= 0.05 * MM
 
 
+@pytest.mark.slow
 def test_hidden_tip_frames_are_flagged_not_wrong():
     stats = _run("occlusion", n=24)
     assert stats.hidden >= 2  # the sequence does hide the tip
@@ -96,6 +98,7 @@ def test_hidden_tip_frames_are_flagged_not_wrong():
     assert stats.lateral_rms_m <= 0.02 * MM
 
 
+@pytest.mark.slow
 def test_auto_polarity_finds_dark_and_bright_wires():
     for name, expected in (("clean", "dark"), ("inverted", "bright")):
         scene = CONDITIONS[name]
