@@ -1,10 +1,12 @@
 """`robochlam sweep --rig graph` drives the virtual-rig graph of `robochlam run` over ROS."""
 
 import json
+import math
 import sys
 
 import pytest
 
+from robochlam_nodes.analysis.analyze import analyze_bag
 from robochlam_nodes.bags.reader import BagReader
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
@@ -38,5 +40,15 @@ def test_live_sweep_of_two_points_against_the_running_virtual_rig(procs, tmp_pat
         assert topics["/robochlam/strain_gauge/corrected_trial"].count == 2
         assert topics["/robochlam/thrust/measured"].count > 1000
         assert topics["/robochlam/actuator/actuation"].count > 100
+    # The analysis of the sweep's bag measures each point on the recorded corrected trial with
+    # the sweep's implementation: one answer, within the combined uncertainty.
+    analysis = analyze_bag(out / "bags" / "segment_000", settle_periods=1.0, theory_curves=False)
+    assert len(analysis.conditions) == len(rows)
+    for r, cond in zip(rows, analysis.conditions, strict=True):
+        assert cond.thrust_source.startswith("corrected trial")
+        assert cond.cycles == 1
+        combined = math.hypot(r["measured_mean_force_uncertainty_n"],
+                              cond.measured_mean_force_uncertainty_n)
+        assert abs(cond.measured_mean_force_n - r["measured_mean_force_n"]) < combined
     assert sweep.stop() == 0
     assert run.stop() == 0, run.output()

@@ -63,6 +63,7 @@ from robochlam_nodes.analysis.records import (
     Summary,
 )
 from robochlam_nodes.analysis.tail import TailDescription, paper_tail
+from robochlam_nodes.analysis.trials import RecordedTrial, covering_trial, read_trials
 from robochlam_nodes.bags.integrity import BagIntegrity, damaged_error, readable_bag
 from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.bags.reader import BagReader
@@ -393,7 +394,8 @@ def _make_rests(conditions: list[Condition], cols: _Columns, roles: dict[str, st
         return []
     if "corrected" in roles:
         notes.append(f"the bag holds the gauge node's corrected trials ({roles['corrected']}): "
-                     "no offline no-load correction")
+                     "conditions they cover are measured on their drift-corrected samples; no "
+                     "offline no-load correction")
         return []
     joints = cols.joints
     rests = find_rests(conditions, cols.measured.t, cols.measured.v,
@@ -422,6 +424,7 @@ class _Context:
     rests: list[Rest]
     notes: list[str]
     predict: Callable[..., Prediction]
+    trials: list[RecordedTrial] = field(default_factory=list)
     cache: dict[tuple[float, float, str], Prediction] = field(default_factory=dict)
 
     def prediction(self, cond: Condition, which: str) -> Prediction:
@@ -460,31 +463,51 @@ def _make_window(ctx: _Context, cond: Condition) -> _Window | None:
 
 class _Measured(NamedTuple):
     mean: PeriodMean
+    t: np.ndarray
     force: np.ndarray
     no_load: dict[str, Any] | None
+    source: str
 
 
 def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | None:
-    sigma0 = 0.0
-    if ctx.cols.gauge_sigma is not None:
-        tg, sg = ctx.cols.gauge_sigma
-        sel = (tg >= win.t0) & (tg <= win.t1)
-        if np.any(sel):
-            sigma0 = float(np.median(sg[sel]))
-    force, no_load = win.f, None
-    if ctx.rests:
-        correction = correct_condition(cond, ctx.rests, win.t, win.f)
-        if correction is None:
-            ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s: no rest before or after "
-                             "it: no no-load correction")
-        else:
-            force, no_load = correction.force_n, correction.info
-            sigma0 = math.hypot(sigma0, correction.zero_sigma_n)
+    """The period mean over the settled cycles.
+
+    On a corrected trial's samples where one covers them (the sweep's implementation), else on
+    thrust/measured (with the rests' correction where the bag has rests).
+    """
+    label = f"condition at t = {cond.t_start_s:.3f} s"
+    trial = covering_trial(ctx.trials, win.t0, win.t1)
     try:
-        return _Measured(period_mean(win.t, force, win.cycles, systematic_sigma=sigma0), force,
-                         no_load)
+        if trial is not None:
+            if not trial.gain_n_per_v:
+                ctx.notes.append(f"{label}: corrected trial {trial.trial} carries no gain: the "
+                                 "zero's uncertainty is unknown and left out")
+            t, force = trial.window(win.t0, win.t1)
+            return _Measured(trial.period_mean(win.cycles), t, force, None,
+                             f"corrected trial {trial.trial}")
+        if ctx.trials:
+            ctx.notes.append(f"{label}: no corrected trial covers its settled cycles: measured "
+                             "on thrust/measured")
+        sigma0 = 0.0
+        if ctx.cols.gauge_sigma is not None:
+            # Provisional samples (start zero only): their drift is not corrected, so the
+            # gauge's per-sample uncertainty is kept as a systematic part (conservative).
+            tg, sg = ctx.cols.gauge_sigma
+            sel = (tg >= win.t0) & (tg <= win.t1)
+            if np.any(sel):
+                sigma0 = float(np.median(sg[sel]))
+        force, no_load, source = win.f, None, "provisional"
+        if ctx.rests:
+            correction = correct_condition(cond, ctx.rests, win.t, win.f)
+            if correction is None:
+                ctx.notes.append(f"{label}: no rest before or after it: no no-load correction")
+            else:
+                force, no_load, source = correction.force_n, correction.info, "rests"
+                sigma0 = correction.zero_sigma_n
+        return _Measured(period_mean(win.t, force, win.cycles, systematic_sigma=sigma0,
+                                     sample_noise=True), win.t, force, no_load, source)
     except CompareError as exc:
-        ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: {exc}")
+        ctx.notes.append(f"{label} skipped: {exc}")
         return None
 
 
@@ -589,9 +612,9 @@ def _analyze_condition(ctx: _Context, index: int, cond: Condition
         ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: model failed: {exc}")
         return None
     scene = ctx.tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
-    f_pred = np.interp(cond.phase_at(win.t), pred.phases_rad, pred.force_n, period=TWO_PI)
-    predicted = period_mean(win.t, f_pred, win.cycles)
-    inside = (win.t >= win.t0) & (win.t <= win.t1)
+    f_pred = np.interp(cond.phase_at(measured.t), pred.phases_rad, pred.force_n, period=TWO_PI)
+    predicted = period_mean(measured.t, f_pred, win.cycles)
+    inside = (measured.t >= win.t0) & (measured.t <= win.t1)
     rms = float(np.sqrt(np.mean((measured.force[inside] - f_pred[inside]) ** 2)))
     recorded_ell, recorded = _recorded_checks(ctx, cond, win, scene.dimensionless_length)
     shapes = _shape_comparison(ctx, cond, win, pred)
@@ -612,9 +635,9 @@ def _analyze_condition(ctx: _Context, index: int, cond: Condition
         recorded_predicted_mean_force_n=recorded, recorded_dimensionless_length=recorded_ell,
         base_angle_fit_rms_rad=cond.fit_rms_rad, shape_frames=shapes.frames,
         mean_shape_difference=shapes.mean_difference, shape_differences=shapes.differences,
-        no_load=measured.no_load,
+        no_load=measured.no_load, thrust_source=measured.source,
     )
-    return result, ConditionSeries(win.t, measured.force, f_pred, shapes.snapshots)
+    return result, ConditionSeries(measured.t, measured.force, f_pred, shapes.snapshots)
 
 
 # -- the pipeline ----------------------------------------------------------------------------
@@ -697,11 +720,12 @@ def analyze_bag(
         if not rd.is_ros1:
             _check_counts(data, roles, integrity, allow_damaged, notes)
         shapes = tracked_shapes(rd, roles, calibration, every, progress, notes)
+        trials = read_trials(rd, roles["corrected"], notes) if "corrected" in roles else []
     cols = _make_columns(data, roles, shapes)
     conditions, source_note = _make_conditions(data, roles, cols)
     notes.append(source_note)
     rests = _make_rests(conditions, cols, roles, tare, notes)
-    ctx = _Context(tail, method, tolerance, settle_periods, cols, rests, notes, predict)
+    ctx = _Context(tail, method, tolerance, settle_periods, cols, rests, notes, predict, trials)
     results: list[ConditionResult] = []
     series: list[ConditionSeries] = []
     for k, cond in enumerate(conditions):

@@ -2,7 +2,12 @@
 
 With Actuation messages, a condition is a run of consecutive RUNNING samples whose amplitude and
 angular frequency stay within ``tolerance`` (relative) of the run's first sample; the phase is
-the recorded one.
+the recorded one. The actuator reached RUNNING somewhere between the run's first sample and the
+sample before it, so the condition starts at that earlier sample (the earliest the transition
+can have been): a settle time of whole periods counted from there ends on the wrap the
+protocol measures from, whichever side of the transition a command fell (the settle time is
+then at most one command interval short). Without an earlier sample less than a period before,
+it starts at the first sample.
 
 Without them (a bag from another rig), the base angle psi(0, t) of sensor_msgs/JointState gives
 the conditions: upward zero crossings (with hysteresis) cut it into cycles; consecutive cycles
@@ -83,11 +88,13 @@ def conditions_from_actuation(
 
     def close_run(i0: int, i1: int) -> None:
         if i1 - i0 >= 2:
+            # Samples a period or more apart say nothing about when RUNNING began.
+            before = i0 > 0 and t[i0] - t[i0 - 1] < TWO_PI / w[i0]
             out.append(
                 Condition(
                     amplitude_rad=float(a[i0]),
                     angular_frequency_rad_s=float(w[i0]),
-                    t_start_s=float(t[i0]),
+                    t_start_s=float(t[i0 - 1] if before else t[i0]),
                     t_end_s=float(t[i1 - 1]),
                     phase_t_s=t[i0:i1].copy(),
                     phase_rad=np.mod(p[i0:i1], TWO_PI),

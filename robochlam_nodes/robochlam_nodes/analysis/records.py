@@ -48,6 +48,10 @@ class ConditionResult:
     ``None`` marks a quantity the bag cannot give (no recorded prediction, no shapes).
     ``no_load`` describes the offline no-load correction applied (rests used, offset [N],
     drift [N/s] and the zero's uncertainty [N], which enters the measured mean's), or is None.
+    ``thrust_source`` says which samples the measured mean is over: "corrected trial N" (the
+    gauge node's drift-corrected trial), "rests" (thrust/measured with the offline no-load
+    correction) or "provisional" (thrust/measured as recorded: start zero only, drift not
+    corrected).
     """
 
     index: int
@@ -78,6 +82,7 @@ class ConditionResult:
     mean_shape_difference: float | None
     shape_differences: dict[str, float] = field(default_factory=dict)
     no_load: dict[str, Any] | None = None
+    thrust_source: str = "provisional"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""

@@ -288,7 +288,19 @@ class BagReader:
                 "nor the bag defines"
             )
         try:
-            return store.deserialize_cdr(item.raw, item.msgtype)
+            try:
+                return store.deserialize_cdr(item.raw, item.msgtype)
+            except SerdeError as exc:
+                if "size mismatch" not in str(exc):
+                    raise
+                # Fast CDR (rclpy) pads a message that ends in an empty float64 sequence (e.g.
+                # JointState's effort) to 8 bytes, which rosbags counts as extra bytes.
+                for cut in range(1, 8):
+                    try:
+                        return store.deserialize_cdr(item.raw[:-cut], item.msgtype)
+                    except SerdeError:
+                        continue
+                raise
         except (SerdeError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
             raise BagFormatError(
                 f"message on {item.topic!r} at t = {item.t_ns} ns does not decode as "

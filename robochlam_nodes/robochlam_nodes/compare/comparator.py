@@ -25,7 +25,13 @@ import numpy as np
 
 from robochlam_nodes.compare.cycles import Cycle, CycleTracker
 from robochlam_nodes.compare.errors import CompareError, ShapeError
-from robochlam_nodes.compare.means import combine_cycle_means, interval_mean, relative_residual
+from robochlam_nodes.compare.means import (
+    CycleNoise,
+    combine_cycle_means,
+    cycle_noise,
+    interval_mean,
+    relative_residual,
+)
 from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.compare.sync import ApproximateTimeSynchronizer
 from robochlam_nodes.records import TailShape
@@ -105,7 +111,8 @@ class ResidualRecord:
         predicted_force_n: The predicted thrust paired with it [N].
         residual_force_n: measured - predicted [N].
         measured_mean_force_n: Mean measured thrust over the settled whole cycles [N].
-        measured_mean_force_uncertainty_n: One standard deviation of that mean [N].
+        measured_mean_force_uncertainty_n: One standard deviation of that mean [N]: the samples'
+            noise and the systematic part (compare.means.combine_cycle_means).
         predicted_mean_force_n: Mean predicted thrust over the same cycles [N].
         residual_mean_force_n: measured - predicted mean [N].
         relative_mean_residual: residual mean / |predicted mean|.
@@ -178,6 +185,7 @@ class Comparator:
         self._cycles = CycleTracker(c.settle_periods)
         self._pending: deque[Cycle] = deque(maxlen=16)
         self._measured_means: deque[float] = deque(maxlen=c.max_cycles)
+        self._measured_noise: deque[CycleNoise | None] = deque(maxlen=c.max_cycles)
         self._predicted_means: deque[float] = deque(maxlen=c.max_cycles)
         self._shape_diffs: deque[float] = deque(maxlen=c.max_shapes)
         self._actuation_seen = False
@@ -235,7 +243,7 @@ class Comparator:
         self._actuation_seen = True
         if not running or not omega_rad_s > 0.0 or not amplitude_rad > 0.0:
             self._new_condition()
-            self._cycles.reset()
+            self._cycles.idle(t_s)
             return
         cycle, new_condition = self._cycles.update(t_s, phase_rad, omega_rad_s, amplitude_rad)
         if new_condition:
@@ -262,6 +270,7 @@ class Comparator:
         self._cycles.reset()
         self._pending.clear()
         self._measured_means.clear()
+        self._measured_noise.clear()
         self._predicted_means.clear()
         self._shape_diffs.clear()
         self._last_pair = None
@@ -294,7 +303,8 @@ class Comparator:
         m_mean = m_unc = p_mean = r_mean = rel = None
         cycles = len(self._measured_means)
         if cycles:
-            m = combine_cycle_means(list(self._measured_means), self.config.force_uncertainty_n)
+            m = combine_cycle_means(list(self._measured_means), self.config.force_uncertainty_n,
+                                    list(self._measured_noise))
             p = combine_cycle_means(list(self._predicted_means))
             m_mean, m_unc, p_mean = m.mean, m.uncertainty, p.mean
             r_mean = m.mean - p.mean
@@ -369,6 +379,7 @@ class Comparator:
     def _new_condition(self) -> None:
         self._pending.clear()
         self._measured_means.clear()
+        self._measured_noise.clear()
         self._predicted_means.clear()
         self._shape_diffs.clear()
 
@@ -384,20 +395,24 @@ class Comparator:
                 return
             self._pending.popleft()
             try:
-                m = self._cycle_mean(self._measured, cycle)
-                p = self._cycle_mean(self._predicted, cycle)
+                m, noise = self._cycle_mean(self._measured, cycle, noise=True)
+                p, _ = self._cycle_mean(self._predicted, cycle, noise=False)
             except CompareError:
                 self._dropped_cycles += 1
                 continue
             self._measured_means.append(m)
+            self._measured_noise.append(noise)
             self._predicted_means.append(p)
 
     @staticmethod
-    def _cycle_mean(stream: _Stream, cycle: Cycle) -> float:
+    def _cycle_mean(stream: _Stream, cycle: Cycle, noise: bool
+                    ) -> tuple[float, CycleNoise | None]:
+        """The cycle's mean and (``noise``) its samples' noise, as the offline analysis has them."""
         t, v = stream.arrays()
         lo = max(int(np.searchsorted(t, cycle.t_start_s)) - 1, 0)
         hi = min(int(np.searchsorted(t, cycle.t_end_s)) + 1, t.size)
-        return interval_mean(t[lo:hi], v[lo:hi], cycle.t_start_s, cycle.t_end_s)
+        return (interval_mean(t[lo:hi], v[lo:hi], cycle.t_start_s, cycle.t_end_s),
+                cycle_noise(t[lo:hi], v[lo:hi], cycle) if noise else None)
 
     def _on_shape(self, kind: str, shape: TailShape) -> None:
         last = self._last_shape_t.get(kind)

@@ -4,7 +4,8 @@ The phase is omega t + phase_rad of the base angle a0 sin(phase), wrapped to [0,
 (robochlam_msgs/Actuation.phase). A wrap is a drop of more than pi between consecutive samples;
 its time is interpolated linearly in the unwrapped phase. Whole cycles run from one wrap to the
 next. Transients are excluded by the settle parameter: a cycle counts only if it starts at least
-``settle_periods`` periods (default two, as the paper observed) after the actuation started.
+``settle_periods`` periods (default two, as the paper observed) after the actuation started,
+i.e. after the last sample before the condition's first (the start lies between them).
 """
 
 from __future__ import annotations
@@ -106,11 +107,21 @@ class CycleTracker:
 
     def reset(self) -> None:
         """Forget the history; the next sample starts a new actuation."""
+        self._idle_t: float | None = None
         self._start: float | None = None
         self._last: tuple[float, float] | None = None
         self._last_wrap: float | None = None
         self._omega: float | None = None
         self._amplitude: float | None = None
+
+    def idle(self, t_s: float) -> None:
+        """A sample at ``t_s`` [s] with the actuator not running: forget the history.
+
+        Its time is kept: the next condition starts at most this early, as in
+        :func:`robochlam_nodes.analysis.conditions.conditions_from_actuation`.
+        """
+        self.reset()
+        self._idle_t = float(t_s)
 
     @property
     def start_s(self) -> float | None:
@@ -148,6 +159,7 @@ class CycleTracker:
         if not omega_rad_s > 0.0:
             raise ValueError(f"omega_rad_s must be > 0 rad/s, got {omega_rad_s}")
         phase = phase_rad % TWO_PI
+        previous_t = self._last[0] if self._last is not None else self._idle_t
         new = (
             self._start is None
             or self._last is None
@@ -157,7 +169,10 @@ class CycleTracker:
         )
         if new:
             self.reset()
-            self._start = t_s
+            # The condition began between the previous sample and this one: it starts at the
+            # previous one, unless that is a period or more before (or after: time went back).
+            early = previous_t is not None and 0.0 <= t_s - previous_t < TWO_PI / omega_rad_s
+            self._start = previous_t if early and previous_t is not None else t_s
             self._omega = omega_rad_s
             self._amplitude = amplitude_rad
             self._last = (t_s, phase)

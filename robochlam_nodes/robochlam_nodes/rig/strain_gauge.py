@@ -17,22 +17,29 @@ of the no-load samples and n their number, a zero is known to ``sem = sigma_v / 
 interpolated zero to ``sqrt((1 - w)^2 sem_start^2 + w^2 sem_end^2)``, w = (t - t_start) /
 (t_end - t_start). A single sample also carries the noise sigma_v itself, so
 ``sigma_F = |gain| sqrt(sigma_v^2 + sigma_zero(t)^2)``; a period mean over m samples carries
-``|gain| sqrt(sigma_v^2 / m + sigma_zero^2)`` (the zero error does not average out; it is what
-the paper's error bars show).
+about ``sqrt(sigma^2 / m + |gain|^2 sigma_zero^2)``, sigma the samples' noise measured in the
+trial itself (:func:`trial_period_mean`; the zero error does not average out, it is what the
+paper's error bars show).
 """
 
 from __future__ import annotations
 
 import math
 from array import array
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.rig.errors import GaugeCalibrationError, TrialError
+
+if TYPE_CHECKING:
+    from robochlam_nodes.compare.cycles import Cycle
+    from robochlam_nodes.compare.means import PeriodMean
 
 CALIBRATION_KEYS = ("gain_n_per_v", "offset_v", "gain_stderr_n_per_v", "offset_stderr_v")
 
@@ -324,25 +331,60 @@ class CorrectedTrial:
                                      self.uncertainty_n, strict=True)
         ]
 
-    def mean_force(self, t_from_s: float, t_to_s: float) -> tuple[float, float]:
-        """Mean thrust over [t_from_s, t_to_s) and its standard deviation [N].
+    def period_mean(self, cycles: Sequence[Cycle]) -> PeriodMean:
+        """Mean thrust over whole cycles with its uncertainty (:func:`trial_period_mean`)."""
+        return trial_period_mean(self.t_s, self.force_n, self.uncertainty_n, self.gain_n_per_v,
+                                 0.5 * (self.start.noise_v + self.end.noise_v), cycles)
 
-        The uncertainty is ``|gain| sqrt(noise^2 / m + sigma_zero^2)`` with noise the mean of
-        the two no-load noises and sigma_zero the zero's standard error at the window's
-        mid-time (the paper's error bars).
 
-        Raises:
-            TrialError: When the window holds no sample.
-        """
-        mask = (self.t_s >= t_from_s) & (self.t_s < t_to_s)
-        m = int(np.count_nonzero(mask))
-        if m == 0:
-            raise TrialError(f"no samples in [{t_from_s}, {t_to_s}) s")
-        noise = 0.5 * (self.start.noise_v + self.end.noise_v)
-        w = _weight(0.5 * (t_from_s + t_to_s), self.start, self.end)
-        zero_var = _zero_variance(w, self.start, self.end)
-        sigma = abs(self.gain_n_per_v) * math.sqrt(noise**2 / m + zero_var)
-        return float(np.mean(self.force_n[mask])), sigma
+def trial_zero_sigma_n(uncertainty_n: np.ndarray, gain_n_per_v: float, noise_v: float
+                       ) -> np.ndarray:
+    """The zero's standard error [N] in each sample of a corrected trial.
+
+    A sample's uncertainty is ``|gain| sqrt(noise^2 + sigma_zero^2)`` (module docstring), so the
+    zero's part is ``sqrt(u^2 - (gain noise)^2)``; this needs only what the
+    robochlam_msgs/CorrectedTrial message carries.
+    """
+    u = np.asarray(uncertainty_n, dtype=float)
+    return np.sqrt(np.clip(u**2 - (gain_n_per_v * noise_v) ** 2, 0.0, None))
+
+
+def trial_period_mean(
+    t_s: np.ndarray,
+    force_n: np.ndarray,
+    uncertainty_n: np.ndarray,
+    gain_n_per_v: float,
+    noise_v: float,
+    cycles: Sequence[Cycle],
+) -> PeriodMean:
+    """Period mean of a drift-corrected trial: one implementation for the sweep and the analysis.
+
+    The mean and its statistical part are :func:`robochlam_nodes.compare.means.period_mean` of
+    the samples with their measured noise (``sample_noise``); the systematic part is the
+    interpolated zero's standard error at the mid-time of the cycles
+    (:func:`trial_zero_sigma_n`: the zero error is linear in time, so its average over the
+    window is its value at the mid-time), the paper's error bar.
+
+    Args:
+        t_s: Sample times [s], increasing.
+        force_n: Drift-corrected thrust [N].
+        uncertainty_n: Per-sample standard deviation [N].
+        gain_n_per_v: Calibration gain [N/V] (0 when unknown: no systematic part).
+        noise_v: Mean no-load noise [V].
+        cycles: Whole cycles to average.
+
+    Raises:
+        CompareError: Without a cycle, or when the samples do not cover one.
+    """
+    from robochlam_nodes.compare.means import period_mean
+
+    t = np.asarray(t_s, dtype=float)
+    systematic = 0.0
+    if cycles and math.isfinite(gain_n_per_v) and gain_n_per_v != 0.0:
+        zero = trial_zero_sigma_n(uncertainty_n, gain_n_per_v, noise_v)
+        t_mid = 0.5 * (cycles[0].t_start_s + cycles[-1].t_end_s)
+        systematic = float(np.interp(t_mid, t, zero))
+    return period_mean(t, force_n, cycles, systematic_sigma=systematic, sample_noise=True)
 
 
 def _weight(t: np.ndarray | float, start: NoLoadReading, end: NoLoadReading) -> np.ndarray:

@@ -258,8 +258,9 @@ class LiveSweepBackend:
         return self._wait_state((int(ActuationState.IDLE),), ramp_time_s + GRACE_S,
                                 "the actuator becoming idle", t0)
 
-    def trial_mean(self, t_from_s: float, t_to_s: float) -> tuple[float, float, int]:
+    def trial_mean(self, t_from_s: float, t_to_s: float, cycles: int
+                   ) -> tuple[float, float, int]:
         """Drift-corrected mean thrust over a window of the last corrected trial."""
         if self._trial is None:
             raise BackendError("no corrected trial has been received yet")
-        return trial_window_mean(self._trial, t_from_s, t_to_s)
+        return trial_window_mean(self._trial, t_from_s, t_to_s, cycles)

@@ -11,9 +11,11 @@ Per point (times on the backend's clock, T = 2 pi / omega)::
 The phase starts at 0 and the ramp changes only the amplitude, so t_run, t_avg0 and t_avg1 fall
 on upward phase wraps: the average is over whole actuation cycles. The mean force comes from
 the backend's drift-corrected trial (:func:`trial_window_mean`: the zero interpolated
-linearly between the two tares, the paper's correction; its uncertainty is the paper's error
-bar). While the point runs, the provisional samples (start zero only) feed a running mean that
-the progress hook shows.
+linearly between the two tares, the paper's correction) by
+:func:`robochlam_nodes.rig.strain_gauge.trial_period_mean`, the implementation
+``robochlam analyze`` runs on the recorded trial, so that both give one answer. While the point
+runs, the provisional samples (start zero only) feed a running mean that the progress hook
+shows.
 
 A backend is anything with the methods of :class:`SweepBackend`: the in-process virtual rig
 with a simulated clock (:mod:`.virtual`) or a live rig driven over ROS.
@@ -28,6 +30,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from robochlam_nodes.compare.cycles import Cycle
+from robochlam_nodes.compare.errors import CompareError
 from robochlam_nodes.rig.strain_gauge import CorrectedTrial, NoLoadReading
 from robochlam_nodes.sweep.errors import BackendError, SweepInterrupted
 from robochlam_nodes.sweep.plan import SweepPoint, SweepSettings
@@ -71,10 +75,12 @@ class SweepBackend(Protocol):
         """Ramp the actuation down now; returns the time it is IDLE [s]."""
         ...
 
-    def trial_mean(self, t_from_s: float, t_to_s: float) -> tuple[float, float, int]:
+    def trial_mean(self, t_from_s: float, t_to_s: float, cycles: int
+                   ) -> tuple[float, float, int]:
         """Drift-corrected mean thrust of the last closed trial over [t_from_s, t_to_s).
 
-        Returns the mean [N], its one-sigma uncertainty [N] and the samples in the window.
+        The window holds ``cycles`` whole periods (:func:`trial_window_mean`). Returns the mean
+        [N], its one-sigma uncertainty [N] and the samples in the window.
 
         Raises:
             BackendError: If no trial was closed or it does not cover the window.
@@ -120,7 +126,8 @@ class PointMeasurement:
         t_end_s: End of the end tare [s].
         cycles: Whole periods averaged.
         mean_force_n: Drift-corrected mean thrust over the averaged periods [N].
-        mean_force_uncertainty_n: Its one-sigma uncertainty [N] (no-load noise and zero error).
+        mean_force_uncertainty_n: Its one-sigma uncertainty [N] (the samples' noise and the zero
+            error).
         provisional_mean_force_n: Mean of the live (start-zero) samples over the same window [N].
         start: Start-of-trial no-load reading.
         end: End-of-trial no-load reading.
@@ -199,11 +206,12 @@ class PointMeasurement:
         )
 
 
-def trial_window_mean(trial: CorrectedTrial, t_from_s: float, t_to_s: float
+def trial_window_mean(trial: CorrectedTrial, t_from_s: float, t_to_s: float, cycles: int
                       ) -> tuple[float, float, int]:
     """Mean thrust, uncertainty and sample count of a corrected trial over [t_from_s, t_to_s).
 
-    Uses ``CorrectedTrial.mean_force`` (uncertainty ``|gain| sqrt(noise^2 / m + sigma_zero^2)``).
+    The window is cut into ``cycles`` equal whole periods, averaged by
+    :meth:`~robochlam_nodes.rig.strain_gauge.CorrectedTrial.period_mean`.
 
     Raises:
         BackendError: If the trial does not cover the window (allowing a tenth of it missing at
@@ -216,8 +224,15 @@ def trial_window_mean(trial: CorrectedTrial, t_from_s: float, t_to_s: float
             f"the corrected trial {trial.trial} does not cover the averaged window "
             f"[{t_from_s:.3f}, {t_to_s:.3f}) s"
         )
-    mean, sigma = trial.mean_force(t_from_s, t_to_s)
-    return mean, sigma, int(np.count_nonzero((t >= t_from_s) & (t < t_to_s)))
+    if cycles < 1:
+        raise BackendError(f"the averaged window needs at least one cycle, got {cycles}")
+    period = span / cycles
+    whole = [Cycle(t_from_s + k * period, t_from_s + (k + 1) * period) for k in range(cycles)]
+    try:
+        mean = trial.period_mean(whole)
+    except CompareError as exc:
+        raise BackendError(f"the corrected trial {trial.trial}: {exc}") from None
+    return mean.mean, mean.uncertainty, int(np.count_nonzero((t >= t_from_s) & (t < t_to_s)))
 
 
 class _RunningMean:
@@ -311,7 +326,7 @@ def measure_point(
     check()
     report("end tare", running.mean)
     end = backend.tare(settings.tare_s, end_of_trial=True)
-    mean, sigma, samples = backend.trial_mean(t_avg0, t_avg1)
+    mean, sigma, samples = backend.trial_mean(t_avg0, t_avg1, settings.cycles)
     provisional = running.mean
     if provisional is None:
         raise BackendError(f"no provisional samples in the averaged window of point "

@@ -5,13 +5,18 @@ the closed-form small-slope theory (``linear``), the nonlinear eqs. 5-6 (``nonli
 method asked for (``auto`` by default), whose mean force gives the residual.
 
 Figures: each run segment's bag is read back by :func:`robochlam_nodes.analysis.analyze_bag`
-(which finds the actuation conditions, the settled cycles and the recorded tail shapes); its
-condition results are matched to the sweep's points by their RUNNING start, and their measured
-means are replaced by the sweep's drift-corrected ones (``strain_gauge/corrected_trial``) before
-:func:`robochlam_nodes.analysis.plots.write_figures` draws the paper's Fig. 2 (calF vs calL with
-theory curves and error bars), Fig. 3 (shapes at four phases) and Fig. 5 (shape differences)
-equivalents, plus the force-time plot. The analysis' own provisional (start-zero) mean is kept
-in summary.json as ``analyzed_provisional_mean_force_n``.
+(which finds the actuation conditions, the settled cycles and the recorded tail shapes), with
+the sweep's settle time; its condition results are matched to the sweep's points by their
+RUNNING start before :func:`robochlam_nodes.analysis.plots.write_figures` draws the paper's
+Fig. 2 (calF vs calL with theory curves and error bars), Fig. 3 (shapes at four phases) and
+Fig. 5 (shape differences) equivalents, plus the force-time plot.
+
+One answer: the sweep's mean of a point and the analysis' of its condition are the same
+implementation (:func:`robochlam_nodes.rig.strain_gauge.trial_period_mean` over the corrected
+trial's samples and the same whole cycles), so ``robochlam analyze`` of the bag reproduces the
+summary. The analysis' value is kept per point (``analyzed_mean_force_n``, its uncertainty, its
+cycles and ``analyzed_thrust_source``), with ``analysis_difference_sigma`` = (analysed - sweep)
+/ the sweep's uncertainty; a note says why where they differ (other samples, other cycles).
 
 The calF maximum: the vertex of the parabola through the largest measured calF and its two
 neighbours in calL (only when the largest is not at an end of the sweep), and the maxima of the
@@ -34,7 +39,6 @@ from robochlam_nodes.analysis.jsonio import write_json
 from robochlam_nodes.analysis.records import ConditionResult, ConditionSeries, Summary
 from robochlam_nodes.analysis.tail import TailDescription
 from robochlam_nodes.analysis.theory import theory_curves as _shared_theory_curves
-from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.compare.means import relative_residual
 from robochlam_nodes.ehd import linear
 from robochlam_nodes.ehd.methods import predict
@@ -45,7 +49,6 @@ from robochlam_nodes.sweep.plan import SweepPlan
 from robochlam_nodes.sweep.protocol import PointMeasurement
 
 SUMMARY_FILE = "summary.json"
-CORRECTED_TOPIC = ("strain_gauge/corrected_trial", "robochlam_msgs/msg/CorrectedTrial")
 #: The paper's location of the maximum of calF (Fig. 2), for comparison.
 PAPER_CALL_MAX = 2.1
 Progress = Callable[[float, str], None]
@@ -121,15 +124,6 @@ def theory_curves(
     return _shared_theory_curves(tail, [amplitude_rad], ells, tolerance, nonlinear_points)
 
 
-def _corrected_series(bag: Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    with BagReader(bag) as reader:
-        topic = reader.find_topic(*CORRECTED_TOPIC)
-        if topic is None:
-            return []
-        return [(np.asarray(m.msg.t, dtype=float), np.asarray(m.msg.force, dtype=float))
-                for m in reader.messages([topic])]
-
-
 def _analyzed(plan: SweepPlan, folder: Path, segments: list[str],
               points: list[PointMeasurement], notes: list[str]
               ) -> dict[int, tuple[ConditionResult, ConditionSeries]]:
@@ -141,27 +135,23 @@ def _analyzed(plan: SweepPlan, folder: Path, segments: list[str],
         if not mine:
             continue
         bag = folder / rel
-        # The analysis counts the settle time from the first RUNNING sample, up to one
-        # command after t_run; a quarter period less keeps its first cycle on the same wrap
-        # as the sweep's averaged window (wraps are a whole period apart).
         summary = analyze_bag(bag, method=s.method, tail=plan.tail,
-                              settle_periods=max(0.0, s.settle_periods - 0.25),
-                              tolerance=s.tolerance, theory_curves=False)
-        trials = _corrected_series(bag)
+                              settle_periods=s.settle_periods, tolerance=s.tolerance,
+                              theory_curves=False)
         for cond, series in zip(summary.conditions, summary.series, strict=True):
             match = [m for m in mine
                      if abs(cond.t_start_s - m.t_running_s) < 0.25 * m.point.period_s]
             if not match:
                 continue  # a point abandoned by an interruption
             m = match[0]
-            trial = [tr for tr in trials
-                     if tr[0].size and tr[0][0] <= m.t_average_start_s
-                     and tr[0][-1] >= m.t_average_end_s - m.point.period_s]
-            if trial:
-                series = series._replace(measured=np.interp(series.t, *trial[0]))
-            else:
-                notes.append(f"point {m.point.index}: no corrected trial in {rel}; the force-time "
-                             "plot shows its provisional samples")
+            if not cond.thrust_source.startswith("corrected trial"):
+                notes.append(f"point {m.point.index}: the analysis of {rel} found no corrected "
+                             f"trial over it and averaged {cond.thrust_source} samples (drift "
+                             "not corrected the same way): its mean differs from the sweep's")
+            elif cond.cycles != m.cycles:
+                notes.append(f"point {m.point.index}: the analysis of {rel} averaged "
+                             f"{cond.cycles} cycle(s), the sweep {m.cycles} (the recorded phase "
+                             "shows other whole cycles): the means differ by that")
             out[m.point.index] = (cond, series)
         missing = [m.point.index for m in mine if m.point.index not in out]
         if missing:
@@ -270,7 +260,9 @@ def build_summary(
             progress(0.8, "analysing the bags, drawing the figures")
         summary["figures"] = _figures(plan, folder, segments, points, rows, notes)
     for r in rows:
-        r.setdefault("analyzed_provisional_mean_force_n", None)
+        for key in ("analyzed_mean_force_n", "analyzed_mean_force_uncertainty_n",
+                    "analyzed_thrust_source", "analysis_difference_sigma"):
+            r.setdefault(key, None)
     _write_json(folder / SUMMARY_FILE, summary)
     if progress is not None:
         progress(1.0, "report written")
@@ -288,7 +280,12 @@ def _figures(plan: SweepPlan, folder: Path, segments: list[str], points: list[Po
         if row["index"] not in analyzed:
             continue
         cond, seg = analyzed[row["index"]]
-        row["analyzed_provisional_mean_force_n"] = cond.measured_mean_force_n
+        row["analyzed_mean_force_n"] = cond.measured_mean_force_n
+        row["analyzed_mean_force_uncertainty_n"] = cond.measured_mean_force_uncertainty_n
+        row["analyzed_thrust_source"] = cond.thrust_source
+        row["analysis_difference_sigma"] = (
+            (cond.measured_mean_force_n - row["measured_mean_force_n"])
+            / row["measured_mean_force_uncertainty_n"])
         row["analyzed_cycles"] = cond.cycles
         row["shape_frames"] = cond.shape_frames
         row["shape_differences"] = dict(cond.shape_differences)

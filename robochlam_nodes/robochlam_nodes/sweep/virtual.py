@@ -214,9 +214,10 @@ class VirtualSweepBackend:
             raise BackendError("no trial has been closed by an end tare yet")
         return self._trial
 
-    def trial_mean(self, t_from_s: float, t_to_s: float) -> tuple[float, float, int]:
+    def trial_mean(self, t_from_s: float, t_to_s: float, cycles: int
+                   ) -> tuple[float, float, int]:
         """Drift-corrected mean thrust over a window of the last trial (see the protocol)."""
-        return trial_window_mean(self.corrected_trial(), t_from_s, t_to_s)
+        return trial_window_mean(self.corrected_trial(), t_from_s, t_to_s, cycles)
 
     def run_until(self, t_s: float, on_samples: SampleSink | None = None,
                   record_shapes: bool = False) -> None:
@@ -306,6 +307,7 @@ class VirtualSweepBackend:
             trial=trial.trial, start_time=trial.start.t_s, start_zero_voltage=trial.start.zero_v,
             end_time=trial.end.t_s, end_zero_voltage=trial.end.zero_v,
             noise_voltage=0.5 * (trial.start.noise_v + trial.end.noise_v),
-            t=np.asarray(trial.t_s, dtype=float), force=np.asarray(trial.force_n, dtype=float),
+            gain_n_per_v=float(trial.gain_n_per_v), t=np.asarray(trial.t_s, dtype=float),
+            force=np.asarray(trial.force_n, dtype=float),
             uncertainty=np.asarray(trial.uncertainty_n, dtype=float),
         ))

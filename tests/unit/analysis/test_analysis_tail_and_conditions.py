@@ -109,8 +109,9 @@ def actuation_samples():
 def test_conditions_from_actuation_split_on_frequency_and_state():
     conds = conditions_from_actuation(*actuation_samples())
     assert [c.angular_frequency_rad_s for c in conds] == [1.0, 2.0]
-    assert conds[0].t_start_s == pytest.approx(3.0) and conds[0].t_end_s == pytest.approx(22.95)
-    assert conds[1].t_start_s == pytest.approx(23.0) and conds[1].t_end_s == pytest.approx(32.95)
+    # a condition starts at the sample before its first one (the change lies between them)
+    assert conds[0].t_start_s == pytest.approx(2.95) and conds[0].t_end_s == pytest.approx(22.95)
+    assert conds[1].t_start_s == pytest.approx(22.95) and conds[1].t_end_s == pytest.approx(32.95)
     assert all(c.source == "actuation" for c in conds)
     t = np.array([5.0, 5.025])
     np.testing.assert_allclose(conds[0].phase_at(t), np.interp(t, conds[0].phase_t_s,

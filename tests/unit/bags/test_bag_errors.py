@@ -204,3 +204,22 @@ def test_close_called_inside_a_write_is_deferred_to_its_end(tmp_path, monkeypatc
     with pytest.raises(RecorderClosedError):
         bag.write("/f", 3, wrench(3))
     assert [m.msg.wrench.force.x for m in read_everything(tmp_path / "bag")] == [1.0, 2.0]
+
+
+def test_rclpy_padding_after_an_empty_float64_sequence_still_decodes(tmp_path):
+    # rclpy (Fast CDR) serializes a JointState without effort with 4 bytes of padding at the
+    # end; rosbags counted them as a size mismatch and a live-recorded bag did not analyse.
+    from robochlam_nodes.ros.cdr import JointStatePacker
+
+    raw = JointStatePacker("tail_base").pack(5.0, 0.1, 0.2)
+    with BagRecorder(tmp_path / "bag") as bag:
+        bag.add_topic("/j", "sensor_msgs/msg/JointState")
+        bag.write("/j", 1, raw)
+        bag.add_topic("/f", WRENCH)
+        bag.write("/f", 2, raw + b"\x00" * 9)  # beyond any padding: still an error
+    with BagReader(tmp_path / "bag") as reader:
+        (msg,) = [m.msg for m in reader.messages(["/j"])]
+        assert list(msg.name) == ["tail_base"]
+        assert (msg.position[0], msg.velocity[0], len(msg.effort)) == (0.1, 0.2, 0)
+        with pytest.raises(BagFormatError, match="does not decode"):
+            list(reader.messages(["/f"]))

@@ -10,6 +10,7 @@ import pytest
 from robochlam_nodes.compare.cycles import Cycle, CycleTracker, settled_cycles, wrap_times
 from robochlam_nodes.compare.errors import CompareError
 from robochlam_nodes.compare.means import (
+    chi2_survival,
     combine_cycle_means,
     cycle_means,
     interval_mean,
@@ -74,6 +75,23 @@ def test_tracker_restarts_settling_on_frequency_change_and_backwards_time():
     assert new and tracker.start_s == t[0]
 
 
+def test_tracker_starts_a_condition_at_the_last_idle_sample_like_the_offline_conditions():
+    # RUNNING reported one command after the wrap the protocol measures from: the first
+    # settled cycle still starts on that wrap, live (tracker) and offline (settled_cycles).
+    t, p = phase_samples(periods=5.0)
+    dt = t[1] - t[0]
+    tracker = CycleTracker()
+    tracker.idle(t[0])
+    closed = [c for ti, pi in zip(t[1:], p[1:], strict=True)
+              if (c := tracker.update(ti, pi, OMEGA, 0.435)[0]) is not None]
+    assert tracker.start_s == t[0]
+    assert closed[0].t_start_s == pytest.approx(3.0 + 2 * PERIOD, abs=dt)
+    # an idle sample a period or more before says nothing about the start
+    tracker.idle(t[0] - 2 * PERIOD)
+    tracker.update(t[0], p[0], OMEGA, 0.435)
+    assert tracker.start_s == t[0]
+
+
 def test_interval_mean_is_the_time_average_even_for_uneven_samples(rng):
     t = np.sort(rng.uniform(0.0, 10.0, 4000))
     v = 2.0 + np.sin(2 * math.pi * t / 2.5)
@@ -120,3 +138,55 @@ def test_cycle_means_per_cycle_and_relative_residual():
     assert relative_residual(1.1, 1.0) == pytest.approx(0.1)
     assert relative_residual(-0.9, -1.0) == pytest.approx(0.1)
     assert relative_residual(1.0, 0.0) is None
+
+
+def test_sample_noise_gives_the_white_noise_error_of_the_mean_over_many_trials(rng):
+    # 500 trials of 3 cycles of a periodic signal with white noise 1e-4 N at 60 samples per
+    # cycle: the stated uncertainty is sigma / sqrt(m), and 68 % of the means lie within it
+    # (binomial 1-sigma of the fraction over 500 trials: 2 %; 5 % allowed).
+    t, p = phase_samples(periods=5, rate=60.0 / PERIOD)
+    cycles = settled_cycles(wrap_times(t, p), 3.0, PERIOD)
+    assert len(cycles) == 3
+    clean = 1.6e-3 + 1e-3 * np.sin(2 * p + 0.4) + 3e-4 * np.cos(4 * p)
+    truth = period_mean(t, clean, cycles).mean
+    inside, sigmas = 0, []
+    for _ in range(500):
+        m = period_mean(t, clean + rng.normal(0.0, 1e-4, t.size), cycles, sample_noise=True)
+        inside += abs(m.mean - truth) < m.uncertainty
+        sigmas.append(m.uncertainty)
+        assert not m.scatter_exceeds_noise or m.scatter_p_value < 0.01
+    assert np.median(sigmas) == pytest.approx(1e-4 / math.sqrt(3 * 60), rel=0.05)
+    assert inside / 500 == pytest.approx(0.683, abs=0.05)
+
+
+def test_one_cycle_has_a_statistical_uncertainty_from_its_samples(rng):
+    t, p = phase_samples(periods=4, rate=200.0 / PERIOD)
+    cycles = settled_cycles(wrap_times(t, p), 3.0, PERIOD)[:1]
+    force = 1e-3 * np.sin(2 * p) + rng.normal(0.0, 1e-4, t.size)
+    m = period_mean(t, force, cycles, systematic_sigma=2e-6, sample_noise=True)
+    assert m.cycles == 1 and m.scatter_p_value is None
+    assert m.noise_sigma == pytest.approx(1e-4, rel=0.15)
+    assert m.statistical == pytest.approx(1e-4 / math.sqrt(m.samples), rel=0.15)
+    assert m.uncertainty == pytest.approx(math.hypot(m.statistical, 2e-6))
+    # the cycle means alone know nothing of the noise of one cycle
+    assert period_mean(t, force, cycles, systematic_sigma=2e-6).uncertainty == 2e-6
+
+
+def test_cycle_means_scattering_beyond_the_noise_are_flagged_and_widen_the_error(rng):
+    t, p = phase_samples(periods=9, rate=100.0 / PERIOD)
+    cycles = settled_cycles(wrap_times(t, p), 3.0, PERIOD)
+    # a mean that jumps between cycles (not steady) by 50x the noise's error of a cycle mean
+    level = 1e-3 + 5e-4 * (np.floor((t - 3.0) / PERIOD) % 2)
+    m = period_mean(t, level + rng.normal(0.0, 1e-4, t.size), cycles, sample_noise=True)
+    assert m.scatter_exceeds_noise and m.scatter_p_value < 1e-6
+    sem = np.std(m.cycle_means, ddof=1) / math.sqrt(m.cycles)
+    assert m.statistical == pytest.approx(sem)
+
+
+def test_chi2_survival_matches_the_tabulated_quantiles():
+    # chi^2 tables: P(chi^2_k >= x) = 0.05 at x = 3.841 (k=1), 5.991 (2), 7.815 (3), 18.307 (10)
+    for k, x in ((1, 3.841), (2, 5.991), (3, 7.815), (10, 18.307)):
+        assert chi2_survival(x, k) == pytest.approx(0.05, abs=2e-4)
+    assert chi2_survival(0.0, 5) == 1.0
+    with pytest.raises(ValueError, match="dof"):
+        chi2_survival(1.0, 0)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from robochlam_nodes.compare.cycles import Cycle
 from robochlam_nodes.rig.errors import GaugeCalibrationError, TrialError
 from robochlam_nodes.rig.strain_gauge import (
     GaugeCalibration,
@@ -105,7 +106,9 @@ def test_drift_correction_recovers_a_known_linear_drift(rng):
     true_drift = zero(t_trial) - zero(start.t_s)
     sigma_zero = math.hypot(start.sem_v, end.sem_v)
     assert np.max(np.abs(trial.drift_v - true_drift)) < 4 * sigma_zero
-    mean, sigma = trial.mean_force(2.0, 62.0)
+    period = math.pi  # of sin(2 t)
+    m = trial.period_mean([Cycle(2.0 + k * period, 2.0 + (k + 1) * period) for k in range(19)])
+    mean, sigma = m.mean, m.uncertainty
     assert abs(mean - np.mean(true_force)) < 4 * sigma
     # without the correction the mean is biased by the mean drift (30 s x rate x gain)
     uncorrected = np.mean(cal.force(volts, start.zero_v))

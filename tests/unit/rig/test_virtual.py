@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from robochlam_nodes.compare.cycles import Cycle
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import Actuation, paper_scene
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator
@@ -31,6 +32,14 @@ def _run(rig: VirtualRig, gen: ActuationGenerator, t_end: float):
         blocks.append(rig.advance(t, gen.sample(t).base_angle_rad))
     return (np.concatenate([b.t_s for b in blocks]), np.concatenate([b.voltage_v for b in blocks]),
             np.concatenate([b.thrust_n for b in blocks]))
+
+
+def _mean(corrected, t0: float, t1: float) -> tuple[float, float]:
+    """Period mean over the whole periods of [t0, t1) and its uncertainty [N]."""
+    period = 2 * math.pi / OMEGA
+    n = round((t1 - t0) / period)
+    m = corrected.period_mean([Cycle(t0 + k * period, t0 + (k + 1) * period) for k in range(n)])
+    return m.mean, m.uncertainty
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +68,7 @@ def trial():
 def test_virtual_rig_mean_thrust_matches_the_model_for_the_true_scene(trial):
     cfg = trial["cfg"]
     t0, t1 = trial["window"]
-    measured, sigma = trial["corrected"].mean_force(t0, t1)
+    measured, sigma = _mean(trial["corrected"], t0, t1)
     model = predict(cfg.true_scene(Actuation(A0, OMEGA)), method="nonlinear", tolerance=0.002)
     # tolerance: 3 sigma of the measurement + 0.3 % for the rig's integration (5 ms steps) and
     # the remaining start-up transient (0.1 % one period after the ramp) + the model's own
@@ -81,7 +90,7 @@ def test_injected_drift_is_visible_and_recovered_by_the_correction(trial):
     mask = (corrected.t_s >= t0) & (corrected.t_s < t1)
     uncorrected = np.mean(cfg.gauge_calibration.force(corrected.voltage_v[mask],
                                                       corrected.start.zero_v))
-    measured, sigma = corrected.mean_force(t0, t1)
+    measured, sigma = _mean(corrected, t0, t1)
     assert abs(uncorrected - measured) > 10 * sigma  # the drift is visible in the raw data
     true_mean = np.mean(trial["true_force"][-mask.sum():])
     assert abs(measured - true_mean) < 4 * sigma

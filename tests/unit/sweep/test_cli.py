@@ -1,6 +1,7 @@
 """``robochlam sweep``: a short run through the dispatcher, and clear errors for bad arguments."""
 
 import json
+import math
 
 import pytest
 
@@ -44,3 +45,31 @@ def test_omegas_and_calL_range_are_mutually_exclusive(tmp_path, capsys):
         main(["sweep", "--omegas", "1", "--calL-range", "1:2:2", "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert "not allowed with" in capsys.readouterr().err
+
+
+def test_analyze_of_a_sweeps_bag_gives_the_sweeps_means_per_condition(tmp_path, capsys):
+    # Issue 23: the default protocol at calL 1.5 (period 22 s, ~1e-4 N of drift accumulated by
+    # the averaged window) gave +40 % in analyze (provisional samples) against -2.4 % in the
+    # sweep's summary (drift-corrected), and a 2.5 point lost its first cycle to the RUNNING
+    # stamp falling one command after the wrap.
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--calL-range", "1.5:3:4", "--out", str(out), "--no-figures",
+                 "--json"]) == 0
+    sweep = json.loads(capsys.readouterr().out)
+    bag = out / sweep["segments"][0]
+    assert main(["analyze", str(bag), "--out", str(tmp_path / "report"), "--json"]) == 0
+    analysis = json.loads(capsys.readouterr().out)
+    assert len(analysis["conditions"]) == len(sweep["points"]) == 4
+    for point, cond in zip(sweep["points"], analysis["conditions"], strict=True):
+        assert cond["thrust_source"].startswith("corrected trial")
+        assert cond["cycles"] == point["cycles"] == 3
+        combined = math.hypot(point["measured_mean_force_uncertainty_n"],
+                              cond["measured_mean_force_uncertainty_n"])
+        assert abs(cond["measured_mean_force_n"] - point["measured_mean_force_n"]) < combined
+        # one implementation over the same samples: equal to rounding
+        assert cond["measured_mean_force_n"] == pytest.approx(point["measured_mean_force_n"],
+                                                              rel=1e-6)
+        assert cond["measured_mean_force_uncertainty_n"] == pytest.approx(
+            point["measured_mean_force_uncertainty_n"], rel=1e-6)
+        assert cond["relative_mean_residual"] == pytest.approx(point["relative_residual"],
+                                                               abs=1e-3)

@@ -97,6 +97,9 @@ def test_figures_and_summary_are_written(swept):
     for r in on_disk["points"]:
         assert r["analyzed_cycles"] == 2
         assert r["shape_frames"] > 0
+        # the analysis of the bag reproduces the sweep's mean (one implementation)
+        assert r["analyzed_thrust_source"].startswith("corrected trial")
+        assert abs(r["analysis_difference_sigma"]) < 1e-3
     assert on_disk["maximum"]["linear_theory"]["dimensionless_length"] == pytest.approx(
         2.158, abs=0.01)
 
