@@ -63,11 +63,16 @@ from robochlam_nodes.analysis.records import (
     Summary,
 )
 from robochlam_nodes.analysis.tail import TailDescription, paper_tail
-from robochlam_nodes.analysis.trials import RecordedTrial, covering_trial, read_trials
+from robochlam_nodes.analysis.trials import (
+    RecordedTrial,
+    condition_thrust,
+    covering_trial,
+    read_trials,
+)
 from robochlam_nodes.bags.integrity import BagIntegrity, damaged_error, readable_bag
 from robochlam_nodes.bags.messages import stamp_seconds
 from robochlam_nodes.bags.reader import BagReader
-from robochlam_nodes.compare.cycles import TWO_PI, Cycle, settled_cycles, wrap_times
+from robochlam_nodes.compare.cycles import TWO_PI, Cycle, settled_cycles
 from robochlam_nodes.compare.errors import CompareError, ShapeError
 from robochlam_nodes.compare.means import PeriodMean, period_mean, relative_residual
 from robochlam_nodes.compare.shape import shape_difference
@@ -445,9 +450,12 @@ class _Window(NamedTuple):
 
 def _make_window(ctx: _Context, cond: Condition) -> _Window | None:
     tm, fm = ctx.cols.measured
-    wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
+    wraps = cond.wrap_times()
     cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, ctx.settle_periods)
-    cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+    # A cycle's ends may lie a sample interval outside the thrust samples (an extrapolated
+    # wrap); interval_mean still asks 90 % of the cycle covered.
+    edge = 0.01 * cond.period_s
+    cycles = [c for c in cycles if c.t_start_s >= tm[0] - edge and c.t_end_s <= tm[-1] + edge]
     if not cycles:
         ctx.notes.append(
             f"condition at t = {cond.t_start_s:.3f} s (omega = "
@@ -482,9 +490,8 @@ def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | 
             if not trial.gain_n_per_v:
                 ctx.notes.append(f"{label}: corrected trial {trial.trial} carries no gain: the "
                                  "zero's uncertainty is unknown and left out")
-            t, force = trial.window(win.t0, win.t1)
-            return _Measured(trial.period_mean(win.cycles), t, force, None,
-                             f"corrected trial {trial.trial}")
+            mean, t, force, source = condition_thrust(ctx.trials, win.t, win.f, win.cycles)
+            return _Measured(mean, t, force, None, source)
         if ctx.trials:
             ctx.notes.append(f"{label}: no corrected trial covers its settled cycles: measured "
                              "on thrust/measured")

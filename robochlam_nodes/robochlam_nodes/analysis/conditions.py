@@ -7,7 +7,8 @@ sample before it, so the condition starts at that earlier sample (the earliest t
 can have been): a settle time of whole periods counted from there ends on the wrap the
 protocol measures from, whichever side of the transition a command fell (the settle time is
 then at most one command interval short). Without an earlier sample less than a period before,
-it starts at the first sample.
+it starts at the first sample (at the phase-0 time extrapolated from it, when that sample is
+within a step after phase 0).
 
 Without them (a bag from another rig), the base angle psi(0, t) of sensor_msgs/JointState gives
 the conditions: upward zero crossings (with hysteresis) cut it into cycles; consecutive cycles
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from robochlam_nodes.compare.cycles import TWO_PI
+from robochlam_nodes.compare.cycles import TWO_PI, wrap_times
 
 STATE_RUNNING = 2
 
@@ -59,6 +60,27 @@ class Condition:
         """2 pi / omega [s]."""
         return TWO_PI / self.angular_frequency_rad_s
 
+    def wrap_times(self) -> np.ndarray:
+        """Times [s] of the phase's upward wraps 2 pi -> 0 within the condition.
+
+        Those between samples (:func:`robochlam_nodes.compare.cycles.wrap_times`) and, when the
+        condition opens within one sample step after phase 0 (an actuation started from phase
+        0, as the sweep's and the paper's protocol do), the wrap at its opening, extrapolated
+        from the first sample: without it a condition's first whole cycle would be lost. A wrap
+        after the last sample is not extrapolated (the actuation may have changed there): a
+        record ends a little after its last whole cycle, as the sweep's protocol does.
+        """
+        wraps = wrap_times(self.phase_t_s, self.phase_rad)
+        t, omega = self.phase_t_s, self.angular_frequency_rad_s
+        if t.size < 2:
+            return wraps
+        p0 = float(self.phase_rad[0])
+        if 0.0 <= p0 <= min(1.5 * omega * float(t[1] - t[0]), 0.25 * TWO_PI):
+            t0 = float(t[0]) - p0 / omega
+            if not (wraps.size and wraps[0] - t0 < 0.5 * self.period_s):
+                wraps = np.concatenate(([t0], wraps))
+        return wraps
+
     def phase_at(self, t_s: np.ndarray) -> np.ndarray:
         """Actuation phase in [0, 2 pi) at times ``t_s`` (interpolated in the unwrapped phase)."""
         unwrapped = np.unwrap(self.phase_rad)
@@ -90,11 +112,17 @@ def conditions_from_actuation(
         if i1 - i0 >= 2:
             # Samples a period or more apart say nothing about when RUNNING began.
             before = i0 > 0 and t[i0] - t[i0 - 1] < TWO_PI / w[i0]
+            start = float(t[i0 - 1] if before else t[i0])
+            if not before and i1 - i0 >= 2:
+                # A record that opens running, one step after phase 0: it started at phase 0.
+                p0 = float(np.mod(p[i0], TWO_PI))
+                if p0 <= min(1.5 * w[i0] * (t[i0 + 1] - t[i0]), 0.25 * TWO_PI):
+                    start = float(t[i0]) - p0 / float(w[i0])
             out.append(
                 Condition(
                     amplitude_rad=float(a[i0]),
                     angular_frequency_rad_s=float(w[i0]),
-                    t_start_s=float(t[i0 - 1] if before else t[i0]),
+                    t_start_s=start,
                     t_end_s=float(t[i1 - 1]),
                     phase_t_s=t[i0:i1].copy(),
                     phase_rad=np.mod(p[i0:i1], TWO_PI),

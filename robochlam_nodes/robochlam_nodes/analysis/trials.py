@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robochlam_nodes.compare.cycles import Cycle
-from robochlam_nodes.compare.means import PeriodMean
+from robochlam_nodes.compare.means import PeriodMean, period_mean
 from robochlam_nodes.rig.strain_gauge import trial_period_mean
 
 if TYPE_CHECKING:
@@ -93,3 +93,35 @@ def covering_trial(trials: Sequence[RecordedTrial], t0_s: float, t1_s: float
         if trial.covers(t0_s, t1_s):
             return trial
     return None
+
+
+def condition_thrust(
+    trials: Sequence[RecordedTrial],
+    tm: np.ndarray,
+    fm: np.ndarray,
+    cycles: Sequence[Cycle],
+    provisional_systematic_n: float = 0.0,
+) -> tuple[PeriodMean, np.ndarray, np.ndarray, str]:
+    """The measured period-mean thrust of a condition's whole cycles (analyze and fit).
+
+    On the samples of a corrected trial that covers the cycles (:meth:`RecordedTrial.period_mean`,
+    the sweep's implementation), else on thrust/measured (``tm``, ``fm``) with the samples'
+    measured noise and ``provisional_systematic_n`` as the systematic part.
+
+    Returns:
+        (the mean, the samples' times [s] and thrust [N] around the cycles, the source:
+        "corrected trial N" or "provisional").
+
+    Raises:
+        CompareError: If the samples do not cover the cycles.
+    """
+    t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
+    trial = covering_trial(trials, t0, t1)
+    if trial is not None:
+        t, f = trial.window(t0, t1)
+        return trial.period_mean(cycles), t, f, f"corrected trial {trial.trial}"
+    lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
+    hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
+    t, f = tm[lo:hi], fm[lo:hi]
+    mean = period_mean(t, f, cycles, systematic_sigma=provisional_systematic_n, sample_noise=True)
+    return mean, t, f, "provisional"

@@ -4,7 +4,10 @@ Estimates the bending stiffness A and the normal drag xi_perp (xi_par at the nom
 unless ``--fit xi_par``) with a constant gauge offset as nuisance parameter, from the steady
 conditions of the bag (found as ``robochlam analyze`` finds them): the period-mean thrust of
 thrust/measured and the first harmonic of the tail's shape along s (tail/shape/measured, or
-camera/image_raw tracked with the calibration). Uncertainties are one standard deviation.
+camera/image_raw tracked with the calibration). Uncertainties are one standard deviation,
+from each datum's own measured noise (``--scale-by-chi2`` inflates them by sqrt(chi^2 / dof)); the
+output gives chi^2 / dof with its p-value and verdict, the A-xi_perp correlation, each
+condition's pulls, and names the conditions that disagree.
 Writes a figure of the fit (``--figure``, default ``BAG_fit.png`` beside the bag).
 """
 
@@ -34,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="relative model tolerance for auto (default 1e-3)")
     parser.add_argument("--settle-periods", type=float, default=2.0,
                         help="periods excluded as transients")
+    parser.add_argument("--scale-by-chi2", action="store_true",
+                        help="scale the covariance by chi^2 / dof (default: the data's own "
+                        "uncertainties stand)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -54,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
 
         calibration = load_calibration(args.calibration)
     data = read_bag(args.bag, tail.filament.length_m, calibration, args.settle_periods)
-    result = fit_data(data, tail, fit_xi_par="xi_par" in args.fit, tolerance=args.tolerance)
+    result = fit_data(data, tail, fit_xi_par="xi_par" in args.fit, tolerance=args.tolerance,
+                      scale_by_chi2=args.scale_by_chi2)
     bag = Path(args.bag)
     figure = Path(args.figure) if args.figure else bag.with_name(bag.name.rstrip("/") + "_fit.png")
     write_figure(result, figure)
@@ -66,8 +73,11 @@ def run(args: argparse.Namespace) -> int:
         p = out["parameters"]
         for key in ("stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s", "gauge_offset_n"):
             print(f"{key:16s} {p[key]['value']:.6g} +- {p[key]['uncertainty']:.2g}")
-        print(f"method {out['method']}; chi2/dof = {out['chi2']:.1f}/{out['dof']}; "
-              f"{len(out['conditions'])} conditions; figure {figure}")
+        print(f"method {out['method']}; {len(out['conditions'])} conditions; figure {figure}")
+        print(result.goodness_text())
+        print(f"correlation of A and xi_perp: {result.stiffness_xi_perp_correlation:+.5f}")
+        for c in result.conditions:
+            print(("DISAGREES " if c in result.disagreeing() else "condition ") + c.describe())
         for note in out["notes"]:
             print(f"note: {note}", file=sys.stderr)
     return 0

@@ -5,9 +5,12 @@ Conditions and settled cycles are found exactly as ``robochlam analyze`` finds t
 after ``settle_periods``), from the recorded actuation or, without it, from the base angle of
 actuator/joint_states.
 
-Thrust: the period mean of thrust/measured over the settled whole cycles, with its 1-sigma
-uncertainty from the scatter of the cycle means and the gauge's zero uncertainty
-(:func:`robochlam_nodes.compare.means.period_mean`).
+Thrust: the period mean over the settled whole cycles, as ``robochlam analyze`` and
+``robochlam sweep`` take it (:func:`robochlam_nodes.analysis.trials.condition_thrust`): on the
+samples of the gauge node's drift-corrected trial where one covers the cycles (1-sigma: the
+samples' measured noise and the zero's error of that trial's tares), else on thrust/measured
+with the samples' measured noise only (its zero is common to the conditions: the fit's gauge
+offset takes it). The noise is measured per condition, so one settled cycle is enough.
 
 Shapes (tail/shape/measured, or camera/image_raw tracked with the project's tracker and a tail
 calibration): at arc-length stations ``s_k = f_k L`` (f = 0.2 ... 0.95) the lateral deflection
@@ -33,9 +36,9 @@ from robochlam_nodes.analysis.conditions import (
     conditions_from_actuation,
     conditions_from_base_angle,
 )
-from robochlam_nodes.compare.cycles import settled_cycles, wrap_times
+from robochlam_nodes.analysis.trials import RecordedTrial, condition_thrust
+from robochlam_nodes.compare.cycles import settled_cycles
 from robochlam_nodes.compare.errors import CompareError
-from robochlam_nodes.compare.means import period_mean
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 from robochlam_nodes.records import TailShape
@@ -84,6 +87,7 @@ class ConditionData:
         thrust_mean_n: Period-mean measured thrust [N] (gauge offset included).
         thrust_sigma_n: Its 1-sigma uncertainty [N].
         shapes: Shape harmonics, or None without (valid) shapes.
+        thrust_source: The samples of the mean: "corrected trial N" or "provisional".
     """
 
     amplitude_rad: float
@@ -94,6 +98,22 @@ class ConditionData:
     thrust_mean_n: float
     thrust_sigma_n: float
     shapes: ShapeHarmonics | None
+    thrust_source: str = "provisional"
+
+
+@dataclass(frozen=True, slots=True)
+class RestDatum:
+    """A rest of the bag (the tail still): a no-load reading of the gauge.
+
+    Attributes:
+        t_s: Mid-time of the rest [s].
+        mean_n: Mean force over it [N] (the gauge's zero then).
+        sigma_n: Its 1-sigma uncertainty [N] (the samples' noise / sqrt(samples)).
+    """
+
+    t_s: float
+    mean_n: float
+    sigma_n: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +127,8 @@ class FitData:
             (tracked)" or "none").
         frames_total: Shape frames (or images) inside the settled cycles.
         frames_valid: Of those, valid ones (tracked, inside the frame).
+        rests: No-load readings from the bag's rests, when its thrust is not drift-corrected
+            (the fit's gauge offset and drift are then fitted to them too).
     """
 
     conditions: tuple[ConditionData, ...]
@@ -114,6 +136,7 @@ class FitData:
     shape_source: str
     frames_total: int
     frames_valid: int
+    rests: tuple[RestDatum, ...] = ()
 
 
 def shape_harmonics(
@@ -207,9 +230,8 @@ def collect_conditions(
     length_m: float,
     settle_periods: float,
     notes: list[str],
-    tg: np.ndarray | None = None,
-    sg: np.ndarray | None = None,
     all_frames: Sequence[float] | None = None,
+    trials: Sequence[RecordedTrial] = (),
 ) -> tuple[list[ConditionData], int, int]:
     """Per condition: settled cycles, period-mean thrust and shape harmonics.
 
@@ -221,9 +243,9 @@ def collect_conditions(
         length_m: Tail length [m].
         settle_periods: Periods excluded after each condition's start.
         notes: Appended with what was skipped and why.
-        tg: Gauge-record stamps [s] (optional), with ``sg`` their zero uncertainty [N].
-        sg: Zero uncertainty of the gauge records [N].
         all_frames: Stamps of every frame, valid or not (for the valid fraction).
+        trials: The bag's corrected trials (their samples replace thrust/measured where they
+            cover a condition).
 
     Returns:
         (condition data, frames in the settled cycles, valid frames among them).
@@ -234,32 +256,31 @@ def collect_conditions(
     if tm.size < 2:
         return out, 0, 0
     for cond in conditions:
-        wraps = wrap_times(cond.phase_t_s, cond.phase_rad)
+        wraps = cond.wrap_times()
         cycles = settled_cycles(wraps, cond.t_start_s, cond.period_s, settle_periods)
-        cycles = [c for c in cycles if c.t_start_s >= tm[0] and c.t_end_s <= tm[-1]]
+        # A cycle's ends may lie a sample interval outside the thrust samples (an extrapolated
+        # wrap); interval_mean still asks 90 % of the cycle covered.
+        edge = 0.01 * cond.period_s
+        cycles = [c for c in cycles if c.t_start_s >= tm[0] - edge and c.t_end_s <= tm[-1] + edge]
         label = (f"condition at t = {cond.t_start_s:.3f} s (omega = "
                  f"{cond.angular_frequency_rad_s:.4g} rad/s, a0 = {cond.amplitude_rad:.4g} rad)")
         if not cycles:
             notes.append(f"{label} skipped: no whole cycle after {settle_periods:g} settle periods")
             continue
         t0, t1 = cycles[0].t_start_s, cycles[-1].t_end_s
-        lo = max(int(np.searchsorted(tm, t0)) - 1, 0)
-        hi = min(int(np.searchsorted(tm, t1)) + 1, tm.size)
-        sigma0 = 0.0
-        if tg is not None and sg is not None:
-            sel = (tg >= t0) & (tg <= t1)
-            if np.any(sel):
-                sigma0 = float(np.median(sg[sel]))
         try:
-            mean = period_mean(tm[lo:hi], fm[lo:hi], cycles, systematic_sigma=sigma0)
+            mean, _, _, source = condition_thrust(trials, tm, fm, cycles)
         except CompareError as exc:
             notes.append(f"{label} skipped: {exc}")
             continue
         sigma = mean.uncertainty
         if not sigma > 0.0:
-            notes.append(f"{label} skipped: one settled cycle only, its thrust has no uncertainty "
-                         "(record longer)")
+            notes.append(f"{label} skipped: its thrust samples are too few to measure their "
+                         "noise (record at a higher rate or longer)")
             continue
+        if mean.scatter_exceeds_noise:
+            notes.append(f"{label}: its cycle means scatter beyond the samples' noise (p = "
+                         f"{mean.scatter_p_value:.2g}): their standard error is its uncertainty")
         frames_total += sum(1 for t in frames if t0 <= t <= t1)
         inside = [s for s in shapes if t0 <= s.t_s <= t1]
         frames_valid += len(inside)
@@ -279,6 +300,7 @@ def collect_conditions(
                 thrust_mean_n=mean.mean,
                 thrust_sigma_n=sigma,
                 shapes=harm,
+                thrust_source=source,
             )
         )
     return out, frames_total, frames_valid
@@ -313,6 +335,7 @@ def read_bag(
     # live estimator (this module's FitData and collect_conditions) never needs.
     from robochlam_nodes.analysis.analyze import (
         T_ACTUATION,
+        T_CORRECTED,
         T_GAUGE,
         T_IMAGE,
         T_JOINTS,
@@ -323,6 +346,7 @@ def read_bag(
         _sorted_columns,
         read_streams,
     )
+    from robochlam_nodes.analysis.trials import read_trials
     from robochlam_nodes.bags.reader import BagReader
 
     notes: list[str] = []
@@ -350,6 +374,8 @@ def read_bag(
             )
         image_topic = reader.find_topic(*T_IMAGE)
         data = read_streams(reader, roles, TopicChoice(), progress)
+        corrected = reader.find_topic(*T_CORRECTED)
+        trials = read_trials(reader, corrected, notes) if corrected is not None else []
         shapes = sorted(data.shapes, key=lambda s: s.t_s)
         tracked: list[TailShape] = []
         shape_source = "tail/shape/measured" if shapes else "none"
@@ -373,17 +399,27 @@ def read_bag(
         conditions = conditions_from_base_angle(t, ang)
         notes.append(f"conditions fitted to the base angle of {roles['joint_states']}")
     tm, fm = _sorted_columns(data.measured, 2)
-    tg = sg = None
-    if data.gauge_sigma:
-        tg, sg = _sorted_columns(data.gauge_sigma, 2)
     out, frames_total, frames_valid = collect_conditions(
-        conditions, tm, fm, shapes, length_m, settle_periods, notes, tg, sg,
-        all_frames=[s.t_s for s in (tracked or shapes)],
+        conditions, tm, fm, shapes, length_m, settle_periods, notes,
+        all_frames=[s.t_s for s in (tracked or shapes)], trials=trials,
     )
+    sources = sorted({c.thrust_source for c in out})
+    notes.append("thrust from " + ", ".join(sources))
+    rests: list[RestDatum] = []
+    if "provisional" in sources:
+        from robochlam_nodes.analysis.no_load import find_rests
+
+        joints = _sorted_columns(data.joints, 2) if data.joints else (None, None)
+        rests = [RestDatum(0.5 * (r.t_start_s + r.t_end_s), r.reading.zero_v, r.reading.sem_v)
+                 for r in find_rests(conditions, tm, fm, *joints)]
+        notes.append(f"{len(rests)} rest(s) of the bag as no-load readings of the gauge's offset "
+                     "and drift" if rests else "no rest (still tail) in the bag: the gauge's "
+                     "drift cannot be measured; a constant offset is fitted")
     if not out:
         raise FitError(f"bag {path}: no steady condition with settled whole cycles; " +
                        "; ".join(notes))
-    return FitData(tuple(out), tuple(notes), shape_source, frames_total, frames_valid)
+    return FitData(tuple(out), tuple(notes), shape_source, frames_total, frames_valid,
+                   tuple(rests))
 
 
 def check_determined(data: FitData, fit_offset: bool = True) -> None:
@@ -425,6 +461,7 @@ __all__ = [
     "STATIONS",
     "ConditionData",
     "FitData",
+    "RestDatum",
     "ShapeHarmonics",
     "check_determined",
     "collect_conditions",

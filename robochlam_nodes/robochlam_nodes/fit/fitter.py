@@ -16,13 +16,23 @@ The model is the one ``auto`` picks for each condition's nominal scene at ``tole
 (:func:`robochlam_nodes.ehd.methods.choose`); its method and resolution are then fixed during
 the fit, so that the residuals are smooth in the parameters. The minimisation is
 :func:`scipy.optimize.least_squares` (trust region, finite-difference Jacobian in the log
-parameters). Uncertainties: the covariance ``s^2 (J^T J)^-1`` from the Jacobian at the optimum,
-scaled by the residual variance ``s^2 = chi^2 / (m - p)`` (so an under-stated data uncertainty
-does not make the parameters look better known than the scatter allows); one standard deviation.
+parameters).
+
+Weights and uncertainties: every datum is weighted by its own measured noise (the thrust's by
+the condition's period-mean uncertainty, :mod:`.data`; a shape harmonic's by the scatter of
+its frames about the harmonic fit), so the covariance ``(J^T J)^-1`` from the Jacobian at the
+optimum is the parameters' covariance as it stands; one standard deviation. It is scaled by
+``chi^2 / dof`` only when asked (``scale_by_chi2``, ``robochlam fit --scale-by-chi2``), and the
+result says by how much. The fit's goodness is ``chi^2 / dof`` with its p-value (chi^2
+distribution, dof degrees of freedom): a p-value below ``POOR_FIT_P`` makes a poor fit, and the
+result names the conditions that disagree (each condition's chi^2 against the chi^2 of its own
+number of data, p < ``POOR_FIT_P``), with their pulls (residual / uncertainty) for the thrust and
+the largest one of the shape harmonics.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -33,6 +43,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.compare.means import chi2_survival
 from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.methods import choose, entry
 from robochlam_nodes.ehd.prediction import Prediction
@@ -46,6 +57,17 @@ DEFAULT_TOLERANCE = 1e-3
 # Relative 1-sigma uncertainty of a fitted parameter above which the data are declared not to
 # determine it (a ridge in the chi^2 landscape).
 _MAX_RELATIVE_UNCERTAINTY = 0.5
+#: p-value of chi^2 below which the fit (or one condition of it) is poor.
+POOR_FIT_P = 1e-3
+#: p-value below which a fit is marginal.
+MARGINAL_FIT_P = 0.05
+
+
+def fit_verdict(p_value: float) -> str:
+    """"good" (p >= MARGINAL_FIT_P), "marginal" or "poor" (p < POOR_FIT_P)."""
+    if p_value < POOR_FIT_P:
+        return "poor"
+    return "marginal" if p_value < MARGINAL_FIT_P else "good"
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +95,10 @@ class ConditionFit:
         shape_residual_rms_m: RMS of |H_measured - H_model| over the stations [m] (None without
             shapes).
         chi2: This condition's share of chi^2.
+        shape_pulls: (H_measured - H_model) / sigma of the real and imaginary parts at each
+            station, interleaved per station (empty without shapes).
+        p_value: Probability of a chi^2 share at least this large from noise alone (chi^2 of
+            this condition's number of data).
     """
 
     data: ConditionData
@@ -82,6 +108,39 @@ class ConditionFit:
     thrust_residual_n: float
     shape_residual_rms_m: float | None
     chi2: float
+    shape_pulls: tuple[float, ...] = ()
+    p_value: float = 1.0
+
+    @property
+    def thrust_pull(self) -> float:
+        """(measured - fitted) / sigma of the period-mean thrust."""
+        return self.thrust_residual_n / self.data.thrust_sigma_n
+
+    @property
+    def data_count(self) -> int:
+        """Data this condition contributes (its thrust and its shape harmonics' parts)."""
+        return 1 + len(self.shape_pulls)
+
+    def largest_shape_pull(self) -> tuple[float, float] | None:
+        """(station [m], pull) of the shape datum with the largest |pull|, or None."""
+        if not self.shape_pulls or self.data.shapes is None:
+            return None
+        k = int(np.argmax(np.abs(self.shape_pulls)))
+        return float(self.data.shapes.s_m[k // 2]), float(self.shape_pulls[k])
+
+    def describe(self) -> str:
+        """One line: the condition, its chi^2 share and its pulls."""
+        text = (f"omega {self.data.angular_frequency_rad_s:.4g} rad/s, a0 "
+                f"{self.data.amplitude_rad:.4g} rad (t {self.data.t_start_s:.2f}-"
+                f"{self.data.t_end_s:.2f} s): chi^2 {self.chi2:.1f} for {self.data_count} data "
+                f"(p = {self.p_value:.2g}); thrust pull {self.thrust_pull:+.2f} "
+                f"({self.thrust_residual_n:+.3g} N)")
+        largest = self.largest_shape_pull()
+        if largest is not None:
+            rms = math.sqrt(float(np.mean(np.square(self.shape_pulls))))
+            text += (f"; shape pulls rms {rms:.2f}, largest {largest[1]:+.1f} at s = "
+                     f"{largest[0]:.3f} m")
+        return text
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,7 +151,9 @@ class FitResult:
         stiffness: A [N m^2].
         xi_perp: xi_perp [Pa s].
         xi_par: xi_par [Pa s] (fixed ratio unless fitted: its uncertainty then follows xi_perp).
-        offset: Gauge offset [N].
+        offset: Gauge offset [N] (at ``reference_time_s`` when a drift is fitted).
+        drift: Gauge drift [N/s], fitted to the bag's rests and thrust (None: not fitted).
+        reference_time_s: Time the offset refers to [s].
         xi_par_fitted: Whether xi_par was a free parameter.
         conditions: Per-condition results.
         method: Model method(s) used.
@@ -100,6 +161,10 @@ class FitResult:
         dof: Residuals minus parameters.
         correlation: Correlation matrix of the fitted parameters (names in ``parameter_names``).
         parameter_names: Names of the fitted parameters.
+        p_value: Probability of a chi^2 at least this large with ``dof`` degrees of freedom.
+        scaled_by_chi2: Whether the covariance was scaled by chi^2 / dof.
+        uncertainty_inflation: Factor the uncertainties were multiplied by (sqrt(chi^2 / dof)
+            when scaled, else 1).
         nominal: The tail description the fit started from.
         notes: What was done and why.
         compute_time_s: Wall time of the fit [s].
@@ -121,6 +186,40 @@ class FitResult:
     notes: tuple[str, ...] = field(default_factory=tuple)
     compute_time_s: float = 0.0
     evaluations: int = 0
+    p_value: float = 1.0
+    drift: Estimate | None = None
+    reference_time_s: float = 0.0
+    scaled_by_chi2: bool = False
+    uncertainty_inflation: float = 1.0
+
+    @property
+    def verdict(self) -> str:
+        """Goodness of fit: "good", "marginal" or "poor" (:func:`fit_verdict`)."""
+        return fit_verdict(self.p_value)
+
+    @property
+    def stiffness_xi_perp_correlation(self) -> float:
+        """Correlation coefficient of the fitted A and xi_perp (of their logarithms)."""
+        return float(self.correlation[0, 1])
+
+    def disagreeing(self) -> list[ConditionFit]:
+        """The conditions whose own chi^2 is poor (p < POOR_FIT_P), worst first."""
+        return sorted((c for c in self.conditions if c.p_value < POOR_FIT_P),
+                      key=lambda c: c.p_value)
+
+    def goodness_text(self) -> str:
+        """One line: chi^2 / dof, its p-value and verdict, and what was done to the sigmas."""
+        text = (f"chi^2 / dof = {self.chi2:.1f} / {self.dof} = {self.chi2 / max(self.dof, 1):.2f}"
+                f", p = {self.p_value:.2g}: {self.verdict} fit; ")
+        if self.scaled_by_chi2:
+            return text + (f"uncertainties inflated by sqrt(chi^2 / dof) = "
+                           f"{self.uncertainty_inflation:.3g} (--scale-by-chi2)")
+        text += "uncertainties from the data's own noise, not scaled by chi^2"
+        if self.verdict == "poor":
+            text += (" (the data disagree with the model beyond their noise: the disagreeing "
+                     "conditions are listed; --scale-by-chi2 inflates the uncertainties by "
+                     f"sqrt(chi^2 / dof) = {math.sqrt(self.chi2 / max(self.dof, 1)):.3g})")
+        return text
 
     def tail(self) -> TailDescription:
         """The fitted tail as a TailDescription."""
@@ -145,21 +244,35 @@ class FitResult:
                 "method": c.method,
                 "measured_mean_force_n": c.data.thrust_mean_n,
                 "measured_mean_force_uncertainty_n": c.data.thrust_sigma_n,
-                "fitted_mean_force_n": c.prediction.mean_force_n + self.offset.value,
+                "fitted_mean_force_n": c.data.thrust_mean_n - c.thrust_residual_n,
                 "shape_frames": 0 if c.data.shapes is None else c.data.shapes.frames,
+                "thrust_source": c.data.thrust_source,
                 "residuals": {
                     "thrust_n": c.thrust_residual_n,
-                    "thrust_sigma": c.thrust_residual_n / c.data.thrust_sigma_n,
+                    "thrust_sigma": c.thrust_pull,
                     "shape_rms_m": c.shape_residual_rms_m,
                     "chi2": c.chi2,
                 },
+                "pulls": {
+                    "thrust": c.thrust_pull,
+                    "shape": list(c.shape_pulls),
+                    "shape_rms": (math.sqrt(float(np.mean(np.square(c.shape_pulls))))
+                                  if c.shape_pulls else None),
+                    "largest_shape": (None if (lg := c.largest_shape_pull()) is None
+                                      else {"s_m": lg[0], "pull": lg[1]}),
+                },
+                "chi2": c.chi2,
+                "data": c.data_count,
+                "p_value": c.p_value,
+                "disagrees": c.p_value < POOR_FIT_P,
             })
         return {
             "parameters": {
                 "stiffness_n_m2": self.stiffness.to_dict(),
                 "xi_perp_pa_s": self.xi_perp.to_dict(),
                 "xi_par_pa_s": {**self.xi_par.to_dict(), "fitted": self.xi_par_fitted},
-                "gauge_offset_n": self.offset.to_dict(),
+                "gauge_offset_n": {**self.offset.to_dict(), "t_s": self.reference_time_s},
+                "gauge_drift_n_per_s": None if self.drift is None else self.drift.to_dict(),
             },
             "nominal": {
                 "stiffness_n_m2": self.nominal.filament.stiffness_n_m2,
@@ -172,6 +285,18 @@ class FitResult:
             "chi2": self.chi2,
             "dof": self.dof,
             "reduced_chi2": self.chi2 / max(self.dof, 1),
+            "goodness_of_fit": {
+                "chi2": self.chi2,
+                "dof": self.dof,
+                "reduced_chi2": self.chi2 / max(self.dof, 1),
+                "p_value": self.p_value,
+                "verdict": self.verdict,
+                "covariance_scaled_by_chi2": self.scaled_by_chi2,
+                "uncertainty_inflation": self.uncertainty_inflation,
+                "disagreeing_conditions": [c.describe() for c in self.disagreeing()],
+                "summary": self.goodness_text(),
+            },
+            "correlation_stiffness_xi_perp": self.stiffness_xi_perp_correlation,
             "correlation": {
                 "parameters": list(self.parameter_names),
                 "matrix": self.correlation.tolist(),
@@ -195,6 +320,8 @@ class _Model:
         fit_offset: bool = True,
     ) -> None:
         self.fit_offset = fit_offset
+        # The drift needs two rests at least (with one, it is the offset's twin).
+        self.fit_drift = fit_offset and len(data.rests) >= 2
         self.data = data
         self.nominal = nominal
         self.fit_xi_par = fit_xi_par
@@ -213,13 +340,26 @@ class _Model:
         self.evaluations = 0
         thrusts = np.array([c.thrust_mean_n for c in data.conditions])
         self.offset_scale = float(max(np.max(np.abs(thrusts)), 1e-12))
+        times = [0.5 * (c.t_start_s + c.t_end_s) for c in data.conditions]
+        times += [r.t_s for r in data.rests]
+        self.t_ref = 0.5 * (min(times) + max(times))
+        self.time_scale = max(0.5 * (max(times) - min(times)), 1e-9)
 
     def unpack(self, x: np.ndarray) -> tuple[float, float, float, float]:
         a = math.exp(x[0])
         perp = math.exp(x[1])
         par = math.exp(x[2]) if self.fit_xi_par else perp * self.ratio
-        offset = x[-1] * self.offset_scale if self.fit_offset else 0.0
+        k = 3 if self.fit_xi_par else 2
+        offset = x[k] * self.offset_scale if self.fit_offset else 0.0
         return a, perp, par, offset
+
+    def drift(self, x: np.ndarray) -> float:
+        """The gauge's drift [N/s] (0 unless fitted)."""
+        return float(x[-1]) * self.offset_scale / self.time_scale if self.fit_drift else 0.0
+
+    def zero_at(self, x: np.ndarray, t_s: float) -> float:
+        """The gauge's zero at ``t_s`` [N]: offset + drift (t - t_ref)."""
+        return self.unpack(x)[3] + self.drift(x) * (t_s - self.t_ref)
 
     def start(self, tail: TailDescription | None = None) -> np.ndarray:
         tail = self.nominal if tail is None else tail
@@ -227,6 +367,8 @@ class _Model:
         if self.fit_xi_par:
             x.append(math.log(tail.drag.xi_par_pa_s))
         if self.fit_offset:
+            x.append(0.0)
+        if self.fit_drift:
             x.append(0.0)
         return np.array(x)
 
@@ -247,36 +389,43 @@ class _Model:
         return out
 
     def residuals(self, x: np.ndarray, preds: list[Prediction] | None = None) -> np.ndarray:
-        _, _, _, offset = self.unpack(x)
         preds = self.predictions(x) if preds is None else preds
         parts = []
         for cond, pred in zip(self.data.conditions, preds, strict=True):
+            zero = self.zero_at(x, 0.5 * (cond.t_start_s + cond.t_end_s))
             parts.append(
-                np.array([(pred.mean_force_n + offset - cond.thrust_mean_n) / cond.thrust_sigma_n])
+                np.array([(pred.mean_force_n + zero - cond.thrust_mean_n) / cond.thrust_sigma_n])
             )
             if cond.shapes is not None:
                 h = prediction_harmonics(pred, cond.shapes.s_m)
                 d = h - cond.shapes.value_m
                 parts.append(d.real / cond.shapes.sigma_re_m)
                 parts.append(d.imag / cond.shapes.sigma_im_m)
+        if self.fit_offset:
+            parts.append(np.array([(self.zero_at(x, r.t_s) - r.mean_n) / r.sigma_n
+                                   for r in self.data.rests]))
         return np.concatenate(parts)
 
 
-def _condition_fits(data: FitData, model: _Model, x: np.ndarray, offset: float
-                    ) -> list[ConditionFit]:
-    """Each condition's prediction at the fitted parameters, its residuals and chi^2 share."""
+def _condition_fits(data: FitData, model: _Model, x: np.ndarray) -> list[ConditionFit]:
+    """Each condition's prediction at the fitted parameters, its pulls and chi^2 share."""
     out = []
     for cond, pred, (name, _) in zip(data.conditions, model.predictions(x), model.choices,
                                      strict=True):
-        resid_f = cond.thrust_mean_n - (pred.mean_force_n + offset)
+        zero = model.zero_at(x, 0.5 * (cond.t_start_s + cond.t_end_s))
+        resid_f = cond.thrust_mean_n - (pred.mean_force_n + zero)
         c2 = (resid_f / cond.thrust_sigma_n) ** 2
         rms = None
+        pulls: tuple[float, ...] = ()
         if cond.shapes is not None:
-            d = prediction_harmonics(pred, cond.shapes.s_m) - cond.shapes.value_m
+            d = cond.shapes.value_m - prediction_harmonics(pred, cond.shapes.s_m)
             rms = float(np.sqrt(np.mean(np.abs(d) ** 2)))
-            c2 += float(np.sum((d.real / cond.shapes.sigma_re_m) ** 2
-                               + (d.imag / cond.shapes.sigma_im_m) ** 2))
-        out.append(ConditionFit(cond, pred, name, pred.dimensionless_length, resid_f, rms, c2))
+            pr, pi = d.real / cond.shapes.sigma_re_m, d.imag / cond.shapes.sigma_im_m
+            pulls = tuple(float(v) for v in np.column_stack((pr, pi)).ravel())
+            c2 += float(np.sum(pr**2 + pi**2))
+        p_value = chi2_survival(c2, 1 + len(pulls))
+        out.append(ConditionFit(cond, pred, name, pred.dimensionless_length, resid_f, rms, c2,
+                                pulls, p_value))
     return out
 
 
@@ -289,6 +438,7 @@ def fit_data(
     on_step: Callable[[int], None] | None = None,
     fit_offset: bool = True,
     start: TailDescription | None = None,
+    scale_by_chi2: bool = False,
 ) -> FitResult:
     """Fit A, xi_perp (, xi_par) and the gauge offset to the data (module docstring).
 
@@ -303,6 +453,8 @@ def fit_data(
             it at 0 (a freshly tared gauge), so one condition with shapes suffices.
         start: Starting point of the minimisation (default ``nominal``), e.g. the previous
             estimate of a live fit.
+        scale_by_chi2: Scale the covariance by chi^2 / dof (module docstring); by default the
+            data's own uncertainties stand.
 
     Returns:
         The fit.
@@ -348,12 +500,12 @@ def fit_data(
         raise UnderdeterminedError(
             "the parameters are not determined (singular Jacobian)"
         ) from None
-    s2 = chi2 / dof
+    s2 = chi2 / dof if scale_by_chi2 else 1.0
     cov = cov * s2
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     corr = cov / np.outer(sig, sig)
     names = ["ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []),
-             *(["offset"] if fit_offset else [])]
+             *(["offset"] if fit_offset else []), *(["drift"] if model.fit_drift else [])]
     for i, name in enumerate(names[: 3 if fit_xi_par else 2]):
         if not sig[i] < _MAX_RELATIVE_UNCERTAINTY:
             others = ", ".join(f"{names[j]} {corr[i, j]:+.4f}" for j in range(p) if j != i)
@@ -369,19 +521,29 @@ def fit_data(
     else:
         sig_par = par * sig[1]
         notes.append(f"xi_par kept at the nominal ratio xi_par / xi_perp = {model.ratio:.4f}")
-    sig_offset = sig[-1] * model.offset_scale if fit_offset else 0.0
+    sig_offset = sig[names.index("offset")] * model.offset_scale if fit_offset else 0.0
+    drift = None
+    if model.fit_drift:
+        drift = Estimate(model.drift(x), sig[-1] * model.offset_scale / model.time_scale)
+        notes.append(f"gauge zero fitted to the thrust and {len(data.rests)} rests: offset "
+                     f"{offset:.3g} +- {sig_offset:.2g} N at t = {model.t_ref:.2f} s, drift "
+                     f"{drift.value:.3g} +- {drift.uncertainty:.2g} N/s")
+    elif fit_offset and data.rests:
+        notes.append("one rest only: the gauge's drift is not measured (a constant offset)")
     if not fit_offset:
         notes.append("gauge offset fixed at 0 (not fitted)")
-    notes.append(
-        f"covariance scaled by the residual variance chi^2 / dof = {chi2:.1f} / {dof} = {s2:.2f}"
-    )
-    cond_fits = _condition_fits(data, model, x, offset)
+    else:
+        # Offsets and drifts of the fit refer to t_ref; a constant offset is time-independent.
+        offset = model.zero_at(x, model.t_ref)
+    cond_fits = _condition_fits(data, model, x)
     methods_used = sorted({name for name, _ in model.choices})
-    return FitResult(
+    result = FitResult(
         stiffness=Estimate(a, sig_a),
         xi_perp=Estimate(perp, sig_perp),
         xi_par=Estimate(par, sig_par),
         offset=Estimate(offset, sig_offset),
+        drift=drift,
+        reference_time_s=model.t_ref,
         xi_par_fitted=fit_xi_par,
         conditions=tuple(cond_fits),
         method=", ".join(methods_used),
@@ -393,4 +555,10 @@ def fit_data(
         notes=tuple(notes),
         compute_time_s=time.perf_counter() - t_start,
         evaluations=model.evaluations,
+        p_value=chi2_survival(chi2, dof),
+        scaled_by_chi2=scale_by_chi2,
+        uncertainty_inflation=math.sqrt(s2),
     )
+    notes.append(result.goodness_text())
+    notes.extend(f"disagrees: {c.describe()}" for c in result.disagreeing())
+    return dataclasses.replace(result, notes=tuple(notes))

@@ -56,3 +56,83 @@ def synthetic_data(
         conds.append(ConditionData(a0, omega, 0.0, 1.0, 3, thrust, thrust_sigma_n, harm))
     return FitData(tuple(conds), ("synthetic data",), "synthetic", frames * len(conds),
                    frames * len(conds))
+
+
+def synthetic_record(
+    truth: TailDescription,
+    actuations: Sequence[tuple[float, float]],
+    rng: np.random.Generator,
+    *,
+    cycles: int = 4,
+    settle_periods: float = 2.0,
+    gauge_noise_n: float = 1e-5,
+    gauge_rate_hz: float = 200.0,
+    shape_sigma_m: float = 3e-4,
+    shapes_per_period: int = 16,
+    offset_n: float = 0.0,
+    drift_n_per_s: float = 0.0,
+    rest_s: float = 3.0,
+    rests: bool = True,
+    method: str = "linear",
+) -> FitData:
+    """Fit data of ``truth`` through the bag's data path, from streams with known noise.
+
+    A record as a bag holds it: a rest of ``rest_s`` (still tail, zero thrust) before,
+    between and after the conditions; each condition starts at phase 0 and runs
+    ``settle_periods`` + ``cycles`` periods (and a tenth). The gauge samples at
+    ``gauge_rate_hz`` the model's instantaneous thrust (zero at rest) plus
+    ``offset_n + drift_n_per_s t`` and white noise ``gauge_noise_n``; the tail's shape is
+    sampled ``shapes_per_period`` times per period with lateral noise ``shape_sigma_m`` per
+    point. The data are then reduced exactly as a bag's are (:func:`~.data.collect_conditions`:
+    period means with the samples' measured noise, shape harmonics), and each rest is a no-load
+    reading (:func:`robochlam_nodes.rig.strain_gauge.tare`) unless ``rests`` is False.
+
+    Returns:
+        The fit data (one condition per actuation; the rests as :class:`~.data.RestDatum`).
+    """
+    from robochlam_nodes.analysis.conditions import Condition
+    from robochlam_nodes.fit.data import RestDatum, collect_conditions
+    from robochlam_nodes.records import TailShape
+    from robochlam_nodes.rig.strain_gauge import tare
+
+    two_pi = 2.0 * np.pi
+    length = truth.filament.length_m
+    t, conds, chunks, shapes, rest_windows = 0.0, [], [], [], []
+    for a0, omega in actuations:
+        rest_windows.append((t, t + rest_s))
+        t += rest_s
+        period = two_pi / omega
+        # Run on a tenth of a period past the last averaged cycle, as the sweep does, so that
+        # its end lies inside the condition's samples.
+        duration = (settle_periods + cycles + 0.1) * period
+        pred = predict(truth.scene(a0, omega), method=method)
+        tc = np.arange(0.0, duration, 0.01)
+        conds.append(Condition(a0, omega, t, t + tc[-1], t + tc, np.mod(omega * tc, two_pi),
+                               "actuation"))
+        tg = t + np.arange(0.0, duration, 1.0 / gauge_rate_hz)
+        chunks.append((tg, np.interp(np.mod(omega * (tg - t), two_pi), pred.phases_rad,
+                                     pred.force_n, period=two_pi)))
+        for ts in t + settle_periods * period + np.arange(cycles * shapes_per_period) * (
+                period / shapes_per_period):
+            s, x, y = pred.shape_at(float(np.mod(omega * (ts - t), two_pi)))
+            shapes.append(TailShape(float(ts), s, x, y + rng.normal(0.0, shape_sigma_m, y.size)))
+        t += duration
+    rest_windows.append((t, t + rest_s))
+    for r0, r1 in rest_windows:
+        tg = np.arange(r0, r1, 1.0 / gauge_rate_hz)
+        chunks.append((tg, np.zeros_like(tg)))
+    tm = np.concatenate([c[0] for c in chunks])
+    order = np.argsort(tm, kind="stable")
+    tm = tm[order]
+    fm = np.concatenate([c[1] for c in chunks])[order]
+    fm = fm + offset_n + drift_n_per_s * tm + rng.normal(0.0, gauge_noise_n, tm.size)
+    notes: list[str] = []
+    data, total, valid = collect_conditions(conds, tm, fm, shapes, length, settle_periods, notes)
+    rest_data = []
+    if rests:
+        for r0, r1 in rest_windows:
+            sel = (tm >= r0) & (tm < r1)
+            reading = tare(tm[sel], fm[sel])
+            rest_data.append(RestDatum(reading.t_s, reading.zero_v, reading.sem_v))
+    return FitData(tuple(data), ("synthetic record", *notes), "synthetic", total, valid,
+                   tuple(rest_data))

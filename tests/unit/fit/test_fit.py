@@ -15,19 +15,26 @@ from robochlam_nodes.ehd.scene import Drag, Filament, paper_scene
 from robochlam_nodes.fit.data import STATIONS, read_bag, shape_harmonics
 from robochlam_nodes.fit.errors import UnderdeterminedError
 from robochlam_nodes.fit.fitter import fit_data
-from robochlam_nodes.fit.synthetic import synthetic_data
+from robochlam_nodes.fit.synthetic import synthetic_data, synthetic_record
 from robochlam_nodes.fit.virtual_bag import write_rig_bag
 
 RIG_CONDITIONS = [(0.435, 1.8), (0.435, 3.2), (0.435, 5.24)]
+RIG_SETTLE = 5.0
 
 
 @pytest.fixture(scope="module")
 def rig_bag(tmp_path_factory):
-    """Virtual rig: true tail 3 % stiffer, oil 5 % less viscous (drag 5 % lower), gauge offset."""
+    """Virtual rig: true tail 3 % stiffer, oil 5 % less viscous (drag 5 % lower), gauge offset.
+
+    Ten periods per condition: the conditions switch frequency without a ramp, and the thrust's
+    cycle means settle over about five periods (at omega 3.2: 2.61, 2.20, 2.12, 2.112, 2.109,
+    2.101, 2.104 mN), beyond the samples' noise (~1e-6 N per cycle), so the fit reads the bag
+    with RIG_SETTLE periods settled.
+    """
     path = tmp_path_factory.mktemp("rig") / "bag"
     old = np.seterr(divide="raise", over="raise", invalid="raise", under="ignore")
     try:
-        cfg = write_rig_bag(path, paper_scene(), RIG_CONDITIONS, 6, np.random.default_rng(1))
+        cfg = write_rig_bag(path, paper_scene(), RIG_CONDITIONS, 10, np.random.default_rng(1))
     finally:
         np.seterr(**old)
     return path, cfg
@@ -44,10 +51,12 @@ def _tail_yaml(path, tail: TailDescription):
 def test_fit_recovers_the_virtual_rigs_stiffer_tail_and_thinner_oil(rig_bag):
     path, cfg = rig_bag
     nominal = paper_tail()
-    data = read_bag(path, nominal.filament.length_m)
+    data = read_bag(path, nominal.filament.length_m, settle_periods=RIG_SETTLE)
     assert len(data.conditions) == 3
-    assert all(c.shapes is not None and c.cycles >= 2 for c in data.conditions)
+    assert all(c.shapes is not None and c.cycles >= 4 for c in data.conditions)
     result = fit_data(data, nominal)
+    assert not result.scaled_by_chi2 and result.uncertainty_inflation == 1.0
+    assert result.verdict == "good" and not result.disagreeing()
     true_a, true_xi = cfg.filament.stiffness_n_m2, cfg.drag.xi_perp_pa_s
     a, xi = result.stiffness, result.xi_perp
     # Within the 1-sigma intervals' reach (2 sigma: a 1-sigma interval misses 32 % of the time),
@@ -67,7 +76,8 @@ def test_fit_command_prints_the_design_json_and_writes_the_figure(rig_bag, tmp_p
     path, _ = rig_bag
     tail = _tail_yaml(tmp_path / "tail.yaml", paper_tail())
     figure = tmp_path / "fit.png"
-    code = cli.main(["fit", str(path), "--tail", str(tail), "--json", "--figure", str(figure)])
+    code = cli.main(["fit", str(path), "--tail", str(tail), "--json", "--figure", str(figure),
+                     "--settle-periods", str(RIG_SETTLE)])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s"):
@@ -76,8 +86,55 @@ def test_fit_command_prints_the_design_json_and_writes_the_figure(rig_bag, tmp_p
     assert out["method"] == "periodic" and isinstance(out["notes"], list)
     assert [round(c["omega"], 3) for c in out["conditions"]] == [1.8, 3.2, 5.24]
     for c in out["conditions"]:
-        assert {"omega", "a0", "fitted_calL", "residuals"} <= set(c)
+        assert {"omega", "a0", "fitted_calL", "residuals", "pulls", "p_value"} <= set(c)
+        assert len(c["pulls"]["shape"]) == 2 * len(STATIONS)
+    gof = out["goodness_of_fit"]
+    assert gof["verdict"] == "good" and gof["covariance_scaled_by_chi2"] is False
+    assert 0.0 < gof["p_value"] <= 1.0
+    assert out["correlation_stiffness_xi_perp"] == out["correlation"]["matrix"][0][1]
     assert figure.stat().st_size > 10_000
+
+
+def test_one_settled_cycle_fits_with_the_wider_error_bar_that_follows(rig_bag):
+    path, cfg = rig_bag
+    nominal = paper_tail()
+    full = fit_data(read_bag(path, 0.2, settle_periods=RIG_SETTLE), nominal)
+    # the ninth period (and, where the recorded phase shows the closing wrap, the tenth)
+    data = read_bag(path, 0.2, settle_periods=8.0)
+    assert len(data.conditions) == 3 and 1 in [c.cycles for c in data.conditions]
+    assert all(c.cycles <= 2 for c in data.conditions)
+    one = fit_data(data, nominal)
+    assert one.stiffness.uncertainty > 1.2 * full.stiffness.uncertainty
+    assert abs(one.stiffness.value - cfg.filament.stiffness_n_m2) < 3 * one.stiffness.uncertainty
+
+
+def test_a_poor_fit_names_the_disagreeing_condition_with_its_pull(capsys):
+    data, nominal = _data(3)
+    bad = data.conditions[1]
+    shifted = dataclasses.replace(bad, thrust_mean_n=bad.thrust_mean_n + 40 * bad.thrust_sigma_n)
+    data = dataclasses.replace(data, conditions=(data.conditions[0], shifted,
+                                                 data.conditions[2]))
+    res = fit_data(data, nominal, method="linear")
+    assert res.verdict == "poor" and res.p_value < 1e-3
+    # the fit spreads the shifted thrust over the conditions (three thrusts, three thrust
+    # parameters: A, xi_perp and the offset); the shifted one is named first, with the largest pull
+    worst = res.disagreeing()[0]
+    assert worst.data.angular_frequency_rad_s == 2.6
+    assert abs(worst.thrust_pull) == max(abs(c.thrust_pull) for c in res.conditions) > 5
+    assert "omega 2.6 rad/s" in worst.describe() and "thrust pull" in worst.describe()
+    assert any(n.startswith("disagrees: omega 2.6") for n in res.notes)
+    out = res.to_dict()
+    assert out["goodness_of_fit"]["verdict"] == "poor"
+    assert out["conditions"][1]["disagrees"] is True
+    assert out["goodness_of_fit"]["disagreeing_conditions"][0].startswith("omega 2.6")
+    # not inflated unless asked; asked, by sqrt(chi^2 / dof), and said so
+    scaled = fit_data(data, nominal, method="linear", scale_by_chi2=True)
+    factor = math.sqrt(scaled.chi2 / scaled.dof)
+    assert scaled.uncertainty_inflation == pytest.approx(factor)
+    assert scaled.stiffness.uncertainty == pytest.approx(factor * res.stiffness.uncertainty,
+                                                         rel=1e-6)
+    assert "inflated by sqrt(chi^2 / dof)" in scaled.goodness_text()
+    assert "not scaled" in res.goodness_text()
 
 
 def test_one_sigma_intervals_cover_the_truth_about_68_percent_of_the_time():
@@ -171,3 +228,27 @@ def test_images_without_calibration_are_refused(tmp_path, capsys):
     tail = _tail_yaml(tmp_path / "tail.yaml", paper_tail())
     assert cli.main(["fit", str(bag), "--tail", str(tail)]) == 1
     assert "--calibration" in capsys.readouterr().err
+
+
+def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
+    # 1e-6 N/s of drift over a ~100 s record: ~1e-4 N at the end, 5-10 % of the thrust
+    nominal = paper_tail()
+    truth = TailDescription(
+        Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
+        Drag(nominal.drag.xi_perp_pa_s * 0.95, nominal.drag.xi_par_pa_s * 0.95), "truth")
+    acts = [(0.435, w) for w in (1.31, 2.6, 5.24)]
+    kwargs = {"cycles": 2, "gauge_noise_n": 2e-5, "offset_n": 2e-5, "drift_n_per_s": 1e-6}
+    data = synthetic_record(truth, acts, np.random.default_rng(7), **kwargs)
+    assert len(data.rests) == 4
+    res = fit_data(data, nominal, method="linear")
+    assert res.drift is not None
+    assert abs(res.drift.value - 1e-6) < 4 * res.drift.uncertainty < 0.1e-6
+    a = res.stiffness
+    assert abs(a.value - truth.filament.stiffness_n_m2) < 4 * a.uncertainty
+    assert res.to_dict()["parameters"]["gauge_drift_n_per_s"]["value"] == res.drift.value
+    assert any("drift" in n and "rests" in n for n in res.notes)
+    # without the rests the drift is not measured and biases A far beyond its uncertainty
+    blind = synthetic_record(truth, acts, np.random.default_rng(7), rests=False, **kwargs)
+    off = fit_data(blind, nominal, method="linear")
+    assert off.drift is None
+    assert abs(off.stiffness.value - truth.filament.stiffness_n_m2) > 5 * off.stiffness.uncertainty
