@@ -6,7 +6,8 @@ File format (DESIGN.md, ``--tail FILE``), SI units, exactly these keys:
 * ``stiffness_n_m2``, or ``youngs_modulus_pa`` with ``diameter_m``;
 * ``xi_perp_pa_s`` and ``xi_par_pa_s``, or ``viscosity_pa_s`` with ``diameter_m`` and an
   optional ``wall_distance_m`` (near-wall drag of De Mestre & Russel; without it Cox's
-  free-space drag).
+  free-space drag). With the viscosity and the diameter the wire is known
+  (:attr:`TailDescription.wire`): RFT's own model error can then be counted.
 """
 
 from __future__ import annotations
@@ -14,12 +15,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from robochlam_nodes.analysis.errors import TailDescriptionError
 from robochlam_nodes.ehd.scene import Actuation, Drag, Filament, Scene, paper_scene
+
+if TYPE_CHECKING:
+    from robochlam_nodes.ehd.sbt import Wire
 
 _KEYS = {
     "length_m",
@@ -42,12 +46,15 @@ class TailDescription:
         drag: Resistive-force coefficients.
         source: Where it came from (a file path, or "paper tail (default)").
         is_default: True when no description was given and the paper's tail is assumed.
+        wire: Viscosity, diameter and wall of the wire when the description gives them (the
+            drag then follows from them), else None.
     """
 
     filament: Filament
     drag: Drag
     source: str
     is_default: bool = False
+    wire: Wire | None = None
 
     def scene(
         self, amplitude_rad: float, angular_frequency_rad_s: float, phase_rad: float = 0.0
@@ -103,6 +110,7 @@ def tail_from_mapping(data: dict[str, Any], source: str = "tail description") ->
     if "length_m" not in has:
         raise TailDescriptionError(f"{source}: length_m is required")
     length = _number(data, "length_m", source)
+    wire = None
     try:
         if "stiffness_n_m2" in has:
             if "youngs_modulus_pa" in has:
@@ -127,12 +135,17 @@ def tail_from_mapping(data: dict[str, Any], source: str = "tail description") ->
                 )
             drag = Drag(_number(data, "xi_perp_pa_s", source), _number(data, "xi_par_pa_s", source))
         elif {"viscosity_pa_s", "diameter_m"} <= has:
+            from robochlam_nodes.ehd.sbt import Wire
+
             mu = _number(data, "viscosity_pa_s", source)
             d = _number(data, "diameter_m", source)
             if "wall_distance_m" in has:
-                drag = Drag.near_wall(mu, d, _number(data, "wall_distance_m", source))
+                h = _number(data, "wall_distance_m", source)
+                drag = Drag.near_wall(mu, d, h)
+                wire = Wire(mu, d, h)
             else:
                 drag = Drag.free_space(mu, d, length)
+                wire = Wire(mu, d, None)
         else:
             raise TailDescriptionError(
                 f"{source}: give xi_perp_pa_s and xi_par_pa_s, or viscosity_pa_s with diameter_m "
@@ -142,7 +155,7 @@ def tail_from_mapping(data: dict[str, Any], source: str = "tail description") ->
         raise
     except ValueError as exc:
         raise TailDescriptionError(f"{source}: {exc}") from None
-    return TailDescription(filament, drag, source)
+    return TailDescription(filament, drag, source, wire=wire)
 
 
 def load_tail_description(path: str | Path) -> TailDescription:

@@ -88,6 +88,8 @@ class ConditionData:
         thrust_sigma_n: Its 1-sigma uncertainty [N].
         shapes: Shape harmonics, or None without (valid) shapes.
         thrust_source: The samples of the mean: "corrected trial N" or "provisional".
+        model_sigma_n: The fit model's own systematic error of this thrust [N] (RFT's, when
+            the wire is known), included in ``thrust_sigma_n`` by the fit; 0 before.
     """
 
     amplitude_rad: float
@@ -99,6 +101,7 @@ class ConditionData:
     thrust_sigma_n: float
     shapes: ShapeHarmonics | None
     thrust_source: str = "provisional"
+    model_sigma_n: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -244,6 +244,7 @@ class FitResult:
                 "method": c.method,
                 "measured_mean_force_n": c.data.thrust_mean_n,
                 "measured_mean_force_uncertainty_n": c.data.thrust_sigma_n,
+                "model_error_n": c.data.model_sigma_n,
                 "fitted_mean_force_n": c.data.thrust_mean_n - c.thrust_residual_n,
                 "shape_frames": 0 if c.data.shapes is None else c.data.shapes.frames,
                 "thrust_source": c.data.thrust_source,
@@ -429,6 +430,47 @@ def _condition_fits(data: FitData, model: _Model, x: np.ndarray) -> list[Conditi
     return out
 
 
+def _with_model_error(data: FitData, nominal: TailDescription, method: str, tolerance: float,
+                      notes: list[str]) -> FitData:
+    """The data with the model's own error of each thrust added to its uncertainty.
+
+    Resistive-force theory misses the non-local hydrodynamics (up to ~10 % of the thrust near a
+    wall): with the wire known (``nominal.wire``) the RFT-vs-SBT map's relative error at the
+    condition's nominal scene (:func:`robochlam_nodes.ehd.sbt.rft_model_error`), times the
+    measured thrust, enters in quadrature as a systematic (taken as independent between the
+    conditions, which it is not quite: it varies smoothly with calL). Without the wire it is not
+    counted, and a note says so. The shapes carry no such term.
+    """
+    local = []
+    for cond in data.conditions:
+        scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+        name = choose(scene, tolerance)[0] if method == "auto" else method
+        local.append(entry(name).local_drag)
+    if not any(local):
+        return data
+    if nominal.wire is None:
+        notes.append("RFT's own model error (up to ~10 % of the thrust) not counted: the tail "
+                     "description gives no wire (give viscosity_pa_s and diameter_m)")
+        return data
+    from robochlam_nodes.ehd import sbt
+
+    conds, parts = [], []
+    for cond, is_local in zip(data.conditions, local, strict=True):
+        if not is_local:
+            conds.append(cond)
+            continue
+        rel = float(sbt.rft_model_error(
+            nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s), nominal.wire))
+        model_sigma = rel * abs(cond.thrust_mean_n)
+        conds.append(dataclasses.replace(
+            cond, thrust_sigma_n=math.hypot(cond.thrust_sigma_n, model_sigma),
+            model_sigma_n=model_sigma))
+        parts.append(f"{rel:.1%} at omega {cond.angular_frequency_rad_s:.4g}")
+    notes.append("RFT's own model error (RFT-vs-SBT map, the wire known) added to the thrust "
+                 "uncertainties as a systematic: " + ", ".join(parts))
+    return dataclasses.replace(data, conditions=tuple(conds))
+
+
 def fit_data(
     data: FitData,
     nominal: TailDescription,
@@ -472,6 +514,7 @@ def fit_data(
                 f"condition omega = {cond.angular_frequency_rad_s:.4g} rad/s has a zero thrust "
                 "uncertainty: the weights are undefined"
             )
+    data = _with_model_error(data, nominal, method, tolerance, notes)
     model = _Model(data, nominal, fit_xi_par, method, tolerance, fit_offset)
 
     def fun(x: np.ndarray) -> np.ndarray:

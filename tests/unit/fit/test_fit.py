@@ -252,3 +252,36 @@ def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
     off = fit_data(blind, nominal, method="linear")
     assert off.drift is None
     assert abs(off.stiffness.value - truth.filament.stiffness_n_m2) > 5 * off.stiffness.uncertainty
+
+
+def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
+    from robochlam_nodes.ehd.sbt import paper_wire, rft_model_error
+
+    # a tared gauge (no offset): with a free offset as well, RFT's few-percent error leaves A
+    # undetermined by three thrusts (and the fit says so)
+    data, nominal = _data(3)
+    plain = fit_data(data, nominal, method="linear", fit_offset=False)
+    assert any("RFT's own model error" in n and "not counted" in n for n in plain.notes)
+    wired = dataclasses.replace(nominal, wire=paper_wire())
+    res = fit_data(data, wired, method="linear", fit_offset=False)
+    assert any("RFT-vs-SBT map" in n for n in res.notes)
+    for c, p in zip(res.conditions, plain.conditions, strict=True):
+        rel = rft_model_error(nominal.scene(c.data.amplitude_rad,
+                                            c.data.angular_frequency_rad_s), paper_wire())
+        assert c.data.model_sigma_n == pytest.approx(rel * abs(c.data.thrust_mean_n))
+        assert c.data.thrust_sigma_n == pytest.approx(
+            math.hypot(p.data.thrust_sigma_n, c.data.model_sigma_n))
+    assert res.stiffness.uncertainty > plain.stiffness.uncertainty
+    assert res.to_dict()["conditions"][0]["model_error_n"] == res.conditions[0].data.model_sigma_n
+
+
+def test_a_tail_description_with_viscosity_and_diameter_knows_its_wire(tmp_path):
+    from robochlam_nodes.analysis.tail import load_tail_description
+
+    path = tmp_path / "tail.yaml"
+    path.write_text("length_m: 0.2\nstiffness_n_m2: 6.1e-4\nviscosity_pa_s: 3.18\n"
+                    "diameter_m: 5.0e-4\nwall_distance_m: 0.045\n")
+    wire = load_tail_description(path).wire
+    assert wire is not None and (wire.viscosity_pa_s, wire.diameter_m) == (3.18, 5e-4)
+    assert wire.wall_distance_m == 0.045
+    assert load_tail_description(_tail_yaml(tmp_path / "t2.yaml", paper_tail())).wire is None
