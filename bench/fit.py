@@ -1,8 +1,9 @@
 """Fit benchmark: the cost of fitting one bag, what it recovers, and how honest its sigmas are.
 
 1. A virtual-rig bag (true tail 3 % stiffer than nominal, oil 5 % less viscous, a gauge tare
-   off by 2e-5 N; three conditions at a0 = 0.435, 6 periods each, shapes at 15 Hz) is written
-   once; then ``read_bag`` (conditions, period means, shape harmonics) and ``fit_data`` (model
+   off by 2e-5 N; three conditions at a0 = 0.435, 10 periods each, shapes at 15 Hz; the first
+   SETTLE periods of each are its switch transient) is written once; then ``read_bag``
+   (conditions, period means, shape harmonics) and ``fit_data`` (model
    chosen by ``auto`` at 1e-3, and with the linear closed form) are timed (CPU time, smallest of
    ``--repeats``), and the recovered parameters are compared with the truth.
 2. Coverage: ``--coverage`` noise realisations of the synthetic data path (closed-form model,
@@ -43,6 +44,9 @@ from robochlam_nodes.fit.virtual_bag import write_rig_bag  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 CONDITIONS = [(0.435, 1.8), (0.435, 3.2), (0.435, 5.24)]
+PERIODS = 10
+#: The conditions switch frequency without a ramp: their thrust settles over about 5 periods.
+SETTLE = 5.0
 
 
 def progress(msg: str) -> None:
@@ -99,12 +103,13 @@ def main(argv: list[str] | None = None) -> int:
         bag = tmp / "bag"
         progress("writing the virtual-rig bag (the rig's nonlinear tail stepped at 5 ms)")
         c0, w0 = time.process_time(), time.perf_counter()
-        cfg = write_rig_bag(bag, paper_scene(), CONDITIONS, 6, np.random.default_rng(1))
+        cfg = write_rig_bag(bag, paper_scene(), CONDITIONS, PERIODS, np.random.default_rng(1))
         bag_cpu, bag_wall = time.process_time() - c0, time.perf_counter() - w0
         size = sum(p.stat().st_size for p in bag.rglob("*") if p.is_file())
         nominal = paper_tail()
         progress("read_bag")
-        read_cpu, read_wall, data = cpu(lambda: read_bag(bag, 0.2), args.repeats)
+        read_cpu, read_wall, data = cpu(lambda: read_bag(bag, 0.2, settle_periods=SETTLE),
+                                        args.repeats)
         progress("fit (auto)")
         fit_cpu, fit_wall, result = cpu(lambda: fit_data(data, nominal), args.repeats)
         progress("fit (linear)")
@@ -126,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         "started_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime(started)),
         "machine": f"{platform.machine()} {platform.python_version()} numpy {np.__version__}",
         "load_average": load,
-        "bag": {"conditions": CONDITIONS, "periods": 6, "bytes": size, "write_cpu_s": bag_cpu,
+        "bag": {"conditions": CONDITIONS, "periods": PERIODS, "settle_periods": SETTLE,
+                "bytes": size, "write_cpu_s": bag_cpu,
                 "write_wall_s": bag_wall, "messages_note": "thrust 200 Hz, actuation 100 Hz, "
                 "shapes 15 Hz"},
         "read_cpu_s": read_cpu, "read_wall_s": read_wall,
@@ -146,8 +152,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{load} (shared machine: CPU times are the smallest of {args.repeats} runs, one BLAS "
         f"thread). Total {report['total_s']:.0f} s.", "",
         "## Cost per bag", "",
-        f"Virtual-rig bag: 3 conditions (a0 = 0.435, omega = 1.8 / 3.2 / 5.24 rad/s), 6 periods "
-        f"each, {size / 1e6:.1f} MB; written in {bag_cpu:.1f} s CPU (the rig's tail stepped).",
+        f"Virtual-rig bag: 3 conditions (a0 = 0.435, omega = 1.8 / 3.2 / 5.24 rad/s), {PERIODS} "
+        f"periods each ({SETTLE:g} settled), {size / 1e6:.1f} MB; written in {bag_cpu:.1f} s "
+        "CPU (the rig's tail stepped).",
         "",
         "| step | CPU [s] | wall [s] | model evaluations |", "|---|---|---|---|",
         f"| read_bag (conditions, period means, shape harmonics) | {read_cpu:.3f} | "
@@ -163,9 +170,10 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {r['model']} | {r['parameter']} | {r['value']:.6g} | "
                      f"{r['uncertainty']:.2g} | {r['truth']:.6g} | {r['pull']:+.2f} |")
     lines += [
-        "", f"chi^2 / dof: auto {result.chi2:.1f} / {result.dof}, linear {lin.chi2:.1f} / "
-        f"{lin.dof} (the linear model's small-slope error shows as a larger chi^2; the "
-        "residual-variance scaling widens its sigmas accordingly).", "",
+        "", f"Goodness of fit: auto: {result.goodness_text()}; linear: {lin.goodness_text()}. "
+        "The linear model's small-slope error shows as a poor fit that names its conditions "
+        f"({len(lin.disagreeing())} of {len(lin.conditions)}); its sigmas are not scaled "
+        "(robochlam fit --scale-by-chi2 would).", "",
         f"## Coverage ({cov['repeats']} noise realisations, synthetic path)", "",
         "| parameter | within 1 sigma | within 2 sigma | pull mean | pull std |",
         "|---|---|---|---|---|",
