@@ -75,7 +75,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"{key:16s} {p[key]['value']:.6g} +- {p[key]['uncertainty']:.2g}")
         print(f"method {out['method']}; {len(out['conditions'])} conditions; figure {figure}")
         print(result.goodness_text())
-        print(f"correlation of A and xi_perp: {result.stiffness_xi_perp_correlation:+.5f}")
+        rho = result.stiffness_xi_perp_correlation
+        # Close to +-1 the digits that matter are those of 1 - |rho|.
+        shown = (f"{'+' if rho > 0 else '-'}(1 - {1.0 - abs(rho):.2g})" if abs(rho) > 0.9999
+                 else f"{rho:+.4f}")
+        print(f"correlation of A and xi_perp: {shown}")
         for c in result.conditions:
             print(("DISAGREES " if c in result.disagreeing() else "condition ") + c.describe())
         for note in out["notes"]:
