@@ -120,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{cond.measured_mean_force_uncertainty_n:.2g} N, predicted ({cond.method}) "
                 f"{cond.predicted_mean_force_n:.4g} N"
                 + ("" if rel is None else f", relative residual {rel:+.1%}")
+                + f" [thrust: {cond.thrust_source}]"
             )
             if cond.no_load is not None:
                 drift = cond.no_load["drift_n_per_s"]
