@@ -643,7 +643,15 @@ def _analyze_condition(ctx: _Context, index: int, cond: Condition
         base_angle_fit_rms_rad=cond.fit_rms_rad, shape_frames=shapes.frames,
         mean_shape_difference=shapes.mean_difference, shape_differences=shapes.differences,
         no_load=measured.no_load, thrust_source=measured.source,
+        measured_mean_force_statistical_n=m.statistical,
+        measured_mean_force_systematic_n=m.systematic,
+        cycle_scatter_exceeds_noise=m.scatter_exceeds_noise,
     )
+    if m.scatter_exceeds_noise:
+        ctx.notes.append(
+            f"condition at t = {cond.t_start_s:.3f} s: its {m.cycles} cycle means scatter beyond "
+            f"the samples' noise (p = {m.scatter_p_value:.2g}: not steady, or noise correlated "
+            "over a cycle); their standard error is the statistical uncertainty")
     return result, ConditionSeries(measured.t, measured.force, f_pred, shapes.snapshots)
 
 

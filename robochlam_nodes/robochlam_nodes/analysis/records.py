@@ -48,6 +48,9 @@ class ConditionResult:
     ``None`` marks a quantity the bag cannot give (no recorded prediction, no shapes).
     ``no_load`` describes the offline no-load correction applied (rests used, offset [N],
     drift [N/s] and the zero's uncertainty [N], which enters the measured mean's), or is None.
+    ``measured_mean_force_statistical_n`` and ``measured_mean_force_systematic_n`` are the two
+    parts of the measured mean's uncertainty (:mod:`robochlam_nodes.compare.means`), and
+    ``cycle_scatter_exceeds_noise`` whether its cycle means scatter beyond the samples' noise.
     ``thrust_source`` says which samples the measured mean is over: "corrected trial N" (the
     gauge node's drift-corrected trial), "rests" (thrust/measured with the offline no-load
     correction) or "provisional" (thrust/measured as recorded: start zero only, drift not
@@ -83,6 +86,9 @@ class ConditionResult:
     shape_differences: dict[str, float] = field(default_factory=dict)
     no_load: dict[str, Any] | None = None
     thrust_source: str = "provisional"
+    measured_mean_force_statistical_n: float | None = None
+    measured_mean_force_systematic_n: float | None = None
+    cycle_scatter_exceeds_noise: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""

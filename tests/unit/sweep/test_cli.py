@@ -73,3 +73,9 @@ def test_analyze_of_a_sweeps_bag_gives_the_sweeps_means_per_condition(tmp_path, 
             point["measured_mean_force_uncertainty_n"], rel=1e-6)
         assert cond["relative_mean_residual"] == pytest.approx(point["relative_residual"],
                                                                abs=1e-3)
+        # its two parts: the samples' noise and the zero error of the trial's tares
+        assert math.hypot(cond["measured_mean_force_statistical_n"],
+                          cond["measured_mean_force_systematic_n"]) == pytest.approx(
+            cond["measured_mean_force_uncertainty_n"])
+        assert cond["measured_mean_force_systematic_n"] > 0.0
+        assert cond["cycle_scatter_exceeds_noise"] is False
