@@ -290,7 +290,7 @@ class BagReader:
             )
         try:
             return deserialize(item.raw, item.msgtype, store)
-        except (SerdeError, ValueError) as exc:
+        except (SerdeError, struct.error, IndexError, ValueError, UnicodeDecodeError) as exc:
             raise BagFormatError(
                 f"message on {item.topic!r} at t = {item.t_ns} ns does not decode as "
                 f"{item.msgtype}: {type(exc).__name__}: {exc}"
