@@ -112,7 +112,7 @@ def kill_trial(work: Path, storage: str, delay_s: float, split_s: float | None) 
     """One recording killed after ``delay_s``, then repaired and checked."""
     bag, first_ns, last_seq, last_ns = record_and_kill(work, storage, delay_s, split_s)
     report = repair_bag(bag)
-    times, seqs = _sequence(bag)
+    times, seqs = _sequence(report.output or bag)
     prefix = seqs == list(range(len(seqs)))
     lost_s = (last_ns - (times[-1] if times else first_ns)) * 1e-9
     return {
@@ -161,11 +161,11 @@ def cut_trials(clean: Path, work: Path, n: int, rng: random.Random) -> dict[str,
         (bag / "cut_0").mkdir(parents=True)
         cut = rng.randrange(len(data) // 10, len(data))
         (bag / "cut_0" / "cut_0.mcap").write_bytes(data[:cut])
-        repair_bag(bag)
-        seqs = _sequence(bag)[1]
+        seqs = _sequence(repair_bag(bag).output or bag)[1]
         rows.append({"cut_fraction": round(cut / len(data), 3), "recovered": len(seqs),
                      "gap_free": seqs == list(range(len(seqs))), "lost": total - len(seqs)})
         shutil.rmtree(bag)
+        shutil.rmtree(bag.with_name(bag.name + ".repaired"), ignore_errors=True)
     return {"tried": n, "repaired": sum(r["gap_free"] for r in rows), "rows": rows,
             "total_messages": total,
             # Messages lost beyond those whose bytes the cut removed (the tail's partial chunk).

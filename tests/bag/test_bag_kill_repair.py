@@ -37,7 +37,9 @@ def test_sigkill_at_random_moments_then_repair_loses_at_most_the_last_second(
         needs_repair = _needs_repair(bag)
         report = repair_bag(bag)
         assert report.was_intact is not needs_repair
-        with BagReader(bag) as reader:
+        assert (report.output is None) is report.was_intact
+        repaired = report.output or bag
+        with BagReader(repaired) as reader:
             rows = [(m.t_ns, int(m.msg.wrench.force.x)) for m in reader.messages()]
             assert reader.message_count == len(rows) == report.message_count
         seqs = [s for _, s in rows]
@@ -45,7 +47,7 @@ def test_sigkill_at_random_moments_then_repair_loses_at_most_the_last_second(
         # Nothing recovered is fine only when the whole recording was shorter than the bound.
         lost_s = (last_ns - (rows[-1][0] if rows else first_ns)) * 1e-9
         assert 0.0 <= lost_s <= MAX_LOSS_S, (trial, delay, split, last_seq, len(seqs), lost_s)
-        assert repair_bag(bag).was_intact, "a repaired bag needs no second repair"
+        assert repair_bag(repaired).was_intact, "a repaired bag needs no second repair"
 
 
 def _needs_repair(bag: Path) -> bool:

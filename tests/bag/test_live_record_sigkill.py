@@ -61,6 +61,6 @@ def test_sigkilled_recorder_keeps_every_acknowledged_message_after_repair(
     recorder.stop()
     assert main(["repair", str(bag)]) == 0
     assert f"recovered {SENT} messages on 1 topics" in capsys.readouterr().out
-    with BagReader(bag) as reader:
+    with BagReader(bag.with_name(bag.name + ".repaired")) as reader:
         forces = [m.msg.wrench.force.x for m in reader.messages([THRUST])]
     assert forces == [float(k) for k in range(SENT)]

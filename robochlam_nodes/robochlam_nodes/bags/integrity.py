@@ -5,8 +5,8 @@ that disagrees with the data; sqlite3: ``PRAGMA quick_check``) and compares the 
 topic found in the intact parts with the counts ``metadata.yaml`` lists. :func:`readable_bag`
 turns the result into what a tool reads: the bag itself when it is intact; an error naming
 what is damaged (and pointing to ``robochlam repair``) when it is not; or, when the caller
-allows damaged bags, a salvaged copy (:func:`~robochlam_nodes.bags.repair.repair_bag` on a copy
-in a temporary directory) together with the report of every loss.
+allows damaged bags, a salvaged copy (:func:`~robochlam_nodes.bags.repair.repair_bag` writing
+into a temporary directory) together with the report of every loss.
 """
 
 from __future__ import annotations
@@ -212,11 +212,9 @@ def readable_bag(
     tmp = Path(tempfile.mkdtemp(prefix="robochlam-salvage-"))
     try:
         copy = tmp / bag.name
-        if bag.is_dir():
-            shutil.copytree(bag, copy)
-        else:
-            shutil.copy2(bag, copy)
-        report = repair_bag(copy)
+        report = repair_bag(bag, copy)
+        if report.output is None:  # intact to repair's eyes: the counts' problem remains
+            copy = bag
         if not integrity.expected:
             integrity = _replace_expected(integrity, report.recovered)
         found = report.recovered

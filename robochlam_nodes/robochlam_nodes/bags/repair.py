@@ -3,18 +3,21 @@
 A recorder killed with SIGKILL (or a power cut) leaves its open storage file where rosbags'
 writer keeps it while writing, ``BAG/BAG_<i>/BAG_<i>.mcap`` (or ``.db3``), without a footer,
 and the bag's ``metadata.yaml`` missing or listing only the files finished by earlier splits.
-:func:`repair_bag`
+:func:`repair_bag` never writes into the bag it repairs: it builds a new bag beside it,
+``BAG.repaired`` (``NAME.repaired.mcap`` for a single file; never over an existing path), in
+which
 
-* rebuilds every mcap file that is not intact from its intact chunks (a new file with message
-  indexes, summary and footer, :func:`~robochlam_nodes.bags.storage.rebuild_mcap`), skipping
-  chunks that fail their CRC and a cut-off tail;
-* opens every sqlite3 file read-write, so that sqlite rolls an interrupted transaction back,
-  and checks it;
-* moves unfinished files beside ``metadata.yaml`` and writes ``metadata.yaml`` from what the
-  files hold.
+* every mcap file that is not intact is rebuilt from its intact chunks (message indexes,
+  summary and footer, :func:`~robochlam_nodes.bags.storage.rebuild_mcap`), skipping chunks that
+  fail their CRC and a cut-off tail; intact files are copied;
+* every sqlite3 file is a copy, opened read-write so that sqlite rolls an interrupted
+  transaction back in the copy, and checked;
+* ``metadata.yaml`` is written from what the files hold.
 
-Every step writes a new file and renames it into place, so an interrupted repair leaves the
-bag as it was or repaired.
+It first checks that every storage file is one (an mcap's magic, sqlite3's header) and refuses
+the bag otherwise, writing nothing. An intact bag is left alone and nothing is written. The new
+bag is built under a hidden name and renamed into place: an interrupted repair leaves no
+half-written bag under the final name, and the input as it was in every case.
 """
 
 from __future__ import annotations
@@ -33,11 +36,15 @@ from rosbags.rosbag2.storage_mcap import get_qos
 from ruamel.yaml import YAML
 
 from robochlam_nodes.bags.errors import BagError, BagNotFoundError
-from robochlam_nodes.bags.storage import McapScan, rebuild_mcap, scan_mcap
+from robochlam_nodes.bags.storage import MAGIC, McapScan, rebuild_mcap, scan_mcap
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.bags.writer import FileInfo, TopicEntry, write_metadata
 
 SUFFIXES = {".mcap": "mcap", ".db3": "sqlite3"}
+#: The first bytes of an sqlite3 database file.
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: Files sqlite keeps beside a database while a transaction is open (copied with it).
+SQLITE_SIDE_FILES = ("-journal", "-wal", "-shm")
 
 
 class BagRepairError(BagError):
@@ -63,7 +70,8 @@ class RepairReport:
     """What :func:`repair_bag` did.
 
     Attributes:
-        path: The bag.
+        path: The bag (never modified).
+        output: The repaired bag written beside it (None when nothing needed repair).
         recovered: Messages per topic in the repaired bag.
         lost: Messages per topic known to be lost (listed by damaged chunks' indexes).
         problems: What was wrong, one sentence per file and damage.
@@ -72,6 +80,7 @@ class RepairReport:
     """
 
     path: Path
+    output: Path | None = None
     recovered: dict[str, int] = field(default_factory=dict)
     lost: dict[str, int] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
@@ -91,8 +100,8 @@ class RepairReport:
                 f"{len(self.recovered)} topics): nothing to repair"
             )
         text = (
-            f"repaired {self.path}: recovered {self.message_count} messages on "
-            f"{len(self.recovered)} topics"
+            f"repaired {self.path} into {self.output} (the original is left as it was): "
+            f"recovered {self.message_count} messages on {len(self.recovered)} topics"
         )
         if self.rebuilt:
             text += f" (rebuilt {', '.join(self.rebuilt)})"
@@ -167,36 +176,40 @@ def _mcap_content(scan: McapScan, name: str) -> _Content:
                     counts)
 
 
-def _repair_mcap(item: StorageFile, target: Path, report: RepairReport) -> _Content:
-    scan = scan_mcap(item.path)
-    if not scan.problems and not item.unfinished:
-        return _mcap_content(scan, target.name)
-    label = item.path.relative_to(report.path)
-    report.problems += [f"{label}: {p}" for p in scan.problems] or [f"{label}: not closed"]
-    tmp = target.with_name(f".{target.name}.repair")
-    tmp.unlink(missing_ok=True)
-    rebuilt = rebuild_mcap(item.path, tmp)
-    tmp.replace(target)
-    if item.path != target:
-        item.path.unlink()
-    for topic, n in rebuilt.topic_lost().items():
-        report.lost[topic] = report.lost.get(topic, 0) + n
-    report.rebuilt.append(str(label))
-    return _mcap_content(scan_mcap(target), target.name)
+def repaired_path(path: Path) -> Path:
+    """Where the repair of ``path`` goes: ``BAG.repaired`` or ``NAME.repaired.mcap``."""
+    if path.is_file():
+        return path.with_name(f"{path.stem}.repaired{path.suffix}")
+    return path.with_name(f"{path.name}.repaired")
 
 
-def _qos(text: str | None) -> tuple[Qos, ...]:
+def _recognised(item: StorageFile, label: str, report: RepairReport) -> bool:
+    """True for a storage file of its kind; False for an unfinished one never written.
+
+    Raises:
+        BagRepairError: For a file that is not what its name says (nothing is written then).
+    """
+    magic = MAGIC if item.storage == "mcap" else SQLITE_MAGIC
+    with item.path.open("rb") as fh:
+        head = fh.read(len(magic))
+    if head == magic:
+        return True
+    if not head and item.unfinished:
+        # Killed while the file was being created: it holds no message.
+        report.problems.append(f"{label}: created but never written (left out)")
+        return False
+    kind = "an mcap file" if item.storage == "mcap" else "an sqlite3 database"
+    what = "is empty" if not head else f"begins with {head[:8]!r}"
+    raise BagRepairError(
+        f"{item.path} is not {kind} (it {what}, not the {item.storage} magic): cannot repair "
+        "what it cannot recognise; nothing was written"
+    )
+
+
+def _sqlite_content(path: Path, mode: str, label: str, report: RepairReport) -> _Content | None:
+    """What an sqlite3 file holds (None: created but never written); ``mode`` ro or rw."""
     try:
-        return tuple(parse_qos(text)) if text and text.strip() else ()
-    except ReaderError:
-        return ()
-
-
-def _repair_sqlite(item: StorageFile, target: Path, report: RepairReport) -> _Content | None:
-    label = item.path.relative_to(report.path)
-    try:
-        # A read-write open rolls back a transaction the recorder did not commit (hot journal).
-        conn = sqlite3.connect(f"file:{item.path}?mode=rw", uri=True)
+        conn = sqlite3.connect(f"file:{path}?mode={mode}", uri=True)
         try:
             check = conn.execute("PRAGMA integrity_check").fetchone()[0]
             topics = {
@@ -209,46 +222,70 @@ def _repair_sqlite(item: StorageFile, target: Path, report: RepairReport) -> _Co
                 "SELECT topics.name, count(*), min(timestamp), max(timestamp) FROM messages "
                 "JOIN topics ON topics.id = messages.topic_id GROUP BY topics.name"
             ).fetchall()
+            if mode == "rw":
+                # The copy ends as a closed database: a WAL checkpointed, no journal beside it.
+                conn.execute("PRAGMA journal_mode=DELETE")
         finally:
             conn.close()
     except sqlite3.DatabaseError as exc:
-        if item.unfinished and "no such table" in str(exc):
-            # Killed while the file was being created: it holds no message.
-            report.problems.append(f"{label}: created but never written (removed)")
-            report.rebuilt.append(str(label))
-            item.path.unlink()
+        if "no such table" in str(exc):
+            report.problems.append(f"{label}: created but never written (left out)")
             return None
-        raise BagRepairError(f"{item.path} is not a readable sqlite3 bag file: {exc}") from None
+        raise BagRepairError(f"{label} is not a readable sqlite3 bag file: {exc}") from None
     if check != "ok":
         report.problems.append(f"{label}: sqlite integrity check: {check}")
     counts = {name: int(n) for name, n, _, _ in rows}
     start = min((int(r[2]) for r in rows), default=0)
     end = max((int(r[3]) for r in rows), default=0)
-    if item.path != target:
-        report.problems.append(f"{label}: not closed")
-        item.path.replace(target)
-        report.rebuilt.append(str(label))
-    return _Content(FileInfo(target.name, start, end, sum(counts.values())), topics, counts)
+    return _Content(FileInfo(path.name, start, end, sum(counts.values())), topics, counts)
 
 
-def repair_bag(path: str | Path) -> RepairReport:
-    """Repair a bag directory cut short or damaged (see the module docstring).
+def _qos(text: str | None) -> tuple[Qos, ...]:
+    try:
+        return tuple(parse_qos(text)) if text and text.strip() else ()
+    except ReaderError:
+        return ()
+
+
+def _side_files(path: Path) -> list[Path]:
+    """The non-empty journal, WAL and shared-memory files beside an sqlite3 file."""
+    return [p for p in (Path(f"{path}{s}") for s in SQLITE_SIDE_FILES)
+            if p.is_file() and p.stat().st_size > 0]
+
+
+def _new_output(path: Path, output: Path | None) -> Path:
+    target = repaired_path(path) if output is None else Path(output)
+    if target.exists():
+        raise BagRepairError(
+            f"{target} exists already (an earlier repair?): remove it or choose --output; "
+            "nothing was written"
+        )
+    if not target.resolve().parent.is_dir():
+        raise BagRepairError(f"{target}: the folder {target.resolve().parent} does not exist")
+    return target
+
+
+def repair_bag(path: str | Path, output: str | Path | None = None) -> RepairReport:
+    """Write a repaired copy of a bag cut short or damaged (see the module docstring).
 
     Args:
-        path: The bag directory (or a single .mcap file, rebuilt in place).
+        path: The bag directory (or a single .mcap file); never modified.
+        output: Where the repaired bag goes (default :func:`repaired_path`); must not exist.
 
     Returns:
-        The report; its ``summary_line()`` says how many messages were recovered.
+        The report; ``output`` is the new bag (None when the bag was intact), its
+        ``summary_line()`` says how many messages were recovered.
 
     Raises:
         BagNotFoundError: If the path does not exist or holds no storage file.
-        BagRepairError: If a storage file cannot be read at all.
+        BagRepairError: If a storage file is not one or cannot be read at all, or the output
+            exists.
     """
     bag = Path(path)
     if not bag.exists():
         raise BagNotFoundError(f"bag {bag} does not exist")
     if bag.is_file():
-        return _repair_single_mcap(bag)
+        return _repair_single_mcap(bag, None if output is None else Path(output))
     metadata = read_metadata(bag)
     files = storage_files(bag, metadata)
     if not files:
@@ -256,37 +293,115 @@ def repair_bag(path: str | Path) -> RepairReport:
     if len({f.storage for f in files}) > 1:
         raise BagRepairError(f"{bag} mixes mcap and sqlite3 files; repair one storage at a time")
     report = RepairReport(bag)
+    labels = {f.path: str(f.path.relative_to(bag)) for f in files}
+    kept = [f for f in files if _recognised(f, labels[f.path], report)]
+    # First pass, read-only: is anything damaged?
+    scans: dict[Path, McapScan] = {}
     contents: list[_Content] = []
-    for item in files:
-        target = bag / item.path.name
+    damaged = False
+    for item in kept:
+        label = labels[item.path]
         if item.storage == "mcap":
-            contents.append(_repair_mcap(item, target, report))
-        elif (content := _repair_sqlite(item, target, report)) is not None:
+            scan = scans[item.path] = scan_mcap(item.path)
+            if scan.problems or item.unfinished:
+                report.problems += [f"{label}: {p}" for p in scan.problems] or [
+                    f"{label}: not closed"]
+                damaged = True
+            else:
+                contents.append(_mcap_content(scan, item.path.name))
+        elif item.unfinished or _side_files(item.path):
+            report.problems.append(
+                f"{label}: not closed" if item.unfinished
+                else f"{label}: a transaction was not finished (journal beside it)")
+            damaged = True
+        elif (content := _sqlite_content(item.path, "ro", label, report)) is not None:
             contents.append(content)
-        if item.unfinished and item.path.parent.is_dir() and not any(
-            p.suffix in SUFFIXES for p in item.path.parent.iterdir()
-        ):
-            shutil.rmtree(item.path.parent)
-    listed = listed_counts(metadata)
-    recovered = _merge_counts(contents)
-    report.recovered = recovered
-    if metadata is None:
-        report.problems.append("metadata.yaml missing")
-    elif listed != recovered or any(not f.listed for f in files):
-        report.problems.append("metadata.yaml out of date")
-    report.was_intact = not report.problems and not report.rebuilt
-    if not report.was_intact:
-        _write_repaired_metadata(bag, files[0].storage, contents)
+    if not damaged:
+        recovered = _merge_counts(contents)
+        if metadata is None:
+            report.problems.append("metadata.yaml missing")
+        elif listed_counts(metadata) != recovered or any(not f.listed for f in kept):
+            report.problems.append("metadata.yaml out of date")
+        if not report.problems:
+            report.recovered = recovered
+            report.was_intact = True
+            return report
+    target = _new_output(bag, None if output is None else Path(output))
+    staging = target.with_name(f".{target.name}.partial")
+    if staging.exists():
+        shutil.rmtree(staging)  # our own leftover of an interrupted repair
+    staging.mkdir()
+    try:
+        contents = []
+        for item in kept:
+            content = _copy_repaired(item, labels[item.path], scans.get(item.path),
+                                     staging / item.path.name, report)
+            if content is not None:
+                contents.append(content)
+        _write_repaired_metadata(staging, kept[0].storage if kept else files[0].storage,
+                                 contents)
+        staging.rename(target)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    report.recovered = _merge_counts(contents)
+    report.output = target
     return report
 
 
-def _repair_single_mcap(path: Path) -> RepairReport:
-    report = RepairReport(path.parent)
+def _copy_repaired(
+    item: StorageFile, label: str, scan: McapScan | None, target: Path, report: RepairReport
+) -> _Content | None:
+    """One storage file of the repaired bag at ``target``: copied, or rebuilt."""
+    if item.storage == "mcap":
+        assert scan is not None
+        if not scan.problems and not item.unfinished:
+            shutil.copyfile(item.path, target)
+            return _mcap_content(scan, target.name)
+        rebuilt = rebuild_mcap(item.path, target)
+        for topic, n in rebuilt.topic_lost().items():
+            report.lost[topic] = report.lost.get(topic, 0) + n
+        report.rebuilt.append(label)
+        return _mcap_content(scan_mcap(target), target.name)
+    shutil.copyfile(item.path, target)
+    for side in _side_files(item.path):
+        shutil.copyfile(side, Path(f"{target}{side.name[len(item.path.name):]}"))
+    # A read-write open of the copy rolls back a transaction the recorder did not commit
+    # (a hot journal); a journal left after that is not hot (its header was zeroed).
+    content = _sqlite_content(target, "rw", label, report)
+    for leftover in (Path(f"{target}{s}") for s in SQLITE_SIDE_FILES):
+        leftover.unlink(missing_ok=True)
+    if item.unfinished or content is None:
+        report.rebuilt.append(label)
+    if content is None:
+        target.unlink()
+    return content
+
+
+def _repair_single_mcap(path: Path, output: Path | None) -> RepairReport:
+    report = RepairReport(path)
+    label = path.name
     item = StorageFile(path, "mcap", True)
-    content = _repair_mcap(item, path, report)
-    report.recovered = dict(content.counts)
-    report.path = path
-    report.was_intact = not report.problems
+    _recognised(item, label, report)
+    scan = scan_mcap(path)
+    if not scan.problems:
+        report.recovered = dict(scan.topic_counts())
+        report.was_intact = True
+        return report
+    report.problems += [f"{label}: {p}" for p in scan.problems]
+    target = _new_output(path, output)
+    staging = target.with_name(f".{target.name}.partial")
+    staging.unlink(missing_ok=True)
+    try:
+        rebuilt = rebuild_mcap(path, staging)
+        staging.rename(target)
+    except BaseException:
+        staging.unlink(missing_ok=True)
+        raise
+    report.lost = dict(rebuilt.topic_lost())
+    report.rebuilt.append(label)
+    report.recovered = dict(scan_mcap(target).topic_counts())
+    report.output = target
     return report
 
 

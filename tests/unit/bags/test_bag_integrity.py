@@ -117,7 +117,8 @@ def test_a_flip_in_a_chunk_names_the_chunk_and_allow_damaged_reports_the_loss(
     assert (bag / "bag_0.mcap").read_bytes() == bytes(raw), "the original is left untouched"
     report = repair_bag(bag)
     assert report.lost == {TOPIC: lost} and report.message_count == N - lost
-    assert check_bag(bag).ok
+    assert report.output is not None and check_bag(report.output).ok
+    assert (bag / "bag_0.mcap").read_bytes() == bytes(raw), "repair writes beside the bag"
 
 
 def test_counts_that_disagree_with_metadata_are_damage(clean_bag: Path, tmp_path: Path) -> None:
@@ -147,6 +148,7 @@ def test_a_file_cut_at_random_lengths_is_repaired_to_its_intact_prefix(
         with pytest.raises(BagNotClosedError, match=f"robochlam repair {bag}"):
             BagReader(bag).open()
         report = repair_bag(bag)
-        seqs = [int(m.msg.wrench.force.x) for m in BagReader(bag).open().messages()]
+        assert report.output is not None
+        seqs = [int(m.msg.wrench.force.x) for m in BagReader(report.output).open().messages()]
         assert seqs == list(range(len(seqs))) and len(seqs) == report.message_count
-        assert check_bag(bag).ok
+        assert check_bag(report.output).ok

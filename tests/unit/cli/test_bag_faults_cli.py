@@ -45,10 +45,15 @@ def test_analyze_replay_and_track_point_to_repair_for_a_cut_short_bag(
         assert "was not closed" in line and f"robochlam repair {bag}" in line, line
     assert main(["repair", str(bag)]) == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"repaired {bag}: recovered ") and "messages on 3 topics" in out
-    assert main(["repair", str(bag)]) == 0
+    repaired = tmp_path / "cut.repaired"
+    assert out.startswith(f"repaired {bag} into {repaired} (the original is left as it was): "
+                          "recovered ") and "messages on 3 topics" in out
+    assert main(["repair", str(bag)]) == 1, "a second repair never writes over the first"
+    assert f"{repaired} exists already" in _one_error_line(capsys)
+    assert main(["repair", str(repaired)]) == 0
     assert "nothing to repair" in capsys.readouterr().out
-    assert main(["analyze", str(bag), "--out", str(tmp_path / "r"), "--no-theory-curves"]) == 0
+    assert main(["analyze", str(repaired), "--out", str(tmp_path / "r"),
+                 "--no-theory-curves"]) == 0
 
 
 def test_a_damaged_bag_is_an_error_naming_the_chunk_unless_allowed(
