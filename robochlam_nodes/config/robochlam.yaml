@@ -1,5 +1,6 @@
 # Default parameters of the robochlam graph (ROS 2 params-file format).
-# Override any of them with `robochlam run --params FILE` or `--ros-args -p name:=value`.
+# Override any of them with `robochlam run --params FILE` or `--ros-args -p name:=value` (or
+# `--ros-args --params-file FILE`): those win over this file's entries, its node entries too.
 # The tail and fluid (ros/params.py TailParams), set once for every node that declares them
 # (actuator, model, estimator, virtual rig): the paper's 20 cm tail (ehd/scene.py paper_scene).
 /**:

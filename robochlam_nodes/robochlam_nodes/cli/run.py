@@ -22,7 +22,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -31,6 +31,7 @@ from robochlam_nodes.cli.record import add_split_arguments, split_options, split
 from robochlam_nodes.nodes import NAMESPACE, NODES
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.ros.dds import dds_environment, describe_environment
+from robochlam_nodes.ros.params import load_params_file, load_params_value, resolve_node_parameters
 
 if TYPE_CHECKING:
     from robochlam_nodes.rig.config import RigConfig
@@ -267,6 +268,17 @@ def _graph(rig: RigConfig | None) -> list[str]:
     return modules
 
 
+def namespaced_params(data: dict[str, Any], namespace: str) -> dict[str, Any]:
+    """A params-file mapping with its ``/robochlam/...`` node entries moved under ``namespace``."""
+    if namespace == NAMESPACE:
+        return data
+    return {
+        (namespace + str(key)[len(NAMESPACE):] if str(key).startswith(NAMESPACE + "/") else key):
+        value
+        for key, value in data.items()
+    }
+
+
 def namespaced_params_file(source: Path, namespace: str, target: Path) -> Path:
     """``source`` with its ``/robochlam/...`` node entries moved under ``namespace``.
 
@@ -274,44 +286,99 @@ def namespaced_params_file(source: Path, namespace: str, target: Path) -> Path:
     """
     if namespace == NAMESPACE:
         return source
-    data = yaml.safe_load(source.read_text(encoding="utf-8")) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{source}: a params file is a mapping of node names")
-    moved = {
-        (namespace + str(key)[len(NAMESPACE):] if str(key).startswith(NAMESPACE + "/") else key):
-        value
-        for key, value in data.items()
-    }
+    moved = namespaced_params(load_params_file(source), namespace)
     target.write_text(yaml.safe_dump(moved, sort_keys=False), encoding="utf-8")
     return target
 
 
+#: ``--ros-args`` options that set parameters (rcl's spellings).
+_PARAM_OPTIONS = ("-p", "--param")
+_PARAMS_FILE_OPTIONS = ("--params-file",)
+
+
+def split_parameter_arguments(
+    ros_args: list[str],
+) -> tuple[list[Path], dict[str, Any], list[str]]:
+    """``--ros-args`` split into its params files, its ``-p`` values and everything else.
+
+    Returns:
+        The ``--params-file`` paths and the ``-p name:=value`` values (typed as rcl types
+        them), both in command-line order, and the other arguments (remaps, log levels, ...).
+
+    Raises:
+        ValueError: For ``-p`` without ``name:=value`` or ``--params-file`` without a path.
+    """
+    files: list[Path] = []
+    values: dict[str, Any] = {}
+    rest: list[str] = []
+    it = iter(ros_args)
+    for arg in it:
+        if arg in _PARAM_OPTIONS:
+            rule = next(it, None)
+            name, sep, value = (rule or "").partition(":=")
+            if not sep or not name:
+                raise ValueError(f"--ros-args {arg} needs name:=value, got {rule!r}")
+            values[name] = load_params_value(value)
+        elif arg in _PARAMS_FILE_OPTIONS:
+            path = next(it, None)
+            if not path:
+                raise ValueError(f"--ros-args {arg} needs a file")
+            files.append(Path(path))
+        else:
+            rest.append(arg)
+    return files, values, rest
+
+
+def node_names(namespace: str) -> list[str]:
+    """Fully qualified names of every robochlam node under ``namespace``."""
+    return [f"{namespace}/{name}" for name in NODES]
+
+
+def write_node_parameters(
+    parameters: dict[str, dict[str, Any]], path: Path
+) -> list[str]:
+    """``--params-file PATH`` for ``{node name: {parameter: value}}``, each under its own key."""
+    body = {node: {"ros__parameters": values} for node, values in parameters.items()}
+    path.write_text(yaml.safe_dump(body, sort_keys=False), encoding="utf-8")
+    return ["--params-file", str(path)]
+
+
 def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) -> list[str]:
+    """The ROS arguments of every node: one params file resolved from every source.
+
+    In order of precedence, lowest first: the defaults (config/robochlam.yaml), the rig
+    file's and the run options' values, ``--params`` files, then ``--ros-args --params-file``
+    files and ``--ros-args -p`` values. rcl would let a default file's own entry of a node
+    beat a later wildcard entry or ``-p`` (``resolve_node_parameters``): resolved here, the
+    command line wins for every node.
+    """
+    from robochlam_nodes.ros.preflight import check_params_file
     from robochlam_nodes.ros.topics import namespace_of
 
     namespace = namespace_of(args.namespace)
-    files = [config_file("robochlam.yaml"), *args.params]
+    user_files, user_values, rest = split_parameter_arguments(list(args.ros_args))
+    for path in user_files:
+        check_params_file(path)
     values = rig_parameters(rig) if rig is not None else {}
     if args.record is not None:
         # A recorded stream must lose nothing: the strain gauge publishes reliably.
         values.setdefault("strain_gauge", {})["reliable"] = True
     if args.start:
         values.setdefault("actuator", {})["start_motor"] = True
-    if values:
-        overrides = {
-            f"{NAMESPACE}/{node}": {"ros__parameters": node_values}
-            for node, node_values in values.items()
-        }
-        path = workdir / "graph_parameters.yaml"
-        path.write_text(yaml.safe_dump(overrides, sort_keys=False))
-        files.insert(1, path)
-    out: list[str] = []
-    for k, f in enumerate(files):
-        moved = namespaced_params_file(Path(f), namespace, workdir / f"params_{k}.yaml")
-        out += ["--params-file", str(moved)]
+    layers: list[dict[str, Any]] = [load_params_file(config_file("robochlam.yaml"))]
+    layers.append({
+        f"{NAMESPACE}/{node}": {"ros__parameters": node_values}
+        for node, node_values in values.items()
+    })
+    layers += [load_params_file(Path(f)) for f in (*args.params, *user_files)]
+    layers.append({"/**": {"ros__parameters": user_values}})
+    resolved = resolve_node_parameters(
+        [namespaced_params(layer, namespace) for layer in layers], node_names(namespace)
+    )
+    out = write_node_parameters(resolved, workdir / "graph_parameters.yaml")
     if namespace != NAMESPACE:
         out += ["-r", f"__ns:={namespace}"]
-    return [*out, *args.ros_args]
+    return [*out, *rest]
 
 
 def process_units(modules: list[str], grouped: bool = False) -> list[str | tuple[str, ...]]:
@@ -364,7 +431,7 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
         if args.single_process:
             return _run_in_process(args, modules, ros_args)
-        return _run_processes(args, modules, ros_args)
+        return _run_processes(args, modules, ros_args, Path(workdir))
 
 
 def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
@@ -389,7 +456,9 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
     )
 
 
-def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[str]) -> int:
+def _run_processes(
+    args: argparse.Namespace, modules: list[str], ros_args: list[str], workdir: Path
+) -> int:
     from robochlam_nodes.ros.compose import start_node_process
     from robochlam_nodes.ros.supervise import (
         CONFIG_EXIT,
@@ -399,6 +468,7 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         Unit,
         unit_modules,
     )
+    from robochlam_nodes.ros.topics import namespace_of
 
     env = dds_environment(args.dds)
     stop = {"now": False}
@@ -418,13 +488,18 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
     view_env = view.view_environment(args, env) if args.view else env
 
     started: set[str] = set()
+    namespace = namespace_of(args.namespace)
+    restart_params = workdir / "restart_parameters.yaml"
 
     def spawn(unit: Unit) -> subprocess.Popen:
         members = unit_modules(unit)
         args_ = [*ros_args, *(a for m in members for a in extra.get(m, []))]
         if NODES["actuator"] in members and NODES["actuator"] in started:
-            # A restarted actuator comes back stopped, even after `run --start`.
-            args_ += ["-p", "start_motor:=false"]
+            # A restarted actuator comes back stopped, even after `run --start`: its own key,
+            # in a file after the graph's, wins over the graph's start_motor (a -p would not).
+            args_ += write_node_parameters(
+                {f"{namespace}/actuator": {"start_motor": False}}, restart_params
+            )
         started.update(members)
         env_ = view_env if view.VIEW in members else env
         return start_node_process(members, args_, env=env_)

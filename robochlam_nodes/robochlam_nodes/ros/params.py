@@ -10,9 +10,12 @@ the old value stays.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -140,3 +143,81 @@ class ParameterBinding(Generic[T]):
         if self._on_change is not None:
             self._on_change(candidate)
         return SetParametersResult(successful=True)
+
+
+class _ParamsLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``1e-3`` as a float as rcl does (YAML 1.1 reads a str)."""
+
+
+_ParamsLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def load_params_value(text: str) -> Any:
+    """A ``-p name:=value`` value as rcl types it (YAML: ``0.3`` float, ``true`` bool)."""
+    return yaml.load(text, Loader=_ParamsLoader)
+
+
+def load_params_file(path: Path) -> dict[str, Any]:
+    """A ROS params file as a mapping of node keys (empty for an empty file).
+
+    Raises:
+        ValueError: When the file is not a mapping of node names.
+    """
+    data = yaml.load(path.read_text(encoding="utf-8"), Loader=_ParamsLoader)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a params file is a mapping of node names")
+    return data
+
+
+def _key_pattern(key: str) -> re.Pattern[str]:
+    # rcl's node keys: '/**' any number of name tokens, '*' one token; a key without its
+    # leading slash means the same name with it.
+    key = key if key.startswith("/") else "/" + key
+    parts = []
+    for token in key.split("/")[1:]:
+        parts.append({"**": "(?:/[^/]+)*", "*": "/[^/]+"}.get(token, "/" + re.escape(token)))
+    return re.compile("".join(parts) or "/")
+
+
+def _wildcard(key: str) -> bool:
+    return "*" in key
+
+
+def resolve_node_parameters(
+    layers: Sequence[Mapping[str, Any]], node_names: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """The parameters each node gets from params-file layers, the later layer winning.
+
+    rcl gives a node's own key precedence over a wildcard key (``/**``) whatever their order,
+    so a wildcard ``-p name:=value`` or a later file's ``/**`` entry loses to a default file's
+    ``/robochlam/actuator`` entry. Resolving the layers here, in order (within one layer the
+    wildcard keys first, then the node's own key, as rcl does), and handing each node its own
+    key only makes the last layer win.
+
+    Args:
+        layers: Params-file mappings (``{node key: {ros__parameters: {...}}}``), lowest
+            precedence first.
+        node_names: Fully qualified node names (``/robochlam/actuator``).
+
+    Returns:
+        Fully qualified node name -> {parameter: value} (nodes no layer names are absent).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for layer in layers:
+        keys = sorted(layer, key=lambda k: not _wildcard(str(k)))  # stable: wildcards first
+        for key in keys:
+            body = layer[key]
+            values = body.get("ros__parameters") if isinstance(body, dict) else None
+            if not isinstance(values, dict):
+                continue
+            pattern = _key_pattern(str(key))
+            for name in node_names:
+                if pattern.fullmatch(name):
+                    out.setdefault(name, {}).update(values)
+    return out

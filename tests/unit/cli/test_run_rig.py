@@ -153,6 +153,8 @@ def test_namespace_moves_the_node_entries_of_a_params_file(tmp_path):
 def test_run_options_become_ros_arguments_for_every_node(tmp_path):
     import argparse
 
+    import yaml
+
     from robochlam_nodes.cli.run import _ros_args, add_arguments
 
     parser = argparse.ArgumentParser()
@@ -161,15 +163,64 @@ def test_run_options_become_ros_arguments_for_every_node(tmp_path):
         ["--namespace", "rigA", "--start", "--ros-args", "-r", "a:=b", "-p", "x:=1"]
     )
     out = _ros_args(args, None, tmp_path)
-    assert out[-6:] == ["-r", "__ns:=/rigA", "-r", "a:=b", "-p", "x:=1"]
+    assert out[-4:] == ["-r", "__ns:=/rigA", "-r", "a:=b"]
     files = [out[k + 1] for k, v in enumerate(out) if v == "--params-file"]
+    assert len(files) == 1
+    merged = yaml.safe_load(open(files[0]))
+    assert merged["/rigA/actuator"]["ros__parameters"]["start_motor"] is True
+    assert all(merged[f"/rigA/{n}"]["ros__parameters"]["x"] == 1
+               for n in ("actuator", "model", "monitor"))
+    assert not any(str(k).startswith("/robochlam/") or "*" in str(k) for k in merged)
+
+
+def test_the_command_line_wins_over_the_default_params_file(tmp_path):
+    import argparse
+
     import yaml
 
-    merged = {}
-    for f in files:
-        merged.update(yaml.safe_load(open(f)))
-    assert merged["/rigA/actuator"]["ros__parameters"]["start_motor"] is True
-    assert not any(str(k).startswith("/robochlam/") for k in merged)
+    from robochlam_nodes.cli.run import _ros_args, add_arguments
+
+    user = tmp_path / "user.yaml"
+    user.write_text("/**: {ros__parameters: {period_s: 2.5, angular_frequency_rad_s: 2.0}}\n")
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(
+        ["--ros-args", "-p", "amplitude_rad:=0.3", "--params-file", str(user),
+         "-p", "stiffness_n_m2:=1e-3"]
+    )
+    out = _ros_args(args, None, tmp_path)
+    files = [out[k + 1] for k, v in enumerate(out) if v == "--params-file"]
+    assert "-p" not in out and str(user) not in out
+    merged = yaml.safe_load(open(files[0]))
+    actuator = merged["/robochlam/actuator"]["ros__parameters"]
+    assert actuator["amplitude_rad"] == 0.3  # the default file's own entry says 0.435
+    assert actuator["angular_frequency_rad_s"] == 2.0
+    assert actuator["stiffness_n_m2"] == 1e-3  # 1e-3 is a float for rcl, not a string
+    assert actuator["phase_rad"] == 0.0  # untouched defaults stay
+    assert merged["/robochlam/monitor"]["ros__parameters"]["period_s"] == 2.5
+
+
+def test_a_later_layer_wins_and_a_node_key_beats_a_wildcard_within_one():
+    from robochlam_nodes.ros.params import resolve_node_parameters
+
+    layers = [
+        {"/robochlam/a": {"ros__parameters": {"x": 1}}, "/**": {"ros__parameters": {"x": 0}}},
+        {"/**": {"ros__parameters": {"x": 2}}, "/robochlam/*": {"ros__parameters": {"y": 3}}},
+        {"b": {"ros__parameters": {"z": 4}}, "/other/a": {"ros__parameters": {"x": 9}}},
+    ]
+    resolved = resolve_node_parameters(layers, ["/robochlam/a", "/b"])
+    assert resolved == {"/robochlam/a": {"x": 2, "y": 3}, "/b": {"x": 2, "z": 4}}
+
+
+def test_a_malformed_parameter_argument_is_refused():
+    import pytest
+
+    from robochlam_nodes.cli.run import split_parameter_arguments
+
+    with pytest.raises(ValueError, match="name:=value"):
+        split_parameter_arguments(["-p", "amplitude_rad=0.3"])
+    with pytest.raises(ValueError, match="needs a file"):
+        split_parameter_arguments(["--params-file"])
 
 
 def test_bad_namespaces_are_refused_with_the_rule():
