@@ -748,13 +748,16 @@ def config_cases(work: Path) -> dict[str, list[str]]:
     binary = write("binary.yaml", bytes(range(256)) * 4)
     not_params = write("list.yaml", "- 1\n- 2\n")
     bad_cal = write("bad_cal.yaml", "gain_n_per_v: [1, 2\n")
+    # Every section named (a rig file must), the devices but one virtual.
     gauge_rig = write(
         "gauge_rig.yaml",
-        f"strain_gauge: {{backend: serial, port: /dev/null, calibration_file: {bad_cal}}}\n",
+        f"strain_gauge: {{backend: serial, port: /dev/null, calibration_file: {bad_cal}}}\n"
+        "actuator: {backend: virtual}\ncamera: {backend: virtual}\n",
     )
     geometry = write(
         "geometry.yaml",
-        "actuator: {backend: serial, port: /dev/null, crank_radius_m: 0.5, lever_length_m: 0.1}\n",
+        "actuator: {backend: serial, port: /dev/null, crank_radius_m: 0.5, lever_length_m: 0.1}\n"
+        "strain_gauge: {backend: virtual}\ncamera: {backend: virtual}\n",
     )
     existing = work / "existing_bag"
     existing.mkdir(exist_ok=True)

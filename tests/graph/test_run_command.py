@@ -107,8 +107,18 @@ def test_rig_configuration_replaces_the_virtual_camera_by_a_video_file(ros, proc
     for k in range(30):
         writer.write(np.full((120, 160, 3), 100 + k, np.uint8))
     writer.release()
+    import shutil
+
+    from ros_harness import ROOT
+
+    for name in ("tail_calibration.yaml", "camera_info.yaml"):
+        shutil.copy(ROOT / "docs" / "rig_example" / name, tmp_path / name)
     config = tmp_path / "rig.yaml"
-    config.write_text("camera: {backend: file, path: tail.avi, loop: true}\n")
+    config.write_text(
+        "camera: {backend: file, path: tail.avi, loop: true, fps: 30, calibration_file: "
+        "tail_calibration.yaml, camera_info_file: camera_info.yaml}\n"
+        "actuator: {backend: virtual}\nstrain_gauge: {backend: virtual}\n"
+    )
     run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(config)])
     frames = ros.collect(Image, "/robochlam/camera/image_raw",
                          QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))

@@ -6,10 +6,13 @@
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
 
 ``--rig CONFIG`` selects the hardware backends (every key of the file reaches its node:
-``RIG_KEYS``). The hardware nodes are lifecycle nodes that configure and activate by themselves
-(``activate_at_start``); a real motor then waits for ``actuator/start``, or starts at once with
-``--start``. ``--namespace NS`` moves every topic, service and params-file entry from
-/robochlam to NS (a ``__ns`` remap and rewritten params files); everything after
+``RIG_KEYS``). The file is checked whole before anything starts
+(``rig.config.validate_rig_file``: every section, key, calibration, the video, the device
+paths unless ``--wait-for-devices``); a file with errors is refused with one ``ERROR:`` line
+per error and exit code 2. The hardware nodes are lifecycle nodes that configure and activate
+by themselves (``activate_at_start``); a real motor then waits for ``actuator/start``, or
+starts at once with ``--start``. ``--namespace NS`` moves every topic, service and params-file
+entry from /robochlam to NS (a ``__ns`` remap and rewritten params files); everything after
 ``--ros-args`` goes to every node.
 """
 
@@ -73,6 +76,12 @@ SAME_HOST = (("virtual_rig", "strain_gauge"),)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``robochlam run``."""
     parser.add_argument("--rig", type=Path, help="rig configuration YAML (default: virtual rig)")
+    parser.add_argument(
+        "--wait-for-devices",
+        action="store_true",
+        help="with --rig: start although a device is not plugged in yet (its node keeps "
+        "trying); by default a missing device refuses the run",
+    )
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--record", type=Path, help="also record the graph to this bag folder")
     add_split_arguments(parser, " (with --record)")
@@ -418,12 +427,17 @@ def run(args: argparse.Namespace) -> int:
     check_run(args.params, args.record, args.duration)
     if args.ros_args and args.ros_args[0] == "--ros-args":
         args.ros_args = args.ros_args[1:]
+    rig = None
     if args.rig is not None:
-        from robochlam_nodes.rig.config import load_rig_config
+        from robochlam_nodes.rig.config import validate_rig_file
 
-        rig = load_rig_config(args.rig)
-    else:
-        rig = None
+        rig, errors = validate_rig_file(args.rig, wait_for_devices=args.wait_for_devices)
+        for error in errors:
+            print(f"ERROR: {error}", file=sys.stderr, flush=True)
+        if rig is None:
+            print(f"[robochlam] {args.rig}: {len(errors)} error(s); nothing was started",
+                  file=sys.stderr, flush=True)
+            return 2
     with tempfile.TemporaryDirectory(prefix="robochlam-run-") as workdir:
         modules = _modules(args, rig)
         ros_args = _ros_args(args, rig, Path(workdir))

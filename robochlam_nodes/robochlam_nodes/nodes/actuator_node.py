@@ -60,7 +60,7 @@ from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import JointStatePacker, actuation_packer
 from robochlam_nodes.ros.compose import node_main
-from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
+from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode, RetryLog
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
 JOINT = "tail_base"
@@ -290,6 +290,7 @@ class ActuatorNode(ManagedNode):
         self.drive: Drive | None = None
         self._timer: Timer | None = None
         self._heartbeat_timer: Timer | None = None
+        self._retry_log = RetryLog()
         if p.activate_at_start:
             self.bring_up(p.retry_s)
 
@@ -313,6 +314,8 @@ class ActuatorNode(ManagedNode):
         self.drive = drive
         self.diagnostics.set("motor", diag.OK, f"connected: {identity}",
                              watchdog_s=p.watchdog_s)
+        if (line := self._retry_log.succeeded()) is not None:
+            self.get_logger().info(f"motor: connected {line}")
         self.get_logger().info(f"motor {identity} on {p.motor_port}, watchdog {p.watchdog_s} s")
         amplitude = getattr(drive, "mechanism_amplitude_rad", None)
         if amplitude is not None and abs(amplitude - p.amplitude_rad) > 1e-3:
@@ -326,7 +329,8 @@ class ActuatorNode(ManagedNode):
         retry = self.params.value.retry_s
         self.diagnostics.set("motor", diag.ERROR, f"{reason}; retrying every {retry:g} s")
         self.diagnostics.count("motor_connect_failures")
-        self.get_logger().error(f"motor: {reason}")
+        if (line := self._retry_log.failed(reason)) is not None:
+            self.get_logger().error(f"motor: {line}")
         return FAILURE
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -1,7 +1,10 @@
 """The rig configuration file (``robochlam run --rig CONFIG``): which backend serves each device.
 
-YAML with up to three sections; a missing section means the virtual rig serves that device.
-Relative file paths are relative to the configuration file. Unknown keys are errors::
+YAML with up to three sections; to :func:`load_rig_config` a missing section means the virtual
+rig serves that device, while ``robochlam run --rig`` (:func:`validate_rig_file`) needs all
+three (``backend: virtual`` for a simulated device) and checks every file and device path
+before anything starts. Relative file paths are relative to the configuration file. Unknown
+keys are errors::
 
     actuator:
       backend: serial              # serial | dynamixel | virtual
@@ -38,12 +41,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from robochlam_nodes.errors import RobochlamError
 from robochlam_nodes.rig.actuation import ScotchYokeLever
 from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSource, open_camera
 from robochlam_nodes.rig.drive import DRIVES, DriveSettings, check_settings
@@ -324,3 +328,128 @@ def load_rig_config(path: str | Path) -> RigConfig:
     except RigConfigError as exc:
         raise RigConfigError(f"{path}: {exc}") from None
     return RigConfig(**sections)
+
+
+#: Port names that are no device path (pyserial URLs: ``socket://``, ``rfc2217://``, ...).
+_URL = "://"
+
+
+def _device_missing(port: str) -> bool:
+    return _URL not in port and not Path(port).exists()
+
+
+def _check_file(label: str, path: str, load: Callable[[str], object]) -> list[str]:
+    if not path:
+        return [f"{label} is required (the file this device's data is read with)"]
+    try:
+        load(path)
+    except (RobochlamError, ValueError, TypeError, KeyError, OSError) as exc:
+        return [f"{label}: {' '.join(str(exc).split())}"]
+    return []
+
+
+def _check_video(camera: CameraBackend) -> list[str]:
+    import time
+
+    if not Path(camera.path).is_file():
+        return [f"camera.path: {camera.path} does not exist"]
+    if Path(camera.path).stat().st_size == 0:
+        return [f"camera.path: {camera.path} is empty"]
+    try:
+        source = replace(camera, loop=False, realtime=False).open(time.monotonic)
+    except (RobochlamError, ValueError, OSError) as exc:
+        return [f"camera.path: {' '.join(str(exc).split())}"]
+    try:
+        frame = source.read()
+    except RobochlamError as exc:
+        return [f"camera.path: {camera.path}: {' '.join(str(exc).split())}"]
+    finally:
+        source.close()
+    return [] if frame is not None else [f"camera.path: {camera.path} holds no frame"]
+
+
+def check_rig(rig: RigConfig, *, wait_for_devices: bool = False) -> list[str]:
+    """Everything a real device of ``rig`` needs, checked without opening a device.
+
+    Calibrations parse, the video file opens and has a frame, the camera's frame rate is
+    given, and (unless ``wait_for_devices``) every device path exists.
+
+    Returns:
+        One sentence per problem, naming the key (empty: the rig can start).
+    """
+    from robochlam_nodes.rig.strain_gauge import load_gauge_calibration
+    from robochlam_nodes.vision.calibration import load_calibration, load_camera_intrinsics
+
+    errors: list[str] = []
+    for name in ("actuator", "strain_gauge"):
+        backend = getattr(rig, name)
+        if backend.backend != "virtual" and not wait_for_devices and _device_missing(
+                backend.port):
+            errors.append(f"{name}.port: {backend.port} does not exist (is the device "
+                          "plugged in? --wait-for-devices waits for it)")
+    gauge = rig.strain_gauge
+    if gauge.backend != "virtual":
+        errors += _check_file("strain_gauge.calibration_file", gauge.calibration_file,
+                              load_gauge_calibration)
+    camera = rig.camera
+    if camera.backend != "virtual":
+        if not camera.fps > 0:
+            errors.append(f"camera.fps must be > 0 (the frame rate of the {camera.backend} "
+                          f"camera [1/s]), got {camera.fps:g}")
+        errors += _check_file("camera.calibration_file", camera.calibration_file,
+                              load_calibration)
+        errors += _check_file("camera.camera_info_file", camera.camera_info_file,
+                              load_camera_intrinsics)
+        if camera.backend == "file":
+            errors += _check_video(camera)
+        elif camera.backend == "v4l2" and not wait_for_devices and not camera.device.isdigit() \
+                and _device_missing(camera.device):
+            errors.append(f"camera.device: {camera.device} does not exist (is the camera "
+                          "plugged in? --wait-for-devices waits for it)")
+    return errors
+
+
+def validate_rig_file(
+    path: str | Path, *, wait_for_devices: bool = False
+) -> tuple[RigConfig | None, list[str]]:
+    """A rig file for ``robochlam run --rig``, checked whole before anything starts.
+
+    Unlike :func:`load_rig_config` (a parser that lets the virtual rig serve a missing
+    section), a rig file run on real devices must name every section (``backend: virtual``
+    for a simulated device): an empty file is an error, not the virtual rig in disguise.
+
+    Returns:
+        The configuration (None when it does not parse) and one line per problem, each naming
+        the file and the key.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        return None, [f"cannot read rig configuration {path}: {exc.strerror}"]
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first = " ".join(str(exc).split())
+        return None, [f"rig configuration {path} is not valid YAML: {first}"]
+    if data is None or data == {}:
+        return None, [f"{path}: the rig file is empty; it names the backend of every device "
+                      f"({', '.join(_SECTIONS)}; backend: virtual for a simulated one). "
+                      "Without --rig the whole graph runs on the virtual rig"]
+    if not isinstance(data, Mapping):
+        return None, [f"{path}: a rig configuration must be a mapping of sections"]
+    errors = [f"{path}: unknown section {str(k)!r}; known: {', '.join(_SECTIONS)}"
+              for k in data if k not in _SECTIONS]
+    sections: dict[str, Any] = {}
+    for name, kind in _SECTIONS.items():
+        if name not in data:
+            errors.append(f"{path}: section {name} missing (every device needs one; "
+                          f"'{name}: {{backend: virtual}}' for a simulated one)")
+            continue
+        try:
+            sections[name] = _section(name, kind, data[name], path.parent)
+        except RigConfigError as exc:
+            errors.append(f"{path}: {exc}")
+    if len(sections) < len(_SECTIONS):
+        return None, errors
+    rig = RigConfig(**sections)
+    errors += [f"{path}: {e}" for e in check_rig(rig, wait_for_devices=wait_for_devices)]
+    return (rig if not errors else None), errors

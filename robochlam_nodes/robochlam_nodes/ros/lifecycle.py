@@ -11,11 +11,58 @@ plugged in) it stays unconfigured, reports ERROR on /diagnostics and tries again
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
+#: After the first ERROR line of a device that keeps failing, a summary line this often [s].
+RETRY_SUMMARY_S = 30.0
+
+
+class RetryLog:
+    """The log lines of a retried device: the first failure, then a summary every period.
+
+    A device retried every second would otherwise print an ERROR line a second for as long
+    as it is missing. A new reason is said at once; the same one again only as a summary
+    (how many attempts failed since the last line); the success after failures says so.
+
+    Args:
+        summary_s: Least time between two lines of the same reason [s].
+        clock: Monotonic clock [s].
+    """
+
+    def __init__(self, summary_s: float = RETRY_SUMMARY_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._summary_s = summary_s
+        self._clock = clock
+        self._reason: str | None = None
+        self._since_line = 0
+        self._failures = 0
+        self._line_t = 0.0
+
+    def failed(self, reason: str) -> str | None:
+        """One failed attempt; returns the line to log now, or None."""
+        now = self._clock()
+        self._failures += 1
+        if reason != self._reason:
+            self._reason, self._since_line, self._line_t = reason, 0, now
+            return reason
+        self._since_line += 1
+        if now - self._line_t < self._summary_s:
+            return None
+        line = (f"{reason} (still failing: {self._since_line} more attempt(s) in "
+                f"{now - self._line_t:.0f} s, {self._failures} in all)")
+        self._since_line, self._line_t = 0, now
+        return line
+
+    def succeeded(self) -> str | None:
+        """A successful attempt; returns the line to log after failures, or None."""
+        failures, self._failures, self._reason = self._failures, 0, None
+        return f"succeeded after {failures} failed attempt(s)" if failures else None
 
 
 class ManagedNode(LifecycleNode):
