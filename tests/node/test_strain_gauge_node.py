@@ -160,3 +160,111 @@ def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros
     assert [w.wrench.force.x for w in thrusts] == [
         node.converter.process(0.0, 0.05 + 1e-5 * i).force_n for i in range(10)]
     assert node.samples == 15
+
+
+def _tare_node(ros, tmp_path):
+    """A gauge node on a fake ADC streaming at 1 kHz, and an actuation publisher for it."""
+    from robochlam_msgs.msg import Actuation
+    from robochlam_msgs.srv import Tare
+    from robochlam_nodes.ros import topics
+
+    link = tmp_path / "adc"
+    device = PtyAdcDevice(link, microvolts=lambda seq: 50_000)
+    device.connect()
+    device.start_streaming(1000.0)
+    node = ros.add(StrainGaugeNode(context=ros.context,
+                                   parameter_overrides=[Parameter("port", value=str(link))]))
+    probe = ros.node("tare_probe")
+    actuation = probe.create_publisher(Actuation, "/robochlam/actuator/actuation",
+                                       topics.ACTUATION.qos())
+    client = probe.create_client(Tare, "/robochlam/strain_gauge/tare")
+    ros.spin_until(lambda: node.lifecycle_state == "active" and node.samples > 100
+                   and client.service_is_ready(), timeout_s=30, what="gauge streaming")
+    return node, device, actuation, client
+
+
+def _request(client, duration, end=False):
+    from robochlam_msgs.srv import Tare
+
+    return client.call_async(Tare.Request(duration=duration, end_of_trial=end))
+
+
+def _reply(ros, future, timeout_s=15.0):
+    ros.spin_until(future.done, timeout_s=timeout_s, what="tare reply")
+    return future.result()
+
+
+def test_a_tare_the_node_cannot_take_is_refused_with_its_reason_and_the_service_lives_on(
+        ros, tmp_path):
+    _, device, _, client = _tare_node(ros, tmp_path)
+    try:
+        # Each would have waited its whole window (or forever): the reason says it did not.
+        for duration, end, reason in [
+            (math.inf, False, "duration inf s is not a number"),
+            (math.nan, False, "duration nan s is not a number"),
+            (-1.0, False, "duration -1 s is outside 0.01..600 s"),
+            (700.0, False, "duration 700 s is outside 0.01..600 s"),
+            (0.2, True, "no trial is open"),
+        ]:
+            reply = _reply(ros, _request(client, duration, end))
+            assert not reply.success and reply.message.startswith("tare refused: "), reply
+            assert reason in reply.message, reply.message
+        start = _reply(ros, _request(client, 0.2))
+        assert start.success and start.samples > 100, start.message
+        reply = _reply(ros, _request(client, 0.2))
+        assert not reply.success and "trial 1 is open" in reply.message
+        end = _reply(ros, _request(client, 0.0, end=True))  # 0: tare_duration_s (1 s)
+        assert end.success and end.samples > 500, end.message
+    finally:
+        device.disconnect()
+
+
+def test_a_second_tare_is_refused_while_the_first_one_waits_for_its_window(ros, tmp_path):
+    node, device, _, client = _tare_node(ros, tmp_path)
+    try:
+        first = _request(client, 5.0)
+        ros.spin_until(lambda: node._tare is not None, timeout_s=15, what="first tare running")
+        second = _reply(ros, _request(client, 0.2))
+        assert not first.done(), "the second reply came first: it did not wait behind the first"
+        assert not second.success and "already in progress" in second.message
+        assert _reply(ros, first, timeout_s=30).success
+    finally:
+        device.disconnect()
+
+
+def test_a_no_load_tare_is_refused_while_the_actuator_moves_the_tail(ros, tmp_path):
+    from robochlam_msgs.msg import Actuation
+
+    node, device, actuation, client = _tare_node(ros, tmp_path)
+    try:
+        for state, name in [(Actuation.STATE_RAMPING, "ramping"),
+                            (Actuation.STATE_RUNNING, "running"),
+                            (Actuation.STATE_STOPPING, "stopping")]:
+            actuation.publish(Actuation(state=state))
+            ros.spin_until(lambda s=state: node._actuator_state == s, timeout_s=15,
+                           what="the actuation state")
+            for end in (False, True):
+                reply = _reply(ros, _request(client, 0.2, end))
+                assert not reply.success and f"the tail moves (actuator {name})" in reply.message
+        actuation.publish(Actuation(state=Actuation.STATE_IDLE))
+        ros.spin_until(lambda: node._actuator_state == Actuation.STATE_IDLE, timeout_s=15,
+                       what="the actuator idle")
+        assert _reply(ros, _request(client, 0.2)).success
+    finally:
+        device.disconnect()
+
+
+def test_a_tare_callback_that_raises_answers_the_failure_and_the_next_tare_is_served(
+        ros, tmp_path, monkeypatch):
+    node, device, _, client = _tare_node(ros, tmp_path)
+    try:
+        def broken(duration, end_of_trial):
+            raise ValueError("broken on purpose")
+
+        monkeypatch.setattr(node, "tare_refusal", broken)
+        reply = _reply(ros, _request(client, 0.2))
+        assert not reply.success and "broken on purpose" in reply.message
+        monkeypatch.undo()
+        assert _reply(ros, _request(client, 0.2)).success
+    finally:
+        device.disconnect()

@@ -38,6 +38,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rclpy.timer import Timer
 
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
 from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
@@ -57,6 +58,7 @@ from robochlam_nodes.rig.strain_gauge import (
     load_gauge_calibration,
 )
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
 from robochlam_nodes.ros.compose import node_main
 from robochlam_nodes.ros.convert import seconds_to_stamp
@@ -64,6 +66,18 @@ from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE
 from robochlam_nodes.ros.service_thread import BlockingService
+
+#: Shortest and longest no-load window of a tare [s] (the request's and the parameter's).
+TARE_MIN_S = 0.01
+TARE_MAX_S = 600.0
+#: Actuator states in which the tail moves (robochlam_msgs/Actuation): no no-load zero then.
+_MOVING = {
+    ActuationMsg.STATE_RAMPING: "ramping", ActuationMsg.STATE_RUNNING: "running",
+    ActuationMsg.STATE_STOPPING: "stopping",
+}
+#: Longest wait [s] of a tare for an actuator last seen moving to be seen idle: a caller that
+#: saw the actuator become idle may ask before this node has heard it (100 Hz state).
+TARE_IDLE_WAIT_S = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +102,7 @@ class StrainGaugeParams:
         default=False, metadata=param("reliable QoS (for recording)", read_only=True)
     )
     tare_duration_s: float = field(
-        default=1.0, metadata=param("default no-load window [s]", 0.01, 600.0)
+        default=1.0, metadata=param("default no-load window [s]", TARE_MIN_S, TARE_MAX_S)
     )
     drain_rate_hz: float = field(
         default=20.0,
@@ -194,6 +208,12 @@ class StrainGaugeNode(ManagedNode):
         # The tare waits for the samples the reader's thread delivers: its service runs on a thread
         # of its own, so this node spins on the cheapest executor (no coroutine callbacks).
         self._tare_server = BlockingService(self, Tare, "strain_gauge/tare", self._on_tare)
+        self._tare_lock = threading.Lock()  # requests are served concurrently
+        # The actuator's last state: a no-load tare while the tail moves would zero the load.
+        self._actuator_state: int | None = None
+        self._actuator_idle = threading.Event()
+        self.create_subscription(ActuationMsg, topics.ACTUATION.name, self._on_actuation,
+                                 topics.ACTUATION.qos())
         self._offset: float | None = None
         self._publish_lock = threading.Lock()
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
@@ -322,13 +342,43 @@ class StrainGaugeNode(ManagedNode):
             return
         done(reading)
 
-    def _on_tare(self, request: Tare.Request, response: Tare.Response) -> Tare.Response:
-        """Collect the no-load window from the drained samples (on the service's thread)."""
+    def _on_actuation(self, msg: ActuationMsg) -> None:
+        self._actuator_state = int(msg.state)
+        if self._actuator_state in _MOVING:
+            self._actuator_idle.clear()
+        else:
+            self._actuator_idle.set()
+
+    def tare_refusal(self, duration: float, end_of_trial: bool) -> str | None:
+        """Why a tare of ``duration`` [s] cannot be taken now (None: it can).
+
+        A tare the node cannot honour is refused at once: a window that is not finite or out
+        of [TARE_MIN_S, TARE_MAX_S] (0 means ``tare_duration_s``), a gauge not streaming, a
+        tare already running, a tail that moves (the actuator's last state on
+        actuator/actuation is ramping, running or stopping), an end-of-trial tare with no
+        trial open or a start-of-trial tare with one open.
+        """
+        if not math.isfinite(duration):
+            return f"duration {duration} s is not a number of seconds"
+        if duration != 0.0 and not TARE_MIN_S <= duration <= TARE_MAX_S:
+            return (f"duration {duration:g} s is outside {TARE_MIN_S:g}..{TARE_MAX_S:g} s "
+                    "(0: the node's tare_duration_s)")
         if self._tare is not None:
-            response.success, response.message = False, "a tare is already in progress"
-            return response
-        duration = request.duration if request.duration > 0 else self.params.value.tare_duration_s
-        now = self.get_clock().now().nanoseconds * 1e-9
+            return "a tare is already in progress: wait for its reply"
+        if self.lifecycle_state != "active" or self.reader is None:
+            return f"the gauge is {self.lifecycle_state}, not streaming: no samples to tare"
+        moving = _MOVING.get(self._actuator_state)  # type: ignore[arg-type]
+        if moving is not None:
+            return (f"the tail moves (actuator {moving}): a no-load tare needs the actuator "
+                    "idle (actuator/stop, then wait for the ramp down)")
+        if end_of_trial and not self.converter.in_trial:
+            return "no trial is open: take the start-of-trial tare (end_of_trial false) first"
+        if not end_of_trial and self.converter.in_trial:
+            return f"trial {self.converter.trial} is open: end it (end_of_trial true) first"
+        return None
+
+    def _on_tare(self, request: Tare.Request, response: Tare.Response) -> Tare.Response:
+        """Collect the no-load window from the drained samples (on a service thread)."""
         finished = threading.Event()
         outcome: list[NoLoadReading | str] = []
 
@@ -336,7 +386,17 @@ class StrainGaugeNode(ManagedNode):
             outcome.append(result)
             finished.set()
 
-        self._tare = (NoLoadAccumulator(now, duration), request.end_of_trial, done)
+        requested = float(request.duration)
+        if self._actuator_state in _MOVING:
+            self._tare_server.wait(self._actuator_idle, TARE_IDLE_WAIT_S)
+        with self._tare_lock:
+            refusal = self.tare_refusal(requested, request.end_of_trial)
+            if refusal is not None:
+                response.success, response.message = False, f"tare refused: {refusal}"
+                return response
+            duration = requested if requested > 0 else self.params.value.tare_duration_s
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self._tare = (NoLoadAccumulator(now, duration), request.end_of_trial, done)
         # Samples come at the device's rate: a window that does not fill in its duration plus
         # a grace is a stalled gauge, not a slow one.
         if not self._tare_server.wait(finished, duration + TARE_GRACE_S):
