@@ -119,3 +119,43 @@ def test_malformed_actuation_is_counted_on_diagnostics_and_nothing_non_finite_is
     ros.spin_until(lambda: counted() and len(thrust) >= 1, timeout_s=15, what="malformed count")
     assert all(math.isfinite(m.wrench.force.x) for m in thrust)
     assert len(thrust) == 1
+
+
+def test_tail_and_fluid_parameters_outside_their_physical_range_are_rejected(ros):
+    node = _model(ros)
+    for name, value in [("stiffness_n_m2", 999.0), ("stiffness_n_m2", 1e-9),
+                        ("length_m", 5.0), ("xi_perp_pa_s", 1e5), ("xi_par_pa_s", 1e-4)]:
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, (name, value)
+    assert node.params.value.stiffness_n_m2 == 6.1e-4 and node.params.value.length_m == 0.2
+    # The paper's stiffest tail is inside.
+    assert node.set_parameters([Parameter("stiffness_n_m2", value=1.3e-3)])[0].successful
+
+
+def test_a_scene_the_model_cannot_solve_keeps_the_last_good_prediction_flowing_with_a_warn(ros):
+    node = _model(ros, method="linear")
+    thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+    pub = _publisher(ros)
+    t = [50.0]
+
+    def publish(phase=1.0):
+        t[0] += 0.05
+        pub.publish(_actuation(t[0], phase))
+
+    ros.spin_until(lambda: (publish(), bool(thrust))[1], what="a first prediction")
+    good = predict(paper_scene(1.31, 0.435), method="linear").force_at(1.0)
+    # In range, but a 1 cm tail this stiff has calL = 0.03 < 0.1: the model cannot solve it.
+    assert node.set_parameters([Parameter("length_m", value=0.01),
+                                Parameter("stiffness_n_m2", value=0.1)])[0].successful
+    before = len(thrust)
+    ros.spin_until(lambda: (publish(), len(thrust) >= before + 10)[1],
+                   what="thrust still flowing")
+    assert all(math.isclose(m.wrench.force.x, good, rel_tol=1e-9) for m in thrust[before:])
+
+    def warned():
+        return any(s.name.endswith("model: prediction") and s.level == b"\x01"
+                   and "keeping the last good prediction" in s.message
+                   for a in diagnostics for s in a.status)
+
+    ros.spin_until(lambda: (publish(), warned())[1], timeout_s=15, what="the WARN")

@@ -52,7 +52,7 @@ from robochlam_nodes.ros.guard import (
     checked_serialized_thrust,
     clock_seconds,
 )
-from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
+from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
 from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
 from robochlam_nodes.ros.worker import LatestWorker
@@ -65,7 +65,8 @@ class EstimatorParams(TailParams):
     """The nominal scene, the window and the band of the estimator node."""
 
     xi_par_pa_s: float = field(
-        default=PAPER_XI_PAR_PA_S, metadata=param("nominal tangential drag [Pa s]", 1e-6, 1e6)
+        default=PAPER_XI_PAR_PA_S,
+        metadata=param("nominal tangential drag [Pa s]", *DRAG_RANGE_PA_S),
     )
     window_s: float = field(default=60.0, metadata=param("sliding window [s]", 1.0, 1e5))
     refit_period_s: float = field(default=10.0, metadata=param("time between refits [s]",

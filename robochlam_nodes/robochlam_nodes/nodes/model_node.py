@@ -16,7 +16,9 @@ model/estimate (the estimator node's live fit) instead of the nominal parameters
 The linear closed form is computed at once (microseconds); a slower method chosen by ``auto`` or
 named in ``method`` runs in a worker thread, so the executor is never blocked, and replaces the
 linear prediction when it is ready. A method that fails falls back to linear and says so on
-/diagnostics; nothing non-finite is published.
+/diagnostics; nothing non-finite is published. A scene the model cannot solve at all (a
+parameter or an actuation outside the solvable range, e.g. calL < 0.1) keeps the last good
+prediction flowing and says so with a WARN.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ from robochlam_nodes.ros.convert import (
     thrust_to_wrench,
 )
 from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
-from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
+from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE
 from robochlam_nodes.ros.worker import LatestWorker
 
@@ -65,7 +67,8 @@ class ModelParams(TailParams):
     """The nominal scene and the method of the model node."""
 
     xi_par_pa_s: float = field(
-        default=PAPER_XI_PAR_PA_S, metadata=param("tangential drag coefficient [Pa s]", 1e-6, 1e6)
+        default=PAPER_XI_PAR_PA_S,
+        metadata=param("tangential drag coefficient [Pa s]", *DRAG_RANGE_PA_S),
     )
     method: str = field(default="auto", metadata=param("auto, linear, linear-fd or nonlinear"))
     tolerance: float = field(
@@ -177,8 +180,7 @@ class ModelNode(Node):
                               Drag(est[1], est[2], allow_xi_par_ge_xi_perp=True), actuation)
             linear = predict(scene, method="linear", tolerance=p.tolerance)
         except (ModelError, ValueError) as error:
-            self.prediction = None
-            self.diagnostics.set("prediction", diag.ERROR, f"no prediction: {error}")
+            self._unsolvable(error, amplitude, omega)
             return
         self._actuation = actuation
         self.prediction = linear
@@ -188,6 +190,23 @@ class ModelNode(Node):
                 predict, scene, method=p.method, tolerance=p.tolerance
             )
             self._pending_key = key
+
+    def _unsolvable(self, error: Exception, amplitude: float, omega: float) -> None:
+        """A scene the model cannot solve: the last good prediction keeps flowing, with a WARN."""
+        p = self.params.value
+        what = (f"cannot solve a0 = {amplitude:g} rad, omega = {omega:g} rad/s with L = "
+                f"{p.length_m:g} m, A = {p.stiffness_n_m2:g} N m^2, xi_perp = "
+                f"{p.xi_perp_pa_s:g} Pa s: {error}")
+        self._pending = None
+        if self.prediction is None or self._actuation is None:
+            self.diagnostics.set("prediction", diag.ERROR, f"no prediction: {what}")
+            self.get_logger().error(f"no prediction: {what}")
+            return
+        kept = self._actuation
+        message = (f"{what}; keeping the last good prediction ({self.prediction.method}, a0 = "
+                   f"{kept.amplitude_rad:g} rad, omega = {kept.angular_frequency_rad_s:g} rad/s)")
+        self.diagnostics.set("prediction", diag.WARN, message)
+        self.get_logger().warning(message)
 
     def _adopt_finished(self) -> None:
         pending = self._pending

@@ -62,7 +62,13 @@ from robochlam_nodes.ros.convert import (
     seconds_to_stamp,
     stamp_to_seconds,
 )
-from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.ros.params import (
+    DRAG_RANGE_PA_S,
+    LENGTH_RANGE_M,
+    STIFFNESS_RANGE_N_M2,
+    ParameterBinding,
+    param,
+)
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
@@ -76,19 +82,21 @@ class VirtualRigParams:
     """The nominal scene, how the true tail differs from it, and the simulated devices."""
 
     length_m: float = field(
-        default=PAPER_LENGTH_M, metadata=param("tail length [m]", 1e-3, 10.0, read_only=True)
+        default=PAPER_LENGTH_M,
+        metadata=param("tail length [m]", *LENGTH_RANGE_M, read_only=True),
     )
     stiffness_n_m2: float = field(
         default=PAPER_STIFFNESS_N_M2,
-        metadata=param("nominal bending stiffness [N m^2]", 1e-9, 1e3, read_only=True),
+        metadata=param("nominal bending stiffness [N m^2]", *STIFFNESS_RANGE_N_M2,
+                       read_only=True),
     )
     xi_perp_pa_s: float = field(
         default=PAPER_XI_PERP_PA_S,
-        metadata=param("nominal xi_perp [Pa s]", 1e-6, 1e6, read_only=True),
+        metadata=param("nominal xi_perp [Pa s]", *DRAG_RANGE_PA_S, read_only=True),
     )
     xi_par_pa_s: float = field(
         default=PAPER_XI_PAR_PA_S,
-        metadata=param("nominal xi_par [Pa s]", 1e-6, 1e6, read_only=True),
+        metadata=param("nominal xi_par [Pa s]", *DRAG_RANGE_PA_S, read_only=True),
     )
     stiffness_factor: float = field(
         default=1.03, metadata=param("true / nominal stiffness [1]", 0.1, 10.0, read_only=True)

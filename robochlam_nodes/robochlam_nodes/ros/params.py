@@ -52,6 +52,15 @@ def param(
 
 
 
+#: Physical ranges of the tail and fluid parameters, shared by every node that declares them.
+#: The paper's tails are 2-20 cm long with A ~ 6e-4 to 1.3e-3 N m^2 in silicone oil (xi_perp
+#: 6.82 Pa s); the ranges leave a factor of about 100-1000 around them for other tails and
+#: oils, and refuse values no such rig has (a 999 N m^2 tail is a steel bar).
+LENGTH_RANGE_M = (0.01, 1.0)
+STIFFNESS_RANGE_N_M2 = (1e-6, 0.1)
+DRAG_RANGE_PA_S = (0.01, 1000.0)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class TailParams:
     """The tail's L and A and the fluid's xi_perp: the one home of these parameters.
@@ -62,13 +71,15 @@ class TailParams:
     """
 
     length_m: float = dataclasses.field(
-        default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0)
+        default=PAPER_LENGTH_M, metadata=param("tail length L [m]", *LENGTH_RANGE_M)
     )
     stiffness_n_m2: float = dataclasses.field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness A [N m^2]", 1e-9, 1e3)
+        default=PAPER_STIFFNESS_N_M2,
+        metadata=param("bending stiffness A [N m^2]", *STIFFNESS_RANGE_N_M2),
     )
     xi_perp_pa_s: float = dataclasses.field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
+        default=PAPER_XI_PERP_PA_S,
+        metadata=param("normal drag coefficient [Pa s]", *DRAG_RANGE_PA_S),
     )
 
 
