@@ -109,7 +109,9 @@ def spin_nodes(
 
     SIGINT and SIGTERM end the spin between two callbacks (our handlers, not rclpy's, so no
     callback runs on a context that is already shut down); the nodes are then destroyed in
-    reverse order, the context shut down, and 0 returned: a stop by signal is a clean exit.
+    reverse order, the context shut down, and 0 returned: a stop by signal is a clean exit. A
+    node whose ``exit_request()`` returns ``(code, reason)`` (a finalized lifecycle node) ends
+    the spin too: the reason is printed as an ``ERROR:`` line and ``code`` returned.
 
     Args:
         factories: Callables creating the nodes (after rclpy.init).
@@ -135,6 +137,7 @@ def spin_nodes(
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
+    code = 0
     executor: Executor | None = None
     waker: threading.Thread | None = None
     try:
@@ -152,6 +155,10 @@ def spin_nodes(
             executor.spin_until_future_complete(stopped, timeout_sec=SPIN_SLICE_S)
             if on_spin is not None and not on_spin():
                 break
+            if (request := _exit_request(nodes)) is not None:
+                code, reason = request
+                print(f"ERROR: {reason}", file=sys.stderr, flush=True)
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -168,7 +175,16 @@ def spin_nodes(
         rclpy.try_shutdown()
         for s, handler in previous.items():
             signal.signal(s, handler)
-    return 0
+    return code
+
+
+def _exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:
+    """The first node's request to end the process (``exit_request()``: a finalized node)."""
+    for node in nodes:
+        request = getattr(node, "exit_request", None)
+        if request is not None and (result := request()) is not None:
+            return result
+    return None
 
 
 def _complete_when_set(stop: threading.Event, stopped: Future) -> None:

@@ -7,6 +7,11 @@ without one (and by default) the node brings itself up: with ``activate_at_start
 configures and activates once the executor spins, and when the configure fails (a device not
 plugged in) it stays unconfigured, reports ERROR on /diagnostics and tries again every
 ``retry_s``.
+
+A node brought to *finalized* (a ``shutdown`` transition, from ``ros2 lifecycle`` or any client)
+cannot come back in its process: ``exit_request`` then asks ``spin_nodes`` to end the process
+with :data:`FINALIZED_EXIT`, so ``robochlam run``'s supervisor restarts it (a run in one
+process ends, saying why) instead of a live process holding a dead node.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 #: After the first ERROR line of a device that keeps failing, a summary line this often [s].
 RETRY_SUMMARY_S = 30.0
+#: Exit code of a node process whose lifecycle node was finalized (restarted by the supervisor).
+FINALIZED_EXIT = 3
 
 
 class RetryLog:
@@ -74,6 +81,14 @@ class ManagedNode(LifecycleNode):
     def lifecycle_state(self) -> str:
         """The current state's label: unconfigured, inactive, active, finalized..."""
         return str(self._state_machine.current_state[1])
+
+    def exit_request(self) -> tuple[int, str] | None:
+        """(exit code, reason) when this node's process should end: it is finalized."""
+        if self.lifecycle_state != "finalized":
+            return None
+        return (FINALIZED_EXIT, f"{self.get_name()}: lifecycle shutdown: the node is finalized "
+                "and cannot be configured again in this process; its process exits (robochlam "
+                "run restarts it)")
 
     def bring_up(self, retry_s: float) -> None:
         """Configure and activate once the executor spins; retry a failed configure."""

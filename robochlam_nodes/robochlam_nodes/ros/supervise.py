@@ -27,6 +27,9 @@ from robochlam_nodes.checks import require_above_zero
 
 #: Exit code of a node process whose configuration is invalid (never restarted).
 CONFIG_EXIT = 2
+#: Exit code of a node process whose lifecycle node was finalized (restarted like a crash);
+#: the value of ``ros.lifecycle.FINALIZED_EXIT``, kept here so this module needs no rclpy.
+FINALIZED_EXIT = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +73,8 @@ def describe_exit(code: int) -> str:
             return f"killed by signal {-code}"
     if code == CONFIG_EXIT:
         return f"exited {code} (configuration error)"
+    if code == FINALIZED_EXIT:
+        return f"exited {code} (lifecycle shutdown: finalized)"
     return f"exited {code}"
 
 
