@@ -195,3 +195,67 @@ def test_two_graphs_in_their_namespaces_receive_only_their_own_thrust(ros, procs
     assert not default
     assert a.stop() == 0, a.output()
     assert b.stop() == 0, b.output()
+
+
+def _moving_commands(motor, since: float) -> list[str]:
+    """The SPEED commands with a non-zero speed the controller received after ``since``."""
+    return [c for t, c in motor.log if t > since and c.startswith("SPEED ")
+            and float(c.split()[1]) != 0.0]
+
+
+@pytest.mark.graph
+@pytest.mark.timeout(240)
+def test_a_restarted_actuator_never_moves_the_motor_after_run_start(ros, procs, rig_file,
+                                                                    tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from robochlam_nodes.nodes.actuator_node import AWAITING_START
+
+    motor = FakeMotorController(link_path=tmp_path / "motor")
+    adc = PtyAdcDevice(tmp_path / "adc", microvolts=lambda seq: 50_000)
+    motor.start()
+    adc.connect()
+    adc.start_streaming(1000.0)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+    try:
+        # --start: the run's first start moves the motor by itself.
+        run = procs.start("run", [*ROBOCHLAM, "run", "--rig", str(rig_file), "--start"])
+        ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=90, what="the motor turning")
+        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+        assert len(actuator) == 1
+        os.kill(actuator[0], signal.SIGKILL)
+        killed = time.monotonic()
+        ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
+                       what="the watchdog stopping the motor")
+
+        # The restarted actuator connects (ID?) and talks to the controller for two seconds
+        # (heartbeats, idle speed) without moving the motor.
+        ros.spin_until(lambda: any(t > killed and c == "ID?" for t, c in motor.log),
+                       timeout_s=90, what="the restarted actuator connecting")
+        connected = next(t for t, c in motor.log if t > killed and c == "ID?")
+        ros.spin_until(lambda: motor.log[-1][0] > connected + 2.0, timeout_s=30,
+                       what="two seconds of the restarted actuator")
+        assert motor.speed_rad_s == 0.0 and _moving_commands(motor, killed) == []
+        assert "[robochlam] actuator restarted (1 so far)" in run.output(), run.output()[-2000:]
+
+        def awaiting():
+            return any(s.name == "robochlam/actuator: actuation" and s.level == b"\x01"
+                       and s.message.startswith(AWAITING_START)
+                       for a in diagnostics for s in a.status)
+
+        ros.spin_until(awaiting, timeout_s=30, what="the restarted actuator's WARN")
+        ros.spin_until(lambda: f"robochlam/actuator: actuation: {AWAITING_START}"
+                       in run.output(), timeout_s=60, what="the status line saying why")
+        assert motor.speed_rad_s == 0.0 and _moving_commands(motor, killed) == []
+        # Only the operator's start moves it again, and the WARN is gone.
+        assert _call(ros, "/robochlam/actuator/start").success
+        ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=30, what="turning after start")
+        diagnostics.clear()
+        ros.spin_until(lambda: any(s.name == "robochlam/actuator: actuation"
+                                   and s.level == b"\x00" for a in diagnostics
+                                   for s in a.status), timeout_s=30, what="actuation OK")
+        run.stop()
+    finally:
+        adc.stop_streaming()
+        adc.disconnect()
+        motor.stop()

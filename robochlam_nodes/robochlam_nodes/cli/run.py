@@ -509,10 +509,12 @@ def _run_processes(
         members = unit_modules(unit)
         args_ = [*ros_args, *(a for m in members for a in extra.get(m, []))]
         if NODES["actuator"] in members and NODES["actuator"] in started:
-            # A restarted actuator comes back stopped, even after `run --start`: its own key,
-            # in a file after the graph's, wins over the graph's start_motor (a -p would not).
+            # A restarted actuator comes back stopped, even after `run --start` (`--start` is
+            # the run's first start only): its own key, in a file after the graph's, wins over
+            # the graph's start_motor (a -p would not).
             args_ += write_node_parameters(
-                {f"{namespace}/actuator": {"start_motor": False}}, restart_params
+                {f"{namespace}/actuator": {"start_motor": False, "restarted": True}},
+                restart_params,
             )
         started.update(members)
         env_ = view_env if view.VIEW in members else env

@@ -22,8 +22,11 @@ deactivate, cleanup and shutdown stop the motor. A missing motor is ERROR on /di
 the configure is retried every ``retry_s``; a motor unplugged later reconnects by itself.
 
 Safety: with a real motor the actuation never starts by itself: only actuator/start (or
-``start_motor: true``, which ``robochlam run --start`` sets) moves it. Without a motor (the
-virtual rig) ``autostart`` starts the demo at once.
+``start_motor: true``, which ``robochlam run --start`` sets) moves it; an actuator restarted
+after its process exited (``restarted: true``, set by ``robochlam run``'s supervisor) never
+starts the motor by itself, and says "stopped after a restart: call actuator/start" (WARN on
+/diagnostics) until started. Without a motor (the virtual rig) ``autostart`` starts the demo
+at once.
 """
 
 from __future__ import annotations
@@ -64,6 +67,8 @@ from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode, RetryLo
 from robochlam_nodes.ros.params import ParameterBinding, TailParams, param
 
 JOINT = "tail_base"
+#: What a restarted actuator with a motor says until it is started again.
+AWAITING_START = "stopped after a restart: call actuator/start"
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +99,12 @@ class ActuatorParams(TailParams):
     start_motor: bool = field(
         default=False,
         metadata=param("with a motor: start the actuation once active (run --start)",
+                       read_only=True),
+    )
+    restarted: bool = field(
+        default=False,
+        metadata=param("started again after its process exited (robochlam run sets it): a "
+                       "motor stays stopped until actuator/start, whatever start_motor says",
                        read_only=True),
     )
     activate_at_start: bool = field(
@@ -206,7 +217,9 @@ class ActuatorParams(TailParams):
     @property
     def starts_by_itself(self) -> bool:
         """True when the actuation starts once active (never for a motor unless asked)."""
-        return self.start_motor if self.motor_port else self.autostart
+        if self.motor_port:
+            return self.start_motor and not self.restarted
+        return self.autostart
 
     def omega(self) -> float:
         """The commanded angular frequency [rad/s]."""
@@ -291,6 +304,7 @@ class ActuatorNode(ManagedNode):
         self._timer: Timer | None = None
         self._heartbeat_timer: Timer | None = None
         self._retry_log = RetryLog()
+        self.awaiting_start = False  # a restarted actuator's motor waits for actuator/start
         if p.activate_at_start:
             self.bring_up(p.retry_s)
 
@@ -341,8 +355,20 @@ class ActuatorNode(ManagedNode):
             self._heartbeat_timer = self.create_timer(p.watchdog_s / 4.0, self._on_heartbeat)
         if p.starts_by_itself:
             self.generator.start(self._now())
-        self.diagnostics.set("actuation", diag.OK, "active")
+        # After a restart the motor waits for the operator, and says so until started.
+        self.awaiting_start = bool(self.drive is not None and p.restarted
+                                   and self.generator.state_at(self._now())
+                                   == ActuationState.IDLE)
+        if self.awaiting_start:
+            self.get_logger().warning(f"motor {AWAITING_START}")
+        self.diagnostics.set("actuation", *self._actuation_status("active"))
         return SUCCESS
+
+    def _actuation_status(self, text: str) -> tuple[int, str]:
+        """Level and message of the actuation task (WARN while a restart awaits a start)."""
+        if self.awaiting_start:
+            return diag.WARN, f"{AWAITING_START} ({text})"
+        return diag.OK, text
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the actuation and the motor; stop publishing."""
@@ -431,8 +457,7 @@ class ActuatorNode(ManagedNode):
             return
         self.diagnostics.set(
             "actuation",
-            diag.OK,
-            ActuationState(sample.state).name.lower(),
+            *self._actuation_status(ActuationState(sample.state).name.lower()),
             amplitude_rad=f"{sample.effective_amplitude_rad:.4f}",
             angular_frequency_rad_s=f"{sample.angular_frequency_rad_s:.4f}",
             cycle=sample.cycle,
@@ -490,6 +515,7 @@ class ActuatorNode(ManagedNode):
             return response
         self._rearm_drive()
         self.generator.start(self._now())
+        self.awaiting_start = False
         response.success, response.message = True, "started"
         return response
 
@@ -521,6 +547,7 @@ class ActuatorNode(ManagedNode):
                     raise RigError(f"the actuator is {self.lifecycle_state}, not active")
                 self._rearm_drive()
                 self.generator.start(self._now())
+                self.awaiting_start = False
         except (ValueError, RigError) as error:
             response.success, response.message = False, str(error)
             return response
