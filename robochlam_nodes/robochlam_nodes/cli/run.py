@@ -357,9 +357,9 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
 
     In order of precedence, lowest first: the defaults (config/robochlam.yaml), the rig
     file's and the run options' values, ``--params`` files, then ``--ros-args --params-file``
-    files and ``--ros-args -p`` values. rcl would let a default file's own entry of a node
-    beat a later wildcard entry or ``-p`` (``resolve_node_parameters``): resolved here, the
-    command line wins for every node.
+    files and ``--ros-args -p`` values. rcl applies a node's keys in the order they first
+    appear, so the default file's own entry of a node beat a later ``-p``
+    (``resolve_node_parameters``): resolved here, the command line wins for every node.
     """
     from robochlam_nodes.ros.preflight import check_params_file
     from robochlam_nodes.ros.topics import namespace_of
@@ -510,8 +510,8 @@ def _run_processes(
         args_ = [*ros_args, *(a for m in members for a in extra.get(m, []))]
         if NODES["actuator"] in members and NODES["actuator"] in started:
             # A restarted actuator comes back stopped, even after `run --start` (`--start` is
-            # the run's first start only): its own key, in a file after the graph's, wins over
-            # the graph's start_motor (a -p would not).
+            # the run's first start only): its own key, in a file after the graph's, replaces
+            # the graph's start_motor in the same entry.
             args_ += write_node_parameters(
                 {f"{namespace}/actuator": {"start_motor": False, "restarted": True}},
                 restart_params,

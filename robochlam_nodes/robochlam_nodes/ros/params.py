@@ -205,11 +205,13 @@ def resolve_node_parameters(
 ) -> dict[str, dict[str, Any]]:
     """The parameters each node gets from params-file layers, the later layer winning.
 
-    rcl gives a node's own key precedence over a wildcard key (``/**``) whatever their order,
-    so a wildcard ``-p name:=value`` or a later file's ``/**`` entry loses to a default file's
-    ``/robochlam/actuator`` entry. Resolving the layers here, in order (within one layer the
-    wildcard keys first, then the node's own key, as rcl does), and handing each node its own
-    key only makes the last layer win.
+    rcl merges every params file and ``-p`` rule into one list of node keys, in the order
+    each key first appears, and rclpy applies a node's matching keys in that order: a ``-p``
+    value joins the ``/**`` key, which config/robochlam.yaml opens first, so that file's
+    ``/robochlam/actuator`` entry, applied after it, beat ``-p amplitude_rad:=0.3`` (and a later
+    file's ``/**`` entry). Resolved here, layer by layer (within one layer the wildcard keys
+    first, then the node's own key), with each node handed its own key only, the last layer
+    wins whatever the order of the keys.
 
     Args:
         layers: Params-file mappings (``{node key: {ros__parameters: {...}}}``), lowest
