@@ -146,12 +146,7 @@ def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_fil
         # The host dies: the controller's watchdog stops the motor.
         assert _call(ros, "/robochlam/actuator/start").success
         ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=30, what="turning again")
-        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
-        assert len(actuator) == 1
-        os.kill(actuator[0], signal.SIGKILL)
-        killed = time.monotonic()
-        ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
-                       what="the watchdog stopping the motor")
+        _kill_the_actuator(ros, run, motor)
         last_frame = max(t for t, _ in motor.log if t <= motor.trips[-1])
         assert motor.trips[-1] - last_frame <= 0.5 + 0.05  # timeout + the fake's 10 ms poll
         assert motor.speed_rad_s == 0.0
@@ -160,6 +155,21 @@ def test_real_backends_track_measure_predict_and_stop_safely(ros, procs, rig_fil
         adc.stop_streaming()
         adc.disconnect()
         motor.stop()
+
+
+def _kill_the_actuator(ros, run, motor) -> float:
+    """SIGKILL the actuator's process; returns when the controller's watchdog stopped the motor.
+
+    Returns:
+        The monotonic time of the kill [s].
+    """
+    actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+    assert len(actuator) == 1
+    os.kill(actuator[0], signal.SIGKILL)
+    killed = time.monotonic()
+    ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
+                   what="the watchdog stopping the motor")
+    return killed
 
 
 def _drop_collectors(ros) -> None:
@@ -221,12 +231,7 @@ def test_a_restarted_actuator_never_moves_the_motor_after_run_start(ros, procs, 
         # --start: the run's first start moves the motor by itself.
         run = procs.start("run", [*ROBOCHLAM, "run", "--rig", str(rig_file), "--start"])
         ros.spin_until(lambda: motor.speed_rad_s > 0, timeout_s=90, what="the motor turning")
-        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
-        assert len(actuator) == 1
-        os.kill(actuator[0], signal.SIGKILL)
-        killed = time.monotonic()
-        ros.spin_until(lambda: motor.trips and motor.trips[-1] > killed, timeout_s=10,
-                       what="the watchdog stopping the motor")
+        killed = _kill_the_actuator(ros, run, motor)
 
         # The restarted actuator connects (ID?) and talks to the controller for two seconds
         # (heartbeats, idle speed) without moving the motor.
@@ -244,8 +249,11 @@ def test_a_restarted_actuator_never_moves_the_motor_after_run_start(ros, procs, 
                        for a in diagnostics for s in a.status)
 
         ros.spin_until(awaiting, timeout_s=30, what="the restarted actuator's WARN")
-        ros.spin_until(lambda: f"robochlam/actuator: actuation: {AWAITING_START}"
-                       in run.output(), timeout_s=60, what="the status line saying why")
+        # Beside the base angle, whatever else is the worst entry of the period.
+        ros.spin_until(lambda: any(line.startswith("[robochlam] base angle")
+                                   and f" rad ({AWAITING_START}" in line
+                                   for line in run.output().splitlines()),
+                       timeout_s=30, what="the status line saying why")
         assert motor.speed_rad_s == 0.0 and _moving_commands(motor, killed) == []
         # Only the operator's start moves it again, and the WARN is gone.
         assert _call(ros, "/robochlam/actuator/start").success

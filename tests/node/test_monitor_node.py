@@ -183,3 +183,27 @@ def test_a_raw_stream_that_stops_is_reported_as_stalled(ros):
     assert monitor.diagnostics.level("streams") >= diag.WARN
     ros.spin_until(lambda: "strain_gauge/reading silent" in getattr(
         _published(published, "streams"), "message", ""), what="the stall on /diagnostics")
+
+
+def test_an_actuator_awaiting_its_start_is_shown_beside_the_base_angle_whatever_is_worst(ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    monitor = _monitor(ros, io.StringIO(), period_s=30.0)
+    pub = ros.node("diagnostics_source").create_publisher(DiagnosticArray, "/diagnostics", 10)
+    ros.wait_for_subscribers(pub)
+
+    def publish(level: int, message: str) -> None:
+        pub.publish(DiagnosticArray(status=[
+            DiagnosticStatus(level=bytes([level]), name="robochlam/actuator: actuation",
+                             message=message),
+            DiagnosticStatus(level=bytes([diag.ERROR]), name="robochlam/camera: source",
+                             message="no frames")]))
+
+    publish(diag.WARN, "stopped after a restart: call actuator/start (idle)")
+    ros.spin_until(lambda: monitor.actuation_note is not None, what="the actuation WARN")
+    line = monitor.status_line(1.0)
+    assert "base angle    --    (stopped after a restart: call actuator/start (idle)) |" in line
+    assert line.endswith("ERROR robochlam/camera: source: no frames")
+    publish(diag.OK, "running")
+    ros.spin_until(lambda: monitor.actuation_note is None, what="the actuation OK")
+    assert "stopped after a restart" not in monitor.status_line(1.0)

@@ -109,6 +109,9 @@ class MonitorNode(Node):
         self._monotonic = clock
         self.counts: Counter[str] = Counter()
         self.base_angle: float | None = None
+        # The actuator's actuation task while WARN or worse (a restarted actuator awaiting its
+        # start): shown beside the base angle whatever else is the worst entry.
+        self.actuation_note: str | None = None
         self.thrust_measured: float | None = None
         self.thrust_predicted: float | None = None
         self.provisional: bool | None = None
@@ -189,6 +192,8 @@ class MonitorNode(Node):
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+            if status.name.endswith("/actuator: actuation"):
+                self.actuation_note = status.message if diag.WARN <= level < diag.STALE else None
             if level >= self.worst[0]:
                 self.worst = (level, f"{status.name}: {status.message}")
 
@@ -275,7 +280,8 @@ class MonitorNode(Node):
                 texts = [text for lvl, text in self.problems.values() if lvl == worst]
                 level, reason = worst, f"{self.get_name()}: {'; '.join(texts)}"
         return (
-            f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')} | "
+            f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')}"
+            f"{'' if self.actuation_note is None else f' ({self.actuation_note})'} | "
             f"thrust measured {fmt(self.thrust_measured, 'mN', 'thrust/measured', 1e3)}"
             f"{self._flag()} "
             f"predicted {fmt(self.thrust_predicted, 'mN', 'thrust/predicted', 1e3)}"
