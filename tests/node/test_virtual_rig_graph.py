@@ -9,6 +9,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
+from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
 from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
@@ -161,8 +162,13 @@ def test_measured_mean_thrust_of_the_virtual_rig_matches_the_model_within_noise(
         timeout_s=60,
         what="five periods",
     )
+    actuations = ros.collect(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     _trigger(ros, "/robochlam/actuator/stop")
-    ros.spin_for(3 * period)  # ramp down (two periods) and let the tail relax
+    # The gauge refuses a no-load tare until the actuator is idle; then the tail relaxes (a
+    # shorter wait leaves its load in the end zero: 2.7 % less mean thrust after one period).
+    ros.spin_until(lambda: bool(actuations) and actuations[-1].state == ActuationMsg.STATE_IDLE,
+                   timeout_s=60, what="the actuator idle")
+    ros.spin_for(3 * period)
     _tare(ros, tare, end=True)
     ros.spin_until(lambda: bool(trials), what="corrected trial")
     t = np.asarray(trials[0].t)
