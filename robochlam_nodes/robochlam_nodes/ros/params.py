@@ -10,9 +10,12 @@ the old value stays.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -49,6 +52,15 @@ def param(
 
 
 
+#: Physical ranges of the tail and fluid parameters, shared by every node that declares them.
+#: The paper's tails are 2-20 cm long with A ~ 6e-4 to 1.3e-3 N m^2 in silicone oil (xi_perp
+#: 6.82 Pa s); the ranges leave a factor of about 100-1000 around them for other tails and
+#: oils, and refuse values no such rig has (a 999 N m^2 tail is a steel bar).
+LENGTH_RANGE_M = (0.01, 1.0)
+STIFFNESS_RANGE_N_M2 = (1e-6, 0.1)
+DRAG_RANGE_PA_S = (0.01, 1000.0)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class TailParams:
     """The tail's L and A and the fluid's xi_perp: the one home of these parameters.
@@ -59,13 +71,15 @@ class TailParams:
     """
 
     length_m: float = dataclasses.field(
-        default=PAPER_LENGTH_M, metadata=param("tail length L [m]", 1e-3, 10.0)
+        default=PAPER_LENGTH_M, metadata=param("tail length L [m]", *LENGTH_RANGE_M)
     )
     stiffness_n_m2: float = dataclasses.field(
-        default=PAPER_STIFFNESS_N_M2, metadata=param("bending stiffness A [N m^2]", 1e-9, 1e3)
+        default=PAPER_STIFFNESS_N_M2,
+        metadata=param("bending stiffness A [N m^2]", *STIFFNESS_RANGE_N_M2),
     )
     xi_perp_pa_s: float = dataclasses.field(
-        default=PAPER_XI_PERP_PA_S, metadata=param("normal drag coefficient [Pa s]", 1e-6, 1e6)
+        default=PAPER_XI_PERP_PA_S,
+        metadata=param("normal drag coefficient [Pa s]", *DRAG_RANGE_PA_S),
     )
 
 
@@ -140,3 +154,83 @@ class ParameterBinding(Generic[T]):
         if self._on_change is not None:
             self._on_change(candidate)
         return SetParametersResult(successful=True)
+
+
+class _ParamsLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, reading ``1e-3`` as a float as rcl does (YAML 1.1 reads a str)."""
+
+
+_ParamsLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def load_params_value(text: str) -> Any:
+    """A ``-p name:=value`` value as rcl types it (YAML: ``0.3`` float, ``true`` bool)."""
+    return yaml.load(text, Loader=_ParamsLoader)
+
+
+def load_params_file(path: Path) -> dict[str, Any]:
+    """A ROS params file as a mapping of node keys (empty for an empty file).
+
+    Raises:
+        ValueError: When the file is not a mapping of node names.
+    """
+    data = yaml.load(path.read_text(encoding="utf-8"), Loader=_ParamsLoader)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a params file is a mapping of node names")
+    return data
+
+
+def _key_pattern(key: str) -> re.Pattern[str]:
+    # rcl's node keys: '/**' any number of name tokens, '*' one token; a key without its
+    # leading slash means the same name with it.
+    key = key if key.startswith("/") else "/" + key
+    parts = []
+    for token in key.split("/")[1:]:
+        parts.append({"**": "(?:/[^/]+)*", "*": "/[^/]+"}.get(token, "/" + re.escape(token)))
+    return re.compile("".join(parts) or "/")
+
+
+def _wildcard(key: str) -> bool:
+    return "*" in key
+
+
+def resolve_node_parameters(
+    layers: Sequence[Mapping[str, Any]], node_names: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """The parameters each node gets from params-file layers, the later layer winning.
+
+    rcl merges every params file and ``-p`` rule into one list of node keys, in the order
+    each key first appears, and rclpy applies a node's matching keys in that order: a ``-p``
+    value joins the ``/**`` key, which config/robochlam.yaml opens first, so that file's
+    ``/robochlam/actuator`` entry, applied after it, beat ``-p amplitude_rad:=0.3`` (and a later
+    file's ``/**`` entry). Resolved here, layer by layer (within one layer the wildcard keys
+    first, then the node's own key), with each node handed its own key only, the last layer
+    wins whatever the order of the keys.
+
+    Args:
+        layers: Params-file mappings (``{node key: {ros__parameters: {...}}}``), lowest
+            precedence first.
+        node_names: Fully qualified node names (``/robochlam/actuator``).
+
+    Returns:
+        Fully qualified node name -> {parameter: value} (nodes no layer names are absent).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for layer in layers:
+        keys = sorted(layer, key=lambda k: not _wildcard(str(k)))  # stable: wildcards first
+        for key in keys:
+            body = layer[key]
+            values = body.get("ros__parameters") if isinstance(body, dict) else None
+            if not isinstance(values, dict):
+                continue
+            pattern = _key_pattern(str(key))
+            for name in node_names:
+                if pattern.fullmatch(name):
+                    out.setdefault(name, {}).update(values)
+    return out
