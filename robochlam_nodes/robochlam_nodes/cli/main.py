@@ -26,6 +26,7 @@ COMMANDS = {
     "model": "one model prediction for one scene",
     "track": "offline tail tracking of a video file or bag",
     "sweep": "the paper's experiment: a frequency sweep with tare, settle, average",
+    "campaign": "the paper's Fig. 2 over many sweeps: collapse, chi^2, fits (pool or Dask)",
     "bench": "the benchmarks under bench/",
     "fit": "fit the tail's stiffness and the fluid's drag from a bag",
     "view": "see the rig live: Foxglove WebSocket bridge and dashboard page",

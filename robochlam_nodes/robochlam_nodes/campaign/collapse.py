@@ -1,0 +1,162 @@
+r"""The collapse of Fig. 2: every condition's calF against calL, the theories, chi^2, the peak.
+
+Each condition is nondimensionalized with its own data set's nominal tail (no free parameter,
+as in the paper): calL = L (omega xi_perp / A)^(1/4) and calF = <F> / (a0^2 l_w^2 (xi_perp -
+xi_par) omega), l_w = (A / (omega xi_perp))^(1/4) (eq. 8,
+:attr:`robochlam_nodes.ehd.scene.Scene.force_scale_n`);
+:func:`robochlam_nodes.analysis.analyze.analyze_bag` computes both.
+
+Theories at each condition's calL: the linear one (universal, eqs. 7-8,
+:func:`robochlam_nodes.ehd.linear.universal_force`) and the nonlinear one at the condition's
+a0 and the data set's drag ratio (:func:`robochlam_nodes.ehd.periodic.dimensionless_force_curve`,
+periodic orbits, about 1e-4 relative error). The quality of the collapse:
+``chi^2 = sum ((calF_measured - calF_theory) / sigma)^2`` over a data set's conditions (sigma
+the measured 1-sigma, the no-load uncertainty included), per data set and overall, with the
+number of conditions as degrees of freedom (nothing is fitted) and the probability of a larger
+chi^2 (scipy.stats.chi2.sf).
+
+The peak: the vertex of a weighted quadratic fitted to the pooled (calL, calF) of all data sets
+inside :data:`PEAK_WINDOW`, with its 1-sigma from the fit's covariance (first-order
+propagation); the theories' maxima by bounded scalar search (linear) and on a fine grid
+(nonlinear).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robochlam_nodes.campaign.spec import DataSet
+
+#: calL window of the pooled quadratic whose vertex is the measured peak.
+PEAK_WINDOW = (1.4, 3.0)
+#: The paper's location of the calF maximum (Fig. 2).
+PAPER_PEAK = 2.1
+THEORIES = ("linear", "nonlinear")
+
+
+def theory_values(dataset: DataSet, rows: Sequence[dict[str, Any]]) -> None:
+    """Add ``linear_dimensionless_force`` and ``nonlinear_dimensionless_force`` to each row."""
+    from robochlam_nodes.ehd import linear
+    from robochlam_nodes.ehd.periodic import dimensionless_force_curve
+
+    by_amp: dict[float, list[dict[str, Any]]] = {}
+    for row in rows:
+        row["linear_dimensionless_force"] = float(linear.universal_force(
+            row["dimensionless_length"]))
+        by_amp.setdefault(round(row["amplitude_rad"], 4), []).append(row)
+    for amp, group in by_amp.items():
+        group.sort(key=lambda r: r["dimensionless_length"])
+        scene = dataset.tail.scene(amp, 1.0)
+        values = dimensionless_force_curve(scene, [r["dimensionless_length"] for r in group])
+        for row, value in zip(group, values, strict=True):
+            row["nonlinear_dimensionless_force"] = float(value)
+
+
+def chi2_table(rows: Sequence[dict[str, Any]], datasets: Sequence[str]) -> dict[str, Any]:
+    """chi^2 of the data against each theory, per data set and overall (module docstring)."""
+    from scipy.stats import chi2 as chi2_dist
+
+    def stats(selected: list[dict[str, Any]]) -> dict[str, Any]:
+        out: dict[str, Any] = {"conditions": len(selected)}
+        for theory in THEORIES:
+            z = [(r["measured_dimensionless_force"] - r[f"{theory}_dimensionless_force"])
+                 / r["measured_dimensionless_force_uncertainty"] for r in selected]
+            value = float(np.sum(np.square(z))) if z else 0.0
+            out[theory] = {"chi2": value, "dof": len(z),
+                           "chi2_per_dof": value / len(z) if z else None,
+                           "p_value": float(chi2_dist.sf(value, len(z))) if z else None}
+        return out
+
+    return {"per_dataset": {name: stats([r for r in rows if r["dataset"] == name])
+                            for name in datasets},
+            "overall": stats(list(rows))}
+
+
+def measured_peak(rows: Sequence[dict[str, Any]], window: tuple[float, float] = PEAK_WINDOW
+                  ) -> dict[str, Any] | None:
+    """Vertex of the weighted quadratic through the pooled data in ``window`` (or None)."""
+    sel = [r for r in rows if window[0] <= r["dimensionless_length"] <= window[1]]
+    if len(sel) < 4:
+        return None
+    x = np.array([r["dimensionless_length"] for r in sel])
+    y = np.array([r["measured_dimensionless_force"] for r in sel])
+    s = np.array([r["measured_dimensionless_force_uncertainty"] for r in sel])
+    design = np.column_stack((x * x, x, np.ones_like(x))) / s[:, None]
+    coef, *_ = np.linalg.lstsq(design, y / s, rcond=None)
+    a, b, _c = coef
+    if not a < 0.0:
+        return None
+    cov = np.linalg.inv(design.T @ design)
+    residual = y / s - design @ coef
+    dof = max(len(sel) - 3, 1)
+    cov *= max(float(residual @ residual) / dof, 1.0)  # scatter beyond the stated sigma counts
+    vertex = -b / (2.0 * a)
+    grad = np.array([b / (2.0 * a * a), -1.0 / (2.0 * a), 0.0])
+    sigma = math.sqrt(float(grad @ cov @ grad))
+    return {"dimensionless_length": float(vertex), "uncertainty": sigma,
+            "dimensionless_force": float(np.polyval(coef, vertex)), "points": len(sel),
+            "window": list(window), "paper": PAPER_PEAK}
+
+
+def theory_peaks(datasets: Sequence[DataSet], amplitudes: Sequence[float]) -> dict[str, float]:
+    """The calL of the maximum of the linear theory and of the nonlinear one per amplitude."""
+    from scipy.optimize import minimize_scalar
+
+    from robochlam_nodes.ehd import linear
+    from robochlam_nodes.ehd.periodic import dimensionless_force_curve
+
+    res = minimize_scalar(lambda e: -float(linear.universal_force(e)), bounds=(1.2, 3.5),
+                          method="bounded", options={"xatol": 1e-4})
+    out = {"linear": float(res.x)}
+    grid = np.linspace(1.2, 3.5, 231)
+    for amp in sorted({round(a, 4) for a in amplitudes}):
+        values = dimensionless_force_curve(datasets[0].tail.scene(amp, 1.0), grid.tolist())
+        out[f"nonlinear a0={amp:g}"] = float(grid[int(np.argmax(values))])
+    return out
+
+
+def write_figure(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet],
+                 chi2: dict[str, Any], peak: dict[str, Any] | None, path: Path) -> Path:
+    """Fig. 2: calF vs calL of every data set (own marker, 1-sigma bars), both theories."""
+    from matplotlib.figure import Figure
+
+    from robochlam_nodes.analysis.theory import theory_curves
+
+    fig = Figure(figsize=(7.5, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    amplitudes = sorted({round(r["amplitude_rad"], 4) for r in rows})
+    ells = [r["dimensionless_length"] for r in rows]
+    curves = theory_curves(datasets[0].tail, amplitudes, ells, 1e-3, 120)
+    for name, curve in curves.items():
+        ax.plot(curve["dimensionless_length"], curve["dimensionless_force"],
+                "-" if name == "linear" else "--", color="k" if name == "linear" else None,
+                lw=1.2, label=f"{name} theory")
+    markers = "o^sDv<>pP*Xh"
+    for k, ds in enumerate(datasets):
+        sel = [r for r in rows if r["dataset"] == ds.name]
+        if not sel:
+            continue
+        c = chi2["per_dataset"][ds.name]["nonlinear"]
+        ax.errorbar([r["dimensionless_length"] for r in sel],
+                    [r["measured_dimensionless_force"] for r in sel],
+                    yerr=[r["measured_dimensionless_force_uncertainty"] for r in sel],
+                    fmt=markers[k % len(markers)], ms=5, capsize=2, mfc="none",
+                    label=f"{ds.name} ($\\chi^2$/n {c['chi2_per_dof']:.2g})")
+    overall = chi2["overall"]
+    text = (f"overall $\\chi^2$/n: nonlinear {overall['nonlinear']['chi2_per_dof']:.3g}, linear "
+            f"{overall['linear']['chi2_per_dof']:.3g} (n = {overall['conditions']}, no free "
+            "parameter)")
+    if peak is not None:
+        text += (f"\npeak at $\\mathcal{{L}}$ = {peak['dimensionless_length']:.2f} $\\pm$ "
+                 f"{peak['uncertainty']:.2f} (paper {PAPER_PEAK})")
+    ax.set_title(text, fontsize=9)
+    ax.set_xlabel(r"dimensionless length $\mathcal{L} = L (\omega \xi_\perp / A)^{1/4}$")
+    ax.set_ylabel(r"dimensionless mean force $\mathcal{F}$ (with $\xi_\perp - \xi_\parallel$)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.savefig(path, dpi=120)
+    return path
