@@ -179,8 +179,22 @@ def fit_dataset(task: FitTask) -> dict[str, Any]:
 
 
 def run_task(task: BagTask | FitTask) -> dict[str, Any]:
-    """Run either kind of task (the one function the engines ship to their workers)."""
-    return analyse_bag(task) if isinstance(task, BagTask) else fit_dataset(task)
+    """Run either kind of task (the one function the engines ship to their workers).
+
+    With one BLAS thread: a multi-threaded BLAS sums in another order (results differ in the
+    last bits, e.g. the shape differences by 1e-11), and a Dask worker runs single-threaded BLAS
+    by default; so every engine gives the same table bit for bit, and a pool of one process
+    per core does not oversubscribe the cores. The limit reaches only the BLAS libraries loaded
+    when it is set: numpy's and scipy's are loaded first (a fresh worker has not loaded them).
+    """
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS before the limit)
+    from threadpoolctl import threadpool_limits
+
+    import robochlam_nodes.analysis.analyze
+    import robochlam_nodes.fit.fitter  # noqa: F401
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return analyse_bag(task) if isinstance(task, BagTask) else fit_dataset(task)
 
 
 def _plain(data: Any) -> Any:
