@@ -15,10 +15,14 @@ the measured 1-sigma, the no-load uncertainty included), per data set and overal
 number of conditions as degrees of freedom (nothing is fitted) and the probability of a larger
 chi^2 (scipy.stats.chi2.sf).
 
-The peak: the vertex of a weighted quadratic fitted to the pooled (calL, calF) of all data sets
-inside :data:`PEAK_WINDOW`, with its 1-sigma from the fit's covariance (first-order
-propagation); the theories' maxima by bounded scalar search (linear) and on a fine grid
-(nonlinear).
+The peak, per amplitude (each a0 has its own nonlinear calF curve): the maximum of a weighted
+cubic fitted to the pooled (calL, calF) of that amplitude's data sets within
+:data:`PEAK_HALF_WIDTH` of the largest calF and then of that first maximum, with its 1-sigma
+from the fit's covariance (first-order propagation, scaled up by the scatter when chi^2/dof >
+1); a cubic because the curve is not symmetric about its maximum (a quadratic over the same
+window is biased by +0.1). Checked on the theory itself: on the nonlinear curve sampled like
+the paper campaign it finds the maximum within 0.03 (tests/unit/campaign/test_collapse.py).
+The theories' maxima by bounded scalar search (linear) and on a 0.01 grid (nonlinear).
 """
 
 from __future__ import annotations
@@ -32,8 +36,8 @@ import numpy as np
 
 from robochlam_nodes.campaign.spec import DataSet
 
-#: calL window of the pooled quadratic whose vertex is the measured peak.
-PEAK_WINDOW = (1.4, 3.0)
+#: Half-width in calL of the window of the pooled quadratic whose vertex is the measured peak.
+PEAK_HALF_WIDTH = 0.6
 #: The paper's location of the calF maximum (Fig. 2).
 PAPER_PEAK = 2.1
 THEORIES = ("linear", "nonlinear")
@@ -77,30 +81,56 @@ def chi2_table(rows: Sequence[dict[str, Any]], datasets: Sequence[str]) -> dict[
             "overall": stats(list(rows))}
 
 
-def measured_peak(rows: Sequence[dict[str, Any]], window: tuple[float, float] = PEAK_WINDOW
-                  ) -> dict[str, Any] | None:
-    """Vertex of the weighted quadratic through the pooled data in ``window`` (or None)."""
-    sel = [r for r in rows if window[0] <= r["dimensionless_length"] <= window[1]]
-    if len(sel) < 4:
-        return None
-    x = np.array([r["dimensionless_length"] for r in sel])
-    y = np.array([r["measured_dimensionless_force"] for r in sel])
-    s = np.array([r["measured_dimensionless_force_uncertainty"] for r in sel])
-    design = np.column_stack((x * x, x, np.ones_like(x))) / s[:, None]
+def _cubic_maximum(x: np.ndarray, y: np.ndarray, s: np.ndarray
+                   ) -> tuple[float, float, float] | None:
+    """(calL, its 1-sigma, calF) of the maximum of the weighted cubic through (x, y +- s)."""
+    design = np.column_stack((x**3, x**2, x, np.ones_like(x))) / s[:, None]
     coef, *_ = np.linalg.lstsq(design, y / s, rcond=None)
-    a, b, _c = coef
-    if not a < 0.0:
+    slope, curve = np.polyder(coef), np.polyder(coef, 2)
+    roots = [float(r.real) for r in np.roots(slope) if abs(r.imag) < 1e-12
+             and np.polyval(curve, r.real) < 0.0 and x.min() <= r.real <= x.max()]
+    if not roots:
         return None
+    top = roots[0]
     cov = np.linalg.inv(design.T @ design)
     residual = y / s - design @ coef
-    dof = max(len(sel) - 3, 1)
-    cov *= max(float(residual @ residual) / dof, 1.0)  # scatter beyond the stated sigma counts
-    vertex = -b / (2.0 * a)
-    grad = np.array([b / (2.0 * a * a), -1.0 / (2.0 * a), 0.0])
-    sigma = math.sqrt(float(grad @ cov @ grad))
-    return {"dimensionless_length": float(vertex), "uncertainty": sigma,
-            "dimensionless_force": float(np.polyval(coef, vertex)), "points": len(sel),
-            "window": list(window), "paper": PAPER_PEAK}
+    cov *= max(float(residual @ residual) / max(x.size - 4, 1), 1.0)  # scatter counts too
+    # The maximum solves p'(x) = 0: dx/dcoef = -dp'/dcoef / p''(x).
+    grad = -np.array([3 * top * top, 2 * top, 1.0, 0.0]) / float(np.polyval(curve, top))
+    return top, math.sqrt(float(grad @ cov @ grad)), float(np.polyval(coef, top))
+
+
+def measured_peak(rows: Sequence[dict[str, Any]], half_width: float = PEAK_HALF_WIDTH,
+                  column: str = "measured_dimensionless_force") -> dict[str, Any] | None:
+    """The pooled peak of calF of these rows (module docstring); None if not bracketed.
+
+    The window is centred on the largest calF, then once more on the first maximum found.
+    """
+    x = np.array([r["dimensionless_length"] for r in rows])
+    y = np.array([r[column] for r in rows])
+    s = np.array([r["measured_dimensionless_force_uncertainty"] for r in rows])
+    if x.size < 5:
+        return None
+    centre, found, sel = float(x[int(np.argmax(y))]), None, np.zeros(x.size, bool)
+    for _ in range(2):
+        sel = np.abs(x - centre) <= half_width
+        if np.count_nonzero(sel) < 5:
+            return None
+        found = _cubic_maximum(x[sel], y[sel], s[sel])
+        if found is None:
+            return None
+        centre = found[0]
+    assert found is not None
+    return {"dimensionless_length": found[0], "uncertainty": found[1],
+            "dimensionless_force": found[2], "points": int(np.count_nonzero(sel)),
+            "window": [centre - half_width, centre + half_width], "paper": PAPER_PEAK}
+
+
+def peaks_by_amplitude(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any] | None]:
+    """:func:`measured_peak` of the pooled data sets of each amplitude (one calF curve each)."""
+    amplitudes = sorted({round(r["amplitude_rad"], 4) for r in rows})
+    return {f"a0={a:g}": measured_peak([r for r in rows if round(r["amplitude_rad"], 4) == a])
+            for a in amplitudes}
 
 
 def theory_peaks(datasets: Sequence[DataSet], amplitudes: Sequence[float]) -> dict[str, float]:
@@ -121,7 +151,8 @@ def theory_peaks(datasets: Sequence[DataSet], amplitudes: Sequence[float]) -> di
 
 
 def write_figure(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet],
-                 chi2: dict[str, Any], peak: dict[str, Any] | None, path: Path) -> Path:
+                 chi2: dict[str, Any], peaks: dict[str, dict[str, Any] | None], path: Path
+                 ) -> Path:
     """Fig. 2: calF vs calL of every data set (own marker, 1-sigma bars), both theories."""
     from matplotlib.figure import Figure
 
@@ -151,9 +182,11 @@ def write_figure(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet],
     text = (f"overall $\\chi^2$/n: nonlinear {overall['nonlinear']['chi2_per_dof']:.3g}, linear "
             f"{overall['linear']['chi2_per_dof']:.3g} (n = {overall['conditions']}, no free "
             "parameter)")
-    if peak is not None:
-        text += (f"\npeak at $\\mathcal{{L}}$ = {peak['dimensionless_length']:.2f} $\\pm$ "
-                 f"{peak['uncertainty']:.2f} (paper {PAPER_PEAK})")
+    found = {k: v for k, v in peaks.items() if v is not None}
+    if found:
+        text += "\npeak at $\\mathcal{L}$ = " + ", ".join(
+            f"{v['dimensionless_length']:.2f} $\\pm$ {v['uncertainty']:.2f} ({k})"
+            for k, v in found.items()) + f" (paper {PAPER_PEAK})"
     ax.set_title(text, fontsize=9)
     ax.set_xlabel(r"dimensionless length $\mathcal{L} = L (\omega \xi_\perp / A)^{1/4}$")
     ax.set_ylabel(r"dimensionless mean force $\mathcal{F}$ (with $\xi_\perp - \xi_\parallel$)")

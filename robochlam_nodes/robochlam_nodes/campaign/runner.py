@@ -333,7 +333,7 @@ def _summary(campaign: Campaign, rows: list[dict[str, Any]], skipped: list[dict[
                      for ds in campaign.datasets],
         "conditions": len(rows),
         "chi2": collapse.chi2_table(rows, names),
-        "peak": collapse.measured_peak(rows),
+        "peaks": collapse.peaks_by_amplitude(rows),
         "theory_peaks": collapse.theory_peaks(campaign.datasets,
                                               [r["amplitude_rad"] for r in rows]),
         "fits": {ds.name: _fit_entry(ds, fit_by_ds.get(ds.name)) for ds in campaign.datasets}
@@ -364,5 +364,5 @@ def _write_outputs(out: Path, campaign: Campaign, rows: list[dict[str, Any]],
              write_json(out / SUMMARY, summary)]
     if figure:
         files.append(collapse.write_figure(rows, campaign.datasets, summary["chi2"],
-                                           summary["peak"], out / FIGURE))
+                                           summary["peaks"], out / FIGURE))
     return files

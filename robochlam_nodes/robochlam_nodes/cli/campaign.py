@@ -173,11 +173,11 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     o = chi2["overall"]
     print(f"overall: {o['conditions']} conditions, chi2/n nonlinear "
           f"{_fmt(o['nonlinear']['chi2_per_dof'])}, linear {_fmt(o['linear']['chi2_per_dof'])}")
-    peak = summary["peak"]
-    if peak is not None:
-        print(f"peak of calF at calL {peak['dimensionless_length']:.3f} +- "
-              f"{peak['uncertainty']:.3f} (paper {peak['paper']}; theory "
-              + ", ".join(f"{k} {v:.2f}" for k, v in summary["theory_peaks"].items()) + ")")
+    for amp, peak in summary["peaks"].items():
+        if peak is not None:
+            print(f"peak of calF ({amp}) at calL {peak['dimensionless_length']:.3f} +- "
+                  f"{peak['uncertainty']:.3f} (paper {peak['paper']}; theory "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in summary["theory_peaks"].items()) + ")")
     for item in summary["skipped"]:
         print(f"SKIPPED {item['status'].upper()} bag {item['bag']} ({item['dataset']}): "
               f"{item['error']}")
