@@ -193,3 +193,41 @@ def write_figure(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet],
     ax.legend(fontsize=7, ncol=2)
     fig.savefig(path, dpi=120)
     return path
+
+
+SHAPE_SERIES = (("shape_E_linear", "E-L", "o"), ("shape_E_nonlinear", "E-N", "s"),
+                ("shape_linear_nonlinear", "L-N", "^"))
+
+
+def write_shape_figure(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet], path: Path
+                       ) -> Path | None:
+    """Fig. 5 per data set: the mean shape differences E-L, E-N, L-N against calL.
+
+    Returns None (nothing drawn) when no condition has shape differences.
+    """
+    from matplotlib.figure import Figure
+
+    with_shapes = [ds for ds in datasets if any(
+        r["dataset"] == ds.name and r["shape_E_linear"] is not None for r in rows)]
+    if not with_shapes:
+        return None
+    cols = min(3, len(with_shapes))
+    nrows = math.ceil(len(with_shapes) / cols)
+    fig = Figure(figsize=(3.6 * cols, 2.9 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, cols, squeeze=False, sharey=True)
+    for ax, ds in zip(axes.flat, with_shapes, strict=False):
+        sel = sorted((r for r in rows if r["dataset"] == ds.name), key=lambda r: r[
+            "dimensionless_length"])
+        for key, label, marker in SHAPE_SERIES:
+            pts = [(r["dimensionless_length"], r[key]) for r in sel if r[key] is not None]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), marker=marker, ms=4, label=label)
+        ax.set_title(ds.name, fontsize=9)
+        ax.set_xlabel(r"$\mathcal{L}$")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("shape difference / L")
+    for ax in list(axes.flat)[len(with_shapes):]:
+        ax.set_visible(False)
+    axes[0, 0].legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    return path

@@ -10,6 +10,7 @@ Output folder::
     OUT/campaign_summary.json    data sets, chi^2 per data set and overall, the peak, the fits,
                                  the bags skipped (damaged, failed) and why, the engine, timings
     OUT/fig2_collapse.png        Fig. 2
+    OUT/fig5_shape_differences.png  Fig. 5 per data set (when the bags hold tail shapes)
 
 A damaged bag is skipped and reported (``allow_damaged``: analysed from a salvaged copy, its
 losses in the notes), a bag that fails is reported; neither is cached, so a later run tries
@@ -41,6 +42,7 @@ CACHE_DIR = "cache"
 TABLE = "conditions"
 SUMMARY = "campaign_summary.json"
 FIGURE = "fig2_collapse.png"
+SHAPE_FIGURE = "fig5_shape_differences.png"
 #: Columns of the condition table, in order (analysis fields, the theories, the data set's tail).
 COLUMNS = (
     "dataset", "bag", "index", "amplitude_rad", "angular_frequency_rad_s",
@@ -365,4 +367,7 @@ def _write_outputs(out: Path, campaign: Campaign, rows: list[dict[str, Any]],
     if figure:
         files.append(collapse.write_figure(rows, campaign.datasets, summary["chi2"],
                                            summary["peaks"], out / FIGURE))
+        shapes = collapse.write_shape_figure(rows, campaign.datasets, out / SHAPE_FIGURE)
+        if shapes is not None:
+            files.append(shapes)
     return files

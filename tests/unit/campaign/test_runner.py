@@ -85,6 +85,9 @@ def test_the_table_figure_and_summary_are_written(analysed):
     summary = json.loads((out / "campaign_summary.json").read_text())
     assert summary["conditions"] == 8 and summary["skipped"] == []
     assert (out / "fig2_collapse.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The virtual sweeps record tail shapes: Fig. 5's differences per condition, and its figure.
+    assert all(r["shape_frames"] > 0 and 0 < r["shape_E_nonlinear"] < 0.01 for r in result.rows)
+    assert (out / "fig5_shape_differences.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_progress_reports_bags_conditions_and_time_left(analysed):
