@@ -12,6 +12,7 @@ back.
 from __future__ import annotations
 
 import multiprocessing
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -47,7 +48,8 @@ def run_pool(tasks: Sequence[Task], jobs: int, stop: StopRequest | None = None
         yield from run_serial(tasks, stop)
         return
     context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context,
+                             initializer=_ignore_sigint) as pool:
         pending: dict[Future[dict[str, Any]], Task] = {pool.submit(run_task, t): t
                                                        for t in tasks}
         stopping = False
@@ -64,6 +66,15 @@ def run_pool(tasks: Sequence[Task], jobs: int, stop: StopRequest | None = None
                         pending.pop(future)
         if stopping:
             raise CampaignInterrupted("campaign stopped")
+
+
+def _ignore_sigint() -> None:
+    """Make a pool worker ignore SIGINT.
+
+    Ctrl-C reaches the whole process group; the parent's stop request, not a KeyboardInterrupt
+    killing the worker mid-task, ends the campaign.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_dask(tasks: Sequence[Task], address: Any, stop: StopRequest | None = None

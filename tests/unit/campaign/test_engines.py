@@ -63,3 +63,35 @@ def test_an_unreachable_scheduler_is_a_clear_error(small_campaign, tmp_path):
     with pytest.raises(CampaignError, match="cannot reach the Dask scheduler"):
         run_campaign(load_campaign(folder), tmp_path / "out",
                      Engine("dask", scheduler="tcp://127.0.0.1:9"), NO_FIT)
+
+
+def test_ctrl_c_to_the_process_group_stops_a_pool_campaign_cleanly(small_campaign, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    folder, _, _ = small_campaign
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robochlam_nodes.cli.main", "campaign", str(folder), "--out",
+         str(out), "--jobs", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if list((out / "cache").glob("*.json")):
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.communicate()
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: parent and workers
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    # The running tasks finish and are cached, the others are cancelled: a clean stop.
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert "campaign interrupted; the finished bags are cached" in err
