@@ -9,7 +9,8 @@ VENV := $(CURDIR)/.venv
 WS := $(CURDIR)/ros_ws
 VENV_STAMP := $(VENV)/.robochlam-installed
 WS_STAMP := $(WS)/install/.robochlam-built
-REQS := requirements/runtime.txt requirements/dev.txt requirements/constraints.txt
+REQS := requirements/runtime.txt requirements/dev.txt requirements/cluster.txt \
+	requirements/constraints.txt
 WS_INPUTS := $(wildcard robochlam_msgs/CMakeLists.txt robochlam_msgs/package.xml \
 	robochlam_msgs/msg/*.msg robochlam_msgs/srv/*.srv robochlam_nodes/package.xml \
 	robochlam_nodes/setup.py robochlam_nodes/setup.cfg robochlam_nodes/config/* robochlam_nodes/bin/* \
@@ -33,7 +34,8 @@ $(VENV_STAMP): $(REQS)
 	@test -x $(VENV)/bin/python || $(STAGE) "Python virtual environment (.venv)" $(PYTHON) -m venv $(VENV)
 	@$(STAGE) "Python packages (requirements/constraints.txt)" \
 		$(VENV)/bin/python -m pip install --quiet --disable-pip-version-check \
-		-r requirements/runtime.txt -r requirements/dev.txt -c requirements/constraints.txt
+		-r requirements/runtime.txt -r requirements/dev.txt -r requirements/cluster.txt \
+		-c requirements/constraints.txt
 	@touch $@
 
 # install/robochlam_nodes/bin holds only bin/robochlam, linked anew by every build: a workspace
