@@ -14,7 +14,12 @@ from typing import Any
 
 from robochlam_nodes.ehd import scene as scn
 from robochlam_nodes.ehd.errors import ModelError
-from robochlam_nodes.ehd.methods import DEFAULT_TOLERANCE, method_names, predict
+from robochlam_nodes.ehd.methods import (
+    DEFAULT_TIME_BUDGET_S,
+    DEFAULT_TOLERANCE,
+    method_names,
+    predict,
+)
 from robochlam_nodes.ehd.prediction import Prediction
 
 
@@ -64,6 +69,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_TOLERANCE,
         metavar="REL",
         help=f"relative error of the mean force for auto (default {DEFAULT_TOLERANCE})",
+    )
+    parser.add_argument(
+        "--time-budget",
+        type=float,
+        default=DEFAULT_TIME_BUDGET_S,
+        metavar="S",
+        help=f"wall time the method may take [s] (default {DEFAULT_TIME_BUDGET_S:g})",
+    )
+    parser.add_argument(
+        "--allow-unconverged",
+        action="store_true",
+        help="print a prediction that did not converge (the fallback) and exit 0",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -167,14 +184,34 @@ def _progress(done: int, total: int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Execute ``robochlam model`` with parsed options; prints the result, returns 0."""
+    """Execute ``robochlam model`` with parsed options; prints the result.
+
+    Returns:
+        0; 1 (with one line on stderr) when the prediction did not converge (a failure, a
+        result refused as not credible, or the time budget ran out), unless
+        ``--allow-unconverged``, which prints the fallback prediction.
+    """
     scene = scene_from_args(args)
     hook = _progress if sys.stderr.isatty() and not args.json else None
     wire = wire_from_args(args)
     extra = {} if wire is None else {"wire": wire}
-    pred = predict(scene, method=args.method, tolerance=args.tolerance, on_step=hook, **extra)
+    pred = predict(
+        scene,
+        method=args.method,
+        tolerance=args.tolerance,
+        on_step=hook,
+        time_budget_s=args.time_budget,
+        **extra,
+    )
     if hook is not None:
         print(file=sys.stderr)
+    if not pred.converged and not args.allow_unconverged:
+        print(
+            f"ERROR: no converged prediction (--allow-unconverged prints the fallback): "
+            f"{pred.message}",
+            file=sys.stderr,
+        )
+        return 1
     summary = prediction_summary(scene, pred)
     if args.json:
         print(json.dumps(summary))

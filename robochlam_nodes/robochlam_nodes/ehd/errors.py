@@ -11,3 +11,7 @@ class ModelError(RobochlamError):
 
 class ConvergenceError(ModelError):
     """A time-stepping or iterative solver failed (divergence, non-finite values, no Newton)."""
+
+
+class TimeBudgetError(ConvergenceError):
+    """A method ran out of its time budget before it finished (the partial result is dropped)."""

@@ -37,7 +37,23 @@ All methods predict the periodic steady state. Transients from rest are stepped 
 
 Failures of a method that may fail (:class:`~robochlam_nodes.ehd.errors.ConvergenceError`,
 floating-point errors, non-finite values) make :func:`predict` fall back to ``linear``, with
-``converged=False`` and the reason in ``message``; a Prediction never holds NaN.
+``converged=False`` and the reason in ``message``; a Prediction never holds NaN. So do results
+that are not credible, which :func:`predict` refuses instead of returning them as converged:
+
+* an error estimate above :data:`MAX_CREDIBLE_ERROR` (50 %): the method says itself that its
+  number is not known to within a factor of two;
+* two force forms (the base force and the integrated drag, equal for an exact solution) that
+  differ by more than :data:`MAX_FORM_DISAGREEMENT` (10 %): the solution is not resolved, whatever
+  a table says of its resolution (at A = 1e-8, calL = 35, ``periodic`` returned calF = 4.2 with
+  forms 97 % apart);
+* no periodic state within the method's period limit (the time steppers raise).
+
+Every call of :func:`predict` has a time budget (``time_budget_s``, default
+:data:`DEFAULT_TIME_BUDGET_S`): the progress hook of a method that ran past it raises
+:class:`~robochlam_nodes.ehd.errors.TimeBudgetError`, which falls back like a failure and says
+after how many steps the budget ran out. Methods report progress per time step (``nonlinear``,
+``linear-fd``, ``sbt``, including its resolution checks) or once per solve (``linear``,
+``periodic``: a bounded Newton iteration), so the budget is overrun by at most one step or solve.
 """
 
 from __future__ import annotations
@@ -52,7 +68,7 @@ from typing import Any
 import numpy as np
 
 from robochlam_nodes.ehd import linear, linear_fd
-from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
+from robochlam_nodes.ehd.errors import ConvergenceError, ModelError, TimeBudgetError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Scene
 from robochlam_nodes.ehd.spectral import barycentric_interpolate, periodic_resample
@@ -62,6 +78,12 @@ DEFAULT_TOLERANCE = 0.01
 # Nonlinear resolution used when neither the caller nor the accuracy table chooses one.
 _NONLINEAR_DEFAULT_POINTS = 21
 _NONLINEAR_DEFAULT_STEPS = 24
+#: Estimated relative error above which a result is refused (``converged=False``, fallback).
+MAX_CREDIBLE_ERROR = 0.5
+#: Relative disagreement of the two force forms above which a result is refused.
+MAX_FORM_DISAGREEMENT = 0.1
+#: Wall-time budget of one :func:`predict` call [s] (None: unlimited).
+DEFAULT_TIME_BUDGET_S = 60.0
 
 
 def _accuracy() -> Any:
@@ -158,6 +180,20 @@ def _spectral_resample(
     return {"phases_rad": phases, "force_n": force, "s_m": s_uniform, "x_m": x, "y_m": y}
 
 
+def _check_forms(forms: float, scene: Scene, mean_force_n: float) -> None:
+    """Refuse a solution whose two force forms disagree by more than MAX_FORM_DISAGREEMENT.
+
+    Raises:
+        ConvergenceError: Naming the disagreement and the refused calF.
+    """
+    if not forms <= MAX_FORM_DISAGREEMENT:
+        raise ConvergenceError(
+            f"not resolved: its two force forms differ by {forms:.0%} "
+            f"(> {MAX_FORM_DISAGREEMENT:.0%}; refused calF = "
+            f"{scene.dimensionless_force(mean_force_n):.3g})"
+        )
+
+
 def _nonlinear_method(
     scene: Scene,
     on_step: ProgressHook | None = None,
@@ -215,6 +251,7 @@ def _nonlinear_method(
     mean = float(sol.mean_force_n)
     ref = max(abs(mean), 1e-300)
     forms = abs(float(np.mean(sol.thrust_drag_n)) - mean) / ref
+    _check_forms(forms, scene, mean)
     error = max(float(table_error), forms, float(sol.periodic_change))
     return Prediction(
         method="nonlinear",
@@ -280,6 +317,7 @@ def _periodic_method(
     sol = periodic.solve(scene, n_points, n_harmonics, initial=initial, on_step=on_step)
     mean = float(sol.mean_force_n)
     forms = abs(float(np.mean(sol.thrust_drag_n)) - mean) / max(abs(mean), 1e-300)
+    _check_forms(forms, scene, mean)
     return Prediction(
         method="periodic",
         mean_force_n=mean,
@@ -534,6 +572,45 @@ def choose(
     return best[0], dict(best[1].options), float(best[1].error)
 
 
+def _check_budget(time_budget_s: float | None) -> float | None:
+    if time_budget_s is None:
+        return None
+    budget = float(time_budget_s)
+    if not (math.isfinite(budget) and budget > 0.0):
+        raise ValueError(f"time_budget_s must be > 0 s (or None: unlimited), got {budget}")
+    return budget
+
+
+def _budget_hook(
+    on_step: ProgressHook | None, name: str, budget_s: float, start: float
+) -> ProgressHook:
+    """``on_step`` that raises TimeBudgetError once ``budget_s`` has passed since ``start``."""
+
+    def hook(done: int, total: int) -> None:
+        if on_step is not None:
+            on_step(done, total)
+        elapsed = time.perf_counter() - start
+        if elapsed > budget_s:
+            raise TimeBudgetError(
+                f"{name} ran out of its time budget of {budget_s:g} s after {elapsed:.3g} s, "
+                f"at step {done} of {total} planned"
+            )
+
+    return hook
+
+
+def _refusal(pred: Prediction) -> str:
+    """Why a method's prediction is not credible ('' when it is): see the module doc."""
+    if not pred.converged:
+        return f"not converged: {pred.message}"
+    if pred.error_estimate > MAX_CREDIBLE_ERROR:
+        return (
+            f"its error estimate {pred.error_estimate:.0%} exceeds {MAX_CREDIBLE_ERROR:.0%} "
+            f"(refused calF = {pred.dimensionless_force:.3g})"
+        )
+    return ""
+
+
 def _check_tolerance(tolerance: float) -> float:
     tol = float(tolerance)
     if not (math.isfinite(tol) and 0.0 < tol < 1.0):
@@ -546,6 +623,7 @@ def predict(
     method: str = "auto",
     tolerance: float = DEFAULT_TOLERANCE,
     on_step: ProgressHook | None = None,
+    time_budget_s: float | None = DEFAULT_TIME_BUDGET_S,
     **options: Any,
 ) -> Prediction:
     """One prediction for one scene.
@@ -556,13 +634,16 @@ def predict(
         tolerance: Relative error of the mean force requested from ``auto`` (default 1 %);
             also passed to ``nonlinear`` to choose its resolution.
         on_step: Optional progress hook ``on_step(done, total)``.
+        time_budget_s: Wall time [s] the method may take (None: unlimited); a method still
+            running after it stops at its next progress report and falls back (module doc).
         **options: Method options (e.g. ``n_points``, ``steps_per_period``, ``scheme``);
             with ``auto`` only ``n_phases`` and ``wire`` are accepted. ``wire`` (a
             :class:`~robochlam_nodes.ehd.sbt.Wire`) is the geometry of ``sbt``; given to an RFT
             method or ``auto``, RFT's own model error is added to the estimate.
 
     Returns:
-        The prediction. If a time-stepping method fails it is the ``linear`` prediction with
+        The prediction. If a method that may fail fails, runs out of its time budget or returns
+        a result that is not credible (module doc), it is the ``linear`` prediction with
         ``converged=False`` and the reason in ``message``.
 
     Raises:
@@ -596,8 +677,13 @@ def predict(
     missing = chosen_method.missing(scene)
     if missing:
         raise ModelError(f"method {name!r} needs {', '.join(missing)}, which the scene lacks")
+    budget = _check_budget(time_budget_s)
+    hook = on_step if budget is None else _budget_hook(on_step, name, budget, start)
     try:
-        pred = chosen_method(scene, on_step=on_step, **options)
+        pred = chosen_method(scene, on_step=hook, **options)
+        refusal = _refusal(pred)
+        if refusal and chosen_method.may_fail:
+            raise ConvergenceError(refusal)
     except (ConvergenceError, FloatingPointError, np.linalg.LinAlgError) as exc:
         if not chosen_method.may_fail:
             raise
@@ -614,6 +700,10 @@ def predict(
             pred,
             error_estimate=pred.error_estimate + rft_err,
             message=pred.message if note else f"{pred.message}; {rft_note} included",
+        )
+    if refusal:  # a method without a fall-back (linear): its own result, marked as such
+        pred = dataclasses.replace(
+            pred, converged=False, message=f"{name} not credible ({refusal}): {pred.message}"
         )
     if note:
         pred = dataclasses.replace(

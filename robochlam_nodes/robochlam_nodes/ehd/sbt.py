@@ -625,8 +625,11 @@ def predict(
                 f"{n_segments}, {steps_per_period}"
             )
         half = n_segments // 2
-        coarse = solve_periodic(scene, wire, half, steps_per_period, **solver_options)  # type: ignore[arg-type]
-        slow = solve_periodic(scene, wire, half, steps_per_period // 2, **solver_options)  # type: ignore[arg-type]
+        # The checks report progress too, so that a time budget (methods.predict) covers them.
+        coarse = solve_periodic(scene, wire, half, steps_per_period, on_step=on_step,
+                                **solver_options)  # type: ignore[arg-type]
+        slow = solve_periodic(scene, wire, half, steps_per_period // 2, on_step=on_step,
+                              **solver_options)  # type: ignore[arg-type]
         space = abs(mean - coarse.mean_force_n) / 3.0 / ref
         order = int(solver_options.get("order", DEFAULT_ORDER))  # type: ignore[call-overload]
         timing = abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref

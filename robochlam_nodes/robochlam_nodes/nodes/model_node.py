@@ -15,8 +15,10 @@ model/estimate (the estimator node's live fit) instead of the nominal parameters
 
 The linear closed form is computed at once (microseconds); a slower method chosen by ``auto`` or
 named in ``method`` runs in a worker thread, so the executor is never blocked, and replaces the
-linear prediction when it is ready. A method that fails falls back to linear and says so on
-/diagnostics; nothing non-finite is published.
+linear prediction when it is ready. A method that fails, runs past ``time_budget_s`` or returns
+a result that is not credible (``ehd.methods``: error estimate above 50 %, force forms apart)
+falls back to linear: the linear prediction is published and /diagnostics WARNs with the reason;
+nothing non-finite is published.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from robochlam_msgs.msg import ModelEstimate as ModelEstimateMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.ehd.errors import ModelError
-from robochlam_nodes.ehd.methods import METHODS, predict
+from robochlam_nodes.ehd.methods import DEFAULT_TIME_BUDGET_S, METHODS, predict
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import (
     PAPER_XI_PAR_PA_S,
@@ -70,6 +72,10 @@ class ModelParams(TailParams):
     method: str = field(default="auto", metadata=param("auto, linear, linear-fd or nonlinear"))
     tolerance: float = field(
         default=0.01, metadata=param("relative error accepted by auto [1]", 1e-5, 0.5)
+    )
+    time_budget_s: float = field(
+        default=DEFAULT_TIME_BUDGET_S,
+        metadata=param("wall time a method may take before it falls back [s]", 0.1, 3600.0),
     )
     prediction_rate_hz: float = field(
         default=10.0, metadata=param("rate of model/prediction and shapes [Hz]", 0.1, 200.0)
@@ -185,7 +191,8 @@ class ModelNode(Node):
         self._report(linear)
         if p.method != "linear":
             self._pending = self._worker.submit(
-                predict, scene, method=p.method, tolerance=p.tolerance
+                predict, scene, method=p.method, tolerance=p.tolerance,
+                time_budget_s=p.time_budget_s,
             )
             self._pending_key = key
 
