@@ -23,7 +23,9 @@ is one entry; :func:`choose` has no special case by name.
   arc length (:mod:`.periodic`); error = the tabulated discretization error of the resolution
   (``accuracy.periodic_resolution``) or the force-form disagreement, whichever is larger.
 * ``sbt``: the rung above RFT, non-local hydrodynamics with the tank's wall (:mod:`.sbt`);
-  error = its own discretization error against converged Stokes flow. Given a ``wire``
+  error = its own discretization error against converged Stokes flow (Richardson with the
+  measured order, N adaptive to the tolerance); ``auto`` weighs it with the level and cost the
+  measured resolution table expects (:func:`.sbt.plan`). Given a ``wire``
   (viscosity, diameter, wall), the RFT methods add RFT's own model error measured against it
   (``sbt.rft_model_error``), and ``auto`` climbs to ``sbt`` where RFT then misses the tolerance.
 
@@ -439,12 +441,17 @@ def _sbt_method(scene: Scene, on_step: ProgressHook | None = None, **options: An
 
 
 def _estimate_sbt(scene: Scene, tolerance: float, wire: Any) -> Candidate | None:
-    """``sbt`` is offered only with a wire; its cost is the measured one of the paper scene."""
+    """The ``sbt`` candidate, offered only with a wire.
+
+    The level its adaptive resolution is expected to stop at for ``tolerance``, with that
+    level's error and the cost model's CPU time, from the measured table (:func:`.sbt.plan`).
+    """
     if wire is None:
         return None
     from robochlam_nodes.ehd import sbt
 
-    return Candidate({"wire": wire}, float(sbt.expected_error(scene, wire)), sbt.TYPICAL_COST_S)
+    plan = sbt.plan(scene, wire, tolerance)
+    return Candidate({"wire": wire}, plan.error, plan.cost_s)
 
 
 METHODS: dict[str, Method | Callable[..., Prediction]] = {
@@ -464,6 +471,7 @@ METHODS: dict[str, Method | Callable[..., Prediction]] = {
         _sbt_method,
         steps_in_time=True,
         may_fail=True,
+        takes_tolerance=True,
         estimate=_estimate_sbt,
         local_drag=False,
         takes_wire=True,

@@ -30,13 +30,26 @@ singular Keller-Rubinow/Johnson integral operator, the regularized kernel
   slender-body operator diverges at the ends of a blunt cylinder, the regularized integral
   (``asinh(l / eps)``) stays finite, the end force concentrates over a length of order a as it
   does on a real blunt end;
-* costs the same: a dense (2N x 2N) mobility matrix per step, O(N^2) kernel values.
+* costs the same: a dense (2Q x 2Q) mobility matrix per step (Q = N plus the graded end
+  elements, below), O(Q^2) kernel values.
 
 Quadrature. The centreline is the discrete rod of the elastic problem: N straight segments of
 length ds = L / N, each with a constant force density. The free-space kernel is integrated over
 every segment in closed form (the integrals of ``R^-1``, ``R^-3``, ``u R^-3``, ``u^2 R^-3`` with
 ``R^2 = u^2 + c^2``, written without cancellation), so ds need not resolve eps (the paper's wire:
-L / eps = 490 with N = 32 segments): the quadrature error is O(ds^2) at every L / a.
+L / eps = 490 with N = 32 segments). The ends need more: within a few eps of a free end the
+force density of the regularized line rises steeply (the end force of a blunt cylinder), and a
+uniform piecewise-constant density misses that layer by O(ds), which made the mean force
+converge at first order (N = 32/64/128 at calL 1.73: 0.98915/0.99292/0.99474 of an independent
+regularized-Stokeslet chain, observed order 1.05; a static straight rod converged at order
+0.3-0.6). The first and last segments are therefore split into elements graded geometrically
+down to :data:`END_FINEST_PER_EPS` eps = eps / 16 at the two ends (the same edges for every N,
+so refining N does not re-resolve the end); the elements move rigidly with their segment. The
+mean force then converges at order 1.83-1.92 (calL 0.8-4, N 16-128, ``bench/sbt_resolution.py``).
+The end force keeps growing slowly with a finer end layer (the first-kind integral equation has
+no limit there: +0.07 % per halving of the finest element at calL 1.73); at eps / 16 the
+extrapolated mean force is within 0.05 % of the independent chain at calL 1.73, and finer than
+eps / 64 the mobility matrix loses its condition (rcond ~ 1e-19).
 
 Wall. The tail moves in a plane parallel to a no-slip plane wall at height h. The image system is
 Blake's (Proc. Camb. Phil. Soc. 70, 303, 1971): a Stokeslet, a Stokes doublet and a source dipole
@@ -82,14 +95,17 @@ as -F_x(0) of :mod:`.nonlinear`); the tension, if wanted, is ``F . t`` of the in
 reproduces :mod:`.nonlinear`, which validates the discrete mechanics independently of the
 hydrodynamics.
 
-Accuracy and cost. Second order in ds (the segment quadrature and the discrete rod), fourth in
-the time step (measured in the tests); a prediction extrapolates in ds (Richardson) and
-estimates its error from runs at half the segments (module :func:`predict`). The paper scene
-(N = 32, 64 steps per period) costs well under the 2 s goal (``bench/results/sbt.md``).
+Accuracy and cost. Order :data:`SPACE_ORDER` in ds (measured; the discrete rod alone is second
+order, measured with ``hydrodynamics="rft"``), fourth in the time step (measured in the tests);
+a prediction extrapolates in ds (Richardson with the measured order), estimates its error from
+the runs at half the segments and refines N until that estimate meets the tolerance (module
+:func:`predict`). ``auto`` weighs it with the level, error and cost that the measured table
+(``bench/sbt_resolution.py``, :func:`plan`) expects for the scene.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -118,13 +134,20 @@ ProgressHook = Callable[[int, int], None]
 
 #: Blob size per wire radius that makes the regularized line match slender-body theory.
 EPS_PER_RADIUS = math.sqrt(math.e)
+#: Length of the finest hydrodynamic element at the two ends of the tail, per eps (_Rod).
+END_FINEST_PER_EPS = 1.0 / 16.0
 #: Default resolution of a prediction (segments, BDF steps per period, BDF order).
 DEFAULT_SEGMENTS = 32
+#: Observed order of the space error of the mean force (bench/sbt.py: 1.83-1.92 at
+#: calL 0.8-4, N = 16-128); the smallest of the band, so the extrapolation is not overdone.
+SPACE_ORDER = 1.85
+#: Adaptive resolution: the first level (with N / 2 as its check) and the largest one.
+FIRST_ADAPTIVE_SEGMENTS = 16
+MAX_SEGMENTS = 128
+#: Largest number of BDF steps per period of the adaptive resolution.
+MAX_STEPS = 512
 DEFAULT_STEPS = 64
 DEFAULT_ORDER = 4
-#: Compute time of one default-resolution prediction of the paper scene [s] (CPU time,
-#: bench/results/sbt.md: 0.22-0.47 s), the cost ``auto`` weighs it with.
-TYPICAL_COST_S = 0.35
 # BDF coefficients (psi_t = sum_i alpha_i psi^{n+1-i} / dt) and the extrapolation of the
 # geometry from the q latest states to the new one (exact for polynomials of degree q - 1).
 _BDF = {
@@ -287,10 +310,44 @@ def _image_mobility(
 # --------------------------------------------------------------------------------------------
 
 
-class _Rod:
-    """Geometry and operators of the discrete rod (N segments of length ds, base at origin)."""
+def _end_edges(ds: float, finest: float) -> list[float]:
+    """Element edges within an end segment, as distances from the end [m] (0 and ds included).
 
-    def __init__(self, n_segments: int, length_m: float, stiffness_n_m2: float) -> None:
+    Pieces of finest, finest, 2 finest, 4 finest, ... from the end (edges at finest * 2^k), then
+    the rest of the segment; the edges near the end do not depend on ds, so refining N does not
+    change how the end layer is resolved. A last piece shorter than half the one before it is
+    merged into it.
+    """
+    edges = [0.0]
+    d = finest
+    while d < ds:
+        edges.append(d)
+        d *= 2.0
+    if len(edges) > 2 and ds - edges[-1] < 0.5 * (edges[-1] - edges[-2]):
+        edges.pop()
+    edges.append(ds)
+    return edges
+
+
+class _Rod:
+    """Geometry and operators of the discrete rod (N segments of length ds, base at origin).
+
+    The hydrodynamic elements (each with a constant force density) are the segments, except that
+    with ``end_finest_m`` the first and the last segment are split into pieces graded down to
+    that length at the two ends of the tail (:func:`_end_edges`): the force density of the
+    regularized line rises within a few eps of a free end, and a uniform piecewise-constant
+    representation misses that layer by O(ds) (measured: order 1.0 in N instead of 2). The
+    elements move rigidly with their segment (velocity linear along it), so the elastic unknowns
+    stay the N segment angles.
+    """
+
+    def __init__(
+        self,
+        n_segments: int,
+        length_m: float,
+        stiffness_n_m2: float,
+        end_finest_m: float | None = None,
+    ) -> None:
         n = int(n_segments)
         self.n = n
         self.ds = length_m / n
@@ -302,32 +359,68 @@ class _Rod:
         self.bmat = stiffness_n_m2 * bmat
         self.bvec = np.zeros(n)
         self.bvec[0] = 2.0 * stiffness_n_m2 / ds
-        self.lower = np.tril(np.ones((n, n)), k=-1)  # j < k
-        self.upper = np.triu(np.ones((n, n)))  # j >= k
+        # Hydrodynamic elements: owner segment and [start, end) offsets along it [m].
+        owner: list[int] = []
+        lo: list[float] = []
+        hi: list[float] = []
+        ends = [0.0, ds] if end_finest_m is None else _end_edges(ds, end_finest_m)
+        for j in range(n):
+            if end_finest_m is not None and j == 0:
+                cuts = ends
+            elif end_finest_m is not None and j == n - 1:
+                cuts = [ds - d for d in reversed(ends)]
+            else:
+                cuts = [0.0, ds]
+            if n == 1:
+                cuts = [0.0, ds]
+            for a, b in itertools.pairwise(cuts):
+                owner.append(j)
+                lo.append(a)
+                hi.append(b)
+        self.owner = np.asarray(owner)
+        self.offset = np.asarray(lo)
+        self.lengths = np.asarray(hi) - self.offset
+        self.q = self.owner.size
+        centre = self.offset + 0.5 * self.lengths  # element midpoint along its segment
+        # Velocity of element q from the rates: ds psi_t n of every segment before its owner,
+        # plus its offset along the owner times the owner's rate.
+        seg = np.arange(n)
+        self._kin_weights = ds * (seg[None, :] < self.owner[:, None]) + centre[:, None] * (
+            seg[None, :] == self.owner[:, None]
+        )  # [q, i]
+        self._centre = centre
+        self._beyond = (self.owner[None, :] >= seg[:, None]) * self.lengths[None, :]  # [k, q]
 
     def geometry(self, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(tangents, normals, joints (N+1, 2), midpoints) of the shape with angles psi."""
+        """(tangents, normals, joints (N+1, 2), element midpoints (Q, 2)) of the shape psi."""
         t = np.column_stack([np.cos(psi), np.sin(psi)])
         nrm = np.column_stack([-t[:, 1], t[:, 0]])
         joints = np.vstack([np.zeros((1, 2)), np.cumsum(self.ds * t, axis=0)])
-        mids = joints[:-1] + 0.5 * self.ds * t
+        mids = joints[self.owner] + self._centre[:, None] * t[self.owner]
         return t, nrm, joints, mids
 
+    def elements(self, t: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(starts (Q, 2), tangents (Q, 2)) of the hydrodynamic elements."""
+        te = t[self.owner]
+        return joints[self.owner] + self.offset[:, None] * te, te
+
     def kinematics(self, nrm: np.ndarray) -> np.ndarray:
-        """K (2N, N): segment-midpoint velocities from the angular rates psi_t."""
-        ds = self.ds
-        weights = ds * self.lower + 0.5 * ds * np.eye(self.n)  # [j, i]
-        k = weights[:, None, :] * nrm.T[None, :, :]  # (j, comp, i)
-        return k.reshape(2 * self.n, self.n)
+        """K (2Q, N): element-midpoint velocities from the angular rates psi_t."""
+        k = self._kin_weights[:, None, :] * nrm.T[None, :, :]  # (q, comp, i)
+        return k.reshape(2 * self.q, self.n)
 
     def torque(self, joints: np.ndarray, mids: np.ndarray) -> np.ndarray:
-        """T (N, 2N): torque about every joint k of the segment forces beyond it (per f)."""
-        arm = mids[None, :, :] - joints[:-1, None, :]  # (k, j, 2)
-        t = np.empty((self.n, self.n, 2))
+        """T (N, 2Q): torque about every joint k of the element forces beyond it (per f)."""
+        arm = mids[None, :, :] - joints[:-1, None, :]  # (k, q, 2)
+        t = np.empty((self.n, self.q, 2))
         t[..., 0] = -arm[..., 1]
         t[..., 1] = arm[..., 0]
-        t *= (self.ds * self.upper)[..., None]
-        return t.reshape(self.n, 2 * self.n)
+        t *= self._beyond[..., None]
+        return t.reshape(self.n, 2 * self.q)
+
+    def thrust(self, force: np.ndarray) -> float:
+        """Total force along tail_base x [N] of the element force densities (2Q,)."""
+        return float(np.dot(self.lengths, force[0::2]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -344,20 +437,21 @@ class _Hydro:
     def resistance_times(
         self, rod: _Rod, t: np.ndarray, joints: np.ndarray, mids: np.ndarray, rhs: np.ndarray
     ) -> np.ndarray:
-        """Force densities f = R rhs: (2N, k) that produce the midpoint velocities ``rhs``."""
+        """Force densities f = R rhs: (2Q, k) that produce the element-midpoint velocities."""
+        starts, te = rod.elements(t, joints)
         if self.kind == "rft":
-            u = rhs.reshape(rod.n, 2, -1)
-            tu = np.einsum("jc,jck->jk", t, u)
-            f = self.xi_par_pa_s * t[:, :, None] * tu[:, None, :] + self.xi_perp_pa_s * (
-                u - t[:, :, None] * tu[:, None, :]
+            u = rhs.reshape(rod.q, 2, -1)
+            tu = np.einsum("jc,jck->jk", te, u)
+            f = self.xi_par_pa_s * te[:, :, None] * tu[:, None, :] + self.xi_perp_pa_s * (
+                u - te[:, :, None] * tu[:, None, :]
             )
-            return f.reshape(2 * rod.n, -1)
+            return f.reshape(2 * rod.q, -1)
         mob = segment_mobility(
             mids,
-            joints[:-1],
-            t,
-            np.full(rod.n, rod.ds),
-            np.full(rod.n, self.eps_m),
+            starts,
+            te,
+            rod.lengths,
+            np.full(rod.q, self.eps_m),
             self.viscosity_pa_s,
             self.wall_distance_m,
         )
@@ -499,7 +593,8 @@ def _integrate(
 ) -> PeriodicSolution:
     """The time loop of :func:`solve_periodic` (arguments already checked)."""
     fil, act = scene.filament, scene.actuation
-    rod = _Rod(n_segments, fil.length_m, fil.stiffness_n_m2)
+    finest = hyd.eps_m * END_FINEST_PER_EPS if hyd.kind == "sbt" else None
+    rod = _Rod(n_segments, fil.length_m, fil.stiffness_n_m2, finest)
     steps = steps_per_period
     omega = act.angular_frequency_rad_s
     a0 = act.amplitude_rad
@@ -537,7 +632,7 @@ def _integrate(
             if not (np.all(np.isfinite(new)) and np.all(np.isfinite(force))):
                 raise ConvergenceError(f"non-finite state at step {step_index}")
             history = [new, *history[: order - 1]]
-            thrust[k] = rod.ds * float(np.sum(force[0::2]))
+            thrust[k] = rod.thrust(force)
             shapes[k] = new
             if on_step is not None:
                 on_step(step_index, max(period + 1, min_periods) * steps)
@@ -572,38 +667,59 @@ def _integrate(
     )
 
 
+def _richardson(fine: float, coarse: float) -> tuple[float, float]:
+    """(extrapolated mean force, error estimate of ``fine`` [N]) from runs at N and N / 2."""
+    gain = 2.0**SPACE_ORDER - 1.0
+    return fine + (fine - coarse) / gain, abs(fine - coarse) / gain
+
+
 def predict(
     scene: Scene,
     on_step: ProgressHook | None = None,
     wire: Wire | None = None,
-    n_segments: int = DEFAULT_SEGMENTS,
+    n_segments: int | None = None,
     steps_per_period: int = DEFAULT_STEPS,
     error_check: bool = True,
     n_phases: int | None = None,
+    tolerance: float | None = None,
+    max_segments: int = MAX_SEGMENTS,
     **solver_options: object,
 ) -> Prediction:
     """METHODS['sbt']: periodic steady state with non-local hydrodynamics and the wall.
 
-    With ``error_check`` (default) two more runs at N / 2 segments (S and S / 2 steps) give the
-    error: the space error of the N-segment mean force by Richardson's rule for second order,
-    ``|F_N - F_N/2| / 3``, the time error ``|F_S - F_S/2| / (2^order - 1)`` and the
-    period-to-period changes; the mean force returned is the Richardson extrapolation
-    ``(4 F_N - F_N/2) / 3``, whose error is smaller than the estimate (the estimate bounds the
-    unextrapolated value; the shapes and instantaneous force are those of the N-segment run).
-    Without ``error_check`` the estimate is the period-to-period change only. It is the error
-    against the converged regularized-Stokeslet model (itself slender-body theory to
-    O((a / L)^2 ln(L / a)), and to O((eps / 2h)^2) for the wall), not against RFT. ``calL``
-    and ``calF`` use the scene's RFT coefficients for the scales, as every other method does,
-    so the numbers compare directly.
+    The space error is second order in ds in principle and measured at order
+    :data:`SPACE_ORDER` (1.83-1.92 at calL 0.8-4, N = 16-128, ``bench/sbt.py``); the mean
+    force returned is the Richardson extrapolation with that order from N and N / 2,
+    ``F_N + (F_N - F_N/2) / (2^p - 1)``, and the space error estimate is
+    ``|F_N - F_N/2| / (2^p - 1)`` (that of the unextrapolated F_N, so it bounds the extrapolated
+    value too). When three levels are available and their differences do not shrink by
+    2^(p +- 0.5) (not yet in the asymptotic range), the estimate is the last difference itself.
+    The time error is ``|F_S - F_S/2| / (2^order - 1)`` at the coarsest level; the
+    period-to-period changes are added.
+
+    Without ``n_segments`` the resolution is adaptive: first the steps per period are doubled
+    (up to :data:`MAX_STEPS`) while the time error exceeds a third of ``tolerance`` (default
+    1 %), then N = 16, 32, ... (each with the one before as N / 2) until the estimate is within
+    the tolerance or N reaches ``max_segments``; the estimate then says how far it got. With
+    ``n_segments`` the runs are N and N / 2 only (``error_check``; without it, one run, and the
+    estimate is the period-to-period change only).
+
+    It is the error against the converged regularized-Stokeslet model with the tail's ends
+    resolved to :data:`END_FINEST_PER_EPS` eps (:class:`_Rod`; that model is slender-body theory
+    to O((a / L)^2 ln(L / a)), and to O((eps / 2h)^2) for the wall), not against RFT. ``calL``
+    and ``calF`` use the scene's RFT coefficients for the scales, as every other method does, so
+    the numbers compare directly.
 
     Args:
         scene: The scene (filament, actuation; its drag sets calL and the calF scale).
-        on_step: Progress hook.
+        on_step: Progress hook (every run reports; a time budget raises through it).
         wire: Viscosity, diameter and wall (default :func:`paper_wire`).
-        n_segments: Segments of the rod (even, >= 8 with ``error_check``).
+        n_segments: Segments of the rod (even, >= 8 with ``error_check``); None: adaptive.
         steps_per_period: BDF steps per period (even, >= 16 with ``error_check``).
-        error_check: Run the half-resolution checks (cost about 40 % more).
+        error_check: Run the half-resolution checks.
         n_phases: Accepted for symmetry with the other methods (the phases are the steps).
+        tolerance: Relative error the adaptive resolution aims at (default 0.01).
+        max_segments: Largest N of the adaptive resolution.
         **solver_options: Passed to :func:`solve_periodic`.
 
     Returns:
@@ -612,33 +728,70 @@ def predict(
     del n_phases
     start = time.perf_counter()
     wire = paper_wire() if wire is None else wire
-    sol = solve_periodic(scene, wire, n_segments, steps_per_period, on_step=on_step,
-                         **solver_options)  # type: ignore[arg-type]
-    mean = sol.mean_force_n
-    ref = max(abs(mean), 1e-300)
-    note = "no resolution check"
-    error = sol.periodic_change
-    if error_check:
-        if n_segments % 2 or steps_per_period % 2 or n_segments < 8 or steps_per_period < 16:
-            raise ValueError(
-                "error_check needs even n_segments >= 8 and steps_per_period >= 16, got "
-                f"{n_segments}, {steps_per_period}"
-            )
-        half = n_segments // 2
-        # The checks report progress too, so that a time budget (methods.predict) covers them.
-        coarse = solve_periodic(scene, wire, half, steps_per_period, on_step=on_step,
-                                **solver_options)  # type: ignore[arg-type]
-        slow = solve_periodic(scene, wire, half, steps_per_period // 2, on_step=on_step,
+    tol = 0.01 if tolerance is None else float(tolerance)
+    if not (math.isfinite(tol) and tol > 0.0):
+        raise ValueError(f"tolerance must be > 0, got {tol}")
+
+    def run(n: int, steps: int) -> PeriodicSolution:
+        return solve_periodic(scene, wire, n, steps, on_step=on_step,
                               **solver_options)  # type: ignore[arg-type]
-        space = abs(mean - coarse.mean_force_n) / 3.0 / ref
+
+    if n_segments is not None and not error_check:
+        sol = run(n_segments, steps_per_period)
+        mean, error = sol.mean_force_n, sol.periodic_change
+        note = "no resolution check"
+        levels = [n_segments]
+    else:
+        first = FIRST_ADAPTIVE_SEGMENTS if n_segments is None else int(n_segments)
+        if first % 2 or steps_per_period % 2 or first < 8 or steps_per_period < 16:
+            raise ValueError(
+                "the resolution check needs even n_segments >= 8 and steps_per_period >= 16, "
+                f"got {first}, {steps_per_period}"
+            )
+        last = first if n_segments is not None else max(int(max_segments), first)
+        coarse = run(first // 2, steps_per_period)
+        slow = run(first // 2, steps_per_period // 2)
         order = int(solver_options.get("order", DEFAULT_ORDER))  # type: ignore[call-overload]
-        timing = abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref
-        mean = (4.0 * mean - coarse.mean_force_n) / 3.0
-        error = space + timing + sol.periodic_change + coarse.periodic_change
+
+        def time_error() -> float:
+            ref = max(abs(coarse.mean_force_n), 1e-300)
+            return abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref
+
+        timing = time_error()
+        # Refining N does not reduce the time error: the adaptive resolution doubles the steps
+        # first while the time error takes more than a third of the tolerance.
+        while n_segments is None and timing > tol / 3.0 and 2 * steps_per_period <= MAX_STEPS:
+            steps_per_period *= 2
+            slow, coarse = coarse, run(first // 2, steps_per_period)
+            timing = time_error()
+        levels = [first // 2]
+        forces = [coarse.mean_force_n]
+        changes = [coarse.periodic_change]
+        n = first
+        while True:
+            sol = run(n, steps_per_period)
+            levels.append(n)
+            forces.append(sol.mean_force_n)
+            changes.append(sol.periodic_change)
+            mean, space = _richardson(forces[-1], forces[-2])
+            if len(forces) >= 3:
+                d_prev, d_last = forces[-2] - forces[-3], forces[-1] - forces[-2]
+                ratio = d_prev / d_last if d_last != 0.0 else math.inf
+                if not 2.0 ** (SPACE_ORDER - 0.5) <= ratio <= 2.0 ** (SPACE_ORDER + 0.5):
+                    space = abs(d_last)
+            space /= max(abs(mean), 1e-300)
+            error = space + timing + changes[-1] + changes[-2]
+            if error <= tol or 2 * n > last:
+                break
+            n *= 2
         note = (
-            f"mean force Richardson-extrapolated in ds from N = {half} (space error "
-            f"{space:.1e} before extrapolation, time error {timing:.1e})"
+            f"mean force Richardson-extrapolated (order {SPACE_ORDER:g}) from N = "
+            f"{levels[-2]} (space error {space:.1e} before extrapolation, time error "
+            f"{timing:.1e}); N = {', '.join(str(v) for v in levels)} run"
         )
+        if n_segments is None:
+            reached = "within" if error <= tol else "NOT within (max_segments reached)"
+            note += f", adaptive: {reached} tolerance {tol:g}"
     wall = (
         "unbounded fluid"
         if wire.wall_distance_m is None
@@ -653,7 +806,7 @@ def predict(
         error_estimate=error,
         converged=True,
         message=(
-            f"regularized Stokeslets, a = {wire.radius_m:g} m, {wall}; N = {n_segments}, "
+            f"regularized Stokeslets, a = {wire.radius_m:g} m, {wall}; N = {levels[-1]}, "
             f"{steps_per_period} steps per period; periodic after {sol.periods} periods; {note}"
         ),
         phases_rad=sol.phases_rad,
@@ -665,11 +818,232 @@ def predict(
 
 
 # --------------------------------------------------------------------------------------------
+# Resolution and cost of the adaptive prediction: the measured table (bench/sbt_resolution.py).
+# --------------------------------------------------------------------------------------------
+
+RESOLUTION_FILE = Path(__file__).resolve().parent / "data" / "sbt_resolution.json"
+"""The committed resolution/cost table of ``sbt`` (``bench/sbt_resolution.py`` writes it)."""
+#: Levels measured per table point: N / 2 of the first adaptive level, then doublings.
+RESOLUTION_LEVELS = (8, 16, 32, 64)
+
+
+def element_count(n_segments: int, wire: Wire) -> int:
+    """Hydrodynamic elements Q of a rod of N segments (the matrices are 2Q x 2Q)."""
+    from robochlam_nodes.ehd.scene import PAPER_LENGTH_M
+
+    finest = EPS_PER_RADIUS * wire.radius_m * END_FINEST_PER_EPS
+    return _Rod(n_segments, PAPER_LENGTH_M, 1.0, finest).q
+
+
+def measure_resolution(
+    dimensionless_lengths: Sequence[float],
+    length_over_wall: Sequence[float],
+    amplitude_rad: float = 0.435,
+    slenderness: float = 800.0,
+    on_step: ProgressHook | None = None,
+) -> dict[str, Any]:
+    """Measure the space error, its order and the cost of ``sbt`` on a (calL, L/h) grid.
+
+    At every point (:func:`map_scene`, the paper's tail) the mean force at N =
+    :data:`RESOLUTION_LEVELS` (and at N = 8 with half the steps, the time check) with the CPU time
+    and periods of every run. Derived: ``space16`` = ``|F_16 - F_8| / (2^p - 1) / |F|`` (the
+    space estimate of the first adaptive level), ``timing`` (the time estimate) and the observed
+    orders ``log2(d_k / d_k+1)`` of the successive differences.
+
+    Returns:
+        A JSON-ready dict (grids, per-point tables of shape (len(calL), len(L/h)), runs).
+    """
+    lengths = [float(v) for v in dimensionless_lengths]
+    walls = [float(v) for v in length_over_wall]
+    space16 = np.empty((len(lengths), len(walls)))
+    timing = np.empty_like(space16)
+    orders: list[list[list[float]]] = []
+    runs: list[dict[str, Any]] = []
+    total = len(lengths) * len(walls)
+    done = 0
+    for i, ell in enumerate(lengths):
+        orders.append([])
+        for j, lh in enumerate(walls):
+            scene, wire = map_scene(slenderness, lh, ell, amplitude_rad)
+            forces = []
+            for n in RESOLUTION_LEVELS:
+                c0 = time.process_time()
+                sol = solve_periodic(scene, wire, n, DEFAULT_STEPS)
+                runs.append({"calL": ell, "length_over_wall": lh, "n_segments": n,
+                             "elements": element_count(n, wire), "steps": DEFAULT_STEPS,
+                             "periods": sol.periods, "cpu_s": time.process_time() - c0})
+                forces.append(sol.mean_force_n)
+            c0 = time.process_time()
+            slow = solve_periodic(scene, wire, RESOLUTION_LEVELS[0], DEFAULT_STEPS // 2)
+            runs.append({"calL": ell, "length_over_wall": lh,
+                         "n_segments": RESOLUTION_LEVELS[0],
+                         "elements": element_count(RESOLUTION_LEVELS[0], wire),
+                         "steps": DEFAULT_STEPS // 2, "periods": slow.periods,
+                         "cpu_s": time.process_time() - c0})
+            f = np.asarray(forces)
+            d = np.diff(f)
+            mean, space = _richardson(f[1], f[0])
+            space16[i, j] = space / abs(mean)
+            timing[i, j] = abs(f[0] - slow.mean_force_n) / (2**DEFAULT_ORDER - 1) / abs(f[0])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                orders[i].append([float(v) for v in np.log2(np.abs(d[:-1] / d[1:]))])
+            done += 1
+            if on_step is not None:
+                on_step(done, total)
+    return {
+        "dimensionless_lengths": lengths,
+        "length_over_wall": walls,
+        "amplitude_rad": amplitude_rad,
+        "slenderness": slenderness,
+        "levels": list(RESOLUTION_LEVELS),
+        "space_order": SPACE_ORDER,
+        "end_finest_per_eps": END_FINEST_PER_EPS,
+        "space16": space16.tolist(),
+        "timing": timing.tolist(),
+        "observed_orders": orders,
+        "runs": runs,
+        "cost_model": fit_cost_model(runs),
+    }
+
+
+def fit_cost_model(runs: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Least-squares fit of a run's CPU time: ``periods * steps * (c1 Q + c2 Q^2)`` [s].
+
+    The per-step work is the (2Q x 2Q) mobility (O(Q^2) kernel values) and its dense solve; at
+    the sizes used (Q <= 150) the solve's O(Q^3) is not yet dominant (the fit says how well).
+    """
+    work = np.array([[r["periods"] * r["steps"] * r["elements"],
+                      r["periods"] * r["steps"] * r["elements"] ** 2] for r in runs], dtype=float)
+    cpu = np.array([r["cpu_s"] for r in runs], dtype=float)
+    # Relative least squares (divide by the measured time) so that cheap runs count as much.
+    coef, *_ = np.linalg.lstsq(work / cpu[:, None], np.ones_like(cpu), rcond=None)
+    model = work @ coef
+    return {"c1_s": float(coef[0]), "c2_s": float(coef[1]),
+            "median_ratio": float(np.median(cpu / model)),
+            "max_ratio": float(np.max(cpu / model)), "min_ratio": float(np.min(cpu / model))}
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """What the adaptive prediction is expected to do for one scene (from the measured table).
+
+    Attributes:
+        n_segments: The level N it is expected to stop at.
+        error: Its expected error estimate there (relative).
+        cost_s: Its expected CPU time [s] (all levels and the time check, cost model).
+        outside: Empty inside the measured region; else why the table does not cover the scene
+            (the values are then those of the nearest edge, not a measurement).
+    """
+
+    n_segments: int
+    error: float
+    cost_s: float
+    outside: str = ""
+
+
+class ResolutionTable:
+    """The measured resolution/cost table of :func:`measure_resolution` and its look-ups.
+
+    A look-up takes the largest value over the grid points around the query (calL, L/h);
+    outside the calL range or the L/h range it says so (:attr:`Plan.outside`).
+    """
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        try:
+            self._ells = np.asarray(data["dimensionless_lengths"], dtype=float)
+            self._walls = np.asarray(data["length_over_wall"], dtype=float)
+            self._space = np.asarray(data["space16"], dtype=float)
+            self._timing = np.asarray(data["timing"], dtype=float)
+            cm = data["cost_model"]
+            self._c1, self._c2 = float(cm["c1_s"]), float(cm["c2_s"])
+            periods = np.zeros_like(self._space)
+            for run in data["runs"]:
+                i = int(np.argmin(np.abs(self._ells - float(run["calL"]))))
+                j = int(np.argmin(np.abs(self._walls - float(run["length_over_wall"]))))
+                periods[i, j] = max(periods[i, j], float(run["periods"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"malformed sbt resolution table: {exc}") from None
+        shape = (self._ells.size, self._walls.size)
+        if self._space.shape != shape or self._timing.shape != shape:
+            raise ModelError("malformed sbt resolution table: shapes do not match the grids")
+        self._periods = periods
+
+    @classmethod
+    def load(cls, path: Path = RESOLUTION_FILE) -> ResolutionTable:
+        """Read the committed JSON table."""
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ModelError(f"cannot read the sbt resolution table {path}: {exc}") from None
+        return cls(data)
+
+    def run_cost(self, n_segments: int, steps: int, periods: float, wire: Wire) -> float:
+        """Cost model of one run [s]: periods x steps x (c1 Q + c2 Q^2)."""
+        q = element_count(n_segments, wire)
+        return periods * steps * (self._c1 * q + self._c2 * q * q)
+
+    def plan(self, scene: Scene, wire: Wire, tolerance: float) -> Plan:
+        """The level the adaptive prediction stops at, its expected error and cost."""
+        ell = scene.dimensionless_length
+        h = wire.wall_distance_m
+        lh = 0.0 if h is None else scene.filament.length_m / h
+        i0, i1, out_l = _bracket(self._ells, ell)
+        j0, j1, out_h = _bracket(self._walls, lh)
+        if h is None:
+            j0 = j1 = 0
+        cells = (slice(i0, i1 + 1), slice(j0, j1 + 1))
+        space = float(self._space[cells].max())
+        timing = float(self._timing[cells].max())
+        periods = float(self._periods[cells].max())
+        outside = []
+        if out_l:
+            outside.append(
+                f"calL {ell:.3g} outside the measured {self._ells[0]:g}-{self._ells[-1]:g}"
+            )
+        if out_h:
+            outside.append(f"L/h {lh:.3g} outside the measured {self._walls[-1]:g}")
+        n = FIRST_ADAPTIVE_SEGMENTS
+        half = RESOLUTION_LEVELS[0]
+        steps = DEFAULT_STEPS
+        cost = self.run_cost(half, steps, periods, wire) + self.run_cost(
+            half, steps // 2, periods, wire
+        )
+        while timing > tolerance / 3.0 and 2 * steps <= MAX_STEPS:  # as predict() does
+            steps *= 2
+            timing /= 2.0**DEFAULT_ORDER
+            cost += self.run_cost(half, steps, periods, wire)
+        while True:
+            cost += self.run_cost(n, steps, periods, wire)
+            error = space * (FIRST_ADAPTIVE_SEGMENTS / n) ** SPACE_ORDER + timing
+            if error <= tolerance or 2 * n > MAX_SEGMENTS:
+                break
+            n *= 2
+        return Plan(n, error, cost, "; ".join(outside))
+
+
+_RESOLUTION: ResolutionTable | None = None
+
+
+def plan(scene: Scene, wire: Wire, tolerance: float) -> Plan:
+    """Expected level, error and cost of the adaptive :func:`predict` (committed table).
+
+    Raises:
+        ModelError: If the committed table is missing or malformed.
+    """
+    global _RESOLUTION
+    if _RESOLUTION is None:
+        _RESOLUTION = ResolutionTable.load()
+    return _RESOLUTION.plan(scene, wire, tolerance)
+
+
+# --------------------------------------------------------------------------------------------
 # RFT's own model error: the measured RFT-vs-SBT map (built by bench/rft_vs_sbt.py).
 # --------------------------------------------------------------------------------------------
 
 MAP_FILE = Path(__file__).resolve().parent / "data" / "rft_vs_sbt.json"
 """The committed RFT-vs-SBT map (``bench/rft_vs_sbt.py`` writes it)."""
+#: Tolerance of the adaptive SBT runs of the map (its SBT values are the reference there).
+MAP_SBT_TOLERANCE = 0.002
 #: Safety factor on look-ups outside the map's range (edge values are used).
 _OUTSIDE_FACTOR = 2.0
 
@@ -758,7 +1132,7 @@ def measure_rft_errors(
     for idx in np.ndindex(*shape):
         la, lh, ell, a0 = (grids[k][i] for k, i in enumerate(idx))
         scene, wire = map_scene(la, lh, ell, a0)
-        pred = predict(scene, wire=wire)
+        pred = predict(scene, wire=wire, tolerance=MAP_SBT_TOLERANCE)
         n_ref, s_ref = accuracy.reference_resolution(ell)
         rft = nonlinear.solve_periodic(
             scene, n_ref, s_ref, periodic_tolerance=1e-6, max_periods=200
@@ -778,8 +1152,9 @@ def measure_rft_errors(
         "sbt_error_estimate": sbt_err.tolist(),
         "sbt_mean_force_n": f_sbt.tolist(),
         "rft_mean_force_n": f_rft.tolist(),
-        "sbt_resolution": {"n_segments": DEFAULT_SEGMENTS, "steps_per_period": DEFAULT_STEPS,
-                           "order": DEFAULT_ORDER},
+        "sbt_resolution": {"adaptive_tolerance": MAP_SBT_TOLERANCE,
+                           "steps_per_period": DEFAULT_STEPS, "order": DEFAULT_ORDER,
+                           "space_order": SPACE_ORDER, "end_finest_per_eps": END_FINEST_PER_EPS},
         "rft_coefficients": (
             "near wall: xi_perp = 4 pi mu / ln(2h/a), xi_par = xi_perp / 2; no wall (L/h = 0): "
             "Cox 1970"
@@ -863,10 +1238,6 @@ class RftErrorMap:
         """Relative error of RFT's mean force against SBT (conservative look-up)."""
         return self._lookup(self._error, scene, wire)
 
-    def sbt_error(self, scene: Scene, wire: Wire) -> float:
-        """SBT's own error estimate at its default resolution (conservative look-up)."""
-        return self._lookup(self._sbt, scene, wire)
-
 
 _RFT_MAP: RftErrorMap | None = None
 
@@ -896,8 +1267,3 @@ def rft_model_error(scene: Scene, wire: Wire) -> float:
         ModelError: If the committed map is missing or malformed.
     """
     return _rft_map().rft_error(scene, wire)
-
-
-def expected_error(scene: Scene, wire: Wire) -> float:
-    """SBT's own relative error at its default resolution, from the map (for ``auto``)."""
-    return _rft_map().sbt_error(scene, wire)

@@ -216,6 +216,34 @@ def test_paper_scene_prediction_is_complete_and_within_its_own_one_percent():
     assert pred.force_n.mean() == pytest.approx(pred.mean_force_n, rel=0.02)
 
 
+def test_mean_force_converges_at_the_measured_order():
+    # The regularized line's end layer, resolved by the graded end elements, used to cost the
+    # mean force one order (observed 1.05 with uniform segments). Band: the measured
+    # 1.83-1.92 (bench/results/sbt_resolution.md) widened by 0.15 either way; SPACE_ORDER,
+    # which the extrapolation uses, must lie in it.
+    scene = paper_scene().at_dimensionless_length(0.8, 0.435)
+    forces = [
+        sbt.solve_periodic(scene, sbt.paper_wire(), n, 32, periodic_tolerance=1e-7,
+                           max_periods=200).mean_force_n
+        for n in (8, 16, 32)
+    ]
+    observed = _order(np.diff(forces))
+    assert 1.68 <= observed[0] <= 2.07, observed
+    assert 1.68 <= sbt.SPACE_ORDER <= 2.07
+
+
+def test_adaptive_prediction_matches_the_independent_chain_at_calL_1_73():
+    # Reference: an independent regularized-Stokeslet chain with Blake's images (issue 24),
+    # paper tail and wire, a0 = 0.435, calL = 1.73: <F> = 6.9162e-4 N (to 5 digits). The
+    # uniform-segment rod used to reach 0.98915 of it at N = 32.
+    scene = paper_scene().at_dimensionless_length(1.73, 0.435)
+    pred = sbt.predict(scene, tolerance=0.003)
+    assert pred.mean_force_n / 6.9162e-4 == pytest.approx(1.0, abs=0.003)
+    assert abs(pred.mean_force_n / 6.9162e-4 - 1.0) <= 1.5 * pred.error_estimate
+    assert pred.error_estimate <= 0.003
+    assert "adaptive: within tolerance 0.003" in pred.message
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="n_segments"):
         sbt.solve_periodic(paper_scene(), None, 2, 64)
@@ -303,11 +331,20 @@ def test_rft_methods_count_rft_model_error_when_the_wire_is_known(monkeypatch):
     assert "RFT model error 7.0e-02 (RFT-vs-SBT map) included" in counted.message
 
 
-def test_committed_map_covers_the_paper_scene():
+def test_committed_tables_cover_the_paper_scene():
     scene = paper_scene(1.31, 0.435)
     error = sbt.rft_model_error(scene, sbt.paper_wire())
     assert 0.0 < error < 0.5
-    assert 0.0 < sbt.expected_error(scene, sbt.paper_wire()) < 0.01
+    plan = sbt.plan(scene, sbt.paper_wire(), 0.01)
+    assert plan.outside == "" and 0.0 < plan.error <= 0.01
+    assert plan.n_segments in (16, 32) and 0.0 < plan.cost_s < 5.0
+    finer = sbt.plan(scene, sbt.paper_wire(), 0.003)
+    assert finer.n_segments > plan.n_segments and finer.cost_s > plan.cost_s
+
+
+def test_plan_says_when_the_scene_is_outside_the_measured_table():
+    scene = paper_scene().at_dimensionless_length(30.0, 0.435)
+    assert "calL 30 outside the measured" in sbt.plan(scene, sbt.paper_wire(), 0.01).outside
 
 
 def test_auto_without_a_wire_says_rft_model_error_is_not_counted(monkeypatch):
