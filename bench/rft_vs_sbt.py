@@ -9,7 +9,7 @@ coefficients for that wire (near-wall formula, or Cox's without a wall), and rec
 Writes robochlam_nodes/robochlam_nodes/ehd/data/rft_vs_sbt.json (the table ``auto`` uses),
 bench/results/rft_vs_sbt.{json,md,png}.
 
-    OPENBLAS_NUM_THREADS=1 python bench/rft_vs_sbt.py [--quick]
+    OPENBLAS_NUM_THREADS=1 nice -n 5 python bench/rft_vs_sbt.py [--quick] [--workers 2]
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ from robochlam_nodes.ehd import sbt  # noqa: E402
 RESULTS = ROOT / "bench" / "results"
 GRID = {
     "slenderness": [200.0, 800.0, 3200.0],
-    "length_over_wall": [0.0, 2.0, 4.444, 10.0],
-    "dimensionless_lengths": [1.0, 1.73, 2.2, 3.11, 4.0],
-    "amplitudes_rad": [0.1, 0.435, 0.814],
+    "length_over_wall": [0.0, 1.0, 4.444, 20.0, 40.0],
+    "dimensionless_lengths": [0.5, 0.8, 1.2, 1.73, 2.2, 3.11, 4.0, 8.0],
+    "amplitudes_rad": [0.1, 0.814, 1.4],
 }
 QUICK = {
     "slenderness": [200.0, 3200.0],
@@ -56,12 +56,16 @@ def write_markdown(data: dict, path: Path) -> None:
         "",
         f"Measured {data['measured']} on {data['machine']} (load average at start "
         f"{data['load_average']}), {data['wall_time_s']:.0f} s. Command: "
-        "`OPENBLAS_NUM_THREADS=1 python bench/rft_vs_sbt.py`.",
+        "`OPENBLAS_NUM_THREADS=1 nice -n 5 python bench/rft_vs_sbt.py --workers 2`.",
         "",
         "Paper tail (L = 0.20 m, A = 6.1e-4 N m^2, mu = 3.18 Pa s); a = L / (L/a); wall at "
         "h = L / (L/h) parallel to the plane of motion (L/h = 0: no wall). RFT: converged "
         f"nonlinear eqs. 5-6 with {data['rft_coefficients']}. SBT: regularized Stokeslets with "
-        "Blake's images, N = 32 segments, 64 BDF4 steps per period, Richardson-extrapolated.",
+        "Blake's images, ends graded to eps/16, N and steps adaptive to "
+        f"{data['sbt_resolution']['adaptive_tolerance']:g}, Richardson-extrapolated with the "
+        f"measured order {data['sbt_resolution']['space_order']:g}. The near-wall RFT "
+        "coefficients assume a << h << L: at L/h = 1 (h = L) and at h/a < 10 they are applied "
+        "outside that range, which is part of the error measured here.",
         "",
         "Signed error (RFT - SBT) / SBT of the mean force, in %, per (L/a, L/h); rows a0, "
         "columns calL:",
@@ -118,6 +122,7 @@ def plot(data: dict, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 16-point grid (not committed)")
+    parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     args = parser.parse_args(argv)
     grid = QUICK if args.quick else GRID
     load = os.getloadavg()[0]
@@ -132,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
 
     data = sbt.measure_rft_errors(
         grid["slenderness"], grid["length_over_wall"], grid["dimensionless_lengths"],
-        grid["amplitudes_rad"], on_step=on_step,
+        grid["amplitudes_rad"], on_step=on_step, workers=args.workers,
     )
     data.update({
         "measured": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

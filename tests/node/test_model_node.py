@@ -119,3 +119,34 @@ def test_malformed_actuation_is_counted_on_diagnostics_and_nothing_non_finite_is
     ros.spin_until(lambda: counted() and len(thrust) >= 1, timeout_s=15, what="malformed count")
     assert all(math.isfinite(m.wrench.force.x) for m in thrust)
     assert len(thrust) == 1
+
+
+def test_a_refused_result_publishes_the_fallback_and_warns_with_the_reason(ros):
+    # omega = 3.5e5 rad/s (calL 50): periodic's orbit there is unresolved (forms 100 % apart,
+    # calF -5.0, once returned as converged).
+    node = _model(ros, method="periodic", prediction_rate_hz=100.0)
+    records = ros.collect(ThrustPrediction, "/robochlam/model/prediction", STATE)
+    diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
+    pub = _publisher(ros)
+    t = [50.0]
+
+    def warned():
+        for array in diagnostics:
+            for status in array.status:
+                if status.level in (b"\x01", 1) and (  # WARN
+                    "periodic failed (not resolved: its two force forms differ" in status.message
+                ):
+                    return True
+        return False
+
+    def step():
+        t[0] += 0.2
+        pub.publish(_actuation(t[0], 0.5, omega=3.5e5))
+        return warned() and bool(records) and not records[-1].converged
+
+    ros.spin_until(step, timeout_s=60, what="a WARN with the refusal")
+    assert node.prediction.method == "linear" and not node.prediction.converged
+    rec = records[-1]
+    assert rec.method == "linear" and math.isfinite(rec.mean_force)
+    fallback = predict(paper_scene(3.5e5, 0.435), method="linear")
+    assert math.isclose(rec.mean_force, fallback.mean_force_n, rel_tol=1e-9)

@@ -16,8 +16,10 @@ Both answers come from tables measured by ``bench/accuracy_map.py`` (committed a
   calL = 2.2).
 
 Lookups are conservative: the largest value over the table points around the query. Outside the
-table they extrapolate and say so in the docstrings: below the smallest a0 the linear error is
-scaled by (a0 / a0_min)^2 (it is second order in the amplitude), above the largest a0 by
+table (:func:`outside` says why a scene is) a value is no measurement: ``auto`` does not trust it
+and runs a check instead (``ehd.methods``). The lookups themselves still return edge values:
+below the smallest a0 the linear error is scaled by (a0 / a0_min)^2 (it is second order in the
+amplitude, so that is inside the measured region), above the largest a0 by
 (a0 / a0_max)^p with p the local log-slope of the last two rows (at least 2); outside the calL
 range the values of the two edge columns are used, and nonlinear errors outside the calL range
 are multiplied by 10.
@@ -541,6 +543,38 @@ class AccuracyMap:
         return int(self._points[k]), int(self._steps[m]), float(min(1.0, err[k, m]))
 
 
+    def outside(self, table: str, amplitude_rad: float, dimensionless_length: float) -> str:
+        """Why (a0, calL) lies outside the measured region of a table; '' inside.
+
+        Below the smallest a0 is inside: the errors there are those of the smallest a0 or
+        smaller (second order in the amplitude), not an extrapolation.
+
+        Args:
+            table: "linear", "nonlinear" or "periodic".
+            amplitude_rad: a0 [rad].
+            dimensionless_length: calL.
+        """
+        a0 = _check("amplitude_rad", amplitude_rad, allow_zero=True)
+        ell = _check("dimensionless_length", dimensionless_length)
+        if table == "linear":
+            amps, lens = self._lin_a, self._lin_l
+        elif table == "nonlinear":
+            amps, lens = self._conv_a, self._conv_l
+        elif table == "periodic":
+            if self._periodic is None:
+                return "the accuracy map has no periodic-solver tables"
+            amps, lens = self._periodic["a"], self._periodic["l"]
+        else:
+            raise ValueError(f"table must be linear, nonlinear or periodic, got {table!r}")
+        reasons = []
+        if not lens[0] <= ell <= lens[-1]:
+            reasons.append(
+                f"calL {ell:.3g} outside the measured {lens[0]:g}-{lens[-1]:g} of the {table} table"
+            )
+        if a0 > amps[-1]:
+            reasons.append(f"a0 {a0:.3g} rad above the measured {amps[-1]:g} of the {table} table")
+        return "; ".join(reasons)
+
     def linear_cost(self) -> float:
         """Measured cost [s] of METHODS['linear'] (inf when not measured)."""
         return self._linear_cost
@@ -732,6 +766,15 @@ def periodic_error(
 ) -> float:
     """Estimated relative error of the periodic solver at (n, K) (AccuracyMap.periodic_error)."""
     return _table().periodic_error(n_points, n_harmonics, amplitude_rad, dimensionless_length)
+
+
+def outside(table: str, amplitude_rad: float, dimensionless_length: float) -> str:
+    """Why (a0, calL) is outside the measured region of a table ('' inside): AccuracyMap.outside.
+
+    Raises:
+        ModelError: If the measured table is missing or malformed.
+    """
+    return _table().outside(table, amplitude_rad, dimensionless_length)
 
 
 def linear_cost() -> float:

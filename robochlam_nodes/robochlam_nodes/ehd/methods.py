@@ -31,7 +31,13 @@ is one entry; :func:`choose` has no special case by name.
 
 ``auto`` takes the cheapest candidate (measured costs of the accuracy map) whose estimate is
 within the tolerance, else the most accurate one. The estimates come from the measured tables
-of :mod:`.accuracy`, not from a rule of thumb.
+of :mod:`.accuracy`, :mod:`.sbt`'s resolution table and the RFT-vs-SBT map, not from a rule of
+thumb. Where the chosen candidate's estimate is read outside the measured region of its table
+(``Candidate.outside``: calL, a0, L/h or L/a beyond the grid), it is no measurement and ``auto``
+checks instead (:func:`_checked`): with a wire it runs ``sbt``, which measures its own error;
+without, ``periodic`` at two resolutions, returning the finer one with their difference as its
+estimate. The message says which, and states the final estimate against the tolerance. A named
+method outside its table says in its message that its tabulated error is an edge value.
 
 All methods predict the periodic steady state. Transients from rest are stepped with
 :func:`robochlam_nodes.ehd.linear_fd.simulate` (small slopes) or
@@ -106,6 +112,10 @@ def _model_error(scene: Scene) -> tuple[float, str]:
         return 0.0, f"; small-slope model error not included ({exc})"
     if not (math.isfinite(err) and err >= 0.0):
         raise ModelError(f"accuracy.linear_relative_error returned {err}")
+    outside = _outside(_accuracy(), "linear", scene)
+    if outside:
+        return err, f"; small-slope model error {err:.1e} is an edge value, not a measurement " \
+                    f"({outside})"
     return err, ""
 
 
@@ -235,6 +245,9 @@ def _nonlinear_method(
             acc = _accuracy()
             pts, steps, table_error = acc.nonlinear_resolution(tolerance, a0, ell)
             source = "from the accuracy map"
+            outside = _outside(acc, "nonlinear", scene)
+            if outside:
+                source += f"; its error is an edge value, not a measurement: {outside}"
         except ModelError:
             pts, steps = _NONLINEAR_DEFAULT_POINTS, _NONLINEAR_DEFAULT_STEPS
             source = "default (accuracy map unavailable)"
@@ -279,6 +292,7 @@ def _periodic_method(
     tolerance: float = DEFAULT_TOLERANCE,
     n_phases: int | None = None,
     initial: Any = None,
+    tabulated: bool = True,
 ) -> Prediction:
     """METHODS['periodic']: eqs. 5-6, periodic orbit solved directly (:mod:`.periodic`).
 
@@ -288,6 +302,8 @@ def _periodic_method(
     tabulated discretization error of that resolution and the disagreement of the two force
     forms. ``n_phases`` is accepted for symmetry (the output is resampled to >= 64 phases);
     ``initial`` is a neighbouring :class:`~robochlam_nodes.ehd.periodic.PeriodicOrbit`.
+    ``tabulated=False`` leaves the table out (the estimate is then the force-form disagreement
+    only: for a caller that measures the resolution error itself, ``auto``'s check).
     """
     from robochlam_nodes.ehd import periodic
 
@@ -308,11 +324,16 @@ def _periodic_method(
         if acc is not None and hasattr(acc, "periodic_resolution"):
             pts, harm, table_error, _ = acc.periodic_resolution(tolerance, a0, ell)
             source = "from the accuracy map"
+            outside = _outside(acc, "periodic", scene)
+            if outside:
+                source += f"; its error is an edge value, not a measurement: {outside}"
         else:
             pts, harm = periodic.DEFAULT_POINTS, periodic.DEFAULT_PHASES
             source = "default (accuracy map unavailable)"
         n_points = int(pts) if n_points is None else n_points
         n_harmonics = int(harm) if n_harmonics is None else n_harmonics
+    elif not tabulated:
+        source = "given; no table error"
     elif acc is not None and hasattr(acc, "periodic_error"):
         table_error = float(acc.periodic_error(n_points, n_harmonics, a0, ell))
         source = "given; error from the accuracy map"
@@ -344,11 +365,14 @@ class Candidate:
         options: Keyword options the method is called with.
         error: Its estimated relative error of the mean force (>= 0).
         cost_s: Its estimated compute time [s] (measured tables).
+        outside: Empty when ``error`` is read inside the measured region of its table; else why
+            it is not (the value is then an edge value, not a measurement, and ``auto`` checks).
     """
 
     options: dict[str, Any]
     error: float
     cost_s: float
+    outside: str = ""
 
 
 #: ``estimate(scene, tolerance)`` (``estimate(scene, tolerance, wire)`` for ``takes_wire``).
@@ -406,11 +430,19 @@ def _cost(acc: Any, name: str, *args: Any) -> float:
         return math.inf
 
 
+def _outside(acc: Any, table: str, scene: Scene) -> str:
+    """The accuracy map's reason why the scene is outside a table ('' inside, or no such check)."""
+    lookup = getattr(acc, "outside", None)
+    if lookup is None:
+        return ""
+    return str(lookup(table, scene.actuation.amplitude_rad, scene.dimensionless_length))
+
+
 def _estimate_linear(scene: Scene, tolerance: float) -> Candidate:
     acc = _accuracy()
     a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
     err = float(acc.linear_relative_error(a0, ell))
-    return Candidate({}, err, _cost(acc, "linear_cost"))
+    return Candidate({}, err, _cost(acc, "linear_cost"), _outside(acc, "linear", scene))
 
 
 def _estimate_nonlinear(scene: Scene, tolerance: float) -> Candidate:
@@ -419,7 +451,12 @@ def _estimate_nonlinear(scene: Scene, tolerance: float) -> Candidate:
         tolerance, scene.actuation.amplitude_rad, scene.dimensionless_length
     )
     options = {"n_points": int(pts), "steps_per_period": int(steps), "tolerance": tolerance}
-    return Candidate(options, float(err), _cost(acc, "nonlinear_cost", int(pts), int(steps)))
+    return Candidate(
+        options,
+        float(err),
+        _cost(acc, "nonlinear_cost", int(pts), int(steps)),
+        _outside(acc, "nonlinear", scene),
+    )
 
 
 def _estimate_periodic(scene: Scene, tolerance: float) -> Candidate | None:
@@ -430,7 +467,7 @@ def _estimate_periodic(scene: Scene, tolerance: float) -> Candidate | None:
     a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
     pts, harm, err, cost = lookup(tolerance, a0, ell)
     options = {"n_points": int(pts), "n_harmonics": int(harm), "tolerance": tolerance}
-    return Candidate(options, float(err), float(cost))
+    return Candidate(options, float(err), float(cost), _outside(acc, "periodic", scene))
 
 
 def _sbt_method(scene: Scene, on_step: ProgressHook | None = None, **options: Any) -> Prediction:
@@ -451,7 +488,7 @@ def _estimate_sbt(scene: Scene, tolerance: float, wire: Any) -> Candidate | None
     from robochlam_nodes.ehd import sbt
 
     plan = sbt.plan(scene, wire, tolerance)
-    return Candidate({"wire": wire}, plan.error, plan.cost_s)
+    return Candidate({"wire": wire}, plan.error, plan.cost_s, plan.outside)
 
 
 METHODS: dict[str, Method | Callable[..., Prediction]] = {
@@ -506,6 +543,9 @@ def _rft_model_error(scene: Scene, wire: Any) -> tuple[float, str]:
     from robochlam_nodes.ehd import sbt
 
     err = float(sbt.rft_model_error(scene, wire))
+    outside = sbt.rft_outside(scene, wire)
+    if outside:
+        return err, f"RFT model error {err:.1e} is an edge value, not a measurement ({outside})"
     return err, f"RFT model error {err:.1e} (RFT-vs-SBT map)"
 
 
@@ -554,8 +594,25 @@ def choose(
     Raises:
         ModelError: If the accuracy map is unavailable.
     """
+    name, cand = choose_candidate(scene, tolerance, wire)
+    return name, dict(cand.options), float(cand.error)
+
+
+def choose_candidate(
+    scene: Scene, tolerance: float = DEFAULT_TOLERANCE, wire: Any = None
+) -> tuple[str, Candidate]:
+    """:func:`choose` with the whole :class:`Candidate` (its ``outside`` included).
+
+    With a wire, a local-drag candidate is also ``outside`` where the RFT-vs-SBT map does not
+    cover the scene.
+    """
     tol = _check_tolerance(tolerance)
     rft_err, _ = _rft_model_error(scene, wire)
+    rft_outside = ""
+    if wire is not None:
+        from robochlam_nodes.ehd import sbt
+
+        rft_outside = sbt.rft_outside(scene, wire)
     candidates: list[tuple[str, Candidate]] = []
     for name in METHODS:
         method = entry(name)
@@ -569,6 +626,10 @@ def choose(
             continue
         if method.local_drag and rft_err:
             cand = dataclasses.replace(cand, error=cand.error + rft_err)
+        if method.local_drag and rft_outside:
+            cand = dataclasses.replace(
+                cand, outside="; ".join(v for v in (cand.outside, rft_outside) if v)
+            )
         candidates.append((name, cand))
     if not candidates:
         raise ModelError("no registered method offers an error estimate for this scene")
@@ -577,7 +638,86 @@ def choose(
         best = candidates[min(within)[1]]
     else:
         best = min(candidates, key=lambda item: item[1].error)
-    return best[0], dict(best[1].options), float(best[1].error)
+    return best
+
+
+#: Resolution of the two-resolution check of ``periodic`` outside the measured tables: at
+#: least CHECK_POINTS_PER_CALL calL + 9 Chebyshev nodes (the base layer has width ~ L / calL),
+#: at most 49, then 16 more nodes and twice the half-period samples.
+CHECK_POINTS_PER_CALL = 4.0
+
+
+def _check_resolutions(scene: Scene, tolerance: float) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The coarse and the fine (n_points, K) of the periodic check."""
+    from robochlam_nodes.ehd import periodic
+
+    a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
+    try:
+        pts, harm, _, _ = _accuracy().periodic_resolution(tolerance, a0, ell)
+    except (ModelError, AttributeError):
+        pts, harm = periodic.DEFAULT_POINTS, periodic.DEFAULT_PHASES
+    want = math.ceil(CHECK_POINTS_PER_CALL * ell) + 9
+    n1 = min(49, max(int(pts), want))
+    k1 = max(int(harm), 8)
+    return (n1, k1), (n1 + 16, min(128, 2 * k1))
+
+
+def _checked(
+    scene: Scene,
+    tol: float,
+    wire: Any,
+    name: str,
+    cand: Candidate,
+    on_step: ProgressHook | None,
+    time_budget_s: float | None,
+    options: dict[str, Any],
+) -> Prediction:
+    """``auto`` where the chosen estimate is read outside the measured region: check it.
+
+    With a wire the check is the non-local rung, which measures its own error (resolution
+    levels and Richardson). Without one, ``periodic`` at two resolutions
+    (:func:`_check_resolutions`): the finer one is returned and its estimate is what the pair
+    measured (their difference, or the finer one's force-form disagreement if larger), plus
+    nothing from a table. A check that fails or is refused falls back like any failure.
+    """
+    start = time.perf_counter()
+    why = f"auto: {name}'s estimate {cand.error:.2e} is not a measurement ({cand.outside})"
+    if wire is not None and entry("sbt").estimate is not None and not entry("sbt").missing(scene):
+        pred = predict(scene, "sbt", tol, on_step, time_budget_s, wire=wire, **options)
+        checked = f"{why}; checked with sbt, which measures its own error"
+    else:
+        (n1, k1), (n2, k2) = _check_resolutions(scene, tol)
+        first = predict(scene, "periodic", tol, on_step, time_budget_s, n_points=n1,
+                        n_harmonics=k1, tabulated=False)
+        if not first.converged:
+            return dataclasses.replace(first, message=f"{why}; check failed: {first.message}")
+        left = None if time_budget_s is None else max(
+            1e-3, time_budget_s - (time.perf_counter() - start)
+        )
+        pred = predict(scene, "periodic", tol, on_step, left, n_points=n2, n_harmonics=k2,
+                       tabulated=False)
+        if not pred.converged:
+            return dataclasses.replace(pred, message=f"{why}; check failed: {pred.message}")
+        measured = abs(first.mean_force_n - pred.mean_force_n) / max(abs(pred.mean_force_n),
+                                                                     1e-300)
+        rft_err, rft_note = _rft_model_error(scene, wire)
+        error = max(measured, pred.error_estimate) + rft_err  # untabulated: the forms
+        pred = dataclasses.replace(pred, error_estimate=error)
+        checked = (
+            f"{why}; checked with periodic at N = {n1}, K = {k1} and N = {n2}, K = {k2}: "
+            f"they differ by {measured:.1e}; {rft_note}"
+        )
+    if not pred.converged:
+        return dataclasses.replace(pred, message=f"{checked}; {pred.message}")
+    verdict = "within" if pred.error_estimate <= tol else "ABOVE"
+    return dataclasses.replace(
+        pred,
+        message=(
+            f"{checked}; error estimate {pred.error_estimate:.2e} {verdict} tolerance {tol:g}; "
+            f"{pred.message}"
+        ),
+        compute_time_s=time.perf_counter() - start,
+    )
 
 
 def _check_budget(time_budget_s: float | None) -> float | None:
@@ -668,8 +808,11 @@ def predict(
             raise ModelError(
                 f"options {sorted(extra)} are not accepted with method 'auto'; name a method"
             )
-        name, chosen, estimate = choose(scene, tol, wire)
-        options = {**chosen, **options}
+        name, cand = choose_candidate(scene, tol, wire)
+        if cand.outside:
+            return _checked(scene, tol, wire, name, cand, on_step, time_budget_s, options)
+        options = {**cand.options, **options}
+        estimate = cand.error
         note = (
             f"auto: {name} (estimated error {estimate:.2e}"
             f"{' within' if estimate <= tol else ' above'} tolerance {tol:g}"

@@ -1043,7 +1043,7 @@ def plan(scene: Scene, wire: Wire, tolerance: float) -> Plan:
 MAP_FILE = Path(__file__).resolve().parent / "data" / "rft_vs_sbt.json"
 """The committed RFT-vs-SBT map (``bench/rft_vs_sbt.py`` writes it)."""
 #: Tolerance of the adaptive SBT runs of the map (its SBT values are the reference there).
-MAP_SBT_TOLERANCE = 0.002
+MAP_SBT_TOLERANCE = 0.005
 #: Safety factor on look-ups outside the map's range (edge values are used).
 _OUTSIDE_FACTOR = 2.0
 
@@ -1097,28 +1097,49 @@ def map_scene(
     return scene, wire
 
 
+def _map_point(point: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """(SBT mean force [N], its error estimate, converged nonlinear RFT mean force [N])."""
+    from robochlam_nodes.ehd import accuracy, nonlinear
+
+    la, lh, ell, a0 = point
+    scene, wire = map_scene(la, lh, ell, a0)
+    pred = predict(scene, wire=wire, tolerance=MAP_SBT_TOLERANCE)
+    n_ref, s_ref = accuracy.reference_resolution(ell)
+    rft = nonlinear.solve_periodic(
+        scene, n_ref, s_ref, periodic_tolerance=1e-6, max_periods=200
+    ).mean_force_n
+    return pred.mean_force_n, pred.error_estimate, rft
+
+
 def measure_rft_errors(
     slenderness: Sequence[float],
     length_over_wall: Sequence[float],
     dimensionless_lengths: Sequence[float],
     amplitudes_rad: Sequence[float],
     on_step: ProgressHook | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Measure RFT's model error against SBT on a grid (the map of :func:`rft_model_error`).
 
     At every point (L/a, L/h, calL, a0) of :func:`map_scene`: the SBT mean force
-    (:func:`predict`, default resolution, Richardson-extrapolated) and the converged nonlinear
-    RFT mean force (:func:`robochlam_nodes.ehd.nonlinear.solve_periodic` at the reference
-    resolution of :func:`robochlam_nodes.ehd.accuracy.reference_resolution`) with the RFT
-    coefficients of :func:`rft_drag_for`.
+    (:func:`predict`, adaptive to :data:`MAP_SBT_TOLERANCE`, Richardson-extrapolated) and the
+    converged nonlinear RFT mean force (:func:`robochlam_nodes.ehd.nonlinear.solve_periodic` at
+    the reference resolution of :func:`robochlam_nodes.ehd.accuracy.reference_resolution`) with
+    the RFT coefficients of :func:`rft_drag_for`.
+
+    Args:
+        slenderness: L / a values.
+        length_over_wall: L / h values (0 first: no wall).
+        dimensionless_lengths: calL values.
+        amplitudes_rad: a0 values [rad].
+        on_step: Progress hook ``on_step(done, total)``.
+        workers: Processes to spread the points over (1: in this process).
 
     Returns:
         A JSON-ready dict: the grids, ``relative_error`` |RFT - SBT| / |SBT|, ``signed_error``
         (RFT - SBT) / SBT, ``sbt_error_estimate`` and both mean forces [N], each of shape
         (len(L/a), len(L/h), len(calL), len(a0)).
     """
-    from robochlam_nodes.ehd import accuracy, nonlinear
-
     grids = [[float(v) for v in g] for g in (
         slenderness, length_over_wall, dimensionless_lengths, amplitudes_rad
     )]
@@ -1127,21 +1148,26 @@ def measure_rft_errors(
     sbt_err = np.empty(shape)
     f_sbt = np.empty(shape)
     f_rft = np.empty(shape)
-    total = int(np.prod(shape))
-    done = 0
-    for idx in np.ndindex(*shape):
-        la, lh, ell, a0 = (grids[k][i] for k, i in enumerate(idx))
-        scene, wire = map_scene(la, lh, ell, a0)
-        pred = predict(scene, wire=wire, tolerance=MAP_SBT_TOLERANCE)
-        n_ref, s_ref = accuracy.reference_resolution(ell)
-        rft = nonlinear.solve_periodic(
-            scene, n_ref, s_ref, periodic_tolerance=1e-6, max_periods=200
-        ).mean_force_n
-        f_sbt[idx], f_rft[idx], sbt_err[idx] = pred.mean_force_n, rft, pred.error_estimate
-        signed[idx] = (rft - pred.mean_force_n) / pred.mean_force_n
-        done += 1
-        if on_step is not None:
-            on_step(done, total)
+    indices = list(np.ndindex(*shape))
+    points = [tuple(grids[k][i] for k, i in enumerate(idx)) for idx in indices]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+            results = []
+            for done, res in enumerate(pool.map(_map_point, points), start=1):
+                results.append(res)
+                if on_step is not None:
+                    on_step(done, len(points))
+    else:
+        results = []
+        for done, point in enumerate(points, start=1):
+            results.append(_map_point(point))  # type: ignore[arg-type]
+            if on_step is not None:
+                on_step(done, len(points))
+    for idx, (sbt_mean, sbt_estimate, rft) in zip(indices, results, strict=True):
+        f_sbt[idx], f_rft[idx], sbt_err[idx] = sbt_mean, rft, sbt_estimate
+        signed[idx] = (rft - sbt_mean) / sbt_mean
     return {
         "slenderness": grids[0],
         "length_over_wall": grids[1],
@@ -1234,9 +1260,35 @@ class RftErrorMap:
         value = float(table[tuple(slices)].max())
         return value * (_OUTSIDE_FACTOR if outside else 1.0)
 
+    def outside(self, scene: Scene, wire: Wire) -> str:
+        """Why the scene lies outside the measured (L/a, L/h, calL, a0) region; '' inside."""
+        h = wire.wall_distance_m
+        length = scene.filament.length_m
+        query = {
+            "L/a": (length / wire.radius_m, self._grids[0]),
+            "calL": (scene.dimensionless_length, self._grids[2]),
+            "a0": (scene.actuation.amplitude_rad, self._grids[3]),
+        }
+        if h is not None:
+            query["L/h"] = (length / h, self._grids[1][1:])
+        reasons = []
+        for name, (value, grid) in query.items():
+            # Below the smallest a0 the motion is only more linear: its error is that of a0_min.
+            low = -math.inf if name == "a0" else grid[0]
+            if not low <= value <= grid[-1]:
+                reasons.append(
+                    f"{name} {value:.3g} outside the measured {grid[0]:g}-{grid[-1]:g} of the "
+                    "RFT-vs-SBT map"
+                )
+        return "; ".join(reasons)
+
     def rft_error(self, scene: Scene, wire: Wire) -> float:
-        """Relative error of RFT's mean force against SBT (conservative look-up)."""
-        return self._lookup(self._error, scene, wire)
+        """Relative error of RFT's mean force against SBT (conservative look-up).
+
+        SBT's own error estimate at the same points is added: the map's SBT values are
+        references only to within it.
+        """
+        return self._lookup(self._error + self._sbt, scene, wire)
 
 
 _RFT_MAP: RftErrorMap | None = None
@@ -1247,6 +1299,11 @@ def _rft_map() -> RftErrorMap:
     if _RFT_MAP is None:
         _RFT_MAP = RftErrorMap.load()
     return _RFT_MAP
+
+
+def rft_outside(scene: Scene, wire: Wire) -> str:
+    """Why RFT's model error of the scene is not measured by the map ('' when it is)."""
+    return _rft_map().outside(scene, wire)
 
 
 def rft_model_error(scene: Scene, wire: Wire) -> float:

@@ -260,7 +260,7 @@ def test_options_are_checked():
 # ---------------------------------------------------------------- the ladder
 
 
-def _map(rft_error: float, sbt_error: float = 0.003) -> sbt.RftErrorMap:
+def _map(rft_error: float, sbt_error: float = 0.0) -> sbt.RftErrorMap:
     shape = (2, 2, 2, 2)
     return sbt.RftErrorMap({
         "slenderness": [100.0, 1000.0],
@@ -294,6 +294,9 @@ def test_map_lookup_is_conservative_and_keeps_wall_and_free_space_apart():
     bad = dict(data, length_over_wall=[1.0, 5.0])
     with pytest.raises(ModelError, match="L/h"):
         sbt.RftErrorMap(bad)
+    # The map's SBT values are references only to within their own estimate: it is counted.
+    uncertain = sbt.RftErrorMap(dict(data, sbt_error_estimate=np.full(shape, 0.003).tolist()))
+    assert uncertain.rft_error(scene, sbt.Wire(3.18, 2 * 0.2 / 800, None)) == pytest.approx(0.013)
 
 
 @pytest.mark.parametrize(
