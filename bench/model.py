@@ -288,7 +288,31 @@ def throughput(cfg: dict) -> dict:
             "full_linear_prediction_s": t_pred}
 
 
+def nonlocal_reference(res: dict) -> float | None:
+    """The converged non-local (SBT) mean force of a panel's scene, if bench/sbt.py measured it.
+
+    The paper scenes at a0 = 0.435 are the paper's wire (D = 0.5 mm, mu = 3.18 Pa s, h = 4.5 cm),
+    so the best reference there is the non-local rung's converged value (bench/results/sbt.json,
+    cost study); elsewhere there is none and the nonlinear RFT reference is the best one.
+    """
+    path = RESULTS / "sbt.json"
+    if not path.exists() or abs(res.get("a0", 0.435) - 0.435) > 1e-9:
+        return None
+    for scene in json.loads(path.read_text())["cost"]:
+        if abs(scene["calL"] - res["calL"]) <= 0.01:
+            return float(scene["reference"]["mean_force_n"])
+    return None
+
+
 def plot_cost_error(results: list[dict], path: Path) -> None:
+    """Error of every method's mean force against the best reference of each scene, vs cost.
+
+    Where the wire is known (the paper scenes at a0 = 0.435) the reference is the converged
+    non-local rung, and RFT's model error (its converged nonlinear value against that
+    reference) is drawn as the floor no RFT method can go below; elsewhere the reference is the
+    converged nonlinear RFT value (its reference check dotted). The last panel is the
+    discretization error alone, each method against its own limit.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -299,18 +323,30 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
               "linear-fd (bdf2)": ("tab:cyan", "s"), "nonlinear": ("tab:red", "D"),
               "periodic": ("tab:purple", "v"), "PyElastica": ("tab:green", "^")}
     for ax, res in zip(axes.flat, results, strict=False):
+        best = nonlocal_reference(res)
+        ref = res["reference"]["mean_force_n"] if best is None else best
         for method, (color, marker) in styles.items():
-            rows = [r for r in res["rows"] if r["method"] == method and r["cost_s"] is not None]
+            rows = [r for r in res["rows"] if r["method"] == method and r["cost_s"] is not None
+                    and r.get("mean_force_n") is not None]
             if not rows:
                 continue
-            ax.loglog([r["cost_s"] for r in rows], [max(r["error"], 1e-9) for r in rows],
+            errors = [abs(r["mean_force_n"] / ref - 1.0) for r in rows]
+            ax.loglog([r["cost_s"] for r in rows], [max(e, 1e-9) for e in errors],
                       color=color, marker=marker, label=method)
-        ax.axhline(res["reference"]["uncertainty"] or 1e-9, color="gray", ls=":", lw=1)
-        plot_sbt_rung(ax, res, own_limit=False)
-        ax.set_title(f"{res['scene']}")
+        if best is None:
+            ax.axhline(res["reference"]["uncertainty"] or 1e-9, color="gray", ls=":", lw=1)
+            ax.set_ylabel("relative error of <F> vs nonlinear RFT ref.")
+            ax.set_title(f"{res['scene']} (no non-local reference)")
+        else:
+            floor = abs(res["reference"]["mean_force_n"] / best - 1.0)
+            ax.axhline(floor, color="tab:brown", ls="--", lw=1.2,
+                       label=f"RFT model-error floor ({100 * floor:.1f} %)")
+            plot_sbt_rung(ax, res, own_limit=True)
+            ax.set_ylabel("relative error of <F> vs non-local (SBT) ref.")
+            ax.set_title(f"{res['scene']}, paper wire, h = 4.5 cm")
         ax.set_xlabel("cost per prediction [s]")
-        ax.set_ylabel("relative error of <F> vs nonlinear ref.")
         ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
     ax = axes.flat[len(results)]
     res = next(r for r in results if r["scene"] == "paper a0=0.435 calL=2.20")
     for method, (color, marker) in styles.items():
@@ -325,8 +361,8 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
     ax.set_xlabel("cost per prediction [s]")
     ax.set_ylabel("relative error vs own converged limit")
     ax.grid(True, which="both", alpha=0.3)
-    axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Mean-force error vs cost (one curve per method; dotted: reference check)")
+    fig.suptitle("Mean-force error vs cost against the best reference of each scene "
+                 "(non-local where the wire is known; RFT cannot go below its floor)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -338,21 +374,19 @@ def plot_cost_error(results: list[dict], path: Path) -> None:
 def plot_sbt_rung(ax: Any, res: dict, own_limit: bool) -> None:
     """Add the SBT curve (Richardson-extrapolated runs, CPU time) to one panel, if measured.
 
-    own_limit=False: error against the panel's nonlinear RFT reference, i.e. RFT's own model
-    error seen from the rung above; own_limit=True: SBT against its own converged value.
+    Its error is against its own converged value (the cost study's reference), which is the
+    panel's reference where the wire is known.
     """
     path = RESULTS / "sbt.json"
     if not path.exists() or abs(res.get("a0", 0.435) - 0.435) > 1e-9:
         return
+    del own_limit
     for scene in json.loads(path.read_text())["cost"]:
         if abs(scene["calL"] - res["calL"]) > 0.01:
             continue
         rows = [r for r in scene["rows"] if r["richardson"]]
-        ref = res["reference"]["mean_force_n"]
-        errors = [r["error"] if own_limit else abs(r["mean_force_n"] / ref - 1.0) for r in rows]
-        label = "sbt (own limit)" if own_limit else "sbt (vs RFT: RFT's model error)"
-        ax.loglog([r["cost_s"] for r in rows], [max(e, 1e-9) for e in errors],
-                  color="tab:brown", marker="P", label=label)
+        ax.loglog([r["cost_s"] for r in rows], [max(r["error"], 1e-9) for r in rows],
+                  color="tab:brown", marker="P", label="sbt")
 
 
 def plot_stability(stab: dict, path: Path) -> None:

@@ -46,6 +46,8 @@ from robochlam_nodes.ehd.scene import (  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 PAPER_OMEGAS = (0.50, 1.31, 5.24)
+#: Tolerance of the adaptive SBT predictions of Fig. 2 and the paper's tails.
+SBT_TOLERANCE = 0.003
 FULL = {
     "segments": [8, 16, 24, 32, 48, 64],
     "reference": (96, 96),
@@ -135,7 +137,7 @@ def fig2(cfg: dict) -> dict:
     for ell in cfg["fig2_lengths"]:
         scene = accuracy.scene_at(0.435, ell, base)
         t0 = time.process_time()
-        pred = sbt.predict(scene, wire=wire)
+        pred = sbt.predict(scene, wire=wire, tolerance=SBT_TOLERANCE)
         cost = time.process_time() - t0
         rft = rft_mean(scene)
         rows.append({"calL": ell, "omega_rad_s": scene.actuation.angular_frequency_rad_s,
@@ -162,7 +164,7 @@ def paper_tails() -> list[dict]:
     for name, tail, wire in tails:
         for omega in PAPER_OMEGAS:
             scene = tail.with_actuation(angular_frequency_rad_s=omega)
-            pred = sbt.predict(scene, wire=wire)
+            pred = sbt.predict(scene, wire=wire, tolerance=SBT_TOLERANCE)
             rft = rft_mean(scene)
             rows.append({"tail": name, "omega_rad_s": omega,
                          "calL": scene.dimensionless_length, "rft_mean_force_n": rft,

@@ -47,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--wall-distance",
         type=float,
         metavar="M",
-        help="distance to a plane wall [m] (near-wall drag, with --viscosity)",
+        help="distance to a plane wall [m] (near-wall drag 4 pi mu / ln(2h/a), valid for "
+        "a << h << L; with --viscosity)",
     )
     fluid.add_argument(
         "--allow-xi-par-ge-xi-perp",

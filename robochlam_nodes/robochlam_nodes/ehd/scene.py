@@ -148,6 +148,11 @@ class Drag:
         3.18 Pa s) and h = 4.5 cm it gives xi_perp = 6.79 Pa s, xi_par = 3.39 Pa s
         (difference 3.39 Pa s vs the paper's 3.35) and calL = 1.73 / 2.20 / 3.11.
 
+        Validity: a << h << L. At h comparable to L (h = 20 cm for a 20 cm tail, L/h = 1) or
+        h within ten radii it is used outside that range; the RFT-vs-SBT map
+        (``bench/rft_vs_sbt.py``, columns L/h = 1 to 40) measures what that costs against the
+        non-local rung, and ``auto`` given the wire counts it.
+
         Args:
             viscosity_pa_s: Fluid viscosity mu [Pa s].
             diameter_m: Wire diameter [m].
