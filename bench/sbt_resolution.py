@@ -37,6 +37,15 @@ GRID = {
 QUICK = {"dimensionless_lengths": [0.8, 2.2], "length_over_wall": [0.0, 4.444]}
 
 
+def grid_table(title: str, ells: list, walls: list, cells: list[list[str]]) -> list[str]:
+    """A markdown table: rows calL, columns L/h."""
+    lines = ["", title, "", "| calL | " + " | ".join(f"L/h {w:g}" for w in walls) + " |",
+             "|---|" + "---|" * len(walls)]
+    for ell, row in zip(ells, cells, strict=True):
+        lines.append(f"| {ell:g} | " + " | ".join(row) + " |")
+    return lines
+
+
 def report(data: dict, seconds: float, command: str) -> str:
     ells, walls = data["dimensionless_lengths"], data["length_over_wall"]
     orders = [o for row in data["observed_orders"] for cell in row for o in cell
@@ -54,24 +63,12 @@ def report(data: dict, seconds: float, command: str) -> str:
         f"Observed order of the space error (log2 of successive differences, N = 8-16-32-64): "
         f"median {np.median(orders):.2f}, range {min(orders):.2f}-{max(orders):.2f} over "
         f"{len(orders)} pairs; the extrapolation uses p = {data['space_order']}.",
-        "",
-        "Space-error estimate of N = 16 (relative; rows calL, columns L/h):",
-        "",
-        "| calL | " + " | ".join(f"L/h {w:g}" for w in walls) + " |",
-        "|---|" + "---|" * len(walls),
     ]
-    for i, ell in enumerate(ells):
-        lines.append(f"| {ell:g} | " + " | ".join(f"{v:.1e}" for v in data["space16"][i]) + " |")
-    lines += [
-        "",
-        "Observed orders per point (N 8-16-32 and 16-32-64):",
-        "",
-        "| calL | " + " | ".join(f"L/h {w:g}" for w in walls) + " |",
-        "|---|" + "---|" * len(walls),
-    ]
-    for i, ell in enumerate(ells):
-        cells = [" / ".join(f"{v:.2f}" for v in cell) for cell in data["observed_orders"][i]]
-        lines.append(f"| {ell:g} | " + " | ".join(cells) + " |")
+    lines += grid_table("Space-error estimate of N = 16 (relative; rows calL, columns L/h):",
+                        ells, walls, [[f"{v:.1e}" for v in row] for row in data["space16"]])
+    lines += grid_table("Observed orders per point (N 8-16-32 and 16-32-64):", ells, walls,
+                        [[" / ".join(f"{v:.2f}" for v in cell) for cell in row]
+                         for row in data["observed_orders"]])
     lines += [
         "",
         f"Cost model (CPU per run = periods x steps x (c1 Q + c2 Q^2), Q elements): "

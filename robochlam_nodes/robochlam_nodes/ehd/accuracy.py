@@ -401,6 +401,21 @@ def measure_periodic(
     }
 
 
+def read_table(path: Path, what: str) -> dict[str, Any]:
+    """The JSON object of a committed measured table (``what`` names it in the error).
+
+    Raises:
+        ModelError: If the file cannot be read or is not JSON.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ModelError(f"cannot read {what} {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ModelError(f"cannot read {what} {path}: not a JSON object")
+    return data
+
+
 def _bracket(grid: np.ndarray, value: float) -> tuple[int, int, bool]:
     """Indices of the grid points around ``value`` (the two edge ones outside), and outside?"""
     if value < grid[0]:
@@ -462,11 +477,7 @@ class AccuracyMap:
     @classmethod
     def load(cls, path: Path = DATA_FILE) -> AccuracyMap:
         """Read the committed JSON tables."""
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ModelError(f"cannot read the accuracy map {path}: {exc}") from None
-        return cls(data)
+        return cls(read_table(path, "the accuracy map"))
 
     def linear_relative_error(self, amplitude_rad: float, dimensionless_length: float) -> float:
         """Relative error of the linear mean force at (a0, calL) (conservative interpolation)."""

@@ -106,7 +106,6 @@ the runs at half the segments and refines N until that estimate meets the tolera
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -971,11 +970,9 @@ class ResolutionTable:
     @classmethod
     def load(cls, path: Path = RESOLUTION_FILE) -> ResolutionTable:
         """Read the committed JSON table."""
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ModelError(f"cannot read the sbt resolution table {path}: {exc}") from None
-        return cls(data)
+        from robochlam_nodes.ehd.accuracy import read_table
+
+        return cls(read_table(path, "the sbt resolution table"))
 
     def run_cost(self, n_segments: int, steps: int, periods: float, wire: Wire) -> float:
         """Cost model of one run [s]: periods x steps x (c1 Q + c2 Q^2)."""
@@ -1230,11 +1227,9 @@ class RftErrorMap:
     @classmethod
     def load(cls, path: Path = MAP_FILE) -> RftErrorMap:
         """Read the committed JSON map."""
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ModelError(f"cannot read the RFT-vs-SBT map {path}: {exc}") from None
-        return cls(data)
+        from robochlam_nodes.ehd.accuracy import read_table
+
+        return cls(read_table(path, "the RFT-vs-SBT map"))
 
     def _lookup(self, table: np.ndarray, scene: Scene, wire: Wire) -> float:
         length = scene.filament.length_m
