@@ -4,7 +4,7 @@ nonlinear solver's discretization error and cost over (n_points, steps_per_perio
 Writes robochlam_nodes/robochlam_nodes/ehd/data/accuracy_map.json (the table the model's
 ``auto`` method reads) and bench/results/accuracy_map.{md,json,png}.
 
-    python bench/accuracy_map.py            # full map (about 3-4 min on one core)
+    nice -n 5 python bench/accuracy_map.py  # full map (calL 0.5-8, a0 0.1-1.4)
     python bench/accuracy_map.py --quick    # coarse map (about 1 min)
     python bench/accuracy_map.py --periodic-only   # re-measure only the periodic solver's tables
 """
@@ -28,14 +28,14 @@ from robochlam_nodes.ehd import accuracy  # noqa: E402
 RESULTS = ROOT / "bench" / "results"
 
 FULL = {
-    "linear_amplitudes": [0.1, 0.2, 0.3, 0.435, 0.6, 0.814, 1.0, 1.2],
-    "linear_lengths": [0.8, 1.0, 1.3, 1.73, 2.2, 2.6, 3.11, 4.0, 5.0, 6.0],
-    "conv_amplitudes": [0.435, 1.2],
-    "conv_lengths": [0.8, 1.5, 2.2, 3.11, 4.5, 6.0],
+    "linear_amplitudes": [0.1, 0.2, 0.3, 0.435, 0.6, 0.814, 1.0, 1.2, 1.4],
+    "linear_lengths": [0.5, 0.8, 1.0, 1.3, 1.73, 2.2, 2.6, 3.11, 4.0, 5.0, 6.0, 8.0],
+    "conv_amplitudes": [0.435, 1.2, 1.4],
+    "conv_lengths": [0.5, 0.8, 1.5, 2.2, 3.11, 4.5, 6.0, 8.0],
     "points": [11, 13, 17, 21, 25, 33],
     "steps": [12, 16, 24, 32, 48, 64, 96],
-    "periodic_amplitudes": [0.435, 0.814, 1.2],
-    "periodic_lengths": [0.8, 1.5, 1.73, 2.2, 3.11, 4.5, 6.0],
+    "periodic_amplitudes": [0.435, 0.814, 1.2, 1.4],
+    "periodic_lengths": [0.5, 0.8, 1.5, 1.73, 2.2, 3.11, 4.5, 6.0, 8.0],
     "periodic_points": [11, 13, 15, 17, 19, 21, 25, 33],
     "periodic_harmonics": [4, 6, 8, 10, 12, 16],
 }
