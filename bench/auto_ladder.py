@@ -7,8 +7,9 @@ near-wall formula (Cox's without a wall), as ``robochlam model --viscosity --dia
 --wall-distance`` uses them.
 
 Reference: the non-local rung at a tight tolerance (``sbt.predict(tolerance=REF_TOLERANCE)``,
-its own estimate listed); at calL 1.73, h = 4.5 cm it is also compared with the independent
-regularized-Stokeslet chain of issue 24 (6.9162e-4 N). For each scene: the method auto chose,
+its own estimate listed); the reference rung is also compared with the independent
+regularized-Stokeslet chain of issue 24 (6.9162e-4 N; that scene takes calL from the paper's
+coefficients, 6.82 / 3.47 Pa s). For each scene: the method auto chose,
 |auto / reference - 1| and auto's own estimate. Goal: within 1 % and never beyond 1.5x the
 estimate.
 
@@ -31,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "robochlam_nodes"))
 
 from robochlam_nodes.ehd import methods, sbt  # noqa: E402
-from robochlam_nodes.ehd.scene import Actuation, Filament, Scene  # noqa: E402
+from robochlam_nodes.ehd.scene import Actuation, Filament, Scene, paper_scene  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 TOLERANCE = 0.01
@@ -71,15 +72,22 @@ def run(grid: dict) -> list[dict]:
             "error": error, "ratio_to_estimate": error / max(pred.error_estimate, 1e-300),
             "auto_cpu_s": c2 - c1, "reference_cpu_s": c1 - c0, "message": pred.message,
         }
-        if h == 0.045 and ell == 1.73:
-            row["reference_vs_chain"] = ref.mean_force_n / CHAIN_1_73 - 1.0
         rows.append(row)
         print(f"[bench auto_ladder] calL {ell} h {h}: {pred.method} error {error:.2e} "
               f"estimate {pred.error_estimate:.2e}", file=sys.stderr, flush=True)
     return rows
 
 
-def report(rows: list[dict], seconds: float, command: str) -> str:
+def chain_check() -> dict:
+    """The reference rung at the chain's scene: the paper's coefficients (6.82 / 3.47 Pa s)
+    set calL = 1.73, paper wire, h = 4.5 cm."""
+    scene = paper_scene().at_dimensionless_length(1.73, 0.435)
+    ref = sbt.predict(scene, wire=sbt.paper_wire(), tolerance=REF_TOLERANCE)
+    return {"mean_force_n": ref.mean_force_n, "estimate": ref.error_estimate,
+            "chain_mean_force_n": CHAIN_1_73, "relative": ref.mean_force_n / CHAIN_1_73 - 1.0}
+
+
+def report(rows: list[dict], seconds: float, command: str, chain: dict | None) -> str:
     worst = max(r["error"] for r in rows)
     worst_ratio = max(r["ratio_to_estimate"] for r in rows)
     ok = worst <= TOLERANCE and worst_ratio <= 1.5 and all(r["converged"] for r in rows)
@@ -107,10 +115,16 @@ def report(rows: list[dict], seconds: float, command: str) -> str:
             f"{r['ratio_to_estimate']:.2f} | {r['auto_cpu_s']:.2f} | "
             f"{100 * r['reference_estimate']:.3f} % |"
         )
-    chain = [r for r in rows if "reference_vs_chain" in r]
-    if chain:
-        lines += ["", f"Reference at calL 1.73, h = 4.5 cm against the independent chain of "
-                      f"issue 24: {100 * chain[0]['reference_vs_chain']:+.3f} %."]
+    climbed = sum(r["method"] == "sbt" for r in rows)
+    lines += ["", f"auto climbed to sbt in {climbed} of {len(rows)} scenes (RFT's measured model "
+                  "error plus the map's SBT uncertainty exceeds the tolerance there), so these "
+                  "rows check the non-local rung's error bars; the RFT rungs' error bars against "
+                  "the non-local reference are the RFT-vs-SBT map itself."]
+    if chain is not None:
+        lines += ["", "The reference rung against the independent regularized-Stokeslet chain of "
+                      "issue 24 (paper's coefficients, calL 1.73, h = 4.5 cm): "
+                      f"{100 * chain['relative']:+.3f} % (its estimate "
+                      f"{100 * chain['estimate']:.3f} %)."]
     return "\n".join(lines) + "\n"
 
 
@@ -120,13 +134,15 @@ def main() -> int:
     args = parser.parse_args()
     start = time.perf_counter()
     rows = run(QUICK if args.quick else FULL)
+    chain = None if args.quick else chain_check()
     seconds = time.perf_counter() - start
     command = "OPENBLAS_NUM_THREADS=1 nice -n 5 python bench/auto_ladder.py" + (
         " --quick" if args.quick else "")
     suffix = "_quick" if args.quick else ""
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"auto_ladder{suffix}.json").write_text(json.dumps(rows, indent=1) + "\n")
-    text = report(rows, seconds, command)
+    (RESULTS / f"auto_ladder{suffix}.json").write_text(
+        json.dumps({"rows": rows, "chain": chain}, indent=1) + "\n")
+    text = report(rows, seconds, command, chain)
     (RESULTS / f"auto_ladder{suffix}.md").write_text(text, encoding="utf-8")
     print(text)
     return 0
