@@ -16,8 +16,10 @@ Both answers come from tables measured by ``bench/accuracy_map.py`` (committed a
   calL = 2.2).
 
 Lookups are conservative: the largest value over the table points around the query. Outside the
-table they extrapolate and say so in the docstrings: below the smallest a0 the linear error is
-scaled by (a0 / a0_min)^2 (it is second order in the amplitude), above the largest a0 by
+table (:func:`outside` says why a scene is) a value is no measurement: ``auto`` does not trust it
+and runs a check instead (``ehd.methods``). The lookups themselves still return edge values:
+below the smallest a0 the linear error is scaled by (a0 / a0_min)^2 (it is second order in the
+amplitude, so that is inside the measured region), above the largest a0 by
 (a0 / a0_max)^p with p the local log-slope of the last two rows (at least 2); outside the calL
 range the values of the two edge columns are used, and nonlinear errors outside the calL range
 are multiplied by 10.
@@ -399,6 +401,21 @@ def measure_periodic(
     }
 
 
+def read_table(path: Path, what: str) -> dict[str, Any]:
+    """The JSON object of a committed measured table (``what`` names it in the error).
+
+    Raises:
+        ModelError: If the file cannot be read or is not JSON.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ModelError(f"cannot read {what} {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ModelError(f"cannot read {what} {path}: not a JSON object")
+    return data
+
+
 def _bracket(grid: np.ndarray, value: float) -> tuple[int, int, bool]:
     """Indices of the grid points around ``value`` (the two edge ones outside), and outside?"""
     if value < grid[0]:
@@ -460,11 +477,7 @@ class AccuracyMap:
     @classmethod
     def load(cls, path: Path = DATA_FILE) -> AccuracyMap:
         """Read the committed JSON tables."""
-        try:
-            data = json.loads(Path(path).read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ModelError(f"cannot read the accuracy map {path}: {exc}") from None
-        return cls(data)
+        return cls(read_table(path, "the accuracy map"))
 
     def linear_relative_error(self, amplitude_rad: float, dimensionless_length: float) -> float:
         """Relative error of the linear mean force at (a0, calL) (conservative interpolation)."""
@@ -540,6 +553,38 @@ class AccuracyMap:
             k, m = np.unravel_index(int(np.argmin(err)), err.shape)
         return int(self._points[k]), int(self._steps[m]), float(min(1.0, err[k, m]))
 
+
+    def outside(self, table: str, amplitude_rad: float, dimensionless_length: float) -> str:
+        """Why (a0, calL) lies outside the measured region of a table; '' inside.
+
+        Below the smallest a0 is inside: the errors there are those of the smallest a0 or
+        smaller (second order in the amplitude), not an extrapolation.
+
+        Args:
+            table: "linear", "nonlinear" or "periodic".
+            amplitude_rad: a0 [rad].
+            dimensionless_length: calL.
+        """
+        a0 = _check("amplitude_rad", amplitude_rad, allow_zero=True)
+        ell = _check("dimensionless_length", dimensionless_length)
+        if table == "linear":
+            amps, lens = self._lin_a, self._lin_l
+        elif table == "nonlinear":
+            amps, lens = self._conv_a, self._conv_l
+        elif table == "periodic":
+            if self._periodic is None:
+                return "the accuracy map has no periodic-solver tables"
+            amps, lens = self._periodic["a"], self._periodic["l"]
+        else:
+            raise ValueError(f"table must be linear, nonlinear or periodic, got {table!r}")
+        reasons = []
+        if not lens[0] <= ell <= lens[-1]:
+            reasons.append(
+                f"calL {ell:.3g} outside the measured {lens[0]:g}-{lens[-1]:g} of the {table} table"
+            )
+        if a0 > amps[-1]:
+            reasons.append(f"a0 {a0:.3g} rad above the measured {amps[-1]:g} of the {table} table")
+        return "; ".join(reasons)
 
     def linear_cost(self) -> float:
         """Measured cost [s] of METHODS['linear'] (inf when not measured)."""
@@ -732,6 +777,15 @@ def periodic_error(
 ) -> float:
     """Estimated relative error of the periodic solver at (n, K) (AccuracyMap.periodic_error)."""
     return _table().periodic_error(n_points, n_harmonics, amplitude_rad, dimensionless_length)
+
+
+def outside(table: str, amplitude_rad: float, dimensionless_length: float) -> str:
+    """Why (a0, calL) is outside the measured region of a table ('' inside): AccuracyMap.outside.
+
+    Raises:
+        ModelError: If the measured table is missing or malformed.
+    """
+    return _table().outside(table, amplitude_rad, dimensionless_length)
 
 
 def linear_cost() -> float:
