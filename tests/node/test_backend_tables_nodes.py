@@ -18,8 +18,8 @@ from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes.camera_node import CameraNode
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
 from robochlam_nodes.rig import camera_source, gauge_source
-from robochlam_nodes.rig.adc_serial import AdcSample, AdcStats, AdcStatus, LinkState
 from robochlam_nodes.rig.camera_source import CameraSettings, TimedFrame
+from robochlam_nodes.rig.gauge_records import AdcSample, AdcStats, AdcStatus, LinkState
 from robochlam_nodes.rig.gauge_source import GaugeSettings
 from robochlam_nodes.ros.convert import msg_to_image
 

@@ -17,7 +17,8 @@ from robochlam_nodes.ehd.scene import paper_scene
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
 from robochlam_nodes.nodes.virtual_rig_node import ADC_LINK, VirtualRigNode, lead_target
-from robochlam_nodes.rig.adc_serial import AdcStreamReader, LinkState
+from robochlam_nodes.rig.adc_serial import AdcStreamReader
+from robochlam_nodes.rig.gauge_records import LinkState
 from robochlam_nodes.ros.qos import SENSOR, STATE
 
 

@@ -16,9 +16,10 @@ def _modules() -> dict[str, ast.Module]:
     return out
 
 
-def _imports(tree: ast.Module, known: set[str]) -> set[str]:
-    """Project modules a module imports, at any depth, except under ``if TYPE_CHECKING``."""
-    skipped = {
+def _imports(tree: ast.Module, known: set[str], *, type_level: bool = False) -> set[str]:
+    """Project modules a module imports, at any depth; under ``if TYPE_CHECKING`` only when
+    ``type_level`` (the imports a type checker follows)."""
+    skipped = set() if type_level else {
         id(sub)
         for node in ast.walk(tree)
         if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
@@ -47,9 +48,7 @@ def test_no_function_is_longer_than_120_lines():
     assert not long, long
 
 
-def test_the_import_graph_has_no_cycle():
-    modules = _modules()
-    graph = {name: _imports(tree, set(modules)) - {name} for name, tree in modules.items()}
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     # A package importing its own submodules is not a cycle; a submodule importing its package
     # back (through the package's __init__) is, when the package imports it.
     state: dict[str, int] = {}
@@ -70,4 +69,21 @@ def test_the_import_graph_has_no_cycle():
     for name in sorted(graph):
         if name not in state:
             visit(name)
+    return cycles
+
+
+def test_the_import_graph_has_no_cycle():
+    modules = _modules()
+    graph = {name: _imports(tree, set(modules)) - {name} for name, tree in modules.items()}
+    cycles = _cycles(graph)
+    assert not cycles, [" -> ".join(c) for c in cycles]
+
+
+def test_the_rig_backends_import_no_cycle_even_for_types():
+    """A generic protocol and its backends share records from a leaf, never each other."""
+    modules = {name: tree for name, tree in _modules().items()
+               if name.startswith(("robochlam_nodes.rig.", "robochlam_nodes.devices"))}
+    graph = {name: _imports(tree, set(modules), type_level=True) - {name}
+             for name, tree in modules.items()}
+    cycles = _cycles(graph)
     assert not cycles, [" -> ".join(c) for c in cycles]

@@ -86,3 +86,49 @@ def test_a_cli_command_is_one_module_and_one_table_entry(monkeypatch, capsys):
 def test_an_unknown_method_names_the_registered_ones():
     with pytest.raises(ModelError, match="registered methods are: auto, linear"):
         methods.predict(paper_scene(1.31, 0.435), method="toy")
+
+
+class CsvVolts:
+    """A toy ADC line format, ``<t_us>,<volts>``: no sequence numbers, so lines are counted."""
+
+    max_line_bytes = 40
+
+    def __init__(self) -> None:
+        self.lines = 0
+
+    def parse_line(self, line: bytes):
+        from robochlam_nodes.rig.gauge_records import AdcSample
+        from robochlam_nodes.rig.lineproto import FrameError
+
+        try:
+            t_us, volts = line.decode("ascii").split(",")
+            sample = AdcSample(self.lines, int(t_us), float(volts))
+        except (UnicodeDecodeError, ValueError):
+            raise FrameError(f"expected t_us,volts, got {line!r}") from None
+        self.lines += 1
+        return sample
+
+
+def test_an_adc_line_protocol_is_one_parser_class_and_one_table_entry(monkeypatch, tmp_path):
+    """The real reconnecting reader reads the toy format over a pty, across an unplug."""
+    from robochlam_nodes.rig import gauge_source
+    from robochlam_nodes.rig.adc_serial import PtyAdcDevice
+    from robochlam_nodes.rig.gauge_records import AdcSample, LinkState
+
+    monkeypatch.setitem(gauge_source.GAUGES, "csv", f"{__name__}:CsvVolts")
+    link = tmp_path / "adc"
+    reader = gauge_source.open_gauge("csv", gauge_source.GaugeSettings(port=str(link)))
+    with PtyAdcDevice(link) as device, reader:
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 5.0)
+        device.emit_raw(b"1000,0.25\n2000,-0.5\nnot,a,sample\n")
+        assert reader.wait_for(lambda st: st.stats.samples == 2, 5.0)
+        device.disconnect()
+        assert reader.wait_for(lambda st: st.state is LinkState.RECONNECTING, 5.0)
+        device.connect()
+        assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 5.0)
+        device.emit_raw(b"3000,1.5\n")
+        assert reader.wait_for(lambda st: st.stats.samples == 3, 5.0)
+        got = reader.drain()
+        status = reader.status()
+    assert got == [AdcSample(0, 1000, 0.25), AdcSample(1, 2000, -0.5), AdcSample(2, 3000, 1.5)]
+    assert status.stats.garbage_lines == 1 and status.reconnects == 1

@@ -43,8 +43,8 @@ from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
-from robochlam_nodes.rig.adc_serial import LinkState
 from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
+from robochlam_nodes.rig.gauge_records import LinkState
 from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings, GaugeSource, open_gauge
 from robochlam_nodes.rig.strain_gauge import (
     CorrectedTrial as CorrectedTrialRecord,

@@ -10,14 +10,15 @@ garbage and damaged lines (a lost byte breaks the checksum or the format; a lost
 two lines into one bad line), detects sequence gaps and device restarts, and never yields a
 sample that did not arrive intact. The reader runs the parser on a thread that the caller starts
 and stops, survives the device disappearing (reopens the port path with exponential backoff)
-and reports a status fit for /diagnostics.
+and reports a status fit for /diagnostics. Another line format is one :class:`LineParser` class
+(one line in, its sample out) and one entry of ``rig.gauge_source.GAUGES``: the reader and the
+stream parser take it as they are.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
-import enum
 import math
 import os
 import select
@@ -25,66 +26,28 @@ import threading
 import time
 import tty
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import serial
 
 from robochlam_nodes.rig.errors import DeviceError
+from robochlam_nodes.rig.gauge_records import (
+    LEVEL_ERROR,
+    LEVEL_OK,
+    LEVEL_WARN,
+    AdcSample,
+    AdcStats,
+    AdcStatus,
+    GaugeSettings,
+    LinkState,
+)
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
-
-if TYPE_CHECKING:
-    from robochlam_nodes.rig.gauge_source import GaugeSettings
 
 SEQ_MODULUS = 2**32
 MAX_ADC_LINE_BYTES = 48
-
-
-@dataclass(frozen=True, slots=True)
-class AdcSample:
-    """One intact ADC sample.
-
-    Attributes:
-        seq: Sample counter (uint32).
-        t_us: Device clock [us].
-        voltage_v: Bridge-amplifier output [V].
-    """
-
-    seq: int
-    t_us: int
-    voltage_v: float
-
-    @property
-    def t_s(self) -> float:
-        """Device time [s]."""
-        return self.t_us * 1e-6
-
-
-@dataclass(frozen=True, slots=True)
-class AdcStats:
-    """Counters of the ADC parser since it was created.
-
-    Attributes:
-        bytes_received: Bytes fed.
-        samples: Intact samples yielded.
-        garbage_lines: Lines rejected (bad format, bad checksum, overlong).
-        partial_lines: Unterminated lines discarded at a disconnect.
-        gaps: Sequence discontinuities seen (each may span several samples).
-        missing_samples: Samples the sequence numbers say were lost.
-        duplicates: Repeated sequence numbers dropped.
-        restarts: Sequence restarts (the device rebooted: seq went backwards).
-    """
-
-    bytes_received: int = 0
-    samples: int = 0
-    garbage_lines: int = 0
-    partial_lines: int = 0
-    gaps: int = 0
-    missing_samples: int = 0
-    duplicates: int = 0
-    restarts: int = 0
 
 
 def parse_adc_payload(payload: str) -> tuple[int, int, int]:
@@ -110,19 +73,57 @@ def format_adc_sample(seq: int, t_us: int, microvolts: int) -> bytes:
     return frame(f"{seq % SEQ_MODULUS},{t_us},{microvolts}")
 
 
-class AdcLineParser:
-    """Incremental parser of the ADC byte stream (not thread-safe; one per reader).
+class LineParser(Protocol):
+    """One ADC line protocol: one line in, its sample out (the stream parser does the rest).
 
-    Each `feed` takes every line its bytes complete in one pass, and counts in plain integers
-    (`stats` is a snapshot): the per-sample work is the frame's checks and the sample itself.
+    The stream parser (:class:`AdcStreamParser`) splits the bytes into lines, drops overlong and
+    damaged ones, counts, and checks the sequence numbers; a line protocol only decodes one
+    line. A protocol without sequence numbers numbers its lines itself (then a lost line is
+    counted as garbage, not as a gap).
 
-    Args:
-        max_line_bytes: Longest acceptable line; a longer run without a newline is garbage
-            and the parser resynchronises at the next newline.
+    Attributes:
+        max_line_bytes: Longest acceptable line [bytes], the newline excluded.
     """
 
-    def __init__(self, max_line_bytes: int = MAX_ADC_LINE_BYTES) -> None:
-        self._max = int(max_line_bytes)
+    max_line_bytes: int
+
+    def parse_line(self, line: bytes) -> AdcSample:
+        """The sample of one line (without its newline).
+
+        Raises:
+            FrameError: When the line is damaged or not of this protocol.
+        """
+
+
+class AdcFrameParser:
+    """The project's ADC line: ``<seq>,<t_us>,<microvolts>*<HH>`` (docs/serial_protocols.md)."""
+
+    max_line_bytes = MAX_ADC_LINE_BYTES
+
+    def parse_line(self, line: bytes) -> AdcSample:
+        """The sample of one checksummed frame (see :class:`LineParser`)."""
+        seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
+        return AdcSample(seq, t_us, microvolts * 1e-6)
+
+
+class AdcStreamParser:
+    """Incremental parser of an ADC byte stream (not thread-safe; one per reader).
+
+    Each `feed` takes every line its bytes complete in one pass, and counts in plain integers
+    (`stats` is a snapshot): the per-sample work is the line protocol's decoding and the
+    sequence check.
+
+    Args:
+        parser: The line protocol (:class:`AdcFrameParser`, the project's, by default).
+        max_line_bytes: Longest acceptable line (default: the protocol's); a longer run without
+            a newline is garbage and the parser resynchronises at the next newline.
+    """
+
+    def __init__(self, parser: LineParser | None = None,
+                 max_line_bytes: int | None = None) -> None:
+        self._line_parser: LineParser = AdcFrameParser() if parser is None else parser
+        self._max = int(self._line_parser.max_line_bytes if max_line_bytes is None
+                        else max_line_bytes)
         self._buffer = bytearray()
         self._skipping = False
         self._last_seq: int | None = None
@@ -164,10 +165,11 @@ class AdcLineParser:
             counts["garbage_lines"] += 1
             return None
         try:
-            seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
+            sample = self._line_parser.parse_line(line)
         except FrameError:
             counts["garbage_lines"] += 1
             return None
+        seq = sample.seq
         if self._last_seq is not None:
             step = (seq - self._last_seq) % SEQ_MODULUS
             if step == 0:
@@ -180,7 +182,7 @@ class AdcLineParser:
                 counts["missing_samples"] += step - 1
         self._last_seq = seq
         counts["samples"] += 1
-        return AdcSample(seq, t_us, microvolts * 1e-6)
+        return sample
 
     def discard_partial(self) -> None:
         """Drop an unterminated line (the link went down mid-line); count it if non-empty."""
@@ -188,47 +190,6 @@ class AdcLineParser:
             self._counts["partial_lines"] += 1
         self._buffer.clear()
         self._skipping = False
-
-
-class LinkState(enum.Enum):
-    """State of the reader's link to the device."""
-
-    CONNECTING = "connecting"
-    CONNECTED = "connected"
-    RECONNECTING = "reconnecting"
-    STOPPED = "stopped"
-
-
-# diagnostic_msgs/DiagnosticStatus levels
-LEVEL_OK = 0
-LEVEL_WARN = 1
-LEVEL_ERROR = 2
-
-
-@dataclass(frozen=True, slots=True)
-class AdcStatus:
-    """A snapshot of the reader for /diagnostics.
-
-    Attributes:
-        state: Link state.
-        level: DiagnosticStatus level: OK connected and clean, WARN connected with stream
-            damage (garbage, gaps) since the previous status, ERROR not connected.
-        message: One line saying why.
-        reconnects: Successful reopenings after a loss.
-        last_error: The last port error ("" if none).
-        buffered: Samples waiting to be drained.
-        overflowed: Samples dropped because nobody drained the buffer.
-        stats: Parser counters.
-    """
-
-    state: LinkState
-    level: int
-    message: str
-    reconnects: int
-    last_error: str
-    buffered: int
-    overflowed: int
-    stats: AdcStats
 
 
 class AdcStreamReader:
@@ -247,6 +208,7 @@ class AdcStreamReader:
         backoff_max_s: Largest reconnect delay [s].
         max_buffered: Largest number of undrained samples kept.
         open_port: Port factory (``serial.serial_for_url``).
+        parser: The line protocol (:class:`AdcFrameParser`, the project's, by default).
     """
 
     def __init__(
@@ -259,6 +221,7 @@ class AdcStreamReader:
         backoff_max_s: float = 1.0,
         max_buffered: int = 1_000_000,
         open_port: Callable[..., serial.SerialBase] = serial.serial_for_url,
+        parser: LineParser | None = None,
     ) -> None:
         for name, value in (("read_timeout_s", read_timeout_s),
                             ("backoff_initial_s", backoff_initial_s),
@@ -273,7 +236,7 @@ class AdcStreamReader:
         self._backoff_initial = backoff_initial_s
         self._backoff_max = max(backoff_max_s, backoff_initial_s)
         self._open_port = open_port
-        self._parser = AdcLineParser()
+        self._parser = AdcStreamParser(parser)
         self._buffer: collections.deque[AdcSample] = collections.deque()
         self._max_buffered = int(max_buffered)
         self._overflowed = 0
@@ -288,9 +251,10 @@ class AdcStreamReader:
         self._listener: Callable[[], None] | None = None
 
     @classmethod
-    def from_settings(cls, settings: GaugeSettings) -> AdcStreamReader:
-        """The reader of the ``serial`` gauge backend (``rig.gauge_source.GAUGES``)."""
-        return cls(settings.port, baudrate=settings.baudrate)
+    def from_settings(cls, settings: GaugeSettings,
+                      parser: LineParser | None = None) -> AdcStreamReader:
+        """The reader of a line-protocol gauge backend (``rig.gauge_source.GAUGES``)."""
+        return cls(settings.port, baudrate=settings.baudrate, parser=parser)
 
     def __enter__(self) -> AdcStreamReader:
         self.start()

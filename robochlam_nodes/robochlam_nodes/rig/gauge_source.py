@@ -1,24 +1,30 @@
 """The strain gauge's sample source, behind one small interface: a table of gauge backends.
 
 The strain-gauge node speaks to a :class:`GaugeSource` only. A backend is one entry of
-:data:`GAUGES` (``"name": "module:Class"``, imported when chosen); the class has a
-``from_settings(GaugeSettings)`` constructor and the methods of the protocol below. ``serial``
-is the project's ADC stream (:class:`robochlam_nodes.rig.adc_serial.AdcStreamReader`: a
-microcontroller, or the virtual rig's pty); a DAQ or a load-cell amplifier is one more class
-and one more entry (``"daq": "robochlam_nodes.rig.gauge_daq:DaqGauge"``).
+:data:`GAUGES` (``"name": "module:Class"``, imported when chosen), and the class is one of two
+kinds:
+
+* a line protocol of an ADC stream (a :class:`robochlam_nodes.rig.adc_serial.LineParser`: one
+  line in, its sample out): the gauge is the reconnecting serial reader
+  (:class:`~robochlam_nodes.rig.adc_serial.AdcStreamReader`) running that parser. ``serial``
+  is the project's checksummed frame (:class:`~robochlam_nodes.rig.adc_serial.AdcFrameParser`:
+  a microcontroller, or the virtual rig's pty); another line format is one parser class and one
+  entry;
+* a whole source (a DAQ, a load-cell amplifier): a class with a
+  ``from_settings(GaugeSettings)`` constructor and the methods of the protocol below
+  (``"daq": "robochlam_nodes.rig.gauge_daq:DaqGauge"``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
-from robochlam_nodes.rig.backends import open_backend
+from robochlam_nodes.rig.backends import backend_class
 from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.rig.gauge_records import AdcSample, AdcStatus, GaugeSettings
 
-if TYPE_CHECKING:
-    from robochlam_nodes.rig.adc_serial import AdcSample, AdcStatus
+__all__ = ["GAUGES", "GaugeSettings", "GaugeSource", "GaugeSourceError", "open_gauge"]
 
 
 class GaugeSourceError(RigError):
@@ -32,8 +38,8 @@ class GaugeSource(Protocol):
     ``set_listener`` names a function the source calls on its thread as soon as new samples
     are ready (so they are published at once, not at the next timer tick), ``drain``
     hands over the samples that arrived since the last call (in order, each
-    :class:`~robochlam_nodes.rig.adc_serial.AdcSample`: device time and voltage [V]), ``status``
-    is a snapshot for /diagnostics (:class:`~robochlam_nodes.rig.adc_serial.AdcStatus`), and
+    :class:`~robochlam_nodes.rig.gauge_records.AdcSample`: device time and voltage [V]), ``status``
+    is a snapshot for /diagnostics (:class:`~robochlam_nodes.rig.gauge_records.AdcStatus`), and
     ``stop`` ends the thread (bounded); a stopped source does not start again.
     """
 
@@ -53,22 +59,9 @@ class GaugeSource(Protocol):
         """The link state, a diagnostic level with its reason, and the counters."""
 
 
-@dataclass(frozen=True, slots=True)
-class GaugeSettings:
-    """What a gauge backend needs to open its device (the strain-gauge node's parameters).
-
-    Attributes:
-        port: Device path (serial port path or pyserial URL for ``serial``).
-        baudrate: Line speed [baud] (serial backends).
-    """
-
-    port: str
-    baudrate: int = 115200
-
-
-#: Gauge backends: name -> "module:Class" (the class has ``from_settings``).
+#: Gauge backends: name -> "module:Class" (a line parser, or a source with ``from_settings``).
 GAUGES: dict[str, str] = {
-    "serial": "robochlam_nodes.rig.adc_serial:AdcStreamReader",
+    "serial": "robochlam_nodes.rig.adc_serial:AdcFrameParser",
 }
 
 
@@ -76,8 +69,19 @@ def open_gauge(backend: str, settings: GaugeSettings) -> GaugeSource:
     """A gauge source of ``backend`` (not started: call ``start``).
 
     Raises:
-        GaugeSourceError: For a backend not in :data:`GAUGES` (the message lists them).
+        GaugeSourceError: For a backend not in :data:`GAUGES` (the message lists them), or one
+            whose class is neither a line parser nor a source.
         ValueError: For settings the backend cannot use.
     """
-    source: GaugeSource = open_backend(GAUGES, "gauge", backend, settings, GaugeSourceError)
+    cls = backend_class(GAUGES, "gauge", backend, GaugeSourceError)
+    source: GaugeSource
+    if hasattr(cls, "from_settings"):
+        source = cls.from_settings(settings)
+    elif hasattr(cls, "parse_line"):
+        from robochlam_nodes.rig.adc_serial import AdcStreamReader  # pyserial, when chosen
+
+        source = AdcStreamReader.from_settings(settings, parser=cls())
+    else:
+        raise GaugeSourceError(f"gauge backend {backend!r} ({GAUGES[backend]}) has neither "
+                               "from_settings (a source) nor parse_line (a line parser)")
     return source

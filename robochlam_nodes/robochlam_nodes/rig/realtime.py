@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from robochlam_nodes.checks import require_above_zero
-from robochlam_nodes.rig.adc_serial import LEVEL_ERROR, LEVEL_OK, LEVEL_WARN
+from robochlam_nodes.rig.gauge_records import LEVEL_ERROR, LEVEL_OK, LEVEL_WARN
 
 
 @dataclass(frozen=True, slots=True)

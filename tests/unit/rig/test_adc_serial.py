@@ -14,9 +14,9 @@ from robochlam_nodes.rig.adc_serial import (
     LEVEL_OK,
     LEVEL_WARN,
     SEQ_MODULUS,
-    AdcLineParser,
     AdcSample,
     AdcStats,
+    AdcStreamParser,
     AdcStreamReader,
     DueQueue,
     LinkState,
@@ -34,7 +34,7 @@ def _lines(seqs):
 
 
 def test_parser_yields_intact_samples_across_split_reads():
-    parser = AdcLineParser()
+    parser = AdcStreamParser()
     data = _lines(range(5))
     out = []
     for i in range(0, len(data), 3):
@@ -45,7 +45,7 @@ def test_parser_yields_intact_samples_across_split_reads():
 
 
 def test_parser_skips_and_counts_garbage_and_damaged_lines():
-    parser = AdcLineParser()
+    parser = AdcStreamParser()
     good = _lines([0])
     damaged = format_adc_sample(1, 1000, 501)
     damaged = damaged[:4] + damaged[5:]  # a lost byte
@@ -59,7 +59,7 @@ def test_parser_skips_and_counts_garbage_and_damaged_lines():
 
 
 def test_parser_detects_gaps_duplicates_and_restarts():
-    parser = AdcLineParser()
+    parser = AdcStreamParser()
     out = parser.feed(_lines([10, 11, 15, 15, 16, 0, 1]))
     assert [s.seq for s in out] == [10, 11, 15, 16, 0, 1]
     st = parser.stats
@@ -67,13 +67,13 @@ def test_parser_detects_gaps_duplicates_and_restarts():
 
 
 def test_parser_sequence_wraps_without_a_gap():
-    parser = AdcLineParser()
+    parser = AdcStreamParser()
     out = parser.feed(_lines([2**32 - 1]) + _lines([0]))
     assert len(out) == 2 and parser.stats.gaps == 0 and parser.stats.restarts == 0
 
 
 def test_partial_line_discarded_at_disconnect_is_counted():
-    parser = AdcLineParser()
+    parser = AdcStreamParser()
     parser.feed(_lines([0]) + format_adc_sample(1, 1000, 1)[:6])
     parser.discard_partial()
     assert [s.seq for s in parser.feed(_lines([2]))] == [2]
@@ -197,7 +197,7 @@ def _xor(payload):
 def test_parser_takes_the_same_samples_and_counts_as_one_line_at_a_time(rng):
     for trial in range(40):
         data = _damaged_stream(rng, 300)
-        parser, reference = AdcLineParser(), _LineByLineParser()
+        parser, reference = AdcStreamParser(), _LineByLineParser()
         got, want = [], []
         start = 0
         while start < len(data):  # reads of every size: bytes, lines, bursts

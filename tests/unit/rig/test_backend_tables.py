@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from robochlam_nodes.rig import camera_source, gauge_source
-from robochlam_nodes.rig.adc_serial import AdcSample, AdcStats, AdcStatus, LinkState
 from robochlam_nodes.rig.camera_source import (
     CameraSettings,
     CameraSourceError,
@@ -23,6 +22,7 @@ from robochlam_nodes.rig.camera_source import (
 )
 from robochlam_nodes.rig.config import RigConfigError, load_rig_config
 from robochlam_nodes.rig.errors import DeviceError, FrameSourceError
+from robochlam_nodes.rig.gauge_records import AdcSample, AdcStats, AdcStatus, LinkState
 from robochlam_nodes.rig.gauge_source import (
     GaugeSettings,
     GaugeSource,
