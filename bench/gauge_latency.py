@@ -44,8 +44,8 @@ def measure(repo: Path, duration_s: float, warmup_s: float, batch_s: float) -> d
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+    from robochlam_nodes.devices.adc import PtyAdcDevice
     from robochlam_nodes.nodes import virtual_device_dir
-    from robochlam_nodes.rig.adc_serial import PtyAdcDevice
     from robochlam_nodes.ros.dds import dds_environment
 
     env = {**os.environ, **dds_environment("loopback")}

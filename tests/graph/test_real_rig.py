@@ -21,8 +21,8 @@ from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Residuals
 from robochlam_msgs.msg import TailShape as TailShapeMsg
-from robochlam_nodes.rig.adc_serial import PtyAdcDevice
-from robochlam_nodes.rig.motor_serial import FakeMotorController
+from robochlam_nodes.devices.adc import PtyAdcDevice
+from robochlam_nodes.devices.motor import FakeMotorController
 from robochlam_nodes.ros.qos import LATCHED, STATE
 from ros_harness import descendants
 

@@ -1,5 +1,5 @@
 """The real-rig graph with the servo backend: the X-series emulator on a pty, in its own process
-(``python -m robochlam_nodes.rig.dynamixel_emulator``; the actuator's real dynamixel_sdk talks
+(``python -m robochlam_nodes.devices.dynamixel_emulator``; the actuator's real dynamixel_sdk talks
 to it), the ADC fake on a pty and the video file with both calibration files, no virtual rig
 (docs/rig_example/rig_servo.yaml is the rig)."""
 
@@ -24,7 +24,7 @@ from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import Actuation, Residuals, TailShape
-from robochlam_nodes.rig.adc_serial import PtyAdcDevice
+from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.ros.qos import LATCHED, STATE
 from ros_harness import alive, descendants, wait_for_output
 
@@ -90,7 +90,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
     rig_file, section = servo_rig
     zero, direction = section["zero_position"], section["direction"]
     servo = ServoProcess(procs.start("servo", [
-        sys.executable, "-m", "robochlam_nodes.rig.dynamixel_emulator",
+        sys.executable, "-m", "robochlam_nodes.devices.dynamixel_emulator",
         "--link", str(tmp_path / "servo"), "--position", str(zero)]))
     wait_for_output(servo.proc, "ready ")
     adc = PtyAdcDevice(tmp_path / "adc",

@@ -186,8 +186,8 @@ def _remove(ros, node):
 
 
 def test_serial_motor_waits_for_start_then_drives_the_fake_and_reads_the_lever_angle(ros):
+    from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever
-    from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     with FakeMotorController() as motor:
@@ -210,8 +210,8 @@ def test_serial_motor_waits_for_start_then_drives_the_fake_and_reads_the_lever_a
 
 
 def test_emergency_stop_sets_the_motor_speed_to_zero_at_once(ros):
+    from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever
-    from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     with FakeMotorController() as motor:
@@ -228,8 +228,8 @@ def test_emergency_stop_sets_the_motor_speed_to_zero_at_once(ros):
 
 
 def test_deactivate_stops_the_motor_and_activate_does_not_restart_it(ros):
+    from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever
-    from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     with FakeMotorController() as motor:
@@ -256,8 +256,8 @@ def test_missing_motor_port_is_an_error_that_retries_until_the_motor_is_plugged_
 ):
     from diagnostic_msgs.msg import DiagnosticArray
 
+    from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever
-    from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     link = tmp_path / "motor"
@@ -278,8 +278,8 @@ def test_missing_motor_port_is_an_error_that_retries_until_the_motor_is_plugged_
 
 
 def test_unplugged_motor_reconnects_and_resumes(ros, tmp_path):
+    from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever
-    from robochlam_nodes.rig.motor_serial import FakeMotorController
 
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
     with FakeMotorController(link_path=tmp_path / "motor") as motor:

@@ -8,8 +8,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from robochlam_msgs.msg import Actuation
+from robochlam_nodes.devices.dynamixel_emulator import FakeDynamixel
 from robochlam_nodes.nodes.actuator_node import ActuatorNode
-from robochlam_nodes.rig.dynamixel_emulator import FakeDynamixel
 from robochlam_nodes.ros.qos import STATE
 
 pytestmark = pytest.mark.timeout(60)

@@ -5,8 +5,8 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import ReliabilityPolicy
 
+from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
-from robochlam_nodes.rig.adc_serial import PtyAdcDevice
 from robochlam_nodes.ros.qos import SENSOR
 
 THRUST = "/robochlam/thrust/measured"

@@ -111,8 +111,8 @@ class CsvVolts:
 
 def test_an_adc_line_protocol_is_one_parser_class_and_one_table_entry(monkeypatch, tmp_path):
     """The real reconnecting reader reads the toy format over a pty, across an unplug."""
+    from robochlam_nodes.devices.adc import PtyAdcDevice
     from robochlam_nodes.rig import gauge_source
-    from robochlam_nodes.rig.adc_serial import PtyAdcDevice
     from robochlam_nodes.rig.gauge_records import AdcSample, LinkState
 
     monkeypatch.setitem(gauge_source.GAUGES, "csv", f"{__name__}:CsvVolts")

@@ -23,6 +23,10 @@ def test_science_subpackages_import_without_rclpy():
     modules = _science_modules()
     # The fit (robochlam fit, the estimator node's science) is science too.
     assert {"robochlam_nodes.fit.data", "robochlam_nodes.fit.fitter"} <= set(modules)
+    # The test devices (the pty fakes of the rig's hardware) are plain Python too.
+    assert {"robochlam_nodes.devices.pty", "robochlam_nodes.devices.adc",
+            "robochlam_nodes.devices.motor",
+            "robochlam_nodes.devices.dynamixel_emulator"} <= set(modules)
     code = (
         "import sys\n"
         "for m in ('rclpy', 'rosidl_runtime_py', 'robochlam_msgs', 'geometry_msgs'):\n"

@@ -11,7 +11,7 @@ the rig's devices:
   sample is written when its acquisition time comes, as a converter prints it: the simulation
   runs ``lead_s`` ahead of the newest command (extrapolated, `lead_target`), so a sample is
   ready before it is due, and the device's transmit thread writes the due samples every
-  millisecond or so (``rig.adc_serial.DueQueue``);
+  millisecond or so (``devices.adc.DueQueue``);
 - the camera: 720x480 mono8 frames at ``frame_rate_hz`` on camera/image_raw and
   camera/camera_info (the virtual camera's true K and P: a distortion-free pinhole looking
   straight down, ``vision.calibration.virtual_intrinsics``), each showing the newest simulated
@@ -46,6 +46,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
+from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.ehd.errors import ConvergenceError
 from robochlam_nodes.ehd.scene import (
     PAPER_LENGTH_M,
@@ -58,7 +59,7 @@ from robochlam_nodes.ehd.scene import (
     Scene,
 )
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
-from robochlam_nodes.rig.adc_serial import PtyAdcDevice, format_adc_sample
+from robochlam_nodes.rig.adc_serial import format_adc_sample
 from robochlam_nodes.rig.realtime import LagBounds, RealTimeLag
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag

@@ -5,8 +5,9 @@ with ``start()``/``stop()`` and a context manager; where a clock is needed (a fa
 a camera's timestamps, real-time pacing) it is a constructor argument.
 
 * :mod:`.actuation`: base-angle generator with ramps, limits and Scotch-yoke kinematics.
-* :mod:`.motor_serial`: motor-controller line protocol, pyserial client, pty fake.
-* :mod:`.adc_serial`: strain-gauge ADC stream parser, reconnecting reader, pty device.
+* :mod:`.motor_serial`: motor-controller line protocol and pyserial client.
+* :mod:`.adc_serial`: strain-gauge ADC line parsers and the reconnecting reader.
+* :mod:`.gauge_records`: the records every gauge backend hands over (a leaf module).
 * :mod:`.strain_gauge`: calibration, tare, thermal-drift correction, uncertainty.
 * :mod:`.camera_source`: video-file and V4L2 frame sources, the camera backend table.
 * :mod:`.gauge_source`: the strain gauge's sample-source protocol and backend table.
@@ -15,6 +16,9 @@ a camera's timestamps, real-time pacing) it is a constructor argument.
 * :mod:`.render` and :mod:`.virtual`: the virtual rig (simulated tail, gauge and camera).
 * :mod:`.config`: the rig configuration file (which backend serves each device).
 * :mod:`.lineproto`: the framing shared by the serial protocols.
+
+The fakes of these devices on pseudo-terminals (for tests, the virtual rig and demos) are in
+:mod:`robochlam_nodes.devices`.
 """
 
 from typing import TYPE_CHECKING

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from manual_clock import ManualClock
 
+from robochlam_nodes.devices.adc import DueQueue, PtyAdcDevice
 from robochlam_nodes.rig.adc_serial import (
     LEVEL_ERROR,
     LEVEL_OK,
@@ -18,9 +19,7 @@ from robochlam_nodes.rig.adc_serial import (
     AdcStats,
     AdcStreamParser,
     AdcStreamReader,
-    DueQueue,
     LinkState,
-    PtyAdcDevice,
     format_adc_sample,
 )
 from robochlam_nodes.rig.lineproto import FrameError

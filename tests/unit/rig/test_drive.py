@@ -2,10 +2,11 @@
 
 import pytest
 
+from robochlam_nodes.devices.motor import FakeMotorController
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator
 from robochlam_nodes.rig.drive import DRIVES, DriveError, DriveSettings, open_drive
 from robochlam_nodes.rig.errors import DeviceError
-from robochlam_nodes.rig.motor_serial import FakeMotorController, MotorDrive
+from robochlam_nodes.rig.motor_serial import MotorDrive
 
 pytestmark = pytest.mark.timeout(20)
 

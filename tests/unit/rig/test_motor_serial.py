@@ -9,11 +9,11 @@ import os
 import pytest
 from manual_clock import ManualClock
 
+from robochlam_nodes.devices.motor import FakeMotorController
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator, ScotchYokeLever
 from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import FrameError, checksum, frame, unframe
 from robochlam_nodes.rig.motor_serial import (
-    FakeMotorController,
     MotorController,
     MotorDrive,
     MotorLinkError,

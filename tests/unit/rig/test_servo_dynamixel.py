@@ -23,14 +23,7 @@ from dynamixel_sdk import (
 )
 from manual_clock import ManualClock
 
-from robochlam_nodes.rig.actuation import (
-    ActuationConfig,
-    ActuationGenerator,
-    ActuationSample,
-    ActuationState,
-)
-from robochlam_nodes.rig.drive import DriveSettings, check_settings, open_drive
-from robochlam_nodes.rig.dynamixel_emulator import (
+from robochlam_nodes.devices.dynamixel_emulator import (
     ERR_DATA_LIMIT,
     HW_OVERLOAD,
     INST_PING,
@@ -43,6 +36,13 @@ from robochlam_nodes.rig.dynamixel_emulator import (
     stuff,
     unstuff,
 )
+from robochlam_nodes.rig.actuation import (
+    ActuationConfig,
+    ActuationGenerator,
+    ActuationSample,
+    ActuationState,
+)
+from robochlam_nodes.rig.drive import DriveSettings, check_settings, open_drive
 from robochlam_nodes.rig.errors import (
     ActuationLimitError,
     DeviceError,
@@ -471,7 +471,7 @@ def test_the_emulator_process_answers_the_sdk_logs_writes_dumps_and_ends_on_sigi
            "PYTHONPATH": os.pathsep.join(filter(None, [package_root,
                                                        os.environ.get("PYTHONPATH")]))}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "robochlam_nodes.rig.dynamixel_emulator", "--link", str(link),
+        [sys.executable, "-m", "robochlam_nodes.devices.dynamixel_emulator", "--link", str(link),
          "--position", "2100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env=env)
     try:

@@ -31,7 +31,8 @@ The emulator answers the real ``dynamixel_sdk`` (its ``PortHandler`` opens
 
 Run it as a process (a servo for a graph or a demo)::
 
-    python -m robochlam_nodes.rig.dynamixel_emulator --link /tmp/servo [--id 1] [--position 2048]
+    python -m robochlam_nodes.devices.dynamixel_emulator --link /tmp/servo [--id 1] \
+        [--position 2048]
 
 prints ``ready <link> -> <pty>`` once it answers, then a line per item a write changed
 (``write <host monotonic s> <value> <item name>``, in order), on SIGUSR1 the whole control
@@ -46,22 +47,17 @@ velocity/current/PWM control dynamics, and the line's transmission time (a pty i
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import os
-import select
 import signal
 import sys
 import threading
 import time
-import tty
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
-from robochlam_nodes.rig.errors import DeviceError
+from robochlam_nodes.devices.pty import PtyDevice
 
 HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
@@ -298,7 +294,7 @@ def x_series_table(model_number: int = XM430_W350, firmware_version: int = 48) -
     )
 
 
-class FakeDynamixel:
+class FakeDynamixel(PtyDevice):
     """One Protocol 2.0 X-series servo on a pseudo-terminal (open :attr:`port` with the SDK).
 
     Args:
@@ -327,6 +323,7 @@ class FakeDynamixel:
         clock: Callable[[], float] = time.monotonic,
         link_path: str | Path | None = None,
     ) -> None:
+        super().__init__(link_path, name="fake-dynamixel")
         if not 0 <= servo_id <= MAX_ID:
             raise ValueError(f"servo_id must be in [0, {MAX_ID}], got {servo_id}")
         if not (math.isfinite(lag_s) and lag_s >= 0.0):
@@ -344,62 +341,13 @@ class FakeDynamixel:
         self._velocity = 0.0
         self._t_last = clock()
         self._power_up(servo_id)
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.pty = os.ttyname(self._slave)
-        self.link_path = None if link_path is None else Path(link_path)
-        if self.link_path is not None:
-            tmp = self.link_path.with_name(self.link_path.name + ".new")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            os.symlink(self.pty, tmp)
-            os.replace(tmp, self.link_path)
-        self.port = self.pty if self.link_path is None else str(self.link_path)
         self.writes: list[tuple[float, str, int]] = []
         self._reader = PacketReader()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="fake-dynamixel", daemon=True)
-        self._closed = False
         self.silent = False
         self.corrupt_crc = False
         self.truncate = False
         self.instructions: list[Packet] = []
-
-    # -- life cycle -----------------------------------------------------------------------------
-    def __enter__(self) -> FakeDynamixel:
-        self.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
-
-    def start(self) -> None:
-        """Start answering."""
-        self._thread.start()
-
-    def stop(self, timeout_s: float = 2.0) -> None:
-        """Stop the thread (joined within ``timeout_s``) and close the pty (idempotent).
-
-        Raises:
-            DeviceError: When the thread does not end in time.
-        """
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                raise DeviceError(f"fake servo thread did not stop within {timeout_s} s")
-        if not self._closed:
-            self._closed = True
-            if self.link_path is not None:
-                with contextlib.suppress(FileNotFoundError):
-                    self.link_path.unlink()
-            os.close(self._master)
-            os.close(self._slave)
+        self.connect()
 
     # -- inspection and faults (the test's side of the bus) -------------------------------------
     def item(self, name: str) -> int:
@@ -499,21 +447,15 @@ class FakeDynamixel:
         self._put(self._item("Moving Status"), 0 if moving else 1)
         self._put(self._item("Realtime Tick"), int(now * 1000.0) % TICK_WRAP_MS)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self._master], [], [], 0.02)
-            if not ready:
-                continue
-            try:
-                data = os.read(self._master, 1024)
-            except OSError:
-                return
-            for packet in self._reader.feed(data):
+    def _serve(self) -> None:
+        while not self._halt.is_set():
+            data = self._receive(0.02)
+            for packet in self._reader.feed(data or b""):
                 reply = self._handle(packet)
                 if reply is not None:
-                    self._send(reply)
+                    self._reply(reply)
 
-    def _send(self, reply: bytes) -> None:
+    def _reply(self, reply: bytes) -> None:
         if self.silent:
             return
         with self._lock:
@@ -524,10 +466,7 @@ class FakeDynamixel:
             reply = reply[:-2] + bytes([reply[-2] ^ 0xFF, reply[-1]])
         if self.truncate:
             reply = reply[: len(reply) // 2]
-        try:
-            os.write(self._master, reply)
-        except OSError:
-            return
+        self._write_to_host(reply)
 
     def _handle(self, packet: Packet) -> bytes | None:
         with self._lock:
@@ -677,7 +616,7 @@ def _follow(position: float, goal: float, dt: float, lag_s: float,
 def main(argv: list[str] | None = None) -> int:
     """Run one emulated servo until SIGINT or SIGTERM (see the module docstring)."""
     parser = argparse.ArgumentParser(
-        prog="python -m robochlam_nodes.rig.dynamixel_emulator",
+        prog="python -m robochlam_nodes.devices.dynamixel_emulator",
         description="An emulated Dynamixel X-series servo (Protocol 2.0) on a pseudo-terminal.")
     parser.add_argument("--link", required=True, help="symlink to create for the pty")
     parser.add_argument("--id", type=int, default=1, help="servo ID (default 1)")
