@@ -11,7 +11,7 @@ from rclpy.time import Time
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode, reading_to_msg
-from robochlam_nodes.rig.adc_serial import AdcSample
+from robochlam_nodes.rig.gauge_records import AdcSample
 from robochlam_nodes.rig.strain_gauge import StrainGaugeConverter
 from robochlam_nodes.ros.convert import thrust_to_wrench
 

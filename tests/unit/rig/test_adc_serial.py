@@ -11,16 +11,18 @@ from manual_clock import ManualClock
 
 from robochlam_nodes.devices.adc import DueQueue, PtyAdcDevice
 from robochlam_nodes.rig.adc_serial import (
+    SEQ_MODULUS,
+    AdcStreamParser,
+    AdcStreamReader,
+    format_adc_sample,
+)
+from robochlam_nodes.rig.gauge_records import (
     LEVEL_ERROR,
     LEVEL_OK,
     LEVEL_WARN,
-    SEQ_MODULUS,
     AdcSample,
     AdcStats,
-    AdcStreamParser,
-    AdcStreamReader,
     LinkState,
-    format_adc_sample,
 )
 from robochlam_nodes.rig.lineproto import FrameError
 
