@@ -142,7 +142,7 @@ class PtyAdcDevice(PtyDevice):
             raise ValueError(f"tx_buffer_bytes must be >= 0, got {tx_buffer_bytes}")
         if clock is not None and not tx_buffer_bytes:
             raise ValueError("a clock paces the transmit thread: it needs tx_buffer_bytes > 0")
-        super().__init__(link_path, name="fake-adc-tx", nonblocking=True)
+        super().__init__(link_path, name="fake-adc", nonblocking=True)
         self._tx_capacity = int(tx_buffer_bytes)
         self._tx = bytearray()
         self._clock = clock
@@ -179,6 +179,11 @@ class PtyAdcDevice(PtyDevice):
         """Stop streaming and disconnect (idempotent)."""
         self.stop_streaming(timeout_s)
         self.disconnect()
+
+    def _stop_thread(self, timeout_s: float) -> None:
+        self._halt.set()
+        self._tx_wake.set()  # the transmit thread waits on this event, not on the halt
+        super()._stop_thread(timeout_s)
 
     def _serve(self) -> None:  # the transmit thread
         timeout = 0.05
