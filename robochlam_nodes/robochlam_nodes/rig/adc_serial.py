@@ -10,81 +10,40 @@ garbage and damaged lines (a lost byte breaks the checksum or the format; a lost
 two lines into one bad line), detects sequence gaps and device restarts, and never yields a
 sample that did not arrive intact. The reader runs the parser on a thread that the caller starts
 and stops, survives the device disappearing (reopens the port path with exponential backoff)
-and reports a status fit for /diagnostics.
+and reports a status fit for /diagnostics. Another line format is one :class:`LineParser` class
+(one line in, its sample out) and one entry of ``rig.gauge_source.GAUGES``: the reader and the
+stream parser take it as they are.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
-import enum
 import math
-import os
-import select
 import threading
-import time
-import tty
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import serial
 
 from robochlam_nodes.rig.errors import DeviceError
+from robochlam_nodes.rig.gauge_records import (
+    LEVEL_ERROR,
+    LEVEL_OK,
+    LEVEL_WARN,
+    AdcSample,
+    AdcStats,
+    AdcStatus,
+    GaugeSettings,
+    LinkState,
+)
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
-
-if TYPE_CHECKING:
-    from robochlam_nodes.rig.gauge_source import GaugeSettings
 
 SEQ_MODULUS = 2**32
 MAX_ADC_LINE_BYTES = 48
-
-
-@dataclass(frozen=True, slots=True)
-class AdcSample:
-    """One intact ADC sample.
-
-    Attributes:
-        seq: Sample counter (uint32).
-        t_us: Device clock [us].
-        voltage_v: Bridge-amplifier output [V].
-    """
-
-    seq: int
-    t_us: int
-    voltage_v: float
-
-    @property
-    def t_s(self) -> float:
-        """Device time [s]."""
-        return self.t_us * 1e-6
-
-
-@dataclass(frozen=True, slots=True)
-class AdcStats:
-    """Counters of the ADC parser since it was created.
-
-    Attributes:
-        bytes_received: Bytes fed.
-        samples: Intact samples yielded.
-        garbage_lines: Lines rejected (bad format, bad checksum, overlong).
-        partial_lines: Unterminated lines discarded at a disconnect.
-        gaps: Sequence discontinuities seen (each may span several samples).
-        missing_samples: Samples the sequence numbers say were lost.
-        duplicates: Repeated sequence numbers dropped.
-        restarts: Sequence restarts (the device rebooted: seq went backwards).
-    """
-
-    bytes_received: int = 0
-    samples: int = 0
-    garbage_lines: int = 0
-    partial_lines: int = 0
-    gaps: int = 0
-    missing_samples: int = 0
-    duplicates: int = 0
-    restarts: int = 0
 
 
 def parse_adc_payload(payload: str) -> tuple[int, int, int]:
@@ -110,19 +69,57 @@ def format_adc_sample(seq: int, t_us: int, microvolts: int) -> bytes:
     return frame(f"{seq % SEQ_MODULUS},{t_us},{microvolts}")
 
 
-class AdcLineParser:
-    """Incremental parser of the ADC byte stream (not thread-safe; one per reader).
+class LineParser(Protocol):
+    """One ADC line protocol: one line in, its sample out (the stream parser does the rest).
 
-    Each `feed` takes every line its bytes complete in one pass, and counts in plain integers
-    (`stats` is a snapshot): the per-sample work is the frame's checks and the sample itself.
+    The stream parser (:class:`AdcStreamParser`) splits the bytes into lines, drops overlong and
+    damaged ones, counts, and checks the sequence numbers; a line protocol only decodes one
+    line. A protocol without sequence numbers numbers its lines itself (then a lost line is
+    counted as garbage, not as a gap).
 
-    Args:
-        max_line_bytes: Longest acceptable line; a longer run without a newline is garbage
-            and the parser resynchronises at the next newline.
+    Attributes:
+        max_line_bytes: Longest acceptable line [bytes], the newline excluded.
     """
 
-    def __init__(self, max_line_bytes: int = MAX_ADC_LINE_BYTES) -> None:
-        self._max = int(max_line_bytes)
+    max_line_bytes: int
+
+    def parse_line(self, line: bytes) -> AdcSample:
+        """The sample of one line (without its newline).
+
+        Raises:
+            FrameError: When the line is damaged or not of this protocol.
+        """
+
+
+class AdcFrameParser:
+    """The project's ADC line: ``<seq>,<t_us>,<microvolts>*<HH>`` (docs/serial_protocols.md)."""
+
+    max_line_bytes = MAX_ADC_LINE_BYTES
+
+    def parse_line(self, line: bytes) -> AdcSample:
+        """The sample of one checksummed frame (see :class:`LineParser`)."""
+        seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
+        return AdcSample(seq, t_us, microvolts * 1e-6)
+
+
+class AdcStreamParser:
+    """Incremental parser of an ADC byte stream (not thread-safe; one per reader).
+
+    Each `feed` takes every line its bytes complete in one pass, and counts in plain integers
+    (`stats` is a snapshot): the per-sample work is the line protocol's decoding and the
+    sequence check.
+
+    Args:
+        parser: The line protocol (:class:`AdcFrameParser`, the project's, by default).
+        max_line_bytes: Longest acceptable line (default: the protocol's); a longer run without
+            a newline is garbage and the parser resynchronises at the next newline.
+    """
+
+    def __init__(self, parser: LineParser | None = None,
+                 max_line_bytes: int | None = None) -> None:
+        self._line_parser: LineParser = AdcFrameParser() if parser is None else parser
+        self._max = int(self._line_parser.max_line_bytes if max_line_bytes is None
+                        else max_line_bytes)
         self._buffer = bytearray()
         self._skipping = False
         self._last_seq: int | None = None
@@ -164,10 +161,11 @@ class AdcLineParser:
             counts["garbage_lines"] += 1
             return None
         try:
-            seq, t_us, microvolts = parse_adc_payload(unframe(line, require_checksum=True))
+            sample = self._line_parser.parse_line(line)
         except FrameError:
             counts["garbage_lines"] += 1
             return None
+        seq = sample.seq
         if self._last_seq is not None:
             step = (seq - self._last_seq) % SEQ_MODULUS
             if step == 0:
@@ -180,7 +178,7 @@ class AdcLineParser:
                 counts["missing_samples"] += step - 1
         self._last_seq = seq
         counts["samples"] += 1
-        return AdcSample(seq, t_us, microvolts * 1e-6)
+        return sample
 
     def discard_partial(self) -> None:
         """Drop an unterminated line (the link went down mid-line); count it if non-empty."""
@@ -188,47 +186,6 @@ class AdcLineParser:
             self._counts["partial_lines"] += 1
         self._buffer.clear()
         self._skipping = False
-
-
-class LinkState(enum.Enum):
-    """State of the reader's link to the device."""
-
-    CONNECTING = "connecting"
-    CONNECTED = "connected"
-    RECONNECTING = "reconnecting"
-    STOPPED = "stopped"
-
-
-# diagnostic_msgs/DiagnosticStatus levels
-LEVEL_OK = 0
-LEVEL_WARN = 1
-LEVEL_ERROR = 2
-
-
-@dataclass(frozen=True, slots=True)
-class AdcStatus:
-    """A snapshot of the reader for /diagnostics.
-
-    Attributes:
-        state: Link state.
-        level: DiagnosticStatus level: OK connected and clean, WARN connected with stream
-            damage (garbage, gaps) since the previous status, ERROR not connected.
-        message: One line saying why.
-        reconnects: Successful reopenings after a loss.
-        last_error: The last port error ("" if none).
-        buffered: Samples waiting to be drained.
-        overflowed: Samples dropped because nobody drained the buffer.
-        stats: Parser counters.
-    """
-
-    state: LinkState
-    level: int
-    message: str
-    reconnects: int
-    last_error: str
-    buffered: int
-    overflowed: int
-    stats: AdcStats
 
 
 class AdcStreamReader:
@@ -247,6 +204,7 @@ class AdcStreamReader:
         backoff_max_s: Largest reconnect delay [s].
         max_buffered: Largest number of undrained samples kept.
         open_port: Port factory (``serial.serial_for_url``).
+        parser: The line protocol (:class:`AdcFrameParser`, the project's, by default).
     """
 
     def __init__(
@@ -259,6 +217,7 @@ class AdcStreamReader:
         backoff_max_s: float = 1.0,
         max_buffered: int = 1_000_000,
         open_port: Callable[..., serial.SerialBase] = serial.serial_for_url,
+        parser: LineParser | None = None,
     ) -> None:
         for name, value in (("read_timeout_s", read_timeout_s),
                             ("backoff_initial_s", backoff_initial_s),
@@ -273,7 +232,7 @@ class AdcStreamReader:
         self._backoff_initial = backoff_initial_s
         self._backoff_max = max(backoff_max_s, backoff_initial_s)
         self._open_port = open_port
-        self._parser = AdcLineParser()
+        self._parser = AdcStreamParser(parser)
         self._buffer: collections.deque[AdcSample] = collections.deque()
         self._max_buffered = int(max_buffered)
         self._overflowed = 0
@@ -288,9 +247,10 @@ class AdcStreamReader:
         self._listener: Callable[[], None] | None = None
 
     @classmethod
-    def from_settings(cls, settings: GaugeSettings) -> AdcStreamReader:
-        """The reader of the ``serial`` gauge backend (``rig.gauge_source.GAUGES``)."""
-        return cls(settings.port, baudrate=settings.baudrate)
+    def from_settings(cls, settings: GaugeSettings,
+                      parser: LineParser | None = None) -> AdcStreamReader:
+        """The reader of a line-protocol gauge backend (``rig.gauge_source.GAUGES``)."""
+        return cls(settings.port, baudrate=settings.baudrate, parser=parser)
 
     def __enter__(self) -> AdcStreamReader:
         self.start()
@@ -448,378 +408,3 @@ class AdcStreamReader:
         listener = self._listener
         if samples and listener is not None:
             listener()
-
-
-class DueQueue:
-    """Frames held until their due time and released in order: a device's output pacing.
-
-    A converter prints each sample when it has been acquired, not when its producer computed
-    it: `put` queues frames with their due times [s] (on the caller's clock), `take` returns
-    the frames due by ``now_s`` as one write, at most one write per ``min_interval_s`` (at a
-    high sample rate the due frames go out in batches, not one write per sample). Frames keep
-    their order; a frame due more than ``max_hold_s`` ahead of ``now_s`` is not held (the
-    clock went back: a restarted timeline does not wait for the old one).
-
-    Args:
-        min_interval_s: Shortest time between two writes [s], >= 0.
-        max_hold_s: Longest a frame is held ahead of its due time [s], > 0.
-    """
-
-    def __init__(self, *, min_interval_s: float = 0.001, max_hold_s: float = 1.0) -> None:
-        if not (math.isfinite(min_interval_s) and min_interval_s >= 0.0):
-            raise ValueError(f"min_interval_s must be >= 0 s, got {min_interval_s}")
-        if not (math.isfinite(max_hold_s) and max_hold_s > 0.0):
-            raise ValueError(f"max_hold_s must be > 0 s, got {max_hold_s}")
-        self._interval = float(min_interval_s)
-        self._max_hold = float(max_hold_s)
-        self._frames: collections.deque[tuple[float, bytes]] = collections.deque()
-        self._bytes = 0
-        self._last_write = -math.inf
-
-    def __len__(self) -> int:
-        """Frames waiting."""
-        return len(self._frames)
-
-    @property
-    def pending_bytes(self) -> int:
-        """Bytes waiting."""
-        return self._bytes
-
-    def put(self, due_s: Iterable[float], frames: Iterable[bytes]) -> None:
-        """Queue ``frames`` (oldest first), each due at the matching time of ``due_s`` [s]."""
-        for due, data in zip(due_s, frames, strict=True):
-            self._frames.append((float(due), data))
-            self._bytes += len(data)
-
-    def clear(self) -> int:
-        """Drop every waiting frame; return the bytes dropped."""
-        dropped, self._bytes = self._bytes, 0
-        self._frames.clear()
-        return dropped
-
-    def wake_s(self, now_s: float) -> float | None:
-        """Time of the next write [s] (<= ``now_s``: due now); None when nothing waits."""
-        if not self._frames:
-            return None
-        due = self._frames[0][0]
-        if due > now_s + self._max_hold:
-            due = now_s
-        return max(due, self._last_write + self._interval)
-
-    def take(self, now_s: float) -> bytes:
-        """The frames due by ``now_s``, oldest first, as one write (b"" before `wake_s`)."""
-        wake = self.wake_s(now_s)
-        if wake is None or wake > now_s:
-            return b""
-        out = []
-        frames = self._frames
-        while frames and not (now_s < frames[0][0] <= now_s + self._max_hold):
-            out.append(frames.popleft()[1])
-        data = b"".join(out)
-        self._bytes -= len(data)
-        # The next write one interval after this one was due, but never a backlog of writes
-        # after the caller was late (a CPU stall).
-        self._last_write = max(wake, now_s - self._interval)
-        return data
-
-
-class PtyAdcDevice:
-    """A microcontroller printing ADC samples on a pseudo-terminal behind a stable symlink.
-
-    A test drives it explicitly: `emit` writes samples, `emit_raw` writes arbitrary bytes,
-    `disconnect` closes the pty (the device disappears) and `connect` opens a new one and points
-    the symlink at it. For live use, `start_streaming` prints samples at a rate on a thread
-    (samples due while disconnected are lost, as on the device: the sequence shows the gap),
-    and `emit_at` (with a ``clock``) prints frames computed ahead each at its due time.
-
-    Args:
-        link_path: The stable path readers open (a symlink to the current pty slave).
-        sample_period_us: Device time between samples [us].
-        microvolts: Value of sample ``seq`` [uV] (a function of the sequence number).
-        write_timeout_s: Longest wait for room in the pty buffer (about 16 kB) per write [s];
-            what does not fit then is dropped and counted in ``dropped_bytes``, as a device's
-            UART drops bytes a host does not read (0: never block the caller). After a drop the
-            device stops waiting until a write fits again: a reader that is gone (or never
-            came) costs the caller one timeout, not one per write.
-        tx_buffer_bytes: With > 0, the device's transmit buffer: `emit_raw` only queues (never
-            blocks, drops and counts what exceeds the buffer) and a thread writes the queue to
-            the pty as fast as the reader takes it, so a burst larger than the pty buffer
-            (the simulation catching up after a CPU stall) reaches a reader that keeps up.
-        clock: With a transmit buffer, the clock [s] of the due times of `emit_at`: the
-            transmit thread writes each frame once ``clock()`` reaches its due time (a
-            producer that computes samples ahead, printed as a converter prints them).
-        min_write_interval_s: Shortest time between two paced writes [s] (at high rates the
-            due frames go out together, one write per interval).
-    """
-
-    def __init__(
-        self,
-        link_path: str | Path,
-        *,
-        sample_period_us: int = 1000,
-        microvolts: Callable[[int], int] = lambda seq: 1000 + seq % 7,
-        write_timeout_s: float = 0.0,
-        tx_buffer_bytes: int = 0,
-        clock: Callable[[], float] | None = None,
-        min_write_interval_s: float = 0.001,
-    ) -> None:
-        if not (math.isfinite(write_timeout_s) and write_timeout_s >= 0.0):
-            raise ValueError(f"write_timeout_s must be >= 0 s, got {write_timeout_s}")
-        if tx_buffer_bytes < 0:
-            raise ValueError(f"tx_buffer_bytes must be >= 0, got {tx_buffer_bytes}")
-        if clock is not None and not tx_buffer_bytes:
-            raise ValueError("a clock paces the transmit thread: it needs tx_buffer_bytes > 0")
-        self._tx_capacity = int(tx_buffer_bytes)
-        self._tx = bytearray()
-        self._clock = clock
-        self._due = DueQueue(min_interval_s=min_write_interval_s)
-        self._tx_wake = threading.Event()
-        self._tx_stop = threading.Event()
-        self._tx_thread: threading.Thread | None = None
-        self.link_path = Path(link_path)
-        self._write_timeout = float(write_timeout_s)
-        self._overrun = False
-        self.dropped_bytes = 0
-        self._period = int(sample_period_us)
-        self._microvolts = microvolts
-        self._fds: tuple[int, int] | None = None
-        self._lock = threading.RLock()
-        self._stream_stop = threading.Event()
-        self._stream_thread: threading.Thread | None = None
-        self.seq = 0
-
-    def __enter__(self) -> PtyAdcDevice:
-        self.connect()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop_streaming()
-        self.disconnect()
-
-    @property
-    def connected(self) -> bool:
-        """True while a pty is open."""
-        return self._fds is not None
-
-    def connect(self) -> None:
-        """Open a new pty and point the symlink at its slave."""
-        with self._lock:
-            self._connect()
-        if self._tx_capacity and self._tx_thread is None:
-            self._tx_stop.clear()
-            self._tx_thread = threading.Thread(target=self._transmit, name="fake-adc-tx",
-                                               daemon=True)
-            self._tx_thread.start()
-
-    def _transmit(self) -> None:
-        timeout = 0.05
-        while not self._tx_stop.is_set():
-            self._tx_wake.wait(timeout)
-            timeout = 0.05  # bounds the stop latency
-            master = None
-            with self._lock:
-                self._tx_wake.clear()
-                if self._fds is None:
-                    continue
-                if self._due and self._clock is not None:
-                    now = self._clock()
-                    self._tx.extend(self._due.take(now))
-                    wake = self._due.wake_s(now)
-                    if wake is not None:
-                        timeout = min(max(wake - now, 0.0), timeout)
-                if not self._tx:
-                    continue
-                master = self._fds[0]
-                try:
-                    del self._tx[: os.write(master, self._tx)]
-                except BlockingIOError:
-                    pass
-                pending = bool(self._tx)
-            if pending:
-                # Wait for the reader to make room (outside the lock: emit_raw keeps queuing).
-                with contextlib.suppress(OSError, ValueError):
-                    select.select([], [master], [], 0.05)
-                self._tx_wake.set()
-
-    def _connect(self) -> None:
-        if self._fds is not None:
-            return
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        os.set_blocking(master, False)
-        tmp = self.link_path.with_name(self.link_path.name + ".new")
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        os.symlink(os.ttyname(slave), tmp)
-        os.replace(tmp, self.link_path)
-        self._fds = (master, slave)
-
-    def disconnect(self) -> None:
-        """Remove the symlink and close the pty (idempotent); the transmit queue is lost."""
-        thread, self._tx_thread = self._tx_thread, None
-        if thread is not None:
-            self._tx_stop.set()
-            self._tx_wake.set()
-            thread.join(2.0)
-        with self._lock:
-            self.dropped_bytes += len(self._tx) + self._due.clear()
-            self._tx.clear()
-            self._disconnect()
-
-    def _disconnect(self) -> None:
-        if self._fds is None:
-            return
-        with contextlib.suppress(FileNotFoundError):
-            self.link_path.unlink()
-        master, slave = self._fds
-        self._fds = None
-        os.close(master)
-        os.close(slave)
-
-    def sample_line(self, seq: int) -> bytes:
-        """The frame the device prints for sample ``seq``."""
-        return format_adc_sample(seq, seq * self._period, int(self._microvolts(seq)))
-
-    def emit(self, n: int, *, drop_byte_in: frozenset[int] = frozenset()) -> list[AdcSample]:
-        """Print the next ``n`` samples; lines whose index is in ``drop_byte_in`` lose a byte.
-
-        Returns:
-            The samples that were sent intact (the ground truth a reader must recover).
-        """
-        with self._lock:
-            return self._emit(n, drop_byte_in)
-
-    def _emit(self, n: int, drop_byte_in: frozenset[int]) -> list[AdcSample]:
-        data = bytearray()
-        intact: list[AdcSample] = []
-        for i in range(n):
-            seq = self.seq
-            line = self.sample_line(seq)
-            if i in drop_byte_in:
-                cut = len(line) // 2
-                line = line[:cut] + line[cut + 1 :]
-            else:
-                intact.append(AdcSample(seq % SEQ_MODULUS, seq * self._period,
-                                        int(self._microvolts(seq)) * 1e-6))
-            data.extend(line)
-            self.seq += 1
-        self.emit_raw(bytes(data))
-        return intact
-
-    def emit_at(self, due_s: Sequence[float], frames: Sequence[bytes]) -> None:
-        """Queue frames, each written once the clock reaches its due time [s] (in order).
-
-        What exceeds the transmit buffer is dropped whole frames at a time and counted in
-        ``dropped_bytes`` (the reader sees a sequence gap, not a damaged line).
-
-        Raises:
-            DeviceError: While disconnected.
-            ValueError: Without a clock, or when the lengths differ.
-        """
-        if self._clock is None:
-            raise ValueError("emit_at needs a device made with a clock")
-        if len(due_s) != len(frames):
-            raise ValueError(f"{len(due_s)} due times for {len(frames)} frames")
-        with self._lock:
-            if self._fds is None:
-                raise DeviceError("fake ADC is disconnected")
-            room = self._tx_capacity - len(self._tx) - self._due.pending_bytes
-            n, size = 0, 0
-            for data in frames:
-                if size + len(data) > room:
-                    break
-                size += len(data)
-                n += 1
-            self.dropped_bytes += sum(len(data) for data in frames[n:])
-            self._due.put(due_s[:n], frames[:n])
-        self._tx_wake.set()
-
-    def skip(self, n: int) -> None:
-        """Advance the sequence by ``n`` without printing (samples lost on the device)."""
-        self.seq += n
-
-    def emit_raw(self, data: bytes) -> None:
-        """Write bytes as they are (what finds no room within the write timeout is dropped).
-
-        Raises:
-            DeviceError: While disconnected.
-        """
-        with self._lock:
-            if self._fds is None:
-                raise DeviceError("fake ADC is disconnected")
-            if self._tx_capacity:
-                room = self._tx_capacity - len(self._tx) - self._due.pending_bytes
-                self._tx.extend(data[: max(room, 0)])
-                self.dropped_bytes += max(len(data) - max(room, 0), 0)
-                self._tx_wake.set()
-                return
-            master = self._fds[0]
-            view = memoryview(data)
-            timeout = 0.0 if self._overrun else self._write_timeout
-            deadline = time.monotonic() + timeout
-            while view:
-                try:
-                    view = view[os.write(master, view) :]
-                    continue
-                except BlockingIOError:
-                    pass
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0 or not select.select([], [master], [], remaining)[1]:
-                    self.dropped_bytes += len(view)
-                    self._overrun = True
-                    return
-            self._overrun = False
-
-    def start_streaming(
-        self,
-        rate_hz: float,
-        *,
-        clock: Callable[[], float] = time.monotonic,
-        batch_s: float = 0.01,
-    ) -> None:
-        """Print samples at ``rate_hz`` by ``clock`` on a thread (until `stop_streaming`).
-
-        Args:
-            rate_hz: Sample rate [Hz] (the device's; sample_period_us should match it).
-            clock: Clock [s] deciding how many samples are due.
-            batch_s: Thread wake-up period [s] (samples are written in batches).
-        """
-        if self._stream_thread is not None:
-            raise DeviceError("fake ADC is already streaming")
-        if not (math.isfinite(rate_hz) and rate_hz > 0.0):
-            raise ValueError(f"rate_hz must be > 0 Hz, got {rate_hz}")
-        self._stream_stop.clear()
-        t0, first = clock(), self.seq
-
-        def run() -> None:
-            while not self._stream_stop.is_set():
-                due = first + math.floor((clock() - t0) * rate_hz)
-                with self._lock:
-                    if due > self.seq:
-                        if self._fds is None:
-                            self.skip(due - self.seq)
-                        else:
-                            self._emit(due - self.seq, frozenset())
-                self._stream_stop.wait(batch_s)
-
-        self._stream_thread = threading.Thread(target=run, name="fake-adc", daemon=True)
-        self._stream_thread.start()
-
-    def stop_streaming(self, timeout_s: float = 2.0) -> None:
-        """Stop the streaming thread, joined within ``timeout_s`` (idempotent).
-
-        Raises:
-            DeviceError: When the thread does not end in time.
-        """
-        thread, self._stream_thread = self._stream_thread, None
-        if thread is None:
-            return
-        self._stream_stop.set()
-        thread.join(timeout_s)
-        if thread.is_alive():
-            raise DeviceError(f"fake ADC thread did not stop within {timeout_s} s")
