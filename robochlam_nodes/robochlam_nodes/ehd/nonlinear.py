@@ -89,6 +89,7 @@ from numpy.polynomial import chebyshev as cheb
 
 from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd.errors import ConvergenceError
+from robochlam_nodes.ehd.periodicity import PeriodicState
 from robochlam_nodes.ehd.scene import Drag, Filament, Scene
 
 TWO_PI = 2.0 * math.pi
@@ -764,8 +765,7 @@ def solve_periodic(
     else:
         raise ValueError(f"initial must be 'rest' or 'linear', got {initial!r}")
     t = 0.0
-    previous_mean = math.nan
-    change = math.inf
+    periodic = PeriodicState("nonlinear run", periodic_tolerance, min_periods, max_periods)
     period = 0
     states = np.empty((steps, 2 * kernel.n))
     rates = np.empty((steps, 2 * kernel.n))
@@ -781,16 +781,8 @@ def solve_periodic(
             if on_step is not None:
                 on_step((period - 1) * steps + k + 1, max(period + 1, min_periods) * steps)
         mean = float(np.mean(thrust))
-        if period > 1:
-            change = abs(mean - previous_mean) / max(abs(mean), 1e-300)
-            if period >= min_periods and change <= periodic_tolerance:
-                break
-        if period >= max_periods:
-            raise ConvergenceError(
-                f"nonlinear run not periodic after {period} periods (mean force still changes "
-                f"by {change:.2e} per period)"
-            )
-        previous_mean = mean
+        if periodic.reached(period, mean):
+            break
     # Sample k holds phase 2 pi (k + 1) / S; put phase 0 (the period's end) first.
     order = np.roll(np.arange(steps), 1)
     states = states[order]
@@ -814,7 +806,7 @@ def solve_periodic(
         y_m=ys * length,
         mean_force_n=mean * force_scale,
         periods=period,
-        periodic_change=change,
+        periodic_change=periodic.change,
         newton_iterations=stepper.newton_iterations,
         retries=stepper.retries,
     )

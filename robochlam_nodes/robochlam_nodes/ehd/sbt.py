@@ -119,6 +119,7 @@ from threadpoolctl import threadpool_limits
 
 from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError
+from robochlam_nodes.ehd.periodicity import PeriodicState
 from robochlam_nodes.ehd.prediction import TWO_PI, Prediction
 from robochlam_nodes.ehd.scene import (
     PAPER_DIAMETER_M,
@@ -603,8 +604,7 @@ def _integrate(
     history = _linear_history(scene, rod, dt, order) if initial == "linear" else [np.zeros(n)]
     thrust = np.empty(steps)
     shapes = np.empty((steps, n))
-    previous = math.nan
-    change = math.inf
+    periodic = PeriodicState("SBT run", periodic_tolerance, min_periods, max_periods)
     period = 0
     while True:
         period += 1
@@ -636,16 +636,8 @@ def _integrate(
             if on_step is not None:
                 on_step(step_index, max(period + 1, min_periods) * steps)
         mean = float(np.mean(thrust))
-        if period > 1:
-            change = abs(mean - previous) / max(abs(mean), 1e-300)
-            if period >= min_periods and change <= periodic_tolerance:
-                break
-        if period >= max_periods:
-            raise ConvergenceError(
-                f"SBT run not periodic after {period} periods (mean force still changes by "
-                f"{change:.2e} per period)"
-            )
-        previous = mean
+        if periodic.reached(period, mean):
+            break
     roll = np.roll(np.arange(steps), 1)  # sample k is phase 2 pi (k + 1) / S
     thrust = thrust[roll]
     shapes = shapes[roll]
@@ -662,7 +654,7 @@ def _integrate(
         y_m=ys,
         mean_force_n=mean,
         periods=period,
-        periodic_change=change,
+        periodic_change=periodic.change,
     )
 
 
