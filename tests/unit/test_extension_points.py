@@ -54,6 +54,30 @@ def test_every_method_choice_comes_from_the_registry(monkeypatch):
             params(method="no such method")
 
 
+def test_every_endpoint_of_the_nodes_takes_its_name_from_the_topic_table():
+    """No publisher, subscription, service or client in nodes/ names its topic in a literal."""
+    import ast
+    from pathlib import Path
+
+    import robochlam_nodes.nodes as nodes_package
+
+    endpoints = {"create_publisher", "create_subscription", "create_service", "create_client",
+                 "subscribe", "BlockingService", "queued"}
+    literal = []
+    for path in sorted(Path(nodes_package.__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.Call):
+                continue
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if name not in endpoints:
+                continue
+            for arg in node.args:
+                if isinstance(arg, ast.Constant) and "/" in str(arg.value):
+                    literal.append(f"{path.name}:{node.lineno}: {arg.value}")
+    assert literal == []
+
+
 def test_a_topic_is_one_table_entry(monkeypatch):
     toy = topics.Topic("toy/stream", "std_msgs/msg/Float64", "STATE")
     monkeypatch.setitem(topics.TOPICS, toy.name, toy)

@@ -296,10 +296,10 @@ class ActuatorNode(ManagedNode):
         self._actuation_pub = create_publisher(
             self, ActuationMsg, topics.ACTUATION.name, topics.ACTUATION.qos()
         )
-        self.create_service(Trigger, "actuator/start", self._on_start)
-        self.create_service(Trigger, "actuator/stop", self._on_stop)
-        self.create_service(Trigger, "actuator/emergency_stop", self._on_emergency_stop)
-        self.create_service(SetActuation, "actuator/set_actuation", self._on_set_actuation)
+        self.create_service(Trigger, topics.START.name, self._on_start)
+        self.create_service(Trigger, topics.STOP.name, self._on_stop)
+        self.create_service(Trigger, topics.EMERGENCY_STOP.name, self._on_emergency_stop)
+        self.create_service(SetActuation, topics.SET_ACTUATION.name, self._on_set_actuation)
         self._last_t = -math.inf
         self.drive: Drive | None = None
         self._timer: Timer | None = None

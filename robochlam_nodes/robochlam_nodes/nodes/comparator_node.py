@@ -39,6 +39,7 @@ from robochlam_msgs.msg import ThrustPrediction as ThrustPredictionMsg
 from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, StatusLevel
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
     msg_to_shape,
@@ -143,7 +144,7 @@ class ComparatorNode(Node):
         self.comparator = Comparator(self.params.value.config())
         self.diagnostics = diag.Diagnostics(self, hardware_id="comparator")
         self.diagnostics.set("residuals", diag.WARN, "no measured thrust received")
-        self._residuals_pub = create_publisher(self, ResidualsMsg, "comparator/residuals", STATE)
+        self._residuals_pub = create_publisher(self, ResidualsMsg, topics.RESIDUALS.name, STATE)
         # The inputs wait in their queues and are taken in arrival order by a timer and before
         # every publication: no executor wake per 1 kHz sample.
         self._inputs = QueuedInputs(self)
@@ -153,17 +154,17 @@ class ComparatorNode(Node):
                    qos: QoSProfile) -> None:
             self._inputs.subscribe(msg_type, topic, guarded(d, key, handler), qos)
 
-        queued(WrenchStamped, "thrust/measured", "thrust_measured", self._on_thrust_measured,
-               SENSOR_DEEP)
-        queued(WrenchStamped, "thrust/predicted", "thrust_predicted", self._on_thrust_predicted,
-               STATE)
-        queued(ThrustPredictionMsg, "model/prediction", "model_prediction",
+        queued(WrenchStamped, topics.THRUST_MEASURED.name, "thrust_measured",
+               self._on_thrust_measured, SENSOR_DEEP)
+        queued(WrenchStamped, topics.THRUST_PREDICTED.name, "thrust_predicted",
+               self._on_thrust_predicted, STATE)
+        queued(ThrustPredictionMsg, topics.PREDICTION.name, "model_prediction",
                decoded(ThrustPredictionMsg, self._on_model_prediction), STATE)
-        queued(ActuationMsg, "actuator/actuation", "actuation",
+        queued(ActuationMsg, topics.ACTUATION.name, "actuation",
                decoded(ActuationMsg, self._on_actuation), STATE)
-        queued(TailShapeMsg, "tail/shape/measured", "tail_shape_measured",
+        queued(TailShapeMsg, topics.SHAPE_MEASURED.name, "tail_shape_measured",
                decoded(TailShapeMsg, self._on_tail_shape_measured), STATE)
-        queued(TailShapeMsg, "tail/shape/predicted", "tail_shape_predicted",
+        queued(TailShapeMsg, topics.SHAPE_PREDICTED.name, "tail_shape_predicted",
                decoded(TailShapeMsg, self._on_tail_shape_predicted), STATE)
         self._last_measured_t: float | None = None
         #: Messages received per input (malformed ones included).

@@ -117,12 +117,12 @@ class EstimatorNode(Node):
         # Taken from their queues (in arrival order) by a timer: a wake per 1 kHz sample would
         # cost the node more than the fit.
         self._inputs = QueuedInputs(self)
-        self._inputs.subscribe(ActuationMsg, "actuator/actuation",
+        self._inputs.subscribe(ActuationMsg, topics.ACTUATION.name,
                                self._decoded("actuation", ActuationMsg, self._on_actuation),
                                STATE)
-        self._inputs.subscribe(WrenchStamped, "thrust/measured", self._on_thrust_raw,
+        self._inputs.subscribe(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_raw,
                                SENSOR_DEEP)
-        self._inputs.subscribe(TailShapeMsg, "tail/shape/measured",
+        self._inputs.subscribe(TailShapeMsg, topics.SHAPE_MEASURED.name,
                                self._decoded("tail_shape_measured", TailShapeMsg, self._on_shape),
                                STATE)
         self.received: Counter[str] = Counter()

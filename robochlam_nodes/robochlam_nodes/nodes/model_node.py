@@ -110,14 +110,16 @@ class ModelNode(Node):
         self.params = ParameterBinding(self, ModelParams, on_change=lambda _p: self._invalidate())
         self.diagnostics = diag.Diagnostics(self, hardware_id="model")
         self.diagnostics.set("prediction", diag.WARN, "waiting for actuator/actuation")
-        self._thrust_pub = create_publisher(self, WrenchStamped, "thrust/predicted", STATE)
-        self._prediction_pub = create_publisher(
-            self, ThrustPredictionMsg, "model/prediction", STATE
+        self._thrust_pub = create_publisher(
+            self, WrenchStamped, topics.THRUST_PREDICTED.name, STATE
         )
-        self._shape_pub = create_publisher(self, TailShapeMsg, "tail/shape/predicted", STATE)
+        self._prediction_pub = create_publisher(
+            self, ThrustPredictionMsg, topics.PREDICTION.name, STATE
+        )
+        self._shape_pub = create_publisher(self, TailShapeMsg, topics.SHAPE_PREDICTED.name, STATE)
         self.create_subscription(
             ActuationMsg,
-            "actuator/actuation",
+            topics.ACTUATION.name,
             guarded(self.diagnostics, "actuation", self._on_actuation),
             STATE,
         )

@@ -58,7 +58,10 @@ from robochlam_nodes.ros.queued import QueuedInputs, decoded
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
-WATCHED = ("actuator/joint_states", "thrust/measured", "thrust/predicted", "strain_gauge/reading")
+WATCHED = (
+    topics.JOINT_STATES.name, topics.THRUST_MEASURED.name, topics.THRUST_PREDICTED.name,
+    topics.GAUGE_READING.name,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,23 +177,23 @@ class MonitorNode(Node):
         stamp, self.thrust_measured = checked_serialized_thrust(
             raw, clock_seconds(self), self.params.value.max_force_n)
         self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
-        self._seen("thrust/measured")
+        self._seen(topics.THRUST_MEASURED.name)
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
         self.thrust_predicted = self._force(raw)
-        self._seen("thrust/predicted")
+        self._seen(topics.THRUST_PREDICTED.name)
 
     def _on_gauge_reading(self, raw: bytes) -> None:
         _, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
                                         clock_seconds(self))
         self.provisional = bool(reading[5])
-        self._seen("strain_gauge/reading")
+        self._seen(topics.GAUGE_READING.name)
 
     def _on_joint_states(self, msg: JointState) -> None:
         checked_stamp(msg.header.stamp, clock_seconds(self))
         if msg.position:
             checked_finite({"position": msg.position[0]})
-        self._seen("actuator/joint_states")
+        self._seen(topics.JOINT_STATES.name)
         if msg.position:
             self.base_angle = msg.position[0]
 

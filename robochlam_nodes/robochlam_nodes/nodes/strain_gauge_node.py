@@ -200,14 +200,14 @@ class StrainGaugeNode(ManagedNode):
         # The calibration is checked at once: a bad file fails the node with its reason.
         self.converter = StrainGaugeConverter(load_gauge_calibration(p.calibration_path()))
         qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
-        self._reading_pub = create_publisher(self, StrainGauge, "strain_gauge/reading", qos)
-        self._thrust_pub = create_publisher(self, WrenchStamped, "thrust/measured", qos)
+        self._reading_pub = create_publisher(self, StrainGauge, topics.GAUGE_READING.name, qos)
+        self._thrust_pub = create_publisher(self, WrenchStamped, topics.THRUST_MEASURED.name, qos)
         self._trial_pub = create_publisher(
-            self, CorrectedTrialMsg, "strain_gauge/corrected_trial", STATE
+            self, CorrectedTrialMsg, topics.CORRECTED_TRIAL.name, STATE
         )
         # The tare waits for the samples the reader's thread delivers: its service runs on a thread
         # of its own, so this node spins on the cheapest executor (no coroutine callbacks).
-        self._tare_server = BlockingService(self, Tare, "strain_gauge/tare", self._on_tare)
+        self._tare_server = BlockingService(self, Tare, topics.TARE.name, self._on_tare)
         self._tare_lock = threading.Lock()  # requests are served concurrently
         # The actuator's last state: a no-load tare while the tail moves would zero the load.
         self._actuator_state: int | None = None

@@ -80,27 +80,30 @@ from robochlam_nodes.vision.errors import CalibrationError
 TOKEN_ENV = "ROBOCHLAM_VIEW_TOKEN"
 #: Dashboard control name -> service, relative to the namespace.
 CONTROL_SERVICES = {
-    "start": "actuator/start",
-    "stop": "actuator/stop",
-    "emergency_stop": "actuator/emergency_stop",
-    "set_actuation": "actuator/set_actuation",
-    "tare": "strain_gauge/tare",
+    "start": topics.START.name,
+    "stop": topics.STOP.name,
+    "emergency_stop": topics.EMERGENCY_STOP.name,
+    "set_actuation": topics.SET_ACTUATION.name,
+    "tare": topics.TARE.name,
 }
 #: Topics the dashboard follows always (small, and Fig. 2 builds up over the whole trial).
-ALWAYS = ("model/prediction", "comparator/residuals", "camera/tail_calibration", "/diagnostics")
+ALWAYS = (
+    topics.PREDICTION.name, topics.RESIDUALS.name, topics.TAIL_CALIBRATION.name,
+    topics.DIAGNOSTICS.name,
+)
 #: Topics the dashboard follows while a page is open.
-WITH_PAGE = ("thrust/measured", "thrust/predicted", "actuator/actuation",
-             "tail/shape/measured", "tail/shape/predicted")
-IMAGE = "camera/image_raw"
+WITH_PAGE = (topics.THRUST_MEASURED.name, topics.THRUST_PREDICTED.name, topics.ACTUATION.name,
+             topics.SHAPE_MEASURED.name, topics.SHAPE_PREDICTED.name)
+IMAGE = topics.IMAGE_RAW.name
 COMPRESSED = topics.IMAGE_COMPRESSED.name
 MARKERS = topics.TAIL_MARKERS.name
-SHAPES = ("tail/shape/measured", "tail/shape/predicted")
+SHAPES = (topics.SHAPE_MEASURED.name, topics.SHAPE_PREDICTED.name)
 # Raised by rosbags' generated CDR readers and our field access on a malformed message.
 _MALFORMED = (ValueError, IndexError, KeyError, TypeError, AttributeError, struct.error,
               UnicodeDecodeError, SerdeError, DecodeError, CalibrationError, BagError)
 _SERVICE_TIMEOUT_S = 15.0
 #: History depth of the intake subscriptions by relative topic (others: 20), for one drain.
-_DEPTHS = {"thrust/measured": 500, "strain_gauge/reading": 500, IMAGE: 2}
+_DEPTHS = {topics.THRUST_MEASURED.name: 500, topics.GAUGE_READING.name: 500, IMAGE: 2}
 # Most messages taken from one subscription per drain (a live publisher cannot hold it).
 _DRAIN_LIMIT = 2000
 
@@ -203,20 +206,22 @@ class ViewBridgeNode(Node):
         self._compressed_pub = create_publisher(self, CompressedImage, COMPRESSED, SENSOR)
         self._markers_pub = create_publisher(self, Marker, MARKERS, STATE)
         self._handlers: dict[str, Callable[[bytes], None]] = {
-            self._full("thrust/measured"): functools.partial(self._on_thrust, "measured"),
-            self._full("thrust/predicted"): functools.partial(self._on_thrust, "predicted"),
-            self._full("actuator/actuation"): self._decoded(
+            self._full(topics.THRUST_MEASURED.name):
+                functools.partial(self._on_thrust, "measured"),
+            self._full(topics.THRUST_PREDICTED.name):
+                functools.partial(self._on_thrust, "predicted"),
+            self._full(topics.ACTUATION.name): self._decoded(
                 "robochlam_msgs/msg/Actuation", self.state.set_actuation),
-            self._full("model/prediction"): self._decoded(
+            self._full(topics.PREDICTION.name): self._decoded(
                 "robochlam_msgs/msg/ThrustPrediction", self._on_prediction),
-            self._full("comparator/residuals"): self._decoded(
+            self._full(topics.RESIDUALS.name): self._decoded(
                 "robochlam_msgs/msg/Residuals", self.state.set_residuals),
-            "/diagnostics": self._decoded(
+            topics.DIAGNOSTICS.name: self._decoded(
                 "diagnostic_msgs/msg/DiagnosticArray",
                 lambda msg: self.state.set_diagnostics(msg.status)),
-            self._full("camera/tail_calibration"): self._on_tail_calibration,
-            self._full("tail/shape/measured"): functools.partial(self._on_shape, "measured"),
-            self._full("tail/shape/predicted"): functools.partial(self._on_shape, "predicted"),
+            self._full(topics.TAIL_CALIBRATION.name): self._on_tail_calibration,
+            self._full(topics.SHAPE_MEASURED.name): functools.partial(self._on_shape, "measured"),
+            self._full(topics.SHAPE_PREDICTED.name): functools.partial(self._on_shape, "predicted"),
             self._full(IMAGE): self._on_image,
         }
         self._report_addresses(token)
@@ -390,7 +395,7 @@ class ViewBridgeNode(Node):
         self.state.add_thrust(which, *fast)
 
     def _on_tail_calibration(self, raw: bytes) -> None:
-        msgtype = self._topic_types.get(self._full("camera/tail_calibration"), "")
+        msgtype = self._topic_types.get(self._full(topics.TAIL_CALIBRATION.name), "")
         self._calibration = calibration_from_message(deserialize(raw, msgtype, self._store))
         self.state.set_calibration(calibration_to_dict(self._calibration))
 

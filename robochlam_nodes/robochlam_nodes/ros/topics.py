@@ -84,13 +84,27 @@ TOPICS: dict[str, Topic] = {
     )
 }
 
+@dataclass(frozen=True, slots=True)
+class Service:
+    """One service of the graph: name (relative to the graph namespace) and type."""
+
+    name: str
+    type_name: str
+
+    def full_name(self, namespace: str = DEFAULT_NAMESPACE) -> str:
+        """The absolute service name under ``namespace``."""
+        return f"{namespace.rstrip('/')}/{self.name}"
+
+
+START = Service("actuator/start", "std_srvs/srv/Trigger")
+STOP = Service("actuator/stop", "std_srvs/srv/Trigger")
+EMERGENCY_STOP = Service("actuator/emergency_stop", "std_srvs/srv/Trigger")
+SET_ACTUATION = Service("actuator/set_actuation", "robochlam_msgs/srv/SetActuation")
+TARE = Service("strain_gauge/tare", "robochlam_msgs/srv/Tare")
+
 #: Services, relative name -> type (``package/srv/Type``).
 SERVICES: dict[str, str] = {
-    "actuator/start": "std_srvs/srv/Trigger",
-    "actuator/stop": "std_srvs/srv/Trigger",
-    "actuator/emergency_stop": "std_srvs/srv/Trigger",
-    "actuator/set_actuation": "robochlam_msgs/srv/SetActuation",
-    "strain_gauge/tare": "robochlam_msgs/srv/Tare",
+    s.name: s.type_name for s in (START, STOP, EMERGENCY_STOP, SET_ACTUATION, TARE)
 }
 
 

@@ -95,12 +95,12 @@ class LiveSweepBackend:
                 recorder.add_topic(topic, type_name)
             self.node.create_subscription(msg_type, topic, self._handler(rel, msg_type, topic),
                                           qos, raw=True)
-        self._stop = self.node.create_client(Trigger, "actuator/stop")
-        self._set = self.node.create_client(SetActuation, "actuator/set_actuation")
-        self._tare = self.node.create_client(Tare, "strain_gauge/tare")
+        self._stop = self.node.create_client(Trigger, topics.STOP.name)
+        self._set = self.node.create_client(SetActuation, topics.SET_ACTUATION.name)
+        self._tare = self.node.create_client(Tare, topics.TARE.name)
         deadline = time.monotonic() + connect_timeout_s
-        for client, name in ((self._stop, "actuator/stop"), (self._set, "actuator/set_actuation"),
-                             (self._tare, "strain_gauge/tare")):
+        for client, name in ((self._stop, topics.STOP.name), (self._set, topics.SET_ACTUATION.name),
+                             (self._tare, topics.TARE.name)):
             while not client.service_is_ready():
                 if time.monotonic() > deadline:
                     self.close()
@@ -123,14 +123,14 @@ class LiveSweepBackend:
         def on_message(raw: bytes) -> None:
             if self._recorder is not None:
                 self._recorder.write(topic, self.node.get_clock().now().nanoseconds, raw)
-            if rel == "actuator/actuation":
+            if rel == topics.ACTUATION.name:
                 msg = deserialize_message(raw, msg_type)
                 self._state = (stamp_to_seconds(msg.header.stamp), int(msg.state))
                 self._last = (float(msg.amplitude), float(msg.angular_frequency), int(msg.state))
-            elif rel == "thrust/measured":
+            elif rel == topics.THRUST_MEASURED.name:
                 msg = deserialize_message(raw, msg_type)
                 self._samples.append((stamp_to_seconds(msg.header.stamp), msg.wrench.force.x))
-            elif rel == "strain_gauge/corrected_trial":
+            elif rel == topics.CORRECTED_TRIAL.name:
                 self._trials.append(deserialize_message(raw, msg_type))
 
         return on_message
@@ -182,16 +182,16 @@ class LiveSweepBackend:
         The stop ramp is the actuator's configured one, so a running actuator first gets its
         current actuation again with the short ramp, then the stop.
         """
-        self._spin_until(lambda: self._last is not None, GRACE_S, "actuator/actuation")
+        self._spin_until(lambda: self._last is not None, GRACE_S, topics.ACTUATION.name)
         assert self._last is not None
         amplitude, omega, state = self._last
         if state == int(ActuationState.IDLE):
             return
         self._call(self._set, SetActuation.Request(
             amplitude=amplitude, angular_frequency=omega, ramp_time=ramp_time_s, start=False),
-            GRACE_S, "actuator/set_actuation")
+            GRACE_S, topics.SET_ACTUATION.name)
         t0 = self.now_s()
-        self._call(self._stop, Trigger.Request(), GRACE_S, "actuator/stop")
+        self._call(self._stop, Trigger.Request(), GRACE_S, topics.STOP.name)
         self._wait_state((int(ActuationState.IDLE),), 2 * ramp_time_s + GRACE_S,
                          "the actuator becoming idle", t0)
 
@@ -201,7 +201,7 @@ class LiveSweepBackend:
         t_request = self.now_s()
         response = self._call(self._tare, Tare.Request(duration=duration_s,
                                                        end_of_trial=end_of_trial),
-                              duration_s + GRACE_S, "strain_gauge/tare")
+                              duration_s + GRACE_S, topics.TARE.name)
         # The node's window starts when the request arrives: its mid-time is about this.
         reading = NoLoadReading(t_request + 0.5 * duration_s, response.zero_voltage,
                                 response.noise_voltage, int(response.samples))
@@ -241,7 +241,7 @@ class LiveSweepBackend:
         t0 = self.now_s()
         self._call(self._set, SetActuation.Request(
             amplitude=amplitude_rad, angular_frequency=angular_frequency_rad_s,
-            ramp_time=ramp_time_s, start=True), GRACE_S, "actuator/set_actuation")
+            ramp_time=ramp_time_s, start=True), GRACE_S, topics.SET_ACTUATION.name)
         return self._wait_state((int(ActuationState.RUNNING),), ramp_time_s + GRACE_S,
                                 "the actuator reaching RUNNING", t0)
 
@@ -254,7 +254,7 @@ class LiveSweepBackend:
     def stop(self, ramp_time_s: float) -> float:
         """Ramp the actuator down; returns the stamp at which it reports IDLE."""
         t0 = self.now_s()
-        self._call(self._stop, Trigger.Request(), GRACE_S, "actuator/stop")
+        self._call(self._stop, Trigger.Request(), GRACE_S, topics.STOP.name)
         return self._wait_state((int(ActuationState.IDLE),), ramp_time_s + GRACE_S,
                                 "the actuator becoming idle", t0)
 
