@@ -111,3 +111,20 @@ def test_mode_round_trips_through_its_text():
     mode = parse_dds_mode("interface: eth0 ,eth1")
     assert mode == DdsMode("interface", ("eth0", "eth1"))
     assert parse_dds_mode(str(mode)) == mode
+
+
+@pytest.mark.parametrize("mode", ["loopback", "interface:lo"])
+def test_a_confined_mode_without_shared_memory_offers_udp_alone_on_the_same_addresses(mode):
+    shared = _profile(dds_environment(mode))
+    udp_only = _profile(dds_environment(mode, {}, shared_memory=False))
+    types = [t.text for t in udp_only.iter(f"{NS}type")]
+    assert types == ["UDPv4"]
+    assert [t.text for t in udp_only.iter(f"{NS}transport_id")] == ["robochlam_udp"] * 2
+    assert "SHM" in [t.text for t in shared.iter(f"{NS}type")]
+    assert _whitelist(udp_only) == _whitelist(shared) == ["127.0.0.1"]
+    assert udp_only.find(f".//{NS}useBuiltinTransports").text == "false"
+
+
+def test_system_mode_without_shared_memory_still_leaves_the_user_profile():
+    env = dds_environment("system", {PROFILE_ENV: "/etc/lab/fastdds.xml"}, shared_memory=False)
+    assert env[PROFILE_ENV] == "/etc/lab/fastdds.xml"

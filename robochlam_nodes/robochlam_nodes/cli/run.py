@@ -425,8 +425,13 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         if NODES["actuator"] in members and NODES["actuator"] in started:
             # A restarted actuator comes back stopped, even after `run --start`.
             args_ += ["-p", "start_motor:=false"]
+        restart = any(m in started for m in members)
         started.update(members)
         env_ = view_env if view.VIEW in members else env
+        if restart:
+            # Fast DDS 2.14 leaves the successor of a killed process deaf to best-effort
+            # samples over shared memory: a restart talks UDPv4 (dds_environment).
+            env_ = dds_environment(args.dds, env_, shared_memory=False)
         return start_node_process(members, args_, env=env_)
 
     policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
