@@ -1,8 +1,8 @@
 """Fault-injection benchmark: faults tried on a running graph, survived, data lost.
 
-Each fault class is one function over a live ``robochlam run`` (virtual rig, one process per
-node) returning a :class:`FaultResult`; the tests under tests/graph/test_faults_*.py call the
-same functions with fewer repetitions. Classes:
+Each fault class is one function over a live ``robochlam run`` (virtual rig, the device nodes
+in a process each, the analysis nodes in one) returning a :class:`FaultResult`; the tests under
+tests/graph/test_faults_*.py call the same functions with fewer repetitions. Classes:
 
 - ``node_kill``: SIGKILL of each node process; survived when ``run`` keeps running, the node is
   restarted, its output stream resumes and the exit is on /diagnostics; data lost: the gap of

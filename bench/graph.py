@@ -1,7 +1,8 @@
 """Graph benchmark: CPU, memory, message rates and latencies of a running `robochlam run`.
 
-Runs the default graph on the virtual rig (one process per node), then ``--compose-analysis``
-(the analysis nodes in one process) and ``--single-process``,
+Runs the graph on the virtual rig with one process per node (``--process-per-node``, the
+"multi-process" rows), then as ``robochlam run`` starts it (``--compose-analysis``: the analysis
+nodes in one process) and ``--single-process``,
 each at the default rates (1 kHz gauge, 30 fps camera) and at 2 kHz gauge / 60 fps camera
 (a ``--params`` file for the virtual rig: ``gauge_sample_rate_hz``, ``frame_rate_hz``). Each run
 waits for steady state (the actuation RUNNING and every output flowing, then ``--settle``
@@ -89,7 +90,8 @@ NODE_ORDER = ("actuator", "virtual_rig", "strain_gauge", "tracker", "model", "co
 class GraphCase:
     """One graph configuration to measure."""
 
-    #: "multi-process" (the default graph), "compose-analysis" or "single-process"
+    #: "multi-process" (one process per node), "compose-analysis" (the default) or
+    #: "single-process"
     graph: str
     gauge_hz: float
     camera_fps: float
@@ -399,6 +401,8 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "run"]
     if case.graph in ("single-process", "compose-analysis"):
         cmd.append(f"--{case.graph}")
+    else:
+        cmd.append("--process-per-node")
     extra = params_file(case, work)
     if extra is not None:
         cmd += ["--params", str(extra)]

@@ -51,6 +51,7 @@ def test_no_respawn_leaves_a_killed_node_down_and_the_rest_running(ros, procs):
 
 
 @pytest.mark.graph
+@pytest.mark.timeout(300)  # two graph start-ups' worth of waiting on a loaded machine
 def test_sigkill_of_the_composed_analysis_process_brings_every_one_of_its_nodes_back(
     ros, procs, tmp_path
 ):
@@ -68,7 +69,7 @@ def test_sigkill_of_the_composed_analysis_process_brings_every_one_of_its_nodes_
         "model/estimate": ros.collect(ModelEstimate, "/robochlam/model/estimate", STATE),
     }
     run = procs.start("run", [sys.executable, "-m", "robochlam_nodes.cli.main", "run",
-                              "--compose-analysis", "--params", str(params)])
+                              "--params", str(params)])
     ros.spin_until(lambda: all(streams.values()), timeout_s=120,
                    what=f"every stream of the analysis process ({', '.join(streams)})")
     pids = faults.node_pids(run.popen.pid)

@@ -30,7 +30,7 @@ def test_run_in_one_process_brings_the_graph_up_and_stops_cleanly_on_signal(ros,
 
 @pytest.mark.graph
 def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
-    run = procs.start("run", [*ROBOCHLAM, "run"])
+    run = procs.start("run", [*ROBOCHLAM, "run", "--process-per-node"])
     _wait_for_joint_states(ros)
     children = [p for p in descendants(run.popen.pid) if p != run.popen.pid]
     assert len(children) >= 2
@@ -40,7 +40,7 @@ def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
 
 
 @pytest.mark.graph
-def test_compose_analysis_runs_the_analysis_nodes_in_one_process_and_they_all_work(ros, procs):
+def test_run_composes_the_analysis_nodes_in_one_process_and_they_all_work(ros, procs):
     from fault_injection import load
     from geometry_msgs.msg import WrenchStamped
 
@@ -49,7 +49,7 @@ def test_compose_analysis_runs_the_analysis_nodes_in_one_process_and_they_all_wo
     faults = load()
     predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
     residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)
-    run = procs.start("run", [*ROBOCHLAM, "run", "--compose-analysis"])
+    run = procs.start("run", [*ROBOCHLAM, "run"])
     ros.spin_until(lambda: len(predicted) >= 5 and len(residuals) >= 2, timeout_s=90,
                    what="predictions and residuals from the composed analysis process")
     # The monitor prints its first line a period after it starts, from that process too.

@@ -1,7 +1,7 @@
-"""Bring the robochlam graph up: by default on the virtual rig, one process per node.
+"""Bring the robochlam graph up: by default on the virtual rig, a process per device node.
 
-``--compose-analysis`` composes the analysis nodes in one process (``PROCESS_GROUPS``),
-``--single-process`` every node in one.
+The analysis nodes are composed in one process (``PROCESS_GROUPS``; ``--process-per-node``
+gives each its own, ``--single-process`` puts every node in one).
 
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
 
@@ -58,12 +58,12 @@ ROLES = {
     "rig": ("actuator", "virtual_rig", "strain_gauge", "camera", "tail_tracker"),
     "analysis": ("model", "comparator", "estimator", "monitor"),
 }
-#: Nodes ``--compose-analysis`` runs in one process. The analysis nodes read the same 1 kHz
-#: stream: in one process, DDS delivers each sample to the process once, and they share one
-#: interpreter (bench/results/graph.md: less CPU and memory). Not the default: a SIGKILL of a
-#: process holding this many DDS endpoints can leave Fast DDS 2.14's shared-memory transport
-#: deaf in other processes of the graph (seen under load in the node-kill fault test), and the
-#: four restart together.
+#: Nodes composed in one process by default (``--process-per-node`` gives each its own). The
+#: analysis nodes read the same 1 kHz stream: in one process, DDS delivers each sample to the
+#: process once, and they share one interpreter (bench/results/graph.md: less CPU and memory).
+#: They exit and restart together; a restart talks UDPv4 (``_run_processes``), without which the
+#: restarted process heard no best-effort stream again. The device nodes stay apart, so that a
+#: fault in one never stops the motor or the gauge.
 PROCESS_GROUPS = {"analysis": ("model", "comparator", "estimator", "monitor")}
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
 SAME_HOST = (("virtual_rig", "strain_gauge"),)
@@ -79,14 +79,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     layout.add_argument(
         "--single-process",
         action="store_true",
-        help="compose every node in one process and one executor (default: one process per "
-        "node, which spreads the 1 kHz streams over the cores)",
+        help="compose every node in one process and one executor (default: a process per "
+        "device node, which spreads the 1 kHz stream and the camera over the cores, and one for "
+        "the analysis nodes)",
+    )
+    layout.add_argument(
+        "--process-per-node",
+        action="store_true",
+        help="every node in a process of its own (default: the analysis nodes "
+        f"{', '.join(PROCESS_GROUPS['analysis'])} share one supervised process, restarted "
+        "together)",
     )
     layout.add_argument(
         "--compose-analysis",
         action="store_true",
-        help=f"run the analysis nodes ({', '.join(PROCESS_GROUPS['analysis'])}) in one "
-        "supervised process (less CPU and memory; they exit and restart together)",
+        help="the analysis nodes in one process: the default now, accepted as before",
     )
     parser.add_argument(
         "--params", type=Path, action="append", default=[], help="extra ROS params file(s)"
@@ -314,7 +321,7 @@ def _ros_args(args: argparse.Namespace, rig: RigConfig | None, workdir: Path) ->
     return [*out, *args.ros_args]
 
 
-def process_units(modules: list[str], grouped: bool = False) -> list[str | tuple[str, ...]]:
+def process_units(modules: list[str], grouped: bool = True) -> list[str | tuple[str, ...]]:
     """The processes to start: a module each, or a tuple for the members of a group.
 
     The selected members of a ``PROCESS_GROUPS`` entry share one process (at the place of the
@@ -435,7 +442,7 @@ def _run_processes(args: argparse.Namespace, modules: list[str], ros_args: list[
         return start_node_process(members, args_, env=env_)
 
     policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
-    units = process_units(modules, grouped=getattr(args, "compose_analysis", False))
+    units = process_units(modules, grouped=not getattr(args, "process_per_node", False))
     supervisor = Supervisor(units, spawn, policy, once=frozenset({RECORDER}))
     supervisor.start()
     diagnostics: SupervisorDiagnostics | None = None

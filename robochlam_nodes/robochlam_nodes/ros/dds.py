@@ -263,11 +263,11 @@ def dds_environment(
 
     ``shared_memory=False`` confines the same way over UDPv4 alone: ``robochlam run`` restarts a
     killed node process so. With Fast DDS 2.14, a process that replaces one killed by SIGKILL
-    and takes its participant's shared-memory port matches every publisher yet receives no
-    best-effort sample of the processes that outlived the old one (thrust/measured from the
-    strain gauge stayed silent in the restarted analysis process for 45 s, while the reliable
-    streams came back; UDPv4-only, they all came back at once; upstream eProsima/Fast-DDS
-    issue 5053).
+    can match every publisher yet receive no best-effort sample over shared memory from the
+    processes that outlived the old one (not every time: in 1 of 3 kills by hand and 1 or 2 of 6
+    runs of the graph test; thrust/measured then stayed silent in the restarted analysis process for
+    45 s while the reliable streams came back; upstream eProsima/Fast-DDS issue 5053). Over
+    UDPv4 the restarted process heard every stream again in 13 of 13 runs of the graph test.
 
     Args:
         mode: A ``--dds`` value (see ``parse_dds_mode``).

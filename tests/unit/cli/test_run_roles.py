@@ -55,20 +55,32 @@ def test_nodes_and_roles_exclude_each_other():
         _args("--nodes", "model", "--roles", "rig")
 
 
-def test_composed_the_analysis_nodes_share_one_process_and_the_devices_have_one_each():
+def test_the_analysis_nodes_share_one_process_and_the_devices_have_one_each():
     graph = run_cli._graph(None)
-    assert run_cli.process_units(graph) == graph  # the default: one process per node
-    units = run_cli.process_units(graph, grouped=True)
+    units = run_cli.process_units(graph)
     analysis = tuple(run_cli.NODE_NAMES[n] for n in run_cli.PROCESS_GROUPS["analysis"])
     assert analysis in units
     singles = [u for u in units if isinstance(u, str)]
     assert _names(singles) == ["actuator", "virtual_rig", "strain_gauge", "tail_tracker"]
+    assert run_cli.process_units(graph, grouped=False) == graph
+
+
+@pytest.mark.parametrize(("argv", "per_node"), [((), False), (("--compose-analysis",), False),
+                                                (("--process-per-node",), True)])
+def test_process_per_node_is_the_only_way_out_of_the_composed_analysis_process(argv, per_node):
+    args = _args(*argv)
+    assert args.process_per_node is per_node
+
+
+def test_process_per_node_and_single_process_exclude_each_other():
+    with pytest.raises(SystemExit):
+        _args("--process-per-node", "--single-process")
 
 
 def test_a_group_of_one_selected_node_is_a_process_of_its_own():
     modules = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "model,actuator"))
-    assert run_cli.process_units(modules, grouped=True) == modules
+    assert run_cli.process_units(modules) == modules
     two = run_cli.select_nodes(run_cli._graph(None), _args("--nodes", "monitor,model,actuator"))
-    assert run_cli.process_units(two, grouped=True) == [run_cli.NODE_NAMES["actuator"],
+    assert run_cli.process_units(two) == [run_cli.NODE_NAMES["actuator"],
                                           (run_cli.NODE_NAMES["model"],
                                            run_cli.NODE_NAMES["monitor"])]
