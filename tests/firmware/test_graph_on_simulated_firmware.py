@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -26,6 +27,7 @@ ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 GAIN_N_PER_V, ZERO_V = 1e-3, 2.5       # the calibration file
 AMPLITUDE_UV, AMP_GAIN = 2000.0, 500.0  # bridge sine and amplifier gain: 1 V at the ADC
 CRANK_RADIUS_M, LEVER_LENGTH_M = 0.0093, 0.02
+EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"  # its calibration files
 
 
 def _write_video(path) -> None:
@@ -53,7 +55,9 @@ def test_run_on_the_simulated_gauge_and_motor_gives_thrust_and_actuation(
         f" lever_length_m: {LEVER_LENGTH_M}}}\n"
         f"strain_gauge: {{backend: serial, port: {adc_link}, baudrate: 500000,\n"
         "  calibration_file: gauge_calibration.yaml}\n"
-        "camera: {backend: file, path: tail.avi, loop: true}\n")
+        "camera: {backend: file, path: tail.avi, loop: true, fps: 30,\n"
+        f"  calibration_file: {EXAMPLE / 'tail_calibration.yaml'},\n"
+        f"  camera_info_file: {EXAMPLE / 'camera_info.yaml'}}}\n")
 
     # No ramp: the motor turns at the actuation's omega as soon as it is started.
     run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--single-process",
