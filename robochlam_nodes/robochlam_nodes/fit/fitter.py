@@ -37,7 +37,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -506,16 +506,87 @@ def fit_data(
         FitError: When the model fails or the minimisation does not converge.
     """
     t_start = time.perf_counter()
-    check_determined(data, fit_offset)
     notes = list(data.notes)
+    data = _weighted_data(data, nominal, method, tolerance, fit_offset, notes)
+    model = _Model(data, nominal, fit_xi_par, method, tolerance, fit_offset)
+    solution = _minimise(model, start, on_step)
+    cov = _covariance(solution, scale_by_chi2)
+    names = ("ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []),
+             *(["offset"] if fit_offset else []), *(["drift"] if model.fit_drift else []))
+    _check_parameters_determined(cov, names, 3 if fit_xi_par else 2)
+    params = _parameter_estimates(model, solution.x, cov, notes)
+    cond_fits = _condition_fits(data, model, solution.x)
+    result = FitResult(
+        stiffness=params.stiffness,
+        xi_perp=params.xi_perp,
+        xi_par=params.xi_par,
+        offset=params.offset,
+        drift=params.drift,
+        reference_time_s=model.t_ref,
+        xi_par_fitted=fit_xi_par,
+        conditions=tuple(cond_fits),
+        method=", ".join(sorted({name for name, _ in model.choices})),
+        chi2=solution.chi2,
+        dof=solution.dof,
+        correlation=cov.correlation,
+        parameter_names=names,
+        nominal=nominal,
+        notes=tuple(notes),
+        compute_time_s=time.perf_counter() - t_start,
+        evaluations=model.evaluations,
+        p_value=chi2_survival(solution.chi2, solution.dof),
+        scaled_by_chi2=scale_by_chi2,
+        uncertainty_inflation=math.sqrt(cov.scale),
+    )
+    notes.append(result.goodness_text())
+    notes.extend(f"disagrees: {c.describe()}" for c in result.disagreeing())
+    return dataclasses.replace(result, notes=tuple(notes))
+
+
+class _Solution(NamedTuple):
+    """The minimiser's optimum: log parameters, Jacobian there, chi^2 and its dof."""
+
+    x: np.ndarray
+    jac: np.ndarray
+    chi2: float
+    dof: int
+
+
+class _Covariance(NamedTuple):
+    """The fitted parameters' covariance (scaled by ``scale``), 1-sigmas and correlations."""
+
+    matrix: np.ndarray
+    sigma: np.ndarray
+    correlation: np.ndarray
+    scale: float
+
+
+class _Parameters(NamedTuple):
+    """The fitted parameters in SI units with their 1-sigma."""
+
+    stiffness: Estimate
+    xi_perp: Estimate
+    xi_par: Estimate
+    offset: Estimate
+    drift: Estimate | None
+
+
+def _weighted_data(data: FitData, nominal: TailDescription, method: str, tolerance: float,
+                   fit_offset: bool, notes: list[str]) -> FitData:
+    """The data checked for weights (nonzero sigmas), with the model's own error added."""
+    check_determined(data, fit_offset)
     for cond in data.conditions:
         if not cond.thrust_sigma_n > 0.0:
             raise UnderdeterminedError(
                 f"condition omega = {cond.angular_frequency_rad_s:.4g} rad/s has a zero thrust "
                 "uncertainty: the weights are undefined"
             )
-    data = _with_model_error(data, nominal, method, tolerance, notes)
-    model = _Model(data, nominal, fit_xi_par, method, tolerance, fit_offset)
+    return _with_model_error(data, nominal, method, tolerance, notes)
+
+
+def _minimise(model: _Model, start: TailDescription | None,
+              on_step: Callable[[int], None] | None) -> _Solution:
+    """Least squares from ``start`` (default the nominal tail), reporting progress."""
 
     def fun(x: np.ndarray) -> np.ndarray:
         r = model.residuals(x)
@@ -523,85 +594,70 @@ def fit_data(
             on_step(model.evaluations)
         return r
 
-    x0 = model.start(start)
-    result = least_squares(fun, x0, method="trf", x_scale=1.0, diff_step=1e-6, xtol=1e-10,
-                           ftol=1e-10, max_nfev=200)
+    result = least_squares(fun, model.start(start), method="trf", x_scale=1.0, diff_step=1e-6,
+                           xtol=1e-10, ftol=1e-10, max_nfev=200)
     if not result.success and result.status <= 0:
         raise FitError(f"the fit did not converge: {result.message}")
-    x = result.x
     jac = np.asarray(result.jac, dtype=float)
     r = np.asarray(result.fun, dtype=float)
     m, p = jac.shape
-    dof = m - p
-    if dof < 1:
+    if m - p < 1:
         raise UnderdeterminedError(f"{m} data for {p} parameters: no degree of freedom left")
-    chi2 = float(r @ r)
-    jtj = jac.T @ jac
+    return _Solution(result.x, jac, float(r @ r), m - p)
+
+
+def _covariance(solution: _Solution, scale_by_chi2: bool) -> _Covariance:
+    """(J^T J)^-1 at the optimum, scaled by chi^2 / dof only when asked."""
     try:
-        cov = np.linalg.inv(jtj)
+        cov = np.linalg.inv(solution.jac.T @ solution.jac)
     except np.linalg.LinAlgError:
         raise UnderdeterminedError(
             "the parameters are not determined (singular Jacobian)"
         ) from None
-    s2 = chi2 / dof if scale_by_chi2 else 1.0
-    cov = cov * s2
+    scale = solution.chi2 / solution.dof if scale_by_chi2 else 1.0
+    cov = cov * scale
     sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    corr = cov / np.outer(sig, sig)
-    names = ["ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []),
-             *(["offset"] if fit_offset else []), *(["drift"] if model.fit_drift else [])]
-    for i, name in enumerate(names[: 3 if fit_xi_par else 2]):
+    return _Covariance(cov, sig, cov / np.outer(sig, sig), scale)
+
+
+def _check_parameters_determined(cov: _Covariance, names: tuple[str, ...], physical: int
+                                 ) -> None:
+    """Raise when a physical (log) parameter's relative 1-sigma exceeds the limit."""
+    sig, corr = cov.sigma, cov.correlation
+    for i, name in enumerate(names[:physical]):
         if not sig[i] < _MAX_RELATIVE_UNCERTAINTY:
-            others = ", ".join(f"{names[j]} {corr[i, j]:+.4f}" for j in range(p) if j != i)
+            others = ", ".join(f"{names[j]} {corr[i, j]:+.4f}" for j in range(len(names))
+                               if j != i)
             raise UnderdeterminedError(
                 f"{name[3:]} is not determined by the data (relative uncertainty "
                 f"{sig[i]:.2g}; correlations: {others}): add conditions, shapes or frequencies"
             )
+
+
+def _parameter_estimates(model: _Model, x: np.ndarray, cov: _Covariance, notes: list[str]
+                         ) -> _Parameters:
+    """The SI parameters and their 1-sigma; notes on xi_par, the offset and the drift."""
+    sig = cov.sigma
     a, perp, par, offset = model.unpack(x)
-    sig_a = a * sig[0]
-    sig_perp = perp * sig[1]
-    if fit_xi_par:
+    if model.fit_xi_par:
         sig_par = par * sig[2]
     else:
         sig_par = par * sig[1]
         notes.append(f"xi_par kept at the nominal ratio xi_par / xi_perp = {model.ratio:.4f}")
-    sig_offset = sig[names.index("offset")] * model.offset_scale if fit_offset else 0.0
+    k_offset = 3 if model.fit_xi_par else 2
+    sig_offset = sig[k_offset] * model.offset_scale if model.fit_offset else 0.0
     drift = None
     if model.fit_drift:
         drift = Estimate(model.drift(x), sig[-1] * model.offset_scale / model.time_scale)
-        notes.append(f"gauge zero fitted to the thrust and {len(data.rests)} rests: offset "
+        notes.append(f"gauge zero fitted to the thrust and {len(model.data.rests)} rests: offset "
                      f"{offset:.3g} +- {sig_offset:.2g} N at t = {model.t_ref:.2f} s, drift "
                      f"{drift.value:.3g} +- {drift.uncertainty:.2g} N/s")
-    elif fit_offset and data.rests:
+    elif model.fit_offset and model.data.rests:
         notes.append("one rest only: the gauge's drift is not measured (a constant offset)")
-    if not fit_offset:
+    if not model.fit_offset:
         notes.append("gauge offset fixed at 0 (not fitted)")
     else:
         # Offsets and drifts of the fit refer to t_ref; a constant offset is time-independent.
         offset = model.zero_at(x, model.t_ref)
-    cond_fits = _condition_fits(data, model, x)
-    methods_used = sorted({name for name, _ in model.choices})
-    result = FitResult(
-        stiffness=Estimate(a, sig_a),
-        xi_perp=Estimate(perp, sig_perp),
-        xi_par=Estimate(par, sig_par),
-        offset=Estimate(offset, sig_offset),
-        drift=drift,
-        reference_time_s=model.t_ref,
-        xi_par_fitted=fit_xi_par,
-        conditions=tuple(cond_fits),
-        method=", ".join(methods_used),
-        chi2=chi2,
-        dof=dof,
-        correlation=corr,
-        parameter_names=tuple(names),
-        nominal=nominal,
-        notes=tuple(notes),
-        compute_time_s=time.perf_counter() - t_start,
-        evaluations=model.evaluations,
-        p_value=chi2_survival(chi2, dof),
-        scaled_by_chi2=scale_by_chi2,
-        uncertainty_inflation=math.sqrt(s2),
-    )
-    notes.append(result.goodness_text())
-    notes.extend(f"disagrees: {c.describe()}" for c in result.disagreeing())
-    return dataclasses.replace(result, notes=tuple(notes))
+    return _Parameters(Estimate(a, a * sig[0]), Estimate(perp, perp * sig[1]),
+                       Estimate(par, sig_par), Estimate(offset, sig_offset), drift)
