@@ -43,42 +43,133 @@ PAPER_PEAK = 2.1
 THEORIES = ("linear", "nonlinear")
 
 
+#: Relative step in calL of the theories' central-difference slope dcalF / dcalL.
+SLOPE_STEP = 0.005
+
+
 def theory_values(dataset: DataSet, rows: Sequence[dict[str, Any]]) -> None:
-    """Add ``linear_dimensionless_force`` and ``nonlinear_dimensionless_force`` to each row."""
+    """Add each theory's calF and its slope dcalF / dcalL at the row's calL to each row.
+
+    Keys ``linear_dimensionless_force``, ``nonlinear_dimensionless_force`` and their
+    ``..._slope`` (central difference over +-:data:`SLOPE_STEP` relative in calL; the slope
+    propagates the nondimensionalization's uncertainty into chi^2, :func:`chi2_table`).
+    """
     from robochlam_nodes.ehd import linear
     from robochlam_nodes.ehd.periodic import dimensionless_force_curve
 
     by_amp: dict[float, list[dict[str, Any]]] = {}
     for row in rows:
-        row["linear_dimensionless_force"] = float(linear.universal_force(
-            row["dimensionless_length"]))
+        ell = row["dimensionless_length"]
+        row["linear_dimensionless_force"] = float(linear.universal_force(ell))
+        lo, hi = (float(linear.universal_force(ell * (1 + k * SLOPE_STEP))) for k in (-1, 1))
+        row["linear_dimensionless_force_slope"] = (hi - lo) / (2 * SLOPE_STEP * ell)
         by_amp.setdefault(round(row["amplitude_rad"], 4), []).append(row)
     for amp, group in by_amp.items():
         group.sort(key=lambda r: r["dimensionless_length"])
         scene = dataset.tail.scene(amp, 1.0)
-        values = dimensionless_force_curve(scene, [r["dimensionless_length"] for r in group])
-        for row, value in zip(group, values, strict=True):
-            row["nonlinear_dimensionless_force"] = float(value)
+        ells = [r["dimensionless_length"] * (1 + k * SLOPE_STEP) for r in group
+                for k in (-1, 0, 1)]
+        values = dimensionless_force_curve(scene, ells).reshape(len(group), 3)
+        for row, (lo, mid, hi) in zip(group, values, strict=True):
+            row["nonlinear_dimensionless_force"] = float(mid)
+            row["nonlinear_dimensionless_force_slope"] = float(
+                (hi - lo) / (2 * SLOPE_STEP * row["dimensionless_length"]))
 
 
-def chi2_table(rows: Sequence[dict[str, Any]], datasets: Sequence[str]) -> dict[str, Any]:
-    """chi^2 of the data against each theory, per data set and overall (module docstring)."""
+def _sensitivities(rows: Sequence[dict[str, Any]], theory: str) -> tuple[np.ndarray, np.ndarray]:
+    """d(calF_measured - calF_theory(calL)) / d ln A and / d ln xi of the nominal tail.
+
+    calF_measured ~ A^(-1/2) xi^(-1/2) and calL ~ A^(-1/4) xi^(1/4) (xi a common factor of
+    xi_perp and xi_par, module docstring).
+    """
+    f = np.array([r["measured_dimensionless_force"] for r in rows])
+    lever = np.array([r[f"{theory}_dimensionless_force_slope"] * r["dimensionless_length"]
+                      for r in rows]) / 4.0
+    return -0.5 * f + lever, -0.5 * f - lever
+
+
+def _chi2_stats(value: float, noise: float, dof: int) -> dict[str, Any]:
     from scipy.stats import chi2 as chi2_dist
 
-    def stats(selected: list[dict[str, Any]]) -> dict[str, Any]:
-        out: dict[str, Any] = {"conditions": len(selected)}
-        for theory in THEORIES:
-            z = [(r["measured_dimensionless_force"] - r[f"{theory}_dimensionless_force"])
-                 / r["measured_dimensionless_force_uncertainty"] for r in selected]
-            value = float(np.sum(np.square(z))) if z else 0.0
-            out[theory] = {"chi2": value, "dof": len(z),
-                           "chi2_per_dof": value / len(z) if z else None,
-                           "p_value": float(chi2_dist.sf(value, len(z))) if z else None}
-        return out
+    return {"chi2": value, "noise_chi2": noise, "dof": dof,
+            "chi2_per_dof": value / dof if dof else None,
+            "p_value": float(chi2_dist.sf(value, dof)) if dof else None}
 
-    return {"per_dataset": {name: stats([r for r in rows if r["dataset"] == name])
-                            for name in datasets},
-            "overall": stats(list(rows))}
+
+def _dataset_chi2(dataset: DataSet, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per theory: chi^2 with the data set's nondimensionalization systematic (docstring)."""
+    out: dict[str, Any] = {"conditions": len(rows), "nondimensionalization": {
+        "stiffness_rel_uncertainty": dataset.stiffness_rel_uncertainty,
+        "drag_rel_uncertainty": dataset.drag_rel_uncertainty}}
+    sigma = np.array([r["measured_dimensionless_force_uncertainty"] for r in rows])
+    for theory in THEORIES:
+        if not rows:
+            out[theory] = _chi2_stats(0.0, 0.0, 0)
+            continue
+        resid = np.array([r["measured_dimensionless_force"] - r[f"{theory}_dimensionless_force"]
+                          for r in rows])
+        g_a, g_x = _sensitivities(rows, theory)
+        cov = (np.diag(sigma**2) + dataset.stiffness_rel_uncertainty**2 * np.outer(g_a, g_a)
+               + dataset.drag_rel_uncertainty**2 * np.outer(g_x, g_x))
+        value = float(resid @ np.linalg.solve(cov, resid))
+        out[theory] = _chi2_stats(value, float(np.sum((resid / sigma) ** 2)), len(rows))
+    return out
+
+
+def chi2_table(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet]) -> dict[str, Any]:
+    """chi^2 of the data against each theory, per data set and overall (module docstring).
+
+    ``chi2`` is ``r^T C^-1 r``: ``C`` the measured noise (diagonal) plus, per data set, the
+    nondimensionalization's systematic, fully correlated over its conditions; ``noise_chi2``
+    the noise alone. Data sets are independent, so the overall chi^2 is their sum.
+    """
+    per = {ds.name: _dataset_chi2(ds, [r for r in rows if r["dataset"] == ds.name])
+           for ds in datasets}
+    overall: dict[str, Any] = {"conditions": sum(p["conditions"] for p in per.values())}
+    for theory in THEORIES:
+        overall[theory] = _chi2_stats(sum(p[theory]["chi2"] for p in per.values()),
+                                      sum(p[theory]["noise_chi2"] for p in per.values()),
+                                      sum(p[theory]["dof"] for p in per.values()))
+    return {"per_dataset": per, "overall": overall}
+
+
+def truth_chi2(rows: Sequence[dict[str, Any]], datasets: Sequence[DataSet]
+               ) -> dict[str, Any] | None:
+    """Noise-only chi^2 against the nonlinear theory with each data set's *true* tail.
+
+    Every condition nondimensionalized again with the data set's ``truth`` (A, xi_perp,
+    xi_par) and compared with the nonlinear theory at its true calL: the check that the
+    collapse is consistent with the noise alone once the tail is known. None when no data set
+    has a complete truth.
+    """
+    from robochlam_nodes.analysis.tail import TailDescription
+    from robochlam_nodes.ehd.periodic import dimensionless_force_curve
+    from robochlam_nodes.ehd.scene import Drag, Filament
+
+    per: dict[str, Any] = {}
+    for ds in datasets:
+        sel = [r for r in rows if r["dataset"] == ds.name]
+        if not sel or set(ds.truth) != {"stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s"}:
+            continue
+        true = TailDescription(Filament(ds.tail.filament.length_m, ds.truth["stiffness_n_m2"]),
+                               Drag(ds.truth["xi_perp_pa_s"], ds.truth["xi_par_pa_s"]), "truth")
+        z: list[float] = []
+        for amp in sorted({round(r["amplitude_rad"], 4) for r in sel}):
+            group = [r for r in sel if round(r["amplitude_rad"], 4) == amp]
+            scenes = sorted(((true.scene(r["amplitude_rad"], r["angular_frequency_rad_s"]), r)
+                             for r in group), key=lambda p: p[0].dimensionless_length)
+            theory = dimensionless_force_curve(true.scene(amp, 1.0),
+                                               [sc.dimensionless_length for sc, _ in scenes])
+            z.extend((sc.dimensionless_force(r["measured_mean_force_n"]) - th)
+                     / sc.dimensionless_force(r["measured_mean_force_uncertainty_n"])
+                     for (sc, r), th in zip(scenes, theory, strict=True))
+        value = float(np.sum(np.square(z)))
+        per[ds.name] = _chi2_stats(value, value, len(z))
+    if not per:
+        return None
+    total = sum(p["chi2"] for p in per.values())
+    return {"theory": "nonlinear", "per_dataset": per,
+            "overall": _chi2_stats(total, total, sum(p["dof"] for p in per.values()))}
 
 
 def _cubic_maximum(x: np.ndarray, y: np.ndarray, s: np.ndarray

@@ -50,7 +50,8 @@ COLUMNS = (
     "measured_mean_force_uncertainty_n", "predicted_mean_force_n", "method",
     "measured_dimensionless_force", "measured_dimensionless_force_uncertainty",
     "predicted_dimensionless_force", "linear_dimensionless_force",
-    "nonlinear_dimensionless_force", "t_start_s", "t_end_s", "shape_frames",
+    "linear_dimensionless_force_slope", "nonlinear_dimensionless_force",
+    "nonlinear_dimensionless_force_slope", "t_start_s", "t_end_s", "shape_frames",
     "shape_E_linear", "shape_E_nonlinear", "shape_linear_nonlinear", "length_m",
     "stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s",
 )
@@ -316,7 +317,6 @@ def _fit_entry(ds: DataSet, result: dict[str, Any] | None) -> dict[str, Any]:
 def _summary(campaign: Campaign, rows: list[dict[str, Any]], skipped: list[dict[str, Any]],
              fits: list[FitTask], results: dict[str, dict[str, Any]], engine: Engine,
              options: Options) -> dict[str, Any]:
-    names = [ds.name for ds in campaign.datasets]
     fit_by_ds = {t.dataset: results.get(t.key) for t in fits}
     notes = []
     for ds in campaign.datasets:
@@ -334,7 +334,8 @@ def _summary(campaign: Campaign, rows: list[dict[str, Any]], skipped: list[dict[
                       "conditions": sum(1 for r in rows if r["dataset"] == ds.name)}
                      for ds in campaign.datasets],
         "conditions": len(rows),
-        "chi2": collapse.chi2_table(rows, names),
+        "chi2": collapse.chi2_table(rows, campaign.datasets),
+        "chi2_with_true_tails": collapse.truth_chi2(rows, campaign.datasets),
         "peaks": collapse.peaks_by_amplitude(rows),
         "theory_peaks": collapse.theory_peaks(campaign.datasets,
                                               [r["amplitude_rad"] for r in rows]),

@@ -10,6 +10,8 @@ Campaign file (docs/formats.md, "Campaign file"), paths relative to the file::
         sweeps: [L18_D0.50_a0.435/sweep]   # sweep folders (their bags/segment_*), and/or
         bags: [other_lab/run1.mcap]  # bags (directories or storage files)
         calibration: calib.yaml      # optional: tail calibration to track camera frames
+        stiffness_rel_uncertainty: 0.03    # optional: 1-sigma of the nominal A / A (default 0)
+        drag_rel_uncertainty: 0.02   # optional: 1-sigma of a common factor of the nominal xi
         truth:                       # optional: the true tail of a virtual data set
           stiffness_n_m2: 6.283e-4
           xi_perp_pa_s: 6.82
@@ -37,7 +39,8 @@ from robochlam_nodes.campaign.errors import CampaignFileError
 CAMPAIGN_FILE = "campaign.yaml"
 SWEEP_STATE = "sweep_state.json"
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
-_DATASET_KEYS = {"name", "tail", "amplitude_rad", "sweeps", "bags", "calibration", "truth"}
+_DATASET_KEYS = {"name", "tail", "amplitude_rad", "sweeps", "bags", "calibration", "truth",
+                 "stiffness_rel_uncertainty", "drag_rel_uncertainty"}
 _TRUTH_KEYS = {"stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s"}
 
 
@@ -52,6 +55,10 @@ class DataSet:
         amplitude_rad: Nominal a0 [rad], or None (then taken from each condition).
         calibration: Tail calibration file for camera frames, or None.
         truth: True stiffness and drag of a virtual data set (SI), empty otherwise.
+        stiffness_rel_uncertainty: Relative 1-sigma of the nominal A (a systematic of the
+            nondimensionalization shared by all the data set's conditions; 0: exact).
+        drag_rel_uncertainty: Relative 1-sigma of the nominal drag, as a common factor of
+            xi_perp and xi_par (the oil's viscosity; the drag ratio is kept; 0: exact).
     """
 
     name: str
@@ -60,6 +67,8 @@ class DataSet:
     amplitude_rad: float | None = None
     calibration: Path | None = None
     truth: dict[str, float] = field(default_factory=dict)
+    stiffness_rel_uncertainty: float = 0.0
+    drag_rel_uncertainty: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,6 +158,15 @@ def _truth(item: dict[str, Any], where: str) -> dict[str, float]:
     return out
 
 
+def _relative(item: dict[str, Any], key: str, where: str) -> float:
+    value = item.get(key, 0.0)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and 0.0 <= value < 1.0):
+        raise CampaignFileError(f"{where}: {key} must be a relative 1-sigma in [0, 1), got "
+                                f"{value!r}")
+    return float(value)
+
+
 def _dataset(item: Any, k: int, base: Path, source: Path) -> DataSet:
     where = f"{source}: datasets[{k}]"
     if not isinstance(item, dict):
@@ -179,7 +197,8 @@ def _dataset(item: Any, k: int, base: Path, source: Path) -> DataSet:
     return DataSet(name, _tail(item, base, where), tuple(bags),
                    None if amp is None else float(amp),
                    None if calibration is None else (base / calibration).resolve(),
-                   _truth(item, where))
+                   _truth(item, where), _relative(item, "stiffness_rel_uncertainty", where),
+                   _relative(item, "drag_rel_uncertainty", where))
 
 
 def load_campaign_file(path: str | Path) -> Campaign:

@@ -10,7 +10,9 @@ cm (+3.5 %).
 Each data set is an ordinary ``robochlam sweep`` folder (:func:`robochlam_nodes.sweep.run_sweep`
 on the in-process virtual rig, its true tail ``stiffness_factor`` times stiffer than the
 nominal one) under ``DIR/<name>/sweep``, its nominal tail in ``DIR/<name>/tail.yaml``, and
-``DIR/campaign.yaml`` lists them with the true tail under ``truth``. The calL grids of the data
+``DIR/campaign.yaml`` lists them with the true tail under ``truth`` and, as the relative
+uncertainties of the nominal A and drag (``stiffness_rel_uncertainty``,
+``drag_rel_uncertainty``), what the virtual lab knows: ``|factor - 1|``. The calL grids of the data
 sets are staggered (data set k of n is shifted by (k + 1/2) / n - 1/2 of its grid step, the
 ends clipped to the range) so that the pooled collapse samples calL densely. A finished data
 set in the folder is kept and an unfinished sweep resumed (an interrupted make continues).
@@ -174,6 +176,9 @@ def make_virtual_campaign(
         entries.append({
             "name": ds.name, "tail": f"{ds.name}/tail.yaml", "amplitude_rad": ds.amplitude_rad,
             "sweeps": [f"{ds.name}/sweep"],
+            # What the virtual lab knows of its nominal tail: off by the rig's factors.
+            "stiffness_rel_uncertainty": abs(config.stiffness_factor - 1.0),
+            "drag_rel_uncertainty": abs(config.drag_factor - 1.0),
             "truth": {"stiffness_n_m2": ds.tail.filament.stiffness_n_m2 * config.stiffness_factor,
                       "xi_perp_pa_s": ds.tail.drag.xi_perp_pa_s * config.drag_factor,
                       "xi_par_pa_s": ds.tail.drag.xi_par_pa_s * config.drag_factor},

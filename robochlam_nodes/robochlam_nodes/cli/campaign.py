@@ -157,9 +157,13 @@ def _make_virtual(args: argparse.Namespace, stop: Any) -> Path:
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
     chi2 = summary["chi2"]
     for name, stats in chi2["per_dataset"].items():
+        u = stats["nondimensionalization"]
         print(f"{name}: {stats['conditions']} conditions, chi2/n nonlinear "
               f"{_fmt(stats['nonlinear']['chi2_per_dof'])}, linear "
-              f"{_fmt(stats['linear']['chi2_per_dof'])}")
+              f"{_fmt(stats['linear']['chi2_per_dof'])} (noise and the nominal tail's A +- "
+              f"{u['stiffness_rel_uncertainty']:.1%}, xi +- {u['drag_rel_uncertainty']:.1%}; "
+              f"noise alone: nonlinear "
+              f"{_fmt(stats['nonlinear']['noise_chi2'] / max(stats['conditions'], 1))})")
         fit = summary["fits"].get(name)
         if fit and "fitted" in fit:
             f = fit["fitted"]
@@ -173,6 +177,9 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     o = chi2["overall"]
     print(f"overall: {o['conditions']} conditions, chi2/n nonlinear "
           f"{_fmt(o['nonlinear']['chi2_per_dof'])}, linear {_fmt(o['linear']['chi2_per_dof'])}")
+    if (truth := summary.get("chi2_with_true_tails")) is not None:
+        print("with the true tails (noise alone): chi2/n nonlinear " + ", ".join(
+            f"{name} {_fmt(t['chi2_per_dof'])}" for name, t in truth["per_dataset"].items()))
     for amp, peak in summary["peaks"].items():
         if peak is not None:
             print(f"peak of calF ({amp}) at calL {peak['dimensionless_length']:.3f} +- "

@@ -1,9 +1,11 @@
 """The issue's done-when on the paper's virtual campaign (3 tails x 2 wires, 6 frequencies).
 
 The virtual tails are 3 % stiffer than their nominal descriptions (the rig's default), which
-the collapse, made with the nominal tails and no free parameter, keeps: the a0 = 0.814 data
-(0.1 % noise) sit 1-2 % above the nonlinear curve and their chi^2 says so; the fits recover the
-true tails.
+the collapse, made with the nominal tails and no free parameter, keeps: calF is sqrt(1.03) =
+1.5 % high at a calL 1.03^(1/4) = 0.74 % long, hundreds of sigma at the 0.1 % noise of
+a0 = 0.814. The campaign file states that 3 % (``stiffness_rel_uncertainty``, what the virtual
+lab knows) and chi^2 carries it as a systematic of each data set; nondimensionalized with the
+true tails instead, the a0 = 0.435 data are consistent with their noise alone.
 """
 
 import json
@@ -33,29 +35,45 @@ def test_the_paper_campaign_collapses_onto_the_nonlinear_curve_within_its_chi2(p
     _, summary = paper
     assert summary["conditions"] == 36 and summary["skipped"] == []
     chi2 = summary["chi2"]
-    # The small-amplitude data: chi^2 per condition ~ 1 against the nonlinear theory.
+    # chi^2 per condition ~ 1 against the nonlinear theory once the stated 3 % uncertainty of
+    # the nominal A is carried (the noise alone: chi^2 / n 25-1000, the stiffer tail's bias).
     for name, stats in chi2["per_dataset"].items():
         assert stats["conditions"] == 6
+        assert stats["nondimensionalization"]["stiffness_rel_uncertainty"] == pytest.approx(0.03)
+        assert stats["nonlinear"]["noise_chi2"] > 10 * stats["nonlinear"]["chi2"], (name, stats)
         if "a0.435" in name:
             assert stats["nonlinear"]["chi2_per_dof"] < 3.0, (name, stats)
-    # Large amplitude: the nonlinear theory is 4x closer than the linear one, and the rest is
-    # the 3 % stiffer true tail (chi^2 / n < 25 at 0.1 % noise).
+    # Large amplitude: the nonlinear theory is 4x closer than the linear one.
     overall = chi2["overall"]
     assert overall["nonlinear"]["chi2"] < 0.25 * overall["linear"]["chi2"]
     assert overall["nonlinear"]["chi2_per_dof"] < 25.0
+    # With the true tails, the small-amplitude collapse is the noise alone.
+    truth = summary["chi2_with_true_tails"]["per_dataset"]
+    for name, stats in truth.items():
+        if "a0.435" in name:
+            assert stats["p_value"] > 1e-3, (name, stats)
 
 
-def test_the_peak_is_at_calL_2_1_within_0_1_and_at_its_theory_maximum(paper):
+def test_the_peak_is_where_the_theory_puts_it_for_the_3_percent_stiffer_tail(paper):
+    # The theory's maximum depends on a0 (and the drag ratio) only: 2.17 at a0 = 0.435 (inside
+    # the paper's "about 2.1" +- 0.1), 2.20 at 0.814. Nondimensionalized with the nominal tail,
+    # the data of a tail 3 % stiffer peak 1.03^(1/4) = 0.74 % further out (2.186, 2.216), not
+    # at 2.1; the estimator's bias on the campaign's grid is < 0.03 (test_collapse.py).
     _, summary = paper
-    small, large = summary["peaks"]["a0=0.435"], summary["peaks"]["a0=0.814"]
-    assert small is not None and large is not None
-    assert abs(small["dimensionless_length"] - 2.1) <= 0.1, small
-    # At a0 = 0.814 the nonlinear theory itself peaks at 2.20 (the paper's 2.1 +- 0.1 edge);
-    # the data follow it: +0.7 % from the stiffer true tail, +0.02 the estimator's bias.
     theory = summary["theory_peaks"]
-    for peak, amp in ((small, "0.435"), (large, "0.814")):
-        assert abs(peak["dimensionless_length"] - theory[f"nonlinear a0={amp}"]) <= (
-            0.05 + 2 * peak["uncertainty"]), (amp, peak)
+    assert abs(theory["nonlinear a0=0.435"] - 2.1) <= 0.1
+    ds = {d["name"]: d for d in summary["datasets"]}
+    for amp in ("0.435", "0.814"):
+        peak = summary["peaks"][f"a0={amp}"]
+        assert peak is not None
+        shifts = {(fit["truth"]["stiffness_n_m2"] / fit["nominal"]["stiffness_n_m2"]
+                   * fit["nominal"]["xi_perp_pa_s"] / fit["truth"]["xi_perp_pa_s"]) ** 0.25
+                  for name, fit in summary["fits"].items() if ds[name]["amplitude_rad"] == float(
+                      amp)}
+        assert len(shifts) == 1
+        expected = theory[f"nonlinear a0={amp}"] * shifts.pop()
+        assert abs(peak["dimensionless_length"] - expected) <= 0.03 + 0.005 + 2 * peak[
+            "uncertainty"], (amp, expected, peak)
 
 
 def test_each_fit_recovers_its_virtual_tail_within_three_sigma(paper):

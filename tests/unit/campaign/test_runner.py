@@ -44,19 +44,40 @@ def test_every_condition_is_the_one_analyze_finds_nondimensionalized_with_its_ow
                 linear.universal_force(row["dimensionless_length"]))
 
 
-def test_chi2_is_the_sum_of_squared_normalized_residuals_per_data_set_and_overall(analysed):
+def test_chi2_profiles_the_nominal_tails_uncertainty_and_noise_chi2_is_the_sum_of_squares(
+        analysed):
+    # chi2 = r^T (S + u_A^2 g_A g_A^T + u_xi^2 g_xi g_xi^T)^-1 r equals the minimum over the
+    # nuisances d_A, d_xi (ln A, ln xi shifts) of sum ((r + g d) / sigma)^2 + (d / u)^2:
+    # checked against that minimum, found by least squares here.
     _, _, result, _ = analysed
     chi2 = result.summary["chi2"]
     for theory in ("linear", "nonlinear"):
-        total = 0.0
+        total = noise_total = 0.0
         for name, stats in chi2["per_dataset"].items():
             rows = [r for r in result.rows if r["dataset"] == name]
-            z = [(r["measured_dimensionless_force"] - r[f"{theory}_dimensionless_force"])
-                 / r["measured_dimensionless_force_uncertainty"] for r in rows]
-            assert stats[theory]["chi2"] == pytest.approx(float(np.sum(np.square(z))))
+            u = stats["nondimensionalization"]
+            assert u == {"stiffness_rel_uncertainty": pytest.approx(0.03),
+                         "drag_rel_uncertainty": 0.0}
+            sigma = np.array([r["measured_dimensionless_force_uncertainty"] for r in rows])
+            resid = np.array([r["measured_dimensionless_force"]
+                              - r[f"{theory}_dimensionless_force"] for r in rows])
+            f = np.array([r["measured_dimensionless_force"] for r in rows])
+            lever = np.array([r[f"{theory}_dimensionless_force_slope"]
+                              * r["dimensionless_length"] for r in rows]) / 4
+            design = np.vstack([(-0.5 * f + lever)[:, None] / sigma[:, None],
+                                [[1.0 / u["stiffness_rel_uncertainty"]]]])
+            target = np.concatenate([resid / sigma, [0.0]])
+            d, *_ = np.linalg.lstsq(design, target, rcond=None)
+            profiled = float(np.sum((target - design @ d) ** 2))
+            assert stats[theory]["chi2"] == pytest.approx(profiled, rel=1e-9)
+            assert stats[theory]["noise_chi2"] == pytest.approx(
+                float(np.sum(np.square(resid / sigma))))
+            assert stats[theory]["chi2"] <= stats[theory]["noise_chi2"]
             assert stats[theory]["dof"] == len(rows)
             total += stats[theory]["chi2"]
+            noise_total += stats[theory]["noise_chi2"]
         assert chi2["overall"][theory]["chi2"] == pytest.approx(total)
+        assert chi2["overall"][theory]["noise_chi2"] == pytest.approx(noise_total)
 
 
 def test_at_the_large_amplitude_the_nonlinear_theory_fits_the_virtual_data_far_better(analysed):
