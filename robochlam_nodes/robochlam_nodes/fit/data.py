@@ -89,8 +89,9 @@ class ConditionData:
         thrust_sigma_n: Its 1-sigma uncertainty [N].
         shapes: Shape harmonics, or None without (valid) shapes.
         thrust_source: The samples of the mean: "corrected trial N" or "provisional".
-        model_sigma_n: The fit model's own systematic error of this thrust [N] (RFT's, when
-            the wire is known), included in ``thrust_sigma_n`` by the fit; 0 before.
+        model_sigma_n: The fit model's own systematic error of this thrust [N] (the method's
+            resolution, and RFT's when the wire is known), included in ``thrust_sigma_n`` by
+            the fit; 0 before.
     """
 
     amplitude_rad: float

@@ -20,7 +20,9 @@ parameters).
 
 Weights and uncertainties: every datum is weighted by its own measured noise (the thrust's by
 the condition's period-mean uncertainty, :mod:`.data`; a shape harmonic's by the scatter of
-its frames about the harmonic fit), so the covariance ``(J^T J)^-1`` from the Jacobian at the
+its frames about the harmonic fit), the model's own error added to both as a systematic (its
+method's estimated resolution and, with the wire known, RFT's miss of the non-local drag:
+:func:`_with_model_error`), so the covariance ``(J^T J)^-1`` from the Jacobian at the
 optimum is the parameters' covariance as it stands; one standard deviation. It is scaled by
 ``chi^2 / dof`` only when asked (``scale_by_chi2``, ``robochlam fit --scale-by-chi2``), and the
 result says by how much. The fit's goodness is ``chi^2 / dof`` with its p-value (chi^2
@@ -430,44 +432,73 @@ def _condition_fits(data: FitData, model: _Model, x: np.ndarray) -> list[Conditi
     return out
 
 
-def _with_model_error(data: FitData, nominal: TailDescription, method: str, tolerance: float,
-                      notes: list[str]) -> FitData:
-    """The data with the model's own error of each thrust added to its uncertainty.
+def _method_errors(data: FitData, nominal: TailDescription, method: str, tolerance: float
+                   ) -> list[tuple[float, bool]]:
+    """Per condition: the method's estimated relative error and whether it is a local-drag one.
 
-    Resistive-force theory misses the non-local hydrodynamics (up to ~10 % of the thrust near a
-    wall): with the wire known (``nominal.wire``) the RFT-vs-SBT map's relative error at the
-    condition's nominal scene (:func:`robochlam_nodes.ehd.sbt.rft_model_error`), times the
-    measured thrust, enters in quadrature as a systematic (taken as independent between the
-    conditions, which it is not quite: it varies smoothly with calL). Without the wire it is not
-    counted, and a note says so. The shapes carry no such term.
+    ``auto``'s own estimate at the condition's nominal scene (:func:`choose`, the method's
+    resolution at its chosen discretization); an explicit method that takes a tolerance is
+    taken at that tolerance; one without an estimate counts 0.
     """
-    local = []
+    out = []
     for cond in data.conditions:
         scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
-        name = choose(scene, tolerance)[0] if method == "auto" else method
-        local.append(entry(name).local_drag)
-    if not any(local):
-        return data
-    if nominal.wire is None:
-        notes.append("RFT's own model error (up to ~10 % of the thrust) not counted: the tail "
-                     "description gives no wire (give viscosity_pa_s and diameter_m)")
-        return data
-    from robochlam_nodes.ehd import sbt
+        if method == "auto":
+            name, _, error = choose(scene, tolerance)
+        else:
+            name, error = method, tolerance if entry(method).takes_tolerance else 0.0
+        out.append((float(error), entry(name).local_drag))
+    return out
 
-    conds, parts = [], []
-    for cond, is_local in zip(data.conditions, local, strict=True):
-        if not is_local:
-            conds.append(cond)
-            continue
-        rel = float(sbt.rft_model_error(
-            nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s), nominal.wire))
-        model_sigma = rel * abs(cond.thrust_mean_n)
+
+def _with_model_error(data: FitData, nominal: TailDescription, method: str, tolerance: float,
+                      notes: list[str]) -> FitData:
+    """The data with the model's own error added to their uncertainties, as a systematic.
+
+    Two parts, in quadrature with the measured noise (each taken as independent between the
+    data, which it is not quite: it varies smoothly with calL and along s):
+
+    - the method's resolution (:func:`_method_errors`: its estimated relative error of the
+      mean force, up to the requested tolerance), times the measured thrust and times the
+      magnitude of each measured shape harmonic |H(s_k)| (its real and imaginary parts): at
+      0.1 % thrust noise and with noise-free (virtual) shapes the model's resolution, not the
+      noise, limits what the data say;
+    - resistive-force theory's miss of the non-local hydrodynamics (up to ~10 % of the thrust
+      near a wall): with the wire known (``nominal.wire``) the RFT-vs-SBT map's relative error
+      at the condition's nominal scene (:func:`robochlam_nodes.ehd.sbt.rft_model_error`), times
+      the measured thrust. Without the wire it is not counted, and a note says so.
+    """
+    errors = _method_errors(data, nominal, method, tolerance)
+    rft: list[float] = [0.0] * len(errors)
+    if any(local for _, local in errors):
+        if nominal.wire is None:
+            notes.append("RFT's own model error (up to ~10 % of the thrust) not counted: the "
+                         "tail description gives no wire (give viscosity_pa_s and diameter_m)")
+        else:
+            from robochlam_nodes.ehd import sbt
+
+            rft = [float(sbt.rft_model_error(
+                nominal.scene(c.amplitude_rad, c.angular_frequency_rad_s), nominal.wire))
+                if local else 0.0 for c, (_, local) in zip(data.conditions, errors, strict=True)]
+            notes.append("RFT's own model error (RFT-vs-SBT map, the wire known) added to the "
+                         "thrust uncertainties as a systematic: " + ", ".join(
+                             f"{r:.1%} at omega {c.angular_frequency_rad_s:.4g}"
+                             for c, r in zip(data.conditions, rft, strict=True) if r))
+    conds = []
+    for cond, (error, _), rel in zip(data.conditions, errors, rft, strict=True):
+        model_sigma = math.hypot(error, rel) * abs(cond.thrust_mean_n)
+        shapes = cond.shapes
+        if shapes is not None and error > 0.0:
+            h = error * np.abs(shapes.value_m)
+            shapes = dataclasses.replace(shapes, sigma_re_m=np.hypot(shapes.sigma_re_m, h),
+                                         sigma_im_m=np.hypot(shapes.sigma_im_m, h))
         conds.append(dataclasses.replace(
             cond, thrust_sigma_n=math.hypot(cond.thrust_sigma_n, model_sigma),
-            model_sigma_n=model_sigma))
-        parts.append(f"{rel:.1%} at omega {cond.angular_frequency_rad_s:.4g}")
-    notes.append("RFT's own model error (RFT-vs-SBT map, the wire known) added to the thrust "
-                 "uncertainties as a systematic: " + ", ".join(parts))
+            model_sigma_n=model_sigma, shapes=shapes))
+    if any(e for e, _ in errors):
+        notes.append("the method's own resolution (its estimated relative error, "
+                     f"{min(e for e, _ in errors):.2g} to {max(e for e, _ in errors):.2g}) added "
+                     "to the thrust and shape-harmonic uncertainties as a systematic")
     return dataclasses.replace(data, conditions=tuple(conds))
 
 

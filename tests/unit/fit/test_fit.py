@@ -302,6 +302,30 @@ def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
     assert res.to_dict()["conditions"][0]["model_error_n"] == res.conditions[0].data.model_sigma_n
 
 
+def test_the_methods_own_resolution_enters_the_thrust_and_shape_uncertainties():
+    # auto's estimated relative error of its chosen discretization, times the measured thrust
+    # and times each measured |H(s_k)|, in quadrature with the noise (no wire: no RFT term).
+    from robochlam_nodes.ehd.methods import choose
+
+    data, nominal = _data(3)
+    res = fit_data(data, nominal, method="auto", tolerance=1e-3)
+    assert any("method's own resolution" in n for n in res.notes)
+    for c, raw in zip(res.conditions, data.conditions, strict=True):
+        error = choose(nominal.scene(raw.amplitude_rad, raw.angular_frequency_rad_s), 1e-3)[2]
+        assert 0.0 < error <= 1e-3
+        assert c.data.model_sigma_n == pytest.approx(error * abs(raw.thrust_mean_n))
+        assert c.data.thrust_sigma_n == pytest.approx(
+            math.hypot(raw.thrust_sigma_n, c.data.model_sigma_n))
+        assert c.data.shapes is not None and raw.shapes is not None
+        np.testing.assert_allclose(c.data.shapes.sigma_re_m, np.hypot(
+            raw.shapes.sigma_re_m, error * np.abs(raw.shapes.value_m)))
+        np.testing.assert_allclose(c.data.shapes.sigma_im_m, np.hypot(
+            raw.shapes.sigma_im_m, error * np.abs(raw.shapes.value_m)))
+    # A method without an estimate asked by name adds nothing.
+    plain = fit_data(data, nominal, method="linear")
+    assert all(c.data.model_sigma_n == 0.0 for c in plain.conditions)
+
+
 def test_a_tail_description_with_viscosity_and_diameter_knows_its_wire(tmp_path):
     from robochlam_nodes.analysis.tail import load_tail_description
 
