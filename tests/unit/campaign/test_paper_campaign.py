@@ -5,7 +5,8 @@ the collapse, made with the nominal tails and no free parameter, keeps: calF is 
 1.5 % high at a calL 1.03^(1/4) = 0.74 % long, hundreds of sigma at the 0.1 % noise of
 a0 = 0.814. The campaign file states that 3 % (``stiffness_rel_uncertainty``, what the virtual
 lab knows) and chi^2 carries it as a systematic of each data set; nondimensionalized with the
-true tails instead, the a0 = 0.435 data are consistent with their noise alone.
+true tails instead, the data are consistent with their noise alone (the virtual sweeps rest
+and settle three tail relaxation times, so the end tares and averaged cycles see no transient).
 """
 
 import json
@@ -47,11 +48,11 @@ def test_the_paper_campaign_collapses_onto_the_nonlinear_curve_within_its_chi2(p
     overall = chi2["overall"]
     assert overall["nonlinear"]["chi2"] < 0.25 * overall["linear"]["chi2"]
     assert overall["nonlinear"]["chi2_per_dof"] < 25.0
-    # With the true tails, the small-amplitude collapse is the noise alone.
+    # With the true tails the collapse is the noise alone, at both amplitudes.
     truth = summary["chi2_with_true_tails"]["per_dataset"]
+    assert set(truth) == set(chi2["per_dataset"])
     for name, stats in truth.items():
-        if "a0.435" in name:
-            assert stats["p_value"] > 1e-3, (name, stats)
+        assert stats["p_value"] > 1e-3, (name, stats)
 
 
 def test_the_peak_is_where_the_theory_puts_it_for_the_3_percent_stiffer_tail(paper):

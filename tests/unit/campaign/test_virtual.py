@@ -60,6 +60,25 @@ def test_a_virtual_campaign_is_one_sweep_folder_per_data_set_and_a_campaign_file
         assert ds.truth["xi_perp_pa_s"] == pytest.approx(ds.tail.drag.xi_perp_pa_s)
 
 
+def test_each_sweep_rests_three_relaxation_times_before_its_end_tare(small_campaign):
+    # After the motor stops the tail relaxes (first clamped-free mode, xi_perp L^4 /
+    # (A 1.8751^4)); an end tare 0.5 s after the ramp down read it as a 0.6-0.8 % low thrust.
+    import json
+
+    from robochlam_nodes.campaign.virtual import relaxation_time_s
+
+    folder, _, _ = small_campaign
+    for ds in load_campaign(folder).datasets:
+        tau = relaxation_time_s(ds.tail)
+        f = ds.tail.filament
+        assert tau == pytest.approx(ds.tail.drag.xi_perp_pa_s * f.length_m**4
+                                    / (f.stiffness_n_m2 * 12.3624), rel=1e-4)
+        plan = json.loads((folder / ds.name / "sweep" / "sweep_state.json").read_text())["plan"]
+        assert plan["settings"]["rest_s"] == pytest.approx(max(0.5, 3.0 * tau))
+        assert ds.stiffness_rel_uncertainty == pytest.approx(0.03)
+        assert ds.drag_rel_uncertainty == 0.0
+
+
 def test_a_made_campaign_run_again_measures_nothing_new(small_campaign):
     folder, _, _ = small_campaign
     from .conftest import SHORT, small_datasets
