@@ -111,7 +111,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -739,50 +739,11 @@ def predict(
                 "the resolution check needs even n_segments >= 8 and steps_per_period >= 16, "
                 f"got {first}, {steps_per_period}"
             )
-        last = first if n_segments is not None else max(int(max_segments), first)
-        coarse = run(first // 2, steps_per_period)
-        slow = run(first // 2, steps_per_period // 2)
         order = int(solver_options.get("order", DEFAULT_ORDER))  # type: ignore[call-overload]
-
-        def time_error() -> float:
-            ref = max(abs(coarse.mean_force_n), 1e-300)
-            return abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref
-
-        timing = time_error()
-        # Refining N does not reduce the time error: the adaptive resolution doubles the steps
-        # first while the time error takes more than a third of the tolerance.
-        while n_segments is None and timing > tol / 3.0 and 2 * steps_per_period <= MAX_STEPS:
-            steps_per_period *= 2
-            slow, coarse = coarse, run(first // 2, steps_per_period)
-            timing = time_error()
-        levels = [first // 2]
-        forces = [coarse.mean_force_n]
-        changes = [coarse.periodic_change]
-        n = first
-        while True:
-            sol = run(n, steps_per_period)
-            levels.append(n)
-            forces.append(sol.mean_force_n)
-            changes.append(sol.periodic_change)
-            mean, space = _richardson(forces[-1], forces[-2])
-            if len(forces) >= 3:
-                d_prev, d_last = forces[-2] - forces[-3], forces[-1] - forces[-2]
-                ratio = d_prev / d_last if d_last != 0.0 else math.inf
-                if not 2.0 ** (SPACE_ORDER - 0.5) <= ratio <= 2.0 ** (SPACE_ORDER + 0.5):
-                    space = abs(d_last)
-            space /= max(abs(mean), 1e-300)
-            error = space + timing + changes[-1] + changes[-2]
-            if error <= tol or 2 * n > last:
-                break
-            n *= 2
-        note = (
-            f"mean force Richardson-extrapolated (order {SPACE_ORDER:g}) from N = "
-            f"{levels[-2]} (space error {space:.1e} before extrapolation, time error "
-            f"{timing:.1e}); N = {', '.join(str(v) for v in levels)} run"
-        )
-        if n_segments is None:
-            reached = "within" if error <= tol else "NOT within (max_segments reached)"
-            note += f", adaptive: {reached} tolerance {tol:g}"
+        resolved = _resolve(run, first, steps_per_period, tol, order,
+                            adaptive=n_segments is None, max_segments=int(max_segments))
+        sol, mean, error, note = resolved.solution, resolved.mean, resolved.error, resolved.note
+        levels, steps_per_period = resolved.levels, resolved.steps_per_period
     wall = (
         "unbounded fluid"
         if wire.wall_distance_m is None
@@ -806,6 +767,77 @@ def predict(
         x_m=sol.x_m,
         y_m=sol.y_m,
     )
+
+
+class _Resolved(NamedTuple):
+    """The finest run of a resolution check and what it measured."""
+
+    solution: PeriodicSolution
+    mean: float
+    error: float
+    note: str
+    levels: list[int]
+    steps_per_period: int
+
+
+def _resolve(
+    run: Callable[[int, int], PeriodicSolution],
+    first: int,
+    steps_per_period: int,
+    tol: float,
+    order: int,
+    adaptive: bool,
+    max_segments: int,
+) -> _Resolved:
+    """Runs at N and N / 2 (and, ``adaptive``, finer steps and N until within ``tol``).
+
+    The mean force is Richardson-extrapolated with :data:`SPACE_ORDER`; the error estimate adds
+    the space, time and period-to-period errors (:func:`predict` says how each is measured).
+    """
+    last = max(max_segments, first) if adaptive else first
+    coarse = run(first // 2, steps_per_period)
+    slow = run(first // 2, steps_per_period // 2)
+
+    def time_error() -> float:
+        ref = max(abs(coarse.mean_force_n), 1e-300)
+        return abs(coarse.mean_force_n - slow.mean_force_n) / (2**order - 1) / ref
+
+    timing = time_error()
+    # Refining N does not reduce the time error: the adaptive resolution doubles the steps
+    # first while the time error takes more than a third of the tolerance.
+    while adaptive and timing > tol / 3.0 and 2 * steps_per_period <= MAX_STEPS:
+        steps_per_period *= 2
+        slow, coarse = coarse, run(first // 2, steps_per_period)
+        timing = time_error()
+    levels = [first // 2]
+    forces = [coarse.mean_force_n]
+    changes = [coarse.periodic_change]
+    n = first
+    while True:
+        sol = run(n, steps_per_period)
+        levels.append(n)
+        forces.append(sol.mean_force_n)
+        changes.append(sol.periodic_change)
+        mean, space = _richardson(forces[-1], forces[-2])
+        if len(forces) >= 3:
+            d_prev, d_last = forces[-2] - forces[-3], forces[-1] - forces[-2]
+            ratio = d_prev / d_last if d_last != 0.0 else math.inf
+            if not 2.0 ** (SPACE_ORDER - 0.5) <= ratio <= 2.0 ** (SPACE_ORDER + 0.5):
+                space = abs(d_last)
+        space /= max(abs(mean), 1e-300)
+        error = space + timing + changes[-1] + changes[-2]
+        if error <= tol or 2 * n > last:
+            break
+        n *= 2
+    note = (
+        f"mean force Richardson-extrapolated (order {SPACE_ORDER:g}) from N = "
+        f"{levels[-2]} (space error {space:.1e} before extrapolation, time error "
+        f"{timing:.1e}); N = {', '.join(str(v) for v in levels)} run"
+    )
+    if adaptive:
+        reached = "within" if error <= tol else "NOT within (max_segments reached)"
+        note += f", adaptive: {reached} tolerance {tol:g}"
+    return _Resolved(sol, mean, error, note, levels, steps_per_period)
 
 
 # --------------------------------------------------------------------------------------------
