@@ -521,6 +521,12 @@ def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
     return result
 
 
+def _status_shows_measured_thrust(output: str) -> bool:
+    """Whether the newest status line of ``robochlam run`` shows a measured thrust value."""
+    lines = [ln for ln in output.splitlines() if ln.startswith("[robochlam] base angle")]
+    return bool(lines) and re.search(r"thrust measured\s+[+-]\d", lines[-1]) is not None
+
+
 def stall(ros: Any, procs: Any) -> FaultResult:
     """SIGSTOP the strain gauge; add a second publisher of thrust/measured."""
     from geometry_msgs.msg import WrenchStamped
@@ -532,6 +538,11 @@ def stall(ros: Any, procs: Any) -> FaultResult:
     log = DiagnosticsLog(ros)
     with graph(procs) as run:
         wait_for_graph(ros, topics, run)
+        # A stream the monitor has never heard is not a stall: wait for its first measured thrust
+        # (the analysis process may match the gauge's writer after this test's own reader).
+        if not wait(ros, lambda: _status_shows_measured_thrust(run.output()), 60,
+                    "the monitor's first measured thrust"):
+            result.notes.append("the monitor showed no measured thrust within 60 s of the start")
         gauge = node_pids(run.popen.pid)["strain_gauge"]
         t_stop = time.time()
         os.kill(gauge, signal.SIGSTOP)
