@@ -39,6 +39,7 @@ def _means(summary) -> list[tuple[float, float]]:
             for c in summary.conditions]
 
 
+@pytest.mark.slow
 def test_period_means_after_the_no_load_correction_match_the_truth(lab_summary) -> None:
     summary, _ = lab_summary
     assert len(summary.conditions) == 3

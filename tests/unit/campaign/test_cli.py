@@ -2,7 +2,11 @@
 
 import json
 
+import pytest
+
 from robochlam_nodes.cli import main as cli
+
+pytestmark = pytest.mark.slow  # each module builds campaigns of virtual sweeps
 
 
 def test_make_virtual_then_analyse_prints_chi2_peak_and_writes_the_report(tmp_path, capsys):

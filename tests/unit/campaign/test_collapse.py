@@ -15,6 +15,8 @@ from robochlam_nodes.campaign.virtual import paper_datasets
 from robochlam_nodes.ehd.periodic import dimensionless_force_curve
 from robochlam_nodes.ehd.scene import Actuation, Filament, Scene, omega_for_dimensionless_length
 
+pytestmark = pytest.mark.slow  # each module builds campaigns of virtual sweeps
+
 
 def _theory_rows():
     rows = []

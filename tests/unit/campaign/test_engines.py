@@ -6,6 +6,8 @@ from robochlam_nodes.campaign.errors import CampaignError
 from robochlam_nodes.campaign.runner import Engine, Options, run_campaign, table_csv
 from robochlam_nodes.campaign.spec import load_campaign
 
+pytestmark = pytest.mark.slow  # each module builds campaigns of virtual sweeps
+
 NO_FIT = Options(fit=False)
 
 

@@ -14,6 +14,8 @@ from robochlam_nodes.campaign.runner import COLUMNS, Engine, Options, run_campai
 from robochlam_nodes.campaign.spec import load_campaign
 from robochlam_nodes.ehd import linear
 
+pytestmark = pytest.mark.slow  # each module builds campaigns of virtual sweeps
+
 SERIAL = Engine("serial")
 
 

@@ -14,6 +14,8 @@ from robochlam_nodes.campaign.virtual import (
 )
 from robochlam_nodes.ehd.scene import omega_for_dimensionless_length, paper_scene
 
+pytestmark = pytest.mark.slow  # each module builds campaigns of virtual sweeps
+
 
 def test_the_paper_campaign_is_three_lengths_times_the_two_wires_with_six_frequencies():
     datasets = paper_datasets()

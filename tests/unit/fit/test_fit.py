@@ -97,6 +97,7 @@ def test_fit_command_prints_the_design_json_and_writes_the_figure(rig_bag, tmp_p
     assert figure.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_fit_command_on_one_condition_keeps_the_gauge_offset_at_zero(tmp_path, capsys):
     # A bag of 'robochlam run --record': one frequency, a freshly tared gauge.
     path = tmp_path / "bag"
@@ -121,6 +122,7 @@ def test_fit_command_on_one_condition_keeps_the_gauge_offset_at_zero(tmp_path, c
     assert p["xi_perp_pa_s"]["value"] == pytest.approx(cfg.drag.xi_perp_pa_s, rel=0.01)
 
 
+@pytest.mark.slow
 def test_one_settled_cycle_fits_with_the_wider_error_bar_that_follows(rig_bag):
     path, cfg = rig_bag
     nominal = paper_tail()

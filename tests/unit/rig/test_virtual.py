@@ -82,6 +82,7 @@ def test_virtual_rig_mean_thrust_matches_the_model_for_the_true_scene(trial):
     assert abs(nominal.mean_force_n - model.mean_force_n) > 0.002 * abs(model.mean_force_n)
 
 
+@pytest.mark.slow
 def test_injected_drift_is_visible_and_recovered_by_the_correction(trial):
     cfg, rig, corrected = trial["cfg"], trial["rig"], trial["corrected"]
     t0, t1 = trial["window"]

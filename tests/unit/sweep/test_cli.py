@@ -48,6 +48,7 @@ def test_omegas_and_calL_range_are_mutually_exclusive(tmp_path, capsys):
     assert "not allowed with" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_analyze_of_a_sweeps_bag_gives_the_sweeps_means_per_condition(tmp_path, capsys):
     # Issue 23: the default protocol at calL 1.5 (period 22 s, ~1e-4 N of drift accumulated by
     # the averaged window) gave +40 % in analyze (provisional samples) against -2.4 % in the

@@ -45,6 +45,7 @@ def test_measured_mean_force_matches_the_true_tail_within_one_percent(swept):
             5 * row["measured_mean_force_uncertainty_n"] + 3e-3 * true.mean_force_n)
 
 
+@pytest.mark.slow
 def test_summary_rows_are_consistent_with_the_nominal_model(swept):
     plan, _, result, _ = swept
     rows = result.summary["points"]
