@@ -1,3 +1,5 @@
+import time
+
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -105,7 +107,16 @@ def test_every_robochlam_message_crosses_two_processes_both_ways(ros, procs):
         pub = node.create_publisher(type(sample), f"/probe/{name}/in", QOS)
         ros.wait_for_subscribers(pub, timeout_s=30)
         ros.wait_for_publishers(sub, timeout_s=30)
-        pub.publish(sample)
-        ros.spin_until(lambda r=received: bool(r), timeout_s=30, what=f"{name} echoed back")
+        # Matched on this side need not mean the child's reader has matched this writer yet:
+        # the sample is sent again every half second until it comes back (bounded).
+        last = [0.0]
+
+        def echoed(r=received, p=pub, m=sample, last=last) -> bool:
+            if not r and time.monotonic() - last[0] >= 0.5:
+                p.publish(m)
+                last[0] = time.monotonic()
+            return bool(r)
+
+        ros.spin_until(echoed, timeout_s=30, what=f"{name} echoed back")
         assert received[0] == sample, name
     assert child.stop() == 0, child.output()
