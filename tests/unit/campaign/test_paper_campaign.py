@@ -10,12 +10,11 @@ and settle three tail relaxation times, so the end tares and averaged cycles see
 """
 
 import json
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
+from cli_interrupt import interrupt_when
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -91,19 +90,8 @@ def test_a_campaign_killed_midway_redoes_only_the_unfinished_bags(paper):
     cmd = [sys.executable, "-m", "robochlam_nodes.cli.main", "campaign", str(root / "virtual"),
            "--out", str(out), "--jobs", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((out / "cache").glob("*.json"))) >= 3:
-                break
-            time.sleep(0.2)
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=300)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=30)
+    err = interrupt_when(proc, lambda: len(list((out / "cache").glob("*.json"))) >= 3, 300,
+                         poll_s=0.2)
     assert proc.returncode == 130, err
     assert "campaign interrupted" in err
     finished = len(list((out / "cache").glob("*.json")))

@@ -2,13 +2,12 @@
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from cli_interrupt import interrupt_when
 
 from robochlam_nodes.analysis.tail import paper_tail
 from robochlam_nodes.bags.reader import BagReader
@@ -118,20 +117,12 @@ def test_sigint_to_the_command_keeps_the_finished_points(tmp_path):
                + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    try:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and proc.poll() is None:
-            state = folder / STATE_FILE
-            if state.exists() and json.loads(state.read_text())["points"]:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, proc.communicate()
-        proc.send_signal(signal.SIGINT)
-        _out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    state_file = folder / STATE_FILE
+    err = interrupt_when(
+        proc,
+        lambda: state_file.exists() and bool(json.loads(state_file.read_text())["points"]),
+        60.0, poll_s=0.05,
+    )
     state = load_state(folder)
     if proc.returncode == 0:
         pytest.fail(f"the sweep finished before the interrupt arrived: {err}")
