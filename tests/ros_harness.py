@@ -80,6 +80,36 @@ class Harness:
                 raise TimeoutError(f"{what} did not hold within {timeout_s} s")
             self.executor.spin_once(timeout_sec=0.02)
 
+    def call(
+        self,
+        client: Any,
+        request: Any,
+        timeout_s: float = 30.0,
+        resend_s: float = 3.0,
+        ready_timeout_s: float = 60.0,
+    ) -> Any:
+        """Call a service once it is ready; the reply, or TimeoutError after ``timeout_s``.
+
+        The request is sent again every ``resend_s`` [s] until a reply comes (only for requests
+        that may be repeated: a start, a get): ``service_is_ready`` means this client's request
+        writer is matched, not that the server's reply writer has matched this client's reader
+        yet, and a reply sent before that match is lost without a trace.
+        """
+        self.spin_until(client.service_is_ready, timeout_s=ready_timeout_s,
+                        what=f"service {client.srv_name}")
+        deadline = time.monotonic() + timeout_s
+        while True:
+            future = client.call_async(request)
+            try:
+                self.spin_until(future.done, timeout_s=min(resend_s, deadline - time.monotonic()),
+                                what=f"reply of {client.srv_name}")
+                return future.result()
+            except TimeoutError:
+                client.remove_pending_request(future)
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(
+                        f"no reply of {client.srv_name} within {timeout_s} s") from None
+
     def spin_for(self, duration_s: float) -> None:
         """Spin for a fixed time (to check that something does NOT happen)."""
         deadline = time.monotonic() + duration_s

@@ -67,9 +67,7 @@ def test_run_on_the_simulated_gauge_and_motor_gives_thrust_and_actuation(
     client = ros.node("starter").create_client(Trigger, "/robochlam/actuator/start")
     ros.spin_until(lambda: client.service_is_ready(), timeout_s=60,
                    what=f"the actuator's start service\n{run.output()}")
-    started = client.call_async(Trigger.Request())
-    ros.spin_until(started.done, timeout_s=30, what="actuator/start")
-    assert started.result().success
+    assert ros.call(client, Trigger.Request()).success
     n_thrust, n_joints = len(thrust), len(joints)
     # a second and a half of thrust (the sine's full swing) and of encoder angles
     ros.spin_until(lambda: len(thrust) >= n_thrust + 1500 and len(joints) >= n_joints + 100,

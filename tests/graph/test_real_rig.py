@@ -69,9 +69,7 @@ def _client(ros, name, timeout_s=30.0):
 def _call(ros, name_or_client, timeout_s=30.0):
     client = (_client(ros, name_or_client, timeout_s) if isinstance(name_or_client, str)
               else name_or_client)
-    future = client.call_async(Trigger.Request())
-    ros.spin_until(future.done, timeout_s=timeout_s, what=f"reply of {client.srv_name}")
-    return future.result()
+    return ros.call(client, Trigger.Request(), timeout_s=timeout_s)
 
 
 @pytest.fixture

@@ -137,10 +137,7 @@ def _tare(ros, client, end, duration=0.3):
 
 def _trigger(ros, name):
     client = ros.node(f"client_{len(ros.nodes)}").create_client(Trigger, name)
-    ros.spin_until(client.service_is_ready, what=f"service {name}")
-    future = client.call_async(Trigger.Request())
-    ros.spin_until(future.done, what=f"reply of {name}")
-    assert future.result().success
+    assert ros.call(client, Trigger.Request()).success
 
 
 @pytest.mark.slow
