@@ -52,7 +52,7 @@ RATE = re.compile(r"([a-z_/]+)\s+([0-9.]+) Hz")
 ADDRESSES = re.compile(
     r"Foxglove WebSocket ws://127\.0\.0\.1:(\d+) \| dashboard http://127\.0\.0\.1:(\d+)/"
 )
-STREAMS = ("joint_states", "thrust/measured", "thrust/predicted")
+STREAMS = ("actuator/joint_states", "thrust/measured", "thrust/predicted")
 
 
 def progress(msg: str) -> None:
