@@ -75,7 +75,7 @@ from typing import Any
 
 import numpy as np
 
-from robochlam_nodes.ehd import linear, linear_fd
+from robochlam_nodes.ehd import linear, linear_fd, nonlinear, periodic
 from robochlam_nodes.ehd.errors import ConvergenceError, ModelError, TimeBudgetError
 from robochlam_nodes.ehd.prediction import Prediction
 from robochlam_nodes.ehd.scene import Scene
@@ -94,13 +94,30 @@ MAX_FORM_DISAGREEMENT = 0.1
 DEFAULT_TIME_BUDGET_S = 60.0
 
 
-def _accuracy() -> Any:
-    """The accuracy-map module, imported lazily (it loads measured tables)."""
+def _import_accuracy() -> tuple[Any, str]:
     try:
         from robochlam_nodes.ehd import accuracy
     except ImportError as exc:
-        raise ModelError(f"the accuracy map (ehd.accuracy) is not available: {exc}") from None
-    return accuracy
+        return None, str(exc)
+    return accuracy, ""
+
+
+# The solvers and the accuracy map (which reads the measured tables) are imported with this
+# module, not at the first prediction: their imports were most of a fresh process's first solve
+# (bench/results/first_solve.md). ``sbt`` stays lazy: its solve takes 0.3 s, so its import
+# (~7 ms) is no matter there, and every other caller would pay it.
+_ACCURACY, _ACCURACY_ERROR = _import_accuracy()
+
+
+def _accuracy() -> Any:
+    """The accuracy-map module (imported with this one).
+
+    Raises:
+        ModelError: It could not be imported.
+    """
+    if _ACCURACY is None:
+        raise ModelError(f"the accuracy map (ehd.accuracy) is not available: {_ACCURACY_ERROR}")
+    return _ACCURACY
 
 
 def _model_error(scene: Scene) -> tuple[float, str]:
@@ -222,8 +239,6 @@ def _nonlinear_method(
     :func:`robochlam_nodes.ehd.nonlinear.solve_periodic`. ``n_phases`` is accepted for
     symmetry with the other methods; the phases are the solver's steps.
     """
-    from robochlam_nodes.ehd import nonlinear
-
     start = time.perf_counter()
     if scene.force_scale_n == 0.0:
         raise ModelError("calF is undefined for isotropic drag (xi_perp == xi_par)")
@@ -305,8 +320,6 @@ def _periodic_method(
     ``tabulated=False`` leaves the table out (the estimate is then the force-form disagreement
     only: for a caller that measures the resolution error itself, ``auto``'s check).
     """
-    from robochlam_nodes.ehd import periodic
-
     del n_phases
     start = time.perf_counter()
     if scene.force_scale_n == 0.0:
@@ -649,8 +662,6 @@ CHECK_POINTS_PER_CALL = 4.0
 
 def _check_resolutions(scene: Scene, tolerance: float) -> tuple[tuple[int, int], tuple[int, int]]:
     """The coarse and the fine (n_points, K) of the periodic check."""
-    from robochlam_nodes.ehd import periodic
-
     a0, ell = scene.actuation.amplitude_rad, scene.dimensionless_length
     try:
         pts, harm, _, _ = _accuracy().periodic_resolution(tolerance, a0, ell)

@@ -79,6 +79,7 @@ small calL, where the thrust is a small residue of large internal forces, about 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -188,16 +189,15 @@ class _Grid:
         d4 = d3 @ d1
         s = (1.0 - x) / 2.0
         # Cumulative integral from s = 0 of the interpolant: through Chebyshev coefficients.
+        # Column k of ``ck`` is the antiderivative of T_k; chebint and chebval work column by
+        # column with the same operations as one unit vector at a time (bit-identical, and
+        # 0.2 ms instead of 5-10 ms at n = 17-33).
         vander = cheb.chebvander(x, n)
         coef_of_values = np.linalg.inv(vander)
-        anti = np.empty((n + 1, n + 1))
-        for k in range(n + 1):
-            e = np.zeros(n + 1)
-            e[k] = 1.0
-            ck = cheb.chebint(e)
-            anti[:, k] = (cheb.chebval(1.0, ck) - cheb.chebval(x, ck)) / 2.0
+        ck = cheb.chebint(np.eye(n + 1), axis=0)
+        anti = (cheb.chebval(1.0, ck) - cheb.chebval(x, ck).T) / 2.0
         integral = anti @ coef_of_values
-        return cls(
+        grid = cls(
             s=s,
             d1=d1,
             d2=d2,
@@ -207,6 +207,14 @@ class _Grid:
             integral=integral,
             weights=integral[-1].copy(),
         )
+        for name in cls.__dataclass_fields__:
+            getattr(grid, name).flags.writeable = False
+        return grid
+
+    @classmethod
+    def get(cls, n_points: int) -> _Grid:
+        """The grid of ``n_points`` nodes, built once per process (its arrays are read-only)."""
+        return _grid(int(n_points))
 
     def interpolation_matrix(self, s_out: np.ndarray) -> np.ndarray:
         """Matrix mapping nodal values to values at ``s_out`` (in [0, 1]) of the interpolant."""
@@ -218,6 +226,11 @@ class _Grid:
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _grid(n_points: int) -> _Grid:
+    return _Grid.build(n_points)
+
+
 class _Kernel:
     """Residual F(y, g) and Jacobian dF/dy of the dimensionless collocation system."""
 
@@ -225,7 +238,7 @@ class _Kernel:
         if n_points < 8:
             raise ValueError(f"n_points must be >= 8, got {n_points}")
         self.n = n_points
-        self.grid = _Grid.build(n_points)
+        self.grid = _Grid.get(n_points)
         self.q = par_over_perp  # xi_par / xi_perp
         self.rho = 1.0 / par_over_perp  # xi_perp / xi_par
         # Coefficient of psi_s psi_sss in eq. 6: derived (1 + q), or the printed (1 - q).

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -253,3 +256,24 @@ def test_nonlinear_shapes_between_solver_nodes_keep_the_solver_accuracy():
         worst = max(worst, float(np.sqrt(np.mean((np.interp(xf, xc, yc) - yf) ** 2))))
     # Linear interpolation between those nodes was off by ~0.1-0.3 mm; spectral: < 0.02 mm.
     assert worst < 2e-5
+
+
+_FIRST_SOLVES = """
+import json, sys
+from robochlam_nodes.ehd import methods
+from robochlam_nodes.ehd.scene import paper_scene
+loaded = set(sys.modules)
+for method in ("auto", "linear", "linear-fd", "nonlinear", "periodic"):
+    methods.predict(paper_scene(1.31, 0.435), method=method)
+print(json.dumps(sorted(set(sys.modules) - loaded)))
+"""
+
+
+def test_first_solves_of_a_fresh_process_import_nothing():
+    # What the first prediction of a process imported (the solvers, the accuracy map and its
+    # tables) was most of its cost (bench/results/first_solve.md); importing methods does it.
+    out = subprocess.run(
+        [sys.executable, "-c", _FIRST_SOLVES], capture_output=True, text=True, timeout=120,
+        check=True,
+    )
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from numpy.polynomial import chebyshev as cheb
 
 from robochlam_nodes.ehd import linear, nonlinear
 from robochlam_nodes.ehd.accuracy import scene_at
@@ -258,3 +259,39 @@ def test_solve_periodic_rejects_bad_options():
         nonlinear.solve_periodic(scene, 5, 16)
     with pytest.raises(ValueError, match="initial"):
         nonlinear.solve_periodic(scene, 13, 16, initial="guess")
+
+
+def _integral_one_unit_vector_at_a_time(n_points: int) -> np.ndarray:
+    """The Chebyshev cumulative-integral matrix as it was built first: one T_k at a time."""
+    n = n_points - 1
+    x = np.cos(np.pi * np.arange(n + 1) / n)
+    coef_of_values = np.linalg.inv(cheb.chebvander(x, n))
+    anti = np.empty((n + 1, n + 1))
+    for k in range(n + 1):
+        e = np.zeros(n + 1)
+        e[k] = 1.0
+        ck = cheb.chebint(e)
+        anti[:, k] = (cheb.chebval(1.0, ck) - cheb.chebval(x, ck)) / 2.0
+    return anti @ coef_of_values
+
+
+@pytest.mark.parametrize("n_points", [8, 10, 11, 13, 17, 21, 25, 33, 41, 49, 65])
+def test_grid_integral_matrix_is_bit_identical_to_the_one_column_at_a_time_build(n_points):
+    grid = nonlinear._Grid.build(n_points)
+    reference = _integral_one_unit_vector_at_a_time(n_points)
+    assert np.array_equal(grid.integral, reference)
+    assert np.array_equal(grid.weights, reference[-1])
+
+
+def test_grid_integral_matrix_integrates_polynomials_exactly():
+    grid = nonlinear._Grid.build(17)
+    # int_0^s t^5 dt = s^6 / 6, exact for a degree-16 interpolant up to rounding.
+    np.testing.assert_allclose(grid.integral @ grid.s**5, grid.s**6 / 6.0, rtol=0, atol=1e-14)
+
+
+def test_grid_is_built_once_per_resolution_with_read_only_arrays():
+    grid = nonlinear._Grid.get(17)
+    assert nonlinear._Grid.get(17) is grid
+    assert nonlinear._Kernel(17, 0.5).grid is grid
+    with pytest.raises(ValueError, match="read-only"):
+        grid.d1[0, 0] = 1.0
