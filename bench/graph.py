@@ -24,7 +24,12 @@ Results go to bench/results/graph.{json,md,png}; a run replaces the rows of its 
 and keeps the others, so a "before" and an "after" table live side by side.
 
     python bench/graph.py [--label before|after] [--quick] [--window 30] [--settle 3]
-                          [--repo PATH]
+                          [--repo PATH] [--roles rig [--core N]]
+
+``--roles rig`` measures the rig side alone (``robochlam run --roles rig``), as is and with its
+processes pinned to one core (``--core``) at 50 % and 25 % of it (``Throttle``: a cgroup CPU
+quota, root only), the simulation and this measuring process outside the throttled set; results
+go to bench/results/graph_rig_role.{json,md,png}.
 
 ``--repo PATH`` runs the graph from another checkout of robochlam (its ``robochlam_nodes``
 first on PYTHONPATH; the messages of this environment), e.g. a "before" row of an older commit
@@ -95,10 +100,19 @@ class GraphCase:
     graph: str
     gauge_hz: float
     camera_fps: float
+    #: ``robochlam run --roles`` (None: the whole graph)
+    roles: str | None = None
+    #: CPU of the throttled set in fractions of one core, pinned to one core (None: as is)
+    quota: float | None = None
 
     @property
     def name(self) -> str:
-        return f"{self.graph}, {self.gauge_hz / 1000:g} kHz / {self.camera_fps:g} fps"
+        name = f"{self.graph}, {self.gauge_hz / 1000:g} kHz / {self.camera_fps:g} fps"
+        if self.roles:
+            name = f"--roles {self.roles}, {name}"
+        if self.quota is not None:
+            name += f", one core at {100 * self.quota:g} %"
+        return name
 
     @property
     def default_rates(self) -> bool:
@@ -113,6 +127,16 @@ CASES = (
     GraphCase("single-process", 1000.0, 30.0),
     GraphCase("single-process", 2000.0, 60.0),
 )
+#: ``--roles rig`` (bench/results/graph_rig_role.md): as is, then on one core at a CPU quota
+#: standing in for a single-board computer.
+RIG_CASES = (
+    GraphCase("compose-analysis", 1000.0, 30.0, "rig"),
+    GraphCase("compose-analysis", 1000.0, 30.0, "rig", 0.5),
+    GraphCase("compose-analysis", 1000.0, 30.0, "rig", 0.25),
+)
+#: What the rig role publishes (its steady state, and its latency paths).
+RIG_OUTPUTS = ("thrust_measured", "image", "shape_measured")
+RIG_PATHS = ("gauge sample -> thrust/measured", "frame -> tail/shape/measured")
 
 
 def progress(msg: str) -> None:
@@ -337,6 +361,14 @@ class Meter:
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
         self._subscriptions = []
+        #: /diagnostics as received (raw), for the simulation's lag behind real time
+        self.diagnostics: list[tuple[int, bytes]] = []
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from robochlam_nodes.ros import topics
+
+        self._diagnostics = self.node.create_subscription(
+            DiagnosticArray, topics.DIAGNOSTICS.name, _never, topics.DIAGNOSTICS.qos(), raw=True)
         for name, (topic, module, type_name) in TOPICS.items():
             msg_type = getattr(importlib.import_module(module), type_name)
             sub = self.node.create_subscription(msg_type, f"{NS}/{topic}", _never, qos, raw=True)
@@ -356,8 +388,30 @@ class Meter:
                     if name == "actuation" and not self.running:
                         self.running = _actuation_state(data) == STATE_RUNNING
             self.counts[name] += taken
+        with self._diagnostics.handle:
+            while (item := self._diagnostics.handle.take_message(
+                    self._diagnostics.msg_type, True)) is not None:
+                self.diagnostics.append((int(item[1]["received_timestamp"]), item[0]))
+
+    def simulation_behind_s(self, window: tuple[int, int]) -> float | None:
+        """The largest lag of the simulation behind real time [s] reported in ``window`` (its
+        /diagnostics ``real_time`` status, ``behind_s``); None when it reported none."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+
+        worst = None
+        for received, data in self.diagnostics:
+            if not window[0] <= received <= window[1]:
+                continue
+            for status in deserialize_message(data, DiagnosticArray).status:
+                if status.name.endswith("real_time") and SIMULATION in status.name:
+                    for kv in status.values:
+                        if kv.key == "behind_s":
+                            worst = max(float(kv.value), worst or 0.0)
+        return worst
 
     def clear(self) -> None:
+        self.diagnostics.clear()
         for log in self.logs.values():
             log.stamp.clear()
             log.source.clear()
@@ -395,6 +449,120 @@ def _sample_processes(procs: dict[str, list[int]]) -> dict[str, float]:
     return {name: sum(cpu_s(p) for p in pids) for name, pids in procs.items()}
 
 
+def renice(pids: Iterable[int], niceness: int) -> None:
+    """Set every thread of ``pids`` to ``niceness`` (negative values need root)."""
+    for pid in pids:
+        for task in Path(f"/proc/{pid}/task").glob("*"):
+            try:
+                os.setpriority(os.PRIO_PROCESS, int(task.name), niceness)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+#: In the ``--roles`` cases (root only, else left as is): the niceness of the run's session
+#: (its autogroup, which the scheduler weighs against every other session's), of the
+#: simulation (it stands in for devices, which do not wait for a CPU) and of the rig role's
+#: processes (the rig computer is theirs: on a shared machine they take their CPU, up to the
+#: quota, before other work; the throttled group gets ``Throttle.WEIGHT`` for the same reason).
+SESSION_NICENESS = -10
+SIMULATION_NICENESS = -10
+RIG_NICENESS = -5
+
+
+def renice_session(pid: int, niceness: int) -> None:
+    """Set the niceness of ``pid``'s autogroup (its session), where the kernel has autogroups."""
+    try:
+        Path(f"/proc/{pid}/autogroup").write_text(f"{niceness}\n")
+    except OSError:
+        pass
+
+
+class Throttle:
+    """Processes pinned to one core at a CPU quota: a stand-in for a single-board computer.
+
+    Every thread's affinity is set to ``core``, and the processes move into a cgroup of the CPU
+    controller made for them beside this process's own (cgroup v2 ``cpu.max`` where the unified
+    hierarchy has the controller, else v1 ``cpu.cfs_quota_us``; root only) with ``quota`` x
+    the period. ``release`` moves them back and removes the group. A process the launcher
+    restarts meanwhile is not throttled (``throttled_pids`` says which were).
+    """
+
+    PERIOD_US = 100_000
+    #: CPU weight of the group against the other groups and sessions (10x the default)
+    WEIGHT_V1, WEIGHT_V2 = 10240, 1000
+
+    def __init__(self, pids: Sequence[int], quota: float, core: int) -> None:
+        self.pids = list(pids)
+        self.all_cpus = os.sched_getaffinity(0)
+        self.group, self.home, self.v2 = self._make_group(quota)
+        for pid in self.pids:
+            for task in Path(f"/proc/{pid}/task").glob("*"):
+                try:
+                    os.sched_setaffinity(int(task.name), {core})
+                except ProcessLookupError:
+                    pass
+            (self.group / "cgroup.procs").write_text(f"{pid}\n")
+        self.throttled_pids = [p for p in self.pids
+                               if str(p) in (self.group / "cgroup.procs").read_text().split()]
+        self.description = (
+            f"{len(self.throttled_pids)} processes pinned to CPU {core} at "
+            f"{100 * quota:g} % of it (cgroup {'v2 cpu.max' if self.v2 else 'v1 cpu.cfs_quota_us'}"
+            f" {int(quota * self.PERIOD_US)} / {self.PERIOD_US} us)")
+
+    def _make_group(self, quota: float) -> tuple[Path, Path, bool]:
+        own = {parts[1]: parts[2] for parts in
+               (line.split(":", 2) for line in _read("/proc/self/cgroup").splitlines())}
+        name = f"robochlam-bench-graph-{os.getpid()}"
+        quota_us = max(1000, int(quota * self.PERIOD_US))
+        for root in (Path("/sys/fs/cgroup"), Path("/sys/fs/cgroup/unified")):
+            if "cpu" in _read(str(root / "cgroup.controllers")).split() and "" in own:
+                home = root / own[""].lstrip("/")
+                if "cpu" not in _read(str(home / "cgroup.subtree_control")).split():
+                    (home / "cgroup.subtree_control").write_text("+cpu\n")
+                group = home / name
+                group.mkdir()
+                (group / "cpu.max").write_text(f"{quota_us} {self.PERIOD_US}\n")
+                (group / "cpu.weight").write_text(f"{self.WEIGHT_V2}\n")
+                return group, home, True
+        v1 = next((k for k in own if "cpu" in k.split(",")), None)
+        root_v1 = Path("/sys/fs/cgroup") / (v1 or "cpu")
+        if v1 is not None and (root_v1 / "cpu.cfs_quota_us").exists():
+            home = root_v1 / own[v1].lstrip("/")
+            group = home / name
+            group.mkdir()
+            (group / "cpu.cfs_period_us").write_text(f"{self.PERIOD_US}\n")
+            (group / "cpu.cfs_quota_us").write_text(f"{quota_us}\n")
+            (group / "cpu.shares").write_text(f"{self.WEIGHT_V1}\n")
+            return group, home, False
+        raise RuntimeError("no writable cgroup CPU controller (cgroup v2 cpu.max or v1 "
+                           "cpu.cfs_quota_us; run as root) for a throttled case")
+
+    def stats(self) -> dict[str, int]:
+        """The group's cpu.stat counters (periods, throttled periods, throttled time)."""
+        out = {}
+        for line in _read(str(self.group / "cpu.stat")).splitlines():
+            key, _, value = line.partition(" ")
+            out[key] = int(value)
+        return out
+
+    def release(self) -> None:
+        for pid in self.pids:
+            try:
+                (self.home / "cgroup.procs").write_text(f"{pid}\n")
+                for task in Path(f"/proc/{pid}/task").glob("*"):
+                    os.sched_setaffinity(int(task.name), self.all_cpus)
+            except (ProcessLookupError, OSError):
+                pass
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                self.group.rmdir()
+                return
+            except OSError:  # a process still leaving the group
+                time.sleep(0.1)
+        progress(f"could not remove {self.group}")
+
+
 def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[str, str],
              meter: Meter, repo: Path = ROOT) -> dict:
     """Start the graph, wait for steady state, measure over the window, stop it."""
@@ -403,9 +571,12 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         cmd.append(f"--{case.graph}")
     else:
         cmd.append("--process-per-node")
+    if case.roles:
+        cmd += ["--roles", case.roles]
     extra = params_file(case, work)
     if extra is not None:
         cmd += ["--params", str(extra)]
+    throttle: Throttle | None = None
     log_path = work / "run.log"
     load_before = os.getloadavg()
     meter.spin_for(1.0)  # take what the previous case's graph left queued, then forget it
@@ -415,7 +586,7 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True, cwd=repo)
     try:
-        outputs = [topic for topic, _ in PATHS.values()]
+        outputs = list(RIG_OUTPUTS) if case.roles else [topic for topic, _ in PATHS.values()]
         deadline = time.monotonic() + args.startup_timeout
         while not (meter.running and all(meter.counts[t] for t in outputs)):
             if proc.poll() is not None or time.monotonic() > deadline:
@@ -424,10 +595,19 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
                     f"{case.name}: no steady state (running={meter.running}, nothing on "
                     f"{missing}); log:\n{log_path.read_text()[-3000:]}")
             meter.spin_for(0.2)
+        procs = graph_processes(proc.pid)
+        if case.roles:
+            renice_session(proc.pid, SESSION_NICENESS)
+            for name, pids in procs.items():
+                renice(pids, SIMULATION_NICENESS if name == SIMULATION else RIG_NICENESS)
+        if case.quota is not None:  # the simulation stands in for the devices: not throttled
+            throttle = Throttle([p for name, pids in procs.items() if name != SIMULATION
+                                 for p in pids], case.quota, args.core)
+            progress(f"{case.name}: {throttle.description}")
         progress(f"{case.name}: running; settling {args.settle:g} s")
         meter.spin_for(args.settle)
-        procs = graph_processes(proc.pid)
         meter.clear()
+        throttled0 = throttle.stats() if throttle else {}
         stat0 = parse_proc_stat_cpu(_read("/proc/stat"))
         cpu0 = _sample_processes(procs)
         own0 = cpu_s(os.getpid())
@@ -446,7 +626,10 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         cpu1 = _sample_processes(procs)
         own1 = cpu_s(os.getpid())
         stat1 = parse_proc_stat_cpu(_read("/proc/stat"))
+        throttled1 = throttle.stats() if throttle else {}
     finally:
+        if throttle is not None:
+            throttle.release()
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
         try:
@@ -483,6 +666,15 @@ def run_case(case: GraphCase, args: argparse.Namespace, work: Path, env: dict[st
         "machine_busy_percent": 100.0 * busy,
         "meter_cpu_percent": 100.0 * (own1 - own0) / elapsed,
         "exit_code": code,
+        "simulation_behind_s": meter.simulation_behind_s((t0_ns, t1_ns)),
+        "roles": case.roles,
+        "quota": case.quota,
+        "throttle": None if throttle is None else {
+            "description": throttle.description,
+            "periods": throttled1.get("nr_periods", 0) - throttled0.get("nr_periods", 0),
+            "throttled_periods": (throttled1.get("nr_throttled", 0)
+                                  - throttled0.get("nr_throttled", 0)),
+        },
     }
 
 
@@ -664,6 +856,66 @@ def markdown(rows: list[dict], meta: dict) -> str:
     return "\n".join(lines)
 
 
+RIG_NODES = ("actuator", "strain_gauge", "tracker", "launcher")
+
+
+def rig_markdown(rows: list[dict], meta: dict) -> str:
+    """bench/results/graph_rig_role.md: the rig role as is and on one throttled core."""
+    lines = [
+        "# The rig role (`robochlam run --roles rig`): CPU, memory, rates and latency",
+        "",
+        "`python bench/graph.py --roles rig --label LABEL`: the rig side alone (actuator, "
+        "strain gauge, tail tracker and their launcher; the virtual rig's simulation stands in "
+        "for the motor, the amplifier and the camera) at 1 kHz / 30 fps, then with every rig "
+        "process pinned to one core at a CPU quota (a cgroup of the CPU controller, see "
+        "`Throttle`): a stand-in for a single-board computer by the tank. The simulation and "
+        "the measuring node (which counts the rates) run outside the throttled set. The run's "
+        f"session (autogroup) runs at nice {SESSION_NICENESS}, the simulation at nice "
+        f"{SIMULATION_NICENESS} (it stands in for devices, which do not wait for a CPU), the rig "
+        f"processes at nice {RIG_NICENESS} and the throttled group at 10x the default CPU "
+        "weight (on a shared machine they take their CPU, up to the quota, before other work, "
+        "as on a computer of their own); "
+        "camera/image_raw is the simulation's rendering, tail/shape/measured the tracker's "
+        "output. Each figure is over the window, in steady state; CPU in % of one core, PSS "
+        "from smaps_rollup.",
+        "",
+        f"Machine: {meta['cpus']} CPUs (x86, shared with other work: the load average is in "
+        f"every row), Python {meta['python']}.",
+        "",
+        "| label | date, commit | case | thrust/measured [Hz] | camera/image_raw [fps] | "
+        "tail/shape/measured [fps] | rig side CPU [% core] | " + " | ".join(RIG_NODES) +
+        " | rig side PSS [MB] | gauge sample -> thrust/measured [ms] | frame -> shape, in node "
+        "[ms] | throttled periods | simulation behind real time, max [s] | "
+        "load avg before -> after | window [s] |",
+        "|---|---|---|---:|---:|---:|---:|" + "---:|" * len(RIG_NODES) + "---:|---|---|---:|---:|"
+        "---|---:|",
+    ]
+    for r in rows:
+        rig_pss = sum(v for n, v in r["pss_mb"].items() if n != SIMULATION)
+        lat = r["latency_ms"]
+        thr = r.get("throttle")
+        throttled = (f"{thr['throttled_periods']} of {thr['periods']}" if thr else "-")
+        lines.append(
+            f"| {r['label']} | {r['date']}, {r.get('commit', '?')} | {r['case']} | "
+            f"{r['rates_hz']['thrust_measured']:.0f} | {r['rates_hz']['image']:.1f} | "
+            f"{r['rates_hz']['shape_measured']:.1f} | "
+            f"{_f(r['cpu_without_simulation_percent'], 0)} | "
+            + " | ".join(_f(r["cpu_percent"].get(n), 1) for n in RIG_NODES) + " | "
+            f"{rig_pss:.0f} | {_lat(lat[RIG_PATHS[0]]['end_to_end'])} | "
+            f"{_lat(lat[RIG_PATHS[1]].get('in_node'))} | {throttled} | "
+            f"{_f(r.get('simulation_behind_s'), 2)} | "
+            f"{r['load_before']:.2f} -> {r['load_after']:.2f} | {r['window_s']:.1f} |")
+    lines += ["", "Latencies: median / p99 / max. *Throttled periods*: the 100 ms periods of "
+              "the window in which the rig side used up its quota. *Simulation behind real "
+              "time*: the virtual rig's own report (/diagnostics real_time, behind_s); the "
+              "gauge's stamps are the simulated ADC's sample times, so a simulation behind real "
+              "time shows as gauge latency that no rig node caused.", ""]
+    notes = sorted({n for r in rows for n in r.get("notes", [])})
+    if notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    return "\n".join(lines)
+
+
 def chart(rows: list[dict], path: Path) -> None:
     """CPU per process (stacked), memory, and latency medians with p99 whiskers."""
     import matplotlib
@@ -736,8 +988,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="wait after steady state is reached [s]")
     parser.add_argument("--startup-timeout", type=float, default=120.0,
                         help="longest wait for steady state [s]")
-    parser.add_argument("--cases", nargs="+", type=int, default=list(range(len(CASES))),
-                        help="indices into " + "; ".join(c.name for c in CASES))
+    parser.add_argument("--cases", nargs="+", type=int, default=None,
+                        help="indices into " + "; ".join(c.name for c in CASES)
+                        + " (with --roles rig: into " + "; ".join(c.name for c in RIG_CASES)
+                        + "); default all")
+    parser.add_argument("--roles", choices=["rig"], default=None,
+                        help="the rig role's cases instead (bench/results/graph_rig_role.*)")
+    parser.add_argument("--core", type=int, default=max(os.sched_getaffinity(0)),
+                        help="the core a throttled case is pinned to")
     parser.add_argument("--note", action="append", default=[],
                         help="a note stored with these rows (repeatable)")
     parser.add_argument("--quick", action="store_true",
@@ -753,6 +1011,12 @@ def main(argv: list[str] | None = None) -> int:
         args.window, args.settle = 4.0, 1.0
     if not (args.window > 0 and args.settle >= 0):
         parser.error("--window must be > 0 s and --settle >= 0 s")
+    cases = RIG_CASES if args.roles else CASES
+    if args.cases is None:
+        args.cases = list(range(len(cases)))
+    if not all(0 <= k < len(cases) for k in args.cases):
+        parser.error(f"--cases: indices 0..{len(cases) - 1}")
+    stem = "graph_rig_role" if args.roles else "graph"
 
     from robochlam_nodes.ros.dds import apply_dds_mode, dds_environment
 
@@ -769,7 +1033,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with tempfile.TemporaryDirectory(prefix="robochlam-bench-graph-") as tmp:
             for k in args.cases:
-                case = CASES[k]
+                case = cases[k]
                 work = Path(tmp) / f"case{k}"
                 work.mkdir()
                 progress(f"{case.name}: starting")
@@ -789,13 +1053,14 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         meter.close()
     args.results.mkdir(parents=True, exist_ok=True)
-    json_path = args.results / "graph.json"
+    json_path = args.results / f"{stem}.json"
     previous = json.loads(json_path.read_text())["rows"] if json_path.exists() else []
     all_rows = merge_rows(previous, rows, args.label)
     json_path.write_text(json.dumps({"meta": meta, "rows": all_rows}, indent=2))
-    (args.results / "graph.md").write_text(markdown(all_rows, meta))
-    chart(all_rows, args.results / "graph.png")
-    progress(f"wrote {args.results / 'graph.md'}")
+    (args.results / f"{stem}.md").write_text((rig_markdown if args.roles else markdown)(
+        all_rows, meta))
+    chart(all_rows, args.results / f"{stem}.png")
+    progress(f"wrote {args.results / f'{stem}.md'}")
     return 0 if all(r["exit_code"] == 0 for r in rows) else 1
 
 

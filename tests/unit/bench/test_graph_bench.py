@@ -160,3 +160,61 @@ def test_goals_are_read_from_their_rows_and_judged_against_their_bounds(graph):
     # 48 of 60 frames tracked: 20 % lost.
     assert table["camera frames lost at 60 fps (not rendered, or not tracked)"].endswith(
         "| 20 **not met** |")
+
+
+def test_rig_cases_name_their_roles_and_quota(graph):
+    names = [c.name for c in graph.RIG_CASES]
+    assert names[0] == "--roles rig, compose-analysis, 1 kHz / 30 fps"
+    assert names[1] == "--roles rig, compose-analysis, 1 kHz / 30 fps, one core at 50 %"
+    assert all(c.roles == "rig" for c in graph.RIG_CASES)
+
+
+def test_the_rig_role_table_shows_rates_cpu_memory_and_throttling(graph):
+    lat = {p: {"end_to_end": graph.latency_stats([0.5, 0.7]),
+               "in_node": graph.latency_stats([3.0])} for p in graph.PATHS}
+    row = {
+        "label": "run 1", "date": "2026-12-24 18:00 UTC", "commit": "abc1234",
+        "case": graph.RIG_CASES[2].name, "window_s": 30.0,
+        "cpu_percent": {"actuator": 2.0, "strain_gauge": 12.5, "tracker": 6.0, "launcher": 1.0,
+                        "virtual_rig": 40.0},
+        "cpu_without_simulation_percent": 21.5,
+        "pss_mb": {"actuator": 50.0, "strain_gauge": 60.0, "tracker": 70.0, "launcher": 20.0,
+                   "virtual_rig": 300.0},
+        "rates_hz": {"thrust_measured": 998.0, "image": 30.0, "shape_measured": 29.9},
+        "latency_ms": lat, "load_before": 3.0, "load_after": 4.0, "notes": [],
+        "throttle": {"description": "x", "periods": 300, "throttled_periods": 12},
+        "simulation_behind_s": 0.012,
+    }
+    text = graph.rig_markdown([row], {"cpus": 2, "python": "3.11"})
+    line = next(x for x in text.splitlines() if x.startswith("| run 1 |"))
+    assert "| 998 | 30.0 | 29.9 | 22 | 2.0 | 12.5 | 6.0 | 1.0 | 200 |" in line
+    assert "| 0.60 / 0.7 / 1 | 3.00 / 3.0 / 3 | 12 of 300 | 0.01 | 3.00 -> 4.00 |" in line
+
+
+def _cpu_controller_writable() -> bool:
+    v2 = Path("/sys/fs/cgroup/cgroup.controllers")
+    has_quota = Path("/sys/fs/cgroup/cpu/cpu.cfs_quota_us").exists() or (
+        v2.exists() and "cpu" in v2.read_text().split())
+    return os.geteuid() == 0 and has_quota
+
+
+@pytest.mark.skipif(not _cpu_controller_writable(), reason="needs root and a cgroup CPU quota")
+def test_throttle_pins_a_busy_process_to_one_core_at_its_quota_and_releases_it(graph):
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        core = max(os.sched_getaffinity(0))
+        throttle = graph.Throttle([busy.pid], 0.1, core)
+        try:
+            assert throttle.throttled_pids == [busy.pid]
+            assert os.sched_getaffinity(busy.pid) == {core}
+            deadline = time.monotonic() + 30.0
+            while throttle.stats().get("nr_throttled", 0) == 0:
+                assert time.monotonic() < deadline, "a busy loop at 10 % was never throttled"
+                time.sleep(0.05)
+        finally:
+            throttle.release()
+        assert not throttle.group.exists()
+        assert os.sched_getaffinity(busy.pid) == os.sched_getaffinity(0)
+    finally:
+        busy.kill()
+        busy.wait(timeout=10)
