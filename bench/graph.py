@@ -27,7 +27,7 @@ and keeps the others, so a "before" and an "after" table live side by side.
                           [--repo PATH] [--roles rig [--core N]]
 
 ``--roles rig`` measures the rig side alone (``robochlam run --roles rig``), as is and with its
-processes pinned to one core (``--core``) at 50 % and 25 % of it (``Throttle``: a cgroup CPU
+processes pinned to one core (``--core``) at 50 %, 25 % and 15 % of it (``Throttle``: a cgroup CPU
 quota, root only), the simulation and this measuring process outside the throttled set; results
 go to bench/results/graph_rig_role.{json,md,png}.
 
@@ -133,6 +133,7 @@ RIG_CASES = (
     GraphCase("compose-analysis", 1000.0, 30.0, "rig"),
     GraphCase("compose-analysis", 1000.0, 30.0, "rig", 0.5),
     GraphCase("compose-analysis", 1000.0, 30.0, "rig", 0.25),
+    GraphCase("compose-analysis", 1000.0, 30.0, "rig", 0.15),
 )
 #: What the rig role publishes (its steady state, and its latency paths).
 RIG_OUTPUTS = ("thrust_measured", "image", "shape_measured")
