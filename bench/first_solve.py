@@ -15,7 +15,7 @@ package has its .pyc files; PYTHONDONTWRITEBYTECODE is removed from the children
 
 Writes bench/results/first_solve.{md,json,png}.
 
-    python bench/first_solve.py [--before REV] [--processes 7] [--quick]
+    python bench/first_solve.py [--before REV] [--processes 7] [--quick] [--tables-only]
 """
 
 from __future__ import annotations
@@ -121,7 +121,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--processes", type=int, default=7, help="fresh processes per case")
     parser.add_argument("--warm", type=int, default=5, help="warm solves per process (>= 1)")
     parser.add_argument("--quick", action="store_true", help="3 processes, no sbt")
+    parser.add_argument("--tables-only", action="store_true",
+                        help="write the tables and the chart again from first_solve.json")
     args = parser.parse_args(argv)
+    if args.tables_only:
+        write_tables(json.loads((RESULTS / "first_solve.json").read_text()))
+        return 0
+    if args.warm < 1:
+        parser.error("--warm must be >= 1")
     before = args.before or subprocess.run(
         ["git", "-C", str(ROOT), "merge-base", "HEAD", "main"],
         capture_output=True, text=True, check=True,
@@ -184,33 +191,52 @@ def main(argv: list[str] | None = None) -> int:
                              "runs_ms": cli[k][m]} for k in trees}}
         for m in CLI_METHODS
     ]
-    date = time.strftime("%Y-%m-%d %H:%M", time.gmtime())
+    data = {
+        "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "before": before,
+        "after": after_label, "processes": processes, "warm_solves": args.warm,
+        "load_average_start": load_start, "load_average_end": load_end, "cases": rows,
+        "cli": cli_rows,
+    }
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "first_solve.json").write_text(json.dumps({
-        "date_utc": date, "before": before, "after": after_label, "processes": processes,
-        "warm_solves": args.warm, "load_average_start": load_start,
-        "load_average_end": load_end, "cases": rows, "cli": cli_rows,
-    }, indent=2))
+    (RESULTS / "first_solve.json").write_text(json.dumps(data, indent=2))
+    write_tables(data)
+    print((RESULTS / "first_solve.md").read_text())
+    return 0
+
+
+def same_force(row: dict) -> bool:
+    """Whether every process of both trees gave the same mean force, bit for bit."""
+    forces = {r["force_n"] for k in ("before", "after") for r in row[k]["runs"]}
+    return len(forces) == 1
+
+
+def write_tables(data: dict) -> None:
+    """bench/results/first_solve.{md,png} from the measured ``data`` (first_solve.json)."""
+    rows, cli_rows = data["cases"], data["cli"]
+    date, before, after_label = data["date_utc"], data["before"], data["after"]
+    processes, warm = data["processes"], data["warm_solves"]
+    load_start, load_end = data["load_average_start"], data["load_average_end"]
     lines = [
         "# First solve vs warm solve, fresh processes",
         "",
         f"{date} UTC; before = {before}, after = {after_label}; median of {processes} fresh "
-        f"processes per case and tree (interleaved), warm = median of {args.warm} solves after "
+        f"processes per case and tree (interleaved), warm = median of {warm} solves after "
         f"the first in the same process; load average {load_start[0]:.2f} at the start, "
         f"{load_end[0]:.2f} at the end (2 cores, shared). Scene: paper tail, a0 = 0.435 rad, "
         "omega = 1.31 rad/s (calL = 2.20). Command: `python bench/first_solve.py`. "
-        "Goal: first <= 2x warm.",
+        "Goal: first <= 2x warm. *Same force*: every process of both trees gave the same mean "
+        "force, bit for bit.",
         "",
         "| case | before: import [ms] | first [ms] | warm [ms] | first/warm | "
-        "after: import [ms] | first [ms] | warm [ms] | first/warm |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "after: import [ms] | first [ms] | warm [ms] | first/warm | same force |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         b, a = r["before"], r["after"]
         lines.append(
             f"| {r['case']} | {b['import_ms']:.0f} | {b['first_ms']:.1f} | {b['warm_ms']:.1f} | "
             f"{b['ratio']:.1f} | {a['import_ms']:.0f} | {a['first_ms']:.1f} | "
-            f"{a['warm_ms']:.1f} | {a['ratio']:.1f} |"
+            f"{a['warm_ms']:.1f} | {a['ratio']:.1f} | {'yes' if same_force(r) else '**no**'} |"
         )
     lines += [
         "",
@@ -251,8 +277,7 @@ def main(argv: list[str] | None = None) -> int:
     ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(RESULTS / "first_solve.png", dpi=110)
-    print((RESULTS / "first_solve.md").read_text())
-    return 0
+    plt.close(fig)
 
 
 if __name__ == "__main__":
