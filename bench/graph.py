@@ -484,8 +484,9 @@ class Throttle:
     Every thread's affinity is set to ``core``, and the processes move into a cgroup of the CPU
     controller made for them beside this process's own (cgroup v2 ``cpu.max`` where the unified
     hierarchy has the controller, else v1 ``cpu.cfs_quota_us``; root only) with ``quota`` x
-    the period. ``release`` moves them back and removes the group. A process the launcher
-    restarts meanwhile is not throttled (``throttled_pids`` says which were).
+    the period. ``release`` moves them back and removes the group. A node the launcher (one of
+    the throttled processes) restarts meanwhile forks inside the group and on the core, the
+    simulation too; ``throttled_pids`` are the processes moved at the start.
     """
 
     PERIOD_US = 100_000
