@@ -171,8 +171,10 @@ def test_malformed_messages_are_counted_and_ignored(ros):
 
     def counted(status):
         values = {kv.key: kv.value for kv in status.values}
-        return (values.get("malformed_thrust_measured") == "2"
-                and values.get("malformed_tail_shape_measured") == "1")
+        return (values.get("rejected/thrust/measured/thrust_not_finite") == "1"
+                and values.get("rejected/thrust/measured/wrong_frame") == "1"
+                and sum(int(v) for k, v in values.items()
+                        if k.startswith("rejected/tail/shape/measured/")) == 1)
 
     ros.spin_until(lambda: node.received["thrust_measured"] >= 3, what="three measured messages")
     _status_after(ros, node, diagnostics, counted, "malformed counts on /diagnostics")

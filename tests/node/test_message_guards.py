@@ -79,7 +79,7 @@ def test_guarded_callback_counts_any_failure_with_its_reason_and_returns(ros):
         raise ZeroDivisionError("division by zero")
 
     guarded(d, "actuator/actuation", boom)(object())
-    assert d.counters["malformed_actuator_actuation"] == 1
+    assert d.counters["rejected/actuator/actuation/ZeroDivisionError"] == 1
     assert d.level("input") == diag.WARN
 
 
@@ -123,7 +123,7 @@ def test_model_node_survives_a_negative_stamp_and_counts_it(ros):
     pub = ros.node("pub").create_publisher(ActuationMsg, "/robochlam/actuator/actuation", STATE)
     far = int(time.time()) + 10**8
     _spin_publish(ros, pub, [_actuation(-1), _actuation(far)],
-                  lambda: node.diagnostics.counters["malformed_actuation"] >= 2,
+                  lambda: node.diagnostics.rejected_on("actuator/actuation") >= 2,
                   "negative and future stamps counted")
     assert thrust == []
     good = _actuation(int(time.time()))
@@ -142,7 +142,7 @@ def test_far_future_image_stamps_are_rejected_not_counted_as_skipped_frames(ros)
         msg.header.stamp = Time(sec=sec)
         frames.append(msg)
     _spin_publish(ros, pub, frames,
-                  lambda: tracker.diagnostics.counters["malformed_images"] >= 3,
+                  lambda: tracker.diagnostics.rejected_on("camera/image_raw") >= 3,
                   "future frames rejected")
     assert tracker._last_stamp < now + 10  # the far-future stamp never became the reference
     assert tracker.diagnostics.counters["skipped_frames"] < 1000
@@ -158,7 +158,7 @@ def test_comparator_rejects_huge_and_non_finite_thrust_within_its_bound(ros):
     pub = ros.node("pub").create_publisher(WrenchStamped, "/robochlam/thrust/measured", SENSOR)
     now = int(time.time())
     _spin_publish(ros, pub, [_wrench(now, 1e300), _wrench(now, -1e300), _wrench(-1, 1e-3)],
-                  lambda: node.diagnostics.counters["malformed_thrust_measured"] >= 3,
+                  lambda: node.diagnostics.rejected_on("thrust/measured") >= 3,
                   "huge forces counted")
     assert node.comparator.stats.force_overflow == 0
 
@@ -171,7 +171,7 @@ def test_monitor_never_displays_non_finite_or_unphysical_forces(ros):
     now = int(time.time())
     bad = [_wrench(now, v) for v in (1e300, -1e300, math.inf, math.nan)]
     _spin_publish(ros, pub, bad,
-                  lambda: node.diagnostics.counters["malformed_thrust_measured"] >= 4
+                  lambda: node.diagnostics.rejected_on("thrust/measured") >= 4
                   and out.getvalue().count("\n") >= 2, "rejections counted, lines printed")
     text = out.getvalue()
     assert "nan" not in text and "inf" not in text and "e+" not in text

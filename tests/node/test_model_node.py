@@ -112,7 +112,8 @@ def test_malformed_actuation_is_counted_on_diagnostics_and_nothing_non_finite_is
     def counted():
         for array in diagnostics:
             for status in array.status:
-                if any(kv.key == "malformed_actuation" and kv.value == "1" for kv in status.values):
+                if any(kv.key == "rejected/actuator/actuation/phase_not_finite"
+                       and kv.value == "1" for kv in status.values):
                     return True
         return False
 

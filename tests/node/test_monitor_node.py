@@ -121,7 +121,7 @@ def test_every_queued_message_of_the_1khz_streams_is_counted_and_the_newest_show
     line = monitor.status_line(1.0)
     assert "strain_gauge/reading  300.0 Hz thrust/measured  300.0 Hz" in line
     assert "+0.3000 mN (drift-corrected, " in line and " s behind)" in line
-    assert not any(k.startswith("malformed_") for k in monitor.diagnostics.counters)
+    assert not any(k.startswith("rejected/") for k in monitor.diagnostics.counters)
 
 
 def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen(ros):
@@ -147,19 +147,23 @@ def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen
         thrust.publish(raw)
     for raw in bad_gauge:
         reading.publish(raw)
-    counters = monitor.diagnostics.counters
-    ros.spin_until(lambda: counters["malformed_thrust_measured"] >= len(bad_thrust)
-                   and counters["malformed_strain_gauge_reading"] >= len(bad_gauge),
+    d = monitor.diagnostics
+    ros.spin_until(lambda: d.rejected_on("thrust/measured") >= len(bad_thrust)
+                   and d.rejected_on("strain_gauge/reading") >= len(bad_gauge),
                    what="every malformed message counted")
-    assert counters["malformed_thrust_measured"] == len(bad_thrust)
-    assert counters["malformed_strain_gauge_reading"] == len(bad_gauge)
+    assert d.rejected_on("thrust/measured") == len(bad_thrust)
+    assert d.rejected_on("strain_gauge/reading") == len(bad_gauge)
     ros.spin_until(lambda: _published(published, "input") is not None, what="input published")
     status = _published(published, "input")
     assert status.level == bytes([diag.WARN])
-    assert "strain_gauge_reading message rejected: stamp" in status.message
+    assert "strain_gauge/reading message rejected: stamp" in status.message
     values = {kv.key: kv.value for kv in status.values}
-    assert values["malformed_thrust_measured"] == str(len(bad_thrust))
-    assert values["malformed_strain_gauge_reading"] == str(len(bad_gauge))
+    for topic, bad in (("thrust/measured", bad_thrust), ("strain_gauge/reading", bad_gauge)):
+        assert sum(int(v) for k, v in values.items()
+                   if k.startswith(f"rejected/{topic}/")) == len(bad)
+    assert values["rejected/thrust/measured/thrust_not_finite"] == "2"
+    assert values["rejected/thrust/measured/thrust_beyond_bound"] == "1"
+    assert values["rejected/thrust/measured/stamp_before_zero"] == "1"
     assert monitor.last_seen == {} and not monitor.counts  # a rejected message is not seen
     assert monitor.thrust_measured is None and monitor.provisional is None
     thrust.publish(good)

@@ -72,7 +72,11 @@ def test_estimator_counts_undecodable_and_unphysical_thrust_without_crashing(ros
     pub.publish(b"\x00\x01\x00\x00" + struct.pack("<i", 5))  # cut short
     ros.spin_until(
         lambda: node.received["thrust_measured"] == 4
-        and counters.get("malformed_thrust_measured") == "3",
+        and sum(int(v) for k, v in counters.items()
+                if k.startswith("rejected/thrust/measured/")) == 3
+        and counters.get("rejected/thrust/measured/wrong_frame") == "1"
+        and counters.get("rejected/thrust/measured/thrust_beyond_bound") == "1"
+        and counters.get("rejected/thrust/measured/undecodable") == "1",
         timeout_s=20,
         what="4 thrust messages taken, 3 counted as malformed",
     )

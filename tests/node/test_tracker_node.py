@@ -41,7 +41,7 @@ def test_malformed_image_is_counted_not_fatal(ros):
     bad = Image(height=10, width=10, encoding="mono8", step=10, data=bytes(7))
     bad.header.stamp.sec = 1
     ros.spin_until(
-        lambda: (pub.publish(bad), tracker.diagnostics.counters["malformed_images"] > 0)[1],
+        lambda: (pub.publish(bad), tracker.diagnostics.rejected_on("camera/image_raw") > 0)[1],
         timeout_s=30,
         what="malformed image counted",
     )

@@ -52,18 +52,19 @@ def test_a_malformed_message_is_counted_and_the_bridge_goes_on(ros):
     ros.spin_until(lambda: RESIDUALS in view.subscribed_topics, 10, "residuals subscribed")
     pub.publish(b"\x00\x01\x00\x00\x07")  # a CDR header and one stray byte
     good = Residuals(measured_mean_force=1e-3, cycles=2, settled=True)
-    ros.spin_until(lambda: view.diagnostics.counters["malformed_messages"] >= 1, 10,
+    ros.spin_until(lambda: view.diagnostics.rejected_on(RESIDUALS) >= 1, 10,
                    "the malformed message counted")
     pub.publish(good)
     ros.spin_until(lambda: view.state.snapshot()["residuals"] is not None, 10,
                    "the next good message used")
 
     def counted() -> bool:
-        return any(kv.key == "malformed_messages" and int(kv.value) >= 1
+        return any(kv.key.startswith("rejected/robochlam/comparator/residuals/")
+                   and int(kv.value) >= 1
                    for array in diagnostics for s in array.status if "view" in s.name
                    for kv in s.values)
 
-    ros.spin_until(counted, 10, "malformed_messages on /diagnostics")
+    ros.spin_until(counted, 10, "the rejection counted on /diagnostics")
 
 
 def test_shapes_become_markers_while_someone_subscribes(ros):
@@ -110,11 +111,11 @@ def test_the_trackers_bytes_with_padding_after_the_last_field_are_no_malformed_m
         ros.spin_for(0.05)
     ros.spin_until(lambda: view.counts.get(measured, 0) >= 2 and markers, 10,
                    "both shapes taken and a marker drawn")
-    assert view.diagnostics.counters["malformed_messages"] == 0
+    assert view.diagnostics.rejected_on(measured) == 0
     pub.publish(valid + b"\x00" * 8)  # trailing data: refused with its reason
-    ros.spin_until(lambda: view.diagnostics.counters["malformed_messages"] == 1, 10,
+    ros.spin_until(lambda: view.diagnostics.rejected_on(measured) == 1, 10,
                    "the shape with trailing data counted")
-    assert "8 bytes of trailing data" in view.diagnostics._tasks["view"].message
+    assert "8 bytes of trailing data" in view.diagnostics.message("input")
 
 
 def test_a_bad_parameter_is_refused_with_its_reason(ros):

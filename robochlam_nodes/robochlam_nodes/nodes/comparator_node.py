@@ -150,21 +150,21 @@ class ComparatorNode(Node):
         self._inputs = QueuedInputs(self)
         d = self.diagnostics
 
-        def queued(msg_type: type, topic: str, key: str, handler: Callable[[Any], None],
+        def queued(msg_type: type, topic: str, handler: Callable[[Any], None],
                    qos: QoSProfile) -> None:
-            self._inputs.subscribe(msg_type, topic, guarded(d, key, handler), qos)
+            self._inputs.subscribe(msg_type, topic, guarded(d, topic, handler, msg_type), qos)
 
-        queued(WrenchStamped, topics.THRUST_MEASURED.name, "thrust_measured",
+        queued(WrenchStamped, topics.THRUST_MEASURED.name,
                self._on_thrust_measured, SENSOR_DEEP)
-        queued(WrenchStamped, topics.THRUST_PREDICTED.name, "thrust_predicted",
+        queued(WrenchStamped, topics.THRUST_PREDICTED.name,
                self._on_thrust_predicted, STATE)
-        queued(ThrustPredictionMsg, topics.PREDICTION.name, "model_prediction",
+        queued(ThrustPredictionMsg, topics.PREDICTION.name,
                decoded(ThrustPredictionMsg, self._on_model_prediction), STATE)
-        queued(ActuationMsg, topics.ACTUATION.name, "actuation",
+        queued(ActuationMsg, topics.ACTUATION.name,
                decoded(ActuationMsg, self._on_actuation), STATE)
-        queued(TailShapeMsg, topics.SHAPE_MEASURED.name, "tail_shape_measured",
+        queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
                decoded(TailShapeMsg, self._on_tail_shape_measured), STATE)
-        queued(TailShapeMsg, topics.SHAPE_PREDICTED.name, "tail_shape_predicted",
+        queued(TailShapeMsg, topics.SHAPE_PREDICTED.name,
                decoded(TailShapeMsg, self._on_tail_shape_predicted), STATE)
         self._last_measured_t: float | None = None
         #: Messages received per input (malformed ones included).

@@ -47,14 +47,16 @@ from robochlam_nodes.ros.convert import (
     stamp_to_seconds,
 )
 from robochlam_nodes.ros.guard import (
-    MAX_FORCE_N,
+    checked_finite,
     checked_serialized_thrust,
     clock_seconds,
+    guarded,
+    thrust_bound_n,
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
-from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
+from robochlam_nodes.ros.queued import QueuedInputs, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
 
@@ -117,15 +119,17 @@ class EstimatorNode(Node):
         # Taken from their queues (in arrival order) by a timer: a wake per 1 kHz sample would
         # cost the node more than the fit.
         self._inputs = QueuedInputs(self)
-        self._inputs.subscribe(ActuationMsg, topics.ACTUATION.name,
-                               self._decoded("actuation", ActuationMsg, self._on_actuation),
-                               STATE)
-        self._inputs.subscribe(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_raw,
-                               SENSOR_DEEP)
-        self._inputs.subscribe(TailShapeMsg, topics.SHAPE_MEASURED.name,
-                               self._decoded("tail_shape_measured", TailShapeMsg, self._on_shape),
-                               STATE)
         self.received: Counter[str] = Counter()
+        for msg_type, topic, key, handler, qos in (
+            (ActuationMsg, topics.ACTUATION.name, "actuation",
+             decoded(ActuationMsg, self._on_actuation), STATE),
+            (WrenchStamped, topics.THRUST_MEASURED.name, "thrust_measured", self._on_thrust_raw,
+             SENSOR_DEEP),
+            (TailShapeMsg, topics.SHAPE_MEASURED.name, "tail_shape_measured",
+             decoded(TailShapeMsg, self._on_shape), STATE),
+        ):
+            self._inputs.subscribe(msg_type, topic, guarded(
+                self.diagnostics, topic, self._received(key, handler), msg_type), qos)
         self.published = 0
         self.last_message: ModelEstimateMsg | None = None
         self._worker = LatestWorker("estimator")
@@ -139,52 +143,31 @@ class EstimatorNode(Node):
         self.core.config = params.live()
         self._timer.timer_period_ns = int(1e9 * params.refit_period_s)
 
-    def _malformed(self, topic: str, error: Exception) -> None:
-        self.diagnostics.count(f"malformed_{topic}")
-        self.diagnostics.set("input", diag.WARN, f"malformed {topic} ignored: {error}")
+    def _received(self, key: str, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``handler``, counting every message it is given in ``received[key]``."""
 
-    def _decoded(self, topic: str, msg_type: type, handler: Callable[[Any], None]
-                 ) -> Callable[[bytes], None]:
-        """``handler`` of the deserialized message; bytes that are no message are malformed."""
-        handle = decoded(msg_type, handler)
+        def counted(raw: Any) -> None:
+            self.received[key] += 1
+            handler(raw)
 
-        def checked(raw: bytes) -> None:
-            try:
-                handle(raw)
-            except UndecodableMessage as error:
-                self.received[topic] += 1
-                self._malformed(topic, error)
-
-        return checked
+        return counted
 
     def _on_thrust_raw(self, raw: bytes) -> None:
-        self.received["thrust_measured"] += 1
-        try:
-            t, force = checked_serialized_thrust(raw, clock_seconds(self), MAX_FORCE_N,
-                                                 (SWIMMER_BODY, ""))
-        except ValueError as error:
-            self._malformed("thrust_measured", error)
-            return
+        p = self.params.value
+        t, force = checked_serialized_thrust(
+            raw, clock_seconds(self),
+            thrust_bound_n(p.length_m, p.xi_perp_pa_s), (SWIMMER_BODY, ""))
         self.core.on_thrust(t, force)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
-        self.received["actuation"] += 1
-        values = (msg.phase, msg.angular_frequency, msg.amplitude)
-        if not all(math.isfinite(v) for v in values):
-            self._malformed("actuation", ValueError("non-finite actuation"))
-            return
+        checked_finite({"phase": msg.phase, "angular_frequency": msg.angular_frequency,
+                        "amplitude": msg.amplitude})
         self.core.on_actuation(stamp_to_seconds(msg.header.stamp), msg.phase,
                                msg.angular_frequency, msg.amplitude,
                                msg.state == ActuationMsg.STATE_RUNNING)
 
     def _on_shape(self, msg: TailShapeMsg) -> None:
-        self.received["tail_shape_measured"] += 1
-        try:
-            shape = msg_to_shape(msg)
-        except ValueError as error:
-            self._malformed("tail_shape_measured", error)
-            return
-        self.core.on_shape(shape)
+        self.core.on_shape(msg_to_shape(msg))
 
     def _on_timer(self) -> None:
         self._inputs.take()

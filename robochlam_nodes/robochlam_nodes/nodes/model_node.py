@@ -55,7 +55,13 @@ from robochlam_nodes.ros.convert import (
     shape_to_msg,
     thrust_to_wrench,
 )
-from robochlam_nodes.ros.guard import checked_finite, checked_stamp, clock_seconds, guarded
+from robochlam_nodes.ros.guard import (
+    RejectedMessage,
+    checked_finite,
+    checked_stamp,
+    clock_seconds,
+    guarded,
+)
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
@@ -120,7 +126,7 @@ class ModelNode(Node):
         self.create_subscription(
             ActuationMsg,
             topics.ACTUATION.name,
-            guarded(self.diagnostics, "actuation", self._on_actuation),
+            guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
             STATE,
         )
         # (A [N m^2], xi_perp, xi_par [Pa s]) of the last model/estimate (follow_estimate).
@@ -128,7 +134,7 @@ class ModelNode(Node):
         self.create_subscription(
             ModelEstimateMsg,
             topics.ESTIMATE.name,
-            guarded(self.diagnostics, "estimate", self._on_estimate),
+            guarded(self.diagnostics, topics.ESTIMATE.name, self._on_estimate, ModelEstimateMsg),
             STATE,
         )
         self._worker = LatestWorker("model")
@@ -145,8 +151,8 @@ class ModelNode(Node):
     def _on_estimate(self, msg: ModelEstimateMsg) -> None:
         values = (msg.stiffness, msg.xi_perp, msg.xi_par)
         if not all(math.isfinite(v) and v > 0.0 for v in values):
-            self.diagnostics.count("malformed_estimate")
-            return
+            raise RejectedMessage(f"estimate is not finite and > 0 ({values})",
+                                  "estimate_not_positive")
         self._estimate = (msg.stiffness, msg.xi_perp, msg.xi_par)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:

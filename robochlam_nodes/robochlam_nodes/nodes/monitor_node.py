@@ -5,7 +5,8 @@ base angle, the measured and predicted thrust and the worst diagnostic.
 
 It also watches the streams: every ``watch_period_s`` it checks that no stream seen before has
 been silent for more than ``stall_s`` (WARN; ERROR past three times that) and that no watched
-topic has more than ``max_publishers`` publishers (an impostor doubling a stream: ERROR). Both
+topic has more than ``max_publishers`` publishing nodes (an impostor doubling a stream: ERROR;
+the endpoint a killed node leaves in discovery is not counted beside its restarted self). Both
 go to /diagnostics (task ``streams`` and ``publishers``) and, when a problem appears, a status
 line is printed at once instead of at the next period. A stalled value is shown as stale, never
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
@@ -50,6 +51,7 @@ from robochlam_nodes.ros.guard import (
     checked_stamp,
     clock_seconds,
     guarded,
+    live_publishers,
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
@@ -130,7 +132,7 @@ class MonitorNode(Node):
 
         self.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS.name,
-            guarded(d, "diagnostics", self._on_diagnostics), 10,
+            guarded(d, topics.DIAGNOSTICS.name, self._on_diagnostics), 10,
         )
         #: The streams wait in their queues (a node no executor spins, ``monitor_streams``)
         #: until :meth:`drain` takes them: no wake per message.
@@ -138,8 +140,7 @@ class MonitorNode(Node):
 
         def queued(msg_type: type, topic: str, handler: Callable[[bytes], None],
                    qos: QoSProfile) -> None:
-            self._inputs.subscribe(msg_type, topic, guarded(d, topic.replace("/", "_"), handler),
-                                   qos)
+            self._inputs.subscribe(msg_type, topic, guarded(d, topic, handler, msg_type), qos)
 
         queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
                STATE)
@@ -224,16 +225,15 @@ class MonitorNode(Node):
         limit = self.params.value.max_publishers
         out = {}
         for topic in WATCHED:
-            name = f"{NAMESPACE}/{topic}"
-            if self.count_publishers(name) <= limit:
+            # By node: a killed node's endpoint, left in discovery until its lease ends, is
+            # the same publisher as the node restarted under its name.
+            nodes = live_publishers(self, self.resolve_topic_name(topic))
+            if len(nodes) <= limit:
                 continue
-            infos = self.get_publishers_info_by_topic(name)
-            nodes = sorted(
-                f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
-            )
             out[f"publishers:{topic}"] = (
                 diag.ERROR,
-                f"{len(infos)} publishers on {topic} (expected {limit}): {', '.join(nodes)}",
+                f"{len(nodes)} publishers on {topic} (expected {limit}; an impostor?): "
+                f"{', '.join(nodes)}",
             )
         return out
 

@@ -61,6 +61,7 @@ from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
 from robochlam_nodes.ros.convert import seconds_to_stamp
+from robochlam_nodes.ros.guard import guarded
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
@@ -212,8 +213,10 @@ class StrainGaugeNode(ManagedNode):
         # The actuator's last state: a no-load tare while the tail moves would zero the load.
         self._actuator_state: int | None = None
         self._actuator_idle = threading.Event()
-        self.create_subscription(ActuationMsg, topics.ACTUATION.name, self._on_actuation,
-                                 topics.ACTUATION.qos())
+        self.create_subscription(
+            ActuationMsg, topics.ACTUATION.name,
+            guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
+            topics.ACTUATION.qos())
         self._offset: float | None = None
         self._publish_lock = threading.Lock()
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics

@@ -101,13 +101,14 @@ class TrackerNode(Node):
             self.create_subscription(
                 TailCalibrationMsg,
                 topics.TAIL_CALIBRATION.name,
-                guarded(self.diagnostics, "tail_calibration", self._on_tail_calibration),
+                guarded(self.diagnostics, topics.TAIL_CALIBRATION.name, self._on_tail_calibration,
+                        TailCalibrationMsg),
                 topics.TAIL_CALIBRATION.qos(),
             )
         self.create_subscription(
             Image,
             topics.IMAGE_RAW.name,
-            guarded(self.diagnostics, "image_raw", self._on_image_raw),
+            guarded(self.diagnostics, topics.IMAGE_RAW.name, self._on_image_raw, Image),
             topics.IMAGE_RAW.qos(),
         )
 
@@ -121,21 +122,17 @@ class TrackerNode(Node):
         try:
             self._use(msg_to_calibration(msg))
         except (TypeError, ValueError) as error:
-            self.diagnostics.count("malformed_calibration")
+            self.diagnostics.reject(topics.TAIL_CALIBRATION.name,
+                                    f"bad tail calibration: {error}", "bad_calibration")
             self.diagnostics.set("tracking", diag.ERROR, f"bad tail calibration: {error}")
 
     def _on_image_raw(self, msg: Image) -> None:
         if self.tracker is None:
             self.diagnostics.count("frames_before_calibration")
             return
-        try:
-            t = checked_stamp(msg.header.stamp, clock_seconds(self))
-        except RejectedMessage as error:
-            # Counted with the malformed images: a far-future stamp must not count as
-            # billions of skipped frames nor become the reference of the next gap.
-            self.diagnostics.count("malformed_images")
-            self.diagnostics.set("tracking", diag.WARN, f"frame not tracked: {error}")
-            return
+        # A rejected stamp (counted by guarded) must not count as billions of skipped frames
+        # nor become the reference of the next gap.
+        t = checked_stamp(msg.header.stamp, clock_seconds(self))
         if self._last_stamp is not None:
             gap = t - self._last_stamp
             if gap <= 0 or gap > MAX_FRAME_GAP_S:
@@ -153,9 +150,7 @@ class TrackerNode(Node):
             budget = self.params.value.budget_fraction * self._period
             result = self.tracker.track(frame, t, clock=time.perf_counter, budget_s=budget)
         except (ValueError, VisionError) as error:
-            self.diagnostics.count("malformed_images")
-            self.diagnostics.set("tracking", diag.WARN, f"frame not tracked: {error}")
-            return
+            raise RejectedMessage(f"frame not tracked: {error}", "frame_not_tracked") from None
         self.frames += 1
         shape = result.shape
         if not shape.valid:

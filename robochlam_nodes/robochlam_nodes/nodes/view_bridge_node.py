@@ -53,6 +53,7 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.nodes.recorder_node import message_class, subscription_qos
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.guard import count_rejected
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, STATE, create_publisher
@@ -370,8 +371,7 @@ class ViewBridgeNode(Node):
         try:
             handler(raw)
         except _MALFORMED as error:
-            self.diagnostics.count("malformed_messages")
-            self.diagnostics.set("view", diag.WARN, f"malformed message on {topic}: {error}")
+            count_rejected(self.diagnostics, topic, error)
 
     def _decoded(self, msgtype: str, use: Callable[[Any], None]) -> Callable[[bytes], None]:
         def handle(raw: bytes) -> None:

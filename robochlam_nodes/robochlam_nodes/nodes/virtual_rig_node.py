@@ -72,6 +72,7 @@ from robochlam_nodes.ros.convert import (
     seconds_to_stamp,
     stamp_to_seconds,
 )
+from robochlam_nodes.ros.guard import RejectedMessage, guarded
 from robochlam_nodes.ros.memory import retain_freed_memory
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import (
@@ -292,8 +293,10 @@ class VirtualRigNode(Node):
             tf_pub.publish(rig_frames(calibration, self.intrinsics, now, "camera"))
         self._frame = 0
         self.samples_written = 0
-        self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_joint_states,
-                                 topics.JOINT_STATES.qos())
+        self.create_subscription(
+            JointState, topics.JOINT_STATES.name,
+            guarded(self.diagnostics, topics.JOINT_STATES.name, self._on_joint_states, JointState),
+            topics.JOINT_STATES.qos())
         if p.frame_rate_hz > 0:
             self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
 
@@ -310,8 +313,8 @@ class VirtualRigNode(Node):
             or not msg.velocity
             or not (math.isfinite(msg.position[0]) and math.isfinite(msg.velocity[0]))
         ):
-            self.diagnostics.count("malformed_joint_states")
-            return
+            raise RejectedMessage("joint state without a finite position and velocity",
+                                  "joint_state_not_finite")
         t = stamp_to_seconds(msg.header.stamp)
         command = (t, float(msg.position[0]), float(msg.velocity[0]))
         now = self._now_s()

@@ -10,7 +10,8 @@ reception time of each), the order one callback per message would have seen them
 The subscriptions are raw: a handler gets the serialized bytes (taking bytes never fails on a
 malformed message; :func:`decoded` deserializes for a handler that wants the message). A
 handler's exception is the caller's to catch: pass handlers wrapped by
-``robochlam_nodes.ros.guard.guarded``.
+``robochlam_nodes.ros.guard.guarded``; those get each message's info too (the publication
+sequence number that tells a second publisher's messages apart).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
+
+from robochlam_nodes.ros.guard import Guarded
 
 #: Messages taken per input and call at most (a 2 kHz stream holds 1000 between 20 Hz takes).
 TAKE_LIMIT = 5000
@@ -70,35 +73,40 @@ class QueuedInputs:
             context=owner.context,
             start_parameter_services=False,
         )
-        self._inputs: list[tuple[Subscription, Callable[[bytes], None]]] = []
+        self._inputs: list[tuple[Subscription, Callable[[bytes], None], Guarded | None]] = []
 
     def subscribe(
         self, msg_type: type, topic: str, handler: Callable[[bytes], None], qos: QoSProfile
     ) -> Subscription:
         """Queue ``topic``; ``take`` passes each serialized message to ``handler``.
 
-        The queue must hold what arrives between two takes (``qos.depth``).
+        A :class:`~robochlam_nodes.ros.guard.Guarded` handler also gets the message info of
+        the take. The queue must hold what arrives between two takes (``qos.depth``).
         """
         sub = self.node.create_subscription(msg_type, topic, _never_called, qos, raw=True)
-        self._inputs.append((sub, handler))
+        self._inputs.append((sub, handler, handler if isinstance(handler, Guarded) else None))
         return sub
 
     def take(self) -> int:
         """Hand every queued message to its handler, in reception order; the number taken."""
         queues: list[list[tuple[int, int, Any]]] = []
-        for index, (sub, _) in enumerate(self._inputs):
+        for index, (sub, _, _) in enumerate(self._inputs):
             queue = []
             with sub.handle:
                 for _ in range(TAKE_LIMIT):
                     item = sub.handle.take_message(sub.msg_type, True)
                     if item is None:
                         break
-                    queue.append((int(item[1]["received_timestamp"]), index, item[0]))
+                    queue.append((int(item[1]["received_timestamp"]), index, item))
             queues.append(queue)
         # Each queue keeps its own order; the queues interleave by reception time.
         n = 0
-        for _, index, msg in heapq.merge(*queues, key=lambda item: (item[0], item[1])):
-            self._inputs[index][1](msg)
+        for _, index, (msg, info) in heapq.merge(*queues, key=lambda item: (item[0], item[1])):
+            _, handler, checked = self._inputs[index]
+            if checked is not None:
+                checked.with_info(msg, info)
+            else:
+                handler(msg)
             n += 1
         return n
 
