@@ -348,16 +348,24 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
                 60,
                 f"{name} back",
             )
+            # The killed process's endpoints stay in discovery until their lease ends (~20 s):
+            # beside the restarted node they are no second publisher.
+            ros.spin_for(2.0)
+            false_publishers = [
+                text for t, task, level, text, _ in log.entries
+                if t >= wall_kill and task == "robochlam/monitor: publishers" and level >= 1
+            ]
             wall_back = time.time()
             others = [t for t in streams if t != topic and topics.since(t, wall_kill) > 0]
             if not run.running():
                 result.graph_stops += 1
                 result.notes.append(f"{name}: run exited")
                 break
-            if reported and back:
+            if reported and back and not false_publishers:
                 result.survived += 1
             else:
-                result.notes.append(f"{name}: reported={reported} back={back}")
+                result.notes.append(f"{name}: reported={reported} back={back} "
+                                    f"false publisher reports={false_publishers[:1]}")
             first_back = min(
                 (t for t in topics.times[topic] if t >= wall_kill + 0.5), default=wall_back
             )
@@ -366,6 +374,7 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
                 "recovery_s": round(first_back - wall_kill, 2),
                 "thrust_measured_gap_s": round(gap, 2),
                 "streams_kept": len(others),
+                "false_publisher_reports": len(false_publishers),
             }
         code = run.stop(signal.SIGINT, timeout_s=30)
         out = run.output()
@@ -500,7 +509,7 @@ def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
         for entry in log.entries:
             node = entry[1].split(":")[0]
             for key, value in entry[4].items():
-                if key.startswith("malformed_") and value.isdigit():
+                if key.startswith("rejected/") and value.isdigit():
                     name = f"{node}: {key}"
                     counted[name] = max(int(value), counted.get(name, 0))
         skipped = [
@@ -514,7 +523,7 @@ def message(ros: Any, procs: Any, per_kind: int = 200) -> FaultResult:
     if bad_display:
         result.notes.append(f"monitor displayed {len(bad_display)} non-finite/huge values")
         result.survived = 0
-    result.details["malformed_counters"] = counted
+    result.details["rejected_counters"] = counted
     result.details["largest_skipped_frames"] = max(skipped, default=0)
     result.details["kinds"] = [k for k, *_ in kinds]
     result.data_lost = "none (every rejected message counted on /diagnostics)"

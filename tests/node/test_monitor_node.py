@@ -10,11 +10,12 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import Residuals, StrainGauge
 from robochlam_nodes.nodes.monitor_node import MonitorNode
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
-from robochlam_nodes.ros.qos import SENSOR
+from robochlam_nodes.ros.convert import seconds_to_stamp
+from robochlam_nodes.ros.qos import SENSOR, STATE
 
 THRUST = "/robochlam/thrust/measured"
 GAUGE = "/robochlam/strain_gauge/reading"
@@ -223,3 +224,42 @@ def test_an_actuator_awaiting_its_start_is_shown_beside_the_base_angle_whatever_
     publish(diag.OK, "running")
     ros.spin_until(lambda: monitor.actuation_note is None, what="the actuation OK")
     assert "stopped after a restart" not in monitor.status_line(1.0)
+
+
+def test_a_stream_that_resumes_after_a_stall_is_reported_with_the_length_of_its_gap(ros):
+    out = io.StringIO()
+    monitor = _monitor(ros, out, period_s=30.0, stall_s=0.3, watch_period_s=0.05,
+                       diagnostics_hold_s=2.0)
+    pub = ros.node("comparator").create_publisher(Residuals, "/robochlam/comparator/residuals",
+                                                  STATE)
+    ros.wait_for_subscribers(pub)
+
+    def residuals() -> Residuals:
+        msg = Residuals()
+        msg.header.stamp = seconds_to_stamp(time.time())
+        return msg
+
+    ros.spin_until(lambda: (pub.publish(residuals()),
+                            "comparator/residuals" in monitor.last_seen)[1],
+                   what="live residuals")
+    t_last = time.monotonic()
+    ros.spin_until(lambda: "comparator/residuals silent" in out.getvalue(), timeout_s=10,
+                   what="the stall")
+    ros.spin_for(1.0)  # a gap of more than 1.3 s
+    pub.publish(residuals())
+    ros.spin_until(lambda: "comparator/residuals" in monitor.gaps, timeout_s=10,
+                   what="the gap measured")
+    gap = time.monotonic() - t_last
+    length, _ = monitor.gaps["comparator/residuals"]
+    assert 1.3 <= length <= gap + 0.05
+    assert monitor.diagnostics.level("gaps") == diag.WARN
+    assert f"comparator/residuals: a gap of {length:.1f} s" in monitor.diagnostics.message("gaps")
+    ros.spin_until(lambda: f"comparator/residuals had a gap of {length:.1f} s" in out.getvalue(),
+                   timeout_s=10, what="the gap on the status line")
+    # Reported for the hold time, then OK, saying when the last one was.
+    ros.spin_until(lambda: (pub.publish(residuals()),
+                            monitor.diagnostics.level("gaps") == diag.OK)[1],
+                   timeout_s=10, what="the gap report back to OK after the hold")
+    assert "no gap in the streams for" in monitor.diagnostics.message("gaps")
+    ros.spin_until(lambda: "comparator/residuals" not in monitor.gaps, timeout_s=5,
+                   what="the gap dropped from the status line")

@@ -1,8 +1,10 @@
 """Model node: predicts thrust and tail shape for the actuation the rig is running.
 
-Subscribes to actuator/actuation. For each steady actuation (amplitude, angular frequency) it
-computes one periodic-steady-state Prediction with ``robochlam_nodes.ehd.methods.predict``
-(``method``, ``tolerance``), then publishes for every actuation message:
+Subscribes to actuator/actuation (taken from its queue ``take_rate_hz`` times a second, so that
+a second publisher's messages are told apart and dropped: robochlam_nodes.ros.guard). For each
+steady actuation (amplitude, angular frequency) it computes one periodic-steady-state
+Prediction with ``robochlam_nodes.ehd.methods.predict`` (``method``, ``tolerance``), then
+publishes for every actuation message:
 
 - thrust/predicted (WrenchStamped, swimmer_body, force.x [N]): the instantaneous thrust at the
   message's phase, stamped with the message's stamp. While the amplitude ramps, the force is
@@ -65,6 +67,7 @@ from robochlam_nodes.ros.guard import (
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
+from robochlam_nodes.ros.queued import QueuedInputs, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
 
@@ -88,6 +91,11 @@ class ModelParams(TailParams):
     )
     prediction_rate_hz: float = field(
         default=10.0, metadata=param("rate of model/prediction and shapes [Hz]", 0.1, 200.0)
+    )
+    take_rate_hz: float = field(
+        default=50.0,
+        metadata=param("how often the queued actuation messages are taken [Hz]", 1.0, 1000.0,
+                       read_only=True),
     )
     follow_estimate: bool = field(
         default=False, metadata=param("use A and xi of model/estimate instead of the nominal")
@@ -123,12 +131,16 @@ class ModelNode(Node):
             self, ThrustPredictionMsg, topics.PREDICTION.name, STATE
         )
         self._shape_pub = create_publisher(self, TailShapeMsg, topics.SHAPE_PREDICTED.name, STATE)
-        self.create_subscription(
-            ActuationMsg,
-            topics.ACTUATION.name,
-            guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
+        # Actuation waits in its queue until a take: the take gives each message's info, which
+        # tells a second publisher's messages apart (an executor's callback gets none in Jazzy).
+        self._inputs = QueuedInputs(self)
+        self._inputs.subscribe(
+            ActuationMsg, topics.ACTUATION.name,
+            guarded(self.diagnostics, topics.ACTUATION.name,
+                    decoded(ActuationMsg, self._on_actuation), ActuationMsg),
             STATE,
         )
+        self.create_timer(1.0 / self.params.value.take_rate_hz, self._inputs.take)
         # (A [N m^2], xi_perp, xi_par [Pa s]) of the last model/estimate (follow_estimate).
         self._estimate: tuple[float, float, float] | None = None
         self.create_subscription(
@@ -278,6 +290,7 @@ class ModelNode(Node):
     def destroy_node(self) -> None:
         """Stop the worker (a running computation is abandoned after 1 s) and destroy the node."""
         self._worker.shutdown(timeout_s=1.0)
+        self._inputs.destroy()
         super().destroy_node()
 
 

@@ -38,7 +38,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from robochlam_msgs.msg import Residuals as ResidualsMsg
 from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -62,7 +64,7 @@ LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
 WATCHED = (
     topics.JOINT_STATES.name, topics.THRUST_MEASURED.name, topics.THRUST_PREDICTED.name,
-    topics.GAUGE_READING.name,
+    topics.GAUGE_READING.name, topics.RESIDUALS.name, topics.SHAPE_MEASURED.name,
 )
 
 
@@ -147,6 +149,14 @@ class MonitorNode(Node):
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
         queued(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, SENSOR_DEEP)
         queued(StrainGauge, topics.GAUGE_READING.name, self._on_gauge_reading, SENSOR_DEEP)
+        queued(ResidualsMsg, topics.RESIDUALS.name,
+               decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE)
+        queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
+               decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE)
+        #: Stalls now: stream -> monotonic time [s] of its last message before the silence.
+        self._stalled_since: dict[str, float] = {}
+        #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s]).
+        self.gaps: dict[str, tuple[float, float]] = {}
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
@@ -198,6 +208,15 @@ class MonitorNode(Node):
         if msg.position:
             self.base_angle = msg.position[0]
 
+    def _on_stamped(self, stream: str) -> Callable[[ResidualsMsg | TailShapeMsg], None]:
+        """A handler that checks a message's stamp and counts it as seen on ``stream``."""
+
+        def seen(msg: ResidualsMsg | TailShapeMsg) -> None:
+            checked_stamp(msg.header.stamp, clock_seconds(self))
+            self._seen(stream)
+
+        return seen
+
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
@@ -237,10 +256,32 @@ class MonitorNode(Node):
             )
         return out
 
+    def check_gaps(self, stalled: dict[str, tuple[int, str]]) -> dict[str, tuple[int, str]]:
+        """Streams that came back from a stall, with the gap's length: key -> (level, text).
+
+        A gap is reported (task ``gaps``, WARN) from the moment its stream resumes until it is
+        ``diagnostics_hold_s`` old; its length runs from the last message before the silence
+        to the first one after it (as the monitor took them: within 1 / drain_rate_hz).
+        """
+        now = self._monotonic()
+        for stream in stalled:
+            self._stalled_since.setdefault(stream, self.last_seen[stream])
+        for stream in [s for s in self._stalled_since if s not in stalled]:
+            length = self.last_seen[stream] - self._stalled_since.pop(stream)
+            self.gaps[stream] = (length, now)
+            self.diagnostics.report(
+                "gaps", diag.WARN, f"{stream}: a gap of {length:.1f} s, ended "
+                f"{diag.utc_text(time.time())}", fine="no gap in the streams",
+                **{f"gap/{stream}_s": f"{length:.2f}"})
+        hold = self.diagnostics.hold_s
+        self.gaps = {k: v for k, v in self.gaps.items() if now - v[1] < hold}
+        return {f"gap:{k}": (diag.WARN, f"{k} had a gap of {length:.1f} s")
+                for k, (length, _) in self.gaps.items()}
+
     def _on_watch_timer(self) -> None:
         self.drain()  # a stream's last messages may still wait in its queue
         streams, publishers = self.check_streams(), self.check_publishers()
-        problems = {**streams, **publishers}
+        problems = {**streams, **publishers, **self.check_gaps(streams)}
         new = any(
             key not in self.problems or level > self.problems[key][0]
             for key, (level, _) in problems.items()
@@ -270,7 +311,7 @@ class MonitorNode(Node):
         """The line printed for the last period (``now_s``: ROS time [s], default the clock's)."""
         counts = sorted(self.counts.items())
         rates = " ".join(f"{k} {v / elapsed_s:6.1f} Hz" for k, v in counts)
-        stale = {k for k in self.problems if not k.startswith("publishers:")}
+        stale = {k for k in self.problems if ":" not in k}  # not publishers:, gap:
 
         def fmt(v: float | None, unit: str, stream: str, scale: float = 1.0) -> str:
             if stream in stale:
