@@ -1,5 +1,6 @@
 import itertools
 import math
+import time
 
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -8,6 +9,7 @@ from std_srvs.srv import Trigger
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.srv import SetActuation
 from robochlam_nodes.nodes.actuator_node import ActuatorNode, sample_to_msgs
+from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.qos import STATE
 
@@ -294,4 +296,34 @@ def test_unplugged_motor_reconnects_and_resumes(ros, tmp_path):
         ros.spin_until(lambda: node.drive.connected, timeout_s=10, what="the reconnect")
         ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=10, what="turning again")
         assert node.drive.reconnects == 1
+        _remove(ros, node)
+
+
+def test_a_jammed_motor_is_reported_with_the_length_of_its_stall(ros):
+    from robochlam_nodes.devices.motor import FakeMotorController
+    from robochlam_nodes.rig.actuation import ScotchYokeLever
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController() as motor:
+        node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True,
+                                              diagnostics_hold_s=30.0))
+        joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0 and len(joints) > 150, timeout_s=30,
+                       what="the motor turning for a while")
+        assert node.diagnostics.level("following") == diag.STALE  # never reported
+        motor.jammed = True
+        t_jam = time.monotonic()
+        ros.spin_until(lambda: node.diagnostics.level("following") == diag.ERROR, timeout_s=15,
+                       what="the stall reported")
+        assert "the motor does not follow: stalled for" in node.diagnostics.message("following")
+        ros.spin_for(1.5)
+        motor.jammed = False
+        t_free = time.monotonic()
+        ros.spin_until(lambda: node.diagnostics.level("following") == diag.WARN, timeout_s=15,
+                       what="the end of the stall, with its length")
+        text = node.diagnostics.message("following")
+        length = float(text.split("stalled for ")[1].split(" s")[0])
+        # From the first sample of the window that showed it (<= 1 s before the jam is seen)
+        # to the first window that follows again (<= 1 s after the motor is free).
+        assert t_free - t_jam - 1.0 - 0.2 <= length <= time.monotonic() - t_jam + 1.0
         _remove(ros, node)

@@ -67,6 +67,8 @@ class FakeMotorController(PtyDevice):
         #: Device times at which the watchdog stopped the motor [s].
         self.trips: list[float] = []
         self.silent = False
+        #: A jammed (stalled) motor: the crank stays where it is while commanded to turn.
+        self.jammed = False
         self.commands: list[str] = []
         #: (device time [s], command) of every command received.
         self.log: list[tuple[float, str]] = []
@@ -110,7 +112,8 @@ class FakeMotorController(PtyDevice):
 
     def _integrate(self) -> None:
         now = self._clock()
-        self._angle += self._speed * (now - self._t_last)
+        if not self.jammed:  # a jammed shaft holds its angle whatever the speed command
+            self._angle += self._speed * (now - self._t_last)
         self._t_last = now
 
     def _serve(self) -> None:

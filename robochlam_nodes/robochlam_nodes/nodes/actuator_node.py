@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import dataclass, field
 
 from builtin_interfaces.msg import Time
@@ -58,6 +59,7 @@ from robochlam_nodes.rig.actuation import (
 )
 from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, check_settings, open_drive
 from robochlam_nodes.rig.errors import ActuationLimitError, DeviceError, RigError
+from robochlam_nodes.rig.following import FollowingCheck
 from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -279,6 +281,7 @@ class ActuatorNode(ManagedNode):
         self.params = ParameterBinding(self, ActuatorParams, on_change=self._on_params)
         p = self.params.value
         self._shown: ActuationSample | None = None  # the last sample, for /diagnostics
+        self._following = FollowingCheck()  # commanded against encoder angle: a stall
         self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator",
                                             refresh=self._refresh_diagnostics)
         self.diagnostics.set("actuation", diag.WARN, "unconfigured")
@@ -490,7 +493,28 @@ class ActuatorNode(ManagedNode):
             return sample
         self.diagnostics.set("motor", diag.OK, "encoder read",
                              t_device_s=f"{reading.t_device_s:.3f}")
+        self._check_following(sample, reading.base_angle_rad)
         return dataclasses.replace(sample, base_angle_rad=reading.base_angle_rad)
+
+    def _check_following(self, sample: ActuationSample, read_rad: float) -> None:
+        """Report a motor that does not follow its command (task ``following``), with its length."""
+        stall = self._following.update(sample.t_s, sample.base_angle_rad, read_rad,
+                                       sample.state == ActuationState.RUNNING)
+        if stall is None:
+            return
+        seen = (f"the encoder moved {stall.read_range_rad:.3f} rad while "
+                f"{stall.commanded_range_rad:.3f} rad was commanded over "
+                f"{self._following.config.window_s:g} s")
+        if stall.ended:
+            self.diagnostics.report("following", diag.WARN,
+                                    f"the motor stalled for {stall.length_s:.1f} s, ended "
+                                    f"{diag.utc_text(time.time())}",
+                                    fine="the motor follows its command",
+                                    stall_s=f"{stall.length_s:.2f}")
+        else:
+            self.diagnostics.set("following", diag.ERROR,
+                                 f"the motor does not follow: stalled for {stall.length_s:.1f} "
+                                 f"s ({seen})", stall_s=f"{stall.length_s:.2f}")
 
     def _on_emergency_stop(
         self, _request: Trigger.Request, response: Trigger.Response
