@@ -1,6 +1,7 @@
 """The strain-gauge node against a fake ADC on a pseudo-terminal: garbage, lost bytes, unplug."""
 
 import math
+import time
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
@@ -269,3 +270,50 @@ def test_a_tare_callback_that_raises_answers_the_failure_and_the_next_tare_is_se
         assert _reply(ros, _request(client, 0.2)).success
     finally:
         device.disconnect()
+
+
+def test_a_frozen_device_clock_and_lost_samples_are_reported_with_their_length(ros, tmp_path):
+    from robochlam_nodes.rig.adc_serial import format_adc_sample
+    from robochlam_nodes.ros import diagnostics as diag
+
+    link = tmp_path / "adc"
+    device = PtyAdcDevice(link)
+    device.connect()
+    node = ros.add(StrainGaugeNode(context=ros.context,
+                                   parameter_overrides=[Parameter("port", value=str(link))]))
+    try:
+        ros.spin_until(lambda: node.lifecycle_state == "active"
+                       and node.reader.status().state.value == "connected",
+                       timeout_s=30, what="reader connected")
+        seq = [0]
+        t0 = time.monotonic()
+
+        def emit(until_s: float, frozen_at_us: int | None = None, skip: int = 0) -> None:
+            # 1 kHz samples, paced by the host clock and written every 20 ms; the device time
+            # is the sample's (seq * 1 ms), or frozen.
+            seq[0] += skip
+            while time.monotonic() - t0 < until_s:
+                while seq[0] < 1000 * (time.monotonic() - t0):
+                    t_us = frozen_at_us if frozen_at_us is not None else 1000 * seq[0]
+                    device.emit_raw(format_adc_sample(seq[0], t_us, 50_000))
+                    seq[0] += 1
+                ros.spin_for(0.02)
+
+        emit(3.0)
+        assert node.diagnostics.level("clock") == diag.STALE  # never a fault
+        emit(4.0, skip=500)  # 500 samples the device numbered but the host never got
+        ros.spin_until(lambda: node.diagnostics.level("samples") == diag.WARN, timeout_s=10,
+                       what="the lost samples reported")
+        assert "500 samples lost (0.50 s of data)" in node.diagnostics.message("samples")
+        frozen = 1000 * seq[0]
+        t_freeze = time.monotonic()
+        emit(9.0, frozen_at_us=frozen)
+        ros.spin_until(lambda: node.diagnostics.level("clock") == diag.ERROR, timeout_s=10,
+                       what="the frozen clock reported")
+        text = node.diagnostics.message("clock")
+        assert "device clock frozen" in text
+        length = float(text.split("for ")[-1].split(" s")[0])
+        # Lagging from about max_lag_s (1 s) after the freeze; reported once it held 2 s.
+        assert 2.0 <= length <= time.monotonic() - t_freeze
+    finally:
+        device.stop()

@@ -326,7 +326,9 @@ class MonitorNode(Node):
             # The monitor's own findings (a stall, an impostor) say more than an entry that
             # merely went stale, so STALE does not outrank them.
             if worst >= min(level, diag.ERROR):
-                texts = [text for lvl, text in self.problems.values() if lvl == worst]
+                # Every finding, the worst first: a stall of one stream must not hide another's.
+                texts = [text for _, text in sorted(self.problems.values(),
+                                                    key=lambda p: -p[0])]
                 level, reason = worst, f"{self.get_name()}: {'; '.join(texts)}"
         return (
             f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')}"

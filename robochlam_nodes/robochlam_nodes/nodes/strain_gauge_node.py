@@ -14,8 +14,11 @@ the corrected series is published once on strain_gauge/corrected_trial. Uncertai
 the no-load noise, as the paper's error bars.
 
 Device time is mapped to ROS time by the smallest observed (receive - device) offset, so the
-stamps carry the device's sample spacing without the serial latency jitter. Link loss, garbage
-lines and sequence gaps are reported on /diagnostics; the reader reconnects by itself.
+stamps carry the device's sample spacing without the serial latency jitter. A real device's
+clock that freezes, runs slow or fast is ERROR on /diagnostics (task ``clock``, with how long
+and how far the stamps are behind: robochlam_nodes.rig.device_clock). Link loss, garbage lines
+and sequence gaps are reported on /diagnostics (lost samples with the time they span, task
+``samples``, until diagnostics_hold_s after the last loss); the reader reconnects by itself.
 
 A lifecycle node (``robochlam_nodes.ros.lifecycle``): configure loads the calibration,
 activate starts the reader thread (which opens the port and keeps reconnecting, and publishes
@@ -28,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +48,7 @@ from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
+from robochlam_nodes.rig.device_clock import ClockFault, DeviceClockCheck
 from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
 from robochlam_nodes.rig.gauge_records import LinkState
 from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings, GaugeSource, open_gauge
@@ -220,6 +225,13 @@ class StrainGaugeNode(ManagedNode):
         self._offset: float | None = None
         self._publish_lock = threading.Lock()
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
+        # The device clock against the host's (frozen, slow, fast), judged on the reader's
+        # thread per batch and reported by the status timer (the executor's thread).
+        self._clock_check = DeviceClockCheck()
+        self._clock_fault: ClockFault | None = None
+        self._clock_ended: ClockFault | None = None
+        self._period_s = 0.0  # the device's sample period, from consecutive device times [s]
+        self._missing = 0  # missing_samples already reported
         self._tare: tuple[NoLoadAccumulator, bool, Callable[[NoLoadReading | str], None]] | None
         self._tare = None
         self.samples = 0  # samples converted (and published to the topics that have readers)
@@ -252,6 +264,7 @@ class StrainGaugeNode(ManagedNode):
         # Samples are published by the reader's thread as they arrive: no timer tick between
         # a sample and its message.
         self.reader.set_listener(self._publish_ready)
+        self._clock_check.reset()
         self.reader.start()
         p = self.params.value
         self._timers = [
@@ -301,7 +314,10 @@ class StrainGaugeNode(ManagedNode):
             publish_reading = _publisher_if_read(self._reading_pub)
             publish_thrust = _publisher_if_read(self._thrust_pub)
             offset = self._offset
+            device_t = math.nan
             for sample in reader.drain():
+                if sample.t_s > device_t:
+                    self._period_s = sample.t_s - device_t  # within a batch: the period
                 device_t = sample.t_s
                 if offset is None or now - device_t < offset:
                     offset = self._offset = now - device_t
@@ -321,6 +337,14 @@ class StrainGaugeNode(ManagedNode):
                 if publish_thrust is not None:
                     publish_thrust(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
                 self.samples += 1
+            # The virtual rig's simulated ADC may run behind real time by design (a loaded
+            # machine; the monitor shows how far): only a real device's clock is judged.
+            if math.isfinite(device_t) and self.params.value.port:
+                fault = self._clock_check.update(now, device_t)
+                if fault is not None and fault.ended:
+                    self._clock_fault, self._clock_ended = None, fault
+                elif fault is not None:
+                    self._clock_fault = fault
 
     def _feed_tare(self, t: float, voltage: float) -> None:
         assert self._tare is not None
@@ -441,9 +465,31 @@ class StrainGaugeNode(ManagedNode):
         )
         if status.state == LinkState.STOPPED:
             self.diagnostics.set("adc", diag.ERROR, "reader stopped")
+        self._report_gaps(stats.missing_samples)
         # Published from here too: while active, the status timer is the one this node is
         # sure to keep (its diagnostics timer was seen dropped from the node after bring-up).
         self.diagnostics.publish()
+
+    def _report_gaps(self, missing: int) -> None:
+        """Samples lost since the last status (with the time they span) and device clock faults."""
+        lost, self._missing = missing - self._missing, missing
+        if lost > 0:
+            span = f" ({lost * self._period_s:.2f} s of data)" if self._period_s > 0 else ""
+            self.diagnostics.report("samples", diag.WARN,
+                                    f"{lost} samples lost{span}, {missing} in all",
+                                    fine="no sample lost", missing_samples=missing)
+        fault, self._clock_fault = self._clock_fault, None
+        ended, self._clock_ended = self._clock_ended, None
+        if fault is not None:
+            self.diagnostics.set("clock", diag.ERROR,
+                                 f"{fault.describe()}, for {fault.length_s:.1f} s",
+                                 fault_s=f"{fault.length_s:.2f}")
+        elif ended is not None:
+            self.diagnostics.report("clock", diag.WARN,
+                                    f"device clock fault for {ended.length_s:.1f} s, ended "
+                                    f"{diag.utc_text(time.time())}",
+                                    fine="the device clock keeps the host's time",
+                                    fault_s=f"{ended.length_s:.2f}")
 
     def destroy_node(self) -> None:
         """Stop the tare service's and the reader's threads (bounded), then destroy the node."""
