@@ -25,7 +25,10 @@ Other fault classes (recording, bag damage) add rows as ``bench/results/faults_<
 files holding a list of rows of the same form; the table in bench/results/faults.md is
 rendered from faults.json and those files.
 
-    python bench/faults.py [--quick] [--load-s 30] [--only node_kill,message,...]
+    python bench/faults.py [--full | --quick] [--load-s 30] [--only node_kill,message,...]
+
+The CI runs :func:`sample` (a sample of each node family on one graph, about a minute:
+tests/graph/test_fault_campaign_nodes.py); ``--full`` (the default) runs every class.
 """
 
 from __future__ import annotations
@@ -307,6 +310,12 @@ def wait_for_graph(ros: Any, topics: Topics, run: Any, timeout_s: float = 90.0) 
 # -- fault classes -------------------------------------------------------------------------------
 
 
+def _publisher_reports(log: DiagnosticsLog, after: float) -> list[str]:
+    """The monitor's second-publisher reports since ``after`` (none is due after a kill)."""
+    return [text for t, task, level, text, _ in log.entries
+            if t >= after and task == "robochlam/monitor: publishers" and level >= 1]
+
+
 def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResult:
     """SIGKILL each node once in a running graph; the supervisor must bring it back."""
     nodes = list(NODES) if nodes is None else nodes
@@ -351,10 +360,7 @@ def node_kill(ros: Any, procs: Any, nodes: list[str] | None = None) -> FaultResu
             # The killed process's endpoints stay in discovery until their lease ends (~20 s):
             # beside the restarted node they are no second publisher.
             ros.spin_for(2.0)
-            false_publishers = [
-                text for t, task, level, text, _ in log.entries
-                if t >= wall_kill and task == "robochlam/monitor: publishers" and level >= 1
-            ]
+            false_publishers = _publisher_reports(log, wall_kill)
             wall_back = time.time()
             others = [t for t in streams if t != topic and topics.since(t, wall_kill) > 0]
             if not run.running():
@@ -804,6 +810,176 @@ def config_cases(work: Path) -> dict[str, list[str]]:
     return cases
 
 
+def _parameter_refused(ros: Any, node: str, name: str, value: float) -> str | None:
+    """Set ``name`` of ``node`` to a bad ``value``: None if refused and kept, else the problem."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    probe = ros.node(f"faults_params_{len(ros.nodes)}")
+    getter = probe.create_client(GetParameters, f"{NS}/{node}/get_parameters")
+    before = ros.call(getter, GetParameters.Request(names=[name])).values[0].double_value
+    setter = probe.create_client(SetParameters, f"{NS}/{node}/set_parameters")
+    bad = ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                       double_value=value))
+    result = ros.call(setter, SetParameters.Request(parameters=[bad]), resend_s=30.0).results[0]
+    after = ros.call(getter, GetParameters.Request(names=[name])).values[0].double_value
+    if result.successful:
+        return f"{node}.{name} = {value} accepted"
+    if not result.reason:
+        return f"{node}.{name} = {value} refused without a reason"
+    if after != before:
+        return f"{node}.{name} changed from {before} to {after}"
+    return None
+
+
+def _gap_reported(log: DiagnosticsLog, stream: str, after: float) -> float | None:
+    """The length [s] of a gap of ``stream`` the monitor reported after ``after``, if any."""
+    for t, name, _level, message, values in log.entries:
+        if t >= after and name == "robochlam/monitor: gaps" and message.startswith(stream):
+            return float(values[f"gap/{stream}_s"])
+    return None
+
+
+def sample(ros: Any, procs: Any, stop_s: float = 3.0) -> FaultResult:
+    """A sample of each node family on one graph, bounded: the campaign's CI run.
+
+    Signals (SIGSTOP of the tracker and of the gauge for ``stop_s``, SIGKILL of the gauge),
+    every kind of malformed message on the inputs (5 each), bad parameters and bad service
+    requests. Survived: no node exits but the killed one, which is back; every request is
+    answered (a bad one refused with a reason) within its bound; every gap is reported with its
+    length; no false second publisher after the kill.
+    """
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from robochlam_msgs.srv import SetActuation, Tare
+
+    result = FaultResult("sample")
+    topics = Topics(ros, ["thrust/measured", "actuator/joint_states", "thrust/predicted",
+                          "tail/shape/measured", "comparator/residuals"])
+    log = DiagnosticsLog(ros)
+    checks: dict[str, bool] = {}
+    with graph(procs) as run:
+        wait_for_graph(ros, topics, run)
+        if not wait(ros, lambda: _status_shows_measured_thrust(run.output()), 60,
+                    "the monitor's first measured thrust"):
+            result.notes.append("the monitor showed no measured thrust within 60 s")
+        pids = node_pids(run.popen.pid)
+        # -- malformed messages on every input ---------------------------------------------
+        node = ros.node("faults_sample_flood")
+        for _kind, topic, msg_type, make in _flood_messages():
+            best_effort = topic in ("thrust/measured", "camera/image_raw")
+            qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
+                             else ReliabilityPolicy.RELIABLE)
+            pub = node.create_publisher(msg_type, f"{NS}/{topic}", qos)
+            wait(ros, lambda p=pub, t=f"{NS}/{topic}": p.get_subscription_count()
+                 >= max(1, node.count_subscribers(t)), 20, f"subs {topic}")
+            ros.spin_for(0.3)
+            for k in range(5):
+                pub.publish(make(k))
+            result.tried += 5
+            ros.spin_for(0.2)
+            node.destroy_publisher(pub)
+        ros.spin_for(2.5)  # the counters reach /diagnostics within a period
+        rejected = {f"{e[1].split(':')[0]}: {k}" for e in log.entries for k in e[4]
+                    if k.startswith("rejected/")}
+        checks["messages counted"] = all(
+            any(r.startswith(f"robochlam/{n}: rejected/{t}/") for r in rejected)
+            for n, t in (("model", "actuator/actuation"), ("comparator", "thrust/measured"),
+                         ("monitor", "thrust/measured"), ("tail_tracker", "camera/image_raw")))
+        survivors = node_pids(run.popen.pid)
+        checks["no node exited on a message"] = survivors == pids
+        result.survived += 5 * len(_flood_messages()) if checks["no node exited on a message"] \
+            else 0
+        # -- bad parameters ------------------------------------------------------------------
+        for target, name, value in (("model", "stiffness_n_m2", math.nan),
+                                    ("model", "length_m", 50.0),
+                                    ("monitor", "stall_s", -1.0),
+                                    ("comparator", "max_force_n", math.inf)):
+            result.tried += 1
+            problem = _parameter_refused(ros, target, name, value)
+            if problem is None:
+                result.survived += 1
+            else:
+                result.notes.append(problem)
+        # -- bad service requests: refused at once, with a reason ---------------------------
+        probe = ros.node("faults_sample_services")
+        tare = probe.create_client(Tare, f"{NS}/strain_gauge/tare")
+        actuation = probe.create_client(SetActuation, f"{NS}/actuator/set_actuation")
+        for what, client, request in (
+            ("tare inf", tare, Tare.Request(duration=math.inf)),
+            ("tare 700 s", tare, Tare.Request(duration=700.0)),
+            ("tare while moving", tare, Tare.Request(duration=0.5)),
+            ("set_actuation 5 rad", actuation, SetActuation.Request(amplitude=5.0,
+                                                                   angular_frequency=1.31)),
+        ):
+            result.tried += 1
+            try:
+                reply = ros.call(client, request, timeout_s=10.0, resend_s=10.0)
+            except TimeoutError:
+                result.notes.append(f"{what}: no reply within 10 s (a hang)")
+                result.details.setdefault("hangs", []).append(what)
+                continue
+            if not reply.success and reply.message:
+                result.survived += 1
+            else:
+                result.notes.append(f"{what}: success={reply.success} {reply.message!r}")
+        # -- signals ---------------------------------------------------------------------------
+        for name, stream in (("tracker", "tail/shape/measured"),
+                             ("strain_gauge", "thrust/measured")):
+            result.tried += 1
+            pid = node_pids(run.popen.pid).get(name)
+            if pid is None:
+                result.notes.append(f"{name}: no process")
+                continue
+            t_stop = time.time()
+            os.kill(pid, signal.SIGSTOP)
+            try:
+                ros.spin_for(stop_s)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+            reported = wait(ros, lambda s=stream, t=t_stop: _gap_reported(log, s, t) is not None,
+                            20, f"the gap of {stream}")
+            length = _gap_reported(log, stream, t_stop)
+            result.details[f"{name}_gap_s"] = length
+            if reported and length is not None and stop_s - 1.0 <= length <= stop_s + 5.0:
+                result.survived += 1
+            else:
+                result.notes.append(f"{name} stopped {stop_s:g} s: gap reported {length}")
+        result.tried += 1
+        kill = node_kill_once(ros, run, topics, log, "strain_gauge")
+        result.details["strain_gauge_kill"] = kill
+        if kill["back"] and kill["false_publisher_reports"] == 0:
+            result.survived += 1
+        else:
+            result.notes.append(f"strain_gauge SIGKILL: {kill}")
+        if not run.running():
+            result.graph_stops += 1
+        out = run.output()
+    result.details["checks"] = checks
+    result.details["status_line_shows_gap"] = "had a gap of" in out
+    for what, ok in checks.items():
+        if not ok:
+            result.notes.append(f"failed: {what}")
+    result.data_lost = "gaps reported with their length; rejected messages counted"
+    return result
+
+
+def node_kill_once(ros: Any, run: Any, topics: Topics, log: DiagnosticsLog,
+                   name: str) -> dict[str, Any]:
+    """SIGKILL ``name`` once: back (a new process, its stream again) and false publisher reports."""
+    topic = NODES[name][1]
+    old = node_pids(run.popen.pid)[name]
+    wall_kill = time.time()
+    os.kill(old, signal.SIGKILL)
+    back = wait(ros, lambda: node_pids(run.popen.pid).get(name, old) != old
+                and topics.since(topic, wall_kill + 0.5) > 0, 60, f"{name} back")
+    ros.spin_for(2.0)
+    false_publishers = _publisher_reports(log, wall_kill)
+    return {"back": back, "recovery_s": round(time.time() - wall_kill, 2),
+            "false_publisher_reports": len(false_publishers)}
+
+
 CLASSES: dict[str, Callable[..., FaultResult]] = {
     "node_kill": node_kill,
     "message": message,
@@ -938,11 +1114,16 @@ def bench_ros() -> Iterator[tuple[Any, Any]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, 10 s load")
+    parser.add_argument("--full", action="store_true",
+                        help="every class at full repetitions (the default; the CI runs a "
+                             "sample of each family: tests/graph/test_fault_campaign_nodes.py)")
     parser.add_argument("--load-s", type=float, default=30.0, help="CPU-load duration [s]")
     parser.add_argument("--only", default=",".join(CLASSES), help="classes to run")
     parser.add_argument("--table-only", action="store_true",
                         help="run nothing: rebuild faults.md/png from the committed JSON files")
     args = parser.parse_args(argv)
+    if args.full and (args.quick or args.only != ",".join(CLASSES)):
+        parser.error("--full runs every class at full repetitions: not with --quick or --only")
     if args.table_only:
         saved = json.loads((RESULTS / "faults.json").read_text())
         every = collect_rows(saved["rows"])

@@ -8,7 +8,11 @@ been silent for more than ``stall_s`` (WARN; ERROR past three times that) and th
 topic has more than ``max_publishers`` publishing nodes (an impostor doubling a stream: ERROR;
 the endpoint a killed node leaves in discovery is not counted beside its restarted self). Both
 go to /diagnostics (task ``streams`` and ``publishers``) and, when a problem appears, a status
-line is printed at once instead of at the next period. A stalled value is shown as stale, never
+line is printed at once instead of at the next period. A jump of more than ``stall_s`` between
+two consecutive stamps of a stream is a gap in its data (a stalled source, or a stalled node
+between the source and the stream): reported with its length (task ``gaps`` and the status
+line, for ``diagnostics_hold_s``). Besides the 1 kHz and 100 Hz streams, comparator/residuals
+and tail/shape/measured are watched. A stalled value is shown as stale, never
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
 
@@ -153,8 +157,8 @@ class MonitorNode(Node):
                decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE)
         queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
                decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE)
-        #: Stalls now: stream -> monotonic time [s] of its last message before the silence.
-        self._stalled_since: dict[str, float] = {}
+        #: Header stamp [s] of the last message of each watched stream.
+        self.last_stamp: dict[str, float] = {}
         #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s]).
         self.gaps: dict[str, tuple[float, float]] = {}
         self._last = self.get_clock().now()
@@ -169,9 +173,16 @@ class MonitorNode(Node):
         self._inputs.destroy()
         super().destroy_node()
 
-    def _seen(self, stream: str, n: int = 1) -> None:
-        self.counts[stream] += n
+    def _seen(self, stream: str, stamp_s: float) -> None:
+        self.counts[stream] += 1
         self.last_seen[stream] = self._monotonic()
+        last = self.last_stamp.get(stream)
+        if last is not None and stamp_s - last > self.params.value.stall_s:
+            # The stream's own time: what a stalled source, or a stalled reader of its
+            # source, lost, however late this monitor takes the messages (a looping replay
+            # going back is none).
+            self._gap(stream, stamp_s - last)
+        self.last_stamp[stream] = stamp_s
 
     # -- the streams ---------------------------------------------------------------------------
 
@@ -179,32 +190,29 @@ class MonitorNode(Node):
         """Take every message the streams queued: check each, count and show the accepted."""
         self._inputs.take()
 
-    def _force(self, raw: bytes) -> float:
-        """The force [N] of a serialized WrenchStamped, if physical."""
-        return checked_serialized_thrust(raw, clock_seconds(self),
-                                         self.params.value.max_force_n)[1]
 
     def _on_thrust_measured(self, raw: bytes) -> None:
         stamp, self.thrust_measured = checked_serialized_thrust(
             raw, clock_seconds(self), self.params.value.max_force_n)
         self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
-        self._seen(topics.THRUST_MEASURED.name)
+        self._seen(topics.THRUST_MEASURED.name, stamp)
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
-        self.thrust_predicted = self._force(raw)
-        self._seen(topics.THRUST_PREDICTED.name)
+        stamp, self.thrust_predicted = checked_serialized_thrust(
+            raw, clock_seconds(self), self.params.value.max_force_n)
+        self._seen(topics.THRUST_PREDICTED.name, stamp)
 
     def _on_gauge_reading(self, raw: bytes) -> None:
-        _, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
-                                        clock_seconds(self))
+        stamp, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
+                                            clock_seconds(self))
         self.provisional = bool(reading[5])
-        self._seen(topics.GAUGE_READING.name)
+        self._seen(topics.GAUGE_READING.name, stamp)
 
     def _on_joint_states(self, msg: JointState) -> None:
-        checked_stamp(msg.header.stamp, clock_seconds(self))
+        stamp = checked_stamp(msg.header.stamp, clock_seconds(self))
         if msg.position:
             checked_finite({"position": msg.position[0]})
-        self._seen(topics.JOINT_STATES.name)
+        self._seen(topics.JOINT_STATES.name, stamp)
         if msg.position:
             self.base_angle = msg.position[0]
 
@@ -212,8 +220,7 @@ class MonitorNode(Node):
         """A handler that checks a message's stamp and counts it as seen on ``stream``."""
 
         def seen(msg: ResidualsMsg | TailShapeMsg) -> None:
-            checked_stamp(msg.header.stamp, clock_seconds(self))
-            self._seen(stream)
+            self._seen(stream, checked_stamp(msg.header.stamp, clock_seconds(self)))
 
         return seen
 
@@ -256,24 +263,17 @@ class MonitorNode(Node):
             )
         return out
 
-    def check_gaps(self, stalled: dict[str, tuple[int, str]]) -> dict[str, tuple[int, str]]:
-        """Streams that came back from a stall, with the gap's length: key -> (level, text).
+    def _gap(self, stream: str, length_s: float) -> None:
+        """A gap of ``length_s`` [s] between two consecutive stamps of ``stream``: reported."""
+        self.gaps[stream] = (length_s, self._monotonic())
+        self.diagnostics.report(
+            "gaps", diag.WARN, f"{stream}: a gap of {length_s:.1f} s, ended "
+            f"{diag.utc_text(time.time())}", fine="no gap in the streams",
+            **{f"gap/{stream}_s": f"{length_s:.2f}"})
 
-        A gap is reported (task ``gaps``, WARN) from the moment its stream resumes until it is
-        ``diagnostics_hold_s`` old; its length runs from the last message before the silence
-        to the first one after it (as the monitor took them: within 1 / drain_rate_hz).
-        """
-        now = self._monotonic()
-        for stream in stalled:
-            self._stalled_since.setdefault(stream, self.last_seen[stream])
-        for stream in [s for s in self._stalled_since if s not in stalled]:
-            length = self.last_seen[stream] - self._stalled_since.pop(stream)
-            self.gaps[stream] = (length, now)
-            self.diagnostics.report(
-                "gaps", diag.WARN, f"{stream}: a gap of {length:.1f} s, ended "
-                f"{diag.utc_text(time.time())}", fine="no gap in the streams",
-                **{f"gap/{stream}_s": f"{length:.2f}"})
-        hold = self.diagnostics.hold_s
+    def check_gaps(self) -> dict[str, tuple[int, str]]:
+        """Gaps of the last ``diagnostics_hold_s``: key -> (level, text) for the status line."""
+        now, hold = self._monotonic(), self.diagnostics.hold_s
         self.gaps = {k: v for k, v in self.gaps.items() if now - v[1] < hold}
         return {f"gap:{k}": (diag.WARN, f"{k} had a gap of {length:.1f} s")
                 for k, (length, _) in self.gaps.items()}
@@ -281,7 +281,7 @@ class MonitorNode(Node):
     def _on_watch_timer(self) -> None:
         self.drain()  # a stream's last messages may still wait in its queue
         streams, publishers = self.check_streams(), self.check_publishers()
-        problems = {**streams, **publishers, **self.check_gaps(streams)}
+        problems = {**streams, **publishers, **self.check_gaps()}
         new = any(
             key not in self.problems or level > self.problems[key][0]
             for key, (level, _) in problems.items()
