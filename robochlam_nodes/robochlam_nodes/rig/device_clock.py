@@ -20,6 +20,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from robochlam_nodes.checks import require_positive
+
 
 @dataclass(frozen=True, slots=True)
 class DeviceClockConfig:
@@ -39,9 +41,7 @@ class DeviceClockConfig:
 
     def __post_init__(self) -> None:
         for name in ("max_lag_s", "max_rate_error", "window_s", "persist_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+            require_positive(name, getattr(self, name))
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,6 +14,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from robochlam_nodes.checks import require_positive
+
 
 @dataclass(frozen=True, slots=True)
 class FollowingConfig:
@@ -31,9 +33,7 @@ class FollowingConfig:
 
     def __post_init__(self) -> None:
         for name in ("window_s", "min_ratio", "min_range_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value}")
+            require_positive(name, getattr(self, name))
 
 
 @dataclass(frozen=True, slots=True)
