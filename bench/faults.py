@@ -834,21 +834,26 @@ def _parameter_refused(ros: Any, node: str, name: str, value: float) -> str | No
 
 
 def _gap_reported(log: DiagnosticsLog, stream: str, after: float) -> float | None:
-    """The length [s] of a gap of ``stream`` the monitor reported after ``after``, if any."""
-    for t, name, _level, message, values in log.entries:
-        if t >= after and name == "robochlam/monitor: gaps" and message.startswith(stream):
-            return float(values[f"gap/{stream}_s"])
-    return None
+    """The longest gap [s] of ``stream`` the monitor reported after ``after``, if any.
+
+    (The longest: the task is published again every period while a report is held, so an
+    earlier, shorter gap of a loaded stream may still be shown after ``after``.)
+    """
+    lengths = [float(values[f"gap/{stream}_s"]) for t, name, _level, message, values
+               in log.entries
+               if t >= after and name == "robochlam/monitor: gaps" and message.startswith(stream)]
+    return max(lengths, default=None)
 
 
-def sample(ros: Any, procs: Any, stop_s: float = 3.0) -> FaultResult:
+def sample(ros: Any, procs: Any, stop_s: float = 4.0) -> FaultResult:
     """A sample of each node family on one graph, bounded: the campaign's CI run.
 
     Signals (SIGSTOP of the tracker and of the gauge for ``stop_s``, SIGKILL of the gauge),
     every kind of malformed message on the inputs (5 each), bad parameters and bad service
     requests. Survived: no node exits but the killed one, which is back; every request is
-    answered (a bad one refused with a reason) within its bound; every gap is reported with its
-    length; no false second publisher after the kill.
+    answered (a bad one refused with a reason) within its bound; every gap this process sees
+    in a stream's stamps is reported by the monitor with its length (within 0.1 s + 10 %); no
+    false second publisher after the kill.
     """
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -938,14 +943,22 @@ def sample(ros: Any, procs: Any, stop_s: float = 3.0) -> FaultResult:
                 ros.spin_for(stop_s)
             finally:
                 os.kill(pid, signal.SIGCONT)
-            reported = wait(ros, lambda s=stream, t=t_stop: _gap_reported(log, s, t) is not None,
-                            20, f"the gap of {stream}")
+            t_cont = time.time()
+            # The data lost: the largest gap between the stamps this process received (the
+            # source's buffers may have kept some or all of what came while it was stopped).
+            wait(ros, lambda st=stream, t=t_cont: topics.since(st, t + 1.5) > 0, 30,
+                 f"{stream} back")
+            actual = topics.largest_gap(stream, t_stop - 2.0, time.time() - 1.0)
+            if actual > 1.0:  # the monitor's stall_s
+                wait(ros, lambda st=stream, t=t_stop, g=actual: (_gap_reported(log, st, t) or 0.0)
+                     >= 0.9 * g - 0.1, 20, f"the gap of {stream}")
             length = _gap_reported(log, stream, t_stop)
-            result.details[f"{name}_gap_s"] = length
-            if reported and length is not None and stop_s - 1.0 <= length <= stop_s + 5.0:
+            result.details[f"{name}_gap_s"] = {"received": round(actual, 2), "reported": length}
+            if actual <= 1.0 or (length is not None and abs(length - actual) <= 0.1 + 0.1 * actual):
                 result.survived += 1
             else:
-                result.notes.append(f"{name} stopped {stop_s:g} s: gap reported {length}")
+                result.notes.append(f"{name} stopped {stop_s:g} s: a gap of {actual:.2f} s in "
+                                    f"{stream}, reported {length}")
         result.tried += 1
         kill = node_kill_once(ros, run, topics, log, "strain_gauge")
         result.details["strain_gauge_kill"] = kill

@@ -3,8 +3,8 @@
 
 Signals (SIGSTOP of the tracker and the gauge, SIGKILL of the gauge), every kind of malformed
 message on the inputs, bad parameters and bad service requests: 0 graph stops, 0 hangs, every
-bad request refused with a reason, every gap reported with its length, no false second
-publisher after the kill."""
+bad request refused with a reason, every gap in a stream's stamps (what a stopped node lost)
+reported with its length, no false second publisher after the kill."""
 
 import pytest
 from fault_injection import load
@@ -20,7 +20,8 @@ def test_a_sample_of_each_node_fault_family_stops_nothing_and_hangs_nothing(ros,
     assert not result.details.get("hangs"), result.notes
     assert result.survived == result.tried, result.notes
     assert all(result.details["checks"].values()), result.details["checks"]
-    for name in ("tracker", "strain_gauge"):
-        assert result.details[f"{name}_gap_s"] is not None
+    # A stop long enough to lose shapes (the tracker's queue holds a few frames): reported.
+    gap = result.details["tracker_gap_s"]
+    assert gap["received"] > 1.0 and gap["reported"] is not None, gap
     assert result.details["status_line_shows_gap"]
     assert result.details["strain_gauge_kill"]["false_publisher_reports"] == 0
