@@ -839,9 +839,10 @@ def _gap_reported(log: DiagnosticsLog, stream: str, after: float) -> float | Non
     (The longest: the task is published again every period while a report is held, so an
     earlier, shorter gap of a loaded stream may still be shown after ``after``.)
     """
-    lengths = [float(values[f"gap/{stream}_s"]) for t, name, _level, message, values
-               in log.entries
-               if t >= after and name == "robochlam/monitor: gaps" and message.startswith(stream)]
+    pattern = re.compile(rf"{re.escape(stream)}: a gap of ([0-9.]+) s")
+    lengths = [float(m) for t, name, _level, message, _ in log.entries
+               if t >= after and name == "robochlam/monitor: gaps"
+               for m in pattern.findall(message)]
     return max(lengths, default=None)
 
 
@@ -957,8 +958,10 @@ def sample(ros: Any, procs: Any, stop_s: float = 4.0) -> FaultResult:
             if actual <= 1.0 or (length is not None and abs(length - actual) <= 0.1 + 0.1 * actual):
                 result.survived += 1
             else:
+                seen = sorted({m for t, n, _l, m, _v in log.entries
+                               if t >= t_stop and n == "robochlam/monitor: gaps"})
                 result.notes.append(f"{name} stopped {stop_s:g} s: a gap of {actual:.2f} s in "
-                                    f"{stream}, reported {length}")
+                                    f"{stream}, reported {length} ({seen[:4]})")
         result.tried += 1
         kill = node_kill_once(ros, run, topics, log, "strain_gauge")
         result.details["strain_gauge_kill"] = kill

@@ -250,10 +250,10 @@ def test_a_stream_that_resumes_after_a_stall_is_reported_with_the_length_of_its_
     ros.spin_until(lambda: "comparator/residuals" in monitor.gaps, timeout_s=10,
                    what="the gap measured")
     gap = time.monotonic() - t_last
-    length, _ = monitor.gaps["comparator/residuals"]
+    length = monitor.gaps["comparator/residuals"][0]
     assert 1.3 <= length <= gap + 0.05
     assert monitor.diagnostics.level("gaps") == diag.WARN
-    assert f"comparator/residuals: a gap of {length:.1f} s" in monitor.diagnostics.message("gaps")
+    assert f"comparator/residuals: a gap of {length:.2f} s" in monitor.diagnostics.message("gaps")
     ros.spin_until(lambda: f"comparator/residuals had a gap of {length:.1f} s" in out.getvalue(),
                    timeout_s=10, what="the gap on the status line")
     # Reported for the hold time, then OK, saying when the last one was.

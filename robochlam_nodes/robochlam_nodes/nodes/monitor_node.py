@@ -159,8 +159,9 @@ class MonitorNode(Node):
                decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE)
         #: Header stamp [s] of the last message of each watched stream.
         self.last_stamp: dict[str, float] = {}
-        #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s]).
-        self.gaps: dict[str, tuple[float, float]] = {}
+        #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s],
+        #: its end as UTC text).
+        self.gaps: dict[str, tuple[float, float, str]] = {}
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
@@ -265,18 +266,23 @@ class MonitorNode(Node):
 
     def _gap(self, stream: str, length_s: float) -> None:
         """A gap of ``length_s`` [s] between two consecutive stamps of ``stream``: reported."""
-        self.gaps[stream] = (length_s, self._monotonic())
+        now = self._monotonic()
+        self.gaps[stream] = (length_s, now, diag.utc_text(time.time()))
+        hold = self.diagnostics.hold_s
+        # Every gap still held, the newest first: two streams stalled at once are both named.
+        held = sorted((v[1], k) for k, v in self.gaps.items() if now - v[1] < hold)
         self.diagnostics.report(
-            "gaps", diag.WARN, f"{stream}: a gap of {length_s:.1f} s, ended "
-            f"{diag.utc_text(time.time())}", fine="no gap in the streams",
-            **{f"gap/{stream}_s": f"{length_s:.2f}"})
+            "gaps", diag.WARN, "; ".join(
+                f"{k}: a gap of {self.gaps[k][0]:.2f} s, ended {self.gaps[k][2]}"
+                for _, k in reversed(held)),
+            fine="no gap in the streams", **{f"gap/{stream}_s": f"{length_s:.2f}"})
 
     def check_gaps(self) -> dict[str, tuple[int, str]]:
         """Gaps of the last ``diagnostics_hold_s``: key -> (level, text) for the status line."""
         now, hold = self._monotonic(), self.diagnostics.hold_s
         self.gaps = {k: v for k, v in self.gaps.items() if now - v[1] < hold}
         return {f"gap:{k}": (diag.WARN, f"{k} had a gap of {length:.1f} s")
-                for k, (length, _) in self.gaps.items()}
+                for k, (length, _, _) in self.gaps.items()}
 
     def _on_watch_timer(self) -> None:
         self.drain()  # a stream's last messages may still wait in its queue
