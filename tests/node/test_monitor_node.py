@@ -10,11 +10,12 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import Residuals, StrainGauge
 from robochlam_nodes.nodes.monitor_node import MonitorNode
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
-from robochlam_nodes.ros.qos import SENSOR
+from robochlam_nodes.ros.convert import seconds_to_stamp
+from robochlam_nodes.ros.qos import SENSOR, STATE
 
 THRUST = "/robochlam/thrust/measured"
 GAUGE = "/robochlam/strain_gauge/reading"
@@ -121,7 +122,7 @@ def test_every_queued_message_of_the_1khz_streams_is_counted_and_the_newest_show
     line = monitor.status_line(1.0)
     assert "strain_gauge/reading  300.0 Hz thrust/measured  300.0 Hz" in line
     assert "+0.3000 mN (drift-corrected, " in line and " s behind)" in line
-    assert not any(k.startswith("malformed_") for k in monitor.diagnostics.counters)
+    assert not any(k.startswith("rejected/") for k in monitor.diagnostics.counters)
 
 
 def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen(ros):
@@ -147,19 +148,23 @@ def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen
         thrust.publish(raw)
     for raw in bad_gauge:
         reading.publish(raw)
-    counters = monitor.diagnostics.counters
-    ros.spin_until(lambda: counters["malformed_thrust_measured"] >= len(bad_thrust)
-                   and counters["malformed_strain_gauge_reading"] >= len(bad_gauge),
+    d = monitor.diagnostics
+    ros.spin_until(lambda: d.rejected_on("thrust/measured") >= len(bad_thrust)
+                   and d.rejected_on("strain_gauge/reading") >= len(bad_gauge),
                    what="every malformed message counted")
-    assert counters["malformed_thrust_measured"] == len(bad_thrust)
-    assert counters["malformed_strain_gauge_reading"] == len(bad_gauge)
+    assert d.rejected_on("thrust/measured") == len(bad_thrust)
+    assert d.rejected_on("strain_gauge/reading") == len(bad_gauge)
     ros.spin_until(lambda: _published(published, "input") is not None, what="input published")
     status = _published(published, "input")
     assert status.level == bytes([diag.WARN])
-    assert "strain_gauge_reading message rejected: stamp" in status.message
+    assert "strain_gauge/reading message rejected: stamp" in status.message
     values = {kv.key: kv.value for kv in status.values}
-    assert values["malformed_thrust_measured"] == str(len(bad_thrust))
-    assert values["malformed_strain_gauge_reading"] == str(len(bad_gauge))
+    for topic, bad in (("thrust/measured", bad_thrust), ("strain_gauge/reading", bad_gauge)):
+        assert sum(int(v) for k, v in values.items()
+                   if k.startswith(f"rejected/{topic}/")) == len(bad)
+    assert values["rejected/thrust/measured/thrust_not_finite"] == "2"
+    assert values["rejected/thrust/measured/thrust_beyond_bound"] == "1"
+    assert values["rejected/thrust/measured/stamp_before_zero"] == "1"
     assert monitor.last_seen == {} and not monitor.counts  # a rejected message is not seen
     assert monitor.thrust_measured is None and monitor.provisional is None
     thrust.publish(good)
@@ -219,3 +224,42 @@ def test_an_actuator_awaiting_its_start_is_shown_beside_the_base_angle_whatever_
     publish(diag.OK, "running")
     ros.spin_until(lambda: monitor.actuation_note is None, what="the actuation OK")
     assert "stopped after a restart" not in monitor.status_line(1.0)
+
+
+def test_a_stream_that_resumes_after_a_stall_is_reported_with_the_length_of_its_gap(ros):
+    out = io.StringIO()
+    monitor = _monitor(ros, out, period_s=30.0, stall_s=0.3, watch_period_s=0.05,
+                       diagnostics_hold_s=2.0)
+    pub = ros.node("comparator").create_publisher(Residuals, "/robochlam/comparator/residuals",
+                                                  STATE)
+    ros.wait_for_subscribers(pub)
+
+    def residuals() -> Residuals:
+        msg = Residuals()
+        msg.header.stamp = seconds_to_stamp(time.time())
+        return msg
+
+    ros.spin_until(lambda: (pub.publish(residuals()),
+                            "comparator/residuals" in monitor.last_seen)[1],
+                   what="live residuals")
+    t_last = time.monotonic()
+    ros.spin_until(lambda: "comparator/residuals silent" in out.getvalue(), timeout_s=10,
+                   what="the stall")
+    ros.spin_for(1.0)  # a gap of more than 1.3 s
+    pub.publish(residuals())
+    ros.spin_until(lambda: "comparator/residuals" in monitor.gaps, timeout_s=10,
+                   what="the gap measured")
+    gap = time.monotonic() - t_last
+    length = monitor.gaps["comparator/residuals"][0]
+    assert 1.3 <= length <= gap + 0.05
+    assert monitor.diagnostics.level("gaps") == diag.WARN
+    assert f"comparator/residuals: a gap of {length:.2f} s" in monitor.diagnostics.message("gaps")
+    ros.spin_until(lambda: f"comparator/residuals had a gap of {length:.1f} s" in out.getvalue(),
+                   timeout_s=10, what="the gap on the status line")
+    # Reported for the hold time, then OK, saying when the last one was.
+    ros.spin_until(lambda: (pub.publish(residuals()),
+                            monitor.diagnostics.level("gaps") == diag.OK)[1],
+                   timeout_s=10, what="the gap report back to OK after the hold")
+    assert "no gap in the streams for" in monitor.diagnostics.message("gaps")
+    ros.spin_until(lambda: "comparator/residuals" not in monitor.gaps, timeout_s=5,
+                   what="the gap dropped from the status line")

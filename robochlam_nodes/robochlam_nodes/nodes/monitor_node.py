@@ -5,9 +5,14 @@ base angle, the measured and predicted thrust and the worst diagnostic.
 
 It also watches the streams: every ``watch_period_s`` it checks that no stream seen before has
 been silent for more than ``stall_s`` (WARN; ERROR past three times that) and that no watched
-topic has more than ``max_publishers`` publishers (an impostor doubling a stream: ERROR). Both
+topic has more than ``max_publishers`` publishing nodes (an impostor doubling a stream: ERROR;
+the endpoint a killed node leaves in discovery is not counted beside its restarted self). Both
 go to /diagnostics (task ``streams`` and ``publishers``) and, when a problem appears, a status
-line is printed at once instead of at the next period. A stalled value is shown as stale, never
+line is printed at once instead of at the next period. A jump of more than ``stall_s`` between
+two consecutive stamps of a stream is a gap in its data (a stalled source, or a stalled node
+between the source and the stream): reported with its length (task ``gaps`` and the status
+line, for ``diagnostics_hold_s``). Besides the 1 kHz and 100 Hz streams, comparator/residuals
+and tail/shape/measured are watched. A stalled value is shown as stale, never
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
 
@@ -37,7 +42,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from robochlam_msgs.msg import Residuals as ResidualsMsg
 from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -50,6 +57,7 @@ from robochlam_nodes.ros.guard import (
     checked_stamp,
     clock_seconds,
     guarded,
+    live_publishers,
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
@@ -60,7 +68,7 @@ LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
 WATCHED = (
     topics.JOINT_STATES.name, topics.THRUST_MEASURED.name, topics.THRUST_PREDICTED.name,
-    topics.GAUGE_READING.name,
+    topics.GAUGE_READING.name, topics.RESIDUALS.name, topics.SHAPE_MEASURED.name,
 )
 
 
@@ -130,7 +138,7 @@ class MonitorNode(Node):
 
         self.create_subscription(
             DiagnosticArray, topics.DIAGNOSTICS.name,
-            guarded(d, "diagnostics", self._on_diagnostics), 10,
+            guarded(d, topics.DIAGNOSTICS.name, self._on_diagnostics), 10,
         )
         #: The streams wait in their queues (a node no executor spins, ``monitor_streams``)
         #: until :meth:`drain` takes them: no wake per message.
@@ -138,14 +146,22 @@ class MonitorNode(Node):
 
         def queued(msg_type: type, topic: str, handler: Callable[[bytes], None],
                    qos: QoSProfile) -> None:
-            self._inputs.subscribe(msg_type, topic, guarded(d, topic.replace("/", "_"), handler),
-                                   qos)
+            self._inputs.subscribe(msg_type, topic, guarded(d, topic, handler, msg_type), qos)
 
         queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
                STATE)
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
         queued(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, SENSOR_DEEP)
         queued(StrainGauge, topics.GAUGE_READING.name, self._on_gauge_reading, SENSOR_DEEP)
+        queued(ResidualsMsg, topics.RESIDUALS.name,
+               decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE)
+        queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
+               decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE)
+        #: Header stamp [s] of the last message of each watched stream.
+        self.last_stamp: dict[str, float] = {}
+        #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s],
+        #: its end as UTC text).
+        self.gaps: dict[str, tuple[float, float, str]] = {}
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
@@ -158,9 +174,16 @@ class MonitorNode(Node):
         self._inputs.destroy()
         super().destroy_node()
 
-    def _seen(self, stream: str, n: int = 1) -> None:
-        self.counts[stream] += n
+    def _seen(self, stream: str, stamp_s: float) -> None:
+        self.counts[stream] += 1
         self.last_seen[stream] = self._monotonic()
+        last = self.last_stamp.get(stream)
+        if last is not None and stamp_s - last > self.params.value.stall_s:
+            # The stream's own time: what a stalled source, or a stalled reader of its
+            # source, lost, however late this monitor takes the messages (a looping replay
+            # going back is none).
+            self._gap(stream, stamp_s - last)
+        self.last_stamp[stream] = stamp_s
 
     # -- the streams ---------------------------------------------------------------------------
 
@@ -168,34 +191,39 @@ class MonitorNode(Node):
         """Take every message the streams queued: check each, count and show the accepted."""
         self._inputs.take()
 
-    def _force(self, raw: bytes) -> float:
-        """The force [N] of a serialized WrenchStamped, if physical."""
-        return checked_serialized_thrust(raw, clock_seconds(self),
-                                         self.params.value.max_force_n)[1]
 
     def _on_thrust_measured(self, raw: bytes) -> None:
         stamp, self.thrust_measured = checked_serialized_thrust(
             raw, clock_seconds(self), self.params.value.max_force_n)
         self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
-        self._seen(topics.THRUST_MEASURED.name)
+        self._seen(topics.THRUST_MEASURED.name, stamp)
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
-        self.thrust_predicted = self._force(raw)
-        self._seen(topics.THRUST_PREDICTED.name)
+        stamp, self.thrust_predicted = checked_serialized_thrust(
+            raw, clock_seconds(self), self.params.value.max_force_n)
+        self._seen(topics.THRUST_PREDICTED.name, stamp)
 
     def _on_gauge_reading(self, raw: bytes) -> None:
-        _, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
-                                        clock_seconds(self))
+        stamp, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
+                                            clock_seconds(self))
         self.provisional = bool(reading[5])
-        self._seen(topics.GAUGE_READING.name)
+        self._seen(topics.GAUGE_READING.name, stamp)
 
     def _on_joint_states(self, msg: JointState) -> None:
-        checked_stamp(msg.header.stamp, clock_seconds(self))
+        stamp = checked_stamp(msg.header.stamp, clock_seconds(self))
         if msg.position:
             checked_finite({"position": msg.position[0]})
-        self._seen(topics.JOINT_STATES.name)
+        self._seen(topics.JOINT_STATES.name, stamp)
         if msg.position:
             self.base_angle = msg.position[0]
+
+    def _on_stamped(self, stream: str) -> Callable[[ResidualsMsg | TailShapeMsg], None]:
+        """A handler that checks a message's stamp and counts it as seen on ``stream``."""
+
+        def seen(msg: ResidualsMsg | TailShapeMsg) -> None:
+            self._seen(stream, checked_stamp(msg.header.stamp, clock_seconds(self)))
+
+        return seen
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -224,23 +252,42 @@ class MonitorNode(Node):
         limit = self.params.value.max_publishers
         out = {}
         for topic in WATCHED:
-            name = f"{NAMESPACE}/{topic}"
-            if self.count_publishers(name) <= limit:
+            # By node: a killed node's endpoint, left in discovery until its lease ends, is
+            # the same publisher as the node restarted under its name.
+            nodes = live_publishers(self, self.resolve_topic_name(topic))
+            if len(nodes) <= limit:
                 continue
-            infos = self.get_publishers_info_by_topic(name)
-            nodes = sorted(
-                f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
-            )
             out[f"publishers:{topic}"] = (
                 diag.ERROR,
-                f"{len(infos)} publishers on {topic} (expected {limit}): {', '.join(nodes)}",
+                f"{len(nodes)} publishers on {topic} (expected {limit}; an impostor?): "
+                f"{', '.join(nodes)}",
             )
         return out
+
+    def _gap(self, stream: str, length_s: float) -> None:
+        """A gap of ``length_s`` [s] between two consecutive stamps of ``stream``: reported."""
+        now = self._monotonic()
+        self.gaps[stream] = (length_s, now, diag.utc_text(time.time()))
+        hold = self.diagnostics.hold_s
+        # Every gap still held, the newest first: two streams stalled at once are both named.
+        held = sorted((v[1], k) for k, v in self.gaps.items() if now - v[1] < hold)
+        self.diagnostics.report(
+            "gaps", diag.WARN, "; ".join(
+                f"{k}: a gap of {self.gaps[k][0]:.2f} s, ended {self.gaps[k][2]}"
+                for _, k in reversed(held)),
+            fine="no gap in the streams", **{f"gap/{stream}_s": f"{length_s:.2f}"})
+
+    def check_gaps(self) -> dict[str, tuple[int, str]]:
+        """Gaps of the last ``diagnostics_hold_s``: key -> (level, text) for the status line."""
+        now, hold = self._monotonic(), self.diagnostics.hold_s
+        self.gaps = {k: v for k, v in self.gaps.items() if now - v[1] < hold}
+        return {f"gap:{k}": (diag.WARN, f"{k} had a gap of {length:.1f} s")
+                for k, (length, _, _) in self.gaps.items()}
 
     def _on_watch_timer(self) -> None:
         self.drain()  # a stream's last messages may still wait in its queue
         streams, publishers = self.check_streams(), self.check_publishers()
-        problems = {**streams, **publishers}
+        problems = {**streams, **publishers, **self.check_gaps()}
         new = any(
             key not in self.problems or level > self.problems[key][0]
             for key, (level, _) in problems.items()
@@ -270,7 +317,7 @@ class MonitorNode(Node):
         """The line printed for the last period (``now_s``: ROS time [s], default the clock's)."""
         counts = sorted(self.counts.items())
         rates = " ".join(f"{k} {v / elapsed_s:6.1f} Hz" for k, v in counts)
-        stale = {k for k in self.problems if not k.startswith("publishers:")}
+        stale = {k for k in self.problems if ":" not in k}  # not publishers:, gap:
 
         def fmt(v: float | None, unit: str, stream: str, scale: float = 1.0) -> str:
             if stream in stale:
@@ -285,7 +332,9 @@ class MonitorNode(Node):
             # The monitor's own findings (a stall, an impostor) say more than an entry that
             # merely went stale, so STALE does not outrank them.
             if worst >= min(level, diag.ERROR):
-                texts = [text for lvl, text in self.problems.values() if lvl == worst]
+                # Every finding, the worst first: a stall of one stream must not hide another's.
+                texts = [text for _, text in sorted(self.problems.values(),
+                                                    key=lambda p: -p[0])]
                 level, reason = worst, f"{self.get_name()}: {'; '.join(texts)}"
         return (
             f"[robochlam] base angle {fmt(self.base_angle, 'rad', 'actuator/joint_states')}"
