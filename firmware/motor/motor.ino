@@ -8,7 +8,7 @@
 //     ID?            -> ID robochlam-motor 2
 //     SPEED <rad/s>  -> OK                  |w| <= MAX_SPEED_RAD_S, else ERR limit <max>
 //     SPEED?         -> SPEED <rad/s>       the speed the controller holds
-//     STOP           -> OK                  speed 0 at once
+//     STOP           -> OK                  speed 0 at once, the bridge off (duty 0)
 //     ANGLE?         -> ANGLE <counts> <t_us>
 //     HB             -> OK                  feeds the watchdog
 //     WATCHDOG <ms>  -> OK                  0 (off) or 50..60000
@@ -28,7 +28,10 @@
 // so that the integral term is exactly what saturation leaves (clamping).
 // Limits: |SPEED| <= MAX_SPEED_RAD_S (refused beyond), the reference speed ramps at most
 // MAX_ACCEL_RAD_S2 on a SPEED change, the duty is clamped to +-MAX_DUTY. STOP and the watchdog
-// set the reference to 0 at once (no ramp).
+// switch the bridge off (duty 0, no braking, no holding): the crank coasts to rest on its
+// friction, and the bridge stays off until a SPEED with a non-zero speed. (Holding the stop
+// position with the PI loop would drive the motor against the coasting and then hold a duty
+// below the friction for ever: a controller told to stop must not drive.)
 //
 // Clock: t_us of ANGLE? is micros() (Timer0, 4 us resolution) extended to 64 bits, so it never
 // wraps.
@@ -113,6 +116,7 @@ static volatile uint8_t watchdog_tripped;
 static float reference_speed;  // ramped towards target_speed [rad/s]
 static float angle_error_rad;  // integral of the speed error = reference angle - encoder angle
 static float speed_filtered;   // [rad/s]
+static uint8_t stopped;        // after STOP / the watchdog: bridge off until a non-zero target
 static int32_t last_counts;
 static uint8_t control_phase;
 static volatile uint8_t in_control;
@@ -149,17 +153,22 @@ static void control_step(void) {
   float target = target_speed;
   if (hard_stop) {
     hard_stop = 0;
+    stopped = 1;
+  }
+  if (stopped && target != 0.0f) stopped = 0;  // a SPEED after the stop: ramp from rest
+  if (stopped) {
     reference_speed = 0.0f;
-    angle_error_rad = 0.0f;  // hold where it stopped, do not wind back
+    angle_error_rad = 0.0f;
+    set_duty(0.0f);
+    return;
+  }
+  float step = MAX_ACCEL_RAD_S2 * DT_S;
+  if (target > reference_speed + step) {
+    reference_speed += step;
+  } else if (target < reference_speed - step) {
+    reference_speed -= step;
   } else {
-    float step = MAX_ACCEL_RAD_S2 * DT_S;
-    if (target > reference_speed + step) {
-      reference_speed += step;
-    } else if (target < reference_speed - step) {
-      reference_speed -= step;
-    } else {
-      reference_speed = target;
-    }
+    reference_speed = target;
   }
   angle_error_rad += reference_speed * DT_S - (float)delta * RAD_PER_COUNT;
 

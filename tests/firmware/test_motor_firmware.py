@@ -163,3 +163,54 @@ def test_lines_with_a_bad_checksum_do_not_feed_the_watchdog(sim_devices):
     shaft = _shaft(motor_sim)
     slowed = shaft[(shaft[:, 0] > last) & (shaft[:, 2] < 2.8)][0, 0]
     assert last + 300e3 <= slowed <= last + 330e3
+
+
+def _duty_after(motor_sim, t_us: float) -> np.ndarray:
+    """The bridge duty the harness read from the firmware's PWM registers after ``t_us``."""
+    shaft = _shaft(motor_sim)
+    return shaft[shaft[:, 0] > t_us][:, 3]
+
+
+def test_watchdog_stop_leaves_the_bridge_undriven_while_the_crank_coasts(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 300") == "OK"
+        motor.set_speed(3.0)
+        t0 = last = motor.read_angle().t_us
+        while last < t0 + 0.8e6:  # up to speed, the watchdog fed
+            last = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, last + 50e3)
+        last = motor.read_angle().t_us  # the last frame before the silence
+        _wait_sim_time(motor_sim, last + 2.5e6)
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 1"
+        duty = _duty_after(motor_sim, last + 310e3)  # from the trip on
+        assert np.all(duty == 0.0), f"duty after the trip: {sorted(set(duty))}"
+        shaft = _shaft(motor_sim)
+        coasting = shaft[shaft[:, 0] > last + 310e3]
+        assert coasting[-1, 4] > coasting[0, 4]  # the crank coasted on after the trip
+        assert np.all(np.abs(coasting[coasting[:, 0] > last + 1.0e6][:, 2]) < 0.02)  # at rest
+        motor.set_speed(2.0)  # a new SPEED drives it again
+        t_restart = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_restart + 0.5e6)
+        assert np.any(_duty_after(motor_sim, t_restart) > 0.0)
+        motor.stop()
+
+
+def test_stop_leaves_the_bridge_undriven_until_a_new_speed(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        for speed in (3.0, -3.0):  # both directions coast past the stop
+            motor.set_speed(speed)
+            t_start = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, t_start + 0.8e6)
+            motor.stop()
+            t_stop = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, t_stop + 2.0e6)
+            duty = _duty_after(motor_sim, t_stop + 20e3)  # the next 200 Hz control step on
+            assert np.all(duty == 0.0), f"duty after STOP at {speed}: {sorted(set(duty))}"
+            assert motor.read_speed() == 0.0
+        motor.set_speed(0.0)  # a zero speed after the stop keeps the bridge off as well
+        t_zero = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_zero + 0.5e6)
+        assert np.all(_duty_after(motor_sim, t_zero) == 0.0)
