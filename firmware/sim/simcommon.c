@@ -249,6 +249,8 @@ int sim_run(avr_t *avr, const sim_options_t *o) {
 			}
 		}
 		service_pty();
+		if (o->service)
+			o->service(avr);
 		if (end && avr->cycle >= end)
 			break;
 		if (o->realtime) {

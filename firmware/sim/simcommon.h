@@ -26,6 +26,8 @@ typedef struct sim_options {
 	double duration_s;      /* stop after this much simulated time (0: until a signal) */
 	int realtime;           /* pace to at most real time */
 	int wait_open;          /* hold the AVR in reset until a process opens the pty */
+	void (*service)(avr_t *avr);  /* called with the pty service (NULL: none); set after
+	                                 sim_parse */
 } sim_options_t;
 
 /* Parses the common options (--link, --duration, --no-realtime, --wait-open) and the ELF path;

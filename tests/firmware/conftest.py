@@ -65,13 +65,15 @@ class SimDevice:
     Args:
         argv: The harness command line.
         log_path: Where its output goes.
+        stdin: Give the harness a pipe as standard input (``popen.stdin``), else /dev/null.
     """
 
-    def __init__(self, argv: list[str], log_path: Path) -> None:
+    def __init__(self, argv: list[str], log_path: Path, stdin: bool = False) -> None:
         self.log_path = log_path
         self._log = open(log_path, "w")  # closed by stop()
         self.popen = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
+                                      stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+                                      start_new_session=True)
         deadline = time.monotonic() + 30.0
         while (match := re.search(r"^pty (\S+)$", self.output(), re.M)) is None:
             if self.popen.poll() is not None:
@@ -115,20 +117,25 @@ class SimDevice:
                 raise AssertionError("harness did not stop on SIGTERM") from None
         finally:
             self._log.close()
+            if self.popen.stdin is not None:
+                self.popen.stdin.close()
 
 
 @pytest.fixture
 def sim_devices(firmware_build: Path, tmp_path: Path) -> Iterator:
-    """A factory ``start(device, *options, variant=device)`` of harnesses, stopped at teardown.
+    """A factory ``start(device, *options, variant=device, stdin=False)`` of harnesses, stopped
+    at teardown.
 
-    ``variant`` names the build directory of the ELF (``gauge115200``: the gauge at 115200 baud).
+    ``variant`` names the build directory of the ELF (``gauge115200``: the gauge at 115200 baud);
+    ``stdin`` gives the harness a pipe to write to (``sim.popen.stdin``).
     """
     started: list[SimDevice] = []
 
-    def start(device: str, *options: str, variant: str | None = None) -> SimDevice:
+    def start(device: str, *options: str, variant: str | None = None,
+              stdin: bool = False) -> SimDevice:
         argv = [str(firmware_build / "sim" / f"{device}_sim"),
                 str(firmware_build / (variant or device) / f"{device}.elf"), *options]
-        sim = SimDevice(argv, tmp_path / f"{device}_sim_{len(started)}.log")
+        sim = SimDevice(argv, tmp_path / f"{device}_sim_{len(started)}.log", stdin=stdin)
         started.append(sim)
         return sim
 

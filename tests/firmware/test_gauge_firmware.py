@@ -87,3 +87,42 @@ def test_at_115200_baud_whole_lines_are_dropped_and_counted_as_gaps_never_damage
     assert 0.4 < stats.missing_samples / span < 0.7
     # the samples that do arrive keep their device time
     assert np.all(np.array([s.t_us for s in samples]) == (seq + 1) * 1000 + BURST_CENTER_US)
+
+
+def test_bridge_voltage_from_stdin_reaches_the_samples_with_the_stated_noise(sim_devices):
+    gain, noise_uv = 1000.0, 20.0  # 20 mV per conversion at A0, 7.1 mV after the 8-average
+    gauge = sim_devices("gauge", "--wait-open", "--bridge-stdin", "--gain", str(gain),
+                        "--ref-mv", str(REF_MV), "--noise-uv", str(noise_uv), "--seed", "3",
+                        stdin=True)
+    levels_uv = (0.0, 500.0)
+    means, stds = [], []
+    with AdcStreamReader(gauge.port, baudrate=GAUGE_BAUD) as reader:
+        for level in levels_uv:
+            gauge.popen.stdin.write(f"{level}\n".encode())
+            gauge.popen.stdin.flush()
+            # the harness reads its input every 500 us of simulated time: skip 100 samples
+            start = reader.status().stats.samples
+            assert reader.wait_for(lambda s, n=start: s.stats.samples >= n + 100, timeout_s=60)
+            reader.drain()
+            assert reader.wait_for(lambda s, n=start: s.stats.samples >= n + 1100, timeout_s=60)
+            v = np.array([s.voltage_v for s in reader.drain()])
+            means.append(v.mean())
+            stds.append(v.std())
+        gauge.popen.stdin.write(b"not-a-number\n")  # counted, ignored: the level is held
+        gauge.popen.stdin.close()
+        gauge.wait_until(lambda: "bridge input closed: holding 500.000 uV" in gauge.output(),
+                         timeout_s=30, what="the harness seeing its input close")
+        start = reader.status().stats.samples
+        assert reader.wait_for(lambda s: s.stats.samples >= start + 500, timeout_s=60)
+        held = np.array([s.voltage_v for s in reader.drain()])
+    assert gauge.stop() == 0
+    assert "bridge lines=2 bad=1" in gauge.output()
+    lsb_v = 5.0 / 1024
+    sample_noise_v = gain * noise_uv * 1e-6 / np.sqrt(8)
+    for level, mean, std in zip(levels_uv, means, stds, strict=True):
+        expected_v = (REF_MV + gain * level * 1e-3) * 1e-3
+        # 1000 samples: the mean's standard error is 0.05 LSB; quantisation adds no bias
+        assert mean == pytest.approx(expected_v, abs=0.2 * lsb_v)
+        # the noise per sample: 7.1 mV plus the quantisation's 1.4 mV in quadrature
+        assert std == pytest.approx(np.hypot(sample_noise_v, lsb_v / np.sqrt(12)), rel=0.1)
+    assert held.mean() == pytest.approx(means[1], abs=0.5 * lsb_v)
