@@ -18,6 +18,7 @@
 
 #define SERVICE_US 500          /* pty service period [simulated us] */
 #define OUT_RING (1u << 16)     /* AVR -> host bytes waiting for the pty */
+#define SLIP_S 0.02             /* largest lag behind real time kept [s] */
 
 static volatile sig_atomic_t stop_requested;
 
@@ -235,6 +236,7 @@ int sim_run(avr_t *avr, const sim_options_t *o) {
 	const avr_cycle_count_t end = o->duration_s > 0 ?
 			(avr_cycle_count_t)(o->duration_s * (double)avr->frequency) : 0;
 	double wall0 = wall_s();
+	double slipped = 0.0;  /* wall time given up while behind [s] */
 	int code = 0;
 	while (!stop_requested) {
 		avr_cycle_count_t next = avr->cycle + service;
@@ -254,16 +256,22 @@ int sim_run(avr_t *avr, const sim_options_t *o) {
 		if (end && avr->cycle >= end)
 			break;
 		if (o->realtime) {
-			double ahead = sim_us(avr, avr->cycle) * 1e-6 - (wall_s() - wall0);
+			double ahead = sim_us(avr, avr->cycle) * 1e-6 - (wall_s() - wall0 - slipped);
 			if (ahead > 0.002) {
 				struct timespec ts = {0, (long)((ahead < 0.1 ? ahead : 0.1) * 1e9)};
 				nanosleep(&ts, NULL);
+			} else if (ahead < -SLIP_S) {
+				/* Behind (the host is short of CPU): give the lag up rather than run faster
+				 * than real time to catch up. A crystal never runs fast; a device clock that
+				 * did would move the host's clock mapping (smallest receive - device offset)
+				 * back in time. */
+				slipped -= ahead;
 			}
 		}
 	}
 	double sim_s = sim_us(avr, avr->cycle) * 1e-6, wall = wall_s() - wall0;
-	printf("stopped sim_s=%.6f wall_s=%.3f speed=%.3f sent=%llu dropped=%llu\n", sim_s, wall,
-			wall > 0 ? sim_s / wall : 0.0, (unsigned long long)pty.sent,
+	printf("stopped sim_s=%.6f wall_s=%.3f speed=%.3f slipped_s=%.3f sent=%llu dropped=%llu\n",
+			sim_s, wall, wall > 0 ? sim_s / wall : 0.0, slipped, (unsigned long long)pty.sent,
 			(unsigned long long)pty.dropped);
 	fflush(stdout);
 	if (o->link)

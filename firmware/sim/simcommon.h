@@ -7,6 +7,10 @@
  * enter the UART's receive FIFO as fast as its XON/XOFF signals allow (the UART then delivers
  * them at its baud rate). Standard output carries one line per event, the first one being
  * "pty <slave path>".
+ *
+ * Pacing: the simulated clock runs at most at real time; when the machine cannot keep up and
+ * the simulation falls more than 20 ms behind, the lag is given up (the device clock runs slow
+ * meanwhile, never fast to catch up) and counted: "stopped ... slipped_s=<s>" at the end.
  */
 #ifndef ROBOCHLAM_SIMCOMMON_H
 #define ROBOCHLAM_SIMCOMMON_H
