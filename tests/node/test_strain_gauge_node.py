@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+import pytest
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -128,9 +130,9 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     offset, want_readings, want_thrusts = None, [], []
     for batch, now in zip(batches, times, strict=True):
         now = round(now * 1e9) * 1e-9
+        if offset is None or now - batch[-1].t_s < offset:  # the batch's newest sample
+            offset = now - batch[-1].t_s
         for sample in batch:
-            if offset is None or now - sample.t_s < offset:
-                offset = now - sample.t_s
             if math.isfinite(sample.voltage_v):
                 t = sample.t_s + offset
                 want_readings.append(reading_to_msg(converter.process(t, sample.voltage_v), t))
@@ -141,6 +143,9 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     assert got_readings == want_readings
     assert got_thrusts == want_thrusts
     assert node._non_finite == 1
+    # the first batch keeps the device's 1 ms spacing (not all of it at its receive time)
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got_thrusts])
+    assert np.all(np.diff(stamps[:9]) == pytest.approx(1e-3, abs=2e-9))
 
 
 def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros):

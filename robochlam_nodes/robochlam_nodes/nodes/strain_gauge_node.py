@@ -286,7 +286,10 @@ class StrainGaugeNode(ManagedNode):
         """Convert and publish the samples that arrived (on the reader's thread).
 
         Device time is mapped to ROS time by the smallest (receive - device) offset seen so
-        far, the receive time being the clock read before the drain.
+        far, the receive time being the clock read before the drain; a batch's offset comes
+        from its newest sample (the smallest of the batch), so every sample of the batch keeps
+        its device spacing (taken sample by sample, the first batch was stamped all at the
+        receive time).
         """
         reader = self.reader
         if reader is None:
@@ -297,12 +300,14 @@ class StrainGaugeNode(ManagedNode):
             # reader in the default graph); a reader matched now gets the next batch.
             publish_reading = _publisher_if_read(self._reading_pub)
             publish_thrust = _publisher_if_read(self._thrust_pub)
+            samples = reader.drain()
+            if not samples:
+                return
             offset = self._offset
-            for sample in reader.drain():
-                device_t = sample.t_s
-                if offset is None or now - device_t < offset:
-                    offset = self._offset = now - device_t
-                t = device_t + offset
+            if offset is None or now - samples[-1].t_s < offset:
+                offset = self._offset = now - samples[-1].t_s
+            for sample in samples:
+                t = sample.t_s + offset
                 voltage = sample.voltage_v
                 if not math.isfinite(voltage):
                     self._non_finite += 1  # reported by the status timer (the executor's thread)
