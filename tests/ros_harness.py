@@ -280,6 +280,15 @@ def descendants(pid: int) -> list[int]:
     return out
 
 
+def cmdline(pid: int) -> str:
+    """The command line of a process ("" once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode()
+    except FileNotFoundError:
+        return ""
+
+
 def udp_sockets(pids: Sequence[int]) -> list[tuple[int, str, int]]:
     """(pid, local address, port) of every UDP socket the processes hold (IPv4 and IPv6)."""
     inode_pid: dict[str, int] = {}

@@ -24,7 +24,7 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.devices.motor import FakeMotorController
 from robochlam_nodes.ros.qos import LATCHED, STATE
-from ros_harness import descendants
+from ros_harness import cmdline, descendants
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
@@ -161,7 +161,7 @@ def _kill_the_actuator(ros, run, motor) -> float:
     Returns:
         The monotonic time of the kill [s].
     """
-    actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+    actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in cmdline(p)]
     assert len(actuator) == 1
     os.kill(actuator[0], signal.SIGKILL)
     killed = time.monotonic()
@@ -175,14 +175,6 @@ def _drop_collectors(ros) -> None:
         ros.executor.remove_node(node)
         ros.nodes.remove(node)
         node.destroy_node()
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return f.read().replace(b"\0", b" ").decode()
-    except FileNotFoundError:
-        return ""
 
 
 @pytest.mark.graph

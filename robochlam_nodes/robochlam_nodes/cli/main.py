@@ -1,6 +1,7 @@
 """The ``robochlam`` command: one entry point, one module per subcommand.
 
-Each subcommand module ``robochlam_nodes.cli.<name>`` exposes ``add_arguments(parser)`` and
+Each subcommand module ``robochlam_nodes.cli.<name>`` (``-`` in a name is ``_`` in the
+module's) exposes ``add_arguments(parser)`` and
 ``run(args) -> int``. Errors meant for the user (RobochlamError, ValueError, FileNotFoundError)
 are printed as ``ERROR: ...`` with exit code 1.
 """
@@ -30,11 +31,12 @@ COMMANDS = {
     "bench": "the benchmarks under bench/",
     "fit": "fit the tail's stiffness and the fluid's drag from a bag",
     "view": "see the rig live: Foxglove WebSocket bridge and dashboard page",
+    "rig-sim": "the lab's devices in software: both firmwares in simavr, coupled by the tail",
 }
 
 
 def _command_module(name: str) -> ModuleType:
-    return importlib.import_module(f"robochlam_nodes.cli.{name}")
+    return importlib.import_module(f"robochlam_nodes.cli.{name.replace('-', '_')}")
 
 
 def _dds_mode(text: str) -> str:
