@@ -9,4 +9,6 @@ virtual rig, benches and demos use them; the rig's backends never import them.
 * :mod:`.motor`: the motor controller's firmware (``FakeMotorController``).
 * :mod:`.dynamixel_emulator`: an X-series servo (``FakeDynamixel``; also a process,
   ``python -m robochlam_nodes.devices.dynamixel_emulator --link PATH``).
+* :mod:`.rig_sim`: not a fake but the project's own firmware in simavr, both boards coupled
+  through the virtual rig's tail (``robochlam rig-sim``).
 """
