@@ -9,12 +9,14 @@ simulated time: the test compares what the controller reports with that shaft.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 
 import numpy as np
 import pytest
 import serial
 
-from robochlam_nodes.rig.errors import DeviceReplyError
+from robochlam_nodes.rig.errors import DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import frame
 from robochlam_nodes.rig.motor_serial import MotorController
 
@@ -214,3 +216,23 @@ def test_stop_leaves_the_bridge_undriven_until_a_new_speed(sim_devices):
         t_zero = motor.read_angle().t_us
         _wait_sim_time(motor_sim, t_zero + 0.5e6)
         assert np.all(_duty_after(motor_sim, t_zero) == 0.0)
+
+
+def test_a_reply_that_comes_after_its_timeout_is_not_taken_for_the_next_commands(sim_devices):
+    # A controller that stalls (here the simulator, stopped; on a rig a busy USB hub) answers
+    # ANGLE? after the host gave up: that reply must not answer the next command.
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=1.0) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        motor_sim.popen.send_signal(signal.SIGSTOP)
+        try:
+            with pytest.raises(DeviceTimeoutError):
+                motor.read_angle()
+            resume = threading.Timer(0.3, motor_sim.popen.send_signal, (signal.SIGCONT,))
+            resume.start()  # while HB waits: the late ANGLE reply arrives first, then HB's OK
+            motor.heartbeat()
+            resume.join()
+        finally:
+            motor_sim.popen.send_signal(signal.SIGCONT)
+        assert motor.stale_replies == 1
+        assert motor.identify() == "robochlam-motor 2"  # in step again

@@ -55,6 +55,20 @@ COMMANDS = ("ID?", "SPEED", "SPEED?", "STOP", "ANGLE?", "HB", "WATCHDOG", "WATCH
 _T = TypeVar("_T")
 
 
+def reply_fits(command: str, reply: str) -> bool:
+    """Whether ``reply`` (a payload) can answer ``command``.
+
+    A query (``ID?``, ``SPEED?``, ``ANGLE?``, ``WATCHDOG?``) is answered by its word without the
+    ``?`` (``ANGLE 12 3400``), every other command by ``OK``; ``ERR ...`` can answer any.
+    """
+    word = command.split(" ", 1)[0]
+    if reply.startswith("ERR"):
+        return True
+    if word.endswith("?"):
+        return reply.startswith(word[:-1] + " ")
+    return reply == "OK"
+
+
 class MotorLinkError(DeviceError):
     """The motor controller's port failed or is gone (unplugged): reconnecting may help."""
 
@@ -139,6 +153,8 @@ class MotorController:
         self._clock = time.monotonic
         #: Host monotonic time of the last command written [s] (heartbeat bookkeeping).
         self.last_command_s = -math.inf
+        #: Reply lines skipped because they did not answer the command sent (late replies).
+        self.stale_replies = 0
         self._serial = self._open()
 
     def _open(self) -> serial.SerialBase:
@@ -202,24 +218,48 @@ class MotorController:
                 self._serial.reset_input_buffer()
                 self._serial.write(frame(command))
                 self.last_command_s = self._clock()
-                line = self._serial.read_until(b"\n")
+                reply = self._read_reply(command)
             # termios.error: flushing a terminal that has just gone (an unplugged USB adapter,
             # a closed pty) fails in tcflush, whose error is not an OSError.
             except (serial.SerialException, OSError, termios.error) as exc:
                 raise MotorLinkError(f"motor controller {self._port_name}: {exc}") from None
-        if not line.endswith(b"\n"):
-            raise DeviceTimeoutError(
-                f"motor controller {self._port_name} did not answer {command!r} within "
-                f"{self._serial.timeout} s"
-            )
-        try:
-            reply = unframe(line, require_checksum=True)
-        except FrameError as exc:
-            raise DeviceError(f"motor controller sent an invalid reply {line!r}: {exc}") from None
         if reply.startswith("ERR"):
             reason = reply[3:].strip()
             raise DeviceReplyError(f"motor controller refused {command!r}: {reason}", reason)
         return reply
+
+    def _read_reply(self, command: str) -> str:
+        """The first reply line that can answer ``command``, within the timeout.
+
+        A reply that came after its command's timeout arrives before the next command's: a
+        line that does not fit ``command`` (another query's reply, or the tail of a late one
+        cut by the input flush) is skipped and counted in ``stale_replies``.
+        """
+        deadline = self._clock() + float(self._serial.timeout or 0.0)
+        skipped: list[bytes] = []
+        while True:
+            line = self._serial.read_until(b"\n")
+            if not line.endswith(b"\n"):
+                late = (f" (skipped {len(skipped)} stale line(s): {skipped[-1]!r})"
+                        if skipped else "")
+                raise DeviceTimeoutError(
+                    f"motor controller {self._port_name} did not answer {command!r} within "
+                    f"{self._serial.timeout} s{late}"
+                )
+            try:
+                reply = unframe(line, require_checksum=True)
+            except FrameError:
+                reply = None
+            if reply is not None and reply_fits(command, reply):
+                return reply
+            skipped.append(line)
+            self.stale_replies += 1
+            if self._clock() >= deadline:
+                raise DeviceError(
+                    f"motor controller sent no reply that answers {command!r} within "
+                    f"{self._serial.timeout} s, only {len(skipped)} stale or invalid line(s), "
+                    f"the last {line!r}"
+                )
 
     def identify(self) -> str:
         """The device's ``ID`` reply (name and protocol version)."""
