@@ -143,16 +143,21 @@ def test_watchdog_stops_the_motor_when_the_host_falls_silent(sim_devices):
         motor.stop()
 
 
+def _up_to_speed_fed(motor, motor_sim) -> float:
+    """Watchdog 300 ms, 3 rad/s, 0.8 s of ANGLE? polling (feeding it); the last read's t_us."""
+    assert motor.transact("WATCHDOG 300") == "OK"
+    motor.set_speed(3.0)
+    t0 = last = motor.read_angle().t_us
+    while last < t0 + 0.8e6:
+        last = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, last + 50e3)
+    return motor.read_angle().t_us
+
+
 def test_lines_with_a_bad_checksum_do_not_feed_the_watchdog(sim_devices):
     motor_sim = sim_devices("motor")
     with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
-        assert motor.transact("WATCHDOG 300") == "OK"
-        motor.set_speed(3.0)
-        t0 = last = motor.read_angle().t_us
-        while last < t0 + 0.8e6:  # valid polling: up to speed
-            last = motor.read_angle().t_us
-            _wait_sim_time(motor_sim, last + 50e3)
-        last = motor.read_angle().t_us  # the last valid frame
+        last = _up_to_speed_fed(motor, motor_sim)  # the last valid frame
     with serial.Serial(motor_sim.port, 115200, timeout=TIMEOUT_S) as port:
         t = last
         while t < last + 600e3:  # a bad frame every 50 ms of simulated time
@@ -176,13 +181,7 @@ def _duty_after(motor_sim, t_us: float) -> np.ndarray:
 def test_watchdog_stop_leaves_the_bridge_undriven_while_the_crank_coasts(sim_devices):
     motor_sim = sim_devices("motor")
     with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
-        assert motor.transact("WATCHDOG 300") == "OK"
-        motor.set_speed(3.0)
-        t0 = last = motor.read_angle().t_us
-        while last < t0 + 0.8e6:  # up to speed, the watchdog fed
-            last = motor.read_angle().t_us
-            _wait_sim_time(motor_sim, last + 50e3)
-        last = motor.read_angle().t_us  # the last frame before the silence
+        last = _up_to_speed_fed(motor, motor_sim)  # the last frame before the silence
         _wait_sim_time(motor_sim, last + 2.5e6)
         assert motor.transact("WATCHDOG?") == "WATCHDOG 300 1"
         duty = _duty_after(motor_sim, last + 310e3)  # from the trip on

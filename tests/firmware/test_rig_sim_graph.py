@@ -1,9 +1,10 @@
 """`robochlam rig-sim` and `robochlam run --rig <its file> --start --record`: the real-rig path on
 the project's firmware in simavr, closed through the tail's physics, then `robochlam analyze`.
 
-One run of the graph (bounded, about two minutes): 40 s of actuation at the actuator's default
-(a0 = 0.435 rad by the yoke, omega = 1.31 rad/s: eight periods; the issue's 60 s would not fit
-the suite's 2.5 min budget beside the graph's start and the analysis), then a SIGKILL of the
+One run of the graph (bounded, about two minutes): 45 s of actuation at the actuator's default
+(a0 = 0.435 rad by the yoke, omega = 1.31 rad/s: nine periods, four whole ones after the ramp and
+analyze's two settling periods; the issue's 60 s would not fit the suite's 2.5 min budget beside
+the graph's start and the analysis), then a SIGKILL of the
 actuator, its restart by the supervisor and an operator's start. The checks read the devices'
 own records: the motor harness's shaft log (the duty from the firmware's PWM registers) and
 the gauge samples in the bag.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -38,7 +40,7 @@ pytestmark = [pytest.mark.firmware, pytest.mark.graph, pytest.mark.slow,
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 OMEGA = 1.31
-ACTUATION_S = 40.0
+ACTUATION_S = 45.0
 GAUGE_RATE_HZ = 1000.0
 TOPICS = ["thrust/measured", "strain_gauge/reading", "actuator/actuation", "actuator/joint_states",
           "tail/shape/measured", "camera/tail_calibration", "/diagnostics"]
@@ -132,7 +134,13 @@ def test_rig_sim_runs_the_real_rig_path_through_both_firmwares(ros, procs, firmw
                if s.name == "robochlam/strain_gauge: adc" and s.values]
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in thrust])
     force = np.array([m.wrench.force.x for m in thrust])
-    assert np.all(np.isfinite(force)) and np.all(np.diff(stamps) > 0)
+    assert np.all(np.isfinite(force))
+    # The node maps the firmware's clock by the smallest (receive - device) offset so far: a
+    # batch that arrives faster than any before moves the stamps back by the difference
+    # (seen: 1.1 and 0.7 ms in the first 0.1 s), never by a stall (a harness that caught up
+    # after one ran its clock fast and moved them back 1.28 s).
+    steps = np.diff(stamps)
+    assert np.all(steps > -0.05) and np.sum(steps <= 0) <= 10, steps[steps <= 0]
     # Every firmware sample reached thrust/measured (the node's count: no gap in the
     # firmware's seq), 1 ms apart on the firmware's clock. (Under a heavy load the recorder
     # may still lose some of the reliable stream: its writer keeps the last 10 s.)
@@ -160,4 +168,17 @@ def test_rig_sim_runs_the_real_rig_path_through_both_firmwares(ros, procs, firmw
     first = conditions[0]  # the run's --start
     assert first["cycles"] >= 4, first
     measured, predicted = first["measured_mean_force_n"], first["predicted_mean_force_n"]
-    assert measured == pytest.approx(predicted, rel=0.05), first
+    # 5 % where both simulators kept real time. A harness short of CPU gives its lag up: its
+    # clock then runs slow against the host's, the crank's cycles in host time are longer than
+    # the commanded ones analyze averages over, and partial cycles bias the mean (seen: +6.2 %
+    # over 3 cycles with the motor at 0.955 x real time); then the virtual rig's 10 % band.
+    slipped = {name: _slip_fraction(rig / f"{name}.log") for name in ("motor", "gauge")}
+    band = 0.05 if max(slipped.values()) < 0.01 else 0.10
+    assert measured == pytest.approx(predicted, rel=band), (first, slipped)
+
+
+def _slip_fraction(log: Path) -> float:
+    """The share of its wall time a harness gave up (its ``stopped ... slipped_s=`` line)."""
+    found = re.search(r"^stopped .*wall_s=(\S+) .*slipped_s=(\S+) ", log.read_text(), re.M)
+    assert found, f"{log} has no stopped line"
+    return float(found.group(2)) / float(found.group(1))
