@@ -28,6 +28,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -282,6 +283,7 @@ def measure(cycles: int, steps: int) -> dict:
         rclpy.try_shutdown(context=context)
         gauge.stop()
         motor.stop()
+        shutil.rmtree(work, ignore_errors=True)
     slips = [line.strip() for h in (motor, gauge) for _, line in h.lines
              if line.startswith("stopped")]
     return {name: _stats(ms) for name, ms in out.items()} | {"harnesses": slips}
