@@ -9,12 +9,14 @@ simulated time: the test compares what the controller reports with that shaft.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 
 import numpy as np
 import pytest
 import serial
 
-from robochlam_nodes.rig.errors import DeviceReplyError
+from robochlam_nodes.rig.errors import DeviceReplyError, DeviceTimeoutError
 from robochlam_nodes.rig.lineproto import frame
 from robochlam_nodes.rig.motor_serial import MotorController
 
@@ -141,16 +143,21 @@ def test_watchdog_stops_the_motor_when_the_host_falls_silent(sim_devices):
         motor.stop()
 
 
+def _up_to_speed_fed(motor, motor_sim) -> float:
+    """Watchdog 300 ms, 3 rad/s, 0.8 s of ANGLE? polling (feeding it); the last read's t_us."""
+    assert motor.transact("WATCHDOG 300") == "OK"
+    motor.set_speed(3.0)
+    t0 = last = motor.read_angle().t_us
+    while last < t0 + 0.8e6:
+        last = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, last + 50e3)
+    return motor.read_angle().t_us
+
+
 def test_lines_with_a_bad_checksum_do_not_feed_the_watchdog(sim_devices):
     motor_sim = sim_devices("motor")
     with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
-        assert motor.transact("WATCHDOG 300") == "OK"
-        motor.set_speed(3.0)
-        t0 = last = motor.read_angle().t_us
-        while last < t0 + 0.8e6:  # valid polling: up to speed
-            last = motor.read_angle().t_us
-            _wait_sim_time(motor_sim, last + 50e3)
-        last = motor.read_angle().t_us  # the last valid frame
+        last = _up_to_speed_fed(motor, motor_sim)  # the last valid frame
     with serial.Serial(motor_sim.port, 115200, timeout=TIMEOUT_S) as port:
         t = last
         while t < last + 600e3:  # a bad frame every 50 ms of simulated time
@@ -163,3 +170,68 @@ def test_lines_with_a_bad_checksum_do_not_feed_the_watchdog(sim_devices):
     shaft = _shaft(motor_sim)
     slowed = shaft[(shaft[:, 0] > last) & (shaft[:, 2] < 2.8)][0, 0]
     assert last + 300e3 <= slowed <= last + 330e3
+
+
+def _duty_after(motor_sim, t_us: float) -> np.ndarray:
+    """The bridge duty the harness read from the firmware's PWM registers after ``t_us``."""
+    shaft = _shaft(motor_sim)
+    return shaft[shaft[:, 0] > t_us][:, 3]
+
+
+def test_watchdog_stop_leaves_the_bridge_undriven_while_the_crank_coasts(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        last = _up_to_speed_fed(motor, motor_sim)  # the last frame before the silence
+        _wait_sim_time(motor_sim, last + 2.5e6)
+        assert motor.transact("WATCHDOG?") == "WATCHDOG 300 1"
+        duty = _duty_after(motor_sim, last + 310e3)  # from the trip on
+        assert np.all(duty == 0.0), f"duty after the trip: {sorted(set(duty))}"
+        shaft = _shaft(motor_sim)
+        coasting = shaft[shaft[:, 0] > last + 310e3]
+        assert coasting[-1, 4] > coasting[0, 4]  # the crank coasted on after the trip
+        assert np.all(np.abs(coasting[coasting[:, 0] > last + 1.0e6][:, 2]) < 0.02)  # at rest
+        motor.set_speed(2.0)  # a new SPEED drives it again
+        t_restart = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_restart + 0.5e6)
+        assert np.any(_duty_after(motor_sim, t_restart) > 0.0)
+        motor.stop()
+
+
+def test_stop_leaves_the_bridge_undriven_until_a_new_speed(sim_devices):
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        for speed in (3.0, -3.0):  # both directions coast past the stop
+            motor.set_speed(speed)
+            t_start = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, t_start + 0.8e6)
+            motor.stop()
+            t_stop = motor.read_angle().t_us
+            _wait_sim_time(motor_sim, t_stop + 2.0e6)
+            duty = _duty_after(motor_sim, t_stop + 20e3)  # the next 200 Hz control step on
+            assert np.all(duty == 0.0), f"duty after STOP at {speed}: {sorted(set(duty))}"
+            assert motor.read_speed() == 0.0
+        motor.set_speed(0.0)  # a zero speed after the stop keeps the bridge off as well
+        t_zero = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_zero + 0.5e6)
+        assert np.all(_duty_after(motor_sim, t_zero) == 0.0)
+
+
+def test_a_reply_that_comes_after_its_timeout_is_not_taken_for_the_next_commands(sim_devices):
+    # A controller that stalls (here the simulator, stopped; on a rig a busy USB hub) answers
+    # ANGLE? after the host gave up: that reply must not answer the next command.
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=1.0) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        motor_sim.popen.send_signal(signal.SIGSTOP)
+        try:
+            with pytest.raises(DeviceTimeoutError):
+                motor.read_angle()
+            resume = threading.Timer(0.3, motor_sim.popen.send_signal, (signal.SIGCONT,))
+            resume.start()  # while HB waits: the late ANGLE reply arrives first, then HB's OK
+            motor.heartbeat()
+            resume.join()
+        finally:
+            motor_sim.popen.send_signal(signal.SIGCONT)
+        assert motor.stale_replies == 1
+        assert motor.identify() == "robochlam-motor 2"  # in step again
