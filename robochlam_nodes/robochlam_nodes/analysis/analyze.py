@@ -742,6 +742,8 @@ def analyze_bag(
     with readable_bag(path, allow_damaged) as (read_path, integrity), BagReader(read_path) as rd:
         if integrity.salvaged:
             notes.append(f"DAMAGED BAG analysed from a salvaged copy: {integrity.describe()}")
+        if not integrity.verifiable and not rd.is_ros1:
+            notes += integrity.notes
         roles = _make_topics(rd, choice, want_images=True)
         data = read_streams(rd, roles, choice, progress)
         if not rd.is_ros1:

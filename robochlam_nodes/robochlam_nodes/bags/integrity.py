@@ -1,8 +1,12 @@
-"""Integrity of a bag before it is analysed or replayed: chunk CRCs and counts vs metadata.yaml.
+"""Integrity of a bag before it is analysed or replayed: digests, chunk CRCs, counts.
 
 :func:`check_bag` scans every storage file (mcap: each chunk's CRC, a cut-off tail, a summary
-that disagrees with the data; sqlite3: ``PRAGMA quick_check``) and compares the messages per
-topic found in the intact parts with the counts ``metadata.yaml`` lists. :func:`readable_bag`
+that disagrees with the data; sqlite3: ``PRAGMA quick_check``), compares the messages per
+topic found in the intact parts with the counts ``metadata.yaml`` lists and, when the bag has
+the digest sidecar its recorder wrote (:mod:`.digests`), reads every message and compares its
+bytes, time and topic with the recorded digests, naming each message that differs. A bag with
+neither chunk CRCs nor a sidecar (sqlite3 or mcap from another tool) is reported
+*unverifiable*: its structure may be intact, its contents cannot be checked. :func:`readable_bag`
 turns the result into what a tool reads: the bag itself when it is intact; an error naming
 what is damaged (and pointing to ``robochlam repair``) when it is not; or, when the caller
 allows damaged bags, a salvaged copy (:func:`~robochlam_nodes.bags.repair.repair_bag` writing
@@ -12,6 +16,7 @@ into a temporary directory) together with the report of every loss.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import shutil
 import sqlite3
 import tempfile
@@ -20,7 +25,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robochlam_nodes.bags.errors import BagDamagedError, BagNotClosedError, BagNotFoundError
+from robochlam_nodes.bags.digests import (
+    DamagedMessage,
+    read_sidecar,
+    sidecar_path,
+    verify_digests,
+)
+from robochlam_nodes.bags.errors import (
+    BagDamagedError,
+    BagError,
+    BagNotClosedError,
+    BagNotFoundError,
+)
 from robochlam_nodes.bags.repair import (
     SUFFIXES,
     StorageFile,
@@ -45,6 +61,11 @@ class BagIntegrity:
         crc_checked_chunks: mcap chunks whose CRC was verified.
         unchecked_chunks: mcap chunks without a CRC (written by other tools).
         salvaged: True when the data analysed is a salvaged copy of a damaged bag.
+        notes: Remarks that are not damage (an unverifiable bag says so here).
+        verification: How the contents were checked: ``"digests"`` (every message against
+            the sidecar), ``"chunk CRCs"`` (every mcap chunk carries a CRC, no sidecar) or
+            ``"unverifiable"`` (neither: only the structure and counts were checked).
+        damaged_messages: Messages that do not match their digest (named, in bag order).
     """
 
     path: str
@@ -56,6 +77,13 @@ class BagIntegrity:
     unchecked_chunks: int = 0
     salvaged: bool = False
     notes: tuple[str, ...] = field(default=())
+    verification: str = "unverifiable"
+    damaged_messages: tuple[DamagedMessage, ...] = field(default=())
+
+    @property
+    def verifiable(self) -> bool:
+        """False when nothing (no chunk CRC, no sidecar) could check the recorded bytes."""
+        return self.verification != "unverifiable"
 
     @property
     def ok(self) -> bool:
@@ -89,6 +117,11 @@ class BagIntegrity:
             "lost_messages": self.lost,
             "crc_checked_chunks": self.crc_checked_chunks,
             "unchecked_chunks": self.unchecked_chunks,
+            "verification": self.verification,
+            "damaged_messages": [
+                {"topic": d.topic, "index": d.index, "bag_time_ns": d.t_ns}
+                for d in self.damaged_messages
+            ],
             "notes": list(self.notes),
         }
 
@@ -162,17 +195,60 @@ def check_bag(path: str | Path) -> BagIntegrity:
                 f"{topic}: metadata.yaml lists {expected.get(topic, 0)} messages, the storage "
                 f"holds {found.get(topic, 0)} readable"
             )
+    notes: list[str] = []
+    damaged: tuple[DamagedMessage, ...] = ()
+    sidecar = sidecar_path(bag) if bag.is_dir() else None
+    if sidecar is not None and sidecar.is_file():
+        verification = "digests"
+        try:
+            check = verify_digests(bag, read_sidecar(sidecar))
+        except BagError as exc:
+            problems.append(str(exc))
+        else:
+            problems += check.problems()
+            damaged = tuple(check.damaged)
+    elif files and all(f.storage == "mcap" for f in files) and not unchecked:
+        verification = "chunk CRCs"
+    else:
+        verification = "unverifiable"
+        notes.append(
+            "unverifiable: the storage has no chunk CRCs and the bag no digest sidecar "
+            f"({sidecar.name if sidecar is not None else 'a single file has none'}), so a "
+            "changed byte cannot be found; 'robochlam repair --seal BAG' writes the sidecar of "
+            "a bag you trust"
+        )
     return BagIntegrity(str(bag), tuple(str(f.path) for f in files), tuple(problems), expected,
-                        {k: v for k, v in found.items() if v}, crc, unchecked)
+                        {k: v for k, v in found.items() if v}, crc, unchecked,
+                        notes=tuple(notes), verification=verification,
+                        damaged_messages=damaged)
 
 
-def damaged_error(integrity: BagIntegrity, what: str = "--allow-damaged") -> BagDamagedError:
-    """The one-line error for a damaged bag, naming the damage and the ways on."""
+def damaged_error(integrity: BagIntegrity, what: str | None = "--allow-damaged") -> BagDamagedError:
+    """The one-line error for a damaged bag, naming the damage and the ways on.
+
+    ``what`` names the option that reads what is intact (None: the tool has none).
+    """
+    way = (f", or pass {what} to use it with the losses reported" if what is not None
+           else " into BAG.repaired, which this tool then reads")
     return BagDamagedError(
         f"bag {integrity.path} is damaged: {integrity.describe()}; 'robochlam repair "
-        f"{integrity.path}' salvages what is intact, or pass {what} to use it with the losses "
-        "reported"
+        f"{integrity.path}' salvages what is intact{way}"
     )
+
+
+def require_intact(path: str | Path) -> BagIntegrity | None:
+    """Check a bag for a tool that reads it whole (``fit``, ``track``); None for a ROS 1 bag.
+
+    Raises:
+        BagDamagedError: If the bag is damaged (every damaged message named).
+        BagNotClosedError: If it was never closed.
+    """
+    if Path(path).suffix == ".bag":
+        return None
+    integrity = check_bag(path)
+    if not integrity.ok:
+        raise damaged_error(integrity, None)
+    return integrity
 
 
 @contextlib.contextmanager
@@ -218,14 +294,10 @@ def readable_bag(
         if not integrity.expected:
             integrity = _replace_expected(integrity, report.recovered)
         found = report.recovered
-        yield copy, BagIntegrity(integrity.path, integrity.files, integrity.problems,
-                                 integrity.expected, found, integrity.crc_checked_chunks,
-                                 integrity.unchecked_chunks, True, integrity.notes)
+        yield copy, dataclasses.replace(integrity, found=found, salvaged=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _replace_expected(integrity: BagIntegrity, recovered: dict[str, int]) -> BagIntegrity:
-    return BagIntegrity(integrity.path, integrity.files, integrity.problems, dict(recovered),
-                        dict(recovered), integrity.crc_checked_chunks, integrity.unchecked_chunks,
-                        integrity.salvaged, integrity.notes)
+    return dataclasses.replace(integrity, expected=dict(recovered), found=dict(recovered))

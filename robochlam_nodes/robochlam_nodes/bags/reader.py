@@ -15,6 +15,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import apsw
 from rosbags.interfaces import Connection, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
@@ -36,11 +37,13 @@ from robochlam_nodes.bags.messages import deserialize
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE
 
-# What a damaged storage file raises from inside rosbags (bad records, short reads, bad SQL).
+# What a damaged storage file raises from inside rosbags (bad records, short reads, bad SQL;
+# rosbags reads sqlite3 through apsw).
 _STORAGE_ERRORS = (
     ReaderError,
     struct.error,
     sqlite3.DatabaseError,
+    apsw.Error,
     EOFError,
     OSError,
     KeyError,

@@ -12,7 +12,15 @@ which
   fail their CRC and a cut-off tail; intact files are copied;
 * every sqlite3 file is a copy, opened read-write so that sqlite rolls an interrupted
   transaction back in the copy, and checked;
-* ``metadata.yaml`` is written from what the files hold.
+* ``metadata.yaml`` is written from what the files hold;
+* when the bag has its digest sidecar (:mod:`.digests`), every message is checked against it
+  and the bag is written anew (same storage, a new sidecar) without the messages that do not
+  match: each dropped message is counted in ``lost``, and a topic whose recorded type or
+  definition was damaged gets the recorded type back.
+
+A bag whose storage has no chunk CRCs and that has no sidecar is reported *unverifiable*, not
+intact: its structure can be checked, its bytes cannot (``robochlam repair --seal BAG`` writes
+the sidecar of a bag the user trusts, :func:`~robochlam_nodes.bags.digests.seal_bag`).
 
 It first checks that every storage file is one (an mcap's magic, sqlite3's header) and refuses
 the bag otherwise, writing nothing. An intact bag is left alone and nothing is written. The new
@@ -35,7 +43,15 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.rosbag2.storage_mcap import get_qos
 from ruamel.yaml import YAML
 
-from robochlam_nodes.bags.errors import BagError, BagNotFoundError
+from robochlam_nodes.bags.digests import (
+    DamagedMessage,
+    Sidecar,
+    matches,
+    read_sidecar,
+    sidecar_path,
+    verify_digests,
+)
+from robochlam_nodes.bags.errors import BagError, BagNotFoundError, UnknownMessageTypeError
 from robochlam_nodes.bags.storage import MAGIC, McapScan, rebuild_mcap, scan_mcap
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.bags.writer import FileInfo, TopicEntry, write_metadata
@@ -77,6 +93,9 @@ class RepairReport:
         problems: What was wrong, one sentence per file and damage.
         rebuilt: Files rewritten or moved.
         was_intact: True when nothing needed repair.
+        unverifiable: True when the bag has neither chunk CRCs nor a digest sidecar, so that
+            "intact" means only that its structure and counts are.
+        dropped: Messages left out because they do not match their digest (named).
     """
 
     path: Path
@@ -86,6 +105,8 @@ class RepairReport:
     problems: list[str] = field(default_factory=list)
     rebuilt: list[str] = field(default_factory=list)
     was_intact: bool = False
+    unverifiable: bool = False
+    dropped: list[DamagedMessage] = field(default_factory=list)
 
     @property
     def message_count(self) -> int:
@@ -94,6 +115,13 @@ class RepairReport:
 
     def summary_line(self) -> str:
         """One line for the terminal."""
+        if self.was_intact and self.unverifiable:
+            return (
+                f"bag {self.path} is unverifiable: its structure and counts are intact "
+                f"({self.message_count} messages on {len(self.recovered)} topics) but it has "
+                "no chunk CRCs and no digest sidecar, so a changed byte cannot be found; "
+                f"'robochlam repair --seal {self.path}' writes the sidecar of a bag you trust"
+            )
         if self.was_intact:
             return (
                 f"bag {self.path} is intact ({self.message_count} messages on "
@@ -106,7 +134,11 @@ class RepairReport:
         if self.rebuilt:
             text += f" (rebuilt {', '.join(self.rebuilt)})"
         if lost := sum(self.lost.values()):
-            text += f"; {lost} messages lost in damaged chunks"
+            text += f"; {lost} messages lost"
+        if self.dropped:
+            first = "; ".join(d.describe() for d in self.dropped[:5])
+            text += (f" ({len(self.dropped)} dropped for not matching their digest: {first}"
+                     + ("; ..." if len(self.dropped) > 5 else "") + ")")
         if self.problems:
             text += "; found: " + "; ".join(self.problems)
         return text
@@ -316,6 +348,12 @@ def repair_bag(path: str | Path, output: str | Path | None = None) -> RepairRepo
             damaged = True
         elif (content := _sqlite_content(item.path, "ro", label, report)) is not None:
             contents.append(content)
+    sidecar = _sidecar(bag, report)
+    if sidecar is not None and not damaged:
+        check = verify_digests(bag, sidecar)
+        if not check.ok:
+            report.problems += check.problems()
+            damaged = True
     if not damaged:
         recovered = _merge_counts(contents)
         if metadata is None:
@@ -325,6 +363,9 @@ def repair_bag(path: str | Path, output: str | Path | None = None) -> RepairRepo
         if not report.problems:
             report.recovered = recovered
             report.was_intact = True
+            report.unverifiable = sidecar is None and (
+                any(f.storage != "mcap" for f in kept)
+                or any(len(scan.chunks) > scan.crc_chunks for scan in scans.values()))
             return report
     target = _new_output(bag, None if output is None else Path(output))
     staging = target.with_name(f".{target.name}.partial")
@@ -340,13 +381,86 @@ def repair_bag(path: str | Path, output: str | Path | None = None) -> RepairRepo
                 contents.append(content)
         _write_repaired_metadata(staging, kept[0].storage if kept else files[0].storage,
                                  contents)
-        staging.rename(target)
+        if sidecar is None:
+            staging.rename(target)
+            report.recovered = _merge_counts(contents)
+        else:
+            report.recovered = _rewrite_verified(staging, target, sidecar, report)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    report.recovered = _merge_counts(contents)
+    shutil.rmtree(staging, ignore_errors=True)
     report.output = target
     return report
+
+
+def _sidecar(bag: Path, report: RepairReport) -> Sidecar | None:
+    """The bag's parsed digest sidecar (None without one; a malformed one is a problem)."""
+    path = sidecar_path(bag)
+    if not path.is_file():
+        return None
+    try:
+        return read_sidecar(path)
+    except BagError as exc:
+        report.problems.append(str(exc))
+        return None
+
+
+def _rewrite_verified(
+    source: Path, target: Path, sidecar: Sidecar, report: RepairReport
+) -> dict[str, int]:
+    """Write ``source`` anew at ``target`` with only the messages that match ``sidecar``.
+
+    Returns the messages kept per topic; the dropped ones go to ``report.lost`` and
+    ``report.dropped``, the messages the sidecar lists that ``source`` lacks to ``report.lost``.
+    """
+    from rosbags.rosbag2 import Reader
+
+    from robochlam_nodes.bags.reader import BagReader
+    from robochlam_nodes.bags.writer import BagRecorder
+
+    with BagReader(source) as probe:
+        store = probe.typestore
+    storage = "sqlite3" if any(source.glob("*.db3")) else "mcap"
+    holder = target.with_name(f".{target.name}.rewrite")
+    shutil.rmtree(holder, ignore_errors=True)
+    holder.mkdir()
+    keep = matches(sidecar)
+    kept: dict[str, int] = defaultdict(int)
+    index: dict[str, int] = defaultdict(int)
+    try:
+        with Reader(source) as reader, BagRecorder(holder / target.name, storage=storage,  # type: ignore[arg-type]
+                                                   typestore=store, sync=False) as out:
+            usable: set[str] = set()
+            for conn in reader.connections:
+                recorded = sidecar.topics.get(conn.topic)
+                msgtype = recorded.msgtype if recorded is not None else conn.msgtype
+                qos = getattr(conn.ext, "offered_qos_profiles", []) or []
+                try:
+                    out.add_topic(conn.topic, msgtype, qos)
+                except UnknownMessageTypeError as exc:
+                    report.problems.append(f"{conn.topic} left out: {exc}")
+                    continue
+                usable.add(conn.topic)
+            for conn, t_ns, raw in reader.messages():
+                i = index[conn.topic]
+                index[conn.topic] += 1
+                data = bytes(raw)
+                if conn.topic in usable and keep(conn.topic, int(t_ns), data):
+                    out.write(conn.topic, int(t_ns), data)
+                    kept[conn.topic] += 1
+                else:
+                    report.dropped.append(DamagedMessage(conn.topic, i, int(t_ns)))
+        (holder / target.name).rename(target)
+    finally:
+        shutil.rmtree(holder, ignore_errors=True)
+    listed: dict[str, int] = defaultdict(int)
+    for (topic, _, _), n in sidecar.messages.items():
+        listed[topic] += n
+    for topic in set(listed) | set(kept):
+        if (gone := listed.get(topic, 0) - kept.get(topic, 0)) > 0:
+            report.lost[topic] = max(report.lost.get(topic, 0), gone)
+    return {k: v for k, v in kept.items() if v}
 
 
 def _copy_repaired(
@@ -387,6 +501,7 @@ def _repair_single_mcap(path: Path, output: Path | None) -> RepairReport:
     if not scan.problems:
         report.recovered = dict(scan.topic_counts())
         report.was_intact = True
+        report.unverifiable = len(scan.chunks) > scan.crc_chunks
         return report
     report.problems += [f"{label}: {p}" for p in scan.problems]
     target = _new_output(path, output)

@@ -62,10 +62,18 @@ _MAX_RECORD_BYTES = 1 << 34
 
 
 class DurableMcapWriter(McapWriter):
-    """rosbags' mcap storage writer with chunk CRCs and an explicit :meth:`flush`."""
+    """rosbags' mcap storage writer with chunk CRCs and an explicit :meth:`flush`.
+
+    ``before_chunk`` (if set) is called before each chunk goes to the file: the recorder
+    flushes the digest sidecar there, so that after a kill it lists every message the file holds.
+    """
+
+    before_chunk: Callable[[], None] | None = None
 
     def close_chunk(self) -> None:
         """Write the pending chunk (with the CRC-32 of its records) and its message indexes."""
+        if self.before_chunk is not None:
+            self.before_chunk()
         data = self.chunk.bio.getvalue()
         rec = BytesIO()
         write_uint64(rec, self.chunk.message_start_time)

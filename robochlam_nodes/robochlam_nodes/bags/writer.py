@@ -22,6 +22,11 @@ the process is killed without a chance to close. The open file is flushed at lea
 is committed), on the next write or on :meth:`BagRecorder.flush_if_due` from a timer, so a
 SIGKILL or a power cut loses at most that last span; ``robochlam repair`` (:mod:`.repair`) then
 rebuilds the footer of the cut file and the bag's ``metadata.yaml``.
+
+Digests: beside the storage files the recorder writes ``robochlam_digests.tsv``
+(:mod:`.digests`), one CRC-32 per message and per topic definition, flushed before each flush
+of the storage, so that every recorded byte can be checked later whatever the storage (sqlite3
+has no CRC of its own).
 """
 
 from __future__ import annotations
@@ -52,8 +57,9 @@ from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
-from robochlam_nodes.bags.errors import BagWriteError, UnknownMessageTypeError
-from robochlam_nodes.bags.storage import DurableWriter
+from robochlam_nodes.bags.digests import DigestWriter, sidecar_path
+from robochlam_nodes.bags.errors import BagError, BagWriteError, UnknownMessageTypeError
+from robochlam_nodes.bags.storage import DurableMcapWriter, DurableWriter
 from robochlam_nodes.bags.typestore import get_typestore
 
 BAG_VERSION: Literal[9] = 9
@@ -263,6 +269,7 @@ class BagRecorder:
         self._topics: dict[str, _Topic] = {}
         self._files: list[FileInfo] = []
         self._part: _Part | None = None
+        self._digests: DigestWriter | None = None
         # Re-entrant, so that a signal handler interrupting this thread inside write() can still
         # enter close(); ``_in_storage`` then tells it to defer (see close()).
         self._lock = threading.RLock()
@@ -288,6 +295,10 @@ class BagRecorder:
         except OSError as exc:
             raise BagWriteError(f"cannot create bag directory {self.path}: {exc}") from None
         self._opened = True
+        try:
+            self._digests = DigestWriter(sidecar_path(self.path))
+        except BagError as exc:
+            raise BagWriteError(str(exc)) from None
         self._start_part(0)
         return self
 
@@ -331,6 +342,8 @@ class BagRecorder:
         if self._closed:
             return
         self._finish_part()
+        if self._digests is not None:
+            self._digests.close()
         self._write_metadata()
         self._closed = True
 
@@ -373,6 +386,8 @@ class BagRecorder:
             self._in_storage = True
             try:
                 self._topics[topic] = _Topic(topic, msgtype, msgdef, rihs01, qos)
+                if self._digests is not None:
+                    self._digests.add_topic(topic, msgtype, msgdef, qos)
                 assert self._part is not None
                 self._add_connection(self._part, self._topics[topic])
                 self._dirty = True
@@ -427,6 +442,8 @@ class BagRecorder:
             part.writer.write(part.connections[topic], timestamp_ns, data)
         except WriterError as exc:
             raise BagWriteError(f"cannot write to {self.path}: {exc}") from None
+        if self._digests is not None:
+            self._digests.add(topic, timestamp_ns, data)
         part.count += 1
         self._dirty = True
         part.bytes += len(data) + _RECORD_OVERHEAD_BYTES
@@ -463,6 +480,9 @@ class BagRecorder:
         if not self._dirty or self._part is None:
             return
         try:
+            # Digests first: after a kill they cover at least what the storage holds.
+            if self._digests is not None:
+                self._digests.flush(self._sync)
             self._part.writer.flush(self._sync)
         except (OSError, sqlite3.Error) as exc:
             raise BagWriteError(f"cannot flush {self.path}: {exc}") from None
@@ -509,6 +529,8 @@ class BagRecorder:
         except WriterError as exc:
             raise BagWriteError(f"cannot open storage in {self.path}: {exc}") from None
         part = _Part(index=index, writer=writer, file_name=stem + suffix)
+        if isinstance(writer.storage, DurableMcapWriter) and self._digests is not None:
+            writer.storage.before_chunk = self._digests.flush
         for info in self._topics.values():
             self._add_connection(part, info)
         self._part = part

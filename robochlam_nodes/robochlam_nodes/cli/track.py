@@ -108,8 +108,10 @@ def bag_frames(path: Path) -> tuple[Iterator[tuple[float, np.ndarray]], int | No
         VideoError: When the bag holds no sensor_msgs/Image camera/image_raw topic.
         robochlam_nodes.bags.errors.BagError: When the bag cannot be read.
     """
+    from robochlam_nodes.bags.integrity import require_intact
     from robochlam_nodes.bags.reader import BagReader
 
+    require_intact(path)
     reader = BagReader(path).open()
     topic = reader.find_topic("camera/image_raw", "sensor_msgs/msg/Image")
     if topic is None:

@@ -357,9 +357,13 @@ def read_bag(
         read_streams,
     )
     from robochlam_nodes.analysis.trials import read_trials
+    from robochlam_nodes.bags.integrity import require_intact
     from robochlam_nodes.bags.reader import BagReader
 
     notes: list[str] = []
+    integrity = require_intact(path)
+    if integrity is not None and not integrity.verifiable:
+        notes += integrity.notes
     with BagReader(path) as reader:
         roles: dict[str, str] = {}
         for role, spec in (
