@@ -25,7 +25,11 @@ Other fault classes (recording, bag damage) add rows as ``bench/results/faults_<
 files holding a list of rows of the same form; the table in bench/results/faults.md is
 rendered from faults.json and those files.
 
-    python bench/faults.py [--quick] [--load-s 30] [--only node_kill,message,...]
+    python bench/faults.py [--quick] [--load-s 30] [--only node_kill,message,...] [--full]
+
+``--full`` also runs the whole bag campaign (``bench/faults_bags.py``: SIGKILLed recordings,
+bit flips in three kinds of bag, cut files, bad tool inputs) before the table is rendered;
+``tests/bag/test_fault_campaign_bags.py`` runs a sample of those families on every test run.
 """
 
 from __future__ import annotations
@@ -876,13 +880,16 @@ def _bag_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
                          "survived": ok, "graph_stops": 0, "silent_loss": 0,
                          "data_lost": f"repaired; at most the last {worst:.3f} s before the kill",
                          "notes": []})
-    flips = data.get("flips")
-    if flips:
-        rows.append({"fault_class": "mcap bit flips", "tried": flips["tried"],
-                     "survived": flips["detected"] + flips["harmless"], "graph_stops": 0,
-                     "silent_loss": flips["silent"],
-                     "data_lost": f"{flips['detected']} detected and named, {flips['harmless']} "
-                                  "harmless", "notes": []})
+    for key, name in (("flips", "mcap bit flips (CRCs + digests)"),
+                      ("flips_sqlite3", "sqlite3 bit flips (digests)"),
+                      ("flips_example", "example-bag bit flips (mcap without CRCs, digests)")):
+        flips = data.get(key)
+        if flips:
+            rows.append({"fault_class": name, "tried": flips["tried"],
+                         "survived": flips["detected"] + flips["harmless"], "graph_stops": 0,
+                         "silent_loss": flips["silent"],
+                         "data_lost": f"{flips['detected']} detected and named, "
+                                      f"{flips['harmless']} harmless", "notes": []})
     cuts = data.get("cuts")
     if cuts:
         rows.append({"fault_class": "mcap cut short", "tried": cuts["tried"],
@@ -931,6 +938,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, 10 s load")
     parser.add_argument("--load-s", type=float, default=30.0, help="CPU-load duration [s]")
     parser.add_argument("--only", default=",".join(CLASSES), help="classes to run")
+    parser.add_argument("--full", action="store_true",
+                        help="also run the whole bag campaign (bench/faults_bags.py)")
     parser.add_argument("--table-only", action="store_true",
                         help="run nothing: rebuild faults.md/png from the committed JSON files")
     args = parser.parse_args(argv)
@@ -961,6 +970,13 @@ def main(argv: list[str] | None = None) -> int:
             result = CLASSES[name](ros, pool, **kwargs)
             progress(f"{name}: {result.survived}/{result.tried} survived; {result.data_lost}")
             rows[name] = result.row()
+    bag_code = 0
+    if args.full:
+        progress("the bag campaign (bench/faults_bags.py)")
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import faults_bags
+
+        bag_code = faults_bags.main([])
     load = os.getloadavg()
     meta = {
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -974,7 +990,7 @@ def main(argv: list[str] | None = None) -> int:
     render_png(every, RESULTS / "faults.png")
     progress(f"wrote {json_path}, faults.md and faults.png")
     worst = sum(r["graph_stops"] + r["silent_loss"] for r in ordered)
-    return 1 if worst else 0
+    return 1 if worst or bag_code else 0
 
 
 if __name__ == "__main__":

@@ -8,8 +8,12 @@ Faults tried, and what counts as handled:
   after the kill, ``repair_bag`` must give a gap-free prefix reaching within 1 s of that
   message. Data lost = the span [s] and the messages between the last recovered and the last
   written message.
-* **Bit flips** (2 bits at seeded random offsets of an mcap written by the recorder): detected
-  (``check_bag`` reports the damage) or harmless (what is read is unchanged); silent = neither.
+* **Bit flips** (2 bits at seeded random offsets) in three kinds of bag: an mcap written by the
+  recorder (chunk CRCs and message digests), an sqlite3 bag written by the recorder (digests
+  only: sqlite3 has no checksum) and the committed example bag (mcap without chunk CRCs, sealed
+  with ``robochlam repair --seal``): detected (``check_bag`` reports the damage or refuses the
+  bag) or harmless (every topic, definition, QoS, message time and byte a reader gets is
+  unchanged); silent = neither.
 * **Cut files** (an mcap cut at a random length, as a power cut leaves it): repaired to a
   gap-free prefix; data lost = the messages past the last intact chunk.
 * **Bad inputs** to ``robochlam analyze / replay / track / repair``: a cut-short bag, a bag with
@@ -20,6 +24,8 @@ Faults tried, and what counts as handled:
 Writes bench/results/faults_bags.{md,json,png}.
 
     python bench/faults_bags.py [--kills 8] [--flips 400] [--cuts 20] [--seed 11] [--quick]
+
+``tests/bag/test_fault_campaign_bags.py`` runs a sample of every family on each test run.
 """
 
 from __future__ import annotations
@@ -47,13 +53,14 @@ from robochlam_nodes.bags.integrity import check_bag  # noqa: E402
 from robochlam_nodes.bags.messages import header, make, serialize  # noqa: E402
 from robochlam_nodes.bags.reader import BagReader  # noqa: E402
 from robochlam_nodes.bags.repair import repair_bag  # noqa: E402
-from robochlam_nodes.bags.storage import scan_mcap  # noqa: E402
+from robochlam_nodes.bags.storage import OP_MESSAGE, record_offsets, scan_mcap  # noqa: E402
 from robochlam_nodes.bags.writer import BagRecorder  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "tests" / "bag"))
 from kill_record_child import record_and_kill  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
+EXAMPLE = ROOT / "bags" / "standard_topics_calL3.11"
 TOPIC = "/robochlam/thrust/measured"
 IMAGES = "/robochlam/camera/image_raw"
 MAX_LOSS_S = 1.0
@@ -79,11 +86,11 @@ def _fake_clock() -> Callable[[], float]:
     return now
 
 
-def record_synthetic(path: Path, n: int = 4000, images: int = 0) -> Path:
+def record_synthetic(path: Path, n: int = 4000, images: int = 0, storage: str = "mcap") -> Path:
     """A bag of ``n`` 1 kHz WrenchStamped (force.x = sequence) and ``images`` camera frames."""
     import numpy as np
 
-    with BagRecorder(path, sync=False, clock=_fake_clock()) as bag:
+    with BagRecorder(path, storage=storage, sync=False, clock=_fake_clock()) as bag:  # type: ignore[arg-type]
         bag.add_topic(TOPIC, "geometry_msgs/msg/WrenchStamped")
         if images:
             bag.add_topic(IMAGES, "sensor_msgs/msg/Image")
@@ -126,29 +133,74 @@ def kill_trial(work: Path, storage: str, delay_s: float, split_s: float | None) 
 # -- bit flips and cuts ----------------------------------------------------------------------
 
 
+def content(bag: Path) -> Any:
+    """Everything a reader gets: topics (type, definition, QoS) and every message's time, bytes."""
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        topics = sorted(
+            (c.topic, c.msgtype, c.msgdef.data, repr(getattr(c.ext, "offered_qos_profiles", [])))
+            for c in reader.connections
+        )
+        messages = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+    return topics, messages
+
+
+def flip_outcome(bag: Path, original: Any) -> str:
+    """``detected`` (reported or refused), ``harmless`` (a reader gets the same) or ``silent``."""
+    try:
+        if not check_bag(bag).ok:
+            return "detected"
+    except BagError:
+        return "detected"
+    try:
+        return "harmless" if content(bag) == original else "silent"
+    except Exception:  # a reader that fails on the bag is not silent
+        return "detected"
+
+
 def flip_trials(clean: Path, work: Path, n: int, rng: random.Random) -> dict[str, Any]:
-    """``n`` 2-bit flips in the bag's mcap: detected, harmless or silent."""
-    original = _sequence(clean)
-    data = (clean / "bag_0.mcap").read_bytes()
-    out = {"tried": n, "detected": 0, "harmless": 0, "silent": 0}
+    """``n`` 2-bit flips in the bag's storage file: detected, harmless or silent."""
+    original = content(clean)
+    storage = next(p for p in clean.iterdir() if p.suffix in (".mcap", ".db3"))
+    data = storage.read_bytes()
+    out: dict[str, Any] = {"tried": n, "detected": 0, "harmless": 0, "silent": 0,
+                           "silent_offsets": []}
     for trial in range(n):
         bag = work / f"flip{trial}"
         shutil.copytree(clean, bag)
         flipped = bytearray(data)
+        offsets = []
         for _ in range(2):
             pos = rng.randrange(len(flipped))
             flipped[pos] ^= 1 << rng.randrange(8)
-        (bag / "bag_0.mcap").write_bytes(bytes(flipped))
-        if not check_bag(bag).ok:
-            out["detected"] += 1
-        else:
-            try:
-                same = _sequence(bag) == original
-            except BagError:
-                same = False
-            out["harmless" if same else "silent"] += 1
+            offsets.append(pos)
+        (bag / storage.name).write_bytes(bytes(flipped))
+        result = flip_outcome(bag, original)
+        out[result] += 1
+        if result == "silent":
+            out["silent_offsets"].append(offsets)
         shutil.rmtree(bag)
     return out
+
+
+#: The bags of the bit-flip families: key in the results, what it is, how it is made.
+FLIP_FAMILIES = {
+    "flips": "mcap written by the recorder (chunk CRCs + digests)",
+    "flips_sqlite3": "sqlite3 written by the recorder (digests only)",
+    "flips_example": "the committed example bag (mcap without chunk CRCs, sealed)",
+}
+
+
+def flip_bag(family: str, work: Path) -> Path:
+    """The clean bag of a bit-flip family, in ``work``."""
+    if family == "flips":
+        return record_synthetic(work / "bag")
+    if family == "flips_sqlite3":
+        return record_synthetic(work / "bag", storage="sqlite3")
+    copy = work / EXAMPLE.name
+    shutil.copytree(EXAMPLE, copy)
+    return copy
 
 
 def cut_trials(clean: Path, work: Path, n: int, rng: random.Random) -> dict[str, Any]:
@@ -198,6 +250,14 @@ def bad_input_trials(work: Path) -> list[dict[str, Any]]:
     flipped = bytearray(raw)
     flipped[chunk.offset + chunk.length // 2] ^= 0x40
     (damaged / "img_0.mcap").write_bytes(bytes(flipped))
+    sealed = work / "payload_flipped"
+    shutil.copytree(EXAMPLE, sealed)
+    example = next(sealed.glob("*.mcap"))
+    raw_example = bytearray(example.read_bytes())
+    # The last byte of the 100th message's payload: no chunk CRC covers it.
+    pos, length = [(p, n) for op, p, n in record_offsets(example) if op == OP_MESSAGE][99]
+    raw_example[pos + 9 + length - 1] ^= 0x08
+    example.write_bytes(bytes(raw_example))
     blob = work / "blob.yaml"
     blob.write_bytes(bytes(range(256)) * 8)
     good_cal = work / "cal.yaml"
@@ -214,6 +274,13 @@ def bad_input_trials(work: Path) -> list[dict[str, Any]]:
                                    str(previous), "--quiet"], "robochlam repair"),
         ("analyze a damaged bag", ["analyze", str(damaged), "--out", out], "fails its CRC"),
         ("replay a damaged bag", ["replay", str(damaged)], "fails its CRC"),
+        ("analyze a bag without CRCs with a flipped message", ["analyze", str(sealed), "--out",
+                                                               out], "do not match their"),
+        ("replay a bag without CRCs with a flipped message", ["replay", str(sealed)],
+         "do not match their"),
+        ("track a bag without CRCs with a flipped message",
+         ["track", str(sealed), "--calibration", str(good_cal), "--out", str(previous),
+          "--quiet"], "do not match their"),
         ("analyze --tail binary file", ["analyze", str(bag), "--out", out, "--tail", str(blob)],
          str(blob)),
         ("analyze --calibration binary file",
@@ -251,7 +318,7 @@ def write_results(results: dict[str, Any]) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "faults_bags.json").write_text(json.dumps(results, indent=2) + "\n")
     kills = results["kills"]
-    flips, cuts, bad = results["flips"], results["cuts"], results["bad_inputs"]
+    cuts, bad = results["cuts"], results["bad_inputs"]
     lines = [
         "# Bag faults: SIGKILLed recordings, bit flips, cut files, bad inputs",
         "",
@@ -272,10 +339,13 @@ def write_results(results: dict[str, Any]) -> None:
         lines.append(f"| SIGKILL of the recorder ({storage}) | {len(rows)} | {ok} | {ok} "
                      f"repaired to within 1 s | 0 | at most {lost_s:.3f} s ({lost_n} messages) "
                      "before the kill |")
-    lines.append(f"| 2-bit flip in an mcap | {flips['tried']} | "
-                 f"{flips['detected'] + flips['harmless']} | {flips['detected']} detected, "
-                 f"{flips['harmless']} harmless | {flips['silent']} | damaged chunks reported, "
-                 "never silent |")
+    for family, what in FLIP_FAMILIES.items():
+        if (f := results.get(family)) is None:
+            continue
+        lines.append(f"| 2-bit flip: {what} | {f['tried']} | "
+                     f"{f['detected'] + f['harmless']} | {f['detected']} detected, "
+                     f"{f['harmless']} harmless | {f['silent']} | damaged messages named, "
+                     "never silent |")
     lines.append(f"| mcap cut at a random length | {cuts['tried']} | {cuts['repaired']} | "
                  f"{cuts['repaired']} repaired | 0 | besides the bytes cut off, at most "
                  f"{cuts['lost_before_cut_max']} messages of {cuts['total_messages']} (the cut "
@@ -312,14 +382,21 @@ def _chart(results: dict[str, Any]) -> None:
     left.set_ylabel("data lost before the kill [s]")
     left.set_title("SIGKILL then repair")
     left.legend(fontsize=8)
-    flips = results["flips"]
     bad = results["bad_inputs"]
-    names = ["flips detected", "flips harmless", "flips silent", "cuts repaired",
-             "bad inputs handled"]
-    values = [flips["detected"], flips["harmless"], flips["silent"], results["cuts"]["repaired"],
-              sum(r["handled"] for r in bad)]
-    right.barh(names, values, color=["tab:green", "tab:gray", "tab:red", "tab:green",
-                                     "tab:green"])
+    names, values, colors = [], [], []
+    for family, label in (("flips", "mcap"), ("flips_sqlite3", "sqlite3"),
+                          ("flips_example", "example")):
+        if (f := results.get(family)) is None:
+            continue
+        for kind, color in (("detected", "tab:green"), ("harmless", "tab:gray"),
+                            ("silent", "tab:red")):
+            names.append(f"{label} flips {kind}")
+            values.append(f[kind])
+            colors.append(color)
+    names += ["cuts repaired", "bad inputs handled"]
+    values += [results["cuts"]["repaired"], sum(r["handled"] for r in bad)]
+    colors += ["tab:green", "tab:green"]
+    right.barh(names, values, color=colors)
     right.set_xlabel("count")
     right.set_title("integrity and inputs")
     fig.savefig(RESULTS / "faults_bags.png", dpi=110)
@@ -351,9 +428,12 @@ def main(argv: list[str] | None = None) -> int:
                 progress(f"SIGKILL {storage} {trial + 1}/{args.kills} after {delay:.2f} s")
                 kills.append(kill_trial(work / f"kill-{storage}-{trial}", storage, delay, split))
         results["kills"] = kills
+        for family in FLIP_FAMILIES:
+            progress(f"{args.flips} bit flips: {FLIP_FAMILIES[family]}")
+            (work / family).mkdir()
+            results[family] = flip_trials(flip_bag(family, work / family), work / family,
+                                          args.flips, rng)
         clean = record_synthetic(work / "bag")
-        progress(f"{args.flips} bit flips")
-        results["flips"] = flip_trials(clean, work, args.flips, rng)
         progress(f"{args.cuts} cuts")
         results["cuts"] = cut_trials(clean, work, args.cuts, rng)
         progress("bad inputs")
@@ -361,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     results["load_average_end"] = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     write_results(results)
     bad = [k for k in results["kills"] if not k["repaired"]]
-    silent = results["flips"]["silent"]
+    silent = sum(results[f]["silent"] for f in FLIP_FAMILIES)
     unhandled = [r for r in results["bad_inputs"] if not r["handled"]]
     progress(f"wrote {RESULTS / 'faults_bags.md'}: {len(bad)} kills not repaired, {silent} "
              f"silent flips, {len(unhandled)} bad inputs not handled")

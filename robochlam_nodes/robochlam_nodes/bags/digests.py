@@ -219,6 +219,11 @@ class DigestCheck:
         return out
 
 
+def is_payload(raw: object) -> bool:
+    """True for message bytes; a damaged sqlite3 cell can hand out an int or a text instead."""
+    return isinstance(raw, bytes | bytearray | memoryview)
+
+
 def _reader_errors() -> tuple[type[BaseException], ...]:
     from robochlam_nodes.bags.reader import _STORAGE_ERRORS
 
@@ -266,11 +271,11 @@ def verify_digests(bag: Path, sidecar: Sidecar) -> DigestCheck:
                     check.topic_problems.append(
                         f"topic {conn.topic}: its offered QoS differs from the one recorded")
             for conn, t_ns, raw in reader.messages():
-                key = (conn.topic, int(t_ns), crc32(raw))
                 i = index[conn.topic]
                 index[conn.topic] += 1
                 check.checked += 1
-                if remaining[key] > 0:
+                key = (conn.topic, int(t_ns), crc32(raw)) if is_payload(raw) else None
+                if key is not None and remaining[key] > 0:
                     remaining[key] -= 1
                     verified[conn.topic] += 1
                 else:
@@ -335,6 +340,9 @@ def seal_bag(bag: str | Path) -> tuple[Path, int]:
                 writer.add_topic(conn.topic, conn.msgtype, conn.msgdef.data,
                                  getattr(conn.ext, "offered_qos_profiles", []) or [])
             for conn, t_ns, raw in reader.messages():
+                if not is_payload(raw):
+                    raise ValueError(f"a message on {conn.topic} at {t_ns} ns holds a "
+                                     f"{type(raw).__name__}, not bytes")
                 writer.add(conn.topic, int(t_ns), raw)
                 count += 1
         writer.close()

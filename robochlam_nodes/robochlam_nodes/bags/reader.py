@@ -257,6 +257,12 @@ class BagReader:
         conns = self._connections(topics)
         try:
             for conn, t_ns, raw in reader.messages(conns, start=start_ns, stop=stop_ns):
+                if not isinstance(raw, bytes | bytearray | memoryview):
+                    # A damaged sqlite3 cell: bytes(an int) would be that many zero bytes.
+                    raise BagFormatError(
+                        f"bag {self.path} is damaged: the message on {conn.topic!r} at t = "
+                        f"{int(t_ns)} ns holds a {type(raw).__name__}, not bytes"
+                    )
                 data = self._ros1_to_cdr(conn, raw) if self._ros1 else raw
                 yield RawBagMessage(conn.topic, int(t_ns), bytes(data), conn.msgtype)
         except _STORAGE_ERRORS as exc:

@@ -46,6 +46,7 @@ from ruamel.yaml import YAML
 from robochlam_nodes.bags.digests import (
     DamagedMessage,
     Sidecar,
+    is_payload,
     matches,
     read_sidecar,
     sidecar_path,
@@ -445,8 +446,9 @@ def _rewrite_verified(
             for conn, t_ns, raw in reader.messages():
                 i = index[conn.topic]
                 index[conn.topic] += 1
-                data = bytes(raw)
-                if conn.topic in usable and keep(conn.topic, int(t_ns), data):
+                data = bytes(raw) if is_payload(raw) else None
+                if (data is not None and conn.topic in usable
+                        and keep(conn.topic, int(t_ns), data)):
                     out.write(conn.topic, int(t_ns), data)
                     kept[conn.topic] += 1
                 else:

@@ -287,6 +287,36 @@ def _records(buf: bytes | memoryview, start: int, end: int) -> Any:
         pos += 9 + length
 
 
+def record_offsets(path: str | Path) -> list[tuple[int, int, int]]:
+    """(opcode, file offset, body length) of every record of an intact mcap file, in file order.
+
+    The records inside uncompressed chunks are listed after their chunk (with their offsets in
+    the file); compressed chunks are listed as one record. For fault injection: where a given
+    byte class (a message's payload, its header, a schema) sits in the file.
+
+    Raises:
+        ValueError: If the file is not an mcap file or its records run past its end.
+    """
+    data = Path(path).read_bytes()
+    if data[:len(MAGIC)] != MAGIC:
+        raise ValueError(f"{path} is not an mcap file")
+    out: list[tuple[int, int, int]] = []
+    try:
+        for op, pos, at, length in _records(data, len(MAGIC), len(data) - len(MAGIC)):
+            out.append((op, pos, length))
+            if op != OP_CHUNK:
+                continue
+            (comp_len,) = struct.unpack_from("<I", data, at + 28)
+            if comp_len:
+                continue
+            first = at + 32 + 8
+            (size,) = struct.unpack_from("<Q", data, at + 32)
+            out += [(o, p, n) for o, p, _, n in _records(data, first, first + size)]
+    except _Truncated as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return out
+
+
 class _Truncated(Exception):
     """A record running past the end of its buffer (internal control flow)."""
 

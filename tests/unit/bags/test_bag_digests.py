@@ -27,7 +27,13 @@ from robochlam_nodes.bags.errors import BagDamagedError, BagError
 from robochlam_nodes.bags.integrity import check_bag, readable_bag
 from robochlam_nodes.bags.messages import header, make, serialize
 from robochlam_nodes.bags.repair import repair_bag
-from robochlam_nodes.bags.storage import OP_CHUNK, OP_MESSAGE, OP_SCHEMA, scan_mcap
+from robochlam_nodes.bags.storage import (
+    OP_CHUNK,
+    OP_MESSAGE,
+    OP_SCHEMA,
+    record_offsets,
+    scan_mcap,
+)
 from robochlam_nodes.bags.writer import BagRecorder, qos_profile
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -64,28 +70,6 @@ def outcome(bag: Path, original: Any) -> str:
 # -- the shipped example: mcap without chunk CRCs ---------------------------------------------
 
 
-def _records(data: bytes, start: int, end: int) -> list[tuple[int, int, int]]:
-    """(opcode, record offset, body length) of the records in data[start:end]."""
-    out, pos = [], start
-    while pos + 9 <= end:
-        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
-        out.append((op, pos, length))
-        pos += 9 + length
-    return out
-
-
-def _first_chunk_records(path: Path) -> list[tuple[int, int, int]]:
-    data = path.read_bytes()
-    chunk = scan_mcap(path).chunks[0]
-    assert data[chunk.offset] == OP_CHUNK
-    body = chunk.offset + 9
-    comp_len = struct.unpack_from("<I", data, body + 28)[0]
-    assert comp_len == 0, "the example's chunks are not compressed"
-    rec_len = struct.unpack_from("<Q", data, body + 32)[0]
-    first = body + 40
-    return _records(data, first, first + rec_len)
-
-
 @pytest.fixture(scope="module")
 def example(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, dict[str, Any]]:
     copy = tmp_path_factory.mktemp("example") / EXAMPLE.name
@@ -93,18 +77,19 @@ def example(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, dict[s
     mcap = next(copy.glob("*.mcap"))
     scan = scan_mcap(mcap)
     assert scan.crc_chunks == 0 and scan.chunks, "the example is meant to have no chunk CRCs"
-    records = _first_chunk_records(mcap)
-    messages = [(pos, n) for op, pos, n in records if op == OP_MESSAGE]
-    schemas = [(pos, n) for op, pos, n in records if op == OP_SCHEMA]
+    records = record_offsets(mcap)
+    first_chunk_end = next(pos + 9 + n for op, pos, n in records if op == OP_CHUNK)
+    inner = [(op, pos, n) for op, pos, n in records if pos < first_chunk_end and op != OP_CHUNK]
+    messages = [(pos, n) for op, pos, n in inner if op == OP_MESSAGE]
+    schemas = [(pos, n) for op, pos, n in inner if op == OP_SCHEMA]
     thrust_cid = next(c.id for c in scan.channels.values() if c.topic == THRUST)
     data = mcap.read_bytes()
     thrust = [(pos, n) for pos, n in messages
               if struct.unpack_from("<H", data, pos + 9)[0] == thrust_cid]
-    # footer: opcode, length, summary start u64, summary offset start u64, CRC u32; then magic
-    footer = len(data) - 8 - 29
-    summary_start = struct.unpack_from("<Q", data, footer + 9)[0]
-    summary_schema = next(pos for op, pos, _ in _records(data, summary_start, footer)
-                          if op == OP_SCHEMA)
+    # Schemas outside the chunks are the summary's.
+    chunk_spans = [(pos, pos + 9 + n) for op, pos, n in records if op == OP_CHUNK]
+    summary_schema = next(pos for op, pos, _ in records if op == OP_SCHEMA
+                          and not any(a <= pos < b for a, b in chunk_spans))
     offsets = {"messages": messages, "thrust": thrust, "schemas": schemas,
                "summary_schema": summary_schema, "size": len(data)}
     return copy, content(copy), offsets
