@@ -227,9 +227,23 @@ def write_results(results: dict[str, Any]) -> None:
             f"{r['record_cpu_us_per_message']} | {r['digest_cpu_us_per_message']} | "
             f"{share:.0%} | {r['check_with_sidecar_s']} ({r['check_with_sidecar_cpu_s']} CPU) | "
             f"{r['check_without_sidecar_s']} ({r['check_without_sidecar_cpu_s']} CPU) | "
-            f"{r['plain_read_s']} |")
+            f"{r['plain_read_s']} ({r['plain_read_cpu_s']} CPU) |")
+    rate = rows[0]["messages"] / (results["minutes"] * 60.0) if rows else 0.0
+    lines += [""]
+    for r in rows:
+        verify_us = r["check_with_sidecar_cpu_s"] / r["messages"] * 1e6
+        lines.append(
+            f"* {r['storage']}: writing the digests costs {r['digest_cpu_us_per_message']} us "
+            f"of CPU per message, {r['digest_cpu_us_per_message'] * rate / 1e4:.2f} % of a core "
+            f"at the recording's {rate:.0f} messages/s; checking every message costs "
+            f"{verify_us:.1f} us of CPU per message, {r['check_with_sidecar_cpu_s']} s of CPU "
+            f"for the {results['minutes']:g}-minute bag ({r['check_without_sidecar_cpu_s']} s "
+            "without the sidecar). The sidecar is "
+            f"{r['sidecar_mb'] / r['bag_mb']:.0%} of the bag's size here (31 B per message: "
+            "much less beside images).")
     lines += [
-        "",
+        "* Wall times are those of a machine at the load average above: the CPU times are the "
+        "cost.",
         "* *record CPU*: the recorder's CPU per message (BagRecorder.write with the digests, "
         "the stream's generation subtracted); *digests CPU*: the same messages through "
         "DigestWriter alone (CRC-32, the line, buffered writes, a flush with fsync every 0.5 s).",
@@ -271,6 +285,8 @@ def _chart(results: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--table-only", action="store_true",
+                        help="run nothing: rebuild bag_check.md/png from bag_check.json")
     parser.add_argument("--minutes", type=float, default=10.0, help="bag span [min]")
     parser.add_argument("--repeats", type=int, default=3, help="checks per bag (median)")
     parser.add_argument("--storages", nargs="+", default=["mcap", "sqlite3"],
@@ -278,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--images", action="store_true", help="add 320x240 images at 5 fps")
     parser.add_argument("--quick", action="store_true", help="1 minute, 1 repeat")
     args = parser.parse_args(argv)
+    if args.table_only:
+        write_results(json.loads((RESULTS / "bag_check.json").read_text()))
+        return 0
     if args.quick:
         args.minutes, args.repeats = 1.0, 1
     if not 0.05 <= args.minutes <= 120.0 or not 1 <= args.repeats <= 20:

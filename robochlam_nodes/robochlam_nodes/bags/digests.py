@@ -165,7 +165,8 @@ class DamagedMessage:
 
     def describe(self) -> str:
         """``message 12 on /topic (bag time 1700000000.123456789 s)``."""
-        return f"message {self.index} on {self.topic} (bag time {self.t_ns * 1e-9:.9f} s)"
+        seconds, ns = divmod(self.t_ns, 1_000_000_000)
+        return f"message {self.index} on {self.topic} (bag time {seconds}.{ns:09d} s)"
 
 
 @dataclass(slots=True)
@@ -207,8 +208,10 @@ class DigestCheck:
         if self.damaged:
             named = "; ".join(d.describe() for d in self.damaged[:NAMED_MAX])
             more = len(self.damaged) - NAMED_MAX
-            out.append(f"{len(self.damaged)} messages do not match their recorded digest: "
-                       f"{named}" + (f"; and {more} more" if more > 0 else ""))
+            n = len(self.damaged)
+            what = "1 message does not match its" if n == 1 else f"{n} messages do not match their"
+            out.append(f"{what} recorded digest: {named}"
+                       + (f"; and {more} more" if more > 0 else ""))
         for topic, n in sorted(self.missing.items()):
             out.append(f"{topic}: {n} recorded messages are missing from the storage")
         if self.bad_lines:

@@ -173,11 +173,14 @@ def test_seeded_random_flips_in_the_example_are_found_or_change_nothing(
 def test_a_damaged_payload_is_named_and_refused_by_every_reading_path(
     example, tmp_path: Path
 ) -> None:
-    bag, _, offsets = example
+    bag, (_, original), offsets = example
     flipped = _flipped_copy(bag, tmp_path, [(_mcap_classes(offsets)["payload (force.x)"], 3)])
     integrity = check_bag(flipped)
-    assert [(d.topic, d.index) for d in integrity.damaged_messages] == [(THRUST, 57)]
-    with pytest.raises(BagDamagedError, match=rf"message 57 on {THRUST} \(bag time 1797165"), \
+    t_ns = [t for topic, t, _ in original if topic == THRUST][57]
+    assert [(d.topic, d.index, d.t_ns) for d in integrity.damaged_messages] == [
+        (THRUST, 57, t_ns)]
+    stamp = f"{t_ns // 10**9}.{t_ns % 10**9:09d}"
+    with pytest.raises(BagDamagedError, match=rf"message 57 on {THRUST} \(bag time {stamp} s\)"), \
             readable_bag(flipped):
         pass
 
