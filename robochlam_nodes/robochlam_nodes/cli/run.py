@@ -19,6 +19,7 @@ entry from /robochlam to NS (a ``__ns`` remap and rewritten params files); every
 from __future__ import annotations
 
 import argparse
+import itertools
 import signal
 import subprocess
 import sys
@@ -38,6 +39,7 @@ from robochlam_nodes.ros.params import load_params_file, load_params_value, reso
 from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE as NAMESPACE
 
 if TYPE_CHECKING:
+    from robochlam_nodes.bags.parts import RecordingParts
     from robochlam_nodes.rig.config import RigConfig
 
 VIRTUAL_RIG = "robochlam_nodes.nodes.virtual_rig_node"
@@ -478,6 +480,32 @@ def _run_in_process(args: argparse.Namespace, modules: list[str], ros_args: list
     )
 
 
+def _finish_parts(parts: RecordingParts) -> None:
+    """Repair the parts whose recorder died and print the gaps between the parts."""
+    from robochlam_nodes.bags.errors import BagError
+    from robochlam_nodes.bags.parts import measured_gap
+    from robochlam_nodes.bags.repair import read_metadata, repair_bag, storage_files
+
+    readable: list[Path] = []
+    for part in parts.parts:
+        try:
+            metadata = read_metadata(part)
+            cut = metadata is None or any(not f.listed for f in storage_files(part, metadata))
+            if cut:
+                report = repair_bag(part)
+                print(f"[robochlam] {report.summary_line()}", file=sys.stderr, flush=True)
+                part = report.output or part
+        except (BagError, OSError) as exc:
+            print(f"[robochlam] {part} cannot be repaired: {exc}", file=sys.stderr, flush=True)
+        readable.append(part)
+    names = ", ".join(str(p) for p in readable)
+    print(f"[robochlam] the recording is in {len(readable)} parts: {names}", file=sys.stderr,
+          flush=True)
+    for before, after in itertools.pairwise(readable):
+        if (gap := measured_gap(before, after)) is not None:
+            print(f"[robochlam] {gap.describe()}", file=sys.stderr, flush=True)
+
+
 def _run_processes(
     args: argparse.Namespace, modules: list[str], ros_args: list[str], workdir: Path
 ) -> int:
@@ -499,9 +527,11 @@ def _run_processes(
         stop["now"] = True
 
     old = {s: signal.signal(s, _on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    from robochlam_nodes.bags.parts import RecordingParts
+
     extra: dict[str, list[str]] = {}
-    if args.record is not None:
-        extra[RECORDER] = ["-p", f"bag_path:={args.record.resolve()}", *split_ros_args(args)]
+    parts = RecordingParts(args.record.resolve()) if args.record is not None else None
+    if parts is not None:
         modules = [RECORDER, *modules]
     if args.view:
         view.warn_if_wide(args)
@@ -515,6 +545,14 @@ def _run_processes(
 
     def spawn(unit: Unit) -> subprocess.Popen:
         members = unit_modules(unit)
+        if parts is not None and RECORDER in members:
+            # A restarted recorder cannot append to the bag it was cut off from: a new part.
+            path = parts.start()
+            extra[RECORDER] = ["-p", f"bag_path:={path}", *split_ros_args(args)]
+            if len(parts.parts) > 1:
+                print(f"[robochlam] recording continues in {path} ({parts.parts[-2].name} was "
+                      "cut when its recorder died; it is repaired at the end of the run)",
+                      file=sys.stderr, flush=True)
         args_ = [*ros_args, *(a for m in members for a in extra.get(m, []))]
         if NODES["actuator"] in members and NODES["actuator"] in started:
             # A restarted actuator comes back stopped, even after `run --start` (`--start` is
@@ -535,7 +573,8 @@ def _run_processes(
 
     policy = RestartPolicy(respawn=not getattr(args, "no_respawn", False))
     units = process_units(modules, grouped=not getattr(args, "process_per_node", False))
-    supervisor = Supervisor(units, spawn, policy, once=frozenset({RECORDER}))
+    supervisor = Supervisor(units, spawn, policy)
+    recorder_lost = False
     supervisor.start()
     diagnostics: SupervisorDiagnostics | None = None
     deadline = None if args.duration is None else time.monotonic() + args.duration
@@ -549,6 +588,19 @@ def _run_processes(
             diagnostics.update(events)
             if supervisor.config_errors:
                 break  # a node cannot start as configured: the graph is incomplete
+            if parts is not None:
+                if (gap := parts.poll()) is not None:
+                    text = (f"{gap.describe()}; at least that: the exact length once "
+                            f"{gap.before.name} is repaired at the end of the run")
+                    print(f"[robochlam] {text}", file=sys.stderr, flush=True)
+                    diagnostics.set_recording(text, gap.length_s)
+                if any(name == "recorder" and state == "stopped"
+                       for name, state, _ in supervisor.states()):
+                    recorder_lost = True
+                    print("[robochlam] the run stops: the recorder exited and is not restarted "
+                          "(--no-respawn, or its restart budget is used up), so nothing more "
+                          "would be recorded", file=sys.stderr, flush=True)
+                    break
             if not any(state != "stopped" for _, state, _ in supervisor.states()):
                 break  # every node is down for good
             diagnostics.spin_once(0.05)
@@ -562,6 +614,8 @@ def _run_processes(
         names = ", ".join(supervisor.config_errors)
         print(f"[robochlam] graph stopped: {names} cannot start as configured", file=sys.stderr)
         return 2
+    if parts is not None and (len(parts.parts) > 1 or recorder_lost):
+        _finish_parts(parts)
     summary = supervisor.summary()
     if summary:
         print(f"ERROR: {summary}", file=sys.stderr)

@@ -136,7 +136,8 @@ class Supervisor:
         spawn: Starts the process of one unit (``compose.start_node_process``).
         policy: The restart policy.
         clock: Monotonic clock [s].
-        once: Modules never restarted (the recorder: a restart would need a new bag).
+        once: Modules never restarted (none in ``robochlam run``: a restarted recorder records
+            into a new part, see ``bags/parts.py``).
     """
 
     def __init__(
@@ -340,6 +341,14 @@ class SupervisorDiagnostics:
             self.diagnostics.set(name, level, message, state=state, restarts=restarts)
         if events:
             self.diagnostics.publish()
+
+    def set_recording(self, message: str, gap_s: float) -> None:
+        """Status ``robochlam/supervisor: recording``: WARN for the rest of the run after a gap.
+
+        A recording with a gap stays one for good, so the status does not revert to OK.
+        """
+        self.diagnostics.set("recording", self._diag.WARN, message, gap_s=f"{gap_s:.2f}")
+        self.diagnostics.publish()
 
     def spin_once(self, timeout_s: float) -> None:
         """Let the node's timer publish (waits up to ``timeout_s``)."""
