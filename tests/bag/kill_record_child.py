@@ -2,8 +2,10 @@
 
 Usage: kill_record_child.py BAG STORAGE PROGRESS_FILE [SPLIT_S]. Writes one
 geometry_msgs/WrenchStamped per millisecond (force.x = sequence number, bag time = wall clock)
-with :class:`BagRecorder` and, after each write, stores ``(first bag time, sequence, bag time)``
-([ns]) in the 24-byte PROGRESS_FILE through a shared memory map, which outlives a SIGKILL.
+with :class:`BagRecorder` and, just before each write, stores ``(first bag time, sequence, bag
+time)`` ([ns]) of that message in the 24-byte PROGRESS_FILE through a shared memory map, which
+outlives a SIGKILL: the last message the recorder was given (a kill inside that write may
+have made it durable already, so the progress must not lag behind the write).
 A second thread calls ``flush_if_due()`` as the recorder node's timer does.
 """
 
@@ -41,7 +43,8 @@ def record_and_kill(
     """Run this script as a child in ``work``, SIGKILL it ``delay_s`` after its first message.
 
     Returns:
-        (bag path, first bag time [ns], last sequence number written, its bag time [ns]).
+        (bag path, first bag time [ns], sequence number of the last message given to the
+        recorder, its bag time [ns]).
     """
     work.mkdir(parents=True)
     bag, progress = work / "bag", work / "progress"
@@ -87,9 +90,9 @@ def main() -> int:
     next_t = time.monotonic()
     while True:
         t_ns = time.time_ns()
-        bag.write(TOPIC, t_ns, raw(k, t_ns * 1e-9))
         first_ns = first_ns or t_ns
         shared[:24] = struct.pack("<qqq", first_ns, k, t_ns)
+        bag.write(TOPIC, t_ns, raw(k, t_ns * 1e-9))
         k += 1
         next_t += PERIOD_S
         delay = next_t - time.monotonic()

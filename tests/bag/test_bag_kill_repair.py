@@ -1,9 +1,10 @@
 """A recorder killed with SIGKILL at random (seeded) moments loses at most its last second.
 
 The child (kill_record_child.py) records one message per millisecond with BagRecorder and keeps
-its last written sequence number and bag time in a shared memory map, which survives the kill.
-After the kill, ``repair_bag`` must make the bag readable again, and the bag must hold a
-gap-free prefix of the sequence that reaches within one second of the last message written.
+the sequence number and bag time of the message it is writing in a shared memory map, which
+survives the kill. After the kill, ``repair_bag`` must make the bag readable again, and the bag
+must hold a gap-free prefix of the sequence that reaches within one second of the last message
+given to the recorder.
 """
 
 from __future__ import annotations
