@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from rosbags.rosbag2 import Reader
+from fault_injection import load
 
 from robochlam_nodes.bags.digests import SIDECAR_NAME, read_sidecar, seal_bag, verify_digests
 from robochlam_nodes.bags.errors import BagDamagedError, BagError
@@ -43,28 +43,15 @@ ACTUATION = "/robochlam/actuator/actuation"
 RANDOM_FLIPS = 40
 
 
-def content(bag: Path) -> Any:
-    """Everything a reader gets from a bag: topics with type, definition and QoS; messages."""
-    with Reader(bag) as reader:
-        topics = sorted(
-            (c.topic, c.msgtype, c.msgdef.data, repr(getattr(c.ext, "offered_qos_profiles", [])))
-            for c in reader.connections
-        )
-        messages = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
-    return topics, messages
+faults_bags = load("faults_bags")
+#: Everything a reader gets from a bag: topics with type, definition and QoS; every message.
+content = faults_bags.content
 
 
 def outcome(bag: Path, original: Any) -> str:
     """``found`` (reported or refused), ``unchanged`` (a reader gets the same) or ``silent``."""
-    try:
-        if not check_bag(bag).ok:
-            return "found"
-    except BagError:
-        return "found"
-    try:
-        return "unchanged" if content(bag) == original else "silent"
-    except Exception:  # a reader that fails on it is not silent
-        return "found"
+    return {"detected": "found", "harmless": "unchanged"}.get(
+        faults_bags.flip_outcome(bag, original), "silent")
 
 
 # -- the shipped example: mcap without chunk CRCs ---------------------------------------------

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from manual_clock import ManualClock
+
 from robochlam_nodes.bags.messages import header, make, serialize
 from robochlam_nodes.bags.parts import RecordingParts, measured_gap, part_path, sidecar_span
 from robochlam_nodes.bags.writer import BagRecorder
@@ -15,21 +17,13 @@ def _raw(k: int) -> bytes:
     return serialize(make("geometry_msgs/msg/WrenchStamped", header=header(1.0 + k * 1e-3)))
 
 
-def _clock():
-    """A fake monotonic clock advancing 1 ms per call (a flush every 500 writes)."""
-    state = {"t": 0.0}
-
-    def now() -> float:
-        state["t"] += 1e-3
-        return state["t"]
-
-    return now
-
-
 def _record(path: Path, first_ns: int, n: int, close: bool = True) -> BagRecorder:
-    bag = BagRecorder(path, sync=False, clock=_clock()).open()
+    """``n`` messages 1 ms apart, the recorder's clock following them (a flush every 0.5 s)."""
+    clock = ManualClock(0.0)
+    bag = BagRecorder(path, sync=False, clock=clock).open()
     bag.add_topic(TOPIC, "geometry_msgs/msg/WrenchStamped")
     for k in range(n):
+        clock.t = k * 1e-3
         bag.write(TOPIC, first_ns + k * 1_000_000, _raw(k))
     if close:
         bag.close()
