@@ -870,6 +870,15 @@ def render_png(rows: list[dict[str, Any]], path: Path) -> None:
 
 def _bag_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
     """Rows of bench/results/faults_bags.json (written by bench/faults_bags.py)."""
+    rows = _bag_family_rows(data)
+    measured = (f"measured {data.get('date', '?')}, load average "
+                f"{data.get('load_average', '?')} (bench/faults_bags.py)")
+    for row in rows:
+        row["notes"] = [measured]
+    return rows
+
+
+def _bag_family_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for storage in ("mcap", "sqlite3"):
         kills = [k for k in data.get("kills", []) if k["storage"] == storage]

@@ -283,7 +283,7 @@ def verify_digests(bag: Path, sidecar: Sidecar) -> DigestCheck:
                     verified[conn.topic] += 1
                 else:
                     check.damaged.append(DamagedMessage(conn.topic, i, int(t_ns)))
-    except _reader_errors() as exc:
+    except Exception as exc:  # damaged bytes raise anything inside rosbags: reported, not raised
         check.read_error = f"{type(exc).__name__}: {exc}"
     missing: Counter[str] = Counter()
     for (topic, _, _), n in remaining.items():

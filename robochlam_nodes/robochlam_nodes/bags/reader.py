@@ -50,6 +50,7 @@ _STORAGE_ERRORS = (
     IndexError,
     ValueError,
     AssertionError,
+    OverflowError,  # a damaged length field: a read of more bytes than an index can hold
 )
 
 

@@ -417,10 +417,10 @@ def _rewrite_verified(
     """
     from rosbags.rosbag2 import Reader
 
-    from robochlam_nodes.bags.reader import BagReader
+    from robochlam_nodes.bags.reader import _STORAGE_ERRORS, BagReader
     from robochlam_nodes.bags.writer import BagRecorder
 
-    with BagReader(source) as probe:
+    with BagReader(source) as probe:  # a storage it cannot open is a BagFormatError
         store = probe.typestore
     storage = "sqlite3" if any(source.glob("*.db3")) else "mcap"
     holder = target.with_name(f".{target.name}.rewrite")
@@ -443,17 +443,25 @@ def _rewrite_verified(
                     report.problems.append(f"{conn.topic} left out: {exc}")
                     continue
                 usable.add(conn.topic)
-            for conn, t_ns, raw in reader.messages():
-                i = index[conn.topic]
-                index[conn.topic] += 1
-                data = bytes(raw) if is_payload(raw) else None
-                if (data is not None and conn.topic in usable
-                        and keep(conn.topic, int(t_ns), data)):
-                    out.write(conn.topic, int(t_ns), data)
-                    kept[conn.topic] += 1
-                else:
-                    report.dropped.append(DamagedMessage(conn.topic, i, int(t_ns)))
+            try:
+                for conn, t_ns, raw in reader.messages():
+                    i = index[conn.topic]
+                    index[conn.topic] += 1
+                    data = bytes(raw) if is_payload(raw) else None
+                    if (data is not None and conn.topic in usable
+                            and keep(conn.topic, int(t_ns), data)):
+                        out.write(conn.topic, int(t_ns), data)
+                        kept[conn.topic] += 1
+                    else:
+                        report.dropped.append(DamagedMessage(conn.topic, i, int(t_ns)))
+            except Exception as exc:  # damaged bytes raise anything inside rosbags
+                # What was read so far is kept; what the sidecar lists beyond it counts as lost.
+                report.problems.append(f"reading stopped ({type(exc).__name__}: {exc}); the "
+                                       "messages after that point are lost")
         (holder / target.name).rename(target)
+    except _STORAGE_ERRORS as exc:
+        raise BagRepairError(f"{source}: its storage cannot be opened ({type(exc).__name__}: "
+                             f"{exc}); nothing was written") from None
     finally:
         shutil.rmtree(holder, ignore_errors=True)
     listed: dict[str, int] = defaultdict(int)
