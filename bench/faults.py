@@ -28,7 +28,10 @@ rendered from faults.json and those files.
     python bench/faults.py [--full | --quick] [--load-s 30] [--only node_kill,message,...]
 
 The CI runs :func:`sample` (a sample of each node family on one graph, about a minute:
-tests/graph/test_fault_campaign_nodes.py); ``--full`` (the default) runs every class.
+tests/graph/test_fault_campaign_nodes.py) and ``tests/bag/test_fault_campaign_bags.py`` (a
+sample of the bag families). ``--full`` runs every node class at full repetitions and the
+whole bag campaign (``bench/faults_bags.py``: SIGKILLed recordings, bit flips in three kinds of
+bag, cut files, bad tool inputs) before the table is rendered.
 """
 
 from __future__ import annotations
@@ -1067,6 +1070,15 @@ def render_png(rows: list[dict[str, Any]], path: Path) -> None:
 
 def _bag_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
     """Rows of bench/results/faults_bags.json (written by bench/faults_bags.py)."""
+    rows = _bag_family_rows(data)
+    measured = (f"measured {data.get('date', '?')}, load average "
+                f"{data.get('load_average', '?')} (bench/faults_bags.py)")
+    for row in rows:
+        row["notes"] = [measured]
+    return rows
+
+
+def _bag_family_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
     rows = []
     for storage in ("mcap", "sqlite3"):
         kills = [k for k in data.get("kills", []) if k["storage"] == storage]
@@ -1077,13 +1089,16 @@ def _bag_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
                          "survived": ok, "graph_stops": 0, "silent_loss": 0,
                          "data_lost": f"repaired; at most the last {worst:.3f} s before the kill",
                          "notes": []})
-    flips = data.get("flips")
-    if flips:
-        rows.append({"fault_class": "mcap bit flips", "tried": flips["tried"],
-                     "survived": flips["detected"] + flips["harmless"], "graph_stops": 0,
-                     "silent_loss": flips["silent"],
-                     "data_lost": f"{flips['detected']} detected and named, {flips['harmless']} "
-                                  "harmless", "notes": []})
+    for key, name in (("flips", "mcap bit flips (CRCs + digests)"),
+                      ("flips_sqlite3", "sqlite3 bit flips (digests)"),
+                      ("flips_example", "example-bag bit flips (mcap without CRCs, digests)")):
+        flips = data.get(key)
+        if flips:
+            rows.append({"fault_class": name, "tried": flips["tried"],
+                         "survived": flips["detected"] + flips["harmless"], "graph_stops": 0,
+                         "silent_loss": flips["silent"],
+                         "data_lost": f"{flips['detected']} detected and named, "
+                                      f"{flips['harmless']} harmless", "notes": []})
     cuts = data.get("cuts")
     if cuts:
         rows.append({"fault_class": "mcap cut short", "tried": cuts["tried"],
@@ -1130,11 +1145,11 @@ def bench_ros() -> Iterator[tuple[Any, Any]]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, 10 s load")
-    parser.add_argument("--full", action="store_true",
-                        help="every class at full repetitions (the default; the CI runs a "
-                             "sample of each family: tests/graph/test_fault_campaign_nodes.py)")
     parser.add_argument("--load-s", type=float, default=30.0, help="CPU-load duration [s]")
     parser.add_argument("--only", default=",".join(CLASSES), help="classes to run")
+    parser.add_argument("--full", action="store_true",
+                        help="every node class at full repetitions and the whole bag campaign "
+                             "(bench/faults_bags.py); the CI runs a sample of each family")
     parser.add_argument("--table-only", action="store_true",
                         help="run nothing: rebuild faults.md/png from the committed JSON files")
     args = parser.parse_args(argv)
@@ -1167,6 +1182,13 @@ def main(argv: list[str] | None = None) -> int:
             result = CLASSES[name](ros, pool, **kwargs)
             progress(f"{name}: {result.survived}/{result.tried} survived; {result.data_lost}")
             rows[name] = result.row()
+    bag_code = 0
+    if args.full:
+        progress("the bag campaign (bench/faults_bags.py)")
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import faults_bags
+
+        bag_code = faults_bags.main([])
     load = os.getloadavg()
     meta = {
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -1180,7 +1202,7 @@ def main(argv: list[str] | None = None) -> int:
     render_png(every, RESULTS / "faults.png")
     progress(f"wrote {json_path}, faults.md and faults.png")
     worst = sum(r["graph_stops"] + r["silent_loss"] for r in ordered)
-    return 1 if worst else 0
+    return 1 if worst or bag_code else 0
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import apsw
 from rosbags.interfaces import Connection, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
@@ -36,17 +37,20 @@ from robochlam_nodes.bags.messages import deserialize
 from robochlam_nodes.bags.typestore import get_typestore
 from robochlam_nodes.ros.topics import DEFAULT_NAMESPACE
 
-# What a damaged storage file raises from inside rosbags (bad records, short reads, bad SQL).
+# What a damaged storage file raises from inside rosbags (bad records, short reads, bad SQL;
+# rosbags reads sqlite3 through apsw).
 _STORAGE_ERRORS = (
     ReaderError,
     struct.error,
     sqlite3.DatabaseError,
+    apsw.Error,
     EOFError,
     OSError,
     KeyError,
     IndexError,
     ValueError,
     AssertionError,
+    OverflowError,  # a damaged length field: a read of more bytes than an index can hold
 )
 
 
@@ -254,6 +258,12 @@ class BagReader:
         conns = self._connections(topics)
         try:
             for conn, t_ns, raw in reader.messages(conns, start=start_ns, stop=stop_ns):
+                if not isinstance(raw, bytes | bytearray | memoryview):
+                    # A damaged sqlite3 cell: bytes(an int) would be that many zero bytes.
+                    raise BagFormatError(
+                        f"bag {self.path} is damaged: the message on {conn.topic!r} at t = "
+                        f"{int(t_ns)} ns holds a {type(raw).__name__}, not bytes"
+                    )
                 data = self._ros1_to_cdr(conn, raw) if self._ros1 else raw
                 yield RawBagMessage(conn.topic, int(t_ns), bytes(data), conn.msgtype)
         except _STORAGE_ERRORS as exc:

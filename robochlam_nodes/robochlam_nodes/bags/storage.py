@@ -62,10 +62,18 @@ _MAX_RECORD_BYTES = 1 << 34
 
 
 class DurableMcapWriter(McapWriter):
-    """rosbags' mcap storage writer with chunk CRCs and an explicit :meth:`flush`."""
+    """rosbags' mcap storage writer with chunk CRCs and an explicit :meth:`flush`.
+
+    ``before_chunk`` (if set) is called before each chunk goes to the file: the recorder
+    flushes the digest sidecar there, so that after a kill it lists every message the file holds.
+    """
+
+    before_chunk: Callable[[], None] | None = None
 
     def close_chunk(self) -> None:
         """Write the pending chunk (with the CRC-32 of its records) and its message indexes."""
+        if self.before_chunk is not None:
+            self.before_chunk()
         data = self.chunk.bio.getvalue()
         rec = BytesIO()
         write_uint64(rec, self.chunk.message_start_time)
@@ -277,6 +285,36 @@ def _records(buf: bytes | memoryview, start: int, end: int) -> Any:
             raise _Truncated(pos, f"a record of {length} B at byte {pos} runs past the end")
         yield op, pos, pos + 9, length
         pos += 9 + length
+
+
+def record_offsets(path: str | Path) -> list[tuple[int, int, int]]:
+    """(opcode, file offset, body length) of every record of an intact mcap file, in file order.
+
+    The records inside uncompressed chunks are listed after their chunk (with their offsets in
+    the file); compressed chunks are listed as one record. For fault injection: where a given
+    byte class (a message's payload, its header, a schema) sits in the file.
+
+    Raises:
+        ValueError: If the file is not an mcap file or its records run past its end.
+    """
+    data = Path(path).read_bytes()
+    if data[:len(MAGIC)] != MAGIC:
+        raise ValueError(f"{path} is not an mcap file")
+    out: list[tuple[int, int, int]] = []
+    try:
+        for op, pos, at, length in _records(data, len(MAGIC), len(data) - len(MAGIC)):
+            out.append((op, pos, length))
+            if op != OP_CHUNK:
+                continue
+            (comp_len,) = struct.unpack_from("<I", data, at + 28)
+            if comp_len:
+                continue
+            first = at + 32 + 8
+            (size,) = struct.unpack_from("<Q", data, at + 32)
+            out += [(o, p, n) for o, p, _, n in _records(data, first, first + size)]
+    except _Truncated as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return out
 
 
 class _Truncated(Exception):
