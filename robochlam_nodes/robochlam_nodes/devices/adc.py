@@ -64,6 +64,10 @@ class DueQueue:
             self._frames.append((float(due), data))
             self._bytes += len(data)
 
+    def head_due_s(self) -> float | None:
+        """Due time of the oldest waiting frame [s]; None when nothing waits."""
+        return self._frames[0][0] if self._frames else None
+
     def clear(self) -> int:
         """Drop every waiting frame; return the bytes dropped."""
         dropped, self._bytes = self._bytes, 0
@@ -270,8 +274,14 @@ class PtyAdcDevice(PtyDevice):
                 size += len(data)
                 n += 1
             self.dropped_bytes += sum(len(data) for data in frames[n:])
+            # The transmit thread sleeps until the head of the queue is due: it needs waking only
+            # for frames due before that head (or for an empty queue). Waking it at every call
+            # cost the caller's thread a quarter of its time on a loaded machine.
+            head = self._due.head_due_s()
+            wake = n > 0 and (head is None or float(due_s[0]) < head)
             self._due.put(due_s[:n], frames[:n])
-        self._tx_wake.set()
+        if wake:
+            self._tx_wake.set()
 
     def skip(self, n: int) -> None:
         """Advance the sequence by ``n`` without printing (samples lost on the device)."""

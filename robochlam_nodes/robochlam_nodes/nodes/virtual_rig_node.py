@@ -291,6 +291,8 @@ class VirtualRigNode(Node):
             calibration_pub.publish(calibration_to_msg(calibration, now, "camera"))
             tf_pub.publish(rig_frames(calibration, self.intrinsics, now, "camera"))
         self._frame = 0
+        # One CameraInfo for every frame (only its stamp changes).
+        self._info = intrinsics_to_camera_info(self.intrinsics, seconds_to_stamp(0.0), "camera")
         self.samples_written = 0
         self.create_subscription(JointState, topics.JOINT_STATES.name, self._on_joint_states,
                                  topics.JOINT_STATES.qos())
@@ -411,9 +413,9 @@ class VirtualRigNode(Node):
         stamp = seconds_to_stamp(t)
         self._frame += 1
         image = image_to_msg(frame, stamp, frame_id="camera")
-        info = intrinsics_to_camera_info(self.intrinsics, stamp, "camera")
+        self._info.header.stamp = stamp
         self._image_pub.publish(image)
-        self._info_pub.publish(info)
+        self._info_pub.publish(self._info)
 
     def destroy_node(self) -> None:
         """Close the ADC pseudo-terminal, then destroy the node."""
