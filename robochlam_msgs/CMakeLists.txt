@@ -33,6 +33,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CorrectedTrial.msg"
   "msg/TailCalibration.msg"
   "msg/ModelEstimate.msg"
+  "msg/ThrustBatch.msg"
   "srv/SetActuation.srv"
   "srv/Tare.srv"
   DEPENDENCIES std_msgs

@@ -5,6 +5,7 @@ time step at a time, waiting until the node has taken each step's messages (no l
 """
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -13,12 +14,13 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
-from robochlam_msgs.msg import Residuals
+from robochlam_msgs.msg import Residuals, ThrustBatch
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.compare.comparator import Comparator
 from robochlam_nodes.compare.shape import shape_difference
 from robochlam_nodes.nodes.comparator_node import ComparatorNode, ComparatorParams
 from robochlam_nodes.records import TailShape as TailShapeRecord
+from robochlam_nodes.ros.cdr import pack_thrust_batch
 from robochlam_nodes.ros.convert import seconds_to_stamp, shape_to_msg
 from robochlam_nodes.ros.qos import SENSOR_RELIABLE, STATE
 
@@ -27,6 +29,11 @@ OMEGA = 2 * math.pi  # 1 s period
 RATE_HZ = 50.0
 PREDICTED_MEAN = 1.0e-3  # N
 AMPLITUDE_N = 0.5e-3
+
+
+def _batch(t, force, frame="swimmer_body"):
+    """A serialized ThrustBatch of one sample (the gauge's batches, as the node takes them)."""
+    return pack_thrust_batch(np.array([t]), np.array([force]), True, 0, frame)
 
 
 def _wrench(t, force, frame="swimmer_body"):
@@ -54,7 +61,7 @@ class Rig:
         self.ros, self.node = ros, node
         src = ros.node("sources")
         self.measured = src.create_publisher(
-            WrenchStamped, f"{NS}/thrust/measured", SENSOR_RELIABLE)
+            ThrustBatch, f"{NS}/thrust/measured_batch", STATE)
         self.predicted = src.create_publisher(WrenchStamped, f"{NS}/thrust/predicted", STATE)
         self.actuation = src.create_publisher(ActuationMsg, f"{NS}/actuator/actuation", STATE)
         self.shape_measured = src.create_publisher(TailShapeMsg, f"{NS}/tail/shape/measured", STATE)
@@ -80,7 +87,7 @@ class Rig:
                         for k in ("actuation", "thrust_predicted", "thrust_measured")}
             self.actuation.publish(act)
             self.predicted.publish(_wrench(t, predicted))
-            self.measured.publish(_wrench(t, predicted + offset_n))
+            self.measured.publish(_batch(t, predicted + offset_n))
             self.mirror.on_actuation(t, act.phase, OMEGA, 0.435, True)
             self.mirror.on_predicted(t, predicted)
             self.mirror.on_measured(t, predicted + offset_n)
@@ -162,19 +169,21 @@ def test_malformed_messages_are_counted_and_ignored(ros):
     diagnostics = ros.collect(DiagnosticArray, "/diagnostics")
     residuals = ros.collect(Residuals, f"{NS}/comparator/residuals", STATE)
     rig = Rig(ros, node)
-    rig.measured.publish(_wrench(10.0, float("nan")))
-    rig.measured.publish(_wrench(10.1, 1e-3, frame="camera"))
+    nan = pack_thrust_batch(np.array([10.0]), np.array([0.0]), True, 0)
+    nan = nan[:-16] + struct.pack("<d", math.nan) + nan[-8:]  # the force of the one sample
+    rig.measured.publish(nan)
+    rig.measured.publish(_batch(10.1, 1e-3, frame="camera"))
     bad_shape = TailShapeMsg(valid=True, s=[0.0, 0.1], x=[0.0], y=[0.0, 0.0])
     bad_shape.header.frame_id = "tail_base"
     rig.shape_measured.publish(bad_shape)
-    rig.measured.publish(_wrench(10.2, 1e-3))
+    rig.measured.publish(_batch(10.2, 1e-3))
 
     def counted(status):
         values = {kv.key: kv.value for kv in status.values}
         return (values.get("malformed_thrust_measured") == "2"
                 and values.get("malformed_tail_shape_measured") == "1")
 
-    ros.spin_until(lambda: node.received["thrust_measured"] >= 3, what="three measured messages")
+    ros.spin_until(lambda: node.received["thrust_measured"] >= 1, what="the good sample")
     _status_after(ros, node, diagnostics, counted, "malformed counts on /diagnostics")
     ros.spin_until(lambda: bool(residuals), what="residuals after malformed input")
     assert residuals[-1].measured_force == 0.0 and not residuals[-1].settled
@@ -197,7 +206,7 @@ def test_shape_difference_is_the_fig5_difference_of_the_paired_shapes(ros):
         expected.append(shape_difference(measured, predicted))
     ros.spin_until(lambda: node.received["tail_shape_measured"] >= 5
                    and node.received["tail_shape_predicted"] >= 5, what="shapes taken")
-    rig.measured.publish(_wrench(21.0, 1e-3))  # residuals are published once thrust is known
+    rig.measured.publish(_batch(21.0, 1e-3))  # residuals are published once thrust is known
     n_pairs = len(expected) - 1  # the newest measured shape waits for a later predicted one
     ros.spin_until(lambda: residuals and math.isclose(
         residuals[-1].mean_shape_difference, float(np.mean(expected[:n_pairs])), rel_tol=1e-9),
@@ -217,3 +226,26 @@ def test_thresholds_are_validated_and_a_threshold_change_keeps_the_windows(ros):
     assert node.comparator is not before and node.comparator.config.tolerance_s == 0.05
     with pytest.raises(ValueError, match="publish_rate_hz"):
         ComparatorParams(publish_rate_hz=0.0)
+
+
+def test_without_a_batch_publisher_the_per_sample_stream_is_taken_and_no_sample_twice(ros):
+    node = _comparator(ros)
+    src = ros.node("gauge")
+    per_sample = src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR_RELIABLE)
+    ros.wait_for_subscribers(per_sample, timeout_s=15.0)  # subscribed once no batch comes
+    assert node.measured.per_sample
+    for k in range(5):
+        per_sample.publish(_wrench(30.0 + 0.001 * k, 1e-3))
+    ros.spin_until(lambda: node.received["thrust_measured"] >= 5, what="5 per-sample messages")
+    # The gauge's batches appear, holding samples already taken: only the newer ones count.
+    batches = src.create_publisher(ThrustBatch, f"{NS}/thrust/measured_batch", STATE)
+    ros.wait_for_subscribers(batches)
+    ros.spin_until(lambda: not node.measured.per_sample, timeout_s=15.0,
+                   what="the switch back to the batches")
+    t = 30.0 + 0.001 * np.arange(8)
+    batches.publish(pack_thrust_batch(t, np.full(8, 1e-3), True, 0))
+    ros.spin_until(lambda: node.received["thrust_measured"] >= 8, what="the three new samples")
+    batches.publish(_batch(30.01, 1e-3))
+    ros.spin_until(lambda: node.received["thrust_measured"] >= 9, what="the next batch")
+    assert node.received["thrust_measured"] == 9
+    assert node.measured.messages["per_sample"] == 5

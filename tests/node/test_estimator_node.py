@@ -12,19 +12,19 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
-from robochlam_msgs.msg import ModelEstimate
+from robochlam_msgs.msg import ModelEstimate, ThrustBatch
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.scene import Drag, Scene, paper_scene
 from robochlam_nodes.nodes.estimator_node import EstimatorNode
 from robochlam_nodes.nodes.model_node import ModelNode
 from robochlam_nodes.records import TailShape as TailShapeRecord
+from robochlam_nodes.ros.cdr import pack_thrust_batch
 from robochlam_nodes.ros.convert import seconds_to_stamp, shape_to_msg
-from robochlam_nodes.ros.qos import SENSOR_RELIABLE, STATE
+from robochlam_nodes.ros.qos import STATE
 
 NS = "/robochlam"
 OMEGA = 5.24
@@ -54,11 +54,10 @@ def _messages(t0: float, factor: float, rng: np.random.Generator) -> list[tuple[
                                    state=ActuationMsg.STATE_RUNNING)
                 msg.header.stamp = seconds_to_stamp(t)
                 msg.header.frame_id = "tail_base"
-            elif key == "thrust":
-                msg = WrenchStamped()
-                msg.header.stamp = seconds_to_stamp(t)
-                msg.header.frame_id = "swimmer_body"
-                msg.wrench.force.x = pred.force_at(ph) + rng.normal(0.0, 2e-5)
+            elif key == "thrust":  # one sample per batch: each is waited for
+                msg = pack_thrust_batch(np.array([t]),
+                                        np.array([pred.force_at(ph) + rng.normal(0.0, 2e-5)]),
+                                        True, 0)
             else:
                 s, x, y = pred.shape_at(ph)
                 msg = shape_to_msg(TailShapeRecord(t, s, x, y + rng.normal(0.0, 3e-4, y.size),
@@ -79,7 +78,7 @@ def test_estimator_follows_a_viscosity_ramp_and_warns_outside_the_band(ros):
     src = ros.node("sources")
     pubs = {
         "act": src.create_publisher(ActuationMsg, f"{NS}/actuator/actuation", STATE),
-        "thrust": src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", SENSOR_RELIABLE),
+        "thrust": src.create_publisher(ThrustBatch, f"{NS}/thrust/measured_batch", STATE),
         "shape": src.create_publisher(TailShapeMsg, f"{NS}/tail/shape/measured", STATE),
     }
     for pub in pubs.values():

@@ -4,28 +4,20 @@ import io
 import math
 import time
 
-from builtin_interfaces.msg import Time
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_nodes.nodes.monitor_node import MonitorNode
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
-from robochlam_nodes.ros.qos import SENSOR
+from robochlam_nodes.ros.cdr import pack_thrust_batch
+from robochlam_nodes.ros.qos import SENSOR, STATE
 
-THRUST = "/robochlam/thrust/measured"
 GAUGE = "/robochlam/strain_gauge/reading"
-
-
-def _wrench(force: float) -> WrenchStamped:
-    msg = WrenchStamped()
-    msg.header.stamp = Time(sec=int(time.time()))
-    msg.header.frame_id = "swimmer_body"
-    msg.wrench.force.x = force
-    return msg
+BATCH = "/robochlam/thrust/measured_batch"
 
 
 def _monitor(ros, out, **params):
@@ -36,10 +28,9 @@ def _monitor(ros, out, **params):
 def test_a_stream_that_goes_silent_is_reported_and_its_value_shown_stale(ros):
     out = io.StringIO()
     monitor = _monitor(ros, out, period_s=30.0, stall_s=0.3, watch_period_s=0.05)
-    pub = ros.node("gauge").create_publisher(WrenchStamped, "/robochlam/thrust/measured", SENSOR)
-    ros.wait_for_subscribers(pub)
-    ros.spin_until(lambda: (pub.publish(_wrench(1e-3)), monitor.thrust_measured is not None)[1],
-                   what="a live thrust")
+    pub = _gauge_publishers(ros)
+    ros.spin_until(lambda: (pub.publish(_batch(time.time(), 1e-3)),
+                            monitor.thrust_measured is not None)[1], what="a live thrust")
     assert monitor.diagnostics.level("streams") == diag.OK
     # Silence: the next status line comes from the watchdog, not the 30 s period.
     ros.spin_until(lambda: "thrust/measured silent" in out.getvalue(), timeout_s=10,
@@ -49,7 +40,7 @@ def test_a_stream_that_goes_silent_is_reported_and_its_value_shown_stale(ros):
     assert "thrust measured   stale" in line and "+1.0000 mN" not in line
     ros.spin_until(lambda: monitor.diagnostics.level("streams") == diag.ERROR, timeout_s=10,
                    what="ERROR after three stall periods")
-    ros.spin_until(lambda: (pub.publish(_wrench(1e-3)),
+    ros.spin_until(lambda: (pub.publish(_batch(time.time(), 1e-3)),
                             monitor.diagnostics.level("streams") == diag.OK)[1],
                    what="OK again once the stream is back")
 
@@ -71,12 +62,10 @@ def test_a_second_publisher_on_a_watched_topic_is_an_error_naming_both(ros):
 
 
 def _gauge_publishers(ros):
-    node = ros.node("strain_gauge")
-    pubs = (node.create_publisher(WrenchStamped, THRUST, SENSOR),
-            node.create_publisher(StrainGauge, GAUGE, SENSOR))
-    for pub in pubs:
-        ros.wait_for_subscribers(pub)
-    return pubs
+    """The gauge's batch publisher, matched with the monitor."""
+    pub = ros.node("strain_gauge").create_publisher(ThrustBatch, BATCH, STATE)
+    ros.wait_for_subscribers(pub)
+    return pub
 
 
 def _published(diagnostics: list, task: str):
@@ -86,115 +75,91 @@ def _published(diagnostics: list, task: str):
     return found[-1] if found else None
 
 
-def _reading(t_s: float, provisional: bool) -> bytes:
-    return strain_gauge_packer().pack(t_s, 1.0, 0.5, 0.0, 1e-3, 1e-5, provisional, 1)
+def _batch(t_s, force_n, provisional: bool = True) -> bytes:
+    return pack_thrust_batch(np.atleast_1d(t_s), np.atleast_1d(force_n), provisional, 1)
 
 
-def _serialized_wrench(sec: int, nanosec: int, force: float) -> bytes:
-    msg = _wrench(force)
-    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
-    return serialize_message(msg)
+def _serialized_batch(t_s: float, force: float) -> bytes:
+    """A ThrustBatch of one sample as rclpy serializes it (any value, no check)."""
+    return serialize_message(ThrustBatch(t=[t_s], force=[force], provisional=True))
 
 
-def _serialized_reading(sec: int, nanosec: int) -> bytes:
-    msg = StrainGauge()
-    msg.header.stamp = Time(sec=sec, nanosec=nanosec)
-    return serialize_message(msg)
-
-
-def test_every_queued_message_of_the_1khz_streams_is_counted_and_the_newest_shown(ros):
+def test_every_sample_of_the_batches_is_counted_and_the_newest_shown(ros):
     monitor = _monitor(ros, io.StringIO(), period_s=30.0)
-    thrust, reading = _gauge_publishers(ros)
-    packer, now, n = thrust_wrench_packer(), time.time(), 300
-    for i in range(n):
-        thrust.publish(packer.pack(now, 1e-6 * (i + 1), 0.0, 0.0, 0.0, 0.0, 0.0))
-        reading.publish(_reading(now, provisional=i < n - 1))
-        if i % 50 == 0:
+    batches = _gauge_publishers(ros)
+    now, n, per_batch = time.time(), 300, 20
+    for k in range(n // per_batch):
+        i = np.arange(k * per_batch, (k + 1) * per_batch)
+        batches.publish(_batch(now + 1e-3 * i, 1e-6 * (i + 1), provisional=k < n // per_batch - 1))
+        if k % 5 == 0:
             ros.spin_for(0.01)  # drains run between the batches too
-    ros.spin_until(lambda: min(monitor.counts["thrust/measured"],
-                               monitor.counts["strain_gauge/reading"]) >= n,
-                   what="every message counted")
+    ros.spin_until(lambda: monitor.counts["thrust/measured"] >= n, what="every sample counted")
     ros.spin_for(0.2)
-    assert monitor.counts == {"thrust/measured": n, "strain_gauge/reading": n}
+    assert monitor.counts == {"thrust/measured": n}
+    assert monitor.measured.messages == {"batch": n // per_batch, "per_sample": 0}
     assert monitor.thrust_measured == 1e-6 * n
     assert monitor.provisional is False
     line = monitor.status_line(1.0)
-    assert "strain_gauge/reading  300.0 Hz thrust/measured  300.0 Hz" in line
+    assert "thrust/measured  300.0 Hz" in line
     assert "+0.3000 mN (drift-corrected, " in line and " s behind)" in line
     assert not any(k.startswith("malformed_") for k in monitor.diagnostics.counters)
 
 
-def test_each_malformed_stream_message_is_counted_under_its_topic_and_never_seen(ros):
+def test_the_monitor_does_not_read_the_gauge_readings(ros):
+    _monitor(ros, io.StringIO(), period_s=30.0)
+    reading = ros.node("strain_gauge").create_publisher(StrainGauge, GAUGE, SENSOR)
+    batches = _gauge_publishers(ros)  # the monitor's subscriptions are made by now
+    assert batches.get_subscription_count() == 1
+    assert reading.get_subscription_count() == 0  # so the gauge does not publish them
+
+
+def test_each_malformed_batch_or_sample_is_counted_and_never_seen(ros):
     monitor = _monitor(ros, io.StringIO(), period_s=30.0)
     published = ros.collect(DiagnosticArray, "/diagnostics", 10)
-    thrust, reading = _gauge_publishers(ros)
-    now = int(time.time())
-    good = serialize_message(_wrench(2e-3))
-    bad_thrust = [
+    batches = _gauge_publishers(ros)
+    now = time.time()
+    good = _batch(now, 2e-3)
+    bad = [
         b"\x00\x01\x00\x00\x01",  # short
         b"\x00\x00" + good[2:],  # big endian
         bytes(range(7, 7 + len(good))),  # garbage
-        _serialized_wrench(-1, 0, 1e-3),  # stamp before 0
-        _serialized_wrench(now, 2_000_000_000, 1e-3),  # nanosec out of range
-        _serialized_wrench(now + 10**6, 0, 1e-3),  # far ahead of the clock
-        _serialized_wrench(now, 0, math.nan),
-        _serialized_wrench(now, 0, math.inf),
-        _serialized_wrench(now, 0, 1e300),  # beyond max_force_n
+        serialize_message(ThrustBatch(t=[now, now], force=[1e-3])),  # ragged
+        _serialized_batch(-1.0, 1e-3),  # stamp before 0
+        _serialized_batch(now + 1e6, 1e-3),  # far ahead of the clock
+        _serialized_batch(now, math.nan),
+        _serialized_batch(now, math.inf),
+        _serialized_batch(now, 1e300),  # beyond max_force_n
     ]
-    bad_gauge = [b"\x00\x01\x00", _serialized_reading(-5, 0),
-                 _serialized_reading(now, 10**9), _serialized_reading(now + 10**6, 0)]
-    for raw in bad_thrust:
-        thrust.publish(raw)
-    for raw in bad_gauge:
-        reading.publish(raw)
+    for raw in bad:
+        batches.publish(raw)
     counters = monitor.diagnostics.counters
-    ros.spin_until(lambda: counters["malformed_thrust_measured"] >= len(bad_thrust)
-                   and counters["malformed_strain_gauge_reading"] >= len(bad_gauge),
+    ros.spin_until(lambda: counters["malformed_thrust_measured"] >= len(bad),
                    what="every malformed message counted")
-    assert counters["malformed_thrust_measured"] == len(bad_thrust)
-    assert counters["malformed_strain_gauge_reading"] == len(bad_gauge)
+    assert counters["malformed_thrust_measured"] == len(bad)
     ros.spin_until(lambda: _published(published, "input") is not None, what="input published")
     status = _published(published, "input")
     assert status.level == bytes([diag.WARN])
-    assert "strain_gauge_reading message rejected: stamp" in status.message
+    assert "thrust_measured message rejected: thrust is beyond the physical bound" in status.message
     values = {kv.key: kv.value for kv in status.values}
-    assert values["malformed_thrust_measured"] == str(len(bad_thrust))
-    assert values["malformed_strain_gauge_reading"] == str(len(bad_gauge))
+    assert values["malformed_thrust_measured"] == str(len(bad))
     assert monitor.last_seen == {} and not monitor.counts  # a rejected message is not seen
     assert monitor.thrust_measured is None and monitor.provisional is None
-    thrust.publish(good)
-    reading.publish(_reading(now, provisional=True))
+    batches.publish(good)
     ros.spin_until(lambda: monitor.provisional is True and monitor.thrust_measured == 2e-3,
                    what="good messages still shown")
-    assert monitor.counts == {"thrust/measured": 1, "strain_gauge/reading": 1}
-
-
-def test_a_raw_stream_that_stops_is_reported_as_stalled(ros):
-    out = io.StringIO()
-    monitor = _monitor(ros, out, period_s=30.0, stall_s=0.3, watch_period_s=0.05)
-    published = ros.collect(DiagnosticArray, "/diagnostics", 10)
-    _, reading = _gauge_publishers(ros)
-    ros.spin_until(lambda: (reading.publish(_reading(time.time(), True)),
-                            "strain_gauge/reading" in monitor.last_seen)[1],
-                   what="a live gauge stream")
-    assert monitor.diagnostics.level("streams") == diag.OK
-    ros.spin_until(lambda: "strain_gauge/reading silent" in out.getvalue(), timeout_s=10,
-                   what="the stall on the status line")
-    assert monitor.diagnostics.level("streams") >= diag.WARN
-    ros.spin_until(lambda: "strain_gauge/reading silent" in getattr(
-        _published(published, "streams"), "message", ""), what="the stall on /diagnostics")
+    assert monitor.counts == {"thrust/measured": 1}
 
 
 def test_the_status_line_says_how_far_the_newest_measured_stamp_is_behind_the_clock(ros):
     monitor = _monitor(ros, io.StringIO(), period_s=30.0)
-    thrust, _ = _gauge_publishers(ros)
-    packer, stamp = thrust_wrench_packer(), time.time() - 7.0
-    for i in range(3):
-        thrust.publish(packer.pack(stamp - 0.5 * (2 - i), 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    batches = _gauge_publishers(ros)
+    stamp = time.time() - 7.0
+    batches.publish(_batch(stamp - 0.5 * np.arange(2, -1, -1), np.full(3, 1e-3)))
     ros.spin_until(lambda: monitor.counts["thrust/measured"] >= 3, what="three thrusts")
-    assert "+1.0000 mN (7.25 s behind)" in monitor.status_line(1.0, now_s=stamp + 7.25)
+    assert "+1.0000 mN (provisional, 7.25 s behind)" in monitor.status_line(
+        1.0, now_s=stamp + 7.25)
     # A stream on time says so.
-    assert "+1.0000 mN (0.00 s behind)" in monitor.status_line(1.0, now_s=stamp)
+    assert "+1.0000 mN (provisional, 0.00 s behind)" in monitor.status_line(1.0, now_s=stamp)
 
 
 def test_an_actuator_awaiting_its_start_is_shown_beside_the_base_angle_whatever_is_worst(ros):

@@ -70,8 +70,10 @@ def test_estimator_counts_undecodable_and_unphysical_thrust_without_crashing(ros
     for msg in (good, wrong_frame, huge):
         pub.publish(msg)
     pub.publish(b"\x00\x01\x00\x00" + struct.pack("<i", 5))  # cut short
+    # No batch publisher: the per-sample stream is taken (ros.thrust_input.MeasuredThrust).
     ros.spin_until(
-        lambda: node.received["thrust_measured"] == 4
+        lambda: node.measured.messages["per_sample"] == 4
+        and node.received["thrust_measured"] == 1
         and counters.get("malformed_thrust_measured") == "3",
         timeout_s=20,
         what="4 thrust messages taken, 3 counted as malformed",

@@ -11,6 +11,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import QosReliability
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
+from robochlam_msgs.msg import ThrustBatch
 from robochlam_nodes.bags.reader import BagReader
 from robochlam_nodes.nodes.recorder_node import (
     RecorderNode,
@@ -116,6 +117,21 @@ def test_explicit_topics_only_and_late_topics_are_picked_up(ros, tmp_path):
     node.close()
     with BagReader(bag) as reader:
         assert set(reader.topics()) == {"/late", f"{NS}/thrust/measured"}
+
+
+def test_the_thrust_batches_are_left_out_unless_named(ros, tmp_path):
+    node = _recorder(ros, tmp_path / "bag")
+    named = _recorder(ros, tmp_path / "named", topics=["thrust/measured_batch"])
+    src = ros.node("sources")
+    thrust = src.create_publisher(WrenchStamped, f"{NS}/thrust/measured", STATE)
+    batches = src.create_publisher(ThrustBatch, f"{NS}/thrust/measured_batch", STATE)
+    ros.wait_for_subscribers(thrust)
+    ros.wait_for_subscribers(batches)  # the named recorder's
+    ros.spin_for(0.5)  # several scans of the default recorder
+    assert batches.get_subscription_count() == 1
+    assert f"{NS}/thrust/measured" in node.recorded_topics  # with /diagnostics
+    assert f"{NS}/thrust/measured_batch" not in node.recorded_topics
+    assert named.recorded_topics == [f"{NS}/thrust/measured_batch"]
 
 
 def test_messages_received_before_the_stop_are_drained_into_the_bag(ros, tmp_path):

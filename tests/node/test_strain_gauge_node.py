@@ -2,18 +2,19 @@
 
 import math
 
+import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode, reading_to_msg
 from robochlam_nodes.rig.gauge_records import AdcSample
 from robochlam_nodes.rig.strain_gauge import StrainGaugeConverter
-from robochlam_nodes.ros.convert import thrust_to_wrench
+from robochlam_nodes.ros.convert import stamp_to_seconds, thrust_to_wrench
 
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -119,7 +120,7 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     node.reader = _Batches(batches)
     clock = _Clock(times)
     node.get_clock = lambda: clock
-    node._reading_pub, node._thrust_pub = _Recorder(), _Recorder()
+    node._reading_pub, node._thrust_pub, node._batch_pub = _Recorder(), _Recorder(), _Recorder()
     for _ in batches:
         node._publish_ready()
     node.reader = None
@@ -141,6 +142,18 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     assert got_readings == want_readings
     assert got_thrusts == want_thrusts
     assert node._non_finite == 1
+    # The same samples in batches, one once the samples read span the batch period (20 ms):
+    # the first four drains (received over 28 ms) make one, the last three samples wait.
+    got_batches = [deserialize_message(b, ThrustBatch) for b in node._batch_pub.sent]
+    assert len(got_batches) == 1
+    batch = got_batches[0]
+    # each stamp as thrust/measured's, which rounds it to the nanosecond
+    assert np.allclose(batch.t, [stamp_to_seconds(w.header.stamp) for w in want_thrusts[:45]],
+                       rtol=0.0, atol=1e-9)
+    assert batch.force.tolist() == [w.wrench.force.x for w in want_thrusts[:45]]
+    assert batch.header.stamp == want_thrusts[44].header.stamp
+    assert batch.header.frame_id == "swimmer_body" and batch.provisional
+    assert len(node._batch_t) == 3
 
 
 def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros):
@@ -149,6 +162,7 @@ def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros
     node.reader = _Batches([[AdcSample(i, 1000 * i, 0.05 + 1e-5 * i) for i in range(k, k + 5)]
                             for k in (0, 5, 10)])
     node._reading_pub, node._thrust_pub = _Recorder(readers=0), _Recorder(readers=2)
+    node._batch_pub = _Recorder(readers=0)  # no batch reader: nothing collected
     node._publish_ready()
     node._reading_pub.readers = 1  # a reader came: it gets the next batch
     node._publish_ready()
@@ -161,6 +175,7 @@ def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros
     assert [w.wrench.force.x for w in thrusts] == [
         node.converter.process(0.0, 0.05 + 1e-5 * i).force_n for i in range(10)]
     assert node.samples == 15
+    assert node._batch_pub.sent == [] and node._batch_t == []
 
 
 def _tare_node(ros, tmp_path):

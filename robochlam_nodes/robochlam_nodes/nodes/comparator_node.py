@@ -2,16 +2,16 @@
 
 Wraps :class:`robochlam_nodes.compare.Comparator` (bounded approximate-time pairing by header
 stamp, period means over settled whole actuation cycles, the paper's Fig. 5 shape difference).
-Subscribes to thrust/measured (best effort, so it matches any publisher, 1000 deep),
-thrust/predicted, model/prediction, actuator/actuation, tail/shape/measured and
-tail/shape/predicted; publishes comparator/residuals (robochlam_msgs/Residuals) at
-``publish_rate_hz``, stamped with the newest measured sample's stamp, and /diagnostics with
-OK/WARN/ERROR against the thresholds.
+Subscribes to the measured thrust in batches (thrust/measured_batch; thrust/measured where no
+batch comes: ``ros.thrust_input.MeasuredThrust``), thrust/predicted, model/prediction,
+actuator/actuation, tail/shape/measured and tail/shape/predicted; publishes comparator/residuals
+(robochlam_msgs/Residuals) at ``publish_rate_hz``, stamped with the newest measured sample's
+stamp, and /diagnostics with OK/WARN/ERROR against the thresholds.
 
 The inputs do not wake the node per message: they wait in their queues
 (:class:`robochlam_nodes.ros.queued.QueuedInputs`) until a ``take_rate_hz`` timer, or the
-publication of residuals, takes them in arrival order; thrust messages are read in place
-(:mod:`robochlam_nodes.ros.cdr`). The core's results depend on the stamps only, not on how the
+publication of residuals, takes them in arrival order; thrust messages and batches are read in
+place (:mod:`robochlam_nodes.ros.cdr`). The core's results depend on the stamps only, not on how the
 streams interleave (tests/unit/compare/test_compare_arrival_order.py).
 
 Time going backwards on a stream (a looping bag) resets every window in the core; the node
@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -56,8 +57,9 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
+from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
 # Config fields that only change how the status is judged: changing them keeps the windows.
@@ -154,8 +156,6 @@ class ComparatorNode(Node):
                    qos: QoSProfile) -> None:
             self._inputs.subscribe(msg_type, topic, guarded(d, key, handler), qos)
 
-        queued(WrenchStamped, topics.THRUST_MEASURED.name, "thrust_measured",
-               self._on_thrust_measured, SENSOR_DEEP)
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, "thrust_predicted",
                self._on_thrust_predicted, STATE)
         queued(ThrustPredictionMsg, topics.PREDICTION.name, "model_prediction",
@@ -167,6 +167,8 @@ class ComparatorNode(Node):
         queued(TailShapeMsg, topics.SHAPE_PREDICTED.name, "tail_shape_predicted",
                decoded(TailShapeMsg, self._on_tail_shape_predicted), STATE)
         self._last_measured_t: float | None = None
+        self.measured = MeasuredThrust(self, self._inputs, d, self._on_thrust_measured,
+                                       lambda: self.params.value.max_force_n)
         #: Messages received per input (malformed ones included).
         self.received: Counter[str] = Counter()
         self._prediction: ThrustPredictionMsg | None = None
@@ -196,11 +198,13 @@ class ComparatorNode(Node):
 
     # -- inputs ------------------------------------------------------------------------------
 
-    def _on_thrust_measured(self, raw: bytes) -> None:
-        self.received["thrust_measured"] += 1
-        t, force = self._thrust(raw)
-        self.comparator.on_measured(t, force)
-        self._last_measured_t = t
+    def _on_thrust_measured(self, t_s: np.ndarray, force_n: np.ndarray,
+                            _provisional: bool | None) -> None:
+        self.received["thrust_measured"] += t_s.size
+        on_measured = self.comparator.on_measured
+        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
+            on_measured(t, force)
+        self._last_measured_t = float(t_s[-1])
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
         self.received["thrust_predicted"] += 1

@@ -1,13 +1,15 @@
 """Estimator node (analysis role): live fit of the tail's stiffness and the fluid's drag.
 
-Wraps :class:`robochlam_nodes.fit.live.LiveEstimator`: subscribes to actuator/actuation,
-thrust/measured (sensor QoS) and tail/shape/measured; every ``refit_period_s`` it refits the last
-``window_s`` seconds (stamp time) in a worker thread, so the executor never blocks, and publishes
-model/estimate (robochlam_msgs/ModelEstimate: A and xi_perp with 1-sigma uncertainties, the
-window). /diagnostics: OK while the estimate stays within ``band`` (relative) of the nominal
-scene, WARN when it leaves the band (e.g. the oil warming up: lower viscosity, lower xi_perp),
-OK with "waiting" while the window cannot determine the parameters yet, ERROR when the model
-fails. The model node follows the estimate when its ``follow_estimate`` parameter is set.
+Wraps :class:`robochlam_nodes.fit.live.LiveEstimator`: subscribes to actuator/actuation, the
+measured thrust in batches (thrust/measured_batch; thrust/measured where no batch comes:
+``ros.thrust_input.MeasuredThrust``) and tail/shape/measured; every ``refit_period_s`` it refits
+the last ``window_s`` seconds (stamp time) in a worker thread, so the executor never blocks, and
+publishes model/estimate (robochlam_msgs/ModelEstimate: A and xi_perp with 1-sigma
+uncertainties, the window). /diagnostics: OK while the estimate stays within ``band`` (relative)
+of the nominal scene, WARN when it leaves the band (e.g. the oil warming up: lower viscosity,
+lower xi_perp), OK with "waiting" while the window cannot determine the parameters yet, ERROR
+when the model fails. The model node follows the estimate when its ``follow_estimate`` parameter
+is set.
 
 Malformed messages (non-finite values, wrong frames, mismatched shape arrays) are counted on
 /diagnostics and ignored; nothing non-finite is published.
@@ -22,7 +24,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rclpy.node import Node
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
@@ -40,21 +42,13 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.convert import (
-    SWIMMER_BODY,
-    msg_to_shape,
-    seconds_to_stamp,
-    stamp_to_seconds,
-)
-from robochlam_nodes.ros.guard import (
-    MAX_FORCE_N,
-    checked_serialized_thrust,
-    clock_seconds,
-)
+from robochlam_nodes.ros.convert import msg_to_shape, seconds_to_stamp, stamp_to_seconds
+from robochlam_nodes.ros.guard import MAX_FORCE_N
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
+from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, UndecodableMessage, decoded
+from robochlam_nodes.ros.thrust_input import MeasuredThrust
 from robochlam_nodes.ros.worker import LatestWorker
 
 
@@ -120,8 +114,8 @@ class EstimatorNode(Node):
         self._inputs.subscribe(ActuationMsg, topics.ACTUATION.name,
                                self._decoded("actuation", ActuationMsg, self._on_actuation),
                                STATE)
-        self._inputs.subscribe(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_raw,
-                               SENSOR_DEEP)
+        self.measured = MeasuredThrust(self, self._inputs, self.diagnostics,
+                                       self._on_thrust, lambda: MAX_FORCE_N)
         self._inputs.subscribe(TailShapeMsg, topics.SHAPE_MEASURED.name,
                                self._decoded("tail_shape_measured", TailShapeMsg, self._on_shape),
                                STATE)
@@ -157,15 +151,12 @@ class EstimatorNode(Node):
 
         return checked
 
-    def _on_thrust_raw(self, raw: bytes) -> None:
-        self.received["thrust_measured"] += 1
-        try:
-            t, force = checked_serialized_thrust(raw, clock_seconds(self), MAX_FORCE_N,
-                                                 (SWIMMER_BODY, ""))
-        except ValueError as error:
-            self._malformed("thrust_measured", error)
-            return
-        self.core.on_thrust(t, force)
+    def _on_thrust(self, t_s: np.ndarray, force_n: np.ndarray,
+                   _provisional: bool | None) -> None:
+        self.received["thrust_measured"] += t_s.size
+        on_thrust = self.core.on_thrust
+        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
+            on_thrust(t, force)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
         self.received["actuation"] += 1

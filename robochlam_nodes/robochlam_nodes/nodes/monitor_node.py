@@ -11,14 +11,17 @@ line is printed at once instead of at the next period. A stalled value is shown 
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
 
-The streams (actuator/joint_states and thrust/predicted at 100 Hz, thrust/measured and
-strain_gauge/reading at 1 kHz) do not wake the node per message: they wait in their queues
-(:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node ``monitor_streams`` that no executor
-spins) until a ``drain_rate_hz`` timer, or a status line or a watch check just before it looks,
-takes them in arrival order. The 1 kHz messages are read in place
-(:mod:`robochlam_nodes.ros.cdr`); every message is checked as a guarded callback would check it
-(stamp, force, bytes that are no such message), counted when accepted, and the newest accepted
-value shown. /diagnostics keeps one guarded callback per message.
+The streams (actuator/joint_states and thrust/predicted at 100 Hz, the measured thrust in
+batches of ~20 ms: ``ros.thrust_input.MeasuredThrust``) do not wake the node per message: they
+wait in their queues (:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node
+``monitor_streams`` that no executor spins) until a ``drain_rate_hz`` timer, or a status line or
+a watch check just before it looks, takes them in arrival order. The rate of thrust/measured is
+the count of its samples in the batches (a counter per batch, not a decoded message per
+sample), and the gauge's provisional flag comes with each batch; the monitor does not read
+strain_gauge/reading, so the gauge does not publish it unless something else does. Every
+message is checked as a guarded callback would check it (stamp, force, bytes that are no such
+message), counted when accepted, and the newest accepted value shown. /diagnostics keeps one
+guarded callback per message.
 """
 
 from __future__ import annotations
@@ -31,21 +34,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
     checked_finite,
-    checked_serialized,
     checked_serialized_thrust,
     checked_stamp,
     clock_seconds,
@@ -53,8 +54,9 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.qos import STATE
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
@@ -144,8 +146,8 @@ class MonitorNode(Node):
         queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
                STATE)
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
-        queued(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, SENSOR_DEEP)
-        queued(StrainGauge, topics.GAUGE_READING.name, self._on_gauge_reading, SENSOR_DEEP)
+        self.measured = MeasuredThrust(self, self._inputs, d, self._on_thrust_measured,
+                                       lambda: self.params.value.max_force_n)
         self._last = self.get_clock().now()
         self.diagnostics.set("streams", diag.OK, "no stream seen yet")
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
@@ -173,21 +175,17 @@ class MonitorNode(Node):
         return checked_serialized_thrust(raw, clock_seconds(self),
                                          self.params.value.max_force_n)[1]
 
-    def _on_thrust_measured(self, raw: bytes) -> None:
-        stamp, self.thrust_measured = checked_serialized_thrust(
-            raw, clock_seconds(self), self.params.value.max_force_n)
-        self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
-        self._seen(topics.THRUST_MEASURED.name)
+    def _on_thrust_measured(self, t_s: np.ndarray, force_n: np.ndarray,
+                            provisional: bool | None) -> None:
+        self.thrust_measured = float(force_n[-1])
+        self.measured_stamp = float(t_s[-1])  # the newest to arrive (a looping replay goes back)
+        if provisional is not None:
+            self.provisional = provisional
+        self._seen(topics.THRUST_MEASURED.name, t_s.size)
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
         self.thrust_predicted = self._force(raw)
         self._seen(topics.THRUST_PREDICTED.name)
-
-    def _on_gauge_reading(self, raw: bytes) -> None:
-        _, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
-                                        clock_seconds(self))
-        self.provisional = bool(reading[5])
-        self._seen(topics.GAUGE_READING.name)
 
     def _on_joint_states(self, msg: JointState) -> None:
         checked_stamp(msg.header.stamp, clock_seconds(self))

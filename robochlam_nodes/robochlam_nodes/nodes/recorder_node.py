@@ -46,6 +46,7 @@ from robochlam_nodes.bags.writer import BagRecorder, RecorderClosedError, qos_pr
 from robochlam_nodes.checks import require_above_zero
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
+from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 
@@ -207,10 +208,13 @@ class RecorderNode(Node):
         self._scan_timer.timer_period_ns = int(params.rescan_period_s * 1e9)
 
     def wanted(self, topic: str) -> bool:
-        """True if ``topic`` is to be recorded."""
+        """True if ``topic`` is to be recorded (named, or of the graph and not ``NOT_RECORDED``)."""
         if self._explicit:
             return topic in self._explicit
-        return topic.startswith(self.get_namespace() + "/") or topic in DEFAULT_EXTRA_TOPICS
+        ns = self.get_namespace() + "/"
+        if topic.startswith(ns):
+            return topic[len(ns):] not in topics.NOT_RECORDED
+        return topic in DEFAULT_EXTRA_TOPICS
 
     @property
     def recorded_topics(self) -> list[str]:

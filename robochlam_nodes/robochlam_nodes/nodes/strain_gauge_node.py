@@ -5,7 +5,10 @@ the ADC stream ``rig.adc_serial.AdcStreamReader``: a real microcontroller, or th
 pseudo-terminal by default) and converts each sample with
 the calibration F = gain (V - zero) (``rig.strain_gauge.StrainGaugeConverter``). Publishes every
 sample on strain_gauge/reading (robochlam_msgs/StrainGauge) and thrust/measured (WrenchStamped,
-swimmer_body, force.x [N]) with sensor-data QoS (``reliable: true`` for recording without loss).
+swimmer_body, force.x [N]) with sensor-data QoS (``reliable: true`` for recording without loss),
+and the same samples in batches on thrust/measured_batch (robochlam_msgs/ThrustBatch, reliable,
+``batch_rate_hz``): the graph's own consumers take one message per batch instead of one per
+sample.
 
 The paper's drift correction: call strain_gauge/tare (no load) at the start of a trial and again
 with ``end_of_trial: true`` at its end. Live values use the start zero and are flagged
@@ -32,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
@@ -40,7 +44,7 @@ from rclpy.timer import Timer
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import CorrectedTrial as CorrectedTrialMsg
-from robochlam_msgs.msg import StrainGauge
+from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
@@ -59,7 +63,7 @@ from robochlam_nodes.rig.strain_gauge import (
 )
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import strain_gauge_packer, thrust_wrench_packer
+from robochlam_nodes.ros.cdr import pack_thrust_batch, strain_gauge_packer, thrust_wrench_packer
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
@@ -109,6 +113,11 @@ class StrainGaugeParams:
         metadata=param("samples are published at least this often [Hz] (a source that "
                        "notifies its samples has them published at once)", 1.0, 1000.0,
                        read_only=True),
+    )
+    batch_rate_hz: float = field(
+        default=50.0,
+        metadata=param("rate of thrust/measured_batch [Hz]: a batch holds the samples read "
+                       "since the last one", 1.0, 1000.0, read_only=True),
     )
     activate_at_start: bool = field(
         default=True,
@@ -202,6 +211,15 @@ class StrainGaugeNode(ManagedNode):
         qos: QoSProfile = SENSOR_RELIABLE if p.reliable else SENSOR
         self._reading_pub = create_publisher(self, StrainGauge, topics.GAUGE_READING.name, qos)
         self._thrust_pub = create_publisher(self, WrenchStamped, topics.THRUST_MEASURED.name, qos)
+        self._batch_pub = create_publisher(
+            self, ThrustBatch, topics.THRUST_BATCH.name, topics.THRUST_BATCH.qos()
+        )
+        # Samples of the next batch: stamps [s], forces [N]; when the first was read [s].
+        self._batch_t: list[float] = []
+        self._batch_force: list[float] = []
+        self._batch_started = 0.0
+        self._batch_flags = (True, 0)  # the newest sample's (provisional, trial)
+        self._batch_period = 1.0 / p.batch_rate_hz
         self._trial_pub = create_publisher(
             self, CorrectedTrialMsg, topics.CORRECTED_TRIAL.name, STATE
         )
@@ -297,6 +315,10 @@ class StrainGaugeNode(ManagedNode):
             # reader in the default graph); a reader matched now gets the next batch.
             publish_reading = _publisher_if_read(self._reading_pub)
             publish_thrust = _publisher_if_read(self._thrust_pub)
+            batch = self._batch_pub.get_subscription_count() > 0
+            batch_t, batch_force = self._batch_t, self._batch_force
+            if batch and not batch_t:
+                self._batch_started = now
             offset = self._offset
             for sample in reader.drain():
                 device_t = sample.t_s
@@ -317,7 +339,20 @@ class StrainGaugeNode(ManagedNode):
                         r.provisional, r.trial))
                 if publish_thrust is not None:
                     publish_thrust(_THRUST.pack(t, r.force_n, 0.0, 0.0, 0.0, 0.0, 0.0))
+                if batch:
+                    batch_t.append(t)
+                    batch_force.append(r.force_n)
+                    self._batch_flags = (r.provisional, r.trial)
                 self.samples += 1
+            if batch_t and now - self._batch_started >= self._batch_period:
+                self._publish_batch()
+
+    def _publish_batch(self) -> None:
+        """Publish the samples collected since the last batch (with the publish lock held)."""
+        self._batch_pub.publish(pack_thrust_batch(
+            np.array(self._batch_t), np.array(self._batch_force), *self._batch_flags))
+        self._batch_t.clear()
+        self._batch_force.clear()
 
     def _feed_tare(self, t: float, voltage: float) -> None:
         assert self._tare is not None

@@ -304,6 +304,100 @@ def pack_tail_shape(
     return _ENCAPSULATION + bytes(out)
 
 
+def pack_thrust_batch(
+    t_s: np.ndarray,
+    force_n: np.ndarray,
+    provisional: bool,
+    trial: int,
+    frame_id: str = "swimmer_body",
+) -> bytes:
+    """A serialized robochlam_msgs/ThrustBatch stamped with its newest sample (rclpy's layout).
+
+    Args:
+        t_s: Sample stamps [s] (finite, >= 0), oldest first; at least one.
+        force_n: Thrust of each sample [N] (finite).
+        provisional: The newest sample's flag.
+        trial: The newest sample's trial counter.
+        frame_id: The header's frame.
+
+    Raises:
+        ValueError: No samples, arrays of different lengths, a non-finite or negative stamp
+            or a non-finite force.
+    """
+    t = np.ascontiguousarray(t_s, dtype="<f8").ravel()
+    f = np.ascontiguousarray(force_n, dtype="<f8").ravel()
+    if t.size == 0 or t.size != f.size:
+        raise ValueError(f"a batch needs as many stamps as forces, at least one: "
+                         f"{t.size} stamps, {f.size} forces")
+    if not (np.isfinite(t).all() and t.min() >= 0.0):
+        raise ValueError("sample stamps must be finite and >= 0 s")
+    if not np.isfinite(f).all():
+        raise ValueError("non-finite force in the batch")
+    sec, nanosec = _stamp(float(t[-1]))
+    out = bytearray(struct.pack("<iI", sec, nanosec))
+    out += _cdr_string(frame_id, len(out))
+    for a in (t, f):
+        out += _pad(len(out), 4) + struct.pack("<I", a.size)
+        out += _pad(len(out), 8) + a.tobytes()
+    out += struct.pack("<?", bool(provisional))
+    out += _pad(len(out), 4) + struct.pack("<I", int(trial) % 2**32)
+    return _ENCAPSULATION + bytes(out)
+
+
+def read_thrust_batch(
+    raw: bytes,
+) -> tuple[int, int, str, np.ndarray, np.ndarray, bool, int]:
+    """A serialized robochlam_msgs/ThrustBatch read in place (the arrays are views of ``raw``).
+
+    Returns:
+        (stamp sec, stamp nanosec, frame_id, t [s], force [N], provisional, trial); the values
+        as they are in the bytes (the caller checks them).
+
+    Raises:
+        ValueError: Bytes that are not little-endian CDR of this message, cut short, with
+            arrays of different lengths, or with trailing data (:func:`check_cdr_end`).
+    """
+    name = "ThrustBatch"
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+        raise ValueError(f"{name} is not little-endian CDR ({len(raw)} bytes)")
+    sec, nanosec, n = _STAMP_AND_FRAME_LENGTH.unpack_from(raw, 4)
+    offset = 16 + n  # bytes from the start of the buffer; the payload starts at 4
+    if n == 0 or offset > len(raw):
+        raise ValueError(f"{name}'s frame_id runs past the end of its {len(raw)} bytes")
+    try:
+        frame_id = bytes(raw[16 : offset - 1]).decode()
+    except UnicodeDecodeError:
+        raise ValueError(f"{name}'s frame_id is not UTF-8") from None
+    arrays = []
+    for field_name in ("t", "force"):
+        offset += (-(offset - 4)) % 4
+        if offset + 4 > len(raw):
+            raise ValueError(f"{name} is cut short before {field_name}")
+        count = int.from_bytes(raw[offset : offset + 4], "little")
+        offset += 4
+        if count:
+            offset += (-(offset - 4)) % 8
+        end = offset + 8 * count
+        if end > len(raw):
+            raise ValueError(f"{name} is cut short in {field_name}: {count} values need "
+                             f"byte {end}, the message has {len(raw)} bytes")
+        arrays.append(np.frombuffer(raw, dtype="<f8", count=count, offset=offset))
+        offset = end
+    if offset + 1 > len(raw):
+        raise ValueError(f"{name} is cut short before provisional")
+    provisional = raw[offset] != 0
+    offset += 1
+    offset += (-(offset - 4)) % 4
+    if offset + 4 > len(raw):
+        raise ValueError(f"{name} is cut short before trial")
+    trial = int.from_bytes(raw[offset : offset + 4], "little")
+    check_cdr_end(len(raw), offset + 4, name)
+    t, f = arrays
+    if t.size != f.size:
+        raise ValueError(f"{name} has {t.size} stamps for {f.size} forces")
+    return sec, nanosec, frame_id, t, f, provisional, trial
+
+
 def _pad(offset: int, alignment: int) -> bytes:
     """The zero bytes that align ``offset`` (in the payload) to ``alignment``."""
     return b"\x00" * ((-offset) % alignment)

@@ -19,13 +19,20 @@ import math
 import time
 import weakref
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, StampedUnpacker, header_frame_id
+from robochlam_nodes.ros.cdr import (
+    WRENCH_STAMPED_READER,
+    StampedUnpacker,
+    header_frame_id,
+    read_thrust_batch,
+)
 
 M = TypeVar("M")
 
@@ -168,6 +175,67 @@ def checked_serialized_thrust(
         if frame not in frames:
             raise RejectedMessage(f"thrust must be in frame {frames[0]!r}, got {frame!r}")
     return t, checked_force(wrench[0], bound_n, "thrust")
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustSamples:
+    """The physical samples of one robochlam_msgs/ThrustBatch.
+
+    Attributes:
+        t_s: Stamps [s] of the accepted samples, in the batch's order.
+        force_n: Their thrust [N].
+        rejected: Samples left out (non-finite, beyond the bound, stamp before 0 or far
+            ahead of the clock).
+        reason: Why the first left-out sample was rejected (None when none was).
+        provisional: The newest sample's flag.
+        trial: The newest sample's trial.
+    """
+
+    t_s: np.ndarray
+    force_n: np.ndarray
+    rejected: int
+    reason: str | None
+    provisional: bool
+    trial: int
+
+
+def checked_thrust_batch(
+    raw: bytes, now_s: float, bound_n: float = MAX_FORCE_N,
+    frames: tuple[str, ...] | None = None, max_lead_s: float = MAX_STAMP_LEAD_S,
+) -> ThrustSamples:
+    """The physical samples of a serialized ThrustBatch, checked as thrust/measured's are.
+
+    A sample that one WrenchStamped would have been rejected for (a non-finite or
+    out-of-bound force, a stamp before 0 or more than ``max_lead_s`` ahead of ``now_s``) is
+    left out and counted; the others are kept.
+
+    Raises:
+        RejectedMessage: Undecodable bytes (the whole batch), or a frame not in ``frames``.
+    """
+    try:
+        _, _, frame, t, force, provisional, trial = read_thrust_batch(raw)
+    except ValueError as exc:
+        raise RejectedMessage(f"undecodable ThrustBatch: {exc}") from None
+    if frames is not None and frame not in frames:
+        raise RejectedMessage(f"thrust must be in frame {frames[0]!r}, got {frame!r}")
+    with np.errstate(invalid="ignore"):
+        good_force = np.abs(force) <= bound_n  # False for NaN
+        good_t = np.isfinite(t) & (t >= 0.0)
+        if now_s > 0.0:
+            good_t &= t - now_s <= max_lead_s
+    good = good_force & good_t
+    rejected = int(good.size - np.count_nonzero(good))
+    reason = None
+    if rejected:
+        first = int(np.argmin(good))
+        if not good_t[first]:
+            reason = f"sample stamp {t[first]!r} s is before 0 or far ahead of the clock"
+        elif not math.isfinite(force[first]):
+            reason = "thrust is not finite"
+        else:
+            reason = f"thrust is beyond the physical bound +-{bound_n:g} N"
+        t, force = t[good], force[good]
+    return ThrustSamples(t, force, rejected, reason, provisional, trial)
 
 
 def checked_force(value: float, bound_n: float = MAX_FORCE_N, name: str = "force") -> float:

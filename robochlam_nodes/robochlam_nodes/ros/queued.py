@@ -83,6 +83,11 @@ class QueuedInputs:
         self._inputs.append((sub, handler))
         return sub
 
+    def unsubscribe(self, sub: Subscription) -> None:
+        """Stop queuing the input of ``sub`` (a subscription `subscribe` returned)."""
+        self._inputs = [(s, h) for s, h in self._inputs if s is not sub]
+        self.node.destroy_subscription(sub)
+
     def take(self) -> int:
         """Hand every queued message to its handler, in reception order; the number taken."""
         queues: list[list[tuple[int, int, Any]]] = []

@@ -55,6 +55,8 @@ CORRECTED_TRIAL = Topic(
     "strain_gauge/corrected_trial", "robochlam_msgs/msg/CorrectedTrial", "STATE"
 )
 THRUST_MEASURED = Topic("thrust/measured", "geometry_msgs/msg/WrenchStamped", "SENSOR")
+#: The samples of thrust/measured in batches (~50 Hz), for the graph's own consumers.
+THRUST_BATCH = Topic("thrust/measured_batch", "robochlam_msgs/msg/ThrustBatch", "STATE")
 IMAGE_RAW = Topic("camera/image_raw", "sensor_msgs/msg/Image", "SENSOR")
 CAMERA_INFO = Topic("camera/camera_info", "sensor_msgs/msg/CameraInfo", "SENSOR")
 TAIL_CALIBRATION = Topic(
@@ -77,12 +79,15 @@ TF_STATIC = Topic("/tf_static", "tf2_msgs/msg/TFMessage", "LATCHED")
 TOPICS: dict[str, Topic] = {
     t.name: t
     for t in (
-        JOINT_STATES, ACTUATION, GAUGE_READING, CORRECTED_TRIAL, THRUST_MEASURED, IMAGE_RAW,
-        CAMERA_INFO, TAIL_CALIBRATION, SHAPE_MEASURED, SHAPE_PREDICTED, THRUST_PREDICTED,
+        JOINT_STATES, ACTUATION, GAUGE_READING, CORRECTED_TRIAL, THRUST_MEASURED, THRUST_BATCH,
+        IMAGE_RAW, CAMERA_INFO, TAIL_CALIBRATION, SHAPE_MEASURED, SHAPE_PREDICTED, THRUST_PREDICTED,
         PREDICTION, RESIDUALS, ESTIMATE, IMAGE_COMPRESSED, TAIL_MARKERS, DIAGNOSTICS,
         TF_STATIC,
     )
 }
+#: Topics a recorder leaves out unless named: their content is in another recorded topic (a
+#: batch repeats thrust/measured's samples; a bag keeps the per-sample stream).
+NOT_RECORDED: frozenset[str] = frozenset({THRUST_BATCH.name})
 
 @dataclass(frozen=True, slots=True)
 class Service:
