@@ -71,10 +71,9 @@ def science(duration_s: float) -> dict[str, float]:
     import numpy as np
 
     from robochlam_nodes.nodes.virtual_rig_node import (
-        MAX_COMMAND_STEP_S,
         VirtualRigParams,
-        hermite_steps,
         lead_target,
+        path_steps,
     )
     from robochlam_nodes.rig.adc_serial import format_adc_sample
     from robochlam_nodes.rig.virtual import VirtualRig
@@ -95,7 +94,10 @@ def science(duration_s: float) -> dict[str, float]:
         now = command(0.01 * k)
         target = lead_target(previous, now, params.lead_s)
         previous = now
-        for t_k, angle_k in hermite_steps(last, target, MAX_COMMAND_STEP_S):
+        steps = path_steps(last, target)  # none for every other command, as in the node
+        if steps:
+            last = target
+        for t_k, angle_k in steps:
             c0 = time.process_time()
             block = rig.advance(t_k, angle_k)
             c1 = time.process_time()
@@ -108,7 +110,6 @@ def science(duration_s: float) -> dict[str, float]:
             cpu["integration"] += c1 - c0
             cpu["adc lines"] += c2 - c1
             cpu["centrelines"] += c3 - c2
-        last = target
         while next_frame <= now[0]:
             c0 = time.process_time()
             rig.render_frame(frame, centreline=(x, y))

@@ -85,11 +85,13 @@ from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
-#: Longest interval between two base-angle commands given to the simulated tail, and its
-#: longest integration step [s]: one step per 100 Hz command. Against 5 ms steps the mean thrust
-#: differs by 1e-4 and the instantaneous by 6e-4 of its swing at omega = 5.24 rad/s (4e-6 and
-#: 5e-5 at 1.31), for half the CPU.
-MAX_COMMAND_STEP_S = 0.01
+#: The simulated tail's integration step [s], and the shortest span it is advanced by: a 100 Hz
+#: command that would advance it less only updates the commanded path, which the next one
+#: integrates (one step per two commands). Against 5 ms steps the mean thrust differs by 7e-4
+#: and the instantaneous by 2e-3 of its swing at omega = 5.24 rad/s (2e-5 and 2e-4 at 1.31;
+#: 1e-4 and 6e-4, 4e-6 and 5e-5 with 10 ms steps), below the gauge's noise of a sample
+#: (5e-5 N against a swing of 2-4 mN), for 60 % of the CPU of 10 ms steps.
+MAX_COMMAND_STEP_S = 0.02
 CALIBRATION_FILE = "tail_calibration.yaml"
 
 
@@ -220,6 +222,19 @@ def hermite_steps(
     return out
 
 
+def path_steps(
+    last: tuple[float, float, float], target: tuple[float, float, float]
+) -> list[tuple[float, float]]:
+    """The steps (t, angle) advancing the simulated tail from ``last`` to ``target``.
+
+    None (an empty list) while the span is shorter than ``MAX_COMMAND_STEP_S``: the target of
+    the next command is integrated instead, from ``last``.
+    """
+    if target[0] - last[0] < MAX_COMMAND_STEP_S * (1.0 - 1e-9):
+        return []
+    return hermite_steps(last, target, MAX_COMMAND_STEP_S)
+
+
 def lead_target(
     previous: tuple[float, float, float], command: tuple[float, float, float], lead_s: float
 ) -> tuple[float, float, float]:
@@ -335,8 +350,11 @@ class VirtualRigNode(Node):
             self._restart_at(command)
         target = lead_target(self._command, command, self.params.value.lead_s)
         self._command = command
+        steps = path_steps(self._last, target)
+        if not steps:
+            return  # integrated with the next command (the path is still lead_s - 10 ms ahead)
         try:
-            for t_k, angle_k in hermite_steps(self._last, target, MAX_COMMAND_STEP_S):
+            for t_k, angle_k in steps:
                 self._emit(self.rig.advance(t_k, angle_k))
                 self._record_shape()
                 if self.lag.must_drop(t_k, self._now_s()):
