@@ -89,7 +89,7 @@ class TailRenderer:
         self._cfg = config if config is not None else RenderConfig()
         self._seed = int(seed)
         self._background = self._make_background()
-        self._work = np.empty_like(self._background)
+        self._no_noise = np.zeros(self._background.shape, np.int8)
         rng = np.random.default_rng([self._seed, 7])
         h, w = self._cfg.height_px, self._cfg.width_px
         noise = rng.normal(0.0, self._cfg.noise_std, (h + _NOISE_PAD, w + _NOISE_PAD))
@@ -207,18 +207,21 @@ class TailRenderer:
             mono8 image (H, W) uint8.
         """
         u, v = tail_base_to_pixels(self._cal, np.asarray(x_m, float), np.asarray(y_m, float))
-        # One float frame reused from render to render (a fresh 1.4 MB one, and its rounded
-        # copy, cost page faults at 30 fps); what is returned is the caller's own uint8 frame.
-        image = self._work
-        np.copyto(image, self._background)
+        cfg = self._cfg
+        if noise and cfg.noise_std > 0.0:
+            rng = np.random.default_rng([self._seed, 11, int(frame_index)])
+            dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD, 2))
+            grain = self._noise[dy : dy + cfg.height_px, dx : dx + cfg.width_px]
+        else:
+            grain = self._no_noise
+        # background + noise, rounded half to even and saturated to uint8, in one pass of
+        # OpenCV (what np.rint(np.clip(...)).astype(np.uint8) gives, in a third of the time);
+        # then the wire's patch again with its shadow.
+        image = cv2.add(self._background, grain, dtype=cv2.CV_8U)
         coverage, u0, v0 = self.wire_coverage(np.asarray(u), np.asarray(v))
         if coverage.size:
             h, w = coverage.shape
-            image[v0 : v0 + h, u0 : u0 + w] *= 1.0 - self._cfg.wire_contrast * coverage
-        if noise and self._cfg.noise_std > 0.0:
-            rng = np.random.default_rng([self._seed, 11, int(frame_index)])
-            dy, dx = (int(k) for k in rng.integers(0, _NOISE_PAD, 2))
-            image += self._noise[dy : dy + self._cfg.height_px, dx : dx + self._cfg.width_px]
-        np.clip(image, 0.0, 255.0, out=image)
-        np.rint(image, out=image)
-        return image.astype(np.uint8)
+            rows, cols = slice(v0, v0 + h), slice(u0, u0 + w)
+            shaded = self._background[rows, cols] * (1.0 - cfg.wire_contrast * coverage)
+            image[rows, cols] = cv2.add(shaded, grain[rows, cols], dtype=cv2.CV_8U)
+        return image
