@@ -8,7 +8,8 @@ tests/graph/test_faults_*.py call the same functions with fewer repetitions. Cla
   restarted, its output stream resumes and the exit is on /diagnostics; data lost: the gap of
   thrust/measured while the strain gauge (or the virtual rig) was down, reported, not silent.
 - ``message``: malformed and non-physical messages (negative and far-future stamps, +-1e300 and
-  non-finite forces, NaN actuation, garbage images and shapes) flooded into the graph; survived
+  non-finite forces on thrust/measured and in thrust/measured_batch, NaN actuation, garbage
+  images and shapes) flooded into the graph; survived
   when no node process exits, every rejection is counted and the monitor prints nothing
   non-finite.
 - ``config``: bad start-up configuration (NaN or out-of-range parameters, unreadable params,
@@ -393,6 +394,7 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
 
     from robochlam_msgs.msg import Actuation as ActuationMsg
     from robochlam_msgs.msg import TailShape as TailShapeMsg
+    from robochlam_msgs.msg import ThrustBatch
 
     now = int(time.time())
 
@@ -407,6 +409,13 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
         msg.header.stamp = Time(sec=sec)
         msg.header.frame_id = "swimmer_body"
         msg.wrench.force.x = force
+        return msg
+
+    def batch(t_s: float, force: float, n: int = 20) -> ThrustBatch:
+        """A batch of the gauge's size whose samples are all ``force`` at ``t_s`` [s]."""
+        msg = ThrustBatch(t=[t_s + 1e-3 * i for i in range(n)], force=[force] * n)
+        msg.header.stamp = Time(sec=max(int(t_s), 0))
+        msg.header.frame_id = "swimmer_body"
         return msg
 
     def image(sec: int, data: bytes, w: int = 64, h: int = 48) -> Image:
@@ -437,6 +446,13 @@ def _flood_messages() -> list[tuple[str, str, type, Callable[[int], Any]]]:
         ("thrust NaN/inf", "thrust/measured", WrenchStamped,
          lambda k: wrench(now, (math.nan, math.inf, -math.inf)[k % 3])),
         ("thrust stamp sec=-1", "thrust/measured", WrenchStamped, lambda k: wrench(-1, 1e-3)),
+        # What the graph's own nodes read: the same faults in the gauge's batches.
+        ("batch +-1e300 N", "thrust/measured_batch", ThrustBatch,
+         lambda k: batch(now, 1e300 if k % 2 else -1e300)),
+        ("batch NaN/inf", "thrust/measured_batch", ThrustBatch,
+         lambda k: batch(now, (math.nan, math.inf, -math.inf)[k % 3])),
+        ("batch stamps before 0", "thrust/measured_batch", ThrustBatch,
+         lambda k: batch(-1.0, 1e-3)),
         ("predicted thrust 1e300 N", "thrust/predicted", WrenchStamped,
          lambda k: wrench(now, 1e300)),
         ("image far-future stamp", "camera/image_raw", Image,
