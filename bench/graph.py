@@ -524,20 +524,27 @@ def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
 #: The graph's goals: label -> (graph and rates of the row it is read from, the row's value or
 #: None, the bound, unit). Memory is PSS: the libraries the processes share counted once.
 GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
-    "CPU of all nodes but the simulation": (
-        "multi-process, 1 kHz / 30 fps", lambda r: r["cpu_without_simulation_percent"], 40.0,
+    "CPU of all nodes but the simulation (the default graph)": (
+        "compose-analysis, 1 kHz / 30 fps", lambda r: r["cpu_without_simulation_percent"], 35.0,
         "% core"),
     "CPU of the monitor (in a process of its own)": (
         "multi-process, 1 kHz / 30 fps", lambda r: r["cpu_percent"].get("monitor"), 3.0,
         "% core"),
+    "CPU of the virtual rig (the simulation)": (
+        "compose-analysis, 1 kHz / 30 fps", lambda r: r["cpu_percent"].get(SIMULATION), 15.0,
+        "% core"),
     "memory of the whole graph (PSS)": (
-        "multi-process, 1 kHz / 30 fps", lambda r: r["pss_total_mb"], 500.0, "MB"),
+        "compose-analysis, 1 kHz / 30 fps", lambda r: r["pss_total_mb"], 400.0, "MB"),
+    "gauge samples lost at 1 kHz (a starved graph)": (
+        "compose-analysis, 1 kHz / 30 fps",
+        lambda r: max(0.0, 100.0 * (1.0 - r["rates_hz"]["thrust_measured"]
+                                    / r["gauge_hz_requested"])), 1.0, "%"),
     "gauge sample -> thrust/measured, median": (
-        "multi-process, 1 kHz / 30 fps",
+        "compose-analysis, 1 kHz / 30 fps",
         lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["median"],
         2.0, "ms"),
     "gauge sample -> thrust/measured, p99": (
-        "multi-process, 1 kHz / 30 fps",
+        "compose-analysis, 1 kHz / 30 fps",
         lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["p99"],
         10.0, "ms"),
     "frame -> tail/shape/measured in node, median": (
