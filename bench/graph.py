@@ -539,6 +539,11 @@ GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
         "compose-analysis, 1 kHz / 30 fps",
         lambda r: max(0.0, 100.0 * (1.0 - r["rates_hz"]["thrust_measured"]
                                     / r["gauge_hz_requested"])), 1.0, "%"),
+    "camera frames lost at 30 fps (a starved graph)": (
+        "compose-analysis, 1 kHz / 30 fps",
+        lambda r: max(0.0, 100.0 * (1.0 - min(r["rates_hz"]["image"],
+                                             r["rates_hz"]["shape_measured"])
+                                    / r["camera_fps_requested"])), 1.0, "%"),
     "gauge sample -> thrust/measured, median": (
         "compose-analysis, 1 kHz / 30 fps",
         lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["median"],

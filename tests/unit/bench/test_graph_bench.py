@@ -149,7 +149,8 @@ def test_goals_are_read_from_their_rows_and_judged_against_their_bounds(graph):
     rows = [
         {**base, "case": "multi-process, 1 kHz / 30 fps", "cpu_percent": {"monitor": 2.5}},
         {**base, "case": "compose-analysis, 1 kHz / 30 fps", "cpu_percent": {"virtual_rig": 16.0},
-         "gauge_hz_requested": 1000.0, "rates_hz": {"thrust_measured": 995.0}},
+         "gauge_hz_requested": 1000.0, "camera_fps_requested": 30.0,
+         "rates_hz": {"thrust_measured": 995.0, "image": 30.0, "shape_measured": 15.0}},
         {**base, "case": "multi-process, 2 kHz / 60 fps", "cpu_percent": {}, "rates_hz": rates},
     ]
     table = {line.split(" | ")[0].lstrip("| "): line for line in graph.goal_lines(rows)}
@@ -159,6 +160,7 @@ def test_goals_are_read_from_their_rows_and_judged_against_their_bounds(graph):
     assert table["CPU of the virtual rig (the simulation)"].endswith("| 16 **not met** |")
     assert table["memory of the whole graph (PSS)"].endswith("| 520 **not met** |")
     assert table["gauge samples lost at 1 kHz (a starved graph)"].endswith("| 0.5 met |")
+    assert table["camera frames lost at 30 fps (a starved graph)"].endswith("| 50 **not met** |")
     assert table["gauge sample -> thrust/measured, p99"].endswith("| 12 **not met** |")
     assert table["gauge samples lost at 2 kHz"].endswith("| 0 met |")
     # 48 of 60 frames tracked: 20 % lost.
