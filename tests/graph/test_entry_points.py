@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from robochlam_nodes.nodes import NODES
 from robochlam_nodes.ros.dds import PROFILE_ENV
 from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.thrust_input import SOURCE_CHECK_S
 from ros_harness import ROOT, GraphProcess, descendants, sockets_off_loopback, udp_sockets
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
@@ -93,22 +94,24 @@ def test_one_node_alone_takes_ros_arguments(ros, procs, how):
 @pytest.mark.graph
 def test_run_passes_remaps_to_every_node(ros, procs):
     run = procs.start("run", [*ROBOCHLAM, "run", "--quiet", "--ros-args",
-                              "-r", "thrust/measured:=thrust/gauge"])
+                              "-r", "thrust/measured:=thrust/gauge",
+                              "-r", "thrust/measured_batch:=thrust/gauge_batch"])
     remapped = ros.collect(WrenchStamped, "/robochlam/thrust/gauge", BEST_EFFORT)
     ros.spin_until(lambda: len(remapped) >= 50, timeout_s=90, what="remapped thrust")
     probe = ros.node("remap_probe")
     assert probe.get_publishers_info_by_topic("/robochlam/thrust/measured") == []
-    # the comparator follows the remap too: its subscription (held by its queued-inputs node)
-    # moved with it, once its process (the analysis nodes, slower to start) is up
+    # the comparator follows the remap of the batches it reads: its subscription (held by its
+    # queued-inputs node) moved with it, once its process (the analysis nodes, slower to start)
+    # is up; with the batches there, it does not take the per-sample stream
 
-    def subscribers() -> set[str]:
-        return {i.node_name for i in probe.get_subscriptions_info_by_topic(
-            "/robochlam/thrust/gauge")}
+    def subscribers(topic: str) -> set[str]:
+        return {i.node_name for i in probe.get_subscriptions_info_by_topic(topic)}
 
-    ros.spin_until(lambda: "comparator_inputs" in subscribers(), timeout_s=90,
-                   what="the comparator's subscription on the remapped topic")
-    assert not any(i.node_name == "comparator_inputs"
-                   for i in probe.get_subscriptions_info_by_topic("/robochlam/thrust/measured"))
+    ros.spin_until(lambda: "comparator_inputs" in subscribers("/robochlam/thrust/gauge_batch"),
+                   timeout_s=90, what="the comparator's subscription on the remapped topic")
+    assert "comparator_inputs" not in subscribers("/robochlam/thrust/measured_batch")
+    ros.spin_for(2.5 * SOURCE_CHECK_S)  # two looks at the publishers: no switch
+    assert "comparator_inputs" not in subscribers("/robochlam/thrust/gauge")
     assert run.stop() == 0, run.output()
 
 

@@ -94,8 +94,9 @@ class MeasuredThrust:
     def check_source(self) -> None:
         """Take the per-sample stream while only it has publishers, else the batches."""
         node = self._inputs.node
-        batches = node.count_publishers(topics.THRUST_BATCH.name)
-        samples = node.count_publishers(topics.THRUST_MEASURED.name)
+        # The names as this node's subscriptions resolve them (remaps included).
+        batches = node.count_publishers(node.resolve_topic_name(topics.THRUST_BATCH.name))
+        samples = node.count_publishers(node.resolve_topic_name(topics.THRUST_MEASURED.name))
         switch = (batches == 0 and samples > 0) if self._per_sample is None else batches > 0
         self._votes = self._votes + 1 if switch else 0
         if self._votes < 2:
