@@ -521,6 +521,17 @@ def _per_sample_us(row: dict, cpu_percent: float | None) -> float | None:
     return 1e4 * cpu_percent / rate
 
 
+def _samples_lost(row: dict) -> float:
+    """The gauge samples not received [% of the requested rate]."""
+    return max(0.0, 100.0 * (1.0 - row["rates_hz"]["thrust_measured"] / row["gauge_hz_requested"]))
+
+
+def _frames_lost(row: dict) -> float:
+    """The camera frames not rendered or not tracked [% of the requested rate]."""
+    received = min(row["rates_hz"]["image"], row["rates_hz"]["shape_measured"])
+    return max(0.0, 100.0 * (1.0 - received / row["camera_fps_requested"]))
+
+
 #: The graph's goals: label -> (graph and rates of the row it is read from, the row's value or
 #: None, the bound, unit). Memory is PSS: the libraries the processes share counted once.
 GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
@@ -537,13 +548,10 @@ GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
         "compose-analysis, 1 kHz / 30 fps", lambda r: r["pss_total_mb"], 400.0, "MB"),
     "gauge samples lost at 1 kHz (a starved graph)": (
         "compose-analysis, 1 kHz / 30 fps",
-        lambda r: max(0.0, 100.0 * (1.0 - r["rates_hz"]["thrust_measured"]
-                                    / r["gauge_hz_requested"])), 1.0, "%"),
+        _samples_lost, 1.0, "%"),
     "camera frames lost at 30 fps (a starved graph)": (
         "compose-analysis, 1 kHz / 30 fps",
-        lambda r: max(0.0, 100.0 * (1.0 - min(r["rates_hz"]["image"],
-                                             r["rates_hz"]["shape_measured"])
-                                    / r["camera_fps_requested"])), 1.0, "%"),
+        _frames_lost, 1.0, "%"),
     "gauge sample -> thrust/measured, median": (
         "compose-analysis, 1 kHz / 30 fps",
         lambda r: r["latency_ms"]["gauge sample -> thrust/measured"]["end_to_end"]["median"],
@@ -558,13 +566,10 @@ GOALS: dict[str, tuple[str, Callable[[dict], float | None], float, str]] = {
             "median"), 5.0, "ms"),
     "gauge samples lost at 2 kHz": (
         "multi-process, 2 kHz / 60 fps",
-        lambda r: max(0.0, 100.0 * (1.0 - r["rates_hz"]["thrust_measured"]
-                                    / r["gauge_hz_requested"])), 1.0, "%"),
+        _samples_lost, 1.0, "%"),
     "camera frames lost at 60 fps (not rendered, or not tracked)": (
         "multi-process, 2 kHz / 60 fps",
-        lambda r: max(0.0, 100.0 * (1.0 - min(r["rates_hz"]["image"],
-                                             r["rates_hz"]["shape_measured"])
-                                    / r["camera_fps_requested"])), 1.0, "%"),
+        _frames_lost, 1.0, "%"),
 }
 
 
