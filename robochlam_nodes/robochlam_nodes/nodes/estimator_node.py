@@ -1,13 +1,15 @@
 """Estimator node (analysis role): live fit of the tail's stiffness and the fluid's drag.
 
-Wraps :class:`robochlam_nodes.fit.live.LiveEstimator`: subscribes to actuator/actuation,
-thrust/measured (sensor QoS) and tail/shape/measured; every ``refit_period_s`` it refits the last
-``window_s`` seconds (stamp time) in a worker thread, so the executor never blocks, and publishes
-model/estimate (robochlam_msgs/ModelEstimate: A and xi_perp with 1-sigma uncertainties, the
-window). /diagnostics: OK while the estimate stays within ``band`` (relative) of the nominal
-scene, WARN when it leaves the band (e.g. the oil warming up: lower viscosity, lower xi_perp),
-OK with "waiting" while the window cannot determine the parameters yet, ERROR when the model
-fails. The model node follows the estimate when its ``follow_estimate`` parameter is set.
+Wraps :class:`robochlam_nodes.fit.live.LiveEstimator`: subscribes to actuator/actuation, the
+measured thrust in batches (thrust/measured_batch; thrust/measured where no batch comes:
+``ros.thrust_input.MeasuredThrust``) and tail/shape/measured; every ``refit_period_s`` it refits
+the last ``window_s`` seconds (stamp time) in a worker thread, so the executor never blocks, and
+publishes model/estimate (robochlam_msgs/ModelEstimate: A and xi_perp with 1-sigma
+uncertainties, the window). /diagnostics: OK while the estimate stays within ``band`` (relative)
+of the nominal scene, WARN when it leaves the band (e.g. the oil warming up: lower viscosity,
+lower xi_perp), OK with "waiting" while the window cannot determine the parameters yet, ERROR
+when the model fails. The model node follows the estimate when its ``follow_estimate`` parameter
+is set.
 
 Malformed messages (non-finite values, wrong frames, mismatched shape arrays) are counted on
 /diagnostics and ignored; nothing non-finite is published.
@@ -22,7 +24,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rclpy.node import Node
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
@@ -40,23 +42,13 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.convert import (
-    SWIMMER_BODY,
-    msg_to_shape,
-    seconds_to_stamp,
-    stamp_to_seconds,
-)
-from robochlam_nodes.ros.guard import (
-    checked_finite,
-    checked_serialized_thrust,
-    clock_seconds,
-    guarded,
-    thrust_bound_n,
-)
+from robochlam_nodes.ros.convert import msg_to_shape, seconds_to_stamp, stamp_to_seconds
+from robochlam_nodes.ros.guard import checked_finite, guarded, thrust_bound_n
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE, create_publisher
+from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.thrust_input import MeasuredThrust
 from robochlam_nodes.ros.worker import LatestWorker
 
 
@@ -119,12 +111,13 @@ class EstimatorNode(Node):
         # Taken from their queues (in arrival order) by a timer: a wake per 1 kHz sample would
         # cost the node more than the fit.
         self._inputs = QueuedInputs(self)
+        self.measured = MeasuredThrust(
+            self, self._inputs, self.diagnostics, self._on_thrust,
+            lambda: thrust_bound_n(self.params.value.length_m, self.params.value.xi_perp_pa_s))
         self.received: Counter[str] = Counter()
         for msg_type, topic, key, handler, qos in (
             (ActuationMsg, topics.ACTUATION.name, "actuation",
              decoded(ActuationMsg, self._on_actuation), STATE),
-            (WrenchStamped, topics.THRUST_MEASURED.name, "thrust_measured", self._on_thrust_raw,
-             SENSOR_DEEP),
             (TailShapeMsg, topics.SHAPE_MEASURED.name, "tail_shape_measured",
              decoded(TailShapeMsg, self._on_shape), STATE),
         ):
@@ -152,12 +145,12 @@ class EstimatorNode(Node):
 
         return counted
 
-    def _on_thrust_raw(self, raw: bytes) -> None:
-        p = self.params.value
-        t, force = checked_serialized_thrust(
-            raw, clock_seconds(self),
-            thrust_bound_n(p.length_m, p.xi_perp_pa_s), (SWIMMER_BODY, ""))
-        self.core.on_thrust(t, force)
+    def _on_thrust(self, t_s: np.ndarray, force_n: np.ndarray,
+                   _provisional: bool | None) -> None:
+        self.received["thrust_measured"] += t_s.size
+        on_thrust = self.core.on_thrust
+        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
+            on_thrust(t, force)
 
     def _on_actuation(self, msg: ActuationMsg) -> None:
         checked_finite({"phase": msg.phase, "angular_frequency": msg.angular_frequency,

@@ -16,14 +16,17 @@ and tail/shape/measured are watched. A stalled value is shown as stale, never
 as if it were live. Messages with non-finite values, forces beyond ``max_force_n`` or stamps
 before 0 are counted as malformed (nothing non-finite is ever displayed).
 
-The streams (actuator/joint_states and thrust/predicted at 100 Hz, thrust/measured and
-strain_gauge/reading at 1 kHz) do not wake the node per message: they wait in their queues
-(:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node ``monitor_streams`` that no executor
-spins) until a ``drain_rate_hz`` timer, or a status line or a watch check just before it looks,
-takes them in arrival order. The 1 kHz messages are read in place
-(:mod:`robochlam_nodes.ros.cdr`); every message is checked as a guarded callback would check it
-(stamp, force, bytes that are no such message), counted when accepted, and the newest accepted
-value shown. /diagnostics keeps one guarded callback per message.
+The streams (actuator/joint_states and thrust/predicted at 100 Hz, the measured thrust in
+batches of ~20 ms: ``ros.thrust_input.MeasuredThrust``) do not wake the node per message: they
+wait in their queues (:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node
+``monitor_streams`` that no executor spins) until a ``drain_rate_hz`` timer, or a status line or
+a watch check just before it looks, takes them in arrival order. The rate of thrust/measured is
+the count of its samples in the batches (a counter per batch, not a decoded message per
+sample), and the gauge's provisional flag comes with each batch; the monitor does not read
+strain_gauge/reading, so the gauge does not publish it unless something else does. Every
+message is checked as a guarded callback would check it (stamp, force, bytes that are no such
+message), counted when accepted, and the newest accepted value shown. /diagnostics keeps one
+guarded callback per message.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
@@ -43,16 +47,13 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from robochlam_msgs.msg import Residuals as ResidualsMsg
-from robochlam_msgs.msg import StrainGauge
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import STRAIN_GAUGE_READER
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
     checked_finite,
-    checked_serialized,
     checked_serialized_thrust,
     checked_stamp,
     clock_seconds,
@@ -61,8 +62,9 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import SENSOR_DEEP, STATE
+from robochlam_nodes.ros.qos import STATE
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 #: Streams the monitor watches for stalls and second publishers.
@@ -151,8 +153,8 @@ class MonitorNode(Node):
         queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
                STATE)
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
-        queued(WrenchStamped, topics.THRUST_MEASURED.name, self._on_thrust_measured, SENSOR_DEEP)
-        queued(StrainGauge, topics.GAUGE_READING.name, self._on_gauge_reading, SENSOR_DEEP)
+        self.measured = MeasuredThrust(self, self._inputs, d, self._on_thrust_measured,
+                                       lambda: self.params.value.max_force_n)
         queued(ResidualsMsg, topics.RESIDUALS.name,
                decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE)
         queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
@@ -174,15 +176,22 @@ class MonitorNode(Node):
         self._inputs.destroy()
         super().destroy_node()
 
-    def _seen(self, stream: str, stamp_s: float) -> None:
-        self.counts[stream] += 1
+    def _seen(self, stream: str, stamp_s: float, n: int = 1,
+              first_s: float | None = None) -> None:
+        """Count ``n`` accepted samples of ``stream`` and note a gap before them.
+
+        ``stamp_s`` is the newest one's stamp [s], ``first_s`` the first one's (a batch's;
+        default ``stamp_s``).
+        """
+        self.counts[stream] += n
         self.last_seen[stream] = self._monotonic()
         last = self.last_stamp.get(stream)
-        if last is not None and stamp_s - last > self.params.value.stall_s:
+        first = stamp_s if first_s is None else first_s
+        if last is not None and first - last > self.params.value.stall_s:
             # The stream's own time: what a stalled source, or a stalled reader of its
             # source, lost, however late this monitor takes the messages (a looping replay
             # going back is none).
-            self._gap(stream, stamp_s - last)
+            self._gap(stream, first - last)
         self.last_stamp[stream] = stamp_s
 
     # -- the streams ---------------------------------------------------------------------------
@@ -192,22 +201,18 @@ class MonitorNode(Node):
         self._inputs.take()
 
 
-    def _on_thrust_measured(self, raw: bytes) -> None:
-        stamp, self.thrust_measured = checked_serialized_thrust(
-            raw, clock_seconds(self), self.params.value.max_force_n)
-        self.measured_stamp = stamp  # the newest to arrive (a looping replay goes back)
-        self._seen(topics.THRUST_MEASURED.name, stamp)
+    def _on_thrust_measured(self, t_s: np.ndarray, force_n: np.ndarray,
+                            provisional: bool | None) -> None:
+        self.thrust_measured = float(force_n[-1])
+        self.measured_stamp = float(t_s[-1])  # the newest to arrive (a looping replay goes back)
+        if provisional is not None:
+            self.provisional = provisional
+        self._seen(topics.THRUST_MEASURED.name, float(t_s[-1]), t_s.size, float(t_s[0]))
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
         stamp, self.thrust_predicted = checked_serialized_thrust(
             raw, clock_seconds(self), self.params.value.max_force_n)
         self._seen(topics.THRUST_PREDICTED.name, stamp)
-
-    def _on_gauge_reading(self, raw: bytes) -> None:
-        stamp, reading = checked_serialized(raw, STRAIN_GAUGE_READER, "StrainGauge",
-                                            clock_seconds(self))
-        self.provisional = bool(reading[5])
-        self._seen(topics.GAUGE_READING.name, stamp)
 
     def _on_joint_states(self, msg: JointState) -> None:
         stamp = checked_stamp(msg.header.stamp, clock_seconds(self))

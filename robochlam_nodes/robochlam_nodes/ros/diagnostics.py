@@ -144,7 +144,7 @@ class Diagnostics:
         entry = self._tasks[task]
         entry.reported_at, entry.reported_wall, entry.fine = self._monotonic(), time.time(), fine
 
-    def reject(self, topic: str, reason: str, key: str | None = None) -> None:
+    def reject(self, topic: str, reason: str, key: str | None = None, n: int = 1) -> None:
         """Count a rejected message of ``topic`` and report why (task ``input``).
 
         Args:
@@ -152,11 +152,12 @@ class Diagnostics:
             reason: Why, in words (shown in the ``input`` task's message).
             key: The reason's counter name (default: :func:`reason_key` of ``reason``); the
                 counter is ``rejected/<topic>/<key>``.
+            n: How many were rejected for this reason (the samples of a batch).
         """
         topic = topic.strip("/")
         key = key or reason_key(reason)
-        self.counters[f"rejected/{topic}/{key}"] += 1
-        self.rejected += 1
+        self.counters[f"rejected/{topic}/{key}"] += n
+        self.rejected += n
         self.last_rejected = (time.time(), topic, reason)
         self.report(INPUT_TASK, WARN, f"{topic} message rejected: {reason} "
                     f"({self.rejected} rejected in all)",

@@ -41,12 +41,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 
 from robochlam_nodes.ehd.scene import PAPER_LENGTH_M, PAPER_XI_PERP_PA_S
 from robochlam_nodes.ros import diagnostics as diag
-from robochlam_nodes.ros.cdr import WRENCH_STAMPED_READER, StampedUnpacker, header_frame_id
+from robochlam_nodes.ros.cdr import (
+    WRENCH_STAMPED_READER,
+    StampedUnpacker,
+    header_frame_id,
+    read_thrust_batch,
+)
 
 M = TypeVar("M")
 
@@ -292,21 +298,23 @@ def guarded(
     return Guarded(diagnostics, topic, callback, msg_type)
 
 
-def count_rejected(diagnostics: diag.Diagnostics, topic: str, error: Exception) -> None:
-    """Count a message of ``topic`` rejected by ``error`` and report why (what guarded does).
+def count_rejected(diagnostics: diag.Diagnostics, topic: str, error: Exception,
+                   n: int = 1) -> None:
+    """Count ``n`` messages (or samples) of ``topic`` rejected by ``error`` and report why.
 
     Args:
         diagnostics: The node's diagnostics (counter ``rejected/<topic>/<reason>``, task
             ``input``).
         topic: The topic (``thrust/measured``).
         error: Why the message was rejected (its type is named unless it is a ValueError).
+        n: How many were rejected for this reason (the samples of a batch).
     """
     reason = " ".join(str(error).split()) or type(error).__name__
     key = getattr(error, "key", None)
     if not isinstance(error, ValueError):
         reason = f"{type(error).__name__}: {reason}"
         key = key or type(error).__name__
-    diagnostics.reject(topic, reason, key)
+    diagnostics.reject(topic, reason, key, n)
 
 
 #: How long :func:`clock_seconds` reuses a reading of a node's clock [s]. Reading it costs
@@ -405,6 +413,86 @@ def checked_serialized_thrust(
             raise RejectedMessage(f"thrust must be in frame {frames[0]!r}, got {frame!r}",
                                   "wrong_frame")
     return t, checked_force(wrench[0], bound_n, "thrust")
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustSamples:
+    """The physical samples of one robochlam_msgs/ThrustBatch.
+
+    Attributes:
+        t_s: Stamps [s] of the accepted samples, in the batch's order.
+        force_n: Their thrust [N].
+        rejected: Samples left out (non-finite, beyond the bound, stamp before 0 or far
+            ahead of the clock).
+        reason: Why the first left-out sample was rejected (None when none was).
+        provisional: The newest sample's flag.
+        trial: The newest sample's trial.
+        reasons: Every reason samples were left out for: (counter key, words, samples),
+            keyed as one WrenchStamped's rejection would be.
+    """
+
+    t_s: np.ndarray
+    force_n: np.ndarray
+    rejected: int
+    reason: str | None
+    provisional: bool
+    trial: int
+    reasons: tuple[tuple[str, str, int], ...] = ()
+
+
+def checked_thrust_batch(
+    raw: bytes, now_s: float, bound_n: float = MAX_FORCE_N,
+    frames: tuple[str, ...] | None = None, max_lead_s: float = MAX_STAMP_LEAD_S,
+) -> ThrustSamples:
+    """The physical samples of a serialized ThrustBatch, checked as thrust/measured's are.
+
+    A sample that one WrenchStamped would have been rejected for (a non-finite or
+    out-of-bound force, a stamp before 0 or more than ``max_lead_s`` ahead of ``now_s``) is
+    left out and counted; the others are kept.
+
+    Raises:
+        RejectedMessage: Undecodable bytes (the whole batch), or a frame not in ``frames``.
+    """
+    try:
+        _, _, frame, t, force, provisional, trial = read_thrust_batch(raw)
+    except ValueError as exc:
+        raise RejectedMessage(f"undecodable ThrustBatch: {exc}", "undecodable") from None
+    if frames is not None and frame not in frames:
+        raise RejectedMessage(f"thrust must be in frame {frames[0]!r}, got {frame!r}",
+                              "wrong_frame")
+    with np.errstate(invalid="ignore"):
+        good_force = np.abs(force) <= bound_n  # False for NaN
+        good_t = np.isfinite(t) & (t >= 0.0)
+        if now_s > 0.0:
+            good_t &= t - now_s <= max_lead_s
+    good = good_force & good_t
+    rejected = int(good.size - np.count_nonzero(good))
+    reason = None
+    reasons: list[tuple[str, str, int]] = []
+    if rejected:
+        first = int(np.argmin(good))
+        if not good_t[first]:
+            reason = f"sample stamp {t[first]!r} s is before 0 or far ahead of the clock"
+        elif not math.isfinite(force[first]):
+            reason = "thrust is not finite"
+        else:
+            reason = f"thrust is beyond the physical bound +-{bound_n:.3g} N"
+        with np.errstate(invalid="ignore"):
+            before = ~(np.isfinite(t) & (t >= 0.0))
+            finite = np.isfinite(force)
+        for mask, key, words in (
+            (before, "stamp_before_zero", "sample stamp before 0"),
+            (~good_t & ~before, "stamp_ahead_of_clock",
+             f"sample stamp more than {max_lead_s:g} s ahead of the clock"),
+            (good_t & ~finite, "thrust_not_finite", "thrust is not finite"),
+            (good_t & finite & ~good_force, "thrust_beyond_bound",
+             f"thrust is beyond the physical bound +-{bound_n:.3g} N"),
+        ):
+            n = int(np.count_nonzero(mask))
+            if n:
+                reasons.append((key, words, n))
+        t, force = t[good], force[good]
+    return ThrustSamples(t, force, rejected, reason, provisional, trial, tuple(reasons))
 
 
 def checked_force(value: float, bound_n: float = MAX_FORCE_N, name: str = "force") -> float:

@@ -87,6 +87,11 @@ class QueuedInputs:
         self._inputs.append((sub, handler, handler if isinstance(handler, Guarded) else None))
         return sub
 
+    def unsubscribe(self, sub: Subscription) -> None:
+        """Stop queuing the input of ``sub`` (a subscription `subscribe` returned)."""
+        self._inputs = [entry for entry in self._inputs if entry[0] is not sub]
+        self.node.destroy_subscription(sub)
+
     def take(self) -> int:
         """Hand every queued message to its handler, in reception order; the number taken."""
         queues: list[list[tuple[int, int, Any]]] = []
