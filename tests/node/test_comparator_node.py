@@ -180,8 +180,8 @@ def test_malformed_messages_are_counted_and_ignored(ros):
 
     def counted(status):
         values = {kv.key: kv.value for kv in status.values}
-        return (values.get("rejected/thrust/measured/thrust_not_finite") == "1"
-                and values.get("rejected/thrust/measured/wrong_frame") == "1"
+        return (values.get("rejected/thrust/measured_batch/thrust_not_finite") == "1"
+                and values.get("rejected/thrust/measured_batch/wrong_frame") == "1"
                 and sum(int(v) for k, v in values.items()
                         if k.startswith("rejected/tail/shape/measured/")) == 1)
 
