@@ -55,7 +55,7 @@ from robochlam_nodes.analysis.conditions import (
 from robochlam_nodes.analysis.errors import AnalysisError
 from robochlam_nodes.analysis.images import tracked_shapes
 from robochlam_nodes.analysis.jsonio import dumps
-from robochlam_nodes.analysis.no_load import Rest, correct_condition, find_rests
+from robochlam_nodes.analysis.no_load import Rest, correct_condition, find_rests, provisional_zero
 from robochlam_nodes.analysis.records import (
     ConditionResult,
     ConditionSeries,
@@ -154,7 +154,7 @@ class _Data:
     act: list[tuple[float, float, float, float, int]] = field(default_factory=list)
     joints: list[tuple[float, float]] = field(default_factory=list)
     measured: list[tuple[float, float]] = field(default_factory=list)
-    gauge_sigma: list[tuple[float, float]] = field(default_factory=list)
+    gauge_sigma: list[tuple[float, float, int]] = field(default_factory=list)
     predicted: list[tuple[float, float]] = field(default_factory=list)
     shapes: list[TailShape] = field(default_factory=list)
     model: list[tuple[float, float]] = field(default_factory=list)
@@ -301,7 +301,7 @@ def _decode_into(data: _Data, role: str, msg: Any, t_ns: int, joint: _JointPicke
         force = msg.wrench.force
         data.measured.append((_stamp(msg, t_ns), sign * float((force.x, force.y, force.z)[axis])))
     elif role == "gauge":
-        data.gauge_sigma.append((_stamp(msg, t_ns), float(msg.uncertainty)))
+        data.gauge_sigma.append((_stamp(msg, t_ns), float(msg.uncertainty), int(msg.trial)))
     elif role == "predicted":
         data.predicted.append((_stamp(msg, t_ns), float(msg.wrench.force.x)))
     elif role == "model":
@@ -357,9 +357,17 @@ class Pair(NamedTuple):
     v: np.ndarray
 
 
+class GaugeColumns(NamedTuple):
+    """strain_gauge/reading, sorted: stamps [s], per-sample uncertainty [N], trial counter."""
+
+    t: np.ndarray
+    uncertainty: np.ndarray
+    trial: np.ndarray
+
+
 class _Columns(NamedTuple):
     measured: Pair
-    gauge_sigma: Pair | None
+    gauge_sigma: GaugeColumns | None
     predicted: Pair | None
     model: Pair | None
     joints: Pair | None
@@ -379,8 +387,13 @@ def _make_columns(data: _Data, roles: dict[str, str], shapes: list[TailShape]) -
         _check_forward(data.joints, roles["joint_states"])
         joints = _pair(data.joints)
     # Shapes tracked from the frames replace the recorded ones (the same frames, tracked again).
-    return _Columns(measured, _pair(data.gauge_sigma), _pair(data.predicted), _pair(data.model),
+    return _Columns(measured, gauge_columns(data), _pair(data.predicted), _pair(data.model),
                     joints, sorted(shapes or data.shapes, key=lambda s: s.t_s))
+
+
+def gauge_columns(data: _Data) -> GaugeColumns | None:
+    """The gauge readings' stamps, uncertainties and trials, by stamp (None without)."""
+    return GaugeColumns(*_sorted_columns(data.gauge_sigma, 3)) if data.gauge_sigma else None
 
 
 def _make_conditions(data: _Data, roles: dict[str, str], cols: _Columns
@@ -487,6 +500,7 @@ class _Measured(NamedTuple):
     force: np.ndarray
     no_load: dict[str, Any] | None
     source: str
+    zero: str
 
 
 def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | None:
@@ -503,18 +517,17 @@ def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | 
                 ctx.notes.append(f"{label}: corrected trial {trial.trial} carries no gain: the "
                                  "zero's uncertainty is unknown and left out")
             mean, t, force, source = condition_thrust(ctx.trials, win.t, win.f, win.cycles)
-            return _Measured(mean, t, force, None, source)
+            zero = (f"{source}: its start and end tares, the drift between them interpolated: "
+                    f"+-{mean.systematic:.2g} N")
+            return _Measured(mean, t, force, None, source, zero)
         if ctx.trials:
             ctx.notes.append(f"{label}: no corrected trial covers its settled cycles: measured "
                              "on thrust/measured")
-        sigma0 = 0.0
-        if ctx.cols.gauge_sigma is not None:
-            # Provisional samples (start zero only): their drift is not corrected, so the
-            # gauge's per-sample uncertainty is kept as a systematic part (conservative).
-            tg, sg = ctx.cols.gauge_sigma
-            sel = (tg >= win.t0) & (tg <= win.t1)
-            if np.any(sel):
-                sigma0 = float(np.median(sg[sel]))
+        # Provisional samples (start zero only): the drift since that zero is not corrected;
+        # its allowance, carried by the gauge's readings, is the systematic part.
+        gauge = ctx.cols.gauge_sigma
+        provisional = provisional_zero(gauge, win.t0, win.t1)
+        sigma0, zero = provisional.sigma_n, provisional.basis
         force, no_load, source = win.f, None, "provisional"
         if ctx.rests:
             correction = correct_condition(cond, ctx.rests, win.t, win.f)
@@ -523,8 +536,12 @@ def _measured_mean(ctx: _Context, cond: Condition, win: _Window) -> _Measured | 
             else:
                 force, no_load, source = correction.force_n, correction.info, "rests"
                 sigma0 = correction.zero_sigma_n
+                rests = len(correction.info["rests"])
+                zero = (f"{rests} rest(s) of the bag" + (", the drift between them interpolated"
+                        if correction.info["interpolated"] else ", drift not measured")
+                        + f": +-{sigma0:.2g} N")
         return _Measured(period_mean(win.t, force, win.cycles, systematic_sigma=sigma0,
-                                     sample_noise=True), win.t, force, no_load, source)
+                                     sample_noise=True), win.t, force, no_load, source, zero)
     except CompareError as exc:
         ctx.notes.append(f"{label} skipped: {exc}")
         return None
@@ -658,6 +675,7 @@ def _analyze_condition(ctx: _Context, index: int, cond: Condition
         measured_mean_force_statistical_n=m.statistical,
         measured_mean_force_systematic_n=m.systematic,
         cycle_scatter_exceeds_noise=m.scatter_exceeds_noise,
+        zero=measured.zero,
     )
     if m.scatter_exceeds_noise:
         ctx.notes.append(

@@ -176,3 +176,67 @@ def correct_condition(
         "interpolated": drift is not None,
     }
     return Correction(force_n - zero, float(sigma_mid), info)
+
+
+class ProvisionalZero(NamedTuple):
+    """The zero under provisional thrust (start zero only: no end tare, no rests around it).
+
+    Attributes:
+        sigma_n: The zero's 1-sigma at the window's mid-time [N] (0: not known).
+        basis: Which zero the numbers rest on, with that uncertainty (one line).
+        drift_counted: Whether the gauge's readings carry an allowance for the drift since
+            their zero (the gauge calibration's ``drift_spec_v_per_s``).
+    """
+
+    sigma_n: float
+    basis: str
+    drift_counted: bool
+
+
+def provisional_zero(
+    gauge: tuple[np.ndarray, np.ndarray, np.ndarray] | None, t0_s: float, t1_s: float
+) -> ProvisionalZero:
+    """The zero's uncertainty of provisional samples in [t0_s, t1_s], from strain_gauge/reading.
+
+    A provisional sample's recorded uncertainty is its zero's (the calibration offset's error
+    before any tare, trial 0; the start tare's noise and standard error in trial k > 0) plus the
+    drift allowance ``|gain| drift_spec |t - t_zero|`` since that zero
+    (:class:`robochlam_nodes.rig.strain_gauge.StrainGaugeConverter`). Its value at the window's
+    mid-time is the zero's 1-sigma there; in a trial it also holds the gauge's per-sample noise,
+    which makes it an upper bound (the start tare's standard error cannot be told from the noise
+    in the readings). A drift allowance shows as an uncertainty that grows through the window;
+    readings recorded without one (a calibration without a drift spec) leave the drift since the
+    zero uncounted, and the basis says so.
+
+    Args:
+        gauge: The gauge readings (stamps [s], increasing; their ``uncertainty`` [N]; their
+            ``trial`` counter), or None without strain_gauge/reading.
+        t0_s: Window start [s].
+        t1_s: Window end [s].
+    """
+    if gauge is None:
+        return ProvisionalZero(
+            0.0, "as recorded (no strain_gauge/reading, no rest, no corrected trial): the "
+            "zero's uncertainty is unknown and not counted", False)
+    t_s, uncertainty_n, trial = gauge
+    sel = (t_s >= t0_s) & (t_s <= t1_s)
+    if np.count_nonzero(sel) < 2:
+        return ProvisionalZero(0.0, "no gauge reading in the window: the zero's uncertainty is "
+                               "unknown and not counted", False)
+    t, u = t_s[sel], uncertainty_n[sel]
+    sigma = float(np.interp(0.5 * (t0_s + t1_s), t, u))
+    drift_counted = bool(u[-1] > u[0] * (1.0 + 1e-9))
+    k = int(np.median(trial[sel]))
+    if k == 0:
+        zero = "the gauge calibration's zero (no tare in the bag)"
+    else:
+        zero = f"start tare only (trial {k}, no end tare)"
+    if drift_counted:
+        basis = f"{zero}, drift not measured: +-{sigma:.2g} N"
+        if k != 0:
+            basis += " (the gauge's per-sample uncertainty, its noise included: an upper bound)"
+    else:
+        basis = (f"{zero}, drift neither measured nor counted: the gauge's readings carry no "
+                 "drift allowance (its calibration states no drift_spec_v_per_s); the zero's "
+                 f"recorded uncertainty +-{sigma:.2g} N")
+    return ProvisionalZero(sigma, basis, drift_counted)

@@ -54,7 +54,8 @@ class ConditionResult:
     ``thrust_source`` says which samples the measured mean is over: "corrected trial N" (the
     gauge node's drift-corrected trial), "rests" (thrust/measured with the offline no-load
     correction) or "provisional" (thrust/measured as recorded: start zero only, drift not
-    corrected).
+    corrected). ``zero`` says which zero the measured mean rests on and its uncertainty
+    (e.g. "start tare only (trial 1, no end tare), drift not measured: +-3.2e-05 N").
     """
 
     index: int
@@ -89,6 +90,7 @@ class ConditionResult:
     measured_mean_force_statistical_n: float | None = None
     measured_mean_force_systematic_n: float | None = None
     cycle_scatter_exceeds_noise: bool = False
+    zero: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""

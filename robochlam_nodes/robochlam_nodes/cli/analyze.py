@@ -122,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
                 + ("" if rel is None else f", relative residual {rel:+.1%}")
                 + f" [thrust: {cond.thrust_source}]"
             )
+            if cond.zero:
+                print(f"  zero: {cond.zero}")
             if cond.no_load is not None:
                 drift = cond.no_load["drift_n_per_s"]
                 print(

@@ -9,8 +9,11 @@ Thrust: the period mean over the settled whole cycles, as ``robochlam analyze`` 
 ``robochlam sweep`` take it (:func:`robochlam_nodes.analysis.trials.condition_thrust`): on the
 samples of the gauge node's drift-corrected trial where one covers the cycles (1-sigma: the
 samples' measured noise and the zero's error of that trial's tares), else on thrust/measured
-with the samples' measured noise only (its zero is common to the conditions: the fit's gauge
-offset takes it). The noise is measured per condition, so one settled cycle is enough.
+with the samples' measured noise only. Such provisional thrust rests on the start zero: its
+error and the drift since it, as the gauge's readings carry them (``zero_sigma_n``,
+:func:`with_zeros`), are not in the thrust's uncertainty but a nuisance of the fit common to the
+conditions (with the bag's rests, the fit's offset and drift measure the zero instead). The
+noise is measured per condition, so one settled cycle is enough.
 
 Shapes (tail/shape/measured, or camera/image_raw tracked with the project's tracker and a tail
 calibration): at arc-length stations ``s_k = f_k L`` (f = 0.2 ... 0.95) the lateral deflection
@@ -23,6 +26,7 @@ first harmonic of the predicted shapes (:func:`prediction_harmonics`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -92,6 +96,12 @@ class ConditionData:
         model_sigma_n: The fit model's own systematic error of this thrust [N] (the method's
             resolution, and RFT's when the wire is known), included in ``thrust_sigma_n`` by
             the fit; 0 before.
+        zero_sigma_n: 1-sigma of the gauge zero under provisional thrust at the condition's
+            mid-time [N] (the start zero's error and the drift since it, from the gauge's
+            readings: :func:`robochlam_nodes.analysis.no_load.provisional_zero`); not in
+            ``thrust_sigma_n``: the fit carries it as a nuisance common to the conditions.
+            0 when the zero is measured (a corrected trial: in ``thrust_sigma_n``) or unknown.
+        zero: Which zero the thrust rests on, with its uncertainty (one line; "" unknown).
     """
 
     amplitude_rad: float
@@ -104,6 +114,8 @@ class ConditionData:
     shapes: ShapeHarmonics | None
     thrust_source: str = "provisional"
     model_sigma_n: float = 0.0
+    zero_sigma_n: float = 0.0
+    zero: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -354,6 +366,7 @@ def read_bag(
         TopicChoice,
         _check_forward,
         _sorted_columns,
+        gauge_columns,
         read_streams,
     )
     from robochlam_nodes.analysis.trials import read_trials
@@ -413,6 +426,7 @@ def read_bag(
         conditions, tm, fm, shapes, length_m, settle_periods, notes,
         all_frames=[s.t_s for s in (tracked or shapes)], trials=trials,
     )
+    out = with_zeros(out, gauge_columns(data))
     sources = sorted({c.thrust_source for c in out})
     notes.append("thrust from " + ", ".join(sources))
     rests: list[RestDatum] = []
@@ -430,6 +444,28 @@ def read_bag(
                        "; ".join(notes))
     return FitData(tuple(out), tuple(notes), shape_source, frames_total, frames_valid,
                    tuple(rests))
+
+
+def with_zeros(conditions: Sequence[ConditionData], gauge: Any) -> list[ConditionData]:
+    """The conditions with the zero their thrust rests on (``zero``, ``zero_sigma_n``).
+
+    Args:
+        conditions: Conditions of :func:`collect_conditions`.
+        gauge: The bag's gauge readings (``analysis.analyze.GaugeColumns``: stamps, per-sample
+            uncertainty, trial) or None without strain_gauge/reading.
+    """
+    from robochlam_nodes.analysis.no_load import provisional_zero
+
+    out = []
+    for cond in conditions:
+        if cond.thrust_source != "provisional":
+            out.append(dataclasses.replace(
+                cond, zero=f"{cond.thrust_source}: its start and end tares, the drift between "
+                "them interpolated (in the thrust's uncertainty)"))
+            continue
+        zero = provisional_zero(gauge, cond.t_start_s, cond.t_end_s)
+        out.append(dataclasses.replace(cond, zero_sigma_n=zero.sigma_n, zero=zero.basis))
+    return out
 
 
 def check_determined(data: FitData, fit_offset: bool = True) -> None:
@@ -478,4 +514,5 @@ __all__ = [
     "prediction_harmonics",
     "read_bag",
     "shape_harmonics",
+    "with_zeros",
 ]

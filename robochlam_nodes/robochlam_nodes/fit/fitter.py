@@ -2,7 +2,10 @@ r"""Weighted least squares for the bending stiffness A and the drag coefficients
 
 Parameters: ``ln A``, ``ln xi_perp`` (and ``ln xi_par`` with ``fit_xi_par``; otherwise
 ``xi_par = xi_perp * (xi_par / xi_perp)_nominal``) and a constant gauge offset c [N] (nuisance:
-the measured thrust is ``<F>_model + c``).
+the measured thrust is ``<F>_model + c``), with the bag's rests a linear drift, and for
+provisional thrust whose zero no pair of rests measures the zero nuisance z (prior N(0, 1)):
+condition k's zero is shifted by ``z sigma_zero,k``, its zero's 1-sigma from the gauge's
+readings (:attr:`~.data.ConditionData.zero_sigma_n`), fully correlated between the conditions.
 
 Residuals, each divided by its 1-sigma uncertainty: per condition the period-mean thrust
 ``(<F>(A, xi) + c - <F>_measured) / sigma_F`` and, per shape station, the real and imaginary
@@ -167,6 +170,11 @@ class FitResult:
         scaled_by_chi2: Whether the covariance was scaled by chi^2 / dof.
         uncertainty_inflation: Factor the uncertainties were multiplied by (sqrt(chi^2 / dof)
             when scaled, else 1).
+        zero: The fitted shift of the gauge zero [N] under provisional thrust whose zero no
+            pair of rests measures (the zero nuisance, at ``zero_t_s``, the condition with the
+            largest zero uncertainty), or None.
+        zero_prior_n: That zero's 1-sigma before the fit [N] (from the gauge's readings).
+        zero_t_s: Mid-time of that condition [s].
         nominal: The tail description the fit started from.
         notes: What was done and why.
         compute_time_s: Wall time of the fit [s].
@@ -193,6 +201,14 @@ class FitResult:
     reference_time_s: float = 0.0
     scaled_by_chi2: bool = False
     uncertainty_inflation: float = 1.0
+    zero: Estimate | None = None
+    zero_prior_n: float = 0.0
+    zero_t_s: float = 0.0
+
+    @property
+    def zero_bases(self) -> list[str]:
+        """Which zero the conditions' thrust rests on (distinct lines, in condition order)."""
+        return list(dict.fromkeys(c.data.zero for c in self.conditions if c.data.zero))
 
     @property
     def verdict(self) -> str:
@@ -247,6 +263,8 @@ class FitResult:
                 "measured_mean_force_n": c.data.thrust_mean_n,
                 "measured_mean_force_uncertainty_n": c.data.thrust_sigma_n,
                 "model_error_n": c.data.model_sigma_n,
+                "zero": c.data.zero,
+                "zero_uncertainty_n": c.data.zero_sigma_n,
                 "fitted_mean_force_n": c.data.thrust_mean_n - c.thrust_residual_n,
                 "shape_frames": 0 if c.data.shapes is None else c.data.shapes.frames,
                 "thrust_source": c.data.thrust_source,
@@ -276,7 +294,11 @@ class FitResult:
                 "xi_par_pa_s": {**self.xi_par.to_dict(), "fitted": self.xi_par_fitted},
                 "gauge_offset_n": {**self.offset.to_dict(), "t_s": self.reference_time_s},
                 "gauge_drift_n_per_s": None if self.drift is None else self.drift.to_dict(),
+                "gauge_zero_n": None if self.zero is None else {
+                    **self.zero.to_dict(), "prior_uncertainty_n": self.zero_prior_n,
+                    "t_s": self.zero_t_s},
             },
+            "zero": self.zero_bases,
             "nominal": {
                 "stiffness_n_m2": self.nominal.filament.stiffness_n_m2,
                 "xi_perp_pa_s": self.nominal.drag.xi_perp_pa_s,
@@ -325,6 +347,12 @@ class _Model:
         self.fit_offset = fit_offset
         # The drift needs two rests at least (with one, it is the offset's twin).
         self.fit_drift = fit_offset and len(data.rests) >= 2
+        # Provisional thrust whose zero no pair of rests measures: the start zero's error and
+        # the drift since it (zero_sigma_n, from the gauge's readings) are one nuisance
+        # z ~ N(0, 1) shifting each condition's zero by z zero_sigma_n, fully correlated (the
+        # drift since the zero grows alike in all of them); with a free offset, z is the part
+        # of the zero that grows with time.
+        self.fit_zero = not self.fit_drift and any(c.zero_sigma_n > 0.0 for c in data.conditions)
         self.data = data
         self.nominal = nominal
         self.fit_xi_par = fit_xi_par
@@ -364,6 +392,15 @@ class _Model:
         """The gauge's zero at ``t_s`` [N]: offset + drift (t - t_ref)."""
         return self.unpack(x)[3] + self.drift(x) * (t_s - self.t_ref)
 
+    def zero_pull(self, x: np.ndarray) -> float:
+        """The zero nuisance z (0 unless fitted; prior N(0, 1))."""
+        return float(x[-1]) if self.fit_zero else 0.0
+
+    def condition_zero(self, x: np.ndarray, cond: ConditionData) -> float:
+        """The gauge's zero under a condition's thrust [N] (with the zero nuisance)."""
+        return (self.zero_at(x, 0.5 * (cond.t_start_s + cond.t_end_s))
+                + self.zero_pull(x) * cond.zero_sigma_n)
+
     def start(self, tail: TailDescription | None = None) -> np.ndarray:
         tail = self.nominal if tail is None else tail
         x = [math.log(tail.filament.stiffness_n_m2), math.log(tail.drag.xi_perp_pa_s)]
@@ -372,6 +409,8 @@ class _Model:
         if self.fit_offset:
             x.append(0.0)
         if self.fit_drift:
+            x.append(0.0)
+        if self.fit_zero:
             x.append(0.0)
         return np.array(x)
 
@@ -395,7 +434,7 @@ class _Model:
         preds = self.predictions(x) if preds is None else preds
         parts = []
         for cond, pred in zip(self.data.conditions, preds, strict=True):
-            zero = self.zero_at(x, 0.5 * (cond.t_start_s + cond.t_end_s))
+            zero = self.condition_zero(x, cond)
             parts.append(
                 np.array([(pred.mean_force_n + zero - cond.thrust_mean_n) / cond.thrust_sigma_n])
             )
@@ -407,6 +446,8 @@ class _Model:
         if self.fit_offset:
             parts.append(np.array([(self.zero_at(x, r.t_s) - r.mean_n) / r.sigma_n
                                    for r in self.data.rests]))
+        if self.fit_zero:
+            parts.append(np.array([self.zero_pull(x)]))
         return np.concatenate(parts)
 
 
@@ -415,7 +456,7 @@ def _condition_fits(data: FitData, model: _Model, x: np.ndarray) -> list[Conditi
     out = []
     for cond, pred, (name, _) in zip(data.conditions, model.predictions(x), model.choices,
                                      strict=True):
-        zero = model.zero_at(x, 0.5 * (cond.t_start_s + cond.t_end_s))
+        zero = model.condition_zero(x, cond)
         resid_f = cond.thrust_mean_n - (pred.mean_force_n + zero)
         c2 = (resid_f / cond.thrust_sigma_n) ** 2
         rms = None
@@ -543,7 +584,8 @@ def fit_data(
     solution = _minimise(model, start, on_step)
     cov = _covariance(solution, scale_by_chi2)
     names = ("ln_stiffness", "ln_xi_perp", *(["ln_xi_par"] if fit_xi_par else []),
-             *(["offset"] if fit_offset else []), *(["drift"] if model.fit_drift else []))
+             *(["offset"] if fit_offset else []), *(["drift"] if model.fit_drift else []),
+             *(["zero"] if model.fit_zero else []))
     _check_parameters_determined(cov, names, 3 if fit_xi_par else 2)
     params = _parameter_estimates(model, solution.x, cov, notes)
     cond_fits = _condition_fits(data, model, solution.x)
@@ -568,6 +610,9 @@ def fit_data(
         p_value=chi2_survival(solution.chi2, solution.dof),
         scaled_by_chi2=scale_by_chi2,
         uncertainty_inflation=math.sqrt(cov.scale),
+        zero=params.zero,
+        zero_prior_n=params.zero_prior_n,
+        zero_t_s=params.zero_t_s,
     )
     notes.append(result.goodness_text())
     notes.extend(f"disagrees: {c.describe()}" for c in result.disagreeing())
@@ -600,6 +645,9 @@ class _Parameters(NamedTuple):
     xi_par: Estimate
     offset: Estimate
     drift: Estimate | None
+    zero: Estimate | None
+    zero_prior_n: float
+    zero_t_s: float
 
 
 def _weighted_data(data: FitData, nominal: TailDescription, method: str, tolerance: float,
@@ -690,5 +738,16 @@ def _parameter_estimates(model: _Model, x: np.ndarray, cov: _Covariance, notes: 
     else:
         # Offsets and drifts of the fit refer to t_ref; a constant offset is time-independent.
         offset = model.zero_at(x, model.t_ref)
+    zero, prior, t_zero = None, 0.0, 0.0
+    if model.fit_zero:
+        ref = max(model.data.conditions, key=lambda c: c.zero_sigma_n)
+        prior, t_zero = ref.zero_sigma_n, 0.5 * (ref.t_start_s + ref.t_end_s)
+        zero = Estimate(model.zero_pull(x) * prior, float(sig[-1]) * prior)
+        notes.append(
+            f"the gauge zero is not measured (no pair of rests): {ref.zero}; carried as one "
+            f"nuisance common to the conditions: fitted shift {zero.value:+.3g} +- "
+            f"{zero.uncertainty:.2g} N at t = {t_zero:.2f} s (prior +-{prior:.2g} N); A and "
+            "xi_perp's uncertainties include it (a start and an end tare, or rests, measure it)")
     return _Parameters(Estimate(a, a * sig[0]), Estimate(perp, perp * sig[1]),
-                       Estimate(par, sig_par), Estimate(offset, sig_offset), drift)
+                       Estimate(par, sig_par), Estimate(offset, sig_offset), drift, zero, prior,
+                       t_zero)

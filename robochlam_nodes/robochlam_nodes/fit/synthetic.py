@@ -8,6 +8,8 @@ noise per point), reduced to their first harmonics with :func:`~.data.shape_harm
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -74,6 +76,8 @@ def synthetic_record(
     rest_s: float = 3.0,
     rests: bool = True,
     method: str = "linear",
+    drift_spec_n_per_s: float = 0.0,
+    zero_sigma_n: float = 0.0,
 ) -> FitData:
     """Fit data of ``truth`` through the bag's data path, from streams with known noise.
 
@@ -86,6 +90,12 @@ def synthetic_record(
     point. The data are then reduced exactly as a bag's are (:func:`~.data.collect_conditions`:
     period means with the samples' measured noise, shape harmonics), and each rest is a no-load
     reading (:func:`robochlam_nodes.rig.strain_gauge.tare`) unless ``rests`` is False.
+
+    Without rests the record is what a bag of provisional thrust holds (``run --record``: the
+    start zero only): each condition's zero is known to ``hypot(zero_sigma_n,
+    drift_spec_n_per_s t_mid)``, the start zero's error and the gauge's stated drift since it
+    (the zero taken at t = 0), as the gauge's readings carry it
+    (:func:`robochlam_nodes.analysis.no_load.provisional_zero`).
 
     Returns:
         The fit data (one condition per actuation; the rests as :class:`~.data.RestDatum`).
@@ -128,6 +138,11 @@ def synthetic_record(
     fm = fm + offset_n + drift_n_per_s * tm + rng.normal(0.0, gauge_noise_n, tm.size)
     notes: list[str] = []
     data, total, valid = collect_conditions(conds, tm, fm, shapes, length, settle_periods, notes)
+    if not rests:
+        data = [dataclasses.replace(
+            c, zero_sigma_n=math.hypot(zero_sigma_n,
+                                       drift_spec_n_per_s * 0.5 * (c.t_start_s + c.t_end_s)),
+            zero="start zero only, drift not measured") for c in data]
     rest_data = []
     if rests:
         for r0, r1 in rest_windows:

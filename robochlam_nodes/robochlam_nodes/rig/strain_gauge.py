@@ -12,6 +12,14 @@ taken at the start and at the end of each trial; the zero drifts linearly in tim
 where t_start, t_end are the mid-times of the two no-load windows. Live samples use V_start (they
 are *provisional*); once the end reading exists the whole trial is re-evaluated with V_zero(t).
 
+A provisional sample's zero has drifted since it was taken, by an amount no reading measures:
+its uncertainty carries the gauge's stated drift (``drift_spec_v_per_s`` of the calibration, a
+1-sigma rate) times the time since that zero, ``sigma_drift = spec |t - t_zero|``, with t_zero
+the start tare's mid-time in a trial and, outside a trial (the calibration's offset as the
+zero), the converter's first sample: the drift since the calibration itself is not known, so
+without a tare the allowance counts from the moment the gauge started (exact for the virtual
+rig, whose drift starts there; a lower bound on a real rig).
+
 Uncertainty (one standard deviation, from the no-load noise): with sigma_v the standard deviation
 of the no-load samples and n their number, a zero is known to ``sem = sigma_v / sqrt(n)``; the
 interpolated zero to ``sqrt((1 - w)^2 sem_start^2 + w^2 sem_end^2)``, w = (t - t_start) /
@@ -41,7 +49,8 @@ if TYPE_CHECKING:
     from robochlam_nodes.compare.cycles import Cycle
     from robochlam_nodes.compare.means import PeriodMean
 
-CALIBRATION_KEYS = ("gain_n_per_v", "offset_v", "gain_stderr_n_per_v", "offset_stderr_v")
+CALIBRATION_KEYS = ("gain_n_per_v", "offset_v", "gain_stderr_n_per_v", "offset_stderr_v",
+                    "drift_spec_v_per_s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,12 +63,16 @@ class GaugeCalibration:
             replace it by their own no-load readings).
         gain_stderr_n_per_v: Standard error of the gain [N/V], >= 0.
         offset_stderr_v: Standard error of the offset [V], >= 0.
+        drift_spec_v_per_s: The gauge's stated thermal drift of its zero [V/s], one standard
+            deviation of the drift rate, >= 0 (0: not stated); provisional samples carry it
+            (module docstring).
     """
 
     gain_n_per_v: float
     offset_v: float
     gain_stderr_n_per_v: float = 0.0
     offset_stderr_v: float = 0.0
+    drift_spec_v_per_s: float = 0.0
 
     def __post_init__(self) -> None:
         gain = float(self.gain_n_per_v)
@@ -68,7 +81,8 @@ class GaugeCalibration:
         offset = float(self.offset_v)
         if not math.isfinite(offset):
             raise ValueError(f"offset_v must be finite V, got {offset}")
-        for name, unit in (("gain_stderr_n_per_v", "N/V"), ("offset_stderr_v", "V")):
+        for name, unit in (("gain_stderr_n_per_v", "N/V"), ("offset_stderr_v", "V"),
+                           ("drift_spec_v_per_s", "V/s")):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be >= 0 {unit}, got {value}")
@@ -82,7 +96,7 @@ class GaugeCalibration:
 
 
 def save_gauge_calibration(cal: GaugeCalibration, path: str | Path) -> None:
-    """Write the calibration YAML (the four keys of CALIBRATION_KEYS)."""
+    """Write the calibration YAML (the keys of CALIBRATION_KEYS)."""
     data = {k: float(getattr(cal, k)) for k in CALIBRATION_KEYS}
     Path(path).write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
 
@@ -109,7 +123,7 @@ def load_gauge_calibration(path: str | Path) -> GaugeCalibration:
     missing = [k for k in CALIBRATION_KEYS[:2] if k not in data]
     if unknown or missing:
         raise GaugeCalibrationError(
-            f"{path}: a gauge calibration holds {', '.join(CALIBRATION_KEYS)} (the last two "
+            f"{path}: a gauge calibration holds {', '.join(CALIBRATION_KEYS)} (the last three "
             f"optional); missing: {missing or 'none'}, unknown: {unknown or 'none'}"
         )
     try:
@@ -470,7 +484,9 @@ class StrainGaugeConverter:
 
     Outside a trial the calibration offset serves as the zero (provisional, uncertainty from the
     calibration's offset error). `begin_trial` takes the start zero; samples are converted with
-    it and kept; `end_trial` takes the end zero and returns the drift-corrected trial.
+    it and kept; `end_trial` takes the end zero and returns the drift-corrected trial. Every
+    provisional sample's uncertainty also carries the drift its zero may have taken since
+    (the calibration's ``drift_spec_v_per_s``, module docstring).
 
     Args:
         calibration: The gauge calibration.
@@ -484,6 +500,7 @@ class StrainGaugeConverter:
         self._max = int(max_trial_samples)
         self._trial = 0
         self._start: NoLoadReading | None = None
+        self._first_t: float | None = None
         self._t = array("d")
         self._v = array("d")
 
@@ -516,17 +533,27 @@ class StrainGaugeConverter:
         return self._trial
 
     def process(self, t_s: float, voltage_v: float) -> GaugeReading:
-        """Convert one live sample (provisional: start zero, no drift)."""
+        """Convert one live sample (provisional: start zero, no drift correction).
+
+        Its uncertainty: the zero's error (the calibration offset's, or the start tare's noise
+        and standard error) and the drift allowance ``drift_spec |t - t_zero|``.
+        """
         cal = self._cal
+        if self._first_t is None:
+            self._first_t = float(t_s)
         if self._start is None:
             zero, sigma_v = cal.offset_v, cal.offset_stderr_v
+            since = self._first_t
         else:
             zero = self._start.zero_v
             sigma_v = math.hypot(self._start.noise_v, self._start.sem_v)
+            since = self._start.t_s
             if len(self._v) >= self._max:
                 raise TrialError(f"trial {self._trial} exceeds {self._max} samples")
             self._t.append(float(t_s))
             self._v.append(float(voltage_v))
+        if cal.drift_spec_v_per_s > 0.0:
+            sigma_v = math.hypot(sigma_v, cal.drift_spec_v_per_s * (float(t_s) - since))
         force = cal.gain_n_per_v * (float(voltage_v) - zero)
         return GaugeReading(float(t_s), float(voltage_v), zero, 0.0, force,
                             abs(cal.gain_n_per_v) * sigma_v, True, self._trial)

@@ -283,6 +283,56 @@ def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
     assert abs(off.stiffness.value - truth.filament.stiffness_n_m2) > 5 * off.stiffness.uncertainty
 
 
+def test_without_rests_the_stated_drift_is_carried_and_the_interval_holds_the_truth():
+    # The record of the drift test above without its rests, its gauge stating 1e-6 N/s of
+    # drift (the rate it drifts at: a 1-sigma zero shift, ~1e-4 N at the end).
+    nominal = paper_tail()
+    truth = TailDescription(
+        Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
+        Drag(nominal.drag.xi_perp_pa_s * 0.95, nominal.drag.xi_par_pa_s * 0.95), "truth")
+    acts = [(0.435, w) for w in (1.31, 2.6, 5.24)]
+    kwargs = {"cycles": 2, "gauge_noise_n": 2e-5, "offset_n": 2e-5, "drift_n_per_s": 1e-6}
+    blind = synthetic_record(truth, acts, np.random.default_rng(7), rests=False,
+                             drift_spec_n_per_s=1e-6, **kwargs)
+    assert all(c.zero_sigma_n > 0.0 for c in blind.conditions)
+    res = fit_data(blind, nominal, method="linear")
+    assert "zero" in res.parameter_names and res.zero is not None
+    for est, true in ((res.stiffness, truth.filament.stiffness_n_m2),
+                      (res.xi_perp, truth.drag.xi_perp_pa_s)):
+        assert abs(est.value - true) < 3 * est.uncertainty
+    out = res.to_dict()
+    zero = out["parameters"]["gauge_zero_n"]
+    assert zero["prior_uncertainty_n"] == max(c.zero_sigma_n for c in blind.conditions)
+    assert out["zero"] == ["start zero only, drift not measured"]
+    assert any("gauge zero is not measured" in n for n in res.notes)
+
+
+def test_one_provisional_condition_counts_its_zero_in_the_error_bars():
+    # A bag of 'run --record': one condition, no rest, the offset held at 0; the zero's error
+    # (here 2 % of the thrust) is what limits the thrust scale, and A's interval must hold.
+    nominal = paper_tail()
+    truth = TailDescription(Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
+                            nominal.drag, "truth")
+    acts = [(0.435, 1.31)]
+    kwargs = {"cycles": 4, "gauge_noise_n": 2e-5, "rest_s": 10.0}
+    counted, blind = [], []
+    for k in range(12):
+        drift = 1e-6 * np.random.default_rng([5, k]).standard_normal()
+        data = synthetic_record(truth, acts, np.random.default_rng([6, k]), rests=False,
+                                drift_spec_n_per_s=1e-6, drift_n_per_s=drift, **kwargs)
+        res = fit_data(data, nominal, method="linear", fit_offset=False)
+        counted.append((res.stiffness.value - truth.filament.stiffness_n_m2)
+                       / res.stiffness.uncertainty)
+        uncounted = dataclasses.replace(data, conditions=tuple(
+            dataclasses.replace(c, zero_sigma_n=0.0) for c in data.conditions))
+        off = fit_data(uncounted, nominal, method="linear", fit_offset=False)
+        blind.append((off.stiffness.value - truth.filament.stiffness_n_m2)
+                     / off.stiffness.uncertainty)
+        assert res.stiffness.uncertainty > 3 * off.stiffness.uncertainty
+    assert max(abs(p) for p in counted) < 3.0
+    assert max(abs(p) for p in blind) > 3.0  # the zero left out: intervals that miss
+
+
 def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
     from robochlam_nodes.ehd.sbt import paper_wire, rft_model_error
 

@@ -64,6 +64,33 @@ def test_calibration_file_round_trip_and_errors(tmp_path):
         load_gauge_calibration(path)
     with pytest.raises(GaugeCalibrationError, match="cannot read"):
         load_gauge_calibration(tmp_path / "missing.yaml")
+    stated = GaugeCalibration(0.5, 0.05, drift_spec_v_per_s=2e-6)
+    save_gauge_calibration(stated, path)
+    assert load_gauge_calibration(path).drift_spec_v_per_s == 2e-6
+    path.write_text(yaml.safe_dump({"gain_n_per_v": 0.5, "offset_v": 0.0,
+                                    "drift_spec_v_per_s": -1e-6}))
+    with pytest.raises(GaugeCalibrationError, match="drift_spec_v_per_s must be >= 0 V/s"):
+        load_gauge_calibration(path)
+
+
+def test_provisional_samples_carry_the_stated_drift_since_their_zero():
+    # 0.5 N/V and a stated drift of 2e-6 V/s: 1e-6 N/s of allowance per second since the zero.
+    cal = GaugeCalibration(0.5, 0.05, offset_stderr_v=1e-6, drift_spec_v_per_s=2e-6)
+    conv = StrainGaugeConverter(cal)
+    # No tare: the calibration's zero, counted from the gauge's first sample.
+    first, later = conv.process(10.0, 0.05), conv.process(40.0, 0.05)
+    assert first.uncertainty_n == pytest.approx(0.5 * 1e-6)
+    assert later.uncertainty_n == pytest.approx(0.5 * math.hypot(1e-6, 2e-6 * 30.0))
+    # In a trial: the start tare's noise and standard error, and the drift since its mid-time.
+    start = tare(50.0 + np.arange(1000) * 1e-3, 0.05 + 1e-4 * np.sin(np.arange(1000.0)))
+    conv.begin_trial(start)
+    sample = conv.process(start.t_s + 20.0, 0.06)
+    assert sample.uncertainty_n == pytest.approx(
+        0.5 * math.sqrt(start.noise_v**2 + start.sem_v**2 + (2e-6 * 20.0) ** 2))
+    # No stated drift: no allowance (as before).
+    plain = StrainGaugeConverter(GaugeCalibration(0.5, 0.05, offset_stderr_v=1e-6))
+    plain.process(0.0, 0.05)
+    assert plain.process(100.0, 0.05).uncertainty_n == pytest.approx(0.5e-6)
 
 
 def test_tare_is_mean_and_std_of_no_load_samples(rng):
