@@ -16,7 +16,15 @@ Cases (``--bags`` records each):
 * ``3 %``: the same at 3 %;
 * ``1 cycle``: 1 % noise, one averaged cycle per condition;
 * ``drift``: 1 % noise, 4 cycles, the gauge drifting 1e-6 N/s; fitted with the rests (offset and
-  drift as nuisance parameters), and without them (constant offset only) for comparison.
+  drift as nuisance parameters), and without them, its drift unstated (constant offset only:
+  what the fit did before it carried a provisional zero), for comparison;
+* ``no rests``: a bag of provisional thrust (no rest, no end tare): 1 % noise, 4 cycles, each
+  record's gauge drifting at a rate drawn from N(0, spec^2), spec = 1e-6 N/s, the rate its
+  gauge states; the zero's 1-sigma spec t_mid per condition (as the gauge's readings carry it)
+  enters the fit as the zero nuisance;
+* ``1 condition, no rests``: what ``run --record`` records: one condition (omega 1.31 rad/s,
+  8 cycles after 10 s), the offset held at 0 (the start zero), that zero off by a draw of its
+  standard error (a 1 s tare: noise / sqrt(200)) and drifting at a rate drawn as above.
 
 Reported per case: the fraction of 1-sigma and 1.96-sigma intervals that hold the truth for A and
 xi_perp (68.3 % / 95 % expected; with n records the binomial 1-sigma of a fraction is
@@ -71,19 +79,29 @@ def truth_and_nominal() -> tuple[TailDescription, TailDescription]:
 
 
 def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int,
-             drift: float, with_rests: bool = True) -> dict:
+             drift: float | None, with_rests: bool = True, spec: float = 0.0,
+             actuations: list[tuple[float, float]] | None = None) -> dict:
+    """One case: ``drift`` [N/s] fixed, or drawn per record from N(0, spec^2) when None."""
     truth, nominal = truth_and_nominal()
+    acts = ACTUATIONS if actuations is None else actuations
+    one = len(acts) == 1
     largest = max(abs(predict(truth.scene(a0, w), method="linear").mean_force_n)
-                  for a0, w in ACTUATIONS)
+                  for a0, w in acts)
     noise = noise_fraction * largest
+    # One condition: the offset is the start tare's, off by its standard error (1 s at 200 Hz).
+    tare_sigma = noise / np.sqrt(200.0) if one else 0.0
     true = {"a": truth.filament.stiffness_n_m2, "xi": truth.drag.xi_perp_pa_s}
     pulls: dict[str, list[float]] = {"a": [], "xi": []}
     rel_u, corr, drifts, drift_pulls, reduced, t0 = [], [], [], [], [], time.process_time()
     for k in range(bags):
         rng = np.random.default_rng([seed, k])
-        data = synthetic_record(truth, ACTUATIONS, rng, cycles=cycles, gauge_noise_n=noise,
-                                offset_n=OFFSET_N, drift_n_per_s=drift, rests=with_rests)
-        res: FitResult = fit_data(data, nominal, method="linear")
+        rate = float(rng.normal(0.0, spec)) if drift is None else drift
+        offset = float(rng.normal(0.0, tare_sigma)) if one else OFFSET_N
+        data = synthetic_record(truth, acts, rng, cycles=cycles, gauge_noise_n=noise,
+                                offset_n=offset, drift_n_per_s=rate, rests=with_rests,
+                                drift_spec_n_per_s=spec, zero_sigma_n=tare_sigma,
+                                rest_s=10.0 if one else 3.0)
+        res: FitResult = fit_data(data, nominal, method="linear", fit_offset=not one)
         for key, est in (("a", res.stiffness), ("xi", res.xi_perp)):
             pulls[key].append((est.value - true[key]) / est.uncertainty)
         rel_u.append(res.stiffness.uncertainty / res.stiffness.value)
@@ -91,11 +109,12 @@ def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int
         reduced.append(res.chi2 / res.dof)
         if res.drift is not None:
             drifts.append(res.drift.value)
-            drift_pulls.append((res.drift.value - drift) / res.drift.uncertainty)
+            drift_pulls.append((res.drift.value - rate) / res.drift.uncertainty)
     cpu = time.process_time() - t0
     out = {
         "case": name, "bags": bags, "gauge_noise_n": noise, "noise_fraction": noise_fraction,
         "cycles": cycles, "true_drift_n_per_s": drift, "rests": with_rests,
+        "drift_spec_n_per_s": spec, "conditions": len(acts),
         "median_relative_u_a": float(np.median(rel_u)),
         "median_reduced_chi2": float(np.median(reduced)),
         "median_correlation_a_xi": float(np.median(corr)),
@@ -160,7 +179,12 @@ def main(argv: list[str] | None = None) -> int:
         one_case("3 %", args.bags, 2, 0.03, 4, 0.0),
         one_case("1 cycle", args.bags, 3, 0.01, 1, 0.0),
         one_case("drift", args.bags, 4, 0.01, 4, DRIFT_N_PER_S),
-        one_case("drift, no rests", args.bags, 4, 0.01, 4, DRIFT_N_PER_S, with_rests=False),
+        one_case("drift, no rests, unstated", args.bags, 4, 0.01, 4, DRIFT_N_PER_S,
+                 with_rests=False),
+        one_case("no rests", args.bags, 5, 0.01, 4, None, with_rests=False,
+                 spec=DRIFT_N_PER_S),
+        one_case("1 condition, no rests", args.bags, 6, 0.01, 8, None, with_rests=False,
+                 spec=DRIFT_N_PER_S, actuations=[(0.435, 1.31)]),
     ]
     report = {"machine": platform.platform(), "python": platform.python_version(),
               "offset_n": OFFSET_N, "actuations": ACTUATIONS, "cases": cases}
@@ -171,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"`python bench/fit_coverage.py --bags {args.bags}` ({platform.platform()}). "
         f"{args.bags} records per case, independent noise; truth A 3 % above nominal, xi_perp "
-        "5 % below; four conditions (omega 0.8-5.24 rad/s, a0 0.435); gauge offset 2e-5 N; "
+        "5 % below; four conditions (omega 0.8-5.24 rad/s, a0 0.435; '1 condition': omega 1.31 "
+        "only, its offset held at 0); gauge offset 2e-5 N; "
         "linear model (no model error). Coverage: fraction of intervals holding the truth "
         f"(binomial 1-sigma at n = {args.bags}: "
         f"{np.sqrt(0.683 * 0.317 / args.bags):.1%} at 68 %, "
@@ -182,8 +207,13 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cases:
-        drift = ("-" if c["median_fitted_drift_n_per_s"] is None
-                 else f"{c['median_fitted_drift_n_per_s']:.3g} (true {c['true_drift_n_per_s']:g})")
+        if c["median_fitted_drift_n_per_s"] is not None:
+            drift = (f"{c['median_fitted_drift_n_per_s']:.3g} (true "
+                     f"{c['true_drift_n_per_s']:g})")
+        elif c["true_drift_n_per_s"] is None:
+            drift = f"not fitted (true ~ N(0, {c['drift_spec_n_per_s']:g}^2), stated)"
+        else:
+            drift = "-"
         lines.append(
             f"| {c['case']} | {c['gauge_noise_n']:.2g} | {c['cycles']} | "
             f"{c['coverage68_a']:.0%} | {c['coverage68_xi']:.0%} | {c['coverage95_a']:.0%} | "

@@ -5,6 +5,11 @@ here: under the shared load the gauge's first thrust arrives 10-15 s after the s
 1.31 rad/s condition needs two settle periods and a whole cycle, 14.4 s, after it), then
 ``analyze --json``, ``fit --json``, ``replay`` and ``track`` on that very bag. The bag holds
 the actuator's joint states as rclpy lays them out, with bytes after the last field.
+
+Such a bag has no tare and no rest: its thrust rests on the gauge calibration's zero, and the
+virtual rig's gauge drifts 1e-6 N/s from its start (about 3.5e-5 N, 2 % of the thrust, at the
+cycles' middle). The gauge states that drift (its calibration's ``drift_spec_v_per_s``), its
+readings carry it, and analyze's and fit's error bars must hold the virtual rig's truth with it.
 """
 
 from __future__ import annotations
@@ -61,6 +66,37 @@ def test_the_recorded_joint_states_carry_rclpys_padding_after_their_last_field(r
     assert items and len(padded) == len(items)  # what rosbags' own decoder refuses
 
 
+def _true_tail(path):
+    """The virtual rig's true tail (the graph's defaults) as a tail description file."""
+    from robochlam_nodes.nodes.virtual_rig_node import VirtualRigParams
+
+    cfg = VirtualRigParams().config()
+    path.write_text(f"length_m: {cfg.filament.length_m}\nstiffness_n_m2: "
+                    f"{cfg.filament.stiffness_n_m2}\nxi_perp_pa_s: {cfg.drag.xi_perp_pa_s}\n"
+                    f"xi_par_pa_s: {cfg.drag.xi_par_pa_s}\n")
+    return path, cfg
+
+
+def test_analyze_against_the_true_tail_agrees_within_its_stated_uncertainty(recorded):
+    bag, work = recorded
+    tail, _ = _true_tail(work / "true_tail.yaml")
+    done = _robochlam("analyze", str(bag), "--json", "--tail", str(tail), "--out",
+                      str(work / "report_true"), "--no-theory-curves")
+    conditions = json.loads(done.stdout)["conditions"]
+    assert conditions
+    for c in conditions:
+        assert c["zero"].startswith("the gauge calibration's zero (no tare in the bag), drift "
+                                    "not measured: +-"), c["zero"]
+        # The zero's part (the drift since the gauge's start) dominates the uncertainty (seen:
+        # 3.5e-5 of 3.5e-5 N, the statistical part 4e-6 N; before, 4e-6 N alone, 8 u off).
+        u, systematic = (c["measured_mean_force_uncertainty_n"],
+                         c["measured_mean_force_systematic_n"])
+        assert 0.01 * c["measured_mean_force_n"] < systematic <= u
+        # The rig drifts at exactly the stated rate, from before the gauge's first sample: the
+        # pull is about 1 by construction (seen 0.93); 2 u bounds it.
+        assert abs(c["measured_mean_force_n"] - c["predicted_mean_force_n"]) < 2.0 * u, c
+
+
 def test_analyze_reads_the_bag_and_its_period_means_agree_with_the_predictions(recorded):
     bag, work = recorded
     done = _robochlam("analyze", str(bag), "--json", "--out", str(work / "report"))
@@ -78,13 +114,20 @@ def test_fit_reads_the_bag_and_finds_the_virtual_rigs_tail(recorded):
                       "--figure", str(work / "fit.png"))
     out = json.loads(done.stdout)
     p = out["parameters"]
-    # One condition: the gauge offset is kept at 0 (seen: A and xi_perp 3 % above the virtual
-    # rig's 1.03 x 6.1e-4 N m^2 and 6.82 Pa s, within 2 sigma); 10 % bounds a biased fit.
+    _, cfg = _true_tail(work / "true_tail.yaml")
+    # One condition: the gauge offset is kept at 0, and the zero's uncertainty (the drift
+    # since the gauge's start) is the zero nuisance. Seen: A and xi_perp 2.0 % above the
+    # virtual rig's 6.283e-4 N m^2 and 6.82 Pa s with u 2.1 %, pulls +0.95 (before: u 0.25 %,
+    # pulls +7.9). The interval of 3 sigma must hold the truth.
     assert p["gauge_offset_n"]["value"] == 0.0
-    assert abs(p["stiffness_n_m2"]["value"] / (1.03 * 6.1e-4) - 1.0) < 0.10, p
-    assert abs(p["xi_perp_pa_s"]["value"] / 6.82 - 1.0) < 0.10, p
-    assert all(math.isfinite(v["uncertainty"]) and v["uncertainty"] > 0.0
-               for k, v in p.items() if k in ("stiffness_n_m2", "xi_perp_pa_s"))
+    zero = p["gauge_zero_n"]
+    assert zero is not None and zero["prior_uncertainty_n"] > 0.0
+    assert out["zero"][0].startswith("the gauge calibration's zero (no tare in the bag)")
+    for key, truth in (("stiffness_n_m2", cfg.filament.stiffness_n_m2),
+                       ("xi_perp_pa_s", cfg.drag.xi_perp_pa_s)):
+        value, u = p[key]["value"], p[key]["uncertainty"]
+        assert math.isfinite(u) and 0.0 < u < 0.05 * value, p
+        assert abs(value - truth) < 3.0 * u, (key, value, u, truth)
 
 
 def test_replay_publishes_the_whole_bag(recorded):
