@@ -75,6 +75,12 @@ def run(args: argparse.Namespace) -> int:
         p = out["parameters"]
         for key in ("stiffness_n_m2", "xi_perp_pa_s", "xi_par_pa_s", "gauge_offset_n"):
             print(f"{key:16s} {p[key]['value']:.6g} +- {p[key]['uncertainty']:.2g}")
+        if result.zero is not None:
+            print(f"{'gauge_zero_n':16s} {result.zero.value:.3g} +- {result.zero.uncertainty:.2g} "
+                  f"(not measured: prior +-{result.zero_prior_n:.2g} at t = "
+                  f"{result.zero_t_s:.2f} s)")
+        for basis in result.zero_bases:
+            print(f"zero: {basis}")
         print(f"method {out['method']}; {len(out['conditions'])} conditions; figure {figure}")
         print(result.goodness_text())
         rho = result.stiffness_xi_perp_correlation
