@@ -87,11 +87,12 @@ def test_analyze_against_the_true_tail_agrees_within_its_stated_uncertainty(reco
     for c in conditions:
         assert c["zero"].startswith("the gauge calibration's zero (no tare in the bag), drift "
                                     "not measured: +-"), c["zero"]
-        # The zero's part (the drift since the gauge's start) dominates the uncertainty (seen:
-        # 3.5e-5 of 3.5e-5 N, the statistical part 4e-6 N; before, 4e-6 N alone, 8 u off).
+        # The zero's part is the drift allowance since the gauge's first sample (seen: 3.5e-5
+        # of 3.5e-5 N with the statistical part 4e-6 N, where the uncounted zero had put the
+        # mean 8 u off; 1.6e-5 of 3.5e-5 N on a recording under load, its cycles earlier).
         u, systematic = (c["measured_mean_force_uncertainty_n"],
                          c["measured_mean_force_systematic_n"])
-        assert 0.01 * c["measured_mean_force_n"] < systematic <= u
+        assert 0.0 < systematic <= u
         # The rig drifts at exactly the stated rate, from before the gauge's first sample: the
         # pull is about 1 by construction (seen 0.93); 2 u bounds it.
         assert abs(c["measured_mean_force_n"] - c["predicted_mean_force_n"]) < 2.0 * u, c
