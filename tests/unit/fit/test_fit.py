@@ -259,14 +259,20 @@ def test_images_without_calibration_are_refused(tmp_path, capsys):
     assert "--calibration" in capsys.readouterr().err
 
 
-def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
-    # 1e-6 N/s of drift over a ~100 s record: ~1e-4 N at the end, 5-10 % of the thrust
+def _drifting_record():
+    """Nominal and true tail, three conditions and a gauge drifting 1e-6 N/s (synthetic_record)."""
     nominal = paper_tail()
     truth = TailDescription(
         Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
         Drag(nominal.drag.xi_perp_pa_s * 0.95, nominal.drag.xi_par_pa_s * 0.95), "truth")
     acts = [(0.435, w) for w in (1.31, 2.6, 5.24)]
     kwargs = {"cycles": 2, "gauge_noise_n": 2e-5, "offset_n": 2e-5, "drift_n_per_s": 1e-6}
+    return nominal, truth, acts, kwargs
+
+
+def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
+    # 1e-6 N/s of drift over a ~100 s record: ~1e-4 N at the end, 5-10 % of the thrust
+    nominal, truth, acts, kwargs = _drifting_record()
     data = synthetic_record(truth, acts, np.random.default_rng(7), **kwargs)
     assert len(data.rests) == 4
     res = fit_data(data, nominal, method="linear")
@@ -286,12 +292,7 @@ def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
 def test_without_rests_the_stated_drift_is_carried_and_the_interval_holds_the_truth():
     # The record of the drift test above without its rests, its gauge stating 1e-6 N/s of
     # drift (the rate it drifts at: a 1-sigma zero shift, ~1e-4 N at the end).
-    nominal = paper_tail()
-    truth = TailDescription(
-        Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
-        Drag(nominal.drag.xi_perp_pa_s * 0.95, nominal.drag.xi_par_pa_s * 0.95), "truth")
-    acts = [(0.435, w) for w in (1.31, 2.6, 5.24)]
-    kwargs = {"cycles": 2, "gauge_noise_n": 2e-5, "offset_n": 2e-5, "drift_n_per_s": 1e-6}
+    nominal, truth, acts, kwargs = _drifting_record()
     blind = synthetic_record(truth, acts, np.random.default_rng(7), rests=False,
                              drift_spec_n_per_s=1e-6, **kwargs)
     assert all(c.zero_sigma_n > 0.0 for c in blind.conditions)
