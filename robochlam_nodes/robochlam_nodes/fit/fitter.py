@@ -492,6 +492,48 @@ def _method_errors(data: FitData, nominal: TailDescription, method: str, toleran
     return out
 
 
+#: Tolerance of the periodic reference that measures the chosen periodic resolution's shape
+#: error (its own estimate is ~1e-6: far below the resolutions a fit uses).
+_REFERENCE_TOLERANCE = 1e-6
+
+
+def _measured_shape_errors(data: FitData, nominal: TailDescription, method: str,
+                           tolerance: float) -> list[np.ndarray | None]:
+    """Per condition: |H_chosen - H_reference| at its stations [m], measured (None: not).
+
+    For the periodic solver (``auto``'s usual choice), the chosen resolution's first harmonic
+    of the shape against the same solver at ``_REFERENCE_TOLERANCE``, at the condition's nominal
+    scene: the error the resolution makes, where the estimate of the mean force, taken for the
+    shapes, bounds it 10-25x too wide (0.06-0.07 % against a measured 0.003-0.009 % of |H| at
+    calL 1.9-3.1). Other methods keep the bound.
+    """
+    out: list[np.ndarray | None] = []
+    for cond in data.conditions:
+        if cond.shapes is None:
+            out.append(None)
+            continue
+        scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+        if method == "auto":
+            name, options, _ = choose(scene, tolerance)
+        else:
+            name, options = method, ({"tolerance": tolerance} if entry(method).takes_tolerance
+                                     else {})
+        if name != "periodic":
+            out.append(None)
+            continue
+        try:
+            chosen = entry(name)(scene, **options)
+            ref = entry(name)(scene, tolerance=_REFERENCE_TOLERANCE)
+        except (ModelError, ValueError, FloatingPointError):
+            out.append(None)
+            continue
+        s_m = cond.shapes.s_m
+        h_ref = prediction_harmonics(ref, s_m)
+        floor = max(ref.error_estimate, 0.0) * np.abs(h_ref)
+        out.append(np.maximum(np.abs(prediction_harmonics(chosen, s_m) - h_ref), floor))
+    return out
+
+
 def _with_model_error(data: FitData, nominal: TailDescription, method: str, tolerance: float,
                       notes: list[str]) -> FitData:
     """The data with the model's own error added to their uncertainties, as a systematic.
@@ -526,11 +568,12 @@ def _with_model_error(data: FitData, nominal: TailDescription, method: str, tole
                              f"{r:.1%} at omega {c.angular_frequency_rad_s:.4g}"
                              for c, r in zip(data.conditions, rft, strict=True) if r))
     conds = []
-    for cond, (error, _), rel in zip(data.conditions, errors, rft, strict=True):
+    measured = _measured_shape_errors(data, nominal, method, tolerance)
+    for cond, (error, _), rel, dh in zip(data.conditions, errors, rft, measured, strict=True):
         model_sigma = math.hypot(error, rel) * abs(cond.thrust_mean_n)
         shapes = cond.shapes
         if shapes is not None and error > 0.0:
-            h = error * np.abs(shapes.value_m)
+            h = error * np.abs(shapes.value_m) if dh is None else dh
             shapes = dataclasses.replace(shapes, sigma_re_m=np.hypot(shapes.sigma_re_m, h),
                                          sigma_im_m=np.hypot(shapes.sigma_im_m, h))
         conds.append(dataclasses.replace(
@@ -540,6 +583,9 @@ def _with_model_error(data: FitData, nominal: TailDescription, method: str, tole
         notes.append("the method's own resolution (its estimated relative error, "
                      f"{min(e for e, _ in errors):.2g} to {max(e for e, _ in errors):.2g}) added "
                      "to the thrust and shape-harmonic uncertainties as a systematic")
+    if any(m is not None for m in measured):
+        notes.append("the periodic resolution's shape error measured against the periodic "
+                     f"solver at {_REFERENCE_TOLERANCE:g} (not bounded by the thrust's estimate)")
     return dataclasses.replace(data, conditions=tuple(conds))
 
 

@@ -78,6 +78,7 @@ def synthetic_record(
     method: str = "linear",
     drift_spec_n_per_s: float = 0.0,
     zero_sigma_n: float = 0.0,
+    tolerance: float | None = None,
 ) -> FitData:
     """Fit data of ``truth`` through the bag's data path, from streams with known noise.
 
@@ -97,6 +98,8 @@ def synthetic_record(
     (the zero taken at t = 0), as the gauge's readings carry it
     (:func:`robochlam_nodes.analysis.no_load.provisional_zero`).
 
+    ``tolerance`` is passed to the generating ``method`` (None: its default).
+
     Returns:
         The fit data (one condition per actuation; the rests as :class:`~.data.RestDatum`).
     """
@@ -115,7 +118,9 @@ def synthetic_record(
         # Run on a tenth of a period past the last averaged cycle, as the sweep does, so that
         # its end lies inside the condition's samples.
         duration = (settle_periods + cycles + 0.1) * period
-        pred = predict(truth.scene(a0, omega), method=method)
+        scene = truth.scene(a0, omega)
+        pred = (predict(scene, method=method) if tolerance is None
+                else predict(scene, method=method, tolerance=tolerance))
         tc = np.arange(0.0, duration, 0.01)
         conds.append(Condition(a0, omega, t, t + tc[-1], t + tc, np.mod(omega * tc, two_pi),
                                "actuation"))

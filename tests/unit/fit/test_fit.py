@@ -356,24 +356,34 @@ def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
 
 
 def test_the_methods_own_resolution_enters_the_thrust_and_shape_uncertainties():
-    # auto's estimated relative error of its chosen discretization, times the measured thrust
-    # and times each measured |H(s_k)|, in quadrature with the noise (no wire: no RFT term).
-    from robochlam_nodes.ehd.methods import choose
+    # auto's estimated relative error of its chosen discretization, times the measured thrust,
+    # in quadrature with the noise (no wire: no RFT term); the shapes get the periodic
+    # resolution's measured error |H_chosen - H_reference| instead of that bound.
+    from robochlam_nodes.ehd.methods import choose, entry, predict
+    from robochlam_nodes.fit.data import prediction_harmonics
 
     data, nominal = _data(3)
     res = fit_data(data, nominal, method="auto", tolerance=1e-3)
     assert any("method's own resolution" in n for n in res.notes)
+    assert any("shape error measured" in n for n in res.notes)
     for c, raw in zip(res.conditions, data.conditions, strict=True):
-        error = choose(nominal.scene(raw.amplitude_rad, raw.angular_frequency_rad_s), 1e-3)[2]
-        assert 0.0 < error <= 1e-3
+        scene = nominal.scene(raw.amplitude_rad, raw.angular_frequency_rad_s)
+        name, options, error = choose(scene, 1e-3)
+        assert name == "periodic" and 0.0 < error <= 1e-3
         assert c.data.model_sigma_n == pytest.approx(error * abs(raw.thrust_mean_n))
         assert c.data.thrust_sigma_n == pytest.approx(
             math.hypot(raw.thrust_sigma_n, c.data.model_sigma_n))
         assert c.data.shapes is not None and raw.shapes is not None
-        np.testing.assert_allclose(c.data.shapes.sigma_re_m, np.hypot(
-            raw.shapes.sigma_re_m, error * np.abs(raw.shapes.value_m)))
-        np.testing.assert_allclose(c.data.shapes.sigma_im_m, np.hypot(
-            raw.shapes.sigma_im_m, error * np.abs(raw.shapes.value_m)))
+        s_m = raw.shapes.s_m
+        ref = predict(scene, method="periodic", tolerance=1e-6)
+        h_ref = prediction_harmonics(ref, s_m)
+        dh = np.abs(prediction_harmonics(entry(name)(scene, **options), s_m) - h_ref)
+        # measured, and well inside the bound (seen: 10-25x)
+        assert np.all(dh < 0.3 * error * np.abs(raw.shapes.value_m))
+        expected = np.maximum(dh, ref.error_estimate * np.abs(h_ref))
+        for part in ("sigma_re_m", "sigma_im_m"):
+            np.testing.assert_allclose(getattr(c.data.shapes, part), np.hypot(
+                getattr(raw.shapes, part), expected), rtol=1e-9)
     # A method without an estimate asked by name adds nothing.
     plain = fit_data(data, nominal, method="linear")
     assert all(c.data.model_sigma_n == 0.0 for c in plain.conditions)
