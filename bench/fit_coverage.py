@@ -80,8 +80,13 @@ def truth_and_nominal() -> tuple[TailDescription, TailDescription]:
 
 def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int,
              drift: float | None, with_rests: bool = True, spec: float = 0.0,
-             actuations: list[tuple[float, float]] | None = None) -> dict:
-    """One case: ``drift`` [N/s] fixed, or drawn per record from N(0, spec^2) when None."""
+             actuations: list[tuple[float, float]] | None = None,
+             model: str = "linear") -> dict:
+    """One case: ``drift`` [N/s] fixed, or drawn per record from N(0, spec^2) when None.
+
+    ``model`` "periodic": the data from the periodic solver at 1e-6, fitted with ``auto`` at
+    the fit's default tolerance (its chosen resolution's error a systematic of the fit).
+    """
     truth, nominal = truth_and_nominal()
     acts = ACTUATIONS if actuations is None else actuations
     one = len(acts) == 1
@@ -93,6 +98,8 @@ def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int
     true = {"a": truth.filament.stiffness_n_m2, "xi": truth.drag.xi_perp_pa_s}
     pulls: dict[str, list[float]] = {"a": [], "xi": []}
     rel_u, corr, drifts, drift_pulls, reduced, t0 = [], [], [], [], [], time.process_time()
+    thrust_pulls: list[float] = []
+    shape_pulls: list[float] = []
     for k in range(bags):
         rng = np.random.default_rng([seed, k])
         rate = float(rng.normal(0.0, spec)) if drift is None else drift
@@ -100,8 +107,13 @@ def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int
         data = synthetic_record(truth, acts, rng, cycles=cycles, gauge_noise_n=noise,
                                 offset_n=offset, drift_n_per_s=rate, rests=with_rests,
                                 drift_spec_n_per_s=spec, zero_sigma_n=tare_sigma,
-                                rest_s=10.0 if one else 3.0)
-        res: FitResult = fit_data(data, nominal, method="linear", fit_offset=not one)
+                                rest_s=10.0 if one else 3.0, method=model,
+                                tolerance=1e-6 if model == "periodic" else None)
+        res: FitResult = fit_data(data, nominal, method="linear" if model == "linear" else "auto",
+                                  fit_offset=not one)
+        if model != "linear":
+            thrust_pulls.extend(c.thrust_pull for c in res.conditions)
+            shape_pulls.extend(p for c in res.conditions for p in c.shape_pulls)
         for key, est in (("a", res.stiffness), ("xi", res.xi_perp)):
             pulls[key].append((est.value - true[key]) / est.uncertainty)
         rel_u.append(res.stiffness.uncertainty / res.stiffness.value)
@@ -118,7 +130,11 @@ def one_case(name: str, bags: int, seed: int, noise_fraction: float, cycles: int
         "median_relative_u_a": float(np.median(rel_u)),
         "median_reduced_chi2": float(np.median(reduced)),
         "median_correlation_a_xi": float(np.median(corr)),
-        "cpu_s": cpu, "pulls": pulls,
+        "cpu_s": cpu, "pulls": pulls, "model": model,
+        "rms_thrust_pull": (float(np.sqrt(np.mean(np.square(thrust_pulls))))
+                            if thrust_pulls else None),
+        "rms_shape_pull": (float(np.sqrt(np.mean(np.square(shape_pulls))))
+                           if shape_pulls else None),
     }
     for key in ("a", "xi"):
         p = np.abs(np.array(pulls[key]))
@@ -185,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                  spec=DRIFT_N_PER_S),
         one_case("1 condition, no rests", args.bags, 6, 0.01, 8, None, with_rests=False,
                  spec=DRIFT_N_PER_S, actuations=[(0.435, 1.31)]),
+        one_case("periodic model", args.bags, 7, 0.01, 4, 0.0, model="periodic"),
     ]
     report = {"machine": platform.platform(), "python": platform.python_version(),
               "offset_n": OFFSET_N, "actuations": ACTUATIONS, "cases": cases}
@@ -220,6 +237,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{c['coverage95_xi']:.0%} | {c['median_relative_u_a']:.2%} | "
             f"{c['mean_pull_a']:+.2f} | {c['median_correlation_a_xi']:+.3f} | "
             f"{c['median_reduced_chi2']:.2f} | {drift} |")
+    for c in cases:
+        if c["rms_thrust_pull"] is not None:
+            lines += ["", f"'{c['case']}': data from the periodic solver at 1e-6, fitted with "
+                      "auto (its chosen resolution's error a systematic): rms pull of the "
+                      f"thrusts {c['rms_thrust_pull']:.2f}, of the shape harmonics "
+                      f"{c['rms_shape_pull']:.2f} (1 expected)."]
     lines += ["", "![coverage](fit_coverage.png)", ""]
     (args.out / "fit_coverage.md").write_text("\n".join(lines))
     progress(f"wrote {args.out / 'fit_coverage.md'}")
