@@ -259,14 +259,20 @@ def test_images_without_calibration_are_refused(tmp_path, capsys):
     assert "--calibration" in capsys.readouterr().err
 
 
-def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
-    # 1e-6 N/s of drift over a ~100 s record: ~1e-4 N at the end, 5-10 % of the thrust
+def _drifting_record():
+    """Nominal and true tail, three conditions and a gauge drifting 1e-6 N/s (synthetic_record)."""
     nominal = paper_tail()
     truth = TailDescription(
         Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
         Drag(nominal.drag.xi_perp_pa_s * 0.95, nominal.drag.xi_par_pa_s * 0.95), "truth")
     acts = [(0.435, w) for w in (1.31, 2.6, 5.24)]
     kwargs = {"cycles": 2, "gauge_noise_n": 2e-5, "offset_n": 2e-5, "drift_n_per_s": 1e-6}
+    return nominal, truth, acts, kwargs
+
+
+def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
+    # 1e-6 N/s of drift over a ~100 s record: ~1e-4 N at the end, 5-10 % of the thrust
+    nominal, truth, acts, kwargs = _drifting_record()
     data = synthetic_record(truth, acts, np.random.default_rng(7), **kwargs)
     assert len(data.rests) == 4
     res = fit_data(data, nominal, method="linear")
@@ -281,6 +287,51 @@ def test_a_drifting_gauge_is_found_from_the_rests_and_corrected():
     off = fit_data(blind, nominal, method="linear")
     assert off.drift is None
     assert abs(off.stiffness.value - truth.filament.stiffness_n_m2) > 5 * off.stiffness.uncertainty
+
+
+def test_without_rests_the_stated_drift_is_carried_and_the_interval_holds_the_truth():
+    # The record of the drift test above without its rests, its gauge stating 1e-6 N/s of
+    # drift (the rate it drifts at: a 1-sigma zero shift, ~1e-4 N at the end).
+    nominal, truth, acts, kwargs = _drifting_record()
+    blind = synthetic_record(truth, acts, np.random.default_rng(7), rests=False,
+                             drift_spec_n_per_s=1e-6, **kwargs)
+    assert all(c.zero_sigma_n > 0.0 for c in blind.conditions)
+    res = fit_data(blind, nominal, method="linear")
+    assert "zero" in res.parameter_names and res.zero is not None
+    for est, true in ((res.stiffness, truth.filament.stiffness_n_m2),
+                      (res.xi_perp, truth.drag.xi_perp_pa_s)):
+        assert abs(est.value - true) < 3 * est.uncertainty
+    out = res.to_dict()
+    zero = out["parameters"]["gauge_zero_n"]
+    assert zero["prior_uncertainty_n"] == max(c.zero_sigma_n for c in blind.conditions)
+    assert out["zero"] == ["start zero only, drift not measured"]
+    assert any("gauge zero is not measured" in n for n in res.notes)
+
+
+def test_one_provisional_condition_counts_its_zero_in_the_error_bars():
+    # A bag of 'run --record': one condition, no rest, the offset held at 0; the zero's error
+    # (here 2 % of the thrust) is what limits the thrust scale, and A's interval must hold.
+    nominal = paper_tail()
+    truth = TailDescription(Filament(0.2, nominal.filament.stiffness_n_m2 * 1.03),
+                            nominal.drag, "truth")
+    acts = [(0.435, 1.31)]
+    kwargs = {"cycles": 4, "gauge_noise_n": 2e-5, "rest_s": 10.0}
+    counted, blind = [], []
+    for k in range(12):
+        drift = 1e-6 * np.random.default_rng([5, k]).standard_normal()
+        data = synthetic_record(truth, acts, np.random.default_rng([6, k]), rests=False,
+                                drift_spec_n_per_s=1e-6, drift_n_per_s=drift, **kwargs)
+        res = fit_data(data, nominal, method="linear", fit_offset=False)
+        counted.append((res.stiffness.value - truth.filament.stiffness_n_m2)
+                       / res.stiffness.uncertainty)
+        uncounted = dataclasses.replace(data, conditions=tuple(
+            dataclasses.replace(c, zero_sigma_n=0.0) for c in data.conditions))
+        off = fit_data(uncounted, nominal, method="linear", fit_offset=False)
+        blind.append((off.stiffness.value - truth.filament.stiffness_n_m2)
+                     / off.stiffness.uncertainty)
+        assert res.stiffness.uncertainty > 3 * off.stiffness.uncertainty
+    assert max(abs(p) for p in counted) < 3.0
+    assert max(abs(p) for p in blind) > 3.0  # the zero left out: intervals that miss
 
 
 def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
@@ -305,24 +356,34 @@ def test_rft_model_error_enters_the_thrust_uncertainty_when_the_wire_is_known():
 
 
 def test_the_methods_own_resolution_enters_the_thrust_and_shape_uncertainties():
-    # auto's estimated relative error of its chosen discretization, times the measured thrust
-    # and times each measured |H(s_k)|, in quadrature with the noise (no wire: no RFT term).
-    from robochlam_nodes.ehd.methods import choose
+    # auto's estimated relative error of its chosen discretization, times the measured thrust,
+    # in quadrature with the noise (no wire: no RFT term); the shapes get the periodic
+    # resolution's measured error |H_chosen - H_reference| instead of that bound.
+    from robochlam_nodes.ehd.methods import choose, entry, predict
+    from robochlam_nodes.fit.data import prediction_harmonics
 
     data, nominal = _data(3)
     res = fit_data(data, nominal, method="auto", tolerance=1e-3)
     assert any("method's own resolution" in n for n in res.notes)
+    assert any("shape error measured" in n for n in res.notes)
     for c, raw in zip(res.conditions, data.conditions, strict=True):
-        error = choose(nominal.scene(raw.amplitude_rad, raw.angular_frequency_rad_s), 1e-3)[2]
-        assert 0.0 < error <= 1e-3
+        scene = nominal.scene(raw.amplitude_rad, raw.angular_frequency_rad_s)
+        name, options, error = choose(scene, 1e-3)
+        assert name == "periodic" and 0.0 < error <= 1e-3
         assert c.data.model_sigma_n == pytest.approx(error * abs(raw.thrust_mean_n))
         assert c.data.thrust_sigma_n == pytest.approx(
             math.hypot(raw.thrust_sigma_n, c.data.model_sigma_n))
         assert c.data.shapes is not None and raw.shapes is not None
-        np.testing.assert_allclose(c.data.shapes.sigma_re_m, np.hypot(
-            raw.shapes.sigma_re_m, error * np.abs(raw.shapes.value_m)))
-        np.testing.assert_allclose(c.data.shapes.sigma_im_m, np.hypot(
-            raw.shapes.sigma_im_m, error * np.abs(raw.shapes.value_m)))
+        s_m = raw.shapes.s_m
+        ref = predict(scene, method="periodic", tolerance=1e-6)
+        h_ref = prediction_harmonics(ref, s_m)
+        dh = np.abs(prediction_harmonics(entry(name)(scene, **options), s_m) - h_ref)
+        # measured, and well inside the bound (seen: 10-25x)
+        assert np.all(dh < 0.3 * error * np.abs(raw.shapes.value_m))
+        expected = np.maximum(dh, ref.error_estimate * np.abs(h_ref))
+        for part in ("sigma_re_m", "sigma_im_m"):
+            np.testing.assert_allclose(getattr(c.data.shapes, part), np.hypot(
+                getattr(raw.shapes, part), expected), rtol=1e-9)
     # A method without an estimate asked by name adds nothing.
     plain = fit_data(data, nominal, method="linear")
     assert all(c.data.model_sigma_n == 0.0 for c in plain.conditions)
