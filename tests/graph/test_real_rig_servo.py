@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from geometry_msgs.msg import WrenchStamped
-from graph.test_real_rig import _call, _client, _cmdline, _drop_collectors, _tail_video
+from graph.test_real_rig import _call, _client, _drop_collectors, _tail_video
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
@@ -26,7 +26,7 @@ from tf2_msgs.msg import TFMessage
 from robochlam_msgs.msg import Actuation, Residuals, TailShape
 from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.ros.qos import LATCHED, STATE
-from ros_harness import alive, descendants, wait_for_output
+from ros_harness import alive, cmdline, descendants, wait_for_output
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
@@ -177,7 +177,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         assert _call(ros, start).success
         ros.spin_until(lambda: len(servo.torque_writes(1)) > 3, timeout_s=30,
                        what="torque on for the kill")
-        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+        actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in cmdline(p)]
         assert len(actuator) == 1
         os.kill(actuator[0], signal.SIGKILL)
         killed = time.monotonic()
@@ -201,7 +201,7 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
             assert "Goal Position" not in {name for name, _ in after}
             table = servo.table()
             assert table["Torque Enable"] == 0 and table["Goal Position"] == last_goal
-            restarted = [p for p in descendants(run.popen.pid) if "actuator_node" in _cmdline(p)]
+            restarted = [p for p in descendants(run.popen.pid) if "actuator_node" in cmdline(p)]
             assert restarted and actuator[0] not in restarted
         run.stop()
         assert servo.proc.stop() == 0
