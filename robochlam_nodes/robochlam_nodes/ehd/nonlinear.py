@@ -91,6 +91,7 @@ from robochlam_nodes.checks import require_positive
 from robochlam_nodes.ehd.errors import ConvergenceError
 from robochlam_nodes.ehd.periodicity import PeriodicState
 from robochlam_nodes.ehd.scene import Drag, Filament, Scene
+from robochlam_nodes.ehd.spectral import barycentric_matrix
 
 TWO_PI = 2.0 * math.pi
 
@@ -206,15 +207,6 @@ class _Grid:
             dall=np.vstack([d1, d2, d3, d4]),
             integral=integral,
             weights=integral[-1].copy(),
-        )
-
-    def interpolation_matrix(self, s_out: np.ndarray) -> np.ndarray:
-        """Matrix mapping nodal values to values at ``s_out`` (in [0, 1]) of the interpolant."""
-        n = self.s.size - 1
-        x_nodes = 1.0 - 2.0 * self.s
-        vander = cheb.chebvander(x_nodes, n)
-        return cheb.chebvander(1.0 - 2.0 * np.asarray(s_out, dtype=float), n) @ np.linalg.inv(
-            vander
         )
 
 
@@ -570,7 +562,7 @@ class NonlinearTail:
         self._time_scale_s, self._force_scale_n = _scales(filament, drag)
         s_out = np.linspace(0.0, 1.0, int(n_points))
         self._s_out = s_out * filament.length_m
-        self._interp = self._kernel.grid.interpolation_matrix(s_out)
+        self._interp = barycentric_matrix(self._kernel.grid.s, s_out)
         self._y = np.zeros(2 * self._kernel.n)
         self._t = 0.0
         self._angle = 0.0

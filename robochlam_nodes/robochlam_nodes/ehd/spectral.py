@@ -6,7 +6,8 @@ Two interpolants keep the accuracy of a spectral solution when it is resampled o
   variable (the phase), the same values as ``scipy.signal.resample``;
 * :func:`barycentric_interpolate`: the polynomial through the values at given nodes (Chebyshev
   points in arc length), in the second barycentric form, the same values as
-  ``scipy.interpolate.BarycentricInterpolator``.
+  ``scipy.interpolate.BarycentricInterpolator``; :func:`barycentric_matrix` is the same
+  interpolant as a matrix, for a solver that resamples its nodes at every step (nonlinear).
 
 They live here rather than being imported from scipy because ``scipy.signal`` loads
 ``scipy.stats`` and ``scipy.interpolate`` loads ``scipy.optimize`` and ``scipy.spatial``:
@@ -70,6 +71,30 @@ def barycentric_weights(nodes: np.ndarray) -> np.ndarray:
     return w / np.max(np.abs(w))
 
 
+def barycentric_matrix(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The matrix taking values at ``nodes`` to their interpolating polynomial at ``points``.
+
+    Args:
+        nodes: Distinct 1-D nodes (any units).
+        points: 1-D evaluation points (the nodes' units).
+
+    Returns:
+        ``(points.size, nodes.size)`` matrix M with ``M @ values`` the interpolant at
+        ``points``; a point that is a node takes that node's value exactly.
+    """
+    x = np.asarray(nodes, dtype=float)
+    t = np.asarray(points, dtype=float).ravel()
+    w = barycentric_weights(x)
+    diff = t[:, None] - x[None, :]
+    exact = diff == 0.0
+    hit = exact.any(axis=1)
+    diff[hit] = 1.0
+    kernel = w / diff
+    # At a node the second form is 0/0 in exact arithmetic (the weights sum to zero).
+    kernel[hit] = exact[hit]
+    return kernel / kernel.sum(axis=1, keepdims=True)
+
+
 def barycentric_interpolate(
     nodes: np.ndarray, values: np.ndarray, points: np.ndarray, axis: int = 0
 ) -> np.ndarray:
@@ -85,14 +110,4 @@ def barycentric_interpolate(
     f = np.moveaxis(np.asarray(values, dtype=float), axis, -1)
     if f.shape[-1] != x.size:
         raise ValueError(f"{x.size} nodes but {f.shape[-1]} values along axis {axis}")
-    t = np.asarray(points, dtype=float).ravel()
-    w = barycentric_weights(x)
-    diff = t[:, None] - x[None, :]
-    exact = diff == 0.0
-    hit = exact.any(axis=1)
-    diff[hit] = 1.0  # rows at a node take the node's value below
-    kernel = w / diff
-    out = (f @ kernel.T) / kernel.sum(axis=1)
-    if hit.any():
-        out[..., hit] = f[..., np.argmax(exact[hit], axis=1)]
-    return np.moveaxis(out, -1, axis)
+    return np.moveaxis(f @ barycentric_matrix(x, points).T, -1, axis)

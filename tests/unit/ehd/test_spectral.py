@@ -9,6 +9,7 @@ from scipy.interpolate import BarycentricInterpolator
 
 from robochlam_nodes.ehd.spectral import (
     barycentric_interpolate,
+    barycentric_matrix,
     barycentric_weights,
     periodic_resample,
 )
@@ -58,6 +59,15 @@ def test_barycentric_interpolation_is_exact_for_polynomials_and_at_the_nodes():
     p = lambda t: 1.0 - 2.0 * t + 0.5 * t**3 - 0.1 * t**8  # noqa: E731
     points = np.concatenate([np.linspace(0.0, 2.0, 37), s[[0, 4, 8]]])
     np.testing.assert_allclose(barycentric_interpolate(s, p(s), points), p(points), atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [8, 25, 65])
+def test_barycentric_matrix_is_the_identity_at_the_nodes_and_sums_rows_to_one(n):
+    # The weights sum to zero, so the second form is 0/0 at a node: it must take the value.
+    s = _chebyshev_lobatto(n, 1.0)
+    np.testing.assert_array_equal(barycentric_matrix(s, s), np.eye(n))
+    between = barycentric_matrix(s, np.linspace(0.0, 1.0, 101))
+    np.testing.assert_allclose(between.sum(axis=1), 1.0, atol=1e-13)
 
 
 def test_barycentric_weights_refuse_repeated_nodes():
