@@ -1,8 +1,9 @@
 """Rules shared by every test.
 
 - Strict floating point (NaN/inf production raises), headless plots, seeded randomness.
-- One ROS_DOMAIN_ID per test session, held with a lock file so that parallel runs on this
-  machine never share a domain; set before anything imports rclpy, inherited by subprocesses.
+- One ROS_DOMAIN_ID per test process (a session, or each pytest-xdist worker), held with a lock
+  file so that parallel workers and runs on this machine never share a domain (domain_lock.py);
+  set before anything imports rclpy, inherited by subprocesses.
 - DDS confined to loopback + shared memory for this process and every child it starts.
 - Tiers by folder: ``unit/`` needs no DDS; every test of ``node/``, ``graph/``, ``bag/`` and
   ``firmware/`` is marked ``ros`` (rclpy in this process or ROS processes), so
@@ -11,10 +12,8 @@
 
 from __future__ import annotations
 
-import fcntl
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,29 +26,9 @@ for extra in (ROOT / "robochlam_nodes", Path(__file__).resolve().parent):
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-_DOMAIN_LOCK = None
+from domain_lock import claim_domain_id  # noqa: E402 - needs sys.path above
 
-
-def _claim_domain_id() -> int:
-    """Lock and return a free ROS domain id in 1..100 (the lock lasts as long as this process)."""
-    global _DOMAIN_LOCK
-    lock_dir = Path(tempfile.gettempdir()) / "robochlam-domain-locks"
-    lock_dir.mkdir(exist_ok=True)
-    start = os.getpid() % 100
-    for i in range(100):
-        domain = 1 + (start + i) % 100
-        handle = open(lock_dir / f"{domain}.lock", "w")  # held for the session
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        _DOMAIN_LOCK = handle
-        return domain
-    raise RuntimeError("no free ROS domain id in 1..100 for this test session")
-
-
-os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
 
 from robochlam_nodes.ros.dds import dds_environment  # noqa: E402 - needs sys.path above
 
