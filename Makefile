@@ -81,10 +81,20 @@ firmware: firmware-setup
 test-fast: setup
 	$(IN_ENV) python -m pytest tests/unit -m "not slow and not ros" -q $(PYTEST_ARGS)
 
-# pytest exits 5 when it collected nothing: that is a failure too.
+# The whole suite in two passes, both always run: the unit tier (`-m "not ros"`: no ROS process,
+# CPU-bound and independent) spread over PYTEST_WORKERS processes with pytest-xdist (a test module
+# per worker, so that a module's shared fixture is built once; each worker holds a ROS domain of
+# its own, tests/domain_lock.py), then the ROS tiers (`-m ros`: node, graph, bag, firmware) in one
+# process, as their real-time bounds were measured. pytest exits 5 when a pass collected nothing:
+# that fails only when both did (PYTEST_ARGS naming a few tests of one tier).
+PYTEST_WORKERS ?= 2
 test: lint firmware
-	$(IN_ENV) python -m pytest $(PYTEST_ARGS) || { rc=$$?; \
-		[ $$rc -ne 5 ] || echo "ERROR: pytest collected no tests" >&2; exit $$rc; }
+	$(IN_ENV) unit=0; ros=0; \
+	python -m pytest -n $(PYTEST_WORKERS) --dist loadscope -m "not ros" $(PYTEST_ARGS) || unit=$$?; \
+	python -m pytest -p no:xdist -m ros $(PYTEST_ARGS) || ros=$$?; \
+	for rc in $$unit $$ros; do [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc; done; \
+	if [ $$unit -eq 5 ] && [ $$ros -eq 5 ]; then \
+		echo "ERROR: pytest collected no tests" >&2; exit 5; fi
 
 BENCH_STAMP := $(VENV)/.robochlam-bench-installed
 $(BENCH_STAMP): $(VENV_STAMP) requirements/bench.txt

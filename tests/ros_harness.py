@@ -249,6 +249,15 @@ class ProcessPool:
             proc.kill_group()
 
 
+def environment_without_robochlam() -> dict[str, str]:
+    """This session's environment with the robochlam workspace removed from every path."""
+    env = os.environ.copy()
+    for key in ("AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH", "CMAKE_PREFIX_PATH"):
+        kept = [p for p in env.get(key, "").split(os.pathsep) if p and "ros_ws" not in p]
+        env[key] = os.pathsep.join(kept)
+    return env
+
+
 def wait_for_output(proc: GraphProcess, text: str, timeout_s: float = 30.0) -> None:
     """Poll a process's log until ``text`` appears; fails if it exits or the deadline passes."""
     deadline = time.monotonic() + timeout_s

@@ -8,6 +8,7 @@ machine without the toolchain skips these tests and says which packages are miss
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import shutil
@@ -53,8 +54,12 @@ def firmware_build() -> Path:
     if missing:
         pytest.skip(f"firmware toolchain not installed (Debian packages {', '.join(missing)}); "
                     "run firmware/setup.sh as root")
-    proc = subprocess.run(["make", "-C", str(FIRMWARE), "all"], capture_output=True, text=True,
-                          timeout=600, check=False)
+    # One build at a time: pytest-xdist workers each run this fixture (make is idempotent).
+    BUILD.mkdir(exist_ok=True)
+    with open(BUILD / ".pytest-build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        proc = subprocess.run(["make", "-C", str(FIRMWARE), "all"], capture_output=True,
+                              text=True, timeout=600, check=False)
     assert proc.returncode == 0, f"firmware build failed:\n{proc.stdout}\n{proc.stderr}"
     return BUILD
 

@@ -72,18 +72,24 @@ def _call(ros, name_or_client, timeout_s=30.0):
     return ros.call(client, Trigger.Request(), timeout_s=timeout_s)
 
 
+def _example_rig(folder: Path, example: str, motor_port: str) -> tuple[Path, dict]:
+    """docs/rig_example/``example`` in ``folder`` with a rendered video, its actuator port at
+    ``folder/motor_port`` and its gauge port at ``folder/adc`` (where the fakes open theirs)."""
+    for name in ("tail_calibration.yaml", "camera_info.yaml", "gauge_calibration.yaml"):
+        shutil.copy(EXAMPLE / name, folder / name)
+    _tail_video(folder / "tail.avi", folder / "tail_calibration.yaml")
+    rig = yaml.safe_load((EXAMPLE / example).read_text())
+    rig["actuator"]["port"] = str(folder / motor_port)
+    rig["strain_gauge"]["port"] = str(folder / "adc")
+    path = folder / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    return path, rig
+
+
 @pytest.fixture
 def rig_file(tmp_path):
     """The example rig with its ports pointing at the fakes and a rendered video."""
-    for name in ("tail_calibration.yaml", "camera_info.yaml", "gauge_calibration.yaml"):
-        shutil.copy(EXAMPLE / name, tmp_path / name)
-    _tail_video(tmp_path / "tail.avi", tmp_path / "tail_calibration.yaml")
-    rig = yaml.safe_load((EXAMPLE / "rig.yaml").read_text())
-    rig["actuator"]["port"] = str(tmp_path / "motor")
-    rig["strain_gauge"]["port"] = str(tmp_path / "adc")
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(rig))
-    return path
+    return _example_rig(tmp_path, "rig.yaml", "motor")[0]
 
 
 @pytest.mark.graph

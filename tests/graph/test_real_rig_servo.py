@@ -8,17 +8,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import pytest
-import yaml
 from geometry_msgs.msg import WrenchStamped
-from graph.test_real_rig import _call, _client, _cmdline, _drop_collectors, _tail_video
+from graph.test_real_rig import _call, _client, _cmdline, _drop_collectors, _example_rig
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
@@ -29,7 +26,6 @@ from robochlam_nodes.ros.qos import LATCHED, STATE
 from ros_harness import alive, descendants, wait_for_output
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
-EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "rig_example"
 BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
 COUNT_RAD = 2.0 * math.pi / 4096
 
@@ -37,14 +33,7 @@ COUNT_RAD = 2.0 * math.pi / 4096
 @pytest.fixture
 def servo_rig(tmp_path):
     """The servo example rig with its ports pointing at the fakes, and its actuator section."""
-    for name in ("tail_calibration.yaml", "camera_info.yaml", "gauge_calibration.yaml"):
-        shutil.copy(EXAMPLE / name, tmp_path / name)
-    _tail_video(tmp_path / "tail.avi", tmp_path / "tail_calibration.yaml")
-    rig = yaml.safe_load((EXAMPLE / "rig_servo.yaml").read_text())
-    rig["actuator"]["port"] = str(tmp_path / "servo")
-    rig["strain_gauge"]["port"] = str(tmp_path / "adc")
-    path = tmp_path / "rig.yaml"
-    path.write_text(yaml.safe_dump(rig))
+    path, rig = _example_rig(tmp_path, "rig_servo.yaml", "servo")
     return path, rig["actuator"]
 
 

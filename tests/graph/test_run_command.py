@@ -1,4 +1,8 @@
-"""`robochlam run` as a user runs it: a process tree, stopped by signals, confined to loopback."""
+"""`robochlam run` as a user runs it: a process tree, stopped by signals, confined to loopback.
+
+What the default graph does while it runs (composition, loopback sockets) is observed on one
+shared graph in test_default_graph.py; the tests here start, stop or configure their own.
+"""
 
 import signal
 import sys
@@ -7,12 +11,7 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from robochlam_nodes.ros.qos import STATE
-from ros_harness import (
-    alive,
-    descendants,
-    sockets_off_loopback,
-    udp_sockets,
-)
+from ros_harness import alive, descendants
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 
@@ -45,45 +44,11 @@ def test_run_with_one_process_per_node_leaves_no_stray_process(ros, procs):
 
 
 @pytest.mark.graph
-def test_run_composes_the_analysis_nodes_in_one_process_and_they_all_work(ros, procs):
-    from fault_injection import load
-    from geometry_msgs.msg import WrenchStamped
-
-    from robochlam_msgs.msg import Residuals
-
-    faults = load()
-    predicted = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
-    residuals = ros.collect(Residuals, "/robochlam/comparator/residuals", STATE)
-    run = procs.start("run", [*ROBOCHLAM, "run"])
-    ros.spin_until(lambda: len(predicted) >= 5 and len(residuals) >= 2, timeout_s=90,
-                   what="predictions and residuals from the composed analysis process")
-    # The monitor prints its first line a period after it starts, from that process too.
-    ros.spin_until(lambda: "[robochlam] base angle" in run.output(), timeout_s=30,
-                   what="the monitor's status line")
-    pids = faults.node_pids(run.popen.pid)
-    assert pids["model"] == pids["comparator"] == pids["monitor"]
-    assert len({pids[n] for n in ("actuator", "strain_gauge", "tracker", "model")}) == 4
-    assert run.stop(signal.SIGINT) == 0, run.output()
-    assert "Traceback" not in run.output()
-
-
-
-@pytest.mark.graph
 def test_run_stops_by_itself_after_duration(procs):
     run = procs.start("run", [*ROBOCHLAM, "run", "--single-process", "--duration", "6"])
     code = run.popen.wait(timeout=60)
     assert code == 0, run.output()
     assert "[robochlam] base angle" in run.output()
-
-
-@pytest.mark.graph
-def test_default_run_binds_every_dds_socket_to_loopback(ros, procs):
-    run = procs.start("run", [*ROBOCHLAM, "run", "--quiet"])
-    _wait_for_joint_states(ros)
-    pids = descendants(run.popen.pid)
-    assert udp_sockets(pids), "expected DDS UDP sockets in loopback mode"
-    assert sockets_off_loopback(pids) == []
-    assert run.stop() == 0, run.output()
 
 
 @pytest.mark.graph
