@@ -86,8 +86,10 @@ _MOVING = {
     ActuationMsg.STATE_STOPPING: "stopping",
 }
 #: Longest wait [s] of a tare for an actuator last seen moving to be seen idle: a caller that
-#: saw the actuator become idle may ask before this node has heard it (100 Hz state).
-TARE_IDLE_WAIT_S = 0.5
+#: saw the actuator become idle may ask before this node has heard it (100 Hz state; a gauge
+#: process busy with its 1 kHz stream on a loaded machine heard it over a second late, and a
+#: sweep's end tare was refused as "the tail moves (actuator stopping)").
+TARE_IDLE_WAIT_S = 2.0
 
 
 @dataclass(frozen=True, slots=True)
