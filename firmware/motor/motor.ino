@@ -29,7 +29,8 @@
 // Limits: |SPEED| <= MAX_SPEED_RAD_S (refused beyond), the reference speed ramps at most
 // MAX_ACCEL_RAD_S2 on a SPEED change, the duty is clamped to +-MAX_DUTY. STOP and the watchdog
 // switch the bridge off (duty 0, no braking, no holding): the crank coasts to rest on its
-// friction, and the bridge stays off until a SPEED with a non-zero speed. (Holding the stop
+// friction, and the bridge stays off until a SPEED with a non-zero speed. So does the end of
+// a ramp down to SPEED 0. (Holding the stop
 // position with the PI loop would drive the motor against the coasting and then hold a duty
 // below the friction for ever: a controller told to stop must not drive.)
 //
@@ -180,9 +181,12 @@ static void control_step(void) {
     angle_error_rad = (limit - feed_forward - proportional) / KI;
     duty = limit;
   }
-  if (reference_speed == 0.0f && target == 0.0f && fabsf(angle_error_rad) < RAD_PER_COUNT &&
-      fabsf(speed_filtered) < 0.05f) {
-    duty = 0.0f;  // at rest on target: no hunting around one count
+  if (reference_speed == 0.0f && target == 0.0f) {
+    // A SPEED 0 ramp has ended: the bridge off, as after STOP. (Holding the reference angle
+    // left the crank some counts behind it and a duty of ~0.03 below the friction for ever.)
+    stopped = 1;
+    angle_error_rad = 0.0f;
+    duty = 0.0f;
   }
   set_duty(duty);
 }

@@ -217,6 +217,33 @@ def test_stop_leaves_the_bridge_undriven_until_a_new_speed(sim_devices):
         assert np.all(_duty_after(motor_sim, t_zero) == 0.0)
 
 
+def test_a_ramp_down_to_speed_zero_ends_with_the_bridge_undriven(sim_devices):
+    # The actuator's ramped stop sends decreasing speeds, then SPEED 0. The PI loop used to hold
+    # the reference angle after it: the crank stopped on its friction a few counts behind, and
+    # a duty of 0.026-0.031 stayed on (seen on rig-sim for 30 s, the crank creeping a count).
+    motor_sim = sim_devices("motor")
+    with MotorController(motor_sim.port, timeout_s=TIMEOUT_S) as motor:
+        assert motor.transact("WATCHDOG 0") == "OK"
+        motor.set_speed(1.3)
+        t_start = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_start + 1.0e6)
+        for speed in (0.9, 0.5, 0.2, 0.0):
+            motor.set_speed(speed)
+            _wait_sim_time(motor_sim, motor.read_angle().t_us + 0.1e6)
+        t_zero = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_zero + 2.0e6)
+        duty = _duty_after(motor_sim, t_zero + 0.1e6)  # the ramp (40 ms at most) is over
+        assert np.all(duty == 0.0), f"duty after SPEED 0: {sorted(set(duty))}"
+        at_rest = motor.read_angle()
+        _wait_sim_time(motor_sim, at_rest.t_us + 0.5e6)
+        assert motor.read_angle().counts == at_rest.counts  # no creeping
+        motor.set_speed(1.3)  # a new speed drives it again
+        t_again = motor.read_angle().t_us
+        _wait_sim_time(motor_sim, t_again + 0.5e6)
+        assert np.any(_duty_after(motor_sim, t_again) > 0.0)
+        motor.stop()
+
+
 def test_a_reply_that_comes_after_its_timeout_is_not_taken_for_the_next_commands(sim_devices):
     # A controller that stalls (here the simulator, stopped; on a rig a busy USB hub) answers
     # ANGLE? after the host gave up: that reply must not answer the next command.
