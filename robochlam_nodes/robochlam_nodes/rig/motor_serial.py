@@ -502,7 +502,10 @@ class MotorDrive:
             DeviceError: (and subclasses) when the controller fails or refuses.
         """
         speed = self.speed_for(sample)
-        if self._speed is not None and abs(speed - self._speed) <= self._tolerance:
+        # A change within the tolerance is not worth a command, except the one to 0: the last
+        # speeds of a ramp down differ by less than it, and the motor would keep the last one.
+        if (self._speed is not None and abs(speed - self._speed) <= self._tolerance
+                and (speed == 0.0) == (self._speed == 0.0)):
             return False
         if speed == 0.0:
             self._call(self._controller.stop)

@@ -280,6 +280,23 @@ def test_stop_ramps_the_speed_down_then_sends_stop(client, device):
     assert device.commands[-1] == "STOP"
 
 
+def test_a_stop_sampled_finely_still_ends_with_stop(client, device):
+    # At the actuator's 100 Hz and more, the ramp's last speeds differ by less than the speed
+    # tolerance: the last one sent was within it of 0, and the STOP was left out (seen on
+    # rig-sim: the firmware kept turning at the last small SPEED, duty 0.03, for 30 s).
+    gen = ActuationGenerator(ActuationConfig(0.435, 1.31, 0.0, 0.0))
+    drive = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04))
+    gen.start(0.0)
+    drive.command(gen.sample(0.0))
+    gen.stop(1.0, ramp_time_s=1.0)
+    for k in range(1200):
+        drive.command(gen.sample(1.0 + 1e-3 * k))
+    speeds = [float(c.split()[1]) for c in device.commands if c.startswith("SPEED ")]
+    assert 0.0 < speeds[-1] <= 1e-3  # within the tolerance of 0
+    assert device.commands[-1] == "STOP"
+    assert not drive.command(gen.sample(2.5))  # and once only
+
+
 def test_start_ramps_the_speed_up_with_the_amplitude_ramp():
     gen = ActuationGenerator(ActuationConfig(0.435, 2.0, 0.0, 1.0))
     gen.start(0.0)
