@@ -10,15 +10,27 @@ and the command that runs the graph on them, then runs until SIGINT/SIGTERM and 
 simulators (the links are removed). Exit code 0 after a signal, 1 if a simulator stopped by
 itself or could not start. ``--files-only`` writes the rig file, calibrations and video and
 exits (the example video of docs/rig.md).
+
+A cable pull is rehearsed through the FIFO ``DIR/control``: ``echo unplug motor > DIR/control``
+stops that device's simulator (its pty closes, its link goes: an Uno on USB loses power with
+its cable), ``echo plug motor > DIR/control`` starts its firmware afresh on a new pty behind the
+same link; the same for ``gauge``. Each change is printed (``motor unplugged``, ``motor plugged
+in: ...``); a line that is not a command is reported and ignored.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import select
 import signal
 import sys
 import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from robochlam_nodes.devices.rig_sim import RigSim
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +55,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _say(text: str) -> None:
     print(f"[rig-sim] {text}", flush=True)
+
+
+def _control(sim: RigSim, line: str, directory: Path) -> None:
+    """Carry out one line of the control FIFO (``unplug motor``, ``plug gauge``, ...)."""
+    from robochlam_nodes.devices import rig_sim
+
+    words = line.split()
+    if not words:
+        return
+    if len(words) != 2 or words[0] not in ("unplug", "plug"):
+        print(f"ERROR: control: {line.strip()!r} is not a command (unplug|plug motor|gauge)",
+              file=sys.stderr, flush=True)
+        return
+    action, name = words
+    link = directory / (rig_sim.MOTOR_LINK if name == "motor" else rig_sim.GAUGE_LINK)
+    try:
+        if action == "unplug":
+            sim.unplug(name)
+            _say(f"{name} unplugged ({link} removed)")
+        else:
+            port = sim.plug(name)
+            _say(f"{name} plugged in: {link} -> {port} (its firmware started afresh)")
+    except (ValueError, RuntimeError) as error:
+        print(f"ERROR: control: {error}", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -78,6 +114,12 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     sim = rig_sim.RigSim(config, build, directory)
+    control_path = directory / rig_sim.CONTROL
+    control_path.unlink(missing_ok=True)
+    os.mkfifo(control_path)
+    # Read and write: a writer's close is then no end of file, and opening never blocks.
+    control_fd = os.open(control_path, os.O_RDWR | os.O_NONBLOCK)
+    pending = b""
     try:
         ports = sim.start()
         _say(f"motor controller: {directory / rig_sim.MOTOR_LINK} -> {ports['motor']} "
@@ -87,13 +129,23 @@ def run(args: argparse.Namespace) -> int:
              f"(firmware/gauge in simavr, {rig_sim.GAUGE_BAUD} baud, "
              f"{config.volts_per_newton:g} V/N at A0)")
         _say(f"next: robochlam run --rig {rig_file} --start    (Ctrl-C here stops the devices)")
+        control = directory / rig_sim.CONTROL
+        _say(f"cable pulls: echo unplug motor > {control}   (then plug motor; the same for gauge)")
         exited = None
-        while not stop.wait(0.2):
+        while not stop.is_set():
+            ready, _, _ = select.select([control_fd], [], [], 0.2)
+            if ready:
+                pending += os.read(control_fd, 4096)
+                *lines, pending = pending.split(b"\n")
+                for line in lines:
+                    _control(sim, line.decode(errors="replace"), directory)
             exited = sim.exited()
             if exited is not None:
                 break
     finally:
         codes = sim.stop()
+        os.close(control_fd)
+        control_path.unlink(missing_ok=True)
         for s, handler in previous.items():
             signal.signal(s, handler)
     stats = sim.stats

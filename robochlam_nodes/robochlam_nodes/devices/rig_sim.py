@@ -65,6 +65,8 @@ RIG_FILE, MOTOR_LINK, GAUGE_LINK = "rig.yaml", "motor", "gauge"
 VIDEO, GAUGE_CAL, TAIL_CAL, CAMERA_INFO = ("tail.avi", "gauge_calibration.yaml",
                                            "tail_calibration.yaml", "camera_info.yaml")
 MOTOR_LOG, GAUGE_LOG = "motor.log", "gauge.log"
+#: The FIFO of ``robochlam rig-sim`` that takes ``unplug motor``, ``plug gauge``, ... lines.
+CONTROL = "control"
 #: The actuator's reply timeout [s]. An Uno answers within 2 ms; a simulated one on a machine
 #: short of CPU can be descheduled for longer than the rig example's 0.5 s (seen under a load
 #: average of 20 on 2 cores), and a reply after the timeout is a lost command.
@@ -353,6 +355,9 @@ class RigSim:
         self.coupling = TailCoupling(config)
         self.stats = CouplingStats()
         self.ports: dict[str, str] = {}
+        self.unplugged: set[str] = set()  # devices whose cable is pulled (:meth:`unplug`)
+        self._lock = threading.Lock()  # the gauge's process and the unplugged set
+        self._motor_t0_s = 0.0  # the coupling's time at the motor firmware's (re)start [s]
 
     def start(self, timeout_s: float = 30.0) -> dict[str, str]:
         """Start both harnesses and the coupling; returns the pty behind each link.
@@ -360,18 +365,49 @@ class RigSim:
         Raises:
             RuntimeError: A harness exited or printed no pty within ``timeout_s``.
         """
-        commands = firmware_commands(self._cfg, self._build, self._dir)
-        gauge_log = open(self._dir / GAUGE_LOG, "wb")  # closed by stop()
-        self._logs.append(gauge_log)
-        self._procs["gauge"] = subprocess.Popen(
-            commands["gauge"], stdin=subprocess.PIPE, stdout=gauge_log,
-            stderr=subprocess.STDOUT, start_new_session=True)
-        self._procs["motor"] = subprocess.Popen(
-            commands["motor"], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, start_new_session=True)
-        motor_log = open(self._dir / MOTOR_LOG, "wb")  # closed by stop()
-        self._logs.append(motor_log)
-        motor_out = self._procs["motor"].stdout
+        self._logs.append(open(self._dir / GAUGE_LOG, "wb"))  # closed by stop()
+        self._logs.append(open(self._dir / MOTOR_LOG, "wb"))
+        try:
+            self._start_gauge(timeout_s)
+            self._start_motor()
+        except RuntimeError:
+            self.stop()
+            raise
+        return dict(self.ports)
+
+    def _start_gauge(self, timeout_s: float) -> None:
+        gauge_log = self._logs[0]
+        gauge_log.flush()
+        before = (self._dir / GAUGE_LOG).stat().st_size
+        proc = subprocess.Popen(
+            firmware_commands(self._cfg, self._build, self._dir)["gauge"], stdin=subprocess.PIPE,
+            stdout=gauge_log, stderr=subprocess.STDOUT, start_new_session=True)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with open(self._dir / GAUGE_LOG, "rb") as log:
+                log.seek(before)
+                text = log.read().decode(errors="replace")
+            found = re.search(r"^pty (\S+)\n", text, re.M)
+            if found:
+                break
+            if proc.poll() is not None or time.monotonic() > deadline:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                raise RuntimeError(f"the gauge harness did not start: {text.strip()}")
+            time.sleep(0.02)
+        with self._lock:
+            self._procs["gauge"] = proc
+            self.ports["gauge"] = found.group(1)
+
+    def _start_motor(self) -> None:
+        motor_log = self._logs[1]
+        proc = subprocess.Popen(
+            firmware_commands(self._cfg, self._build, self._dir)["motor"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            start_new_session=True)
+        self._procs["motor"] = proc
+        motor_out = proc.stdout
         assert motor_out is not None
         banner: list[str] = []  # simavr's own lines ("Loaded ... .text"), then "pty <path>"
         while len(banner) < 20 and not (banner and banner[-1].startswith("pty ")):
@@ -380,48 +416,111 @@ class RigSim:
                 break
             banner.append(line)
             motor_log.write(line.encode())
+        motor_log.flush()
         if not (banner and banner[-1].startswith("pty ")):
-            self.stop()
             raise RuntimeError(f"the motor harness did not start: {''.join(banner).strip()}")
         self.ports["motor"] = banner[-1].split()[1]
         self._thread = threading.Thread(target=self._couple, args=(motor_out, motor_log),
                                         name="rig-sim coupling", daemon=True)
         self._thread.start()
-        deadline = time.monotonic() + timeout_s
-        while "gauge" not in self.ports:
-            text = (self._dir / GAUGE_LOG).read_text(errors="replace")
-            found = re.search(r"^pty (\S+)\n", text, re.M)
-            if found:
-                self.ports["gauge"] = found.group(1)
-            elif self._procs["gauge"].poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f"the gauge harness did not start: {text.strip()}")
-            else:
-                time.sleep(0.02)
-        return dict(self.ports)
+
+    def unplug(self, name: str, timeout_s: float = 10.0) -> None:
+        """Pull one device's cable: its harness stops, its pty closes and its link goes.
+
+        An Uno on USB loses its power with the cable: the firmware's state goes with it. The
+        tail keeps its shape (the gauge, unplugged, reads nothing; the motor, unplugged,
+        leaves the crank where it stopped).
+
+        Args:
+            name: ``motor`` or ``gauge``.
+            timeout_s: Wait for the harness's exit before a SIGKILL [s].
+
+        Raises:
+            ValueError: An unknown device, or one already unplugged.
+        """
+        self._check_device(name, plugged=True)
+        proc = self._procs[name]
+        with self._lock:
+            self.unplugged.add(name)
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=timeout_s)
+        if name == "motor" and self._thread is not None:
+            self._thread.join(timeout=timeout_s)  # it ends at the harness's end of output
+        elif name == "gauge" and proc.stdin is not None:
+            try:
+                proc.stdin.close()
+            except BrokenPipeError:
+                pass
+        self.ports.pop(name, None)
+
+    def plug(self, name: str, timeout_s: float = 30.0) -> str:
+        """Plug an unplugged device in again: its firmware starts afresh on a new pty.
+
+        The link in the folder points at the new pty. The motor firmware's clock restarts at 0
+        (its log shows a new ``pty`` line, then shaft records from t = 0); the coupling carries
+        the tail on from where it was.
+
+        Args:
+            name: ``motor`` or ``gauge``.
+            timeout_s: Wait for the gauge harness's pty [s].
+
+        Returns:
+            The new pty.
+
+        Raises:
+            ValueError: An unknown device, or one that is plugged in.
+            RuntimeError: The harness did not start.
+        """
+        self._check_device(name, plugged=False)
+        if name == "motor":
+            # the time unplugged passes for the tail too (the crank at rest meanwhile)
+            stats = self.stats
+            self._motor_t0_s = (stats.last_sim_s + time.monotonic() - stats.last_wall_s
+                                if stats.records else 0.0)
+            self._start_motor()
+        else:
+            self._start_gauge(timeout_s)
+        with self._lock:
+            self.unplugged.discard(name)
+        return self.ports[name]
+
+    def _check_device(self, name: str, plugged: bool) -> None:
+        if name not in ("motor", "gauge"):
+            raise ValueError(f"unknown device {name!r}: motor or gauge")
+        if plugged and name in self.unplugged:
+            raise ValueError(f"the {name} is unplugged already")
+        if not plugged and name not in self.unplugged:
+            raise ValueError(f"the {name} is plugged in")
 
     def _couple(self, motor_out: IO[bytes], motor_log: IO[bytes]) -> None:
-        gauge_in = self._procs["gauge"].stdin
-        assert gauge_in is not None
         stats = self.stats
+        t0 = self._motor_t0_s  # the firmware's clock restarts at 0 after a replug
         for raw in motor_out:
             motor_log.write(raw)
             record = parse_shaft(raw.decode(errors="replace"))
             if record is None:
                 motor_log.flush()
                 continue
+            t_s = t0 + record[0]
             now = time.monotonic()
             if stats.records == 0:
-                stats.first_wall_s, stats.first_sim_s = now, record[0]
+                stats.first_wall_s, stats.first_sim_s = now, t_s
             stats.records += 1
-            stats.last_wall_s, stats.last_sim_s = now, record[0]
-            uv = self.coupling.bridge_uv(record[0], record[1])
-            try:
-                gauge_in.write(f"{uv:.4f}\n".encode())
-                gauge_in.flush()
-                stats.sent += 1
-            except (BrokenPipeError, ValueError):  # the gauge harness is gone or stopping
-                pass
+            stats.last_wall_s, stats.last_sim_s = now, t_s
+            uv = self.coupling.bridge_uv(t_s, record[1])
+            with self._lock:
+                gauge = None if "gauge" in self.unplugged else self._procs.get("gauge")
+            if gauge is not None and gauge.stdin is not None:
+                try:
+                    gauge.stdin.write(f"{uv:.4f}\n".encode())
+                    gauge.stdin.flush()
+                    stats.sent += 1
+                except (BrokenPipeError, ValueError):  # the gauge harness is gone or stopping
+                    pass
             if stats.records % 20 == 0:
                 motor_log.flush()
         motor_log.flush()
@@ -429,7 +528,7 @@ class RigSim:
     def exited(self) -> str | None:
         """The name of a harness that has exited by itself, or None."""
         for name, proc in self._procs.items():
-            if proc.poll() is not None:
+            if name not in self.unplugged and proc.poll() is not None:
                 return name
         return None
 
@@ -488,9 +587,17 @@ def build_firmware(firmware: Path, timeout_s: float = 600.0) -> None:
                            f"toolchain and simavr):\n{tail}")
 
 
-def shaft_records(log: Path) -> np.ndarray:
-    """The shaft records of a rig-sim motor log: columns t_s, angle_rad, speed, duty, counts."""
+def shaft_records(log: Path, current_run: bool = False) -> np.ndarray:
+    """The shaft records of a rig-sim motor log: columns t_s, angle_rad, speed, duty, counts.
+
+    Args:
+        log: The motor log (``motor.log``).
+        current_run: Only the records of the firmware's latest start (after the log's last
+            ``pty`` line: a replug starts the firmware and its clock afresh).
+    """
     text = log.read_text(errors="replace")
     text = text[: text.rfind("\n") + 1]  # the last line may still be being written
+    if current_run:
+        text = text[max(text.rfind("\npty "), 0):]
     rows = [r for r in (parse_shaft(line) for line in text.splitlines()) if r is not None]
     return np.array(rows, dtype=float).reshape(-1, 5)

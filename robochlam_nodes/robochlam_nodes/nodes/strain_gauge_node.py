@@ -241,6 +241,7 @@ class StrainGaugeNode(ManagedNode):
             guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
             topics.ACTUATION.qos())
         self._offset: float | None = None
+        self._device_t_s = math.nan  # the device time of the last sample [s]
         self._publish_lock = threading.Lock()
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
         # The device clock against the host's (frozen, slow, fast), judged on the reader's
@@ -323,7 +324,8 @@ class StrainGaugeNode(ManagedNode):
         far, the receive time being the clock read before the drain; a batch's offset comes
         from its newest sample (the smallest of the batch), so every sample of the batch keeps
         its device spacing (taken sample by sample, the first batch was stamped all at the
-        receive time).
+        receive time). A device clock that goes back (a restarted device) starts the offset
+        afresh.
         """
         reader = self.reader
         if reader is None:
@@ -345,6 +347,11 @@ class StrainGaugeNode(ManagedNode):
             shift = 0.0 if offset is None else offset  # (None only without samples)
             device_t = math.nan
             for sample in samples:
+                if sample.t_s < self._device_t_s:
+                    # The device's clock went back: a restarted (replugged) device. The old
+                    # offset would stamp its samples in the past by the old one's uptime.
+                    shift = self._offset = now - samples[-1].t_s
+                self._device_t_s = sample.t_s
                 if sample.t_s > device_t:
                     self._period_s = sample.t_s - device_t  # within a batch: the period
                 device_t = sample.t_s
