@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from robochlam_nodes.devices.rig_sim import (
+    RigSim,
     RigSimConfig,
     TailCoupling,
     firmware_commands,
     parse_shaft,
+    shaft_records,
     write_rig_files,
 )
 from robochlam_nodes.rig.config import validate_rig_file
@@ -97,3 +99,58 @@ def test_shaft_lines_parse_or_are_refused(line, expected):
 def test_configuration_out_of_range_is_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         RigSimConfig(**{field: value})
+
+
+def test_shaft_records_of_the_current_run_start_after_the_last_pty_line(tmp_path):
+    log = tmp_path / "motor.log"
+    log.write_text("Loaded 1 .text\npty /dev/pts/3\nshaft 5000 0.1 1.0 0.1 2\n"
+                   "shaft 10000 0.2 1.0 0.1 4\npty /dev/pts/4\nshaft 5000 0 0 0 0\n"
+                   "shaft 10000 0 0 0 0\nshaft 150")  # the last line still being written
+    assert shaft_records(log).shape == (4, 5)
+    fresh = shaft_records(log, current_run=True)
+    assert fresh.shape == (2, 5) and np.all(fresh[:, 3] == 0.0)
+    assert list(fresh[:, 0]) == [0.005, 0.01]
+
+
+def test_unplug_and_plug_refuse_an_unknown_device_or_the_wrong_state(tmp_path):
+    sim = RigSim(RigSimConfig(), tmp_path / "build", tmp_path)
+    with pytest.raises(ValueError, match="unknown device 'camera': motor or gauge"):
+        sim.unplug("camera")
+    with pytest.raises(ValueError, match="the gauge is plugged in"):
+        sim.plug("gauge")
+    sim.unplugged.add("motor")
+    with pytest.raises(ValueError, match="the motor is unplugged already"):
+        sim.unplug("motor")
+
+
+class _Sim:
+    """RigSim's unplug/plug, recorded."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, str]] = []
+
+    def unplug(self, name: str) -> None:
+        self.calls.append(("unplug", name))
+
+    def plug(self, name: str) -> str:
+        if name == "gauge":
+            raise ValueError("the gauge is plugged in")
+        self.calls.append(("plug", name))
+        return "/dev/pts/9"
+
+
+def test_control_lines_pull_and_plug_a_device_and_report_what_they_cannot_do(tmp_path, capsys):
+    from robochlam_nodes.cli.rig_sim import _control
+
+    sim = _Sim()
+    for line in ("unplug motor", "  ", "plug motor", "unplug", "shake motor", "plug gauge"):
+        _control(sim, line, tmp_path)  # type: ignore[arg-type]
+    assert sim.calls == [("unplug", "motor"), ("plug", "motor")]
+    out, err = capsys.readouterr()
+    assert f"[rig-sim] motor unplugged ({tmp_path / 'motor'} removed)" in out
+    assert f"[rig-sim] motor plugged in: {tmp_path / 'motor'} -> /dev/pts/9" in out
+    assert err.splitlines() == [
+        "ERROR: control: 'unplug' is not a command (unplug|plug motor|gauge)",
+        "ERROR: control: 'shake motor' is not a command (unplug|plug motor|gauge)",
+        "ERROR: control: the gauge is plugged in",
+    ]
