@@ -299,6 +299,43 @@ def test_unplugged_motor_reconnects_and_resumes(ros, tmp_path):
         _remove(ros, node)
 
 
+def test_a_watchdog_trip_keeps_the_motor_stopped_until_a_start(ros):
+    from robochlam_nodes.devices.motor import FakeMotorController
+    from robochlam_nodes.nodes.actuator_node import WATCHDOG_STOPPED
+    from robochlam_nodes.rig.actuation import ActuationState, ScotchYokeLever
+
+    yoke = ScotchYokeLever.for_amplitude(0.435, 0.02)
+    with FakeMotorController() as motor:
+        node = _actuator(ros, **_motor_params(motor.port, yoke, start_motor=True,
+                                              watchdog_s=0.3))
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=30, what="the motor turning")
+        # The actuator's process stalls for a second: nothing runs its timers.
+        ros.executor.remove_node(node)
+        deadline = time.monotonic() + 10.0
+        while not motor.tripped:
+            assert time.monotonic() < deadline, "the watchdog did not trip"
+            time.sleep(0.01)
+        stalled = time.monotonic()
+        while time.monotonic() < stalled + 0.7:
+            time.sleep(0.05)
+        ros.executor.add_node(node)
+        tripped_at = motor.trips[-1]
+        ros.spin_until(lambda: node.diagnostics.message("motor") == WATCHDOG_STOPPED,
+                       timeout_s=10, what="the trip noticed")
+        assert node.diagnostics.level("motor") == diag.ERROR
+        assert node.generator.state_at(node._now()) == ActuationState.IDLE
+        ros.spin_for(1.0)  # heartbeats and encoder reads go on; the motor stays stopped
+        assert motor.speed_rad_s == 0.0
+        assert node.diagnostics.message("motor") == WATCHDOG_STOPPED
+        assert not [c for t, c in motor.log if t > tripped_at and c.startswith("SPEED ")
+                    and float(c.split()[1]) != 0.0]
+        assert node._on_start(Trigger.Request(), Trigger.Response()).success
+        ros.spin_until(lambda: motor.speed_rad_s == 2.0, timeout_s=10, what="turning again")
+        ros.spin_until(lambda: node.diagnostics.level("motor") == diag.OK, timeout_s=10,
+                       what="the motor OK after the start")
+        _remove(ros, node)
+
+
 def test_a_jammed_motor_is_reported_with_the_length_of_its_stall(ros):
     from robochlam_nodes.devices.motor import FakeMotorController
     from robochlam_nodes.rig.actuation import ScotchYokeLever

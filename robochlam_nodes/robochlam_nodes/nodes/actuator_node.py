@@ -58,7 +58,12 @@ from robochlam_nodes.rig.actuation import (
     ActuationState,
 )
 from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, check_settings, open_drive
-from robochlam_nodes.rig.errors import ActuationLimitError, DeviceError, RigError
+from robochlam_nodes.rig.errors import (
+    ActuationLimitError,
+    DeviceError,
+    RigError,
+    WatchdogTrippedError,
+)
 from robochlam_nodes.rig.following import FollowingCheck
 from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
@@ -72,6 +77,8 @@ from robochlam_nodes.ros.qos import create_publisher
 JOINT = "tail_base"
 #: What a restarted actuator with a motor says until it is started again.
 AWAITING_START = "stopped after a restart: call actuator/start"
+#: The motor status after the controller's watchdog stopped the motor (until a start).
+WATCHDOG_STOPPED = "the motor's watchdog stopped it: call actuator/start"
 
 
 @dataclass(frozen=True, slots=True)
@@ -309,6 +316,7 @@ class ActuatorNode(ManagedNode):
         self._heartbeat_timer: Timer | None = None
         self._retry_log = RetryLog()
         self.awaiting_start = False  # a restarted actuator's motor waits for actuator/start
+        self.watchdog_stopped = False  # the controller's watchdog stopped it: until a start
         if p.activate_at_start:
             self.bring_up(p.retry_s)
 
@@ -482,6 +490,14 @@ class ActuatorNode(ManagedNode):
         try:
             self.drive.command(sample)
             reading = self.drive.read()
+        except WatchdogTrippedError as error:
+            # The host stalled past the watchdog: the motor stays stopped for a person's start.
+            self.diagnostics.count("watchdog_trips")
+            self._halt(str(error))
+            self.watchdog_stopped = True
+            self.diagnostics.set("motor", diag.ERROR, WATCHDOG_STOPPED)
+            self.get_logger().error(f"{WATCHDOG_STOPPED} ({error})")
+            return sample
         except DeviceError as error:
             self.diagnostics.count("motor_errors")
             self.diagnostics.set("motor", diag.ERROR, f"motor controller: {error}")
@@ -491,7 +507,8 @@ class ActuatorNode(ManagedNode):
             self.diagnostics.set("motor", diag.ERROR, f"stopped: {error}")
             self._halt(f"refused sample: {error}")
             return sample
-        self.diagnostics.set("motor", diag.OK, "encoder read",
+        self.diagnostics.set("motor", *((diag.ERROR, WATCHDOG_STOPPED) if self.watchdog_stopped
+                                        else (diag.OK, "encoder read")),
                              t_device_s=f"{reading.t_device_s:.3f}")
         self._check_following(sample, reading.base_angle_rad)
         return dataclasses.replace(sample, base_angle_rad=reading.base_angle_rad)
@@ -540,7 +557,7 @@ class ActuatorNode(ManagedNode):
             return response
         self._rearm_drive()
         self.generator.start(self._now())
-        self.awaiting_start = False
+        self.awaiting_start = self.watchdog_stopped = False
         response.success, response.message = True, "started"
         return response
 
@@ -572,7 +589,7 @@ class ActuatorNode(ManagedNode):
                     raise RigError(f"the actuator is {self.lifecycle_state}, not active")
                 self._rearm_drive()
                 self.generator.start(self._now())
-                self.awaiting_start = False
+                self.awaiting_start = self.watchdog_stopped = False
         except (ValueError, RigError) as error:
             response.success, response.message = False, str(error)
             return response

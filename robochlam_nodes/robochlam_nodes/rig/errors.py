@@ -21,6 +21,10 @@ class DeviceTimeoutError(DeviceError):
     """A serial device that did not answer within the timeout."""
 
 
+class WatchdogTrippedError(DeviceError):
+    """The device's own watchdog stopped the motor (its host fell silent for longer than it)."""
+
+
 class DeviceReplyError(DeviceError):
     """A serial device that answered ``ERR <reason>``; ``reason`` holds the device's words."""
 

@@ -36,7 +36,12 @@ from typing import TYPE_CHECKING, TypeVar
 import serial
 
 from robochlam_nodes.rig.actuation import ActuationSample, ActuationState, ScotchYokeLever
-from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
+from robochlam_nodes.rig.errors import (
+    DeviceError,
+    DeviceReplyError,
+    DeviceTimeoutError,
+    WatchdogTrippedError,
+)
 from robochlam_nodes.rig.lineproto import FrameError, frame, unframe
 
 if TYPE_CHECKING:
@@ -46,6 +51,8 @@ PROTOCOL_VERSION = 2
 DEFAULT_COUNTS_PER_REV = 4096
 #: Watchdog timeout of a controller at power-up [ms].
 DEFAULT_WATCHDOG_MS = 500
+#: How often a turning drive asks the controller whether its watchdog stopped the motor [s].
+WATCHDOG_POLL_S = 0.25
 #: Accepted non-zero watchdog timeouts [ms] (0 turns the watchdog off).
 WATCHDOG_RANGE_MS = (50, 60000)
 #: The command words of the protocol (a valid frame of one of these feeds the watchdog).
@@ -404,6 +411,7 @@ class MotorDrive:
         self._linked = True
         self._backoff_s = 0.05
         self._next_attempt_s = -math.inf
+        self._watchdog_read_s = -math.inf  # when WATCHDOG? was last asked [clock s]
         #: Successful reconnects since construction.
         self.reconnects = 0
         #: The ``ID`` reply of the last `connect`.
@@ -562,7 +570,25 @@ class MotorDrive:
         return self._zero
 
     def read(self) -> LeverReading:
-        """Read the encoder and convert it to the lever angle."""
+        """Read the encoder and convert it to the lever angle.
+
+        While the motor should turn, the watchdog is asked too (``WATCHDOG?``, every
+        ``WATCHDOG_POLL_S``): a host stalled longer than its timeout leaves the motor stopped
+        by the controller, which a later ``HB`` or unchanged speed would not undo.
+
+        Raises:
+            WatchdogTrippedError: The controller's watchdog has stopped the motor (the drive
+                takes its speed as 0: the next moving sample sends its speed again).
+            DeviceError: (and subclasses) when the controller fails.
+        """
+        now = self._clock()
+        if (self._watchdog_s > 0.0 and self._speed not in (None, 0.0)
+                and now - self._watchdog_read_s >= WATCHDOG_POLL_S):
+            self._watchdog_read_s = now
+            if self._call(self._controller.read_watchdog).tripped:
+                self._speed = 0.0
+                raise WatchdogTrippedError(
+                    f"the controller's watchdog ({self._watchdog_s:g} s) stopped the motor")
         reading = self._call(self._controller.read_angle)
         theta = (reading.counts - self._zero) * 2.0 * math.pi / self._counts_per_rev
         return LeverReading(reading.t_us * 1e-6, theta, float(self._yoke.angle(theta)))
