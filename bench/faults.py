@@ -910,8 +910,11 @@ def sample(ros: Any, procs: Any, stop_s: float = 4.0) -> FaultResult:
                     if k.startswith("rejected/")}
         checks["messages counted"] = all(
             any(r.startswith(f"robochlam/{n}: rejected/{t}/") for r in rejected)
-            for n, t in (("model", "actuator/actuation"), ("comparator", "thrust/measured"),
-                         ("monitor", "thrust/measured"), ("tail_tracker", "camera/image_raw")))
+            # (the comparator and the monitor take the measured thrust in batches)
+            for n, t in (("model", "actuator/actuation"),
+                         ("comparator", "thrust/measured_batch"),
+                         ("monitor", "thrust/measured_batch"),
+                         ("tail_tracker", "camera/image_raw")))
         survivors = node_pids(run.popen.pid)
         checks["no node exited on a message"] = survivors == pids
         result.survived += 5 * len(_flood_messages()) if checks["no node exited on a message"] \
