@@ -12,9 +12,12 @@ def test_no_malformed_or_unphysical_message_stops_a_node_and_every_one_is_counte
     assert result.graph_stops == 0
     assert result.survived == result.tried, result.notes
     counters = result.details["rejected_counters"]
+    # The comparator and the monitor take the measured thrust in batches; the flood's node is
+    # a second publisher there, so most are counted under that reason (the node tests check
+    # each defect's own reason with one publisher).
     for node, topic in (("model", "actuator/actuation"),
-                        ("comparator", "thrust/measured"),
-                        ("monitor", "thrust/measured"),
+                        ("comparator", "thrust/measured_batch"),
+                        ("monitor", "thrust/measured_batch"),
                         ("tail_tracker", "camera/image_raw")):
         prefix = f"robochlam/{node}: rejected/{topic}/"
         assert any(k.startswith(prefix) for k in counters), (
