@@ -14,6 +14,7 @@ from rclpy.time import Time
 from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_nodes.devices.adc import PtyAdcDevice
 from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode, reading_to_msg
+from robochlam_nodes.rig.device_clock import OFFSET_SLEW
 from robochlam_nodes.rig.gauge_records import AdcSample
 from robochlam_nodes.rig.strain_gauge import StrainGaugeConverter
 from robochlam_nodes.ros.convert import stamp_to_seconds, thrust_to_wrench
@@ -128,14 +129,19 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     node.reader = None
     # The contract, spelled out one sample at a time.
     converter = StrainGaugeConverter(node.converter.calibration)
-    offset, want_readings, want_thrusts = None, [], []
+    # A falling offset is followed at most OFFSET_SLEW of the device time between two samples,
+    # so no stamp goes back (9 -> 4 ms at the second batch, 1 ms after the first one's last).
+    offset, shift, previous, want_readings, want_thrusts = None, None, 0.0, [], []
     for batch, now in zip(batches, times, strict=True):
         now = round(now * 1e9) * 1e-9
         if offset is None or now - batch[-1].t_s < offset:  # the batch's newest sample
             offset = now - batch[-1].t_s
         for sample in batch:
+            shift = offset if shift is None else max(
+                offset, shift - OFFSET_SLEW * (sample.t_s - previous))
+            previous = sample.t_s
             if math.isfinite(sample.voltage_v):
-                t = sample.t_s + offset
+                t = sample.t_s + shift
                 want_readings.append(reading_to_msg(converter.process(t, sample.voltage_v), t))
                 want_thrusts.append(thrust_to_wrench(t, want_readings[-1].force))
     got_readings = [deserialize_message(b, StrainGauge) for b in node._reading_pub.sent]
@@ -147,6 +153,7 @@ def test_each_sample_is_stamped_by_the_smallest_offset_so_far_and_converted_in_o
     # the first batch keeps the device's 1 ms spacing (not all of it at its receive time)
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got_thrusts])
     assert np.all(np.diff(stamps[:9]) == pytest.approx(1e-3, abs=2e-9))
+    assert np.all(np.diff(stamps) > 0.0)
     # The same samples in batches, one once the samples read span the batch period (20 ms):
     # the first four drains (received over 28 ms) make one, the last three samples wait.
     got_batches = [deserialize_message(b, ThrustBatch) for b in node._batch_pub.sent]

@@ -52,7 +52,7 @@ from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
-from robochlam_nodes.rig.device_clock import ClockFault, DeviceClockCheck
+from robochlam_nodes.rig.device_clock import ClockFault, DeviceClockCheck, DeviceTimeMap
 from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
 from robochlam_nodes.rig.gauge_records import LinkState
 from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings, GaugeSource, open_gauge
@@ -242,8 +242,7 @@ class StrainGaugeNode(ManagedNode):
             ActuationMsg, topics.ACTUATION.name,
             guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
             topics.ACTUATION.qos())
-        self._offset: float | None = None
-        self._device_t_s = math.nan  # the device time of the last sample [s]
+        self._time_map = DeviceTimeMap()  # device time -> ROS time of the samples
         self._publish_lock = threading.Lock()
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
         # The device clock against the host's (frozen, slow, fast), judged on the reader's
@@ -323,11 +322,10 @@ class StrainGaugeNode(ManagedNode):
         """Convert and publish the samples that arrived (on the reader's thread).
 
         Device time is mapped to ROS time by the smallest (receive - device) offset seen so
-        far, the receive time being the clock read before the drain; a batch's offset comes
-        from its newest sample (the smallest of the batch), so every sample of the batch keeps
-        its device spacing (taken sample by sample, the first batch was stamped all at the
-        receive time). A device clock that goes back (a restarted device) starts the offset
-        afresh.
+        far (``rig.device_clock.DeviceTimeMap``), the receive time being the clock read before
+        the drain; a batch's offset comes from its newest sample (the smallest of the batch), so
+        every sample of the batch keeps its device spacing, and no stamp goes back. A device
+        clock that goes back (a restarted device) starts the offset afresh.
         """
         reader = self.reader
         if reader is None:
@@ -343,21 +341,14 @@ class StrainGaugeNode(ManagedNode):
             batch_t, batch_force = self._batch_t, self._batch_force
             if batch and not batch_t:
                 self._batch_started = now
-            offset = self._offset
-            if samples and (offset is None or now - samples[-1].t_s < offset):
-                offset = self._offset = now - samples[-1].t_s
-            shift = 0.0 if offset is None else offset  # (None only without samples)
+            if samples:
+                self._time_map.batch(now, samples[-1].t_s)
             device_t = math.nan
             for sample in samples:
-                if sample.t_s < self._device_t_s:
-                    # The device's clock went back: a restarted (replugged) device. The old
-                    # offset would stamp its samples in the past by the old one's uptime.
-                    shift = self._offset = now - samples[-1].t_s
-                self._device_t_s = sample.t_s
                 if sample.t_s > device_t:
                     self._period_s = sample.t_s - device_t  # within a batch: the period
                 device_t = sample.t_s
-                t = device_t + shift
+                t = self._time_map.stamp(device_t)
                 voltage = sample.voltage_v
                 if not math.isfinite(voltage):
                     self._non_finite += 1  # reported by the status timer (the executor's thread)

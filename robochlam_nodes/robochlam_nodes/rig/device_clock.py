@@ -125,3 +125,44 @@ class DeviceClockCheck:
         self._reported = True
         return ClockFault(self._since, host_s - self._since, lag, rate, ended=False,
                           advanced_s=device_s - self._since_device)
+
+
+#: Largest fraction of the device time between two samples by which a falling offset may move
+#: their stamps closer together (:class:`DeviceTimeMap`).
+OFFSET_SLEW = 0.5
+
+
+class DeviceTimeMap:
+    """Host stamps [s] of a device's samples: device time plus the smallest offset seen.
+
+    The offset (host receive time - device time of the batch's newest sample) only falls, as
+    batches arrive with less delay. Applied at once, a fall of more than one sample period would
+    stamp the next sample before the last one published (a loaded machine's first batches come
+    tens of milliseconds late), so a stamp never goes back: the applied offset follows a falling
+    one at most ``OFFSET_SLEW`` of the device time elapsed between two samples (their spacing
+    shrinks by at most half until it has caught up). A device clock that goes back (a restarted
+    device) starts the offset afresh at that batch; stamps then never fall below the last one.
+    """
+
+    def __init__(self) -> None:
+        self.offset: float | None = None  # the smallest (receive - device) offset [s]
+        self._shift: float | None = None  # the offset applied to the last sample [s]
+        self._device_t = math.nan  # device time of the last sample [s]
+        self._stamp = -math.inf  # the last stamp [s]
+
+    def batch(self, receive_s: float, newest_device_s: float) -> None:
+        """A batch received at host time ``receive_s`` whose newest sample is ``newest_device_s``."""
+        candidate = receive_s - newest_device_s
+        if self.offset is None or candidate < self.offset or newest_device_s < self._device_t:
+            self.offset = candidate
+
+    def stamp(self, device_s: float) -> float:
+        """The host stamp of the next sample (device time ``device_s`` [s]), never below the last."""
+        assert self.offset is not None, "batch() first"
+        if self._shift is None or device_s < self._device_t:
+            shift = self.offset  # the first sample, or a restarted device
+        else:
+            shift = max(self.offset, self._shift - OFFSET_SLEW * (device_s - self._device_t))
+        self._shift, self._device_t = shift, device_s
+        self._stamp = max(device_s + shift, self._stamp)
+        return self._stamp
