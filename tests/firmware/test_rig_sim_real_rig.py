@@ -151,9 +151,14 @@ def test_the_motor_stays_still_until_start_and_stop_ramps_it_down(lab):
     # Ramped: the PWM reaches 0 only once the commanded speed has come down.
     _, speed = _step_to_zero_duty(shaft, t_on)
     assert speed < 0.3 * OMEGA, speed
+    # Driven down, not coasting: the PWM stays on while the crank slows (a coast, as after an
+    # emergency stop, has duty 0 throughout). How long it takes in firmware time is not judged:
+    # the simulated firmware falls behind real time when the machine is short of CPU (it slips
+    # rather than runs fast), and the host's RAMP_S then spans less firmware time (0.43 s once).
     slowing = shaft[(shaft[:, 0] > t_on) & (shaft[:, 2] > 0.05 * OMEGA)
                     & (shaft[:, 2] < 0.9 * OMEGA)]
-    assert slowing[-1, 0] - slowing[0, 0] > 0.5 * RAMP_S
+    assert len(slowing) >= 10, slowing  # one record every 10 ms
+    assert np.mean(slowing[:, 3] > 0.0) > 0.8, slowing[:, 3]
 
 
 def test_an_emergency_stop_sets_the_firmware_duty_to_zero_at_full_speed(lab):

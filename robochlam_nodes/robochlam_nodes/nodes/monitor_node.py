@@ -62,7 +62,7 @@ from robochlam_nodes.ros.guard import (
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
-from robochlam_nodes.ros.qos import STATE
+from robochlam_nodes.ros.qos import STATE_WATCH
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
 from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
@@ -151,14 +151,14 @@ class MonitorNode(Node):
             self._inputs.subscribe(msg_type, topic, guarded(d, topic, handler, msg_type), qos)
 
         queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
-               STATE)
-        queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE)
+               STATE_WATCH)
+        queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE_WATCH)
         self.measured = MeasuredThrust(self, self._inputs, d, self._on_thrust_measured,
                                        lambda: self.params.value.max_force_n)
         queued(ResidualsMsg, topics.RESIDUALS.name,
-               decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE)
+               decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE_WATCH)
         queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
-               decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE)
+               decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE_WATCH)
         #: Header stamp [s] of the last message of each watched stream.
         self.last_stamp: dict[str, float] = {}
         #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s],

@@ -151,13 +151,13 @@ class DeviceTimeMap:
         self._stamp = -math.inf  # the last stamp [s]
 
     def batch(self, receive_s: float, newest_device_s: float) -> None:
-        """A batch received at host time ``receive_s`` whose newest sample is ``newest_device_s``."""
+        """A batch received at host time ``receive_s``; its newest sample at ``newest_device_s``."""
         candidate = receive_s - newest_device_s
         if self.offset is None or candidate < self.offset or newest_device_s < self._device_t:
             self.offset = candidate
 
     def stamp(self, device_s: float) -> float:
-        """The host stamp of the next sample (device time ``device_s`` [s]), never below the last."""
+        """The host stamp of the next sample (device time ``device_s``), never below the last."""
         assert self.offset is not None, "batch() first"
         if self._shift is None or device_s < self._device_t:
             shift = self.offset  # the first sample, or a restarted device

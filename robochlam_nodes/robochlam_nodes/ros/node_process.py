@@ -3,6 +3,9 @@
 One module is one node in its process; several are composed in one context and one executor
 (``robochlam run``'s analysis group). Everything from ``--ros-args`` on goes to the nodes.
 
+A process still running ``STACKS_AFTER_STOP_S`` after its stop began prints the stack of every
+thread to stderr (``faulthandler``), so a stop that hangs says where.
+
 The signal handlers are installed before the node module (and numpy, scipy, OpenCV) is imported,
 so SIGINT or SIGTERM during a slow start-up ends the process cleanly with exit code 0 instead of a
 KeyboardInterrupt traceback.
@@ -18,6 +21,7 @@ A node run alone (``robochlam node NAME``, or its executable ``lib/robochlam_nod
 and this module leaves it as it is.
 """
 
+import faulthandler
 import os
 import signal
 import sys
@@ -99,11 +103,23 @@ def node_main(node_type: type, args: list[str] | None = None) -> int:
     return run_alone(node_type.__module__, ros_args, dds, program=argv[0] if argv else "node")
 
 
+#: Time [s] after the stop began at which a process still running prints every thread's stack
+#: to stderr (the supervisor kills a node process 10 s after its SIGINT, without a word on why).
+STACKS_AFTER_STOP_S = 7.0
+
+
+def _stacks_if_slow_to_stop(stop: threading.Event) -> None:
+    stop.wait()
+    faulthandler.dump_traceback_later(STACKS_AFTER_STOP_S, exit=False)
+
+
 def _serve(argv: list[str]) -> int:
     stop = threading.Event()
     on_signal = StopOnSignal(stop)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    threading.Thread(target=_stacks_if_slow_to_stop, args=(stop,), name="stop-report",
+                     daemon=True).start()
     end = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     names = argv[1:end]
     if not names:

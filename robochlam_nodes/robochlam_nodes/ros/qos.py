@@ -43,6 +43,15 @@ STATE = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: Watching a state stream for gaps (the monitor): 10 s of a 100 Hz stream, so a watcher
+#: short of CPU for seconds, or a source's burst after a stall, overwrites nothing it judges
+#: (with STATE's 50, a composed monitor once saw a 4.0 s gap of tail/shape/measured as 6.5 s).
+STATE_WATCH = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: Latched configuration (camera tail calibration, /tf_static): late joiners get the last one.
 LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
