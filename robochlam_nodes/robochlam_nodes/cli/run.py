@@ -606,6 +606,8 @@ def _run_processes(
             diagnostics.spin_once(0.05)
     finally:
         supervisor.stop()
+        for note in supervisor.stop_notes:
+            print(f"[robochlam] WARN: {note}", file=sys.stderr, flush=True)
         if diagnostics is not None:
             diagnostics.close()
         for s, handler in old.items():

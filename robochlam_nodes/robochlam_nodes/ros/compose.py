@@ -5,14 +5,16 @@ Every node module exposes its Node class; ``robochlam run`` and the tests compos
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import faulthandler
 import inspect
 import os
 import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import rclpy
@@ -33,6 +35,9 @@ EXECUTOR_ENV = "ROBOCHLAM_EXECUTOR"
 EXECUTORS = ("events", "single")
 #: Longest time [s] between two checks of the stop event and ``on_spin`` while spinning.
 SPIN_SLICE_S = 0.2
+#: Longest time [s] rclpy's part of one node's destruction may take at the stop (well inside
+#: the 10 s after which ``robochlam run`` kills a node process).
+TEARDOWN_BOUND_S = 5.0
 
 
 def make_executor(kind: str | None = None, context: Context | None = None) -> Executor:
@@ -109,7 +114,8 @@ def spin_nodes(
 
     SIGINT and SIGTERM end the spin between two callbacks (our handlers, not rclpy's, so no
     callback runs on a context that is already shut down); the nodes are then destroyed in
-    reverse order, the context shut down, and 0 returned: a stop by signal is a clean exit. A
+    reverse order (rclpy's part bounded: :func:`rmw_teardown_bounded`), the context shut
+    down, and 0 returned: a stop by signal is a clean exit. A
     node whose ``exit_request()`` returns ``(code, reason)`` (a finalized lifecycle node) ends
     the spin too: the reason is printed as an ``ERROR:`` line and ``code`` returned.
 
@@ -166,16 +172,58 @@ def spin_nodes(
             on_signal.disarm()
             stop.set()
             waker.join(timeout=5.0)
+        _tear_down(nodes, executor)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return code
+
+
+def _tear_down(nodes: Sequence[Node], executor: Executor | None) -> None:
+    """Destroy the nodes (newest first), then shut the executor and the context down.
+
+    rclpy's part of each node's destruction is bounded (:func:`rmw_teardown_bounded`).
+    """
+    with rmw_teardown_bounded():
         for node in reversed(nodes):
             if executor is not None:
                 executor.remove_node(node)
             node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    return code
+    if executor is not None:
+        executor.shutdown()
+    rclpy.try_shutdown()
+
+
+@contextlib.contextmanager
+def rmw_teardown_bounded(bound_s: float | None = None) -> Iterator[None]:
+    """Within the block, rclpy's ``Node.destroy_node`` ends the process if it hangs.
+
+    rclpy's part of a node's destruction (after the node's own clean-up, which runs before its
+    ``super().destroy_node()``) ends in ``rcl_node_fini``, which has hung for ever in about one
+    stop in 40 on a loaded 2-core machine, holding the GIL: no Python thread can bound it. So
+    each call arms a real-time timer whose SIGALRM keeps its default action: past ``bound_s``
+    (default ``TEARDOWN_BOUND_S``) the kernel ends the process (exit status -SIGALRM, which
+    ``robochlam run`` reports as such a hang, not as a failure); faulthandler prints every
+    thread's stack one second before.
+    """
+    bound = TEARDOWN_BOUND_S if bound_s is None else bound_s
+    original = Node.destroy_node
+
+    def destroy_node(self: Node) -> None:
+        faulthandler.dump_traceback_later(max(bound - 1.0, 0.1), exit=False)
+        signal.setitimer(signal.ITIMER_REAL, bound)
+        try:
+            original(self)
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            faulthandler.cancel_dump_traceback_later()
+
+    previous = signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    Node.destroy_node = destroy_node  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        Node.destroy_node = original  # type: ignore[method-assign]
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:

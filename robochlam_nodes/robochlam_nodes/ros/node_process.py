@@ -4,7 +4,9 @@ One module is one node in its process; several are composed in one context and o
 (``robochlam run``'s analysis group). Everything from ``--ros-args`` on goes to the nodes.
 
 A process still running ``STACKS_AFTER_STOP_S`` after its stop began prints the stack of every
-thread to stderr (``faulthandler``), so a stop that hangs says where.
+thread to stderr (``faulthandler``), so a stop that hangs says where. rclpy's part of each
+node's destruction and the interpreter's exit (the DDS participant's destruction) are bounded
+by SIGALRM (``compose.rmw_teardown_bounded``, ``EXIT_BOUND_S``): rmw has been seen to hang there.
 
 The signal handlers are installed before the node module (and numpy, scipy, OpenCV) is imported,
 so SIGINT or SIGTERM during a slow start-up ends the process cleanly with exit code 0 instead of a
@@ -60,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         return _serve(sys.argv if argv is None else argv)
     finally:
         ignore_stop_signals()
+        # The interpreter's exit destroys the DDS participant (rmw_context_fini), which can hang
+        # as a node's destruction can (``compose.rmw_teardown_bounded``): bounded the same way.
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        faulthandler.dump_traceback_later(EXIT_BOUND_S - 1.0, exit=False)
+        signal.setitimer(signal.ITIMER_REAL, EXIT_BOUND_S)
 
 
 def run_alone(module: str, ros_args: list[str], dds: str, program: str = "robochlam-node") -> int:
@@ -103,9 +110,11 @@ def node_main(node_type: type, args: list[str] | None = None) -> int:
     return run_alone(node_type.__module__, ros_args, dds, program=argv[0] if argv else "node")
 
 
+#: Longest time [s] the interpreter's exit may take once the nodes are gone (SIGALRM past it).
+EXIT_BOUND_S = 5.0
 #: Time [s] after the stop began at which a process still running prints every thread's stack
 #: to stderr (the supervisor kills a node process 10 s after its SIGINT, without a word on why).
-STACKS_AFTER_STOP_S = 7.0
+STACKS_AFTER_STOP_S = 2.0
 
 
 def _stacks_if_slow_to_stop(stop: threading.Event) -> None:

@@ -64,6 +64,11 @@ class RestartPolicy:
             raise ValueError(f"budget must be an integer >= 0, got {self.budget}")
 
 
+#: Exit status of a node process whose rmw teardown hung past its bound and was ended by its own
+#: SIGALRM (``compose.rmw_teardown_bounded``, ``node_process.EXIT_BOUND_S``).
+TEARDOWN_BOUND_EXIT = -signal.SIGALRM
+
+
 def describe_exit(code: int) -> str:
     """A process exit code in words: ``exited 1``, ``killed by SIGKILL``."""
     if code < 0:
@@ -159,6 +164,8 @@ class Supervisor:
         ]
         self._once = once
         self.events: list[Event] = []
+        #: What the stop noticed that is no failure (a teardown ended by its own bound).
+        self.stop_notes: list[str] = []
 
     def now(self) -> float:
         """Seconds since the supervisor was created."""
@@ -276,7 +283,14 @@ class Supervisor:
                 code = child.process.wait(timeout=timeout_s)
                 child.failures.append(f"did not stop within {timeout_s:g} s of SIGINT, killed")
             else:
-                if code:
+                if code == TEARDOWN_BOUND_EXIT:
+                    # The node's clean-up had run; rmw's part of its destruction hung and the
+                    # process ended itself (compose.rmw_teardown_bounded): stopped, said so.
+                    self.stop_notes.append(
+                        f"{', '.join(child.names)}: rmw's teardown did not end within its bound "
+                        "after the clean-up; the process ended itself (SIGALRM, stacks above)")
+                    code = 0
+                elif code:
                     child.failures.append(f"{describe_exit(code)} at the stop")
             codes.update(dict.fromkeys(child.names, code))
             child.process = None

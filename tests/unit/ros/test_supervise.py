@@ -1,5 +1,6 @@
 """The supervisor of `robochlam run`: restarts with backoff, a budget, config errors left down."""
 
+import signal
 import subprocess
 import sys
 import time
@@ -172,3 +173,26 @@ def test_a_process_group_exits_restarts_and_fails_as_each_of_its_nodes():
     finally:
         codes = sup.stop()
     assert set(codes) == {"model", "monitor"}
+
+
+def test_a_process_whose_rmw_teardown_ended_itself_at_the_stop_is_stopped_not_failed():
+    # The child plays a node process whose rclpy teardown hung: on SIGINT it ends by SIGALRM
+    # (compose.rmw_teardown_bounded); a child that dies by another signal is a failure.
+    children = []
+
+    def spawn(module: str) -> subprocess.Popen:
+        sig = "SIGALRM" if module == "pkg.rig_node" else "SIGUSR1"
+        script = ("import os, signal, sys, time; "
+                  f"signal.signal(signal.SIGINT, lambda *_: os.kill(os.getpid(), signal.{sig})); "
+                  "print('ready', flush=True); time.sleep(60)")
+        children.append(subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE))
+        return children[-1]
+
+    sup = Supervisor(["pkg.rig_node", "pkg.other_node"], spawn, RestartPolicy())
+    sup.start()
+    for child in children:  # their handlers are installed
+        assert child.stdout is not None and child.stdout.readline() == b"ready\n"
+    codes = sup.stop(timeout_s=20.0)
+    assert codes == {"rig": 0, "other": -signal.SIGUSR1}
+    assert len(sup.stop_notes) == 1 and sup.stop_notes[0].startswith("rig: rmw's teardown")
+    assert sup.failures() == {"other": ["killed by SIGUSR1 at the stop"]}
