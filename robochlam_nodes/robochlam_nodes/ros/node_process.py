@@ -114,7 +114,7 @@ def node_main(node_type: type, args: list[str] | None = None) -> int:
 EXIT_BOUND_S = 5.0
 #: Time [s] after the stop began at which a process still running prints every thread's stack
 #: to stderr (the supervisor kills a node process 10 s after its SIGINT, without a word on why).
-STACKS_AFTER_STOP_S = 2.0
+STACKS_AFTER_STOP_S = 7.0
 
 
 def _stacks_if_slow_to_stop(stop: threading.Event) -> None:
