@@ -76,6 +76,20 @@ class TailDescription:
         }
 
 
+#: beta_1 L of the first clamped-free beam mode (cos b cosh b = -1).
+_FIRST_MODE = 1.8751040687
+
+
+def relaxation_time_s(tail: TailDescription) -> float:
+    """The tail's slowest elastic relaxation time xi_perp L^4 / (A (beta_1 L)^4) [s].
+
+    The decay time of the first clamped-free mode of a resistive-force filament at rest: after
+    the motor stops, the tail still moves (and pulls on the gauge) for a few of these.
+    """
+    f = tail.filament
+    return tail.drag.xi_perp_pa_s * f.length_m**4 / (f.stiffness_n_m2 * _FIRST_MODE**4)
+
+
 def paper_tail() -> TailDescription:
     """The paper's 20 cm, 0.5 mm steel tail near one side wall (``ehd.scene.paper_scene``)."""
     scene = paper_scene()

@@ -47,23 +47,6 @@ PAPER_WIRES = (("D0.50", 0.50e-3, 6.1e-4, 0.435), ("D0.61", 0.61e-3, 1.3e-3, 0.8
 PAPER_LENGTHS_M = (0.18, 0.24, 0.30)
 #: The paper's motor: 0.4 to 5 rad/s.
 PAPER_OMEGA_RANGE = (0.4, 5.0)
-#: Rest before each end tare and settling before the averaged cycles, in the tail's slowest
-#: relaxation times (at least).
-REST_RELAXATIONS = 3.0
-#: beta_1 L of the first clamped-free beam mode (cos b cosh b = -1).
-_FIRST_MODE = 1.8751040687
-
-
-def relaxation_time_s(tail: TailDescription) -> float:
-    """The tail's slowest elastic relaxation time xi_perp L^4 / (A (beta_1 L)^4) [s].
-
-    The decay time of the first clamped-free mode of a resistive-force filament at rest: after
-    the motor stops, the tail still moves (and pulls on the gauge) for a few of these.
-    """
-    f = tail.filament
-    return tail.drag.xi_perp_pa_s * f.length_m**4 / (f.stiffness_n_m2 * _FIRST_MODE**4)
-
-
 @dataclass(frozen=True, slots=True)
 class VirtualDataSet:
     """One data set of a virtual campaign: a nominal tail, an amplitude and its calL grid."""
@@ -148,8 +131,8 @@ def make_virtual_campaign(
         folder: The campaign folder (created; a finished data set in it is kept).
         datasets: The data sets (:func:`paper_datasets`).
         settings: :class:`~robochlam_nodes.sweep.plan.SweepSettings` (its amplitude is replaced
-            by each data set's, its rest and settling raised to :data:`REST_RELAXATIONS` times
-            the tail's :func:`relaxation_time_s`, :func:`_settled`); default the sweep's
+            by each data set's, its rest and settling raised to ``sweep.plan.REST_RELAXATIONS``
+            times the tail's relaxation time, :func:`_settled`); default the sweep's
             defaults.
         backend_config: :class:`~robochlam_nodes.sweep.virtual.VirtualBackendConfig`.
         on_dataset: Called as ``on_dataset(k, n, name)`` before each data set.
@@ -205,20 +188,16 @@ def make_virtual_campaign(
 def _settled(base: Any, ds: VirtualDataSet, omega_max: float) -> Any:
     """The data set's sweep settings: its amplitude, rest and settling long enough for its tail.
 
-    The tail's transients decay with :func:`relaxation_time_s`: the end tare must not see the
-    tail still relaxing after the ramp down (with 0.5 s of rest, the 24 cm, 0.61 mm tail,
-    1.4 s, read 0.6-0.8 % low at calL 1.7-2.0), nor the averaged cycles the start transient
-    (2 settling periods left the 30 cm, 0.61 mm tail, 2.7 periods at calL 3.8, 0.15 % high).
-    Both are raised to :data:`REST_RELAXATIONS` relaxation times, the settling at the data
-    set's highest frequency (the most periods).
+    (``sweep.plan.settled_for``: with 0.5 s of rest, the 24 cm, 0.61 mm tail, 1.4 s, read
+    0.6-0.8 % low at calL 1.7-2.0; 2 settling periods left the 30 cm, 0.61 mm tail, 2.7 periods
+    at calL 3.8, 0.15 % high.) The settling is counted at the data set's highest frequency.
     """
     import dataclasses
 
-    tau = relaxation_time_s(ds.tail)
-    return dataclasses.replace(
-        base, amplitude_rad=ds.amplitude_rad, rest_s=max(base.rest_s, REST_RELAXATIONS * tau),
-        settle_periods=max(base.settle_periods,
-                           REST_RELAXATIONS * tau * omega_max / (2 * math.pi)))
+    from robochlam_nodes.sweep.plan import settled_for
+
+    return settled_for(dataclasses.replace(base, amplitude_rad=ds.amplitude_rad), ds.tail,
+                       omega_max)
 
 
 def _write_campaign(root: Path, entries: list[dict[str, Any]]) -> None:

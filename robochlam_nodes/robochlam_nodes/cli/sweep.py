@@ -146,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         SweepSettings,
         parse_length_range,
         parse_omegas,
+        settled_for,
     )
     from robochlam_nodes.sweep.report import summary_text
     from robochlam_nodes.sweep.runner import run_sweep
@@ -157,10 +158,11 @@ def run(args: argparse.Namespace) -> int:
     tail = _tail(args.tail) if args.tail else paper_tail()
     if args.tail is None:
         print("note: no --tail given: the paper's tail is assumed", file=sys.stderr)
-    settings = SweepSettings(
+    # The rest before each end tare: long enough for this tail to relax after the ramp down.
+    settings = settled_for(SweepSettings(
         amplitude_rad=args.amplitude, cycles=args.cycles, settle_periods=args.settle_periods,
         ramp_periods=args.ramp_periods, tare_s=args.tare_s, method=args.method,
-    )
+    ), tail)
     if args.omegas is not None:
         plan = SweepPlan.from_omegas(tail, settings, parse_omegas(args.omegas))
     else:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from robochlam_nodes.analysis.tail import TailDescription
+from robochlam_nodes.analysis.tail import TailDescription, relaxation_time_s
 from robochlam_nodes.ehd.methods import method_names
 from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
 from robochlam_nodes.sweep.errors import SweepPlanError
@@ -167,6 +167,29 @@ class SweepPoint:
     def period_s(self) -> float:
         """2 pi / omega [s]."""
         return 2.0 * math.pi / self.angular_frequency_rad_s
+
+
+#: Rest before each end tare (and, where asked, settling before the averaged cycles) in the
+#: tail's slowest relaxation times, at least (``analysis.tail.relaxation_time_s``).
+REST_RELAXATIONS = 3.0
+
+
+def settled_for(settings: SweepSettings, tail: TailDescription,
+                omega_max_rad_s: float | None = None) -> SweepSettings:
+    """``settings`` with the rest (and the settling, given ``omega_max_rad_s``) long enough.
+
+    After the ramp down the tail still relaxes, pulling on the gauge, for a few relaxation
+    times: an end tare taken within one of the ramp reads the pull as the zero (on rig-sim, 1 s
+    of rest against the paper tail's 1.4 s made the corrected means 45 % and 85 % high). The
+    rest is raised to ``REST_RELAXATIONS`` relaxation times; with ``omega_max_rad_s`` the
+    settling periods are too, counted at that (the fastest) frequency.
+    """
+    tau = relaxation_time_s(tail)
+    changes: dict[str, float] = {"rest_s": max(settings.rest_s, REST_RELAXATIONS * tau)}
+    if omega_max_rad_s is not None:
+        changes["settle_periods"] = max(settings.settle_periods,
+                                        REST_RELAXATIONS * tau * omega_max_rad_s / (2 * math.pi))
+    return dataclasses.replace(settings, **changes)
 
 
 @dataclass(frozen=True, slots=True)

@@ -67,7 +67,7 @@ def test_each_sweep_rests_three_relaxation_times_before_its_end_tare(small_campa
     # (A 1.8751^4)); an end tare 0.5 s after the ramp down read it as a 0.6-0.8 % low thrust.
     import json
 
-    from robochlam_nodes.campaign.virtual import relaxation_time_s
+    from robochlam_nodes.analysis.tail import relaxation_time_s
 
     folder, _, _ = small_campaign
     for ds in load_campaign(folder).datasets:

@@ -4,13 +4,15 @@ import math
 
 import pytest
 
-from robochlam_nodes.analysis.tail import paper_tail
+from robochlam_nodes.analysis.tail import paper_tail, relaxation_time_s
 from robochlam_nodes.sweep.errors import SweepPlanError
 from robochlam_nodes.sweep.plan import (
+    REST_RELAXATIONS,
     SweepPlan,
     SweepSettings,
     parse_length_range,
     parse_omegas,
+    settled_for,
 )
 
 
@@ -78,3 +80,19 @@ def test_fingerprint_changes_with_points_and_settings_but_not_the_tail_file_name
 def test_plan_rejects_a_non_positive_omega():
     with pytest.raises(SweepPlanError, match="omega 1"):
         SweepPlan.from_omegas(paper_tail(), SweepSettings(), [1.0, -math.pi])
+
+
+def test_the_rest_before_an_end_tare_covers_three_relaxation_times_of_the_tail():
+    # The paper's tail: xi_perp L^4 / (A 1.8751^4) = 1.4 s; an end tare 1 s after the ramp down
+    # read the still relaxing tail's pull as the zero (+45 % and +85 % on rig-sim).
+    tail = paper_tail()
+    f, tau = tail.filament, relaxation_time_s(tail)
+    assert tau == pytest.approx(tail.drag.xi_perp_pa_s * f.length_m**4
+                                / (f.stiffness_n_m2 * 1.8751040687**4))
+    assert 1.0 < tau < 2.0
+    settings = settled_for(SweepSettings(rest_s=1.0, settle_periods=2.0), tail)
+    assert settings.rest_s == pytest.approx(REST_RELAXATIONS * tau)
+    assert settings.settle_periods == 2.0  # the user's, unless a frequency is given
+    faster = settled_for(SweepSettings(settle_periods=2.0), tail, omega_max_rad_s=10.0)
+    assert faster.settle_periods == pytest.approx(REST_RELAXATIONS * tau * 10.0 / (2 * math.pi))
+    assert settled_for(SweepSettings(rest_s=30.0), tail).rest_s == 30.0  # a longer rest is kept
