@@ -19,8 +19,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile
 
+from robochlam_nodes.bags.digests import read_sidecar, sidecar_path
+from robochlam_nodes.bags.errors import BagError
 from robochlam_nodes.bags.integrity import check_bag
-from robochlam_nodes.bags.parts import sidecar_span
 from robochlam_nodes.bags.reader import BagReader
 from ros_harness import descendants
 
@@ -30,9 +31,18 @@ RECORDER = b"robochlam_nodes.nodes.recorder_node"
 pytestmark = [pytest.mark.graph, pytest.mark.slow, pytest.mark.timeout(400)]
 
 
-def _recorded_s(bag: Path) -> float:
-    span = sidecar_span(bag)
-    return 0.0 if span is None else (span[1] - span[0]) * 1e-9
+def _thrust_recorded_s(bag: Path) -> float:
+    """The span [s] of thrust/measured the bag's digest sidecar lists so far (while recording).
+
+    Not the bag's whole span: the thrust starts once the simulated gauge streams, seconds after
+    the first topics on a cold start, and a kill loses the last flush interval (<= 0.5 s).
+    """
+    try:
+        messages = read_sidecar(sidecar_path(bag)).messages
+    except BagError:
+        return 0.0  # not created yet
+    times = [t for topic, t, _crc in messages if topic == THRUST]
+    return (max(times) - min(times)) * 1e-9 if times else 0.0
 
 
 def _wait(what: str, condition, run, timeout_s: float) -> None:
@@ -71,12 +81,12 @@ def test_a_killed_recorder_records_on_into_a_new_part_and_the_gap_is_reported(
     bag = tmp_path / "bag"
     part2 = tmp_path / "bag.part2"
     run = procs.start("run", [*ROBOCHLAM, "run", "--record", str(bag), "--duration", "300"])
-    _wait("2 s of recording", lambda: _recorded_s(bag) >= 2.0, run, 180.0)
+    _wait("2 s of recorded thrust", lambda: _thrust_recorded_s(bag) >= 2.0, run, 180.0)
     pid = _recorder_pid(run.popen.pid)
     assert pid is not None, run.output()
     os.kill(pid, signal.SIGKILL)
     killed_at = len(run.output())
-    _wait("a second part", lambda: _recorded_s(part2) >= 2.0, run, 120.0)
+    _wait("a second part with thrust", lambda: _thrust_recorded_s(part2) >= 2.0, run, 120.0)
     _wait("the gap on the terminal", lambda: "recording gap of" in run.output(), run, 30.0)
 
     def gap_on_diagnostics() -> bool:
