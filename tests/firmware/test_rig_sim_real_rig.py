@@ -285,10 +285,14 @@ def test_a_two_point_sweep_runs_on_the_firmware(lab, tmp_path):
         for tare in (measurement["start_tare"], measurement["end_tare"]):
             assert tare["samples"] >= 400, tare  # 0.5 s at 1 kHz through the gauge firmware
         assert 0.0 < r["measured_mean_force_n"] < 1e-2 and math.isfinite(r["relative_residual"])
-    # Not asserted: the sweep's residual. Its tares come right after a stop, while the tail
-    # still relaxes (slowest mode about 1 s): zeros of 2.529 and 2.443 V against 2.550 V at
-    # rest (-0.2 and -1.1 mN), so the corrected means were 45 % (omega 2) and 85 % (omega 3)
-    # above the prediction. The sweep does not yet wait for the tail to relax before a tare.
+    # The end tares come three relaxation times (4.2 s) after the ramp down
+    # (sweep.plan.settled_for): with 1 s they read the relaxing tail's pull as the zero (2.529
+    # and 2.443 V against 2.550 V at rest) and the corrected means came out 45 % and 85 % above
+    # the prediction. Now +16 % and +18 % (one cycle after one settling period; the end zeros
+    # 2.533 and 2.522 V still read some of the pull), so only that gross bias is guarded here;
+    # the virtual rig's 10 % band does not hold for this short protocol.
+    for r in rows:
+        assert abs(r["relative_residual"]) < 0.3, r
     # The motor firmware turned the crank at each point's omega, in order, then stopped.
     shaft = lab.at_rest()
     moved = shaft[shaft[:, 0] > t0]
