@@ -198,8 +198,9 @@ def rmw_teardown_bounded(bound_s: float | None = None) -> Iterator[None]:
     """Within the block, rclpy's ``Node.destroy_node`` ends the process if it hangs.
 
     rclpy's part of a node's destruction (after the node's own clean-up, which runs before its
-    ``super().destroy_node()``) ends in ``rcl_node_fini``, which has hung for ever in about one
-    stop in 40 on a loaded 2-core machine, holding the GIL: no Python thread can bound it. So
+    ``super().destroy_node()``) ends in ``rcl_node_fini``, which has hung for ever (once in about
+    140 graph stops on a loaded 2-core machine, and in CI), holding the GIL: no Python thread
+    can bound it. So
     each call arms a real-time timer whose SIGALRM keeps its default action: past ``bound_s``
     (default ``TEARDOWN_BOUND_S``) the kernel ends the process (exit status -SIGALRM, which
     ``robochlam run`` reports as such a hang, not as a failure); faulthandler prints every
