@@ -21,6 +21,9 @@ tests/graph/test_faults_*.py call the same functions with fewer repetitions. Cla
 - ``cpu_load``: both cores kept busy by CPU hogs for ``--load-s`` seconds while the virtual rig
   streams at 1 kHz; data lost: intact ADC samples that did not reach a reliable subscriber of
   thrust/measured.
+- ``sample``: :func:`sample`, the CI's run: SIGSTOP of the tracker and the gauge (every gap in a
+  stream's stamps reported with its length), a SIGKILL of the gauge, 5 of every malformed kind,
+  bad parameters and bad service requests (each refused with a reason within its bound).
 
 Other fault classes (recording, bag damage) add rows as ``bench/results/faults_<class>.json``
 files holding a list of rows of the same form; the table in bench/results/faults.md is
@@ -1024,6 +1027,9 @@ CLASSES: dict[str, Callable[..., FaultResult]] = {
     "stall": stall,
     "config": config,
     "cpu_load": cpu_load,
+    # Signals with their gaps (reported with their length?), bad parameters and service
+    # requests (refused with a reason, within the bound?), one of each on one graph.
+    "sample": sample,
 }
 
 

@@ -185,11 +185,11 @@ def settled_for(settings: SweepSettings, tail: TailDescription,
     settling periods are too, counted at that (the fastest) frequency.
     """
     tau = relaxation_time_s(tail)
-    changes: dict[str, float] = {"rest_s": max(settings.rest_s, REST_RELAXATIONS * tau)}
+    settle = settings.settle_periods
     if omega_max_rad_s is not None:
-        changes["settle_periods"] = max(settings.settle_periods,
-                                        REST_RELAXATIONS * tau * omega_max_rad_s / (2 * math.pi))
-    return dataclasses.replace(settings, **changes)
+        settle = max(settle, REST_RELAXATIONS * tau * omega_max_rad_s / (2 * math.pi))
+    return dataclasses.replace(settings, rest_s=max(settings.rest_s, REST_RELAXATIONS * tau),
+                               settle_periods=settle)
 
 
 @dataclass(frozen=True, slots=True)
