@@ -856,15 +856,26 @@ def _parameter_refused(ros: Any, node: str, name: str, value: float) -> str | No
 
 
 def _gap_reported(log: DiagnosticsLog, stream: str, after: float) -> float | None:
-    """The longest gap [s] of ``stream`` the monitor reported after ``after``, if any.
+    """The longest gap [s] of ``stream`` the monitor reported as ended after ``after``, if any.
 
-    (The longest: the task is published again every period while a report is held, so an
-    earlier, shorter gap of a loaded stream may still be shown after ``after``.)
+    ``after`` is a wall-clock time [s since the epoch]. The monitor publishes every gap it still
+    holds each period, with the UTC time it ended: a gap that ended before ``after`` (a start-up
+    pause of the stream, seconds earlier) is still shown after it and is not this one. (The
+    longest of those left: a loaded stream may show a shorter gap too.)
     """
-    pattern = re.compile(rf"{re.escape(stream)}: a gap of ([0-9.]+) s")
-    lengths = [float(m) for t, name, _level, message, _ in log.entries
-               if t >= after and name == "robochlam/monitor: gaps"
-               for m in pattern.findall(message)]
+    pattern = re.compile(rf"{re.escape(stream)}: a gap of ([0-9.]+) s, ended "
+                         r"(\d\d):(\d\d):(\d\d\.\d+) UTC")
+    day = 86400.0
+    after_of_day = after % day
+    lengths = []
+    for t, name, _level, message, _ in log.entries:
+        if t < after or name != "robochlam/monitor: gaps":
+            continue
+        for length, hh, mm, ss in pattern.findall(message):
+            ended = int(hh) * 3600 + int(mm) * 60 + float(ss)
+            # seconds from ``after`` to the gap's end, across a midnight
+            if (ended - after_of_day + day / 2) % day - day / 2 >= -0.5:
+                lengths.append(float(length))
     return max(lengths, default=None)
 
 
