@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import faulthandler
 import inspect
 import os
 import signal
@@ -25,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from robochlam_nodes.ros.dds import apply_dds_mode
-from robochlam_nodes.ros.stop_signals import StopOnSignal
+from robochlam_nodes.ros.stop_signals import StopOnSignal, cancel_end_process, end_process_after
 
 NodeFactory = Callable[[], Node]
 
@@ -210,21 +209,20 @@ def rmw_teardown_bounded(bound_s: float | None = None) -> Iterator[None]:
     original = Node.destroy_node
 
     def destroy_node(self: Node) -> None:
-        faulthandler.dump_traceback_later(max(bound - 1.0, 0.1), exit=False)
-        signal.setitimer(signal.ITIMER_REAL, bound)
+        end_process_after(bound)
         try:
             original(self)
         finally:
-            signal.setitimer(signal.ITIMER_REAL, 0.0)
-            faulthandler.cancel_dump_traceback_later()
+            cancel_end_process()
 
-    previous = signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    previous = signal.getsignal(signal.SIGALRM)
     Node.destroy_node = destroy_node  # type: ignore[method-assign]
     try:
         yield
     finally:
         Node.destroy_node = original  # type: ignore[method-assign]
-        signal.signal(signal.SIGALRM, previous)
+        if previous is not None:  # (None: a handler not installed from Python)
+            signal.signal(signal.SIGALRM, previous)
 
 
 def _exit_request(nodes: Sequence[Node]) -> tuple[int, str] | None:

@@ -29,7 +29,11 @@ import signal
 import sys
 import threading
 
-from robochlam_nodes.ros.stop_signals import StopOnSignal, ignore_stop_signals
+from robochlam_nodes.ros.stop_signals import (
+    StopOnSignal,
+    end_process_after,
+    ignore_stop_signals,
+)
 
 #: Exit code of a configuration error (the value of ``supervise.CONFIG_EXIT``, kept here so
 #: this module imports nothing before its signal handlers are installed).
@@ -64,9 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         ignore_stop_signals()
         # The interpreter's exit destroys the DDS participant (rmw_context_fini), which can hang
         # as a node's destruction can (``compose.rmw_teardown_bounded``): bounded the same way.
-        signal.signal(signal.SIGALRM, signal.SIG_DFL)
-        faulthandler.dump_traceback_later(EXIT_BOUND_S - 1.0, exit=False)
-        signal.setitimer(signal.ITIMER_REAL, EXIT_BOUND_S)
+        end_process_after(EXIT_BOUND_S)
 
 
 def run_alone(module: str, ros_args: list[str], dds: str, program: str = "robochlam-node") -> int:

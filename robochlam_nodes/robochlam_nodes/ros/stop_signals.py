@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import threading
 from types import FrameType
@@ -45,3 +46,21 @@ def ignore_stop_signals() -> None:
     """
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, signal.SIG_IGN)
+
+
+def end_process_after(bound_s: float) -> None:
+    """Have the kernel end this process (SIGALRM, default action) ``bound_s`` [s] from now.
+
+    For a call that may hang holding the GIL (rmw's teardown), which no Python thread can
+    bound. Every thread's stack is printed to stderr (faulthandler) one second before.
+    ``cancel_end_process`` disarms both. Call from the main thread.
+    """
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    faulthandler.dump_traceback_later(max(bound_s - 1.0, 0.1), exit=False)
+    signal.setitimer(signal.ITIMER_REAL, bound_s)
+
+
+def cancel_end_process() -> None:
+    """Disarm :func:`end_process_after` (the timer and the stack dump)."""
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    faulthandler.cancel_dump_traceback_later()
