@@ -45,7 +45,7 @@ STATE = QoSProfile(
 )
 #: Watching a state stream for gaps (the monitor): 10 s of a 100 Hz stream, so a watcher
 #: short of CPU for seconds, or a source's burst after a stall, overwrites nothing it judges
-#: (with STATE's 50, a composed monitor once saw a 4.0 s gap of tail/shape/measured as 6.5 s).
+#: (STATE's 50 hold 1.7 s of 30 Hz shapes).
 STATE_WATCH = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
     depth=1000,
