@@ -9,12 +9,13 @@ from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_msgs.msg import ThrustPrediction
 from robochlam_nodes.ehd.methods import predict
-from robochlam_nodes.ehd.scene import paper_scene
+from robochlam_nodes.ehd.scene import Actuation, paper_scene
 from robochlam_nodes.nodes.model_node import ModelNode
+from robochlam_nodes.rig.actuation import yoke_harmonics
 from robochlam_nodes.ros.qos import STATE
 
 
-def _actuation(t, phase, amplitude=0.435, omega=1.31, effective=None):
+def _actuation(t, phase, amplitude=0.435, omega=1.31, effective=None, harmonics=()):
     msg = ActuationMsg(
         amplitude=amplitude,
         effective_amplitude=effective or amplitude,
@@ -22,6 +23,7 @@ def _actuation(t, phase, amplitude=0.435, omega=1.31, effective=None):
         phase=phase,
         base_angle=amplitude * math.sin(phase),
         state=ActuationMsg.STATE_RUNNING,
+        harmonic_amplitudes=list(harmonics),
     )
     msg.header.stamp.sec = int(t)
     msg.header.stamp.nanosec = int((t % 1) * 1e9)
@@ -56,6 +58,33 @@ def test_predicted_thrust_is_the_linear_force_at_the_actuation_phase(ros):
         )
     # Stamped to match the actuation used.
     assert thrust[3].header.stamp.sec == 10 and abs(thrust[3].header.stamp.nanosec - 3e8) < 10
+
+
+def test_a_yoke_drive_is_predicted_with_the_harmonics_its_actuation_reports(ros):
+    # A serial (Scotch-yoke) drive reports |psi_k| of atan(tan(a) sin theta): the prediction is
+    # the yoke's (+3.3 % of linear thrust at a = 0.435 rad), not the sinusoid's.
+    _model(ros, method="linear", prediction_rate_hz=100.0)
+    records = ros.collect(ThrustPrediction, "/robochlam/model/prediction", STATE)
+    thrust = ros.collect(WrenchStamped, "/robochlam/thrust/predicted", STATE)
+    pub = _publisher(ros)
+    harmonics = yoke_harmonics(0.435, 5)  # what the actuator reports: k = 1..5
+    ros.spin_until(
+        lambda: (pub.publish(_actuation(40.0 + 0.02 * len(records), 1.0, harmonics=harmonics)),
+                 bool(records))[1],
+        what="prediction record",
+    )
+    yoke = paper_scene(1.31, 0.435)
+    yoke = type(yoke)(yoke.filament, yoke.drag, Actuation.scotch_yoke(0.435, 1.31))
+    reference = predict(yoke, method="linear")
+    sine = predict(paper_scene(1.31, 0.435), method="linear").mean_force_n
+    # Against the exact series (harmonics to k = 13): the 7th (1.6e-5 of the fundamental) is
+    # not reported; it moves the mean by ~1e-10 and the instantaneous thrust by 1.1e-4 at
+    # this phase (its cross term with the fundamental oscillates at 6 and 8 omega).
+    assert math.isclose(records[-1].mean_force, reference.mean_force_n, rel_tol=1e-7)
+    assert records[-1].mean_force / sine > 1.03
+    assert math.isclose(records[-1].amplitude, 2 * math.tan(0.435 / 2), rel_tol=1e-7)
+    assert "harmonics" in records[-1].message
+    assert math.isclose(thrust[-1].wrench.force.x, reference.force_at(1.0), rel_tol=3e-4)
 
 
 def test_prediction_record_and_shape_are_published_with_the_scene(ros):

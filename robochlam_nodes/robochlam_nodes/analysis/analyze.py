@@ -152,6 +152,7 @@ def _stamp(msg: Any, t_ns: int) -> float:
 @dataclass
 class _Data:
     act: list[tuple[float, float, float, float, int]] = field(default_factory=list)
+    act_harmonics: list[tuple[float, ...]] = field(default_factory=list)  # one per act row
     joints: list[tuple[float, float]] = field(default_factory=list)
     measured: list[tuple[float, float]] = field(default_factory=list)
     gauge_sigma: list[tuple[float, float, int]] = field(default_factory=list)
@@ -293,6 +294,7 @@ def _decode_into(data: _Data, role: str, msg: Any, t_ns: int, joint: _JointPicke
     if role == "actuation":
         data.act.append((_stamp(msg, t_ns), msg.amplitude, msg.angular_frequency, msg.phase,
                          int(msg.state)))
+        data.act_harmonics.append(tuple(msg.harmonic_amplitudes))
     elif role == "joint_states":
         index = joint(list(msg.name))
         if len(msg.position) > index:
@@ -401,7 +403,9 @@ def _make_conditions(data: _Data, roles: dict[str, str], cols: _Columns
     if "actuation" in roles and data.act:
         _check_forward(data.act, roles["actuation"])
         t, a, w, p, st = _sorted_columns(data.act, 5)
-        return (conditions_from_actuation(t, a, w, p, st),
+        order = np.argsort(np.array([r[0] for r in data.act], dtype=float), kind="stable")
+        harmonics = [data.act_harmonics[i] for i in order]
+        return (conditions_from_actuation(t, a, w, p, st, harmonics=harmonics),
                 f"conditions from the recorded actuation ({roles['actuation']})")
     if cols.joints is None:
         raise AnalysisError(f"{roles.get('joint_states')} holds no position of the base joint")
@@ -448,12 +452,14 @@ class _Context:
     notes: list[str]
     predict: Callable[..., Prediction]
     trials: list[RecordedTrial] = field(default_factory=list)
-    cache: dict[tuple[float, float, str], Prediction] = field(default_factory=dict)
+    cache: dict[tuple[float, float, tuple[float, ...], str], Prediction] = field(
+        default_factory=dict)
 
     def prediction(self, cond: Condition, which: str) -> Prediction:
-        key = (round(cond.amplitude_rad, 6), round(cond.angular_frequency_rad_s, 6), which)
+        key = (round(cond.amplitude_rad, 6), round(cond.angular_frequency_rad_s, 6),
+               tuple(round(h, 9) for h in cond.harmonic_amplitudes_rad), which)
         if key not in self.cache:
-            scene = self.tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+            scene = self.tail.scene_under(cond.actuation())
             self.cache[key] = self.predict(scene, method=which, tolerance=self.tolerance)
         return self.cache[key]
 
@@ -647,7 +653,7 @@ def _analyze_condition(ctx: _Context, index: int, cond: Condition
     except ModelError as exc:
         ctx.notes.append(f"condition at t = {cond.t_start_s:.3f} s skipped: model failed: {exc}")
         return None
-    scene = ctx.tail.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+    scene = ctx.tail.scene_under(cond.actuation())
     f_pred = np.interp(cond.phase_at(measured.t), pred.phases_rad, pred.force_n, period=TWO_PI)
     predicted = period_mean(measured.t, f_pred, win.cycles)
     inside = (measured.t >= win.t0) & (measured.t <= win.t1)

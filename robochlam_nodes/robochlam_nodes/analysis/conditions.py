@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from robochlam_nodes.compare.cycles import TWO_PI, wrap_times
+from robochlam_nodes.ehd.scene import Actuation
 
 STATE_RUNNING = 2
 
@@ -44,6 +46,9 @@ class Condition:
         phase_rad: Actuation phase at those times, wrapped to [0, 2 pi).
         source: "actuation" (recorded) or "joint_states" (fitted).
         fit_rms_rad: RMS residual of the base-angle fit [rad] (0 for recorded conditions).
+        harmonic_amplitudes_rad: |psi_k| of the base angle at k omega, k = 1..n [rad], as the
+            actuator reported them (its law: a sinusoid or the Scotch yoke's); empty for a
+            sinusoid or a fitted condition.
     """
 
     amplitude_rad: float
@@ -54,6 +59,12 @@ class Condition:
     phase_rad: np.ndarray
     source: str
     fit_rms_rad: float = 0.0
+    harmonic_amplitudes_rad: tuple[float, ...] = ()
+
+    def actuation(self) -> Actuation:
+        """The base angle of the condition for the model (its harmonics included)."""
+        return Actuation.reported(self.amplitude_rad, self.angular_frequency_rad_s,
+                                  self.harmonic_amplitudes_rad)
 
     @property
     def period_s(self) -> float:
@@ -98,8 +109,13 @@ def conditions_from_actuation(
     phase_rad: np.ndarray,
     state: np.ndarray,
     tolerance: float = 0.01,
+    harmonics: Sequence[Sequence[float]] | None = None,
 ) -> list[Condition]:
-    """Split recorded Actuation samples into steady conditions (see the module docstring)."""
+    """Split recorded Actuation samples into steady conditions (see the module docstring).
+
+    ``harmonics`` (one sequence per sample, the messages' harmonic amplitudes) gives each
+    condition the base-angle waveform of its last sample.
+    """
     t = np.asarray(t_s, dtype=float)
     a = np.asarray(amplitude_rad, dtype=float)
     w = np.asarray(omega_rad_s, dtype=float)
@@ -127,6 +143,8 @@ def conditions_from_actuation(
                     phase_t_s=t[i0:i1].copy(),
                     phase_rad=np.mod(p[i0:i1], TWO_PI),
                     source="actuation",
+                    harmonic_amplitudes_rad=(
+                        tuple(float(v) for v in harmonics[i1 - 1]) if harmonics else ()),
                 )
             )
 

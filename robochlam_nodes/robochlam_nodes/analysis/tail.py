@@ -59,10 +59,12 @@ class TailDescription:
     def scene(
         self, amplitude_rad: float, angular_frequency_rad_s: float, phase_rad: float = 0.0
     ) -> Scene:
-        """The model scene of this tail under one actuation."""
-        return Scene(
-            self.filament, self.drag, Actuation(amplitude_rad, angular_frequency_rad_s, phase_rad)
-        )
+        """The model scene of this tail under one sinusoidal actuation."""
+        return self.scene_under(Actuation(amplitude_rad, angular_frequency_rad_s, phase_rad))
+
+    def scene_under(self, actuation: Actuation) -> Scene:
+        """The model scene of this tail under ``actuation`` (harmonics included)."""
+        return Scene(self.filament, self.drag, actuation)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields (SI)."""

@@ -58,6 +58,7 @@ eq. 7 taken instantaneously misses by 25-75 %).
 from __future__ import annotations
 
 import cmath
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -67,7 +68,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from robochlam_nodes.ehd.prediction import TWO_PI, Prediction
-from robochlam_nodes.ehd.scene import Scene
+from robochlam_nodes.ehd.scene import Actuation, Scene
 
 KAPPA = cmath.exp(-1j * math.pi / 8.0)
 # Exponent rates of the four basis functions and whether each is anchored at the free end.
@@ -184,8 +185,30 @@ def _universal_force_scalar(ell: float) -> float:
 
 
 def mean_thrust(scene: Scene) -> float:
-    """Period-mean thrust <F> [N] of the linear theory (eq. 7), along swimmer_body +x."""
-    return scene.force_scale_n * float(universal_force(scene.dimensionless_length))
+    """Period-mean thrust <F> [N] of the linear theory (eq. 7), along swimmer_body +x.
+
+    A base angle with odd harmonics adds each harmonic's eq.-7 thrust at its own frequency: the
+    theory is linear in y and the period mean of a product of two different harmonics is zero.
+    """
+    return math.fsum(
+        part.force_scale_n * float(universal_force(part.dimensionless_length))
+        for _, part in harmonic_scenes(scene)
+    )
+
+
+def harmonic_scenes(scene: Scene) -> list[tuple[int, Scene]]:
+    """(k, the sinusoidal scene of the k-th harmonic) for every sine term of the base angle.
+
+    Harmonic k has amplitude h_k and angular frequency k omega (its own calL = calL k^(1/4)).
+    """
+    act = scene.actuation
+    if act.is_sinusoidal:
+        return [(1, scene)]
+    return [
+        (k, dataclasses.replace(
+            scene, actuation=Actuation(h, k * act.angular_frequency_rad_s, act.phase_rad)))
+        for k, h in act.harmonics()
+    ]
 
 
 def _pair_weighted(p: complex, beta: np.ndarray, ell: np.ndarray) -> np.ndarray:
@@ -234,7 +257,14 @@ def thrust_harmonics(scene: Scene) -> tuple[float, complex]:
 
     Returns:
         (mean [N], H [N]) with thrust(theta) = mean + Re(H e^{2 i theta}).
+
+    Raises:
+        ValueError: For a base angle with harmonics (its thrust has more than two terms:
+            :func:`instantaneous_thrust`).
     """
+    if not scene.actuation.is_sinusoidal:
+        raise ValueError("thrust_harmonics takes a sinusoidal base angle; this one has odd "
+                         "harmonics (use instantaneous_thrust)")
     ell = np.asarray(scene.dimensionless_length)
     coef = coefficients(ell)
     d1, d2, d3 = _base_derivatives(coef, ell)
@@ -262,9 +292,65 @@ def instantaneous_thrust(scene: Scene, phases_rad: ArrayLike) -> np.ndarray:
     Returns:
         Thrust [N], the shape of ``phases_rad``.
     """
-    mean, harmonic = thrust_harmonics(scene)
     theta = np.asarray(phases_rad, dtype=float)
+    if not scene.actuation.is_sinusoidal:
+        force, _, _, _ = _superposed(scene, theta.ravel(), 2)
+        return force.reshape(theta.shape)
+    mean, harmonic = thrust_harmonics(scene)
     return mean + (harmonic * np.exp(2j * theta)).real
+
+
+_GAUSS_T, _GAUSS_W = np.polynomial.legendre.leggauss(8)
+
+
+def _superposed(
+    scene: Scene, phases_rad: np.ndarray, n_points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Thrust (M,) [N] and shapes (s (N,), x (M, N), y (M, N)) [m] of a base angle with harmonics.
+
+    The deflection is the sum of the harmonics' closed forms, y = Re sum_k Y_k(x) e^{i k theta};
+    the thrust is the drag integral of the module docstring,
+    T = -(xi_perp - xi_par) int y_s y_t ds - xi_par int (L - s) y_s y_st ds, and the retraction
+    x = s - (1/2) int_0^s y_s^2, both by 8-point Gauss-Legendre quadrature on each of the N - 1
+    intervals between the output points (the integrands are sums of bounded exponentials:
+    quadrature error ~1e-15 relative; tests compare a sinusoid with the closed form).
+    """
+    length = scene.filament.length_m
+    s = np.linspace(0.0, length, max(int(n_points), 2))
+    half = 0.5 * np.diff(s)
+    xq = ((s[:-1] + half)[:, None] + half[:, None] * _GAUSS_T[None, :]).ravel()
+    wq = (half[:, None] * _GAUSS_W[None, :]).ravel()
+    omega = scene.actuation.angular_frequency_rad_s
+    parts = harmonic_scenes(scene)
+    ks = np.array([k for k, _ in parts], dtype=float)
+    at = np.concatenate([s, xq])
+    amp = np.array([complex_amplitude(part, at) for _, part in parts])
+    slope = np.array([_complex_slope(part, at) for _, part in parts])
+    rot = np.exp(1j * np.outer(phases_rad, ks))  # (M, K)
+    rate = rot * (1j * omega * ks)[None, :]
+    n = s.size
+    y = (rot @ amp[:, :n]).real
+    y_s = (rot @ slope[:, n:]).real
+    y_t = (rate @ amp[:, n:]).real
+    y_st = (rate @ slope[:, n:]).real
+    drag = scene.drag
+    force = -drag.difference_pa_s * ((y_s * y_t) @ wq) - drag.xi_par_pa_s * (
+        (y_s * y_st) @ (wq * (length - xq))
+    )
+    per_interval = (y_s * y_s * wq[None, :]).reshape(len(phases_rad), n - 1, -1).sum(axis=2)
+    retraction = np.concatenate([np.zeros((len(phases_rad), 1)), np.cumsum(per_interval, axis=1)],
+                                axis=1)
+    return force, s, s[None, :] - 0.5 * retraction, y
+
+
+def _complex_slope(scene: Scene, x_m: np.ndarray) -> np.ndarray:
+    """dY/dx [1] of :func:`complex_amplitude` (the fundamental's), at ``x_m`` [m]."""
+    lw = scene.penetration_length_m
+    xi = np.minimum(np.asarray(x_m, dtype=float) / lw, scene.dimensionless_length)
+    coef, rates, betas = _scene_basis(scene.dimensionless_length)
+    return scene.actuation.amplitude_rad * (
+        (coef * rates) @ np.exp(rates[:, None] * xi.reshape(1, -1) + betas[:, None])
+    ).reshape(xi.shape)
 
 
 def _scene_basis(ell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -299,7 +385,10 @@ def _cumulative_products(
 
 
 def complex_amplitude(scene: Scene, x_m: ArrayLike) -> np.ndarray:
-    """Complex deflection amplitude Y(x) [m], y(x, theta) = Re[Y(x) e^{i theta}]."""
+    """Complex deflection amplitude Y(x) [m], y(x, theta) = Re[Y(x) e^{i theta}].
+
+    Of the fundamental only when the base angle has harmonics (:func:`harmonic_scenes`).
+    """
     ell = scene.dimensionless_length
     lw = scene.penetration_length_m
     xi = np.asarray(x_m, dtype=float) / lw
@@ -330,6 +419,9 @@ def shapes(
     if n_points < 2:
         raise ValueError(f"n_points must be >= 2, got {n_points}")
     theta = np.atleast_1d(np.asarray(phases_rad, dtype=float))
+    if not scene.actuation.is_sinusoidal:
+        _, s, x, y = _superposed(scene, theta, n_points)
+        return s, x, y
     length = scene.filament.length_m
     lw = scene.penetration_length_m
     a0 = scene.actuation.amplitude_rad
@@ -369,10 +461,19 @@ def solve(
         raise ValueError(f"n_phases must be >= 1, got {n_phases}")
     start = time.perf_counter()
     phases = np.arange(n_phases) * (TWO_PI / n_phases)
-    mean, harmonic = thrust_harmonics(scene)
-    force = mean + (harmonic * np.exp(2j * phases)).real
-    s, x, y = shapes(scene, phases, n_points)
-    calf = float(universal_force(scene.dimensionless_length))
+    if scene.actuation.is_sinusoidal:
+        mean, harmonic = thrust_harmonics(scene)
+        force = mean + (harmonic * np.exp(2j * phases)).real
+        s, x, y = shapes(scene, phases, n_points)
+        message = "closed-form periodic solution of the small-slope equation"
+        calf = float(universal_force(scene.dimensionless_length))
+    else:
+        mean = mean_thrust(scene)
+        force, s, x, y = _superposed(scene, phases, n_points)
+        ks = ", ".join(str(k) for k, _ in scene.actuation.harmonics()[1:])
+        message = ("closed-form periodic solution of the small-slope equation, superposed over "
+                   f"the base angle's harmonics (k = 1, {ks})")
+        calf = scene.dimensionless_force(mean)
     if on_step is not None:
         on_step(1, 1)
     return Prediction(
@@ -383,7 +484,7 @@ def solve(
         compute_time_s=time.perf_counter() - start,
         error_estimate=1e-12,
         converged=True,
-        message="closed-form periodic solution of the small-slope equation",
+        message=message,
         phases_rad=phases,
         force_n=force,
         s_m=s,

@@ -299,6 +299,21 @@ def _nonlinear_method(
     )
 
 
+#: A base-angle harmonic smaller than this fraction of the fundamental is below the periodic
+#: solver's resolution rule (its thrust is ~1e-12 of the mean).
+HARMONIC_RESOLVED = 1e-6
+
+
+def _resolved_phases(scene: Scene) -> int:
+    """Half-period samples K that carry every harmonic of the base angle above HARMONIC_RESOLVED.
+
+    psi holds the odd harmonics 1..K-1, so K is the smallest even number above the largest k.
+    """
+    act = scene.actuation
+    ks = [k for k, h in act.harmonics() if abs(h) > HARMONIC_RESOLVED * act.amplitude_rad]
+    return max(ks) + 1 if max(ks) > 1 else 2
+
+
 def _periodic_method(
     scene: Scene,
     on_step: ProgressHook | None = None,
@@ -328,11 +343,16 @@ def _periodic_method(
     ell = scene.dimensionless_length
     table_error = 0.0
     source = "given"
+    resolved = _resolved_phases(scene)
+    raised = f"; K raised to {resolved} for the base angle's harmonics"
+    if n_harmonics is not None and n_harmonics < resolved:
+        n_harmonics = resolved
+        source += raised
     acc = None
     try:
         acc = _accuracy()
     except ModelError:
-        source = "given; no accuracy map"
+        source += "; no accuracy map"
     if n_points is None or n_harmonics is None:
         if acc is not None and hasattr(acc, "periodic_resolution"):
             pts, harm, table_error, _ = acc.periodic_resolution(tolerance, a0, ell)
@@ -346,10 +366,13 @@ def _periodic_method(
         n_points = int(pts) if n_points is None else n_points
         n_harmonics = int(harm) if n_harmonics is None else n_harmonics
     elif not tabulated:
-        source = "given; no table error"
+        source += "; no table error"
     elif acc is not None and hasattr(acc, "periodic_error"):
         table_error = float(acc.periodic_error(n_points, n_harmonics, a0, ell))
-        source = "given; error from the accuracy map"
+        source += "; error from the accuracy map"
+    if n_harmonics < resolved:
+        n_harmonics = resolved
+        source += raised
     sol = periodic.solve(scene, n_points, n_harmonics, initial=initial, on_step=on_step)
     mean = float(sol.mean_force_n)
     forms = abs(float(np.mean(sol.thrust_drag_n)) - mean) / max(abs(mean), 1e-300)
@@ -410,6 +433,8 @@ class Method:
             model error (measured against non-local hydrodynamics) is added to its estimates.
         takes_wire: The method needs the wire (radius, wall): it and its estimator receive it
             (``estimate(scene, tolerance, wire)``, wire possibly None).
+        base_harmonics: The method solves a base angle with odd harmonics (the Scotch yoke's,
+            :meth:`Actuation.scotch_yoke`); one without it takes a sinusoid only.
     """
 
     function: Callable[..., Prediction]
@@ -420,6 +445,7 @@ class Method:
     takes_tolerance: bool = False
     local_drag: bool = True
     takes_wire: bool = False
+    base_harmonics: bool = False
 
     def __call__(
         self, scene: Scene, on_step: ProgressHook | None = None, **options: Any
@@ -429,7 +455,10 @@ class Method:
 
     def missing(self, scene: Scene) -> list[str]:
         """The needs the scene does not provide."""
-        return [need for need in self.needs if getattr(scene, need, None) is None]
+        missing = [need for need in self.needs if getattr(scene, need, None) is None]
+        if not self.base_harmonics and not scene.actuation.is_sinusoidal:
+            missing.append("a sinusoidal base angle (this one has odd harmonics)")
+        return missing
 
 
 def _cost(acc: Any, name: str, *args: Any) -> float:
@@ -505,7 +534,7 @@ def _estimate_sbt(scene: Scene, tolerance: float, wire: Any) -> Candidate | None
 
 
 METHODS: dict[str, Method | Callable[..., Prediction]] = {
-    "linear": Method(_linear_method, estimate=_estimate_linear),
+    "linear": Method(_linear_method, estimate=_estimate_linear, base_harmonics=True),
     "linear-fd": Method(_linear_fd_method, steps_in_time=True, may_fail=True),
     "nonlinear": Method(
         _nonlinear_method,
@@ -513,9 +542,11 @@ METHODS: dict[str, Method | Callable[..., Prediction]] = {
         may_fail=True,
         estimate=_estimate_nonlinear,
         takes_tolerance=True,
+        base_harmonics=True,
     ),
     "periodic": Method(
-        _periodic_method, may_fail=True, estimate=_estimate_periodic, takes_tolerance=True
+        _periodic_method, may_fail=True, estimate=_estimate_periodic, takes_tolerance=True,
+        base_harmonics=True,
     ),
     "sbt": Method(
         _sbt_method,

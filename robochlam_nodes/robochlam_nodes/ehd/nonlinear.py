@@ -724,7 +724,8 @@ def solve_periodic(
 ) -> PeriodicSolution:
     """Integrate eqs. 5-6 from a straight tail at rest until the motion is periodic.
 
-    The base angle follows ``a0 sin(phase)``; the run starts at phase 0, either with the tail
+    The base angle follows the actuation's ``a0 sin(phase)`` and its odd harmonics
+    (:meth:`Actuation.base_angle`); the run starts at phase 0, either with the tail
     straight and at rest (``initial="rest"``, as the rig does) or on the linear periodic
     solution (``initial="linear"``, with the tension that satisfies eq. 6 for it: the transient
     is then only the nonlinear correction), integrates whole periods until the period-mean
@@ -756,12 +757,13 @@ def solve_periodic(
     stepper = _Radau(kernel, max_halvings=max_halvings)
     time_scale, force_scale = _scales(filament, drag)
     omega = act.angular_frequency_rad_s * time_scale  # = calL^4
-    a0 = act.amplitude_rad
     steps = int(steps_per_period)
     h = TWO_PI / omega / steps
 
+    terms = act.harmonics()
+
     def base(t: float) -> float:
-        return a0 * math.sin(omega * t)
+        return math.fsum(h * math.sin(k * omega * t) for k, h in terms)
 
     if initial == "rest":
         y = np.zeros(2 * kernel.n)

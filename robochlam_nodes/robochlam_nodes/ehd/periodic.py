@@ -293,13 +293,15 @@ def _newton(
     prob: _Problem,
     y0: np.ndarray,
     omega: float,
-    a0: float,
+    g: np.ndarray,
     tol: float,
     max_iter: int,
     max_halvings: int,
 ) -> tuple[np.ndarray, int, float]:
-    """Damped Newton on the collocated orbit; returns (state, iterations, last update norm)."""
-    g = a0 * np.sin(prob.theta)
+    """Damped Newton on the collocated orbit with base angles ``g`` at ``prob.theta``.
+
+    Returns (state, iterations, last update norm).
+    """
     y = y0.copy()
     floor = max(tol, 1e-15 * prob.n**5)
     with np.errstate(over="raise", invalid="raise", divide="raise"):
@@ -391,19 +393,20 @@ def solve_orbit(
     ell = scene.dimensionless_length
     omega = ell**4
     a0 = act.amplitude_rad
+    g = act.base_angle(prob.theta)
     # The phase offset only relabels time: the orbit is solved in the actuation phase.
     if initial is not None:
         state = initial.state if isinstance(initial, PeriodicOrbit) else np.asarray(initial)
         if state.shape != (k, 2 * n):
             raise ValueError(f"initial state must have shape {(k, 2 * n)}, got {state.shape}")
         try:
-            y, its, norm = _newton(prob, state, omega, a0, tolerance, max_iterations, max_halvings)
+            y, its, norm = _newton(prob, state, omega, g, tolerance, max_iterations, max_halvings)
             return PeriodicOrbit(y, a0, ell, q), its, norm
         except (ConvergenceError, FloatingPointError):
             pass  # fall back to the linear guess below
     try:
         y, its, norm = _newton(
-            prob, _linear_guess(prob, scene), omega, a0, tolerance, max_iterations, max_halvings
+            prob, _linear_guess(prob, scene), omega, g, tolerance, max_iterations, max_halvings
         )
         return PeriodicOrbit(y, a0, ell, q), its, norm
     except (ConvergenceError, FloatingPointError) as exc:
@@ -416,7 +419,8 @@ def solve_orbit(
         amp = a0 * frac
         try:
             y, its, norm = _newton(
-                prob, y * (amp / prev_a), omega, amp, tolerance, max_iterations, max_halvings
+                prob, y * (amp / prev_a), omega, g * frac, tolerance, max_iterations,
+                max_halvings,
             )
         except (ConvergenceError, FloatingPointError):
             raise ConvergenceError(

@@ -21,7 +21,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from robochlam_nodes.checks import require_finite, require_positive
 from robochlam_nodes.ehd.errors import ModelError
@@ -174,17 +178,26 @@ class Drag:
 
 @dataclass(frozen=True, slots=True)
 class Actuation:
-    """Harmonic angular actuation of the base: psi(0, t) = amplitude sin(omega t + phase).
+    """Angular actuation of the base: psi(0, t) = a0 sin(theta) + sum_j h_j sin((2j + 3) theta).
+
+    theta = omega t + phase is the actuation phase. A pure sinusoid (the paper's actuation) has
+    no ``odd_harmonics_rad``; a mechanism that is not one (the Scotch yoke and lever of the
+    serial drive, :meth:`scotch_yoke`) adds its odd harmonics 3, 5, ... in sine phase. A base
+    angle with the half-period antisymmetry psi(theta + pi) = -psi(theta) has only odd ones.
 
     Attributes:
-        amplitude_rad: a0 [rad], finite, in (0, pi].
+        amplitude_rad: a0, the fundamental's amplitude [rad], finite, in (0, pi]; the scales of
+            the paper (force scale, calF) use it.
         angular_frequency_rad_s: omega [rad/s], finite and > 0.
         phase_rad: Phase offset [rad], finite.
+        odd_harmonics_rad: h_j, amplitudes of sin(3 theta), sin(5 theta), ... [rad], finite,
+            each |h_j| < a0; empty for a sinusoid.
     """
 
     amplitude_rad: float
     angular_frequency_rad_s: float
     phase_rad: float = 0.0
+    odd_harmonics_rad: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         a0 = require_positive("amplitude_rad", self.amplitude_rad, "rad")
@@ -197,6 +210,99 @@ class Actuation:
             require_positive("angular_frequency_rad_s", self.angular_frequency_rad_s, "rad/s"),
         )
         object.__setattr__(self, "phase_rad", require_finite("phase_rad", self.phase_rad, "rad"))
+        harmonics = tuple(
+            require_finite(f"odd_harmonics_rad[{j}]", h, "rad")
+            for j, h in enumerate(self.odd_harmonics_rad)
+        )
+        for j, h in enumerate(harmonics):
+            if abs(h) >= a0:
+                raise ValueError(
+                    f"odd_harmonics_rad[{j}] (sin {2 * j + 3} theta) must be smaller than the "
+                    f"fundamental {a0} rad, got {h}"
+                )
+        while harmonics and harmonics[-1] == 0.0:
+            harmonics = harmonics[:-1]
+        object.__setattr__(self, "odd_harmonics_rad", harmonics)
+
+    @classmethod
+    def scotch_yoke(
+        cls, peak_rad: float, angular_frequency_rad_s: float, phase_rad: float = 0.0,
+        n_odd: int | None = None,
+    ) -> Actuation:
+        """The lever of a Scotch yoke, psi = atan(tan(a) sin theta), as its Fourier series.
+
+        atan(tan(a) sin theta) = 2 sum_{n>=0} q^(2n+1) / (2n+1) sin((2n+1) theta) with
+        q = tan(a / 2), so the fundamental is 2 tan(a / 2) (larger than the peak a). The series
+        is truncated after ``n_odd`` terms, by default where the next term is below 1e-10 rad
+        (7 terms at a = 0.435 rad: 2e-11 rad from the exact law).
+
+        Args:
+            peak_rad: Peak lever angle a [rad], in (0, pi/2).
+            angular_frequency_rad_s: Crank rate omega [rad/s].
+            phase_rad: Phase offset [rad].
+            n_odd: Odd harmonics kept, fundamental included (>= 1); None: to 1e-10 rad.
+        """
+        a = require_positive("peak_rad", peak_rad, "rad")
+        if not a < math.pi / 2:
+            raise ValueError(f"peak_rad must be in (0, pi/2) rad, got {a}")
+        if n_odd is not None and n_odd < 1:
+            raise ValueError(f"n_odd must be >= 1, got {n_odd}")
+        q = math.tan(0.5 * a)
+        terms = [2.0 * q]
+        while len(terms) < (n_odd if n_odd is not None else 200):
+            n = len(terms)
+            term = 2.0 * q ** (2 * n + 1) / (2 * n + 1)
+            if n_odd is None and term < 1e-10:
+                break
+            terms.append(term)
+        return cls(terms[0], angular_frequency_rad_s, phase_rad, tuple(terms[1:]))
+
+    @classmethod
+    def reported(
+        cls,
+        amplitude_rad: float,
+        angular_frequency_rad_s: float,
+        harmonic_amplitudes_rad: Sequence[float] = (),
+        effective_amplitude_rad: float | None = None,
+        floor: float = 1e-6,
+    ) -> Actuation:
+        """The actuation an actuator reports (robochlam_msgs/Actuation), at its target amplitude.
+
+        Args:
+            amplitude_rad: Target amplitude a [rad] (the yoke's peak).
+            angular_frequency_rad_s: omega [rad/s].
+            harmonic_amplitudes_rad: |psi_k| at k omega, k = 1..n [rad], in sine phase (the
+                actuator's law: a sinusoid or the Scotch yoke), at ``effective_amplitude_rad``;
+                empty: a sinusoid.
+            effective_amplitude_rad: The amplitude the harmonics were taken at (None: the
+                target); the waveform is scaled to the target.
+            floor: Odd harmonics below this fraction of the fundamental are left out.
+        """
+        h = [float(v) for v in harmonic_amplitudes_rad]
+        if not h or not all(math.isfinite(v) and v >= 0.0 for v in h) or h[0] <= 0.0:
+            return cls(amplitude_rad, angular_frequency_rad_s)
+        effective = amplitude_rad if effective_amplitude_rad is None else effective_amplitude_rad
+        scale = float(amplitude_rad) / require_positive("effective_amplitude_rad", effective, "rad")
+        odd = [v * scale for v in h[2::2]]
+        while odd and odd[-1] < floor * h[0] * scale:
+            odd.pop()
+        return cls(h[0] * scale, angular_frequency_rad_s, 0.0, tuple(odd))
+
+    @property
+    def is_sinusoidal(self) -> bool:
+        """True when the base angle is a0 sin(theta) alone."""
+        return not self.odd_harmonics_rad
+
+    def harmonics(self) -> tuple[tuple[int, float], ...]:
+        """(k, amplitude [rad]) of every sine term of the base angle, the fundamental first."""
+        terms = [(1, self.amplitude_rad)]
+        terms += [(2 * j + 3, h) for j, h in enumerate(self.odd_harmonics_rad) if h != 0.0]
+        return tuple(terms)
+
+    def base_angle(self, theta_rad: np.ndarray | float) -> np.ndarray:
+        """psi(0) [rad] at actuation phases ``theta_rad`` (omega t + phase)."""
+        theta = np.asarray(theta_rad, dtype=float)
+        return sum((h * np.sin(k * theta) for k, h in self.harmonics()), np.zeros_like(theta))
 
     @property
     def period_s(self) -> float:
@@ -263,10 +369,16 @@ class Scene:
         angular_frequency_rad_s: float | None = None,
         phase_rad: float | None = None,
     ) -> Scene:
-        """A copy with some actuation fields replaced (None keeps the current value)."""
-        changes: dict[str, float] = {}
+        """A copy with some actuation fields replaced (None keeps the current value).
+
+        A new amplitude scales the odd harmonics with it (the base angle keeps its waveform).
+        """
+        changes: dict[str, Any] = {}
         if amplitude_rad is not None:
             changes["amplitude_rad"] = amplitude_rad
+            ratio = float(amplitude_rad) / self.actuation.amplitude_rad
+            changes["odd_harmonics_rad"] = tuple(
+                h * ratio for h in self.actuation.odd_harmonics_rad)
         if angular_frequency_rad_s is not None:
             changes["angular_frequency_rad_s"] = angular_frequency_rad_s
         if phase_rad is not None:

@@ -57,7 +57,14 @@ from robochlam_nodes.rig.actuation import (
     ActuationSample,
     ActuationState,
 )
-from robochlam_nodes.rig.drive import DRIVES, Drive, DriveSettings, check_settings, open_drive
+from robochlam_nodes.rig.drive import (
+    DRIVES,
+    Drive,
+    DriveSettings,
+    check_settings,
+    drives_a_yoke,
+    open_drive,
+)
 from robochlam_nodes.rig.errors import (
     ActuationLimitError,
     DeviceError,
@@ -128,7 +135,8 @@ class ActuatorParams(TailParams):
     )
     exact_yoke: bool = field(
         default=False,
-        metadata=param("exact Scotch-yoke + lever law instead of a0 sin", read_only=True),
+        metadata=param("exact Scotch-yoke + lever law instead of a0 sin (always with a yoke "
+                       "drive)", read_only=True),
     )
     max_amplitude_rad: float = field(
         default=1.0, metadata=param("limit on a0 [rad]", 0.01, 1.5, read_only=True)
@@ -292,8 +300,10 @@ class ActuatorNode(ManagedNode):
         self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator",
                                             refresh=self._refresh_diagnostics)
         self.diagnostics.set("actuation", diag.WARN, "unconfigured")
+        # A yoke drive realises atan(tan(a) sin(phase)) whatever the parameter says.
         self.generator = ActuationGenerator(
-            p.actuation_config(), p.limits(), exact_yoke=p.exact_yoke
+            p.actuation_config(), p.limits(),
+            exact_yoke=p.exact_yoke or bool(p.motor_port and drives_a_yoke(p.motor_backend)),
         )
         # Both messages are packed as bytes (the tick then costs a third of the CPU it took to
         # build and serialize them in rclpy); /diagnostics formats the last sample once per

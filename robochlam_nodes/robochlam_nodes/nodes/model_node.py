@@ -2,9 +2,10 @@
 
 Subscribes to actuator/actuation (taken from its queue ``take_rate_hz`` times a second, so that
 a second publisher's messages are told apart and dropped: robochlam_nodes.ros.guard). For each
-steady actuation (amplitude, angular frequency) it computes one periodic-steady-state
-Prediction with ``robochlam_nodes.ehd.methods.predict`` (``method``, ``tolerance``), then
-publishes for every actuation message:
+steady actuation (amplitude, angular frequency, and the base angle's waveform: the message's
+harmonic amplitudes, in sine phase, so a Scotch-yoke drive is predicted with its odd harmonics)
+it computes one periodic-steady-state Prediction with ``robochlam_nodes.ehd.methods.predict``
+(``method``, ``tolerance``), then publishes for every actuation message:
 
 - thrust/predicted (WrenchStamped, swimmer_body, force.x [N]): the instantaneous thrust at the
   message's phase, stamped with the message's stamp. While the amplitude ramps, the force is
@@ -27,6 +28,7 @@ and says so with a WARN.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from concurrent.futures import Future
 from dataclasses import dataclass, field
@@ -69,6 +71,10 @@ from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailPa
 from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
 from robochlam_nodes.ros.worker import LatestWorker
+
+#: Odd base-angle harmonics below this fraction of the fundamental are left out (their share
+#: of the thrust is below 1e-12).
+HARMONIC_FLOOR = 1e-6
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +161,7 @@ class ModelNode(Node):
         self._key: tuple[object, ...] | None = None
         self.prediction: Prediction | None = None
         self._actuation: Actuation | None = None
+        self._waveforms: dict[float, Actuation] = {}
         self._last_record_t = -math.inf
 
     def _invalidate(self) -> None:
@@ -180,7 +187,7 @@ class ModelNode(Node):
         if msg.amplitude <= 0.0 or msg.angular_frequency <= 0.0 or msg.effective_amplitude <= 0.0:
             self._publish_thrust(t, 0.0)  # idle: the tail at rest pushes nothing
             return
-        self._refresh(msg.amplitude, msg.angular_frequency)
+        self._refresh(msg.amplitude, msg.angular_frequency, self._waveform(msg))
         self._adopt_finished()
         if self.prediction is None:
             return
@@ -193,15 +200,35 @@ class ModelNode(Node):
             self._last_record_t = t
             self._publish_records(t, msg.phase, force)
 
-    def _refresh(self, amplitude: float, omega: float) -> None:
+    def _waveform(self, msg: ActuationMsg) -> Actuation:
+        """The base angle the message reports (``Actuation.reported``), at its target amplitude.
+
+        Taken once per target amplitude and again whenever the actuation is steady (effective
+        == target amplitude), so a ramp does not re-solve the scene at every message.
+        """
+        cached = self._waveforms.get(msg.amplitude)
+        if cached is not None and msg.effective_amplitude != msg.amplitude:
+            return cached
+        try:
+            actuation = Actuation.reported(msg.amplitude, msg.angular_frequency,
+                                           msg.harmonic_amplitudes, msg.effective_amplitude,
+                                           HARMONIC_FLOOR)
+        except ValueError as error:
+            raise RejectedMessage(f"harmonic amplitudes: {error}", "harmonics_invalid") from None
+        if len(self._waveforms) > 64:
+            self._waveforms.clear()
+        self._waveforms[msg.amplitude] = actuation
+        return actuation
+
+    def _refresh(self, amplitude: float, omega: float, waveform: Actuation) -> None:
         p = self.params.value
         est = self._estimate if p.follow_estimate else None
-        key = (amplitude, omega, p, est)
+        key = (amplitude, omega, waveform, p, est)
         if key == self._key:
             return
         self._key = key
         try:
-            actuation = Actuation(amplitude, omega)
+            actuation = dataclasses.replace(waveform, angular_frequency_rad_s=omega)
             scene = p.scene(actuation)
             if est is not None:
                 scene = Scene(Filament(p.length_m, est[0]),

@@ -110,6 +110,18 @@ DRIVES: dict[str, str] = {
 }
 
 
+def drives_a_yoke(backend: str) -> bool:
+    """True when the backend's mechanism is a Scotch yoke and lever (``YOKE = True``).
+
+    Its base angle is then atan(tan(a) sin(phase)), not a sin(phase): the actuation it reports
+    carries the yoke's harmonics, and the model predicts for them.
+
+    Raises:
+        DriveError: For a backend not in :data:`DRIVES`.
+    """
+    return bool(getattr(backend_class(DRIVES, "drive", backend, DriveError), "YOKE", False))
+
+
 def check_settings(backend: str, settings: DriveSettings) -> None:
     """Check settings without opening the device (the backend's ``check_settings``, if any).
 

@@ -387,6 +387,9 @@ class MotorDrive:
         clock: Host clock for the reconnect backoff [s].
     """
 
+    #: The base angle follows the yoke's law (``rig.drive.drives_a_yoke``).
+    YOKE = True
+
     def __init__(
         self,
         controller: MotorController,

@@ -13,7 +13,8 @@ from robochlam_nodes.analysis.conditions import (
 )
 from robochlam_nodes.analysis.errors import TailDescriptionError
 from robochlam_nodes.analysis.tail import load_tail_description, paper_tail, tail_from_mapping
-from robochlam_nodes.ehd.scene import Drag, Filament
+from robochlam_nodes.ehd.scene import Actuation, Drag, Filament
+from robochlam_nodes.rig.actuation import yoke_harmonics
 
 
 def test_tail_from_stiffness_and_drag_coefficients():
@@ -149,3 +150,17 @@ def test_conditions_from_base_angle_fit_amplitude_frequency_and_phase(rng):
 def test_no_conditions_in_a_still_signal(rng):
     t = np.arange(0.0, 20.0, 0.01)
     assert conditions_from_base_angle(t, rng.normal(0.0, 1e-3, t.size)) == []
+
+
+def test_a_condition_carries_the_yoke_harmonics_its_actuation_reported():
+    columns = actuation_samples()
+    yoke = tuple(yoke_harmonics(0.435, 5))
+    conds = conditions_from_actuation(*columns, harmonics=[yoke] * columns[0].size)
+    act = conds[0].actuation()
+    assert act.amplitude_rad == pytest.approx(2 * math.tan(0.435 / 2), rel=1e-9)
+    assert len(act.odd_harmonics_rad) == 2  # k = 3, 5
+    exact = Actuation.scotch_yoke(0.435, 1.0)
+    assert act.odd_harmonics_rad[0] == pytest.approx(exact.odd_harmonics_rad[0], rel=1e-6)
+    # Without harmonics (an older bag, a sinusoidal drive): the sinusoid of the amplitude.
+    plain = conditions_from_actuation(*columns)[0].actuation()
+    assert plain.is_sinusoidal and plain.amplitude_rad == 0.435
