@@ -1,19 +1,17 @@
 """`robochlam rig-sim` and `robochlam run --rig <its file> --start --record`: the real-rig path on
 the project's firmware in simavr, closed through the tail's physics, then `robochlam analyze`.
 
-One run of the graph (bounded, about two minutes): 45 s of actuation at the actuator's default
-(a0 = 0.435 rad by the yoke, omega = 1.31 rad/s: nine periods, four whole ones after the ramp and
-analyze's two settling periods; the issue's 60 s would not fit the suite's 2.5 min budget beside
-the graph's start and the analysis), then a SIGKILL of the
-actuator, its restart by the supervisor and an operator's start. The checks read the devices'
-own records: the motor harness's shaft log (the duty from the firmware's PWM registers) and
-the gauge samples in the bag.
+One run of the graph (bounded, about two and a half minutes): 60 s of actuation at the actuator's
+default (a0 = 0.435 rad by the yoke, omega = 1.31 rad/s: twelve periods, eight whole ones after
+the ramp and analyze's two settling periods), then a SIGKILL of the actuator, its restart by the
+supervisor and an operator's start. The checks read the devices' own records: the motor
+harness's shaft log (the duty from the firmware's PWM registers) and the gauge samples in the bag.
 
 The simulated tail is the model's own (``--stiffness-factor 1``) and has no drift (``--drift-n-
 per-s 0``; the drift correction is the tare's, tested on the virtual rig): what separates
-measured and predicted mean thrust is the path through the firmware and the Scotch yoke,
-whose lever angle atan(tan a0 sin theta) is not the model's pure sine (3 % more mean thrust
-here, the model ignores the yoke's harmonics).
+measured and predicted mean thrust is the path through the firmware. The Scotch yoke's lever
+angle atan(tan a0 sin theta) is not a pure sine (3.1 % more mean thrust than the sinusoid of
+its peak); the serial drive reports its harmonics and the model predicts for them.
 """
 
 from __future__ import annotations
@@ -40,7 +38,7 @@ pytestmark = [pytest.mark.firmware, pytest.mark.graph, pytest.mark.slow,
 
 ROBOCHLAM = [sys.executable, "-m", "robochlam_nodes.cli.main"]
 OMEGA = 1.31
-ACTUATION_S = 45.0
+ACTUATION_S = 60.0
 GAUGE_RATE_HZ = 1000.0
 TOPICS = ["thrust/measured", "strain_gauge/reading", "actuator/actuation", "actuator/joint_states",
           "tail/shape/measured", "camera/tail_calibration", "/diagnostics"]
@@ -166,15 +164,16 @@ def test_rig_sim_runs_the_real_rig_path_through_both_firmwares(ros, procs, firmw
     assert done.returncode == 0, done.stdout + done.stderr
     conditions = json.loads(done.stdout)["conditions"]
     first = conditions[0]  # the run's --start
-    assert first["cycles"] >= 4, first
+    assert first["cycles"] >= 7, first
     measured, predicted = first["measured_mean_force_n"], first["predicted_mean_force_n"]
-    # The virtual rig's 10 % band. With both simulators at real time the measured mean came
-    # out +3.1 % and +6.3 % of the prediction in two runs (the Scotch yoke's harmonics, which
-    # the model leaves out, are about +3 %): 5 % does not hold yet. A harness short of CPU
-    # gives its lag up (its clock then runs slow and partial cycles bias the mean: +6.2 % over
-    # 3 cycles at 0.955 x real time); the slips are shown with a failure.
+    # The issue's 5 % band, while both simulators kept real time. A harness short of CPU gives
+    # its lag up (its clock then runs slow and partial cycles bias the mean: +6.2 % over 3
+    # cycles at 0.955 x real time, before the model had the yoke's harmonics); it then says so
+    # in its log and the virtual rig's 10 % band applies. The slips are shown with a failure.
     slipped = {name: _slip_fraction(rig / f"{name}.log") for name in ("motor", "gauge")}
-    assert measured == pytest.approx(predicted, rel=0.10), (first, slipped)
+    band = 0.05 if max(slipped.values()) < 0.02 else 0.10
+    assert measured == pytest.approx(predicted, rel=band), (first, slipped)
+    assert "harmonics" in first["prediction_message"], first["prediction_message"]
 
 
 def _slip_fraction(log: Path) -> float:

@@ -285,14 +285,19 @@ def test_a_two_point_sweep_runs_on_the_firmware(lab, tmp_path):
         for tare in (measurement["start_tare"], measurement["end_tare"]):
             assert tare["samples"] >= 400, tare  # 0.5 s at 1 kHz through the gauge firmware
         assert 0.0 < r["measured_mean_force_n"] < 1e-2 and math.isfinite(r["relative_residual"])
-    # The end tares come three relaxation times (4.2 s) after the ramp down
-    # (sweep.plan.settled_for): with 1 s they read the relaxing tail's pull as the zero (2.529
-    # and 2.443 V against 2.550 V at rest) and the corrected means came out 45 % and 85 % above
-    # the prediction. Now +16 % and +18 % (one cycle after one settling period; the end zeros
-    # 2.533 and 2.522 V still read some of the pull), so only that gross bias is guarded here;
-    # the virtual rig's 10 % band does not hold for this short protocol.
+    # A Scotch yoke stops its lever at whatever angle the crank reaches, and the tail held there
+    # pulls on the gauge for several relaxation times (-32 % of the thrust after 3); its speed
+    # ramps leave a transient as long. With a rest of 3 relaxation times and one settling period
+    # the means came out +16 % and +18 % (the end zeros 2.533 and 2.522 V against 2.550 V at
+    # rest); the sweep now rests 7 and settles 4 relaxation times on a yoke drive
+    # (sweep.plan.settled_for), and predicts with the yoke's harmonics: -0.06 % and +0.36 %
+    # measured, end zeros within 1 mV of the start ones. The 5 % band is asserted.
     for r in rows:
-        assert abs(r["relative_residual"]) < 0.3, r
+        assert abs(r["relative_residual"]) < 0.05, r
+        measurement = r["measurement"]
+        assert measurement["end_tare"]["zero_v"] == pytest.approx(
+            measurement["start_tare"]["zero_v"], abs=3e-3), measurement
+        assert len(measurement["harmonic_amplitudes_rad"]) >= 3  # the yoke's, as reported
     # The motor firmware turned the crank at each point's omega, in order, then stopped.
     shaft = lab.at_rest()
     moved = shaft[shaft[:, 0] > t0]

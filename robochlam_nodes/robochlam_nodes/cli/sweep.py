@@ -13,6 +13,7 @@ keeps the finished points; ``--resume`` continues the sweep in DIR.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -136,6 +137,28 @@ def _live_backend(rig: str, dds: str) -> tuple[Any, dict[str, Any]]:
     return factory, info
 
 
+def _drives_a_yoke(rig: str | None, dds: str) -> bool:
+    """Whether the sweep's rig turns the tail through a Scotch yoke (``sweep.plan.settled_for``).
+
+    From the rig file, or for a running graph (``--rig graph``) from its actuator's parameters.
+    """
+    if rig is None:
+        return False
+    if rig == "graph":
+        from robochlam_nodes.sweep.live import LiveSweepBackend
+
+        probe = LiveSweepBackend(None, dds=dds)
+        try:
+            return probe.drives_a_yoke()
+        finally:
+            probe.close()
+    from robochlam_nodes.rig.config import load_rig_config
+    from robochlam_nodes.rig.drive import drives_a_yoke
+
+    backend = load_rig_config(rig).actuator.backend
+    return backend != "virtual" and drives_a_yoke(backend)
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan, measure, report; returns 0, or 130 when interrupted (finished points kept)."""
     from robochlam_nodes.analysis.tail import paper_tail
@@ -158,15 +181,31 @@ def run(args: argparse.Namespace) -> int:
     tail = _tail(args.tail) if args.tail else paper_tail()
     if args.tail is None:
         print("note: no --tail given: the paper's tail is assumed", file=sys.stderr)
-    # The rest before each end tare: long enough for this tail to relax after the ramp down.
-    settings = settled_for(SweepSettings(
+    asked = SweepSettings(
         amplitude_rad=args.amplitude, cycles=args.cycles, settle_periods=args.settle_periods,
         ramp_periods=args.ramp_periods, tare_s=args.tare_s, method=args.method,
-    ), tail)
+    )
     if args.omegas is not None:
-        plan = SweepPlan.from_omegas(tail, settings, parse_omegas(args.omegas))
+        plan = SweepPlan.from_omegas(tail, asked, parse_omegas(args.omegas))
     else:
-        plan = SweepPlan.from_length_range(tail, settings, *parse_length_range(args.call_range))
+        plan = SweepPlan.from_length_range(tail, asked, *parse_length_range(args.call_range))
+    # The settling after each ramp and the rest before each end tare: long enough for this
+    # tail's transient to die out (a transient left in the averaged cycles biased rig-sim's
+    # means by +15 % at 1.45 relaxation times of settling, +5 % at 2.2).
+    omega_max = max(p.angular_frequency_rad_s for p in plan.points)
+    # Settling is raised for a yoke drive only: after an amplitude ramp 3 relaxation times at
+    # the fastest point change the mean by 0.15 % (the campaign's), and the user's count holds.
+    yoke = _drives_a_yoke(args.rig, args.dds)
+    settings = settled_for(asked, tail, omega_max if yoke else None, yoke=yoke)
+    drive = "a Scotch-yoke drive, " if yoke else ""
+    if settings.settle_periods > asked.settle_periods:
+        print(f"note: settling raised from {asked.settle_periods:g} to "
+              f"{settings.settle_periods:.3g} periods ({drive}this tail's relaxation at the "
+              f"fastest point, {omega_max:g} rad/s: sweep.plan.settled_for)", file=sys.stderr)
+    if settings.rest_s > asked.rest_s:
+        print(f"note: rest before each end tare {settings.rest_s:.3g} s ({drive}this tail's "
+              "relaxation: sweep.plan.settled_for)", file=sys.stderr)
+    plan = dataclasses.replace(plan, settings=settings)
     bar = ProgressBar(sys.stderr, sys.stderr.isatty())
     started = time.perf_counter()
     with StopFlag() as flag:

@@ -85,6 +85,7 @@ class LiveSweepBackend:
         self._recorder = recorder
         self._state: tuple[float, int] | None = None  # (stamp, state) of the last actuation
         self._last: tuple[float, float, int] | None = None  # its (amplitude, omega, state)
+        self._harmonics: tuple[float, ...] = ()  # of the last RUNNING actuation
         self._samples: list[tuple[float, float]] = []
         self._trials: list[Any] = []
         self._start_reading: tuple[NoLoadReading, int] | None = None
@@ -127,6 +128,8 @@ class LiveSweepBackend:
                 msg = deserialize_message(raw, msg_type)
                 self._state = (stamp_to_seconds(msg.header.stamp), int(msg.state))
                 self._last = (float(msg.amplitude), float(msg.angular_frequency), int(msg.state))
+                if msg.state == ActuationState.RUNNING:
+                    self._harmonics = tuple(float(v) for v in msg.harmonic_amplitudes)
             elif rel == topics.THRUST_MEASURED.name:
                 msg = deserialize_message(raw, msg_type)
                 self._samples.append((stamp_to_seconds(msg.header.stamp), msg.wrench.force.x))
@@ -169,6 +172,27 @@ class LiveSweepBackend:
         self._spin_until(reached, timeout_s, what, on_samples)
         assert self._state is not None
         return self._state[0]
+
+    def drives_a_yoke(self, timeout_s: float = GRACE_S) -> bool:
+        """Whether the graph's actuator turns the tail through a Scotch yoke (its parameters).
+
+        ``exact_yoke``, or a motor port whose drive backend is a yoke (``rig.drive``): such a
+        drive stops its lever at any angle (``sweep.plan.settled_for``).
+        """
+        from rclpy.parameter import parameter_value_to_python
+        from rclpy.parameter_client import AsyncParameterClient
+
+        from robochlam_nodes.rig.drive import DRIVES, drives_a_yoke
+
+        # Its service clients live as long as the node (Jazzy's client has no destroy).
+        client = AsyncParameterClient(self.node, f"{self._namespace}/actuator")
+        if not client.wait_for_services(timeout_sec=timeout_s):
+            raise BackendError(f"no parameter services of {self._namespace}/actuator within "
+                               f"{timeout_s:g} s")
+        future = client.get_parameters(["exact_yoke", "motor_port", "motor_backend"])
+        self._spin_until(future.done, timeout_s, "the actuator's parameters")
+        exact, port, backend = (parameter_value_to_python(v) for v in future.result().values)
+        return bool(exact) or bool(port and backend in DRIVES and drives_a_yoke(backend))
 
     # -- SweepBackend ------------------------------------------------------------------------
 
@@ -250,6 +274,10 @@ class LiveSweepBackend:
         """Spin (recording, collecting thrust samples) until the clock reaches ``t_s``."""
         self._spin_until(lambda: self.now_s() >= t_s, max(t_s - self.now_s(), 0.0) + GRACE_S,
                          f"the clock reaching {t_s:.3f} s", on_samples)
+
+    def harmonic_amplitudes(self) -> tuple[float, ...]:
+        """The harmonic amplitudes of the last RUNNING actuation message [rad]."""
+        return self._harmonics
 
     def stop(self, ramp_time_s: float) -> float:
         """Ramp the actuator down; returns the stamp at which it reports IDLE."""

@@ -172,23 +172,34 @@ class SweepPoint:
 #: Rest before each end tare (and, where asked, settling before the averaged cycles) in the
 #: tail's slowest relaxation times, at least (``analysis.tail.relaxation_time_s``).
 REST_RELAXATIONS = 3.0
+#: Rest and settling of a Scotch-yoke drive, in relaxation times. It ramps the crank's speed at
+#: full amplitude and stops the lever at whatever angle the crank reaches: held at the peak, the
+#: relaxing tail pulls on the gauge by -32 % of the running thrust after 3 relaxation times,
+#: -1.7 % after 6, -0.7 % after 7 (the paper's tail at 3 rad/s, :class:`NonlinearTail`; held at
+#: zero, +0.05 % after 3). After a speed ramp over one period, 3 relaxation times of settling
+#: leave the next period's mean 1.2 % off at 3 rad/s, 4 leave 0.3 % (2-5.24 rad/s).
+YOKE_REST_RELAXATIONS = 7.0
+YOKE_SETTLE_RELAXATIONS = 4.0
 
 
 def settled_for(settings: SweepSettings, tail: TailDescription,
-                omega_max_rad_s: float | None = None) -> SweepSettings:
+                omega_max_rad_s: float | None = None, yoke: bool = False) -> SweepSettings:
     """``settings`` with the rest (and the settling, given ``omega_max_rad_s``) long enough.
 
     After the ramp down the tail still relaxes, pulling on the gauge, for a few relaxation
     times: an end tare taken within one of the ramp reads the pull as the zero (on rig-sim, 1 s
     of rest against the paper tail's 1.4 s made the corrected means 45 % and 85 % high). The
     rest is raised to ``REST_RELAXATIONS`` relaxation times; with ``omega_max_rad_s`` the
-    settling periods are too, counted at that (the fastest) frequency.
+    settling periods are too, counted at that (the fastest) frequency. A Scotch-yoke drive
+    (``yoke``) needs more of both (:data:`YOKE_REST_RELAXATIONS`).
     """
     tau = relaxation_time_s(tail)
+    rest_n = YOKE_REST_RELAXATIONS if yoke else REST_RELAXATIONS
+    settle_n = YOKE_SETTLE_RELAXATIONS if yoke else REST_RELAXATIONS
     settle = settings.settle_periods
     if omega_max_rad_s is not None:
-        settle = max(settle, REST_RELAXATIONS * tau * omega_max_rad_s / (2 * math.pi))
-    return dataclasses.replace(settings, rest_s=max(settings.rest_s, REST_RELAXATIONS * tau),
+        settle = max(settle, settle_n * tau * omega_max_rad_s / (2 * math.pi))
+    return dataclasses.replace(settings, rest_s=max(settings.rest_s, rest_n * tau),
                                settle_periods=settle)
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from robochlam_nodes.compare.cycles import Cycle
 from robochlam_nodes.compare.errors import CompareError
+from robochlam_nodes.ehd.scene import Actuation
 from robochlam_nodes.rig.strain_gauge import CorrectedTrial, NoLoadReading
 from robochlam_nodes.sweep.errors import BackendError, SweepInterrupted
 from robochlam_nodes.sweep.plan import SweepPoint, SweepSettings
@@ -73,6 +74,14 @@ class SweepBackend(Protocol):
 
     def stop(self, ramp_time_s: float) -> float:
         """Ramp the actuation down now; returns the time it is IDLE [s]."""
+        ...
+
+    def harmonic_amplitudes(self) -> tuple[float, ...]:
+        """The harmonic amplitudes of the last RUNNING actuation [rad].
+
+        |psi_k| at k omega, k = 1..n, in sine phase (the drive's law: a Scotch yoke's odd
+        harmonics); empty for a sinusoid or when unknown.
+        """
         ...
 
     def trial_mean(self, t_from_s: float, t_to_s: float, cycles: int
@@ -133,6 +142,8 @@ class PointMeasurement:
         end: End-of-trial no-load reading.
         samples: Gauge samples in the averaged window.
         segment: Index of the run segment (bag) that holds the point.
+        harmonic_amplitudes_rad: The actuation's reported harmonics while it ran
+            (:meth:`SweepBackend.harmonic_amplitudes`); empty for a sinusoid.
     """
 
     point: SweepPoint
@@ -149,6 +160,12 @@ class PointMeasurement:
     end: NoLoadReading
     samples: int
     segment: int
+    harmonic_amplitudes_rad: tuple[float, ...] = ()
+
+    def actuation(self, amplitude_rad: float) -> Actuation:
+        """The base angle of the point at the sweep's amplitude (its harmonics included)."""
+        return Actuation.reported(amplitude_rad, self.point.angular_frequency_rad_s,
+                                  self.harmonic_amplitudes_rad)
 
     @property
     def drift_v(self) -> float:
@@ -177,6 +194,7 @@ class PointMeasurement:
             "end_tare": reading(self.end),
             "samples": self.samples,
             "segment": self.segment,
+            "harmonic_amplitudes_rad": list(self.harmonic_amplitudes_rad),
         }
 
     @classmethod
@@ -203,6 +221,8 @@ class PointMeasurement:
             end=reading(data["end_tare"]),
             samples=int(data["samples"]),
             segment=int(data["segment"]),
+            harmonic_amplitudes_rad=tuple(
+                float(v) for v in data.get("harmonic_amplitudes_rad", ())),
         )
 
 
@@ -320,6 +340,7 @@ def measure_point(
     # Run on for a moment past the window so that the recorded phase shows its closing wrap
     # (an analysis of the bag then counts the last averaged cycle too).
     backend.run_until(t_avg1 + STOP_MARGIN_PERIODS * period, None, False)
+    harmonics = backend.harmonic_amplitudes()
     t_idle = backend.stop(ramp)
     report("ramp down", running.mean)
     backend.run_until(t_idle + settings.rest_s, None, False)
@@ -346,6 +367,7 @@ def measure_point(
         end=end,
         samples=samples,
         segment=segment,
+        harmonic_amplitudes_rad=harmonics,
     )
     report("done", mean)
     return result

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,7 @@ from robochlam_nodes.compare.means import relative_residual
 from robochlam_nodes.ehd import linear
 from robochlam_nodes.ehd.methods import predict
 from robochlam_nodes.ehd.prediction import Prediction
-from robochlam_nodes.ehd.scene import omega_for_dimensionless_length
+from robochlam_nodes.ehd.scene import Actuation, omega_for_dimensionless_length
 from robochlam_nodes.sweep.errors import SweepError
 from robochlam_nodes.sweep.plan import SweepPlan
 from robochlam_nodes.sweep.protocol import PointMeasurement
@@ -63,10 +63,15 @@ class PointPredictions:
     chosen: Prediction
 
 
-def predict_point(plan: SweepPlan, omega: float) -> PointPredictions:
-    """Linear, nonlinear and the plan's method for one angular frequency [rad/s]."""
+def predict_point(
+    plan: SweepPlan, omega: float, harmonics: Sequence[float] = ()
+) -> PointPredictions:
+    """Linear, nonlinear and the plan's method for one angular frequency [rad/s].
+
+    ``harmonics``: the actuation's reported harmonic amplitudes (a Scotch yoke's), if any.
+    """
     s = plan.settings
-    scene = plan.tail.scene(s.amplitude_rad, omega)
+    scene = plan.tail.scene_under(Actuation.reported(s.amplitude_rad, omega, harmonics))
     lin = predict(scene, method="linear", tolerance=s.tolerance)
     nonlin = predict(scene, method="nonlinear", tolerance=s.tolerance)
     if s.method == "linear":
@@ -198,8 +203,8 @@ def build_summary(
         if progress is not None:
             progress(k / len(points), f"predicting point {m.point.index + 1}")
         omega = m.point.angular_frequency_rad_s
-        scene = plan.tail.scene(s.amplitude_rad, omega)
-        pred = predict_point(plan, omega)
+        scene = plan.tail.scene_under(m.actuation(s.amplitude_rad))
+        pred = predict_point(plan, omega, m.harmonic_amplitudes_rad)
         scale = scene.force_scale_n
         residual = m.mean_force_n - pred.chosen.mean_force_n
         rel = relative_residual(m.mean_force_n, pred.chosen.mean_force_n)

@@ -196,6 +196,10 @@ class VirtualSweepBackend:
             self._trial = None
         return reading
 
+    def harmonic_amplitudes(self) -> tuple[float, ...]:
+        """The simulated actuator's harmonic amplitudes now [rad] (its generator's law)."""
+        return tuple(self._generator.sample(self._t).harmonic_amplitudes_rad)
+
     def start(self, amplitude_rad: float, angular_frequency_rad_s: float,
               ramp_time_s: float) -> float:
         """Start from rest now; RUNNING after ``ramp_time_s``."""

@@ -2,12 +2,15 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from robochlam_nodes.analysis.tail import paper_tail, relaxation_time_s
 from robochlam_nodes.sweep.errors import SweepPlanError
 from robochlam_nodes.sweep.plan import (
     REST_RELAXATIONS,
+    YOKE_REST_RELAXATIONS,
+    YOKE_SETTLE_RELAXATIONS,
     SweepPlan,
     SweepSettings,
     parse_length_range,
@@ -96,3 +99,59 @@ def test_the_rest_before_an_end_tare_covers_three_relaxation_times_of_the_tail()
     faster = settled_for(SweepSettings(settle_periods=2.0), tail, omega_max_rad_s=10.0)
     assert faster.settle_periods == pytest.approx(REST_RELAXATIONS * tau * 10.0 / (2 * math.pi))
     assert settled_for(SweepSettings(rest_s=30.0), tail).rest_s == 30.0  # a longer rest is kept
+
+
+def _yoke_run(omega: float, hold_at_peak: bool, dt: float = 0.01):
+    """The paper's tail behind a Scotch yoke: a one-period speed ramp, 8 periods, a stop.
+
+    Returns (mean thrust of the 8th period [N], time after RUNNING [s] and thrust of the first
+    6 periods [N], time after the stop [s] and thrust while the lever is held [N]).
+    """
+    from robochlam_nodes.ehd.nonlinear import NonlinearTail
+
+    tail = paper_tail()
+    sim = NonlinearTail(tail.filament, tail.drag, n_points=9)
+    a, period = 0.4343, 2 * math.pi / omega
+    t = phase = 0.0
+    ts, fs = [], []
+    while t < 9 * period - 1e-9:
+        speed = omega * 0.5 * (1 - math.cos(math.pi * min(t / period, 1.0)))
+        t += dt
+        phase += speed * dt
+        sim.step(dt, math.atan(math.tan(a) * math.sin(phase)))
+        ts.append(t - period)
+        fs.append(sim.thrust_n)
+    ts, fs = np.array(ts), np.array(fs)
+    steady = float(np.mean(fs[ts > 7 * period]))
+    hold = math.atan(math.tan(a) * math.sin(phase))
+    if hold_at_peak:
+        while abs(math.cos(phase)) > omega * dt:  # on to the lever's peak
+            t += dt
+            phase += omega * dt
+            sim.step(dt, math.atan(math.tan(a) * math.sin(phase)))
+        hold = math.atan(math.tan(a) * math.sin(phase))
+    rest = []
+    for _ in range(int(12.0 / dt)):
+        sim.step(dt, hold)
+        rest.append(sim.thrust_n)
+    return steady, (ts, fs), (dt * np.arange(1, len(rest) + 1), np.array(rest))
+
+
+def test_a_yoke_drive_rests_and_settles_long_enough_for_the_tail_it_pulls():
+    # The rule's numbers, by the nonlinear model: a lever held at its peak pulls for long.
+    tau = relaxation_time_s(paper_tail())
+    steady, (ts, fs), (tr, rest) = _yoke_run(3.0, hold_at_peak=True)
+    pull = lambda n: abs(float(np.interp(n * tau, tr, rest))) / steady  # noqa: E731
+    assert pull(REST_RELAXATIONS) > 0.2  # what 3 relaxation times left in the end tare
+    assert pull(YOKE_REST_RELAXATIONS) < 0.01
+    period = 2 * math.pi / 3.0
+    window = lambda t0: float(np.mean(fs[(ts > t0) & (ts <= t0 + period)]))  # noqa: E731
+    assert abs(window(YOKE_SETTLE_RELAXATIONS * tau) / steady - 1) < 0.005
+    assert abs(window(period) / steady - 1) > 0.04  # one settling period: the test's bias
+    # A lever stopped at zero (the crank at phase pi: an amplitude ramp ends there too) needs
+    # only the short rest.
+    steady0, _, (tr0, rest0) = _yoke_run(3.0, hold_at_peak=False)
+    assert abs(float(np.interp(REST_RELAXATIONS * tau, tr0, rest0))) / steady0 < 0.005
+    settings = settled_for(SweepSettings(settle_periods=1.0), paper_tail(), 3.0, yoke=True)
+    assert settings.rest_s == pytest.approx(YOKE_REST_RELAXATIONS * tau)
+    assert settings.settle_periods == pytest.approx(YOKE_SETTLE_RELAXATIONS * tau / period)
