@@ -398,14 +398,19 @@ def gauge_columns(data: _Data) -> GaugeColumns | None:
     return GaugeColumns(*_sorted_columns(data.gauge_sigma, 3)) if data.gauge_sigma else None
 
 
+def recorded_conditions(data: _Data) -> list[Condition]:
+    """The steady conditions of the recorded actuation, each with its reported harmonics."""
+    t, a, w, p, st = _sorted_columns(data.act, 5)
+    order = np.argsort(np.array([r[0] for r in data.act], dtype=float), kind="stable")
+    harmonics = [data.act_harmonics[i] for i in order]
+    return conditions_from_actuation(t, a, w, p, st, harmonics=harmonics)
+
+
 def _make_conditions(data: _Data, roles: dict[str, str], cols: _Columns
                      ) -> tuple[list[Condition], str]:
     if "actuation" in roles and data.act:
         _check_forward(data.act, roles["actuation"])
-        t, a, w, p, st = _sorted_columns(data.act, 5)
-        order = np.argsort(np.array([r[0] for r in data.act], dtype=float), kind="stable")
-        harmonics = [data.act_harmonics[i] for i in order]
-        return (conditions_from_actuation(t, a, w, p, st, harmonics=harmonics),
+        return (recorded_conditions(data),
                 f"conditions from the recorded actuation ({roles['actuation']})")
     if cols.joints is None:
         raise AnalysisError(f"{roles.get('joint_states')} holds no position of the base joint")

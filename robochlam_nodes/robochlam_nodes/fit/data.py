@@ -37,7 +37,6 @@ import numpy as np
 
 from robochlam_nodes.analysis.conditions import (
     Condition,
-    conditions_from_actuation,
     conditions_from_base_angle,
 )
 from robochlam_nodes.analysis.trials import RecordedTrial, condition_thrust
@@ -45,6 +44,7 @@ from robochlam_nodes.compare.cycles import settled_cycles
 from robochlam_nodes.compare.errors import CompareError
 from robochlam_nodes.compare.means import covered_cycles
 from robochlam_nodes.ehd.prediction import Prediction
+from robochlam_nodes.ehd.scene import Actuation
 from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 from robochlam_nodes.records import TailShape
 
@@ -102,6 +102,8 @@ class ConditionData:
             ``thrust_sigma_n``: the fit carries it as a nuisance common to the conditions.
             0 when the zero is measured (a corrected trial: in ``thrust_sigma_n``) or unknown.
         zero: Which zero the thrust rests on, with its uncertainty (one line; "" unknown).
+        harmonic_amplitudes_rad: The actuation's reported harmonics (a Scotch yoke's), empty
+            for a sinusoid.
     """
 
     amplitude_rad: float
@@ -116,6 +118,12 @@ class ConditionData:
     model_sigma_n: float = 0.0
     zero_sigma_n: float = 0.0
     zero: str = ""
+    harmonic_amplitudes_rad: tuple[float, ...] = ()
+
+    def actuation(self) -> Actuation:
+        """The condition's base angle for the model (its harmonics included)."""
+        return Actuation.reported(self.amplitude_rad, self.angular_frequency_rad_s,
+                                  self.harmonic_amplitudes_rad)
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,6 +324,7 @@ def collect_conditions(
             ConditionData(
                 amplitude_rad=cond.amplitude_rad,
                 angular_frequency_rad_s=cond.angular_frequency_rad_s,
+                harmonic_amplitudes_rad=cond.harmonic_amplitudes_rad,
                 t_start_s=t0,
                 t_end_s=t1,
                 cycles=len(cycles),
@@ -368,6 +377,7 @@ def read_bag(
         _sorted_columns,
         gauge_columns,
         read_streams,
+        recorded_conditions,
     )
     from robochlam_nodes.analysis.trials import read_trials
     from robochlam_nodes.bags.integrity import require_intact
@@ -418,8 +428,7 @@ def read_bag(
             shape_source = "camera/image_raw (tracked)"
     _check_forward(data.measured, roles["measured"])
     if "actuation" in roles:
-        t, a, w, p, st = _sorted_columns(data.act, 5)
-        conditions: list[Condition] = conditions_from_actuation(t, a, w, p, st)
+        conditions: list[Condition] = recorded_conditions(data)
         notes.append(f"conditions from the recorded actuation ({roles['actuation']})")
     else:
         t, ang = _sorted_columns(data.joints, 2)

@@ -52,7 +52,7 @@ from robochlam_nodes.compare.means import chi2_survival
 from robochlam_nodes.ehd.errors import ModelError
 from robochlam_nodes.ehd.methods import choose, entry
 from robochlam_nodes.ehd.prediction import Prediction
-from robochlam_nodes.ehd.scene import Actuation, Drag, Filament, Scene
+from robochlam_nodes.ehd.scene import Drag, Filament, Scene
 from robochlam_nodes.fit.data import ConditionData, FitData, check_determined, prediction_harmonics
 from robochlam_nodes.fit.errors import FitError, UnderdeterminedError
 
@@ -360,7 +360,7 @@ class _Model:
         self.length = nominal.filament.length_m
         self.choices: list[tuple[str, dict[str, Any]]] = []
         for cond in data.conditions:
-            scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+            scene = nominal.scene_under(cond.actuation())
             if method == "auto":
                 name, options, _ = choose(scene, tolerance)
             else:
@@ -420,7 +420,7 @@ class _Model:
         drag = Drag(perp, par, allow_xi_par_ge_xi_perp=True)
         out = []
         for cond, (name, options) in zip(self.data.conditions, self.choices, strict=True):
-            scene = Scene(fil, drag, Actuation(cond.amplitude_rad, cond.angular_frequency_rad_s))
+            scene = Scene(fil, drag, cond.actuation())
             try:
                 pred = entry(name)(scene, **options)
             except (ModelError, ValueError, FloatingPointError) as exc:
@@ -483,7 +483,7 @@ def _method_errors(data: FitData, nominal: TailDescription, method: str, toleran
     """
     out = []
     for cond in data.conditions:
-        scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+        scene = nominal.scene_under(cond.actuation())
         if method == "auto":
             name, _, error = choose(scene, tolerance)
         else:
@@ -512,7 +512,7 @@ def _measured_shape_errors(data: FitData, nominal: TailDescription, method: str,
         if cond.shapes is None:
             out.append(None)
             continue
-        scene = nominal.scene(cond.amplitude_rad, cond.angular_frequency_rad_s)
+        scene = nominal.scene_under(cond.actuation())
         if method == "auto":
             name, options, _ = choose(scene, tolerance)
         else:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +77,8 @@ class LiveEstimator:
         self._act: deque[tuple[float, float, float, float, int]] = deque()
         self._thrust: deque[tuple[float, float]] = deque()
         self._shapes: deque[TailShape] = deque()
+        # The reported harmonics of each target amplitude while RUNNING (a drive's law).
+        self._harmonics: dict[float, tuple[float, ...]] = {}
         self.last: LiveEstimate | None = None
         self.notes: list[str] = []
 
@@ -85,6 +87,7 @@ class LiveEstimator:
         self._act.clear()
         self._thrust.clear()
         self._shapes.clear()
+        self._harmonics.clear()
         self.last = None
 
     def _newest(self) -> float:
@@ -96,11 +99,20 @@ class LiveEstimator:
             self.reset()
 
     def on_actuation(self, t_s: float, phase_rad: float, omega_rad_s: float,
-                     amplitude_rad: float, running: bool) -> None:
-        """One actuation sample (stamp [s], phase, omega, a0, whether RUNNING)."""
+                     amplitude_rad: float, running: bool,
+                     harmonics_rad: Sequence[float] = ()) -> None:
+        """One actuation sample: stamp [s], phase, omega, a0, whether RUNNING.
+
+        ``harmonics_rad``: its reported harmonic amplitudes [rad] (a Scotch yoke's; empty: a
+        sinusoid).
+        """
         self._check_time(t_s)
         self._act.append((t_s, amplitude_rad, omega_rad_s, phase_rad,
                           STATE_RUNNING if running else 0))
+        if running and harmonics_rad:
+            if len(self._harmonics) > 64:
+                self._harmonics.clear()
+            self._harmonics[amplitude_rad] = tuple(float(h) for h in harmonics_rad)
         self._prune(t_s)
 
     def on_thrust(self, t_s: float, force_n: float) -> None:
@@ -129,8 +141,9 @@ class LiveEstimator:
         act = np.array(self._act, dtype=float)
         thrust = np.array(self._thrust, dtype=float)
         thrust = thrust[np.argsort(thrust[:, 0], kind="stable")]
-        conditions = conditions_from_actuation(act[:, 0], act[:, 1], act[:, 2], act[:, 3],
-                                               act[:, 4].astype(int))
+        conditions = conditions_from_actuation(
+            act[:, 0], act[:, 1], act[:, 2], act[:, 3], act[:, 4].astype(int),
+            harmonics=[self._harmonics.get(float(a), ()) for a in act[:, 1]])
         shapes = sorted(self._shapes, key=lambda s: s.t_s)
         conds, total, valid = collect_conditions(
             conditions, thrust[:, 0], thrust[:, 1], shapes, self.nominal.filament.length_m,

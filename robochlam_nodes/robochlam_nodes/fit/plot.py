@@ -43,7 +43,7 @@ def write_figure(result: FitResult, path: str | Path) -> Path:
     fitted = np.array([c.prediction.mean_force_n for c in conds])
     nominal = []
     for c in conds:
-        scene = result.nominal.scene(c.data.amplitude_rad, c.data.angular_frequency_rad_s)
+        scene = result.nominal.scene_under(c.data.actuation())
         nominal.append(entry("linear")(scene).mean_force_n)
     ax = axes[0]
     ax.errorbar(omega, meas * 1e3, yerr=sig * 1e3, fmt="ko", capsize=3,

@@ -157,7 +157,8 @@ class EstimatorNode(Node):
                         "amplitude": msg.amplitude})
         self.core.on_actuation(stamp_to_seconds(msg.header.stamp), msg.phase,
                                msg.angular_frequency, msg.amplitude,
-                               msg.state == ActuationMsg.STATE_RUNNING)
+                               msg.state == ActuationMsg.STATE_RUNNING,
+                               msg.harmonic_amplitudes)
 
     def _on_shape(self, msg: TailShapeMsg) -> None:
         self.core.on_shape(msg_to_shape(msg))
