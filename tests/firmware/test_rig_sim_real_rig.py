@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -42,6 +44,8 @@ from ros_harness import (
     GraphProcess,
     Harness,
     ProcessPool,
+    cmdline,
+    descendants,
     ros_harness,
     wait_for_output,
 )
@@ -253,6 +257,34 @@ def test_the_motor_unplugged_while_turning_turns_again_on_its_new_firmware(lab):
     assert fresh[0, 0] < 0.1 and fresh[0, 3] == 0.0 and fresh[0, 4] == 0
     lab.wait_shaft(lambda s: s[-1, 2] > 0.95 * OMEGA, 60, "the crank at omega again")
     _drop_collectors(lab.ros)
+    assert _call(lab.ros, "/robochlam/actuator/emergency_stop").success
+    lab.at_rest()
+
+
+def test_an_actuator_stalled_past_the_watchdog_keeps_the_motor_stopped_until_a_start(lab):
+    from robochlam_nodes.nodes.actuator_node import WATCHDOG_STOPPED
+
+    lab.turning()
+    actuator = [p for p in descendants(lab.run.popen.pid) if "actuator_node" in cmdline(p)]
+    assert len(actuator) == 1
+    diagnostics = lab.ros.collect(DiagnosticArray, "/diagnostics")
+    os.kill(actuator[0], signal.SIGSTOP)  # a stall of 1 s, twice the watchdog's 0.5 s
+    try:
+        stalled = time.monotonic()
+        lab.ros.spin_for(1.0)
+    finally:
+        os.kill(actuator[0], signal.SIGCONT)
+    assert time.monotonic() - stalled >= 1.0
+    lab.ros.spin_until(
+        lambda: any(s.name == "robochlam/actuator: motor" and s.level == ERROR
+                    and s.message == WATCHDOG_STOPPED for a in diagnostics for s in a.status),
+        timeout_s=30, what="the trip on /diagnostics")
+    # The firmware: its watchdog cut the PWM, and the resumed actuator has not driven it since.
+    shaft = lab.wait_shaft(lambda s: s.shape[0] > 400 and np.all(s[-400:, 3] == 0.0), 30,
+                           "two seconds at duty 0 after the stall")
+    assert np.all(np.abs(shaft[-100:, 2]) < 0.02)
+    _drop_collectors(lab.ros)
+    lab.turning()  # a person's start drives it again
     assert _call(lab.ros, "/robochlam/actuator/emergency_stop").success
     lab.at_rest()
 

@@ -125,10 +125,10 @@ def _live_backend(rig: str, dds: str) -> tuple[Any, dict[str, Any]]:
 
         raise BackendError(f"--rig needs the ROS 2 environment (rclpy): {exc}") from None
 
-    def factory(recorder: Any, _t0_s: float) -> Any:
+    def factory(recorder: Any, _t0_s: float, rest_s: float = 0.0) -> Any:
         backend = LiveSweepBackend(recorder, dds=dds)
         try:
-            backend.idle()
+            backend.idle(rest_s=rest_s)
         except BaseException:
             backend.close()
             raise
@@ -206,6 +206,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"note: rest before each end tare {settings.rest_s:.3g} s ({drive}this tail's "
               "relaxation: sweep.plan.settled_for)", file=sys.stderr)
     plan = dataclasses.replace(plan, settings=settings)
+    if factory is not None:  # each segment opens on a tail that has rested as long
+        live = factory
+
+        def factory(recorder: Any, t0_s: float) -> Any:
+            return live(recorder, t0_s, settings.rest_s)
     bar = ProgressBar(sys.stderr, sys.stderr.isatty())
     started = time.perf_counter()
     with StopFlag() as flag:

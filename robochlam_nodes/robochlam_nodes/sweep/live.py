@@ -200,17 +200,23 @@ class LiveSweepBackend:
         """ROS time of the client [s]."""
         return self.node.get_clock().now().nanoseconds * 1e-9
 
-    def idle(self, ramp_time_s: float = 1.0) -> None:
-        """Bring the actuator to rest (it autostarts with the graph) within ``ramp_time_s``.
+    def idle(self, ramp_time_s: float = 1.0, rest_s: float = 0.0) -> None:
+        """Bring the actuator to rest (it autostarts with the graph), then let the tail rest.
 
         The stop ramp is the actuator's configured one, so a running actuator first gets its
-        current actuation again with the short ramp, then the stop.
+        current actuation again with the short ramp (``ramp_time_s``), then the stop. The tail
+        then rests ``rest_s`` [s] (the sweep's rest): since when an idle actuator's tail has
+        been still is not known, and the first tare must not read a relaxing tail's pull.
         """
         self._spin_until(lambda: self._last is not None, GRACE_S, topics.ACTUATION.name)
         assert self._last is not None
         amplitude, omega, state = self._last
-        if state == int(ActuationState.IDLE):
-            return
+        if state != int(ActuationState.IDLE):
+            self._stop_now(amplitude, omega, ramp_time_s)
+        t_rest = self.now_s() + max(rest_s, 0.0)
+        self._spin_until(lambda: self.now_s() >= t_rest, rest_s + GRACE_S, "the rest")
+
+    def _stop_now(self, amplitude: float, omega: float, ramp_time_s: float) -> None:
         self._call(self._set, SetActuation.Request(
             amplitude=amplitude, angular_frequency=omega, ramp_time=ramp_time_s, start=False),
             GRACE_S, topics.SET_ACTUATION.name)
