@@ -28,6 +28,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from graph.test_real_rig import BEST_EFFORT, _call, _client, _drop_collectors
+from sensor_msgs.msg import JointState
 
 from robochlam_msgs.srv import Tare
 from robochlam_nodes.devices.rig_sim import (
@@ -40,6 +41,7 @@ from robochlam_nodes.devices.rig_sim import (
     RigSimConfig,
     shaft_records,
 )
+from robochlam_nodes.ros.qos import STATE
 from ros_harness import (
     GraphProcess,
     Harness,
@@ -124,6 +126,11 @@ def lab(firmware_build, tmp_path_factory) -> Iterator[Lab]:
             run = pool.start("run", [*ROBOCHLAM, "run", "--quiet", "--rig", str(rig / RIG_FILE),
                                      "--params", str(params)])
             _client(ros, "/robochlam/actuator/start", timeout_s=120)
+            # The service answers before the actuator has configured (its motor connected):
+            # a start then is refused ("unconfigured, not active"). Active, it publishes.
+            joints = ros.collect(JointState, "/robochlam/actuator/joint_states", STATE)
+            ros.spin_until(lambda: len(joints) >= 20, timeout_s=120, what="the actuator active")
+            _drop_collectors(ros)
             yield Lab(ros, sim, run, rig)
             assert run.stop(timeout_s=60) == 0, run.output()[-3000:]
             assert sim.stop(timeout_s=30) == 0, sim.output()

@@ -224,7 +224,7 @@ class ActuatorParams(TailParams):
             counts_per_rev=self.counts_per_rev,
             crank_radius_m=self.crank_radius_m,
             lever_length_m=self.lever_length_m,
-            device_id=self.motor_id,
+            motor_id=self.motor_id,
             zero_position=self.servo_zero_position,
             direction=self.servo_direction,
             min_angle_rad=self.servo_min_angle_rad,

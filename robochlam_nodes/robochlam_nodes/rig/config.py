@@ -138,7 +138,7 @@ class ActuatorBackend:
             port=self.port, baudrate=self.baudrate, timeout_s=self.timeout_s,
             watchdog_s=self.watchdog_s, counts_per_rev=self.counts_per_rev,
             crank_radius_m=self.crank_radius_m, lever_length_m=self.lever_length_m,
-            device_id=self.motor_id, zero_position=self.zero_position,
+            motor_id=self.motor_id, zero_position=self.zero_position,
             direction=self.direction, min_angle_rad=self.min_angle_rad,
             max_angle_rad=self.max_angle_rad,
             profile_velocity_rad_s=self.profile_velocity_rad_s,

@@ -78,7 +78,7 @@ class DriveSettings:
         counts_per_rev: Encoder counts per turn.
         crank_radius_m: Scotch-yoke crank radius r [m] (serial).
         lever_length_m: Lever length l [m] (serial).
-        device_id: Bus id of the device (servo backends).
+        motor_id: Bus id of the motor (servo backends; the rig file's and the node's name).
         zero_position: Position at base angle 0 [counts] (servo backends; the serial backend
             takes its zero at connect).
         direction: +1 or -1: the sign of the base angle per position count (servo backends).
@@ -95,7 +95,7 @@ class DriveSettings:
     counts_per_rev: int = 4096
     crank_radius_m: float = 0.0
     lever_length_m: float = 0.0
-    device_id: int = 1
+    motor_id: int = 1
     zero_position: int = 2048
     direction: int = 1
     min_angle_rad: float = -math.pi / 2

@@ -279,7 +279,7 @@ class DynamixelDrive:
 
     @staticmethod
     def config_from_settings(settings: DriveSettings) -> DynamixelConfig:
-        """The servo configuration of a drive's settings (``device_id`` is the servo ID).
+        """The servo configuration of a drive's settings (``motor_id`` is the servo ID).
 
         ``timeout_s`` is the least reply timeout: the margin added to the SDK's own (2 x the
         adapter's 16 ms latency timer + 2 ms + line time) brings it to ``timeout_s``.
@@ -292,7 +292,7 @@ class DynamixelDrive:
         return DynamixelConfig(
             port=settings.port,
             baudrate=settings.baudrate,
-            servo_id=settings.device_id,
+            servo_id=settings.motor_id,
             zero_position=settings.zero_position,
             counts_per_rev=settings.counts_per_rev,
             direction=settings.direction,
