@@ -1008,9 +1008,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--startup-timeout", type=float, default=120.0,
                         help="longest wait for steady state [s]")
     parser.add_argument("--cases", nargs="+", type=int, default=None,
-                        help="indices into " + "; ".join(c.name for c in CASES)
-                        + " (with --roles rig: into " + "; ".join(c.name for c in RIG_CASES)
-                        + "); default all")
+                        help=("indices into " + "; ".join(c.name for c in CASES)
+                              + " (with --roles rig: into "
+                              + "; ".join(c.name for c in RIG_CASES)
+                              + "); default all").replace("%", "%%"))  # argparse formats
     parser.add_argument("--roles", choices=["rig"], default=None,
                         help="the rig role's cases instead (bench/results/graph_rig_role.*)")
     parser.add_argument("--core", type=int, default=max(os.sched_getaffinity(0)),
