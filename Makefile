@@ -77,9 +77,11 @@ firmware-setup:
 firmware: firmware-setup
 	if firmware/setup.sh --check; then $(MAKE) -C firmware all size; fi
 
-# The fast tier: the unit tests without the slow ones (no ROS process, no DDS), for the edit loop.
+# The fast tier: the unit tests without the slow ones (no ROS process, no DDS), for the edit loop,
+# over PYTEST_WORKERS pytest-xdist workers as the unit pass of `make test`.
 test-fast: setup
-	$(IN_ENV) python -m pytest tests/unit -m "not slow and not ros" -q $(PYTEST_ARGS)
+	$(IN_ENV) python -m pytest tests/unit -m "not slow and not ros" -q \
+		-n $(PYTEST_WORKERS) --dist loadscope $(PYTEST_ARGS)
 
 # The whole suite in two passes, both always run: the unit tier (`-m "not ros"`: no ROS process,
 # CPU-bound and independent) spread over PYTEST_WORKERS processes with pytest-xdist (a test module

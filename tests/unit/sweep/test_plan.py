@@ -137,6 +137,7 @@ def _yoke_run(omega: float, hold_at_peak: bool, dt: float = 0.01):
     return steady, (ts, fs), (dt * np.arange(1, len(rest) + 1), np.array(rest))
 
 
+@pytest.mark.slow  # 3 s of time stepping
 def test_a_yoke_drive_rests_and_settles_long_enough_for_the_tail_it_pulls():
     # The rule's numbers, by the nonlinear model: a lever held at its peak pulls for long.
     tau = relaxation_time_s(paper_tail())
