@@ -185,13 +185,20 @@ def test_an_emergency_stop_sets_the_firmware_duty_to_zero_at_full_speed(lab):
 
 def test_a_tare_at_rest_reads_the_simulated_bridge_zero(lab):
     lab.at_rest()
-    # The crank at rest, the tail still relaxes (its slowest mode: about 1 s; -2.3 mN 1.4 s
-    # after a stop at omega): the tare waits for the measured thrust's 0.25 s mean within
-    # 5e-6 N (0.5 mV; its noise is 3e-6 N).
+    # The crank at rest, the tail still relaxes (its slowest mode: 1.4 s; a lever held at an
+    # angle pulls on the gauge, -2.3 mN 1.4 s after a stop at omega): the tare waits until
+    # three successive 0.5 s means of the measured thrust are within 5e-6 N (0.5 mV; the noise
+    # of a mean is 3e-6 N). One 0.25 s mean was met once where the force crossed zero on its
+    # way from thrust to pull, and the tare then read the pull (-3.3 mV).
     thrust = lab.ros.collect(WrenchStamped, "/robochlam/thrust/measured", BEST_EFFORT)
-    lab.ros.spin_until(lambda: len(thrust) > 250 and abs(
-        np.mean([m.wrench.force.x for m in thrust[-250:]])) < 5e-6, timeout_s=30,
-        what="the tail relaxed")
+
+    def relaxed() -> bool:
+        if len(thrust) < 1500:
+            return False
+        force = np.array([m.wrench.force.x for m in thrust[-1500:]])
+        return bool(np.all(np.abs(force.reshape(3, 500).mean(axis=1)) < 5e-6))
+
+    lab.ros.spin_until(relaxed, timeout_s=60, what="the tail relaxed")
     _drop_collectors(lab.ros)
     client = lab.ros.node("tarer").create_client(Tare, "/robochlam/strain_gauge/tare")
     start = lab.ros.call(client, Tare.Request(duration=0.5, end_of_trial=False))
