@@ -72,10 +72,6 @@ from robochlam_nodes.ros.qos import STATE, create_publisher
 from robochlam_nodes.ros.queued import QueuedInputs, decoded
 from robochlam_nodes.ros.worker import LatestWorker
 
-#: Odd base-angle harmonics below this fraction of the fundamental are left out (their share
-#: of the thrust is below 1e-12).
-HARMONIC_FLOOR = 1e-6
-
 
 @dataclass(frozen=True, slots=True)
 class ModelParams(TailParams):
@@ -211,8 +207,7 @@ class ModelNode(Node):
             return cached
         try:
             actuation = Actuation.reported(msg.amplitude, msg.angular_frequency,
-                                           msg.harmonic_amplitudes, msg.effective_amplitude,
-                                           HARMONIC_FLOOR)
+                                           msg.harmonic_amplitudes, msg.effective_amplitude)
         except ValueError as error:
             raise RejectedMessage(f"harmonic amplitudes: {error}", "harmonics_invalid") from None
         if len(self._waveforms) > 64:

@@ -23,6 +23,7 @@ from enum import IntEnum
 import numpy as np
 
 from robochlam_nodes.checks import require_finite
+from robochlam_nodes.ehd.scene import Actuation
 from robochlam_nodes.rig.errors import ActuationLimitError
 
 TWO_PI = 2.0 * math.pi
@@ -454,9 +455,9 @@ class ScotchYokeLever:
             ell**2 + (r * np.sin(theta)) ** 2
         )
 
-    def harmonics(self, n_harmonics: int = 5, n_samples: int = 256) -> np.ndarray:
+    def harmonics(self, n_harmonics: int = 5) -> np.ndarray:
         """Amplitudes |psi_k| [rad] of the lever angle at k times the crank rate, k = 1..n."""
-        return yoke_harmonics(self.amplitude_rad, n_harmonics, n_samples)
+        return yoke_harmonics(self.amplitude_rad, n_harmonics)
 
 
 def crank_radius_for_amplitude(amplitude_rad: float, lever_length_m: float) -> float:
@@ -475,26 +476,27 @@ def crank_radius_for_amplitude(amplitude_rad: float, lever_length_m: float) -> f
     return ell * math.tan(a)
 
 
-def yoke_harmonics(amplitude_rad: float, n_harmonics: int = 5, n_samples: int = 256) -> np.ndarray:
-    """Harmonic amplitudes of psi(theta) = atan(tan(a0) sin(theta)) over one crank turn (FFT).
+def yoke_harmonics(amplitude_rad: float, n_harmonics: int = 5) -> np.ndarray:
+    """Harmonic amplitudes of psi(theta) = atan(tan(a0) sin(theta)) over one crank turn.
+
+    From the series of :meth:`robochlam_nodes.ehd.scene.Actuation.scotch_yoke` (odd k: 2 q^k / k,
+    q = tan(a0 / 2); even k: 0), the one place the yoke's Fourier series is written.
 
     Args:
         amplitude_rad: Lever amplitude a0 [rad], in (0, pi/2).
         n_harmonics: Number of harmonics k = 1..n returned, >= 1.
-        n_samples: Samples per crank turn, > 2 n_harmonics.
 
     Returns:
-        Array (n_harmonics,) of |psi_k| [rad]; even harmonics vanish to rounding.
+        Array (n_harmonics,) of |psi_k| [rad]; the even harmonics are 0.
     """
     a = require_finite("amplitude_rad", amplitude_rad, "rad")
     if not 0.0 < a < math.pi / 2:
         raise ValueError(f"amplitude_rad must be in (0, pi/2) rad, got {a}")
-    if n_harmonics < 1 or n_samples <= 2 * n_harmonics:
-        raise ValueError(
-            f"need n_harmonics >= 1 and n_samples > 2 n_harmonics, got {n_harmonics}, {n_samples}"
-        )
-    theta = TWO_PI * np.arange(n_samples) / n_samples
-    psi = np.arctan(math.tan(a) * np.sin(theta))
-    spectrum = np.fft.rfft(psi) / n_samples
-    return 2.0 * np.abs(spectrum[1 : n_harmonics + 1])
+    if n_harmonics < 1:
+        raise ValueError(f"need n_harmonics >= 1, got {n_harmonics}")
+    series = Actuation.scotch_yoke(a, 1.0, n_odd=(n_harmonics + 1) // 2).harmonics()
+    out = np.zeros(n_harmonics)
+    for k, h in series:
+        out[k - 1] = h
+    return out
 
