@@ -400,8 +400,9 @@ def gauge_columns(data: _Data) -> GaugeColumns | None:
 
 def recorded_conditions(data: _Data) -> list[Condition]:
     """The steady conditions of the recorded actuation, each with its reported harmonics."""
-    t, a, w, p, st = _sorted_columns(data.act, 5)
-    order = np.argsort(np.array([r[0] for r in data.act], dtype=float), kind="stable")
+    rows = np.array(data.act, dtype=float).reshape(-1, 5)
+    order = np.argsort(rows[:, 0], kind="stable")  # _sorted_columns' order, kept for the harmonics
+    t, a, w, p, st = rows[order].T
     harmonics = [data.act_harmonics[i] for i in order]
     return conditions_from_actuation(t, a, w, p, st, harmonics=harmonics)
 
