@@ -13,6 +13,7 @@ import math
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import ModelEstimate, ThrustBatch
@@ -22,7 +23,7 @@ from robochlam_nodes.ehd.scene import Drag, Scene, paper_scene
 from robochlam_nodes.nodes.estimator_node import EstimatorNode
 from robochlam_nodes.nodes.model_node import ModelNode
 from robochlam_nodes.records import TailShape as TailShapeRecord
-from robochlam_nodes.ros.cdr import pack_thrust_batch
+from robochlam_nodes.ros.cdr import ACTUATION_READER, pack_thrust_batch
 from robochlam_nodes.ros.convert import seconds_to_stamp, shape_to_msg
 from robochlam_nodes.ros.qos import STATE
 
@@ -124,7 +125,7 @@ def test_estimator_follows_a_viscosity_ramp_and_warns_outside_the_band(ros):
     act = ActuationMsg(amplitude=A0, effective_amplitude=A0, angular_frequency=OMEGA, phase=0.3,
                        state=ActuationMsg.STATE_RUNNING)
     act.header.stamp = seconds_to_stamp(100.0)
-    model._on_actuation(act)
+    model._on_actuation(ACTUATION_READER.read(serialize_message(act)))
     assert model.prediction is not None
     expected = _scene(seen[-1].xi_perp / nominal).dimensionless_length
     assert model.prediction.dimensionless_length == pytest_approx(expected)

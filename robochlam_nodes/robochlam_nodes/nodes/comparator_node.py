@@ -41,6 +41,7 @@ from robochlam_nodes.compare.comparator import Comparator, ComparatorConfig, Sta
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import ACTUATION_READER, ActuationFields
 from robochlam_nodes.ros.convert import (
     SWIMMER_BODY,
     msg_to_shape,
@@ -52,13 +53,14 @@ from robochlam_nodes.ros.guard import (
     checked_force,
     checked_serialized_thrust,
     checked_stamp,
+    checked_stamp_fields,
     clock_seconds,
     guarded,
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
-from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.queued import QueuedInputs, decoded, read_in_place
 from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
 _LEVELS = {StatusLevel.OK: diag.OK, StatusLevel.WARN: diag.WARN, StatusLevel.ERROR: diag.ERROR}
@@ -161,7 +163,7 @@ class ComparatorNode(Node):
         queued(ThrustPredictionMsg, topics.PREDICTION.name,
                decoded(ThrustPredictionMsg, self._on_model_prediction), STATE)
         queued(ActuationMsg, topics.ACTUATION.name,
-               decoded(ActuationMsg, self._on_actuation), STATE)
+               read_in_place(ACTUATION_READER, self._on_actuation), STATE)
         queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
                decoded(TailShapeMsg, self._on_tail_shape_measured), STATE)
         queued(TailShapeMsg, topics.SHAPE_PREDICTED.name,
@@ -223,7 +225,7 @@ class ComparatorNode(Node):
         checked_force(msg.mean_force, self.params.value.max_force_n, "mean force")
         self._prediction = msg
 
-    def _on_actuation(self, msg: ActuationMsg) -> None:
+    def _on_actuation(self, msg: ActuationFields) -> None:
         self.received["actuation"] += 1
         checked_finite(
             {
@@ -233,7 +235,7 @@ class ComparatorNode(Node):
             }
         )
         self.comparator.on_actuation(
-            checked_stamp(msg.header.stamp, clock_seconds(self)),
+            checked_stamp_fields(msg.sec, msg.nanosec, clock_seconds(self)),
             msg.phase,
             msg.angular_frequency,
             msg.amplitude,

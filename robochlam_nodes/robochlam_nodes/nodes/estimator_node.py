@@ -42,12 +42,13 @@ from robochlam_nodes.fit.live import LiveConfig, LiveEstimate, LiveEstimator, ba
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.convert import msg_to_shape, seconds_to_stamp, stamp_to_seconds
+from robochlam_nodes.ros.cdr import ACTUATION_READER, ActuationFields
+from robochlam_nodes.ros.convert import msg_to_shape, seconds_to_stamp
 from robochlam_nodes.ros.guard import checked_finite, guarded, thrust_bound_n
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
-from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.queued import QueuedInputs, decoded, read_in_place
 from robochlam_nodes.ros.thrust_input import MeasuredThrust
 from robochlam_nodes.ros.worker import LatestWorker
 
@@ -117,7 +118,7 @@ class EstimatorNode(Node):
         self.received: Counter[str] = Counter()
         for msg_type, topic, key, handler, qos in (
             (ActuationMsg, topics.ACTUATION.name, "actuation",
-             decoded(ActuationMsg, self._on_actuation), STATE),
+             read_in_place(ACTUATION_READER, self._on_actuation), STATE),
             (TailShapeMsg, topics.SHAPE_MEASURED.name, "tail_shape_measured",
              decoded(TailShapeMsg, self._on_shape), STATE),
         ):
@@ -152,10 +153,10 @@ class EstimatorNode(Node):
         for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
             on_thrust(t, force)
 
-    def _on_actuation(self, msg: ActuationMsg) -> None:
+    def _on_actuation(self, msg: ActuationFields) -> None:
         checked_finite({"phase": msg.phase, "angular_frequency": msg.angular_frequency,
                         "amplitude": msg.amplitude})
-        self.core.on_actuation(stamp_to_seconds(msg.header.stamp), msg.phase,
+        self.core.on_actuation(msg.sec + msg.nanosec * 1e-9, msg.phase,
                                msg.angular_frequency, msg.amplitude,
                                msg.state == ActuationMsg.STATE_RUNNING,
                                msg.harmonic_amplitudes)

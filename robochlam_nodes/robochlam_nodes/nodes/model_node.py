@@ -54,24 +54,26 @@ from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.records import TailShape
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import ACTUATION_READER, ActuationFields, thrust_wrench_packer
 from robochlam_nodes.ros.convert import (
     prediction_to_msg,
     shape_to_msg,
-    thrust_to_wrench,
 )
 from robochlam_nodes.ros.guard import (
     RejectedMessage,
     checked_finite,
-    checked_stamp,
+    checked_stamp_fields,
     clock_seconds,
     guarded,
 )
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import DRAG_RANGE_PA_S, ParameterBinding, TailParams, param
 from robochlam_nodes.ros.qos import STATE, create_publisher
-from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.queued import QueuedInputs, read_in_place
 from robochlam_nodes.ros.worker import LatestWorker
 
+#: Packs thrust/predicted (swimmer_body): ``pack(t_s, force_x, 0, 0, 0, 0, 0)``.
+_THRUST = thrust_wrench_packer()
 
 @dataclass(frozen=True, slots=True)
 class ModelParams(TailParams):
@@ -139,7 +141,7 @@ class ModelNode(Node):
         self._inputs.subscribe(
             ActuationMsg, topics.ACTUATION.name,
             guarded(self.diagnostics, topics.ACTUATION.name,
-                    decoded(ActuationMsg, self._on_actuation), ActuationMsg),
+                    read_in_place(ACTUATION_READER, self._on_actuation), ActuationMsg),
             STATE,
         )
         self.create_timer(1.0 / self.params.value.take_rate_hz, self._inputs.take)
@@ -170,7 +172,7 @@ class ModelNode(Node):
                                   "estimate_not_positive")
         self._estimate = (msg.stiffness, msg.xi_perp, msg.xi_par)
 
-    def _on_actuation(self, msg: ActuationMsg) -> None:
+    def _on_actuation(self, msg: ActuationFields) -> None:
         checked_finite(
             {
                 "amplitude": msg.amplitude,
@@ -179,7 +181,7 @@ class ModelNode(Node):
                 "phase": msg.phase,
             }
         )
-        t = checked_stamp(msg.header.stamp, clock_seconds(self))
+        t = checked_stamp_fields(msg.sec, msg.nanosec, clock_seconds(self))
         if msg.amplitude <= 0.0 or msg.angular_frequency <= 0.0 or msg.effective_amplitude <= 0.0:
             self._publish_thrust(t, 0.0)  # idle: the tail at rest pushes nothing
             return
@@ -196,7 +198,7 @@ class ModelNode(Node):
             self._last_record_t = t
             self._publish_records(t, msg.phase, force)
 
-    def _waveform(self, msg: ActuationMsg) -> Actuation:
+    def _waveform(self, msg: ActuationFields) -> Actuation:
         """The base angle the message reports (``Actuation.reported``), at its target amplitude.
 
         Taken once per target amplitude and again whenever the actuation is steady (effective
@@ -291,7 +293,8 @@ class ModelNode(Node):
         if not math.isfinite(force):
             self.diagnostics.count("non_finite_prediction")
             return
-        self._thrust_pub.publish(thrust_to_wrench(t, force))
+        # Packed bytes (100 Hz): a fraction of building and serializing the message.
+        self._thrust_pub.publish(_THRUST.pack(t, force, 0.0, 0.0, 0.0, 0.0, 0.0))
 
     def _publish_records(self, t: float, phase: float, force: float) -> None:
         assert self.prediction is not None and self._actuation is not None

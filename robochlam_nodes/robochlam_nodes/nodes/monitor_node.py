@@ -51,11 +51,12 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import HEADER_READER, JOINT_STATE_READER
 from robochlam_nodes.ros.guard import (
     MAX_FORCE_N,
     checked_finite,
+    checked_serialized,
     checked_serialized_thrust,
-    checked_stamp,
     clock_seconds,
     guarded,
     live_publishers,
@@ -63,7 +64,7 @@ from robochlam_nodes.ros.guard import (
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import STATE_WATCH
-from robochlam_nodes.ros.queued import QueuedInputs, decoded
+from robochlam_nodes.ros.queued import QueuedInputs
 from robochlam_nodes.ros.thrust_input import MeasuredThrust
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -150,15 +151,16 @@ class MonitorNode(Node):
                    qos: QoSProfile) -> None:
             self._inputs.subscribe(msg_type, topic, guarded(d, topic, handler, msg_type), qos)
 
-        queued(JointState, topics.JOINT_STATES.name, decoded(JointState, self._on_joint_states),
-               STATE_WATCH)
+        # Read in place (the stamp; the joint's position): the monitor counts these streams
+        # and deserializes none of their messages.
+        queued(JointState, topics.JOINT_STATES.name, self._on_joint_states, STATE_WATCH)
         queued(WrenchStamped, topics.THRUST_PREDICTED.name, self._on_thrust_predicted, STATE_WATCH)
         self.measured = MeasuredThrust(self, self._inputs, d, self._on_thrust_measured,
                                        lambda: self.params.value.max_force_n)
         queued(ResidualsMsg, topics.RESIDUALS.name,
-               decoded(ResidualsMsg, self._on_stamped(topics.RESIDUALS.name)), STATE_WATCH)
+               self._on_stamped(topics.RESIDUALS.name, "Residuals"), STATE_WATCH)
         queued(TailShapeMsg, topics.SHAPE_MEASURED.name,
-               decoded(TailShapeMsg, self._on_stamped(topics.SHAPE_MEASURED.name)), STATE_WATCH)
+               self._on_stamped(topics.SHAPE_MEASURED.name, "TailShape"), STATE_WATCH)
         #: Header stamp [s] of the last message of each watched stream.
         self.last_stamp: dict[str, float] = {}
         #: Gaps that ended within the hold time: stream -> (length [s], monotonic end [s],
@@ -214,19 +216,21 @@ class MonitorNode(Node):
             raw, clock_seconds(self), self.params.value.max_force_n)
         self._seen(topics.THRUST_PREDICTED.name, stamp)
 
-    def _on_joint_states(self, msg: JointState) -> None:
-        stamp = checked_stamp(msg.header.stamp, clock_seconds(self))
-        if msg.position:
-            checked_finite({"position": msg.position[0]})
+    def _on_joint_states(self, raw: bytes) -> None:
+        stamp, position = checked_serialized(raw, JOINT_STATE_READER, "JointState",
+                                             clock_seconds(self))
+        if position:
+            checked_finite({"position": position[0]})
         self._seen(topics.JOINT_STATES.name, stamp)
-        if msg.position:
-            self.base_angle = msg.position[0]
+        if position:
+            self.base_angle = position[0]
 
-    def _on_stamped(self, stream: str) -> Callable[[ResidualsMsg | TailShapeMsg], None]:
-        """A handler that checks a message's stamp and counts it as seen on ``stream``."""
+    def _on_stamped(self, stream: str, type_name: str) -> Callable[[bytes], None]:
+        """A handler that checks a serialized message's stamp and counts it seen on ``stream``."""
 
-        def seen(msg: ResidualsMsg | TailShapeMsg) -> None:
-            self._seen(stream, checked_stamp(msg.header.stamp, clock_seconds(self)))
+        def seen(raw: bytes) -> None:
+            stamp, _ = checked_serialized(raw, HEADER_READER, type_name, clock_seconds(self))
+            self._seen(stream, stamp)
 
         return seen
 

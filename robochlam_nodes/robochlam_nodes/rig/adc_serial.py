@@ -20,6 +20,8 @@ from __future__ import annotations
 import collections
 import contextlib
 import math
+import os
+import select
 import threading
 from collections.abc import Callable
 from dataclasses import fields
@@ -186,6 +188,49 @@ class AdcStreamParser:
             self._counts["partial_lines"] += 1
         self._buffer.clear()
         self._skipping = False
+
+
+#: Most bytes taken by one read of a port's file descriptor (a burst of ~2000 ADC lines).
+READ_CHUNK_BYTES = 65536
+
+
+def read_burst(port: serial.SerialBase, timeout_s: float) -> bytes:
+    """The bytes a port has now, waiting up to ``timeout_s`` for the first one (b"": none).
+
+    A port with a file descriptor (a serial device, a pseudo-terminal) is polled and read with
+    one system call each, whatever is waiting at once: pyserial's own ``read`` costs about
+    twice the CPU per wake (its timeout objects, ``in_waiting`` ioctls, a second read for the
+    rest of a burst), which at 1 kHz is a few percent of a core. Other ports (pyserial URLs
+    such as ``loop://``, a test's fake) are read through pyserial, the rest of a burst at once.
+
+    Raises:
+        serial.SerialException: The device reported data and gave none (unplugged).
+        OSError: The read failed (unplugged, closed).
+    """
+    try:
+        fd = port.fileno()
+    except (AttributeError, ValueError, OSError, serial.SerialException):
+        fd = None
+    if isinstance(fd, int) and fd >= 0:
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)
+        if not poller.poll(timeout_s * 1e3):
+            return b""
+        data = os.read(fd, READ_CHUNK_BYTES)
+        if not data:  # readable, yet nothing: the device went away (pyserial says the same)
+            raise serial.SerialException(
+                "device reports readiness to read but returned no data "
+                "(device disconnected or multiple access on port?)")
+        return data
+    waiting = port.in_waiting
+    data = port.read(waiting if waiting > 0 else 1)
+    if waiting == 0 and data:
+        # Woken by the first byte of a burst: take the rest of it now, one delivery (and one
+        # pass of the parser) per burst, not two.
+        waiting = port.in_waiting
+        if waiting > 0:
+            data += port.read(waiting)
+    return data
 
 
 class AdcStreamReader:
@@ -371,14 +416,7 @@ class AdcStreamReader:
                         continue
                     backoff = self._backoff_initial
                 try:
-                    waiting = port.in_waiting
-                    data = port.read(waiting if waiting > 0 else 1)
-                    if waiting == 0 and data:
-                        # Woken by the first byte of a burst: take the rest of it now, one
-                        # delivery (and one pass of the parser) per burst, not two.
-                        waiting = port.in_waiting
-                        if waiting > 0:
-                            data += port.read(waiting)
+                    data = read_burst(port, self._read_timeout)
                 except (serial.SerialException, OSError) as exc:
                     with contextlib.suppress(serial.SerialException, OSError):
                         port.close()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -126,6 +126,16 @@ def _check_finite(values: tuple[Any, ...]) -> None:
             raise ValueError(f"non-finite field value {v}")
 
 
+class StampedReader(Protocol):
+    """Reads a serialized stamped message in place: its stamp and the fields a reader needs."""
+
+    def read(
+        self, raw: bytes, type_name: str = "the message"
+    ) -> tuple[int, int, tuple[Any, ...]]:
+        """``(stamp sec, stamp nanosec, fields)``; ValueError says why the bytes are not one."""
+        ...
+
+
 class StampedUnpacker:
     """Reads messages of one type whose body is a Header (any frame_id) then plain fields.
 
@@ -161,10 +171,7 @@ class StampedUnpacker:
                 :class:`CdrLengthError` for trailing data (:func:`check_cdr_end`; these types
                 hold no sequence, so Fast CDR's estimate is their exact size).
         """
-        if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
-            raise ValueError(f"{type_name} is not little-endian CDR of a stamped message "
-                             f"({len(raw)} bytes)")
-        sec, nanosec, frame_length = _STAMP_AND_FRAME_LENGTH.unpack_from(raw, 4)
+        sec, nanosec, frame_length = _header_fields(raw, type_name)
         # The fields start 8-aligned in the payload, which begins after the 4-byte encapsulation.
         offset = 4 + ((12 + frame_length + 7) & ~7)
         end = offset + self._body.size
@@ -173,6 +180,81 @@ class StampedUnpacker:
                              f"the message has {len(raw)} bytes")
         check_cdr_end(len(raw), end, type_name)
         return sec, nanosec, self._body.unpack_from(raw, offset)
+
+
+class HeaderReader:
+    """Reads the header stamp of any stamped message (std_msgs/Header first), nothing else.
+
+    For a reader that needs a message's stamp only (the monitor counting a stream): the rest
+    of the message is not looked at, so its fields are neither read nor checked.
+    """
+
+    def read(
+        self, raw: bytes, type_name: str = "the message"
+    ) -> tuple[int, int, tuple[Any, ...]]:
+        """``(stamp sec, stamp nanosec, ())`` of a serialized stamped message.
+
+        Raises:
+            ValueError: Bytes shorter than a header, another encapsulation (big endian,
+                XCDR2), or a frame_id running past the end.
+        """
+        sec, nanosec, frame_length = _header_fields(raw, type_name)
+        if 16 + frame_length > len(raw):
+            raise ValueError(f"{type_name}'s frame_id of {frame_length} bytes runs past the "
+                             f"end of the message ({len(raw)} bytes)")
+        return sec, nanosec, ()
+
+
+class JointStateReader:
+    """Reads a sensor_msgs/JointState's stamp and its first joint's position in place."""
+
+    _u32 = struct.Struct("<I")
+    _f64 = struct.Struct("<d")
+
+    def read(
+        self, raw: bytes, type_name: str = "JointState"
+    ) -> tuple[int, int, tuple[Any, ...]]:
+        """``(stamp sec, stamp nanosec, (position[0],))``, or ``(..., ())`` without positions.
+
+        Offsets are counted in the payload (after the 4-byte encapsulation), where CDR aligns
+        each primitive to its size: the sequence lengths and strings to 4, the float64s to 8.
+
+        Raises:
+            ValueError: Bytes that are no little-endian CDR JointState, or are cut short.
+        """
+        sec, nanosec, frame_length = _header_fields(raw, type_name)
+        size = len(raw) - 4
+        try:
+            offset = _round4(12 + frame_length)
+            (names,) = self._u32.unpack_from(raw, 4 + offset)
+            offset += 4
+            if 4 * names > size - offset:
+                raise ValueError(f"{type_name} names {names} joints in {len(raw)} bytes")
+            for _ in range(names):
+                (length,) = self._u32.unpack_from(raw, 4 + _round4(offset))
+                offset = _round4(offset) + 4 + length
+            offset = _round4(offset)
+            (positions,) = self._u32.unpack_from(raw, 4 + offset)
+            offset += 4
+            if positions == 0:
+                return sec, nanosec, ()
+            offset = (offset + 7) & ~7
+            (position,) = self._f64.unpack_from(raw, 4 + offset)
+        except struct.error:
+            raise ValueError(f"{type_name} is cut short ({len(raw)} bytes)") from None
+        if offset + 8 * positions > size:
+            raise ValueError(f"{type_name} has {positions} positions past its end "
+                             f"({len(raw)} bytes)")
+        return sec, nanosec, (position,)
+
+
+def _header_fields(raw: bytes, type_name: str) -> tuple[int, int, int]:
+    """``(sec, nanosec, frame_id length)`` of little-endian CDR that starts with a Header."""
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:
+        raise ValueError(f"{type_name} is not little-endian CDR of a stamped message "
+                         f"({len(raw)} bytes)")
+    sec, nanosec, frame_length = _STAMP_AND_FRAME_LENGTH.unpack_from(raw, 4)
+    return int(sec), int(nanosec), int(frame_length)
 
 
 def header_frame_id(raw: bytes) -> str | None:
@@ -221,6 +303,52 @@ def actuation_packer(n_harmonics: int, frame_id: str = "tail_base") -> StampedPa
         raise ValueError(f"n_harmonics must be >= 1, got {n_harmonics}")
     # After the fixed fields: the sequence's length and its 8-aligned float64s.
     return StampedPacker(frame_id, f"{ACTUATION_FIXED}I4x{n_harmonics}d")
+
+
+class ActuationFields(NamedTuple):
+    """The fields of a robochlam_msgs/Actuation read in place (names as in the message)."""
+
+    sec: int
+    nanosec: int
+    amplitude: float
+    effective_amplitude: float
+    angular_frequency: float
+    phase: float
+    base_angle: float
+    base_angular_rate: float
+    state: int
+    cycle: int
+    harmonic_amplitudes: tuple[float, ...]
+
+
+class ActuationReader:
+    """Reads a serialized robochlam_msgs/Actuation in place (the inverse of its packer)."""
+
+    _fixed = struct.Struct(f"<{ACTUATION_FIXED}I")
+
+    def read(self, raw: bytes, type_name: str = "Actuation") -> ActuationFields:
+        """Every field of the message.
+
+        Raises:
+            ValueError: Bytes that are no little-endian CDR Actuation: cut short, another
+                encapsulation, or a harmonic sequence longer than the bytes.
+        """
+        sec, nanosec, frame_length = _header_fields(raw, type_name)
+        offset = 4 + ((12 + frame_length + 7) & ~7)  # the body starts 8-aligned
+        end = offset + self._fixed.size
+        if end > len(raw):
+            raise ValueError(f"{type_name} is cut short: its fields end at byte {end}, "
+                             f"the message has {len(raw)} bytes")
+        amplitude, effective, omega, phase, angle, rate, state, cycle, n = (
+            self._fixed.unpack_from(raw, offset))
+        # The float64s of the sequence start 8-aligned after its length (at an 8-aligned end).
+        start = end + 4
+        if n and n > (len(raw) - start) // 8:
+            raise ValueError(f"{type_name} holds {n} harmonic amplitudes past its end "
+                             f"({len(raw)} bytes)")
+        harmonics = struct.unpack_from(f"<{n}d", raw, start) if n else ()
+        return ActuationFields(sec, nanosec, amplitude, effective, omega, phase, angle, rate,
+                               state, cycle, harmonics)
 
 
 class JointStatePacker:
@@ -407,3 +535,9 @@ def _pad(offset: int, alignment: int) -> bytes:
 WRENCH_STAMPED_READER = StampedUnpacker(WRENCH_STAMPED)
 #: Reads strain_gauge/reading: fields (voltage, zero, drift, force, sigma, provisional, trial).
 STRAIN_GAUGE_READER = StampedUnpacker(STRAIN_GAUGE)
+#: Reads actuator/actuation: every field (:class:`ActuationFields`).
+ACTUATION_READER = ActuationReader()
+#: Reads the stamp of any stamped message (a stream counted by its stamps).
+HEADER_READER = HeaderReader()
+#: Reads actuator/joint_states: the stamp and the first joint's position.
+JOINT_STATE_READER = JointStateReader()

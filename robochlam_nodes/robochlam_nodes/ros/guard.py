@@ -49,7 +49,7 @@ from robochlam_nodes.ehd.scene import PAPER_LENGTH_M, PAPER_XI_PERP_PA_S
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros.cdr import (
     WRENCH_STAMPED_READER,
-    StampedUnpacker,
+    StampedReader,
     header_frame_id,
     read_thrust_batch,
 )
@@ -375,7 +375,7 @@ def checked_stamp_fields(
 
 
 def checked_serialized(
-    raw: bytes, reader: StampedUnpacker, type_name: str, now_s: float
+    raw: bytes, reader: StampedReader, type_name: str, now_s: float
 ) -> tuple[float, tuple[Any, ...]]:
     """(stamp [s], body fields) of a serialized stamped message read in place, if physical.
 

@@ -25,6 +25,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 
+from robochlam_nodes.ros.cdr import ActuationFields, ActuationReader
 from robochlam_nodes.ros.guard import Guarded
 
 #: Messages taken per input and call at most (a 2 kHz stream holds 1000 between 20 Hz takes).
@@ -54,6 +55,25 @@ def decoded(msg_type: type, handler: Callable[[Any], None]) -> Callable[[bytes],
                 f"undecodable {msg_type.__name__} ({len(raw)} bytes): {error}"
             ) from None
         handler(msg)
+
+    return handle
+
+
+def read_in_place(reader: ActuationReader, handler: Callable[[ActuationFields], None]
+                  ) -> Callable[[bytes], None]:
+    """A handler of serialized bytes that reads them with ``reader`` (no rclpy message built).
+
+    For the graph's frequent small messages (an actuation 100 times a second): reading the
+    fields in place costs a fraction of ``deserialize_message`` and of building the message.
+    Bytes ``reader`` refuses raise UndecodableMessage (``guarded`` counts it as malformed).
+    """
+
+    def handle(raw: bytes) -> None:
+        try:
+            fields = reader.read(raw)
+        except ValueError as error:  # the bytes came from the network
+            raise UndecodableMessage(f"undecodable {error}") from None
+        handler(fields)
 
     return handle
 

@@ -19,6 +19,9 @@ from robochlam_nodes.rig.actuation import (
 )
 from robochlam_nodes.rig.strain_gauge import GaugeReading
 from robochlam_nodes.ros.cdr import (
+    ACTUATION_READER,
+    HEADER_READER,
+    JOINT_STATE_READER,
     STRAIN_GAUGE_READER,
     WRENCH_STAMPED_READER,
     JointStatePacker,
@@ -184,6 +187,84 @@ def test_readers_refuse_short_big_endian_and_garbage_bytes(rng):
         for _ in range(50):  # garbage of the message's length, also after a plausible header
             assert reader.unpack(rng.bytes(len(raw))) is None
             assert reader.unpack(b"\x00\x01\x00\x00" + rng.bytes(len(raw) - 4)) is None
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("harmonics", [[], [0.4], [0.4, 0.01, 1e-4, 1e-6]])
+def test_actuation_reader_reads_every_field_rclpy_serializes_and_its_packer_writes(
+        frame, harmonics):
+    msg = Actuation(amplitude=0.4, effective_amplitude=0.3, angular_frequency=1.31, phase=2.5,
+                    base_angle=-0.1, base_angular_rate=0.2, state=Actuation.STATE_RAMPING,
+                    cycle=12, harmonic_amplitudes=harmonics)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_000, 500_000_000
+    msg.header.frame_id = frame
+    raw = serialize_message(msg)
+    fields = ACTUATION_READER.read(raw)
+    assert fields == (1_700_000_000, 500_000_000, 0.4, 0.3, 1.31, 2.5, -0.1, 0.2, 1, 12,
+                      tuple(harmonics))
+    assert isinstance(fields.state, int) and fields.harmonic_amplitudes == tuple(harmonics)
+    exact = raw[: 4 + ((12 + len(frame) + 1 + 7) & ~7) + 60 + (4 + 8 * len(harmonics)
+                                                                 if harmonics else 0)]
+    assert ACTUATION_READER.read(exact) == fields  # as DDS sends it: no size-estimate padding
+    if harmonics:
+        packed = actuation_packer(len(harmonics), frame).pack(
+            1_700_000_000.5, 0.4, 0.3, 1.31, 2.5, -0.1, 0.2, 1, 12, len(harmonics),
+            *harmonics)
+        assert ACTUATION_READER.read(packed) == fields
+    for n in range(len(exact)):  # every truncation is refused
+        with pytest.raises(ValueError):
+            ACTUATION_READER.read(exact[:n])
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("names", [[], ["tail_base"], ["a", "bc", "def", "ghij", ""]])
+@pytest.mark.parametrize("positions", [[], [0.435], [-1.25, 2.0, 3.0]])
+def test_joint_state_reader_reads_the_stamp_and_first_position_rclpy_serializes(
+        frame, names, positions):
+    msg = JointState(name=names, position=positions, velocity=[0.5] * len(positions),
+                     effort=[1.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_123, 456_789
+    msg.header.frame_id = frame
+    raw = serialize_message(msg)
+    expected = (positions[0],) if positions else ()
+    assert JOINT_STATE_READER.read(raw) == (1_700_000_123, 456_789, expected)
+    for n in range(len(raw) - 1):  # a cut message is refused, or read as far as it goes
+        try:
+            sec, _, fields = JOINT_STATE_READER.read(raw[:n])
+        except ValueError:
+            continue
+        assert sec == 1_700_000_123 and fields == expected
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_header_reader_reads_the_stamp_of_every_stamped_message_rclpy_serializes(frame):
+    shape = TailShapeMsg(s=[0.0, 0.1], x=[0.0, 0.1], y=[0.0, 0.0], length=0.2, valid=True)
+    for msg in (shape, JointState(name=["j"], position=[1.0]), StrainGauge(),
+                _wrench_msg(0, 0, frame, (0.0,) * 6)):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 42, 7
+        msg.header.frame_id = frame
+        assert HEADER_READER.read(serialize_message(msg)) == (42, 7, ())
+
+
+def test_header_readers_refuse_short_big_endian_and_overrunning_bytes(rng):
+    raw = serialize_message(JointState(name=["tail_base"], position=[1.0]))
+    for reader in (HEADER_READER, JOINT_STATE_READER):
+        for bad in (b"", raw[:15], b"\x00\x00" + raw[2:], b"\x00\x07" + raw[2:]):
+            with pytest.raises(ValueError):
+                reader.read(bad)
+        overrun = bytearray(raw)
+        overrun[12:16] = (len(raw)).to_bytes(4, "little")  # frame_id running past the end
+        with pytest.raises(ValueError):
+            reader.read(bytes(overrun))
+    huge = bytearray(raw)
+    huge[20:24] = (2**31).to_bytes(4, "little")  # more names than the bytes can hold
+    with pytest.raises(ValueError, match="joints"):
+        JOINT_STATE_READER.read(bytes(huge))
+    for _ in range(200):  # garbage after a plausible header: a ValueError or a reading, no other
+        try:
+            JOINT_STATE_READER.read(b"\x00\x01\x00\x00" + rng.bytes(len(raw) - 4))
+        except ValueError:
+            pass
 
 
 @pytest.mark.parametrize("n", [0, 1, 7, 101])
