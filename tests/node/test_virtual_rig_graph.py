@@ -266,3 +266,28 @@ def test_a_rig_behind_its_clock_drops_simulated_time_and_the_adc_shows_the_gap(r
     rig._refresh_diagnostics()
     status = rig.lag.status(rig.rig.time_s, rig._now_s())
     assert status.jumps == 1 and status.level == 1  # WARN: a jump in the last report_s
+
+
+def test_frames_keep_coming_while_the_integration_holds_the_frame_timer_up(ros):
+    """Joint states handled back to back, no timer run: the late frames are rendered anyway."""
+    from sensor_msgs.msg import JointState
+
+    from robochlam_nodes.ros.convert import seconds_to_stamp
+
+    rig = ros.add(VirtualRigNode(context=ros.context))
+    frames = ros.collect(Image, "/robochlam/camera/image_raw", SENSOR)
+    ros.spin_for(0.5)  # the subscription matched
+    before = rig._frame
+    start = rig.get_clock().now().nanoseconds * 1e-9
+    t = start
+    while t - start < 1.0:  # one second of commands taken on this thread, no executor
+        t = rig.get_clock().now().nanoseconds * 1e-9
+        msg = JointState(name=["tail_base"], position=[0.3 * math.sin(1.31 * t)],
+                         velocity=[0.3 * 1.31 * math.cos(1.31 * t)])
+        msg.header.stamp = seconds_to_stamp(t)
+        rig._on_joint_states(msg)
+        threading.Event().wait(0.01)
+    rendered = rig._frame - before
+    # 30 frames a second, each rendered once it is half a period late: about 20 in a second.
+    assert 10 <= rendered <= 31, rendered
+    ros.spin_until(lambda: len(frames) >= rendered, timeout_s=10, what="the frames published")

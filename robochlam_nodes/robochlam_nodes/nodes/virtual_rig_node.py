@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import collections
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -253,10 +254,6 @@ def lead_target(
 class VirtualRigNode(Node):
     """Simulates the rig under the commanded base angle and plays its devices."""
 
-    #: Each joint-state callback integrates the tail, which on a loaded machine can fill the
-    #: thread; the camera's frame timer must still fire (``compose.NEEDS_FAIR_TIMERS``).
-    needs_fair_timers = True
-
     def __init__(self, device_dir: Path | None = None, **kwargs) -> None:
         super().__init__("virtual_rig", namespace=NAMESPACE, **kwargs)
         # This node's OpenCV work is small per call (patch remaps, one frame's render): OpenCV's
@@ -314,8 +311,11 @@ class VirtualRigNode(Node):
             JointState, topics.JOINT_STATES.name,
             guarded(self.diagnostics, topics.JOINT_STATES.name, self._on_joint_states, JointState),
             topics.JOINT_STATES.qos())
+        #: Monotonic time [s] of the last frame rendered.
+        self._last_frame_mono = time.monotonic()
+        self._frame_period_s = 1.0 / p.frame_rate_hz if p.frame_rate_hz > 0 else 0.0
         if p.frame_rate_hz > 0:
-            self.create_timer(1.0 / p.frame_rate_hz, self._on_frame_timer)
+            self.create_timer(self._frame_period_s, self._on_frame_timer)
 
     def _now_s(self) -> float:
         """ROS time now [s] (the time base of the commands and of the samples)."""
@@ -325,6 +325,19 @@ class VirtualRigNode(Node):
         self.lag.bounds = p.lag_bounds()
 
     def _on_joint_states(self, msg: JointState) -> None:
+        try:
+            self._follow(msg)
+        finally:
+            # On a loaded machine the integration can keep the executor's thread busy from
+            # one command to the next, and the EventsExecutor then runs the frame timer late
+            # (18.6 instead of 25 frames a second beside ten busy loops): a frame more than
+            # half a period late is rendered here.
+            if (self._frame_period_s > 0.0
+                    and time.monotonic() - self._last_frame_mono >= 1.5 * self._frame_period_s):
+                self._on_frame_timer()
+
+    def _follow(self, msg: JointState) -> None:
+        """Integrate the tail along the command of ``msg`` (the path ``lead_s`` ahead)."""
         if (
             not msg.position
             or not msg.velocity
@@ -429,6 +442,7 @@ class VirtualRigNode(Node):
     def _on_frame_timer(self) -> None:
         if self.rig is None or not self._shapes:
             return
+        self._last_frame_mono = time.monotonic()
         t, x, y = self._past_shape(self._now_s())
         frame = self.rig.render_frame(self._frame, centreline=(x, y))
         stamp = seconds_to_stamp(t)

@@ -84,19 +84,9 @@ def needs_coroutines(node: Node) -> bool:
     return any(inspect.iscoroutinefunction(v) for _, v in inspect.getmembers(type(node)))
 
 
-#: Class attribute of a node whose subscription callbacks can keep its thread busy for whole
-#: periods (the virtual rig's simulation step): on the EventsExecutor its timers then starve (a
-#: loaded 2-core machine: 1 camera frame in 30 s instead of 73 on the SingleThreadedExecutor,
-#: which takes ready timers first), so such a node spins on the SingleThreadedExecutor.
-NEEDS_FAIR_TIMERS = "needs_fair_timers"
-
-
 def executor_for(nodes: Sequence[Node], context: Context | None = None) -> Executor:
-    """``make_executor()``, or the SingleThreadedExecutor for coroutines or fair timers.
-
-    That is, when a node ``needs_coroutines`` or declares ``needs_fair_timers``.
-    """
-    if any(needs_coroutines(node) or getattr(node, NEEDS_FAIR_TIMERS, False) for node in nodes):
+    """``make_executor()``, or the SingleThreadedExecutor when a node ``needs_coroutines``."""
+    if any(needs_coroutines(node) for node in nodes):
         return make_executor("single", context)
     return make_executor(None, context)
 
