@@ -10,8 +10,8 @@ the rig's devices:
   strain-gauge node reads with its serial backend exactly as it reads the real device; each
   sample is written when its acquisition time comes, as a converter prints it: the simulation
   runs ``lead_s`` ahead of the newest command (extrapolated, `lead_target`), so a sample is
-  ready before it is due, and the device's transmit thread writes the due samples every
-  millisecond or so (``devices.adc.DueQueue``);
+  ready before it is due, and the device's transmit thread writes the due samples at most every
+  ``adc_write_interval_s`` (2 ms: two samples a write at 1 kHz; ``devices.adc.DueQueue``);
 - the camera: 720x480 mono8 frames at ``frame_rate_hz`` on camera/image_raw and
   camera/camera_info (the virtual camera's true K and P: a distortion-free pinhole looking
   straight down, ``vision.calibration.virtual_intrinsics``), each showing the newest simulated
@@ -143,6 +143,15 @@ class VirtualRigParams:
     gauge_sample_rate_hz: float = field(
         default=1000.0,
         metadata=param("strain-gauge ADC sample rate [Hz]", 1.0, 20000.0, read_only=True),
+    )
+    adc_write_interval_s: float = field(
+        default=0.002,
+        metadata=param(
+            "shortest time between two writes of the simulated ADC [s]: the samples due go out "
+            "together, as a USB converter sends them in frames (0.002: two 1 kHz samples per "
+            "write, half the wake-ups of the rig and the gauge for 0.5 ms of median latency)",
+            0.0, 0.05, read_only=True,
+        ),
     )
     lead_s: float = field(
         default=0.025,
@@ -280,7 +289,7 @@ class VirtualRigNode(Node):
         # A transmit buffer of ~10 s at 1 kHz: a burst after a CPU stall reaches the reader,
         # the pty (a few kB) does not overrun. The samples go out at their ROS-time stamps.
         self.adc = PtyAdcDevice(self.device_dir / ADC_LINK, tx_buffer_bytes=1 << 18,
-                                clock=self._now_s)
+                                min_write_interval_s=p.adc_write_interval_s, clock=self._now_s)
         self.adc.connect()
         self._image_pub = create_publisher(
             self, Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
