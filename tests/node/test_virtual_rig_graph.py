@@ -270,6 +270,7 @@ def test_a_rig_behind_its_clock_drops_simulated_time_and_the_adc_shows_the_gap(r
 
 def test_frames_keep_coming_while_the_integration_holds_the_frame_timer_up(ros):
     """Joint states handled back to back, no timer run: the late frames are rendered anyway."""
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from robochlam_nodes.ros.convert import seconds_to_stamp
@@ -285,7 +286,7 @@ def test_frames_keep_coming_while_the_integration_holds_the_frame_timer_up(ros):
         msg = JointState(name=["tail_base"], position=[0.3 * math.sin(1.31 * t)],
                          velocity=[0.3 * 1.31 * math.cos(1.31 * t)])
         msg.header.stamp = seconds_to_stamp(t)
-        rig._on_joint_states(msg)
+        rig._on_joint_states(serialize_message(msg))
         threading.Event().wait(0.01)
     rendered = rig._frame - before
     # 30 frames a second, each rendered once it is half a period late: about 20 in a second.

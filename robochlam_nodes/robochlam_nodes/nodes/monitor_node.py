@@ -217,13 +217,13 @@ class MonitorNode(Node):
         self._seen(topics.THRUST_PREDICTED.name, stamp)
 
     def _on_joint_states(self, raw: bytes) -> None:
-        stamp, position = checked_serialized(raw, JOINT_STATE_READER, "JointState",
-                                             clock_seconds(self))
-        if position:
-            checked_finite({"position": position[0]})
+        stamp, (position, _) = checked_serialized(raw, JOINT_STATE_READER, "JointState",
+                                                  clock_seconds(self))
+        if position is not None:
+            checked_finite({"position": position})
         self._seen(topics.JOINT_STATES.name, stamp)
-        if position:
-            self.base_angle = position[0]
+        if position is not None:
+            self.base_angle = position
 
     def _on_stamped(self, stream: str, type_name: str) -> Callable[[bytes], None]:
         """A handler that checks a serialized message's stamp and counts it seen on ``stream``."""

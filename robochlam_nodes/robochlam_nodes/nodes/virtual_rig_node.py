@@ -65,13 +65,13 @@ from robochlam_nodes.rig.realtime import LagBounds, RealTimeLag
 from robochlam_nodes.rig.virtual import GaugeBlock, VirtualRig, VirtualRigConfig
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import JOINT_STATE_READER
 from robochlam_nodes.ros.convert import (
     calibration_to_msg,
     image_to_msg,
     intrinsics_to_camera_info,
     rig_frames,
     seconds_to_stamp,
-    stamp_to_seconds,
 )
 from robochlam_nodes.ros.guard import RejectedMessage, guarded
 from robochlam_nodes.ros.memory import retain_freed_memory
@@ -316,10 +316,11 @@ class VirtualRigNode(Node):
         # One CameraInfo for every frame (only its stamp changes).
         self._info = intrinsics_to_camera_info(self.intrinsics, seconds_to_stamp(0.0), "camera")
         self.samples_written = 0
+        # Raw: the stamp, position and velocity are read in place (no message built, 100 Hz).
         self.create_subscription(
             JointState, topics.JOINT_STATES.name,
             guarded(self.diagnostics, topics.JOINT_STATES.name, self._on_joint_states, JointState),
-            topics.JOINT_STATES.qos())
+            topics.JOINT_STATES.qos(), raw=True)
         #: Monotonic time [s] of the last frame rendered.
         self._last_frame_mono = time.monotonic()
         self._frame_period_s = 1.0 / p.frame_rate_hz if p.frame_rate_hz > 0 else 0.0
@@ -333,9 +334,9 @@ class VirtualRigNode(Node):
     def _on_params(self, p: VirtualRigParams) -> None:
         self.lag.bounds = p.lag_bounds()
 
-    def _on_joint_states(self, msg: JointState) -> None:
+    def _on_joint_states(self, raw: bytes) -> None:
         try:
-            self._follow(msg)
+            self._follow(raw)
         finally:
             # On a loaded machine the integration can keep the executor's thread busy from
             # one command to the next, and the EventsExecutor then runs the frame timer late
@@ -345,17 +346,21 @@ class VirtualRigNode(Node):
                     and time.monotonic() - self._last_frame_mono >= 1.5 * self._frame_period_s):
                 self._on_frame_timer()
 
-    def _follow(self, msg: JointState) -> None:
-        """Integrate the tail along the command of ``msg`` (the path ``lead_s`` ahead)."""
+    def _follow(self, raw: bytes) -> None:
+        """Integrate the tail along the command of a serialized joint state (``lead_s`` ahead)."""
+        try:
+            sec, nanosec, (position, velocity) = JOINT_STATE_READER.read(raw)
+        except ValueError as error:
+            raise RejectedMessage(f"undecodable JointState: {error}", "undecodable") from None
         if (
-            not msg.position
-            or not msg.velocity
-            or not (math.isfinite(msg.position[0]) and math.isfinite(msg.velocity[0]))
+            position is None
+            or velocity is None
+            or not (math.isfinite(position) and math.isfinite(velocity))
         ):
             raise RejectedMessage("joint state without a finite position and velocity",
                                   "joint_state_not_finite")
-        t = stamp_to_seconds(msg.header.stamp)
-        command = (t, float(msg.position[0]), float(msg.velocity[0]))
+        t = sec + nanosec * 1e-9
+        command = (t, position, velocity)
         now = self._now_s()
         if self.lag.stale(t, now):
             # Simulating a command this old would only push the simulation further behind: it

@@ -206,15 +206,15 @@ class HeaderReader:
 
 
 class JointStateReader:
-    """Reads a sensor_msgs/JointState's stamp and its first joint's position in place."""
+    """Reads a sensor_msgs/JointState's stamp and its first joint's position and velocity."""
 
     _u32 = struct.Struct("<I")
     _f64 = struct.Struct("<d")
 
     def read(
         self, raw: bytes, type_name: str = "JointState"
-    ) -> tuple[int, int, tuple[Any, ...]]:
-        """``(stamp sec, stamp nanosec, (position[0],))``, or ``(..., ())`` without positions.
+    ) -> tuple[int, int, tuple[float | None, float | None]]:
+        """``(stamp sec, stamp nanosec, (position[0], velocity[0]))``, None for an empty one.
 
         Offsets are counted in the payload (after the 4-byte encapsulation), where CDR aligns
         each primitive to its size: the sequence lengths and strings to 4, the float64s to 8.
@@ -233,19 +233,23 @@ class JointStateReader:
             for _ in range(names):
                 (length,) = self._u32.unpack_from(raw, 4 + _round4(offset))
                 offset = _round4(offset) + 4 + length
-            offset = _round4(offset)
-            (positions,) = self._u32.unpack_from(raw, 4 + offset)
-            offset += 4
-            if positions == 0:
-                return sec, nanosec, ()
-            offset = (offset + 7) & ~7
-            (position,) = self._f64.unpack_from(raw, 4 + offset)
+            firsts: list[float | None] = []
+            for _ in ("position", "velocity"):
+                offset = _round4(offset)
+                (count,) = self._u32.unpack_from(raw, 4 + offset)
+                offset += 4
+                if count == 0:
+                    firsts.append(None)
+                    continue
+                offset = (offset + 7) & ~7
+                if offset + 8 * count > size:
+                    raise ValueError(f"{type_name} has {count} values past its end "
+                                     f"({len(raw)} bytes)")
+                firsts.append(self._f64.unpack_from(raw, 4 + offset)[0])
+                offset += 8 * count
         except struct.error:
             raise ValueError(f"{type_name} is cut short ({len(raw)} bytes)") from None
-        if offset + 8 * positions > size:
-            raise ValueError(f"{type_name} has {positions} positions past its end "
-                             f"({len(raw)} bytes)")
-        return sec, nanosec, (position,)
+        return sec, nanosec, (firsts[0], firsts[1])
 
 
 def _header_fields(raw: bytes, type_name: str) -> tuple[int, int, int]:
@@ -539,5 +543,5 @@ STRAIN_GAUGE_READER = StampedUnpacker(STRAIN_GAUGE)
 ACTUATION_READER = ActuationReader()
 #: Reads the stamp of any stamped message (a stream counted by its stamps).
 HEADER_READER = HeaderReader()
-#: Reads actuator/joint_states: the stamp and the first joint's position.
+#: Reads actuator/joint_states: the stamp and the first joint's position and velocity.
 JOINT_STATE_READER = JointStateReader()

@@ -221,12 +221,12 @@ def test_actuation_reader_reads_every_field_rclpy_serializes_and_its_packer_writ
 @pytest.mark.parametrize("positions", [[], [0.435], [-1.25, 2.0, 3.0]])
 def test_joint_state_reader_reads_the_stamp_and_first_position_rclpy_serializes(
         frame, names, positions):
-    msg = JointState(name=names, position=positions, velocity=[0.5] * len(positions),
-                     effort=[1.0])
+    velocities = [0.5 - i for i in range(len(positions))]
+    msg = JointState(name=names, position=positions, velocity=velocities, effort=[1.0])
     msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_123, 456_789
     msg.header.frame_id = frame
     raw = serialize_message(msg)
-    expected = (positions[0],) if positions else ()
+    expected = (positions[0], 0.5) if positions else (None, None)
     assert JOINT_STATE_READER.read(raw) == (1_700_000_123, 456_789, expected)
     for n in range(len(raw) - 1):  # a cut message is refused, or read as far as it goes
         try:
@@ -247,7 +247,9 @@ def test_header_reader_reads_the_stamp_of_every_stamped_message_rclpy_serializes
 
 
 def test_header_readers_refuse_short_big_endian_and_overrunning_bytes(rng):
-    raw = serialize_message(JointState(name=["tail_base"], position=[1.0]))
+    raw = serialize_message(JointState(name=["tail_base"], position=[1.0], velocity=[2.0]))
+    assert JOINT_STATE_READER.read(raw)[2] == (1.0, 2.0)
+    assert JOINT_STATE_READER.read(serialize_message(JointState(velocity=[3.0])))[2] == (None, 3.0)
     for reader in (HEADER_READER, JOINT_STATE_READER):
         for bad in (b"", raw[:15], b"\x00\x00" + raw[2:], b"\x00\x07" + raw[2:]):
             with pytest.raises(ValueError):
