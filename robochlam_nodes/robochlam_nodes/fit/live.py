@@ -120,6 +120,16 @@ class LiveEstimator:
         self._check_time(t_s)
         self._thrust.append((t_s, force_n))
 
+    def on_thrust_batch(self, t_s: np.ndarray, force_n: np.ndarray) -> None:
+        """Measured thrust samples in stamp order (a batch): what ``on_thrust`` of each does."""
+        if t_s.size and bool(np.all(np.diff(t_s) >= 0.0)):
+            # Non-decreasing: only the first sample can be a second behind the newest one.
+            self._check_time(float(t_s[0]))
+            self._thrust.extend(zip(t_s.tolist(), force_n.tolist(), strict=True))
+            return
+        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
+            self.on_thrust(t, force)
+
     def on_shape(self, shape: TailShape) -> None:
         """One measured shape (invalid ones are ignored)."""
         if shape.valid and shape.s_m.size >= 2:

@@ -149,9 +149,7 @@ class EstimatorNode(Node):
     def _on_thrust(self, t_s: np.ndarray, force_n: np.ndarray,
                    _provisional: bool | None) -> None:
         self.received["thrust_measured"] += t_s.size
-        on_thrust = self.core.on_thrust
-        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
-            on_thrust(t, force)
+        self.core.on_thrust_batch(t_s, force_n)
 
     def _on_actuation(self, msg: ActuationFields) -> None:
         checked_finite({"phase": msg.phase, "angular_frequency": msg.angular_frequency,

@@ -261,9 +261,12 @@ class MonitorNode(Node):
         limit = self.params.value.max_publishers
         out = {}
         for topic in WATCHED:
+            full = self.resolve_topic_name(topic)
+            if self.count_publishers(full) <= limit:
+                continue  # (no more nodes than endpoints: the common case, without the names)
             # By node: a killed node's endpoint, left in discovery until its lease ends, is
             # the same publisher as the node restarted under its name.
-            nodes = live_publishers(self, self.resolve_topic_name(topic))
+            nodes = live_publishers(self, full)
             if len(nodes) <= limit:
                 continue
             out[f"publishers:{topic}"] = (
