@@ -84,16 +84,18 @@ test-fast: setup
 		-n $(PYTEST_WORKERS) --dist loadscope $(PYTEST_ARGS)
 
 # The whole suite in two passes, both always run: the unit tier (`-m "not ros"`: no ROS process,
-# CPU-bound and independent) spread over PYTEST_WORKERS processes with pytest-xdist (a test module
-# per worker, so that a module's shared fixture is built once; each worker holds a ROS domain of
-# its own, tests/domain_lock.py), then the ROS tiers (`-m ros`: node, graph, bag, firmware) in one
-# process, as their real-time bounds were measured. pytest exits 5 when a pass collected nothing:
-# that fails only when both did (PYTEST_ARGS naming a few tests of one tier).
+# CPU-bound and independent) and the in-process node tests (`node`: each worker holds a ROS
+# domain of its own, tests/domain_lock.py) spread over PYTEST_WORKERS processes with pytest-xdist
+# (a test module per worker, so that a module's shared fixture is built once), then the tiers
+# that start ROS processes (graph, bag, firmware) in one process, as their real-time bounds were
+# measured. pytest exits 5 when a pass collected nothing: that fails only when both did
+# (PYTEST_ARGS naming a few tests of one tier).
 PYTEST_WORKERS ?= 2
 test: lint firmware
 	$(IN_ENV) unit=0; ros=0; \
-	python -m pytest -n $(PYTEST_WORKERS) --dist loadscope -m "not ros" $(PYTEST_ARGS) || unit=$$?; \
-	python -m pytest -p no:xdist -m ros $(PYTEST_ARGS) || ros=$$?; \
+	python -m pytest -n $(PYTEST_WORKERS) --dist loadscope -m "not ros or node" $(PYTEST_ARGS) \
+		|| unit=$$?; \
+	python -m pytest -p no:xdist -m "ros and not node" $(PYTEST_ARGS) || ros=$$?; \
 	for rc in $$unit $$ros; do [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc; done; \
 	if [ $$unit -eq 5 ] && [ $$ros -eq 5 ]; then \
 		echo "ERROR: pytest collected no tests" >&2; exit 5; fi

@@ -7,7 +7,9 @@
 - DDS confined to loopback + shared memory for this process and every child it starts.
 - Tiers by folder: ``unit/`` needs no DDS; every test of ``node/``, ``graph/``, ``bag/`` and
   ``firmware/`` is marked ``ros`` (rclpy in this process or ROS processes), so
-  ``-m "not ros and not slow"`` is the fast tier (``make test-fast``).
+  ``-m "not ros and not slow"`` is the fast tier (``make test-fast``); the tests of ``node/``
+  (nodes in this process, a domain per process) are also marked ``node``: ``make test`` runs
+  them over the pytest-xdist workers with the unit tier, the processes' tiers one at a time.
 """
 
 from __future__ import annotations
@@ -81,4 +83,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         parts = Path(str(item.fspath)).relative_to(ROOT / "tests").parts
         if parts and parts[0] in _ROS_TIERS:
             item.add_marker(pytest.mark.ros)
+        if parts and parts[0] == "node":
+            item.add_marker(pytest.mark.node)
 
