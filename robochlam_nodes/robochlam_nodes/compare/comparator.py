@@ -220,6 +220,33 @@ class Comparator:
             self._last_pair = (pair.primary, pair.secondary)
         self._evaluate_pending()
 
+    def on_measured_batch(self, t_s: np.ndarray, force_n: np.ndarray) -> None:
+        """Measured thrust samples (a batch, in arrival order): what ``on_measured`` of each does.
+
+        A batch of finite samples in stamp order, not before the newest one and with no gap in
+        it, is taken at once (numpy; tests/unit/compare/test_comparator_batches.py); any other
+        goes sample by sample.
+        """
+        if t_s.size == 0:
+            return
+        last_t = self._measured.last_t
+        start = float(t_s[0]) if last_t is None else last_t
+        steps = np.diff(t_s, prepend=start)
+        if (
+            not (np.all(np.isfinite(t_s)) and np.all(np.isfinite(force_n)))
+            or bool(np.any(steps < 0.0))
+            or bool(np.any(steps > self.config.gap_s))
+        ):
+            for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
+                self.on_measured(t, force)
+            return
+        self._measured.t.extend(t_s.tolist())
+        self._measured.v.extend(force_n.tolist())
+        pair = self._force_sync.add_primaries(t_s, force_n)
+        if pair is not None:
+            self._last_pair = (pair.primary, pair.secondary)
+        self._evaluate_pending()
+
     def on_predicted(self, t_s: float, force_n: float) -> None:
         """A predicted thrust sample [N] (thrust/predicted force.x) stamped ``t_s`` [s]."""
         if not self._accept(self._predicted.last_t, t_s, force_n):

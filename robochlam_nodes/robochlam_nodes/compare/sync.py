@@ -15,6 +15,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Generic, NamedTuple, TypeVar
 
+import numpy as np
+
 P = TypeVar("P")
 S = TypeVar("S")
 
@@ -97,6 +99,58 @@ class ApproximateTimeSynchronizer(Generic[P, S]):
             self._overflow += 1
         self._primary.append((t_s, value))
         return self._match()
+
+    def add_primaries(self, t_s: np.ndarray, values: np.ndarray) -> Pair[P, S] | None:
+        """Primary samples at once (a batch, stamps [s] in order); the newest pair decided.
+
+        The counters and buffers end as ``add_primary`` of each sample leaves them (tested);
+        the pairs are decided with numpy instead of one Python iteration per sample, and only
+        the newest is returned. Samples out of order, or more than the buffer holds, go one by
+        one.
+        """
+        n = int(t_s.size)
+        if n == 0:
+            return None
+        if (float(t_s[0]) < self._last_primary or len(self._primary) + n > self.max_buffer
+                or (n > 1 and bool(np.any(np.diff(t_s) < 0.0)))):
+            pairs: list[Pair[P, S]] = []
+            for t, v in zip(t_s.tolist(), values.tolist(), strict=True):
+                pairs.extend(self.add_primary(t, v))
+            return pairs[-1] if pairs else None
+        self._last_primary = float(t_s[-1])
+        last = self._match()  # the primaries waiting from before: usually none
+        if self._primary or not self._secondary:
+            # Waiting primaries are older than these: these wait behind them.
+            self._primary.extend(zip(t_s.tolist(), values.tolist(), strict=True))
+            return last[-1] if last else None
+        sec_t = np.fromiter((s[0] for s in self._secondary), float, len(self._secondary))
+        decided = int(np.searchsorted(t_s, sec_t[-1], side="left"))  # t_p < newest secondary
+        newest: Pair[P, S] | None = last[-1] if last else None
+        if decided:
+            tp = t_s[:decided]
+            # The last secondary at or before each primary (else the first one), and the next.
+            idx = np.maximum(np.searchsorted(sec_t, tp, side="right") - 1, 0)
+            has_after = idx + 1 < sec_t.size  # (one secondary, after every primary: none)
+            d_best = np.abs(sec_t[idx] - tp)
+            d_after = np.abs(sec_t[np.minimum(idx + 1, sec_t.size - 1)] - tp)
+            within = d_best <= self.tolerance_s
+            use_after = has_after & (d_after <= self.tolerance_s) & (~within | (d_after < d_best))
+            matched = within | use_after
+            chosen = np.where(use_after, idx + 1, idx)
+            self._matched += int(np.count_nonzero(matched))
+            self._unmatched += int(decided - np.count_nonzero(matched))
+            hits = np.flatnonzero(matched)
+            if hits.size:
+                k = int(hits[-1])
+                t_sec, v_sec = self._secondary[int(chosen[k])]
+                newest = Pair(float(tp[k]), values[k].item(), t_sec, v_sec)
+        # The secondaries too old for the first waiting primary (else the newest decided one)
+        # go, as one by one.
+        t_pop = float(t_s[min(decided, n - 1)])
+        while len(self._secondary) > 1 and self._secondary[1][0] <= t_pop:
+            self._secondary.popleft()
+        self._primary.extend(zip(t_s[decided:].tolist(), values[decided:].tolist(), strict=True))
+        return newest
 
     def add_secondary(self, t_s: float, value: S) -> list[Pair[P, S]]:
         """Add a secondary sample; returns the pairs that became decided."""

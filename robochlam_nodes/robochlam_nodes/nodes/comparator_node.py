@@ -203,9 +203,7 @@ class ComparatorNode(Node):
     def _on_thrust_measured(self, t_s: np.ndarray, force_n: np.ndarray,
                             _provisional: bool | None) -> None:
         self.received["thrust_measured"] += t_s.size
-        on_measured = self.comparator.on_measured
-        for t, force in zip(t_s.tolist(), force_n.tolist(), strict=True):
-            on_measured(t, force)
+        self.comparator.on_measured_batch(t_s, force_n)
         self._last_measured_t = float(t_s[-1])
 
     def _on_thrust_predicted(self, raw: bytes) -> None:
