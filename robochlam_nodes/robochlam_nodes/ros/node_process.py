@@ -23,7 +23,6 @@ A node run alone (``robochlam node NAME``, or its executable ``lib/robochlam_nod
 and this module leaves it as it is.
 """
 
-import faulthandler
 import os
 import signal
 import sys
@@ -33,6 +32,7 @@ from robochlam_nodes.ros.stop_signals import (
     StopOnSignal,
     end_process_after,
     ignore_stop_signals,
+    request_stack_dump,
 )
 
 #: Exit code of a configuration error (the value of ``supervise.CONFIG_EXIT``, kept here so
@@ -121,7 +121,7 @@ STACKS_AFTER_STOP_S = 7.0
 
 def _stacks_if_slow_to_stop(stop: threading.Event) -> None:
     stop.wait()
-    faulthandler.dump_traceback_later(STACKS_AFTER_STOP_S, exit=False)
+    request_stack_dump(STACKS_AFTER_STOP_S)
 
 
 def _serve(argv: list[str]) -> int:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import faulthandler
+import itertools
 import signal
 import threading
+import time
 from types import FrameType
 
 
@@ -48,6 +50,46 @@ def ignore_stop_signals() -> None:
         signal.signal(sig, signal.SIG_IGN)
 
 
+#: Stack dumps asked for: token -> monotonic time [s] it is due. faulthandler keeps one dump
+#: timer per process (a second ``dump_traceback_later`` replaces the first), so the one armed is
+#: always the soonest asked for: the stop report's 7 s, armed on another thread a moment after a
+#: teardown bound's 4 s, had replaced it and the process ended at its bound without the stacks.
+_dumps: dict[int, float] = {}
+_dump_tokens = itertools.count()
+_dump_lock = threading.Lock()
+_end_token: int | None = None
+
+
+def _rearm_locked() -> None:
+    now = time.monotonic()
+    for token in [t for t, due in _dumps.items() if due <= now]:
+        del _dumps[token]  # due: faulthandler has printed it (or is printing it)
+    if _dumps:
+        faulthandler.dump_traceback_later(max(min(_dumps.values()) - now, 1e-3), exit=False)
+    else:
+        faulthandler.cancel_dump_traceback_later()
+
+
+def request_stack_dump(delay_s: float) -> int:
+    """Print every thread's stack to stderr ``delay_s`` [s] from now (faulthandler); a token.
+
+    Any thread may ask; requests do not replace each other (the soonest is armed, then the
+    next). ``cancel_stack_dump(token)`` withdraws one.
+    """
+    with _dump_lock:
+        token = next(_dump_tokens)
+        _dumps[token] = time.monotonic() + max(delay_s, 0.0)
+        _rearm_locked()
+        return token
+
+
+def cancel_stack_dump(token: int) -> None:
+    """Withdraw the stack dump of ``token`` (one already printed, or unknown: nothing)."""
+    with _dump_lock:
+        _dumps.pop(token, None)
+        _rearm_locked()
+
+
 def end_process_after(bound_s: float) -> None:
     """Have the kernel end this process (SIGALRM, default action) ``bound_s`` [s] from now.
 
@@ -55,12 +97,18 @@ def end_process_after(bound_s: float) -> None:
     bound. Every thread's stack is printed to stderr (faulthandler) one second before.
     ``cancel_end_process`` disarms both. Call from the main thread.
     """
+    global _end_token
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
-    faulthandler.dump_traceback_later(max(bound_s - 1.0, 0.1), exit=False)
+    if _end_token is not None:
+        cancel_stack_dump(_end_token)
+    _end_token = request_stack_dump(max(bound_s - 1.0, 0.1))
     signal.setitimer(signal.ITIMER_REAL, bound_s)
 
 
 def cancel_end_process() -> None:
-    """Disarm :func:`end_process_after` (the timer and the stack dump)."""
+    """Disarm :func:`end_process_after` (the timer and its stack dump)."""
+    global _end_token
     signal.setitimer(signal.ITIMER_REAL, 0.0)
-    faulthandler.cancel_dump_traceback_later()
+    if _end_token is not None:
+        cancel_stack_dump(_end_token)
+        _end_token = None

@@ -1,7 +1,13 @@
 """The stop-signal handler of node processes: sets the stop event once, never re-enters it."""
 
+import os
 import signal
+import subprocess
+import sys
 import threading
+from pathlib import Path
+
+import pytest
 
 from robochlam_nodes.ros.stop_signals import StopOnSignal
 
@@ -38,3 +44,47 @@ def test_a_disarmed_handler_leaves_the_event_alone():
     handler.disarm()
     handler(signal.SIGTERM, None)
     assert not stop.is_set()
+
+
+_HANG = """
+import sys, threading, time
+from robochlam_nodes.ros.stop_signals import end_process_after, request_stack_dump
+order = sys.argv[1]
+def later():
+    request_stack_dump(6.0)  # the stop report's: due after the bound
+if order == "report last":
+    end_process_after(1.5)
+    t = threading.Thread(target=later); t.start(); t.join()
+else:
+    t = threading.Thread(target=later); t.start(); t.join()
+    end_process_after(1.5)
+def _stuck_here():
+    while True:
+        pass
+_stuck_here()
+"""
+
+
+@pytest.mark.parametrize("order", ["report last", "report first"])
+def test_a_later_stack_dump_asked_for_does_not_replace_the_bound_s_sooner_one(order):
+    """The bound's dump (due 0.5 s in) prints before SIGALRM whatever else asked for one since."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(Path(__file__).resolve().parents[3] / "robochlam_nodes"),
+         os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", _HANG, order], capture_output=True, text=True,
+                          timeout=30, env=env)
+    assert done.returncode == -signal.SIGALRM, done.stderr
+    assert "_stuck_here" in done.stderr, done.stderr  # the stack, printed before the end
+
+
+def test_a_withdrawn_stack_dump_leaves_the_others_armed():
+    from robochlam_nodes.ros import stop_signals
+
+    first = stop_signals.request_stack_dump(60.0)
+    second = stop_signals.request_stack_dump(30.0)
+    try:
+        stop_signals.cancel_stack_dump(second)
+        assert list(stop_signals._dumps) == [first]
+    finally:
+        stop_signals.cancel_stack_dump(first)
+    assert not stop_signals._dumps
