@@ -510,6 +510,9 @@ class MotorDrive:
         """Bring the motor speed to the sample's; True when a command was sent.
 
         Raises:
+            WatchdogTrippedError: A new speed after a silence of the watchdog's timeout, and
+                the controller's watchdog had stopped the motor (nothing sent: it stays
+                stopped; the drive takes its speed as 0).
             DeviceError: (and subclasses) when the controller fails or refuses.
         """
         speed = self.speed_for(sample)
@@ -518,6 +521,12 @@ class MotorDrive:
         if (self._speed is not None and abs(speed - self._speed) <= self._tolerance
                 and (speed == 0.0) == (self._speed == 0.0)):
             return False
+        if (speed != 0.0 and self._speed not in (None, 0.0) and self._watchdog_s > 0.0
+                and time.monotonic() - self._controller.last_command_s >= self._watchdog_s):
+            # No frame for a whole watchdog timeout (the host stalled, mid-ramp): the controller
+            # may have stopped the motor, and a new SPEED would restart it (and clear the trip)
+            # before `read` asks. Ask first.
+            self._check_watchdog()
         if speed == 0.0:
             self._call(self._controller.stop)
         else:
@@ -587,14 +596,18 @@ class MotorDrive:
         now = self._clock()
         if (self._watchdog_s > 0.0 and self._speed not in (None, 0.0)
                 and now - self._watchdog_read_s >= WATCHDOG_POLL_S):
-            self._watchdog_read_s = now
-            if self._call(self._controller.read_watchdog).tripped:
-                self._speed = 0.0
-                raise WatchdogTrippedError(
-                    f"the controller's watchdog ({self._watchdog_s:g} s) stopped the motor")
+            self._check_watchdog()
         reading = self._call(self._controller.read_angle)
         theta = (reading.counts - self._zero) * 2.0 * math.pi / self._counts_per_rev
         return LeverReading(reading.t_us * 1e-6, theta, float(self._yoke.angle(theta)))
+
+    def _check_watchdog(self) -> None:
+        """Ask the controller's watchdog; WatchdogTrippedError (speed taken as 0) if it tripped."""
+        self._watchdog_read_s = self._clock()
+        if self._call(self._controller.read_watchdog).tripped:
+            self._speed = 0.0
+            raise WatchdogTrippedError(
+                f"the controller's watchdog ({self._watchdog_s:g} s) stopped the motor")
 
     def close(self) -> None:
         """Stop the motor if the link allows, then close the port (idempotent)."""

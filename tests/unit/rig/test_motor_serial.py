@@ -11,7 +11,12 @@ from manual_clock import ManualClock
 
 from robochlam_nodes.devices.motor import FakeMotorController
 from robochlam_nodes.rig.actuation import ActuationConfig, ActuationGenerator, ScotchYokeLever
-from robochlam_nodes.rig.errors import DeviceError, DeviceReplyError, DeviceTimeoutError
+from robochlam_nodes.rig.errors import (
+    DeviceError,
+    DeviceReplyError,
+    DeviceTimeoutError,
+    WatchdogTrippedError,
+)
 from robochlam_nodes.rig.lineproto import FrameError, checksum, frame, unframe
 from robochlam_nodes.rig.motor_serial import (
     MotorController,
@@ -224,6 +229,30 @@ def test_drive_sets_its_watchdog_on_connect_and_heartbeats_when_quiet(device):
     drive.close()
     assert device.commands[-1] == "STOP"
     assert not controller.is_open
+
+
+def test_a_new_speed_after_a_stall_past_the_watchdog_does_not_restart_the_tripped_motor(
+        client, device, clock):
+    """A host stalled mid-ramp: its next sample's speed differs, but the motor stays stopped."""
+    gen = ActuationGenerator(ActuationConfig(0.435, 1.5, 0.0, 2.0))  # a 2 s ramp
+    drive = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04))
+    drive.set_zero()
+    gen.start(0.0)
+    assert drive.command(gen.sample(0.5))  # ramping: a quarter of the speed
+    speed = device.speed_rad_s
+    clock.t += 1.0
+    client.last_command_s -= 1.0  # the host's side of the same silence (its monotonic clock)
+    assert device.check_watchdog()  # the controller stopped the motor
+    with pytest.raises(WatchdogTrippedError, match="stopped the motor"):
+        drive.command(gen.sample(1.5))  # three quarters of the speed: a new SPEED is due
+    assert device.commands[-1] == "WATCHDOG?"  # asked, and no SPEED sent
+    assert device.speed_rad_s == 0.0 and speed > 0.0
+    assert client.read_watchdog().tripped  # the trip stays for the node to report
+    # Without a trip (the watchdog off), the new speed goes out as before.
+    client.set_watchdog(0.0)
+    drive2 = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04), watchdog_s=0.0)
+    assert drive2.command(gen.sample(1.5))
+    assert device.commands[-1].startswith("SPEED")
 
 
 def test_drive_refuses_a_controller_without_the_watchdog(clock):
