@@ -57,6 +57,7 @@ def _run(batched: bool, case: str, rng: np.random.Generator) -> list[tuple]:
     return out
 
 
+@pytest.mark.slow  # 40 s of streams fed twice per case: about 8 s in all
 @pytest.mark.parametrize("case", ["steady", "gaps", "time goes back", "out of order",
                                   "non-finite"])
 def test_a_batch_leaves_residuals_and_counters_as_its_samples_one_by_one_do(rng, case):
