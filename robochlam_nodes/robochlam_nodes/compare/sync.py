@@ -118,14 +118,14 @@ class ApproximateTimeSynchronizer(Generic[P, S]):
                 pairs.extend(self.add_primary(t, v))
             return pairs[-1] if pairs else None
         self._last_primary = float(t_s[-1])
-        last = self._match()  # the primaries waiting from before: usually none
         if self._primary or not self._secondary:
-            # Waiting primaries are older than these: these wait behind them.
+            # Primaries still waiting (every add and every secondary matched what it could: they
+            # are not older than the newest secondary) are older than these: these wait too.
             self._primary.extend(zip(t_s.tolist(), values.tolist(), strict=True))
-            return last[-1] if last else None
+            return None
         sec_t = np.fromiter((s[0] for s in self._secondary), float, len(self._secondary))
         decided = int(np.searchsorted(t_s, sec_t[-1], side="left"))  # t_p < newest secondary
-        newest: Pair[P, S] | None = last[-1] if last else None
+        newest: Pair[P, S] | None = None
         if decided:
             tp = t_s[:decided]
             # The last secondary at or before each primary (else the first one), and the next.
