@@ -19,8 +19,8 @@ strain_gauge:
   baudrate: 115200
   calibration_file: gauge_calibration.yaml
 camera:
-  backend: file                       # v4l2 for a live camera (device: /dev/video0)
-  path: tail.avi
+  backend: file                       # v4l2 for a live camera (source: /dev/video0)
+  source: tail.avi
   loop: true
   realtime: true
   fps: 30

@@ -55,7 +55,7 @@ def test_run_on_the_simulated_gauge_and_motor_gives_thrust_and_actuation(
         f" lever_length_m: {LEVER_LENGTH_M}}}\n"
         f"strain_gauge: {{backend: serial, port: {adc_link}, baudrate: 500000,\n"
         "  calibration_file: gauge_calibration.yaml}\n"
-        "camera: {backend: file, path: tail.avi, loop: true, fps: 30,\n"
+        "camera: {backend: file, source: tail.avi, loop: true, fps: 30,\n"
         f"  calibration_file: {EXAMPLE / 'tail_calibration.yaml'},\n"
         f"  camera_info_file: {EXAMPLE / 'camera_info.yaml'}}}\n")
 

@@ -71,7 +71,7 @@ def test_rig_configuration_replaces_the_virtual_camera_by_a_video_file(ros, proc
         shutil.copy(ROOT / "docs" / "rig_example" / name, tmp_path / name)
     config = tmp_path / "rig.yaml"
     config.write_text(
-        "camera: {backend: file, path: tail.avi, loop: true, fps: 30, calibration_file: "
+        "camera: {backend: file, source: tail.avi, loop: true, fps: 30, calibration_file: "
         "tail_calibration.yaml, camera_info_file: camera_info.yaml}\n"
         "actuator: {backend: virtual}\nstrain_gauge: {backend: virtual}\n"
     )

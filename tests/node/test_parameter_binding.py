@@ -5,6 +5,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from robochlam_nodes.ros.params import ParameterBinding, param
+from robochlam_nodes.settings import SettingError
 
 
 @dataclass(frozen=True, slots=True)
@@ -19,6 +20,62 @@ class Config:
             raise ValueError(f"method must be linear or nonlinear, got {self.method!r}")
         if self.points % 2 == 0:
             raise ValueError(f"points must be odd, got {self.points}")
+
+
+@dataclass(frozen=True, slots=True)
+class Device:
+    """A device's settings: its fields are parameters, ``port`` under the name ``pump_port``."""
+
+    port: str = field(default="", metadata=param("pump port", name="pump_port"))
+    rate_hz: float = field(default=10.0, metadata=param("pump rate [Hz]", 0.0, 1000.0))
+
+    def __post_init__(self):
+        if self.port and not self.port.startswith("/dev/"):
+            raise SettingError("port", f"must be a /dev path, got {self.port!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class WithDevice:
+    gain: float = field(default=1.0, metadata=param("gain"))
+    device: Device = field(default_factory=Device)
+
+    def __post_init__(self):
+        if self.device.rate_hz > 100.0 * self.gain:
+            raise ValueError(f"rate_hz must be <= 100 gain, got {self.device.rate_hz}")
+
+
+def test_a_settings_group_is_declared_field_by_field_under_its_parameter_names(ros):
+    node = ros.add(Node("binding", context=ros.context, parameter_overrides=[
+        Parameter("pump_port", value="/dev/ttyUSB3")]))
+    binding = ParameterBinding(node, WithDevice)
+    assert binding.value == WithDevice(device=Device(port="/dev/ttyUSB3"))
+    assert all(node.has_parameter(name) for name in ("gain", "pump_port", "rate_hz"))
+    assert not node.has_parameter("port") and not node.has_parameter("device")
+    assert node.describe_parameter("rate_hz").floating_point_range[0].to_value == 1000.0
+
+
+def test_a_rejected_group_member_names_the_parameter_and_keeps_the_old_value(ros):
+    node = ros.add(Node("binding", context=ros.context))
+    seen = []
+    binding = ParameterBinding(node, WithDevice, on_change=seen.append)
+    result = node.set_parameters([Parameter("pump_port", value="COM3")])[0]
+    assert not result.successful
+    assert result.reason == "pump_port must be a /dev path, got 'COM3'"  # not "port ..."
+    result = node.set_parameters([Parameter("rate_hz", value=500.0)])[0]
+    assert not result.successful and "rate_hz must be <= 100 gain" in result.reason
+    assert binding.value == WithDevice() and seen == []
+    assert node.set_parameters([Parameter("gain", value=10.0)])[0].successful
+    assert node.set_parameters_atomically([Parameter("rate_hz", value=500.0),
+                                           Parameter("pump_port", value="/dev/pump")]).successful
+    assert binding.value.device == Device(port="/dev/pump", rate_hz=500.0)
+    assert binding.value.gain == 10.0 and len(seen) == 2
+
+
+def test_a_bad_group_member_at_start_up_fails_the_node_naming_the_parameter(ros):
+    node = ros.add(Node("binding", context=ros.context, parameter_overrides=[
+        Parameter("pump_port", value="COM3")]))
+    with pytest.raises(ValueError, match=r"^pump_port must be a /dev path"):
+        ParameterBinding(node, WithDevice)
 
 
 def test_binding_declares_parameters_with_descriptions_and_ranges(ros):

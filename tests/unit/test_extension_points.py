@@ -141,7 +141,7 @@ def test_an_adc_line_protocol_is_one_parser_class_and_one_table_entry(monkeypatc
 
     monkeypatch.setitem(gauge_source.GAUGES, "csv", f"{__name__}:CsvVolts")
     link = tmp_path / "adc"
-    reader = gauge_source.open_gauge("csv", gauge_source.GaugeSettings(port=str(link)))
+    reader = gauge_source.open_gauge(gauge_source.GaugeSettings(backend="csv", port=str(link)))
     with PtyAdcDevice(link) as device, reader:
         assert reader.wait_for(lambda st: st.state is LinkState.CONNECTED, 5.0)
         device.emit_raw(b"1000,0.25\n2000,-0.5\nnot,a,sample\n")

@@ -6,7 +6,7 @@ gives each its own, ``--single-process`` puts every node in one).
 Stops cleanly on Ctrl-C or SIGTERM (exit code 0), or after ``--duration`` seconds.
 
 ``--rig CONFIG`` selects the hardware backends (every key of the file reaches its node:
-``RIG_KEYS``). The file is checked whole before anything starts
+``rig_parameters``). The file is checked whole before anything starts
 (``rig.config.validate_rig_file``: every section, key, calibration, the video, the device
 paths unless ``--wait-for-devices``); a file with errors is refused with one ``ERROR:`` line
 per error and exit code 2. The hardware nodes are lifecycle nodes that configure and activate
@@ -204,73 +204,30 @@ def select_nodes(modules: list[str], args: argparse.Namespace) -> list[str]:
     return selected
 
 
-#: Where every key of the rig file goes: section -> {key: parameter of the section's node}.
-#: None: the key chooses the graph (which nodes run) and is no node parameter; a backend both
-#: chooses the graph (virtual or not) and reaches its node. The camera's ``device`` (v4l2) or
-#: ``path`` (file) becomes its ``source``.
-RIG_KEYS: dict[str, dict[str, str | None]] = {
-    "actuator": {
-        "backend": "motor_backend",
-        "port": "motor_port",
-        "baudrate": "motor_baudrate",
-        "timeout_s": "motor_timeout_s",
-        "watchdog_s": "watchdog_s",
-        "counts_per_rev": "counts_per_rev",
-        "crank_radius_m": "crank_radius_m",
-        "lever_length_m": "lever_length_m",
-        "motor_id": "motor_id",
-        "zero_position": "servo_zero_position",
-        "direction": "servo_direction",
-        "min_angle_rad": "servo_min_angle_rad",
-        "max_angle_rad": "servo_max_angle_rad",
-        "profile_velocity_rad_s": "servo_profile_velocity_rad_s",
-    },
-    "strain_gauge": {
-        "backend": "backend",
-        "port": "port",
-        "baudrate": "baudrate",
-        "calibration_file": "calibration_file",
-    },
-    "camera": {
-        "backend": "backend",
-        "device": "source",
-        "path": "source",
-        "loop": "loop",
-        "realtime": "realtime",
-        "width": "width",
-        "height": "height",
-        "fps": "fps",
-        "mono": "mono",
-        "calibration_file": "calibration_file",
-        "camera_info_file": "camera_info_file",
-    },
-}
-
-
 def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
     """Node parameters (by node) that select the backends of a rig configuration.
 
-    Every key of a non-virtual section reaches its node (``RIG_KEYS``); a virtual section
-    leaves its device to the virtual rig.
+    Every key of a non-virtual section reaches its node under the parameter name of its
+    device's settings (``robochlam_nodes.settings.parameter_names``: the rig file, the backend
+    and the node share one dataclass per device); a virtual section leaves its device to the
+    virtual rig.
     """
+    from dataclasses import asdict
+
+    from robochlam_nodes.rig.drive import drives_a_yoke
+    from robochlam_nodes.settings import parameter_names
+
     out: dict[str, dict[str, object]] = {}
-    for section, keys in RIG_KEYS.items():
-        backend = getattr(rig, section)
-        if backend.backend == "virtual":
+    for section in ("actuator", "strain_gauge", "camera"):
+        settings = getattr(rig, section)
+        if settings.backend == "virtual":
             continue
-        values: dict[str, object] = {}
-        for key, parameter in keys.items():
-            if parameter is None:
-                continue
-            if section == "camera" and key in ("device", "path"):
-                if key != ("device" if backend.backend == "v4l2" else "path"):
-                    continue
-            value = getattr(backend, key)
-            if section == "strain_gauge" and key == "calibration_file" and not value:
-                continue  # empty: the node's default calibration
-            values[parameter] = value
+        names = parameter_names(type(settings))
+        values = {names[key]: value for key, value in asdict(settings).items()}
+        if section == "strain_gauge" and not settings.calibration_file:
+            del values["calibration_file"]  # empty: the node's default calibration
         out[section] = values
-    if rig.actuator.backend == "serial":
+    if rig.actuator.has_motor and drives_a_yoke(rig.actuator.backend):
         out["actuator"]["amplitude_rad"] = float(rig.actuator.yoke().amplitude_rad)
     if rig.camera.backend != "virtual":
         out["virtual_rig"] = {"frame_rate_hz": 0.0}

@@ -271,7 +271,7 @@ def write_rig_files(config: RigSimConfig, directory: Path) -> Path:
                      "lever_length_m": config.lever_length_m},
         "strain_gauge": {"backend": "serial", "port": str(directory / GAUGE_LINK),
                          "baudrate": GAUGE_BAUD, "calibration_file": GAUGE_CAL},
-        "camera": {"backend": "file", "path": VIDEO, "loop": True, "realtime": True,
+        "camera": {"backend": "file", "source": VIDEO, "loop": True, "realtime": True,
                    "fps": config.fps, "mono": True, "calibration_file": TAIL_CAL,
                    "camera_info_file": CAMERA_INFO},
     }

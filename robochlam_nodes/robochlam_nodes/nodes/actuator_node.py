@@ -58,10 +58,8 @@ from robochlam_nodes.rig.actuation import (
     ActuationState,
 )
 from robochlam_nodes.rig.drive import (
-    DRIVES,
     Drive,
     DriveSettings,
-    check_settings,
     drives_a_yoke,
     open_drive,
 )
@@ -72,7 +70,6 @@ from robochlam_nodes.rig.errors import (
     WatchdogTrippedError,
 )
 from robochlam_nodes.rig.following import FollowingCheck
-from robochlam_nodes.rig.motor_serial import watchdog_ms
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
 from robochlam_nodes.ros.cdr import JointStatePacker, actuation_packer
@@ -148,94 +145,15 @@ class ActuatorParams(TailParams):
         default=5.0, metadata=param("limit on a0 omega [rad/s]", 0.01, 100.0, read_only=True)
     )
 
-    motor_port: str = field(
-        default="",
-        metadata=param("motor controller serial port; empty: no motor (virtual)", read_only=True),
-    )
-    motor_backend: str = field(
-        default="serial",
-        metadata=param(f"drive backend: {', '.join(sorted(DRIVES))}", read_only=True),
-    )
-    motor_baudrate: int = field(
-        default=115200, metadata=param("motor line speed [baud]", 300, 4_000_000, read_only=True)
-    )
-    motor_timeout_s: float = field(
-        default=0.5, metadata=param("motor reply timeout [s]", 0.01, 10.0, read_only=True)
-    )
-    watchdog_s: float = field(
-        default=0.5,
-        metadata=param("motor watchdog timeout [s]; 0: off", 0.0, 60.0, read_only=True),
-    )
-    motor_id: int = field(
-        default=1, metadata=param("bus id of the motor (servo backends)", 0, 252, read_only=True)
-    )
-    crank_radius_m: float = field(
-        default=0.0, metadata=param("Scotch-yoke crank radius r [m]", 0.0, 1.0, read_only=True)
-    )
-    lever_length_m: float = field(
-        default=0.0, metadata=param("lever length l [m]", 0.0, 10.0, read_only=True)
-    )
-    counts_per_rev: int = field(
-        default=4096, metadata=param("encoder counts per crank turn", 1, 10_000_000, read_only=True)
-    )
-    servo_zero_position: int = field(
-        default=2048,
-        metadata=param("servo position at base angle 0 [counts]", 0, 10_000_000, read_only=True),
-    )
-    servo_direction: int = field(
-        default=1, metadata=param("+1 or -1: base-angle sign per servo count", -1, 1,
-                                  read_only=True)
-    )
-    servo_min_angle_rad: float = field(
-        default=-math.pi / 2,
-        metadata=param("smallest base angle the servo may reach [rad]", -3.2, 0.0, read_only=True),
-    )
-    servo_max_angle_rad: float = field(
-        default=math.pi / 2,
-        metadata=param("largest base angle the servo may reach [rad]", 0.0, 3.2, read_only=True),
-    )
-    servo_profile_velocity_rad_s: float = field(
-        default=4.0,
-        metadata=param("servo profile velocity [rad/s]; 0: the servo's limit", 0.0, 100.0,
-                       read_only=True),
-    )
+    drive: DriveSettings = field(default_factory=DriveSettings)
 
     def __post_init__(self) -> None:
         self.limits().check(self.actuation_config())
-        if self.motor_backend not in DRIVES:
-            raise ValueError(
-                f"motor_backend must be one of {', '.join(sorted(DRIVES))}, "
-                f"got {self.motor_backend!r}"
-            )
-        watchdog_ms(self.watchdog_s)
-        if (self.motor_port and self.motor_backend == "serial"
-                and not (self.crank_radius_m > 0 and self.lever_length_m > 0)):
-            raise ValueError("a motor needs crank_radius_m > 0 and lever_length_m > 0")
-        if self.motor_port and self.motor_backend != "serial":
-            check_settings(self.motor_backend, self.drive_settings())
-
-    def drive_settings(self) -> DriveSettings:
-        """The settings of the motor's drive."""
-        return DriveSettings(
-            port=self.motor_port,
-            baudrate=self.motor_baudrate,
-            timeout_s=self.motor_timeout_s,
-            watchdog_s=self.watchdog_s,
-            counts_per_rev=self.counts_per_rev,
-            crank_radius_m=self.crank_radius_m,
-            lever_length_m=self.lever_length_m,
-            motor_id=self.motor_id,
-            zero_position=self.servo_zero_position,
-            direction=self.servo_direction,
-            min_angle_rad=self.servo_min_angle_rad,
-            max_angle_rad=self.servo_max_angle_rad,
-            profile_velocity_rad_s=self.servo_profile_velocity_rad_s,
-        )
 
     @property
     def starts_by_itself(self) -> bool:
         """True when the actuation starts once active (never for a motor unless asked)."""
-        if self.motor_port:
+        if self.drive.has_motor:
             return self.start_motor and not self.restarted
         return self.autostart
 
@@ -256,10 +174,11 @@ class ActuatorParams(TailParams):
     def limits(self) -> ActuationLimits:
         """The actuator limits (a servo's angle limits and profile velocity tighten them)."""
         amplitude, rate = self.max_amplitude_rad, self.max_base_rate_rad_s
-        if self.motor_port and self.motor_backend == "dynamixel":
-            amplitude = min(amplitude, -self.servo_min_angle_rad, self.servo_max_angle_rad)
-            if self.servo_profile_velocity_rad_s > 0:
-                rate = min(rate, self.servo_profile_velocity_rad_s)
+        drive = self.drive
+        if drive.has_motor and drive.backend == "dynamixel":
+            amplitude = min(amplitude, -drive.min_angle_rad, drive.max_angle_rad)
+            if drive.profile_velocity_rad_s > 0:
+                rate = min(rate, drive.profile_velocity_rad_s)
         return ActuationLimits(amplitude, self.max_angular_frequency_rad_s, rate)
 
 
@@ -297,13 +216,13 @@ class ActuatorNode(ManagedNode):
         p = self.params.value
         self._shown: ActuationSample | None = None  # the last sample, for /diagnostics
         self._following = FollowingCheck()  # commanded against encoder angle: a stall
-        self.diagnostics = diag.Diagnostics(self, hardware_id=p.motor_port or "actuator",
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.drive.port or "actuator",
                                             refresh=self._refresh_diagnostics)
         self.diagnostics.set("actuation", diag.WARN, "unconfigured")
         # A yoke drive realises atan(tan(a) sin(phase)) whatever the parameter says.
         self.generator = ActuationGenerator(
             p.actuation_config(), p.limits(),
-            exact_yoke=p.exact_yoke or bool(p.motor_port and drives_a_yoke(p.motor_backend)),
+            exact_yoke=p.exact_yoke or (p.drive.has_motor and drives_a_yoke(p.drive.backend)),
         )
         # Both messages are packed as bytes (the tick then costs a third of the CPU it took to
         # build and serialize them in rclpy); /diagnostics formats the last sample once per
@@ -335,11 +254,11 @@ class ActuatorNode(ManagedNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open, identify and arm (watchdog) the motor's drive, if any."""
         p = self.params.value
-        if not p.motor_port:
+        if not p.drive.has_motor:
             self.diagnostics.set("motor", diag.OK, "no motor (virtual rig)")
             return SUCCESS
         try:
-            drive = open_drive(p.motor_backend, p.drive_settings())
+            drive = open_drive(p.drive)
         except (DeviceError, ValueError) as error:
             return self._configure_failed(str(error))
         try:
@@ -349,10 +268,11 @@ class ActuatorNode(ManagedNode):
             return self._configure_failed(str(error))
         self.drive = drive
         self.diagnostics.set("motor", diag.OK, f"connected: {identity}",
-                             watchdog_s=p.watchdog_s)
+                             watchdog_s=p.drive.watchdog_s)
         if (line := self._retry_log.succeeded()) is not None:
             self.get_logger().info(f"motor: connected {line}")
-        self.get_logger().info(f"motor {identity} on {p.motor_port}, watchdog {p.watchdog_s} s")
+        self.get_logger().info(
+            f"motor {identity} on {p.drive.port}, watchdog {p.drive.watchdog_s} s")
         amplitude = getattr(drive, "mechanism_amplitude_rad", None)
         if amplitude is not None and abs(amplitude - p.amplitude_rad) > 1e-3:
             self.get_logger().warning(
@@ -373,8 +293,8 @@ class ActuatorNode(ManagedNode):
         """Start publishing (and the motor, if it may start by itself)."""
         p = self.params.value
         self._timer = self.create_timer(1.0 / p.publish_rate_hz, self._on_timer)
-        if self.drive is not None and p.watchdog_s > 0:
-            self._heartbeat_timer = self.create_timer(p.watchdog_s / 4.0, self._on_heartbeat)
+        if self.drive is not None and p.drive.watchdog_s > 0:
+            self._heartbeat_timer = self.create_timer(p.drive.watchdog_s / 4.0, self._on_heartbeat)
         if p.starts_by_itself:
             self.generator.start(self._now())
         # After a restart the motor waits for the operator, and says so until started.

@@ -29,7 +29,7 @@ from tf2_msgs.msg import TFMessage
 
 from robochlam_msgs.msg import TailCalibration as TailCalibrationMsg
 from robochlam_nodes.nodes import NAMESPACE
-from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSource, open_camera
+from robochlam_nodes.rig.camera_source import VIRTUAL, CameraSettings, FrameSource, open_camera
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
@@ -56,44 +56,8 @@ from robochlam_nodes.vision.errors import CalibrationError
 class CameraParams:
     """Parameters of the camera node."""
 
-    backend: str = field(
-        default="",
-        metadata=param(f"camera backend: {', '.join(sorted(CAMERAS))}; empty: v4l2 for a "
-                       "/dev path or an index, else file", read_only=True),
-    )
-    source: str = field(
-        default="/dev/video0",
-        metadata=param("V4L2 device path or index, or a video file", read_only=True),
-    )
-    mono: bool = field(default=True, metadata=param("publish mono8 (else bgr8)", read_only=True))
-    loop: bool = field(default=False, metadata=param("restart a file at its end", read_only=True))
-    realtime: bool = field(
-        default=True, metadata=param("pace a file at its frame rate", read_only=True)
-    )
-    rate_factor: float = field(
-        default=1.0,
-        metadata=param("file playback speed (1: real time)", 0.01, 100.0, read_only=True),
-    )
-    width: int = field(
-        default=0, metadata=param("V4L2 width [px]; 0: the driver's", 0, 100_000, read_only=True)
-    )
-    height: int = field(
-        default=0, metadata=param("V4L2 height [px]; 0: the driver's", 0, 100_000, read_only=True)
-    )
-    fps: float = field(
-        default=0.0,
-        metadata=param("V4L2 rate, or a file's if it has none [1/s]; 0: the source's",
-                       0.0, 1000.0, read_only=True),
-    )
+    camera: CameraSettings = field(default_factory=CameraSettings)
     frame_id: str = field(default="camera", metadata=param("frame of the images", read_only=True))
-    calibration_file: str = field(
-        default="", metadata=param("tail calibration YAML; empty: none", read_only=True)
-    )
-    camera_info_file: str = field(
-        default="",
-        metadata=param("camera calibration YAML (ROS camera_calibration); empty: none",
-                       read_only=True),
-    )
     activate_at_start: bool = field(
         default=True,
         metadata=param("configure and activate by itself (else: lifecycle services)",
@@ -105,25 +69,9 @@ class CameraParams:
     )
 
     def __post_init__(self) -> None:
-        if self.backend and self.backend not in CAMERAS:
-            raise ValueError(
-                f"backend must be one of {', '.join(sorted(CAMERAS))} or empty, "
-                f"got {self.backend!r}"
-            )
-
-    def camera_backend(self) -> str:
-        """The backend to open: ``backend``, or v4l2 for a /dev path or an index, else file."""
-        if self.backend:
-            return self.backend
-        return "v4l2" if self.source.isdigit() or self.source.startswith("/dev/") else "file"
-
-    def open(self) -> FrameSource:
-        """Open the source (FrameSourceError says what is wrong)."""
-        return open_camera(self.camera_backend(), CameraSettings(
-            source=self.source, width=self.width, height=self.height, fps=self.fps,
-            mono=self.mono, loop=self.loop, realtime=self.realtime,
-            rate_factor=self.rate_factor,
-        ))
+        if self.camera.backend == VIRTUAL:
+            raise ValueError("backend virtual: the virtual rig renders the frames, this node has "
+                             "no source (choose a backend of rig.camera_source.CAMERAS)")
 
 
 class CameraNode(ManagedNode):
@@ -133,7 +81,7 @@ class CameraNode(ManagedNode):
         super().__init__("camera", namespace=NAMESPACE, **kwargs)
         self.params = ParameterBinding(self, CameraParams)
         p = self.params.value
-        self.diagnostics = diag.Diagnostics(self, hardware_id=p.source)
+        self.diagnostics = diag.Diagnostics(self, hardware_id=p.camera.source)
         self.diagnostics.set("source", diag.WARN, "unconfigured")
         self._image_pub = create_publisher(
             self, Image, topics.IMAGE_RAW.name, topics.IMAGE_RAW.qos()
@@ -161,14 +109,18 @@ class CameraNode(ManagedNode):
         """Read the calibrations, publish them (latched), open the source."""
         p = self.params.value
         try:
-            self.calibration = load_calibration(p.calibration_file) if p.calibration_file else None
+            camera = p.camera
+            self.calibration = (
+                load_calibration(camera.calibration_file) if camera.calibration_file else None
+            )
             self.intrinsics = (
-                load_camera_intrinsics(p.camera_info_file) if p.camera_info_file else None
+                load_camera_intrinsics(camera.camera_info_file) if camera.camera_info_file
+                else None
             )
         except CalibrationError as error:
             return self._failed(str(error))
         try:
-            self._source = p.open()
+            self._source = open_camera(p.camera)
         except FrameSourceError as error:
             return self._failed(str(error))
         stamp = self.get_clock().now().to_msg()

@@ -36,7 +36,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +54,13 @@ from robochlam_nodes.nodes import NAMESPACE, virtual_device_dir
 from robochlam_nodes.paths import config_file
 from robochlam_nodes.rig.device_clock import ClockFault, DeviceClockCheck, DeviceTimeMap
 from robochlam_nodes.rig.errors import GaugeCalibrationError, RigError
-from robochlam_nodes.rig.gauge_records import LinkState
-from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings, GaugeSource, open_gauge
+from robochlam_nodes.rig.gauge_records import VIRTUAL, LinkState
+from robochlam_nodes.rig.gauge_source import (
+    GaugeSettings,
+    GaugeSource,
+    check_gauge_backend,
+    open_gauge,
+)
 from robochlam_nodes.rig.strain_gauge import (
     CorrectedTrial as CorrectedTrialRecord,
 )
@@ -96,20 +101,7 @@ TARE_IDLE_WAIT_S = 2.0
 class StrainGaugeParams:
     """Parameters of the strain-gauge node."""
 
-    backend: str = field(
-        default="serial",
-        metadata=param(f"gauge backend: {', '.join(sorted(GAUGES))}", read_only=True),
-    )
-    port: str = field(
-        default="", metadata=param("ADC serial port; empty: the virtual rig's", read_only=True)
-    )
-    baudrate: int = field(
-        default=115200, metadata=param("line speed [baud]", 300, 4_000_000, read_only=True)
-    )
-    calibration_file: str = field(
-        default="",
-        metadata=param("gauge calibration YAML; empty: the virtual rig's", read_only=True),
-    )
+    gauge: GaugeSettings = field(default_factory=GaugeSettings)
     reliable: bool = field(
         default=False, metadata=param("reliable QoS (for recording)", read_only=True)
     )
@@ -138,24 +130,26 @@ class StrainGaugeParams:
     )
 
     def __post_init__(self) -> None:
-        if self.backend not in GAUGES:
-            raise ValueError(
-                f"backend must be one of {', '.join(sorted(GAUGES))}, got {self.backend!r}"
-            )
+        check_gauge_backend(self.gauge.backend)
 
     def gauge_settings(self, namespace: str = NAMESPACE) -> GaugeSettings:
-        """What the gauge backend opens (the virtual rig's port of ``namespace`` by default)."""
-        return GaugeSettings(port=self.port_path(namespace), baudrate=self.baudrate)
+        """What the gauge backend opens (the virtual rig's ADC for virtual or an empty port).
+
+        The virtual rig's ADC is the pty of the graph ``namespace``, read by the serial backend.
+        """
+        if self.gauge.backend == VIRTUAL or not self.gauge.port:
+            return replace(self.gauge, backend="serial", port=self.port_path(namespace))
+        return self.gauge
 
     def port_path(self, namespace: str = NAMESPACE) -> str:
         """The port to open (the virtual rig's of the graph ``namespace`` by default)."""
-        return self.port or str(virtual_device_dir(namespace) / "adc")
+        return self.gauge.port or str(virtual_device_dir(namespace) / "adc")
 
     def calibration_path(self) -> Path:
         """The calibration file to load."""
         return (
-            Path(self.calibration_file)
-            if self.calibration_file
+            Path(self.gauge.calibration_file)
+            if self.gauge.calibration_file
             else config_file("gauge_calibration_virtual.yaml")
         )
 
@@ -272,7 +266,7 @@ class StrainGaugeNode(ManagedNode):
         if not self.converter.in_trial:
             self.converter = StrainGaugeConverter(calibration)
         try:
-            self.reader = open_gauge(p.backend, p.gauge_settings(self.get_namespace()))
+            self.reader = open_gauge(p.gauge_settings(self.get_namespace()))
         except (RigError, ValueError) as error:
             self.diagnostics.set("adc", diag.ERROR, str(error))
             return FAILURE
@@ -303,7 +297,7 @@ class StrainGaugeNode(ManagedNode):
             self.reader.stop()
             # a stopped reader does not start again: a fresh one for the next activate
             p = self.params.value
-            self.reader = open_gauge(p.backend, p.gauge_settings(self.get_namespace()))
+            self.reader = open_gauge(p.gauge_settings(self.get_namespace()))
         self.diagnostics.set("adc", diag.OK, "inactive")
         return SUCCESS
 
@@ -370,7 +364,7 @@ class StrainGaugeNode(ManagedNode):
                 self.samples += 1
             # The virtual rig's simulated ADC may run behind real time by design (a loaded
             # machine; the monitor shows how far): only a real device's clock is judged.
-            if math.isfinite(device_t) and self.params.value.port:
+            if math.isfinite(device_t) and self.params.value.gauge.port:
                 fault = self._clock_check.update(now, device_t)
                 if fault is not None and fault.ended:
                     self._clock_fault, self._clock_ended = None, fault

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import NamedTuple, Protocol
@@ -31,6 +31,7 @@ import numpy as np
 
 from robochlam_nodes.rig.backends import open_backend
 from robochlam_nodes.rig.errors import FrameSourceError
+from robochlam_nodes.settings import SettingError, param
 
 
 class TimedFrame(NamedTuple):
@@ -63,34 +64,89 @@ class FrameSource(Protocol):
         """Release the device or file (idempotent)."""
 
 
+#: The camera backend of a camera the virtual rig renders (the rig file's ``backend: virtual``).
+VIRTUAL = "virtual"
+
+
 @dataclass(frozen=True, slots=True)
 class CameraSettings:
-    """What a camera backend needs to open its source (the camera node's parameters).
+    """The camera's settings, described once (the rig file, the backend, the node).
+
+    The rig file's ``camera`` section, what a camera backend opens, and the camera node's
+    source parameters (same names).
 
     Attributes:
-        source: Device path or index as text (v4l2), or video file path (file).
-        width: Requested width [px] (0: the driver's).
-        height: Requested height [px] (0: the driver's).
+        backend: A camera backend of :data:`CAMERAS`, ``virtual`` (the virtual rig renders), or
+            empty: v4l2 for a /dev path or an index, else file.
+        source: V4L2 device path or index as text ("2": /dev/video2), or a video file.
+        width: Requested width [px] (v4l2; 0: the driver's).
+        height: Requested height [px] (v4l2; 0: the driver's).
         fps: Requested (v4l2) or assumed (a file without a rate) frame rate [1/s] (0: the
             source's).
         mono: Deliver mono8 instead of bgr8.
         loop: Restart a file at its end.
         realtime: Pace a file at its frame rate.
         rate_factor: File playback speed (1: real time).
-        clock: Clock [s] for timestamps (v4l2) or pacing (file); None: the backend's own.
-        sleep: Sleep function [s] for pacing (file); None: time.sleep.
+        calibration_file: Tail calibration YAML (docs/formats.md; empty: none).
+        camera_info_file: Camera calibration YAML as ROS camera_calibration writes it (empty:
+            none; camera_info then holds the image size only).
     """
 
-    source: str
-    width: int = 0
-    height: int = 0
-    fps: float = 0.0
-    mono: bool = True
-    loop: bool = False
-    realtime: bool = True
-    rate_factor: float = 1.0
-    clock: Callable[[], float] | None = None
-    sleep: Callable[[float], None] | None = None
+    backend: str = field(
+        default="",
+        metadata=param("camera backend (rig.camera_source.CAMERAS); empty: v4l2 for a /dev path "
+                       "or an index, else file", read_only=True),
+    )
+    source: str = field(
+        default="/dev/video0",
+        metadata=param("V4L2 device path or index, or a video file", read_only=True),
+    )
+    width: int = field(
+        default=0, metadata=param("V4L2 width [px]; 0: the driver's", 0, 100_000, read_only=True)
+    )
+    height: int = field(
+        default=0, metadata=param("V4L2 height [px]; 0: the driver's", 0, 100_000, read_only=True)
+    )
+    fps: float = field(
+        default=0.0,
+        metadata=param("V4L2 rate, or a file's if it has none [1/s]; 0: the source's",
+                       0.0, 1000.0, read_only=True),
+    )
+    mono: bool = field(default=True, metadata=param("publish mono8 (else bgr8)", read_only=True))
+    loop: bool = field(default=False, metadata=param("restart a file at its end", read_only=True))
+    realtime: bool = field(
+        default=True, metadata=param("pace a file at its frame rate", read_only=True)
+    )
+    rate_factor: float = field(
+        default=1.0,
+        metadata=param("file playback speed (1: real time)", 0.01, 100.0, read_only=True),
+    )
+    calibration_file: str = field(
+        default="", metadata=param("tail calibration YAML; empty: none", read_only=True)
+    )
+    camera_info_file: str = field(
+        default="",
+        metadata=param("camera calibration YAML (ROS camera_calibration); empty: none",
+                       read_only=True),
+    )
+
+    def __post_init__(self) -> None:
+        allowed = (*sorted(CAMERAS), VIRTUAL)
+        if self.backend and self.backend not in allowed:
+            raise SettingError("backend", f"must be one of {', '.join(allowed)} or empty, "
+                                          f"got {self.backend!r}")
+        for key in ("width", "height", "fps"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise SettingError(key, f"must be >= 0, got {value}")
+        if not (math.isfinite(self.rate_factor) and self.rate_factor > 0):
+            raise SettingError("rate_factor", f"must be > 0, got {self.rate_factor}")
+
+    def camera_backend(self) -> str:
+        """The backend to open: ``backend``, or v4l2 for a /dev path or an index, else file."""
+        if self.backend:
+            return self.backend
+        return "v4l2" if self.source.isdigit() or self.source.startswith("/dev/") else "file"
 
 
 class CaptureSource:
@@ -236,17 +292,13 @@ class VideoFileSource(CaptureSource):
     @classmethod
     def from_settings(cls, settings: CameraSettings) -> VideoFileSource:
         """The source of the ``file`` camera backend (``CAMERAS``), paced at ``rate_factor``."""
-        base_clock = settings.clock or time.monotonic
-        base_sleep = settings.sleep or time.sleep
         factor = settings.rate_factor
-        if not (math.isfinite(factor) and factor > 0.0):
-            raise FrameSourceError(f"rate_factor must be > 0, got {factor}")
 
         def clock() -> float:
-            return base_clock() * factor
+            return time.monotonic() * factor
 
         def sleep(seconds: float) -> None:
-            base_sleep(seconds / factor)
+            time.sleep(seconds / factor)
 
         return cls(Path(settings.source), loop=settings.loop, realtime=settings.realtime,
                    mono=settings.mono, fps=settings.fps or None, clock=clock, sleep=sleep)
@@ -318,7 +370,7 @@ class V4L2Source(CaptureSource):
         device: int | str = int(settings.source) if settings.source.isdigit() else settings.source
         return cls(device, width=settings.width or None, height=settings.height or None,
                    fps=settings.fps or None, mono=settings.mono,
-                   clock=settings.clock or time.time)
+                   clock=time.time)
 
     def _timestamp(self, index: int) -> float:
         return float(self._clock())
@@ -331,12 +383,15 @@ CAMERAS: dict[str, str] = {
 }
 
 
-def open_camera(backend: str, settings: CameraSettings) -> FrameSource:
-    """Open the frame source of camera ``backend``.
+def open_camera(settings: CameraSettings) -> FrameSource:
+    """Open the frame source of ``settings`` (its backend, or the one its source implies).
 
     Raises:
         CameraSourceError: For a backend not in :data:`CAMERAS` (the message lists them).
         FrameSourceError: When the source does not open.
     """
+    backend = settings.camera_backend()
+    if backend == VIRTUAL:
+        raise CameraSourceError("the virtual camera has no frame source: the virtual rig renders")
     source: FrameSource = open_backend(CAMERAS, "camera", backend, settings, CameraSourceError)
     return source

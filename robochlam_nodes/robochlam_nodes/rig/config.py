@@ -3,8 +3,11 @@
 YAML with up to three sections; to :func:`load_rig_config` a missing section means the virtual
 rig serves that device, while ``robochlam run --rig`` (:func:`validate_rig_file`) needs all
 three (``backend: virtual`` for a simulated device) and checks every file and device path
-before anything starts. Relative file paths are relative to the configuration file. Unknown
-keys are errors::
+before anything starts. Each section is its device's one settings dataclass, key by field
+(:data:`SECTIONS`: ``rig.drive.DriveSettings``, ``rig.gauge_records.GaugeSettings``,
+``rig.camera_source.CameraSettings``), which the backend opens and the node declares as its
+parameters. Every section names its ``backend``. Relative file paths are relative to the
+configuration file. Unknown keys are errors::
 
     actuator:
       backend: serial              # serial | dynamixel | virtual
@@ -24,14 +27,15 @@ keys are errors::
       calibration_file: gauge_calibration.yaml
     camera:
       backend: v4l2                # a camera backend of rig.camera_source.CAMERAS | virtual
-      device: /dev/video0          # v4l2: path or index
+      source: /dev/video0          # v4l2: path or index; file: the video
       width: 720
       height: 480
       fps: 30
       mono: true
       calibration_file: tail_calibration.yaml
       camera_info_file: camera_info.yaml   # ROS camera_calibration YAML (K, D, R, P)
-      # file backend: path: run.avi, loop: true, realtime: true
+      # file backend: source: run.avi, loop: true, realtime: true, rate_factor: 1
+      # (older rig files say device: for a v4l2 source and path: for a file; both still read)
 
 The serial protocols are in docs/serial_protocols.md, the gauge calibration procedure in
 docs/strain_gauge_calibration.md.
@@ -39,7 +43,6 @@ docs/strain_gauge_calibration.md.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -48,258 +51,100 @@ from typing import Any
 import yaml
 
 from robochlam_nodes.errors import RobochlamError
-from robochlam_nodes.rig.actuation import ScotchYokeLever
-from robochlam_nodes.rig.camera_source import CAMERAS, CameraSettings, FrameSource, open_camera
-from robochlam_nodes.rig.drive import DRIVES, DriveSettings, check_settings
+from robochlam_nodes.rig.camera_source import CameraSettings, open_camera
+from robochlam_nodes.rig.drive import VIRTUAL, DriveSettings
 from robochlam_nodes.rig.errors import RigError
-from robochlam_nodes.rig.gauge_source import GAUGES, GaugeSettings
+from robochlam_nodes.rig.gauge_source import GaugeSettings, check_gauge_backend
+from robochlam_nodes.settings import SettingError
 
 
 class RigConfigError(RigError):
     """A rig configuration file that cannot be used; the message names the file and key."""
 
 
-def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(allowed)}, got {value!r}")
-
-
-def _positive(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be > 0, got {value}")
-
-
-@dataclass(frozen=True, slots=True)
-class ActuatorBackend:
-    """Actuator backend.
-
-    Attributes:
-        backend: A drive backend of ``rig.drive.DRIVES`` ("serial": the motor controller,
-            "dynamixel": a position-controlled servo) or "virtual".
-        port: Serial port path or pyserial URL (not virtual).
-        baudrate: Line speed [baud], > 0.
-        timeout_s: Reply timeout [s], > 0.
-        watchdog_s: Controller watchdog timeout [s]: 0 (off) or 0.05..60.
-        counts_per_rev: Encoder counts per turn, > 0.
-        crank_radius_m: Scotch-yoke crank radius r [m] (serial: > 0).
-        lever_length_m: Lever pivot to follower distance l [m] (serial: > 0).
-        motor_id: Bus id of the motor (servo backends).
-        zero_position: Servo position at base angle 0 [counts] (dynamixel).
-        direction: +1 or -1, the sign of the base angle per servo count (dynamixel).
-        min_angle_rad: Smallest base angle the servo may reach [rad], < 0 (dynamixel).
-        max_angle_rad: Largest base angle the servo may reach [rad], > 0 (dynamixel).
-        profile_velocity_rad_s: Servo profile velocity [rad/s] (dynamixel; 0: its own
-            limit); must exceed the peak base rate a0 omega.
-    """
-
-    backend: str = "virtual"
-    port: str = ""
-    baudrate: int = 115200
-    timeout_s: float = 0.5
-    watchdog_s: float = 0.5
-    counts_per_rev: int = 4096
-    crank_radius_m: float = 0.0
-    lever_length_m: float = 0.0
-    motor_id: int = 1
-    zero_position: int = 2048
-    direction: int = 1
-    min_angle_rad: float = -math.pi / 2
-    max_angle_rad: float = math.pi / 2
-    profile_velocity_rad_s: float = 4.0
-
-    def __post_init__(self) -> None:
-        _choice("actuator.backend", self.backend, (*sorted(DRIVES), "virtual"))
-        _positive("actuator.baudrate", self.baudrate)
-        _positive("actuator.timeout_s", self.timeout_s)
-        _positive("actuator.counts_per_rev", self.counts_per_rev)
-        ms = round(self.watchdog_s * 1000) if math.isfinite(self.watchdog_s) else -1
-        if not (ms == 0 or 50 <= ms <= 60000):
-            raise ValueError(
-                f"actuator.watchdog_s must be 0 (off) or 0.05..60 s, got {self.watchdog_s}"
-            )
-        if self.backend != "virtual" and not self.port:
-            raise ValueError(f"actuator.port is required with backend {self.backend}")
-        if self.backend == "serial":
-            _positive("actuator.crank_radius_m", self.crank_radius_m)
-            _positive("actuator.lever_length_m", self.lever_length_m)
-        if self.backend == "dynamixel":
-            if self.crank_radius_m or self.lever_length_m:
-                raise ValueError(
-                    "actuator.crank_radius_m and lever_length_m describe a Scotch yoke; a "
-                    "dynamixel servo turns the tail base itself: remove them")
-            try:
-                check_settings(self.backend, self.drive_settings())
-            except ValueError as exc:
-                raise ValueError(f"actuator: {exc}") from None
-
-    def drive_settings(self) -> DriveSettings:
-        """The drive settings of this section (not virtual)."""
-        return DriveSettings(
-            port=self.port, baudrate=self.baudrate, timeout_s=self.timeout_s,
-            watchdog_s=self.watchdog_s, counts_per_rev=self.counts_per_rev,
-            crank_radius_m=self.crank_radius_m, lever_length_m=self.lever_length_m,
-            motor_id=self.motor_id, zero_position=self.zero_position,
-            direction=self.direction, min_angle_rad=self.min_angle_rad,
-            max_angle_rad=self.max_angle_rad,
-            profile_velocity_rad_s=self.profile_velocity_rad_s,
-        )
-
-    def yoke(self) -> ScotchYokeLever:
-        """The mechanism (serial backend)."""
-        return ScotchYokeLever(self.crank_radius_m, self.lever_length_m)
-
-
-@dataclass(frozen=True, slots=True)
-class StrainGaugeBackend:
-    """Strain-gauge backend.
-
-    Attributes:
-        backend: A gauge backend of ``rig.gauge_source.GAUGES`` ("serial": an ADC stream) or
-            "virtual".
-        port: Device path (not virtual; for serial a stable /dev/serial/by-id path).
-        baudrate: Line speed [baud], > 0.
-        calibration_file: Gauge calibration YAML (absolute after loading; "" = the node's).
-    """
-
-    backend: str = "virtual"
-    port: str = ""
-    baudrate: int = 115200
-    calibration_file: str = ""
-
-    def __post_init__(self) -> None:
-        _choice("strain_gauge.backend", self.backend, (*sorted(GAUGES), "virtual"))
-        _positive("strain_gauge.baudrate", self.baudrate)
-        if self.backend != "virtual" and not self.port:
-            raise ValueError(f"strain_gauge.port is required with backend {self.backend}")
-
-    def settings(self) -> GaugeSettings:
-        """What the gauge backend opens (``rig.gauge_source.open_gauge``)."""
-        return GaugeSettings(port=self.port, baudrate=self.baudrate)
-
-
-@dataclass(frozen=True, slots=True)
-class CameraBackend:
-    """Camera backend.
-
-    Attributes:
-        backend: A camera backend of ``rig.camera_source.CAMERAS`` ("v4l2", "file") or
-            "virtual".
-        device: V4L2 device path or index (as text: "0" means /dev/video0).
-        path: Video file (file backend).
-        loop: Restart the file at its end.
-        realtime: Pace the file at its frame rate.
-        width: Requested width [px] (v4l2; 0 keeps the driver's).
-        height: Requested height [px] (v4l2; 0 keeps the driver's).
-        fps: Requested (v4l2) or assumed (file without a rate) frame rate [1/s] (0: the
-            source's).
-        mono: Publish mono8 instead of bgr8.
-        calibration_file: Tail calibration YAML (docs/formats.md; "" = none).
-        camera_info_file: Camera calibration YAML as ROS camera_calibration writes it
-            ("" = none: camera_info then holds the image size only).
-    """
-
-    backend: str = "virtual"
-    device: str = ""
-    path: str = ""
-    loop: bool = False
-    realtime: bool = True
-    width: int = 0
-    height: int = 0
-    fps: float = 0.0
-    mono: bool = True
-    calibration_file: str = ""
-    camera_info_file: str = ""
-
-    def __post_init__(self) -> None:
-        _choice("camera.backend", self.backend, (*sorted(CAMERAS), "virtual"))
-        for name in ("width", "height", "fps"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"camera.{name} must be >= 0, got {value}")
-        if self.backend == "v4l2" and not self.device:
-            raise ValueError("camera.device is required with backend v4l2")
-        if self.backend == "file" and not self.path:
-            raise ValueError("camera.path is required with backend file")
-
-    @property
-    def source(self) -> str:
-        """What the backend opens: the device (v4l2) or the file (the other backends)."""
-        return self.device if self.backend == "v4l2" else self.path
-
-    def settings(self, clock: Callable[[], float] | None = None) -> CameraSettings:
-        """What the camera backend opens, with ``clock`` for timestamps or pacing."""
-        return CameraSettings(source=self.source, width=self.width, height=self.height,
-                              fps=self.fps, mono=self.mono, loop=self.loop,
-                              realtime=self.realtime, clock=clock)
-
-    def open(self, clock: Callable[[], float]) -> FrameSource:
-        """Open the frame source of the backend with ``clock`` for timestamps or pacing.
-
-        Raises:
-            RigConfigError: For the virtual backend (the virtual rig renders its own frames).
-            FrameSourceError: When the source does not open.
-        """
-        if self.backend == "virtual":
-            raise RigConfigError(
-                "the virtual camera has no frame source: the virtual rig renders"
-            )
-        return open_camera(self.backend, self.settings(clock))
-
-
 @dataclass(frozen=True, slots=True)
 class RigConfig:
-    """Which backend serves each device; all virtual by default."""
+    """Which backend serves each device, with its settings; all virtual by default."""
 
-    actuator: ActuatorBackend = field(default_factory=ActuatorBackend)
-    strain_gauge: StrainGaugeBackend = field(default_factory=StrainGaugeBackend)
-    camera: CameraBackend = field(default_factory=CameraBackend)
+    actuator: DriveSettings = field(default_factory=lambda: DriveSettings(backend=VIRTUAL))
+    strain_gauge: GaugeSettings = field(default_factory=lambda: GaugeSettings(backend=VIRTUAL))
+    camera: CameraSettings = field(default_factory=lambda: CameraSettings(backend=VIRTUAL))
 
     @property
     def needs_virtual_rig(self) -> bool:
         """True when any device is served by the virtual rig."""
-        return "virtual" in (self.actuator.backend, self.strain_gauge.backend,
-                             self.camera.backend)
+        return VIRTUAL in (self.actuator.backend, self.strain_gauge.backend,
+                           self.camera.backend)
 
 
-_SECTIONS: dict[str, type] = {
-    "actuator": ActuatorBackend,
-    "strain_gauge": StrainGaugeBackend,
-    "camera": CameraBackend,
+#: Section -> its device's settings dataclass (one per device: the rig file, the backend and
+#: the node share it; robochlam_nodes.settings).
+SECTIONS: dict[str, type] = {
+    "actuator": DriveSettings,
+    "strain_gauge": GaugeSettings,
+    "camera": CameraSettings,
 }
-_PATH_KEYS = ("calibration_file", "camera_info_file", "path")
+#: Keys a section needs besides ``backend`` unless its backend is virtual.
+_REQUIRED = {"actuator": "port", "strain_gauge": "port", "camera": "source"}
+#: Older spellings of a key, still read: the camera's ``device`` (v4l2) and ``path`` (file).
+_SPELLINGS = {"camera": {"device": "source", "path": "source"}}
+_PATH_KEYS = ("calibration_file", "camera_info_file")
+
+
+def _value(name: str, key: str, default: object, value: object) -> object:
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise RigConfigError(f"{name}.{key} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise RigConfigError(f"{name}.{key} must be a number, got {value!r}")
+        if isinstance(default, int):
+            if not float(value).is_integer():
+                raise RigConfigError(f"{name}.{key} must be an integer, got {value!r}")
+            return int(value)
+        return float(value)
+    return str(value)
 
 
 def _section(name: str, kind: type, data: object, base: Path) -> Any:
     if not isinstance(data, Mapping):
         raise RigConfigError(f"{name} must be a mapping, got {type(data).__name__}")
+    spellings = _SPELLINGS.get(name, {})
     known = {f.name: f for f in fields(kind)}
-    unknown = sorted(str(k) for k in data if k not in known)
+    unknown = sorted(str(k) for k in data if k not in known and k not in spellings)
     if unknown:
         raise RigConfigError(f"{name}: unknown keys {unknown}; known: {sorted(known)}")
-    values: dict[str, Any] = {}
-    for key, value in data.items():
-        default = known[key].default
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise RigConfigError(f"{name}.{key} must be true or false, got {value!r}")
-        elif isinstance(default, int | float):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise RigConfigError(f"{name}.{key} must be a number, got {value!r}")
-            if isinstance(default, int):
-                if not float(value).is_integer():
-                    raise RigConfigError(f"{name}.{key} must be an integer, got {value!r}")
-                value = int(value)
-            else:
-                value = float(value)
-        else:
-            value = str(value)
-            if key in _PATH_KEYS and value and not Path(value).is_absolute():
-                value = str((base / value).resolve())
-        values[key] = value
+    renamed = {spellings.get(str(k), str(k)): v for k, v in data.items()}
+    for key in set(spellings.values()):
+        same = sorted(str(k) for k in data if spellings.get(str(k), str(k)) == key)
+        if len(same) > 1:
+            raise RigConfigError(f"{name}: {' and '.join(same)} name the same key ({key}): "
+                                 "keep one")
+    defaults = kind()
+    values = {key: _value(name, key, getattr(defaults, key), value)
+              for key, value in renamed.items()}
+    backend = values.get("backend")
+    if not backend:
+        raise RigConfigError(f"{name}.backend is required ({VIRTUAL} for a simulated device)")
+    # A camera's source is a file path unless it is a V4L2 device (a path or an index as written).
+    path_keys = (*_PATH_KEYS, "source") if name == "camera" and backend != "v4l2" else _PATH_KEYS
+    for key in path_keys:
+        value = values.get(key)
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            values[key] = str((base / value).resolve())
     try:
-        return kind(**values)
+        if name == "strain_gauge":
+            check_gauge_backend(str(backend))
+        settings = kind(**values)
+    except SettingError as exc:
+        raise RigConfigError(exc.named(f"{name}.{exc.key}")) from None
     except (TypeError, ValueError) as exc:
-        raise RigConfigError(str(exc)) from None
+        raise RigConfigError(f"{name}: {exc}") from None
+    required = _REQUIRED[name]
+    if backend != VIRTUAL and not values.get(required):
+        raise RigConfigError(f"{name}.{required} is required with backend {backend}")
+    return settings
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
@@ -319,12 +164,12 @@ def load_rig_config(path: str | Path) -> RigConfig:
         data = {}
     if not isinstance(data, Mapping):
         raise RigConfigError(f"{path}: a rig configuration must be a mapping of sections")
-    unknown = sorted(str(k) for k in data if k not in _SECTIONS)
+    unknown = sorted(str(k) for k in data if k not in SECTIONS)
     if unknown:
-        raise RigConfigError(f"{path}: unknown sections {unknown}; known: {sorted(_SECTIONS)}")
+        raise RigConfigError(f"{path}: unknown sections {unknown}; known: {sorted(SECTIONS)}")
     try:
         sections = {name: _section(name, kind, data[name], path.parent)
-                    for name, kind in _SECTIONS.items() if name in data}
+                    for name, kind in SECTIONS.items() if name in data}
     except RigConfigError as exc:
         raise RigConfigError(f"{path}: {exc}") from None
     return RigConfig(**sections)
@@ -348,24 +193,22 @@ def _check_file(label: str, path: str, load: Callable[[str], object]) -> list[st
     return []
 
 
-def _check_video(camera: CameraBackend) -> list[str]:
-    import time
-
-    if not Path(camera.path).is_file():
-        return [f"camera.path: {camera.path} does not exist"]
-    if Path(camera.path).stat().st_size == 0:
-        return [f"camera.path: {camera.path} is empty"]
+def _check_video(camera: CameraSettings) -> list[str]:
+    if not Path(camera.source).is_file():
+        return [f"camera.source: {camera.source} does not exist"]
+    if Path(camera.source).stat().st_size == 0:
+        return [f"camera.source: {camera.source} is empty"]
     try:
-        source = replace(camera, loop=False, realtime=False).open(time.monotonic)
+        source = open_camera(replace(camera, loop=False, realtime=False))
     except (RobochlamError, ValueError, OSError) as exc:
-        return [f"camera.path: {' '.join(str(exc).split())}"]
+        return [f"camera.source: {' '.join(str(exc).split())}"]
     try:
         frame = source.read()
     except RobochlamError as exc:
-        return [f"camera.path: {camera.path}: {' '.join(str(exc).split())}"]
+        return [f"camera.source: {camera.source}: {' '.join(str(exc).split())}"]
     finally:
         source.close()
-    return [] if frame is not None else [f"camera.path: {camera.path} holds no frame"]
+    return [] if frame is not None else [f"camera.source: {camera.source} holds no frame"]
 
 
 def check_rig(rig: RigConfig, *, wait_for_devices: bool = False) -> list[str]:
@@ -383,16 +226,16 @@ def check_rig(rig: RigConfig, *, wait_for_devices: bool = False) -> list[str]:
     errors: list[str] = []
     for name in ("actuator", "strain_gauge"):
         backend = getattr(rig, name)
-        if backend.backend != "virtual" and not wait_for_devices and _device_missing(
+        if backend.backend != VIRTUAL and not wait_for_devices and _device_missing(
                 backend.port):
             errors.append(f"{name}.port: {backend.port} does not exist (is the device "
                           "plugged in? --wait-for-devices waits for it)")
     gauge = rig.strain_gauge
-    if gauge.backend != "virtual":
+    if gauge.backend != VIRTUAL:
         errors += _check_file("strain_gauge.calibration_file", gauge.calibration_file,
                               load_gauge_calibration)
     camera = rig.camera
-    if camera.backend != "virtual":
+    if camera.backend != VIRTUAL:
         if not camera.fps > 0:
             errors.append(f"camera.fps must be > 0 (the frame rate of the {camera.backend} "
                           f"camera [1/s]), got {camera.fps:g}")
@@ -402,9 +245,9 @@ def check_rig(rig: RigConfig, *, wait_for_devices: bool = False) -> list[str]:
                               load_camera_intrinsics)
         if camera.backend == "file":
             errors += _check_video(camera)
-        elif camera.backend == "v4l2" and not wait_for_devices and not camera.device.isdigit() \
-                and _device_missing(camera.device):
-            errors.append(f"camera.device: {camera.device} does not exist (is the camera "
+        elif camera.backend == "v4l2" and not wait_for_devices and not camera.source.isdigit() \
+                and _device_missing(camera.source):
+            errors.append(f"camera.source: {camera.source} does not exist (is the camera "
                           "plugged in? --wait-for-devices waits for it)")
     return errors
 
@@ -432,14 +275,14 @@ def validate_rig_file(
         return None, [f"rig configuration {path} is not valid YAML: {first}"]
     if data is None or data == {}:
         return None, [f"{path}: the rig file is empty; it names the backend of every device "
-                      f"({', '.join(_SECTIONS)}; backend: virtual for a simulated one). "
+                      f"({', '.join(SECTIONS)}; backend: virtual for a simulated one). "
                       "Without --rig the whole graph runs on the virtual rig"]
     if not isinstance(data, Mapping):
         return None, [f"{path}: a rig configuration must be a mapping of sections"]
-    errors = [f"{path}: unknown section {str(k)!r}; known: {', '.join(_SECTIONS)}"
-              for k in data if k not in _SECTIONS]
+    errors = [f"{path}: unknown section {str(k)!r}; known: {', '.join(SECTIONS)}"
+              for k in data if k not in SECTIONS]
     sections: dict[str, Any] = {}
-    for name, kind in _SECTIONS.items():
+    for name, kind in SECTIONS.items():
         if name not in data:
             errors.append(f"{path}: section {name} missing (every device needs one; "
                           f"'{name}: {{backend: virtual}}' for a simulated one)")
@@ -448,7 +291,7 @@ def validate_rig_file(
             sections[name] = _section(name, kind, data[name], path.parent)
         except RigConfigError as exc:
             errors.append(f"{path}: {exc}")
-    if len(sections) < len(_SECTIONS):
+    if len(sections) < len(SECTIONS):
         return None, errors
     rig = RigConfig(**sections)
     errors += [f"{path}: {e}" for e in check_rig(rig, wait_for_devices=wait_for_devices)]

@@ -1,6 +1,6 @@
 """The records of a strain-gauge sample source: what every gauge backend hands the node.
 
-A leaf module (it imports nothing of the project) so that the generic source protocol
+A leaf module (it imports only the settings' metadata) so that the generic source protocol
 (:mod:`.gauge_source`) and each backend (:mod:`.adc_serial`, a DAQ, a test's toy) share the
 records without importing each other.
 """
@@ -8,20 +8,55 @@ records without importing each other.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from robochlam_nodes.settings import SettingError, param
+
+#: The gauge backend of a device the virtual rig serves (the rig file's ``backend: virtual``).
+VIRTUAL = "virtual"
 
 
 @dataclass(frozen=True, slots=True)
 class GaugeSettings:
-    """What a gauge backend needs to open its device (the strain-gauge node's parameters).
+    """The strain gauge's settings, described once (the rig file, the backend, the node).
+
+    The rig file's ``strain_gauge`` section, what its backend opens, and the strain-gauge
+    node's device parameters (same names).
+
+    The backend's name is checked against ``rig.gauge_source.GAUGES`` where it is chosen (the
+    rig file, the node, ``open_gauge``).
 
     Attributes:
-        port: Device path (serial port path or pyserial URL for ``serial``).
-        baudrate: Line speed [baud] (serial backends).
+        backend: A gauge backend of ``rig.gauge_source.GAUGES``, or ``virtual``.
+        port: Device path (serial: port path or pyserial URL); the node reads the virtual
+            rig's ADC when it is empty.
+        baudrate: Line speed [baud] (serial backends), > 0.
+        calibration_file: Gauge calibration YAML (docs/formats.md); the node takes the virtual
+            rig's when it is empty.
     """
 
-    port: str
-    baudrate: int = 115200
+    backend: str = field(
+        default="serial",
+        metadata=param("gauge backend (rig.gauge_source.GAUGES); virtual: the virtual rig's ADC",
+                       read_only=True),
+    )
+    port: str = field(
+        default="", metadata=param("ADC device path; empty: the virtual rig's", read_only=True)
+    )
+    baudrate: int = field(
+        default=115200, metadata=param("line speed [baud]", 300, 4_000_000, read_only=True)
+    )
+    calibration_file: str = field(
+        default="",
+        metadata=param("gauge calibration YAML; empty: the virtual rig's", read_only=True),
+    )
+
+    def __post_init__(self) -> None:
+        if not self.baudrate > 0:
+            raise SettingError("baudrate", f"must be > 0, got {self.baudrate}")
+        if self.backend == VIRTUAL and self.port:
+            raise SettingError("port", "names a device, but the virtual rig serves this gauge "
+                                       f"(backend {VIRTUAL}): remove it or choose a backend")
 
 
 @dataclass(frozen=True, slots=True)

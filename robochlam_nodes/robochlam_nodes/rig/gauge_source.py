@@ -22,9 +22,11 @@ from typing import Protocol
 
 from robochlam_nodes.rig.backends import backend_class
 from robochlam_nodes.rig.errors import RigError
-from robochlam_nodes.rig.gauge_records import AdcSample, AdcStatus, GaugeSettings
+from robochlam_nodes.rig.gauge_records import VIRTUAL, AdcSample, AdcStatus, GaugeSettings
+from robochlam_nodes.settings import SettingError
 
-__all__ = ["GAUGES", "GaugeSettings", "GaugeSource", "GaugeSourceError", "open_gauge"]
+__all__ = ["GAUGES", "GaugeSettings", "GaugeSource", "GaugeSourceError", "check_gauge_backend",
+           "open_gauge"]
 
 
 class GaugeSourceError(RigError):
@@ -65,14 +67,22 @@ GAUGES: dict[str, str] = {
 }
 
 
-def open_gauge(backend: str, settings: GaugeSettings) -> GaugeSource:
-    """A gauge source of ``backend`` (not started: call ``start``).
+def check_gauge_backend(name: str, *, virtual: bool = True) -> None:
+    """Raise ValueError unless ``name`` is a backend of :data:`GAUGES` (or ``virtual``)."""
+    allowed = (*sorted(GAUGES), VIRTUAL) if virtual else tuple(sorted(GAUGES))
+    if name not in allowed:
+        raise SettingError("backend", f"must be one of {', '.join(allowed)}, got {name!r}")
+
+
+def open_gauge(settings: GaugeSettings) -> GaugeSource:
+    """A gauge source of ``settings.backend`` (not started: call ``start``).
 
     Raises:
         GaugeSourceError: For a backend not in :data:`GAUGES` (the message lists them), or one
             whose class is neither a line parser nor a source.
         ValueError: For settings the backend cannot use.
     """
+    backend = settings.backend
     cls = backend_class(GAUGES, "gauge", backend, GaugeSourceError)
     source: GaugeSource
     if hasattr(cls, "from_settings"):

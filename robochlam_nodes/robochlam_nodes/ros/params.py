@@ -27,29 +27,11 @@ from rclpy.parameter import Parameter
 
 from robochlam_nodes.ehd.scene import PAPER_LENGTH_M, PAPER_STIFFNESS_N_M2, PAPER_XI_PERP_PA_S
 from robochlam_nodes.errors import RobochlamError
+from robochlam_nodes.settings import SettingError, param, parameter_name
+
+__all__ = ["ParameterBinding", "TailParams", "param"]
 
 T = TypeVar("T")
-
-
-def param(
-    description: str,
-    low: float | None = None,
-    high: float | None = None,
-    *,
-    read_only: bool = False,
-) -> dict[str, Any]:
-    """Field metadata for a ROS parameter: ``field(default=..., metadata=param(...))``.
-
-    Args:
-        description: What it is, with its unit, e.g. ``"tail length [m]"``.
-        low: Inclusive lower bound (numbers only); both bounds or neither.
-        high: Inclusive upper bound.
-        read_only: True for parameters fixed at start-up.
-    """
-    if (low is None) != (high is None):
-        raise ValueError("param() needs both low and high, or neither")
-    return {"ros": {"description": description, "low": low, "high": high, "read_only": read_only}}
-
 
 
 #: Physical ranges of the tail and fluid parameters, shared by every node that declares them.
@@ -110,6 +92,10 @@ def _from_ros(value: Any, default: Any) -> Any:
 class ParameterBinding(Generic[T]):
     """The live, validated configuration of a node.
 
+    A field whose default is itself a dataclass (a device's settings, ``robochlam_nodes.settings``)
+    is a group: each of its fields is a parameter of its own, under its parameter name, and a
+    change replaces the group with the dataclass rebuilt (so its checks run too).
+
     Attributes:
         value: The current configuration (replaced, never mutated, on every accepted change).
     """
@@ -123,30 +109,61 @@ class ParameterBinding(Generic[T]):
         if not dataclasses.is_dataclass(config_type):
             raise TypeError(f"{config_type!r} is not a dataclass")
         self._node = node
-        self._type = config_type
         self._on_change = on_change
         defaults = config_type()
-        self._fields = {f.name: f for f in dataclasses.fields(config_type)}
-        values = {}
-        for name, field in self._fields.items():
-            default = getattr(defaults, name)
-            ros_default = list(default) if isinstance(default, tuple) else default
-            declared = node.declare_parameter(name, ros_default, _descriptor(field, default))
-            values[name] = _from_ros(declared.value, default)
+        #: parameter name -> (group field or None, field)
+        self._params: dict[str, tuple[str | None, dataclasses.Field]] = {}
+        values: dict[str, Any] = {}
+        for field in dataclasses.fields(config_type):
+            default = getattr(defaults, field.name)
+            if dataclasses.is_dataclass(default):
+                members = {}
+                for member in dataclasses.fields(default):
+                    name = parameter_name(member)
+                    if name in self._params:
+                        raise TypeError(f"{config_type.__name__}: parameter {name} twice")
+                    self._params[name] = (field.name, member)
+                    members[member.name] = self._declare(
+                        name, member, getattr(default, member.name))
+                values[field.name] = _build(type(default), members, self._group_names(field.name))
+            else:
+                if field.name in self._params:
+                    raise TypeError(f"{config_type.__name__}: parameter {field.name} twice")
+                self._params[field.name] = (None, field)
+                values[field.name] = self._declare(field.name, field, default)
         # A bad value from a params file fails the node at start-up, with the dataclass's reason.
         self.value: T = config_type(**values)
         node.add_on_set_parameters_callback(self._on_set)
 
+    def _declare(self, name: str, field: dataclasses.Field, default: Any) -> Any:
+        ros_default = list(default) if isinstance(default, tuple) else default
+        declared = self._node.declare_parameter(name, ros_default, _descriptor(field, default))
+        return _from_ros(declared.value, default)
+
+    def _group_names(self, group: str) -> dict[str, str]:
+        return {f.name: name for name, (g, f) in self._params.items() if g == group}
+
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
-        changes = {
-            p.name: _from_ros(p.value, getattr(self.value, p.name))
-            for p in parameters
-            if p.name in self._fields
-        }
-        if not changes:
+        top: dict[str, Any] = {}
+        groups: dict[str, dict[str, Any]] = {}
+        for p in parameters:
+            if p.name not in self._params:
+                continue
+            group, field = self._params[p.name]
+            if group is None:
+                top[field.name] = _from_ros(p.value, getattr(self.value, field.name))
+            else:
+                current = getattr(getattr(self.value, group), field.name)
+                groups.setdefault(group, {})[field.name] = _from_ros(p.value, current)
+        if not top and not groups:
             return SetParametersResult(successful=True)
         try:
-            candidate = dataclasses.replace(self.value, **changes)  # type: ignore[type-var]
+            for group, changes in groups.items():
+                top[group] = _build(
+                    type(getattr(self.value, group)), changes, self._group_names(group),
+                    base=getattr(self.value, group),
+                )
+            candidate = dataclasses.replace(self.value, **top)  # type: ignore[type-var]
         except (ValueError, TypeError, RobochlamError) as error:
             self._node.get_logger().warning(f"parameter change rejected: {error}")
             return SetParametersResult(successful=False, reason=str(error))
@@ -154,6 +171,17 @@ class ParameterBinding(Generic[T]):
         if self._on_change is not None:
             self._on_change(candidate)
         return SetParametersResult(successful=True)
+
+
+def _build(kind: type, values: dict[str, Any], names: dict[str, str], base: Any = None) -> Any:
+    """A settings group built (or ``base`` changed) from its values.
+
+    Its errors name the parameter (``motor_port``), not the field (``port``).
+    """
+    try:
+        return kind(**values) if base is None else dataclasses.replace(base, **values)
+    except SettingError as error:
+        raise ValueError(error.named(names.get(error.key, error.key))) from None
 
 
 class _ParamsLoader(yaml.SafeLoader):

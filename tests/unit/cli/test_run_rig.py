@@ -36,26 +36,28 @@ def test_a_rig_with_only_a_real_camera_keeps_the_virtual_rig_without_its_frames(
     assert "strain_gauge" not in params
 
 
-def test_every_key_of_every_rig_section_reaches_a_parameter_of_its_node():
+def test_each_device_has_one_settings_dataclass_for_its_rig_section_and_its_node():
+    """The rig file's section, the backend's settings and the node's parameters are one class:
+    every key of a section is a field of it, and every field is a declared node parameter."""
     import dataclasses
 
-    from robochlam_nodes.cli.run import RIG_KEYS
     from robochlam_nodes.nodes.actuator_node import ActuatorParams
     from robochlam_nodes.nodes.camera_node import CameraParams
     from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeParams
-    from robochlam_nodes.rig.config import ActuatorBackend, CameraBackend, StrainGaugeBackend
+    from robochlam_nodes.rig.config import SECTIONS
+    from robochlam_nodes.settings import parameter_names
 
-    sections = {
-        "actuator": (ActuatorBackend, ActuatorParams),
-        "strain_gauge": (StrainGaugeBackend, StrainGaugeParams),
-        "camera": (CameraBackend, CameraParams),
-    }
-    assert set(RIG_KEYS) == set(sections)
-    for name, (backend, node_params) in sections.items():
-        assert set(RIG_KEYS[name]) == {f.name for f in dataclasses.fields(backend)}, name
-        parameters = {f.name for f in dataclasses.fields(node_params)}
-        for key, parameter in RIG_KEYS[name].items():
-            assert parameter is None or parameter in parameters, f"{name}.{key} -> {parameter}"
+    nodes = {"actuator": ActuatorParams, "strain_gauge": StrainGaugeParams,
+             "camera": CameraParams}
+    assert set(SECTIONS) == set(nodes)
+    for name, settings in SECTIONS.items():
+        held = [f for f in dataclasses.fields(nodes[name])
+                if isinstance(getattr(nodes[name](), f.name), settings)]
+        assert len(held) == 1, name  # the node holds the device's settings once
+        own = {f.name for f in dataclasses.fields(nodes[name])} - {held[0].name}
+        names = parameter_names(settings)
+        assert len(set(names.values())) == len(names), name
+        assert not own & set(names.values()), name  # no parameter declared twice
 
 
 def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
@@ -68,7 +70,7 @@ def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
         " lever_length_m: 0.02, motor_id: 3}\n"
         "strain_gauge: {backend: serial, port: /dev/ttyUSB0, baudrate: 9600,"
         " calibration_file: gauge.yaml}\n"
-        "camera: {backend: v4l2, device: /dev/video2, loop: true, realtime: false, width: 640,"
+        "camera: {backend: v4l2, source: /dev/video2, loop: true, realtime: false, width: 640,"
         " height: 400, fps: 25, mono: false, calibration_file: tail.yaml,"
         " camera_info_file: ost.yaml}\n"
     )
@@ -88,7 +90,7 @@ def test_a_rig_file_with_every_key_set_passes_each_value_to_its_node(tmp_path):
     }
     assert params["camera"] == {
         "backend": "v4l2", "source": "/dev/video2", "loop": True, "realtime": False,
-        "width": 640, "height": 400, "fps": 25.0, "mono": False,
+        "width": 640, "height": 400, "fps": 25.0, "mono": False, "rate_factor": 1.0,
         "calibration_file": str(tmp_path / "tail.yaml"),
         "camera_info_file": str(tmp_path / "ost.yaml"),
     }
@@ -113,23 +115,24 @@ def test_a_servo_rig_passes_its_servo_keys_and_leaves_the_amplitude_to_the_actua
         "servo_zero_position": 1000, "servo_direction": -1, "servo_min_angle_rad": -0.8,
         "servo_max_angle_rad": 0.9, "servo_profile_velocity_rad_s": 3.0,
     }
-    node = ActuatorParams(**params)
+    node = ActuatorParams(drive=load_rig_config(config).actuator)
     assert node.limits().max_amplitude_rad == 0.8  # the servo's limits tighten the actuator's
     assert node.limits().max_base_rate_rad_s == 3.0
-    assert node.drive_settings().direction == -1
+    assert node.drive.direction == -1
 
 
 def test_servo_actuator_parameters_the_servo_cannot_use_are_refused_with_the_reason():
     from robochlam_nodes.nodes.actuator_node import ActuatorParams
+    from robochlam_nodes.rig.drive import DriveSettings
 
+    servo = {"port": "/dev/ttyUSB1", "backend": "dynamixel"}
     with pytest.raises(ValueError, match="direction must be \\+1 or -1, got 0"):
-        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel", servo_direction=0)
+        DriveSettings(**servo, direction=0)
     with pytest.raises(ValueError, match="baudrate must be one of"):
-        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel",
-                       motor_baudrate=250000)
+        DriveSettings(**servo, baudrate=250000)
     with pytest.raises(ActuationLimitError, match="max_amplitude_rad"):
-        ActuatorParams(motor_port="/dev/ttyUSB1", motor_backend="dynamixel",
-                       servo_max_angle_rad=0.3)  # the default a0 = 0.435 rad is beyond it
+        # the default a0 = 0.435 rad is beyond the servo's limit
+        ActuatorParams(drive=DriveSettings(**servo, max_angle_rad=0.3))
 
 
 def test_namespace_moves_the_node_entries_of_a_params_file(tmp_path):

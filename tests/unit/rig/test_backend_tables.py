@@ -2,7 +2,7 @@
 
 Each toy is one class and one table entry (``monkeypatch.setitem``): no module of the project
 changes. They are selected through the calls the rig configuration and the nodes make
-(``load_rig_config`` -> ``open_gauge`` / ``CameraBackend.open``, the nodes' parameter classes).
+(``load_rig_config`` -> ``open_gauge`` / ``open_camera``, the nodes' parameter classes).
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import pytest
 from robochlam_nodes.rig import camera_source, gauge_source
 from robochlam_nodes.rig.camera_source import (
     CameraSettings,
-    CameraSourceError,
     FrameSource,
     TimedFrame,
     open_camera,
@@ -91,8 +90,8 @@ class ToyCamera:
     def read(self) -> TimedFrame | None:
         if self._index == N_FRAMES:
             return None
-        clock = self.settings.clock or (lambda: 0.0)
-        frame = TimedFrame(clock(), np.full((6, 8), self._index, np.uint8), self._index)
+        frame = TimedFrame(12.5 + self._index / self.settings.fps,
+                           np.full((6, 8), self._index, np.uint8), self._index)
         self._index += 1
         return frame
 
@@ -119,7 +118,7 @@ def test_a_gauge_registered_from_a_test_is_chosen_by_the_rig_file_and_delivers_s
     config = tmp_path / "rig.yaml"
     config.write_text("strain_gauge: {backend: toy, port: amp0, baudrate: 9600}\n")
     section = load_rig_config(config).strain_gauge
-    gauge = open_gauge(section.backend, section.settings())
+    gauge = open_gauge(section)
     assert isinstance(gauge, ToyGauge) and gauge.port == "amp0"
     samples = _drain_all(gauge)
     assert [s.seq for s in samples] == list(range(N_SAMPLES))
@@ -130,8 +129,8 @@ def test_a_gauge_registered_from_a_test_is_chosen_by_the_rig_file_and_delivers_s
 def test_the_strain_gauge_node_parameters_choose_a_registered_gauge(toys):
     from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeParams
 
-    params = StrainGaugeParams(backend="toy", port="amp1")
-    gauge = open_gauge(params.backend, params.gauge_settings())
+    params = StrainGaugeParams(gauge=GaugeSettings(backend="toy", port="amp1"))
+    gauge = open_gauge(params.gauge_settings())
     assert isinstance(gauge, ToyGauge) and gauge.port == "amp1"
     assert len(_drain_all(gauge)) == N_SAMPLES
 
@@ -139,72 +138,70 @@ def test_the_strain_gauge_node_parameters_choose_a_registered_gauge(toys):
 def test_a_camera_registered_from_a_test_is_chosen_by_the_rig_file_and_delivers_frames(
         toys, tmp_path):
     config = tmp_path / "rig.yaml"
-    config.write_text("camera: {backend: toy, path: bench.cam, width: 8, height: 6}\n")
+    config.write_text("camera: {backend: toy, source: bench.cam, width: 8, height: 6, fps: 4}\n")
     section = load_rig_config(config).camera
-    source: FrameSource = section.open(clock=lambda: 12.5)
+    source: FrameSource = open_camera(section)
     assert isinstance(source, ToyCamera)
     assert source.settings.source == str(tmp_path / "bench.cam")
     frames = list(iter(source.read, None))
     assert [f.frame_index for f in frames] == list(range(N_FRAMES))
     assert [int(f.image[0, 0]) for f in frames] == list(range(N_FRAMES))
-    assert frames[0].t_s == 12.5
+    assert [f.t_s for f in frames[:2]] == [12.5, 12.75]
 
 
 def test_the_camera_node_parameters_choose_a_registered_camera(toys):
     from robochlam_nodes.nodes.camera_node import CameraParams
 
-    source = CameraParams(backend="toy", source="cam0", mono=False).open()
+    source = open_camera(CameraParams(CameraSettings(backend="toy", source="cam0", fps=1.0,
+                                                     mono=False)).camera)
     assert isinstance(source, ToyCamera)
     assert source.settings.source == "cam0" and source.settings.mono is False
     assert len(list(iter(source.read, None))) == N_FRAMES
 
 
 def test_without_a_backend_the_camera_node_keeps_choosing_by_source():
-    from robochlam_nodes.nodes.camera_node import CameraParams
 
-    assert CameraParams(source="/dev/video3").camera_backend() == "v4l2"
-    assert CameraParams(source="2").camera_backend() == "v4l2"
-    assert CameraParams(source="/data/run.avi").camera_backend() == "file"
+    assert CameraSettings(source="/dev/video3").camera_backend() == "v4l2"
+    assert CameraSettings(source="2").camera_backend() == "v4l2"
+    assert CameraSettings(source="/data/run.avi").camera_backend() == "file"
 
 
 def test_an_unknown_gauge_backend_names_the_registered_ones(toys, tmp_path):
     with pytest.raises(GaugeSourceError, match=r"unknown gauge backend 'daq'; registered: "
                                                r"serial, toy"):
-        open_gauge("daq", GaugeSettings(port="/dev/null"))
+        open_gauge(GaugeSettings(backend="daq", port="/dev/null"))
     config = tmp_path / "rig.yaml"
     config.write_text("strain_gauge: {backend: daq, port: /dev/ttyUSB0}\n")
-    with pytest.raises(RigConfigError, match=r"one of serial, toy, virtual, got 'daq'"):
+    with pytest.raises(RigConfigError, match=r"strain_gauge.backend must be one of serial, toy, "
+                                             r"virtual, got 'daq'"):
         load_rig_config(config)
     from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeParams
 
-    with pytest.raises(ValueError, match=r"one of serial, toy, got 'daq'"):
-        StrainGaugeParams(backend="daq")
+    with pytest.raises(ValueError, match=r"one of serial, toy, virtual, got 'daq'"):
+        StrainGaugeParams(gauge=GaugeSettings(backend="daq"))
 
 
 def test_an_unknown_camera_backend_names_the_registered_ones(toys, tmp_path):
-    with pytest.raises(CameraSourceError, match=r"unknown camera backend 'gige'; registered: "
-                                                r"file, toy, v4l2"):
-        open_camera("gige", CameraSettings(source="cam0"))
+    with pytest.raises(ValueError, match=r"backend must be one of file, toy, v4l2, virtual or "
+                                         r"empty, got 'gige'"):
+        CameraSettings(backend="gige", source="cam0")
     config = tmp_path / "rig.yaml"
-    config.write_text("camera: {backend: gige, device: cam0}\n")
-    with pytest.raises(RigConfigError, match=r"one of file, toy, v4l2, virtual, got 'gige'"):
+    config.write_text("camera: {backend: gige, source: cam0}\n")
+    with pytest.raises(RigConfigError, match=r"camera.backend must be one of file, toy, v4l2, "
+                                             r"virtual or empty, got 'gige'"):
         load_rig_config(config)
-    from robochlam_nodes.nodes.camera_node import CameraParams
-
-    with pytest.raises(ValueError, match=r"one of file, toy, v4l2 or empty, got 'gige'"):
-        CameraParams(backend="gige")
 
 
 def test_a_table_entry_that_names_no_class_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(gauge_source.GAUGES, "broken", f"{__name__}:NoSuchGauge")
     with pytest.raises(GaugeSourceError, match=r"gauge backend 'broken' .* cannot be loaded"):
-        open_gauge("broken", GaugeSettings(port="/dev/null"))
+        open_gauge(GaugeSettings(backend="broken", port="/dev/null"))
 
 
 def test_the_project_entries_open_the_project_backends(tmp_path):
     from robochlam_nodes.rig.adc_serial import AdcStreamReader
 
-    reader = open_gauge("serial", GaugeSettings(port=str(tmp_path / "adc"), baudrate=9600))
+    reader = open_gauge(GaugeSettings(port=str(tmp_path / "adc"), baudrate=9600))
     assert isinstance(reader, AdcStreamReader)
     with pytest.raises(FrameSourceError, match=r"video file .*none\.avi does not exist"):
-        open_camera("file", CameraSettings(source=str(tmp_path / "none.avi")))
+        open_camera(CameraSettings(backend="file", source=str(tmp_path / "none.avi")))

@@ -11,10 +11,15 @@ from robochlam_nodes.rig.motor_serial import MotorDrive
 pytestmark = pytest.mark.timeout(20)
 
 
-def test_unknown_backend_names_the_registered_ones():
-    with pytest.raises(DriveError,
-                       match="unknown drive backend 'stepper'; registered: dynamixel, serial"):
-        open_drive("stepper", DriveSettings(port="/dev/null"))
+def test_unknown_backend_names_the_registered_ones(monkeypatch):
+    with pytest.raises(ValueError, match="backend must be one of dynamixel, serial, virtual, "
+                                         "got 'stepper'"):
+        DriveSettings(backend="stepper", port="/dev/null")
+    settings = DriveSettings(backend="serial", port="/dev/null", crank_radius_m=0.01,
+                             lever_length_m=0.02)
+    monkeypatch.delitem(DRIVES, "serial")  # a table changed after the settings were made
+    with pytest.raises(DriveError, match="unknown drive backend 'serial'; registered: dynamixel"):
+        open_drive(settings)
 
 
 def test_every_registered_backend_names_a_class_with_the_drive_methods():
@@ -32,7 +37,7 @@ def test_serial_backend_opens_the_fake_and_arms_its_watchdog():
     with FakeMotorController() as motor:
         settings = DriveSettings(port=motor.port, watchdog_s=0.25, crank_radius_m=0.0093,
                                  lever_length_m=0.02)
-        drive = open_drive("serial", settings)
+        drive = open_drive(settings)
         assert isinstance(drive, MotorDrive)
         assert drive.connect().endswith(" 2")
         assert motor.watchdog_timeout_ms == 250
@@ -49,5 +54,5 @@ def test_serial_backend_opens_the_fake_and_arms_its_watchdog():
 
 def test_serial_backend_with_a_missing_port_is_a_device_error(tmp_path):
     with pytest.raises(DeviceError, match="cannot open motor controller"):
-        open_drive("serial", DriveSettings(port=str(tmp_path / "none"), crank_radius_m=0.01,
-                                           lever_length_m=0.02))
+        open_drive(DriveSettings(port=str(tmp_path / "none"), crank_radius_m=0.01,
+                                 lever_length_m=0.02))

@@ -42,7 +42,7 @@ from robochlam_nodes.rig.actuation import (
     ActuationSample,
     ActuationState,
 )
-from robochlam_nodes.rig.drive import DriveSettings, check_settings, open_drive
+from robochlam_nodes.rig.drive import DriveSettings, open_drive
 from robochlam_nodes.rig.errors import (
     ActuationLimitError,
     DeviceError,
@@ -409,15 +409,16 @@ def test_config_rejects_bad_values_with_a_clear_message(field, value, message):
 
 
 def _settings(port: str, **kwargs) -> DriveSettings:
-    return DriveSettings(port=port, baudrate=57600, timeout_s=0.3, **kwargs)
+    return DriveSettings(backend="dynamixel", port=port, baudrate=57600, timeout_s=0.3,
+                         **kwargs)
 
 
 def test_open_drive_dynamixel_opens_without_contact_and_connect_configures(tmp_path):
     link = tmp_path / "servo"
     with FakeDynamixel(link_path=link, initial_position=2000) as servo:
         assert servo.port == str(link) and link.resolve() == Path(servo.pty)
-        drive = open_drive("dynamixel", _settings(str(link), zero_position=2000, direction=-1,
-                                                  max_angle_rad=1.0, min_angle_rad=-0.5))
+        drive = open_drive(_settings(str(link), zero_position=2000, direction=-1,
+                                     max_angle_rad=1.0, min_angle_rad=-0.5))
         try:
             assert servo.instructions == []  # opened, not yet contacted
             identity = drive.connect()
@@ -446,11 +447,9 @@ def test_open_drive_dynamixel_opens_without_contact_and_connect_configures(tmp_p
     ],
 )
 def test_drive_settings_a_servo_cannot_use_are_refused_before_opening(kwargs, message):
-    settings = dataclasses.replace(_settings("/nonexistent/tty"), **kwargs)
-    with pytest.raises(ValueError, match=message):
-        check_settings("dynamixel", settings)
-    with pytest.raises(ValueError, match=message):
-        open_drive("dynamixel", settings)
+    settings = _settings("/nonexistent/tty")
+    with pytest.raises(ValueError, match=message):  # DriveSettings asks the servo's check
+        dataclasses.replace(settings, **kwargs)
 
 
 def test_the_emulator_logs_each_write_with_the_host_time(drive, servo):
