@@ -282,10 +282,14 @@ def test_an_actuator_stalled_past_the_watchdog_keeps_the_motor_stopped_until_a_s
     actuator = [p for p in descendants(lab.run.popen.pid) if "actuator_node" in cmdline(p)]
     assert len(actuator) == 1
     diagnostics = lab.ros.collect(DiagnosticArray, "/diagnostics")
-    os.kill(actuator[0], signal.SIGSTOP)  # a stall of 1 s, twice the watchdog's 0.5 s
+    # A stall of at least 1 s, twice the watchdog's 0.5 s, and until the firmware's watchdog has
+    # cut the PWM: simavr keeps real time only on a machine with a core to spare, and on a
+    # loaded one 1 s of wall time can be less than the watchdog's 0.5 s of the firmware's.
+    os.kill(actuator[0], signal.SIGSTOP)
     try:
         stalled = time.monotonic()
         lab.ros.spin_for(1.0)
+        lab.wait_shaft(lambda s: s[-1, 3] == 0.0, 30, "the firmware's watchdog cutting the PWM")
     finally:
         os.kill(actuator[0], signal.SIGCONT)
     assert time.monotonic() - stalled >= 1.0

@@ -137,7 +137,11 @@ def test_documented_frame_example_is_correct():
 def test_motor_drive_follows_the_generator_and_reads_the_lever_angle(client, device, clock):
     gen = ActuationGenerator(ActuationConfig(0.435, 1.5, 0.0, 0.0))
     yoke = ScotchYokeLever.for_amplitude(0.435, 0.04)
-    drive = MotorDrive(client, yoke)
+    # One clock for the device and the drive, and no watchdog: the 0.7 s step below is a
+    # silence the test makes, not a stall (with the drive on the wall clock, a loaded machine
+    # pausing the test half a second would be one).
+    client.set_watchdog(0.0)
+    drive = MotorDrive(client, yoke, watchdog_s=0.0, clock=clock)
     drive.set_zero()
     assert drive.command(gen.sample(0.0))  # IDLE: STOP
     gen.start(0.0)
