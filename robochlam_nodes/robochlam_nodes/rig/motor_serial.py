@@ -415,6 +415,8 @@ class MotorDrive:
         self._backoff_s = 0.05
         self._next_attempt_s = -math.inf
         self._watchdog_read_s = -math.inf  # when WATCHDOG? was last asked [clock s]
+        #: A silence of the watchdog's timeout ended while the motor turned, not yet asked.
+        self._silent = False
         #: Successful reconnects since construction.
         self.reconnects = 0
         #: The ``ID`` reply of the last `connect`.
@@ -479,6 +481,7 @@ class MotorDrive:
     def _call(self, action: Callable[[], _T]) -> _T:
         if not self._linked:
             self._reconnect()
+        self._note_silence()
         try:
             return action()
         except MotorLinkError:
@@ -521,11 +524,11 @@ class MotorDrive:
         if (self._speed is not None and abs(speed - self._speed) <= self._tolerance
                 and (speed == 0.0) == (self._speed == 0.0)):
             return False
-        if (speed != 0.0 and self._speed not in (None, 0.0) and self._watchdog_s > 0.0
-                and time.monotonic() - self._controller.last_command_s >= self._watchdog_s):
-            # No frame for a whole watchdog timeout (the host stalled, mid-ramp): the controller
-            # may have stopped the motor, and a new SPEED would restart it (and clear the trip)
-            # before `read` asks. Ask first.
+        self._note_silence()
+        if speed != 0.0 and self._silent:
+            # No frame for a whole watchdog timeout while the motor turned (the host stalled,
+            # mid-ramp): the controller may have stopped it, and a new SPEED would restart it
+            # (and clear the trip) before `read` asks. Ask first.
             self._check_watchdog()
         if speed == 0.0:
             self._call(self._controller.stop)
@@ -594,17 +597,31 @@ class MotorDrive:
             DeviceError: (and subclasses) when the controller fails.
         """
         now = self._clock()
+        self._note_silence()
         if (self._watchdog_s > 0.0 and self._speed not in (None, 0.0)
-                and now - self._watchdog_read_s >= WATCHDOG_POLL_S):
+                and (self._silent or now - self._watchdog_read_s >= WATCHDOG_POLL_S)):
             self._check_watchdog()
         reading = self._call(self._controller.read_angle)
         theta = (reading.counts - self._zero) * 2.0 * math.pi / self._counts_per_rev
         return LeverReading(reading.t_us * 1e-6, theta, float(self._yoke.angle(theta)))
 
+    def _note_silence(self) -> None:
+        """Before a frame: note a silence of the watchdog's timeout while the motor turned.
+
+        Whatever frame ends it (a heartbeat first, on a host that resumes), the next speed or
+        read asks the watchdog before anything else (``_silent``): a frame resets the
+        controller's silence but not its trip, which only a SPEED clears.
+        """
+        if (self._watchdog_s > 0.0 and self._speed not in (None, 0.0)
+                and time.monotonic() - self._controller.last_command_s >= self._watchdog_s):
+            self._silent = True
+
     def _check_watchdog(self) -> None:
         """Ask the controller's watchdog; WatchdogTrippedError (speed taken as 0) if it tripped."""
         self._watchdog_read_s = self._clock()
-        if self._call(self._controller.read_watchdog).tripped:
+        tripped = self._call(self._controller.read_watchdog).tripped
+        self._silent = False
+        if tripped:
             self._speed = 0.0
             raise WatchdogTrippedError(
                 f"the controller's watchdog ({self._watchdog_s:g} s) stopped the motor")

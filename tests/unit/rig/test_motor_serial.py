@@ -252,6 +252,17 @@ def test_a_new_speed_after_a_stall_past_the_watchdog_does_not_restart_the_trippe
     assert device.commands[-1] == "WATCHDOG?"  # asked, and no SPEED sent
     assert device.speed_rad_s == 0.0 and speed > 0.0
     assert client.read_watchdog().tripped  # the trip stays for the node to report
+    # A heartbeat first (the resumed host's overdue timer) resets the controller's silence,
+    # not its trip: the next new speed still asks, and is not sent.
+    drive3 = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04))
+    assert drive3.command(gen.sample(0.5))  # SPEED clears the trip: the motor turns again
+    clock.t += 1.0
+    client.last_command_s -= 1.0
+    assert device.check_watchdog() and device.speed_rad_s == 0.0
+    assert drive3.heartbeat() and device.commands[-1] == "HB"
+    with pytest.raises(WatchdogTrippedError, match="stopped the motor"):
+        drive3.command(gen.sample(1.5))
+    assert device.commands[-1] == "WATCHDOG?" and device.speed_rad_s == 0.0
     # Without a trip (the watchdog off), the new speed goes out as before.
     client.set_watchdog(0.0)
     drive2 = MotorDrive(client, ScotchYokeLever.for_amplitude(0.435, 0.04), watchdog_s=0.0)
