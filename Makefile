@@ -83,21 +83,26 @@ test-fast: setup
 	$(IN_ENV) python -m pytest tests/unit -m "not slow and not ros" -q \
 		-n $(PYTEST_WORKERS) --dist loadscope $(PYTEST_ARGS)
 
-# The whole suite in two passes, both always run: the unit tier (`-m "not ros"`: no ROS process,
-# CPU-bound and independent) and the in-process node tests (`node`: each worker holds a ROS
-# domain of its own, tests/domain_lock.py) spread over PYTEST_WORKERS processes with pytest-xdist
-# (a test module per worker, so that a module's shared fixture is built once), then the tiers
-# that start ROS processes (graph, bag, firmware) in one process, as their real-time bounds were
-# measured. pytest exits 5 when a pass collected nothing: that fails only when both did
-# (PYTEST_ARGS naming a few tests of one tier).
+# The whole suite in three passes, all always run: the unit tier (`-m "not ros"`: no ROS
+# process, CPU-bound and independent) and the in-process node tests (`node`) over
+# PYTEST_WORKERS pytest-xdist processes; then the tiers that start ROS processes (graph, bag)
+# over PYTEST_ROS_WORKERS (those tests mostly wait on real time: actuation, sweeps, restarts);
+# then the tests that need the machine to themselves (`alone`: the firmware in simavr, which
+# keeps real time only with a core to spare, and the tests that load the cores on purpose) one
+# at a time. Each worker holds a ROS domain of its own (tests/domain_lock.py) and takes whole
+# modules (a module's shared graph is built once). pytest exits 5 when a pass collected
+# nothing: that fails only when every pass did (PYTEST_ARGS naming a few tests of one tier).
 PYTEST_WORKERS ?= 2
+PYTEST_ROS_WORKERS ?= 2
 test: lint firmware
-	$(IN_ENV) unit=0; ros=0; \
+	$(IN_ENV) unit=0; ros=0; alone=0; \
 	python -m pytest -n $(PYTEST_WORKERS) --dist loadscope -m "not ros or node" $(PYTEST_ARGS) \
 		|| unit=$$?; \
-	python -m pytest -p no:xdist -m "ros and not node" $(PYTEST_ARGS) || ros=$$?; \
-	for rc in $$unit $$ros; do [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc; done; \
-	if [ $$unit -eq 5 ] && [ $$ros -eq 5 ]; then \
+	python -m pytest -n $(PYTEST_ROS_WORKERS) --dist loadscope -m "ros and not node and not alone" \
+		$(PYTEST_ARGS) || ros=$$?; \
+	python -m pytest -p no:xdist -m "alone" $(PYTEST_ARGS) || alone=$$?; \
+	for rc in $$unit $$ros $$alone; do [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc; done; \
+	if [ $$unit -eq 5 ] && [ $$ros -eq 5 ] && [ $$alone -eq 5 ]; then \
 		echo "ERROR: pytest collected no tests" >&2; exit 5; fi
 
 BENCH_STAMP := $(VENV)/.robochlam-bench-installed

@@ -9,7 +9,10 @@
   ``firmware/`` is marked ``ros`` (rclpy in this process or ROS processes), so
   ``-m "not ros and not slow"`` is the fast tier (``make test-fast``); the tests of ``node/``
   (nodes in this process, a domain per process) are also marked ``node``: ``make test`` runs
-  them over the pytest-xdist workers with the unit tier, the processes' tiers one at a time.
+  them over the pytest-xdist workers with the unit tier, then the process tiers over workers of
+  their own, then the tests marked ``alone`` one at a time: every test of ``firmware/`` (simavr
+  keeps the firmware's real time only with a core to spare) and those that load the machine on
+  purpose (CPU hogs).
 """
 
 from __future__ import annotations
@@ -85,4 +88,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.ros)
         if parts and parts[0] == "node":
             item.add_marker(pytest.mark.node)
+        if parts and parts[0] == "firmware":
+            item.add_marker(pytest.mark.alone)  # simavr keeps real time on a spare core only
 

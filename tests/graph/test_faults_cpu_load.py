@@ -3,6 +3,9 @@
 import pytest
 from fault_injection import load
 
+#: Two CPU hogs of its own: run with the machine to itself (`make test`'s last pass).
+pytestmark = pytest.mark.alone
+
 faults = load()
 
 

@@ -71,6 +71,18 @@ class ServoProcess:
                 if name == "Torque Enable" and v == value and t >= after]
 
 
+def _quiet_log(ros, servo, quiet_s: float, timeout_s: float = 10.0) -> float:
+    """The monotonic time [s] once the servo's log has had no new write for ``quiet_s``."""
+    deadline = time.monotonic() + timeout_s
+    count, since = len(servo.writes()), time.monotonic()
+    while time.monotonic() - since < quiet_s:
+        assert time.monotonic() < deadline, "the servo's log never went quiet"
+        ros.spin_for(0.05)
+        if len(servo.writes()) != count:
+            count, since = len(servo.writes()), time.monotonic()
+    return time.monotonic()
+
+
 @pytest.mark.graph
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("respawn", [False, True], ids=["no-respawn", "respawn"])
@@ -169,8 +181,11 @@ def test_servo_backend_tracks_measure_predict_stop_safely_and_holds_when_killed(
         actuator = [p for p in descendants(run.popen.pid) if "actuator_node" in cmdline(p)]
         assert len(actuator) == 1
         os.kill(actuator[0], signal.SIGKILL)
-        killed = time.monotonic()
         ros.spin_until(lambda: not alive(actuator[0]), timeout_s=10, what="the actuator gone")
+        # What the dead actuator wrote before the kill may still be in the pty, and a loaded
+        # emulator logs it late, stamped when it handled it: the restarted actuator's writes
+        # are those after the log has been quiet a while (a restart takes seconds).
+        killed = _quiet_log(ros, servo, quiet_s=0.3)
         last_goal = [v for _, name, v in servo.writes() if name == "Goal Position"][-1]
         if not respawn:
             last = len(servo.writes())

@@ -14,6 +14,9 @@ import numpy as np
 import pytest
 from fault_injection import load
 
+#: Two CPU hogs of its own: run with the machine to itself (`make test`'s last pass).
+pytestmark = pytest.mark.alone
+
 from ros_harness import alive, descendants
 
 faults = load()

@@ -77,9 +77,15 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def run_dask(tasks: Sequence[Task], address: Any, stop: StopRequest | None = None
-             ) -> Iterator[Outcome]:
+#: How long the Dask client waits for a scheduler that does not answer [s].
+DASK_CONNECT_TIMEOUT_S = 20.0
+
+
+def run_dask(tasks: Sequence[Task], address: Any, stop: StopRequest | None = None,
+             connect_timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> Iterator[Outcome]:
     """Run the tasks on a Dask distributed cluster (a scheduler address, or a Client).
+
+    ``connect_timeout_s`` bounds the wait for a scheduler address that does not answer [s].
 
     Raises:
         CampaignError: Without the ``distributed`` package, or when the scheduler cannot be
@@ -92,7 +98,7 @@ def run_dask(tasks: Sequence[Task], address: Any, stop: StopRequest | None = Non
                             "-r requirements/cluster.txt") from None
     own = not isinstance(address, Client)
     try:
-        client = Client(address, timeout="20s") if own else address
+        client = Client(address, timeout=f"{connect_timeout_s}s") if own else address
     except OSError as exc:
         raise CampaignError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
     try:

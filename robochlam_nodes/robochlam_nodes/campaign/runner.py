@@ -33,7 +33,13 @@ from typing import Any
 
 from robochlam_nodes.analysis.jsonio import write_json
 from robochlam_nodes.campaign import collapse
-from robochlam_nodes.campaign.engines import Task, run_dask, run_pool, run_serial
+from robochlam_nodes.campaign.engines import (
+    DASK_CONNECT_TIMEOUT_S,
+    Task,
+    run_dask,
+    run_pool,
+    run_serial,
+)
 from robochlam_nodes.campaign.errors import CampaignError
 from robochlam_nodes.campaign.spec import Campaign, DataSet
 from robochlam_nodes.campaign.tasks import BagTask, FitTask, bag_key, options_digest
@@ -59,11 +65,13 @@ COLUMNS = (
 
 @dataclass(frozen=True, slots=True)
 class Engine:
-    """Where the tasks run: ``serial``, ``pool`` (with ``jobs``) or ``dask`` (``scheduler``)."""
+    """Where the tasks run: ``serial``, ``pool`` (with ``jobs``) or ``dask`` (``scheduler``;
+    ``connect_timeout_s`` bounds the wait for one that does not answer [s])."""
 
     name: str = "pool"
     jobs: int = 1
     scheduler: Any = None
+    connect_timeout_s: float = DASK_CONNECT_TIMEOUT_S
 
     def run(self, tasks: Sequence[Task], stop: Callable[[], bool] | None) -> Any:
         """The engine's iterator of (task, result)."""
@@ -72,7 +80,7 @@ class Engine:
         if self.name == "pool":
             return run_pool(tasks, self.jobs, stop)
         if self.name == "dask":
-            return run_dask(tasks, self.scheduler, stop)
+            return run_dask(tasks, self.scheduler, stop, self.connect_timeout_s)
         raise ValueError(f"unknown engine {self.name!r}: serial, pool or dask")
 
     def describe(self) -> dict[str, Any]:

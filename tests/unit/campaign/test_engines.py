@@ -64,7 +64,8 @@ def test_an_unreachable_scheduler_is_a_clear_error(small_campaign, tmp_path):
     folder, _, _ = small_campaign
     with pytest.raises(CampaignError, match="cannot reach the Dask scheduler"):
         run_campaign(load_campaign(folder), tmp_path / "out",
-                     Engine("dask", scheduler="tcp://127.0.0.1:9"), NO_FIT)
+                     Engine("dask", scheduler="tcp://127.0.0.1:9", connect_timeout_s=2.0),
+                     NO_FIT)
 
 
 def test_ctrl_c_to_the_process_group_stops_a_pool_campaign_cleanly(small_campaign, tmp_path):
