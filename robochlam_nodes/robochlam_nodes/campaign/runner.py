@@ -66,7 +66,8 @@ COLUMNS = (
 @dataclass(frozen=True, slots=True)
 class Engine:
     """Where the tasks run: ``serial``, ``pool`` (with ``jobs``) or ``dask`` (``scheduler``;
-    ``connect_timeout_s`` bounds the wait for one that does not answer [s])."""
+    ``connect_timeout_s`` bounds the wait for one that does not answer [s]).
+    """
 
     name: str = "pool"
     jobs: int = 1
