@@ -65,8 +65,9 @@ COLUMNS = (
 
 @dataclass(frozen=True, slots=True)
 class Engine:
-    """Where the tasks run: ``serial``, ``pool`` (with ``jobs``) or ``dask`` (``scheduler``;
-    ``connect_timeout_s`` bounds the wait for one that does not answer [s]).
+    """Where the tasks run: ``serial``, ``pool`` (with ``jobs``) or ``dask`` (``scheduler``).
+
+    ``connect_timeout_s`` bounds the wait for a Dask scheduler that does not answer [s].
     """
 
     name: str = "pool"
