@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from fault_injection import load
+
 from ros_harness import alive, descendants
 
 #: Two CPU hogs of its own: run with the machine to itself (`make test`'s last pass).
