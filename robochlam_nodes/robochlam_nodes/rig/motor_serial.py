@@ -507,6 +507,10 @@ class MotorDrive:
         self._linked = True
         self._backoff_s = 0.05
         self._speed = None
+        # The next speed asks the watchdog first: a controller that kept its power through a
+        # link loss longer than the timeout has stopped the motor, and a SPEED would restart
+        # it (one that rebooted, replugged, reports no trip and resumes).
+        self._silent = self._watchdog_s > 0.0
         self.reconnects += 1
 
     def command(self, sample: ActuationSample) -> bool:

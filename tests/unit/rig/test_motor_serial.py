@@ -305,7 +305,35 @@ def test_drive_reconnects_after_unplug_and_sends_the_speed_again(tmp_path):
         assert drive.connected and drive.reconnects == 1
         assert device.commands[-3:-1] == ["ID?", "WATCHDOG 500"]  # no new zero
         assert drive.command(gen.sample(0.2))  # the speed is sent again
-        assert device.commands[-1] == "SPEED 1.500000"
+        assert device.commands[-2:] == ["WATCHDOG?", "SPEED 1.500000"]  # asked first
+        drive.close()
+
+
+def test_a_link_lost_past_the_watchdog_on_a_powered_controller_keeps_the_motor_stopped(
+        tmp_path):
+    """The controller kept its power (a cable glitch, not a replug): its watchdog stopped the
+    motor during the loss, and the reconnected drive does not restart it by itself."""
+    times = ManualClock()
+    gen = ActuationGenerator(ActuationConfig(0.435, 1.5, 0.0, 0.0))
+    gen.start(0.0)
+    with FakeMotorController(link_path=tmp_path / "motor", clock=times) as device:
+        controller = MotorController(device.port, timeout_s=0.5)
+        drive = MotorDrive(controller, ScotchYokeLever.for_amplitude(0.435, 0.04),
+                           clock=times)
+        drive.connect()
+        assert drive.command(gen.sample(0.1)) and device.speed_rad_s == 1.5
+        device.disconnect()
+        with pytest.raises(MotorLinkError):
+            drive.read()
+        times.t += 2.0  # four watchdog timeouts without a frame
+        assert device.check_watchdog() and device.speed_rad_s == 0.0
+        device.connect()
+        drive.read()  # reconnects (the lever angle: no speed is sent by a read)
+        assert drive.connected and drive.reconnects == 1
+        with pytest.raises(WatchdogTrippedError, match="stopped the motor"):
+            drive.command(gen.sample(2.2))
+        assert device.commands[-1] == "WATCHDOG?" and device.speed_rad_s == 0.0
+        assert not any(c.startswith("SPEED") for c in device.commands[-3:])
         drive.close()
 
 
