@@ -137,8 +137,10 @@ class StrainGaugeParams:
 
         The virtual rig's ADC is the pty of the graph ``namespace``, read by the serial backend.
         """
-        if self.gauge.backend == VIRTUAL or not self.gauge.port:
+        if self.gauge.backend == VIRTUAL:
             return replace(self.gauge, backend="serial", port=self.port_path(namespace))
+        if not self.gauge.port:
+            return replace(self.gauge, port=self.port_path(namespace))
         return self.gauge
 
     def port_path(self, namespace: str = NAMESPACE) -> str:

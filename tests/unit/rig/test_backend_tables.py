@@ -133,6 +133,11 @@ def test_the_strain_gauge_node_parameters_choose_a_registered_gauge(toys):
     gauge = open_gauge(params.gauge_settings())
     assert isinstance(gauge, ToyGauge) and gauge.port == "amp1"
     assert len(_drain_all(gauge)) == N_SAMPLES
+    # The virtual rig's ADC is read by the serial backend; any other backend stays chosen.
+    virtual = StrainGaugeParams(gauge=GaugeSettings(backend="virtual")).gauge_settings("/rig")
+    assert virtual.backend == "serial" and virtual.port.endswith("-rig/adc")
+    toy = StrainGaugeParams(gauge=GaugeSettings(backend="toy")).gauge_settings("/rig")
+    assert toy.backend == "toy" and toy.port == virtual.port
 
 
 def test_a_camera_registered_from_a_test_is_chosen_by_the_rig_file_and_delivers_frames(
