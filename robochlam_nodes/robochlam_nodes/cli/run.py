@@ -214,11 +214,12 @@ def rig_parameters(rig: RigConfig) -> dict[str, dict[str, object]]:
     """
     from dataclasses import asdict
 
+    from robochlam_nodes.rig.config import SECTIONS
     from robochlam_nodes.rig.drive import drives_a_yoke
     from robochlam_nodes.settings import parameter_names
 
     out: dict[str, dict[str, object]] = {}
-    for section in ("actuator", "strain_gauge", "camera"):
+    for section in SECTIONS:
         settings = getattr(rig, section)
         if settings.backend == "virtual":
             continue

@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from robochlam_nodes.rig.errors import RigError
+from robochlam_nodes.settings import SettingError
 
 
 def check_backend(table: Mapping[str, str], kind: str, name: str,
@@ -28,6 +29,16 @@ def check_backend(table: Mapping[str, str], kind: str, name: str,
     """
     if name not in table:
         raise error(f"unknown {kind} backend {name!r}; registered: {', '.join(sorted(table))}")
+
+
+def check_backend_setting(table: Mapping[str, str], name: str, *others: str) -> None:
+    """Raise SettingError on ``backend`` unless ``name`` is in ``table`` or one of ``others``.
+
+    The settings' check of a chosen backend (``others``: ``"virtual"``), listing the allowed.
+    """
+    allowed = (*sorted(table), *others)
+    if name not in allowed:
+        raise SettingError("backend", f"must be one of {', '.join(allowed)}, got {name!r}")
 
 
 def backend_class(table: Mapping[str, str], kind: str, name: str,

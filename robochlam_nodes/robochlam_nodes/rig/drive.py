@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from robochlam_nodes.rig.actuation import ActuationSample, ScotchYokeLever
-from robochlam_nodes.rig.backends import backend_class, open_backend
+from robochlam_nodes.rig.backends import backend_class, check_backend_setting, open_backend
 from robochlam_nodes.rig.errors import RigError
 from robochlam_nodes.settings import SettingError, param
 
@@ -229,11 +229,9 @@ def check_settings(backend: str, settings: DriveSettings) -> None:
         check(settings)
 
 
-def check_drive_backend(name: str, *, virtual: bool = True) -> None:
-    """Raise ValueError unless ``name`` is a backend of :data:`DRIVES` (or ``virtual``)."""
-    allowed = (*sorted(DRIVES), VIRTUAL) if virtual else tuple(sorted(DRIVES))
-    if name not in allowed:
-        raise SettingError("backend", f"must be one of {', '.join(allowed)}, got {name!r}")
+def check_drive_backend(name: str) -> None:
+    """Raise ValueError unless ``name`` is a backend of :data:`DRIVES` or ``virtual``."""
+    check_backend_setting(DRIVES, name, VIRTUAL)
 
 
 def open_drive(settings: DriveSettings) -> Drive:

@@ -20,10 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
-from robochlam_nodes.rig.backends import backend_class
+from robochlam_nodes.rig.backends import backend_class, check_backend_setting
 from robochlam_nodes.rig.errors import RigError
 from robochlam_nodes.rig.gauge_records import VIRTUAL, AdcSample, AdcStatus, GaugeSettings
-from robochlam_nodes.settings import SettingError
 
 __all__ = ["GAUGES", "GaugeSettings", "GaugeSource", "GaugeSourceError", "check_gauge_backend",
            "open_gauge"]
@@ -67,11 +66,9 @@ GAUGES: dict[str, str] = {
 }
 
 
-def check_gauge_backend(name: str, *, virtual: bool = True) -> None:
-    """Raise ValueError unless ``name`` is a backend of :data:`GAUGES` (or ``virtual``)."""
-    allowed = (*sorted(GAUGES), VIRTUAL) if virtual else tuple(sorted(GAUGES))
-    if name not in allowed:
-        raise SettingError("backend", f"must be one of {', '.join(allowed)}, got {name!r}")
+def check_gauge_backend(name: str) -> None:
+    """Raise ValueError unless ``name`` is a backend of :data:`GAUGES` or ``virtual``."""
+    check_backend_setting(GAUGES, name, VIRTUAL)
 
 
 def open_gauge(settings: GaugeSettings) -> GaugeSource:
