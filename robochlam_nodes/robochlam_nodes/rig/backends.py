@@ -31,14 +31,17 @@ def check_backend(table: Mapping[str, str], kind: str, name: str,
         raise error(f"unknown {kind} backend {name!r}; registered: {', '.join(sorted(table))}")
 
 
-def check_backend_setting(table: Mapping[str, str], name: str, *others: str) -> None:
+def check_backend_setting(table: Mapping[str, str], name: str, *others: str,
+                          empty: bool = False) -> None:
     """Raise SettingError on ``backend`` unless ``name`` is in ``table`` or one of ``others``.
 
-    The settings' check of a chosen backend (``others``: ``"virtual"``), listing the allowed.
+    The settings' check of a chosen backend (``others``: ``"virtual"``), listing the allowed;
+    with ``empty``, an empty name (the backend left to be inferred) is allowed too.
     """
     allowed = (*sorted(table), *others)
-    if name not in allowed:
-        raise SettingError("backend", f"must be one of {', '.join(allowed)}, got {name!r}")
+    if name not in allowed and not (empty and name == ""):
+        choices = ", ".join(allowed) + (" or empty" if empty else "")
+        raise SettingError("backend", f"must be one of {choices}, got {name!r}")
 
 
 def backend_class(table: Mapping[str, str], kind: str, name: str,

@@ -29,7 +29,7 @@ from typing import NamedTuple, Protocol
 import cv2
 import numpy as np
 
-from robochlam_nodes.rig.backends import open_backend
+from robochlam_nodes.rig.backends import check_backend_setting, open_backend
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.settings import SettingError, param
 
@@ -131,10 +131,7 @@ class CameraSettings:
     )
 
     def __post_init__(self) -> None:
-        allowed = (*sorted(CAMERAS), VIRTUAL)
-        if self.backend and self.backend not in allowed:
-            raise SettingError("backend", f"must be one of {', '.join(allowed)} or empty, "
-                                          f"got {self.backend!r}")
+        check_backend_setting(CAMERAS, self.backend, VIRTUAL, empty=True)
         for key in ("width", "height", "fps"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0):
