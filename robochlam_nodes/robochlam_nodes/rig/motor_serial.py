@@ -209,6 +209,13 @@ class MotorController:
         with self._lock:
             self._serial.close()
 
+    def silence_s(self) -> float:
+        """Time since the last command was written [s] (inf before the first).
+
+        What the controller's watchdog has counted, on the clock ``last_command_s`` is read from.
+        """
+        return self._clock() - self.last_command_s
+
     def transact(self, command: str) -> str:
         """Send one command and return the reply payload.
 
@@ -577,8 +584,7 @@ class MotorDrive:
         """
         if self._watchdog_s <= 0.0:
             return False
-        since = time.monotonic() - self._controller.last_command_s
-        if since < self._watchdog_s / 3.0:
+        if self._controller.silence_s() < self._watchdog_s / 3.0:
             return False
         self._call(self._controller.heartbeat)
         return True
@@ -617,7 +623,7 @@ class MotorDrive:
         controller's silence but not its trip, which only a SPEED clears.
         """
         if (self._watchdog_s > 0.0 and self._speed not in (None, 0.0)
-                and time.monotonic() - self._controller.last_command_s >= self._watchdog_s):
+                and self._controller.silence_s() >= self._watchdog_s):
             self._silent = True
 
     def _check_watchdog(self) -> None:
