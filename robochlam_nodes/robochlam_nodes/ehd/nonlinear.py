@@ -59,8 +59,10 @@ in rows 0 and n-1. The result is an index-1 differential-algebraic system ``M y'
 (M the identity on the interior psi rows, zero elsewhere), integrated with the 3-stage Radau IIA
 method (order 5, L-stable, stiffly accurate) and a simplified Newton iteration whose linear
 algebra is split, by the eigen-decomposition of the Radau matrix, into one real and one complex
-system (Hairer & Wanner, Solving ODEs II, sec. IV.8); if it stalls, full Newton on the coupled
-stages (one Jacobian per stage) is tried. Measured convergence of the mean force: geometric in n
+system (Hairer & Wanner, Solving ODEs II, sec. IV.8). As in their Radau5 code, the Jacobian and
+the two LU factorizations are kept from step to step while the step size stays the same and the
+iteration contracts fast (``_Radau``); if it stalls, full Newton on the coupled stages (one
+Jacobian per stage) is tried. Measured convergence of the mean force: geometric in n
 (spectral; 9 -> 17 nodes gain 4 decades at calL = 2.2) and of order about 3.4 in the step (the
 classical order 5 is reduced to the stage order 3 on this stiff system), see
 ``tests/unit/ehd/test_nonlinear.py`` and ``bench/results/accuracy_map.md``.
@@ -136,6 +138,9 @@ def _extrapolation_matrix() -> np.ndarray:
 
 
 _RADAU_EXTRAP = _extrapolation_matrix()
+# Its rows sum to one: the new stages are y_n + _RADAU_EXTRAP_Z @ (Y - y_n).
+_RADAU_EXTRAP_Z = np.ascontiguousarray(_RADAU_EXTRAP[:, 1:])
+_C1, _C2 = float(_RADAU_C[0]), float(_RADAU_C[1])
 
 
 _DGETRF, _DGETRS = scipy.linalg.lapack.get_lapack_funcs(("getrf", "getrs"), dtype=np.float64)
@@ -330,7 +335,32 @@ class _Kernel:
 
 
 class _Radau:
-    """Radau IIA stepper for ``M y' = F(y, t)`` with the base angle ``g(t)`` as a boundary value."""
+    """Radau IIA stepper for ``M y' = F(y, t)`` with the base angle ``g(t)`` as a boundary value.
+
+    Everything is dimensionless (time in units of ``xi_perp L^4 / A``, module docstring). The
+    simplified Newton iteration solves with the LU factors of the real matrix
+    ``gamma/h M - J`` and the complex ``mu/h M - J`` (``gamma`` and ``mu`` the real and the
+    complex eigenvalue of the inverse Radau matrix, J = dF/dy at one state: the predicted
+    end-of-step state of the step that made them, or the current iterate of a refresh). As in
+    Hairer & Wanner's Radau5, J and both factors are kept for the next step while h is
+    unchanged (to 1e-12 relative) and every contraction rate ``theta = |update k| /
+    |update k-1|`` the accepted step measured with them was at most ``reuse_theta``. They are
+    made afresh: at the start of a step whose h differs or that follows a slower step, a
+    failed attempt, a step with full Newton or :meth:`forget`; within a step whose iteration
+    contracts slower than 0.3 (once per attempt, about the current iterate); and a step that
+    fails with kept factors is retried with fresh ones before it counts as failed. Kept or
+    fresh, every accepted step meets the same Newton tolerance.
+
+    Counters since construction: ``newton_iterations`` (simplified and full), ``retries``
+    (step halvings) and ``factorizations`` (Jacobians of the simplified iteration, each with
+    its real and complex LU).
+    """
+
+    #: Largest contraction rate after which a step's Newton factors are kept. Measured on the
+    #: virtual rig's tail (25 nodes, 20 ms steps): 0.1 keeps them for about 4 steps of 5 at
+    #: 3.0 instead of 2.3 iterations per step; 0.03 keeps fewer (0.38 factorizations per step)
+    #: and 0.2 hardly more (0.17) at a larger departure from fresh factors.
+    REUSE_THETA = 0.1
 
     def __init__(
         self,
@@ -338,106 +368,157 @@ class _Radau:
         newton_tol: float = 1e-8,
         max_newton: int = 12,
         max_halvings: int = 6,
+        reuse_theta: float | None = None,
     ) -> None:
         self.kernel = kernel
         self.newton_tol = newton_tol
         self.max_newton = max_newton
         self.max_halvings = max_halvings
-        # (h, y at the step start, stage values) of the last accepted step.
+        self.reuse_theta = self.REUSE_THETA if reuse_theta is None else float(reuse_theta)
+        # (h, y at the step start, stage increments Y - y (3, 2n)) of the last accepted step.
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self.newton_iterations = 0
         self.retries = 0
+        self.factorizations = 0
+        # Newton factors (h, real LU, pivots, complex LU, pivots) and the contraction rate the
+        # last step measured with them (inf: not to be reused).
+        self._lu: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._theta = math.inf
+        n = kernel.n
+        self._n = n
+        self._mass_rows = np.flatnonzero(kernel.mass)
         # Round-off of the Chebyshev 4th derivative sets a floor that grows quickly with n.
-        self._tol = max(newton_tol, 1e-15 * kernel.n**5)
+        self._tol = max(newton_tol, 1e-15 * n**5)
 
     def forget(self) -> None:
-        """Drop the stage history used to predict the next Newton start."""
+        """Drop the stage history used to predict the next Newton start and the Newton factors."""
         self._prev = None
+        self._lu = None
+        self._theta = math.inf
 
-    def _scale(self, y: np.ndarray) -> np.ndarray:
-        n = self.kernel.n
-        sp = max(float(np.max(np.abs(y[:, :n]))), 1e-300)
-        # Tension is second order in the amplitude: measure it against psi^2 when it is small.
-        st = max(float(np.max(np.abs(y[:, n:]))), sp * sp, 1e-300)
-        out = np.empty(2 * n)
-        out[:n] = sp
-        out[n:] = st
-        return out
+    def _reusable(self, h: float) -> bool:
+        """Whether the kept Newton factors may start a step of size h."""
+        lu = self._lu
+        return lu is not None and abs(lu[0] - h) <= 1e-12 * h and self._theta <= self.reuse_theta
+
+    def _refactor(self, y: np.ndarray, h: float) -> None:
+        """Jacobian at y and the LU factors of ``gamma/h M - J`` and ``mu/h M - J``."""
+        jac = self.kernel.jacobian(y)
+        rows = self._mass_rows
+        self.factorizations += 1
+        mat = np.negative(jac)
+        cmat = mat.astype(np.complex128)
+        mat[rows, rows] += _RADAU_GAMMA / h
+        cmat[rows, rows] += _RADAU_MU / h
+        lu_r, piv_r, info_r = _DGETRF(mat, overwrite_a=1)
+        lu_c, piv_c, info_c = _ZGETRF(cmat, overwrite_a=1)
+        if info_r != 0 or info_c != 0:
+            self._lu = None
+            raise np.linalg.LinAlgError(f"singular Newton matrix (getrf info {info_r}, {info_c})")
+        self._lu = (h, lu_r, piv_r, lu_c, piv_c)
+        self._theta = math.inf  # until a step has measured it
 
     def _attempt(
-        self, y0: np.ndarray, t0: float, h: float, g: Callable[[float], float], full: bool
+        self, y0: np.ndarray, t0: float, h: float, g: Callable[[float], float], mode: str
     ) -> tuple[np.ndarray, np.ndarray]:
-        m = y0.size
-        gs = np.array([g(t0 + ci * h) for ci in _RADAU_C])
-        if not np.all(np.isfinite(gs)):
+        """One try of the step: ``mode`` "kept" or "fresh" (simplified Newton) or "full"."""
+        g_stages = (g(t0 + _C1 * h), g(t0 + _C2 * h), g(t0 + h))
+        if not all(math.isfinite(v) for v in g_stages):
             raise _StepFailure("non-finite base angle")
-        if self._prev is not None and abs(self._prev[0] - h) <= 1e-12 * h:
-            stages = _RADAU_EXTRAP @ np.vstack([self._prev[1], self._prev[2]])
-            z = stages - y0
+        gs = np.array(g_stages, dtype=np.float64)
+        prev = self._prev
+        if prev is not None and abs(prev[0] - h) <= 1e-12 * h:
+            # Collocation polynomial of the last step at the new stage times.
+            z = _RADAU_EXTRAP_Z @ prev[2] + (prev[1] - y0)
             predicted = True
         else:
-            z = np.zeros((3, m))
+            z = np.zeros((3, y0.size))
             predicted = False
-        w_over_h = _RADAU_W / h
         # From a zero start the tension reacts one iteration late (it is quadratic in psi), so
         # convergence is judged from the third iterate on; from a prediction, the second.
         first = 1 if predicted else 2
-        if full:
+        if mode == "full":
             z = self._newton_full(y0, z, h, gs, first)
+            y1 = y0 + z[2]
+            if not np.all(np.isfinite(y1)):
+                raise _StepFailure("non-finite state")
         else:
-            z = self._newton_simplified(y0, z, h, gs, first)
-        y1 = y0 + z[2]
-        if not np.all(np.isfinite(y1)):
-            raise _StepFailure("non-finite state")
-        dydt = w_over_h[2] @ z
-        self._prev = (h, y0, y0 + z)
+            if mode == "fresh":
+                self._refactor(y0 + z[2], h)
+            z = self._newton_simplified(y0, z, h, gs, first)  # finite stages
+            y1 = y0 + z[2]
+        dydt = (_RADAU_W[2] / h) @ z
+        self._prev = (h, y0.copy(), z)
         return y1, dydt
 
     def _newton_simplified(
         self, y0: np.ndarray, z: np.ndarray, h: float, gs: np.ndarray, first: int
     ) -> np.ndarray:
-        """Simplified Newton: one Jacobian for all stages, split into real + complex solves."""
+        """Simplified Newton with the current factors, split into a real and a complex solve.
+
+        Records the slowest contraction rate measured with the factors it ends with (0 when
+        they were refreshed and the next update already met the tolerance).
+        """
+        assert self._lu is not None
         kernel = self.kernel
         mass = kernel.mass
-        diag_r = np.diag(_RADAU_GAMMA / h * mass)
-        diag_c = np.diag(_RADAU_MU / h * mass)
-
-        def factor(y: np.ndarray) -> tuple[tuple, tuple]:  # real and complex LU
-            jac = kernel.jacobian(y)
-            return (
-                _factor(diag_r - jac),
-                _factor(diag_c - jac),
-            )
-
-        # Jacobian at the predicted end-of-step state: closer to the stages than y0.
-        lu_r, lu_c = factor(y0 + z[2])
-        refreshes = 0
+        n = self._n
+        m = y0.size
+        tol = self._tol
+        _, lu_r, piv_r, lu_c, piv_c = self._lu
         w_over_h = _RADAU_W / h
+        refreshes = 0
         prev_norm = math.inf
+        slowest = 0.0
+        stages = np.empty((3, m))  # the transformed update: real, complex real, complex imag
+        rhs_c = np.empty(m, dtype=np.complex128)
+        # Row 0: the stage values y0 + z; row 1: the update dz (one abs and one max for both).
+        work = np.empty((2, 3, m))
+        size = np.empty((2, 3, m))
+        ys, dz = work[0], work[1]
+        np.add(y0, z, out=ys)
         for it in range(self.max_newton):
             self.newton_iterations += 1
-            res = (w_over_h @ z) * mass - kernel.residual(y0 + z, gs)
+            res = kernel.residual(ys, gs) - (w_over_h @ z) * mass
             rt = _RADAU_TINV @ res
-            v1 = _solve(lu_r, -rt[0])
-            v23 = _solve(lu_c, -(rt[1] + 1j * rt[2]))
-            dz = _RADAU_T @ np.vstack([v1, v23.real, v23.imag])
-            if not np.all(np.isfinite(dz)):
-                raise _StepFailure("non-finite Newton update")
+            rhs_c.real = rt[1]
+            rhs_c.imag = rt[2]
+            stages[0], info_r = _DGETRS(lu_r, piv_r, rt[0])
+            v23, info_c = _ZGETRS(lu_c, piv_c, rhs_c)
+            if info_r != 0 or info_c != 0:
+                raise np.linalg.LinAlgError(f"getrs failed (info {info_r}, {info_c})")
+            stages[1] = v23.real
+            stages[2] = v23.imag
+            np.matmul(_RADAU_T, stages, out=dz)
             z = z + dz
-            norm = float(np.max(np.abs(dz) / self._scale(y0 + z)))
-            if it >= first and norm <= self._tol:
+            np.add(y0, z, out=ys)
+            # Max of |dz| / scale: psi against the largest |psi|; tension, second order in the
+            # amplitude, against the largest |tau| or psi^2 when it is small.
+            (y_psi, y_tau), (d_psi, d_tau) = (
+                np.abs(work, out=size).reshape(2, 3, 2, n).max(axis=(1, 3)).tolist()
+            )
+            sp = max(y_psi, 1e-300)
+            norm = max(d_psi / sp, d_tau / max(y_tau, sp * sp, 1e-300))
+            if not math.isfinite(norm + y_psi + y_tau):
+                raise _StepFailure("non-finite Newton update")
+            if it >= first and norm <= tol:
+                self._theta = slowest
                 return z
             if it >= first and math.isfinite(prev_norm):
                 theta = norm / prev_norm
+                slowest = max(slowest, theta)
                 if theta > 0.3 and refreshes < 1:
                     # Slow contraction: re-linearize about the current end-of-step iterate.
-                    lu_r, lu_c = factor(y0 + z[2])
+                    self._refactor(ys[2], h)
+                    _, lu_r, piv_r, lu_c, piv_c = self._lu
                     refreshes += 1
                     prev_norm = math.inf
+                    slowest = 0.0
                     continue
                 if theta >= 0.9:
                     raise _StepFailure(f"simplified Newton iteration stalls (rate {theta:.2f})")
-                if theta / (1.0 - theta) * norm <= self._tol:
+                if theta / (1.0 - theta) * norm <= tol:
+                    self._theta = slowest
                     return z
             prev_norm = norm
         raise _StepFailure(f"Newton iteration did not converge in {self.max_newton} steps")
@@ -472,20 +553,33 @@ class _Radau:
             prev_norm = norm
         raise _StepFailure(f"Newton iteration did not converge in {self.max_newton} steps")
 
+    def _scale(self, y: np.ndarray) -> np.ndarray:
+        n = self._n
+        sp = max(float(np.max(np.abs(y[:, :n]))), 1e-300)
+        # Tension is second order in the amplitude: measure it against psi^2 when it is small.
+        st = max(float(np.max(np.abs(y[:, n:]))), sp * sp, 1e-300)
+        out = np.empty(2 * n)
+        out[:n] = sp
+        out[n:] = st
+        return out
+
     def advance(
         self, y0: np.ndarray, t0: float, h: float, g: Callable[[float], float], depth: int = 0
     ) -> tuple[np.ndarray, np.ndarray]:
         """One step of size h; returns (y(t0 + h), y'(t0 + h)).
 
-        Simplified Newton first, then full Newton, then two half steps (recursively).
+        Simplified Newton with the kept factors (when they qualify), then with fresh ones, then
+        full Newton, then two half steps (recursively).
         """
         err: Exception | None = None
-        for full in (False, True):
+        modes = ("kept", "fresh", "full") if self._reusable(h) else ("fresh", "full")
+        for mode in modes:
             try:
                 with np.errstate(over="raise", invalid="raise", divide="raise"):
-                    return self._attempt(y0, t0, h, g, full)
+                    return self._attempt(y0, t0, h, g, mode)
             except (_StepFailure, FloatingPointError, np.linalg.LinAlgError, ValueError) as exc:
                 err = exc
+                self._theta = math.inf  # factors of a failed attempt are not kept
         self._prev = None
         if depth >= self.max_halvings:
             raise ConvergenceError(
@@ -674,6 +768,8 @@ class PeriodicSolution:
         periodic_change: Relative change of the mean force over the last period.
         newton_iterations: Total Newton iterations.
         retries: Step halvings that were needed.
+        factorizations: Jacobians of the simplified Newton iteration made, each with its two LU
+            factorizations (kept from step to step while they serve, see ``_Radau``).
     """
 
     phases_rad: np.ndarray
@@ -687,6 +783,7 @@ class PeriodicSolution:
     periodic_change: float
     newton_iterations: int
     retries: int
+    factorizations: int
 
 
 def _check_periodic_options(
@@ -816,5 +913,6 @@ def solve_periodic(
         periodic_change=periodic.change,
         newton_iterations=stepper.newton_iterations,
         retries=stepper.retries,
+        factorizations=stepper.factorizations,
     )
 

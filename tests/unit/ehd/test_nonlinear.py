@@ -245,6 +245,111 @@ def test_non_finite_attempt_is_retried_with_half_steps(monkeypatch):
     assert tail.thrust_n == pytest.approx(reference.thrust_n, rel=1e-2)
 
 
+def _rig_like_run(reuse_theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+    """240 steps of 20 ms on a sine, then 120 of 10 ms after a 0.3 rad jump to another path.
+
+    Returns the thrust, the centrelines, the factorization count after every step and the
+    stepper.
+    """
+    scene = paper_scene(1.31, 0.435)
+    tail = nonlinear.NonlinearTail(scene.filament, scene.drag, n_points=21)
+    stepper = tail._stepper
+    stepper.reuse_theta = reuse_theta
+    forces, shapes, counts = [], [], []
+    t = 0.0
+    for k in range(1, 361):
+        dt = 0.02 if k <= 240 else 0.01
+        t += dt
+        angle = 0.435 * math.sin(1.31 * t) if k <= 240 else 0.3 + 0.2 * math.sin(4.0 * (t - 4.8))
+        tail.step(dt, angle)
+        forces.append(tail.thrust_n)
+        shapes.append(np.concatenate(tail.shape()[1:]))
+        counts.append(stepper.factorizations)
+    return np.array(forces), np.array(shapes), np.array(counts), stepper
+
+
+def test_kept_newton_factors_give_the_fresh_factor_solution_with_few_factorizations():
+    kept_f, kept_s, kept_n, kept = _rig_like_run(nonlinear._Radau.REUSE_THETA)
+    fresh_f, fresh_s, fresh_n, fresh = _rig_like_run(-1.0)  # never kept: one or more per step
+    length = paper_scene().filament.length_m
+    # Both converge to the Newton tolerance (1e-8 of the state): measured 7e-8 and 1e-8 of the
+    # thrust (the base reaction amplifies the state's error) and 3e-10 L of the shape.
+    for part in (slice(0, 240), slice(240, 360)):
+        scale = np.max(np.abs(fresh_f[part]))
+        assert np.max(np.abs(kept_f[part] - fresh_f[part])) <= 1e-6 * scale
+    assert np.max(np.abs(kept_s - fresh_s)) <= 1e-8 * length
+    assert kept.retries == fresh.retries == 0
+    assert fresh_n[-1] >= 360
+    assert kept_n[-1] <= 0.35 * 360  # measured 96 for 360 steps
+    # The first 10 ms step factors afresh (the kept factors belong to h = 20 ms).
+    assert kept_n[240] > kept_n[239]
+
+
+def test_a_step_failing_with_kept_factors_is_retried_with_fresh_ones(monkeypatch):
+    scene = paper_scene(1.31, 0.435)
+    tails = [nonlinear.NonlinearTail(scene.filament, scene.drag, n_points=21) for _ in range(2)]
+    tails[1]._stepper.reuse_theta = -1.0
+    stepper = tails[0]._stepper
+    h = 0.02 / tails[0]._time_scale_s
+    k = 0
+    while k < 40 or not stepper._reusable(h):  # a step whose factors qualify
+        k += 1
+        for tail in tails:
+            tail.step(0.02, 0.435 * math.sin(1.31 * 0.02 * k))
+        assert k < 200
+    lu = stepper._lu
+    stepper._lu = (lu[0], np.full_like(lu[1], np.nan), *lu[2:])  # kept factors now fail
+    modes = []
+    attempt = stepper._attempt
+
+    def spy(y0, t0, h_, g, mode):
+        modes.append(mode)
+        return attempt(y0, t0, h_, g, mode)
+
+    monkeypatch.setattr(stepper, "_attempt", spy)
+    count = stepper.factorizations
+    for tail in tails:
+        tail.step(0.02, 0.435 * math.sin(1.31 * 0.02 * (k + 1)))
+    assert modes == ["kept", "fresh"]
+    assert stepper.retries == 0 and stepper.factorizations > count
+    assert tails[0].thrust_n == pytest.approx(tails[1].thrust_n, rel=1e-6)
+    np.testing.assert_allclose(tails[0].shape()[2], tails[1].shape()[2], rtol=0, atol=1e-9)
+
+
+def test_reset_and_a_new_step_size_factor_afresh():
+    scene = paper_scene(1.31, 0.435)
+    tail = nonlinear.NonlinearTail(scene.filament, scene.drag, n_points=21)
+    stepper = tail._stepper
+    h = 0.02 / tail._time_scale_s
+    for k in range(1, 101):  # until the factors qualify (a step or two after the start)
+        tail.step(0.02, 0.435 * math.sin(1.31 * 0.02 * k))
+        if stepper._reusable(h):
+            break
+    assert stepper._reusable(h) and not stepper._reusable(0.5 * h)
+    tail.reset(0.1)
+    assert not stepper._reusable(h)
+    count = stepper.factorizations
+    tail.step(0.02, 0.1)
+    assert stepper.factorizations > count
+
+
+def test_periodic_run_with_kept_factors_matches_fresh_factors(monkeypatch):
+    scene = paper_scene(1.31, 0.435)
+    kept = nonlinear.solve_periodic(scene, 17, 48)
+    monkeypatch.setattr(nonlinear._Radau, "REUSE_THETA", -1.0)
+    fresh = nonlinear.solve_periodic(scene, 17, 48)
+    steps = fresh.periods * 48
+    # Measured: 0.34 factorizations per step (fresh: 1), mean force 3e-8, thrust 1.5e-7 of its
+    # amplitude, shape 9e-10 L apart.
+    assert fresh.factorizations >= steps
+    assert kept.factorizations < 0.7 * steps
+    assert kept.periods == fresh.periods
+    assert kept.mean_force_n == pytest.approx(fresh.mean_force_n, rel=3e-7)
+    scale = np.max(np.abs(fresh.thrust_base_n))
+    assert np.max(np.abs(kept.thrust_base_n - fresh.thrust_base_n)) <= 1e-6 * scale
+    assert np.max(np.abs(kept.y_m - fresh.y_m)) <= 1e-8 * scene.filament.length_m
+
+
 def test_solver_never_returns_nan_when_steps_fail():
     scene = scene_at(1.2, 6.0)
     with pytest.raises(ConvergenceError):
