@@ -357,9 +357,12 @@ class _Radau:
     """
 
     #: Largest contraction rate after which a step's Newton factors are kept. Measured on the
-    #: virtual rig's tail (25 nodes, 20 ms steps): 0.1 keeps them for about 4 steps of 5 at
-    #: 3.0 instead of 2.3 iterations per step; 0.03 keeps fewer (0.38 factorizations per step)
-    #: and 0.2 hardly more (0.17) at a larger departure from fresh factors.
+    #: virtual rig's tail (25 nodes, 20 ms steps; a factorization costs about 1.8 iterations):
+    #: 0.1 keeps them for about 4 steps of 5 (0.23 factorizations and 3.0 instead of 2.3
+    #: iterations per step, 18 % less time per step than fresh factors); 0.03 keeps fewer
+    #: (0.37 per step, 2.7 iterations) and 0.2 hardly more (0.17) at a larger departure from
+    #: the fresh-factor solution. On the coarse steps of a periodic run (17 nodes, 24 steps per
+    #: period) keeping roughly breaks even: 0.6 factorizations, 4.9 instead of 4.1 iterations.
     REUSE_THETA = 0.1
 
     def __init__(
@@ -628,7 +631,9 @@ class NonlinearTail:
     (before the first step the tail is at rest, as after :meth:`reset`). Eqs. 5 and the corrected
     eq. 6 (module docstring), Chebyshev collocation in s, Radau IIA in time (L-stable: steps
     of 0.01 s at calL up to 4 and beyond are stable; accuracy is then about 1e-3 of the
-    thrust).
+    thrust). Steps of equal ``dt_s`` are the cheapest: the Newton factorizations are then kept
+    from step to step while the iteration contracts fast (a new ``dt_s`` or :meth:`reset`
+    makes them afresh).
 
     Args:
         filament: The tail (length, bending stiffness).
