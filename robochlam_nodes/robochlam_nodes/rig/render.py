@@ -25,6 +25,7 @@ from robochlam_nodes.vision.calibration import TailCalibration, tail_base_to_pix
 
 _NOISE_PAD = 64
 _SHIFT = 4
+_PIECE_PX = 6.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +73,34 @@ class RenderConfig:
         for name in ("width_px", "height_px"):
             if int(getattr(self, name)) != getattr(self, name):
                 raise ValueError(f"{name} must be an integer, got {getattr(self, name)}")
+
+
+def _pieces(u: np.ndarray, v: np.ndarray, step: float) -> tuple[np.ndarray, ...]:
+    """The segments of the polyline (u, v), each split into equal pieces of at most ``step``.
+
+    The given points are kept exactly; a single point is one zero-length piece.
+
+    Returns:
+        ``(au, av, bu, bv, cos, sin, length)`` per piece: its start and end, the direction of its
+        segment (1, 0 for a zero-length one) and its length.
+    """
+    if u.size < 2:
+        u, v = np.repeat(u, 2), np.repeat(v, 2)
+    du, dv = np.diff(u), np.diff(v)
+    length = np.hypot(du, dv)
+    scale = 1.0 / np.where(length > 0.0, length, 1.0)
+    cos, sin = np.where(length > 0.0, du * scale, 1.0), dv * scale
+    if float(np.max(length)) <= step:
+        return u[:-1], v[:-1], u[1:], v[1:], cos, sin, length
+    n = np.maximum(np.ceil(length / step), 1.0).astype(np.int64)
+    k = np.repeat(np.arange(n.size), n)
+    j = np.arange(k.size) - np.repeat(np.cumsum(n) - n, n)
+    nk = n[k]
+    s0, s1 = j / nk, (j + 1) / nk
+    ua, ub, va, vb = u[k], u[k + 1], v[k], v[k + 1]
+    return ((1.0 - s0) * ua + s0 * ub, (1.0 - s0) * va + s0 * vb,
+            (1.0 - s1) * ua + s1 * ub, (1.0 - s1) * va + s1 * vb,
+            cos[k], sin[k], length[k] / nk)
 
 
 class TailRenderer:
@@ -139,59 +168,80 @@ class TailRenderer:
                       ) -> tuple[np.ndarray, int, int]:
         """Fraction of each pixel covered by the wire along the pixel polyline (u, v).
 
-        Pixel (i, j) has its centre at u = j, v = i. The polyline is resampled to segments of
-        at most half a pixel; a pixel at distance d from the nearest segment is covered by
+        Pixel (i, j) has its centre at u = j, v = i. A pixel at distance d from the polyline
+        through the given points (from its nearest segment) is covered by
         ``max(0, min(d + 1/2, w/2) - max(d - 1/2, -w/2))`` (the exact box-filter coverage of a
         band of width w seen across the pixel), so the wire is anti-aliased and its position
-        sub-pixel. Only a box around the wire is computed.
+        sub-pixel. Only a box around the wire is returned, and only the pixels near the wire
+        are evaluated: a small grid around each piece of the segments split to at most
+        ``_PIECE_PX`` (6 px).
 
         Returns:
             ``(coverage, u0, v0)``: float32 coverage in [0, 1] of the box whose top-left pixel
             is (u0, v0); an empty array when the wire is outside the frame.
         """
         cfg = self._cfg
-        u_px = np.asarray(u_px, dtype=float)
-        v_px = np.asarray(v_px, dtype=float)
+        u_px = np.asarray(u_px, dtype=float).ravel()
+        v_px = np.asarray(v_px, dtype=float).ravel()
         half = 0.5 * cfg.wire_width_px
         pad = math.ceil(half + 3 * cfg.blur_sigma_px) + 2
-        u0 = max(math.floor(float(np.min(u_px))) - pad, 0)
-        v0 = max(math.floor(float(np.min(v_px))) - pad, 0)
-        u1 = min(math.ceil(float(np.max(u_px))) + pad, cfg.width_px)
-        v1 = min(math.ceil(float(np.max(v_px))) + pad, cfg.height_px)
+        clipped = (math.floor(float(np.min(u_px))) - pad, math.floor(float(np.min(v_px))) - pad,
+                   math.ceil(float(np.max(u_px))) + pad, math.ceil(float(np.max(v_px))) + pad)
+        u0, v0 = max(clipped[0], 0), max(clipped[1], 0)
+        u1, v1 = min(clipped[2], cfg.width_px), min(clipped[3], cfg.height_px)
         if u1 <= u0 or v1 <= v0:
             return np.zeros((0, 0), np.float32), 0, 0
-        # resample to short segments
-        seg = np.hypot(np.diff(u_px), np.diff(v_px))
-        arc = np.concatenate([[0.0], np.cumsum(seg)])
-        n = max(2, math.ceil(arc[-1] / 0.5) + 1)
-        grid = np.linspace(0.0, arc[-1], n)
-        pu, pv = np.interp(grid, arc, u_px), np.interp(grid, arc, v_px)
-        a = np.stack([pu[:-1], pv[:-1]], axis=1)
-        d = np.stack([pu[1:], pv[1:]], axis=1) - a
+        au, av, bu, bv, cos, sin, length = _pieces(u_px, v_px, _PIECE_PX)
         reach = half + 0.5
-        corner = np.floor(np.minimum(a, a + d) - reach).astype(np.int64)
-        size = math.ceil(float(np.max(np.abs(d))) + 2 * reach) + 2
-        offs = np.arange(size)
-        # The per-segment pixel grids in float32, relative to each segment's corner (small
-        # numbers: no precision lost), half the memory and time of float64.
-        rel = (corner - a).astype(np.float32)
-        dd = d.astype(np.float32)
-        ru = rel[:, 0, None, None] + offs.astype(np.float32)[None, None, :]
-        rv = rel[:, 1, None, None] + offs.astype(np.float32)[None, :, None]
-        len2 = np.maximum(np.sum(dd * dd, axis=1), np.float32(1e-12))[:, None, None]
-        t = np.clip((ru * dd[:, 0, None, None] + rv * dd[:, 1, None, None]) / len2, 0.0, 1.0)
-        dist = np.hypot(ru - t * dd[:, 0, None, None], rv - t * dd[:, 1, None, None])
-        cover = np.clip(np.minimum(dist + 0.5, half) - np.maximum(dist - 0.5, -half), 0.0, 1.0)
-        shape = cover.shape
-        gu = np.broadcast_to(corner[:, 0, None, None] + offs[None, None, :], shape)
-        gv = np.broadcast_to(corner[:, 1, None, None] + offs[None, :, None], shape)
-        inside = (cover > 0.0) & (gu >= u0) & (gu < u1) & (gv >= v0) & (gv < v1)
-        coverage: np.ndarray = np.zeros((v1 - v0, u1 - u0), np.float32)
-        flat = (gv[inside] - v0) * (u1 - u0) + (gu[inside] - u0)
-        np.maximum.at(coverage.ravel(), flat, cover[inside])
+        cu = np.floor(np.minimum(au, bu) - reach).astype(np.int64)
+        cv = np.floor(np.minimum(av, bv) - reach).astype(np.int64)
+        # each piece's pixel grid (nu x nv pixels from its corner (cu, cv)) holds every pixel
+        # closer to the piece than `reach`; pieces whose grid misses the box are dropped
+        nu = math.ceil(float(np.max(np.abs(bu - au))) + 2 * reach) + 1
+        nv = math.ceil(float(np.max(np.abs(bv - av))) + 2 * reach) + 1
+        if (u0, v0, u1, v1) != clipped:
+            keep = (cu + nu > u0) & (cu < u1) & (cv + nv > v0) & (cv < v1)
+            au, av, cu, cv = au[keep], av[keep], cu[keep], cv[keep]
+            cos, sin, length = cos[keep], sin[keep], length[keep]
+        ft = np.float32
+        # The grid relative to each piece's start (small numbers: float32 loses nothing), in
+        # the piece's frame: along it and across it; ru, rv stay (pieces, 1, nu), (pieces, nv, 1).
+        ru = (cu - au).astype(ft)[:, None, None] + np.arange(nu, dtype=ft)
+        rv = (cv - av).astype(ft)[:, None, None] + np.arange(nv, dtype=ft)[:, None]
+        c, s = cos.astype(ft)[:, None, None], sin.astype(ft)[:, None, None]
+        along = ru * c + rv * s
+        across = rv * c - ru * s
+        # beyond either end of the piece, the distance along it to that end
+        end = np.maximum(along, 0.0)
+        np.minimum(end, length.astype(ft)[:, None, None], out=end)
+        along -= end
+        along *= along
+        across *= across
+        along += across
+        near = np.flatnonzero(along < reach * reach)
+        # pixels of the box plus a margin of one grid on each side: no pixel of a kept grid
+        # falls outside, so no bounds test per pixel; the margin is cut off below
+        wide = u1 - u0 + 2 * nu
+        base = (cv - (v0 - nv)) * wide + (cu - (u0 - nu))
+        flat = (base[:, None, None] + (np.arange(0, nv * wide, wide)[:, None]
+                                       + np.arange(nu))).ravel().take(near)
+        dist = along.ravel().take(near)
+        np.sqrt(dist, out=dist)
+        cover = dist + 0.5
+        np.minimum(cover, half, out=cover)
+        dist -= 0.5
+        np.maximum(dist, -half, out=dist)
+        cover -= dist
+        np.minimum(cover, 1.0, out=cover)
+        merged = np.zeros((v1 - v0 + 2 * nv, wide), np.float32)
+        # the distance to the polyline is the least over its pieces, and the coverage falls
+        # with the distance: the largest coverage over the pieces is the polyline's (a
+        # negative coverage of rounding leaves the zero)
+        np.maximum.at(merged.ravel(), flat, cover)
+        coverage = merged[nv : nv + v1 - v0, nu : nu + u1 - u0]
         if cfg.blur_sigma_px > 0.0:
-            coverage = cv2.GaussianBlur(coverage, (0, 0), cfg.blur_sigma_px)
-        return coverage, u0, v0
+            return cv2.GaussianBlur(coverage, (0, 0), cfg.blur_sigma_px), u0, v0
+        return coverage.copy(), u0, v0
 
     def render(self, x_m: np.ndarray, y_m: np.ndarray, frame_index: int = 0, *,
                noise: bool = True) -> np.ndarray:

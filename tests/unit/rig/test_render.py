@@ -72,6 +72,58 @@ def test_wire_is_anti_aliased_with_sub_pixel_shifts():
         assert np.max(np.abs(p - exact)) < 0.01
 
 
+def _coverage_by_formula(config, u, v):
+    """The documented coverage over the whole frame: every pixel, every segment (float64)."""
+    half = 0.5 * config.wire_width_px
+    rows, cols = np.mgrid[0 : config.height_px, 0 : config.width_px].astype(float)
+    dist = np.full(rows.shape, np.inf)
+    for k in range(len(u) - 1):
+        du, dv = u[k + 1] - u[k], v[k + 1] - v[k]
+        len2 = du * du + dv * dv
+        t = 0.0 if len2 == 0.0 else np.clip(((cols - u[k]) * du + (rows - v[k]) * dv) / len2,
+                                            0.0, 1.0)
+        dist = np.minimum(dist, np.hypot(cols - u[k] - t * du, rows - v[k] - t * dv))
+    return np.clip(np.minimum(dist + 0.5, half) - np.maximum(dist - 0.5, -half), 0.0, 1.0)
+
+
+@pytest.mark.parametrize(("u", "v", "width"), [
+    # one long straight segment, diagonal
+    ([31.3, 650.8], [40.7, 401.2], 1.25),
+    # from outside the left edge in, out through the bottom edge
+    ([-40.0, 80.5, 200.25, 330.0, 410.9], [100.0, 130.4, 300.0, 470.0, 530.0], 1.25),
+    # sharp corners, a zero-length segment and a self-crossing, a wider wire
+    ([300.0, 420.5, 420.5, 310.2, 380.0, 380.0, 600.3],
+     [200.0, 260.1, 260.1, 300.7, 150.0, 150.0, 250.0], 3.3),
+    # the tail's own shape, densely sampled, thinner than a pixel
+    (list(tail_base_to_pixels(CAL, *_shape())[0]), list(tail_base_to_pixels(CAL, *_shape())[1]),
+     0.8),
+])
+def test_wire_coverage_is_the_box_filter_coverage_of_the_polyline(u, v, width):
+    config = RenderConfig(wire_width_px=width, blur_sigma_px=0.0)
+    cov, u0, v0 = TailRenderer(CAL, config).wire_coverage(np.array(u), np.array(v))
+    expected = _coverage_by_formula(config, np.array(u), np.array(v))
+    box = np.zeros(expected.shape, bool)
+    box[v0 : v0 + cov.shape[0], u0 : u0 + cov.shape[1]] = True
+    assert np.max(np.abs(cov - expected[box].reshape(cov.shape))) < 1e-5
+    assert not np.any(expected[~box])  # every covered pixel is in the box
+    assert np.sum(cov) == pytest.approx(np.sum(expected), rel=1e-5)
+
+
+def test_wire_coverage_outside_the_frame_is_empty():
+    cov, _, _ = TailRenderer(CAL).wire_coverage(np.array([800.0, 900.0]), np.array([10.0, 50.0]))
+    assert cov.size == 0
+
+
+def test_noise_free_frame_is_the_background_shaded_by_the_coverage():
+    renderer = TailRenderer(CAL, seed=3)
+    x, y = _shape()
+    cov, u0, v0 = renderer.wire_coverage(*tail_base_to_pixels(CAL, x, y))
+    full = np.zeros(renderer.background.shape, np.float32)
+    full[v0 : v0 + cov.shape[0], u0 : u0 + cov.shape[1]] = cov
+    expected = np.clip(np.rint(renderer.background * (1.0 - 0.7 * full)), 0, 255)
+    assert np.array_equal(renderer.render(x, y, noise=False), expected.astype(np.uint8))
+
+
 def test_frames_depend_only_on_seed_and_index():
     x, y = _shape()
     a = TailRenderer(CAL, seed=9).render(x, y, 5)
