@@ -10,7 +10,11 @@ The frame (mono8, 720 x 480 by default, like the paper's camera) is built from
   positioned to a fraction of a pixel; it darkens the background by
   ``wire_contrast`` at full coverage and is blurred slightly (optics);
 * sensor noise, taken as a window at a seeded random offset into a precomputed noise field,
-  so a frame depends only on (seed, frame index) and costs about a millisecond.
+  so a frame depends only on (seed, frame index).
+
+A frame of the virtual rig's default scene costs about a quarter of a millisecond (0.2 to
+0.4 ms on a shared 2-core machine): the wire's coverage about 0.12 ms, the frame of
+background and noise 0.03 ms.
 """
 
 from __future__ import annotations
@@ -123,6 +127,24 @@ class TailRenderer:
         h, w = self._cfg.height_px, self._cfg.width_px
         noise = rng.normal(0.0, self._cfg.noise_std, (h + _NOISE_PAD, w + _NOISE_PAD))
         self._noise = np.clip(np.rint(noise), -127, 127).astype(np.int8)
+        # The frame without the wire as saturating uint8 sums (under a third of the time of
+        # the float pass): the background rounded once, plus the positive and minus the
+        # negative part of the noise. That is what the float pass gives, rint(b + n) ==
+        # rint(b) + n for an integer n, wherever the background rounds into [0, 255] and is
+        # more than 1e-4 from a rounding tie (the float sum b + n errs by at most 3.1e-5
+        # below 512); the few other ("odd") pixels are redone by the float pass. With more
+        # than 1 % odd pixels (a background saturating the sensor) the whole frame is.
+        bg = self._background
+        self._level8 = cv2.add(bg, self._no_noise, dtype=cv2.CV_8U)
+        self._grain_up = np.maximum(self._noise, 0).astype(np.uint8)
+        self._grain_down = np.maximum(-self._noise, 0).astype(np.uint8)
+        level = bg.astype(np.float64)
+        odd = ((np.abs(level - np.floor(level) - 0.5) <= 1e-4) | (level <= -0.5)
+               | (level >= 255.5))
+        rows, cols = np.nonzero(odd)
+        self._odd: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        if rows.size <= odd.size // 100:
+            self._odd = (rows, cols, bg[rows, cols][:, None])
 
     @property
     def calibration(self) -> TailCalibration:
@@ -264,14 +286,28 @@ class TailRenderer:
             grain = self._noise[dy : dy + cfg.height_px, dx : dx + cfg.width_px]
         else:
             grain = self._no_noise
-        # background + noise, rounded half to even and saturated to uint8, in one pass of
-        # OpenCV (what np.rint(np.clip(...)).astype(np.uint8) gives, in a third of the time);
-        # then the wire's patch again with its shadow.
-        image = cv2.add(self._background, grain, dtype=cv2.CV_8U)
+        # background + noise, rounded half to even and saturated to uint8 (what
+        # np.rint(np.clip(...)).astype(np.uint8) gives; by OpenCV, see __init__); then the
+        # wire's patch again with its shadow.
+        if grain is self._no_noise:
+            image = self._level8.copy()
+        elif self._odd is not None:
+            window = (slice(dy, dy + cfg.height_px), slice(dx, dx + cfg.width_px))
+            image = cv2.add(self._level8, self._grain_up[window])
+            cv2.subtract(image, self._grain_down[window], dst=image)
+            odd_rows, odd_cols, odd_level = self._odd
+            if odd_rows.size:
+                odd_grain = grain[odd_rows, odd_cols][:, None]
+                image[odd_rows, odd_cols] = cv2.add(odd_level, odd_grain, dtype=cv2.CV_8U)[:, 0]
+        else:
+            image = cv2.add(self._background, grain, dtype=cv2.CV_8U)
         coverage, u0, v0 = self.wire_coverage(np.asarray(u), np.asarray(v))
         if coverage.size:
             h, w = coverage.shape
             rows, cols = slice(v0, v0 + h), slice(u0, u0 + w)
-            shaded = self._background[rows, cols] * (1.0 - cfg.wire_contrast * coverage)
-            image[rows, cols] = cv2.add(shaded, grain[rows, cols], dtype=cv2.CV_8U)
+            # background * (1 - contrast * coverage), in place (the coverage is this call's)
+            coverage *= cfg.wire_contrast
+            np.subtract(1.0, coverage, out=coverage)
+            coverage *= self._background[rows, cols]
+            image[rows, cols] = cv2.add(coverage, grain[rows, cols], dtype=cv2.CV_8U)
         return image
