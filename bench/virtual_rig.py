@@ -194,8 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jump", type=float, default=0.0,
                         help="time a callback with the clock this far ahead of the rig [s]")
     args = parser.parse_args(argv)
-    if args.jump > 0:
+    if args.jump > 0 or args.science > 0:  # in this process: that checkout's modules first
         sys.path.insert(0, str(args.repo.resolve() / "robochlam_nodes"))
+    if args.jump > 0:
         on_time, behind = jump(args.jump)
         print(f"joint-state callback of the virtual rig: {on_time * 1e3:.1f} ms on time, "
               f"{behind:.2f} s with its clock {args.jump:g} s ahead")

@@ -140,6 +140,26 @@ def _extrapolation_matrix() -> np.ndarray:
 _RADAU_EXTRAP = _extrapolation_matrix()
 # Its rows sum to one: the new stages are y_n + _RADAU_EXTRAP_Z @ (Y - y_n).
 _RADAU_EXTRAP_Z = np.ascontiguousarray(_RADAU_EXTRAP[:, 1:])
+_EXTRAP_NODES = np.concatenate([[0.0], _RADAU_C])
+_EXTRAP_DENOM = np.array([np.prod(x - np.delete(_EXTRAP_NODES, k))
+                          for k, x in enumerate(_EXTRAP_NODES)])
+#: Step-size ratios (new / last) for which the last step's collocation polynomial predicts the
+#: next stages; outside them Newton starts from zero.
+_PREDICT_RATIOS = (0.5, 2.0)
+
+
+def _extrapolation_z(ratio: float) -> np.ndarray:
+    """``_RADAU_EXTRAP_Z`` for a next step ``ratio`` times as long as the last one.
+
+    The weights of the last step's stage increments ``Y - y_n`` giving its collocation
+    polynomial at ``1 + ratio c_j`` (in units of the last step): the Lagrange basis of the nodes
+    (0, c_1, c_2, 1), none of which is hit (every point is beyond 1).
+    """
+    if ratio == 1.0:
+        return _RADAU_EXTRAP_Z
+    diff = (1.0 + ratio * _RADAU_C)[:, None] - _EXTRAP_NODES[None, :]
+    weights = np.prod(diff, axis=1)[:, None] / (diff * _EXTRAP_DENOM[None, :])
+    return weights[:, 1:]
 _C1, _C2 = float(_RADAU_C[0]), float(_RADAU_C[1])
 
 
@@ -342,10 +362,10 @@ class _Radau:
     ``gamma/h M - J`` and the complex ``mu/h M - J`` (``gamma`` and ``mu`` the real and the
     complex eigenvalue of the inverse Radau matrix, J = dF/dy at one state: the predicted
     end-of-step state of the step that made them, or the current iterate of a refresh). As in
-    Hairer & Wanner's Radau5, J and both factors are kept for the next step while h is
-    unchanged (to 1e-12 relative) and every contraction rate ``theta = |update k| /
+    Hairer & Wanner's Radau5, J and both factors are kept for the next step while h changes
+    by at most ``REUSE_H_CHANGE`` (relative) and every contraction rate ``theta = |update k| /
     |update k-1|`` the accepted step measured with them was at most ``reuse_theta``. They are
-    made afresh: at the start of a step whose h differs or that follows a slower step, a
+    made afresh: at the start of a step whose h differs more or that follows a slower step, a
     failed attempt, a step with full Newton or :meth:`forget`; within a step whose iteration
     contracts slower than 0.3 (once per attempt, about the current iterate); and a step that
     fails with kept factors is retried with fresh ones before it counts as failed. Kept or
@@ -364,6 +384,11 @@ class _Radau:
     #: the fresh-factor solution. On the coarse steps of a periodic run (17 nodes, 24 steps per
     #: period) keeping roughly breaks even: 0.6 factorizations, 4.9 instead of 4.1 iterations.
     REUSE_THETA = 0.1
+    #: Largest relative change of h for which kept factors (made for the old h) may start a
+    #: step. A matrix for a step 5 % off converges at a rate of about 0.05 on the slow modes,
+    #: which the ``reuse_theta`` check then judges like any other staleness; steps that follow
+    #: a timer (the virtual rig's, 20 ms within a millisecond or two) keep their factors.
+    REUSE_H_CHANGE = 0.1
 
     def __init__(
         self,
@@ -402,7 +427,8 @@ class _Radau:
     def _reusable(self, h: float) -> bool:
         """Whether the kept Newton factors may start a step of size h."""
         lu = self._lu
-        return lu is not None and abs(lu[0] - h) <= 1e-12 * h and self._theta <= self.reuse_theta
+        return (lu is not None and abs(lu[0] - h) <= self.REUSE_H_CHANGE * h
+                and self._theta <= self.reuse_theta)
 
     def _refactor(self, y: np.ndarray, h: float) -> None:
         """Jacobian at y and the LU factors of ``gamma/h M - J`` and ``mu/h M - J``."""
@@ -430,9 +456,12 @@ class _Radau:
             raise _StepFailure("non-finite base angle")
         gs = np.array(g_stages, dtype=np.float64)
         prev = self._prev
-        if prev is not None and abs(prev[0] - h) <= 1e-12 * h:
-            # Collocation polynomial of the last step at the new stage times.
-            z = _RADAU_EXTRAP_Z @ prev[2] + (prev[1] - y0)
+        ratio = 0.0 if prev is None else h / prev[0]
+        if prev is not None and _PREDICT_RATIOS[0] <= ratio <= _PREDICT_RATIOS[1]:
+            # Collocation polynomial of the last step at the new stage times (a caller's steps
+            # vary: the virtual rig's follow the commands' timer jitter).
+            weights = _extrapolation_z(1.0 if abs(ratio - 1.0) <= 1e-12 else ratio)
+            z = weights @ prev[2] + (prev[1] - y0)
             predicted = True
         else:
             z = np.zeros((3, y0.size))
@@ -631,9 +660,10 @@ class NonlinearTail:
     (before the first step the tail is at rest, as after :meth:`reset`). Eqs. 5 and the corrected
     eq. 6 (module docstring), Chebyshev collocation in s, Radau IIA in time (L-stable: steps
     of 0.01 s at calL up to 4 and beyond are stable; accuracy is then about 1e-3 of the
-    thrust). Steps of equal ``dt_s`` are the cheapest: the Newton factorizations are then kept
-    from step to step while the iteration contracts fast (a new ``dt_s`` or :meth:`reset`
-    makes them afresh).
+    thrust). Steps of nearly equal ``dt_s`` (within 10 %) are the cheapest: the Newton
+    factorizations are then kept from step to step while the iteration contracts fast, and the
+    last step predicts the next one's Newton start (a ``dt_s`` that changes more, or
+    :meth:`reset`, makes the factors afresh).
 
     Args:
         filament: The tail (length, bending stiffness).

@@ -87,13 +87,17 @@ from robochlam_nodes.ros.qos import create_publisher
 from robochlam_nodes.vision.calibration import save_calibration, virtual_intrinsics
 
 ADC_LINK = "adc"
-#: The simulated tail's integration step [s], and the shortest span it is advanced by: a 100 Hz
-#: command that would advance it less only updates the commanded path, which the next one
+#: The simulated tail's integration step [s]: a 100 Hz command that would advance it less than
+#: ``STEP_SLACK`` of a step short of it only updates the commanded path, which the next one
 #: integrates (one step per two commands). Against 5 ms steps the mean thrust differs by 7e-4
 #: and the instantaneous by 2e-3 of its swing at omega = 5.24 rad/s (2e-5 and 2e-4 at 1.31;
 #: 1e-4 and 6e-4, 4e-6 and 5e-5 with 10 ms steps), below the gauge's noise of a sample
 #: (5e-5 N against a swing of 2-4 mN), for 60 % of the CPU of 10 ms steps.
 MAX_COMMAND_STEP_S = 0.02
+#: A span within this fraction of ``MAX_COMMAND_STEP_S`` of one step is one step (15-25 ms):
+#: the commands' timer jitter (a span of 19.9 or 20.1 ms) would otherwise make two steps of
+#: 10-15 ms of about every second span, twice the integration of one step per two commands.
+STEP_SLACK = 0.25
 CALIBRATION_FILE = "tail_calibration.yaml"
 
 
@@ -201,7 +205,7 @@ class VirtualRigParams:
             drift_rate_v_per_s=self.drift_rate_v_per_s,
             frame_rate_hz=self.frame_rate_hz if self.frame_rate_hz > 0 else 30.0,
             gauge_sample_rate_hz=self.gauge_sample_rate_hz,
-            max_step_s=MAX_COMMAND_STEP_S,
+            max_step_s=MAX_COMMAND_STEP_S * (1.0 + STEP_SLACK),
         )
 
     def __post_init__(self) -> None:
@@ -212,7 +216,7 @@ class VirtualRigParams:
 def hermite_steps(
     start: tuple[float, float, float], end: tuple[float, float, float], max_step_s: float
 ) -> list[tuple[float, float]]:
-    """Base angles between two commands (t, angle, rate), on steps of at most ``max_step_s``.
+    """Base angles between two commands (t, angle, rate), on equal steps of at most ``max_step_s``.
 
     Cubic Hermite interpolation of the commanded angle from its values and rates at both ends:
     when the executor delivers commands late or in bursts, the simulated motor still follows a
@@ -238,12 +242,15 @@ def path_steps(
 ) -> list[tuple[float, float]]:
     """The steps (t, angle) advancing the simulated tail from ``last`` to ``target``.
 
-    None (an empty list) while the span is shorter than ``MAX_COMMAND_STEP_S``: the target of
-    the next command is integrated instead, from ``last``.
+    Equal steps of at most 1.25 ``MAX_COMMAND_STEP_S`` (``STEP_SLACK``: one step of 15-25 ms
+    for the span of two 100 Hz commands, whatever their jitter); none (an empty list) while the
+    span is shorter than 0.75 of a step: the target of the next command is integrated instead,
+    from ``last``.
     """
-    if target[0] - last[0] < MAX_COMMAND_STEP_S * (1.0 - 1e-9):
+    span = target[0] - last[0]
+    if span < MAX_COMMAND_STEP_S * (1.0 - STEP_SLACK):
         return []
-    return hermite_steps(last, target, MAX_COMMAND_STEP_S)
+    return hermite_steps(last, target, MAX_COMMAND_STEP_S * (1.0 + STEP_SLACK))
 
 
 def lead_target(

@@ -285,6 +285,43 @@ def test_kept_newton_factors_give_the_fresh_factor_solution_with_few_factorizati
     assert kept_n[240] > kept_n[239]
 
 
+def _jittered_run(reuse_theta: float) -> tuple[np.ndarray, object]:
+    """300 steps of 20 ms +- 5 % (a timer's jitter, seeded) on a sine: the thrust, the stepper."""
+    scene = paper_scene(1.31, 0.435)
+    tail = nonlinear.NonlinearTail(scene.filament, scene.drag, n_points=21)
+    tail._stepper.reuse_theta = reuse_theta
+    rng = np.random.default_rng(3)
+    t, forces = 0.0, []
+    for dt in 0.02 * (1.0 + 0.05 * rng.uniform(-1.0, 1.0, 300)):
+        t += dt
+        tail.step(float(dt), 0.435 * math.sin(1.31 * t))
+        forces.append(tail.thrust_n)
+    return np.array(forces), tail._stepper
+
+
+def test_steps_that_jitter_keep_their_factors_and_the_fresh_factor_solution():
+    kept_f, kept = _jittered_run(nonlinear._Radau.REUSE_THETA)
+    fresh_f, fresh = _jittered_run(-1.0)
+    # Measured: 0.24 factorizations per step (fresh: 1), the thrust within 1e-7 of its swing.
+    assert np.max(np.abs(kept_f - fresh_f)) <= 1e-6 * np.max(np.abs(fresh_f))
+    assert fresh.factorizations >= 300
+    assert kept.factorizations <= 0.4 * 300
+    assert kept.retries == fresh.retries == 0
+
+
+def test_the_next_stages_are_predicted_for_a_step_of_another_length():
+    # The extrapolation weights for a ratio of 1 are the equal-step matrix, and for any ratio
+    # reproduce a cubic in time exactly (the collocation polynomial of the last step).
+    near_one = nonlinear._extrapolation_z(1.0 + 1e-9)
+    assert np.allclose(near_one, nonlinear._RADAU_EXTRAP_Z, atol=1e-7)
+    nodes = np.concatenate([[0.0], nonlinear._RADAU_C])
+    for ratio in (0.5, 0.9, 1.1, 2.0):
+        cubic = np.polynomial.Polynomial([0.3, -1.2, 0.7, 2.1])
+        increments = cubic(nodes[1:]) - cubic(0.0)
+        predicted = cubic(0.0) + nonlinear._extrapolation_z(ratio) @ increments
+        assert predicted == pytest.approx(cubic(1.0 + ratio * nonlinear._RADAU_C), rel=1e-12)
+
+
 def test_a_step_failing_with_kept_factors_is_retried_with_fresh_ones(monkeypatch):
     scene = paper_scene(1.31, 0.435)
     tails = [nonlinear.NonlinearTail(scene.filament, scene.drag, n_points=21) for _ in range(2)]
