@@ -97,6 +97,8 @@ MAX_COMMAND_STEP_S = 0.02
 #: A span within this fraction of ``MAX_COMMAND_STEP_S`` of one step is one step (15-25 ms):
 #: the commands' timer jitter (a span of 19.9 or 20.1 ms) would otherwise make two steps of
 #: 10-15 ms of about every second span, twice the integration of one step per two commands.
+#: A 25 ms step against 5 ms ones at omega = 1.31 rad/s: the instantaneous thrust within 8e-5
+#: of its swing (5e-5 for 20 ms steps; the same 2.6e-2 for both at omega = 5.24).
 STEP_SLACK = 0.25
 CALIBRATION_FILE = "tail_calibration.yaml"
 
