@@ -6,7 +6,9 @@ conditions of issue 5 (clean, realistic = gradient + vignetting + shadow + body 
 noise + JPEG, low contrast, dust and bubbles, inverted polarity, MJPG artefacts, tip occlusion)
 plus a mid-tail occluder, a large-amplitude fast tail and a stress scene combining everything
 with a thinner, fainter wire. Each sequence is tracked frame by frame by one `TailTracker`
-(temporal continuity on), OpenCV on one thread and the process pinned to one core. Timing: the
+(temporal continuity on, so from the third frame of a run of valid ones the fast path along the
+predicted shape is tried first; the table gives the share of frames it served), OpenCV on one
+thread and the process pinned to one core. Timing: the
 sequence is tracked ``--repeats`` times; per frame the wall time and the thread CPU time are
 recorded; the table quotes medians (and the 95th percentile) over all frames of a condition.
 
@@ -69,17 +71,20 @@ def bench_condition(name: str, n_frames: int, repeats: int, seed: int):
     wall: list[float] = []
     cpu: list[float] = []
     stats = None
+    fast: list[bool] = []
     for rep in range(repeats):
         tracker = TailTracker(cal)
         t_wall: list[float] = []
         t_cpu: list[float] = []
+        fast.clear()
 
         def track(frame, t, tracker=tracker, t_wall=t_wall, t_cpu=t_cpu):
             w0, c0 = time.perf_counter(), time.thread_time()
-            shape = tracker.track(frame, t).shape
+            result = tracker.track(frame, t)
             t_cpu.append(time.thread_time() - c0)
             t_wall.append(time.perf_counter() - w0)
-            return shape
+            fast.append(result.fast_path)
+            return result.shape
 
         run_stats = evaluate(scene, frames, track)
         if rep == 0:
@@ -109,6 +114,7 @@ def bench_condition(name: str, n_frames: int, repeats: int, seed: int):
         "max_cpu_ms": float(cpu_a.max()) * 1e3,
         "fps_wall": 1.0 / float(np.median(wall_a)),
         "fps_cpu": 1.0 / float(np.median(cpu_a)),
+        "fast_path_fraction": float(np.mean(fast)),
         "lateral_goal_mm": LATERAL_GOAL_MM[name],
     }, wall_a, cpu_a
 
@@ -134,8 +140,8 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
         "",
         "| condition | valid (visible tip) | hidden: flagged / wrong | lateral RMS mm | "
         "lateral max mm | tip RMS mm | tip max mm | median ms (wall) | p95 ms | median CPU ms "
-        "| max CPU ms | frames/s (wall) | frames/s (CPU) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| max CPU ms | frames/s (wall) | frames/s (CPU) | fast path |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -145,7 +151,8 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
             f"{_fmt(r['lateral_max_mm'])} | {_fmt(r['tip_rms_mm'])} | {_fmt(r['tip_max_mm'])} | "
             f"{r['median_wall_ms']:.2f} | {r['p95_wall_ms']:.2f} | {r['median_cpu_ms']:.2f} | "
             f"{r['max_cpu_ms']:.2f} | "
-            f"{r['fps_wall']:.0f} | {r['fps_cpu']:.0f} |"
+            f"{r['fps_wall']:.0f} | {r['fps_cpu']:.0f} | "
+            f"{100 * r['fast_path_fraction']:.0f} % |"
         )
     s = meta["summary"]
     lines += [
@@ -159,6 +166,11 @@ def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
         "`hard` is a stress scene beyond the stated conditions (wire 1.2 px wide at 35 grey "
         "levels of contrast, noise 3.5, JPEG 75, dense dust and bubbles, shadow, body, motion "
         "blur together); it has no goal and shows where the tracker stops being reliable.",
+        "",
+        "Fast path: the share of frames measured along the shape extrapolated from the last "
+        "frames (no start scan, no march); the others ran the full pipeline (the first two "
+        "frames of a sequence and of every run of valid frames, frames whose prediction failed "
+        "its checks: a hidden tip, a distractor, a lost tip).",
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")

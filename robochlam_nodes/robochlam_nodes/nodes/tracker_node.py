@@ -8,7 +8,8 @@ by the camera node or the virtual rig).
 Each frame is tracked within a time budget of ``budget_fraction`` of the frame period, so the
 executor is never blocked for longer than a frame. Nothing is dropped silently: frames that were
 skipped upstream (gaps in the stamps), frames over budget, invalid frames (with their reason)
-and malformed images are counted on /diagnostics.
+and malformed images are counted on /diagnostics, with the fraction of frames measured along
+the shape predicted from the last frames (the tracker's fast path, ``fast_path_fraction``).
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ class TrackerNode(Node):
         self.tracker: TailTracker | None = None
         self.reasons: Counter[str] = Counter()
         self.frames = 0
+        self.fast_frames = 0
         self._last_stamp: float | None = None
         self._period = 1.0 / p.nominal_frame_rate_hz
         self._pub = create_publisher(
@@ -152,6 +154,7 @@ class TrackerNode(Node):
         except (ValueError, VisionError) as error:
             raise RejectedMessage(f"frame not tracked: {error}", "frame_not_tracked") from None
         self.frames += 1
+        self.fast_frames += result.fast_path
         shape = result.shape
         if not shape.valid:
             self.reasons[shape.reason] += 1
@@ -164,6 +167,7 @@ class TrackerNode(Node):
             "tracking" if shape.valid else f"last frame invalid: {shape.reason}",
             frames=self.frames,
             valid_fraction=f"{valid / self.frames:.3f}",
+            fast_path_fraction=f"{self.fast_frames / self.frames:.3f}",
             confidence=f"{shape.confidence:.2f}",
         )
 

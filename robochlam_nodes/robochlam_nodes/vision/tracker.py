@@ -24,14 +24,25 @@ The method, per frame (all in pixel coordinates until the end):
    free end or a large residual invalidates the shape, and the shape is resampled to
    ``n_samples`` points of equal arc length from s = 0 to s = L.
 
+Fast path (`TailTracker`, ``fast_path``): in a run of valid frames the last shapes, extrapolated
+in time (quadratic through three), predict this frame's shape. Steps 1 and 2 are then replaced
+by one batch: the march's ridge response across the prediction at every step, sampled in one
+remap. When those points follow a smooth correction of the prediction (nearly all see the wire,
+the first and the last ones among them; no long gap; a bounded shift) steps 3 and 4 follow as
+after a march, and the result stands if the shape is valid with a small residual and nearly every
+profile saw the wire. Otherwise (a jump, an occlusion, a hidden tip, a distractor the checks
+catch) the full pipeline runs on the frame as without a prediction; ``TrackResult.fast_path``
+tells which.
+
 The cost per frame is bounded (a fixed maximum number of profiles, at most
 ``start_candidates`` marches) and an optional clock with a budget bounds it in time as well.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -97,6 +108,11 @@ class TrackerConfig:
         max_fit_degree: Highest Chebyshev degree of the centreline fit, in [2, 30].
         fit_points_per_degree: Tail pixels per degree of the fit [px], > 0.
         outlier_px: Floor of the robust rejection threshold of the fit [px], > 0.
+        fast_path: With the shapes of the last frames (`TailTracker`), measure the frame along
+            the shape extrapolated from them first and run the full pipeline only when that
+            measurement fails its checks (see `TailTrackerCore.track`). Never taken for a tail
+            shorter than about six ``step_px``, nor with output samples farther apart than
+            ``step_px``.
     """
 
     n_samples: int = 101
@@ -125,6 +141,7 @@ class TrackerConfig:
     max_fit_degree: int = 14
     fit_points_per_degree: float = 36.0
     outlier_px: float = 0.6
+    fast_path: bool = True
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -171,8 +188,12 @@ class TrackResult:
         measured_length_m: Length of the tracked ridge from the base to its end [m].
         detected_fraction: Fraction of the tail's refinement profiles that saw the wire, [0, 1].
         lateral_residual_px: Robust RMS of the centres about the fit [px].
-        n_profiles: Profiles sampled in this frame (march and refinement), the cost measure.
+        n_profiles: Profiles sampled in this frame (march or fast-path steps, and refinement;
+            those of a failed fast path included), the cost measure.
         left_frame: The march reached the image border (the tail leaves the view).
+        fast_path: The frame was measured along the shape predicted from the last frames (no
+            start scan, no march); False when the full pipeline ran (no prediction, or the
+            prediction failed its checks).
     """
 
     shape: TailShape
@@ -182,6 +203,7 @@ class TrackResult:
     lateral_residual_px: float = 0.0
     n_profiles: int = 0
     left_frame: bool = False
+    fast_path: bool = False
 
 
 def as_gray(frame: np.ndarray) -> np.ndarray:
@@ -316,6 +338,47 @@ class _Prior:
 
 def _usable_prior(previous: TailShape | None) -> bool:
     return previous is not None and previous.valid and previous.s_m.size >= 3
+
+
+# the checks of the fast path (`TailTrackerCore._track_fast`)
+_FAST_MAX_HORIZON = 3.0  # the prediction reaches at most this many of its last frame intervals
+_FAST_OUTLIER_PX = 1.5  # a coarse point this far off the smooth correction is a distractor [px]
+_FAST_MIN_DETECTED = 0.8  # fraction of the coarse points that must see the wire
+_FAST_MAX_SHIFT = 0.75  # largest smooth correction, as a fraction of the march's free reach
+_FAST_MAX_RESIDUAL = 0.5  # largest fit residual, as a fraction of max_residual_px
+_FAST_MIN_FRACTION = 0.9  # smallest detected fraction of the refinement profiles
+
+
+def _extrapolate(
+    shapes: Sequence[TailShape], t_s: float
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The shape at ``t_s`` extrapolated from earlier shapes: x(s), y(s) in tail_base [m].
+
+    The Lagrange polynomial in time through the shapes' samples at equal arc length (linear
+    through two shapes, quadratic through three; oldest first). None unless the shapes are valid,
+    on one arc-length grid, with increasing stamps before ``t_s``, and ``t_s`` lies at most
+    `_FAST_MAX_HORIZON` last intervals beyond the last one.
+    """
+    times = [shape.t_s for shape in shapes]
+    if len(times) < 2 or t_s <= times[-1]:
+        return None
+    if any(b <= a for a, b in itertools.pairwise(times)):
+        return None
+    if t_s - times[-1] > _FAST_MAX_HORIZON * (times[-1] - times[-2]):
+        return None
+    n = shapes[-1].s_m.size
+    if any(not shape.valid or shape.s_m.size != n for shape in shapes):
+        return None
+    x = np.zeros(n)
+    y = np.zeros(n)
+    for j, shape in enumerate(shapes):
+        w = 1.0
+        for m, t_m in enumerate(times):
+            if m != j:
+                w *= (t_s - t_m) / (times[j] - t_m)
+        x += w * np.asarray(shape.x_m)
+        y += w * np.asarray(shape.y_m)
+    return x, y
 
 
 class _March(NamedTuple):
@@ -493,6 +556,24 @@ class TailTrackerCore:
         self._max_turn_tan = math.tan(math.radians(cfg.max_turn_deg))
         hw = cfg.profile_half_width_px
         self._ref_k = np.arange(-hw, hw + 1, dtype=float)
+        # the fast path's steps (`_fast_march`): about step_px apart from the start circle to
+        # just short of the tip (the last patch ends there); the steps, then 1 px beyond and
+        # before each (the tangent), as linear interpolation of the output samples; the cubic
+        # in arc length at the steps (the smooth correction)
+        s_last = cal.tail_length_px - 0.35 * cfg.step_px
+        n_fast = max(0, math.ceil((s_last - r) / cfg.step_px) + 1)
+        self._fast_on = n_fast >= 6 and cal.tail_length_px / (cfg.n_samples - 1) <= cfg.step_px
+        fast_s = np.linspace(r, s_last, n_fast)
+        self._fast_s_end = s_last
+        s_all = np.concatenate([fast_s, fast_s + 1.0, fast_s - 1.0])
+        self._fast_interp = np.stack(
+            [np.interp(s_all, self._s_out, row) for row in np.eye(cfg.n_samples)], axis=1
+        )  # (3 n_fast, n_samples)
+        self._fast_basis = _chebvander(np.linspace(-1.0, 1.0, n_fast), 3)
+        # a step's patch [px] from (q, n, e) of the u or v coordinate: (q, n, e) @ this
+        self._fast_grid = np.stack(
+            [np.ones(3 * k.size), np.tile(k, t.size), np.repeat(t, k.size)]
+        ).astype(np.float32)
 
     # -- ridge responses -------------------------------------------------------------------
 
@@ -692,6 +773,106 @@ class TailTrackerCore:
             self._weights[key] = weight
         return weight
 
+    def _fast_march(
+        self, gray: np.ndarray, u_px: np.ndarray, v_px: np.ndarray, sign: int, noise: float
+    ) -> tuple[_March | None, int]:
+        """The march's points measured across a predicted shape, all steps in one batch.
+
+        Steps of about ``step_px`` from the start circle to just short of the predicted tip;
+        at each the march's ridge response across the predicted curve (the same patch, kernel,
+        continuity weight and cap, against the median response of the steps instead of a running
+        one), all patches in one remap. The offsets from the prediction must follow a smooth
+        correction (a cubic in arc length, robustly fitted): a point off it by more than
+        `_FAST_OUTLIER_PX` is taken as a distractor, like a step without a ridge, and bridged
+        along the cubic.
+
+        Args:
+            gray: The frame.
+            u_px: Predicted pixel columns [px] at the output arc lengths (``n_samples`` from the
+                base to the tip).
+            v_px: Predicted pixel rows [px] at the same arc lengths.
+            sign: +1 dark wire, -1 bright.
+            noise: Pixel noise of the frame [grey levels].
+
+        Returns:
+            The points (those taken as distractors or without a ridge on the cubic, not
+            detected), or None when the measurement fails its checks (fewer than
+            `_FAST_MIN_DETECTED` of the points see the wire, the first or one of the last two
+            does not, a gap longer than ``max_gap_px``, a correction beyond `_FAST_MAX_SHIFT` of
+            the search reach, a step off the image); and the profiles sampled.
+        """
+        cfg = self.config
+        basis = self._fast_basis
+        n = basis.shape[0]
+        uv = self._fast_interp @ np.column_stack([u_px, v_px])  # (3 n, 2) [px]
+        qu, qv = uv[:n, 0], uv[:n, 1]
+        h_img, w_img = gray.shape
+        if qu.min() < 0.0 or qu.max() > w_img - 1.0 or qv.min() < 0.0 or qv.max() > h_img - 1.0:
+            return None, 0
+        e = uv[n : 2 * n] - uv[2 * n :]
+        en = np.hypot(e[:, 0], e[:, 1])
+        if en.min() < 1e-6:
+            return None, 0
+        eu = e[:, 0] / en
+        ev = e[:, 1] / en
+        # (q, n, e) per step, u rows then v rows; the march's normal is (-t_v, t_u)
+        qne = np.empty((2 * n, 3), dtype=np.float32)
+        qne[:n, 0], qne[:n, 1], qne[:n, 2] = qu, -ev, eu
+        qne[n:, 0], qne[n:, 1], qne[n:, 2] = qv, eu, ev
+        maps = qne @ self._fast_grid  # (2 n, 3 K): each step's (3, K) patch, u then v
+        k_size = self._march_k.shape[1]
+        patch = cv2.remap(
+            gray, maps[:n].reshape(-1, k_size), maps[n:].reshape(-1, k_size), cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        lrc = patch.reshape(n, 3, k_size).sum(axis=1, dtype=np.float32) @ self._march_ridge.T
+        n_out = self._march_offsets.size
+        left, right, centre = lrc[:, :n_out], lrc[:, n_out : 2 * n_out], lrc[:, 2 * n_out :]
+        if sign > 0:
+            resp = np.minimum(left, right) - centre
+        else:
+            resp = centre - np.maximum(left, right)
+        reach = min(cfg.search_half_width_px, cfg.step_px * self._max_turn_tan)
+        weight = self._continuity_weight(cfg.continuity_sigma_px, reach)
+        rows = np.arange(n)
+        ref = _median(resp[rows, (resp * weight).argmax(axis=1)])
+        floor = cfg.noise_factor * 0.46 * noise
+        if not ref >= max(floor, cfg.noise_factor * 0.5 * noise, 1e-6):
+            return None, n
+        # as in the march: a much stronger ridge off the prediction cannot outbid the wire
+        i = (np.minimum(resp, np.float32(1.5 * ref)) * weight).argmax(axis=1)
+        last = n_out - 1
+        r_i = resp[rows, i]
+        r_m = resp[rows, np.maximum(i - 1, 0)]
+        r_p = resp[rows, np.minimum(i + 1, last)]
+        den = (r_m - 2.0 * r_i + r_p).astype(float)
+        frac = np.zeros(n)
+        np.divide(0.5 * (r_m - r_p), den, out=frac, where=(i > 0) & (i < last) & (den < 0.0))
+        offset = self._march_offsets[i] + np.clip(frac, -0.5, 0.5)
+        seen = r_i >= max(cfg.min_relative_response * ref, floor)
+        use = seen
+        smooth = offset
+        for limit in (None, _FAST_OUTLIER_PX):
+            if np.count_nonzero(use) < 6:
+                return None, n
+            coef = self._cheb_solve(basis, offset[:, None], use.astype(float))
+            smooth = (basis @ coef)[:, 0]
+            dev = np.abs(offset - smooth)
+            if limit is None:  # the first fit, pulled by any distractor: a looser bound
+                limit = max(_FAST_OUTLIER_PX, 3.0 * 1.4826 * _median(dev[use]))
+            use = seen & (dev <= limit)
+        if np.count_nonzero(use) < _FAST_MIN_DETECTED * n or not (use[0] and use[-2] and use[-1]):
+            return None, n
+        gaps = np.diff(np.concatenate([[0], (~use).astype(np.int8), [0]]))
+        gap_steps = np.flatnonzero(gaps < 0) - np.flatnonzero(gaps > 0)
+        if np.any(gap_steps > cfg.max_gap_px / cfg.step_px):
+            return None, n
+        if float(np.abs(smooth).max()) > _FAST_MAX_SHIFT * reach:
+            return None, n
+        offset = np.where(use, offset, smooth)
+        points = list(zip((qu - offset * ev).tolist(), (qv + offset * eu).tolist(), strict=True))
+        return _March(points, use.tolist(), self._fast_s_end, False, n), n
+
     # -- geometry helpers ------------------------------------------------------------------
 
     def _fit_degree(self, length_px: float, n_points: int) -> int:
@@ -751,6 +932,7 @@ class TailTrackerCore:
         polarity_hint: str | None = None,
         clock: Callable[[], float] | None = None,
         budget_s: float | None = None,
+        earlier: Sequence[TailShape] = (),
     ) -> TrackResult:
         """Track the tail in one frame.
 
@@ -764,14 +946,33 @@ class TailTrackerCore:
             clock: Monotonic clock [s] used only with ``budget_s``.
             budget_s: Time budget [s]; when exceeded the frame is abandoned as invalid
                 (reason "time budget exceeded").
+            earlier: Valid shapes of the frames just before ``previous``, oldest first (the
+                last two are used). With ``previous`` and ``polarity_hint`` they predict this
+                frame's shape (`_extrapolate`), and the fast path (``config.fast_path``)
+                measures the frame along it; the full pipeline runs only when that fails its
+                checks.
 
         Returns:
             The shape (source "camera") and tracking diagnostics.
         """
         gray = as_gray(frame)
         over_budget = _make_budget(clock, budget_s)
+        noise = estimate_noise_sigma(gray)
+        n_fast = 0
+        if (
+            self.config.fast_path
+            and earlier
+            and polarity_hint in ("dark", "bright")
+            and previous is not None
+            and _usable_prior(previous)
+        ):
+            assert polarity_hint is not None
+            fast, n_fast = self._track_fast(gray, t_s, [*earlier[-2:], previous], polarity_hint,
+                                            noise)
+            if fast is not None:
+                return fast
         try:
-            best = self._best_march(gray, previous, polarity_hint, over_budget)
+            best = self._best_march(gray, previous, polarity_hint, over_budget, noise)
             polarity = "dark" if best.sign > 0 else "bright"
             if over_budget():
                 raise _Rejected(REASON_BUDGET, polarity, n=best.n_profiles)
@@ -784,7 +985,9 @@ class TailTrackerCore:
             fit = self._fit(stations, profiles, tip)
         except _Rejected as rejected:
             shape = TailShape.invalid(t_s, rejected.reason, "camera", self.cal.tail_length_m)
-            return TrackResult(shape, rejected.polarity, rejected.measured_m, n_profiles=rejected.n)
+            return TrackResult(
+                shape, rejected.polarity, rejected.measured_m, n_profiles=rejected.n + n_fast
+            )
         shape = self._shape(t_s, fit, tip)
         return TrackResult(
             shape,
@@ -792,9 +995,75 @@ class TailTrackerCore:
             tip.arc * self.cal.meters_per_pixel,
             tip.detected_fraction,
             fit.residual_px,
-            n_profiles,
+            n_profiles + n_fast,
             best.march.left_frame,
         )
+
+    def _track_fast(
+        self,
+        gray: np.ndarray,
+        t_s: float,
+        shapes: Sequence[TailShape],
+        polarity: str,
+        noise: float,
+    ) -> tuple[TrackResult | None, int]:
+        """The fast path: the frame measured along the shape extrapolated from the last ones.
+
+        The march's points are measured across the prediction in one batch (`_fast_march`),
+        then refined, cut at the tip and fitted as after a march. The result stands only when
+        the shape is valid, its fit residual at most `_FAST_MAX_RESIDUAL` of
+        ``max_residual_px`` and at least `_FAST_MIN_FRACTION` of its profiles saw the wire.
+
+        Args:
+            gray: The frame.
+            t_s: Stamp of the frame [s].
+            shapes: Valid shapes of the last frames, oldest first.
+            polarity: "dark" or "bright", the polarity of the last frames.
+            noise: Pixel noise of the frame [grey levels].
+
+        Returns:
+            The result (``fast_path`` True), or None when a check failed, and the profiles
+            sampled.
+        """
+        cfg = self.config
+        s_m = shapes[-1].s_m
+        on_grid = s_m.size == cfg.n_samples and abs(s_m[-1] - self.cal.tail_length_m) <= 1e-9
+        if not (self._fast_on and on_grid):
+            return None, 0  # too short a tail, too few samples, or another calibration's grid
+        predicted = _extrapolate(shapes, t_s)
+        if predicted is None:
+            return None, 0
+        u_px, v_px = tail_base_to_pixels(self.cal, *predicted)
+        sign = 1 if polarity == "dark" else -1
+        march, n_profiles = self._fast_march(gray, u_px, v_px, sign, noise)
+        if march is None:
+            return None, n_profiles
+        try:
+            stations = self._stations(march, polarity, n_profiles)
+            n_profiles += stations.arc.size
+            profiles = self._profiles(gray, stations, sign)
+            tip = self._tip(stations, profiles, noise, polarity, n_profiles)
+            fit = self._fit(stations, profiles, tip)
+        except _Rejected:
+            return None, n_profiles
+        if (
+            fit.residual_px > _FAST_MAX_RESIDUAL * cfg.max_residual_px
+            or tip.detected_fraction < _FAST_MIN_FRACTION
+        ):
+            return None, n_profiles
+        shape = self._shape(t_s, fit, tip)
+        if not shape.valid:
+            return None, n_profiles
+        result = TrackResult(
+            shape,
+            polarity,
+            tip.arc * self.cal.meters_per_pixel,
+            tip.detected_fraction,
+            fit.residual_px,
+            n_profiles,
+            fast_path=True,
+        )
+        return result, n_profiles
 
     def _best_march(
         self,
@@ -802,6 +1071,7 @@ class TailTrackerCore:
         previous: TailShape | None,
         polarity_hint: str | None,
         over_budget: Callable[[], bool],
+        noise: float,
     ) -> _BestMarch:
         """Start scan, then marches from the best candidates; the longest march wins.
 
@@ -816,7 +1086,6 @@ class TailTrackerCore:
         starts = self._start_scan(gray, prior_heading, polarity)
         if not starts:
             raise _Rejected(REASON_NO_TAIL)
-        noise = estimate_noise_sigma(gray)
         u0, v0 = cal.base_pixel
         r = cfg.start_radius_px
         lpx = cal.tail_length_px
@@ -1137,7 +1406,9 @@ class TailTracker:
     """A tracker that follows one tail through a sequence of frames.
 
     It remembers the last valid shape (temporal continuity) and the wire polarity found on it,
-    and forgets both after ``forget_after`` consecutive invalid frames.
+    and forgets both after ``forget_after`` consecutive invalid frames. Of a run of valid frames
+    it keeps the last three shapes: they predict the next frame's shape for the fast path
+    (`TailTrackerCore.track`); an invalid frame ends the run.
 
     Attributes:
         cal: The tail calibration.
@@ -1150,6 +1421,7 @@ class TailTracker:
     forget_after: int = 5
     _core: TailTrackerCore | None = field(default=None, init=False, repr=False)
     _previous: TailShape | None = field(default=None, init=False, repr=False)
+    _earlier: tuple[TailShape, ...] = field(default=(), init=False, repr=False)
     _polarity: str | None = field(default=None, init=False, repr=False)
     _misses: int = field(default=0, init=False, repr=False)
 
@@ -1159,8 +1431,9 @@ class TailTracker:
         self._core = TailTrackerCore(self.cal, self.config)
 
     def reset(self) -> None:
-        """Forget the previous shape and polarity."""
+        """Forget the previous shapes and polarity."""
         self._previous = None
+        self._earlier = ()
         self._polarity = None
         self._misses = 0
 
@@ -1183,12 +1456,19 @@ class TailTracker:
             The shape and diagnostics of this frame.
         """
         assert self._core is not None
-        result = self._core.track(frame, t_s, self._previous, self._polarity, clock, budget_s)
+        result = self._core.track(
+            frame, t_s, self._previous, self._polarity, clock, budget_s, self._earlier
+        )
         if result.shape.valid:
+            if self._previous is not None and self._misses == 0:
+                self._earlier = (*self._earlier[-1:], self._previous)
+            else:
+                self._earlier = ()
             self._previous = result.shape
             self._polarity = result.polarity
             self._misses = 0
         else:
+            self._earlier = ()
             self._misses += 1
             if self._misses >= self.forget_after:
                 self.reset()

@@ -35,6 +35,8 @@ from unit.vision.wire_scenes import (
     lateral_and_tip_errors,
     render_sequence,
     scene_calibration_values,
+    to_pixels,
+    true_shape,
 )
 
 N_FRAMES = 14
@@ -266,3 +268,161 @@ def test_noise_estimate_and_median_keep_the_values_of_np_median():
         values = rng.normal(0.0, 1.0, int(rng.integers(1, 40)))
         assert _median(values) == float(np.median(values))
     assert math.isnan(_median(np.array([1.0, math.nan, 0.5, 2.0])))
+
+
+# -- the fast path: the frame measured along the shape extrapolated from the last frames -------
+
+
+def _clean_tracker() -> tuple[TailTracker, TailCalibration]:
+    scene = CONDITIONS["clean"]
+    cal = TailCalibration(*scene_calibration_values(scene))
+    return TailTracker(cal), cal
+
+
+def test_fast_path_is_taken_on_a_smooth_sequence_and_agrees_with_the_full_pipeline():
+    scene = CONDITIONS["clean"]
+    tracker, _ = _clean_tracker()
+    fast = []
+    for i, (t, frame, _) in enumerate(_frames("clean")):
+        previous, earlier, polarity = tracker._previous, tracker._earlier, tracker._polarity
+        result = tracker.track(frame, t)
+        assert result.shape.valid
+        fast.append(result.fast_path)
+        if result.fast_path:
+            full = tracker._core.track(frame, t, previous, polarity)  # no history: full pipeline
+            assert not full.fast_path and full.shape.valid
+            gap = np.hypot(result.shape.x_m - full.shape.x_m, result.shape.y_m - full.shape.y_m)
+            assert gap.max() < 0.01 * MM, (i, gap.max())
+            assert len(earlier) >= 1
+        d, tip = lateral_and_tip_errors(scene, t, result.shape.s_m, result.shape.x_m,
+                                        result.shape.y_m)
+        assert np.sqrt(np.mean(d**2)) < 0.01 * MM and tip < 0.05 * MM
+    # the first two frames have no prediction (no earlier shapes), every later one is fast
+    assert fast == [False, False] + [True] * (len(fast) - 2)
+
+
+def test_fast_path_off_in_the_config_runs_the_full_pipeline():
+    scene = CONDITIONS["clean"]
+    tracker = TailTracker(TailCalibration(*scene_calibration_values(scene)),
+                          TrackerConfig(fast_path=False))
+    assert not any(tracker.track(frame, t).fast_path for t, frame, _ in _frames("clean")[:5])
+
+
+def _track_then(frames, last_frame, last_t):
+    """Track ``frames`` with a fresh tracker, then ``last_frame`` at ``last_t``: the result of
+    the last frame and the full pipeline's result of it from the same memory."""
+    tracker, _ = _clean_tracker()
+    for t, frame, _ in frames:
+        assert tracker.track(frame, t).shape.valid
+    previous, polarity = tracker._previous, tracker._polarity
+    assert len(tracker._earlier) == 2  # the prediction is quadratic
+    result = tracker.track(last_frame, last_t)
+    return result, tracker._core.track(last_frame, last_t, previous, polarity)
+
+
+def test_fast_path_falls_back_when_the_tail_jumps():
+    # the frame of 0.4 s later arrives as the next one (a stalled stream, a replay glitch): the
+    # prediction is tens of pixels off, the full pipeline finds the tail
+    scene = CONDITIONS["clean"]
+    frames = _frames("clean")[:6]
+    t_jump = frames[-1][0] + 0.4
+    frame = Renderer(scene, 7).render(t_jump, 40)
+    result, full = _track_then(frames, frame, frames[-1][0] + 1.0 / scene.fps)
+    assert not result.fast_path
+    assert result.shape.valid
+    np.testing.assert_array_equal(result.shape.y_m, full.shape.y_m)
+    d, tip = lateral_and_tip_errors(scene, t_jump, result.shape.s_m, result.shape.x_m,
+                                    result.shape.y_m)
+    assert np.sqrt(np.mean(d**2)) < 0.01 * MM and tip < 0.05 * MM
+
+
+def test_fast_path_falls_back_when_the_tip_is_suddenly_hidden():
+    # an opaque disc over the last 15 % of the tail: the full pipeline flags the hidden tip
+    scene = CONDITIONS["clean"]
+    frames = _frames("clean")
+    t, frame, _ = frames[6]
+    _, x, y = true_shape(scene, t)
+    u, v = to_pixels(scene, x, y)
+    covered = frame.copy()
+    cv2.circle(covered, (round(u[-1]), round(v[-1])), 40, 140, -1, cv2.LINE_AA)
+    result, full = _track_then(frames[:6], covered, t)
+    assert not result.fast_path
+    assert not result.shape.valid and result.shape.reason == REASON_TIP_OCCLUDED
+    assert full.shape.reason == REASON_TIP_OCCLUDED
+
+
+def test_fast_path_falls_back_when_the_middle_is_hidden_beyond_the_largest_gap():
+    # a band 80 px long across the middle of the tail: longer than max_gap_px (50 px)
+    scene = CONDITIONS["clean"]
+    frames = _frames("clean")
+    t, frame, _ = frames[6]
+    _, x, y = true_shape(scene, t)
+    u, v = to_pixels(scene, x, y)
+    covered = frame.copy()
+    mid = u.size // 2
+    cv2.circle(covered, (round(u[mid]), round(v[mid])), 40, 200, -1, cv2.LINE_AA)
+    result, full = _track_then(frames[:6], covered, t)
+    assert not result.fast_path
+    assert result.shape.valid == full.shape.valid
+    assert result.shape.reason == full.shape.reason
+    np.testing.assert_array_equal(result.shape.y_m, full.shape.y_m)
+
+
+@pytest.mark.parametrize("offset_px", [6.0, 8.0])
+def test_fast_path_is_not_pulled_by_a_line_beside_the_wire(offset_px):
+    # a much darker line beside the middle third of the tail appears from one frame to the next
+    scene = CONDITIONS["clean"]
+    frames = _frames("clean")
+    t, frame, _ = frames[6]
+    _, x, y = true_shape(scene, t)
+    u, v = to_pixels(scene, x, y)
+    du, dv = np.gradient(u), np.gradient(v)
+    norm = np.hypot(du, dv)
+    third = slice(u.size // 3, 2 * u.size // 3)
+    line = np.stack([u + offset_px * dv / norm, v - offset_px * du / norm], axis=1)[third]
+    distracted = frame.copy()
+    cv2.polylines(distracted, [np.round(line * 16).astype(np.int32)], False, 10, 2, cv2.LINE_AA,
+                  shift=4)
+    result, full = _track_then(frames[:6], distracted, t)
+    if offset_px < 7.0:
+        # the line fills the wire's surround there: no consistent ridge along the prediction
+        assert not result.fast_path
+        np.testing.assert_array_equal(result.shape.y_m, full.shape.y_m)
+        return
+    assert result.fast_path and result.shape.valid
+    d, tip = lateral_and_tip_errors(scene, t, result.shape.s_m, result.shape.x_m,
+                                    result.shape.y_m)
+    assert np.sqrt(np.mean(d**2)) < 0.01 * MM and d.max() < 0.03 * MM and tip < 0.05 * MM
+
+
+def test_an_invalid_frame_ends_the_run_of_the_fast_path():
+    tracker, _ = _clean_tracker()
+    frames = _frames("clean")
+    for t, frame, _ in frames[:4]:
+        tracker.track(frame, t)
+    assert len(tracker._earlier) == 2
+    blank = np.full((480, 720), 200, np.uint8)
+    assert not tracker.track(blank, frames[4][0]).shape.valid
+    assert tracker._earlier == () and tracker._previous is not None
+    # two valid frames by the full pipeline rebuild the history, then the fast path resumes
+    flags = [tracker.track(frame, t).fast_path for t, frame, _ in frames[5:9]]
+    assert flags == [False, False, True, True]
+
+
+def test_extrapolation_is_exact_for_a_shape_moving_quadratically_in_time():
+    from robochlam_nodes.records import TailShape
+    from robochlam_nodes.vision.tracker import _extrapolate
+
+    s = np.linspace(0.0, 0.2, 11)
+
+    def shape(t: float) -> TailShape:
+        return TailShape(t, s, s * (1.0 - 0.1 * t), 0.02 * s * (1.0 + 3.0 * t + 5.0 * t * t))
+
+    shapes = [shape(0.0), shape(0.03), shape(0.07)]
+    x, y = _extrapolate(shapes, 0.1)  # type: ignore[misc]
+    np.testing.assert_allclose(x, shape(0.1).x_m, atol=1e-15)
+    np.testing.assert_allclose(y, shape(0.1).y_m, atol=1e-15)
+    assert _extrapolate(shapes[:1], 0.1) is None  # one shape: no prediction
+    assert _extrapolate(shapes, 0.07) is None  # not after the last shape
+    assert _extrapolate([shapes[1], shapes[0]], 0.1) is None  # stamps not increasing
+    assert _extrapolate(shapes, 0.07 + 3.5 * 0.04) is None  # beyond the horizon
