@@ -124,12 +124,13 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def write_markdown(rows: list[dict], meta: dict, path: Path) -> None:
+    pinned = f"process pinned to CPU {meta['cpu']}" if meta["cpu"] >= 0 else "process not pinned"
     lines = [
         "# Tail tracker benchmark",
         "",
         f"Frames {WIDTH}x{HEIGHT} mono8 from the ground-truth renderer of the tracker tests, "
         f"{meta['frames']} frames per condition, tracked {meta['repeats']}x; OpenCV on one "
-        f"thread, process pinned to CPU {meta['cpu']}. Machine: {meta['machine']}, load average "
+        f"thread, {pinned}. Machine: {meta['machine']}, load average "
         f"{meta['load_before']} before and {meta['load_after']} after (the machine is shared, "
         "so wall times include other processes' load; CPU time is this thread's).",
         "",
