@@ -33,9 +33,9 @@ from robochlam_nodes.rig.camera_source import VIRTUAL, CameraSettings, FrameSour
 from robochlam_nodes.rig.errors import FrameSourceError
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import pack_image
 from robochlam_nodes.ros.convert import (
     calibration_to_msg,
-    image_to_msg,
     intrinsics_to_camera_info,
     rig_frames,
 )
@@ -183,14 +183,15 @@ class CameraNode(ManagedNode):
                     self.diagnostics.set("source", diag.WARN, "end of the video file")
                     break
                 stamp = self.get_clock().now().to_msg()
-                image = image_to_msg(frame.image, stamp, p.frame_id)
+                image = pack_image(frame.image, (stamp.sec, stamp.nanosec), p.frame_id)
+                height, width = frame.image.shape[:2]
                 if self.intrinsics is not None:
                     info = intrinsics_to_camera_info(self.intrinsics, stamp, p.frame_id)
-                    if (info.width, info.height) != (image.width, image.height):
+                    if (info.width, info.height) != (width, height):
                         self.diagnostics.count("frames_not_matching_camera_info")
                 else:
-                    info = CameraInfo(height=image.height, width=image.width)
-                    info.header = image.header
+                    info = CameraInfo(height=height, width=width)
+                    info.header.stamp, info.header.frame_id = stamp, p.frame_id
                 self._image_pub.publish(image)
                 self._info_pub.publish(info)
                 self.frames += 1

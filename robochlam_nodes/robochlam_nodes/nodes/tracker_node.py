@@ -28,12 +28,18 @@ from robochlam_msgs.msg import TailShape as TailShapeMsg
 from robochlam_nodes.nodes import NAMESPACE
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
+from robochlam_nodes.ros.cdr import read_image
 from robochlam_nodes.ros.convert import (
     msg_to_calibration,
     msg_to_image,
     shape_to_bytes,
 )
-from robochlam_nodes.ros.guard import RejectedMessage, checked_stamp, clock_seconds, guarded
+from robochlam_nodes.ros.guard import (
+    RejectedMessage,
+    checked_stamp_fields,
+    clock_seconds,
+    guarded,
+)
 from robochlam_nodes.ros.memory import retain_freed_memory
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
@@ -107,11 +113,14 @@ class TrackerNode(Node):
                         TailCalibrationMsg),
                 topics.TAIL_CALIBRATION.qos(),
             )
+        # Raw: the frame is read in place from the serialized bytes (ros.cdr.read_image), not
+        # converted into an rclpy message and copied again (about 0.4 ms a 720x480 frame).
         self.create_subscription(
             Image,
             topics.IMAGE_RAW.name,
             guarded(self.diagnostics, topics.IMAGE_RAW.name, self._on_image_raw, Image),
             topics.IMAGE_RAW.qos(),
+            raw=True,
         )
 
     def _use(self, calibration: TailCalibration) -> None:
@@ -128,13 +137,17 @@ class TrackerNode(Node):
                                     f"bad tail calibration: {error}", "bad_calibration")
             self.diagnostics.set("tracking", diag.ERROR, f"bad tail calibration: {error}")
 
-    def _on_image_raw(self, msg: Image) -> None:
+    def _on_image_raw(self, raw: bytes) -> None:
         if self.tracker is None:
             self.diagnostics.count("frames_before_calibration")
             return
+        try:
+            msg = read_image(raw)
+        except ValueError as error:
+            raise RejectedMessage(f"undecodable Image: {error}", "undecodable") from None
         # A rejected stamp (counted by guarded) must not count as billions of skipped frames
         # nor become the reference of the next gap.
-        t = checked_stamp(msg.header.stamp, clock_seconds(self))
+        t = checked_stamp_fields(msg.sec, msg.nanosec, clock_seconds(self))
         if self._last_stamp is not None:
             gap = t - self._last_stamp
             if gap <= 0 or gap > MAX_FRAME_GAP_S:

@@ -530,6 +530,86 @@ def read_thrust_batch(
     return sec, nanosec, frame_id, t, f, provisional, trial
 
 
+class ImageFields(NamedTuple):
+    """A sensor_msgs/Image read in place (:func:`read_image`); ``data`` is a view of the bytes."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: bool
+    step: int
+    data: memoryview
+
+
+def pack_image(frame: np.ndarray, stamp: float | tuple[int, int], frame_id: str = "camera"
+               ) -> bytes:
+    """A serialized sensor_msgs/Image of a mono8 (H x W) or bgr8 (H x W x 3) uint8 frame.
+
+    ``stamp``: seconds (finite, >= 0), or the header's ``(sec, nanosec)`` as they are. rclpy's
+    layout of the same message (its padding zeroed), built in one copy of the pixels: building
+    the rosidl message and serializing it cost the virtual rig about 0.4 ms a 720x480 frame.
+
+    Raises:
+        ValueError: A frame that is not uint8 mono8 or bgr8, or a bad stamp.
+    """
+    if frame.dtype != np.uint8 or not (
+            frame.ndim == 2 or (frame.ndim == 3 and frame.shape[2] == 3)):
+        raise ValueError(f"frames must be uint8 HxW or HxWx3, got {frame.dtype} {frame.shape}")
+    sec, nanosec = stamp if isinstance(stamp, tuple) else _stamp(stamp)
+    encoding = "mono8" if frame.ndim == 2 else "bgr8"
+    height, width = int(frame.shape[0]), int(frame.shape[1])
+    step = width * (3 if frame.ndim == 3 else 1)
+    head = bytearray(struct.pack("<iI", sec, nanosec))
+    head += _cdr_string(frame_id, len(head))
+    head += _pad(len(head), 4) + struct.pack("<II", height, width)
+    head += _cdr_string(encoding, len(head))
+    head += struct.pack("<?", False)  # is_bigendian
+    head += _pad(len(head), 4) + struct.pack("<II", step, height * step)
+    out = bytearray(4 + len(head) + height * step)
+    out[:4] = _ENCAPSULATION
+    out[4 : 4 + len(head)] = head
+    np.frombuffer(out, np.uint8, height * step, 4 + len(head)).reshape(frame.shape)[...] = frame
+    return bytes(out)
+
+
+def read_image(raw: bytes, type_name: str = "Image") -> ImageFields:
+    """The fields of a serialized sensor_msgs/Image, its pixels a view of ``raw`` (no copy).
+
+    Raises:
+        ValueError: Bytes that are no little-endian CDR Image, are cut short, or go on after
+            the pixels further than a writer pads (:func:`check_cdr_end`).
+    """
+    sec, nanosec, frame_length = _header_fields(raw, type_name)
+    size = len(raw)
+    view = memoryview(raw)
+    try:
+        offset = 12 + frame_length  # in the payload: after the frame_id's bytes
+        if 4 + offset > size:
+            raise ValueError(f"{type_name}'s frame_id runs past its end ({size} bytes)")
+        frame_id = bytes(view[16 : 4 + offset]).rstrip(b"\x00").decode()
+        offset = _round4(offset)
+        height, width, enc_length = struct.unpack_from("<III", raw, 4 + offset)
+        offset += 12
+        if 4 + offset + enc_length > size:
+            raise ValueError(f"{type_name}'s encoding runs past its end ({size} bytes)")
+        encoding = bytes(view[4 + offset : 4 + offset + enc_length]).rstrip(b"\x00").decode()
+        offset += enc_length
+        (bigendian,) = struct.unpack_from("<?", raw, 4 + offset)
+        offset = _round4(offset + 1)
+        step, length = struct.unpack_from("<II", raw, 4 + offset)
+        offset += 8
+    except (struct.error, UnicodeDecodeError):
+        raise ValueError(f"{type_name} is cut short or damaged ({size} bytes)") from None
+    if 4 + offset + length > size:
+        raise ValueError(f"{type_name} has {length} bytes of pixels past its end ({size} bytes)")
+    check_cdr_end(size, 4 + offset + length, type_name)
+    return ImageFields(int(sec), int(nanosec), frame_id, int(height), int(width), encoding,
+                       bool(bigendian), int(step), view[4 + offset : 4 + offset + length])
+
+
 def _pad(offset: int, alignment: int) -> bytes:
     """The zero bytes that align ``offset`` (in the payload) to ``alignment``."""
     return b"\x00" * ((-offset) % alignment)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import array
 import math
 
 import numpy as np
@@ -137,28 +136,6 @@ def prediction_to_msg(
     msg.error_estimate = finite(prediction.error_estimate, "error estimate")
     msg.converged = bool(prediction.converged)
     msg.message = prediction.message
-    return msg
-
-
-def image_to_msg(frame: np.ndarray, stamp: Time, frame_id: str = "camera") -> Image:
-    """A mono8 (H x W) or bgr8 (H x W x 3) uint8 array as sensor_msgs/Image."""
-    if frame.dtype != np.uint8 or frame.ndim not in (2, 3):
-        raise ValueError(f"frames must be uint8 HxW or HxWx3, got {frame.dtype} {frame.shape}")
-    msg = Image()
-    msg.header.stamp = stamp
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = int(frame.shape[0]), int(frame.shape[1])
-    if frame.ndim == 2:
-        msg.encoding, msg.step = "mono8", msg.width
-    elif frame.shape[2] == 3:
-        msg.encoding, msg.step = "bgr8", 3 * msg.width
-    else:
-        raise ValueError(f"frames must have 1 or 3 channels, got {frame.shape[2]}")
-    # An array('B') is copied into the message as one block when it is published; bytes are
-    # converted element by element (1.8 ms against 0.05 ms for a 720x480 frame).
-    data = array.array("B")
-    data.frombytes(np.ascontiguousarray(frame).data)
-    msg.data = data
     return msg
 
 

@@ -24,7 +24,9 @@ def frame_from_image(msg: Any) -> np.ndarray:
     channels = CHANNELS.get(msg.encoding)
     if channels is None:
         raise FrameError(f"unsupported image encoding {msg.encoding!r} (mono8, bgr8, rgb8)")
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    # A view of the message's bytes (an array('B'), a serialized message's memoryview, a
+    # bag's numpy array): no copy of the pixels.
+    data = np.frombuffer(msg.data, dtype=np.uint8)
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if data.size != height * step or step < width * channels:
         raise FrameError(f"malformed image: {data.size} bytes for {height} rows of step {step}")

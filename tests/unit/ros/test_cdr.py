@@ -309,3 +309,46 @@ def test_readers_refuse_trailing_data_and_say_why():
     with pytest.raises(RejectedMessage, match=r"undecodable WrenchStamped: .*cut short"):
         checked_serialized_thrust(raw[:-8], 0.0)
     assert checked_serialized_thrust(raw, 0.0) == (5 + 6e-9, 1e-3)
+
+
+@pytest.mark.parametrize("shape", [(480, 720), (5, 7, 3), (1, 1)])
+@pytest.mark.parametrize("frame_id", ["camera", "", "cam_x7"])
+def test_packed_image_deserializes_to_the_frame_and_reads_back_from_rclpy_bytes(shape, frame_id):
+    from sensor_msgs.msg import Image
+
+    from robochlam_nodes.ros.cdr import pack_image, read_image
+    from robochlam_nodes.vision.images import frame_from_image
+
+    frame = np.random.default_rng(1).integers(0, 256, shape, dtype=np.uint8)
+    raw = pack_image(frame, (1766650000, 123456789), frame_id)
+    msg = deserialize_message(raw, Image)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1766650000, 123456789)
+    assert msg.header.frame_id == frame_id
+    assert (msg.height, msg.width, msg.step) == (shape[0], shape[1], frame[0].size)
+    assert msg.encoding == ("mono8" if frame.ndim == 2 else "bgr8") and not msg.is_bigendian
+    assert np.array_equal(frame_from_image(msg), frame)
+    # rclpy's bytes of the same message: every field read in place, the pixels a view.
+    fields = read_image(serialize_message(msg))
+    assert (fields.sec, fields.nanosec, fields.frame_id) == (1766650000, 123456789, frame_id)
+    assert (fields.height, fields.width, fields.step, fields.encoding) == (
+        msg.height, msg.width, msg.step, msg.encoding)
+    assert np.array_equal(frame_from_image(fields), frame)
+    assert pack_image(frame, 12.5, frame_id)[4:12] == bytes.fromhex("0c0000000065cd1d")
+
+
+def test_image_packer_and_reader_refuse_bad_frames_and_cut_or_padded_bytes():
+    from robochlam_nodes.ros.cdr import pack_image, read_image
+
+    for bad in (np.zeros((4, 4), np.uint16), np.zeros((4, 4, 2), np.uint8), np.zeros(4, np.uint8)):
+        with pytest.raises(ValueError, match="uint8 HxW or HxWx3"):
+            pack_image(bad, 1.0)
+    with pytest.raises(ValueError, match="stamp"):
+        pack_image(np.zeros((2, 2), np.uint8), -1.0)
+    raw = pack_image(np.zeros((5, 7), np.uint8), 1.0)  # 35 pixel bytes: not 4-aligned
+    for cut in (3, 17, 30, 47, len(raw) - 1):
+        with pytest.raises(ValueError):
+            read_image(raw[:cut])
+    with pytest.raises(ValueError, match="trailing data"):
+        read_image(raw + bytes(8))
+    padding = (-len(raw)) % 4
+    assert padding and read_image(raw + bytes(padding)).height == 5  # a writer's padding
