@@ -13,7 +13,11 @@ from rclpy.time import Time
 
 from robochlam_msgs.msg import StrainGauge, ThrustBatch
 from robochlam_nodes.devices.adc import PtyAdcDevice
-from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode, reading_to_msg
+from robochlam_nodes.nodes.strain_gauge_node import (
+    READERS_REFRESH_S,
+    StrainGaugeNode,
+    reading_to_msg,
+)
 from robochlam_nodes.rig.device_clock import OFFSET_SLEW
 from robochlam_nodes.rig.gauge_records import AdcSample
 from robochlam_nodes.rig.strain_gauge import StrainGaugeConverter
@@ -176,9 +180,11 @@ def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros
     node._reading_pub, node._thrust_pub = _Recorder(readers=0), _Recorder(readers=2)
     node._batch_pub = _Recorder(readers=0)  # no batch reader: nothing collected
     node._publish_ready()
-    node._reading_pub.readers = 1  # a reader came: it gets the next batch
+    node._reading_pub.readers = 1  # a reader came: it gets the samples once counted again
+    node._readers_counted_at -= READERS_REFRESH_S  # (the counts are READERS_REFRESH_S old)
     node._publish_ready()
     node._thrust_pub.readers = 0  # the last reader left
+    node._readers_counted_at -= READERS_REFRESH_S
     node._publish_ready()
     node.reader = None
     readings = [deserialize_message(b, StrainGauge) for b in node._reading_pub.sent]
@@ -188,6 +194,31 @@ def test_a_topic_without_readers_is_not_packed_but_every_sample_is_converted(ros
         node.converter.process(0.0, 0.05 + 1e-5 * i).force_n for i in range(10)]
     assert node.samples == 15
     assert node._batch_pub.sent == [] and node._batch_t == []
+
+
+def test_the_sample_topics_readers_are_counted_once_per_refresh_not_per_read(ros):
+    node = ros.add(StrainGaugeNode(
+        context=ros.context, parameter_overrides=[Parameter("activate_at_start", value=False)]))
+    node.reader = _Batches([[AdcSample(k, 1000 * k, 0.05)] for k in range(20)])
+    counts = []
+
+    class Counted(_Recorder):
+        def get_subscription_count(self):
+            counts.append(self)
+            return self.readers
+
+    node._reading_pub, node._thrust_pub, node._batch_pub = Counted(0), Counted(1), Counted(0)
+    for _ in range(10):  # ten reads of the port within a few milliseconds: one count of each
+        node._publish_ready()
+    assert len(counts) == 3
+    node._thrust_pub.readers = 0  # a change shows at the next count, not before
+    node._publish_ready()
+    assert len(node._thrust_pub.sent) == 11
+    node._readers_counted_at -= READERS_REFRESH_S
+    node._publish_ready()
+    node.reader = None
+    assert len(counts) == 6 and len(node._thrust_pub.sent) == 11
+    assert node.samples == 12
 
 
 def _tare_node(ros, tmp_path):

@@ -73,13 +73,20 @@ from robochlam_nodes.rig.strain_gauge import (
 )
 from robochlam_nodes.ros import diagnostics as diag
 from robochlam_nodes.ros import topics
-from robochlam_nodes.ros.cdr import pack_thrust_batch, strain_gauge_packer, thrust_wrench_packer
+from robochlam_nodes.ros.cdr import (
+    ACTUATION_READER,
+    ActuationFields,
+    pack_thrust_batch,
+    strain_gauge_packer,
+    thrust_wrench_packer,
+)
 from robochlam_nodes.ros.convert import seconds_to_stamp
 from robochlam_nodes.ros.guard import guarded
 from robochlam_nodes.ros.lifecycle import FAILURE, SUCCESS, ManagedNode
 from robochlam_nodes.ros.node_process import node_main
 from robochlam_nodes.ros.params import ParameterBinding, param
 from robochlam_nodes.ros.qos import SENSOR, SENSOR_RELIABLE, STATE, create_publisher
+from robochlam_nodes.ros.queued import read_in_place
 from robochlam_nodes.ros.service_thread import BlockingService
 
 #: Shortest and longest no-load window of a tare [s] (the request's and the parameter's).
@@ -167,6 +174,11 @@ def _publisher_if_read(publisher: Publisher) -> Callable[[bytes], None] | None:
     return publisher.publish if publisher.get_subscription_count() > 0 else None
 
 
+#: How often the sample topics' subscriptions are counted again [s] (not at every read of the
+#: port, 500 times a second): a reader matched in between gets the samples from the next count.
+READERS_REFRESH_S = 0.1
+
+
 def reading_to_msg(reading: GaugeReading, stamp_s: float) -> StrainGauge:
     """One converted sample as robochlam_msgs/StrainGauge."""
     msg = StrainGauge(
@@ -236,10 +248,15 @@ class StrainGaugeNode(ManagedNode):
         self._actuator_idle = threading.Event()
         self.create_subscription(
             ActuationMsg, topics.ACTUATION.name,
-            guarded(self.diagnostics, topics.ACTUATION.name, self._on_actuation, ActuationMsg),
-            topics.ACTUATION.qos())
+            guarded(self.diagnostics, topics.ACTUATION.name,
+                    read_in_place(ACTUATION_READER, self._on_actuation), ActuationMsg),
+            topics.ACTUATION.qos(), raw=True)
         self._time_map = DeviceTimeMap()  # device time -> ROS time of the samples
         self._publish_lock = threading.Lock()
+        #: (reading, thrust publish or None, batch read?) and when they were counted [s].
+        self._readers: tuple[Callable[[bytes], None] | None, Callable[[bytes], None] | None,
+                             bool] = (None, None, False)
+        self._readers_counted_at = -math.inf
         self._non_finite = 0  # non-finite samples not yet counted on /diagnostics
         # The device clock against the host's (frozen, slow, fast), judged on the reader's
         # thread per batch and reported by the status timer (the executor's thread).
@@ -329,11 +346,16 @@ class StrainGaugeNode(ManagedNode):
         with self._publish_lock:
             now = self.get_clock().now().nanoseconds * 1e-9
             # A topic nobody reads is neither packed nor published (strain_gauge/reading has no
-            # reader in the default graph); a reader matched now gets the next batch.
-            publish_reading = _publisher_if_read(self._reading_pub)
-            publish_thrust = _publisher_if_read(self._thrust_pub)
+            # reader in the default graph); a reader matched now gets the samples within
+            # READERS_REFRESH_S.
+            mono = time.monotonic()
+            if not mono - self._readers_counted_at < READERS_REFRESH_S:
+                self._readers = (_publisher_if_read(self._reading_pub),
+                                 _publisher_if_read(self._thrust_pub),
+                                 self._batch_pub.get_subscription_count() > 0)
+                self._readers_counted_at = mono
+            publish_reading, publish_thrust, batch = self._readers
             samples = reader.drain()
-            batch = self._batch_pub.get_subscription_count() > 0
             batch_t, batch_force = self._batch_t, self._batch_force
             if batch and not batch_t:
                 self._batch_started = now
@@ -405,7 +427,7 @@ class StrainGaugeNode(ManagedNode):
             return
         done(reading)
 
-    def _on_actuation(self, msg: ActuationMsg) -> None:
+    def _on_actuation(self, msg: ActuationFields) -> None:
         self._actuator_state = int(msg.state)
         if self._actuator_state in _MOVING:
             self._actuator_idle.clear()
