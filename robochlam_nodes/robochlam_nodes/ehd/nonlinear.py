@@ -354,6 +354,20 @@ class _Kernel:
         return self.grid.integral @ np.cos(psi), self.grid.integral @ np.sin(psi)
 
 
+def state_scale(y: np.ndarray, n: int) -> np.ndarray:
+    """Per-unknown scale of states ``y`` (rows of n angles psi, then n tensions) for Newton norms.
+
+    The angles against the largest ``|psi|``; the tension, second order in the amplitude,
+    against the largest ``|tau|`` or ``psi^2`` when it is small.
+    """
+    sp = max(float(np.max(np.abs(y[:, :n]))), 1e-300)
+    st = max(float(np.max(np.abs(y[:, n:]))), sp * sp, 1e-300)
+    out = np.empty(2 * n)
+    out[:n] = sp
+    out[n:] = st
+    return out
+
+
 class _Radau:
     """Radau IIA stepper for ``M y' = F(y, t)`` with the base angle ``g(t)`` as a boundary value.
 
@@ -576,7 +590,7 @@ class _Radau:
             if not np.all(np.isfinite(dz)):
                 raise _StepFailure("non-finite Newton update")
             z = z + dz
-            norm = float(np.max(np.abs(dz) / self._scale(y0 + z)))
+            norm = float(np.max(np.abs(dz) / state_scale(y0 + z, self._n)))
             if it >= first and norm <= self._tol:
                 return z
             # Quadratic convergence: a non-decreasing update after the start-up is divergence.
@@ -584,16 +598,6 @@ class _Radau:
                 raise _StepFailure(f"Newton iteration diverges (update {norm:.2e})")
             prev_norm = norm
         raise _StepFailure(f"Newton iteration did not converge in {self.max_newton} steps")
-
-    def _scale(self, y: np.ndarray) -> np.ndarray:
-        n = self._n
-        sp = max(float(np.max(np.abs(y[:, :n]))), 1e-300)
-        # Tension is second order in the amplitude: measure it against psi^2 when it is small.
-        st = max(float(np.max(np.abs(y[:, n:]))), sp * sp, 1e-300)
-        out = np.empty(2 * n)
-        out[:n] = sp
-        out[n:] = st
-        return out
 
     def advance(
         self, y0: np.ndarray, t0: float, h: float, g: Callable[[float], float], depth: int = 0

@@ -53,7 +53,7 @@ import numpy as np
 import scipy.linalg
 
 from robochlam_nodes.ehd.errors import ConvergenceError
-from robochlam_nodes.ehd.nonlinear import _Kernel, _scales
+from robochlam_nodes.ehd.nonlinear import _Kernel, _scales, state_scale
 from robochlam_nodes.ehd.scene import Scene
 
 TWO_PI = 2.0 * math.pi
@@ -249,13 +249,8 @@ class _Problem:
         return np.hstack([dpsi, dtau])
 
     def scale(self, y: np.ndarray) -> np.ndarray:
-        n = self.n
-        sp = max(float(np.max(np.abs(y[:, :n]))), 1e-300)
-        st = max(float(np.max(np.abs(y[:, n:]))), sp * sp, 1e-300)
-        out = np.empty(2 * n)
-        out[:n] = sp
-        out[n:] = st
-        return out
+        """Per-unknown scale of the states for the Newton norms (``nonlinear.state_scale``)."""
+        return state_scale(y, self.n)
 
     def tension_for(self, psi: np.ndarray) -> np.ndarray:
         """Tension satisfying eq. 6 and its boundary conditions for given angles (K, n)."""

@@ -336,14 +336,19 @@ def test_fast_path_falls_back_when_the_tail_jumps():
     assert np.sqrt(np.mean(d**2)) < 0.01 * MM and tip < 0.05 * MM
 
 
-def test_fast_path_falls_back_when_the_tip_is_suddenly_hidden():
-    # an opaque disc over the last 15 % of the tail: the full pipeline flags the hidden tip
+def _seventh_clean_frame():
+    """The clean sequence, the stamp and a copy of its 7th frame, and its tail in pixels."""
     scene = CONDITIONS["clean"]
     frames = _frames("clean")
     t, frame, _ = frames[6]
     _, x, y = true_shape(scene, t)
     u, v = to_pixels(scene, x, y)
-    covered = frame.copy()
+    return frames, t, frame.copy(), u, v
+
+
+def test_fast_path_falls_back_when_the_tip_is_suddenly_hidden():
+    # an opaque disc over the last 15 % of the tail: the full pipeline flags the hidden tip
+    frames, t, covered, u, v = _seventh_clean_frame()
     cv2.circle(covered, (round(u[-1]), round(v[-1])), 40, 140, -1, cv2.LINE_AA)
     result, full = _track_then(frames[:6], covered, t)
     assert not result.fast_path
@@ -353,12 +358,7 @@ def test_fast_path_falls_back_when_the_tip_is_suddenly_hidden():
 
 def test_fast_path_falls_back_when_the_middle_is_hidden_beyond_the_largest_gap():
     # a band 80 px long across the middle of the tail: longer than max_gap_px (50 px)
-    scene = CONDITIONS["clean"]
-    frames = _frames("clean")
-    t, frame, _ = frames[6]
-    _, x, y = true_shape(scene, t)
-    u, v = to_pixels(scene, x, y)
-    covered = frame.copy()
+    frames, t, covered, u, v = _seventh_clean_frame()
     mid = u.size // 2
     cv2.circle(covered, (round(u[mid]), round(v[mid])), 40, 200, -1, cv2.LINE_AA)
     result, full = _track_then(frames[:6], covered, t)
