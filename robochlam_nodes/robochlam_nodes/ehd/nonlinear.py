@@ -155,7 +155,7 @@ def _extrapolation_z(ratio: float) -> np.ndarray:
     polynomial at ``1 + ratio c_j`` (in units of the last step): the Lagrange basis of the nodes
     (0, c_1, c_2, 1), none of which is hit (every point is beyond 1).
     """
-    if ratio == 1.0:
+    if abs(ratio - 1.0) <= 1e-12:
         return _RADAU_EXTRAP_Z
     diff = (1.0 + ratio * _RADAU_C)[:, None] - _EXTRAP_NODES[None, :]
     weights = np.prod(diff, axis=1)[:, None] / (diff * _EXTRAP_DENOM[None, :])
@@ -474,8 +474,7 @@ class _Radau:
         if prev is not None and _PREDICT_RATIOS[0] <= ratio <= _PREDICT_RATIOS[1]:
             # Collocation polynomial of the last step at the new stage times (a caller's steps
             # vary: the virtual rig's follow the commands' timer jitter).
-            weights = _extrapolation_z(1.0 if abs(ratio - 1.0) <= 1e-12 else ratio)
-            z = weights @ prev[2] + (prev[1] - y0)
+            z = _extrapolation_z(ratio) @ prev[2] + (prev[1] - y0)
             predicted = True
         else:
             z = np.zeros((3, y0.size))

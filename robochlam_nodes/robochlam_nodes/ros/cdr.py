@@ -568,11 +568,7 @@ def pack_image(frame: np.ndarray, stamp: float | tuple[int, int], frame_id: str 
     head += _cdr_string(encoding, len(head))
     head += struct.pack("<?", False)  # is_bigendian
     head += _pad(len(head), 4) + struct.pack("<II", step, height * step)
-    out = bytearray(4 + len(head) + height * step)
-    out[:4] = _ENCAPSULATION
-    out[4 : 4 + len(head)] = head
-    np.frombuffer(out, np.uint8, height * step, 4 + len(head)).reshape(frame.shape)[...] = frame
-    return bytes(out)
+    return _ENCAPSULATION + bytes(head) + np.ascontiguousarray(frame).data
 
 
 def read_image(raw: bytes, type_name: str = "Image") -> ImageFields:
@@ -585,12 +581,11 @@ def read_image(raw: bytes, type_name: str = "Image") -> ImageFields:
     sec, nanosec, frame_length = _header_fields(raw, type_name)
     size = len(raw)
     view = memoryview(raw)
+    frame_id = header_frame_id(raw)
+    if frame_id is None:
+        raise ValueError(f"{type_name}'s frame_id is damaged or runs past its end ({size} bytes)")
     try:
-        offset = 12 + frame_length  # in the payload: after the frame_id's bytes
-        if 4 + offset > size:
-            raise ValueError(f"{type_name}'s frame_id runs past its end ({size} bytes)")
-        frame_id = bytes(view[16 : 4 + offset]).rstrip(b"\x00").decode()
-        offset = _round4(offset)
+        offset = _round4(12 + frame_length)  # in the payload: after the frame_id's bytes
         height, width, enc_length = struct.unpack_from("<III", raw, 4 + offset)
         offset += 12
         if 4 + offset + enc_length > size:
