@@ -9,10 +9,12 @@ actuator/actuation, tail/shape/measured and tail/shape/predicted; publishes comp
 stamp, and /diagnostics with OK/WARN/ERROR against the thresholds.
 
 The inputs do not wake the node per message: they wait in their queues
-(:class:`robochlam_nodes.ros.queued.QueuedInputs`) until a ``take_rate_hz`` timer, or the
-publication of residuals, takes them in arrival order; thrust messages and batches are read in
-place (:mod:`robochlam_nodes.ros.cdr`). The core's results depend on the stamps only, not on how the
-streams interleave (tests/unit/compare/test_compare_arrival_order.py).
+(:class:`robochlam_nodes.ros.queued.QueuedInputs`) until the publication of residuals takes
+them in arrival order (and a ``take_rate_hz`` timer between two, only while
+``publish_rate_hz`` is below it: each timer wake costs the executor about 0.2 ms); thrust
+messages and batches are read in place (:mod:`robochlam_nodes.ros.cdr`). The core's results
+depend on the stamps only, not on how the streams interleave
+(tests/unit/compare/test_compare_arrival_order.py).
 
 Time going backwards on a stream (a looping bag) resets every window in the core; the node
 counts the resets. Malformed messages (non-finite values, a wrong frame, shapes whose arrays do
@@ -32,6 +34,7 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.timer import Timer
 
 from robochlam_msgs.msg import Actuation as ActuationMsg
 from robochlam_msgs.msg import Residuals as ResidualsMsg
@@ -117,9 +120,10 @@ class ComparatorParams:
         default=10.0, metadata=param("rate of comparator/residuals [Hz]", 0.1, 1000.0)
     )
     take_rate_hz: float = field(
-        default=20.0,
-        metadata=param("how often the queued inputs are taken [Hz]", 1.0, 1000.0,
-                       read_only=True),
+        default=10.0,
+        metadata=param("how often the queued inputs are taken at least [Hz] (at each "
+                       "publication, and by a timer of its own while publish_rate_hz is "
+                       "below it)", 1.0, 1000.0, read_only=True),
     )
     max_force_n: float = field(
         default=MAX_FORCE_N,
@@ -176,7 +180,8 @@ class ComparatorNode(Node):
         self._prediction: ThrustPredictionMsg | None = None
         self.published = 0
         self._timer = self.create_timer(1.0 / self.params.value.publish_rate_hz, self._on_timer)
-        self.create_timer(1.0 / self.params.value.take_rate_hz, self._inputs.take)
+        self._take_timer: Timer | None = None
+        self._sync_take_timer(self.params.value)
 
     def _on_params(self, params: ComparatorParams) -> None:
         old = self.comparator.config
@@ -192,6 +197,16 @@ class ComparatorNode(Node):
         else:
             self.comparator.config = new
         self._timer.timer_period_ns = int(1e9 / params.publish_rate_hz)
+        self._sync_take_timer(params)
+
+    def _sync_take_timer(self, params: ComparatorParams) -> None:
+        """A take timer of its own only while the publications come less often than takes."""
+        needed = params.publish_rate_hz < params.take_rate_hz
+        if needed and self._take_timer is None:
+            self._take_timer = self.create_timer(1.0 / params.take_rate_hz, self._inputs.take)
+        elif not needed and self._take_timer is not None:
+            self.destroy_timer(self._take_timer)
+            self._take_timer = None
 
     def _thrust(self, raw: bytes) -> tuple[float, float]:
         """(t [s], force [N]) of a serialized thrust message, if physical and in swimmer_body."""

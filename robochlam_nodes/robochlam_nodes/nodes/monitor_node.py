@@ -19,8 +19,9 @@ before 0 are counted as malformed (nothing non-finite is ever displayed).
 The streams (actuator/joint_states and thrust/predicted at 100 Hz, the measured thrust in
 batches of ~20 ms: ``ros.thrust_input.MeasuredThrust``) do not wake the node per message: they
 wait in their queues (:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node
-``monitor_streams`` that no executor spins) until a ``drain_rate_hz`` timer, or a status line or
-a watch check just before it looks, takes them in arrival order. The rate of thrust/measured is
+``monitor_streams`` that no executor spins) until the watch check (every ``watch_period_s``) or
+a status line takes them in arrival order: no timer of its own (a timer's wake costs the
+executor about 0.2 ms, more than taking a period's messages). The rate of thrust/measured is
 the count of its samples in the batches (a counter per batch, not a decoded message per
 sample), and the gauge's provisional flag comes with each batch; the monitor does not read
 strain_gauge/reading, so the gauge does not publish it unless something else does. Every
@@ -80,17 +81,13 @@ class MonitorParams:
     """Parameters of the monitor node."""
 
     period_s: float = field(default=1.0, metadata=param("time between two lines [s]", 0.05, 60.0))
-    drain_rate_hz: float = field(
-        default=20.0,
-        metadata=param("rate of taking the streams' queued messages [Hz]", 2.0, 1000.0,
-                       read_only=True),
-    )
     stall_s: float = field(
         default=1.0, metadata=param("silence after which a stream is stalled [s]", 0.05, 600.0)
     )
     watch_period_s: float = field(
         default=0.2,
-        metadata=param("how often streams and publishers are checked [s]", 0.01, 10.0),
+        metadata=param("how often streams and publishers are checked, and the streams' queues "
+                       "taken [s]", 0.01, 5.0),
     )
     max_publishers: int = field(
         default=1, metadata=param("publishers expected at most per watched topic", 1, 100)
@@ -101,7 +98,7 @@ class MonitorParams:
     )
 
     def __post_init__(self) -> None:
-        for name in ("period_s", "drain_rate_hz", "stall_s", "watch_period_s", "max_force_n"):
+        for name in ("period_s", "stall_s", "watch_period_s", "max_force_n"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be > 0, got {value}")
@@ -171,7 +168,6 @@ class MonitorNode(Node):
         self.diagnostics.set("publishers", diag.OK, "one publisher per watched topic")
         self.create_timer(self.params.value.period_s, self._on_timer)
         self.create_timer(self.params.value.watch_period_s, self._on_watch_timer)
-        self.create_timer(1.0 / self.params.value.drain_rate_hz, self.drain)
 
     def destroy_node(self) -> None:
         """Destroy the stream node with this one."""

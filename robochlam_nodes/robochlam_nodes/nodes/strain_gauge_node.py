@@ -117,8 +117,8 @@ class StrainGaugeParams:
     )
     drain_rate_hz: float = field(
         default=20.0,
-        metadata=param("samples are published at least this often [Hz] (a source that "
-                       "notifies its samples has them published at once)", 1.0, 1000.0,
+        metadata=param("a polled source's samples are published this often [Hz] (a source "
+                       "that notifies its samples has them published at once)", 1.0, 1000.0,
                        read_only=True),
     )
     batch_rate_hz: float = field(
@@ -173,6 +173,9 @@ def _publisher_if_read(publisher: Publisher) -> Callable[[bytes], None] | None:
     """``publisher.publish`` while a subscription is matched, else None."""
     return publisher.publish if publisher.get_subscription_count() > 0 else None
 
+
+#: Rate [Hz] of the drain timer beside a source that notifies its samples (a backstop).
+BACKSTOP_RATE_HZ = 2.0
 
 #: How often the sample topics' subscriptions are counted again [s] (not at every read of the
 #: port, 500 times a second): a reader matched in between gets the samples from the next count.
@@ -296,12 +299,15 @@ class StrainGaugeNode(ManagedNode):
         assert self.reader is not None
         # Samples are published by the reader's thread as they arrive: no timer tick between
         # a sample and its message.
-        self.reader.set_listener(self._publish_ready)
+        notifies = bool(self.reader.set_listener(self._publish_ready))
         self._clock_check.reset()
         self.reader.start()
         p = self.params.value
+        # A notifying source's samples need no timer: it only flushes a batch left waiting by
+        # a source that went quiet (each timer wake costs the executor about 0.2 ms).
+        drain_hz = min(p.drain_rate_hz, BACKSTOP_RATE_HZ) if notifies else p.drain_rate_hz
         self._timers = [
-            self.create_timer(1.0 / p.drain_rate_hz, self._publish_ready),
+            self.create_timer(1.0 / drain_hz, self._publish_ready),
             self.create_timer(1.0, self._on_status_timer),
         ]
         return SUCCESS

@@ -309,9 +309,13 @@ class AdcStreamReader:
     ) -> None:
         self.stop()
 
-    def set_listener(self, listener: Callable[[], None] | None) -> None:
-        """Call ``listener()`` on the reader thread each time new samples can be drained."""
+    def set_listener(self, listener: Callable[[], None] | None) -> bool:
+        """Call ``listener()`` on the reader thread each time new samples can be drained.
+
+        Returns True: this source notifies.
+        """
         self._listener = listener
+        return True
 
     def start(self) -> None:
         """Start the reader thread (once)."""

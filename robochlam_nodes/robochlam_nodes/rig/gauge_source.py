@@ -37,15 +37,19 @@ class GaugeSource(Protocol):
 
     ``start`` begins reading (a source that loses its device reconnects by itself),
     ``set_listener`` names a function the source calls on its thread as soon as new samples
-    are ready (so they are published at once, not at the next timer tick), ``drain``
+    are ready (so they are published at once, not at the next timer tick) and says whether it
+    will (a polled source returns False or None: the node drains it on a timer), ``drain``
     hands over the samples that arrived since the last call (in order, each
     :class:`~robochlam_nodes.rig.gauge_records.AdcSample`: device time and voltage [V]), ``status``
     is a snapshot for /diagnostics (:class:`~robochlam_nodes.rig.gauge_records.AdcStatus`), and
     ``stop`` ends the thread (bounded); a stopped source does not start again.
     """
 
-    def set_listener(self, listener: Callable[[], None] | None) -> None:
-        """Call ``listener()`` on the source's thread whenever new samples can be drained."""
+    def set_listener(self, listener: Callable[[], None] | None) -> bool | None:
+        """Call ``listener()`` on the source's thread whenever new samples can be drained.
+
+        Returns True when the source will call it, False or None for a polled source.
+        """
 
     def start(self) -> None:
         """Start reading (once)."""
