@@ -72,6 +72,10 @@ ROLES = {
 #: restarted process heard no best-effort stream again. The device nodes stay apart, so that a
 #: fault in one never stops the motor or the gauge.
 PROCESS_GROUPS = {"analysis": ("model", "comparator", "estimator", "monitor")}
+#: How often the launcher looks at its node processes and lets its /diagnostics node spin [s]:
+#: each look costs the single-threaded executor's wait about half a millisecond, so at 20 a
+#: second the launcher alone took 1-2 % of a core.
+SUPERVISE_PERIOD_S = 0.2
 #: Nodes that only work on one host: the strain gauge reads the virtual rig's pseudo-terminal.
 SAME_HOST = (("virtual_rig", "strain_gauge"),)
 
@@ -561,7 +565,7 @@ def _run_processes(
                     break
             if not any(state != "stopped" for _, state, _ in supervisor.states()):
                 break  # every node is down for good
-            diagnostics.spin_once(0.05)
+            diagnostics.spin_once(SUPERVISE_PERIOD_S)
     finally:
         supervisor.stop()
         for note in supervisor.stop_notes:
