@@ -10,13 +10,14 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
+import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from robochlam_msgs.msg import StrainGauge
 from robochlam_nodes.nodes.camera_node import CameraNode
-from robochlam_nodes.nodes.strain_gauge_node import StrainGaugeNode
+from robochlam_nodes.nodes.strain_gauge_node import BACKSTOP_RATE_HZ, StrainGaugeNode
 from robochlam_nodes.rig import camera_source, gauge_source
 from robochlam_nodes.rig.camera_source import CameraSettings, TimedFrame
 from robochlam_nodes.rig.gauge_records import AdcSample, AdcStats, AdcStatus, LinkState
@@ -49,8 +50,9 @@ class DaqGauge:
     def stop(self, timeout_s: float = 2.0) -> None:
         self._state = LinkState.STOPPED
 
-    def set_listener(self, listener: Callable[[], None] | None) -> None:
+    def set_listener(self, listener: Callable[[], None] | None) -> bool:
         """A polled source: it never notifies (the node drains it on its timer)."""
+        return False
 
     def drain(self, max_samples: int | None = None) -> list[AdcSample]:
         out, self._pending = self._pending[:7], self._pending[7:]  # a few per call, in order
@@ -65,8 +67,9 @@ class NotifyingGauge(DaqGauge):
 
     listener: Callable[[], None] | None = None
 
-    def set_listener(self, listener: Callable[[], None] | None) -> None:
+    def set_listener(self, listener: Callable[[], None] | None) -> bool:
         NotifyingGauge.listener = listener
+        return True
 
 
 class GigECamera:
@@ -139,6 +142,23 @@ def test_a_notifying_gauge_has_its_samples_published_in_its_own_call_not_at_a_ti
     assert NotifyingGauge.listener is not None
     NotifyingGauge.listener()  # as the source's thread would, with no executor spin between
     assert node.samples > before
+
+
+@pytest.mark.parametrize(("backend", "period_s"), [
+    ("daq", 1.0 / 20.0),  # polled: drained at drain_rate_hz
+    ("notifying", 1.0 / BACKSTOP_RATE_HZ),  # it publishes its samples itself: a backstop
+])
+def test_only_a_polled_gauge_is_drained_at_drain_rate_hz(ros, monkeypatch, backend, period_s):
+    monkeypatch.setitem(gauge_source.GAUGES, backend,
+                        f"{__name__}:{'DaqGauge' if backend == 'daq' else 'NotifyingGauge'}")
+    node = ros.add(StrainGaugeNode(context=ros.context, parameter_overrides=[
+        Parameter("backend", value=backend),
+        Parameter("port", value="daq0/ai2"),
+        Parameter("drain_rate_hz", value=20.0),
+    ]))
+    ros.spin_until(lambda: node.lifecycle_state == "active", timeout_s=30, what="active")
+    drain = node._timers[0]
+    assert drain.timer_period_ns == round(period_s * 1e9)
 
 
 def test_the_camera_node_publishes_the_frames_of_a_camera_registered_by_a_test(

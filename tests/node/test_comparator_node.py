@@ -251,3 +251,15 @@ def test_without_a_batch_publisher_the_per_sample_stream_is_taken_and_no_sample_
     ros.spin_until(lambda: node.received["thrust_measured"] >= 9, what="the next batch")
     assert node.received["thrust_measured"] == 9
     assert node.measured.messages["per_sample"] == 5
+
+
+def test_inputs_are_taken_at_each_publication_and_by_a_timer_only_while_publishing_is_slower(ros):
+    node = ros.add(ComparatorNode(context=ros.context))
+    p = node.params.value
+    assert p.publish_rate_hz >= p.take_rate_hz
+    assert node._take_timer is None  # the publication's take is enough
+    node.set_parameters([Parameter("publish_rate_hz", value=2.0)])
+    assert node._take_timer is not None
+    assert node._take_timer.timer_period_ns == round(1e9 / p.take_rate_hz)
+    node.set_parameters([Parameter("publish_rate_hz", value=p.take_rate_hz)])
+    assert node._take_timer is None
