@@ -1,9 +1,10 @@
 """A service whose callback may block, served from a thread of its own.
 
 rclpy services answer when their callback returns. A callback that must wait for what the
-node's other callbacks deliver (a tare waits for the gauge samples that the drain timer takes)
-either awaits a future, which only the SingleThreadedExecutor runs and which costs that
-executor's wake per callback, or blocks a thread that is not the node's executor's.
+node's other callbacks deliver (a tare waits for the gauge samples that the source's reader
+thread, or the drain timer, hands over) either awaits a future, which only the
+SingleThreadedExecutor runs and which costs that executor's wake per callback, or blocks a
+thread that is not the node's executor's.
 ``BlockingService`` is the second: a small node of the same context, spun by its own executor on
 a daemon thread, that holds just this service (its name resolves in the owner's namespace).
 """
