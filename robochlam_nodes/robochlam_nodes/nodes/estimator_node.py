@@ -77,7 +77,7 @@ class EstimatorParams(TailParams):
     tolerance: float = field(default=1e-3, metadata=param("model tolerance of auto [1]",
                                                           1e-6, 0.5))
     take_rate_hz: float = field(
-        # Five takes a second keep the queues (depth 50) a fifth full at 100 Hz actuation;
+        # Five takes a second fill the queues (depth 50) two fifths at 100 Hz actuation;
         # a refit takes them first anyway.
         default=5.0,
         metadata=param("how often the queued inputs are taken [Hz]", 1.0, 1000.0,

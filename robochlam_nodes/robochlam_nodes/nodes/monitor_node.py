@@ -20,8 +20,8 @@ The streams (actuator/joint_states and thrust/predicted at 100 Hz, the measured 
 batches of ~20 ms: ``ros.thrust_input.MeasuredThrust``) do not wake the node per message: they
 wait in their queues (:class:`robochlam_nodes.ros.queued.QueuedInputs`, a node
 ``monitor_streams`` that no executor spins) until the watch check (every ``watch_period_s``) or
-a status line takes them in arrival order: no timer of its own (a timer's wake costs the
-executor about 0.2 ms, more than taking a period's messages). The rate of thrust/measured is
+a status line takes them in arrival order: no take timer of its own (a timer's wake costs
+the executor about 0.2 ms, more than taking a period's messages). The rate of thrust/measured is
 the count of its samples in the batches (a counter per batch, not a decoded message per
 sample), and the gauge's provisional flag comes with each batch; the monitor does not read
 strain_gauge/reading, so the gauge does not publish it unless something else does. Every
